@@ -1,0 +1,613 @@
+//! Networks on dfdx with widths chosen at run time.
+//!
+//! dfdx's `nn` layers fix their widths at compile time, but datasets come in
+//! many observation/action sizes, so this module builds MLPs from runtime
+//! shapes (`Tensor<(usize, usize), f32, Cpu>`) and dfdx's tape. It is the only
+//! module that names dfdx types: the rest of the crate sees [`Mlp`],
+//! [`Adam`], [`Graph`] and plain `f32` slices.
+//!
+//! Weights are stored as `[out, in]`, like `torch.nn.Linear`, so checkpoints
+//! load in PyTorch unchanged. Dropout (MC dropout) multiplies by a mask drawn
+//! from a fast counter-free generator ([`MaskRng`]) instead of dfdx's
+//! per-element ChaCha draw; a mask keeps an element with probability `1 − p`
+//! and scales kept elements by `1/(1 − p)`.
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use dfdx::prelude::*;
+use rand::{Rng, SeedableRng};
+
+use crate::error::{Error, Result};
+
+type Mat<T = NoneTape> = Tensor<(usize, usize), f32, Cpu, T>;
+type Vect = Tensor<(usize,), f32, Cpu>;
+type Grads = Gradients<f32, Cpu>;
+
+/// Hidden-layer activation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Activation {
+    Relu,
+    Tanh,
+}
+
+impl Activation {
+    /// The name stored in checkpoints.
+    pub fn name(self) -> &'static str {
+        match self {
+            Activation::Relu => "relu",
+            Activation::Tanh => "tanh",
+        }
+    }
+}
+
+/// Shape and behaviour of an MLP.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MlpSpec {
+    pub input: usize,
+    pub hidden: Vec<usize>,
+    pub output: usize,
+    pub activation: Activation,
+    /// When set, the output is `scale · tanh(·)` (a bounded actor).
+    pub tanh_output_scale: Option<f32>,
+    /// MC-dropout rate applied to the input of every hidden-to-hidden and
+    /// hidden-to-output layer.
+    pub dropout: f32,
+    /// Also drop the network's input features.
+    pub dropout_on_input: bool,
+}
+
+impl MlpSpec {
+    /// Widths of every layer boundary, input first.
+    pub fn widths(&self) -> Vec<usize> {
+        let mut w = vec![self.input];
+        w.extend(&self.hidden);
+        w.push(self.output);
+        w
+    }
+
+    /// Multiply-adds of one row's forward pass.
+    pub fn macs_per_row(&self) -> usize {
+        self.widths().windows(2).map(|w| w[0] * w[1]).sum()
+    }
+}
+
+/// Fast generator for dropout masks and noise (xoshiro256++).
+///
+/// dfdx's own dropout draws one ChaCha number per element, which costs about
+/// as much as the matmuls it guards; this draws 4 mask elements per `u64`.
+#[derive(Debug, Clone)]
+pub struct MaskRng {
+    s: [u64; 4],
+}
+
+impl MaskRng {
+    /// Seeds the generator (SplitMix64 expansion of `seed`).
+    pub fn new(seed: u64) -> Self {
+        let mut z = seed;
+        let mut next = || {
+            z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+            let mut x = z;
+            x = (x ^ (x >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            x = (x ^ (x >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+            x ^ (x >> 31)
+        };
+        MaskRng {
+            s: [next(), next(), next(), next()],
+        }
+    }
+
+    /// Next 64 random bits.
+    #[inline]
+    pub fn next_u64(&mut self) -> u64 {
+        let s = &mut self.s;
+        let result = (s[0].wrapping_add(s[3])).rotate_left(23).wrapping_add(s[0]);
+        let t = s[1] << 17;
+        s[2] ^= s[0];
+        s[3] ^= s[1];
+        s[1] ^= s[2];
+        s[0] ^= s[3];
+        s[2] ^= t;
+        s[3] = s[3].rotate_left(45);
+        result
+    }
+
+    /// Uniform in [0, 1).
+    #[inline]
+    pub fn uniform(&mut self) -> f64 {
+        (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+    }
+
+    /// Standard normal (Box–Muller).
+    pub fn normal(&mut self) -> f64 {
+        let u1 = 1.0 - self.uniform();
+        let u2 = self.uniform();
+        (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
+    }
+
+    /// Uniform integer in `0..n` (n > 0).
+    #[inline]
+    pub fn below(&mut self, n: u64) -> u64 {
+        ((self.next_u64() as u128 * n as u128) >> 64) as u64
+    }
+
+    /// Fills `out` with a dropout mask: 0 with probability `p`, else `1/(1−p)`.
+    pub fn fill_mask(&mut self, out: &mut [f32], p: f32) {
+        let threshold = (p as f64 * 65536.0).round() as u32;
+        let keep = 1.0 / (1.0 - p);
+        let mut chunks = out.chunks_exact_mut(4);
+        for c in &mut chunks {
+            let r = self.next_u64();
+            for (k, v) in c.iter_mut().enumerate() {
+                let lane = ((r >> (16 * k)) & 0xFFFF) as u32;
+                *v = if lane >= threshold { keep } else { 0.0 };
+            }
+        }
+        let rest = chunks.into_remainder();
+        if !rest.is_empty() {
+            let r = self.next_u64();
+            for (k, v) in rest.iter_mut().enumerate() {
+                let lane = ((r >> (16 * k)) & 0xFFFF) as u32;
+                *v = if lane >= threshold { keep } else { 0.0 };
+            }
+        }
+    }
+}
+
+/// Whether a forward pass samples dropout masks.
+pub enum Pass<'a> {
+    /// No dropout (the mean pass).
+    Mean,
+    /// Fresh masks from the given generator (a stochastic pass).
+    Stochastic(&'a mut MaskRng),
+}
+
+/// A multi-layer perceptron with runtime widths.
+#[derive(Clone, Debug)]
+pub struct Mlp {
+    spec: MlpSpec,
+    dev: Cpu,
+    weights: Vec<Mat>,
+    biases: Vec<Vect>,
+}
+
+/// A differentiable input handle: values flow through networks and record
+/// their backward ops on one tape.
+pub struct Graph {
+    t: Mat<OwnedTape<f32, Cpu>>,
+}
+
+/// Gradients from one backward pass.
+pub struct GradientSet {
+    grads: Grads,
+}
+
+impl Mlp {
+    /// A freshly initialised network (PyTorch's `nn.Linear` default:
+    /// weights and biases uniform in ±1/√fan_in).
+    pub fn new(spec: MlpSpec, seed: u64) -> Self {
+        let dev = Cpu::default();
+        let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+        let widths = spec.widths();
+        let mut weights = Vec::new();
+        let mut biases = Vec::new();
+        for w in widths.windows(2) {
+            let (fan_in, fan_out) = (w[0], w[1]);
+            let bound = 1.0 / (fan_in as f32).sqrt();
+            let wv: Vec<f32> = (0..fan_in * fan_out)
+                .map(|_| rng.gen_range(-bound..bound))
+                .collect();
+            let bv: Vec<f32> = (0..fan_out).map(|_| rng.gen_range(-bound..bound)).collect();
+            weights.push(dev.tensor_from_vec(wv, (fan_out, fan_in)));
+            biases.push(dev.tensor_from_vec(bv, (fan_out,)));
+        }
+        Mlp {
+            spec,
+            dev,
+            weights,
+            biases,
+        }
+    }
+
+    /// The network's shape.
+    pub fn spec(&self) -> &MlpSpec {
+        &self.spec
+    }
+
+    /// Number of weight layers.
+    pub fn num_layers(&self) -> usize {
+        self.weights.len()
+    }
+
+    fn forward_t<T: Tape<f32, Cpu> + Merge<NoneTape>>(&self, mut x: Mat<T>, mut pass: Pass<'_>) -> Mat<T> {
+        let p = self.spec.dropout;
+        let layers = self.weights.len();
+        for (i, (w, b)) in self.weights.iter().zip(&self.biases).enumerate() {
+            let drop_here = p > 0.0 && (i > 0 || self.spec.dropout_on_input);
+            if drop_here {
+                if let Pass::Stochastic(rng) = &mut pass {
+                    let (n, width) = *x.shape();
+                    let mut m = vec![0.0f32; n * width];
+                    rng.fill_mask(&mut m, p);
+                    let mask = self.dev.tensor_from_vec(m, (n, width));
+                    x = x * mask;
+                }
+            }
+            let n = x.shape().0;
+            let out = w.shape().0;
+            let y = x.matmul(w.retaped::<T>().permute::<(usize, usize), Axes2<1, 0>>());
+            let y = y + b.retaped::<T>().broadcast_like::<_, Axis<0>>(&(n, out));
+            x = if i + 1 < layers {
+                match self.spec.activation {
+                    Activation::Relu => y.relu(),
+                    Activation::Tanh => y.tanh(),
+                }
+            } else if let Some(scale) = self.spec.tanh_output_scale {
+                y.tanh() * scale
+            } else {
+                y
+            };
+        }
+        x
+    }
+
+    /// Forward pass over `n` rows of `input` (row-major, `n × input` values).
+    pub fn forward(&self, input: &[f32], n: usize, pass: Pass<'_>) -> Vec<f32> {
+        debug_assert_eq!(input.len(), n * self.spec.input);
+        let x = self.dev.tensor_from_vec(input.to_vec(), (n, self.spec.input));
+        self.forward_t(x, pass).as_vec()
+    }
+
+    /// Starts a differentiable computation from `n` rows of input.
+    pub fn graph_input(&self, input: &[f32], n: usize, width: usize) -> Graph {
+        let x = self.dev.tensor_from_vec(input.to_vec(), (n, width));
+        Graph { t: x.leaky_traced() }
+    }
+
+    /// Forward pass on a graph value (records backward ops).
+    pub fn forward_graph(&self, x: Graph, pass: Pass<'_>) -> Graph {
+        Graph {
+            t: self.forward_t(x.t, pass),
+        }
+    }
+
+    /// Outputs and ∂(Σ outputs)/∂input for each of `n` rows, under the mean pass.
+    ///
+    /// For a single-output network the gradient of row `i` is ∂y_i/∂x_i,
+    /// since rows do not interact.
+    pub fn input_gradient(&self, input: &[f32], n: usize) -> (Vec<f32>, Vec<f32>) {
+        let x = self.dev.tensor_from_vec(input.to_vec(), (n, self.spec.input));
+        let y = self.forward_t(x.leaky_trace(), Pass::Mean);
+        let values = y.as_vec();
+        let grads = y.sum::<(), _>().backward();
+        (values, grads.get(&x).as_vec())
+    }
+
+    /// Parameters flattened per tensor: `[w0, b0, w1, b1, …]`.
+    pub fn params(&self) -> Vec<Vec<f32>> {
+        let mut out = Vec::new();
+        for (w, b) in self.weights.iter().zip(&self.biases) {
+            out.push(w.as_vec());
+            out.push(b.as_vec());
+        }
+        out
+    }
+
+    /// Replaces the parameters (same layout as [`Mlp::params`]).
+    pub fn set_params(&mut self, params: &[Vec<f32>]) {
+        for (i, (w, b)) in self.weights.iter_mut().zip(self.biases.iter_mut()).enumerate() {
+            w.copy_from(&params[2 * i]);
+            b.copy_from(&params[2 * i + 1]);
+        }
+    }
+
+    /// `self ← τ·source + (1 − τ)·self` (polyak averaging of a target copy).
+    pub fn polyak_from(&mut self, source: &Mlp, tau: f32) {
+        let src = source.params();
+        let mut mine = self.params();
+        for (m, s) in mine.iter_mut().zip(&src) {
+            for (a, &b) in m.iter_mut().zip(s) {
+                *a = tau * b + (1.0 - tau) * *a;
+            }
+        }
+        self.set_params(&mine);
+    }
+
+    /// Gradients of this network's parameters in `g`, same layout as [`Mlp::params`].
+    pub fn param_grads(&self, g: &GradientSet) -> Vec<Vec<f32>> {
+        let mut out = Vec::new();
+        for (w, b) in self.weights.iter().zip(&self.biases) {
+            out.push(g.grads.get(w).as_vec());
+            out.push(g.grads.get(b).as_vec());
+        }
+        out
+    }
+
+    /// Named tensors for a checkpoint: `{prefix}.layers.{i}.weight` (`[out, in]`) and `.bias`.
+    pub fn named_tensors(&self, prefix: &str) -> Vec<(String, Vec<usize>, Vec<f32>)> {
+        let mut out = Vec::new();
+        for (i, (w, b)) in self.weights.iter().zip(&self.biases).enumerate() {
+            let (o, inp) = *w.shape();
+            out.push((format!("{prefix}.layers.{i}.weight"), vec![o, inp], w.as_vec()));
+            out.push((format!("{prefix}.layers.{i}.bias"), vec![o], b.as_vec()));
+        }
+        out
+    }
+
+    /// Loads parameters named as by [`Mlp::named_tensors`] from a checkpoint.
+    pub fn load_named(&mut self, prefix: &str, ckpt: &Checkpoint) -> Result<()> {
+        let mut params = Vec::new();
+        let widths = self.spec.widths();
+        for i in 0..self.weights.len() {
+            let (o, inp) = (widths[i + 1], widths[i]);
+            params.push(ckpt.tensor(&format!("{prefix}.layers.{i}.weight"), &[o, inp])?);
+            params.push(ckpt.tensor(&format!("{prefix}.layers.{i}.bias"), &[o])?);
+        }
+        self.set_params(&params);
+        Ok(())
+    }
+}
+
+impl Graph {
+    /// Values currently held.
+    pub fn values(&self) -> Vec<f32> {
+        self.t.as_vec()
+    }
+
+    /// Rows and columns.
+    pub fn shape(&self) -> (usize, usize) {
+        *self.t.shape()
+    }
+
+    /// A second handle to the same value whose later ops go on a new tape;
+    /// combine the two branches again with [`Graph::add`].
+    pub fn branch(&self) -> Graph {
+        Graph {
+            t: self.t.with_empty_tape(),
+        }
+    }
+
+    /// Columns `[self | other]`.
+    pub fn concat(self, other: Graph) -> Graph {
+        Graph {
+            t: (self.t, other.t).concat_along(Axis::<1>),
+        }
+    }
+
+    /// Weighted mean of squared error against constant targets:
+    /// `Σ_i w_i (x_i − y_i)² / n_elements` (plain MSE when `weights` is `None`).
+    /// `weights` has one entry per row.
+    pub fn weighted_mse(self, target: &[f32], weights: Option<&[f32]>) -> Graph {
+        let (n, m) = self.shape();
+        let dev = self.t.device().clone();
+        let y = dev.tensor_from_vec(target.to_vec(), (n, m));
+        let sq = (self.t - y).square();
+        let sq = match weights {
+            Some(w) => {
+                let wv: Vec<f32> = (0..n * m).map(|k| w[k / m]).collect();
+                sq * dev.tensor_from_vec(wv, (n, m))
+            }
+            None => sq,
+        };
+        Graph {
+            t: sq.mean::<(), _>().broadcast_like::<_, Axes2<0, 1>>(&(1usize, 1usize)),
+        }
+    }
+
+    /// `Σ_i w_i x_i / n_elements` with per-row weights (plain mean when `None`).
+    pub fn weighted_mean(self, weights: Option<&[f32]>) -> Graph {
+        let (n, m) = self.shape();
+        let dev = self.t.device().clone();
+        let x = match weights {
+            Some(w) => {
+                let wv: Vec<f32> = (0..n * m).map(|k| w[k / m]).collect();
+                self.t * dev.tensor_from_vec(wv, (n, m))
+            }
+            None => self.t,
+        };
+        Graph {
+            t: x.mean::<(), _>().broadcast_like::<_, Axes2<0, 1>>(&(1usize, 1usize)),
+        }
+    }
+
+    /// Multiplies by a constant.
+    pub fn scale(self, k: f32) -> Graph {
+        Graph { t: self.t * k }
+    }
+
+    /// Sum of two scalars (or equal-shaped values), merging their tapes.
+    pub fn add(self, other: Graph) -> Graph {
+        Graph { t: self.t + other.t }
+    }
+
+    /// Runs backward from a scalar graph value.
+    pub fn backward(self) -> GradientSet {
+        GradientSet {
+            grads: self.t.sum::<(), _>().backward(),
+        }
+    }
+}
+
+/// Adam (Kingma & Ba) over one network's parameters, as `torch.optim.Adam`.
+#[derive(Debug, Clone)]
+pub struct Adam {
+    pub lr: f32,
+    pub beta1: f32,
+    pub beta2: f32,
+    pub eps: f32,
+    t: i32,
+    m: Vec<Vec<f32>>,
+    v: Vec<Vec<f32>>,
+}
+
+impl Adam {
+    /// Adam with PyTorch's defaults and learning rate `lr`.
+    pub fn new(lr: f32) -> Self {
+        Adam {
+            lr,
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-8,
+            t: 0,
+            m: Vec::new(),
+            v: Vec::new(),
+        }
+    }
+
+    /// Steps taken so far.
+    pub fn steps(&self) -> i32 {
+        self.t
+    }
+
+    /// One update of `net` from the gradients of its parameters in `g`.
+    pub fn step(&mut self, net: &mut Mlp, g: &GradientSet) {
+        let grads = net.param_grads(g);
+        let mut params = net.params();
+        if self.m.is_empty() {
+            self.m = params.iter().map(|p| vec![0.0; p.len()]).collect();
+            self.v = params.iter().map(|p| vec![0.0; p.len()]).collect();
+        }
+        self.t += 1;
+        let bc1 = 1.0 - self.beta1.powi(self.t);
+        let bc2 = 1.0 - self.beta2.powi(self.t);
+        let step = self.lr / bc1;
+        for ((p, gr), (m, v)) in params
+            .iter_mut()
+            .zip(&grads)
+            .zip(self.m.iter_mut().zip(self.v.iter_mut()))
+        {
+            for k in 0..p.len() {
+                let gk = gr[k];
+                m[k] = self.beta1 * m[k] + (1.0 - self.beta1) * gk;
+                v[k] = self.beta2 * v[k] + (1.0 - self.beta2) * gk * gk;
+                let denom = (v[k] / bc2).sqrt() + self.eps;
+                p[k] -= step * m[k] / denom;
+            }
+        }
+        net.set_params(&params);
+    }
+}
+
+/// A safetensors checkpoint being written or read.
+#[derive(Debug, Default)]
+pub struct Checkpoint {
+    tensors: Vec<(String, Vec<usize>, Vec<f32>)>,
+    /// String metadata (`__metadata__`).
+    pub metadata: HashMap<String, String>,
+    path: std::path::PathBuf,
+}
+
+impl Checkpoint {
+    /// An empty checkpoint to fill.
+    pub fn new() -> Self {
+        Checkpoint::default()
+    }
+
+    /// Adds a tensor.
+    pub fn push(&mut self, name: impl Into<String>, shape: Vec<usize>, data: Vec<f32>) {
+        self.tensors.push((name.into(), shape, data));
+    }
+
+    /// Adds every tensor of `net` under `prefix`.
+    pub fn push_net(&mut self, prefix: &str, net: &Mlp) {
+        self.tensors.extend(net.named_tensors(prefix));
+    }
+
+    /// Writes the file atomically.
+    pub fn save(&self, path: &Path) -> Result<()> {
+        let bytes_of = |v: &[f32]| -> Vec<u8> { v.iter().flat_map(|x| x.to_le_bytes()).collect() };
+        let raw: Vec<(String, Vec<usize>, Vec<u8>)> = self
+            .tensors
+            .iter()
+            .map(|(n, s, d)| (n.clone(), s.clone(), bytes_of(d)))
+            .collect();
+        let views: Vec<(String, safetensors::tensor::TensorView<'_>)> = raw
+            .iter()
+            .map(|(n, s, d)| {
+                (
+                    n.clone(),
+                    safetensors::tensor::TensorView::new(safetensors::Dtype::F32, s.clone(), d)
+                        .expect("shape matches data"),
+                )
+            })
+            .collect();
+        let bytes = safetensors::serialize(views, &Some(self.metadata.clone())).map_err(|e| {
+            Error::Checkpoint {
+                path: path.to_path_buf(),
+                message: e.to_string(),
+            }
+        })?;
+        crate::io::write_atomic(path, &bytes)
+    }
+
+    /// Reads a checkpoint file.
+    pub fn load(path: &Path) -> Result<Checkpoint> {
+        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+        let err = |m: String| Error::Checkpoint {
+            path: path.to_path_buf(),
+            message: m,
+        };
+        let st = safetensors::SafeTensors::deserialize(&bytes)
+            .map_err(|e| err(format!("not a safetensors file: {e}")))?;
+        let (_, header) = safetensors::SafeTensors::read_metadata(&bytes)
+            .map_err(|e| err(format!("not a safetensors file: {e}")))?;
+        let metadata = header.metadata().clone().unwrap_or_default();
+        let mut tensors = Vec::new();
+        for (name, view) in st.tensors() {
+            if view.dtype() != safetensors::Dtype::F32 {
+                return Err(err(format!("tensor `{name}` is {:?}; expected F32", view.dtype())));
+            }
+            let data: Vec<f32> = view
+                .data()
+                .chunks_exact(4)
+                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                .collect();
+            tensors.push((name, view.shape().to_vec(), data));
+        }
+        Ok(Checkpoint {
+            tensors,
+            metadata,
+            path: path.to_path_buf(),
+        })
+    }
+
+    /// A tensor's data, checking its shape.
+    pub fn tensor(&self, name: &str, shape: &[usize]) -> Result<Vec<f32>> {
+        let (_, s, d) = self
+            .tensors
+            .iter()
+            .find(|(n, _, _)| n == name)
+            .ok_or_else(|| Error::Checkpoint {
+                path: self.path.clone(),
+                message: format!("tensor `{name}` missing"),
+            })?;
+        if s != shape {
+            return Err(Error::Checkpoint {
+                path: self.path.clone(),
+                message: format!("tensor `{name}` has shape {s:?}; expected {shape:?}"),
+            });
+        }
+        Ok(d.clone())
+    }
+
+    /// A metadata value.
+    pub fn meta(&self, key: &str) -> Result<&str> {
+        self.metadata
+            .get(key)
+            .map(String::as_str)
+            .ok_or_else(|| Error::Checkpoint {
+                path: self.path.clone(),
+                message: format!("metadata key `{key}` missing"),
+            })
+    }
+
+    /// A parsed metadata value.
+    pub fn meta_parse<T: std::str::FromStr>(&self, key: &str) -> Result<T> {
+        let v = self.meta(key)?;
+        v.parse().map_err(|_| Error::Checkpoint {
+            path: self.path.clone(),
+            message: format!("metadata key `{key}` = {v:?} is not valid"),
+        })
+    }
+}
