@@ -5,3 +5,12 @@ pub mod nn;
 pub mod schema;
 
 pub use error::{Error, Result};
+pub mod collect;
+pub mod env;
+pub mod augment;
+pub mod store;
+pub mod learner;
+pub mod eval;
+pub mod config;
+pub mod pipeline;
+pub mod plot;

@@ -1,1 +1,220 @@
-fn main() {}
+//! The `uada` command line.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Context;
+use clap::{Parser, Subcommand};
+
+use uada::collect::{self, Behavior};
+use uada::config::PipelineConfig;
+use uada::io::{self, Codec, WriteOptions};
+use uada::pipeline::{self, RunOptions};
+
+#[derive(Parser)]
+#[command(name = "uada", version, about = "Uncertainty-aware data augmentation for offline RL")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run a pipeline file: augment, train and evaluate, writing a run folder.
+    Run {
+        /// Pipeline file (TOML).
+        pipeline: PathBuf,
+        /// Run folder (default: `[output] dir`, else runs/<name>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Seed of every random draw (default: the file's `seed`).
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Threads of the learner's pool.
+        #[arg(long, default_value_t = 1)]
+        learner_threads: usize,
+        /// Threads of the augmenter's pool (default: cores − 1, at least 1).
+        #[arg(long)]
+        augment_threads: Option<usize>,
+        /// Do not draw a progress bar.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Check a pipeline file and its dataset without running anything.
+    Validate {
+        pipeline: PathBuf,
+    },
+    /// Evaluate a saved policy in a built-in environment.
+    Eval {
+        #[arg(long)]
+        checkpoint: PathBuf,
+        /// Environment (default: the checkpoint's).
+        #[arg(long)]
+        env: Option<String>,
+        #[arg(long, default_value_t = 10)]
+        episodes: usize,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Dataset whose reference scores normalise the return.
+        #[arg(long)]
+        dataset: Option<PathBuf>,
+    },
+    /// Collect a dataset from a scripted behaviour policy.
+    Collect {
+        #[arg(long)]
+        env: String,
+        #[arg(long, value_enum)]
+        policy: Behavior,
+        #[arg(long)]
+        transitions: usize,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        #[arg(short = 'o', long = "output")]
+        output: PathBuf,
+        #[arg(long, value_enum, default_value_t = Codec::Zstd)]
+        compression: Codec,
+    },
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match run(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Run {
+            pipeline: path,
+            out,
+            seed,
+            learner_threads,
+            augment_threads,
+            quiet,
+        } => {
+            let cfg = PipelineConfig::load(&path)?;
+            let defaults = RunOptions::default();
+            let opts = RunOptions {
+                out,
+                seed,
+                learner_threads,
+                augment_threads: augment_threads.unwrap_or(defaults.augment_threads),
+                progress: !quiet,
+            };
+            let s = pipeline::run(&cfg, &opts).with_context(|| format!("running {}", path.display()))?;
+            println!("run folder: {}", s.run_dir.display());
+            println!(
+                "steps {} in {:.1} s ({:.1} updates/s, learner waited {:.1}% of its time)",
+                s.steps,
+                s.wall_s,
+                s.updates_per_s,
+                100.0 * s.learner_wait_fraction
+            );
+            println!(
+                "augmented {} records ({:.0}/s), store holds {} originals + {} augmented",
+                s.augmented_total, s.augmented_per_s, s.originals, s.augmented_held
+            );
+            if let (Some(u), Some(e)) = (s.mean_uncertainty, s.mean_epsilon) {
+                println!("mean uncertainty {u:.4}, mean epsilon {e:.3e}");
+            }
+            match (s.final_score, s.final_return) {
+                (Some(sc), Some(r)) => println!(
+                    "final normalised score {sc:.1} (return {r:.1}), best {:.1}",
+                    s.best_score.unwrap_or(sc)
+                ),
+                (None, Some(r)) => println!("final return {r:.1}"),
+                _ => {}
+            }
+            Ok(())
+        }
+        Command::Validate { pipeline: path } => {
+            let cfg = PipelineConfig::load(&path)?;
+            let (meta, od, ad, env) =
+                pipeline::check(&cfg).with_context(|| format!("validating {}", path.display()))?;
+            println!(
+                "{}: valid ({} on {}, obs {od}, act {ad}, learner {:?}, augment {:?}, {} steps)",
+                path.display(),
+                if meta.dataset.is_empty() { "dataset" } else { &meta.dataset },
+                env,
+                cfg.learner.algo,
+                cfg.augment.method,
+                cfg.learner.steps
+            );
+            Ok(())
+        }
+        Command::Eval {
+            checkpoint,
+            env,
+            episodes,
+            seed,
+            dataset,
+        } => {
+            let (agent, norm, ck) = uada::learner::Td3Bc::load(&checkpoint)?;
+            let env = match env {
+                Some(e) => e,
+                None => ck
+                    .meta("env")
+                    .map(str::to_string)
+                    .context("the checkpoint names no environment; pass --env")?,
+            };
+            let meta = match dataset {
+                Some(d) => io::TransitionReader::open(&d)?.meta().clone(),
+                None => uada::schema::DatasetMeta {
+                    ref_min_score: ck.meta_parse("ref_min_score").ok(),
+                    ref_max_score: ck.meta_parse("ref_max_score").ok(),
+                    ..Default::default()
+                },
+            };
+            if episodes == 0 {
+                anyhow::bail!("--episodes must be at least 1");
+            }
+            let r = uada::eval::evaluate(&agent.actor, &norm, &env, episodes, seed, &meta)?;
+            println!(
+                "{env}: {episodes} episodes, mean return {:.1} ± {:.1}",
+                r.mean_return, r.std_return
+            );
+            if let Some(s) = r.normalized_score {
+                println!("normalised score {s:.1}");
+            }
+            Ok(())
+        }
+        Command::Collect {
+            env,
+            policy,
+            transitions,
+            seed,
+            output,
+            compression,
+        } => {
+            let (data, meta) = collect::collect(&env, policy, transitions, seed)?;
+            let rows = io::write_transitions(
+                &output,
+                &data,
+                &meta,
+                WriteOptions {
+                    codec: compression,
+                    ..WriteOptions::default()
+                },
+            )?;
+            let returns = collect::episode_returns(&data);
+            let mean = returns.iter().sum::<f64>() / returns.len().max(1) as f64;
+            println!(
+                "wrote {rows} transitions ({} episodes) to {}",
+                returns.len(),
+                output.display()
+            );
+            println!(
+                "behaviour mean return {mean:.1} (normalised {:.1}); ref_min {:.1} (random), ref_max {:.1} (expert)",
+                meta.normalized_score(mean).unwrap_or(f64::NAN),
+                meta.ref_min_score.unwrap_or(f64::NAN),
+                meta.ref_max_score.unwrap_or(f64::NAN)
+            );
+            Ok(())
+        }
+    }
+}

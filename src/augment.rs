@@ -1,0 +1,389 @@
+//! Augmenters: UADA (uncertainty-aware gradient steps) and the S4RL
+//! baselines (Gaussian noise, fixed-ε adversarial steps).
+//!
+//! UADA, per transition `(s, a, r, s', terminal)`, in the normalised state
+//! space:
+//! 1. `Var = σ² + (1/T)Σ y_t² − ((1/T)Σ y_t)²` over `T` stochastic (MC
+//!    dropout) passes, where `y_t = r + γ(1 − terminal)·min_j Q'_j,t(s', π'(s'))`
+//!    (`uncertainty_of = "target"`) or `y_t = min_j Q_j,t(s, a)` (`"q"`).
+//!    It is computed in f64 as the mean squared deviation, which equals the
+//!    formula exactly and is exactly `σ²` when all passes agree.
+//! 2. `ε = clamp(λ / max(Var, var_floor), 0, ε_max)`.
+//! 3. `g = ∇_s(−Q_1(s, a))` under the mean pass; the step direction is `g`,
+//!    `g/‖g‖₂` or `sign(g)`.
+//! 4. `T(s) = s + ε·dir`, mapped back to raw units; `a, r, s'` and the flags
+//!    are kept and provenance is filled.
+//!
+//! A batch is split into row chunks that run in parallel on the caller's
+//! rayon pool; each chunk stacks its `T` passes into one matrix so a pass
+//! costs one matmul per layer. Chunk generators are seeded from
+//! `(seed, chunk index)`, so results do not depend on thread scheduling.
+
+use rayon::prelude::*;
+
+use crate::error::{Error, Result};
+use crate::nn::{MaskRng, Mlp, Pass};
+use crate::schema::{Origin, Transitions};
+use crate::store::Normalizer;
+
+/// Which augmentation a stage applies.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Method {
+    None,
+    Uada,
+    Gaussian,
+    Adversarial,
+}
+
+impl Method {
+    /// The provenance origin of records this method makes.
+    pub fn origin(self) -> Origin {
+        match self {
+            Method::None => Origin::Dataset,
+            Method::Uada => Origin::Uada,
+            Method::Gaussian => Origin::Gaussian,
+            Method::Adversarial => Origin::Adversarial,
+        }
+    }
+}
+
+/// What the MC-dropout variance measures.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum UncertaintyOf {
+    /// The TD target under dropout of the target critics (Algorithm 1 step 6).
+    Target,
+    /// `min_j Q_j(s, a)` under dropout of the online critics.
+    Q,
+}
+
+/// Step direction from the gradient `g`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Direction {
+    /// `g` itself (the paper's isometrically scaled full gradient).
+    Gradient,
+    /// `g/‖g‖₂`: ε is a distance.
+    L2,
+    /// `sign(g)` (FGSM).
+    Sign,
+}
+
+/// Numeric settings of an augmenter.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AugmentParams {
+    pub method: Method,
+    /// `T`, stochastic passes per transition.
+    pub mc_samples: usize,
+    pub lambda: f64,
+    pub epsilon_max: f64,
+    pub var_floor: f64,
+    /// Inherent data noise `σ²` of Eq. 3.
+    pub sigma2: f64,
+    pub uncertainty_of: UncertaintyOf,
+    pub direction: Direction,
+    /// Gaussian baseline std (normalised units).
+    pub gaussian_std: f64,
+    /// Adversarial baseline fixed ε.
+    pub adversarial_epsilon: f64,
+    /// Rows per parallel chunk.
+    pub chunk_rows: usize,
+}
+
+impl Default for AugmentParams {
+    fn default() -> Self {
+        AugmentParams {
+            method: Method::Uada,
+            mc_samples: 100,
+            lambda: 1e-3,
+            epsilon_max: 1e-2,
+            var_floor: 1e-2,
+            sigma2: 0.0,
+            uncertainty_of: UncertaintyOf::Target,
+            direction: Direction::Gradient,
+            gaussian_std: 3e-4,
+            adversarial_epsilon: 1e-4,
+            chunk_rows: 32,
+        }
+    }
+}
+
+impl AugmentParams {
+    /// Every out-of-range value, each naming its key.
+    pub fn problems(&self, prefix: &str) -> Vec<String> {
+        let mut p = Vec::new();
+        if self.mc_samples == 0 {
+            p.push(format!("{prefix}.mc_samples: must be at least 1, got 0"));
+        }
+        let checks: [(&str, f64, bool, &str); 6] = [
+            ("lambda", self.lambda, self.lambda >= 0.0, "must be ≥ 0"),
+            ("epsilon_max", self.epsilon_max, self.epsilon_max >= 0.0, "must be ≥ 0"),
+            ("var_floor", self.var_floor, self.var_floor > 0.0, "must be > 0"),
+            ("sigma2", self.sigma2, self.sigma2 >= 0.0, "must be ≥ 0"),
+            ("gaussian_std", self.gaussian_std, self.gaussian_std >= 0.0, "must be ≥ 0"),
+            (
+                "adversarial_epsilon",
+                self.adversarial_epsilon,
+                self.adversarial_epsilon >= 0.0,
+                "must be ≥ 0",
+            ),
+        ];
+        for (key, v, ok, why) in checks {
+            if !v.is_finite() || !ok {
+                p.push(format!("{prefix}.{key}: {why}, got {v}"));
+            }
+        }
+        if self.chunk_rows == 0 {
+            p.push(format!("{prefix}.chunk_rows: must be at least 1, got 0"));
+        }
+        p
+    }
+
+    /// Eq. 4: `clamp(λ / max(Var, var_floor), 0, ε_max)`.
+    pub fn epsilon_for(&self, var: f64) -> f64 {
+        (self.lambda / var.max(self.var_floor)).clamp(0.0, self.epsilon_max)
+    }
+}
+
+/// The networks an augmenter uses, published by the learner.
+#[derive(Debug, Clone)]
+pub struct CriticSnapshot {
+    /// Increases with every publication (1 for the first).
+    pub version: u64,
+    pub critic1: Mlp,
+    pub critic2: Mlp,
+    pub target_critic1: Mlp,
+    pub target_critic2: Mlp,
+    pub target_actor: Mlp,
+    pub normalizer: Normalizer,
+    pub gamma: f64,
+}
+
+/// Per-row results of the uncertainty estimate.
+pub fn mc_variance(samples: &[f64], t: usize, rows: usize, sigma2: f64) -> Vec<f64> {
+    // samples laid out [t][row]
+    (0..rows)
+        .map(|i| {
+            let mean = (0..t).map(|k| samples[k * rows + i]).sum::<f64>() / t as f64;
+            let msd = (0..t)
+                .map(|k| (samples[k * rows + i] - mean).powi(2))
+                .sum::<f64>()
+                / t as f64;
+            sigma2 + msd
+        })
+        .collect()
+}
+
+fn concat_rows(a: &[f32], da: usize, b: &[f32], db: usize, n: usize) -> Vec<f32> {
+    let mut out = Vec::with_capacity(n * (da + db));
+    for i in 0..n {
+        out.extend_from_slice(&a[i * da..(i + 1) * da]);
+        out.extend_from_slice(&b[i * db..(i + 1) * db]);
+    }
+    out
+}
+
+fn repeat_rows(x: &[f32], times: usize) -> Vec<f32> {
+    let mut out = Vec::with_capacity(x.len() * times);
+    for _ in 0..times {
+        out.extend_from_slice(x);
+    }
+    out
+}
+
+/// `Var` of Eq. 3 for `n` normalised rows, with `T = p.mc_samples` passes.
+#[allow(clippy::too_many_arguments)]
+pub fn uncertainty(
+    snap: &CriticSnapshot,
+    p: &AugmentParams,
+    obs_n: &[f32],
+    action: &[f32],
+    reward: &[f32],
+    next_obs_n: &[f32],
+    not_done: &[f32],
+    n: usize,
+    rng: &mut MaskRng,
+) -> Vec<f64> {
+    let od = snap.normalizer.mean.len();
+    let ad = snap.target_actor.spec().output;
+    let t = p.mc_samples;
+    let (x, c1, c2) = match p.uncertainty_of {
+        UncertaintyOf::Target => {
+            let next_a = snap.target_actor.forward(next_obs_n, n, Pass::Mean);
+            (
+                concat_rows(next_obs_n, od, &next_a, ad, n),
+                &snap.target_critic1,
+                &snap.target_critic2,
+            )
+        }
+        UncertaintyOf::Q => (concat_rows(obs_n, od, action, ad, n), &snap.critic1, &snap.critic2),
+    };
+    let stacked = repeat_rows(&x, t);
+    let q1 = c1.forward(&stacked, n * t, Pass::Stochastic(rng));
+    let q2 = c2.forward(&stacked, n * t, Pass::Stochastic(rng));
+    let samples: Vec<f64> = (0..n * t)
+        .map(|k| {
+            let i = k % n;
+            let q = q1[k].min(q2[k]) as f64;
+            match p.uncertainty_of {
+                UncertaintyOf::Target => reward[i] as f64 + snap.gamma * not_done[i] as f64 * q,
+                UncertaintyOf::Q => q,
+            }
+        })
+        .collect();
+    mc_variance(&samples, t, n, p.sigma2)
+}
+
+/// `g = ∇_s(−Q_1(s, a))` in normalised units, `n × obs_dim`.
+pub fn state_gradient(critic1: &Mlp, obs_n: &[f32], action: &[f32], n: usize) -> Vec<f32> {
+    let od = obs_n.len() / n.max(1);
+    let ad = action.len() / n.max(1);
+    let x = concat_rows(obs_n, od, action, ad, n);
+    let (_, grad) = critic1.input_gradient(&x, n);
+    let w = od + ad;
+    let mut g = Vec::with_capacity(n * od);
+    for i in 0..n {
+        g.extend(grad[i * w..i * w + od].iter().map(|v| -v));
+    }
+    g
+}
+
+fn direction(g: &[f32], mode: Direction) -> Vec<f32> {
+    match mode {
+        Direction::Gradient => g.to_vec(),
+        Direction::Sign => g
+            .iter()
+            .map(|&v| if v > 0.0 { 1.0 } else if v < 0.0 { -1.0 } else { 0.0 })
+            .collect(),
+        Direction::L2 => {
+            let norm = g.iter().map(|v| (*v as f64).powi(2)).sum::<f64>().sqrt();
+            if norm > 0.0 {
+                g.iter().map(|&v| (v as f64 / norm) as f32).collect()
+            } else {
+                vec![0.0; g.len()]
+            }
+        }
+    }
+}
+
+/// An augmenter stage's computation, independent of threads and channels.
+#[derive(Debug, Clone)]
+pub struct Augmenter {
+    pub params: AugmentParams,
+    seed: u64,
+    batches: u64,
+}
+
+impl Augmenter {
+    /// An augmenter whose random draws derive from `seed`.
+    pub fn new(params: AugmentParams, seed: u64) -> Result<Self> {
+        let problems = params.problems("augment");
+        if !problems.is_empty() {
+            return Err(Error::Config { problems });
+        }
+        Ok(Augmenter {
+            params,
+            seed,
+            batches: 0,
+        })
+    }
+
+    /// Augments every row of `src` (raw units; `ids` are their row ids).
+    ///
+    /// Runs on the current rayon pool. Returns the new records with
+    /// provenance; `method = none` returns an empty block.
+    pub fn augment(&mut self, snap: &CriticSnapshot, src: &Transitions, ids: &[u64]) -> Transitions {
+        let (od, ad) = (src.obs_dim, src.act_dim);
+        let mut out = Transitions::with_capacity(od, ad, src.len());
+        if self.params.method == Method::None || src.is_empty() {
+            return out;
+        }
+        let batch_seed = self
+            .seed
+            .wrapping_mul(0x9E37_79B9_7F4A_7C15)
+            .wrapping_add(self.batches);
+        self.batches += 1;
+        let rows = src.len();
+        let chunk = self.params.chunk_rows;
+        let starts: Vec<usize> = (0..rows).step_by(chunk).collect();
+        let p = &self.params;
+        let parts: Vec<(Vec<f32>, Vec<f64>, Vec<f64>)> = starts
+            .par_iter()
+            .map(|&start| {
+                let end = (start + chunk).min(rows);
+                let n = end - start;
+                let mut rng = MaskRng::new(batch_seed ^ (start as u64).wrapping_mul(0xD6E8_FEB8_6659_FD93));
+                let mut obs_n = src.obs[start * od..end * od].to_vec();
+                snap.normalizer.normalize(&mut obs_n);
+                let action = &src.action[start * ad..end * ad];
+                let (vars, eps): (Vec<f64>, Vec<f64>) = match p.method {
+                    Method::Uada => {
+                        let mut next_n = src.next_obs[start * od..end * od].to_vec();
+                        snap.normalizer.normalize(&mut next_n);
+                        let not_done: Vec<f32> = src.terminal[start..end]
+                            .iter()
+                            .map(|&d| if d { 0.0 } else { 1.0 })
+                            .collect();
+                        let v = uncertainty(
+                            snap,
+                            p,
+                            &obs_n,
+                            action,
+                            &src.reward[start..end],
+                            &next_n,
+                            &not_done,
+                            n,
+                            &mut rng,
+                        );
+                        let e = v.iter().map(|&v| p.epsilon_for(v)).collect();
+                        (v, e)
+                    }
+                    Method::Adversarial => (vec![0.0; n], vec![p.adversarial_epsilon; n]),
+                    Method::Gaussian | Method::None => (vec![0.0; n], vec![p.gaussian_std; n]),
+                };
+                let mut new_obs = obs_n.clone();
+                match p.method {
+                    Method::Gaussian => {
+                        for v in new_obs.iter_mut() {
+                            *v += (p.gaussian_std * rng.normal()) as f32;
+                        }
+                    }
+                    _ => {
+                        let g = state_gradient(&snap.critic1, &obs_n, action, n);
+                        for i in 0..n {
+                            let d = direction(&g[i * od..(i + 1) * od], p.direction);
+                            for k in 0..od {
+                                new_obs[i * od + k] += (eps[i] * d[k] as f64) as f32;
+                            }
+                        }
+                    }
+                }
+                snap.normalizer.denormalize(&mut new_obs);
+                (new_obs, vars, eps)
+            })
+            .collect();
+        let origin = self.params.method.origin();
+        for (ci, (new_obs, vars, eps)) in parts.into_iter().enumerate() {
+            let start = starts[ci];
+            for (j, (&var, &e)) in vars.iter().zip(&eps).enumerate() {
+                let i = start + j;
+                out.obs.extend_from_slice(&new_obs[j * od..(j + 1) * od]);
+                out.action.extend_from_slice(src.action_row(i));
+                out.reward.push(src.reward[i]);
+                out.next_obs.extend_from_slice(src.next_obs_row(i));
+                out.terminal.push(src.terminal[i]);
+                out.timeout.push(src.timeout[i]);
+                out.episode.push(src.episode[i]);
+                out.step.push(src.step[i]);
+                out.origin.push(origin);
+                out.parent.push(ids[i]);
+                out.uncertainty.push(var as f32);
+                out.epsilon.push(e as f32);
+                out.generation.push(src.generation[i] + 1);
+                out.critic_version.push(snap.version);
+            }
+        }
+        out
+    }
+}

@@ -1,0 +1,433 @@
+//! Pipeline files: a TOML description of the dataflow.
+//!
+//! Every table denies unknown keys, every field has a named default, and
+//! [`PipelineConfig::validate`] reports every bad value at once (each naming
+//! its key) before any thread starts. How many threads stages use is a CLI
+//! flag, not part of the file, so the same file runs on any machine.
+
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+
+use crate::augment::{AugmentParams, Direction, Method, UncertaintyOf};
+use crate::error::{Error, Result};
+use crate::learner::Td3BcParams;
+use crate::nn::Activation;
+
+/// A whole pipeline file.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PipelineConfig {
+    /// Run name (default: the file's stem).
+    #[serde(default)]
+    pub name: Option<String>,
+    /// Seed of every random draw (overridden by `--seed`).
+    #[serde(default)]
+    pub seed: u64,
+    pub dataset: DatasetConfig,
+    #[serde(default)]
+    pub store: StoreConfig,
+    #[serde(default)]
+    pub augment: AugmentConfig,
+    #[serde(default)]
+    pub learner: LearnerConfig,
+    #[serde(default)]
+    pub eval: EvalConfig,
+    #[serde(default)]
+    pub output: OutputConfig,
+}
+
+/// `[dataset]`: the source stage.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DatasetConfig {
+    /// Parquet transition file; relative paths are relative to the working directory.
+    pub path: PathBuf,
+    /// Environment for evaluation (default: the file's `uada.env`).
+    #[serde(default)]
+    pub env: Option<String>,
+    /// Rows per record batch read.
+    #[serde(default = "default_batch_rows")]
+    pub batch_rows: usize,
+}
+
+fn default_batch_rows() -> usize {
+    crate::io::DEFAULT_BATCH_ROWS
+}
+
+/// `[store]`: the replay store.
+#[derive(Debug, Clone, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct StoreConfig {
+    /// Augmented records kept (default: the number of originals).
+    #[serde(default)]
+    pub augmented_capacity: Option<usize>,
+    /// Fixed share of augmented rows in each learner batch (default: uniform over the store).
+    #[serde(default)]
+    pub augmented_fraction: Option<f64>,
+}
+
+/// `[augment]`: the augmenter stage (DESIGN §2).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AugmentConfig {
+    #[serde(default = "default_method")]
+    pub method: Method,
+    /// `T`, stochastic passes per transition.
+    #[serde(default = "default_mc_samples", alias = "T")]
+    pub mc_samples: usize,
+    #[serde(default = "default_lambda")]
+    pub lambda: f64,
+    #[serde(default = "default_epsilon_max")]
+    pub epsilon_max: f64,
+    #[serde(default = "default_var_floor")]
+    pub var_floor: f64,
+    /// σ² of Eq. 3.
+    #[serde(default)]
+    pub sigma2: f64,
+    #[serde(default = "default_uncertainty_of")]
+    pub uncertainty_of: UncertaintyOf,
+    #[serde(default = "default_direction")]
+    pub direction: Direction,
+    #[serde(default = "default_gaussian_std")]
+    pub gaussian_std: f64,
+    #[serde(default = "default_adversarial_epsilon")]
+    pub adversarial_epsilon: f64,
+    /// Rows sampled from the store per augmented batch.
+    #[serde(default = "default_batch_size")]
+    pub batch_size: usize,
+    /// One augmented batch per this many learner steps.
+    #[serde(default = "one")]
+    pub augment_every: u64,
+    /// Rows per parallel chunk inside a batch.
+    #[serde(default = "default_chunk_rows")]
+    pub chunk_rows: usize,
+}
+
+fn default_method() -> Method {
+    Method::Uada
+}
+fn default_mc_samples() -> usize {
+    AugmentParams::default().mc_samples
+}
+fn default_lambda() -> f64 {
+    AugmentParams::default().lambda
+}
+fn default_epsilon_max() -> f64 {
+    AugmentParams::default().epsilon_max
+}
+fn default_var_floor() -> f64 {
+    AugmentParams::default().var_floor
+}
+fn default_uncertainty_of() -> UncertaintyOf {
+    UncertaintyOf::Target
+}
+fn default_direction() -> Direction {
+    Direction::Gradient
+}
+fn default_gaussian_std() -> f64 {
+    AugmentParams::default().gaussian_std
+}
+fn default_adversarial_epsilon() -> f64 {
+    AugmentParams::default().adversarial_epsilon
+}
+fn default_batch_size() -> usize {
+    256
+}
+fn default_chunk_rows() -> usize {
+    AugmentParams::default().chunk_rows
+}
+fn one() -> u64 {
+    1
+}
+
+impl Default for AugmentConfig {
+    fn default() -> Self {
+        toml::from_str("").expect("all augment fields have defaults")
+    }
+}
+
+impl AugmentConfig {
+    /// The numeric parameters of the augmenter.
+    pub fn params(&self) -> AugmentParams {
+        AugmentParams {
+            method: self.method,
+            mc_samples: self.mc_samples,
+            lambda: self.lambda,
+            epsilon_max: self.epsilon_max,
+            var_floor: self.var_floor,
+            sigma2: self.sigma2,
+            uncertainty_of: self.uncertainty_of,
+            direction: self.direction,
+            gaussian_std: self.gaussian_std,
+            adversarial_epsilon: self.adversarial_epsilon,
+            chunk_rows: self.chunk_rows,
+        }
+    }
+}
+
+/// Learner algorithm.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Algo {
+    Td3bc,
+}
+
+/// `[learner]`: TD3+BC with CORL defaults (DESIGN §5).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LearnerConfig {
+    #[serde(default = "default_algo")]
+    pub algo: Algo,
+    /// Learner updates in the run.
+    #[serde(default = "default_steps")]
+    pub steps: u64,
+    #[serde(default = "default_batch_size")]
+    pub batch_size: usize,
+    /// Publish a critic snapshot to the augmenter every this many steps.
+    #[serde(default = "default_snapshot_every")]
+    pub snapshot_every: u64,
+    /// Write a `train` line to metrics.jsonl every this many steps.
+    #[serde(default = "default_log_every")]
+    pub log_every: u64,
+    #[serde(default = "d_alpha")]
+    pub alpha: f64,
+    #[serde(default = "d_gamma")]
+    pub gamma: f64,
+    #[serde(default = "d_tau")]
+    pub tau: f64,
+    #[serde(default = "d_policy_noise")]
+    pub policy_noise: f64,
+    #[serde(default = "d_noise_clip")]
+    pub noise_clip: f64,
+    #[serde(default = "d_policy_delay")]
+    pub policy_delay: u64,
+    #[serde(default = "d_lr")]
+    pub actor_lr: f64,
+    #[serde(default = "d_lr")]
+    pub critic_lr: f64,
+    #[serde(default = "d_hidden")]
+    pub hidden: Vec<usize>,
+    #[serde(default = "d_activation")]
+    pub activation: Activation,
+    /// MC-dropout rate of the critics.
+    #[serde(default = "d_dropout")]
+    pub dropout: f64,
+    #[serde(default)]
+    pub dropout_on_input: bool,
+    /// UWAC: weight losses by `clamp(β / Var, 0, w_max)`.
+    #[serde(default)]
+    pub uncertainty_weighting: bool,
+    #[serde(default = "d_beta")]
+    pub uwac_beta: f64,
+    #[serde(default = "d_w_max")]
+    pub uwac_w_max: f64,
+    #[serde(default = "d_uwac_t")]
+    pub uwac_mc_samples: usize,
+}
+
+fn default_algo() -> Algo {
+    Algo::Td3bc
+}
+fn default_steps() -> u64 {
+    100_000
+}
+fn default_snapshot_every() -> u64 {
+    100
+}
+fn default_log_every() -> u64 {
+    100
+}
+fn d_alpha() -> f64 {
+    Td3BcParams::default().alpha
+}
+fn d_gamma() -> f64 {
+    Td3BcParams::default().gamma
+}
+fn d_tau() -> f64 {
+    Td3BcParams::default().tau
+}
+fn d_policy_noise() -> f64 {
+    Td3BcParams::default().policy_noise
+}
+fn d_noise_clip() -> f64 {
+    Td3BcParams::default().noise_clip
+}
+fn d_policy_delay() -> u64 {
+    Td3BcParams::default().policy_delay
+}
+fn d_lr() -> f64 {
+    3e-4
+}
+fn d_hidden() -> Vec<usize> {
+    Td3BcParams::default().hidden
+}
+fn d_activation() -> Activation {
+    Activation::Relu
+}
+fn d_dropout() -> f64 {
+    Td3BcParams::default().dropout
+}
+fn d_beta() -> f64 {
+    Td3BcParams::default().uwac_beta
+}
+fn d_w_max() -> f64 {
+    Td3BcParams::default().uwac_w_max
+}
+fn d_uwac_t() -> usize {
+    Td3BcParams::default().uwac_mc_samples
+}
+
+impl Default for LearnerConfig {
+    fn default() -> Self {
+        toml::from_str("").expect("all learner fields have defaults")
+    }
+}
+
+impl LearnerConfig {
+    /// TD3+BC hyperparameters.
+    pub fn td3bc_params(&self) -> Td3BcParams {
+        Td3BcParams {
+            alpha: self.alpha,
+            gamma: self.gamma,
+            tau: self.tau,
+            policy_noise: self.policy_noise,
+            noise_clip: self.noise_clip,
+            policy_delay: self.policy_delay,
+            actor_lr: self.actor_lr,
+            critic_lr: self.critic_lr,
+            hidden: self.hidden.clone(),
+            activation: self.activation,
+            dropout: self.dropout,
+            dropout_on_input: self.dropout_on_input,
+            uncertainty_weighting: self.uncertainty_weighting,
+            uwac_beta: self.uwac_beta,
+            uwac_w_max: self.uwac_w_max,
+            uwac_mc_samples: self.uwac_mc_samples,
+        }
+    }
+}
+
+/// `[eval]`: periodic evaluation in the environment.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EvalConfig {
+    /// Evaluate every this many learner steps (0: only at the end).
+    #[serde(default = "default_eval_every")]
+    pub every: u64,
+    #[serde(default = "default_eval_episodes")]
+    pub episodes: usize,
+}
+
+fn default_eval_every() -> u64 {
+    5_000
+}
+fn default_eval_episodes() -> usize {
+    10
+}
+
+impl Default for EvalConfig {
+    fn default() -> Self {
+        toml::from_str("").expect("all eval fields have defaults")
+    }
+}
+
+/// `[output]`: what the run folder receives.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OutputConfig {
+    /// Run folder (default `runs/<name>`; `--out` overrides).
+    #[serde(default)]
+    pub dir: Option<PathBuf>,
+    /// Write `augmented.parquet`.
+    #[serde(default = "yes")]
+    pub write_augmented: bool,
+}
+
+fn yes() -> bool {
+    true
+}
+
+impl Default for OutputConfig {
+    fn default() -> Self {
+        toml::from_str("").expect("all output fields have defaults")
+    }
+}
+
+impl PipelineConfig {
+    /// Parses a pipeline file (unknown keys are errors naming the key).
+    pub fn from_toml(text: &str, origin: &Path) -> Result<Self> {
+        let mut cfg: PipelineConfig = toml::from_str(text).map_err(|e| {
+            Error::config(format!("{}: {}", origin.display(), e.to_string().trim_end()))
+        })?;
+        if cfg.name.is_none() {
+            cfg.name = origin.file_stem().map(|s| s.to_string_lossy().into_owned());
+        }
+        Ok(cfg)
+    }
+
+    /// Reads and parses a pipeline file.
+    pub fn load(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        Self::from_toml(&text, path)
+    }
+
+    /// The run name.
+    pub fn name(&self) -> &str {
+        self.name.as_deref().unwrap_or("run")
+    }
+
+    /// Every out-of-range value, each naming its key; empty when the file is valid.
+    pub fn problems(&self) -> Vec<String> {
+        let mut p = self.augment.params().problems("augment");
+        if self.augment.batch_size == 0 {
+            p.push("augment.batch_size: must be at least 1, got 0".into());
+        }
+        if self.augment.augment_every == 0 {
+            p.push("augment.augment_every: must be at least 1, got 0".into());
+        }
+        p.extend(self.learner.td3bc_params().problems("learner"));
+        if self.learner.steps == 0 {
+            p.push("learner.steps: must be at least 1, got 0".into());
+        }
+        if self.learner.batch_size == 0 {
+            p.push("learner.batch_size: must be at least 1, got 0".into());
+        }
+        if self.learner.snapshot_every == 0 {
+            p.push("learner.snapshot_every: must be at least 1, got 0".into());
+        }
+        if self.learner.log_every == 0 {
+            p.push("learner.log_every: must be at least 1, got 0".into());
+        }
+        if self.eval.episodes == 0 {
+            p.push("eval.episodes: must be at least 1, got 0".into());
+        }
+        if let Some(f) = self.store.augmented_fraction {
+            if !(0.0..=1.0).contains(&f) {
+                p.push(format!("store.augmented_fraction: must be in [0, 1], got {f}"));
+            }
+        }
+        if self.dataset.batch_rows == 0 {
+            p.push("dataset.batch_rows: must be at least 1, got 0".into());
+        }
+        if let Some(env) = &self.dataset.env {
+            if !crate::env::ENV_NAMES.contains(&env.as_str()) {
+                p.push(format!(
+                    "dataset.env: unknown environment `{env}`; expected one of {}",
+                    crate::env::ENV_NAMES.join(", ")
+                ));
+            }
+        }
+        p
+    }
+
+    /// Fails with every problem listed, or succeeds.
+    pub fn validate(&self) -> Result<()> {
+        let problems = self.problems();
+        if problems.is_empty() {
+            Ok(())
+        } else {
+            Err(Error::Config { problems })
+        }
+    }
+}

@@ -1,0 +1,68 @@
+//! Policy evaluation in a built-in environment.
+//!
+//! The `K` episodes run in lockstep so each step is one batched forward pass
+//! of the actor. Episode `k` resets with `seed + k`, so an evaluation is
+//! reproducible and the same seeds score every checkpoint of a run.
+
+use crate::env;
+use crate::error::Result;
+use crate::nn::{Mlp, Pass};
+use crate::schema::DatasetMeta;
+use crate::store::Normalizer;
+
+/// Returns of one evaluation.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EvalResult {
+    pub returns: Vec<f64>,
+    pub mean_return: f64,
+    pub std_return: f64,
+    /// Normalised score of the mean return, when reference scores are known.
+    pub normalized_score: Option<f64>,
+}
+
+/// Runs `episodes` deterministic episodes of `actor` (which sees normalised states).
+pub fn evaluate(
+    actor: &Mlp,
+    norm: &Normalizer,
+    env_name: &str,
+    episodes: usize,
+    seed: u64,
+    meta: &DatasetMeta,
+) -> Result<EvalResult> {
+    let mut envs: Vec<Box<dyn env::Env>> = (0..episodes).map(|_| env::make(env_name)).collect::<Result<_>>()?;
+    let od = envs.first().map(|e| e.obs_dim()).unwrap_or(0);
+    let mut obs: Vec<Vec<f32>> = envs
+        .iter_mut()
+        .enumerate()
+        .map(|(k, e)| e.reset(Some(seed.wrapping_add(k as u64))))
+        .collect();
+    let mut returns = vec![0.0; episodes];
+    let mut active: Vec<bool> = vec![true; episodes];
+    while active.iter().any(|&a| a) {
+        let idx: Vec<usize> = (0..episodes).filter(|&k| active[k]).collect();
+        let mut x = Vec::with_capacity(idx.len() * od);
+        for &k in &idx {
+            x.extend_from_slice(&obs[k]);
+        }
+        norm.normalize(&mut x);
+        let acts = actor.forward(&x, idx.len(), Pass::Mean);
+        let ad = acts.len() / idx.len();
+        for (j, &k) in idx.iter().enumerate() {
+            let s = envs[k].step(&acts[j * ad..(j + 1) * ad]);
+            returns[k] += s.reward;
+            obs[k] = s.obs;
+            if s.terminated || s.truncated {
+                active[k] = false;
+            }
+        }
+    }
+    let n = episodes.max(1) as f64;
+    let mean = returns.iter().sum::<f64>() / n;
+    let std = (returns.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / n).sqrt();
+    Ok(EvalResult {
+        normalized_score: meta.normalized_score(mean),
+        returns,
+        mean_return: mean,
+        std_return: std,
+    })
+}

@@ -1,0 +1,420 @@
+//! TD3+BC (Fujimoto & Gu 2021) with the CORL settings, MC-dropout critics
+//! and optional UWAC weighting.
+//!
+//! One update on a batch `(s, a, r, s', not_done)` of normalised states:
+//!
+//! ```text
+//! ã   = clip(π'(s') + clip(N(0, policy_noise²), ±noise_clip), ±max_action)
+//! y   = r + γ · not_done · min(Q'_1(s', ã), Q'_2(s', ã))        (mean pass)
+//! L_Q = mean w (Q_1(s,a) − y)² + mean w (Q_2(s,a) − y)²          (dropout on)
+//! every policy_delay updates:
+//!   λ   = α / mean|Q_1(s, π(s))|                                 (detached)
+//!   L_π = −λ · mean w Q_1(s, π(s)) + mean (π(s) − a)²            (mean pass)
+//!   targets ← τ·online + (1 − τ)·targets
+//! ```
+//!
+//! `w = 1` unless `uncertainty_weighting` is on; then
+//! `w = clamp(β / Var, 0, w_max)` with `Var` the MC-dropout variance of the
+//! TD target (Eq. 3, `uwac_mc_samples` passes of the target critics).
+//! The critics train with dropout, as MC dropout requires; targets and the
+//! actor's `Q_1` use the mean pass.
+
+use std::path::Path;
+
+use crate::augment::{self, AugmentParams, CriticSnapshot, UncertaintyOf};
+use crate::error::{Error, Result};
+use crate::nn::{Activation, Adam, Checkpoint, MaskRng, Mlp, MlpSpec, Pass};
+use crate::store::{Batch, Normalizer};
+
+/// TD3+BC hyperparameters (defaults: CORL).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Td3BcParams {
+    pub alpha: f64,
+    pub gamma: f64,
+    pub tau: f64,
+    pub policy_noise: f64,
+    pub noise_clip: f64,
+    pub policy_delay: u64,
+    pub actor_lr: f64,
+    pub critic_lr: f64,
+    pub hidden: Vec<usize>,
+    pub activation: Activation,
+    pub dropout: f64,
+    pub dropout_on_input: bool,
+    pub uncertainty_weighting: bool,
+    pub uwac_beta: f64,
+    pub uwac_w_max: f64,
+    pub uwac_mc_samples: usize,
+}
+
+impl Default for Td3BcParams {
+    fn default() -> Self {
+        Td3BcParams {
+            alpha: 2.5,
+            gamma: 0.99,
+            tau: 0.005,
+            policy_noise: 0.2,
+            noise_clip: 0.5,
+            policy_delay: 2,
+            actor_lr: 3e-4,
+            critic_lr: 3e-4,
+            hidden: vec![256, 256],
+            activation: Activation::Relu,
+            dropout: 0.1,
+            dropout_on_input: false,
+            uncertainty_weighting: false,
+            uwac_beta: 1.0,
+            uwac_w_max: 1.5,
+            uwac_mc_samples: 10,
+        }
+    }
+}
+
+impl Td3BcParams {
+    /// Every out-of-range value, each naming its key.
+    pub fn problems(&self, prefix: &str) -> Vec<String> {
+        let mut p = Vec::new();
+        let mut check = |key: &str, v: f64, ok: bool, why: &str| {
+            if !v.is_finite() || !ok {
+                p.push(format!("{prefix}.{key}: {why}, got {v}"));
+            }
+        };
+        check("alpha", self.alpha, self.alpha >= 0.0, "must be ≥ 0");
+        check("gamma", self.gamma, (0.0..=1.0).contains(&self.gamma), "must be in [0, 1]");
+        check("tau", self.tau, self.tau > 0.0 && self.tau <= 1.0, "must be in (0, 1]");
+        check("policy_noise", self.policy_noise, self.policy_noise >= 0.0, "must be ≥ 0");
+        check("noise_clip", self.noise_clip, self.noise_clip >= 0.0, "must be ≥ 0");
+        check("actor_lr", self.actor_lr, self.actor_lr > 0.0, "must be > 0");
+        check("critic_lr", self.critic_lr, self.critic_lr > 0.0, "must be > 0");
+        check(
+            "dropout",
+            self.dropout,
+            (0.0..1.0).contains(&self.dropout),
+            "must be in [0, 1)",
+        );
+        check("uwac_beta", self.uwac_beta, self.uwac_beta > 0.0, "must be > 0");
+        check("uwac_w_max", self.uwac_w_max, self.uwac_w_max > 0.0, "must be > 0");
+        if self.policy_delay == 0 {
+            p.push(format!("{prefix}.policy_delay: must be at least 1, got 0"));
+        }
+        if self.uwac_mc_samples == 0 {
+            p.push(format!("{prefix}.uwac_mc_samples: must be at least 1, got 0"));
+        }
+        if self.hidden.is_empty() || self.hidden.contains(&0) {
+            p.push(format!(
+                "{prefix}.hidden: must list at least one positive width, got {:?}",
+                self.hidden
+            ));
+        }
+        p
+    }
+}
+
+/// Losses and statistics of one update.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct UpdateStats {
+    pub critic_loss: f64,
+    /// Set on updates that also trained the actor.
+    pub actor_loss: Option<f64>,
+    pub q_mean: f64,
+    /// Mean UWAC weight (1 when weighting is off).
+    pub mean_weight: f64,
+}
+
+/// A TD3+BC agent.
+#[derive(Debug, Clone)]
+pub struct Td3Bc {
+    pub params: Td3BcParams,
+    pub obs_dim: usize,
+    pub act_dim: usize,
+    pub max_action: f32,
+    pub actor: Mlp,
+    pub actor_target: Mlp,
+    pub critic1: Mlp,
+    pub critic2: Mlp,
+    pub critic1_target: Mlp,
+    pub critic2_target: Mlp,
+    actor_opt: Adam,
+    critic1_opt: Adam,
+    critic2_opt: Adam,
+    rng: MaskRng,
+    steps: u64,
+}
+
+/// Actor network shape (no dropout) for the given dims.
+pub fn actor_spec(params: &Td3BcParams, obs_dim: usize, act_dim: usize, max_action: f32) -> MlpSpec {
+    MlpSpec {
+        input: obs_dim,
+        hidden: params.hidden.clone(),
+        output: act_dim,
+        activation: params.activation,
+        tanh_output_scale: Some(max_action),
+        dropout: 0.0,
+        dropout_on_input: false,
+    }
+}
+
+/// Critic network shape (MC dropout) for the given dims.
+pub fn critic_spec(params: &Td3BcParams, obs_dim: usize, act_dim: usize) -> MlpSpec {
+    MlpSpec {
+        input: obs_dim + act_dim,
+        hidden: params.hidden.clone(),
+        output: 1,
+        activation: params.activation,
+        tanh_output_scale: None,
+        dropout: params.dropout as f32,
+        dropout_on_input: params.dropout_on_input,
+    }
+}
+
+fn concat(a: &[f32], da: usize, b: &[f32], db: usize, n: usize) -> Vec<f32> {
+    let mut out = Vec::with_capacity(n * (da + db));
+    for i in 0..n {
+        out.extend_from_slice(&a[i * da..(i + 1) * da]);
+        out.extend_from_slice(&b[i * db..(i + 1) * db]);
+    }
+    out
+}
+
+impl Td3Bc {
+    /// A fresh agent; all random draws derive from `seed`.
+    pub fn new(params: Td3BcParams, obs_dim: usize, act_dim: usize, max_action: f32, seed: u64) -> Self {
+        let a_spec = actor_spec(&params, obs_dim, act_dim, max_action);
+        let c_spec = critic_spec(&params, obs_dim, act_dim);
+        let actor = Mlp::new(a_spec, seed.wrapping_add(1));
+        let critic1 = Mlp::new(c_spec.clone(), seed.wrapping_add(2));
+        let critic2 = Mlp::new(c_spec, seed.wrapping_add(3));
+        Td3Bc {
+            actor_opt: Adam::new(params.actor_lr as f32),
+            critic1_opt: Adam::new(params.critic_lr as f32),
+            critic2_opt: Adam::new(params.critic_lr as f32),
+            actor_target: actor.clone(),
+            critic1_target: critic1.clone(),
+            critic2_target: critic2.clone(),
+            actor,
+            critic1,
+            critic2,
+            params,
+            obs_dim,
+            act_dim,
+            max_action,
+            rng: MaskRng::new(seed ^ 0xA11CE),
+            steps: 0,
+        }
+    }
+
+    /// Updates done so far.
+    pub fn steps(&self) -> u64 {
+        self.steps
+    }
+
+    /// UWAC weights `clamp(β / Var, 0, w_max)` for a batch.
+    pub fn uwac_weights(&mut self, b: &Batch) -> (Vec<f32>, Vec<f64>) {
+        let snap = self.snapshot(0, Normalizer::identity(self.obs_dim));
+        let p = AugmentParams {
+            mc_samples: self.params.uwac_mc_samples,
+            uncertainty_of: UncertaintyOf::Target,
+            ..AugmentParams::default()
+        };
+        let vars = augment::uncertainty(
+            &snap, &p, &b.obs, &b.action, &b.reward, &b.next_obs, &b.not_done, b.n, &mut self.rng,
+        );
+        let w = vars
+            .iter()
+            .map(|&v| uwac_weight(v, self.params.uwac_beta, self.params.uwac_w_max) as f32)
+            .collect();
+        (w, vars)
+    }
+
+    /// One TD3+BC update.
+    pub fn update(&mut self, b: &Batch) -> UpdateStats {
+        let (n, od, ad) = (b.n, self.obs_dim, self.act_dim);
+        let p = self.params.clone();
+        let weights = if p.uncertainty_weighting {
+            Some(self.uwac_weights(b).0)
+        } else {
+            None
+        };
+
+        // Target with policy smoothing, mean pass.
+        let mut next_a = self.actor_target.forward(&b.next_obs, n, Pass::Mean);
+        for v in next_a.iter_mut() {
+            let noise = (p.policy_noise * self.rng.normal()).clamp(-p.noise_clip, p.noise_clip);
+            *v = (*v + noise as f32).clamp(-self.max_action, self.max_action);
+        }
+        let xn = concat(&b.next_obs, od, &next_a, ad, n);
+        let tq1 = self.critic1_target.forward(&xn, n, Pass::Mean);
+        let tq2 = self.critic2_target.forward(&xn, n, Pass::Mean);
+        let target: Vec<f32> = (0..n)
+            .map(|i| {
+                (b.reward[i] as f64 + p.gamma * b.not_done[i] as f64 * tq1[i].min(tq2[i]) as f64) as f32
+            })
+            .collect();
+
+        // Critics, trained with dropout; their parameters are disjoint, so
+        // each gets its own backward pass.
+        let x = concat(&b.obs, od, &b.action, ad, n);
+        let mut critic_loss = 0.0;
+        let mut q_sum = 0.0;
+        for which in 0..2 {
+            let (net, opt) = if which == 0 {
+                (&mut self.critic1, &mut self.critic1_opt)
+            } else {
+                (&mut self.critic2, &mut self.critic2_opt)
+            };
+            let g = net.graph_input(&x, n, od + ad);
+            let q = net.forward_graph(g, Pass::Stochastic(&mut self.rng));
+            if which == 0 {
+                q_sum = q.values().iter().map(|&v| v as f64).sum::<f64>();
+            }
+            let loss = q.weighted_mse(&target, weights.as_deref());
+            critic_loss += loss.values()[0] as f64;
+            let grads = loss.backward();
+            opt.step(net, &grads);
+        }
+
+        let mut actor_loss = None;
+        self.steps += 1;
+        if self.steps % p.policy_delay == 0 {
+            let s = self.actor.graph_input(&b.obs, n, od);
+            let pi = self.actor.forward_graph(s, Pass::Mean);
+            let bc = pi.branch().weighted_mse(&b.action, None);
+            let s2 = self.actor.graph_input(&b.obs, n, od);
+            let q = self.critic1.forward_graph(s2.concat(pi), Pass::Mean);
+            let qv = q.values();
+            let mean_abs = qv.iter().map(|v| v.abs() as f64).sum::<f64>() / n as f64;
+            let lmbda = p.alpha / mean_abs.max(1e-8);
+            let loss = q.weighted_mean(weights.as_deref()).scale(-lmbda as f32).add(bc);
+            actor_loss = Some(loss.values()[0] as f64);
+            let grads = loss.backward();
+            self.actor_opt.step(&mut self.actor, &grads);
+
+            let tau = p.tau as f32;
+            self.actor_target.polyak_from(&self.actor, tau);
+            self.critic1_target.polyak_from(&self.critic1, tau);
+            self.critic2_target.polyak_from(&self.critic2, tau);
+        }
+        UpdateStats {
+            critic_loss,
+            actor_loss,
+            q_mean: q_sum / n as f64,
+            mean_weight: weights
+                .map(|w| w.iter().map(|&v| v as f64).sum::<f64>() / n as f64)
+                .unwrap_or(1.0),
+        }
+    }
+
+    /// The networks the augmenter needs, stamped with `version`.
+    pub fn snapshot(&self, version: u64, normalizer: Normalizer) -> CriticSnapshot {
+        CriticSnapshot {
+            version,
+            critic1: self.critic1.clone(),
+            critic2: self.critic2.clone(),
+            target_critic1: self.critic1_target.clone(),
+            target_critic2: self.critic2_target.clone(),
+            target_actor: self.actor_target.clone(),
+            normalizer,
+            gamma: self.params.gamma,
+        }
+    }
+
+    /// Saves all networks, the normalisation and the metadata needed to rebuild them.
+    pub fn save(&self, path: &Path, normalizer: &Normalizer, extra: &[(&str, String)]) -> Result<()> {
+        let mut ck = Checkpoint::new();
+        ck.push_net("actor", &self.actor);
+        ck.push_net("critic1", &self.critic1);
+        ck.push_net("critic2", &self.critic2);
+        ck.push_net("target_actor", &self.actor_target);
+        ck.push_net("target_critic1", &self.critic1_target);
+        ck.push_net("target_critic2", &self.critic2_target);
+        ck.push("obs_mean", vec![self.obs_dim], normalizer.mean.clone());
+        ck.push("obs_std", vec![self.obs_dim], normalizer.std.clone());
+        let hidden = self
+            .params
+            .hidden
+            .iter()
+            .map(|h| h.to_string())
+            .collect::<Vec<_>>()
+            .join(",");
+        let md = &mut ck.metadata;
+        md.insert("learner".into(), "td3bc".into());
+        md.insert("activation".into(), self.params.activation.name().into());
+        md.insert("dropout".into(), self.params.dropout.to_string());
+        md.insert("dropout_on_input".into(), self.params.dropout_on_input.to_string());
+        md.insert("obs_dim".into(), self.obs_dim.to_string());
+        md.insert("act_dim".into(), self.act_dim.to_string());
+        md.insert("hidden".into(), hidden);
+        md.insert("max_action".into(), self.max_action.to_string());
+        md.insert("gamma".into(), self.params.gamma.to_string());
+        md.insert("learner_steps".into(), self.steps.to_string());
+        md.insert("uada.schema_version".into(), crate::schema::SCHEMA_VERSION.to_string());
+        for (k, v) in extra {
+            md.insert((*k).to_string(), v.clone());
+        }
+        ck.save(path)
+    }
+
+    /// Loads an agent saved by [`Td3Bc::save`] (optimiser state starts fresh).
+    pub fn load(path: &Path) -> Result<(Td3Bc, Normalizer, Checkpoint)> {
+        let ck = Checkpoint::load(path)?;
+        let learner = ck.meta("learner")?;
+        if learner != "td3bc" {
+            return Err(Error::Checkpoint {
+                path: path.to_path_buf(),
+                message: format!("learner is `{learner}`; expected `td3bc`"),
+            });
+        }
+        let obs_dim: usize = ck.meta_parse("obs_dim")?;
+        let act_dim: usize = ck.meta_parse("act_dim")?;
+        let max_action: f32 = ck.meta_parse("max_action")?;
+        let hidden: Vec<usize> = ck
+            .meta("hidden")?
+            .split(',')
+            .map(|h| h.trim().parse::<usize>())
+            .collect::<std::result::Result<_, _>>()
+            .map_err(|_| Error::Checkpoint {
+                path: path.to_path_buf(),
+                message: "metadata `hidden` is not a list of widths".into(),
+            })?;
+        let activation = match ck.meta("activation")? {
+            "relu" => Activation::Relu,
+            "tanh" => Activation::Tanh,
+            other => {
+                return Err(Error::Checkpoint {
+                    path: path.to_path_buf(),
+                    message: format!("activation `{other}`; expected relu or tanh"),
+                })
+            }
+        };
+        let params = Td3BcParams {
+            hidden,
+            activation,
+            dropout: ck.meta_parse("dropout")?,
+            dropout_on_input: ck.meta_parse("dropout_on_input")?,
+            gamma: ck.meta_parse("gamma")?,
+            ..Td3BcParams::default()
+        };
+        let mut agent = Td3Bc::new(params, obs_dim, act_dim, max_action, 0);
+        agent.actor.load_named("actor", &ck)?;
+        agent.critic1.load_named("critic1", &ck)?;
+        agent.critic2.load_named("critic2", &ck)?;
+        agent.actor_target.load_named("target_actor", &ck)?;
+        agent.critic1_target.load_named("target_critic1", &ck)?;
+        agent.critic2_target.load_named("target_critic2", &ck)?;
+        agent.steps = ck.meta_parse("learner_steps").unwrap_or(0);
+        let normalizer = Normalizer {
+            mean: ck.tensor("obs_mean", &[obs_dim])?,
+            std: ck.tensor("obs_std", &[obs_dim])?,
+        };
+        Ok((agent, normalizer, ck))
+    }
+}
+
+/// UWAC weight `clamp(β / Var, 0, w_max)`.
+pub fn uwac_weight(var: f64, beta: f64, w_max: f64) -> f64 {
+    if var <= 0.0 {
+        w_max
+    } else {
+        (beta / var).clamp(0.0, w_max)
+    }
+}

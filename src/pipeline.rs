@@ -1,0 +1,809 @@
+//! The dataflow pipeline: stages on their own threads joined by bounded
+//! channels.
+//!
+//! ```text
+//! source ──► store ◄────────────── augmenter ◄── ticks, snapshots ── learner
+//!              │  └──► augmented sink                                  ▲  │
+//!              └──► sampler ──► batches ──────────────────────────────┘  ├──► evaluator ──► metrics sink
+//!                                                                         └──► metrics sink
+//! ```
+//!
+//! - **source** streams record batches of the dataset to the store stage;
+//! - **store** owns ingestion: it builds the [`ReplayStore`] when the
+//!   originals are in (fitting the state normaliser), then inserts augmented
+//!   records as they arrive and forwards them to the augmented sink;
+//! - **sampler** draws learner minibatches from the store;
+//! - **learner** updates TD3+BC, publishes a critic snapshot every
+//!   `snapshot_every` steps, sends the augmenter one tick every
+//!   `augment_every` steps and the evaluator the actor every `eval.every`;
+//! - **augmenter** samples a batch per tick and augments it with the latest
+//!   snapshot on its own rayon pool;
+//! - **evaluator** scores actors in the environment; **metrics** writes
+//!   `metrics.jsonl`; the **augmented sink** writes `augmented.parquet`.
+//!
+//! Ticks are sent with `try_send` into a 2-slot channel: when the augmenter
+//! is slower than the learner, ticks are dropped (counted as
+//! `ticks_dropped`) rather than stalling the learner, so augmentation runs
+//! as fast as the machine allows up to one batch per `augment_every` steps.
+//!
+//! Failure: every blocking send/receive polls a shared stop flag every
+//! 20 ms. The first stage to fail records its error and raises the flag;
+//! every other stage returns within one poll, [`run`] joins them all and
+//! returns that error. Output files are written under temporary names and
+//! renamed only when the whole run succeeded.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, RwLock};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use crossbeam_channel::{bounded, Receiver, RecvTimeoutError, SendTimeoutError, Sender, TrySendError};
+use serde::Serialize;
+
+use crate::augment::{Augmenter, CriticSnapshot, Method};
+use crate::config::PipelineConfig;
+use crate::error::{Error, Result};
+use crate::eval;
+use crate::io::{TempPath, TransitionReader, TransitionWriter, WriteOptions};
+use crate::learner::Td3Bc;
+use crate::nn::{MaskRng, Mlp};
+use crate::schema::{DatasetMeta, Transitions};
+use crate::store::{Batch, Normalizer, ReplayStore};
+
+const POLL: Duration = Duration::from_millis(20);
+
+/// Options that are not part of the pipeline file.
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    /// Run folder (overrides `[output] dir`).
+    pub out: Option<PathBuf>,
+    /// Seed (overrides the file's `seed`).
+    pub seed: Option<u64>,
+    /// Threads of the learner's rayon pool.
+    pub learner_threads: usize,
+    /// Threads of the augmenter's rayon pool.
+    pub augment_threads: usize,
+    /// Draw a progress bar (or plain progress lines when stderr is not a terminal).
+    pub progress: bool,
+}
+
+impl Default for RunOptions {
+    fn default() -> Self {
+        let cpus = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(2);
+        RunOptions {
+            out: None,
+            seed: None,
+            learner_threads: 1,
+            augment_threads: cpus.saturating_sub(1).max(1),
+            progress: false,
+        }
+    }
+}
+
+/// One evaluation point.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct EvalPoint {
+    pub step: u64,
+    pub mean_return: f64,
+    pub std_return: f64,
+    pub normalized_score: Option<f64>,
+}
+
+/// What a finished run reports (also written to `summary.json`).
+#[derive(Debug, Clone, Serialize)]
+pub struct RunSummary {
+    pub name: String,
+    pub run_dir: PathBuf,
+    pub seed: u64,
+    pub method: Method,
+    pub steps: u64,
+    pub wall_s: f64,
+    pub learner_s: f64,
+    pub updates_per_s: f64,
+    /// Share of the learner's time spent waiting on its batch channel.
+    pub learner_wait_fraction: f64,
+    pub originals: usize,
+    pub augmented_total: u64,
+    pub augmented_held: usize,
+    pub augmented_evicted: u64,
+    pub augmented_per_s: f64,
+    pub ticks_dropped: u64,
+    pub snapshots: u64,
+    pub mean_uncertainty: Option<f64>,
+    pub mean_epsilon: Option<f64>,
+    pub final_return: Option<f64>,
+    pub final_score: Option<f64>,
+    pub best_score: Option<f64>,
+    pub evals: Vec<EvalPoint>,
+}
+
+/// Why a stage stopped without finishing its work.
+enum Halt {
+    /// Another stage failed or a peer hung up; not this stage's error.
+    Stopped,
+    Failed(Error),
+}
+
+impl From<Error> for Halt {
+    fn from(e: Error) -> Self {
+        Halt::Failed(e)
+    }
+}
+
+type StageResult<T> = std::result::Result<T, Halt>;
+
+#[derive(Default)]
+struct AugStats {
+    window_eps: f64,
+    window_var: f64,
+    window_n: u64,
+    total_eps: f64,
+    total_var: f64,
+    total_n: u64,
+}
+
+/// State shared by every stage.
+#[derive(Default)]
+struct Control {
+    stop: AtomicBool,
+    error: Mutex<Option<(String, Error)>>,
+    failed_at: Mutex<Option<Instant>>,
+    steps: AtomicU64,
+    store_len: AtomicU64,
+    augmented: AtomicU64,
+    ticks_dropped: AtomicU64,
+    snapshots: AtomicU64,
+    last_score_bits: AtomicU64,
+    has_score: AtomicBool,
+    aug_stats: Mutex<AugStats>,
+}
+
+impl Control {
+    fn stopped(&self) -> bool {
+        self.stop.load(Ordering::Relaxed)
+    }
+
+    fn fail(&self, stage: &str, e: Error) {
+        let mut slot = self.error.lock().unwrap_or_else(|p| p.into_inner());
+        if slot.is_none() {
+            *slot = Some((stage.to_string(), e));
+            *self.failed_at.lock().unwrap_or_else(|p| p.into_inner()) = Some(Instant::now());
+        }
+        self.stop.store(true, Ordering::SeqCst);
+    }
+
+    fn send<T>(&self, tx: &Sender<T>, mut v: T) -> StageResult<()> {
+        loop {
+            if self.stopped() {
+                return Err(Halt::Stopped);
+            }
+            match tx.send_timeout(v, POLL) {
+                Ok(()) => return Ok(()),
+                Err(SendTimeoutError::Timeout(back)) => v = back,
+                Err(SendTimeoutError::Disconnected(_)) => return Err(Halt::Stopped),
+            }
+        }
+    }
+
+    /// `Ok(None)` when every sender is gone (normal end of stream).
+    fn recv<T>(&self, rx: &Receiver<T>) -> StageResult<Option<T>> {
+        loop {
+            if self.stopped() {
+                return Err(Halt::Stopped);
+            }
+            match rx.recv_timeout(POLL) {
+                Ok(v) => return Ok(Some(v)),
+                Err(RecvTimeoutError::Timeout) => {}
+                Err(RecvTimeoutError::Disconnected) => return Ok(None),
+            }
+        }
+    }
+}
+
+fn spawn_stage<T: Send + 'static>(
+    ctl: &Arc<Control>,
+    name: &'static str,
+    f: impl FnOnce(&Control) -> StageResult<T> + Send + 'static,
+) -> Result<JoinHandle<Option<T>>> {
+    let ctl = ctl.clone();
+    std::thread::Builder::new()
+        .name(format!("uada-{name}"))
+        .spawn(move || {
+            let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| f(&ctl)));
+            match r {
+                Ok(Ok(v)) => Some(v),
+                Ok(Err(Halt::Stopped)) => None,
+                Ok(Err(Halt::Failed(e))) => {
+                    ctl.fail(name, e);
+                    None
+                }
+                Err(panic) => {
+                    let msg = panic
+                        .downcast_ref::<String>()
+                        .cloned()
+                        .or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()))
+                        .unwrap_or_else(|| "unknown panic".into());
+                    ctl.fail(name, Error::Other(format!("internal error (panic): {msg}")));
+                    None
+                }
+            }
+        })
+        .map_err(|e| Error::Other(format!("cannot start stage {name}: {e}")))
+}
+
+enum MetricEvent {
+    Train(serde_json::Value),
+    Eval(EvalPoint),
+}
+
+struct EvalRequest {
+    step: u64,
+    actor: Mlp,
+    normalizer: Normalizer,
+}
+
+struct LearnerReport {
+    steps: u64,
+    learner_s: f64,
+    wait_s: f64,
+}
+
+/// Checks a pipeline without running it: every value, the dataset's schema
+/// and metadata, and the environment. Returns the opened dataset's facts.
+pub fn check(cfg: &PipelineConfig) -> Result<(DatasetMeta, usize, usize, String)> {
+    cfg.validate()?;
+    let reader = TransitionReader::open(&cfg.dataset.path)?;
+    let meta = reader.meta().clone();
+    let env_name = match (&cfg.dataset.env, meta.env.is_empty()) {
+        (Some(e), _) => e.clone(),
+        (None, false) => meta.env.clone(),
+        (None, true) => {
+            return Err(Error::config(format!(
+                "dataset.env: not set, and {} has no `uada.env` metadata; expected an environment name",
+                cfg.dataset.path.display()
+            )))
+        }
+    };
+    let env = crate::env::make(&env_name)?;
+    let (od, ad) = (reader.obs_dim(), reader.act_dim());
+    if (od != 0 && od != env.obs_dim()) || (ad != 0 && ad != env.act_dim()) {
+        return Err(Error::Dataset {
+            path: cfg.dataset.path.clone(),
+            message: format!(
+                "obs/act widths {od}/{ad} do not match environment {env_name} ({}/{})",
+                env.obs_dim(),
+                env.act_dim()
+            ),
+        });
+    }
+    Ok((meta, od, ad, env_name))
+}
+
+/// Runs a pipeline to completion.
+pub fn run(cfg: &PipelineConfig, opts: &RunOptions) -> Result<RunSummary> {
+    let started = Instant::now();
+    let (meta, _, _, env_name) = check(cfg)?;
+    let seed = opts.seed.unwrap_or(cfg.seed);
+    let run_dir = opts
+        .out
+        .clone()
+        .or_else(|| cfg.output.dir.clone())
+        .unwrap_or_else(|| Path::new("runs").join(cfg.name()));
+    std::fs::create_dir_all(&run_dir).map_err(|e| Error::io(&run_dir, e))?;
+    let env = crate::env::make(&env_name)?;
+    let (low, high) = env.action_bounds();
+    let max_action = low
+        .iter()
+        .chain(&high)
+        .map(|v| v.abs())
+        .fold(0.0f32, f32::max);
+
+    let ctl = Arc::new(Control::default());
+    let store: Arc<RwLock<Option<ReplayStore>>> = Arc::new(RwLock::new(None));
+    let snapshot: Arc<Mutex<Option<Arc<CriticSnapshot>>>> = Arc::new(Mutex::new(None));
+
+    let (src_tx, src_rx) = bounded::<Transitions>(4);
+    let (aug_tx, aug_rx) = bounded::<Transitions>(4);
+    let (sink_tx, sink_rx) = bounded::<Transitions>(8);
+    let (norm_sampler_tx, norm_sampler_rx) = bounded::<Normalizer>(1);
+    let (norm_learner_tx, norm_learner_rx) = bounded::<Normalizer>(1);
+    let (batch_tx, batch_rx) = bounded::<Batch>(8);
+    let (tick_tx, tick_rx) = bounded::<()>(2);
+    let (eval_tx, eval_rx) = bounded::<EvalRequest>(2);
+    let (metric_tx, metric_rx) = bounded::<MetricEvent>(256);
+
+    let mut handles: Vec<(&'static str, JoinHandle<Option<()>>)> = Vec::new();
+
+    // source
+    {
+        let path = cfg.dataset.path.clone();
+        let rows = cfg.dataset.batch_rows;
+        handles.push((
+            "source",
+            spawn_stage(&ctl, "source", move |ctl| {
+                let reader = TransitionReader::open_with_batch_rows(&path, rows)?;
+                for block in reader {
+                    ctl.send(&src_tx, block?)?;
+                }
+                Ok(())
+            })?,
+        ));
+    }
+
+    // store
+    {
+        let store = store.clone();
+        let path = cfg.dataset.path.clone();
+        let capacity = cfg.store.augmented_capacity;
+        let write_aug = cfg.output.write_augmented;
+        handles.push((
+            "store",
+            spawn_stage(&ctl, "store", move |ctl| {
+                let mut originals: Option<Transitions> = None;
+                while let Some(block) = ctl.recv(&src_rx)? {
+                    match &mut originals {
+                        None => originals = Some(block),
+                        Some(o) => o.extend(&block),
+                    }
+                }
+                let originals = match originals {
+                    Some(o) if !o.is_empty() => o,
+                    _ => {
+                        return Err(Halt::Failed(Error::Dataset {
+                            path: path.clone(),
+                            message: "the dataset is empty; expected at least one transition".into(),
+                        }))
+                    }
+                };
+                let norm = Normalizer::fit(&originals);
+                let cap = capacity.unwrap_or(originals.len());
+                let n = originals.len();
+                *store.write().unwrap_or_else(|p| p.into_inner()) = Some(ReplayStore::new(originals, cap));
+                ctl.store_len.store(n as u64, Ordering::Relaxed);
+                ctl.send(&norm_sampler_tx, norm.clone())?;
+                ctl.send(&norm_learner_tx, norm)?;
+                drop((norm_sampler_tx, norm_learner_tx));
+                while let Some(block) = ctl.recv(&aug_rx)? {
+                    {
+                        let mut guard = store.write().unwrap_or_else(|p| p.into_inner());
+                        let s = guard.as_mut().expect("store built before augmentation");
+                        s.insert_augmented(&block);
+                        ctl.store_len.store(s.len() as u64, Ordering::Relaxed);
+                    }
+                    ctl.augmented.fetch_add(block.len() as u64, Ordering::Relaxed);
+                    {
+                        let mut st = ctl.aug_stats.lock().unwrap_or_else(|p| p.into_inner());
+                        let e: f64 = block.epsilon.iter().map(|&v| v as f64).sum();
+                        let u: f64 = block.uncertainty.iter().map(|&v| v as f64).sum();
+                        st.window_eps += e;
+                        st.window_var += u;
+                        st.window_n += block.len() as u64;
+                        st.total_eps += e;
+                        st.total_var += u;
+                        st.total_n += block.len() as u64;
+                    }
+                    if write_aug {
+                        ctl.send(&sink_tx, block)?;
+                    }
+                }
+                Ok(())
+            })?,
+        ));
+    }
+
+    // sampler
+    {
+        let store = store.clone();
+        let batch = cfg.learner.batch_size;
+        let fraction = cfg.store.augmented_fraction;
+        handles.push((
+            "sampler",
+            spawn_stage(&ctl, "sampler", move |ctl| {
+                let Some(norm) = ctl.recv(&norm_sampler_rx)? else {
+                    return Err(Halt::Stopped);
+                };
+                let mut rng = MaskRng::new(seed.wrapping_add(11));
+                let mut buf = Transitions::default();
+                let mut ids = Vec::new();
+                loop {
+                    {
+                        let guard = store.read().unwrap_or_else(|p| p.into_inner());
+                        let s = guard.as_ref().expect("store built before sampling");
+                        s.sample_into(batch, &mut rng, fraction, &mut buf, &mut ids);
+                    }
+                    let b = Batch::from_transitions(&buf, &norm);
+                    match ctl.send(&batch_tx, b) {
+                        Ok(()) => {}
+                        // the learner finished and hung up
+                        Err(Halt::Stopped) if !ctl.stopped() => return Ok(()),
+                        Err(h) => return Err(h),
+                    }
+                }
+            })?,
+        ));
+    }
+
+    // learner
+    let learner_handle = {
+        let snapshot = snapshot.clone();
+        let lc = cfg.learner.clone();
+        let eval_every = cfg.eval.every;
+        let augment_every = cfg.augment.augment_every;
+        let augmenting = cfg.augment.method != Method::None;
+        let ckpt_path = run_dir.join("checkpoint.safetensors");
+        let threads = opts.learner_threads.max(1);
+        let dataset_name = meta.dataset.clone();
+        let refs: Vec<(&'static str, String)> = [
+            ("ref_min_score", meta.ref_min_score),
+            ("ref_max_score", meta.ref_max_score),
+        ]
+        .into_iter()
+        .filter_map(|(k, v)| v.map(|v| (k, v.to_string())))
+        .collect();
+        let env_for_ckpt = env_name.clone();
+        let learner_metric_tx = metric_tx.clone();
+        spawn_stage(&ctl, "learner", move |ctl| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .thread_name(|i| format!("uada-learner-{i}"))
+                .build()
+                .map_err(|e| Error::Other(format!("learner thread pool: {e}")))?;
+            let Some(norm) = ctl.recv(&norm_learner_rx)? else {
+                return Err(Halt::Stopped);
+            };
+            let od = norm.mean.len();
+            let mut agent: Option<Td3Bc> = None;
+            let mut wait = Duration::ZERO;
+            let t0 = Instant::now();
+            let mut last_log = Instant::now();
+            let mut version = 0u64;
+            let mut window = (0.0f64, 0.0f64, 0u64, 0.0f64); // critic, actor, actor updates, q
+            for step in 1..=lc.steps {
+                let w0 = Instant::now();
+                let Some(b) = ctl.recv(&batch_rx)? else {
+                    return Err(Halt::Stopped);
+                };
+                wait += w0.elapsed();
+                let agent = agent.get_or_insert_with(|| {
+                    Td3Bc::new(lc.td3bc_params(), od, b.act_dim, max_action, seed)
+                });
+                let stats = pool.install(|| agent.update(&b));
+                window.0 += stats.critic_loss;
+                window.3 += stats.q_mean;
+                if let Some(a) = stats.actor_loss {
+                    window.1 += a;
+                    window.2 += 1;
+                }
+                ctl.steps.store(step, Ordering::Relaxed);
+                if augmenting && step % lc.snapshot_every == 0 {
+                    version += 1;
+                    let snap = Arc::new(pool.install(|| agent.snapshot(version, norm.clone())));
+                    *snapshot.lock().unwrap_or_else(|p| p.into_inner()) = Some(snap);
+                    ctl.snapshots.store(version, Ordering::Relaxed);
+                }
+                if augmenting && version > 0 && step % augment_every == 0 {
+                    match tick_tx.try_send(()) {
+                        Ok(()) => {}
+                        Err(TrySendError::Full(())) => {
+                            ctl.ticks_dropped.fetch_add(1, Ordering::Relaxed);
+                        }
+                        Err(TrySendError::Disconnected(())) => return Err(Halt::Stopped),
+                    }
+                }
+                if step % lc.log_every == 0 {
+                    let k = lc.log_every as f64;
+                    let (mu, me) = {
+                        let mut st = ctl.aug_stats.lock().unwrap_or_else(|p| p.into_inner());
+                        let r = if st.window_n > 0 {
+                            (
+                                Some(st.window_var / st.window_n as f64),
+                                Some(st.window_eps / st.window_n as f64),
+                            )
+                        } else {
+                            (None, None)
+                        };
+                        st.window_eps = 0.0;
+                        st.window_var = 0.0;
+                        st.window_n = 0;
+                        r
+                    };
+                    let dt = last_log.elapsed().as_secs_f64().max(1e-9);
+                    last_log = Instant::now();
+                    let line = serde_json::json!({
+                        "kind": "train",
+                        "step": step,
+                        "critic_loss": window.0 / k,
+                        "actor_loss": if window.2 > 0 { Some(window.1 / window.2 as f64) } else { None },
+                        "q_mean": window.3 / k,
+                        "mean_uncertainty": mu,
+                        "mean_epsilon": me,
+                        "store_size": ctl.store_len.load(Ordering::Relaxed),
+                        "augmented_total": ctl.augmented.load(Ordering::Relaxed),
+                        "critic_version": version,
+                        "updates_per_s": k / dt,
+                        "augmented_fraction_in_batch": b.augmented_rows as f64 / b.n.max(1) as f64,
+                        "elapsed_s": t0.elapsed().as_secs_f64(),
+                    });
+                    window = (0.0, 0.0, 0, 0.0);
+                    ctl.send(&learner_metric_tx, MetricEvent::Train(line))?;
+                }
+                if (eval_every > 0 && step % eval_every == 0) || step == lc.steps {
+                    ctl.send(
+                        &eval_tx,
+                        EvalRequest {
+                            step,
+                            actor: agent.actor.clone(),
+                            normalizer: norm.clone(),
+                        },
+                    )?;
+                }
+            }
+            let learner_s = t0.elapsed().as_secs_f64();
+            let agent = agent.expect("at least one step ran");
+            let mut extra = vec![
+                ("env", env_for_ckpt.clone()),
+                ("dataset", dataset_name.clone()),
+                ("seed", seed.to_string()),
+            ];
+            extra.extend(refs.iter().cloned());
+            agent.save(&ckpt_path, &norm, &extra)?;
+            Ok(LearnerReport {
+                steps: lc.steps,
+                learner_s,
+                wait_s: wait.as_secs_f64(),
+            })
+        })?
+    };
+
+    // augmenter
+    {
+        let store = store.clone();
+        let snapshot = snapshot.clone();
+        let mut augmenter = Augmenter::new(cfg.augment.params(), seed.wrapping_add(23))?;
+        let batch = cfg.augment.batch_size;
+        let threads = opts.augment_threads.max(1);
+        handles.push((
+            "augmenter",
+            spawn_stage(&ctl, "augmenter", move |ctl| {
+                let pool = rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads)
+                    .thread_name(|i| format!("uada-augment-{i}"))
+                    .build()
+                    .map_err(|e| Error::Other(format!("augmenter thread pool: {e}")))?;
+                let mut rng = MaskRng::new(seed.wrapping_add(37));
+                while ctl.recv(&tick_rx)?.is_some() {
+                    let Some(snap) = snapshot.lock().unwrap_or_else(|p| p.into_inner()).clone() else {
+                        continue;
+                    };
+                    let (src, ids) = {
+                        let guard = store.read().unwrap_or_else(|p| p.into_inner());
+                        let s = guard.as_ref().expect("store built before augmentation");
+                        s.sample(batch, &mut rng, None)
+                    };
+                    let out = pool.install(|| augmenter.augment(&snap, &src, &ids));
+                    ctl.send(&aug_tx, out)?;
+                }
+                Ok(())
+            })?,
+        ));
+    }
+
+    // evaluator
+    {
+        let env_name = env_name.clone();
+        let episodes = cfg.eval.episodes;
+        let meta = meta.clone();
+        let metric_tx = metric_tx.clone();
+        let eval_seed = 1_000_000u64.wrapping_add(seed.wrapping_mul(1_000));
+        handles.push((
+            "evaluator",
+            spawn_stage(&ctl, "evaluator", move |ctl| {
+                while let Some(req) = ctl.recv(&eval_rx)? {
+                    let r = eval::evaluate(&req.actor, &req.normalizer, &env_name, episodes, eval_seed, &meta)?;
+                    if let Some(s) = r.normalized_score {
+                        ctl.last_score_bits.store(s.to_bits(), Ordering::Relaxed);
+                        ctl.has_score.store(true, Ordering::Relaxed);
+                    }
+                    let point = EvalPoint {
+                        step: req.step,
+                        mean_return: r.mean_return,
+                        std_return: r.std_return,
+                        normalized_score: r.normalized_score,
+                    };
+                    ctl.send(&metric_tx, MetricEvent::Eval(point))?;
+                }
+                Ok(())
+            })?,
+        ));
+    }
+    drop(metric_tx);
+
+    // metrics sink
+    let metrics_handle = {
+        let path = run_dir.join("metrics.jsonl");
+        spawn_stage(&ctl, "metrics", move |ctl| {
+            use std::io::Write;
+            let tmp = TempPath::new(&path);
+            let file = std::fs::File::create(tmp.path()).map_err(|e| Error::io(&path, e))?;
+            let mut w = std::io::BufWriter::new(file);
+            let mut evals = Vec::new();
+            while let Some(ev) = ctl.recv(&metric_rx)? {
+                let line = match ev {
+                    MetricEvent::Train(v) => v,
+                    MetricEvent::Eval(p) => {
+                        evals.push(p);
+                        serde_json::json!({
+                            "kind": "eval",
+                            "step": p.step,
+                            "mean_return": p.mean_return,
+                            "std_return": p.std_return,
+                            "normalized_score": p.normalized_score,
+                        })
+                    }
+                };
+                writeln!(w, "{line}").map_err(|e| Error::io(&path, e))?;
+            }
+            w.flush().map_err(|e| Error::io(&path, e))?;
+            Ok((tmp, evals))
+        })?
+    };
+
+    // augmented sink
+    let sink_handle = {
+        let path = run_dir.join("augmented.parquet");
+        let meta = DatasetMeta {
+            dataset: format!("{}-augmented", if meta.dataset.is_empty() { cfg.name() } else { &meta.dataset }),
+            ..meta.clone()
+        };
+        let write_aug = cfg.output.write_augmented;
+        let dims = {
+            let r = TransitionReader::open(&cfg.dataset.path)?;
+            (r.obs_dim(), r.act_dim())
+        };
+        spawn_stage(&ctl, "augmented-sink", move |ctl| {
+            let mut writer = None;
+            if write_aug {
+                writer = Some(TransitionWriter::create(
+                    &path,
+                    &meta,
+                    dims.0,
+                    dims.1,
+                    WriteOptions {
+                        provenance: true,
+                        ..WriteOptions::default()
+                    },
+                )?);
+            }
+            while let Some(block) = ctl.recv(&sink_rx)? {
+                if let Some(w) = writer.as_mut() {
+                    w.write(&block)?;
+                }
+            }
+            Ok(writer)
+        })?
+    };
+
+    // Supervise: draw progress, stop everything promptly on the first failure.
+    let bar = opts.progress.then(|| progress_bar(cfg.learner.steps));
+    let mut last_plain = Instant::now();
+    loop {
+        let all_done = handles.iter().all(|(_, h)| h.is_finished())
+            && learner_handle.is_finished()
+            && metrics_handle.is_finished()
+            && sink_handle.is_finished();
+        if all_done || ctl.stopped() {
+            break;
+        }
+        if let Some(bar) = &bar {
+            update_bar(bar, &ctl, started, &mut last_plain);
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let mut results_ok = true;
+    for (_, h) in handles {
+        results_ok &= h.join().ok().flatten().is_some();
+    }
+    let report = learner_handle.join().ok().flatten();
+    let metrics = metrics_handle.join().ok().flatten();
+    let sink = sink_handle.join().ok().flatten();
+    if let Some(bar) = &bar {
+        bar.finish_and_clear();
+    }
+    if let Some((stage, e)) = ctl.error.lock().unwrap_or_else(|p| p.into_inner()).take() {
+        return Err(Error::Stage {
+            stage,
+            source: Box::new(e),
+        });
+    }
+    let (Some(report), Some((metrics_tmp, evals)), Some(sink), true) = (report, metrics, sink, results_ok) else {
+        return Err(Error::Other("the pipeline stopped before finishing".into()));
+    };
+
+    // Everything succeeded: put the outputs in place.
+    metrics_tmp.commit()?;
+    if let Some(w) = sink {
+        w.finish()?;
+    }
+    let (aug_total, held, evicted) = {
+        let guard = store.read().unwrap_or_else(|p| p.into_inner());
+        let s = guard.as_ref().expect("store built");
+        (s.inserted(), s.augmented_len(), s.evicted())
+    };
+    let originals = {
+        let guard = store.read().unwrap_or_else(|p| p.into_inner());
+        guard.as_ref().map(|s| s.originals_len()).unwrap_or(0)
+    };
+    let st = ctl.aug_stats.lock().unwrap_or_else(|p| p.into_inner());
+    let last = evals.last().copied();
+    let best = evals
+        .iter()
+        .filter_map(|p| p.normalized_score)
+        .fold(None, |b: Option<f64>, s| Some(b.map_or(s, |b| b.max(s))));
+    let summary = RunSummary {
+        name: cfg.name().to_string(),
+        run_dir: run_dir.clone(),
+        seed,
+        method: cfg.augment.method,
+        steps: report.steps,
+        wall_s: started.elapsed().as_secs_f64(),
+        learner_s: report.learner_s,
+        updates_per_s: report.steps as f64 / report.learner_s.max(1e-9),
+        learner_wait_fraction: report.wait_s / report.learner_s.max(1e-9),
+        originals,
+        augmented_total: aug_total,
+        augmented_held: held,
+        augmented_evicted: evicted,
+        augmented_per_s: aug_total as f64 / report.learner_s.max(1e-9),
+        ticks_dropped: ctl.ticks_dropped.load(Ordering::Relaxed),
+        snapshots: ctl.snapshots.load(Ordering::Relaxed),
+        mean_uncertainty: (st.total_n > 0).then(|| st.total_var / st.total_n as f64),
+        mean_epsilon: (st.total_n > 0).then(|| st.total_eps / st.total_n as f64),
+        final_return: last.map(|p| p.mean_return),
+        final_score: last.and_then(|p| p.normalized_score),
+        best_score: best,
+        evals,
+    };
+    drop(st);
+    let json = serde_json::to_vec_pretty(&summary).map_err(|e| Error::Other(e.to_string()))?;
+    crate::io::write_atomic(run_dir.join("summary.json"), &json)?;
+    crate::plot::write_learning_curve(&run_dir.join("learning_curve.svg"), &summary)?;
+    Ok(summary)
+}
+
+fn progress_bar(steps: u64) -> indicatif::ProgressBar {
+    let bar = indicatif::ProgressBar::new(steps);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{elapsed_precise} [{bar:30}] {pos}/{len} steps  {msg}",
+        )
+        .expect("valid template")
+        .progress_chars("=> "),
+    );
+    bar
+}
+
+fn update_bar(bar: &indicatif::ProgressBar, ctl: &Control, started: Instant, last_plain: &mut Instant) {
+    let steps = ctl.steps.load(Ordering::Relaxed);
+    let rate = steps as f64 / started.elapsed().as_secs_f64().max(1e-9);
+    let score = if ctl.has_score.load(Ordering::Relaxed) {
+        format!("{:.1}", f64::from_bits(ctl.last_score_bits.load(Ordering::Relaxed)))
+    } else {
+        "-".into()
+    };
+    let msg = format!(
+        "{rate:.0} steps/s | store {} | augmented {} | score {score}",
+        ctl.store_len.load(Ordering::Relaxed),
+        ctl.augmented.load(Ordering::Relaxed),
+    );
+    bar.set_position(steps);
+    if bar.is_hidden() {
+        // Not a terminal: a plain line every 10 s instead of a bar.
+        if last_plain.elapsed() >= Duration::from_secs(10) {
+            eprintln!("step {steps}/{} | {msg}", bar.length().unwrap_or(0));
+            *last_plain = Instant::now();
+        }
+    } else {
+        bar.set_message(msg);
+    }
+}
