@@ -176,13 +176,9 @@ impl TransitionReader {
             })
         };
         let (obs, od) = vector_column(&path, schema::OBS, col(schema::OBS)?, row0, self.obs_dim)?;
-        let (next_obs, nd) = vector_column(
-            &path,
-            schema::NEXT_OBS,
-            col(schema::NEXT_OBS)?,
-            row0,
-            self.obs_dim.max(od),
-        )?;
+        // next_obs finds its own width, so a mismatch is reported as one.
+        let (next_obs, nd) =
+            vector_column(&path, schema::NEXT_OBS, col(schema::NEXT_OBS)?, row0, 0)?;
         if od != nd {
             return Err(Error::Column {
                 path,

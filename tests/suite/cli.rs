@@ -1,0 +1,83 @@
+//! The `uada` binary: exit codes, messages and files, as a user sees them.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+use crate::support::*;
+
+fn uada(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_uada")).args(args).output().unwrap()
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+#[test]
+fn validate_accepts_the_quickstart_and_rejects_unknown_keys() {
+    let o = uada(&["validate", "pipelines/quickstart.toml"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let dir = temp_dir("cli_validate");
+    let bad = dir.join("bad.toml");
+    let text = std::fs::read_to_string("pipelines/quickstart.toml").unwrap().replace("[eval]", "[eval]\nepisodez = 3");
+    std::fs::write(&bad, text).unwrap();
+    let o = uada(&["validate", bad.to_str().unwrap()]);
+    assert!(!o.status.success());
+    let e = stderr(&o);
+    assert!(e.contains("bad.toml") && e.contains("episodez"), "{e}");
+}
+
+#[test]
+fn run_on_a_truncated_dataset_fails_naming_the_file_and_writes_nothing() {
+    let dir = temp_dir("cli_truncated");
+    let data = write_small(&dir, "full.parquet", 800, 200);
+    let bytes = std::fs::read(&data).unwrap();
+    let cut = dir.join("cut.parquet");
+    std::fs::write(&cut, &bytes[..bytes.len() - 100]).unwrap();
+    let pipe = dir.join("p.toml");
+    std::fs::write(&pipe, crate::pipeline::tiny_toml(&cut, "uada")).unwrap();
+    let out = dir.join("run");
+    let o = uada(&["run", pipe.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"]);
+    assert!(!o.status.success());
+    let e = stderr(&o);
+    assert!(e.contains("cut.parquet") && e.contains("not a readable Parquet file"), "{e}");
+    assert!(files_in(&out).is_empty());
+}
+
+#[test]
+fn collect_run_and_eval_work_together() {
+    let dir = temp_dir("cli_flow");
+    let data = dir.join("pendulum-random.parquet");
+    let o = uada(&["collect", "--env", "Pendulum-v1", "--policy", "random", "--transitions", "1200", "--seed", "5", "-o", data.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let (t, meta) = uada::io::read_transitions(&data).unwrap();
+    assert_eq!(t.len(), 1200);
+    assert_eq!(meta.dataset, "pendulum-random-v0");
+    assert_eq!(t.timeout.iter().filter(|&&x| x).count(), 6, "six 200-step episodes");
+    let pipe = dir.join("p.toml");
+    std::fs::write(&pipe, crate::pipeline::tiny_toml(&data, "uada")).unwrap();
+    let out = dir.join("run");
+    let o = uada(&["run", pipe.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(stdout.contains("final normalised score"), "{stdout}");
+    let ck = out.join("checkpoint.safetensors");
+    let o = uada(&["eval", "--checkpoint", ck.to_str().unwrap(), "--episodes", "2"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(stdout.contains("Pendulum-v1: 2 episodes") && stdout.contains("normalised score"), "{stdout}");
+    let o = uada(&["eval", "--checkpoint", data.to_str().unwrap()]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("pendulum-random.parquet"));
+    let _ = Path::new("");
+}
+
+#[test]
+fn collect_rejects_unknown_environments() {
+    let dir = temp_dir("cli_collect_bad");
+    let out = dir.join("x.parquet");
+    let o = uada(&["collect", "--env", "Nope-v0", "--policy", "expert", "--transitions", "10", "-o", out.to_str().unwrap()]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("Nope-v0"));
+    assert!(files_in(&dir).is_empty());
+}

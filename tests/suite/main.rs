@@ -1,0 +1,10 @@
+//! The integration suite: one test binary, one module per part of the system.
+
+mod augment;
+mod cli;
+mod data;
+mod nn;
+mod pendulum;
+mod pipeline;
+mod store;
+mod support;

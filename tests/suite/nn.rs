@@ -1,0 +1,174 @@
+//! Networks: input gradients, dropout, Adam, polyak updates, checkpoints.
+
+use uada::learner::{Td3Bc, Td3BcParams};
+use uada::nn::{Activation, Adam, Checkpoint, MaskRng, Mlp, MlpSpec, Pass};
+use uada::store::Normalizer;
+
+use crate::support::temp_dir;
+
+fn spec(act: Activation, dropout: f32) -> MlpSpec {
+    MlpSpec {
+        input: 6,
+        hidden: vec![32, 32],
+        output: 1,
+        activation: act,
+        tanh_output_scale: None,
+        dropout,
+        dropout_on_input: false,
+    }
+}
+
+fn inputs(n: usize, d: usize, seed: u64) -> Vec<f32> {
+    let mut r = MaskRng::new(seed);
+    (0..n * d).map(|_| r.normal() as f32).collect()
+}
+
+fn finite_difference(net: &Mlp, x: &[f32], n: usize, h: f32) -> Vec<f32> {
+    let d = x.len() / n;
+    let mut g = vec![0.0; x.len()];
+    for k in 0..x.len() {
+        let mut xp = x.to_vec();
+        let mut xm = x.to_vec();
+        xp[k] += h;
+        xm[k] -= h;
+        let yp = net.forward(&xp, n, Pass::Mean);
+        let ym = net.forward(&xm, n, Pass::Mean);
+        let i = k / d;
+        g[k] = ((yp[i] as f64 - ym[i] as f64) / (2.0 * h as f64)) as f32;
+    }
+    g
+}
+
+fn rel_err(a: &[f32], b: &[f32]) -> f64 {
+    let num: f64 = a.iter().zip(b).map(|(x, y)| ((x - y) as f64).powi(2)).sum::<f64>().sqrt();
+    let den: f64 = b.iter().map(|y| (*y as f64).powi(2)).sum::<f64>().sqrt();
+    num / den
+}
+
+#[test]
+fn input_gradient_matches_finite_differences() {
+    for (act, h) in [(Activation::Tanh, 1e-2f32), (Activation::Relu, 1e-3)] {
+        let net = Mlp::new(spec(act, 0.1), 5);
+        let n = 8;
+        let x = inputs(n, 6, 9);
+        let (values, grad) = net.input_gradient(&x, n);
+        assert_eq!(values, net.forward(&x, n, Pass::Mean), "values are the mean pass");
+        let fd = finite_difference(&net, &x, n, h);
+        let e = rel_err(&grad, &fd);
+        assert!(e < 1e-3, "{act:?}: relative error {e} ≥ 1e-3");
+    }
+}
+
+#[test]
+fn dropout_masks_keep_one_minus_p_scaled() {
+    let mut r = MaskRng::new(1);
+    let mut m = vec![0.0f32; 100_003];
+    r.fill_mask(&mut m, 0.1);
+    let zeros = m.iter().filter(|&&v| v == 0.0).count() as f64 / m.len() as f64;
+    assert!((zeros - 0.1).abs() < 0.005, "dropped share {zeros}");
+    assert!(m.iter().all(|&v| v == 0.0 || (v - 1.0 / 0.9).abs() < 1e-6));
+}
+
+#[test]
+fn stochastic_passes_differ_and_p_zero_equals_mean_pass() {
+    let x = inputs(4, 6, 2);
+    let net = Mlp::new(spec(Activation::Relu, 0.2), 3);
+    let mut r = MaskRng::new(4);
+    let a = net.forward(&x, 4, Pass::Stochastic(&mut r));
+    let b = net.forward(&x, 4, Pass::Stochastic(&mut r));
+    assert_ne!(a, b, "fresh masks per pass");
+    let det = Mlp::new(spec(Activation::Relu, 0.0), 3);
+    assert_eq!(det.forward(&x, 4, Pass::Stochastic(&mut r)), det.forward(&x, 4, Pass::Mean));
+}
+
+#[test]
+fn first_adam_step_moves_each_parameter_by_lr_against_its_gradient_sign() {
+    let mut net = Mlp::new(spec(Activation::Tanh, 0.0), 8);
+    let x = inputs(16, 6, 1);
+    let y: Vec<f32> = (0..16).map(|i| i as f32 * 0.1).collect();
+    let before = net.params();
+    let loss = net.forward_graph(net.graph_input(&x, 16, 6), Pass::Mean).weighted_mse(&y, None);
+    let grads = loss.backward();
+    let g = net.param_grads(&grads);
+    let mut opt = Adam::new(1e-3);
+    opt.step(&mut net, &grads);
+    let after = net.params();
+    let mut checked = 0;
+    for ((b, a), g) in before.iter().zip(&after).zip(&g) {
+        for k in 0..b.len() {
+            if g[k].abs() > 1e-4 {
+                let expected = -1e-3 * g[k].signum();
+                assert!((a[k] - b[k] - expected).abs() < 1e-5, "Δ {} vs {expected}", a[k] - b[k]);
+                checked += 1;
+            }
+        }
+    }
+    assert!(checked > 100);
+}
+
+#[test]
+fn adam_fits_a_linear_target() {
+    let mut net = Mlp::new(
+        MlpSpec { input: 2, hidden: vec![32], output: 1, activation: Activation::Relu, tanh_output_scale: None, dropout: 0.0, dropout_on_input: false },
+        1,
+    );
+    let mut opt = Adam::new(1e-2);
+    let x = inputs(128, 2, 3);
+    let y: Vec<f32> = (0..128).map(|i| 2.0 * x[2 * i] - x[2 * i + 1] + 0.5).collect();
+    let mut last = f32::MAX;
+    for _ in 0..600 {
+        let loss = net.forward_graph(net.graph_input(&x, 128, 2), Pass::Mean).weighted_mse(&y, None);
+        last = loss.values()[0];
+        let grads = loss.backward();
+        opt.step(&mut net, &grads);
+    }
+    assert!(last < 0.01, "final MSE {last}");
+}
+
+#[test]
+fn weighted_mse_weights_rows() {
+    let net = Mlp::new(spec(Activation::Relu, 0.0), 2);
+    let x = inputs(3, 6, 5);
+    let out = net.forward(&x, 3, Pass::Mean);
+    let target = vec![0.0f32; 3];
+    let w = [2.0f32, 0.0, 1.0];
+    let got = net.forward_graph(net.graph_input(&x, 3, 6), Pass::Mean).weighted_mse(&target, Some(&w)).values()[0];
+    let expected = (2.0 * out[0] * out[0] + out[2] * out[2]) / 3.0;
+    assert!((got - expected).abs() < 1e-5 * expected.abs().max(1.0));
+}
+
+#[test]
+fn polyak_moves_target_by_tau() {
+    let online = Mlp::new(spec(Activation::Relu, 0.0), 1);
+    let mut target = Mlp::new(spec(Activation::Relu, 0.0), 2);
+    let (o, t0) = (online.params(), target.params());
+    target.polyak_from(&online, 0.25);
+    let t1 = target.params();
+    for k in 0..o[0].len() {
+        assert!((t1[0][k] - (0.25 * o[0][k] + 0.75 * t0[0][k])).abs() < 1e-6);
+    }
+}
+
+#[test]
+fn checkpoint_uses_torch_names_and_round_trips() {
+    let dir = temp_dir("nn_ckpt");
+    let agent = Td3Bc::new(Td3BcParams::default(), 3, 1, 2.0, 4);
+    let norm = Normalizer { mean: vec![0.1, 0.2, 0.3], std: vec![1.0, 2.0, 3.0] };
+    let path = dir.join("c.safetensors");
+    agent.save(&path, &norm, &[("env", "Pendulum-v1".into())]).unwrap();
+    let ck = Checkpoint::load(&path).unwrap();
+    assert_eq!(ck.tensor("actor.layers.0.weight", &[256, 3]).unwrap(), agent.actor.params()[0]);
+    ck.tensor("critic1.layers.2.weight", &[1, 256]).unwrap();
+    ck.tensor("target_critic2.layers.1.bias", &[256]).unwrap();
+    assert_eq!(ck.tensor("obs_std", &[3]).unwrap(), vec![1.0, 2.0, 3.0]);
+    for key in ["learner", "activation", "dropout", "dropout_on_input", "obs_dim", "act_dim", "hidden"] {
+        ck.meta(key).unwrap();
+    }
+    assert_eq!(ck.meta("hidden").unwrap(), "256,256");
+    let (back, norm2, _) = Td3Bc::load(&path).unwrap();
+    assert_eq!(norm2, norm);
+    assert_eq!(back.actor.params(), agent.actor.params());
+    assert_eq!(back.critic2_target.params(), agent.critic2_target.params());
+    let err = ck.tensor("actor.layers.0.weight", &[3, 256]).unwrap_err().to_string();
+    assert!(err.contains("actor.layers.0.weight") && err.contains("[256, 3]"), "{err}");
+}

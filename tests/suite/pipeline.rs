@@ -1,0 +1,164 @@
+//! The whole pipeline on small data: outputs, invariants, failure and validation.
+
+use std::path::Path;
+use std::time::Instant;
+
+use uada::config::PipelineConfig;
+use uada::io;
+use uada::pipeline::{self, RunOptions};
+use uada::schema::Origin;
+
+use crate::support::*;
+
+pub fn tiny_toml(dataset: &Path, method: &str) -> String {
+    format!(
+        r#"
+name = "tiny"
+seed = 3
+[dataset]
+path = "{}"
+batch_rows = 1000
+[store]
+augmented_capacity = 600
+[augment]
+method = "{method}"
+mc_samples = 10
+lambda = 1e-3
+epsilon_max = 5e-2
+var_floor = 1e-4
+batch_size = 64
+[learner]
+steps = 400
+batch_size = 64
+hidden = [32, 32]
+snapshot_every = 20
+log_every = 50
+[eval]
+every = 200
+episodes = 3
+"#,
+        dataset.display()
+    )
+}
+
+fn opts(out: &Path) -> RunOptions {
+    RunOptions { out: Some(out.to_path_buf()), ..RunOptions::default() }
+}
+
+#[test]
+fn small_run_writes_every_output_with_the_promised_invariants() {
+    let dir = temp_dir("pipe_small");
+    let data = write_small(&dir, "d.parquet", 2000, 500);
+    let cfg = PipelineConfig::from_toml(&tiny_toml(&data, "uada"), Path::new("tiny.toml")).unwrap();
+    let out = dir.join("run");
+    let s = pipeline::run(&cfg, &opts(&out)).unwrap();
+    assert_eq!(
+        files_in(&out),
+        ["augmented.parquet", "checkpoint.safetensors", "learning_curve.svg", "metrics.jsonl", "summary.json"]
+    );
+    assert_eq!(s.steps, 400);
+    assert!(s.augmented_held <= 600, "store held {} > capacity 600", s.augmented_held);
+    assert!(s.augmented_total > 600, "expected eviction to happen; only {} augmented", s.augmented_total);
+    assert_eq!(s.augmented_evicted, s.augmented_total - s.augmented_held as u64);
+
+    // augmented.parquet: every augmented record with provenance.
+    let (aug, meta) = io::read_transitions(out.join("augmented.parquet")).unwrap();
+    assert_eq!(aug.len() as u64, s.augmented_total);
+    assert_eq!(meta.env, "Pendulum-v1");
+    assert!(aug.origin.iter().all(|&o| o == Origin::Uada));
+    let p = cfg.augment.params();
+    for i in 0..aug.len() {
+        let var = aug.uncertainty[i] as f64;
+        let expected = (p.lambda / var.max(p.var_floor)).clamp(0.0, p.epsilon_max);
+        assert!((aug.epsilon[i] as f64 - expected).abs() <= 1e-6 * expected + 1e-12, "row {i}");
+        assert!(aug.critic_version[i] >= 1);
+        assert!(aug.generation[i] >= 1);
+    }
+    assert!(aug.generation.iter().any(|&g| g >= 2), "re-augmented records (generation 2) expected");
+    // a generation-2 record's parent is an augmented row id (≥ number of originals)
+    let i2 = aug.generation.iter().position(|&g| g == 2).unwrap();
+    assert!(aug.parent[i2] >= 2000);
+
+    // metrics.jsonl: train lines with losses and augmentation stats, evals with scores.
+    let text = std::fs::read_to_string(out.join("metrics.jsonl")).unwrap();
+    let lines: Vec<serde_json::Value> = text.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let evals: Vec<&serde_json::Value> = lines.iter().filter(|l| l["kind"] == "eval").collect();
+    assert_eq!(evals.iter().map(|e| e["step"].as_u64().unwrap()).collect::<Vec<_>>(), vec![200, 400]);
+    assert!(evals.iter().all(|e| e["normalized_score"].is_f64()));
+    let train: Vec<&serde_json::Value> = lines.iter().filter(|l| l["kind"] == "train").collect();
+    assert_eq!(train.len(), 8);
+    assert!(train.iter().all(|l| l["critic_loss"].is_f64()));
+    assert!(train.iter().any(|l| l["mean_epsilon"].is_f64() && l["mean_uncertainty"].is_f64()));
+    assert_eq!(s.final_score, evals[1]["normalized_score"].as_f64());
+}
+
+#[test]
+fn without_augmentation_nothing_is_augmented() {
+    let dir = temp_dir("pipe_none");
+    let data = write_small(&dir, "d.parquet", 1000, 500);
+    let cfg = PipelineConfig::from_toml(&tiny_toml(&data, "none"), Path::new("none.toml")).unwrap();
+    let s = pipeline::run(&cfg, &opts(&dir.join("run"))).unwrap();
+    assert_eq!(s.augmented_total, 0);
+    assert_eq!(s.snapshots, 0);
+    assert!(s.final_score.is_some());
+}
+
+#[test]
+fn a_failing_source_stops_the_pipeline_promptly_and_leaves_no_outputs() {
+    let dir = temp_dir("pipe_fail");
+    let (mut t, m) = small_dataset(3000);
+    t.reward[2500] = f32::NAN;
+    let data = dir.join("bad.parquet");
+    io::write_transitions(&data, &t, &m, io::WriteOptions { row_group_rows: 1000, ..Default::default() }).unwrap();
+    let cfg = PipelineConfig::from_toml(&tiny_toml(&data, "uada"), Path::new("bad.toml")).unwrap();
+    let out = dir.join("run");
+    let t0 = Instant::now();
+    let err = pipeline::run(&cfg, &opts(&out)).unwrap_err();
+    let elapsed = t0.elapsed();
+    let msg = format!("{err}: {}", std::error::Error::source(&err).map(|s| s.to_string()).unwrap_or_default());
+    for part in ["source", "bad.parquet", "`reward`", "row 2500", "finite"] {
+        assert!(msg.contains(part), "{msg:?} should mention {part:?}");
+    }
+    assert!(elapsed.as_secs_f64() < 1.0, "pipeline took {elapsed:?} to stop");
+    assert!(files_in(&out).is_empty(), "left behind: {:?}", files_in(&out));
+}
+
+#[test]
+fn every_shipped_pipeline_validates() {
+    let mut n = 0;
+    for entry in std::fs::read_dir("pipelines").unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "toml") {
+            let cfg = PipelineConfig::load(&path).unwrap();
+            pipeline::check(&cfg).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+            n += 1;
+        }
+    }
+    assert!(n >= 2);
+}
+
+#[test]
+fn bad_pipeline_values_are_all_reported_with_their_keys() {
+    let base = tiny_toml(Path::new("data/pendulum-medium-v0.parquet"), "uada");
+    let unknown = base.replace("lambda = 1e-3", "lamda = 1e-3");
+    let err = PipelineConfig::from_toml(&unknown, Path::new("u.toml")).unwrap_err().to_string();
+    assert!(err.contains("lamda") && err.contains("u.toml"), "{err}");
+
+    let bad = base
+        .replace("mc_samples = 10", "mc_samples = 0")
+        .replace("lambda = 1e-3", "lambda = -0.5")
+        .replace("hidden = [32, 32]", "hidden = [32, 32]\ndropout = 1.0");
+    let cfg = PipelineConfig::from_toml(&bad, Path::new("b.toml")).unwrap();
+    let err = cfg.validate().unwrap_err().to_string();
+    for part in ["augment.mc_samples", "augment.lambda", "got -0.5", "learner.dropout", "[0, 1)"] {
+        assert!(err.contains(part), "{err:?} should mention {part:?}");
+    }
+    let neg = base.replace("hidden = [32, 32]", "hidden = [32, 32]\ndropout = -0.1");
+    let err = PipelineConfig::from_toml(&neg, Path::new("n.toml")).unwrap().validate().unwrap_err().to_string();
+    assert!(err.contains("learner.dropout") && err.contains("-0.1"), "{err}");
+    // validation happens before any thread starts or any output is made
+    let dir = temp_dir("pipe_invalid");
+    let cfg = PipelineConfig::from_toml(&bad, Path::new("b.toml")).unwrap();
+    assert!(pipeline::run(&cfg, &opts(&dir.join("run"))).is_err());
+    assert!(!dir.join("run").exists());
+}

@@ -1,0 +1,50 @@
+//! Shared helpers: small datasets and temporary folders.
+
+use std::path::{Path, PathBuf};
+
+use uada::collect::{self, Behavior};
+use uada::io::{self, WriteOptions};
+use uada::schema::{DatasetMeta, Transitions};
+
+/// A fresh empty folder under the target dir, removed and recreated per call.
+pub fn temp_dir(name: &str) -> PathBuf {
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(name);
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// A small Pendulum medium dataset.
+pub fn small_dataset(rows: usize) -> (Transitions, DatasetMeta) {
+    collect::collect("Pendulum-v1", Behavior::Medium, rows, 7).unwrap()
+}
+
+/// Writes a small dataset to `dir/name` and returns the path.
+pub fn write_small(dir: &Path, name: &str, rows: usize, row_group_rows: usize) -> PathBuf {
+    let (t, m) = small_dataset(rows);
+    let path = dir.join(name);
+    io::write_transitions(
+        &path,
+        &t,
+        &m,
+        WriteOptions {
+            row_group_rows,
+            ..WriteOptions::default()
+        },
+    )
+    .unwrap();
+    path
+}
+
+/// Files in `dir` (names), sorted.
+pub fn files_in(dir: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .map(|rd| {
+            rd.filter_map(|e| e.ok())
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .collect()
+        })
+        .unwrap_or_default();
+    v.sort();
+    v
+}
