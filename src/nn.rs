@@ -611,3 +611,19 @@ impl Checkpoint {
         })
     }
 }
+
+/// Achieved GFLOP/s of an `m×k · k×n` f32 matmul through dfdx's gemm on the
+/// current rayon pool: the ceiling benchmarks compare the network paths to.
+pub fn matmul_gflops(m: usize, k: usize, n: usize, reps: usize) -> f64 {
+    let dev = Cpu::default();
+    let a: Mat = dev.tensor_from_vec(vec![0.5f32; m * k], (m, k));
+    let b: Mat = dev.tensor_from_vec(vec![0.25f32; k * n], (k, n));
+    let _warm = a.clone().matmul(b.clone());
+    let t0 = std::time::Instant::now();
+    for _ in 0..reps.max(1) {
+        let c = a.clone().matmul(b.clone());
+        std::hint::black_box(&c);
+    }
+    let secs = t0.elapsed().as_secs_f64();
+    2.0 * (m * k * n) as f64 * reps.max(1) as f64 / secs / 1e9
+}
