@@ -175,7 +175,8 @@ pub fn mc_variance(samples: &[f64], t: usize, rows: usize, sigma2: f64) -> Vec<f
         .collect()
 }
 
-fn concat_rows(a: &[f32], da: usize, b: &[f32], db: usize, n: usize) -> Vec<f32> {
+/// Row-wise `[a | b]` of two row-major blocks of `n` rows.
+pub fn concat_rows(a: &[f32], da: usize, b: &[f32], db: usize, n: usize) -> Vec<f32> {
     let mut out = Vec::with_capacity(n * (da + db));
     for i in 0..n {
         out.extend_from_slice(&a[i * da..(i + 1) * da]);

@@ -21,7 +21,7 @@
 
 use std::path::Path;
 
-use crate::augment::{self, AugmentParams, CriticSnapshot, UncertaintyOf};
+use crate::augment::{self, concat_rows as concat, AugmentParams, CriticSnapshot, UncertaintyOf};
 use crate::error::{Error, Result};
 use crate::nn::{Activation, Adam, Checkpoint, MaskRng, Mlp, MlpSpec, Pass};
 use crate::store::{Batch, Normalizer};
@@ -165,15 +165,6 @@ pub fn critic_spec(params: &Td3BcParams, obs_dim: usize, act_dim: usize) -> MlpS
         dropout: params.dropout as f32,
         dropout_on_input: params.dropout_on_input,
     }
-}
-
-fn concat(a: &[f32], da: usize, b: &[f32], db: usize, n: usize) -> Vec<f32> {
-    let mut out = Vec::with_capacity(n * (da + db));
-    for i in 0..n {
-        out.extend_from_slice(&a[i * da..(i + 1) * da]);
-        out.extend_from_slice(&b[i * db..(i + 1) * db]);
-    }
-    out
 }
 
 impl Td3Bc {
