@@ -26,6 +26,13 @@ pub enum Error {
         column: String,
         message: String,
     },
+    /// A key (HDF5 dataset, .npz array) is absent or holds the wrong thing.
+    #[error("{path}: key `{key}`: {message}")]
+    Key {
+        path: PathBuf,
+        key: String,
+        message: String,
+    },
     /// A bad value at a specific row.
     #[error("{path}: column `{column}`, row {row}: {message}")]
     Row {

@@ -14,3 +14,5 @@ pub mod eval;
 pub mod config;
 pub mod pipeline;
 pub mod plot;
+pub mod convert;
+pub mod inspect;

@@ -7,6 +7,7 @@ use anyhow::Context;
 use clap::{Parser, Subcommand};
 
 use uada::collect::{self, Behavior};
+use uada::convert::{self, ConvertOptions, Format};
 use uada::config::PipelineConfig;
 use uada::io::{self, Codec, WriteOptions};
 use uada::pipeline::{self, RunOptions};
@@ -58,6 +59,29 @@ enum Command {
         /// Dataset whose reference scores normalise the return.
         #[arg(long)]
         dataset: Option<PathBuf>,
+    },
+    /// Convert a D4RL/Minari HDF5, NumPy .npz, CSV or flat Parquet dataset to uada Parquet.
+    Convert {
+        input: PathBuf,
+        #[arg(short = 'o', long = "output")]
+        output: PathBuf,
+        /// Input format (default: detected from the file).
+        #[arg(long, value_enum)]
+        format: Option<Format>,
+        /// Environment name to record in the metadata.
+        #[arg(long)]
+        env: Option<String>,
+        #[arg(long, default_value_t = 131_072)]
+        row_group_rows: usize,
+        #[arg(long, value_enum, default_value_t = Codec::Zstd)]
+        compression: Codec,
+    },
+    /// Describe a transition file: rows, episodes, returns, per-dimension statistics, metadata.
+    Inspect {
+        dataset: PathBuf,
+        /// Print JSON instead of text.
+        #[arg(long)]
+        json: bool,
     },
     /// Collect a dataset from a scripted behaviour policy.
     Collect {
@@ -180,6 +204,54 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             );
             if let Some(s) = r.normalized_score {
                 println!("normalised score {s:.1}");
+            }
+            Ok(())
+        }
+        Command::Convert {
+            input,
+            output,
+            format,
+            env,
+            row_group_rows,
+            compression,
+        } => {
+            let opts = ConvertOptions {
+                format,
+                env,
+                row_group_rows: row_group_rows.max(1),
+                codec: compression,
+                ..ConvertOptions::default()
+            };
+            let t0 = std::time::Instant::now();
+            let r = convert::convert(&input, &output, &opts)?;
+            let secs = t0.elapsed().as_secs_f64();
+            println!(
+                "converted {} ({:?}): {} rows in, {} transitions out ({} episodes, obs {}, act {}) in {:.2} s ({:.0} rows/s)",
+                input.display(),
+                r.format,
+                r.rows_in,
+                r.rows_out,
+                r.episodes,
+                r.obs_dim,
+                r.act_dim,
+                secs,
+                r.rows_in as f64 / secs.max(1e-9)
+            );
+            if r.derived_next_obs {
+                println!(
+                    "next_observations absent: derived from the next row; dropped {} rows with no next observation (timeouts and the last row)",
+                    r.rows_dropped
+                );
+            }
+            println!("wrote {}", output.display());
+            Ok(())
+        }
+        Command::Inspect { dataset, json } => {
+            let report = uada::inspect::inspect(&dataset)?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&report)?);
+            } else {
+                print!("{}", report.to_text());
             }
             Ok(())
         }

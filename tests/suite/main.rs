@@ -2,6 +2,7 @@
 
 mod augment;
 mod cli;
+mod convert;
 mod data;
 mod nn;
 mod pendulum;
