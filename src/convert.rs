@@ -323,6 +323,11 @@ pub fn convert(input: &Path, output: &Path, opts: &ConvertOptions) -> Result<Con
             if let Some(id) = m.dataset_id {
                 meta.dataset = id;
             }
+            for (k, v) in [("minari.observation_space", m.observation_space), ("minari.action_space", m.action_space)] {
+                if let Some(v) = v {
+                    meta.extra.insert(k.to_string(), v);
+                }
+            }
             meta.ref_min_score = m.ref_min_score;
             meta.ref_max_score = m.ref_max_score;
             let r = hdf5::convert_minari(input, output, &meta, write_opts)?;
@@ -541,6 +546,8 @@ mod hdf5 {
     /// What `data/metadata.json` of a Minari dataset tells.
     pub(super) struct MinariMeta {
         pub env: Option<String>,
+        pub observation_space: Option<String>,
+        pub action_space: Option<String>,
         pub dataset_id: Option<String>,
         pub ref_min_score: Option<f64>,
         pub ref_max_score: Option<f64>,
@@ -569,7 +576,14 @@ mod hdf5 {
             serde_json::Value::Object(o) => o.get("id").and_then(|x| x.as_str()).map(str::to_string),
             _ => None,
         };
+        let space = |k: &str| match &v[k] {
+            serde_json::Value::Null => None,
+            serde_json::Value::String(s) => Some(s.clone()),
+            other => Some(other.to_string()),
+        };
         Ok(MinariMeta {
+            observation_space: space("observation_space"),
+            action_space: space("action_space"),
             env,
             dataset_id: v["dataset_id"].as_str().map(str::to_string),
             ref_min_score: v["ref_min_score"].as_f64(),
@@ -945,7 +959,12 @@ mod flat {
             let act_names = numbered(&names, "action_");
             let mut problems = Vec::new();
             if obs_names.is_empty() {
-                problems.push("columns `obs_0..obs_k` missing; expected at least `obs_0`".to_string());
+                let hint = if names.iter().any(|n| n == "obs") {
+                    " (this looks like a uada transition table already: it has an `obs` column)"
+                } else {
+                    ""
+                };
+                problems.push(format!("columns `obs_0..obs_k` missing; expected at least `obs_0`{hint}"));
             }
             if act_names.is_empty() {
                 problems.push("columns `action_0..action_m` missing; expected at least `action_0`".to_string());

@@ -16,3 +16,5 @@ pub mod pipeline;
 pub mod plot;
 pub mod convert;
 pub mod inspect;
+pub mod offline;
+pub mod bench;

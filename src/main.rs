@@ -83,6 +83,52 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Augment a whole dataset offline with a trained critic (writes the augmented copies with provenance).
+    Augment {
+        input: PathBuf,
+        #[arg(long)]
+        checkpoint: PathBuf,
+        #[arg(short = 'o', long = "output")]
+        output: PathBuf,
+        #[arg(long, value_enum, default_value_t = CliMethod::Uada)]
+        method: CliMethod,
+        /// T, stochastic passes per transition.
+        #[arg(long, default_value_t = 100)]
+        mc_samples: usize,
+        #[arg(long, default_value_t = 1e-3)]
+        lambda: f64,
+        #[arg(long, default_value_t = 1e-2)]
+        epsilon_max: f64,
+        #[arg(long, default_value_t = 1e-2)]
+        var_floor: f64,
+        #[arg(long, value_enum, default_value_t = CliDirection::Gradient)]
+        direction: CliDirection,
+        /// Augmented copies of every row.
+        #[arg(long, default_value_t = 1)]
+        copies: usize,
+        /// Threads of the augmenter's pool (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Throughput of every stage (and, with --reference, the PyTorch figures of the same run).
+    Bench {
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+        /// Smaller sizes, for a quick look.
+        #[arg(long)]
+        quick: bool,
+        /// A Python interpreter with torch: runs benches/reference/torch_ref.py in the same run.
+        #[arg(long)]
+        reference: Option<PathBuf>,
+        /// Shipped dataset used by the pipeline and `uada augment` rows.
+        #[arg(long, default_value = "data/pendulum-medium-v0.parquet")]
+        dataset: PathBuf,
+    },
     /// Collect a dataset from a scripted behaviour policy.
     Collect {
         #[arg(long)]
@@ -98,6 +144,22 @@ enum Command {
         #[arg(long, value_enum, default_value_t = Codec::Zstd)]
         compression: Codec,
     },
+}
+
+/// Augmentation methods offered by `uada augment`.
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum CliMethod {
+    Uada,
+    Gaussian,
+    Adversarial,
+}
+
+/// Step directions offered by `uada augment`.
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum CliDirection {
+    Gradient,
+    L2,
+    Sign,
 }
 
 fn main() -> ExitCode {
@@ -252,6 +314,101 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 println!("{}", serde_json::to_string_pretty(&report)?);
             } else {
                 print!("{}", report.to_text());
+            }
+            Ok(())
+        }
+        Command::Augment {
+            input,
+            checkpoint,
+            output,
+            method,
+            mc_samples,
+            lambda,
+            epsilon_max,
+            var_floor,
+            direction,
+            copies,
+            threads,
+            seed,
+            quiet,
+        } => {
+            use uada::augment::{AugmentParams, Direction, Method};
+            let defaults = uada::offline::OfflineOptions::default();
+            let opts = uada::offline::OfflineOptions {
+                params: AugmentParams {
+                    method: match method {
+                        CliMethod::Uada => Method::Uada,
+                        CliMethod::Gaussian => Method::Gaussian,
+                        CliMethod::Adversarial => Method::Adversarial,
+                    },
+                    mc_samples,
+                    lambda,
+                    epsilon_max,
+                    var_floor,
+                    direction: match direction {
+                        CliDirection::Gradient => Direction::Gradient,
+                        CliDirection::L2 => Direction::L2,
+                        CliDirection::Sign => Direction::Sign,
+                    },
+                    ..AugmentParams::default()
+                },
+                copies,
+                threads: threads.unwrap_or(defaults.threads),
+                seed,
+                progress: !quiet,
+                ..defaults
+            };
+            let r = uada::offline::augment_file(&checkpoint, &input, &output, &opts)?;
+            println!(
+                "augmented {} rows × {copies} → {} records in {:.1} s ({:.0} transitions/s); mean uncertainty {:.4}, mean epsilon {:.3e}",
+                r.rows_in, r.rows_out, r.seconds, r.transitions_per_s, r.mean_uncertainty, r.mean_epsilon
+            );
+            println!("wrote {}", output.display());
+            Ok(())
+        }
+        Command::Bench {
+            json,
+            quick,
+            reference,
+            dataset,
+        } => {
+            let scratch = std::env::temp_dir().join(format!("uada-bench-{}", std::process::id()));
+            let rows = uada::bench::run_all(quick, &scratch, &dataset);
+            let _ = std::fs::remove_dir_all(&scratch);
+            let rows = rows?;
+            let reference = match reference {
+                None => serde_json::json!({"skipped": "no --reference interpreter given"}),
+                Some(py) => {
+                    let script = std::path::Path::new("benches/reference/torch_ref.py");
+                    let out = std::process::Command::new(&py)
+                        .arg(script)
+                        .output()
+                        .with_context(|| format!("running {} {}", py.display(), script.display()))?;
+                    let text = String::from_utf8_lossy(&out.stdout);
+                    serde_json::from_str(text.trim()).unwrap_or_else(|_| {
+                        serde_json::json!({"skipped": format!("reference failed: {}", String::from_utf8_lossy(&out.stderr).trim())})
+                    })
+                }
+            };
+            if json {
+                println!("{}", serde_json::to_string_pretty(&serde_json::json!({"rows": rows, "reference": reference}))?);
+            } else {
+                print!("{}", uada::bench::to_text(&rows));
+                match reference.get("skipped") {
+                    Some(why) => println!("PyTorch reference skipped: {}", why.as_str().unwrap_or("")),
+                    None => {
+                        let find = |prefix: &str| rows.iter().find(|r| r.stage.starts_with(prefix)).map(|r| r.value);
+                        for (label, ours, key) in [
+                            ("uada T=100 transitions/s", find("augment uada T=100"), "uada_t100_transitions_per_s"),
+                            ("uada T=10 transitions/s", find("augment uada T=10 "), "uada_t10_transitions_per_s"),
+                            ("td3bc updates/s", find("td3bc update"), "td3bc_updates_per_s"),
+                        ] {
+                            if let (Some(o), Some(t)) = (ours, reference[key].as_f64()) {
+                                println!("{label}: uada {o:.1}, PyTorch {t:.1}, ratio {:.2}", o / t);
+                            }
+                        }
+                    }
+                }
             }
             Ok(())
         }

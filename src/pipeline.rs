@@ -649,7 +649,8 @@ pub fn run(cfg: &PipelineConfig, opts: &RunOptions) -> Result<RunSummary> {
         })?
     };
 
-    // augmented sink
+    // augmented sink: the writer opens on the first block (its widths are
+    // those of the data), or at the end for a run that augmented nothing.
     let sink_handle = {
         let path = run_dir.join("augmented.parquet");
         let meta = DatasetMeta {
@@ -657,30 +658,22 @@ pub fn run(cfg: &PipelineConfig, opts: &RunOptions) -> Result<RunSummary> {
             ..meta.clone()
         };
         let write_aug = cfg.output.write_augmented;
-        let dims = {
-            let r = TransitionReader::open(&cfg.dataset.path)?;
-            (r.obs_dim(), r.act_dim())
-        };
         spawn_stage(&ctl, "augmented-sink", move |ctl| {
-            let mut writer = None;
-            if write_aug {
-                writer = Some(TransitionWriter::create(
-                    &path,
-                    &meta,
-                    dims.0,
-                    dims.1,
-                    WriteOptions {
-                        provenance: true,
-                        ..WriteOptions::default()
-                    },
-                )?);
-            }
+            let opts = WriteOptions {
+                provenance: true,
+                ..WriteOptions::default()
+            };
+            let mut writer: Option<TransitionWriter> = None;
             while let Some(block) = ctl.recv(&sink_rx)? {
-                if let Some(w) = writer.as_mut() {
-                    w.write(&block)?;
+                if !write_aug {
+                    continue;
                 }
+                if writer.is_none() {
+                    writer = Some(TransitionWriter::create(&path, &meta, block.obs_dim, block.act_dim, opts)?);
+                }
+                writer.as_mut().expect("opened above").write(&block)?;
             }
-            Ok(writer)
+            Ok((writer, path, meta, opts))
         })?
     };
 
@@ -722,8 +715,12 @@ pub fn run(cfg: &PipelineConfig, opts: &RunOptions) -> Result<RunSummary> {
 
     // Everything succeeded: put the outputs in place.
     metrics_tmp.commit()?;
-    if let Some(w) = sink {
+    let (writer, aug_path, aug_meta, aug_opts) = sink;
+    if let Some(w) = writer {
         w.finish()?;
+    } else if cfg.output.write_augmented {
+        let (od, ad) = store.read().unwrap_or_else(|p| p.into_inner()).as_ref().map(|s| s.dims()).unwrap_or((0, 0));
+        TransitionWriter::create(&aug_path, &aug_meta, od, ad, aug_opts)?.finish()?;
     }
     let (aug_total, held, evicted) = {
         let guard = store.read().unwrap_or_else(|p| p.into_inner());

@@ -120,6 +120,7 @@ fn minari_folder_round_trip() {
     assert_eq!(m.env, "Pendulum-v1");
     assert_eq!(m.dataset, "pendulum/small-v0");
     assert_eq!((m.ref_min_score, m.ref_max_score), (Some(-1200.0), Some(-150.0)));
+    assert!(m.extra["minari.observation_space"].contains("Box"), "spaces kept from the metadata");
     let lengths = [40usize, 25, 60];
     let mut row = 0;
     let mut base = 0;

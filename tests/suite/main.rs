@@ -5,6 +5,7 @@ mod cli;
 mod convert;
 mod data;
 mod nn;
+mod offline;
 mod pendulum;
 mod pipeline;
 mod store;

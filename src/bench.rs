@@ -1,0 +1,225 @@
+//! `uada bench`: throughput of every stage, each beside a same-run baseline.
+//!
+//! Every figure is measured in this process, in this run: the network paths
+//! are reported as achieved GFLOP/s next to a large-gemm ceiling measured
+//! first, and the pipeline's learner rate with augmentation on is reported as
+//! a ratio to the rate with it off. Data is synthetic of D4RL shape
+//! (obs 17, act 6) unless a row says otherwise; `--quick` shrinks every size.
+
+use std::path::Path;
+use std::time::Instant;
+
+use serde::Serialize;
+
+use crate::augment::{AugmentParams, Augmenter, Method};
+use crate::config::PipelineConfig;
+use crate::error::Result;
+use crate::io::{self, TransitionReader, WriteOptions};
+use crate::learner::td3bc::{actor_spec, critic_spec};
+use crate::learner::{Td3Bc, Td3BcParams};
+use crate::nn::{self, MaskRng};
+use crate::pipeline::{self, RunOptions};
+use crate::schema::{DatasetMeta, Transitions};
+use crate::store::{Batch, Normalizer, ReplayStore};
+
+/// One row of the table.
+#[derive(Debug, Clone, Serialize)]
+pub struct BenchRow {
+    pub stage: String,
+    pub value: f64,
+    pub unit: String,
+    /// Achieved GFLOP/s, for network paths.
+    pub gflops: Option<f64>,
+    /// `gflops` as a share of the same-run gemm ceiling.
+    pub of_ceiling: Option<f64>,
+    pub note: String,
+}
+
+fn row(stage: impl Into<String>, value: f64, unit: &str) -> BenchRow {
+    BenchRow { stage: stage.into(), value, unit: unit.into(), gflops: None, of_ceiling: None, note: String::new() }
+}
+
+/// Synthetic transitions of the given widths.
+pub fn synthetic(rows: usize, od: usize, ad: usize, seed: u64) -> Transitions {
+    let mut r = MaskRng::new(seed);
+    let mut t = Transitions::with_capacity(od, ad, rows);
+    let mut o = vec![0f32; od];
+    let mut n = vec![0f32; od];
+    let mut a = vec![0f32; ad];
+    for i in 0..rows {
+        o.iter_mut().for_each(|v| *v = r.normal() as f32);
+        n.iter_mut().for_each(|v| *v = r.normal() as f32);
+        a.iter_mut().for_each(|v| *v = (r.uniform() * 2.0 - 1.0) as f32);
+        t.push_dataset_row(&o, &a, r.normal() as f32, &n, i % 997 == 996, i % 1000 == 999, (i / 1000) as u64, (i % 1000) as u32);
+    }
+    t
+}
+
+fn time<T>(reps: usize, mut f: impl FnMut() -> T) -> f64 {
+    let t0 = Instant::now();
+    for _ in 0..reps.max(1) {
+        std::hint::black_box(f());
+    }
+    t0.elapsed().as_secs_f64() / reps.max(1) as f64
+}
+
+/// Runs the whole table. `scratch` holds temporary files.
+pub fn run_all(quick: bool, scratch: &Path, dataset: &Path) -> Result<Vec<BenchRow>> {
+    std::fs::create_dir_all(scratch).map_err(|e| crate::Error::io(scratch, e))?;
+    let cpus = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(2);
+    let all = rayon::ThreadPoolBuilder::new().num_threads(cpus).build().expect("pool");
+    let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().expect("pool");
+    let mut rows = Vec::new();
+
+    let ceiling = all.install(|| nn::matmul_gflops(1024, 1024, 1024, if quick { 3 } else { 10 }));
+    let ceiling1 = one.install(|| nn::matmul_gflops(1024, 1024, 1024, if quick { 2 } else { 5 }));
+    let mut r = row(format!("gemm 1024³ f32 ({cpus} threads)"), ceiling, "GFLOP/s");
+    r.note = "ceiling for the network rows".into();
+    rows.push(r);
+    rows.push(row("gemm 1024³ f32 (1 thread)", ceiling1, "GFLOP/s"));
+
+    // Parquet write and read, D4RL shape.
+    let n = if quick { 100_000 } else { 1_000_000 };
+    let data = synthetic(n, 17, 6, 1);
+    let file = scratch.join("bench-d4rl.parquet");
+    for codec in [io::Codec::Zstd, io::Codec::Snappy, io::Codec::None] {
+        let t = time(1, || io::write_transitions(&file, &data, &DatasetMeta::default(), WriteOptions { codec, ..WriteOptions::default() }));
+        let bytes = std::fs::metadata(&file).map(|m| m.len()).unwrap_or(0) as f64;
+        let mut w = row(format!("parquet write {codec:?} ({n} rows)"), n as f64 / t, "rows/s");
+        w.note = format!("{:.0} MB/s of file", bytes / t / 1e6);
+        rows.push(w);
+        let t = time(1, || {
+            let mut total = 0;
+            for b in TransitionReader::open(&file).expect("written above") {
+                total += b.expect("valid").len();
+            }
+            total
+        });
+        let mut rd = row(format!("parquet read {codec:?} ({n} rows)"), n as f64 / t, "rows/s");
+        rd.note = format!("{:.0} MB/s of file", bytes / t / 1e6);
+        rows.push(rd);
+    }
+
+    // Store insert and sample.
+    let mut store = ReplayStore::new(data.clone(), n);
+    let aug = synthetic(n / 2, 17, 6, 2);
+    let t = time(1, || store.insert_augmented(&aug).len());
+    rows.push(row("store insert (augmented region)", aug.len() as f64 / t, "rows/s"));
+    let mut rng = MaskRng::new(3);
+    let mut buf = Transitions::default();
+    let mut ids = Vec::new();
+    let reps = if quick { 50 } else { 400 };
+    let t = time(reps, || store.sample_into(256, &mut rng, None, &mut buf, &mut ids));
+    rows.push(row("store sample (batch 256)", 256.0 / t, "rows/s"));
+
+    // Augmenters on a 256-row batch, 3×256 critics (DESIGN §6 shape).
+    let norm = Normalizer::fit(&data);
+    let params = Td3BcParams { hidden: vec![256, 256, 256], ..Td3BcParams::default() };
+    let agent = Td3Bc::new(params.clone(), 17, 6, 1.0, 0);
+    let snap = agent.snapshot(1, norm.clone());
+    let batch = {
+        let mut b = Transitions::new(17, 6);
+        for i in 0..256 {
+            b.push_from(&data, i);
+        }
+        b
+    };
+    let bids: Vec<u64> = (0..256).collect();
+    let macs = critic_spec(&params, 17, 6).macs_per_row() as f64;
+    for (label, method, t_passes) in [
+        ("augment uada T=10", Method::Uada, 10usize),
+        ("augment uada T=100", Method::Uada, 100),
+        ("augment gaussian", Method::Gaussian, 1),
+        ("augment adversarial", Method::Adversarial, 1),
+    ] {
+        let mut a = Augmenter::new(AugmentParams { method, mc_samples: t_passes, ..AugmentParams::default() }, 4)?;
+        all.install(|| a.augment(&snap, &batch, &bids));
+        let reps = if quick { 1 } else if t_passes == 100 { 6 } else { 20 };
+        let t = time(reps, || all.install(|| a.augment(&snap, &batch, &bids)));
+        let mut r = row(format!("{label} (batch 256, 3×256)"), 256.0 / t, "transitions/s");
+        if method == Method::Uada {
+            let gf = 2.0 * t_passes as f64 * 256.0 * 2.0 * macs / t / 1e9;
+            r.gflops = Some(gf);
+            r.of_ceiling = Some(gf / ceiling);
+        }
+        rows.push(r);
+    }
+
+    // Learner updates, CORL TD3+BC (256-256), one thread as the pipeline runs it.
+    let lparams = Td3BcParams::default();
+    let mut learner = Td3Bc::new(lparams.clone(), 17, 6, 1.0, 0);
+    let batches: Vec<Batch> = (0..8)
+        .map(|k| {
+            let (s, _) = store.sample(256, &mut MaskRng::new(k), None);
+            Batch::from_transitions(&s, &norm)
+        })
+        .collect();
+    one.install(|| learner.update(&batches[0]));
+    let steps = if quick { 20 } else { 200 };
+    let mut k = 0;
+    let t = time(steps, || {
+        k += 1;
+        one.install(|| learner.update(&batches[k % batches.len()]))
+    });
+    let cm = critic_spec(&lparams, 17, 6).macs_per_row() as f64;
+    let am = actor_spec(&lparams, 17, 6, 1.0).macs_per_row() as f64;
+    let flops = 256.0 * 2.0 * (2.0 * 3.0 * cm + 2.0 * cm + am + 0.5 * (3.0 * am + 3.0 * cm));
+    let mut r = row("td3bc update (batch 256, 256-256)", 1.0 / t, "updates/s");
+    r.gflops = Some(flops / t / 1e9);
+    r.of_ceiling = Some(flops / t / 1e9 / ceiling1);
+    r.note = "of the 1-thread ceiling".into();
+    rows.push(r);
+
+    // Whole pipeline on the shipped dataset, augmentation off then on.
+    let mut rates = Vec::new();
+    for method in ["none", "uada"] {
+        let text = format!(
+            "name = \"bench-{method}\"\n[dataset]\npath = \"{}\"\n[augment]\nmethod = \"{method}\"\n[learner]\nsteps = {}\n[eval]\nevery = 0\nepisodes = 5\n",
+            dataset.display(),
+            if quick { 300 } else { 2000 }
+        );
+        let cfg = PipelineConfig::from_toml(&text, Path::new("bench.toml"))?;
+        let s = pipeline::run(&cfg, &RunOptions { out: Some(scratch.join(format!("pipeline-{method}"))), ..RunOptions::default() })?;
+        let mut r = row(format!("pipeline learner, augmentation {method}"), s.updates_per_s, "steps/s");
+        r.note = format!(
+            "learner waited {:.2}% on its channel; {:.0} augmented/s",
+            100.0 * s.learner_wait_fraction,
+            s.augmented_per_s
+        );
+        rates.push(s.updates_per_s);
+        rows.push(r);
+    }
+    let mut r = row("pipeline learner rate, uada on / off", rates[1] / rates[0], "ratio");
+    r.note = "same run".into();
+    rows.push(r);
+
+    // `uada augment` whole process on the shipped dataset with the run's checkpoint.
+    let ckpt = scratch.join("pipeline-uada").join("checkpoint.safetensors");
+    let subset = scratch.join("augment-input.parquet");
+    let (full, meta) = io::read_transitions(dataset)?;
+    let take = if quick { 2_000 } else { 20_000 }.min(full.len());
+    let mut part = Transitions::with_capacity(full.obs_dim, full.act_dim, take);
+    for i in 0..take {
+        part.push_from(&full, i);
+    }
+    io::write_transitions(&subset, &part, &meta, WriteOptions::default())?;
+    let rep = crate::offline::augment_file(&ckpt, &subset, &scratch.join("augment-output.parquet"), &crate::offline::OfflineOptions::default())?;
+    let mut r = row(format!("uada augment (whole process, {take} rows, T=100)"), rep.transitions_per_s, "transitions/s");
+    r.note = format!("{} critics as trained by the pipeline row", dataset.display());
+    rows.push(r);
+    Ok(rows)
+}
+
+/// The table as text.
+pub fn to_text(rows: &[BenchRow]) -> String {
+    use std::fmt::Write;
+    let mut s = String::new();
+    let _ = writeln!(s, "{:<52} {:>14} {:<14} {:>9} {:>8}  note", "stage", "value", "unit", "GFLOP/s", "ceiling");
+    for r in rows {
+        let g = r.gflops.map(|g| format!("{g:.1}")).unwrap_or_default();
+        let c = r.of_ceiling.map(|c| format!("{:.0}%", 100.0 * c)).unwrap_or_default();
+        let v = if r.value >= 100.0 { format!("{:.0}", r.value) } else { format!("{:.3}", r.value) };
+        let _ = writeln!(s, "{:<52} {:>14} {:<14} {:>9} {:>8}  {}", r.stage, v, r.unit, g, c, r.note);
+    }
+    s
+}

@@ -1,0 +1,68 @@
+//! `uada augment`: offline augmentation equals the pipeline's augmenter.
+
+use std::path::Path;
+
+use uada::augment::{AugmentParams, Augmenter, Method};
+use uada::config::PipelineConfig;
+use uada::io::{self, TransitionReader};
+use uada::learner::Td3Bc;
+use uada::offline::{self, OfflineOptions};
+use uada::pipeline::{self, RunOptions};
+use uada::schema::Origin;
+
+use crate::support::*;
+
+#[test]
+fn offline_augmentation_matches_the_augment_stage_and_keeps_provenance() {
+    let dir = temp_dir("offline");
+    let data = write_small(&dir, "d.parquet", 1500, 500);
+    let cfg = PipelineConfig::from_toml(&crate::pipeline::tiny_toml(&data, "none"), Path::new("t.toml")).unwrap();
+    let run = dir.join("run");
+    pipeline::run(&cfg, &RunOptions { out: Some(run.clone()), ..RunOptions::default() }).unwrap();
+    let ckpt = run.join("checkpoint.safetensors");
+
+    let params = AugmentParams { method: Method::Uada, mc_samples: 12, ..AugmentParams::default() };
+    let opts = OfflineOptions { params: params.clone(), copies: 2, threads: 2, seed: 5, block_rows: 400, ..OfflineOptions::default() };
+    let out = dir.join("aug.parquet");
+    let rep = offline::augment_file(&ckpt, &data, &out, &opts).unwrap();
+    assert_eq!((rep.rows_in, rep.rows_out), (1500, 3000));
+    let (got, meta) = io::read_transitions(&out).unwrap();
+    assert_eq!(meta.env, "Pendulum-v1");
+
+    // the same computation through the stage's Augmenter, one thread
+    let (agent, norm, ck) = Td3Bc::load(&ckpt).unwrap();
+    let version: u64 = ck.meta_parse("learner_steps").unwrap();
+    let snap = agent.snapshot(version, norm);
+    let mut aug = Augmenter::new(params, 5).unwrap();
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+    let mut expected = uada::schema::Transitions::new(3, 1);
+    let mut row0 = 0u64;
+    for block in TransitionReader::open_with_batch_rows(&data, 400).unwrap() {
+        let block = block.unwrap();
+        let ids: Vec<u64> = (row0..row0 + block.len() as u64).collect();
+        for _ in 0..2 {
+            expected.extend(&pool.install(|| aug.augment(&snap, &block, &ids)));
+        }
+        row0 += block.len() as u64;
+    }
+    assert_eq!(got, expected);
+    assert!(got.origin.iter().all(|&o| o == Origin::Uada));
+    assert!(got.critic_version.iter().all(|&v| v == 400));
+    let (src, _) = io::read_transitions(&data).unwrap();
+    for i in 0..got.len() {
+        let p = got.parent[i] as usize;
+        assert_eq!(got.action_row(i), src.action_row(p));
+        assert_eq!(got.next_obs_row(i), src.next_obs_row(p));
+        assert_eq!(got.generation[i], 1);
+    }
+    // a checkpoint of other widths is refused, naming both
+    let other = dir.join("other.parquet");
+    let (mut t, m) = small_dataset(10);
+    t.obs_dim = 1;
+    t.obs = t.obs.iter().step_by(3).copied().collect();
+    t.next_obs = t.next_obs.iter().step_by(3).copied().collect();
+    io::write_transitions(&other, &t, &m, io::WriteOptions::default()).unwrap();
+    let err = offline::augment_file(&ckpt, &other, &dir.join("x.parquet"), &opts).unwrap_err().to_string();
+    assert!(err.contains("other.parquet") && err.contains("checkpoint"), "{err}");
+    assert!(!dir.join("x.parquet").exists());
+}
