@@ -96,8 +96,8 @@ impl Default for AugmentParams {
         AugmentParams {
             method: Method::Uada,
             mc_samples: 100,
-            lambda: 1e-3,
-            epsilon_max: 1e-2,
+            lambda: 1e-4,
+            epsilon_max: 1e-3,
             var_floor: 1e-2,
             sigma2: 0.0,
             uncertainty_of: UncertaintyOf::Target,

@@ -95,9 +95,9 @@ enum Command {
         /// T, stochastic passes per transition.
         #[arg(long, default_value_t = 100)]
         mc_samples: usize,
-        #[arg(long, default_value_t = 1e-3)]
+        #[arg(long, default_value_t = 1e-4)]
         lambda: f64,
-        #[arg(long, default_value_t = 1e-2)]
+        #[arg(long, default_value_t = 1e-3)]
         epsilon_max: f64,
         #[arg(long, default_value_t = 1e-2)]
         var_floor: f64,
