@@ -303,7 +303,8 @@ pub fn run(cfg: &PipelineConfig, opts: &RunOptions) -> Result<RunSummary> {
     let store: Arc<RwLock<Option<ReplayStore>>> = Arc::new(RwLock::new(None));
     let snapshot: Arc<Mutex<Option<Arc<CriticSnapshot>>>> = Arc::new(Mutex::new(None));
 
-    let (src_tx, src_rx) = bounded::<Transitions>(4);
+    // `None` marks the end of the dataset: a source that hangs up without it failed.
+    let (src_tx, src_rx) = bounded::<Option<Transitions>>(4);
     let (aug_tx, aug_rx) = bounded::<Transitions>(4);
     let (sink_tx, sink_rx) = bounded::<Transitions>(8);
     let (norm_sampler_tx, norm_sampler_rx) = bounded::<Normalizer>(1);
@@ -324,8 +325,9 @@ pub fn run(cfg: &PipelineConfig, opts: &RunOptions) -> Result<RunSummary> {
             spawn_stage(&ctl, "source", move |ctl| {
                 let reader = TransitionReader::open_with_batch_rows(&path, rows)?;
                 for block in reader {
-                    ctl.send(&src_tx, block?)?;
+                    ctl.send(&src_tx, Some(block?))?;
                 }
+                ctl.send(&src_tx, None)?;
                 Ok(())
             })?,
         ));
@@ -341,10 +343,15 @@ pub fn run(cfg: &PipelineConfig, opts: &RunOptions) -> Result<RunSummary> {
             "store",
             spawn_stage(&ctl, "store", move |ctl| {
                 let mut originals: Option<Transitions> = None;
-                while let Some(block) = ctl.recv(&src_rx)? {
-                    match &mut originals {
-                        None => originals = Some(block),
-                        Some(o) => o.extend(&block),
+                loop {
+                    match ctl.recv(&src_rx)? {
+                        Some(Some(block)) => match &mut originals {
+                            None => originals = Some(block),
+                            Some(o) => o.extend(&block),
+                        },
+                        Some(None) => break,
+                        // the source hung up without finishing: it failed
+                        None => return Err(Halt::Stopped),
                     }
                 }
                 let originals = match originals {

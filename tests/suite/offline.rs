@@ -66,3 +66,32 @@ fn offline_augmentation_matches_the_augment_stage_and_keeps_provenance() {
     assert!(err.contains("other.parquet") && err.contains("checkpoint"), "{err}");
     assert!(!dir.join("x.parquet").exists());
 }
+
+#[test]
+fn bench_quick_reports_every_stage() {
+    let dir = temp_dir("bench_quick");
+    let rows = uada::bench::run_all(true, &dir, Path::new("data/pendulum-medium-v0.parquet")).unwrap();
+    for stage in [
+        "gemm 1024³",
+        "parquet write Zstd",
+        "parquet read Zstd",
+        "parquet read None",
+        "store insert",
+        "store sample",
+        "augment uada T=10 ",
+        "augment uada T=100",
+        "augment gaussian",
+        "augment adversarial",
+        "td3bc update",
+        "pipeline learner, augmentation none",
+        "pipeline learner, augmentation uada",
+        "pipeline learner rate, uada on / off",
+        "uada augment (whole process",
+    ] {
+        let r = rows.iter().find(|r| r.stage.starts_with(stage)).unwrap_or_else(|| panic!("no row for {stage}"));
+        assert!(r.value.is_finite() && r.value > 0.0, "{stage}: {}", r.value);
+    }
+    let uada100 = rows.iter().find(|r| r.stage.starts_with("augment uada T=100")).unwrap();
+    assert!(uada100.gflops.unwrap() > 0.0 && uada100.of_ceiling.unwrap() > 0.0);
+    assert!(uada::bench::to_text(&rows).contains("transitions/s"));
+}
