@@ -87,21 +87,22 @@ fn main() {
     let ups = |i: usize| mean_std(&rows[i].1.iter().map(|r| r.updates_per_s).collect::<Vec<_>>()).0;
     println!("learner updates/s, UADA on / off: {:.3}", ups(1) / ups(0));
 
-    let series: Vec<(String, Vec<(f64, f64)>)> = rows
+    let series: Vec<(String, Vec<(f64, f64, f64)>)> = rows
         .iter()
         .map(|(label, runs)| {
             let n = runs[0].evals.len();
             let pts = (0..n)
                 .map(|k| {
                     let scores: Vec<f64> = runs.iter().filter_map(|r| r.evals.get(k).and_then(|p| p.normalized_score)).collect();
-                    (runs[0].evals[k].step as f64, mean_std(&scores).0)
+                    let (m, s) = mean_std(&scores);
+                    (runs[0].evals[k].step as f64, m, s)
                 })
                 .collect();
-            (format!("{label} (mean of {seeds})"), pts)
+            (format!("{label} (mean ± std of {seeds} seeds)"), pts)
         })
         .collect();
-    let refs: Vec<(&str, Vec<(f64, f64)>)> = series.iter().map(|(l, p)| (l.as_str(), p.clone())).collect();
-    let svg = uada::plot::line_chart("pendulum-medium-v0: normalised score", "learner step", "normalised score", &refs);
+    let refs: Vec<(&str, Vec<(f64, f64, f64)>)> = series.iter().map(|(l, p)| (l.as_str(), p.clone())).collect();
+    let svg = uada::plot::band_chart("pendulum-medium-v0: normalised score", "learner step", "normalised score", &refs);
     std::fs::write(out_root.join("quality_curves.svg"), svg).unwrap();
     let json = serde_json::json!({ "behaviour_score": behaviour, "seeds": seeds, "rows": json_rows, "updates_ratio_on_off": ups(1) / ups(0) });
     std::fs::write(out_root.join("quality.json"), serde_json::to_string_pretty(&json).unwrap()).unwrap();

@@ -11,15 +11,25 @@ use crate::pipeline::RunSummary;
 
 /// A line chart of `(x, y)` series with axes, ticks and a legend.
 pub fn line_chart(title: &str, x_label: &str, y_label: &str, series: &[(&str, Vec<(f64, f64)>)]) -> String {
+    let banded: Vec<(&str, Vec<(f64, f64, f64)>)> = series
+        .iter()
+        .map(|(n, pts)| (*n, pts.iter().map(|&(x, y)| (x, y, 0.0)).collect()))
+        .collect();
+    band_chart(title, x_label, y_label, &banded)
+}
+
+/// A line chart of `(x, mean, spread)` series: each line is drawn with a
+/// shaded band `mean ± spread` (e.g. the std over seeds).
+pub fn band_chart(title: &str, x_label: &str, y_label: &str, series: &[(&str, Vec<(f64, f64, f64)>)]) -> String {
     let (w, h) = (720.0, 420.0);
     let (ml, mr, mt, mb) = (70.0, 20.0, 40.0, 50.0);
     let pts = series.iter().flat_map(|(_, s)| s.iter());
     let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
-    for &(x, y) in pts {
+    for &(x, y, d) in pts {
         x0 = x0.min(x);
         x1 = x1.max(x);
-        y0 = y0.min(y);
-        y1 = y1.max(y);
+        y0 = y0.min(y - d);
+        y1 = y1.max(y + d);
     }
     if x0 > x1 {
         (x0, x1, y0, y1) = (0.0, 1.0, 0.0, 1.0);
@@ -53,9 +63,15 @@ pub fn line_chart(title: &str, x_label: &str, y_label: &str, series: &[(&str, Ve
     let colors = ["#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b"];
     for (i, (name, pts)) in series.iter().enumerate() {
         let c = colors[i % colors.len()];
-        let path: Vec<String> = pts.iter().map(|&(x, y)| format!("{:.1},{:.1}", sx(x), sy(y))).collect();
+        if pts.iter().any(|p| p.2 > 0.0) {
+            let upper = pts.iter().map(|&(x, y, d)| format!("{:.1},{:.1}", sx(x), sy(y + d)));
+            let lower = pts.iter().rev().map(|&(x, y, d)| format!("{:.1},{:.1}", sx(x), sy(y - d)));
+            let ring: Vec<String> = upper.chain(lower).collect();
+            let _ = writeln!(s, r#"<polygon fill="{c}" fill-opacity="0.18" stroke="none" points="{}"/>"#, ring.join(" "));
+        }
+        let path: Vec<String> = pts.iter().map(|&(x, y, _)| format!("{:.1},{:.1}", sx(x), sy(y))).collect();
         let _ = writeln!(s, r#"<polyline fill="none" stroke="{c}" stroke-width="2" points="{}"/>"#, path.join(" "));
-        for &(x, y) in pts {
+        for &(x, y, _) in pts {
             let _ = writeln!(s, r#"<circle cx="{:.1}" cy="{:.1}" r="3" fill="{c}"/>"#, sx(x), sy(y));
         }
         let ly = mt + 8.0 + 16.0 * i as f64;
