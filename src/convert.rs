@@ -269,6 +269,23 @@ fn assemble(
     Ok((written, dropped, episodes))
 }
 
+/// Streams a row source into a new file: `(rows in, obs, act, derived s', (out, dropped, episodes))`.
+#[allow(clippy::type_complexity)]
+fn write_rows(
+    src: &mut dyn RowSource,
+    input: &Path,
+    output: &Path,
+    meta: &DatasetMeta,
+    opts: WriteOptions,
+    chunk_rows: usize,
+) -> Result<(usize, usize, usize, bool, (u64, u64, u64))> {
+    let (od, ad, n, derived) = (src.obs_dim(), src.act_dim(), src.rows(), !src.has_next_obs());
+    let mut w = TransitionWriter::create(output, meta, od, ad, opts)?;
+    let r = assemble(input, src, &mut w, chunk_rows)?;
+    w.finish()?;
+    Ok((n, od, ad, derived, r))
+}
+
 /// Converts `input` into a uada transition file at `output`.
 pub fn convert(input: &Path, output: &Path, opts: &ConvertOptions) -> Result<ConvertReport> {
     let format = match opts.format {
@@ -291,29 +308,10 @@ pub fn convert(input: &Path, output: &Path, opts: &ConvertOptions) -> Result<Con
         row_group_rows: opts.row_group_rows,
     };
     let (rows_in, od, ad, derived, (rows_out, dropped, episodes)) = match format {
-        Format::D4rl => {
-            let mut src = hdf5::D4rlSource::open(input)?;
-            let (od, ad, n, d) = (src.obs_dim(), src.act_dim(), src.rows(), !src.has_next_obs());
-            let mut w = TransitionWriter::create(output, &meta, od, ad, write_opts)?;
-            let r = assemble(input, &mut src, &mut w, opts.chunk_rows)?;
-            w.finish()?;
-            (n, od, ad, d, r)
-        }
-        Format::Npz => {
-            let mut src = npz::NpzSource::open(input)?;
-            let (od, ad, n, d) = (src.obs_dim(), src.act_dim(), src.rows(), !src.has_next_obs());
-            let mut w = TransitionWriter::create(output, &meta, od, ad, write_opts)?;
-            let r = assemble(input, &mut src, &mut w, opts.chunk_rows)?;
-            w.finish()?;
-            (n, od, ad, d, r)
-        }
+        Format::D4rl => write_rows(&mut hdf5::D4rlSource::open(input)?, input, output, &meta, write_opts, opts.chunk_rows)?,
+        Format::Npz => write_rows(&mut npz::NpzSource::open(input)?, input, output, &meta, write_opts, opts.chunk_rows)?,
         Format::Csv | Format::ParquetFlat => {
-            let mut src = flat::FlatSource::open(input, format)?;
-            let (od, ad, n, d) = (src.obs_dim(), src.act_dim(), src.rows(), !src.has_next_obs());
-            let mut w = TransitionWriter::create(output, &meta, od, ad, write_opts)?;
-            let r = assemble(input, &mut src, &mut w, opts.chunk_rows)?;
-            w.finish()?;
-            (n, od, ad, d, r)
+            write_rows(&mut flat::FlatSource::open(input, format)?, input, output, &meta, write_opts, opts.chunk_rows)?
         }
         Format::Minari => {
             let m = hdf5::minari_meta(input)?;
