@@ -296,9 +296,8 @@ impl Augmenter {
     /// provenance; `method = none` returns an empty block.
     pub fn augment(&mut self, snap: &CriticSnapshot, src: &Transitions, ids: &[u64]) -> Transitions {
         let (od, ad) = (src.obs_dim, src.act_dim);
-        let mut out = Transitions::with_capacity(od, ad, src.len());
         if self.params.method == Method::None || src.is_empty() {
-            return out;
+            return Transitions::new(od, ad);
         }
         let batch_seed = self
             .seed
@@ -364,27 +363,20 @@ impl Augmenter {
                 (new_obs, vars, eps)
             })
             .collect();
-        let origin = self.params.method.origin();
-        for (ci, (new_obs, vars, eps)) in parts.into_iter().enumerate() {
-            let start = starts[ci];
-            for (j, (&var, &e)) in vars.iter().zip(&eps).enumerate() {
-                let i = start + j;
-                out.obs.extend_from_slice(&new_obs[j * od..(j + 1) * od]);
-                out.action.extend_from_slice(src.action_row(i));
-                out.reward.push(src.reward[i]);
-                out.next_obs.extend_from_slice(src.next_obs_row(i));
-                out.terminal.push(src.terminal[i]);
-                out.timeout.push(src.timeout[i]);
-                out.episode.push(src.episode[i]);
-                out.step.push(src.step[i]);
-                out.origin.push(origin);
-                out.parent.push(ids[i]);
-                out.uncertainty.push(var as f32);
-                out.epsilon.push(e as f32);
-                out.generation.push(src.generation[i] + 1);
-                out.critic_version.push(snap.version);
-            }
+        // Everything but the state and the provenance is the source's.
+        let mut out = src.clone();
+        out.obs.clear();
+        out.uncertainty.clear();
+        out.epsilon.clear();
+        for (new_obs, vars, eps) in parts {
+            out.obs.extend_from_slice(&new_obs);
+            out.uncertainty.extend(vars.iter().map(|&v| v as f32));
+            out.epsilon.extend(eps.iter().map(|&e| e as f32));
         }
+        out.origin = vec![self.params.method.origin(); rows];
+        out.parent = ids.to_vec();
+        out.generation = src.generation.iter().map(|g| g + 1).collect();
+        out.critic_version = vec![snap.version; rows];
         out
     }
 }

@@ -211,6 +211,28 @@ impl Transitions {
         }
     }
 
+    /// `rows` zero rows (origin dataset), for preallocated storage.
+    pub fn zeroed(obs_dim: usize, act_dim: usize, rows: usize) -> Self {
+        Transitions {
+            obs_dim,
+            act_dim,
+            obs: vec![0.0; rows * obs_dim],
+            action: vec![0.0; rows * act_dim],
+            reward: vec![0.0; rows],
+            next_obs: vec![0.0; rows * obs_dim],
+            terminal: vec![false; rows],
+            timeout: vec![false; rows],
+            episode: vec![0; rows],
+            step: vec![0; rows],
+            origin: vec![Origin::Dataset; rows],
+            parent: vec![0; rows],
+            uncertainty: vec![0.0; rows],
+            epsilon: vec![0.0; rows],
+            generation: vec![0; rows],
+            critic_version: vec![0; rows],
+        }
+    }
+
     /// Number of rows.
     pub fn len(&self) -> usize {
         self.reward.len()

@@ -130,24 +130,7 @@ impl ReplayStore {
     pub fn new(originals: Transitions, augmented_capacity: usize) -> Self {
         let (od, ad) = (originals.obs_dim, originals.act_dim);
         let c = augmented_capacity;
-        let aug = Transitions {
-            obs_dim: od,
-            act_dim: ad,
-            obs: vec![0.0; c * od],
-            action: vec![0.0; c * ad],
-            reward: vec![0.0; c],
-            next_obs: vec![0.0; c * od],
-            terminal: vec![false; c],
-            timeout: vec![false; c],
-            episode: vec![0; c],
-            step: vec![0; c],
-            origin: vec![crate::schema::Origin::Dataset; c],
-            parent: vec![0; c],
-            uncertainty: vec![0.0; c],
-            epsilon: vec![0.0; c],
-            generation: vec![0; c],
-            critic_version: vec![0; c],
-        };
+        let aug = Transitions::zeroed(od, ad, c);
         let next_id = originals.len() as u64;
         ReplayStore {
             originals,
