@@ -15,7 +15,7 @@
 //! episodes from seeds derived from the collection seed, measured here and
 //! stored in the file's metadata.
 
-use crate::env::{self, pendulum, Env};
+use crate::env::{self, mountain_car, pendulum, Env};
 use crate::error::{Error, Result};
 use crate::nn::MaskRng;
 use crate::schema::{DatasetMeta, Transitions};
@@ -24,6 +24,10 @@ use crate::schema::{DatasetMeta, Transitions};
 pub const MEDIUM_RANDOM_PROB: f64 = 0.6;
 /// Std of the Gaussian noise added to the expert's torque in `medium`.
 pub const MEDIUM_NOISE: f64 = 1.0;
+/// MountainCar's energy pumping survives random actions, so its `medium`
+/// (and the noisy episodes of `medium-replay`) also negate the expert's push
+/// with this probability.
+pub const MOUNTAIN_CAR_MEDIUM_FLIP: f64 = 0.31;
 /// Episodes used to measure each reference score.
 pub const REF_EPISODES: u64 = 200;
 
@@ -77,16 +81,27 @@ fn episode_quality(b: Behavior, episode: u64, episodes: u64) -> (f64, f64) {
     }
 }
 
+fn flip_prob(env_name: &str, random_prob: f64) -> f64 {
+    if env_name == "MountainCarContinuous-v0" && random_prob > 0.0 && random_prob < 1.0 {
+        MOUNTAIN_CAR_MEDIUM_FLIP
+    } else {
+        0.0
+    }
+}
+
 /// The scripted expert of a built-in environment.
 pub fn expert_action(env_name: &str, obs: &[f32]) -> Result<Vec<f32>> {
     match env_name {
         "Pendulum-v1" => Ok(vec![pendulum::expert_action(obs)]),
+        "MountainCarContinuous-v0" => Ok(vec![mountain_car::expert_action(obs)]),
         other => Err(Error::config(format!("no scripted expert for environment `{other}`"))),
     }
 }
 
 struct Actor<'a> {
     env_name: &'a str,
+    /// Probability of negating the expert's action (0 draws nothing).
+    flip_prob: f64,
     low: Vec<f32>,
     high: Vec<f32>,
     random_prob: f64,
@@ -105,6 +120,9 @@ impl Actor<'_> {
                 .collect();
         }
         let mut a = expert_action(self.env_name, obs).expect("expert exists for a built-in env");
+        if self.flip_prob > 0.0 && self.rng.uniform() < self.flip_prob {
+            a.iter_mut().for_each(|v| *v = -*v);
+        }
         for (k, v) in a.iter_mut().enumerate() {
             *v = (*v + (self.noise * self.rng.normal()) as f32).clamp(self.low[k], self.high[k]);
         }
@@ -119,6 +137,7 @@ pub fn mean_return(env_name: &str, behavior: Behavior, episodes: u64, seed: u64)
     let (random_prob, noise) = episode_quality(behavior, 0, 1);
     let mut actor = Actor {
         env_name,
+        flip_prob: flip_prob(env_name, random_prob),
         low,
         high,
         random_prob,
@@ -153,6 +172,7 @@ pub fn collect(
         let (random_prob, noise) = episode_quality(behavior, episode, episodes);
         let mut actor = Actor {
             env_name,
+            flip_prob: flip_prob(env_name, random_prob),
             low: low.clone(),
             high: high.clone(),
             random_prob,

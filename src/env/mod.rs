@@ -5,6 +5,7 @@
 //! from our own seeded generator, so the *distribution* of initial states is
 //! Gymnasium's but the draws for a given seed are not numpy's.
 
+pub mod mountain_car;
 pub mod pendulum;
 
 use crate::error::{Error, Result};
@@ -37,12 +38,13 @@ pub trait Env: Send {
 }
 
 /// Names of the built-in environments.
-pub const ENV_NAMES: &[&str] = &["Pendulum-v1"];
+pub const ENV_NAMES: &[&str] = &["Pendulum-v1", "MountainCarContinuous-v0"];
 
 /// Builds a built-in environment by its Gymnasium id.
 pub fn make(name: &str) -> Result<Box<dyn Env>> {
     match name {
         "Pendulum-v1" => Ok(Box::new(pendulum::Pendulum::new(0))),
+        "MountainCarContinuous-v0" => Ok(Box::new(mountain_car::MountainCar::new(0))),
         other => Err(Error::config(format!(
             "unknown environment `{other}`; expected one of {}",
             ENV_NAMES.join(", ")
