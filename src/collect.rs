@@ -198,7 +198,10 @@ pub fn collect(
     let ref_seed = seed.wrapping_add(1 << 32);
     let ref_min = mean_return(env_name, Behavior::Random, REF_EPISODES, ref_seed)?;
     let ref_max = mean_return(env_name, Behavior::Expert, REF_EPISODES, ref_seed)?;
-    let short = env_name.split('-').next().unwrap_or(env_name).to_lowercase();
+    let short = match env_name {
+        "MountainCarContinuous-v0" => "mountaincar".to_string(),
+        _ => env_name.split('-').next().unwrap_or(env_name).to_lowercase(),
+    };
     let meta = DatasetMeta {
         env: env_name.to_string(),
         dataset: format!("{short}-{}-v0", behavior.name()),
