@@ -866,16 +866,9 @@ mod flat {
     use super::*;
     use polars::prelude::*;
 
+    /// The whole table, decoded once (polars reads CSV/Parquet whole).
     pub(super) struct FlatSource {
-        path: PathBuf,
-        obs: Vec<f32>,
-        next_obs: Vec<f32>,
-        action: Vec<f32>,
-        reward: Vec<f32>,
-        terminal: Vec<bool>,
-        timeout: Vec<bool>,
-        episode: Option<Vec<u64>>,
-        step: Option<Vec<u32>>,
+        all: Chunk,
         od: usize,
         ad: usize,
         rows: usize,
@@ -1020,18 +1013,19 @@ mod flat {
             let episode = ints("episode")?;
             let step = ints("step")?.map(|v| v.into_iter().map(|x| x as u32).collect());
             Ok(FlatSource {
-                path: path.to_path_buf(),
                 od: obs_names.len(),
                 ad: act_names.len(),
                 rows,
-                obs,
-                next_obs,
-                action,
-                reward,
-                terminal,
-                timeout,
-                episode,
-                step,
+                all: Chunk {
+                    obs,
+                    next_obs: Some(next_obs),
+                    action,
+                    reward,
+                    terminal,
+                    timeout,
+                    episode,
+                    step,
+                },
             })
         }
     }
@@ -1050,20 +1044,20 @@ mod flat {
             true
         }
         fn read(&mut self, start: usize, end: usize) -> Result<Chunk> {
-            let _ = &self.path;
+            let (c, od, ad) = (&self.all, self.od, self.ad);
             Ok(Chunk {
-                obs: self.obs[start * self.od..end * self.od].to_vec(),
-                next_obs: Some(self.next_obs[start * self.od..end * self.od].to_vec()),
-                action: self.action[start * self.ad..end * self.ad].to_vec(),
-                reward: self.reward[start..end].to_vec(),
-                terminal: self.terminal[start..end].to_vec(),
-                timeout: self.timeout[start..end].to_vec(),
-                episode: self.episode.as_ref().map(|e| e[start..end].to_vec()),
-                step: self.step.as_ref().map(|s| s[start..end].to_vec()),
+                obs: c.obs[start * od..end * od].to_vec(),
+                next_obs: c.next_obs.as_ref().map(|n| n[start * od..end * od].to_vec()),
+                action: c.action[start * ad..end * ad].to_vec(),
+                reward: c.reward[start..end].to_vec(),
+                terminal: c.terminal[start..end].to_vec(),
+                timeout: c.timeout[start..end].to_vec(),
+                episode: c.episode.as_ref().map(|e| e[start..end].to_vec()),
+                step: c.step.as_ref().map(|s| s[start..end].to_vec()),
             })
         }
         fn read_obs(&mut self, start: usize, end: usize) -> Result<Vec<f32>> {
-            Ok(self.obs[start * self.od..end * self.od].to_vec())
+            Ok(self.all.obs[start * self.od..end * self.od].to_vec())
         }
     }
 }
