@@ -22,6 +22,7 @@
 use rayon::prelude::*;
 
 use crate::error::{Error, Result};
+use crate::learner::Policy;
 use crate::nn::{MaskRng, Mlp, Pass};
 use crate::schema::{Origin, Transitions};
 use crate::store::Normalizer;
@@ -155,7 +156,8 @@ pub struct CriticSnapshot {
     pub critic2: Mlp,
     pub target_critic1: Mlp,
     pub target_critic2: Mlp,
-    pub target_actor: Mlp,
+    /// `π'(s')` of the TD target (the learner's target or acting policy).
+    pub next_policy: Policy,
     pub normalizer: Normalizer,
     pub gamma: f64,
 }
@@ -207,11 +209,11 @@ pub fn uncertainty(
     rng: &mut MaskRng,
 ) -> Vec<f64> {
     let od = snap.normalizer.mean.len();
-    let ad = snap.target_actor.spec().output;
+    let ad = snap.next_policy.act_dim();
     let t = p.mc_samples;
     let (x, c1, c2) = match p.uncertainty_of {
         UncertaintyOf::Target => {
-            let next_a = snap.target_actor.forward(next_obs_n, n, Pass::Mean);
+            let next_a = snap.next_policy.act(next_obs_n, n, rng);
             (
                 concat_rows(next_obs_n, od, &next_a, ad, n),
                 &snap.target_critic1,

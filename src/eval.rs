@@ -6,7 +6,8 @@
 
 use crate::env;
 use crate::error::Result;
-use crate::nn::{Mlp, Pass};
+use crate::learner::Policy;
+use crate::nn::MaskRng;
 use crate::schema::DatasetMeta;
 use crate::store::Normalizer;
 
@@ -20,9 +21,11 @@ pub struct EvalResult {
     pub normalized_score: Option<f64>,
 }
 
-/// Runs `episodes` deterministic episodes of `actor` (which sees normalised states).
+/// Runs `episodes` episodes of `policy` (which sees normalised states).
+/// Policies that draw (BCQ's candidates) use a generator seeded from `seed`,
+/// so evaluations stay reproducible.
 pub fn evaluate(
-    actor: &Mlp,
+    policy: &Policy,
     norm: &Normalizer,
     env_name: &str,
     episodes: usize,
@@ -36,6 +39,7 @@ pub fn evaluate(
         .enumerate()
         .map(|(k, e)| e.reset(Some(seed.wrapping_add(k as u64))))
         .collect();
+    let mut rng = MaskRng::new(seed ^ 0xE7A1);
     let mut returns = vec![0.0; episodes];
     let mut active: Vec<bool> = vec![true; episodes];
     while active.iter().any(|&a| a) {
@@ -45,7 +49,7 @@ pub fn evaluate(
             x.extend_from_slice(&obs[k]);
         }
         norm.normalize(&mut x);
-        let acts = actor.forward(&x, idx.len(), Pass::Mean);
+        let acts = policy.act(&x, idx.len(), &mut rng);
         let ad = acts.len() / idx.len();
         for (j, &k) in idx.iter().enumerate() {
             let s = envs[k].step(&acts[j * ad..(j + 1) * ad]);

@@ -18,3 +18,5 @@ pub mod convert;
 pub mod inspect;
 pub mod offline;
 pub mod bench;
+pub mod experiment;
+pub mod png;

@@ -41,6 +41,24 @@ enum Command {
         #[arg(long)]
         quiet: bool,
     },
+    /// Run a grid of datasets × learners × augmenters × seeds (resumable) and
+    /// write results.csv, results.md and PNG plots.
+    Experiment {
+        /// Experiment spec (TOML).
+        spec: PathBuf,
+        /// Output folder (default: the spec's `out`, else runs/experiments/<name>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Cells run at once (default: the spec's `jobs`).
+        #[arg(long)]
+        jobs: Option<usize>,
+        /// Stop after running this many cells (the rest resume later).
+        #[arg(long)]
+        max_cells: Option<usize>,
+        /// Build and check every cell, print the grid and exit.
+        #[arg(long)]
+        dry_run: bool,
+    },
     /// Check a pipeline file and its dataset without running anything.
     Validate {
         pipeline: PathBuf,
@@ -233,6 +251,45 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             );
             Ok(())
         }
+        Command::Experiment {
+            spec,
+            out,
+            jobs,
+            max_cells,
+            dry_run,
+        } => {
+            let exp = uada::experiment::Experiment::load(&spec, out.as_deref(), jobs)?;
+            let done = exp.cells.iter().filter(|c| uada::experiment::finished(c).is_some()).count();
+            println!(
+                "{}: {} cells ({} finished earlier), {} at a time, into {}",
+                exp.name,
+                exp.cells.len(),
+                done,
+                exp.jobs,
+                exp.out.display()
+            );
+            if dry_run {
+                for c in &exp.cells {
+                    println!("  {}", c.id);
+                }
+                return Ok(());
+            }
+            let r = uada::experiment::run(&exp, max_cells)?;
+            println!(
+                "ran {} cells, skipped {} finished ones, in {:.1} s; results in {}/results.md",
+                r.ran,
+                r.skipped,
+                r.wall_s,
+                r.out.display()
+            );
+            if r.rows.len() < exp.cells.len() {
+                println!(
+                    "{} cells remain; run the same command again to continue",
+                    exp.cells.len() - r.rows.len()
+                );
+            }
+            Ok(())
+        }
         Command::Eval {
             checkpoint,
             env,
@@ -240,7 +297,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             seed,
             dataset,
         } => {
-            let (agent, norm, ck) = uada::learner::Td3Bc::load(&checkpoint)?;
+            let (agent, norm, ck) = uada::learner::Agent::load(&checkpoint)?;
             let env = match env {
                 Some(e) => e,
                 None => ck
@@ -259,7 +316,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             if episodes == 0 {
                 anyhow::bail!("--episodes must be at least 1");
             }
-            let r = uada::eval::evaluate(&agent.actor, &norm, &env, episodes, seed, &meta)?;
+            let r = uada::eval::evaluate(&agent.policy(), &norm, &env, episodes, seed, &meta)?;
             println!(
                 "{env}: {episodes} episodes, mean return {:.1} ± {:.1}",
                 r.mean_return, r.std_return

@@ -172,6 +172,26 @@ pub struct Mlp {
     biases: Vec<Vect>,
 }
 
+/// Result of [`Mlp::vjp`].
+#[derive(Debug, Clone)]
+pub struct Vjp {
+    /// The forward pass's outputs, `n × output`.
+    pub out: Vec<f32>,
+    /// `∂L/∂parameters`, layout of [`Mlp::params`].
+    pub param_grads: Vec<Vec<f32>>,
+    /// `∂L/∂input`, `n × input`.
+    pub input_grad: Vec<f32>,
+}
+
+/// Adds `b` into `a` element by element (gradients of two losses).
+pub fn add_grads(a: &mut [Vec<f32>], b: &[Vec<f32>]) {
+    for (x, y) in a.iter_mut().zip(b) {
+        for (u, v) in x.iter_mut().zip(y) {
+            *u += v;
+        }
+    }
+}
+
 /// A differentiable input handle: values flow through networks and record
 /// their backward ops on one tape.
 pub struct Graph {
@@ -282,6 +302,38 @@ impl Mlp {
         let values = y.as_vec();
         let grads = y.sum::<(), _>().backward();
         (values, grads.get(&x).as_vec())
+    }
+
+    /// Forward pass plus a vector–Jacobian product in one go.
+    ///
+    /// Runs the forward pass over `n` rows on a tape, hands the outputs to
+    /// `dy_of`, which returns `∂L/∂outputs` (same layout), and backpropagates
+    /// that: the result holds the outputs, `∂L/∂parameters` (layout of
+    /// [`Mlp::params`]) and `∂L/∂input`. Losses that are plain functions of a
+    /// network's outputs (CQL's log-sum-exp, MMD, tanh-Gaussian log-densities)
+    /// are differentiated by hand this way, and chains of networks are joined
+    /// through `∂L/∂input`. A stochastic pass uses the same masks forward and
+    /// backward.
+    pub fn vjp(&self, input: &[f32], n: usize, pass: Pass<'_>, dy_of: impl FnOnce(&[f32]) -> Vec<f32>) -> Vjp {
+        debug_assert_eq!(input.len(), n * self.spec.input);
+        let x = self.dev.tensor_from_vec(input.to_vec(), (n, self.spec.input));
+        let y = self.forward_t(x.leaky_trace(), pass);
+        let out = y.as_vec();
+        let dy = dy_of(&out);
+        assert_eq!(dy.len(), out.len(), "∂L/∂outputs must match the outputs");
+        let shape = *y.shape();
+        let c = self.dev.tensor_from_vec(dy, shape);
+        let grads = (y * c).sum::<(), _>().backward();
+        let mut param_grads = Vec::with_capacity(2 * self.weights.len());
+        for (w, b) in self.weights.iter().zip(&self.biases) {
+            param_grads.push(grads.get(w).as_vec());
+            param_grads.push(grads.get(b).as_vec());
+        }
+        Vjp {
+            out,
+            param_grads,
+            input_grad: grads.get(&x).as_vec(),
+        }
     }
 
     /// Parameters flattened per tensor: `[w0, b0, w1, b1, …]`.
@@ -463,7 +515,18 @@ impl Adam {
     /// One update of `net` from the gradients of its parameters in `g`.
     pub fn step(&mut self, net: &mut Mlp, g: &GradientSet) {
         let grads = net.param_grads(g);
+        self.step_grads(net, &grads);
+    }
+
+    /// One update of `net` from explicit gradients (layout of [`Mlp::params`]).
+    pub fn step_grads(&mut self, net: &mut Mlp, grads: &[Vec<f32>]) {
         let mut params = net.params();
+        self.step_slices(&mut params, grads);
+        net.set_params(&params);
+    }
+
+    /// One update of free parameters (e.g. a log-temperature) from their gradients.
+    pub fn step_slices(&mut self, params: &mut [Vec<f32>], grads: &[Vec<f32>]) {
         if self.m.is_empty() {
             self.m = params.iter().map(|p| vec![0.0; p.len()]).collect();
             self.v = params.iter().map(|p| vec![0.0; p.len()]).collect();
@@ -474,7 +537,7 @@ impl Adam {
         let step = self.lr / bc1;
         for ((p, gr), (m, v)) in params
             .iter_mut()
-            .zip(&grads)
+            .zip(grads)
             .zip(self.m.iter_mut().zip(self.v.iter_mut()))
         {
             for k in 0..p.len() {
@@ -485,7 +548,6 @@ impl Adam {
                 p[k] -= step * m[k] / denom;
             }
         }
-        net.set_params(&params);
     }
 }
 

@@ -14,7 +14,7 @@ use std::time::Instant;
 use crate::augment::{AugmentParams, Augmenter};
 use crate::error::{Error, Result};
 use crate::io::{Codec, TransitionReader, TransitionWriter, WriteOptions};
-use crate::learner::Td3Bc;
+use crate::learner::Agent;
 use crate::schema::DatasetMeta;
 
 /// Options of an offline augmentation.
@@ -65,17 +65,18 @@ pub fn augment_file(checkpoint: &Path, input: &Path, output: &Path, opts: &Offli
     if !problems.is_empty() {
         return Err(Error::Config { problems });
     }
-    let (agent, norm, ck) = Td3Bc::load(checkpoint)?;
+    let (agent, norm, ck) = Agent::load(checkpoint)?;
+    let (agent_od, agent_ad) = (norm.mean.len(), ck.meta_parse::<usize>("act_dim")?);
     let reader = TransitionReader::open_with_batch_rows(input, opts.block_rows.max(1))?;
     let (od, ad) = (reader.obs_dim(), reader.act_dim());
-    if (od != 0 && od != agent.obs_dim) || (ad != 0 && ad != agent.act_dim) {
+    if (od != 0 && od != agent_od) || (ad != 0 && ad != agent_ad) {
         return Err(Error::Dataset {
             path: input.to_path_buf(),
             message: format!(
                 "obs/act widths {od}/{ad} do not match the checkpoint {} ({}/{})",
                 checkpoint.display(),
-                agent.obs_dim,
-                agent.act_dim
+                agent_od,
+                agent_ad
             ),
         });
     }
@@ -94,8 +95,8 @@ pub fn augment_file(checkpoint: &Path, input: &Path, output: &Path, opts: &Offli
     let mut writer = TransitionWriter::create(
         output,
         &meta,
-        agent.obs_dim,
-        agent.act_dim,
+        agent_od,
+        agent_ad,
         WriteOptions {
             provenance: true,
             codec: opts.codec,

@@ -39,15 +39,15 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use crossbeam_channel::{bounded, Receiver, RecvTimeoutError, SendTimeoutError, Sender, TrySendError};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::augment::{Augmenter, CriticSnapshot, Method};
 use crate::config::PipelineConfig;
 use crate::error::{Error, Result};
 use crate::eval;
 use crate::io::{TempPath, TransitionReader, TransitionWriter, WriteOptions};
-use crate::learner::Td3Bc;
-use crate::nn::{MaskRng, Mlp};
+use crate::learner::{Agent, Policy};
+use crate::nn::MaskRng;
 use crate::schema::{DatasetMeta, Transitions};
 use crate::store::{Batch, Normalizer, ReplayStore};
 
@@ -82,7 +82,7 @@ impl Default for RunOptions {
 }
 
 /// One evaluation point.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct EvalPoint {
     pub step: u64,
     pub mean_return: f64,
@@ -91,7 +91,7 @@ pub struct EvalPoint {
 }
 
 /// What a finished run reports (also written to `summary.json`).
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct RunSummary {
     pub name: String,
     pub run_dir: PathBuf,
@@ -239,7 +239,7 @@ enum MetricEvent {
 
 struct EvalRequest {
     step: u64,
-    actor: Mlp,
+    policy: Policy,
     normalizer: Normalizer,
 }
 
@@ -460,7 +460,8 @@ pub fn run(cfg: &PipelineConfig, opts: &RunOptions) -> Result<RunSummary> {
                 return Err(Halt::Stopped);
             };
             let od = norm.mean.len();
-            let mut agent: Option<Td3Bc> = None;
+            let mut agent: Option<Agent> = None;
+            let mut extra_sums: Vec<(&'static str, f64)> = Vec::new();
             let mut wait = Duration::ZERO;
             let t0 = Instant::now();
             let mut last_log = Instant::now();
@@ -473,7 +474,7 @@ pub fn run(cfg: &PipelineConfig, opts: &RunOptions) -> Result<RunSummary> {
                 };
                 wait += w0.elapsed();
                 let agent = agent.get_or_insert_with(|| {
-                    Td3Bc::new(lc.td3bc_params(), od, b.act_dim, max_action, seed)
+                    Agent::new(&lc, od, b.act_dim, max_action, seed)
                 });
                 let stats = pool.install(|| agent.update(&b));
                 window.0 += stats.critic_loss;
@@ -481,6 +482,12 @@ pub fn run(cfg: &PipelineConfig, opts: &RunOptions) -> Result<RunSummary> {
                 if let Some(a) = stats.actor_loss {
                     window.1 += a;
                     window.2 += 1;
+                }
+                for (k, v) in &stats.extra {
+                    match extra_sums.iter_mut().find(|(name, _)| name == k) {
+                        Some(e) => e.1 += v,
+                        None => extra_sums.push((k, *v)),
+                    }
                 }
                 ctl.steps.store(step, Ordering::Relaxed);
                 if augmenting && step % lc.snapshot_every == 0 {
@@ -532,6 +539,10 @@ pub fn run(cfg: &PipelineConfig, opts: &RunOptions) -> Result<RunSummary> {
                         "augmented_fraction_in_batch": b.augmented_rows as f64 / b.n.max(1) as f64,
                         "elapsed_s": t0.elapsed().as_secs_f64(),
                     });
+                    let mut line = line;
+                    for (name, sum) in extra_sums.drain(..) {
+                        line[name] = serde_json::json!(sum / k);
+                    }
                     window = (0.0, 0.0, 0, 0.0);
                     ctl.send(&learner_metric_tx, MetricEvent::Train(line))?;
                 }
@@ -540,7 +551,7 @@ pub fn run(cfg: &PipelineConfig, opts: &RunOptions) -> Result<RunSummary> {
                         &eval_tx,
                         EvalRequest {
                             step,
-                            actor: agent.actor.clone(),
+                            policy: agent.policy(),
                             normalizer: norm.clone(),
                         },
                     )?;
@@ -554,7 +565,7 @@ pub fn run(cfg: &PipelineConfig, opts: &RunOptions) -> Result<RunSummary> {
                 ("seed", seed.to_string()),
             ];
             extra.extend(refs.iter().cloned());
-            agent.save(&ckpt_path, &norm, &extra)?;
+            agent.save(&ckpt_path, &lc, &norm, &extra)?;
             Ok(LearnerReport {
                 steps: lc.steps,
                 learner_s,
@@ -607,7 +618,7 @@ pub fn run(cfg: &PipelineConfig, opts: &RunOptions) -> Result<RunSummary> {
             "evaluator",
             spawn_stage(&ctl, "evaluator", move |ctl| {
                 while let Some(req) = ctl.recv(&eval_rx)? {
-                    let r = eval::evaluate(&req.actor, &req.normalizer, &env_name, episodes, eval_seed, &meta)?;
+                    let r = eval::evaluate(&req.policy, &req.normalizer, &env_name, episodes, eval_seed, &meta)?;
                     if let Some(s) = r.normalized_score {
                         ctl.last_score_bits.store(s.to_bits(), Ordering::Relaxed);
                         ctl.has_score.store(true, Ordering::Relaxed);

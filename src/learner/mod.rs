@@ -1,5 +1,249 @@
-//! Offline learners fed by the pipeline.
+//! Offline learners fed by the pipeline: TD3+BC, CQL, BCQ and BEAR (UWAC
+//! when `uncertainty_weighting` is on), each usable with every augmenter.
+//!
+//! [`Agent`] is what the pipeline's learner stage holds: it builds the
+//! learner named in the pipeline file, runs updates, publishes critic
+//! snapshots for the augmenter, hands out the acting [`Policy`] for
+//! evaluation and saves/loads safetensors checkpoints.
 
+pub mod bcq;
+pub mod bear;
+pub mod common;
+pub mod cql;
 pub mod td3bc;
 
-pub use td3bc::{Td3Bc, Td3BcParams, UpdateStats};
+use std::path::Path;
+
+pub use bcq::{Bcq, BcqParams};
+pub use bear::{Bear, BearParams};
+pub use common::{uwac_weight, Kernel, Policy};
+pub use cql::{Cql, CqlParams};
+pub use td3bc::{Td3Bc, Td3BcParams};
+
+use crate::augment::CriticSnapshot;
+use crate::config::{Algo, LearnerConfig};
+use crate::error::{Error, Result};
+use crate::nn::{Checkpoint, Mlp};
+use crate::store::{Batch, Normalizer};
+
+/// Losses and statistics of one update.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct UpdateStats {
+    pub critic_loss: f64,
+    /// Set on updates that also trained the actor.
+    pub actor_loss: Option<f64>,
+    pub q_mean: f64,
+    /// Mean UWAC weight (1 when weighting is off).
+    pub mean_weight: f64,
+    /// Learner-specific values (temperature, CQL gap, MMD, VAE loss, …).
+    pub extra: Vec<(&'static str, f64)>,
+}
+
+/// One of the learners.
+#[derive(Debug, Clone)]
+pub enum Agent {
+    Td3Bc(Td3Bc),
+    Cql(Cql),
+    Bcq(Bcq),
+    Bear(Bear),
+}
+
+impl Agent {
+    /// A fresh learner as the `[learner]` table describes it.
+    pub fn new(cfg: &LearnerConfig, obs_dim: usize, act_dim: usize, max_action: f32, seed: u64) -> Agent {
+        match cfg.algo {
+            Algo::Td3bc => Agent::Td3Bc(Td3Bc::new(cfg.td3bc_params(), obs_dim, act_dim, max_action, seed)),
+            Algo::Cql => Agent::Cql(Cql::new(cfg.cql_params(), obs_dim, act_dim, max_action, seed)),
+            Algo::Bcq => Agent::Bcq(Bcq::new(cfg.bcq_params(), obs_dim, act_dim, max_action, seed)),
+            Algo::Bear => Agent::Bear(Bear::new(cfg.bear_params(), obs_dim, act_dim, max_action, seed)),
+        }
+    }
+
+    /// The learner's name as pipeline files spell it.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Agent::Td3Bc(_) => "td3bc",
+            Agent::Cql(_) => "cql",
+            Agent::Bcq(_) => "bcq",
+            Agent::Bear(_) => "bear",
+        }
+    }
+
+    /// One update on a normalised batch.
+    pub fn update(&mut self, b: &Batch) -> UpdateStats {
+        match self {
+            Agent::Td3Bc(a) => a.update(b),
+            Agent::Cql(a) => a.update(b),
+            Agent::Bcq(a) => a.update(b),
+            Agent::Bear(a) => a.update(b),
+        }
+    }
+
+    /// Updates done so far.
+    pub fn steps(&self) -> u64 {
+        match self {
+            Agent::Td3Bc(a) => a.steps(),
+            Agent::Cql(a) => a.steps(),
+            Agent::Bcq(a) => a.steps(),
+            Agent::Bear(a) => a.steps(),
+        }
+    }
+
+    fn set_steps(&mut self, steps: u64) {
+        match self {
+            Agent::Td3Bc(a) => a.set_steps(steps),
+            Agent::Cql(a) => a.set_steps(steps),
+            Agent::Bcq(a) => a.set_steps(steps),
+            Agent::Bear(a) => a.set_steps(steps),
+        }
+    }
+
+    /// The networks the augmenter needs, stamped with `version`.
+    pub fn snapshot(&self, version: u64, normalizer: Normalizer) -> CriticSnapshot {
+        match self {
+            Agent::Td3Bc(a) => a.snapshot(version, normalizer),
+            Agent::Cql(a) => a.snapshot(version, normalizer),
+            Agent::Bcq(a) => a.snapshot(version, normalizer),
+            Agent::Bear(a) => a.snapshot(version, normalizer),
+        }
+    }
+
+    /// The policy evaluation runs.
+    pub fn policy(&self) -> Policy {
+        match self {
+            Agent::Td3Bc(a) => a.policy(),
+            Agent::Cql(a) => a.policy(),
+            Agent::Bcq(a) => a.policy(),
+            Agent::Bear(a) => a.policy(),
+        }
+    }
+
+    fn dims(&self) -> (usize, usize, f32) {
+        match self {
+            Agent::Td3Bc(a) => (a.obs_dim, a.act_dim, a.max_action),
+            Agent::Cql(a) => (a.obs_dim, a.act_dim, a.max_action),
+            Agent::Bcq(a) => (a.obs_dim, a.act_dim, a.max_action),
+            Agent::Bear(a) => (a.obs_dim, a.act_dim, a.max_action),
+        }
+    }
+
+    /// Every network with its checkpoint name.
+    fn nets_mut(&mut self) -> Vec<(&'static str, &mut Mlp)> {
+        match self {
+            Agent::Td3Bc(a) => vec![
+                ("actor", &mut a.actor),
+                ("target_actor", &mut a.actor_target),
+                ("critic1", &mut a.critic1),
+                ("critic2", &mut a.critic2),
+                ("target_critic1", &mut a.critic1_target),
+                ("target_critic2", &mut a.critic2_target),
+            ],
+            Agent::Cql(a) => vec![
+                ("actor", &mut a.actor),
+                ("critic1", &mut a.critic1),
+                ("critic2", &mut a.critic2),
+                ("target_critic1", &mut a.critic1_target),
+                ("target_critic2", &mut a.critic2_target),
+            ],
+            Agent::Bcq(a) => vec![
+                ("actor", &mut a.actor),
+                ("target_actor", &mut a.actor_target),
+                ("critic1", &mut a.critic1),
+                ("critic2", &mut a.critic2),
+                ("target_critic1", &mut a.critic1_target),
+                ("target_critic2", &mut a.critic2_target),
+                ("vae.encoder", &mut a.vae.encoder),
+                ("vae.decoder", &mut a.vae.decoder),
+            ],
+            Agent::Bear(a) => vec![
+                ("actor", &mut a.actor),
+                ("target_actor", &mut a.actor_target),
+                ("critic1", &mut a.critic1),
+                ("critic2", &mut a.critic2),
+                ("target_critic1", &mut a.critic1_target),
+                ("target_critic2", &mut a.critic2_target),
+                ("vae.encoder", &mut a.vae.encoder),
+                ("vae.decoder", &mut a.vae.decoder),
+            ],
+        }
+    }
+
+    fn scalars_mut(&mut self) -> Vec<(&'static str, &mut f32)> {
+        match self {
+            Agent::Cql(a) => vec![("log_alpha", &mut a.log_alpha), ("log_alpha_prime", &mut a.log_alpha_prime)],
+            Agent::Bear(a) => vec![("log_lagrange", &mut a.log_lagrange)],
+            _ => Vec::new(),
+        }
+    }
+
+    /// Saves every network, the normalisation and the metadata needed to
+    /// rebuild the agent (DESIGN §5 names; the full `[learner]` table as
+    /// JSON under `learner_config`).
+    pub fn save(&self, path: &Path, cfg: &LearnerConfig, normalizer: &Normalizer, extra: &[(&str, String)]) -> Result<()> {
+        let mut me = self.clone();
+        let (od, ad, max_action) = me.dims();
+        let mut ck = Checkpoint::new();
+        let mut hidden = String::new();
+        for (name, net) in me.nets_mut() {
+            if name == "critic1" {
+                hidden = net.spec().hidden.iter().map(|h| h.to_string()).collect::<Vec<_>>().join(",");
+            }
+            ck.push_net(name, net);
+        }
+        for (name, v) in me.scalars_mut() {
+            ck.push(name, vec![1], vec![*v]);
+        }
+        ck.push("obs_mean", vec![od], normalizer.mean.clone());
+        ck.push("obs_std", vec![od], normalizer.std.clone());
+        let md = &mut ck.metadata;
+        md.insert("learner".into(), self.name().into());
+        md.insert("activation".into(), cfg.activation.name().into());
+        md.insert("dropout".into(), cfg.dropout.to_string());
+        md.insert("dropout_on_input".into(), cfg.dropout_on_input.to_string());
+        md.insert("obs_dim".into(), od.to_string());
+        md.insert("act_dim".into(), ad.to_string());
+        md.insert("hidden".into(), hidden);
+        md.insert("max_action".into(), max_action.to_string());
+        md.insert("gamma".into(), cfg.gamma.to_string());
+        md.insert("learner_steps".into(), self.steps().to_string());
+        md.insert("uada.schema_version".into(), crate::schema::SCHEMA_VERSION.to_string());
+        md.insert(
+            "learner_config".into(),
+            serde_json::to_string(cfg).map_err(|e| Error::Other(format!("learner config: {e}")))?,
+        );
+        for (k, v) in extra {
+            md.insert((*k).to_string(), v.clone());
+        }
+        ck.save(path)
+    }
+
+    /// Loads an agent saved by [`Agent::save`] or [`Td3Bc::save`]
+    /// (optimiser state starts fresh).
+    pub fn load(path: &Path) -> Result<(Agent, Normalizer, Checkpoint)> {
+        let ck = Checkpoint::load(path)?;
+        let Some(json) = ck.metadata.get("learner_config") else {
+            let (a, norm, ck) = Td3Bc::load(path)?;
+            return Ok((Agent::Td3Bc(a), norm, ck));
+        };
+        let cfg: LearnerConfig = serde_json::from_str(json).map_err(|e| Error::Checkpoint {
+            path: path.to_path_buf(),
+            message: format!("metadata `learner_config` is not a learner table: {e}"),
+        })?;
+        let obs_dim: usize = ck.meta_parse("obs_dim")?;
+        let act_dim: usize = ck.meta_parse("act_dim")?;
+        let max_action: f32 = ck.meta_parse("max_action")?;
+        let mut agent = Agent::new(&cfg, obs_dim, act_dim, max_action, 0);
+        for (name, net) in agent.nets_mut() {
+            net.load_named(name, &ck)?;
+        }
+        for (name, v) in agent.scalars_mut() {
+            *v = ck.tensor(name, &[1])?[0];
+        }
+        agent.set_steps(ck.meta_parse("learner_steps").unwrap_or(0));
+        let normalizer = Normalizer {
+            mean: ck.tensor("obs_mean", &[obs_dim])?,
+            std: ck.tensor("obs_std", &[obs_dim])?,
+        };
+        Ok((agent, normalizer, ck))
+    }
+}

@@ -22,6 +22,8 @@
 use std::path::Path;
 
 use crate::augment::{self, concat_rows as concat, AugmentParams, CriticSnapshot, UncertaintyOf};
+use super::common::{uwac_weight, Policy};
+use super::UpdateStats;
 use crate::error::{Error, Result};
 use crate::nn::{Activation, Adam, Checkpoint, MaskRng, Mlp, MlpSpec, Pass};
 use crate::store::{Batch, Normalizer};
@@ -110,17 +112,6 @@ impl Td3BcParams {
     }
 }
 
-/// Losses and statistics of one update.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct UpdateStats {
-    pub critic_loss: f64,
-    /// Set on updates that also trained the actor.
-    pub actor_loss: Option<f64>,
-    pub q_mean: f64,
-    /// Mean UWAC weight (1 when weighting is off).
-    pub mean_weight: f64,
-}
-
 /// A TD3+BC agent.
 #[derive(Debug, Clone)]
 pub struct Td3Bc {
@@ -197,6 +188,15 @@ impl Td3Bc {
     /// Updates done so far.
     pub fn steps(&self) -> u64 {
         self.steps
+    }
+
+    pub(crate) fn set_steps(&mut self, steps: u64) {
+        self.steps = steps;
+    }
+
+    /// The acting policy.
+    pub fn policy(&self) -> Policy {
+        Policy::Deterministic(self.actor.clone())
     }
 
     /// UWAC weights `clamp(β / Var, 0, w_max)` for a batch.
@@ -292,6 +292,7 @@ impl Td3Bc {
             mean_weight: weights
                 .map(|w| w.iter().map(|&v| v as f64).sum::<f64>() / n as f64)
                 .unwrap_or(1.0),
+            extra: Vec::new(),
         }
     }
 
@@ -303,7 +304,7 @@ impl Td3Bc {
             critic2: self.critic2.clone(),
             target_critic1: self.critic1_target.clone(),
             target_critic2: self.critic2_target.clone(),
-            target_actor: self.actor_target.clone(),
+            next_policy: Policy::Deterministic(self.actor_target.clone()),
             normalizer,
             gamma: self.params.gamma,
         }
@@ -398,14 +399,5 @@ impl Td3Bc {
             std: ck.tensor("obs_std", &[obs_dim])?,
         };
         Ok((agent, normalizer, ck))
-    }
-}
-
-/// UWAC weight `clamp(β / Var, 0, w_max)`.
-pub fn uwac_weight(var: f64, beta: f64, w_max: f64) -> f64 {
-    if var <= 0.0 {
-        w_max
-    } else {
-        (beta / var).clamp(0.0, w_max)
     }
 }

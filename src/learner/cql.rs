@@ -1,0 +1,401 @@
+//! CQL (Kumar et al. 2020), SAC-based, continuous actions, with the CORL
+//! settings and MC-dropout critics.
+//!
+//! One update on `(s, a, r, s', not_done)` (normalised states):
+//!
+//! ```text
+//! a_π, log π ~ π(·|s)                               (reparameterised, 1 sample)
+//! α   = exp(log α);  L_α = −log α · mean(log π + H̄)   (H̄ = −act_dim, if auto)
+//! L_π = mean w (α log π − min_j Q_j(s, a_π))          (critics' mean pass)
+//! y   = r + γ · not_done · min_j Q'_j(s', a'),  a' ~ π(·|s')
+//! for each critic j (dropout on):
+//!   L_TD   = mean w (Q_j(s, a) − y)²
+//!   ood_i  = τ·logsumexp_k([Q_j(s, a_rand) − log U, Q_j(s, a_s') − log π(a_s'|s'),
+//!                           Q_j(s, a_s) − log π(a_s|s)]_k / τ)   (K samples each)
+//!   L_cql  = α_cql · mean_i (ood_i − Q_j(s_i, a_i))     (Lagrange: α' · α_cql · (… − gap))
+//! critics ← Adam(L_TD + L_cql); targets ← τ_polyak online + (1 − τ_polyak) targets
+//! ```
+//!
+//! As in CORL, the OOD actions and their log-densities are constants for the
+//! critic loss, there is no entropy term in the backup, and the policy's mean
+//! action `M·tanh(μ(s))` is what evaluation runs. `w = 1` unless UWAC weighting
+//! is on.
+
+use crate::augment::{concat_rows as concat, CriticSnapshot};
+use crate::nn::{Activation, Adam, MaskRng, Mlp, Pass};
+use crate::store::{Batch, Normalizer};
+
+use super::common::{plain_spec, repeat_each, tanh_gaussian_sample, td_grad, uwac_weights, Policy};
+use super::UpdateStats;
+
+/// CQL hyperparameters (defaults: CORL).
+#[derive(Debug, Clone, PartialEq)]
+pub struct CqlParams {
+    pub gamma: f64,
+    pub tau: f64,
+    pub actor_lr: f64,
+    pub critic_lr: f64,
+    pub hidden: Vec<usize>,
+    pub activation: Activation,
+    pub dropout: f64,
+    pub dropout_on_input: bool,
+    /// Weight of the conservative term.
+    pub cql_alpha: f64,
+    /// `K`: sampled actions of each kind per state.
+    pub n_actions: usize,
+    pub temperature: f64,
+    /// Tune `α'` so the conservative gap approaches `target_action_gap`.
+    pub lagrange: bool,
+    pub target_action_gap: f64,
+    /// Automatic entropy tuning (target entropy `−act_dim`); otherwise α = `fixed_alpha`.
+    pub auto_entropy: bool,
+    pub fixed_alpha: f64,
+    pub uncertainty_weighting: bool,
+    pub uwac_beta: f64,
+    pub uwac_w_max: f64,
+    pub uwac_mc_samples: usize,
+}
+
+impl Default for CqlParams {
+    fn default() -> Self {
+        CqlParams {
+            gamma: 0.99,
+            tau: 0.005,
+            actor_lr: 1e-4,
+            critic_lr: 3e-4,
+            hidden: vec![256, 256, 256],
+            activation: Activation::Relu,
+            dropout: 0.1,
+            dropout_on_input: false,
+            cql_alpha: 10.0,
+            n_actions: 10,
+            temperature: 1.0,
+            lagrange: false,
+            target_action_gap: 5.0,
+            auto_entropy: true,
+            fixed_alpha: 0.0,
+            uncertainty_weighting: false,
+            uwac_beta: 1.0,
+            uwac_w_max: 1.5,
+            uwac_mc_samples: 10,
+        }
+    }
+}
+
+/// A CQL agent.
+#[derive(Debug, Clone)]
+pub struct Cql {
+    pub params: CqlParams,
+    pub obs_dim: usize,
+    pub act_dim: usize,
+    pub max_action: f32,
+    /// Tanh-Gaussian policy: outputs `[μ | raw log σ]`.
+    pub actor: Mlp,
+    pub critic1: Mlp,
+    pub critic2: Mlp,
+    pub critic1_target: Mlp,
+    pub critic2_target: Mlp,
+    pub log_alpha: f32,
+    pub log_alpha_prime: f32,
+    actor_opt: Adam,
+    critic1_opt: Adam,
+    critic2_opt: Adam,
+    alpha_opt: Adam,
+    alpha_prime_opt: Adam,
+    rng: MaskRng,
+    steps: u64,
+}
+
+impl Cql {
+    /// A fresh agent; all random draws derive from `seed`.
+    pub fn new(params: CqlParams, obs_dim: usize, act_dim: usize, max_action: f32, seed: u64) -> Self {
+        let actor = Mlp::new(
+            plain_spec(obs_dim, &params.hidden, 2 * act_dim, params.activation, None),
+            seed.wrapping_add(1),
+        );
+        let c_spec = crate::nn::MlpSpec {
+            input: obs_dim + act_dim,
+            hidden: params.hidden.clone(),
+            output: 1,
+            activation: params.activation,
+            tanh_output_scale: None,
+            dropout: params.dropout as f32,
+            dropout_on_input: params.dropout_on_input,
+        };
+        let critic1 = Mlp::new(c_spec.clone(), seed.wrapping_add(2));
+        let critic2 = Mlp::new(c_spec, seed.wrapping_add(3));
+        Cql {
+            actor_opt: Adam::new(params.actor_lr as f32),
+            critic1_opt: Adam::new(params.critic_lr as f32),
+            critic2_opt: Adam::new(params.critic_lr as f32),
+            alpha_opt: Adam::new(params.actor_lr as f32),
+            alpha_prime_opt: Adam::new(params.critic_lr as f32),
+            critic1_target: critic1.clone(),
+            critic2_target: critic2.clone(),
+            actor,
+            critic1,
+            critic2,
+            log_alpha: 0.0,
+            log_alpha_prime: 0.0,
+            params,
+            obs_dim,
+            act_dim,
+            max_action,
+            rng: MaskRng::new(seed ^ 0xC01),
+            steps: 0,
+        }
+    }
+
+    /// Updates done so far.
+    pub fn steps(&self) -> u64 {
+        self.steps
+    }
+
+    pub(crate) fn set_steps(&mut self, steps: u64) {
+        self.steps = steps;
+    }
+
+    /// The acting policy (mean action).
+    pub fn policy(&self) -> Policy {
+        Policy::TanhGaussian {
+            net: self.actor.clone(),
+            act_dim: self.act_dim,
+            max_action: self.max_action,
+        }
+    }
+
+    /// The networks the augmenter needs, stamped with `version`.
+    pub fn snapshot(&self, version: u64, normalizer: Normalizer) -> CriticSnapshot {
+        CriticSnapshot {
+            version,
+            critic1: self.critic1.clone(),
+            critic2: self.critic2.clone(),
+            target_critic1: self.critic1_target.clone(),
+            target_critic2: self.critic2_target.clone(),
+            next_policy: self.policy(),
+            normalizer,
+            gamma: self.params.gamma,
+        }
+    }
+
+    /// The conservative gap `mean_i (ood_i − Q(s_i, a_i))` of `critic` on a
+    /// batch, with `K` fresh OOD samples of each kind (the quantity `L_cql` pushes down).
+    pub fn conservative_gap(&mut self, critic_index: usize, b: &Batch) -> f64 {
+        let x = self.critic_input(b);
+        let net = if critic_index == 0 { &self.critic1 } else { &self.critic2 };
+        let q = net.forward(&x.rows, x.total, Pass::Mean);
+        let (gap, _) = cql_term(&q, &x.log_density, b.n, self.params.n_actions, self.params.temperature);
+        gap
+    }
+
+    /// The stacked critic input `[data; random; π(s); π(s')]` (all at `s`) and
+    /// the log-density subtracted from each OOD row.
+    fn critic_input(&mut self, b: &Batch) -> CriticRows {
+        let (n, od, ad, k, m) = (b.n, self.obs_dim, self.act_dim, self.params.n_actions, self.max_action);
+        let rep = repeat_each(&b.obs, od, n, k);
+        let rand: Vec<f32> = (0..n * k * ad)
+            .map(|_| ((2.0 * self.rng.uniform() - 1.0) as f32) * m)
+            .collect();
+        let log_u = -(ad as f32) * (2.0 * m).ln();
+        let raw_s = self.actor.forward(&b.obs, n, Pass::Mean);
+        let cur = tanh_gaussian_sample(&raw_s, n, ad, k, m, &mut self.rng);
+        let raw_next = self.actor.forward(&b.next_obs, n, Pass::Mean);
+        let nxt = tanh_gaussian_sample(&raw_next, n, ad, k, m, &mut self.rng);
+        let mut rows = concat(&b.obs, od, &b.action, ad, n);
+        rows.extend(concat(&rep, od, &rand, ad, n * k));
+        rows.extend(concat(&rep, od, &cur.action, ad, n * k));
+        rows.extend(concat(&rep, od, &nxt.action, ad, n * k));
+        let mut log_density = vec![log_u; n * k];
+        log_density.extend(&cur.log_prob);
+        log_density.extend(&nxt.log_prob);
+        CriticRows {
+            rows,
+            total: n + 3 * n * k,
+            log_density,
+        }
+    }
+
+    /// One CQL update.
+    pub fn update(&mut self, b: &Batch) -> UpdateStats {
+        let (n, od, ad) = (b.n, self.obs_dim, self.act_dim);
+        let p = self.params.clone();
+        let m = self.max_action;
+        let weights = if p.uncertainty_weighting {
+            let policy = self.policy();
+            Some(uwac_weights(
+                [&self.critic1, &self.critic2, &self.critic1_target, &self.critic2_target],
+                policy,
+                p.gamma,
+                b,
+                p.uwac_mc_samples,
+                p.uwac_beta,
+                p.uwac_w_max,
+                &mut self.rng,
+            ))
+        } else {
+            None
+        };
+        let alpha = if p.auto_entropy { self.log_alpha.exp() } else { p.fixed_alpha as f32 };
+
+        // Policy and temperature.
+        let (critic1, critic2, rng) = (&self.critic1, &self.critic2, &mut self.rng);
+        let mut actor_loss = 0.0f64;
+        let mut mean_logp = 0.0f64;
+        let w_ref = weights.as_deref();
+        let actor_vjp = self.actor.vjp(&b.obs, n, Pass::Mean, |raw| {
+            let s = tanh_gaussian_sample(raw, n, ad, 1, m, rng);
+            let x = concat(&b.obs, od, &s.action, ad, n);
+            let q2 = critic2.forward(&x, n, Pass::Mean);
+            let mut q1 = Vec::new();
+            let v1 = critic1.vjp(&x, n, Pass::Mean, |out| {
+                q1 = out.to_vec();
+                (0..n)
+                    .map(|i| if out[i] <= q2[i] { -w_ref.map_or(1.0, |w| w[i]) / n as f32 } else { 0.0 })
+                    .collect()
+            });
+            let v2 = critic2.vjp(&x, n, Pass::Mean, |out| {
+                (0..n)
+                    .map(|i| if out[i] < q1[i] { -w_ref.map_or(1.0, |w| w[i]) / n as f32 } else { 0.0 })
+                    .collect()
+            });
+            let mut dl_da = vec![0f32; n * ad];
+            let mut dl_dlogp = vec![0f32; n];
+            for i in 0..n {
+                let w = w_ref.map_or(1.0, |w| w[i]);
+                for d in 0..ad {
+                    let e = i * (od + ad) + od + d;
+                    dl_da[i * ad + d] = v1.input_grad[e] + v2.input_grad[e];
+                }
+                dl_dlogp[i] = alpha * w / n as f32;
+                actor_loss += (w * (alpha * s.log_prob[i] - q1[i].min(q2[i]))) as f64;
+                mean_logp += s.log_prob[i] as f64;
+            }
+            actor_loss /= n as f64;
+            mean_logp /= n as f64;
+            s.backward(&dl_da, Some(&dl_dlogp))
+        });
+        if p.auto_entropy {
+            let target_entropy = -(ad as f64);
+            let g = -(mean_logp + target_entropy) as f32;
+            let mut la = [vec![self.log_alpha]];
+            self.alpha_opt.step_slices(&mut la, &[vec![g]]);
+            self.log_alpha = la[0][0];
+        }
+
+        // TD target from one policy sample at s'.
+        let raw_next = self.actor.forward(&b.next_obs, n, Pass::Mean);
+        let nxt = tanh_gaussian_sample(&raw_next, n, ad, 1, m, &mut self.rng);
+        let xn = concat(&b.next_obs, od, &nxt.action, ad, n);
+        let tq1 = self.critic1_target.forward(&xn, n, Pass::Mean);
+        let tq2 = self.critic2_target.forward(&xn, n, Pass::Mean);
+        let target: Vec<f32> = (0..n)
+            .map(|i| (b.reward[i] as f64 + p.gamma * b.not_done[i] as f64 * tq1[i].min(tq2[i]) as f64) as f32)
+            .collect();
+
+        // Critics: TD + conservative term, trained with dropout.
+        let rows = self.critic_input(b);
+        let alpha_prime = if p.lagrange {
+            self.log_alpha_prime.exp().clamp(0.0, 1e6) as f64
+        } else {
+            1.0
+        };
+        let mut critic_loss = 0.0;
+        let mut q_sum = 0.0;
+        let mut gaps = [0.0f64; 2];
+        for which in 0..2 {
+            let (net, opt) = if which == 0 {
+                (&mut self.critic1, &mut self.critic1_opt)
+            } else {
+                (&mut self.critic2, &mut self.critic2_opt)
+            };
+            let mut loss = 0.0;
+            let mut qs = 0.0;
+            let mut gap = 0.0;
+            let v = net.vjp(&rows.rows, rows.total, Pass::Stochastic(&mut self.rng), |q| {
+                let (td, mut g) = td_grad(&q[..n], &target, weights.as_deref());
+                let (gp, cg) = cql_term(q, &rows.log_density, n, p.n_actions, p.temperature);
+                let coef = (p.cql_alpha * alpha_prime) as f32;
+                g.resize(q.len(), 0.0);
+                for (gi, ci) in g.iter_mut().zip(&cg) {
+                    *gi += coef * ci;
+                }
+                gap = gp;
+                let cql = if p.lagrange {
+                    alpha_prime * p.cql_alpha * (gp - p.target_action_gap)
+                } else {
+                    p.cql_alpha * gp
+                };
+                loss = td + cql;
+                qs = q[..n].iter().map(|&v| v as f64).sum();
+                g
+            });
+            opt.step_grads(net, &v.param_grads);
+            critic_loss += loss;
+            gaps[which] = gap;
+            if which == 0 {
+                q_sum = qs;
+            }
+        }
+        if p.lagrange {
+            // L_α' = −½ Σ_j α' · α_cql · (gap_j − target_gap); ∂/∂log α' = that loss (α' = exp).
+            let g = -0.5 * alpha_prime * p.cql_alpha * ((gaps[0] - p.target_action_gap) + (gaps[1] - p.target_action_gap));
+            let mut la = [vec![self.log_alpha_prime]];
+            self.alpha_prime_opt.step_slices(&mut la, &[vec![g as f32]]);
+            self.log_alpha_prime = la[0][0];
+        }
+        self.actor_opt.step_grads(&mut self.actor, &actor_vjp.param_grads);
+        let tau = p.tau as f32;
+        self.critic1_target.polyak_from(&self.critic1, tau);
+        self.critic2_target.polyak_from(&self.critic2, tau);
+        self.steps += 1;
+        UpdateStats {
+            critic_loss,
+            actor_loss: Some(actor_loss),
+            q_mean: q_sum / n as f64,
+            mean_weight: weights
+                .map(|w| w.iter().map(|&v| v as f64).sum::<f64>() / n as f64)
+                .unwrap_or(1.0),
+            extra: vec![
+                ("alpha", alpha as f64),
+                ("cql_gap", 0.5 * (gaps[0] + gaps[1])),
+                ("alpha_prime", alpha_prime),
+            ],
+        }
+    }
+}
+
+struct CriticRows {
+    rows: Vec<f32>,
+    total: usize,
+    log_density: Vec<f32>,
+}
+
+/// `mean_i (τ·logsumexp_k(x_ik/τ) − q_i)` and its gradient with respect to
+/// every critic output, for outputs laid out `[data (n); three blocks of n·K]`
+/// and `x = q_ood − log_density`.
+pub fn cql_term(q: &[f32], log_density: &[f32], n: usize, k: usize, temperature: f64) -> (f64, Vec<f32>) {
+    let mut g = vec![0f32; q.len()];
+    let mut gap = 0.0;
+    let mut vals = vec![0f64; 3 * k];
+    for i in 0..n {
+        for block in 0..3 {
+            for j in 0..k {
+                let r = block * n * k + i * k + j;
+                vals[block * k + j] = (q[n + r] - log_density[r]) as f64 / temperature;
+            }
+        }
+        let mx = vals.iter().cloned().fold(f64::MIN, f64::max);
+        let sum: f64 = vals.iter().map(|v| (v - mx).exp()).sum();
+        let lse = temperature * (mx + sum.ln());
+        gap += lse - q[i] as f64;
+        g[i] -= 1.0 / n as f32;
+        for block in 0..3 {
+            for j in 0..k {
+                let r = block * n * k + i * k + j;
+                let soft = (vals[block * k + j] - mx).exp() / sum;
+                g[n + r] += (soft / n as f64) as f32;
+            }
+        }
+    }
+    (gap / n as f64, g)
+}

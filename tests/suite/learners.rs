@@ -1,0 +1,330 @@
+//! CQL, BCQ and BEAR: hand-derived gradients against finite differences,
+//! the properties each method promises, checkpoints and pipeline runs.
+
+use std::path::Path;
+
+use uada::config::{LearnerConfig, PipelineConfig};
+use uada::learner::common::{mmd, perturb, tanh_gaussian_sample, uwac_weights, Kernel, Policy, Vae};
+use uada::learner::cql::cql_term;
+use uada::learner::{Agent, Bcq, BcqParams, Bear, BearParams, Cql, CqlParams};
+use uada::nn::{Activation, MaskRng, Mlp, MlpSpec};
+use uada::pipeline::{self, RunOptions};
+use uada::store::Batch;
+
+use crate::support::*;
+
+fn close(a: f64, b: f64, tol: f64) -> bool {
+    (a - b).abs() <= tol * (1.0 + a.abs().max(b.abs()))
+}
+
+#[test]
+fn tanh_gaussian_backward_matches_finite_differences() {
+    let (n, ad, k, m) = (3, 2, 4, 2.0f32);
+    let mut rng = MaskRng::new(5);
+    let raw: Vec<f32> = (0..n * 2 * ad).map(|_| (rng.uniform() as f32 - 0.5) * 1.5).collect();
+    // L = Σ c_e a_e + Σ d_r log π_r with fixed coefficients.
+    let c: Vec<f32> = (0..n * k * ad).map(|e| ((e * 7 % 5) as f32 - 2.0) * 0.3).collect();
+    let d: Vec<f32> = (0..n * k).map(|r| ((r * 3 % 4) as f32 - 1.5) * 0.2).collect();
+    let loss = |raw: &[f32]| -> f64 {
+        let s = tanh_gaussian_sample(raw, n, ad, k, m, &mut MaskRng::new(9));
+        let a: f64 = s.action.iter().zip(&c).map(|(x, y)| (*x as f64) * *y as f64).sum();
+        let l: f64 = s.log_prob.iter().zip(&d).map(|(x, y)| (*x as f64) * *y as f64).sum();
+        a + l
+    };
+    let s = tanh_gaussian_sample(&raw, n, ad, k, m, &mut MaskRng::new(9));
+    assert!(s.action.iter().all(|a| a.abs() <= m));
+    let g = s.backward(&c, Some(&d));
+    for e in 0..raw.len() {
+        let h = 1e-2f32;
+        let mut up = raw.clone();
+        up[e] += h;
+        let mut dn = raw.clone();
+        dn[e] -= h;
+        let fd = (loss(&up) - loss(&dn)) / (2.0 * h as f64);
+        assert!(close(g[e] as f64, fd, 2e-2), "raw[{e}]: analytic {} vs fd {fd}", g[e]);
+    }
+}
+
+#[test]
+fn cql_term_gradient_matches_finite_differences() {
+    let (n, k) = (4, 3);
+    let total = n + 3 * n * k;
+    let mut rng = MaskRng::new(2);
+    let q: Vec<f32> = (0..total).map(|_| (rng.uniform() as f32 - 0.5) * 4.0).collect();
+    let dens: Vec<f32> = (0..3 * n * k).map(|_| (rng.uniform() as f32 - 0.5) * 2.0).collect();
+    for temp in [1.0, 0.5] {
+        let (v, g) = cql_term(&q, &dens, n, k, temp);
+        // direct value: mean_i (τ logsumexp((q_ood − dens)/τ) − q_data)
+        let mut direct = 0.0;
+        for i in 0..n {
+            let xs: Vec<f64> = (0..3)
+                .flat_map(|b| (0..k).map(move |j| b * n * k + i * k + j))
+                .map(|r| (q[n + r] - dens[r]) as f64 / temp)
+                .collect();
+            let lse = xs.iter().map(|x| x.exp()).sum::<f64>().ln() * temp;
+            direct += (lse - q[i] as f64) / n as f64;
+        }
+        assert!(close(v, direct, 1e-9), "{v} vs {direct}");
+        for e in 0..total {
+            let h = 1e-3f32;
+            let mut up = q.clone();
+            up[e] += h;
+            let mut dn = q.clone();
+            dn[e] -= h;
+            let fd = (cql_term(&up, &dens, n, k, temp).0 - cql_term(&dn, &dens, n, k, temp).0) / (2.0 * h as f64);
+            assert!(close(g[e] as f64, fd, 1e-2), "q[{e}]: {} vs {fd}", g[e]);
+        }
+    }
+}
+
+#[test]
+fn mmd_is_zero_for_identical_samples_and_grows_with_distance() {
+    let (k, d) = (10, 2);
+    let mut rng = MaskRng::new(4);
+    let x: Vec<f32> = (0..k * d).map(|_| rng.normal() as f32 * 0.3).collect();
+    for kernel in [Kernel::Laplacian, Kernel::Gaussian] {
+        let (same, _) = mmd(&x, &x, k, k, d, kernel, 0.5);
+        assert!(same < 2e-3, "{kernel:?}: MMD of identical samples {same}");
+        let mut last = same;
+        for shift in [0.1f32, 0.3, 0.8, 2.0] {
+            let y: Vec<f32> = x.iter().map(|v| v + shift).collect();
+            let (v, _) = mmd(&x, &y, k, k, d, kernel, 0.5);
+            assert!(v > last, "{kernel:?}: MMD {v} at shift {shift} not above {last}");
+            last = v;
+        }
+        // gradient against finite differences, away from the identical case
+        let y: Vec<f32> = x.iter().map(|v| v * 0.5 + 0.4).collect();
+        let (_, g) = mmd(&x, &y, k, k, d, kernel, 0.5);
+        for e in 0..x.len() {
+            let h = 1e-3f32;
+            let mut up = x.clone();
+            up[e] += h;
+            let mut dn = x.clone();
+            dn[e] -= h;
+            let fd = (mmd(&up, &y, k, k, d, kernel, 0.5).0 - mmd(&dn, &y, k, k, d, kernel, 0.5).0) / (2.0 * h as f64);
+            assert!(close(g[e] as f64, fd, 3e-2), "{kernel:?} x[{e}]: {} vs {fd}", g[e]);
+        }
+    }
+}
+
+/// A batch of 1-D states and 1-D actions in a narrow band around 0.3·s.
+fn narrow_batch(n: usize, seed: u64) -> Batch {
+    let mut rng = MaskRng::new(seed);
+    let obs: Vec<f32> = (0..n).map(|_| (rng.uniform() as f32 - 0.5) * 2.0).collect();
+    let action: Vec<f32> = obs.iter().map(|s| 0.3 * s + 0.05 * rng.normal() as f32).collect();
+    let next_obs: Vec<f32> = obs.iter().map(|s| 0.9 * s).collect();
+    let reward: Vec<f32> = obs.iter().map(|s| -s * s).collect();
+    Batch {
+        n,
+        obs_dim: 1,
+        act_dim: 1,
+        obs,
+        action,
+        reward,
+        next_obs,
+        not_done: vec![1.0; n],
+        augmented_rows: 0,
+    }
+}
+
+fn cql_q_gap(cql_alpha: f64) -> f64 {
+    let params = CqlParams {
+        hidden: vec![32, 32],
+        cql_alpha,
+        dropout: 0.0,
+        critic_lr: 1e-3,
+        ..CqlParams::default()
+    };
+    let mut agent = Cql::new(params, 1, 1, 1.0, 3);
+    for step in 0..300 {
+        agent.update(&narrow_batch(64, step));
+    }
+    // Q on dataset actions minus Q on far-away actions (±1 at the same states).
+    let b = narrow_batch(200, 999);
+    let q = |a: &[f32]| -> f64 {
+        let x: Vec<f32> = b.obs.iter().zip(a).flat_map(|(s, a)| [*s, *a]).collect();
+        agent.critic1.forward(&x, b.n, uada::nn::Pass::Mean).iter().map(|&v| v as f64).sum::<f64>() / b.n as f64
+    };
+    let data = q(&b.action);
+    let ood = 0.5 * (q(&vec![1.0; b.n]) + q(&vec![-1.0; b.n]));
+    data - ood
+}
+
+#[test]
+fn cql_conservative_term_lowers_q_on_out_of_distribution_actions() {
+    let with = cql_q_gap(5.0);
+    let without = cql_q_gap(0.0);
+    eprintln!("Q(data) − Q(ood): {with:.3} with the term, {without:.3} without");
+    assert!(with > 0.5, "CQL: Q(data) − Q(ood) = {with}; expected clearly positive");
+    assert!(with > without + 0.5, "gap with the term {with} vs without {without}");
+}
+
+#[test]
+fn bcq_actions_stay_within_the_perturbation_bound() {
+    let params = BcqParams {
+        hidden: vec![32, 32],
+        vae_hidden: vec![32, 32],
+        phi: 0.05,
+        ..BcqParams::default()
+    };
+    let m = 2.0f32;
+    let mut agent = Bcq::new(params, 1, 1, m, 1);
+    for step in 0..100 {
+        let mut b = narrow_batch(64, step);
+        b.action.iter_mut().for_each(|a| *a *= m);
+        agent.update(&b);
+    }
+    let mut rng = MaskRng::new(8);
+    let obs: Vec<f32> = (0..500).map(|_| (rng.uniform() as f32 - 0.5) * 6.0).collect();
+    // any action in range, including the bounds
+    let a: Vec<f32> = (0..500).map(|i| -m + 2.0 * m * (i as f32 / 499.0)).collect();
+    let out = perturb(&agent.actor, &obs, 1, &a, 1, 500, m);
+    for (o, a) in out.iter().zip(&a) {
+        assert!((o - a).abs() <= 0.05 * m + 1e-6, "perturbed {o} from {a}: beyond φ·M");
+        assert!(o.abs() <= m);
+    }
+    // the acting policy returns a perturbed decoded candidate, inside ±M
+    let acts = agent.policy().act(&obs, 500, &mut rng);
+    assert!(acts.iter().all(|v| v.abs() <= m));
+}
+
+#[test]
+fn vae_learns_the_behaviour_actions() {
+    let mut vae = Vae::new(1, 1, 2, &[32, 32], Activation::Relu, 1.0, 1e-3, 0);
+    let mut rng = MaskRng::new(1);
+    let first = vae.train(&narrow_batch(128, 0).obs, &narrow_batch(128, 0).action, 128, &mut rng);
+    let mut last = first;
+    for step in 1..400 {
+        let b = narrow_batch(128, step);
+        last = vae.train(&b.obs, &b.action, 128, &mut rng);
+    }
+    assert!(last < 0.5 * first, "VAE loss {first} → {last}");
+    let b = narrow_batch(200, 77);
+    let dec = vae.sample(&b.obs, b.n, &mut rng);
+    let err = dec.iter().zip(&b.obs).map(|(a, s)| ((a - 0.3 * s) as f64).abs()).sum::<f64>() / b.n as f64;
+    assert!(err < 0.15, "decoded actions are {err} from the behaviour on average");
+}
+
+#[test]
+fn uwac_weights_favour_low_uncertainty_for_every_learner() {
+    let spec = MlpSpec {
+        input: 2,
+        hidden: vec![32, 32],
+        output: 1,
+        activation: Activation::Relu,
+        tanh_output_scale: None,
+        dropout: 0.2,
+        dropout_on_input: false,
+    };
+    let c: Vec<Mlp> = (0..4).map(|i| Mlp::new(spec.clone(), i)).collect();
+    let policy = Policy::Deterministic(Mlp::new(
+        uada::learner::common::plain_spec(1, &[8], 1, Activation::Relu, Some(1.0)),
+        9,
+    ));
+    let mut b = narrow_batch(64, 3);
+    // spread the next states so the variance differs across rows
+    b.next_obs.iter_mut().enumerate().for_each(|(i, s)| *s *= 1.0 + i as f32 * 0.3);
+    let w = uwac_weights([&c[0], &c[1], &c[2], &c[3]], policy.clone(), 0.99, &b, 50, 0.05, 1.5, &mut MaskRng::new(1));
+    let snap = uada::augment::CriticSnapshot {
+        version: 0,
+        critic1: c[0].clone(),
+        critic2: c[1].clone(),
+        target_critic1: c[2].clone(),
+        target_critic2: c[3].clone(),
+        next_policy: policy,
+        normalizer: uada::store::Normalizer::identity(1),
+        gamma: 0.99,
+    };
+    let p = uada::augment::AugmentParams { mc_samples: 50, ..Default::default() };
+    let vars = uada::augment::uncertainty(&snap, &p, &b.obs, &b.action, &b.reward, &b.next_obs, &b.not_done, b.n, &mut MaskRng::new(1));
+    for (wi, v) in w.iter().zip(&vars) {
+        assert!(close(*wi as f64, (0.05 / v).clamp(0.0, 1.5), 1e-5), "w {wi} for Var {v}");
+    }
+    let lo = (0..b.n).min_by(|&x, &y| vars[x].total_cmp(&vars[y])).unwrap();
+    let hi = (0..b.n).max_by(|&x, &y| vars[x].total_cmp(&vars[y])).unwrap();
+    assert!(w[lo] > w[hi], "low-variance weight {} vs high-variance {}", w[lo], w[hi]);
+}
+
+#[test]
+fn bear_dual_raises_the_multiplier_while_mmd_exceeds_the_threshold() {
+    let params = BearParams {
+        hidden: vec![32, 32],
+        vae_hidden: vec![32, 32],
+        kernel_sigma: 0.5,
+        mmd_threshold: 1e-4,
+        warmup_steps: 1000,
+        ..BearParams::default()
+    };
+    let mut agent = Bear::new(params, 1, 1, 1.0, 2);
+    let mut mmds = Vec::new();
+    for step in 0..150 {
+        let s = agent.update(&narrow_batch(64, step));
+        mmds.push(s.extra.iter().find(|(k, _)| *k == "mmd").unwrap().1);
+    }
+    assert!(agent.log_lagrange > 0.05, "log λ = {}", agent.log_lagrange);
+    let early: f64 = mmds[..20].iter().sum::<f64>() / 20.0;
+    let late: f64 = mmds[130..].iter().sum::<f64>() / 20.0;
+    assert!(late < early, "MMD during warm-up {early} → {late}: the actor should move to the behaviour");
+}
+
+fn learner_toml(dataset: &Path, algo: &str, method: &str, steps: u64) -> String {
+    crate::pipeline::tiny_toml(dataset, method)
+        .replace("[learner]\n", &format!("[learner]\nalgo = \"{algo}\"\nvae_hidden = [32, 32]\nn_samples = 4\ncql_n_actions = 4\n"))
+        .replace("steps = 400", &format!("steps = {steps}"))
+        .replace("every = 200", "every = 0")
+}
+
+#[test]
+fn every_learner_runs_in_the_pipeline_with_uada_and_reloads() {
+    let dir = temp_dir("learners_pipeline");
+    let data = write_small(&dir, "d.parquet", 1500, 500);
+    for algo in ["cql", "bcq", "bear"] {
+        let cfg = PipelineConfig::from_toml(&learner_toml(&data, algo, "uada", 60), Path::new("l.toml")).unwrap();
+        let out = dir.join(algo);
+        let s = pipeline::run(&cfg, &RunOptions { out: Some(out.clone()), ..RunOptions::default() }).unwrap();
+        assert_eq!(s.steps, 60, "{algo}");
+        assert!(s.final_score.is_some(), "{algo}: evaluated at the end");
+        let (agent, norm, ck) = Agent::load(&out.join("checkpoint.safetensors")).unwrap();
+        assert_eq!(agent.name(), algo);
+        assert_eq!(ck.meta("learner").unwrap(), algo);
+        assert_eq!(agent.steps(), 60);
+        // reloaded policy acts like the saved one would: deterministic ones exactly
+        let mut x = vec![0.1f32, -0.2, 0.3, 0.5, 0.0, -1.0];
+        norm.normalize(&mut x);
+        let a1 = agent.policy().act(&x, 2, &mut MaskRng::new(0));
+        let a2 = agent.policy().act(&x, 2, &mut MaskRng::new(0));
+        assert_eq!(a1, a2);
+        assert!(a1.iter().all(|v| v.is_finite() && v.abs() <= 2.0));
+    }
+}
+
+#[test]
+fn bad_learner_values_are_named_before_anything_runs() {
+    let base = crate::pipeline::tiny_toml(Path::new("data/pendulum-medium-v0.parquet"), "uada");
+    let unknown = base.replace("[learner]\n", "[learner]\nalgo = \"sac\"\n");
+    let err = PipelineConfig::from_toml(&unknown, Path::new("a.toml")).unwrap_err().to_string();
+    assert!(err.contains("sac") && err.contains("td3bc") && err.contains("cql"), "{err}");
+    let bad_aug = base.replace("method = \"uada\"", "method = \"mixup\"");
+    let err = PipelineConfig::from_toml(&bad_aug, Path::new("a.toml")).unwrap_err().to_string();
+    assert!(err.contains("mixup") && err.contains("gaussian"), "{err}");
+
+    let cql = base.replace("[learner]\n", "[learner]\nalgo = \"cql\"\ncql_alpha = -1.0\ncql_n_actions = 0\n");
+    let err = PipelineConfig::from_toml(&cql, Path::new("c.toml")).unwrap().validate().unwrap_err().to_string();
+    for part in ["learner.cql_alpha", "got -1", "learner.cql_n_actions"] {
+        assert!(err.contains(part), "{err:?} should mention {part:?}");
+    }
+    let bear = base.replace("[learner]\n", "[learner]\nalgo = \"bear\"\nmmd_sigma = 0.0\nmmd_kernel = \"gaussian\"\n");
+    let err = PipelineConfig::from_toml(&bear, Path::new("b.toml")).unwrap().validate().unwrap_err().to_string();
+    assert!(err.contains("learner.mmd_sigma") && err.contains("σ"), "{err}");
+    let bcq = base.replace("[learner]\n", "[learner]\nalgo = \"bcq\"\nbcq_phi = 0.0\n");
+    let err = PipelineConfig::from_toml(&bcq, Path::new("b.toml")).unwrap().validate().unwrap_err().to_string();
+    assert!(err.contains("learner.bcq_phi"), "{err}");
+    let kernel = base.replace("[learner]\n", "[learner]\nalgo = \"bear\"\nmmd_kernel = \"cosine\"\n");
+    let err = PipelineConfig::from_toml(&kernel, Path::new("k.toml")).unwrap_err().to_string();
+    assert!(err.contains("cosine") && err.contains("laplacian"), "{err}");
+    // defaults differ per learner
+    let mut lc: LearnerConfig = toml::from_str("algo = \"bcq\"").unwrap();
+    assert_eq!(lc.resolved_shared(), (1e-3, 1e-3, vec![400, 300]));
+    lc.algo = uada::config::Algo::Cql;
+    assert_eq!(lc.resolved_shared().2, vec![256, 256, 256]);
+}
