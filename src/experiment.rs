@@ -182,14 +182,22 @@ impl Experiment {
                 problems.push(format!("{key}: must list at least one entry"));
             }
         }
+        // Overrides of a known learner/augmenter outside the grid are kept for
+        // later grids; an unknown name is a typo.
         for k in spec.learner_overrides.keys() {
-            if !spec.learners.contains(k) {
-                problems.push(format!("learner_overrides.{k}: `{k}` is not in `learners`"));
+            if !Algo::NAMES.contains(&k.as_str()) {
+                problems.push(format!(
+                    "learner_overrides.{k}: unknown learner `{k}`; expected one of {}",
+                    Algo::NAMES.join(", ")
+                ));
             }
         }
         for k in spec.augment_overrides.keys() {
-            if !spec.augmenters.contains(k) {
-                problems.push(format!("augment_overrides.{k}: `{k}` is not in `augmenters`"));
+            if !AUGMENTER_NAMES.contains(&k.as_str()) {
+                problems.push(format!(
+                    "augment_overrides.{k}: unknown augmenter `{k}`; expected one of {}",
+                    AUGMENTER_NAMES.join(", ")
+                ));
             }
         }
         let jobs = jobs.unwrap_or(spec.jobs);
@@ -245,7 +253,6 @@ impl Experiment {
                         if let Some(o) = spec.augment_overrides.get(a) {
                             merge(table_mut(&mut t, "augment"), o);
                         }
-                        t.remove("output");
                         let text = toml::to_string(&t).map_err(|e| Error::Other(format!("cell {id}: {e}")))?;
                         match PipelineConfig::from_toml(&text, Path::new(&format!("{id}.toml"))) {
                             Ok(cfg) => {

@@ -328,6 +328,19 @@ impl Axis {
     fn ticks(&self) -> Vec<(f64, String)> {
         if self.log {
             let (a, b) = (self.lo.ceil() as i64, self.hi.floor() as i64);
+            if b - a < 2 {
+                // a narrow range: 1, 2 and 5 of each decade
+                let mut out = Vec::new();
+                for e in (self.lo.floor() as i64)..=(self.hi.ceil() as i64) {
+                    for m in [1.0, 2.0, 5.0] {
+                        let v = m * 10f64.powi(e as i32);
+                        if (self.lo..=self.hi).contains(&v.log10()) {
+                            out.push((v, format!("{m:.0}E{e}")));
+                        }
+                    }
+                }
+                return out;
+            }
             let stride = ((b - a) / 6).max(1);
             return (a..=b)
                 .step_by(stride as usize)

@@ -4,6 +4,7 @@ mod augment;
 mod cli;
 mod convert;
 mod data;
+mod experiment;
 mod learners;
 mod mountain_car;
 mod nn;

@@ -1,0 +1,160 @@
+//! `uada experiment`: the grid, resuming after an interruption, the result
+//! files and bad specs.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use uada::experiment::{self, Experiment};
+
+use crate::support::*;
+
+/// A spec over `learners × augmenters` on one small dataset, 80-step runs.
+fn write_spec(dir: &Path, data: &Path, learners: &str, augmenters: &str, seeds: &str) -> PathBuf {
+    let base = crate::pipeline::tiny_toml(data, "none")
+        .replace("steps = 400", "steps = 80")
+        .replace("every = 200", "every = 40");
+    std::fs::write(dir.join("base.toml"), base).unwrap();
+    let spec = format!(
+        r#"
+name = "grid"
+base = "base.toml"
+datasets = ["{}"]
+learners = {learners}
+augmenters = {augmenters}
+seeds = {seeds}
+out = "{}"
+[learner_overrides.cql]
+cql_n_actions = 4
+"#,
+        data.display(),
+        dir.join("out").display()
+    );
+    let path = dir.join("spec.toml");
+    std::fs::write(&path, spec).unwrap();
+    path
+}
+
+#[test]
+fn a_grid_writes_results_csv_markdown_and_png_plots() {
+    let dir = temp_dir("exp_grid");
+    let data = write_small(&dir, "small.parquet", 1500, 500);
+    let spec = write_spec(&dir, &data, r#"["td3bc", "cql"]"#, r#"["none", "uada"]"#, "[0, 1]");
+    let exp = Experiment::load(&spec, None, None).unwrap();
+    assert_eq!(exp.cells.len(), 8);
+    let r = experiment::run(&exp, None).unwrap();
+    assert_eq!((r.ran, r.skipped), (8, 0));
+    let out = dir.join("out");
+    let csv = std::fs::read_to_string(out.join("results.csv")).unwrap();
+    let lines: Vec<&str> = csv.lines().collect();
+    assert_eq!(lines.len(), 9, "header + one row per run:\n{csv}");
+    assert!(lines[0].starts_with("dataset,learner,augmenter,seed,final_score,best_score"));
+    assert!(lines[0].contains("wall_s") && lines[0].contains("mean_epsilon") && lines[0].contains("mean_uncertainty"));
+    let uada_rows: Vec<&&str> = lines.iter().filter(|l| l.contains(",uada,")).collect();
+    assert_eq!(uada_rows.len(), 4);
+    for row in &uada_rows {
+        let f: Vec<&str> = row.split(',').collect();
+        assert!(f[10].parse::<f64>().unwrap() > 0.0, "mean ε recorded: {row}");
+        assert!(f[11].parse::<f64>().unwrap() > 0.0, "mean uncertainty recorded: {row}");
+    }
+    let md = std::fs::read_to_string(out.join("results.md")).unwrap();
+    for col in ["TD3+BC", "TD3+BC+UADA", "CQL", "CQL+UADA", "| small |", "**", " ± "] {
+        assert!(md.contains(col), "results.md lacks {col:?}:\n{md}");
+    }
+    // exactly one bold cell per row of each table
+    for line in md.lines().filter(|l| l.starts_with("| small |")) {
+        assert_eq!(line.matches("**").count(), 2, "{line}");
+    }
+    for png in ["curves_small.png", "epsilon_vs_uncertainty.png"] {
+        let bytes = std::fs::read(out.join(png)).unwrap();
+        assert_eq!(uada::png::png_size(&bytes).unwrap(), (900, 560), "{png}");
+    }
+}
+
+#[test]
+fn an_interrupted_experiment_resumes_without_redoing_finished_cells() {
+    let dir = temp_dir("exp_resume");
+    let data = write_small(&dir, "small.parquet", 1500, 500);
+    let spec = write_spec(&dir, &data, r#"["td3bc"]"#, r#"["none", "gaussian", "uada"]"#, "[0]");
+    let out = dir.join("out");
+    let cells = out.join("cells");
+    let first = cells.join("small__td3bc__none__s0").join("summary.json");
+
+    // Kill the process once the first cell has finished.
+    let mut child = Command::new(env!("CARGO_BIN_EXE_uada"))
+        .args(["experiment", spec.to_str().unwrap()])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let t0 = Instant::now();
+    while !first.exists() {
+        assert!(t0.elapsed() < Duration::from_secs(120), "first cell never finished");
+        if let Some(status) = child.try_wait().unwrap() {
+            panic!("experiment exited early with {status}");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let before = std::fs::read(&first).unwrap();
+    let finished_before = ["none", "gaussian", "uada"]
+        .iter()
+        .filter(|a| cells.join(format!("small__td3bc__{a}__s0/summary.json")).exists())
+        .count();
+    assert!(finished_before < 3, "the kill should land before the grid finished");
+
+    let exp = Experiment::load(&spec, None, None).unwrap();
+    let r = experiment::run(&exp, None).unwrap();
+    assert_eq!(r.skipped, finished_before, "finished cells are not rerun");
+    assert_eq!(r.ran, 3 - finished_before);
+    assert_eq!(std::fs::read(&first).unwrap(), before, "the first cell's summary is untouched");
+    assert_eq!(std::fs::read_to_string(out.join("results.csv")).unwrap().lines().count(), 4);
+
+    // A third invocation has nothing left to do.
+    let r = experiment::run(&exp, None).unwrap();
+    assert_eq!((r.ran, r.skipped), (0, 3));
+
+    // Changing a cell's pipeline makes it unfinished again.
+    let changed = std::fs::read_to_string(&spec).unwrap().replace("[learner_overrides.cql]", "[augment_overrides.uada]\nmc_samples = 5\n[learner_overrides.cql]");
+    std::fs::write(&spec, changed).unwrap();
+    let exp = Experiment::load(&spec, None, None).unwrap();
+    let r = experiment::run(&exp, Some(0)).unwrap();
+    assert_eq!((r.ran, r.skipped), (0, 2), "only the UADA cell changed");
+}
+
+#[test]
+fn bad_specs_are_refused_before_anything_runs() {
+    let dir = temp_dir("exp_bad");
+    let data = write_small(&dir, "small.parquet", 300, 300);
+    let spec = write_spec(&dir, &data, r#"["td3bc", "sac"]"#, r#"["uada", "mixup"]"#, "[0]");
+    let err = Experiment::load(&spec, None, None).unwrap_err().to_string();
+    for part in ["unknown learner `sac`", "td3bc, cql, bcq, bear", "unknown augmenter `mixup`", "gaussian"] {
+        assert!(err.contains(part), "{err:?} should mention {part:?}");
+    }
+    let text = std::fs::read_to_string(&spec)
+        .unwrap()
+        .replace("\"sac\"", "\"cql\"")
+        .replace(", \"mixup\"", "")
+        .replace(&data.display().to_string(), &dir.join("missing.parquet").display().to_string());
+    std::fs::write(&spec, text).unwrap();
+    let err = Experiment::load(&spec, None, None).unwrap_err().to_string();
+    assert!(err.contains("missing.parquet") && err.contains("does not exist"), "{err}");
+
+    let text = std::fs::read_to_string(&spec)
+        .unwrap()
+        .replace(&dir.join("missing.parquet").display().to_string(), &data.display().to_string())
+        .replace("cql_n_actions = 4", "cql_alpha = -2.0");
+    std::fs::write(&spec, text).unwrap();
+    let err = Experiment::load(&spec, None, None).unwrap_err().to_string();
+    assert!(err.contains("small__cql__uada__s0") && err.contains("learner.cql_alpha") && err.contains("-2"), "{err}");
+    assert!(!dir.join("out").exists(), "nothing ran, nothing was written");
+
+    // through the CLI: non-zero exit and the message
+    let o = Command::new(env!("CARGO_BIN_EXE_uada"))
+        .args(["experiment", spec.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("learner.cql_alpha"));
+}
