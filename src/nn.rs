@@ -170,6 +170,133 @@ pub struct Mlp {
     dev: Cpu,
     weights: Vec<Mat>,
     biases: Vec<Vect>,
+    /// Host copies of the parameters for the fast path (`[out, in]` row-major),
+    /// kept equal to the dfdx tensors by every write.
+    host_w: Vec<Vec<f32>>,
+    host_b: Vec<Vec<f32>>,
+}
+
+/// Which implementation the network passes use.
+///
+/// `Fast` (the default) runs each layer as one `gemm` call on host copies of
+/// the parameters with hand-written activation, dropout and backward steps;
+/// `Dfdx` runs dfdx's tensor ops and tape. Both draw the same dropout masks
+/// and agree to float rounding (tested). Set `UADA_NN_BACKEND=dfdx` for a
+/// whole process, or [`with_backend`] for one thread.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Backend {
+    Fast,
+    Dfdx,
+}
+
+thread_local! {
+    static THREAD_BACKEND: std::cell::Cell<Option<Backend>> = const { std::cell::Cell::new(None) };
+}
+
+fn process_backend() -> Backend {
+    static B: std::sync::OnceLock<Backend> = std::sync::OnceLock::new();
+    *B.get_or_init(|| match std::env::var("UADA_NN_BACKEND").as_deref() {
+        Ok("dfdx") => Backend::Dfdx,
+        _ => Backend::Fast,
+    })
+}
+
+/// The backend in force on this thread.
+pub fn backend() -> Backend {
+    THREAD_BACKEND.with(|b| b.get()).unwrap_or_else(process_backend)
+}
+
+/// Runs `f` with `b` as this thread's backend (work `f` sends to other
+/// threads keeps the process backend).
+pub fn with_backend<R>(b: Backend, f: impl FnOnce() -> R) -> R {
+    let prev = THREAD_BACKEND.with(|c| c.replace(Some(b)));
+    let r = f();
+    THREAD_BACKEND.with(|c| c.set(prev));
+    r
+}
+
+/// A kept forward pass of the fast path.
+#[derive(Debug, Default)]
+struct KeptPass {
+    /// Each layer's input after dropout.
+    inputs: Vec<Vec<f32>>,
+    masks: Vec<Option<Vec<f32>>>,
+    /// Each layer's output after its activation.
+    outputs: Vec<Vec<f32>>,
+    out: Vec<f32>,
+}
+
+/// Operand layouts of [`gemm_into`] (all buffers row-major).
+#[derive(Clone, Copy)]
+enum Layout {
+    /// `dst (m × n) = a (m × k) · bᵀ`, `b` stored `n × k`.
+    XWt,
+    /// `dst (m × n) = aᵀ · b`, `a` stored `k × m`, `b` stored `k × n`.
+    GtX,
+    /// `dst (m × n) = a (m × k) · b (k × n)`.
+    GW,
+}
+
+/// `dst (+)= a·b` in one of the layouts, on the current rayon pool.
+#[allow(clippy::too_many_arguments)]
+fn gemm_into(dst: &mut [f32], a: &[f32], b: &[f32], m: usize, n: usize, k: usize, layout: Layout, accumulate: bool) {
+    assert_eq!(dst.len(), m * n);
+    if m == 0 || n == 0 {
+        return;
+    }
+    if k == 0 {
+        if !accumulate {
+            dst.iter_mut().for_each(|v| *v = 0.0);
+        }
+        return;
+    }
+    // (col stride, row stride) of the left and right operands.
+    let (lhs_cs, lhs_rs, rhs_cs, rhs_rs) = match layout {
+        Layout::XWt => {
+            assert!(a.len() >= m * k && b.len() >= n * k);
+            (1, k as isize, k as isize, 1)
+        }
+        Layout::GtX => {
+            assert!(a.len() >= k * m && b.len() >= k * n);
+            (m as isize, 1, 1, n as isize)
+        }
+        Layout::GW => {
+            assert!(a.len() >= m * k && b.len() >= k * n);
+            (1, k as isize, 1, n as isize)
+        }
+    };
+    let threads = rayon::current_num_threads();
+    let par = if threads > 1 && m * n * k >= 64 * 64 * 64 {
+        gemm::Parallelism::Rayon(threads)
+    } else {
+        gemm::Parallelism::None
+    };
+    // SAFETY: the asserts above keep every index gemm forms inside the
+    // buffers: dst is m × n row-major (cs 1, rs n); the operands' strides
+    // describe row-major buffers of the checked sizes.
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            dst.as_mut_ptr(),
+            1,
+            n as isize,
+            accumulate,
+            a.as_ptr(),
+            lhs_cs,
+            lhs_rs,
+            b.as_ptr(),
+            rhs_cs,
+            rhs_rs,
+            1.0,
+            1.0,
+            false,
+            false,
+            false,
+            par,
+        );
+    }
 }
 
 /// Result of [`Mlp::vjp`].
@@ -212,6 +339,8 @@ impl Mlp {
         let widths = spec.widths();
         let mut weights = Vec::new();
         let mut biases = Vec::new();
+        let mut host_w = Vec::new();
+        let mut host_b = Vec::new();
         for w in widths.windows(2) {
             let (fan_in, fan_out) = (w[0], w[1]);
             let bound = 1.0 / (fan_in as f32).sqrt();
@@ -219,6 +348,8 @@ impl Mlp {
                 .map(|_| rng.gen_range(-bound..bound))
                 .collect();
             let bv: Vec<f32> = (0..fan_out).map(|_| rng.gen_range(-bound..bound)).collect();
+            host_w.push(wv.clone());
+            host_b.push(bv.clone());
             weights.push(dev.tensor_from_vec(wv, (fan_out, fan_in)));
             biases.push(dev.tensor_from_vec(bv, (fan_out,)));
         }
@@ -227,6 +358,8 @@ impl Mlp {
             dev,
             weights,
             biases,
+            host_w,
+            host_b,
         }
     }
 
@@ -274,9 +407,114 @@ impl Mlp {
 
     /// Forward pass over `n` rows of `input` (row-major, `n × input` values).
     pub fn forward(&self, input: &[f32], n: usize, pass: Pass<'_>) -> Vec<f32> {
+        match backend() {
+            Backend::Fast => self.fast_forward(input, n, pass, false).out,
+            Backend::Dfdx => self.forward_dfdx(input, n, pass),
+        }
+    }
+
+    /// [`Mlp::forward`] through dfdx's tensor ops (the reference path).
+    pub fn forward_dfdx(&self, input: &[f32], n: usize, pass: Pass<'_>) -> Vec<f32> {
         debug_assert_eq!(input.len(), n * self.spec.input);
         let x = self.dev.tensor_from_vec(input.to_vec(), (n, self.spec.input));
         self.forward_t(x, pass).as_vec()
+    }
+
+    /// The fast forward pass: one gemm per layer straight into the output
+    /// buffer (bias preloaded), activations in place, dropout masks drawn in
+    /// the same order as the dfdx path so both give the same numbers. With
+    /// `keep`, the layer inputs, masks and outputs are kept for [`Mlp::fast_backward`].
+    fn fast_forward(&self, input: &[f32], n: usize, mut pass: Pass<'_>, keep: bool) -> KeptPass {
+        assert_eq!(input.len(), n * self.spec.input, "input is not n × input");
+        let p = self.spec.dropout;
+        let layers = self.host_w.len();
+        let mut trace = KeptPass::default();
+        let mut x: Vec<f32> = input.to_vec();
+        for i in 0..layers {
+            let (out_w, in_w) = (self.host_b[i].len(), self.host_w[i].len() / self.host_b[i].len().max(1));
+            let drop_here = p > 0.0 && (i > 0 || self.spec.dropout_on_input);
+            let mut mask = None;
+            if drop_here {
+                if let Pass::Stochastic(rng) = &mut pass {
+                    let mut m = vec![0.0f32; n * in_w];
+                    rng.fill_mask(&mut m, p);
+                    for (v, k) in x.iter_mut().zip(&m) {
+                        *v *= k;
+                    }
+                    mask = Some(m);
+                }
+            }
+            let mut y = Vec::with_capacity(n * out_w);
+            for _ in 0..n {
+                y.extend_from_slice(&self.host_b[i]);
+            }
+            // y (n × out) += x (n × in) · Wᵀ, W stored [out, in] row-major.
+            gemm_into(&mut y, &x, &self.host_w[i], n, out_w, in_w, Layout::XWt, true);
+            if i + 1 < layers {
+                match self.spec.activation {
+                    Activation::Relu => y.iter_mut().for_each(|v| *v = v.max(0.0)),
+                    Activation::Tanh => y.iter_mut().for_each(|v| *v = v.tanh()),
+                }
+            } else if let Some(scale) = self.spec.tanh_output_scale {
+                y.iter_mut().for_each(|v| *v = v.tanh() * scale);
+            }
+            if keep {
+                trace.inputs.push(std::mem::take(&mut x));
+                trace.masks.push(mask);
+                trace.outputs.push(y.clone());
+            }
+            x = y;
+        }
+        trace.out = x;
+        trace
+    }
+
+    /// Backpropagates `dy` (`n × output`) through a kept forward pass:
+    /// `(∂L/∂params, ∂L/∂input)`.
+    fn fast_backward(&self, trace: &KeptPass, dy: Vec<f32>, n: usize) -> (Vec<Vec<f32>>, Vec<f32>) {
+        let layers = self.host_w.len();
+        let mut grads = vec![Vec::new(); 2 * layers];
+        let mut g = dy;
+        for i in (0..layers).rev() {
+            let (out_w, in_w) = (self.host_b[i].len(), self.host_w[i].len() / self.host_b[i].len().max(1));
+            let y = &trace.outputs[i];
+            // ∂L/∂z from ∂L/∂y through the activation.
+            if i + 1 < layers {
+                match self.spec.activation {
+                    Activation::Relu => g.iter_mut().zip(y).for_each(|(d, &v)| {
+                        if v <= 0.0 {
+                            *d = 0.0
+                        }
+                    }),
+                    Activation::Tanh => g.iter_mut().zip(y).for_each(|(d, &v)| *d *= 1.0 - v * v),
+                }
+            } else if let Some(scale) = self.spec.tanh_output_scale {
+                g.iter_mut().zip(y).for_each(|(d, &v)| {
+                    let t = v / scale;
+                    *d *= scale * (1.0 - t * t);
+                });
+            }
+            let x = &trace.inputs[i];
+            // ∂W (out × in) = gᵀ (out × n) · x (n × in); ∂b = column sums of g.
+            let mut dw = vec![0.0f32; out_w * in_w];
+            gemm_into(&mut dw, &g, x, out_w, in_w, n, Layout::GtX, false);
+            let mut db = vec![0.0f32; out_w];
+            for r in 0..n {
+                for (acc, v) in db.iter_mut().zip(&g[r * out_w..(r + 1) * out_w]) {
+                    *acc += v;
+                }
+            }
+            grads[2 * i] = dw;
+            grads[2 * i + 1] = db;
+            // ∂x (n × in) = g (n × out) · W (out × in), then through the mask.
+            let mut dx = vec![0.0f32; n * in_w];
+            gemm_into(&mut dx, &g, &self.host_w[i], n, in_w, out_w, Layout::GW, false);
+            if let Some(m) = &trace.masks[i] {
+                dx.iter_mut().zip(m).for_each(|(d, k)| *d *= k);
+            }
+            g = dx;
+        }
+        (grads, g)
     }
 
     /// Starts a differentiable computation from `n` rows of input.
@@ -297,6 +535,10 @@ impl Mlp {
     /// For a single-output network the gradient of row `i` is ∂y_i/∂x_i,
     /// since rows do not interact.
     pub fn input_gradient(&self, input: &[f32], n: usize) -> (Vec<f32>, Vec<f32>) {
+        if backend() == Backend::Fast {
+            let v = self.vjp(input, n, Pass::Mean, |y| vec![1.0; y.len()]);
+            return (v.out, v.input_grad);
+        }
         let x = self.dev.tensor_from_vec(input.to_vec(), (n, self.spec.input));
         let y = self.forward_t(x.leaky_trace(), Pass::Mean);
         let values = y.as_vec();
@@ -315,6 +557,24 @@ impl Mlp {
     /// through `∂L/∂input`. A stochastic pass uses the same masks forward and
     /// backward.
     pub fn vjp(&self, input: &[f32], n: usize, pass: Pass<'_>, dy_of: impl FnOnce(&[f32]) -> Vec<f32>) -> Vjp {
+        match backend() {
+            Backend::Fast => {
+                let trace = self.fast_forward(input, n, pass, true);
+                let dy = dy_of(&trace.out);
+                assert_eq!(dy.len(), trace.out.len(), "∂L/∂outputs must match the outputs");
+                let (param_grads, input_grad) = self.fast_backward(&trace, dy, n);
+                Vjp {
+                    out: trace.out,
+                    param_grads,
+                    input_grad,
+                }
+            }
+            Backend::Dfdx => self.vjp_dfdx(input, n, pass, dy_of),
+        }
+    }
+
+    /// [`Mlp::vjp`] on dfdx's tape (the reference path).
+    pub fn vjp_dfdx(&self, input: &[f32], n: usize, pass: Pass<'_>, dy_of: impl FnOnce(&[f32]) -> Vec<f32>) -> Vjp {
         debug_assert_eq!(input.len(), n * self.spec.input);
         let x = self.dev.tensor_from_vec(input.to_vec(), (n, self.spec.input));
         let y = self.forward_t(x.leaky_trace(), pass);
@@ -338,10 +598,10 @@ impl Mlp {
 
     /// Parameters flattened per tensor: `[w0, b0, w1, b1, …]`.
     pub fn params(&self) -> Vec<Vec<f32>> {
-        let mut out = Vec::new();
-        for (w, b) in self.weights.iter().zip(&self.biases) {
-            out.push(w.as_vec());
-            out.push(b.as_vec());
+        let mut out = Vec::with_capacity(2 * self.host_w.len());
+        for (w, b) in self.host_w.iter().zip(&self.host_b) {
+            out.push(w.clone());
+            out.push(b.clone());
         }
         out
     }
@@ -351,6 +611,8 @@ impl Mlp {
         for (i, (w, b)) in self.weights.iter_mut().zip(self.biases.iter_mut()).enumerate() {
             w.copy_from(&params[2 * i]);
             b.copy_from(&params[2 * i + 1]);
+            self.host_w[i].copy_from_slice(&params[2 * i]);
+            self.host_b[i].copy_from_slice(&params[2 * i + 1]);
         }
     }
 

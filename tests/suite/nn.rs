@@ -172,3 +172,71 @@ fn checkpoint_uses_torch_names_and_round_trips() {
     let err = ck.tensor("actor.layers.0.weight", &[3, 256]).unwrap_err().to_string();
     assert!(err.contains("actor.layers.0.weight") && err.contains("[256, 3]"), "{err}");
 }
+
+/// The fast path and dfdx's ops give the same outputs, masks and gradients.
+#[test]
+fn fast_path_matches_dfdx_to_float_rounding() {
+    use uada::nn::{with_backend, Backend};
+    let specs = [
+        MlpSpec {
+            input: 5,
+            hidden: vec![64, 48],
+            output: 1,
+            activation: Activation::Relu,
+            tanh_output_scale: None,
+            dropout: 0.1,
+            dropout_on_input: false,
+        },
+        MlpSpec {
+            input: 4,
+            hidden: vec![32],
+            output: 3,
+            activation: Activation::Tanh,
+            tanh_output_scale: Some(2.0),
+            dropout: 0.25,
+            dropout_on_input: true,
+        },
+    ];
+    for spec in specs {
+        let net = Mlp::new(spec.clone(), 11);
+        let n = 37;
+        let mut r = MaskRng::new(3);
+        let x: Vec<f32> = (0..n * spec.input).map(|_| r.normal() as f32).collect();
+        let dy: Vec<f32> = (0..n * spec.output).map(|_| r.normal() as f32).collect();
+        for stochastic in [false, true] {
+            let run = |b: Backend| {
+                with_backend(b, || {
+                    fn pass(rng: &mut MaskRng, stochastic: bool) -> Pass<'_> {
+                        if stochastic {
+                            Pass::Stochastic(rng)
+                        } else {
+                            Pass::Mean
+                        }
+                    }
+                    let mut rng = MaskRng::new(99);
+                    let y = net.forward(&x, n, pass(&mut rng, stochastic));
+                    let v = net.vjp(&x, n, pass(&mut rng, stochastic), |_| dy.clone());
+                    (y, v)
+                })
+            };
+            let (yf, vf) = run(Backend::Fast);
+            let (yd, vd) = run(Backend::Dfdx);
+            let close = |a: &[f32], b: &[f32], what: &str| {
+                assert_eq!(a.len(), b.len(), "{what}");
+                for (i, (p, q)) in a.iter().zip(b).enumerate() {
+                    assert!((p - q).abs() <= 1e-4 * (1.0 + q.abs()), "{what}[{i}]: fast {p} vs dfdx {q}");
+                }
+            };
+            close(&yf, &yd, "forward");
+            close(&vf.out, &vd.out, "vjp outputs");
+            close(&vf.input_grad, &vd.input_grad, "input gradient");
+            for (k, (gf, gd)) in vf.param_grads.iter().zip(&vd.param_grads).enumerate() {
+                close(gf, gd, &format!("param gradient {k}"));
+            }
+            if stochastic {
+                // dropout really acted: the stochastic pass differs from the mean pass
+                assert_ne!(yf, net.forward(&x, n, Pass::Mean));
+            }
+        }
+    }
+}
