@@ -1,0 +1,119 @@
+//! Every learner on pendulum-medium: TD3+BC, CQL, BCQ and BEAR.
+//!
+//! `cargo bench --bench learners` runs `pipelines/pendulum-td3bc-none.toml`,
+//! `pendulum-cql.toml`, `pendulum-bcq.toml` and `pendulum-bear.toml` for
+//! seeds 0..N (`UADA_BENCH_SEEDS`, default 1) and prints final and best
+//! normalised scores (mean ± std over seeds) against the target of 60, with
+//! updates/s and wall time. Curves (mean and ±std band over seeds) go to
+//! `target/bench/learners_curves.png`, numbers to `target/bench/learners.json`.
+//!
+//! `UADA_BENCH_STEPS=S` overrides the learner steps; `UADA_BENCH_LEARNERS=cql,bear`
+//! picks learners.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use uada::config::PipelineConfig;
+use uada::pipeline::{self, RunOptions, RunSummary};
+
+fn mean_std(v: &[f64]) -> (f64, f64) {
+    let n = v.len().max(1) as f64;
+    let m = v.iter().sum::<f64>() / n;
+    let s = (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / n).sqrt();
+    (m, s)
+}
+
+fn main() {
+    let seeds: u64 = std::env::var("UADA_BENCH_SEEDS").ok().and_then(|s| s.parse().ok()).unwrap_or(1);
+    let steps: Option<u64> = std::env::var("UADA_BENCH_STEPS").ok().and_then(|s| s.parse().ok());
+    let pick: Option<Vec<String>> = std::env::var("UADA_BENCH_LEARNERS")
+        .ok()
+        .map(|s| s.split(',').map(|x| x.trim().to_string()).collect());
+    let out_root = Path::new("target/bench");
+    std::fs::create_dir_all(out_root).unwrap();
+    let all = [
+        ("td3bc", "TD3+BC", "pipelines/pendulum-td3bc-none.toml"),
+        ("cql", "CQL", "pipelines/pendulum-cql.toml"),
+        ("bcq", "BCQ", "pipelines/pendulum-bcq.toml"),
+        ("bear", "BEAR", "pipelines/pendulum-bear.toml"),
+    ];
+    let mut rows: Vec<(String, Vec<RunSummary>)> = Vec::new();
+    for (key, label, file) in all {
+        if pick.as_ref().is_some_and(|p| !p.iter().any(|k| k == key)) {
+            continue;
+        }
+        let mut cfg = PipelineConfig::load(Path::new(file)).unwrap();
+        if let Some(s) = steps {
+            cfg.learner.steps = s;
+            cfg.eval.every = (s / 5).max(1);
+        }
+        let mut runs = Vec::new();
+        for seed in 0..seeds {
+            let opts = RunOptions {
+                out: Some(out_root.join(format!("learners-{key}-seed{seed}"))),
+                seed: Some(seed),
+                ..RunOptions::default()
+            };
+            let s = pipeline::run(&cfg, &opts).unwrap();
+            eprintln!(
+                "{label} seed {seed}: final {:.1} best {:.1} | {:.1} updates/s | {:.0} s",
+                s.final_score.unwrap_or(f64::NAN),
+                s.best_score.unwrap_or(f64::NAN),
+                s.updates_per_s,
+                s.wall_s
+            );
+            runs.push(s);
+        }
+        rows.push((label.to_string(), runs));
+    }
+
+    println!();
+    println!("pendulum-medium-v0, {seeds} seed(s), normalised score mean ± std (target ≥ 60)");
+    println!("{:<8} {:>14} {:>14} {:>10} {:>10} {:>8}", "learner", "final", "best", "upd/s", "wall s", "≥ 60");
+    let mut json_rows = Vec::new();
+    let mut series = Vec::new();
+    for (label, runs) in &rows {
+        let finals: Vec<f64> = runs.iter().filter_map(|r| r.final_score).collect();
+        let bests: Vec<f64> = runs.iter().filter_map(|r| r.best_score).collect();
+        let (f, fs) = mean_std(&finals);
+        let (b, bs) = mean_std(&bests);
+        let (u, _) = mean_std(&runs.iter().map(|r| r.updates_per_s).collect::<Vec<_>>());
+        let wall: f64 = runs.iter().map(|r| r.wall_s).sum();
+        println!(
+            "{label:<8} {:>14} {:>14} {u:>10.1} {wall:>10.0} {:>8}",
+            format!("{f:.1} ± {fs:.1}"),
+            format!("{b:.1} ± {bs:.1}"),
+            if f >= 60.0 { "yes" } else { "no" }
+        );
+        json_rows.push(serde_json::json!({
+            "learner": label, "final_mean": f, "final_std": fs, "best_mean": b, "best_std": bs,
+            "finals": finals, "updates_per_s": u, "wall_s": wall,
+        }));
+        let mut by_step: BTreeMap<u64, Vec<f64>> = BTreeMap::new();
+        for r in runs {
+            for p in &r.evals {
+                if let Some(v) = p.normalized_score {
+                    by_step.entry(p.step).or_default().push(v);
+                }
+            }
+        }
+        let pts: Vec<(f64, f64, f64)> = by_step
+            .into_iter()
+            .map(|(s, v)| {
+                let (m, sd) = mean_std(&v);
+                (s as f64, m, sd)
+            })
+            .collect();
+        series.push((label.clone(), pts));
+    }
+    let refs: Vec<(&str, Vec<(f64, f64, f64)>)> = series.iter().map(|(n, p)| (n.as_str(), p.clone())).collect();
+    uada::png::band_chart("pendulum-medium-v0: learners, mean and std over seeds", "learner step", "normalised score", &refs)
+        .save(&out_root.join("learners_curves.png"))
+        .unwrap();
+    std::fs::write(
+        out_root.join("learners.json"),
+        serde_json::to_vec_pretty(&serde_json::json!({ "seeds": seeds, "rows": json_rows })).unwrap(),
+    )
+    .unwrap();
+    println!("curves: target/bench/learners_curves.png");
+}
