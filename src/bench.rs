@@ -69,6 +69,18 @@ pub fn run_all(quick: bool, scratch: &Path, dataset: &Path) -> Result<Vec<BenchR
     let cpus = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(2);
     let all = rayon::ThreadPoolBuilder::new().num_threads(cpus).build().expect("pool");
     let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().expect("pool");
+    // The same pools on dfdx's ops: the before-the-fast-path baseline.
+    let pool_on = |threads: usize, b: nn::Backend| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .start_handler(move |_| nn::set_thread_backend(Some(b)))
+            .build()
+            .expect("pool")
+    };
+    let all_dfdx = pool_on(cpus, nn::Backend::Dfdx);
+    let one_dfdx = pool_on(1, nn::Backend::Dfdx);
+    let one_fast = pool_on(1, nn::Backend::Fast);
+    let all_fast = pool_on(cpus, nn::Backend::Fast);
     let mut rows = Vec::new();
 
     let ceiling = all.install(|| nn::matmul_gflops(1024, 1024, 1024, if quick { 3 } else { 10 }));
@@ -126,16 +138,17 @@ pub fn run_all(quick: bool, scratch: &Path, dataset: &Path) -> Result<Vec<BenchR
     };
     let bids: Vec<u64> = (0..256).collect();
     let macs = critic_spec(&params, 17, 6).macs_per_row() as f64;
-    for (label, method, t_passes) in [
-        ("augment uada T=10", Method::Uada, 10usize),
-        ("augment uada T=100", Method::Uada, 100),
-        ("augment gaussian", Method::Gaussian, 1),
-        ("augment adversarial", Method::Adversarial, 1),
+    for (label, method, t_passes, pool) in [
+        ("augment uada T=10", Method::Uada, 10usize, &all_fast),
+        ("augment uada T=100", Method::Uada, 100, &all_fast),
+        ("augment uada T=100 on dfdx ops", Method::Uada, 100, &all_dfdx),
+        ("augment gaussian", Method::Gaussian, 1, &all_fast),
+        ("augment adversarial", Method::Adversarial, 1, &all_fast),
     ] {
         let mut a = Augmenter::new(AugmentParams { method, mc_samples: t_passes, ..AugmentParams::default() }, 4)?;
-        all.install(|| a.augment(&snap, &batch, &bids));
+        pool.install(|| a.augment(&snap, &batch, &bids));
         let reps = if quick { 1 } else if t_passes == 100 { 6 } else { 20 };
-        let t = time(reps, || all.install(|| a.augment(&snap, &batch, &bids)));
+        let t = time(reps, || pool.install(|| a.augment(&snap, &batch, &bids)));
         let mut r = row(format!("{label} (batch 256, 3×256)"), 256.0 / t, "transitions/s");
         if method == Method::Uada {
             let gf = 2.0 * t_passes as f64 * 256.0 * 2.0 * macs / t / 1e9;
@@ -145,30 +158,56 @@ pub fn run_all(quick: bool, scratch: &Path, dataset: &Path) -> Result<Vec<BenchR
         rows.push(r);
     }
 
-    // Learner updates, CORL TD3+BC (256-256), one thread as the pipeline runs it.
-    let lparams = Td3BcParams::default();
-    let mut learner = Td3Bc::new(lparams.clone(), 17, 6, 1.0, 0);
+    // Learner updates, one thread as the pipeline runs them.
     let batches: Vec<Batch> = (0..8)
         .map(|k| {
             let (s, _) = store.sample(256, &mut MaskRng::new(k), None);
             Batch::from_transitions(&s, &norm)
         })
         .collect();
-    one.install(|| learner.update(&batches[0]));
-    let steps = if quick { 20 } else { 200 };
-    let mut k = 0;
-    let t = time(steps, || {
-        k += 1;
-        one.install(|| learner.update(&batches[k % batches.len()]))
-    });
+    let lparams = Td3BcParams::default();
     let cm = critic_spec(&lparams, 17, 6).macs_per_row() as f64;
     let am = actor_spec(&lparams, 17, 6, 1.0).macs_per_row() as f64;
     let flops = 256.0 * 2.0 * (2.0 * 3.0 * cm + 2.0 * cm + am + 0.5 * (3.0 * am + 3.0 * cm));
-    let mut r = row("td3bc update (batch 256, 256-256)", 1.0 / t, "updates/s");
-    r.gflops = Some(flops / t / 1e9);
-    r.of_ceiling = Some(flops / t / 1e9 / ceiling1);
-    r.note = "of the 1-thread ceiling".into();
+    let mut td3bc_rates = Vec::new();
+    for (label, pool) in [("td3bc update (batch 256, 256-256)", &one_fast), ("td3bc update on dfdx ops (batch 256, 256-256)", &one_dfdx)] {
+        let mut learner = Td3Bc::new(lparams.clone(), 17, 6, 1.0, 0);
+        pool.install(|| learner.update(&batches[0]));
+        let steps = if quick { 20 } else { 200 };
+        let mut k = 0;
+        let t = time(steps, || {
+            k += 1;
+            pool.install(|| learner.update(&batches[k % batches.len()]))
+        });
+        let mut r = row(label, 1.0 / t, "updates/s");
+        r.gflops = Some(flops / t / 1e9);
+        r.of_ceiling = Some(flops / t / 1e9 / ceiling1);
+        r.note = "of the 1-thread ceiling".into();
+        td3bc_rates.push(1.0 / t);
+        rows.push(r);
+    }
+    let mut r = row("td3bc update, fast path / dfdx ops", td3bc_rates[0] / td3bc_rates[1], "ratio");
+    r.note = "same run".into();
     rows.push(r);
+    // The other learners with their papers' network sizes.
+    for algo in ["cql", "bcq", "bear"] {
+        let lc: crate::config::LearnerConfig = toml::from_str(&format!("algo = \"{algo}\"")).expect("defaults");
+        let mut agent = crate::learner::Agent::new(&lc, 17, 6, 1.0, 0);
+        one_fast.install(|| agent.update(&batches[0]));
+        let steps = if quick { 3 } else { 20 };
+        let mut k = 0;
+        let t = time(steps, || {
+            k += 1;
+            one_fast.install(|| agent.update(&batches[k % batches.len()]))
+        });
+        let (_, _, hidden) = lc.resolved_shared();
+        let mut r = row(format!("{algo} update (batch 256, {hidden:?})"), 1.0 / t, "updates/s");
+        r.note = match algo {
+            "cql" => "critics see 31 rows per transition (10 random, 10 π(s), 10 π(s') actions)".into(),
+            _ => format!("VAE {:?}, 10 sampled actions per state", lc.vae_hidden),
+        };
+        rows.push(r);
+    }
 
     // Whole pipeline on the shipped dataset, augmentation off then on.
     let mut rates = Vec::new();

@@ -206,6 +206,12 @@ pub fn backend() -> Backend {
     THREAD_BACKEND.with(|b| b.get()).unwrap_or_else(process_backend)
 }
 
+/// Sets (or with `None` clears) this thread's backend; for rayon pools'
+/// start handlers, so a whole pool runs one backend.
+pub fn set_thread_backend(b: Option<Backend>) {
+    THREAD_BACKEND.with(|c| c.set(b));
+}
+
 /// Runs `f` with `b` as this thread's backend (work `f` sends to other
 /// threads keeps the process backend).
 pub fn with_backend<R>(b: Backend, f: impl FnOnce() -> R) -> R {

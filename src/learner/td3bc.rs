@@ -217,8 +217,121 @@ impl Td3Bc {
         (w, vars)
     }
 
-    /// One TD3+BC update.
+    /// One TD3+BC update (on the fast network path unless the dfdx backend
+    /// is selected, which runs the same update on dfdx's tape).
     pub fn update(&mut self, b: &Batch) -> UpdateStats {
+        match crate::nn::backend() {
+            crate::nn::Backend::Fast => self.update_fast(b),
+            crate::nn::Backend::Dfdx => self.update_graph(b),
+        }
+    }
+
+    /// The TD target with policy smoothing (mean passes), shared by both paths.
+    fn td_target(&mut self, b: &Batch) -> Vec<f32> {
+        let (n, od, ad) = (b.n, self.obs_dim, self.act_dim);
+        let p = &self.params;
+        let mut next_a = self.actor_target.forward(&b.next_obs, n, Pass::Mean);
+        for v in next_a.iter_mut() {
+            let noise = (p.policy_noise * self.rng.normal()).clamp(-p.noise_clip, p.noise_clip);
+            *v = (*v + noise as f32).clamp(-self.max_action, self.max_action);
+        }
+        let xn = concat(&b.next_obs, od, &next_a, ad, n);
+        let tq1 = self.critic1_target.forward(&xn, n, Pass::Mean);
+        let tq2 = self.critic2_target.forward(&xn, n, Pass::Mean);
+        (0..n)
+            .map(|i| (b.reward[i] as f64 + p.gamma * b.not_done[i] as f64 * tq1[i].min(tq2[i]) as f64) as f32)
+            .collect()
+    }
+
+    /// The update through [`Mlp::vjp`]: hand-derived loss gradients, one
+    /// forward and one backward per network.
+    fn update_fast(&mut self, b: &Batch) -> UpdateStats {
+        let (n, od, ad) = (b.n, self.obs_dim, self.act_dim);
+        let p = self.params.clone();
+        let weights = if p.uncertainty_weighting {
+            Some(self.uwac_weights(b).0)
+        } else {
+            None
+        };
+        let target = self.td_target(b);
+        let x = concat(&b.obs, od, &b.action, ad, n);
+        let mut critic_loss = 0.0;
+        let mut q_sum = 0.0;
+        for which in 0..2 {
+            let (net, opt) = if which == 0 {
+                (&mut self.critic1, &mut self.critic1_opt)
+            } else {
+                (&mut self.critic2, &mut self.critic2_opt)
+            };
+            let mut loss = 0.0;
+            let v = net.vjp(&x, n, Pass::Stochastic(&mut self.rng), |q| {
+                let (l, g) = super::common::td_grad(q, &target, weights.as_deref());
+                loss = l;
+                g
+            });
+            if which == 0 {
+                q_sum = v.out.iter().map(|&q| q as f64).sum::<f64>();
+            }
+            critic_loss += loss;
+            opt.step_grads(net, &v.param_grads);
+        }
+
+        let mut actor_loss = None;
+        self.steps += 1;
+        if self.steps % p.policy_delay == 0 {
+            let critic1 = &self.critic1;
+            let w_ref = weights.as_deref();
+            let mut loss = 0.0f64;
+            let v = self.actor.vjp(&b.obs, n, Pass::Mean, |pi| {
+                let xa = concat(&b.obs, od, pi, ad, n);
+                let mut lmbda = 0.0f64;
+                let q = critic1.vjp(&xa, n, Pass::Mean, |qv| {
+                    let mean_abs = qv.iter().map(|v| v.abs() as f64).sum::<f64>() / n as f64;
+                    lmbda = p.alpha / mean_abs.max(1e-8);
+                    let wq: f64 = qv
+                        .iter()
+                        .enumerate()
+                        .map(|(i, &v)| w_ref.map_or(1.0, |w| w[i]) as f64 * v as f64)
+                        .sum::<f64>()
+                        / n as f64;
+                    loss = -lmbda * wq;
+                    (0..n)
+                        .map(|i| (-lmbda * w_ref.map_or(1.0, |w| w[i]) as f64 / n as f64) as f32)
+                        .collect()
+                });
+                let scale = 2.0 / (n * ad) as f32;
+                let mut bc = 0.0f64;
+                let g: Vec<f32> = (0..n * ad)
+                    .map(|e| {
+                        let (i, d) = (e / ad, e % ad);
+                        let diff = pi[e] - b.action[e];
+                        bc += (diff * diff) as f64;
+                        q.input_grad[i * (od + ad) + od + d] + scale * diff
+                    })
+                    .collect();
+                loss += bc / (n * ad) as f64;
+                g
+            });
+            actor_loss = Some(loss);
+            self.actor_opt.step_grads(&mut self.actor, &v.param_grads);
+            let tau = p.tau as f32;
+            self.actor_target.polyak_from(&self.actor, tau);
+            self.critic1_target.polyak_from(&self.critic1, tau);
+            self.critic2_target.polyak_from(&self.critic2, tau);
+        }
+        UpdateStats {
+            critic_loss,
+            actor_loss,
+            q_mean: q_sum / n as f64,
+            mean_weight: weights
+                .map(|w| w.iter().map(|&v| v as f64).sum::<f64>() / n as f64)
+                .unwrap_or(1.0),
+            extra: Vec::new(),
+        }
+    }
+
+    /// The update on dfdx's tape (the reference path).
+    fn update_graph(&mut self, b: &Batch) -> UpdateStats {
         let (n, od, ad) = (b.n, self.obs_dim, self.act_dim);
         let p = self.params.clone();
         let weights = if p.uncertainty_weighting {
@@ -228,19 +341,7 @@ impl Td3Bc {
         };
 
         // Target with policy smoothing, mean pass.
-        let mut next_a = self.actor_target.forward(&b.next_obs, n, Pass::Mean);
-        for v in next_a.iter_mut() {
-            let noise = (p.policy_noise * self.rng.normal()).clamp(-p.noise_clip, p.noise_clip);
-            *v = (*v + noise as f32).clamp(-self.max_action, self.max_action);
-        }
-        let xn = concat(&b.next_obs, od, &next_a, ad, n);
-        let tq1 = self.critic1_target.forward(&xn, n, Pass::Mean);
-        let tq2 = self.critic2_target.forward(&xn, n, Pass::Mean);
-        let target: Vec<f32> = (0..n)
-            .map(|i| {
-                (b.reward[i] as f64 + p.gamma * b.not_done[i] as f64 * tq1[i].min(tq2[i]) as f64) as f32
-            })
-            .collect();
+        let target = self.td_target(b);
 
         // Critics, trained with dropout; their parameters are disjoint, so
         // each gets its own backward pass.

@@ -240,3 +240,58 @@ fn fast_path_matches_dfdx_to_float_rounding() {
         }
     }
 }
+
+/// A TD3+BC update gives the same networks on the fast path and on dfdx's tape.
+#[test]
+fn td3bc_updates_agree_between_the_fast_path_and_dfdx() {
+    use uada::nn::{with_backend, Backend};
+    use uada::store::Batch;
+    let n = 64;
+    let mut r = MaskRng::new(5);
+    let b = Batch {
+        n,
+        obs_dim: 3,
+        act_dim: 1,
+        obs: (0..n * 3).map(|_| r.normal() as f32).collect(),
+        action: (0..n).map(|_| (r.uniform() as f32 - 0.5) * 3.0).collect(),
+        reward: (0..n).map(|_| -(r.uniform() as f32) * 5.0).collect(),
+        next_obs: (0..n * 3).map(|_| r.normal() as f32).collect(),
+        not_done: (0..n).map(|i| if i % 9 == 0 { 0.0 } else { 1.0 }).collect(),
+        augmented_rows: 0,
+    };
+    for uwac in [false, true] {
+        let params = Td3BcParams {
+            hidden: vec![32, 32],
+            uncertainty_weighting: uwac,
+            ..Td3BcParams::default()
+        };
+        let run = |backend: Backend| {
+            with_backend(backend, || {
+                let mut agent = Td3Bc::new(params.clone(), 3, 1, 2.0, 8);
+                let stats: Vec<_> = (0..4).map(|_| agent.update(&b)).collect();
+                (agent, stats)
+            })
+        };
+        let (fast, sf) = run(Backend::Fast);
+        let (dfdx, sd) = run(Backend::Dfdx);
+        for (a, b) in sf.iter().zip(&sd) {
+            assert!((a.critic_loss - b.critic_loss).abs() <= 1e-3 * (1.0 + b.critic_loss.abs()), "{a:?} vs {b:?}");
+            assert_eq!(a.actor_loss.is_some(), b.actor_loss.is_some());
+            if let (Some(x), Some(y)) = (a.actor_loss, b.actor_loss) {
+                assert!((x - y).abs() <= 1e-3 * (1.0 + y.abs()), "actor loss {x} vs {y}");
+            }
+        }
+        for (net_f, net_d) in [
+            (&fast.actor, &dfdx.actor),
+            (&fast.critic1, &dfdx.critic1),
+            (&fast.critic2, &dfdx.critic2),
+            (&fast.critic1_target, &dfdx.critic1_target),
+        ] {
+            for (pf, pd) in net_f.params().iter().zip(net_d.params()) {
+                for (x, y) in pf.iter().zip(&pd) {
+                    assert!((x - y).abs() <= 1e-4, "uwac {uwac}: parameter {x} vs {y}");
+                }
+            }
+        }
+    }
+}
