@@ -430,7 +430,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             dataset,
         } => {
             let scratch = std::env::temp_dir().join(format!("uada-bench-{}", std::process::id()));
-            let rows = uada::bench::run_all(quick, &scratch, &dataset);
+            let exe = std::env::current_exe().ok();
+            let rows = uada::bench::run_all(quick, &scratch, &dataset, exe.as_deref());
             let _ = std::fs::remove_dir_all(&scratch);
             let rows = rows?;
             let reference = match reference {

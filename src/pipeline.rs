@@ -115,6 +115,13 @@ pub struct RunSummary {
     pub final_return: Option<f64>,
     pub final_score: Option<f64>,
     pub best_score: Option<f64>,
+    /// Peak resident memory of the process at the end of the run (Linux `VmHWM`).
+    #[serde(default)]
+    pub peak_rss_bytes: Option<u64>,
+    /// Bytes of the stored columns (DESIGN §3 schema with provenance) for the
+    /// originals plus the augmented capacity.
+    #[serde(default)]
+    pub store_column_bytes: Option<u64>,
     pub evals: Vec<EvalPoint>,
 }
 
@@ -342,11 +349,18 @@ pub fn run(cfg: &PipelineConfig, opts: &RunOptions) -> Result<RunSummary> {
         handles.push((
             "store",
             spawn_stage(&ctl, "store", move |ctl| {
+                // The file's row count sizes the originals once, so loading
+                // never reallocates (peak memory stays at the data's size).
+                let total = TransitionReader::open(&path).map(|r| r.total_rows() as usize).unwrap_or(0);
                 let mut originals: Option<Transitions> = None;
                 loop {
                     match ctl.recv(&src_rx)? {
                         Some(Some(block)) => match &mut originals {
-                            None => originals = Some(block),
+                            None => {
+                                let mut o = Transitions::with_capacity(block.obs_dim, block.act_dim, total.max(block.len()));
+                                o.extend(&block);
+                                originals = Some(o);
+                            }
                             Some(o) => o.extend(&block),
                         },
                         Some(None) => break,
@@ -777,6 +791,11 @@ pub fn run(cfg: &PipelineConfig, opts: &RunOptions) -> Result<RunSummary> {
         final_return: last.map(|p| p.mean_return),
         final_score: last.and_then(|p| p.normalized_score),
         best_score: best,
+        peak_rss_bytes: peak_rss_bytes(),
+        store_column_bytes: {
+            let guard = store.read().unwrap_or_else(|p| p.into_inner());
+            guard.as_ref().map(|s| s.column_bytes() as u64)
+        },
         evals,
     };
     drop(st);
@@ -784,6 +803,14 @@ pub fn run(cfg: &PipelineConfig, opts: &RunOptions) -> Result<RunSummary> {
     crate::io::write_atomic(run_dir.join("summary.json"), &json)?;
     crate::plot::write_learning_curve(&run_dir.join("learning_curve.svg"), &summary)?;
     Ok(summary)
+}
+
+/// The process's peak resident set size (`VmHWM` in `/proc/self/status`), where available.
+pub fn peak_rss_bytes() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
 }
 
 fn progress_bar(steps: u64) -> indicatif::ProgressBar {

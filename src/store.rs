@@ -145,6 +145,16 @@ impl ReplayStore {
         }
     }
 
+    /// Bytes of the stored columns for the originals and the whole augmented
+    /// capacity: obs, action, reward, next_obs, the two flags, episode, step
+    /// and the provenance columns (origin, parent, uncertainty, ε,
+    /// generation, critic version), at their in-memory widths.
+    pub fn column_bytes(&self) -> usize {
+        let (od, ad) = self.dims();
+        let per_row = 4 * (2 * od + ad + 1) + 2 + 8 + 4 + (1 + 8 + 4 + 4 + 4 + 8);
+        per_row * (self.originals.len() + self.capacity)
+    }
+
     /// Number of originals.
     pub fn originals_len(&self) -> usize {
         self.originals.len()
