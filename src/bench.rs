@@ -112,6 +112,22 @@ pub fn run_all(quick: bool, scratch: &Path, dataset: &Path, uada_exe: Option<&Pa
         let mut rd = row(format!("parquet read {codec:?} ({n} rows)"), n as f64 / t, "rows/s");
         rd.note = format!("{:.0} MB/s of file", bytes / t / 1e6);
         rows.push(rd);
+        // What the source and store stages do: row groups decoded on all
+        // cores, appended to originals preallocated from the footer.
+        let t = time(1, || {
+            let mut all = Transitions::with_capacity(17, 6, n);
+            all_fast.install(|| {
+                io::for_each_block_parallel(&file, io::DEFAULT_BATCH_ROWS, cpus, |b| {
+                    all.extend(&b);
+                    Ok(())
+                })
+            })
+            .expect("written above");
+            all.len()
+        });
+        let mut rd = row(format!("parquet read {codec:?} into the store ({cpus} threads)"), n as f64 / t, "rows/s");
+        rd.note = format!("{:.0} MB/s of file; row groups in parallel", bytes / t / 1e6);
+        rows.push(rd);
     }
 
     // Store insert and sample.

@@ -94,6 +94,23 @@ impl TransitionReader {
 
     /// Opens `path`, decoding `batch_rows` rows per block.
     pub fn open_with_batch_rows(path: impl AsRef<Path>, batch_rows: usize) -> Result<Self> {
+        Self::open_groups(path, batch_rows, None)
+    }
+
+    /// Rows of each row group of a file, in order.
+    pub fn row_group_rows(path: impl AsRef<Path>) -> Result<Vec<u64>> {
+        let path = path.as_ref();
+        let file = File::open(path).map_err(|e| Error::io(path, e))?;
+        let builder = ParquetRecordBatchReaderBuilder::try_new(file).map_err(|e| Error::Parquet {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        Ok(builder.metadata().row_groups().iter().map(|g| g.num_rows().max(0) as u64).collect())
+    }
+
+    /// Opens `path` restricted to the given row groups (all when `None`);
+    /// row numbers in errors and provenance stay those of the whole file.
+    pub fn open_groups(path: impl AsRef<Path>, batch_rows: usize, groups: Option<&[usize]>) -> Result<Self> {
         let path = path.as_ref().to_path_buf();
         let file = File::open(&path).map_err(|e| Error::io(&path, e))?;
         let builder = ParquetRecordBatchReaderBuilder::try_new(file).map_err(|e| {
@@ -123,6 +140,24 @@ impl TransitionReader {
 
         let (obs_dim, act_dim) = check_schema(&path, &schema, meta_dims)?;
         let has_provenance = schema.field_with_name(schema::ORIGIN).is_ok();
+        let mut rows_read = 0u64;
+        let builder = match groups {
+            None => builder,
+            Some(g) => {
+                let counts: Vec<u64> = builder.metadata().row_groups().iter().map(|r| r.num_rows().max(0) as u64).collect();
+                if let Some(&bad) = g.iter().find(|&&i| i >= counts.len()) {
+                    return Err(Error::Parquet {
+                        path,
+                        message: format!("row group {bad} requested; the file has {}", counts.len()),
+                    });
+                }
+                if g.windows(2).any(|w| w[1] != w[0] + 1) {
+                    return Err(Error::Other("row groups must be consecutive".into()));
+                }
+                rows_read = g.first().map(|&f| counts[..f].iter().sum()).unwrap_or(0);
+                builder.with_row_groups(g.to_vec())
+            }
+        };
         let reader = builder
             .with_batch_size(batch_rows.max(1))
             .build()
@@ -137,7 +172,7 @@ impl TransitionReader {
             obs_dim,
             act_dim,
             total_rows,
-            rows_read: 0,
+            rows_read,
             has_provenance,
             finished: false,
         })
@@ -303,6 +338,36 @@ pub fn read_transitions(path: impl AsRef<Path>) -> Result<(Transitions, DatasetM
         }
     };
     Ok((all, reader.meta().clone()))
+}
+
+/// Decodes a file's row groups `threads` at a time on the current rayon
+/// pool and hands the blocks to `each` in file order. Memory in flight is
+/// bounded by `threads` row groups; results and errors are those of the
+/// sequential reader (row numbers included).
+pub fn for_each_block_parallel(
+    path: &Path,
+    batch_rows: usize,
+    threads: usize,
+    mut each: impl FnMut(Transitions) -> Result<()>,
+) -> Result<()> {
+    use rayon::prelude::*;
+    let counts = TransitionReader::row_group_rows(path)?;
+    let window = threads.max(1);
+    let mut start = 0usize;
+    while start < counts.len() {
+        let end = (start + window).min(counts.len());
+        let decoded: Vec<Result<Vec<Transitions>>> = (start..end)
+            .into_par_iter()
+            .map(|g| TransitionReader::open_groups(path, batch_rows, Some(&[g]))?.collect::<Result<Vec<_>>>())
+            .collect();
+        for blocks in decoded {
+            for b in blocks? {
+                each(b)?;
+            }
+        }
+        start = end;
+    }
+    Ok(())
 }
 
 fn parse_meta(path: &Path, mut kv: BTreeMap<String, String>) -> Result<(DatasetMeta, (Option<usize>, Option<usize>))> {

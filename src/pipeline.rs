@@ -330,10 +330,28 @@ pub fn run(cfg: &PipelineConfig, opts: &RunOptions) -> Result<RunSummary> {
         handles.push((
             "source",
             spawn_stage(&ctl, "source", move |ctl| {
-                let reader = TransitionReader::open_with_batch_rows(&path, rows)?;
-                for block in reader {
-                    ctl.send(&src_tx, Some(block?))?;
+                // Row groups decode in parallel on all cores: nothing else
+                // computes until the store holds the originals.
+                let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+                let pool = rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads)
+                    .thread_name(|i| format!("uada-source-{i}"))
+                    .build()
+                    .map_err(|e| Error::Other(format!("source thread pool: {e}")))?;
+                let mut halted = None;
+                let r = pool.install(|| {
+                    crate::io::for_each_block_parallel(&path, rows, threads, |block| match ctl.send(&src_tx, Some(block)) {
+                        Ok(()) => Ok(()),
+                        Err(h) => {
+                            halted = Some(h);
+                            Err(Error::Other("stopped".into()))
+                        }
+                    })
+                });
+                if let Some(h) = halted {
+                    return Err(h);
                 }
+                r?;
                 ctl.send(&src_tx, None)?;
                 Ok(())
             })?,

@@ -37,6 +37,46 @@ fn reader_streams_batch_by_batch() {
 }
 
 #[test]
+fn parallel_row_group_reading_equals_the_sequential_reader() {
+    let dir = temp_dir("data_parallel");
+    let (mut t, m) = small_dataset(2300);
+    let path = dir.join("d.parquet");
+    io::write_transitions(&path, &t, &m, WriteOptions { row_group_rows: 300, ..Default::default() }).unwrap();
+    assert_eq!(TransitionReader::row_group_rows(&path).unwrap().len(), 8);
+    let (seq, _) = io::read_transitions(&path).unwrap();
+    for threads in [1, 2, 3] {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        let mut all = Transitions::new(3, 1);
+        pool.install(|| {
+            io::for_each_block_parallel(&path, 128, threads, |b| {
+                all.extend(&b);
+                Ok(())
+            })
+        })
+        .unwrap();
+        assert_eq!(all, seq, "{threads} threads");
+        assert_eq!(all.parent, (0..2300).collect::<Vec<u64>>(), "row ids are file rows");
+    }
+    // an error in a later row group names the absolute row
+    t.obs[1742 * 3 + 1] = f32::INFINITY;
+    let bad = dir.join("bad.parquet");
+    io::write_transitions(&bad, &t, &m, WriteOptions { row_group_rows: 300, ..Default::default() }).unwrap();
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
+    let mut seen = 0;
+    let err = pool
+        .install(|| {
+            io::for_each_block_parallel(&bad, 128, 2, |b| {
+                seen += b.len();
+                Ok(())
+            })
+        })
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("row 1742") && err.contains("`obs`"), "{err}");
+    assert!(seen <= 1742, "blocks after the bad row were handed on ({seen} rows)");
+}
+
+#[test]
 fn provenance_columns_round_trip() {
     let dir = temp_dir("data_provenance");
     let (mut t, m) = small_dataset(50);
