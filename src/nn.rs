@@ -221,6 +221,49 @@ pub fn with_backend<R>(b: Backend, f: impl FnOnce() -> R) -> R {
     r
 }
 
+thread_local! {
+    static BUFFERS: std::cell::RefCell<Vec<Vec<f32>>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// A scratch buffer of `len` elements from this thread's pool. Its contents
+/// are stale: callers overwrite every element before reading any.
+fn take_buf(len: usize) -> Vec<f32> {
+    let reused = BUFFERS.with(|p| {
+        let mut p = p.borrow_mut();
+        let best = p
+            .iter()
+            .enumerate()
+            .filter(|(_, b)| b.capacity() >= len)
+            .min_by_key(|(_, b)| b.capacity())
+            .map(|(i, _)| i);
+        best.map(|i| p.swap_remove(i))
+    });
+    match reused {
+        Some(mut b) => {
+            if b.len() >= len {
+                b.truncate(len);
+            } else {
+                b.resize(len, 0.0);
+            }
+            b
+        }
+        None => vec![0.0; len],
+    }
+}
+
+/// Returns a buffer to this thread's pool (at most 32 are kept).
+fn give_buf(b: Vec<f32>) {
+    if b.capacity() == 0 {
+        return;
+    }
+    BUFFERS.with(|p| {
+        let mut p = p.borrow_mut();
+        if p.len() < 32 {
+            p.push(b);
+        }
+    });
+}
+
 /// A kept forward pass of the fast path.
 #[derive(Debug, Default)]
 struct KeptPass {
@@ -230,6 +273,17 @@ struct KeptPass {
     /// Each layer's output after its activation.
     outputs: Vec<Vec<f32>>,
     out: Vec<f32>,
+}
+
+impl Drop for KeptPass {
+    fn drop(&mut self) {
+        for b in self.inputs.drain(..).chain(self.outputs.drain(..)) {
+            give_buf(b);
+        }
+        for m in self.masks.drain(..).flatten() {
+            give_buf(m);
+        }
+    }
 }
 
 /// Operand layouts of [`gemm_into`] (all buffers row-major).
@@ -414,7 +468,10 @@ impl Mlp {
     /// Forward pass over `n` rows of `input` (row-major, `n × input` values).
     pub fn forward(&self, input: &[f32], n: usize, pass: Pass<'_>) -> Vec<f32> {
         match backend() {
-            Backend::Fast => self.fast_forward(input, n, pass, false).out,
+            Backend::Fast => {
+                assert_eq!(input.len(), n * self.spec.input, "input is not n × input");
+                self.fused_forward(input, n, pass)
+            }
             Backend::Dfdx => self.forward_dfdx(input, n, pass),
         }
     }
@@ -430,19 +487,99 @@ impl Mlp {
     /// buffer (bias preloaded), activations in place, dropout masks drawn in
     /// the same order as the dfdx path so both give the same numbers. With
     /// `keep`, the layer inputs, masks and outputs are kept for [`Mlp::fast_backward`].
-    fn fast_forward(&self, input: &[f32], n: usize, mut pass: Pass<'_>, keep: bool) -> KeptPass {
+    fn fast_forward(&self, input: &[f32], n: usize, pass: Pass<'_>) -> KeptPass {
         assert_eq!(input.len(), n * self.spec.input, "input is not n × input");
+        self.kept_forward(input, n, pass)
+    }
+
+    /// Forward only: after each layer's gemm one pass adds the bias, applies
+    /// the activation and multiplies by the next layer's dropout mask, drawn
+    /// on the fly in the same order as [`MaskRng::fill_mask`] would draw it.
+    fn fused_forward(&self, input: &[f32], n: usize, mut pass: Pass<'_>) -> Vec<f32> {
+        let p = self.spec.dropout;
+        let layers = self.host_w.len();
+        let mut x = take_buf(input.len());
+        x.copy_from_slice(input);
+        if p > 0.0 && self.spec.dropout_on_input {
+            if let Pass::Stochastic(rng) = &mut pass {
+                let mut m = take_buf(x.len());
+                rng.fill_mask(&mut m, p);
+                x.iter_mut().zip(&m).for_each(|(v, k)| *v *= k);
+                give_buf(m);
+            }
+        }
+        let threshold = (p as f64 * 65536.0).round() as u32;
+        let keep_scale = 1.0 / (1.0 - p);
+        for i in 0..layers {
+            let b = &self.host_b[i];
+            let (out_w, in_w) = (b.len(), self.host_w[i].len() / b.len().max(1));
+            let mut y = take_buf(n * out_w);
+            gemm_into(&mut y, &x, &self.host_w[i], n, out_w, in_w, Layout::XWt, false);
+            let last = i + 1 == layers;
+            if last {
+                for (k, v) in y.iter_mut().enumerate() {
+                    let z = *v + b[k % out_w];
+                    *v = match self.spec.tanh_output_scale {
+                        Some(scale) => z.tanh() * scale,
+                        None => z,
+                    };
+                }
+            } else {
+                let act = self.spec.activation;
+                let f = |z: f32| match act {
+                    Activation::Relu => z.max(0.0),
+                    Activation::Tanh => z.tanh(),
+                };
+                match (&mut pass, p > 0.0) {
+                    (Pass::Stochastic(rng), true) => {
+                        let mut chunks = y.chunks_exact_mut(4);
+                        let mut k0 = 0usize;
+                        for c in &mut chunks {
+                            let r = rng.next_u64();
+                            for (j, v) in c.iter_mut().enumerate() {
+                                let lane = ((r >> (16 * j)) & 0xFFFF) as u32;
+                                let m = if lane >= threshold { keep_scale } else { 0.0 };
+                                *v = f(*v + b[(k0 + j) % out_w]) * m;
+                            }
+                            k0 += 4;
+                        }
+                        let rest = chunks.into_remainder();
+                        if !rest.is_empty() {
+                            let r = rng.next_u64();
+                            for (j, v) in rest.iter_mut().enumerate() {
+                                let lane = ((r >> (16 * j)) & 0xFFFF) as u32;
+                                let m = if lane >= threshold { keep_scale } else { 0.0 };
+                                *v = f(*v + b[(k0 + j) % out_w]) * m;
+                            }
+                        }
+                    }
+                    _ => {
+                        for (k, v) in y.iter_mut().enumerate() {
+                            *v = f(*v + b[k % out_w]);
+                        }
+                    }
+                }
+            }
+            give_buf(std::mem::replace(&mut x, y));
+        }
+        x
+    }
+
+    /// Forward keeping every layer's input, mask and output for the backward pass.
+    fn kept_forward(&self, input: &[f32], n: usize, mut pass: Pass<'_>) -> KeptPass {
+        let keep = true;
         let p = self.spec.dropout;
         let layers = self.host_w.len();
         let mut trace = KeptPass::default();
-        let mut x: Vec<f32> = input.to_vec();
+        let mut x = take_buf(input.len());
+        x.copy_from_slice(input);
         for i in 0..layers {
             let (out_w, in_w) = (self.host_b[i].len(), self.host_w[i].len() / self.host_b[i].len().max(1));
             let drop_here = p > 0.0 && (i > 0 || self.spec.dropout_on_input);
             let mut mask = None;
             if drop_here {
                 if let Pass::Stochastic(rng) = &mut pass {
-                    let mut m = vec![0.0f32; n * in_w];
+                    let mut m = take_buf(n * in_w);
                     rng.fill_mask(&mut m, p);
                     for (v, k) in x.iter_mut().zip(&m) {
                         *v *= k;
@@ -450,9 +587,9 @@ impl Mlp {
                     mask = Some(m);
                 }
             }
-            let mut y = Vec::with_capacity(n * out_w);
-            for _ in 0..n {
-                y.extend_from_slice(&self.host_b[i]);
+            let mut y = take_buf(n * out_w);
+            for row in y.chunks_exact_mut(out_w) {
+                row.copy_from_slice(&self.host_b[i]);
             }
             // y (n × out) += x (n × in) · Wᵀ, W stored [out, in] row-major.
             gemm_into(&mut y, &x, &self.host_w[i], n, out_w, in_w, Layout::XWt, true);
@@ -467,7 +604,9 @@ impl Mlp {
             if keep {
                 trace.inputs.push(std::mem::take(&mut x));
                 trace.masks.push(mask);
-                trace.outputs.push(y.clone());
+                let mut kept = take_buf(y.len());
+                kept.copy_from_slice(&y);
+                trace.outputs.push(kept);
             }
             x = y;
         }
@@ -513,12 +652,12 @@ impl Mlp {
             grads[2 * i] = dw;
             grads[2 * i + 1] = db;
             // ∂x (n × in) = g (n × out) · W (out × in), then through the mask.
-            let mut dx = vec![0.0f32; n * in_w];
+            let mut dx = take_buf(n * in_w);
             gemm_into(&mut dx, &g, &self.host_w[i], n, in_w, out_w, Layout::GW, false);
             if let Some(m) = &trace.masks[i] {
                 dx.iter_mut().zip(m).for_each(|(d, k)| *d *= k);
             }
-            g = dx;
+            give_buf(std::mem::replace(&mut g, dx));
         }
         (grads, g)
     }
@@ -565,12 +704,12 @@ impl Mlp {
     pub fn vjp(&self, input: &[f32], n: usize, pass: Pass<'_>, dy_of: impl FnOnce(&[f32]) -> Vec<f32>) -> Vjp {
         match backend() {
             Backend::Fast => {
-                let trace = self.fast_forward(input, n, pass, true);
+                let mut trace = self.fast_forward(input, n, pass);
                 let dy = dy_of(&trace.out);
                 assert_eq!(dy.len(), trace.out.len(), "∂L/∂outputs must match the outputs");
                 let (param_grads, input_grad) = self.fast_backward(&trace, dy, n);
                 Vjp {
-                    out: trace.out,
+                    out: std::mem::take(&mut trace.out),
                     param_grads,
                     input_grad,
                 }
