@@ -20,7 +20,9 @@ use crate::augment::{concat_rows as concat, CriticSnapshot};
 use crate::nn::{Activation, Adam, MaskRng, Mlp, MlpSpec, Pass};
 use crate::store::{Batch, Normalizer};
 
-use super::common::{plain_spec, repeat_each, soft_min, td_grad, uwac_weights, Policy, Vae};
+use super::common::{
+    mean_weight, plain_spec, repeat_each, soft_clipped_target, train_critics, uwac_weights, Policy, Vae,
+};
 use super::UpdateStats;
 
 /// BCQ hyperparameters (defaults: Fujimoto et al. 2019).
@@ -226,36 +228,18 @@ impl Bcq {
         let xn = concat(&rep, od, &a_next, ad, n * k);
         let tq1 = self.critic1_target.forward(&xn, n * k, Pass::Mean);
         let tq2 = self.critic2_target.forward(&xn, n * k, Pass::Mean);
-        let target: Vec<f32> = (0..n)
-            .map(|i| {
-                let best = (0..k)
-                    .map(|j| soft_min(tq1[i * k + j], tq2[i * k + j], p.lmbda))
-                    .fold(f64::MIN, f64::max);
-                (b.reward[i] as f64 + p.gamma * b.not_done[i] as f64 * best) as f32
-            })
-            .collect();
+        let target = soft_clipped_target(&tq1, &tq2, k, p.lmbda, p.gamma, b);
 
         let x = concat(&b.obs, od, &b.action, ad, n);
-        let mut critic_loss = 0.0;
-        let mut q_sum = 0.0;
-        for which in 0..2 {
-            let (net, opt) = if which == 0 {
-                (&mut self.critic1, &mut self.critic1_opt)
-            } else {
-                (&mut self.critic2, &mut self.critic2_opt)
-            };
-            let mut loss = 0.0;
-            let v = net.vjp(&x, n, Pass::Stochastic(&mut self.rng), |q| {
-                let (l, g) = td_grad(q, &target, weights.as_deref());
-                loss = l;
-                g
-            });
-            if which == 0 {
-                q_sum = v.out.iter().map(|&q| q as f64).sum();
-            }
-            critic_loss += loss;
-            opt.step_grads(net, &v.param_grads);
-        }
+        let (critic_loss, q_sum) = train_critics(
+            [&mut self.critic1, &mut self.critic2],
+            [&mut self.critic1_opt, &mut self.critic2_opt],
+            &x,
+            n,
+            &target,
+            weights.as_deref(),
+            &mut self.rng,
+        );
 
         // Perturbation model: maximise Q_1 of the perturbed decoded action.
         let sampled = self.vae.sample(&b.obs, n, &mut self.rng);
@@ -306,9 +290,7 @@ impl Bcq {
             critic_loss,
             actor_loss: Some(actor_loss),
             q_mean: q_sum / n as f64,
-            mean_weight: weights
-                .map(|w| w.iter().map(|&v| v as f64).sum::<f64>() / n as f64)
-                .unwrap_or(1.0),
+            mean_weight: mean_weight(weights.as_deref()),
             extra: vec![("vae_loss", vae_loss)],
         }
     }

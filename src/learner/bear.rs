@@ -26,7 +26,8 @@ use crate::nn::{Activation, Adam, MaskRng, Mlp, MlpSpec, Pass};
 use crate::store::{Batch, Normalizer};
 
 use super::common::{
-    mmd, plain_spec, repeat_each, soft_min, tanh_gaussian_sample, td_grad, uwac_weights, Kernel, Policy, Vae,
+    mean_weight, min_q_action_grad, mmd, plain_spec, repeat_each, soft_clipped_target, tanh_gaussian_sample,
+    train_critics, uwac_weights, Kernel, Policy, Vae,
 };
 use super::UpdateStats;
 
@@ -230,36 +231,18 @@ impl Bear {
         let xn = concat(&rep, od, &nxt.action, ad, n * k);
         let tq1 = self.critic1_target.forward(&xn, n * k, Pass::Mean);
         let tq2 = self.critic2_target.forward(&xn, n * k, Pass::Mean);
-        let target: Vec<f32> = (0..n)
-            .map(|i| {
-                let best = (0..k)
-                    .map(|j| soft_min(tq1[i * k + j], tq2[i * k + j], p.lmbda))
-                    .fold(f64::MIN, f64::max);
-                (b.reward[i] as f64 + p.gamma * b.not_done[i] as f64 * best) as f32
-            })
-            .collect();
+        let target = soft_clipped_target(&tq1, &tq2, k, p.lmbda, p.gamma, b);
 
         let x = concat(&b.obs, od, &b.action, ad, n);
-        let mut critic_loss = 0.0;
-        let mut q_sum = 0.0;
-        for which in 0..2 {
-            let (net, opt) = if which == 0 {
-                (&mut self.critic1, &mut self.critic1_opt)
-            } else {
-                (&mut self.critic2, &mut self.critic2_opt)
-            };
-            let mut loss = 0.0;
-            let v = net.vjp(&x, n, Pass::Stochastic(&mut self.rng), |q| {
-                let (l, g) = td_grad(q, &target, weights.as_deref());
-                loss = l;
-                g
-            });
-            if which == 0 {
-                q_sum = v.out.iter().map(|&q| q as f64).sum();
-            }
-            critic_loss += loss;
-            opt.step_grads(net, &v.param_grads);
-        }
+        let (critic_loss, q_sum) = train_critics(
+            [&mut self.critic1, &mut self.critic2],
+            [&mut self.critic1_opt, &mut self.critic2_opt],
+            &x,
+            n,
+            &target,
+            weights.as_deref(),
+            &mut self.rng,
+        );
 
         // Actor: Q of one sample plus the Lagrange-weighted MMD to the behaviour model.
         let rep_s = repeat_each(&b.obs, od, n, k);
@@ -290,25 +273,12 @@ impl Bear {
                     .flat_map(|i| s.action[i * k * ad..i * k * ad + ad].iter().copied())
                     .collect();
                 let xq = concat(&b.obs, od, &first, ad, n);
-                let q2 = critic2.forward(&xq, n, Pass::Mean);
-                let mut q1 = Vec::new();
-                let v1 = critic1.vjp(&xq, n, Pass::Mean, |out| {
-                    q1 = out.to_vec();
-                    (0..n)
-                        .map(|i| if out[i] <= q2[i] { -w_ref.map_or(1.0, |w| w[i]) / n as f32 } else { 0.0 })
-                        .collect()
-                });
-                let v2 = critic2.vjp(&xq, n, Pass::Mean, |out| {
-                    (0..n)
-                        .map(|i| if out[i] < q1[i] { -w_ref.map_or(1.0, |w| w[i]) / n as f32 } else { 0.0 })
-                        .collect()
-                });
+                let (g, qmin) = min_q_action_grad([critic1, critic2], &xq, n, od, w_ref);
                 for i in 0..n {
                     let w = w_ref.map_or(1.0, |w| w[i]) as f64;
-                    actor_loss -= w * q1[i].min(q2[i]) as f64 / n as f64;
+                    actor_loss -= w * qmin[i] as f64 / n as f64;
                     for d in 0..ad {
-                        let e = i * (od + ad) + od + d;
-                        dl_da[i * k * ad + d] += v1.input_grad[e] + v2.input_grad[e];
+                        dl_da[i * k * ad + d] += g[i * ad + d];
                     }
                 }
             }
@@ -331,9 +301,7 @@ impl Bear {
             critic_loss,
             actor_loss: Some(actor_loss),
             q_mean: q_sum / n as f64,
-            mean_weight: weights
-                .map(|w| w.iter().map(|&v| v as f64).sum::<f64>() / n as f64)
-                .unwrap_or(1.0),
+            mean_weight: mean_weight(weights.as_deref()),
             extra: vec![
                 ("vae_loss", vae_loss),
                 ("mmd", mmd_mean),

@@ -469,3 +469,78 @@ pub fn td_grad(q: &[f32], target: &[f32], weights: Option<&[f32]>) -> (f64, Vec<
         .collect();
     (loss / n as f64, g)
 }
+
+/// One TD step of both critics with dropout on: `L = mean w (Q_j(s, a) − y)²`
+/// for each, each with its own Adam. Returns the summed loss and `Σ_i Q_1(s_i, a_i)`.
+#[allow(clippy::too_many_arguments)]
+pub fn train_critics(
+    critics: [&mut Mlp; 2],
+    opts: [&mut Adam; 2],
+    x: &[f32],
+    n: usize,
+    target: &[f32],
+    weights: Option<&[f32]>,
+    rng: &mut MaskRng,
+) -> (f64, f64) {
+    let mut critic_loss = 0.0;
+    let mut q_sum = 0.0;
+    for (which, (net, opt)) in critics.into_iter().zip(opts).enumerate() {
+        let mut loss = 0.0;
+        let v = net.vjp(x, n, Pass::Stochastic(rng), |q| {
+            let (l, g) = td_grad(q, target, weights);
+            loss = l;
+            g
+        });
+        if which == 0 {
+            q_sum = v.out.iter().map(|&q| q as f64).sum::<f64>();
+        }
+        critic_loss += loss;
+        opt.step_grads(net, &v.param_grads);
+    }
+    (critic_loss, q_sum)
+}
+
+/// BCQ's and BEAR's target: `y_i = r_i + γ · not_done_i · max_k soft_min(Q'_1, Q'_2)`
+/// over `k` candidates per state (rows `i·k + j`).
+pub fn soft_clipped_target(tq1: &[f32], tq2: &[f32], k: usize, mix: f64, gamma: f64, b: &Batch) -> Vec<f32> {
+    (0..b.n)
+        .map(|i| {
+            let best = (0..k)
+                .map(|j| soft_min(tq1[i * k + j], tq2[i * k + j], mix))
+                .fold(f64::MIN, f64::max);
+            (b.reward[i] as f64 + gamma * b.not_done[i] as f64 * best) as f32
+        })
+        .collect()
+}
+
+/// `∂/∂a` of `−mean_i w_i min_j Q_j(s_i, a_i)` through both critics' mean
+/// passes (the subgradient goes to the smaller critic), for rows `x = [s, a]`
+/// with `od` state columns; also returns `min_j Q_j` per row.
+pub fn min_q_action_grad(critics: [&Mlp; 2], x: &[f32], n: usize, od: usize, weights: Option<&[f32]>) -> (Vec<f32>, Vec<f32>) {
+    let w = |i: usize| weights.map_or(1.0, |w| w[i]);
+    let q2 = critics[1].forward(x, n, Pass::Mean);
+    let mut q1 = Vec::new();
+    let v1 = critics[0].vjp(x, n, Pass::Mean, |out| {
+        q1 = out.to_vec();
+        (0..n).map(|i| if out[i] <= q2[i] { -w(i) / n as f32 } else { 0.0 }).collect()
+    });
+    let v2 = critics[1].vjp(x, n, Pass::Mean, |out| {
+        (0..n).map(|i| if out[i] < q1[i] { -w(i) / n as f32 } else { 0.0 }).collect()
+    });
+    let width = x.len() / n.max(1);
+    let ad = width - od;
+    let mut grad = vec![0f32; n * ad];
+    for i in 0..n {
+        for d in 0..ad {
+            let e = i * width + od + d;
+            grad[i * ad + d] = v1.input_grad[e] + v2.input_grad[e];
+        }
+    }
+    let qmin = q1.iter().zip(&q2).map(|(a, b)| a.min(*b)).collect();
+    (grad, qmin)
+}
+
+/// Mean of the UWAC weights (1 when weighting is off).
+pub fn mean_weight(weights: Option<&[f32]>) -> f64 {
+    weights.map_or(1.0, |w| w.iter().map(|&v| v as f64).sum::<f64>() / w.len().max(1) as f64)
+}

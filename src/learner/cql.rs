@@ -25,7 +25,9 @@ use crate::augment::{concat_rows as concat, CriticSnapshot};
 use crate::nn::{Activation, Adam, MaskRng, Mlp, Pass};
 use crate::store::{Batch, Normalizer};
 
-use super::common::{plain_spec, repeat_each, tanh_gaussian_sample, td_grad, uwac_weights, Policy};
+use super::common::{
+    mean_weight, min_q_action_grad, plain_spec, repeat_each, tanh_gaussian_sample, td_grad, uwac_weights, Policy,
+};
 use super::UpdateStats;
 
 /// CQL hyperparameters (defaults: CORL).
@@ -245,29 +247,12 @@ impl Cql {
         let actor_vjp = self.actor.vjp(&b.obs, n, Pass::Mean, |raw| {
             let s = tanh_gaussian_sample(raw, n, ad, 1, m, rng);
             let x = concat(&b.obs, od, &s.action, ad, n);
-            let q2 = critic2.forward(&x, n, Pass::Mean);
-            let mut q1 = Vec::new();
-            let v1 = critic1.vjp(&x, n, Pass::Mean, |out| {
-                q1 = out.to_vec();
-                (0..n)
-                    .map(|i| if out[i] <= q2[i] { -w_ref.map_or(1.0, |w| w[i]) / n as f32 } else { 0.0 })
-                    .collect()
-            });
-            let v2 = critic2.vjp(&x, n, Pass::Mean, |out| {
-                (0..n)
-                    .map(|i| if out[i] < q1[i] { -w_ref.map_or(1.0, |w| w[i]) / n as f32 } else { 0.0 })
-                    .collect()
-            });
-            let mut dl_da = vec![0f32; n * ad];
+            let (dl_da, qmin) = min_q_action_grad([critic1, critic2], &x, n, od, w_ref);
             let mut dl_dlogp = vec![0f32; n];
             for i in 0..n {
                 let w = w_ref.map_or(1.0, |w| w[i]);
-                for d in 0..ad {
-                    let e = i * (od + ad) + od + d;
-                    dl_da[i * ad + d] = v1.input_grad[e] + v2.input_grad[e];
-                }
                 dl_dlogp[i] = alpha * w / n as f32;
-                actor_loss += (w * (alpha * s.log_prob[i] - q1[i].min(q2[i]))) as f64;
+                actor_loss += (w * (alpha * s.log_prob[i] - qmin[i])) as f64;
                 mean_logp += s.log_prob[i] as f64;
             }
             actor_loss /= n as f64;
@@ -352,9 +337,7 @@ impl Cql {
             critic_loss,
             actor_loss: Some(actor_loss),
             q_mean: q_sum / n as f64,
-            mean_weight: weights
-                .map(|w| w.iter().map(|&v| v as f64).sum::<f64>() / n as f64)
-                .unwrap_or(1.0),
+            mean_weight: mean_weight(weights.as_deref()),
             extra: vec![
                 ("alpha", alpha as f64),
                 ("cql_gap", 0.5 * (gaps[0] + gaps[1])),

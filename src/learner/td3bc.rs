@@ -22,7 +22,7 @@
 use std::path::Path;
 
 use crate::augment::{self, concat_rows as concat, AugmentParams, CriticSnapshot, UncertaintyOf};
-use super::common::{uwac_weight, Policy};
+use super::common::{mean_weight, train_critics, uwac_weight, Policy};
 use super::UpdateStats;
 use crate::error::{Error, Result};
 use crate::nn::{Activation, Adam, Checkpoint, MaskRng, Mlp, MlpSpec, Pass};
@@ -255,26 +255,15 @@ impl Td3Bc {
         };
         let target = self.td_target(b);
         let x = concat(&b.obs, od, &b.action, ad, n);
-        let mut critic_loss = 0.0;
-        let mut q_sum = 0.0;
-        for which in 0..2 {
-            let (net, opt) = if which == 0 {
-                (&mut self.critic1, &mut self.critic1_opt)
-            } else {
-                (&mut self.critic2, &mut self.critic2_opt)
-            };
-            let mut loss = 0.0;
-            let v = net.vjp(&x, n, Pass::Stochastic(&mut self.rng), |q| {
-                let (l, g) = super::common::td_grad(q, &target, weights.as_deref());
-                loss = l;
-                g
-            });
-            if which == 0 {
-                q_sum = v.out.iter().map(|&q| q as f64).sum::<f64>();
-            }
-            critic_loss += loss;
-            opt.step_grads(net, &v.param_grads);
-        }
+        let (critic_loss, q_sum) = train_critics(
+            [&mut self.critic1, &mut self.critic2],
+            [&mut self.critic1_opt, &mut self.critic2_opt],
+            &x,
+            n,
+            &target,
+            weights.as_deref(),
+            &mut self.rng,
+        );
 
         let mut actor_loss = None;
         self.steps += 1;
@@ -323,9 +312,7 @@ impl Td3Bc {
             critic_loss,
             actor_loss,
             q_mean: q_sum / n as f64,
-            mean_weight: weights
-                .map(|w| w.iter().map(|&v| v as f64).sum::<f64>() / n as f64)
-                .unwrap_or(1.0),
+            mean_weight: mean_weight(weights.as_deref()),
             extra: Vec::new(),
         }
     }
@@ -390,9 +377,7 @@ impl Td3Bc {
             critic_loss,
             actor_loss,
             q_mean: q_sum / n as f64,
-            mean_weight: weights
-                .map(|w| w.iter().map(|&v| v as f64).sum::<f64>() / n as f64)
-                .unwrap_or(1.0),
+            mean_weight: mean_weight(weights.as_deref()),
             extra: Vec::new(),
         }
     }
