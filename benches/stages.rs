@@ -98,6 +98,19 @@ fn learner(c: &mut Criterion) {
             black_box(agent.update(&batches[k % batches.len()]))
         })
     });
+    // The other learners at their papers' network sizes (few samples: each
+    // update is tens to hundreds of milliseconds).
+    g.sample_size(10);
+    for algo in ["cql", "bcq", "bear"] {
+        let lc: uada::config::LearnerConfig = toml::from_str(&format!("algo = \"{algo}\"")).unwrap();
+        let mut agent = uada::learner::Agent::new(&lc, 17, 6, 1.0, 0);
+        g.bench_function(format!("{algo}_update_256"), |b| {
+            b.iter(|| {
+                k += 1;
+                black_box(agent.update(&batches[k % batches.len()]))
+            })
+        });
+    }
     g.finish();
 }
 

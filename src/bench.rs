@@ -250,20 +250,61 @@ pub fn run_all(quick: bool, scratch: &Path, dataset: &Path, uada_exe: Option<&Pa
     r.note = "same run".into();
     rows.push(r);
 
-    // `uada augment` whole process on the shipped dataset with the run's checkpoint.
+    // `uada augment` whole process (read, augment, write) against the same
+    // augmenter on the same checkpoint with the rows already in memory.
     let ckpt = scratch.join("pipeline-uada").join("checkpoint.safetensors");
-    let subset = scratch.join("augment-input.parquet");
-    let (full, meta) = io::read_transitions(dataset)?;
-    let take = if quick { 2_000 } else { 20_000 }.min(full.len());
-    let mut part = Transitions::with_capacity(full.obs_dim, full.act_dim, take);
-    for i in 0..take {
-        part.push_from(&full, i);
+    let rows_file = if quick { 2_000 } else { 1_000_000 };
+    let input = scratch.join(format!("augment-input-{rows_file}.parquet"));
+    {
+        let (t, meta) = if rows_file <= 100_000 {
+            let (full, meta) = io::read_transitions(dataset)?;
+            let take = rows_file.min(full.len());
+            let mut part = Transitions::with_capacity(full.obs_dim, full.act_dim, take);
+            for i in 0..take {
+                part.push_from(&full, i);
+            }
+            (part, meta)
+        } else {
+            crate::collect::collect("Pendulum-v1", crate::collect::Behavior::Medium, rows_file, 6)?
+        };
+        io::write_transitions(&input, &t, &meta, WriteOptions::default())?;
     }
-    io::write_transitions(&subset, &part, &meta, WriteOptions::default())?;
-    let rep = crate::offline::augment_file(&ckpt, &subset, &scratch.join("augment-output.parquet"), &crate::offline::OfflineOptions::default())?;
-    let mut r = row(format!("uada augment (whole process, {take} rows, T=100)"), rep.transitions_per_s, "transitions/s");
+    let opts = crate::offline::OfflineOptions::default();
+    let rep = crate::offline::augment_file(&ckpt, &input, &scratch.join("augment-output.parquet"), &opts)?;
+    let mut r = row(format!("uada augment (whole process, {} rows, T=100)", rep.rows_in), rep.transitions_per_s, "transitions/s");
     r.note = format!("{} critics as trained by the pipeline row", dataset.display());
     rows.push(r);
+    {
+        let (agent, norm, ck) = crate::learner::Agent::load(&ckpt)?;
+        let snap = agent.snapshot(ck.meta_parse("learner_steps").unwrap_or(0), norm);
+        let mut a = Augmenter::new(opts.params.clone(), opts.seed)?;
+        let reader = TransitionReader::open_with_batch_rows(&input, opts.block_rows)?;
+        let limit = 100_000usize;
+        let mut blocks = Vec::new();
+        let mut have = 0usize;
+        for b in reader {
+            let b = b?;
+            have += b.len();
+            blocks.push(b);
+            if have >= limit {
+                break;
+            }
+        }
+        let t0 = Instant::now();
+        let mut done = 0usize;
+        for b in &blocks {
+            let ids: Vec<u64> = (done as u64..(done + b.len()) as u64).collect();
+            std::hint::black_box(all_fast.install(|| a.augment(&snap, b, &ids)));
+            done += b.len();
+        }
+        let in_memory = done as f64 / t0.elapsed().as_secs_f64();
+        let mut r = row(format!("augmenter in memory, same checkpoint ({done} rows, T=100)"), in_memory, "transitions/s");
+        r.note = "no reading or writing".into();
+        rows.push(r);
+        let mut r = row("uada augment whole process / augmenter in memory", rep.transitions_per_s / in_memory, "ratio");
+        r.note = "same run; target ≥ 0.9".into();
+        rows.push(r);
+    }
 
     if let Some(exe) = uada_exe {
         rows.push(peak_memory_row(exe, scratch, if quick { 50_000 } else { 1_000_000 })?);
