@@ -188,7 +188,12 @@ pub fn run_all(quick: bool, scratch: &Path, dataset: &Path, uada_exe: Option<&Pa
     let am = actor_spec(&lparams, 17, 6, 1.0).macs_per_row() as f64;
     let flops = 256.0 * 2.0 * (2.0 * 3.0 * cm + 2.0 * cm + am + 0.5 * (3.0 * am + 3.0 * cm));
     let mut td3bc_rates = Vec::new();
-    for (label, pool) in [("td3bc update (batch 256, 256-256)", &one_fast), ("td3bc update on dfdx ops (batch 256, 256-256)", &one_dfdx)] {
+    let all_threads_label = format!("td3bc update, {cpus} threads (batch 256, 256-256)");
+    for (label, pool) in [
+        ("td3bc update (batch 256, 256-256)", &one_fast),
+        ("td3bc update on dfdx ops (batch 256, 256-256)", &one_dfdx),
+        (all_threads_label.as_str(), &all_fast),
+    ] {
         let mut learner = Td3Bc::new(lparams.clone(), 17, 6, 1.0, 0);
         pool.install(|| learner.update(&batches[0]));
         let steps = if quick { 20 } else { 200 };
@@ -199,12 +204,17 @@ pub fn run_all(quick: bool, scratch: &Path, dataset: &Path, uada_exe: Option<&Pa
         });
         let mut r = row(label, 1.0 / t, "updates/s");
         r.gflops = Some(flops / t / 1e9);
-        r.of_ceiling = Some(flops / t / 1e9 / ceiling1);
-        r.note = "of the 1-thread ceiling".into();
+        if std::ptr::eq(pool, &all_fast) {
+            r.of_ceiling = Some(flops / t / 1e9 / ceiling);
+            r.note = format!("of the {cpus}-thread ceiling");
+        } else {
+            r.of_ceiling = Some(flops / t / 1e9 / ceiling1);
+            r.note = "of the 1-thread ceiling".into();
+        }
         td3bc_rates.push(1.0 / t);
         rows.push(r);
     }
-    let mut r = row("td3bc update, fast path / dfdx ops", td3bc_rates[0] / td3bc_rates[1], "ratio");
+    let mut r = row("td3bc fast path / dfdx ops, 1 thread", td3bc_rates[0] / td3bc_rates[1], "ratio");
     r.note = "same run".into();
     rows.push(r);
     // The other learners with their papers' network sizes.

@@ -459,7 +459,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                         for (label, ours, key) in [
                             ("uada T=100 transitions/s", find("augment uada T=100"), "uada_t100_transitions_per_s"),
                             ("uada T=10 transitions/s", find("augment uada T=10 "), "uada_t10_transitions_per_s"),
-                            ("td3bc updates/s", find("td3bc update"), "td3bc_updates_per_s"),
+                            ("td3bc updates/s (uada 1 thread)", find("td3bc update (batch"), "td3bc_updates_per_s"),
+                            ("td3bc updates/s (uada all threads)", find("td3bc update, "), "td3bc_updates_per_s"),
                         ] {
                             if let (Some(o), Some(t)) = (ours, reference[key].as_f64()) {
                                 println!("{label}: uada {o:.1}, PyTorch {t:.1}, ratio {:.2}", o / t);
