@@ -20,3 +20,4 @@ pub mod offline;
 pub mod bench;
 pub mod experiment;
 pub mod png;
+pub mod soak;

@@ -40,6 +40,9 @@ enum Command {
         /// Do not draw a progress bar.
         #[arg(long)]
         quiet: bool,
+        /// Stop learning after this many seconds (then evaluate and write outputs as usual).
+        #[arg(long)]
+        max_seconds: Option<f64>,
     },
     /// Run a grid of datasets × learners × augmenters × seeds (resumable) and
     /// write results.csv, results.md and PNG plots.
@@ -146,6 +149,16 @@ enum Command {
         /// Shipped dataset used by the pipeline and `uada augment` rows.
         #[arg(long, default_value = "data/pendulum-medium-v0.parquet")]
         dataset: PathBuf,
+        /// Instead of the table: run the UADA pipeline for this many minutes
+        /// and record resident memory every 2 s (soak.json, soak_rss.png).
+        #[arg(long)]
+        soak: Option<f64>,
+        /// Augmented region of the soak run (default: a tenth of the originals).
+        #[arg(long)]
+        soak_capacity: Option<usize>,
+        /// Folder for the soak's outputs.
+        #[arg(long, default_value = "runs/soak")]
+        soak_out: PathBuf,
     },
     /// Collect a dataset from a scripted behaviour policy.
     Collect {
@@ -200,6 +213,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             learner_threads,
             augment_threads,
             quiet,
+            max_seconds,
         } => {
             let cfg = PipelineConfig::load(&path)?;
             let defaults = RunOptions::default();
@@ -209,6 +223,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 learner_threads,
                 augment_threads: augment_threads.unwrap_or(defaults.augment_threads),
                 progress: !quiet,
+                max_seconds,
             };
             let s = pipeline::run(&cfg, &opts).with_context(|| format!("running {}", path.display()))?;
             println!("run folder: {}", s.run_dir.display());
@@ -428,7 +443,22 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             quick,
             reference,
             dataset,
+            soak,
+            soak_capacity,
+            soak_out,
         } => {
+            if let Some(minutes) = soak {
+                let r = uada::soak::soak(minutes, &dataset, soak_capacity, &soak_out)?;
+                if json {
+                    println!("{}", serde_json::to_string_pretty(&r)?);
+                } else {
+                    print!("{}", uada::soak::to_text(&r));
+                }
+                if r.second_half_growth > 0.05 {
+                    anyhow::bail!("memory grew {:.2}% over the second half (target ≤ 5%)", 100.0 * r.second_half_growth);
+                }
+                return Ok(());
+            }
             let scratch = std::env::temp_dir().join(format!("uada-bench-{}", std::process::id()));
             let exe = std::env::current_exe().ok();
             let rows = uada::bench::run_all(quick, &scratch, &dataset, exe.as_deref());

@@ -66,6 +66,9 @@ pub struct RunOptions {
     pub augment_threads: usize,
     /// Draw a progress bar (or plain progress lines when stderr is not a terminal).
     pub progress: bool,
+    /// Stop training after this many seconds of learning (the run then ends
+    /// normally: final evaluation, checkpoint, outputs), whatever `steps` says.
+    pub max_seconds: Option<f64>,
 }
 
 impl Default for RunOptions {
@@ -77,6 +80,7 @@ impl Default for RunOptions {
             learner_threads: 1,
             augment_threads: cpus.saturating_sub(1).max(1),
             progress: false,
+            max_seconds: None,
         }
     }
 }
@@ -472,6 +476,7 @@ pub fn run(cfg: &PipelineConfig, opts: &RunOptions) -> Result<RunSummary> {
         let augmenting = cfg.augment.method != Method::None;
         let ckpt_path = run_dir.join("checkpoint.safetensors");
         let threads = opts.learner_threads.max(1);
+        let max_seconds = opts.max_seconds;
         let dataset_name = meta.dataset.clone();
         let refs: Vec<(&'static str, String)> = [
             ("ref_min_score", meta.ref_min_score),
@@ -499,6 +504,7 @@ pub fn run(cfg: &PipelineConfig, opts: &RunOptions) -> Result<RunSummary> {
             let mut last_log = Instant::now();
             let mut version = 0u64;
             let mut window = (0.0f64, 0.0f64, 0u64, 0.0f64); // critic, actor, actor updates, q
+            let mut steps_done = 0u64;
             for step in 1..=lc.steps {
                 let w0 = Instant::now();
                 let Some(b) = ctl.recv(&batch_rx)? else {
@@ -578,7 +584,9 @@ pub fn run(cfg: &PipelineConfig, opts: &RunOptions) -> Result<RunSummary> {
                     window = (0.0, 0.0, 0, 0.0);
                     ctl.send(&learner_metric_tx, MetricEvent::Train(line))?;
                 }
-                if (eval_every > 0 && step % eval_every == 0) || step == lc.steps {
+                steps_done = step;
+                let time_up = max_seconds.is_some_and(|m| t0.elapsed().as_secs_f64() >= m);
+                if (eval_every > 0 && step % eval_every == 0) || step == lc.steps || time_up {
                     ctl.send(
                         &eval_tx,
                         EvalRequest {
@@ -587,6 +595,9 @@ pub fn run(cfg: &PipelineConfig, opts: &RunOptions) -> Result<RunSummary> {
                             normalizer: norm.clone(),
                         },
                     )?;
+                }
+                if time_up {
+                    break;
                 }
             }
             let learner_s = t0.elapsed().as_secs_f64();
@@ -599,7 +610,7 @@ pub fn run(cfg: &PipelineConfig, opts: &RunOptions) -> Result<RunSummary> {
             extra.extend(refs.iter().cloned());
             agent.save(&ckpt_path, &lc, &norm, &extra)?;
             Ok(LearnerReport {
-                steps: lc.steps,
+                steps: steps_done,
                 learner_s,
                 wait_s: wait.as_secs_f64(),
             })

@@ -354,6 +354,9 @@ impl Axis {
         let mut v = (self.lo / step).ceil() * step;
         let mut out = Vec::new();
         while v <= self.hi + 1e-9 * step {
+            if v.abs() < 1e-9 * step {
+                v = 0.0;
+            }
             let label = if step >= 1.0 && v.abs() < 1e15 {
                 format!("{v:.0}")
             } else {

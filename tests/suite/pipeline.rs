@@ -162,3 +162,20 @@ fn bad_pipeline_values_are_all_reported_with_their_keys() {
     assert!(pipeline::run(&cfg, &opts(&dir.join("run"))).is_err());
     assert!(!dir.join("run").exists());
 }
+
+#[test]
+fn max_seconds_ends_a_run_early_with_every_output() {
+    let dir = temp_dir("pipe_max_seconds");
+    let data = write_small(&dir, "d.parquet", 2000, 500);
+    let toml = tiny_toml(&data, "uada").replace("steps = 400", "steps = 100000000");
+    let cfg = PipelineConfig::from_toml(&toml, Path::new("long.toml")).unwrap();
+    let out = dir.join("run");
+    let t0 = Instant::now();
+    let s = pipeline::run(&cfg, &RunOptions { max_seconds: Some(1.0), ..opts(&out) }).unwrap();
+    assert!(t0.elapsed().as_secs_f64() < 20.0);
+    assert!(s.steps > 0 && s.steps < 100_000_000, "{} steps", s.steps);
+    assert!(s.final_score.is_some(), "evaluated at the stop");
+    assert_eq!(s.evals.last().unwrap().step, s.steps);
+    assert!(out.join("checkpoint.safetensors").exists() && out.join("summary.json").exists());
+    assert!(s.peak_rss_bytes.unwrap() > 0 && s.store_column_bytes.unwrap() > 0);
+}
