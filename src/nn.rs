@@ -280,6 +280,7 @@ impl Drop for KeptPass {
         for b in self.inputs.drain(..).chain(self.outputs.drain(..)) {
             give_buf(b);
         }
+        give_buf(std::mem::take(&mut self.out));
         for m in self.masks.drain(..).flatten() {
             give_buf(m);
         }
@@ -562,7 +563,10 @@ impl Mlp {
             }
             give_buf(std::mem::replace(&mut x, y));
         }
-        x
+        // Hand out an exact-size copy so a caller never holds a big pooled buffer.
+        let out = x.clone();
+        give_buf(x);
+        out
     }
 
     /// Forward keeping every layer's input, mask and output for the backward pass.
@@ -704,12 +708,14 @@ impl Mlp {
     pub fn vjp(&self, input: &[f32], n: usize, pass: Pass<'_>, dy_of: impl FnOnce(&[f32]) -> Vec<f32>) -> Vjp {
         match backend() {
             Backend::Fast => {
-                let mut trace = self.fast_forward(input, n, pass);
+                let trace = self.fast_forward(input, n, pass);
                 let dy = dy_of(&trace.out);
                 assert_eq!(dy.len(), trace.out.len(), "∂L/∂outputs must match the outputs");
-                let (param_grads, input_grad) = self.fast_backward(&trace, dy, n);
+                let (param_grads, pooled_grad) = self.fast_backward(&trace, dy, n);
+                let input_grad = pooled_grad.clone();
+                give_buf(pooled_grad);
                 Vjp {
-                    out: std::mem::take(&mut trace.out),
+                    out: trace.out.clone(),
                     param_grads,
                     input_grad,
                 }
