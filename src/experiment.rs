@@ -491,16 +491,20 @@ pub fn markdown_table(exp: &Experiment, rows: &[ResultRow], score: impl Fn(&RunS
             })
             .collect();
         let best = stats.iter().flatten().map(|s| s.0).fold(f64::MIN, f64::max);
+        let all_seeds = exp
+            .cells
+            .iter()
+            .filter(|c| &c.dataset == d)
+            .map(|c| c.seed)
+            .collect::<std::collections::BTreeSet<_>>()
+            .len();
         let _ = write!(out, "| {d} |");
         for s in &stats {
             match s {
                 Some((m, sd, n)) => {
                     let cell = format!("{m:.1} ± {sd:.1}");
-                    let seeds = if *n < exp.cells.iter().filter(|c| &c.dataset == d).map(|c| c.seed).collect::<std::collections::BTreeSet<_>>().len() {
-                        format!(" ({n} seeds)")
-                    } else {
-                        String::new()
-                    };
+                    // a partly finished grid says how many seeds a mean covers
+                    let seeds = if *n < all_seeds { format!(" ({n} seeds)") } else { String::new() };
                     if *m == best {
                         let _ = write!(out, " **{cell}**{seeds} |");
                     } else {

@@ -9,11 +9,11 @@ use uada::experiment::{self, Experiment};
 
 use crate::support::*;
 
-/// A spec over `learners × augmenters` on one small dataset, 80-step runs.
-fn write_spec(dir: &Path, data: &Path, learners: &str, augmenters: &str, seeds: &str) -> PathBuf {
+/// A spec over `learners × augmenters` on one small dataset, `steps`-step runs.
+fn write_spec_steps(dir: &Path, data: &Path, learners: &str, augmenters: &str, seeds: &str, steps: u64) -> PathBuf {
     let base = crate::pipeline::tiny_toml(data, "none")
-        .replace("steps = 400", "steps = 80")
-        .replace("every = 200", "every = 40");
+        .replace("steps = 400", &format!("steps = {steps}"))
+        .replace("every = 200", &format!("every = {}", steps / 2));
     std::fs::write(dir.join("base.toml"), base).unwrap();
     let spec = format!(
         r#"
@@ -35,11 +35,16 @@ cql_n_actions = 4
     path
 }
 
+fn write_spec(dir: &Path, data: &Path, learners: &str, augmenters: &str, seeds: &str) -> PathBuf {
+    write_spec_steps(dir, data, learners, augmenters, seeds, 80)
+}
+
 #[test]
 fn a_grid_writes_results_csv_markdown_and_png_plots() {
     let dir = temp_dir("exp_grid");
     let data = write_small(&dir, "small.parquet", 1500, 500);
-    let spec = write_spec(&dir, &data, r#"["td3bc", "cql"]"#, r#"["none", "uada"]"#, "[0, 1]");
+    // long enough that every UADA cell augments after its first snapshot (step 20)
+    let spec = write_spec_steps(&dir, &data, r#"["td3bc", "cql"]"#, r#"["none", "uada"]"#, "[0, 1]", 240);
     let exp = Experiment::load(&spec, None, None).unwrap();
     assert_eq!(exp.cells.len(), 8);
     let r = experiment::run(&exp, None).unwrap();
