@@ -835,6 +835,18 @@ pub fn write_atomic(path: impl AsRef<Path>, bytes: &[u8]) -> Result<()> {
     tmp.commit()
 }
 
+/// CRC-32 (ISO-HDLC, as PNG and zip use): checksums of written files.
+pub fn crc32(data: &[u8]) -> u32 {
+    let mut crc = 0xFFFF_FFFFu32;
+    for &b in data {
+        crc ^= b as u32;
+        for _ in 0..8 {
+            crc = if crc & 1 != 0 { (crc >> 1) ^ 0xEDB8_8320 } else { crc >> 1 };
+        }
+    }
+    !crc
+}
+
 /// Crash-safe Parquet writer for transition tables.
 pub struct TransitionWriter {
     tmp: TempPath,

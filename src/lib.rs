@@ -21,3 +21,4 @@ pub mod bench;
 pub mod experiment;
 pub mod png;
 pub mod soak;
+pub mod checkpoint;

@@ -209,20 +209,8 @@ fn chunk(out: &mut Vec<u8>, kind: &[u8; 4], data: &[u8]) {
     let start = out.len();
     out.extend_from_slice(kind);
     out.extend_from_slice(data);
-    let crc = crc32(&out[start..]);
+    let crc = crate::io::crc32(&out[start..]);
     out.extend_from_slice(&crc.to_be_bytes());
-}
-
-/// CRC-32 (ISO-HDLC, as PNG uses).
-pub fn crc32(data: &[u8]) -> u32 {
-    let mut crc = 0xFFFF_FFFFu32;
-    for &b in data {
-        crc ^= b as u32;
-        for _ in 0..8 {
-            crc = if crc & 1 != 0 { (crc >> 1) ^ 0xEDB8_8320 } else { crc >> 1 };
-        }
-    }
-    !crc
 }
 
 /// Rows of a 5×7 glyph, bit 4 = leftmost column.
@@ -498,7 +486,7 @@ pub fn png_size(bytes: &[u8]) -> Result<(u32, u32)> {
         return Err(Error::Other("not a PNG file".into()));
     }
     let crc = u32::from_be_bytes([bytes[29], bytes[30], bytes[31], bytes[32]]);
-    if crc != crc32(&bytes[12..29]) {
+    if crc != crate::io::crc32(&bytes[12..29]) {
         return Err(Error::Other("PNG IHDR checksum mismatch".into()));
     }
     let w = u32::from_be_bytes([bytes[16], bytes[17], bytes[18], bytes[19]]);

@@ -1,6 +1,7 @@
 //! The integration suite: one test binary, one module per part of the system.
 
 mod augment;
+mod checkpoint;
 mod cli;
 mod convert;
 mod data;
