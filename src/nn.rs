@@ -98,6 +98,16 @@ impl MaskRng {
         }
     }
 
+    /// The generator's whole state (for checkpoints).
+    pub fn state(&self) -> [u64; 4] {
+        self.s
+    }
+
+    /// A generator continuing from a saved [`MaskRng::state`].
+    pub fn from_state(s: [u64; 4]) -> Self {
+        MaskRng { s }
+    }
+
     /// Next 64 random bits.
     #[inline]
     pub fn next_u64(&mut self) -> u64 {
@@ -925,6 +935,18 @@ impl Adam {
         self.t
     }
 
+    /// The moment estimates `(m, v)` per parameter tensor (empty before the first step).
+    pub fn moments(&self) -> (&[Vec<f32>], &[Vec<f32>]) {
+        (&self.m, &self.v)
+    }
+
+    /// Restores a saved state: step count and moment estimates.
+    pub fn restore(&mut self, t: i32, m: Vec<Vec<f32>>, v: Vec<Vec<f32>>) {
+        self.t = t;
+        self.m = m;
+        self.v = v;
+    }
+
     /// One update of `net` from the gradients of its parameters in `g`.
     pub fn step(&mut self, net: &mut Mlp, g: &GradientSet) {
         let grads = net.param_grads(g);
@@ -991,6 +1013,12 @@ impl Checkpoint {
 
     /// Writes the file atomically.
     pub fn save(&self, path: &Path) -> Result<()> {
+        let bytes = self.to_bytes(path)?;
+        crate::io::write_atomic(path, &bytes)
+    }
+
+    /// The safetensors bytes; `path` names the destination in errors.
+    pub fn to_bytes(&self, path: &Path) -> Result<Vec<u8>> {
         let bytes_of = |v: &[f32]| -> Vec<u8> { v.iter().flat_map(|x| x.to_le_bytes()).collect() };
         let raw: Vec<(String, Vec<usize>, Vec<u8>)> = self
             .tensors
@@ -1007,18 +1035,20 @@ impl Checkpoint {
                 )
             })
             .collect();
-        let bytes = safetensors::serialize(views, &Some(self.metadata.clone())).map_err(|e| {
-            Error::Checkpoint {
-                path: path.to_path_buf(),
-                message: e.to_string(),
-            }
-        })?;
-        crate::io::write_atomic(path, &bytes)
+        safetensors::serialize(views, &Some(self.metadata.clone())).map_err(|e| Error::Checkpoint {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })
     }
 
     /// Reads a checkpoint file.
     pub fn load(path: &Path) -> Result<Checkpoint> {
         let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+        Self::from_bytes(&bytes, path)
+    }
+
+    /// Parses safetensors bytes; `path` names their origin in errors.
+    pub fn from_bytes(bytes: &[u8], path: &Path) -> Result<Checkpoint> {
         let err = |m: String| Error::Checkpoint {
             path: path.to_path_buf(),
             message: m,
@@ -1064,6 +1094,23 @@ impl Checkpoint {
             });
         }
         Ok(d.clone())
+    }
+
+    /// Names of every tensor, in file order.
+    pub fn names(&self) -> Vec<&str> {
+        self.tensors.iter().map(|(n, _, _)| n.as_str()).collect()
+    }
+
+    /// A tensor's data, whatever its shape.
+    pub fn tensor_any(&self, name: &str) -> Result<Vec<f32>> {
+        self.tensors
+            .iter()
+            .find(|(n, _, _)| n == name)
+            .map(|(_, _, d)| d.clone())
+            .ok_or_else(|| Error::Checkpoint {
+                path: self.path.clone(),
+                message: format!("tensor `{name}` missing"),
+            })
     }
 
     /// A metadata value.

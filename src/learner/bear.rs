@@ -174,6 +174,24 @@ impl Bear {
         self.steps = steps;
     }
 
+    /// Every optimiser with the name of what it trains (for checkpoints).
+    pub(crate) fn optimizers_mut(&mut self) -> Vec<(&'static str, &mut Adam)> {
+        let [enc, dec] = self.vae.optimizers_mut();
+        vec![
+            ("actor", &mut self.actor_opt),
+            ("critic1", &mut self.critic1_opt),
+            ("critic2", &mut self.critic2_opt),
+            ("log_lagrange", &mut self.lagrange_opt),
+            ("vae.encoder", enc),
+            ("vae.decoder", dec),
+        ]
+    }
+
+    /// The agent's generator (for checkpoints).
+    pub(crate) fn rng_mut(&mut self) -> &mut MaskRng {
+        &mut self.rng
+    }
+
     fn policy_of(&self, net: &Mlp) -> Policy {
         Policy::TanhGaussian {
             net: net.clone(),

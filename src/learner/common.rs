@@ -265,6 +265,11 @@ impl Vae {
         }
     }
 
+    /// The encoder's and decoder's optimisers (for checkpoints).
+    pub(crate) fn optimizers_mut(&mut self) -> [&mut Adam; 2] {
+        [&mut self.enc_opt, &mut self.dec_opt]
+    }
+
     /// One training step on `n` rows; returns the loss.
     pub fn train(&mut self, obs_n: &[f32], action: &[f32], n: usize, rng: &mut MaskRng) -> f64 {
         let (od, ad, l) = (self.obs_dim, self.act_dim, self.latent);

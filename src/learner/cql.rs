@@ -157,6 +157,22 @@ impl Cql {
         self.steps = steps;
     }
 
+    /// Every optimiser with the name of what it trains (for checkpoints).
+    pub(crate) fn optimizers_mut(&mut self) -> Vec<(&'static str, &mut Adam)> {
+        vec![
+            ("actor", &mut self.actor_opt),
+            ("critic1", &mut self.critic1_opt),
+            ("critic2", &mut self.critic2_opt),
+            ("log_alpha", &mut self.alpha_opt),
+            ("log_alpha_prime", &mut self.alpha_prime_opt),
+        ]
+    }
+
+    /// The agent's generator (for checkpoints).
+    pub(crate) fn rng_mut(&mut self) -> &mut MaskRng {
+        &mut self.rng
+    }
+
     /// The acting policy (mean action).
     pub fn policy(&self) -> Policy {
         Policy::TanhGaussian {

@@ -23,7 +23,7 @@ pub use td3bc::{Td3Bc, Td3BcParams};
 use crate::augment::CriticSnapshot;
 use crate::config::{Algo, LearnerConfig};
 use crate::error::{Error, Result};
-use crate::nn::{Checkpoint, Mlp};
+use crate::nn::{Adam, Checkpoint, MaskRng, Mlp};
 use crate::store::{Batch, Normalizer};
 
 /// Losses and statistics of one update.
@@ -174,6 +174,103 @@ impl Agent {
             Agent::Bear(a) => vec![("log_lagrange", &mut a.log_lagrange)],
             _ => Vec::new(),
         }
+    }
+
+    fn optimizers_mut(&mut self) -> Vec<(&'static str, &mut Adam)> {
+        match self {
+            Agent::Td3Bc(a) => a.optimizers_mut(),
+            Agent::Cql(a) => a.optimizers_mut(),
+            Agent::Bcq(a) => a.optimizers_mut(),
+            Agent::Bear(a) => a.optimizers_mut(),
+        }
+    }
+
+    fn rng_mut(&mut self) -> &mut MaskRng {
+        match self {
+            Agent::Td3Bc(a) => a.rng_mut(),
+            Agent::Cql(a) => a.rng_mut(),
+            Agent::Bcq(a) => a.rng_mut(),
+            Agent::Bear(a) => a.rng_mut(),
+        }
+    }
+
+    /// The agent's whole training state as safetensors bytes: every network
+    /// (online and target), every optimiser's step count and moments
+    /// (`opt.<name>.m.<k>`, `opt.<name>.v.<k>`), the learned scalars, the
+    /// generator state and the learner step. [`Agent::restore_state`] on an
+    /// agent built from the same `[learner]` table continues bit for bit.
+    pub fn state_bytes(&self) -> Result<Vec<u8>> {
+        let mut me = self.clone();
+        let mut ck = Checkpoint::new();
+        for (name, net) in me.nets_mut() {
+            ck.push_net(name, net);
+        }
+        for (name, v) in me.scalars_mut() {
+            ck.push(name, vec![1], vec![*v]);
+        }
+        let mut opt_meta = Vec::new();
+        for (name, opt) in me.optimizers_mut() {
+            let (m, v) = opt.moments();
+            for (k, (mk, vk)) in m.iter().zip(v).enumerate() {
+                ck.push(format!("opt.{name}.m.{k}"), vec![mk.len()], mk.clone());
+                ck.push(format!("opt.{name}.v.{k}"), vec![vk.len()], vk.clone());
+            }
+            opt_meta.push((name, opt.steps(), m.len()));
+        }
+        for (name, t, tensors) in opt_meta {
+            ck.metadata.insert(format!("opt.{name}.t"), t.to_string());
+            ck.metadata.insert(format!("opt.{name}.tensors"), tensors.to_string());
+        }
+        let rng = me.rng_mut().state();
+        ck.metadata.insert("rng".into(), rng.iter().map(|w| w.to_string()).collect::<Vec<_>>().join(","));
+        ck.metadata.insert("learner".into(), self.name().into());
+        ck.metadata.insert("learner_steps".into(), self.steps().to_string());
+        ck.to_bytes(Path::new("agent-state"))
+    }
+
+    /// Restores what [`Agent::state_bytes`] saved; `origin` names the file in errors.
+    pub fn restore_state(&mut self, bytes: &[u8], origin: &Path) -> Result<()> {
+        let ck = Checkpoint::from_bytes(bytes, origin)?;
+        let learner = ck.meta("learner")?;
+        if learner != self.name() {
+            return Err(Error::Checkpoint {
+                path: origin.to_path_buf(),
+                message: format!("the state is of learner `{learner}`; this run's learner is `{}`", self.name()),
+            });
+        }
+        for (name, net) in self.nets_mut() {
+            net.load_named(name, &ck)?;
+        }
+        for (name, v) in self.scalars_mut() {
+            *v = ck.tensor(name, &[1])?[0];
+        }
+        for (name, opt) in self.optimizers_mut() {
+            let t: i32 = ck.meta_parse(&format!("opt.{name}.t"))?;
+            let tensors: usize = ck.meta_parse(&format!("opt.{name}.tensors"))?;
+            let mut m = Vec::with_capacity(tensors);
+            let mut v = Vec::with_capacity(tensors);
+            for k in 0..tensors {
+                m.push(ck.tensor_any(&format!("opt.{name}.m.{k}"))?);
+                v.push(ck.tensor_any(&format!("opt.{name}.v.{k}"))?);
+            }
+            opt.restore(t, m, v);
+        }
+        let words: Vec<u64> = ck
+            .meta("rng")?
+            .split(',')
+            .map(|w| w.parse::<u64>())
+            .collect::<std::result::Result<_, _>>()
+            .map_err(|_| Error::Checkpoint {
+                path: origin.to_path_buf(),
+                message: "metadata `rng` is not four integers".into(),
+            })?;
+        let state: [u64; 4] = words.try_into().map_err(|_| Error::Checkpoint {
+            path: origin.to_path_buf(),
+            message: "metadata `rng` is not four integers".into(),
+        })?;
+        *self.rng_mut() = MaskRng::from_state(state);
+        self.set_steps(ck.meta_parse("learner_steps")?);
+        Ok(())
     }
 
     /// Saves every network, the normalisation and the metadata needed to

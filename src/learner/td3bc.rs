@@ -194,6 +194,20 @@ impl Td3Bc {
         self.steps = steps;
     }
 
+    /// Every optimiser with the name of what it trains (for checkpoints).
+    pub(crate) fn optimizers_mut(&mut self) -> Vec<(&'static str, &mut Adam)> {
+        vec![
+            ("actor", &mut self.actor_opt),
+            ("critic1", &mut self.critic1_opt),
+            ("critic2", &mut self.critic2_opt),
+        ]
+    }
+
+    /// The agent's generator (for checkpoints).
+    pub(crate) fn rng_mut(&mut self) -> &mut MaskRng {
+        &mut self.rng
+    }
+
     /// The acting policy.
     pub fn policy(&self) -> Policy {
         Policy::Deterministic(self.actor.clone())

@@ -328,3 +328,47 @@ fn bad_learner_values_are_named_before_anything_runs() {
     lc.algo = uada::config::Algo::Cql;
     assert_eq!(lc.resolved_shared().2, vec![256, 256, 256]);
 }
+
+#[test]
+fn a_restored_training_state_continues_bit_for_bit() {
+    for algo in ["td3bc", "cql", "bcq", "bear"] {
+        let lc: LearnerConfig = toml::from_str(&format!(
+            "algo = \"{algo}\"\nhidden = [16, 16]\nvae_hidden = [16, 16]\nn_samples = 3\ncql_n_actions = 3\nwarmup_steps = 2\nuncertainty_weighting = true\nuwac_mc_samples = 4"
+        ))
+        .unwrap();
+        let mut a = Agent::new(&lc, 1, 1, 1.0, 4);
+        for step in 0..5 {
+            a.update(&narrow_batch(32, step));
+        }
+        let bytes = a.state_bytes().unwrap();
+        let mut b = Agent::new(&lc, 1, 1, 1.0, 999);
+        b.restore_state(&bytes, Path::new("state.safetensors")).unwrap();
+        assert_eq!(b.steps(), 5);
+        for step in 5..10 {
+            let sa = a.update(&narrow_batch(32, step));
+            let sb = b.update(&narrow_batch(32, step));
+            assert_eq!(sa, sb, "{algo}: update {step} differs after restoring");
+        }
+        // every tensor (networks, targets, optimiser moments) and every metadata value agree
+        let (ca, cb) = (
+            uada::nn::Checkpoint::from_bytes(&a.state_bytes().unwrap(), Path::new("a")).unwrap(),
+            uada::nn::Checkpoint::from_bytes(&b.state_bytes().unwrap(), Path::new("b")).unwrap(),
+        );
+        assert!(ca.metadata == cb.metadata, "{algo}: metadata differ");
+        let mut names = ca.names();
+        names.sort();
+        let mut names_b = cb.names();
+        names_b.sort();
+        assert_eq!(names, names_b);
+        assert!(names.iter().any(|n| n.starts_with("opt.critic1.m.")));
+        for n in names {
+            assert!(ca.tensor_any(n).unwrap() == cb.tensor_any(n).unwrap(), "{algo}: tensor {n} differs");
+        }
+        // a state of another learner is refused by name
+        let other = Agent::new(&toml::from_str::<LearnerConfig>("algo = \"td3bc\"\nhidden = [16, 16]").unwrap(), 1, 1, 1.0, 0);
+        if algo != "td3bc" {
+            let err = b.restore_state(&other.state_bytes().unwrap(), Path::new("x.safetensors")).unwrap_err().to_string();
+            assert!(err.contains("td3bc") && err.contains(algo) && err.contains("x.safetensors"), "{err}");
+        }
+    }
+}
