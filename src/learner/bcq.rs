@@ -17,7 +17,7 @@
 //! `eval_candidates` actions, perturbs them and takes the best under `Q_1`.
 
 use crate::augment::{concat_rows as concat, CriticSnapshot};
-use crate::nn::{Activation, Adam, MaskRng, Mlp, MlpSpec, Pass};
+use crate::nn::{Activation, Adam, MaskRng, Mlp, Pass};
 use crate::store::{Batch, Normalizer};
 
 use super::common::{
@@ -116,15 +116,13 @@ impl Bcq {
             ),
             seed.wrapping_add(1),
         );
-        let c_spec = MlpSpec {
-            input: obs_dim + act_dim,
-            hidden: params.hidden.clone(),
-            output: 1,
-            activation: params.activation,
-            tanh_output_scale: None,
-            dropout: params.dropout as f32,
-            dropout_on_input: params.dropout_on_input,
-        };
+        let c_spec = super::common::dropout_critic_spec(
+            obs_dim + act_dim,
+            &params.hidden,
+            params.activation,
+            params.dropout,
+            params.dropout_on_input,
+        );
         let critic1 = Mlp::new(c_spec.clone(), seed.wrapping_add(2));
         let critic2 = Mlp::new(c_spec, seed.wrapping_add(3));
         let vae = Vae::new(

@@ -22,7 +22,7 @@
 //! mean action `M·tanh(μ(s))`.
 
 use crate::augment::{concat_rows as concat, CriticSnapshot};
-use crate::nn::{Activation, Adam, MaskRng, Mlp, MlpSpec, Pass};
+use crate::nn::{Activation, Adam, MaskRng, Mlp, Pass};
 use crate::store::{Batch, Normalizer};
 
 use super::common::{
@@ -122,15 +122,13 @@ impl Bear {
             plain_spec(obs_dim, &params.hidden, 2 * act_dim, params.activation, None),
             seed.wrapping_add(1),
         );
-        let c_spec = MlpSpec {
-            input: obs_dim + act_dim,
-            hidden: params.hidden.clone(),
-            output: 1,
-            activation: params.activation,
-            tanh_output_scale: None,
-            dropout: params.dropout as f32,
-            dropout_on_input: params.dropout_on_input,
-        };
+        let c_spec = super::common::dropout_critic_spec(
+            obs_dim + act_dim,
+            &params.hidden,
+            params.activation,
+            params.dropout,
+            params.dropout_on_input,
+        );
         let critic1 = Mlp::new(c_spec.clone(), seed.wrapping_add(2));
         let critic2 = Mlp::new(c_spec, seed.wrapping_add(3));
         let vae = Vae::new(

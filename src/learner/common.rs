@@ -128,6 +128,19 @@ pub fn plain_spec(input: usize, hidden: &[usize], output: usize, activation: Act
     }
 }
 
+/// An MC-dropout critic on `[s, a]` with one output (every learner's critics).
+pub fn dropout_critic_spec(input: usize, hidden: &[usize], activation: Activation, dropout: f64, on_input: bool) -> MlpSpec {
+    MlpSpec {
+        input,
+        hidden: hidden.to_vec(),
+        output: 1,
+        activation,
+        tanh_output_scale: None,
+        dropout: dropout as f32,
+        dropout_on_input: on_input,
+    }
+}
+
 /// Reparameterised samples of a tanh-Gaussian policy, `k` per state.
 ///
 /// Sample `r = i·k + j` of state `i`: `u = μ_i + σ_i ξ_r`, `a = M·tanh(u)` and

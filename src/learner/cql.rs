@@ -115,15 +115,13 @@ impl Cql {
             plain_spec(obs_dim, &params.hidden, 2 * act_dim, params.activation, None),
             seed.wrapping_add(1),
         );
-        let c_spec = crate::nn::MlpSpec {
-            input: obs_dim + act_dim,
-            hidden: params.hidden.clone(),
-            output: 1,
-            activation: params.activation,
-            tanh_output_scale: None,
-            dropout: params.dropout as f32,
-            dropout_on_input: params.dropout_on_input,
-        };
+        let c_spec = super::common::dropout_critic_spec(
+            obs_dim + act_dim,
+            &params.hidden,
+            params.activation,
+            params.dropout,
+            params.dropout_on_input,
+        );
         let critic1 = Mlp::new(c_spec.clone(), seed.wrapping_add(2));
         let critic2 = Mlp::new(c_spec, seed.wrapping_add(3));
         Cql {

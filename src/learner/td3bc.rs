@@ -147,15 +147,7 @@ pub fn actor_spec(params: &Td3BcParams, obs_dim: usize, act_dim: usize, max_acti
 
 /// Critic network shape (MC dropout) for the given dims.
 pub fn critic_spec(params: &Td3BcParams, obs_dim: usize, act_dim: usize) -> MlpSpec {
-    MlpSpec {
-        input: obs_dim + act_dim,
-        hidden: params.hidden.clone(),
-        output: 1,
-        activation: params.activation,
-        tanh_output_scale: None,
-        dropout: params.dropout as f32,
-        dropout_on_input: params.dropout_on_input,
-    }
+    super::common::dropout_critic_spec(obs_dim + act_dim, &params.hidden, params.activation, params.dropout, params.dropout_on_input)
 }
 
 impl Td3Bc {
