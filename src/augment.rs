@@ -162,6 +162,42 @@ pub struct CriticSnapshot {
     pub gamma: f64,
 }
 
+impl CriticSnapshot {
+    fn nets_mut(&mut self) -> Vec<(&'static str, &mut Mlp)> {
+        let mut v: Vec<(&'static str, &mut Mlp)> = vec![
+            ("critic1", &mut self.critic1),
+            ("critic2", &mut self.critic2),
+            ("target_critic1", &mut self.target_critic1),
+            ("target_critic2", &mut self.target_critic2),
+        ];
+        v.extend(self.next_policy.nets_mut());
+        v
+    }
+
+    /// Every network of the snapshot and its version as safetensors bytes.
+    pub fn to_bytes(&self) -> Result<Vec<u8>> {
+        let mut me = self.clone();
+        let mut ck = crate::nn::Checkpoint::new();
+        for (name, net) in me.nets_mut() {
+            ck.push_net(name, net);
+        }
+        ck.metadata.insert("version".into(), self.version.to_string());
+        ck.to_bytes(std::path::Path::new("snapshot"))
+    }
+
+    /// A snapshot saved by [`CriticSnapshot::to_bytes`], rebuilt on
+    /// `template` (a snapshot of the same learner, which supplies the
+    /// structure, normaliser and γ); `origin` names the file in errors.
+    pub fn from_bytes(mut template: CriticSnapshot, bytes: &[u8], origin: &std::path::Path) -> Result<CriticSnapshot> {
+        let ck = crate::nn::Checkpoint::from_bytes(bytes, origin)?;
+        for (name, net) in template.nets_mut() {
+            net.load_named(name, &ck)?;
+        }
+        template.version = ck.meta_parse("version")?;
+        Ok(template)
+    }
+}
+
 /// Per-row results of the uncertainty estimate.
 pub fn mc_variance(samples: &[f64], t: usize, rows: usize, sigma2: f64) -> Vec<f64> {
     // samples laid out [t][row]
@@ -290,6 +326,16 @@ impl Augmenter {
             seed,
             batches: 0,
         })
+    }
+
+    /// Batches augmented so far (each batch's random draws derive from it).
+    pub fn batches(&self) -> u64 {
+        self.batches
+    }
+
+    /// Sets the batch counter (resuming from a checkpoint).
+    pub fn set_batches(&mut self, n: u64) {
+        self.batches = n;
     }
 
     /// Augments every row of `src` (raw units; `ids` are their row ids).

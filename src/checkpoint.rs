@@ -135,7 +135,7 @@ pub fn verify(dir: &Path) -> Result<Manifest> {
 }
 
 /// Checkpoint folders of a run, newest first, as `(step, dir)`.
-fn folders(run_dir: &Path) -> Result<Vec<(u64, PathBuf)>> {
+pub fn folders(run_dir: &Path) -> Result<Vec<(u64, PathBuf)>> {
     let root = run_dir.join("checkpoints");
     let rd = match std::fs::read_dir(&root) {
         Ok(rd) => rd,
@@ -157,9 +157,16 @@ fn folders(run_dir: &Path) -> Result<Vec<(u64, PathBuf)>> {
 /// The newest complete checkpoint of a run, if any. A manifest from a newer
 /// schema version is an error (not skipped): resuming would misread it.
 pub fn latest(run_dir: &Path) -> Result<Option<Found>> {
+    latest_where(run_dir, |_, _| Ok(()))
+}
+
+/// Like [`latest`], with `extra` checks on each candidate (files the
+/// checkpoint refers to outside its folder); a candidate failing them is
+/// skipped with the reason, like one failing its manifest.
+pub fn latest_where(run_dir: &Path, extra: impl Fn(&Path, &Manifest) -> Result<()>) -> Result<Option<Found>> {
     let mut skipped = Vec::new();
     for (_, dir) in folders(run_dir)? {
-        match verify(&dir) {
+        match verify(&dir).and_then(|m| extra(&dir, &m).map(|()| m)) {
             Ok(manifest) => return Ok(Some(Found { dir, manifest, skipped })),
             Err(e) => {
                 if let Error::Checkpoint { message, .. } = &e {
@@ -172,6 +179,11 @@ pub fn latest(run_dir: &Path) -> Result<Option<Found>> {
         }
     }
     Ok(None)
+}
+
+/// Whether the run folder has any checkpoint folder, complete or not.
+pub fn any(run_dir: &Path) -> Result<bool> {
+    Ok(!folders(run_dir)?.is_empty())
 }
 
 /// Removes all but the newest `keep` complete checkpoints, and incomplete

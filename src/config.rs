@@ -15,7 +15,7 @@ use crate::learner::{BcqParams, BearParams, CqlParams, Kernel, Td3BcParams};
 use crate::nn::Activation;
 
 /// A whole pipeline file.
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct PipelineConfig {
     /// Run name (default: the file's stem).
@@ -38,7 +38,7 @@ pub struct PipelineConfig {
 }
 
 /// `[dataset]`: the source stage.
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct DatasetConfig {
     /// Parquet transition file; relative paths are relative to the working directory.
@@ -56,7 +56,7 @@ fn default_batch_rows() -> usize {
 }
 
 /// `[store]`: the replay store.
-#[derive(Debug, Clone, Deserialize, Default)]
+#[derive(Debug, Clone, Deserialize, Default, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct StoreConfig {
     /// Augmented records kept (default: the number of originals).
@@ -68,7 +68,7 @@ pub struct StoreConfig {
 }
 
 /// `[augment]`: the augmenter stage (DESIGN §2).
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct AugmentConfig {
     #[serde(default = "default_method")]
@@ -585,7 +585,7 @@ impl LearnerConfig {
 }
 
 /// `[eval]`: periodic evaluation in the environment.
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct EvalConfig {
     /// Evaluate every this many learner steps (0: only at the end).
@@ -609,7 +609,7 @@ impl Default for EvalConfig {
 }
 
 /// `[output]`: what the run folder receives.
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct OutputConfig {
     /// Run folder (default `runs/<name>`; `--out` overrides).
@@ -618,6 +618,20 @@ pub struct OutputConfig {
     /// Write `augmented.parquet`.
     #[serde(default = "yes")]
     pub write_augmented: bool,
+    /// Write a resumable checkpoint every this many learner steps (0: never;
+    /// Ctrl-C still writes one). See `uada run --resume`.
+    #[serde(default = "default_checkpoint_every")]
+    pub checkpoint_every: u64,
+    /// Complete checkpoints kept (older ones are removed; at least 1).
+    #[serde(default = "default_checkpoint_keep")]
+    pub checkpoint_keep: usize,
+}
+
+fn default_checkpoint_every() -> u64 {
+    10_000
+}
+fn default_checkpoint_keep() -> usize {
+    2
 }
 
 fn yes() -> bool {
@@ -674,6 +688,9 @@ impl PipelineConfig {
         }
         if self.learner.log_every == 0 {
             p.push("learner.log_every: must be at least 1, got 0".into());
+        }
+        if self.output.checkpoint_keep == 0 {
+            p.push("output.checkpoint_keep: must be at least 1, got 0".into());
         }
         if self.eval.episodes == 0 {
             p.push("eval.episodes: must be at least 1, got 0".into());

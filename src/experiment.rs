@@ -358,6 +358,8 @@ pub fn run(exp: &Experiment, max_cells: Option<usize>) -> Result<ExperimentRepor
                         augment_threads: aug_threads,
                         learner_threads: 1,
                         progress: false,
+                        // a cell killed part-way continues from its last checkpoint
+                        resume: true,
                         ..RunOptions::default()
                     };
                     pipeline::run(&cell.config, &opts)

@@ -22,3 +22,5 @@ pub mod experiment;
 pub mod png;
 pub mod soak;
 pub mod checkpoint;
+pub mod signal;
+pub mod resume;

@@ -43,6 +43,13 @@ enum Command {
         /// Stop learning after this many seconds (then evaluate and write outputs as usual).
         #[arg(long)]
         max_seconds: Option<f64>,
+        /// Continue from the run folder's newest complete checkpoint (from step 0 if it has none).
+        #[arg(long)]
+        resume: bool,
+        /// Single-threaded, synchronous stages: the same seed gives the same
+        /// weights bit for bit, whether or not the run was interrupted and resumed.
+        #[arg(long)]
+        deterministic: bool,
     },
     /// Run a grid of datasets × learners × augmenters × seeds (resumable) and
     /// write results.csv, results.md and PNG plots.
@@ -214,8 +221,11 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             augment_threads,
             quiet,
             max_seconds,
+            resume,
+            deterministic,
         } => {
             let cfg = PipelineConfig::load(&path)?;
+            uada::signal::install();
             let defaults = RunOptions::default();
             let opts = RunOptions {
                 out,
@@ -224,9 +234,25 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 augment_threads: augment_threads.unwrap_or(defaults.augment_threads),
                 progress: !quiet,
                 max_seconds,
+                resume,
+                deterministic,
             };
             let s = pipeline::run(&cfg, &opts).with_context(|| format!("running {}", path.display()))?;
+            if let Some(step) = s.interrupted_at {
+                let mut cmd = format!("uada run {} --out {} --resume", path.display(), s.run_dir.display());
+                if let Some(seed) = seed {
+                    cmd.push_str(&format!(" --seed {seed}"));
+                }
+                if deterministic {
+                    cmd.push_str(" --deterministic");
+                }
+                println!("interrupted after step {step}; no outputs were written yet. To continue:\n  {cmd}");
+                return Ok(());
+            }
             println!("run folder: {}", s.run_dir.display());
+            if let Some(step) = s.resumed_from {
+                println!("resumed from the checkpoint at step {step}");
+            }
             println!(
                 "steps {} in {:.1} s ({:.1} updates/s, learner waited {:.1}% of its time)",
                 s.steps,

@@ -73,6 +73,10 @@ pub fn soak(minutes: f64, dataset: &Path, capacity: Option<usize>, out: &Path) -
     let cfg = PipelineConfig::from_toml(&text, Path::new("soak.toml"))?;
     std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
     let run_dir = out.join("run");
+    // a scratch run: an earlier soak's leftovers (checkpoints of a killed soak) go
+    if run_dir.exists() {
+        std::fs::remove_dir_all(&run_dir).map_err(|e| Error::io(&run_dir, e))?;
+    }
     let stop = Arc::new(AtomicBool::new(false));
     let t0 = Instant::now();
     let sampler = {

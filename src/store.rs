@@ -220,6 +220,43 @@ impl ReplayStore {
         ids
     }
 
+    /// Puts back an augmented region saved by a checkpoint: `records` are the
+    /// records held then, oldest first, and `inserted`/`evicted` the counters
+    /// then. Record `q` (0-based, in insertion order) always lives in slot
+    /// `q % capacity` with id `originals + q`, so slots, ids and therefore
+    /// every later sample come out exactly as in the run that saved them.
+    pub fn restore_augmented(&mut self, records: &Transitions, inserted: u64, evicted: u64) -> Result<(), String> {
+        let (od, ad) = self.dims();
+        if !records.is_empty() && (records.obs_dim != od || records.act_dim != ad) {
+            return Err(format!(
+                "saved records have obs/act widths {}/{}; the store holds {od}/{ad}",
+                records.obs_dim, records.act_dim
+            ));
+        }
+        let held = (inserted.min(self.capacity as u64)) as usize;
+        if records.len() != held {
+            return Err(format!(
+                "{} saved records, but {inserted} inserted into a region of capacity {} leaves {held}",
+                records.len(),
+                self.capacity
+            ));
+        }
+        let n_orig = self.originals.len() as u64;
+        let first = inserted - held as u64;
+        for k in 0..held {
+            let q = first + k as u64;
+            let slot = (q % self.capacity as u64) as usize;
+            write_row(&mut self.aug, slot, records, k);
+            self.aug_ids[slot] = n_orig + q;
+        }
+        self.len = held;
+        self.head = if held == self.capacity && self.capacity > 0 { (inserted % self.capacity as u64) as usize } else { 0 };
+        self.inserted = inserted;
+        self.evicted = evicted;
+        self.next_id = n_orig + if self.capacity > 0 { inserted } else { 0 };
+        Ok(())
+    }
+
     /// The augmented records currently held, oldest first, with their ids.
     pub fn augmented(&self) -> (Transitions, Vec<u64>) {
         let (od, ad) = self.dims();

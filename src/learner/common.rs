@@ -36,6 +36,17 @@ pub enum Policy {
 }
 
 impl Policy {
+    /// The policy's networks by name (checkpointing a critic snapshot).
+    pub fn nets_mut(&mut self) -> Vec<(&'static str, &mut Mlp)> {
+        match self {
+            Policy::Deterministic(net) => vec![("policy", net)],
+            Policy::TanhGaussian { net, .. } => vec![("policy", net)],
+            Policy::Bcq { decoder, actor, critic, .. } => {
+                vec![("policy.decoder", decoder), ("policy.actor", actor), ("policy.critic", critic)]
+            }
+        }
+    }
+
     /// Action width.
     pub fn act_dim(&self) -> usize {
         match self {
