@@ -349,7 +349,7 @@ fn prepare_run_dir(run_dir: &Path, resume_requested: bool, fingerprint: &serde_j
         match resume::load(run_dir, fingerprint)? {
             Some(r) => {
                 for s in &r.skipped {
-                    eprintln!("passed over a damaged checkpoint: {s}");
+                    eprintln!("passed over checkpoint {s}");
                 }
                 eprintln!("resuming from {} (step {})", r.dir.display(), r.state.step);
                 resume::clean_parts(run_dir, &r.state.parts)?;

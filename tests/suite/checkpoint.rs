@@ -82,3 +82,27 @@ fn a_checkpoint_from_a_newer_schema_is_refused_with_both_versions() {
     let err = checkpoint::latest(&run).unwrap_err().to_string();
     assert!(err.contains(&format!("version {newer}")) && err.contains(&format!("version {}", uada::schema::SCHEMA_VERSION)), "{err}");
 }
+
+#[test]
+fn the_resume_check_names_the_first_differing_key_and_ignores_run_only_keys() {
+    use uada::config::PipelineConfig;
+    use uada::resume::{first_difference, fingerprint};
+    let base = "[dataset]\npath = \"a.parquet\"\n[learner]\nsteps = 100\n";
+    let parse = |s: &str| PipelineConfig::from_toml(s, std::path::Path::new("p.toml")).unwrap();
+    let a = fingerprint(&parse(base), 1, 3, 1, 1000);
+    // run-only keys may change: the dataset's path, steps, eval and the run folder
+    let b = fingerprint(
+        &parse("[dataset]\npath = \"moved/a.parquet\"\n[learner]\nsteps = 500\n[eval]\nevery = 7\n[output]\ndir = \"x\"\ncheckpoint_every = 3\n"),
+        1,
+        3,
+        1,
+        1000,
+    );
+    assert_eq!(first_difference(&a, &b), None);
+    let c = fingerprint(&parse(&format!("{base}[store]\naugmented_capacity = 5\n")), 1, 3, 1, 1000);
+    assert_eq!(first_difference(&a, &c), Some(("store.augmented_capacity".into(), "null".into(), "5".into())));
+    let d = fingerprint(&parse(base), 2, 3, 1, 1000);
+    assert_eq!(first_difference(&a, &d).unwrap().0, "seed");
+    let e = fingerprint(&parse(base), 1, 4, 1, 1000);
+    assert_eq!(first_difference(&a, &e).unwrap().0, "dataset.obs_dim");
+}

@@ -12,5 +12,6 @@ mod nn;
 mod offline;
 mod pendulum;
 mod pipeline;
+mod resume;
 mod store;
 mod support;

@@ -81,3 +81,35 @@ fn normalizer_fits_mean_and_floored_std() {
     n.denormalize(&mut x);
     assert!((x[0] - 3.0).abs() < 1e-5 && (x[1] - 5.0).abs() < 1e-5);
 }
+
+#[test]
+fn a_restored_augmented_region_samples_exactly_as_the_original() {
+    let (t, _) = small_dataset(300);
+    for (cap, blocks) in [(50usize, 7usize), (50, 2), (64, 0)] {
+        let mut s = ReplayStore::new(t.clone(), cap);
+        for k in 0..blocks {
+            let block = augmented_copy(&t, k as f32 + 0.5 * (k % 3) as f32);
+            let mut b = Transitions::new(3, 1);
+            for i in 0..(17 + k) {
+                b.push_from(&block, (i * 7 + k) % 300);
+            }
+            s.insert_augmented(&b);
+        }
+        let (held, _) = s.augmented();
+        let mut r = ReplayStore::new(t.clone(), cap);
+        r.restore_augmented(&held, s.inserted(), s.evicted()).unwrap();
+        assert_eq!((r.inserted(), r.evicted(), r.augmented_len()), (s.inserted(), s.evicted(), s.augmented_len()));
+        assert_eq!(r.augmented().1, s.augmented().1, "ids come back");
+        let (mut g1, mut g2) = (MaskRng::new(9), MaskRng::new(9));
+        let (a, ia) = s.sample(500, &mut g1, Some(0.5));
+        let (b, ib) = r.sample(500, &mut g2, Some(0.5));
+        assert_eq!(ia, ib, "capacity {cap}, {blocks} blocks");
+        assert_eq!(a.reward, b.reward);
+        // and later inserts evict the same records
+        let extra = augmented_copy(&t, 99.0);
+        assert_eq!(s.clone().insert_augmented(&extra), r.clone().insert_augmented(&extra));
+    }
+    let mut r = ReplayStore::new(t.clone(), 10);
+    let err = r.restore_augmented(&t, 12, 2).unwrap_err();
+    assert!(err.contains("leaves 10"), "{err}");
+}
