@@ -24,3 +24,4 @@ pub mod soak;
 pub mod checkpoint;
 pub mod signal;
 pub mod resume;
+pub mod fuzzing;

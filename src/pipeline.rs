@@ -26,6 +26,16 @@
 //! `ticks_dropped`) rather than stalling the learner, so augmentation runs
 //! as fast as the machine allows up to one batch per `augment_every` steps.
 //!
+//! Checkpoints (`[output] checkpoint_every`, and on Ctrl-C): the learner
+//! sends a barrier behind its last tick (augmenter → store → augmented sink,
+//! each adding its state after all earlier work) and behind its last
+//! evaluation request (evaluator → metrics), waits for both, and writes the
+//! checkpoint described in [`crate::resume`]. `RunOptions::deterministic`
+//! puts the stages in lock step: the sampler draws a batch only when the
+//! learner asks, ticks are never dropped, the learner waits until each
+//! augmented block is in the store, and every pool has one thread, so the
+//! run is a function of the pipeline and the seed alone.
+//!
 //! Failure: every blocking send/receive polls a shared stop flag every
 //! 20 ms. The first stage to fail records its error and raises the flag;
 //! every other stage returns within one poll, [`run`] joins them all and

@@ -47,6 +47,9 @@ pub fn parts_dir(run_dir: &Path) -> PathBuf {
     run_dir.join("replay")
 }
 
+/// Rows per row group of a replay part.
+pub const PART_ROW_GROUP_ROWS: usize = 16 * 1024;
+
 /// One closed replay part.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct PartInfo {
@@ -335,8 +338,12 @@ impl PartWriter {
         std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
         let name = format!("part-{index:06}.parquet");
         let path = dir.join(&name);
+        // Small row groups: the writer buffers one row group in memory, and a
+        // part stays open until the next checkpoint (a 128k-row group held
+        // ~26 MB here and showed as growth in the soak).
         let opts = WriteOptions {
             provenance: true,
+            row_group_rows: PART_ROW_GROUP_ROWS,
             ..WriteOptions::default()
         };
         let writer = TransitionWriter::create(&path, meta, obs_dim, act_dim, opts)?;

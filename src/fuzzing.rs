@@ -1,0 +1,69 @@
+//! Entry points of the fuzz targets in `fuzz/` (cargo-fuzz), kept in the
+//! library so the regression test replays every saved crash input through
+//! exactly the code the fuzzer ran.
+//!
+//! Each function takes arbitrary bytes, writes them where the reader expects
+//! a file, and runs the reader to the end. Errors are the expected outcome
+//! for most inputs; a panic, hang or abort is a bug.
+
+use std::path::PathBuf;
+
+use crate::config::PipelineConfig;
+use crate::convert::{ConvertOptions, Format};
+use crate::io::{Codec, TransitionReader};
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("uada-fuzz-{}", std::process::id()));
+    let _ = std::fs::create_dir_all(&dir);
+    dir.join(name)
+}
+
+/// The Parquet transition reader: open, then decode every block.
+pub fn transition_reader(data: &[u8]) {
+    let path = scratch("input.parquet");
+    if std::fs::write(&path, data).is_err() {
+        return;
+    }
+    if let Ok(reader) = TransitionReader::open_with_batch_rows(&path, 64) {
+        for block in reader {
+            if block.is_err() {
+                break;
+            }
+        }
+    }
+}
+
+/// A converter on a file of the given format, output to a scratch Parquet file.
+pub fn convert(format: Format, data: &[u8]) {
+    let ext = match format {
+        Format::D4rl => "hdf5",
+        Format::Npz => "npz",
+        Format::Csv => "csv",
+        Format::ParquetFlat => "parquet",
+        Format::Minari => "hdf5",
+    };
+    let input = scratch(&format!("input.{ext}"));
+    let output = scratch("output.parquet");
+    if std::fs::write(&input, data).is_err() {
+        return;
+    }
+    let opts = ConvertOptions {
+        format: Some(format),
+        env: Some("Pendulum-v1".into()),
+        row_group_rows: 256,
+        codec: Codec::Snappy,
+        chunk_rows: 64,
+    };
+    let _ = crate::convert::convert(&input, &output, &opts);
+}
+
+/// The pipeline-file parser and validator.
+pub fn pipeline_toml(data: &[u8]) {
+    let Ok(text) = std::str::from_utf8(data) else {
+        return;
+    };
+    if let Ok(cfg) = PipelineConfig::from_toml(text, std::path::Path::new("fuzz.toml")) {
+        let _ = cfg.validate();
+        let _ = crate::resume::fingerprint(&cfg, cfg.seed, 3, 1, 10);
+    }
+}
