@@ -288,6 +288,12 @@ fn write_rows(
 
 /// Converts `input` into a uada transition file at `output`.
 pub fn convert(input: &Path, output: &Path, opts: &ConvertOptions) -> Result<ConvertReport> {
+    // A reader library's assertion on damaged input becomes an error naming
+    // the input (the output's temporary file is removed as the stack unwinds).
+    crate::io::guard_panics(input, || convert_inner(input, output, opts))
+}
+
+fn convert_inner(input: &Path, output: &Path, opts: &ConvertOptions) -> Result<ConvertReport> {
     let format = match opts.format {
         Some(f) => f,
         None => detect_format(input)?,

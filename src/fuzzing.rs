@@ -12,7 +12,20 @@ use crate::config::PipelineConfig;
 use crate::convert::{ConvertOptions, Format};
 use crate::io::{Codec, TransitionReader};
 
+/// libfuzzer-sys installs a panic hook that aborts at once, even for a
+/// panic the code under test catches and reports as an error (as
+/// [`crate::io::guard_panics`] does). Restoring the default hook keeps those
+/// recoverable; a panic that escapes still reaches libfuzzer-sys's own
+/// `catch_unwind`, which aborts and records the crash.
+fn init() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        let _ = std::panic::take_hook();
+    });
+}
+
 fn scratch(name: &str) -> PathBuf {
+    init();
     let dir = std::env::temp_dir().join(format!("uada-fuzz-{}", std::process::id()));
     let _ = std::fs::create_dir_all(&dir);
     dir.join(name)
@@ -59,6 +72,7 @@ pub fn convert(format: Format, data: &[u8]) {
 
 /// The pipeline-file parser and validator.
 pub fn pipeline_toml(data: &[u8]) {
+    init();
     let Ok(text) = std::str::from_utf8(data) else {
         return;
     };

@@ -100,25 +100,38 @@ impl TransitionReader {
     /// Rows of each row group of a file, in order.
     pub fn row_group_rows(path: impl AsRef<Path>) -> Result<Vec<u64>> {
         let path = path.as_ref();
+        guard_panics(path, || Self::row_group_rows_inner(path))
+    }
+
+    fn row_group_rows_inner(path: &Path) -> Result<Vec<u64>> {
         let file = File::open(path).map_err(|e| Error::io(path, e))?;
+        let len = file.metadata().map_err(|e| Error::io(path, e))?.len();
         let builder = ParquetRecordBatchReaderBuilder::try_new(file).map_err(|e| Error::Parquet {
             path: path.to_path_buf(),
             message: e.to_string(),
         })?;
+        check_chunks(path, builder.metadata(), len)?;
         Ok(builder.metadata().row_groups().iter().map(|g| g.num_rows().max(0) as u64).collect())
     }
 
     /// Opens `path` restricted to the given row groups (all when `None`);
     /// row numbers in errors and provenance stay those of the whole file.
     pub fn open_groups(path: impl AsRef<Path>, batch_rows: usize, groups: Option<&[usize]>) -> Result<Self> {
-        let path = path.as_ref().to_path_buf();
+        let p = path.as_ref();
+        guard_panics(p, || Self::open_groups_inner(p, batch_rows, groups))
+    }
+
+    fn open_groups_inner(path: &Path, batch_rows: usize, groups: Option<&[usize]>) -> Result<Self> {
+        let path = path.to_path_buf();
         let file = File::open(&path).map_err(|e| Error::io(&path, e))?;
+        let len = file.metadata().map_err(|e| Error::io(&path, e))?.len();
         let builder = ParquetRecordBatchReaderBuilder::try_new(file).map_err(|e| {
             Error::Parquet {
                 path: path.clone(),
                 message: e.to_string(),
             }
         })?;
+        check_chunks(&path, builder.metadata(), len)?;
         let schema = builder.schema().clone();
         let total_rows = builder.metadata().file_metadata().num_rows().max(0) as u64;
 
@@ -294,7 +307,16 @@ impl Iterator for TransitionReader {
         if self.finished {
             return None;
         }
-        match self.reader.next() {
+        let path = self.path.clone();
+        let reader = &mut self.reader;
+        let next = match guard_panics(&path, || Ok(reader.next())) {
+            Ok(n) => n,
+            Err(e) => {
+                self.finished = true;
+                return Some(Err(e));
+            }
+        };
+        match next {
             None => {
                 self.finished = true;
                 None
@@ -315,6 +337,51 @@ impl Iterator for TransitionReader {
             }
         }
     }
+}
+
+/// Runs `f`, turning a panic inside a dependency's decoder (an assertion
+/// on damaged input) into an error naming `path`. Found by fuzzing: the
+/// parquet crate panics on, for example, a dictionary-encoded page without
+/// a dictionary.
+pub fn guard_panics<T>(path: &Path, f: impl FnOnce() -> Result<T>) -> Result<T> {
+    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)) {
+        Ok(r) => r,
+        Err(panic) => {
+            let msg = panic
+                .downcast_ref::<String>()
+                .cloned()
+                .or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()))
+                .unwrap_or_else(|| "unknown failure".into());
+            Err(Error::Dataset {
+                path: path.to_path_buf(),
+                message: format!("the file is damaged: its decoder failed with \"{msg}\""),
+            })
+        }
+    }
+}
+
+/// Checks that every column chunk the footer lists lies inside the file.
+/// (The parquet crate asserts this while reading and would panic on a
+/// damaged footer; found by the `transition_reader` fuzz target.)
+fn check_chunks(path: &Path, md: &parquet::file::metadata::ParquetMetaData, file_len: u64) -> Result<()> {
+    for (g, rg) in md.row_groups().iter().enumerate() {
+        for cc in rg.columns() {
+            let start = cc.dictionary_page_offset().unwrap_or_else(|| cc.data_page_offset());
+            let len = cc.compressed_size();
+            let inside = start >= 0 && len >= 0 && (start as u64).checked_add(len as u64).is_some_and(|end| end <= file_len);
+            if !inside {
+                return Err(Error::Parquet {
+                    path: path.to_path_buf(),
+                    message: format!(
+                        "row group {g}, column `{}`: the footer puts its data at byte {start}, length {len}, \
+                         outside the file's {file_len} bytes; the file is damaged",
+                        cc.column_path()
+                    ),
+                });
+            }
+        }
+    }
+    Ok(())
 }
 
 /// Reads a whole transition file; an empty dataset is an error.

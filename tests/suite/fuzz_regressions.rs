@@ -35,3 +35,14 @@ fn fuzz_seeds_and_saved_crashes_never_panic() {
     assert!(replay("convert_csv", |d| uada::fuzzing::convert(Format::Csv, d)) >= 1);
     assert!(replay("pipeline_toml", uada::fuzzing::pipeline_toml) >= 1);
 }
+
+#[test]
+fn a_footer_that_puts_a_column_chunk_outside_the_file_is_an_error_naming_it() {
+    // Found by the transition_reader fuzz target: the parquet crate asserted
+    // (panicked) on the negative chunk offset while reading.
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("fuzz/regressions/transition_reader/crash-4bbaf6aff6cc19c5711ada2c674cf2e1c4eea16b");
+    let r = uada::io::TransitionReader::open(&path).and_then(|r| r.collect::<uada::Result<Vec<_>>>());
+    let err = r.err().expect("a damaged footer must be an error").to_string();
+    assert!(err.contains(&path.display().to_string()) && err.contains("outside the file") && err.contains("row group"), "{err}");
+}
