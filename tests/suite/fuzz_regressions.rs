@@ -46,3 +46,14 @@ fn a_footer_that_puts_a_column_chunk_outside_the_file_is_an_error_naming_it() {
     let err = r.err().expect("a damaged footer must be an error").to_string();
     assert!(err.contains(&path.display().to_string()) && err.contains("outside the file") && err.contains("row group"), "{err}");
 }
+
+#[test]
+fn a_dictionary_page_that_is_missing_is_an_error_naming_the_file() {
+    // Found by the transition_reader fuzz target: the parquet crate's decoder
+    // panicked ("Decoder for dict should have been set") mid-read.
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("fuzz/regressions/transition_reader/crash-14ef6b78b6f8e47c1b33bd769d76fa2527f25ce4");
+    let r = uada::io::TransitionReader::open(&path).and_then(|r| r.collect::<uada::Result<Vec<_>>>());
+    let err = r.err().expect("a damaged page must be an error").to_string();
+    assert!(err.contains(&path.display().to_string()) && err.contains("damaged"), "{err}");
+}
