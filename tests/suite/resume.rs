@@ -13,8 +13,8 @@ use uada::schema::Transitions;
 
 use crate::support::*;
 
-const STEPS: u64 = 500;
-const EVERY: u64 = 50;
+const STEPS: u64 = 3000;
+const EVERY: u64 = 300;
 
 fn toml(dataset: &Path, mc_samples: usize) -> String {
     format!(
@@ -38,9 +38,9 @@ steps = {STEPS}
 batch_size = 64
 hidden = [32, 32]
 snapshot_every = 20
-log_every = 25
+log_every = 100
 [eval]
-every = 250
+every = 1500
 episodes = 2
 [output]
 checkpoint_every = {EVERY}
