@@ -81,3 +81,13 @@ impl Error {
         }
     }
 }
+
+/// The message a panic carried (`panic!` with a string or a format), for
+/// reporting a caught panic as an error.
+pub fn panic_message(payload: &(dyn std::any::Any + Send)) -> String {
+    payload
+        .downcast_ref::<String>()
+        .cloned()
+        .or_else(|| payload.downcast_ref::<&str>().map(|s| s.to_string()))
+        .unwrap_or_else(|| "unknown panic".into())
+}

@@ -347,11 +347,7 @@ pub fn guard_panics<T>(path: &Path, f: impl FnOnce() -> Result<T>) -> Result<T> 
     match std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)) {
         Ok(r) => r,
         Err(panic) => {
-            let msg = panic
-                .downcast_ref::<String>()
-                .cloned()
-                .or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()))
-                .unwrap_or_else(|| "unknown failure".into());
+            let msg = crate::error::panic_message(panic.as_ref());
             Err(Error::Dataset {
                 path: path.to_path_buf(),
                 message: format!("the file is damaged: its decoder failed with \"{msg}\""),
@@ -923,7 +919,7 @@ pub fn crc32(data: &[u8]) -> u32 {
     !crc
 }
 
-/// CRC-32 and size of a file, streamed.
+/// Size and CRC-32 of a whole file.
 pub fn file_crc32(path: &Path) -> Result<(u64, u32)> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
     Ok((bytes.len() as u64, crc32(&bytes)))

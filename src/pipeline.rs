@@ -250,11 +250,7 @@ fn spawn_stage<T: Send + 'static>(
                     None
                 }
                 Err(panic) => {
-                    let msg = panic
-                        .downcast_ref::<String>()
-                        .cloned()
-                        .or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()))
-                        .unwrap_or_else(|| "unknown panic".into());
+                    let msg = crate::error::panic_message(panic.as_ref());
                     ctl.fail(name, Error::Other(format!("internal error (panic): {msg}")));
                     None
                 }

@@ -36,24 +36,26 @@ fn fuzz_seeds_and_saved_crashes_never_panic() {
     assert!(replay("pipeline_toml", uada::fuzzing::pipeline_toml) >= 1);
 }
 
+/// The error reading a saved crash input of the `transition_reader` target gives.
+fn reader_error(name: &str) -> (String, String) {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz/regressions/transition_reader").join(name);
+    let r = uada::io::TransitionReader::open(&path).and_then(|r| r.collect::<uada::Result<Vec<_>>>());
+    let err = r.err().expect("a damaged file must be an error").to_string();
+    (path.display().to_string(), err)
+}
+
 #[test]
 fn a_footer_that_puts_a_column_chunk_outside_the_file_is_an_error_naming_it() {
     // Found by the transition_reader fuzz target: the parquet crate asserted
     // (panicked) on the negative chunk offset while reading.
-    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("fuzz/regressions/transition_reader/crash-4bbaf6aff6cc19c5711ada2c674cf2e1c4eea16b");
-    let r = uada::io::TransitionReader::open(&path).and_then(|r| r.collect::<uada::Result<Vec<_>>>());
-    let err = r.err().expect("a damaged footer must be an error").to_string();
-    assert!(err.contains(&path.display().to_string()) && err.contains("outside the file") && err.contains("row group"), "{err}");
+    let (path, err) = reader_error("crash-4bbaf6aff6cc19c5711ada2c674cf2e1c4eea16b");
+    assert!(err.contains(&path) && err.contains("outside the file") && err.contains("row group"), "{err}");
 }
 
 #[test]
 fn a_dictionary_page_that_is_missing_is_an_error_naming_the_file() {
     // Found by the transition_reader fuzz target: the parquet crate's decoder
     // panicked ("Decoder for dict should have been set") mid-read.
-    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("fuzz/regressions/transition_reader/crash-14ef6b78b6f8e47c1b33bd769d76fa2527f25ce4");
-    let r = uada::io::TransitionReader::open(&path).and_then(|r| r.collect::<uada::Result<Vec<_>>>());
-    let err = r.err().expect("a damaged page must be an error").to_string();
-    assert!(err.contains(&path.display().to_string()) && err.contains("damaged"), "{err}");
+    let (path, err) = reader_error("crash-14ef6b78b6f8e47c1b33bd769d76fa2527f25ce4");
+    assert!(err.contains(&path) && err.contains("damaged"), "{err}");
 }
