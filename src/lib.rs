@@ -2,6 +2,8 @@
 pub mod error;
 pub mod io;
 pub mod nn;
+#[cfg(target_arch = "x86_64")]
+pub mod sgemm;
 pub mod schema;
 
 pub use error::{Error, Result};

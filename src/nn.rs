@@ -143,6 +143,13 @@ impl MaskRng {
     }
 
     /// Fills `out` with a dropout mask: 0 with probability `p`, else `1/(1−p)`.
+    /// Advances the generator by `draws` outputs, as if they were drawn.
+    pub fn discard(&mut self, draws: u64) {
+        for _ in 0..draws {
+            self.next_u64();
+        }
+    }
+
     pub fn fill_mask(&mut self, out: &mut [f32], p: f32) {
         let threshold = (p as f64 * 65536.0).round() as u32;
         let keep = 1.0 / (1.0 - p);
@@ -337,6 +344,27 @@ fn gemm_into(dst: &mut [f32], a: &[f32], b: &[f32], m: usize, n: usize, k: usize
         }
     };
     let threads = rayon::current_num_threads();
+    #[cfg(target_arch = "x86_64")]
+    if crate::sgemm::available() {
+        use crate::sgemm::{sgemm, Operand};
+        // SAFETY: AVX-512 is present; the asserts above keep every element
+        // the strides describe inside the buffers, and dst is a separate
+        // m × n row-major buffer.
+        unsafe {
+            sgemm(
+                m,
+                n,
+                k,
+                dst.as_mut_ptr(),
+                n,
+                accumulate,
+                Operand { ptr: a.as_ptr(), cs: lhs_cs, rs: lhs_rs },
+                Operand { ptr: b.as_ptr(), cs: rhs_cs, rs: rhs_rs },
+                threads,
+            );
+        }
+        return;
+    }
     let par = if threads > 1 && m * n * k >= 64 * 64 * 64 {
         gemm::Parallelism::Rayon(threads)
     } else {
@@ -368,6 +396,23 @@ fn gemm_into(dst: &mut [f32], a: &[f32], b: &[f32], m: usize, n: usize, k: usize
             par,
         );
     }
+}
+
+/// `rayon::join` whose two halves run on this thread's backend (a stolen
+/// half would otherwise run on the pool thread's own).
+pub fn join<A: Send, B: Send>(a: impl FnOnce() -> A + Send, b: impl FnOnce() -> B + Send) -> (A, B) {
+    let be = backend();
+    rayon::join(|| with_backend(be, a), || with_backend(be, b))
+}
+
+/// Which gradients a backward pass must produce ([`Mlp::vjp_for`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Needs {
+    /// `∂L/∂parameters` only (a network being trained on fixed inputs).
+    Params,
+    /// `∂L/∂input` only (a network the gradient passes through).
+    Input,
+    Both,
 }
 
 /// Result of [`Mlp::vjp`].
@@ -519,8 +564,6 @@ impl Mlp {
                 give_buf(m);
             }
         }
-        let threshold = (p as f64 * 65536.0).round() as u32;
-        let keep_scale = 1.0 / (1.0 - p);
         for i in 0..layers {
             let b = &self.host_b[i];
             let (out_w, in_w) = (b.len(), self.host_w[i].len() / b.len().max(1));
@@ -528,12 +571,14 @@ impl Mlp {
             gemm_into(&mut y, &x, &self.host_w[i], n, out_w, in_w, Layout::XWt, false);
             let last = i + 1 == layers;
             if last {
-                for (k, v) in y.iter_mut().enumerate() {
-                    let z = *v + b[k % out_w];
-                    *v = match self.spec.tanh_output_scale {
-                        Some(scale) => z.tanh() * scale,
-                        None => z,
-                    };
+                for row in y.chunks_exact_mut(out_w) {
+                    for (v, &bk) in row.iter_mut().zip(b) {
+                        let z = *v + bk;
+                        *v = match self.spec.tanh_output_scale {
+                            Some(scale) => z.tanh() * scale,
+                            None => z,
+                        };
+                    }
                 }
             } else {
                 let act = self.spec.activation;
@@ -541,34 +586,18 @@ impl Mlp {
                     Activation::Relu => z.max(0.0),
                     Activation::Tanh => z.tanh(),
                 };
-                match (&mut pass, p > 0.0) {
-                    (Pass::Stochastic(rng), true) => {
-                        let mut chunks = y.chunks_exact_mut(4);
-                        let mut k0 = 0usize;
-                        for c in &mut chunks {
-                            let r = rng.next_u64();
-                            for (j, v) in c.iter_mut().enumerate() {
-                                let lane = ((r >> (16 * j)) & 0xFFFF) as u32;
-                                let m = if lane >= threshold { keep_scale } else { 0.0 };
-                                *v = f(*v + b[(k0 + j) % out_w]) * m;
-                            }
-                            k0 += 4;
-                        }
-                        let rest = chunks.into_remainder();
-                        if !rest.is_empty() {
-                            let r = rng.next_u64();
-                            for (j, v) in rest.iter_mut().enumerate() {
-                                let lane = ((r >> (16 * j)) & 0xFFFF) as u32;
-                                let m = if lane >= threshold { keep_scale } else { 0.0 };
-                                *v = f(*v + b[(k0 + j) % out_w]) * m;
-                            }
-                        }
+                for row in y.chunks_exact_mut(out_w) {
+                    for (v, &bk) in row.iter_mut().zip(b) {
+                        *v = f(*v + bk);
                     }
-                    _ => {
-                        for (k, v) in y.iter_mut().enumerate() {
-                            *v = f(*v + b[k % out_w]);
-                        }
-                    }
+                }
+                // The next layer's input mask: the draws of `fill_mask`
+                // over the whole `n × out` buffer, as `kept_forward` makes.
+                if let (Pass::Stochastic(rng), true) = (&mut pass, p > 0.0) {
+                    let mut m = take_buf(y.len());
+                    rng.fill_mask(&mut m, p);
+                    y.iter_mut().zip(&m).for_each(|(v, k)| *v *= k);
+                    give_buf(m);
                 }
             }
             give_buf(std::mem::replace(&mut x, y));
@@ -577,6 +606,19 @@ impl Mlp {
         let out = x.clone();
         give_buf(x);
         out
+    }
+
+    /// How many outputs of a [`MaskRng`] one stochastic forward pass over
+    /// `n` rows draws on the fast path (one [`MaskRng::fill_mask`] per
+    /// dropped layer input, four elements per output), so that passes of
+    /// two networks can run at once on generators split at that point.
+    pub fn mask_draws(&self, n: usize) -> u64 {
+        if self.spec.dropout <= 0.0 {
+            return 0;
+        }
+        let widths = self.spec.widths();
+        let first = usize::from(!self.spec.dropout_on_input);
+        widths[first..widths.len() - 1].iter().map(|&w| (n * w).div_ceil(4) as u64).sum()
     }
 
     /// Forward keeping every layer's input, mask and output for the backward pass.
@@ -630,9 +672,9 @@ impl Mlp {
 
     /// Backpropagates `dy` (`n × output`) through a kept forward pass:
     /// `(∂L/∂params, ∂L/∂input)`.
-    fn fast_backward(&self, trace: &KeptPass, dy: Vec<f32>, n: usize) -> (Vec<Vec<f32>>, Vec<f32>) {
+    fn fast_backward(&self, trace: &KeptPass, dy: Vec<f32>, n: usize, needs: Needs) -> (Vec<Vec<f32>>, Vec<f32>) {
         let layers = self.host_w.len();
-        let mut grads = vec![Vec::new(); 2 * layers];
+        let mut grads = if needs == Needs::Input { Vec::new() } else { vec![Vec::new(); 2 * layers] };
         let mut g = dy;
         for i in (0..layers).rev() {
             let (out_w, in_w) = (self.host_b[i].len(), self.host_w[i].len() / self.host_b[i].len().max(1));
@@ -640,11 +682,8 @@ impl Mlp {
             // ∂L/∂z from ∂L/∂y through the activation.
             if i + 1 < layers {
                 match self.spec.activation {
-                    Activation::Relu => g.iter_mut().zip(y).for_each(|(d, &v)| {
-                        if v <= 0.0 {
-                            *d = 0.0
-                        }
-                    }),
+                    // A select, not a branch, so the loop vectorises.
+                    Activation::Relu => g.iter_mut().zip(y).for_each(|(d, &v)| *d = if v > 0.0 { *d } else { 0.0 }),
                     Activation::Tanh => g.iter_mut().zip(y).for_each(|(d, &v)| *d *= 1.0 - v * v),
                 }
             } else if let Some(scale) = self.spec.tanh_output_scale {
@@ -653,18 +692,25 @@ impl Mlp {
                     *d *= scale * (1.0 - t * t);
                 });
             }
-            let x = &trace.inputs[i];
-            // ∂W (out × in) = gᵀ (out × n) · x (n × in); ∂b = column sums of g.
-            let mut dw = vec![0.0f32; out_w * in_w];
-            gemm_into(&mut dw, &g, x, out_w, in_w, n, Layout::GtX, false);
-            let mut db = vec![0.0f32; out_w];
-            for r in 0..n {
-                for (acc, v) in db.iter_mut().zip(&g[r * out_w..(r + 1) * out_w]) {
-                    *acc += v;
+            if needs != Needs::Input {
+                let x = &trace.inputs[i];
+                // ∂W (out × in) = gᵀ (out × n) · x (n × in); ∂b = column sums of g.
+                let mut dw = vec![0.0f32; out_w * in_w];
+                gemm_into(&mut dw, &g, x, out_w, in_w, n, Layout::GtX, false);
+                let mut db = vec![0.0f32; out_w];
+                for row in g.chunks_exact(out_w) {
+                    for (acc, v) in db.iter_mut().zip(row) {
+                        *acc += v;
+                    }
                 }
+                grads[2 * i] = dw;
+                grads[2 * i + 1] = db;
             }
-            grads[2 * i] = dw;
-            grads[2 * i + 1] = db;
+            if i == 0 && needs == Needs::Params {
+                // Nobody asked for ∂L/∂input: skip the first layer's `g · W`.
+                give_buf(std::mem::take(&mut g));
+                break;
+            }
             // ∂x (n × in) = g (n × out) · W (out × in), then through the mask.
             let mut dx = take_buf(n * in_w);
             gemm_into(&mut dx, &g, &self.host_w[i], n, in_w, out_w, Layout::GW, false);
@@ -695,7 +741,7 @@ impl Mlp {
     /// since rows do not interact.
     pub fn input_gradient(&self, input: &[f32], n: usize) -> (Vec<f32>, Vec<f32>) {
         if backend() == Backend::Fast {
-            let v = self.vjp(input, n, Pass::Mean, |y| vec![1.0; y.len()]);
+            let v = self.vjp_for(Needs::Input, input, n, Pass::Mean, |y| vec![1.0; y.len()]);
             return (v.out, v.input_grad);
         }
         let x = self.dev.tensor_from_vec(input.to_vec(), (n, self.spec.input));
@@ -716,12 +762,19 @@ impl Mlp {
     /// through `∂L/∂input`. A stochastic pass uses the same masks forward and
     /// backward.
     pub fn vjp(&self, input: &[f32], n: usize, pass: Pass<'_>, dy_of: impl FnOnce(&[f32]) -> Vec<f32>) -> Vjp {
+        self.vjp_for(Needs::Both, input, n, pass, dy_of)
+    }
+
+    /// [`Mlp::vjp`] computing only what `needs` names: on the fast path the
+    /// other gradients are skipped (and left empty in the result); the
+    /// values computed are the same either way.
+    pub fn vjp_for(&self, needs: Needs, input: &[f32], n: usize, pass: Pass<'_>, dy_of: impl FnOnce(&[f32]) -> Vec<f32>) -> Vjp {
         match backend() {
             Backend::Fast => {
                 let trace = self.fast_forward(input, n, pass);
                 let dy = dy_of(&trace.out);
                 assert_eq!(dy.len(), trace.out.len(), "∂L/∂outputs must match the outputs");
-                let (param_grads, pooled_grad) = self.fast_backward(&trace, dy, n);
+                let (param_grads, pooled_grad) = self.fast_backward(&trace, dy, n, needs);
                 let input_grad = pooled_grad.clone();
                 give_buf(pooled_grad);
                 Vjp {
@@ -779,14 +832,32 @@ impl Mlp {
 
     /// `self ← τ·source + (1 − τ)·self` (polyak averaging of a target copy).
     pub fn polyak_from(&mut self, source: &Mlp, tau: f32) {
-        let src = source.params();
-        let mut mine = self.params();
-        for (m, s) in mine.iter_mut().zip(&src) {
-            for (a, &b) in m.iter_mut().zip(s) {
+        self.update_params(|i, mine| {
+            let src = source.param(i);
+            for (a, &b) in mine.iter_mut().zip(src) {
                 *a = tau * b + (1.0 - tau) * *a;
             }
+        });
+    }
+
+    /// Parameter `i` in the layout of [`Mlp::params`] (`W₀, b₀, W₁, …`).
+    fn param(&self, i: usize) -> &[f32] {
+        if i % 2 == 0 {
+            &self.host_w[i / 2]
+        } else {
+            &self.host_b[i / 2]
         }
-        self.set_params(&mine);
+    }
+
+    /// Edits every parameter in place (`f(i, values)`, layout of
+    /// [`Mlp::params`]), then copies them into the dfdx tensors.
+    fn update_params(&mut self, mut f: impl FnMut(usize, &mut [f32])) {
+        for (i, (w, b)) in self.host_w.iter_mut().zip(self.host_b.iter_mut()).enumerate() {
+            f(2 * i, w);
+            f(2 * i + 1, b);
+            self.weights[i].copy_from(w);
+            self.biases[i].copy_from(b);
+        }
     }
 
     /// Gradients of this network's parameters in `g`, same layout as [`Mlp::params`].
@@ -955,33 +1026,58 @@ impl Adam {
 
     /// One update of `net` from explicit gradients (layout of [`Mlp::params`]).
     pub fn step_grads(&mut self, net: &mut Mlp, grads: &[Vec<f32>]) {
-        let mut params = net.params();
-        self.step_slices(&mut params, grads);
-        net.set_params(&params);
+        let lens: Vec<usize> = (0..2 * net.num_layers()).map(|i| net.param(i).len()).collect();
+        let k = self.begin_step(&lens);
+        let (m, v) = (&mut self.m, &mut self.v);
+        net.update_params(|i, p| k.apply(p, &grads[i], &mut m[i], &mut v[i]));
     }
 
     /// One update of free parameters (e.g. a log-temperature) from their gradients.
     pub fn step_slices(&mut self, params: &mut [Vec<f32>], grads: &[Vec<f32>]) {
+        let lens: Vec<usize> = params.iter().map(Vec::len).collect();
+        let k = self.begin_step(&lens);
+        for (i, p) in params.iter_mut().enumerate() {
+            k.apply(p, &grads[i], &mut self.m[i], &mut self.v[i]);
+        }
+    }
+
+    /// Allocates the moments on the first step, advances `t` and returns
+    /// the step's constants.
+    fn begin_step(&mut self, lens: &[usize]) -> AdamStep {
         if self.m.is_empty() {
-            self.m = params.iter().map(|p| vec![0.0; p.len()]).collect();
-            self.v = params.iter().map(|p| vec![0.0; p.len()]).collect();
+            self.m = lens.iter().map(|&l| vec![0.0; l]).collect();
+            self.v = lens.iter().map(|&l| vec![0.0; l]).collect();
         }
         self.t += 1;
         let bc1 = 1.0 - self.beta1.powi(self.t);
-        let bc2 = 1.0 - self.beta2.powi(self.t);
-        let step = self.lr / bc1;
-        for ((p, gr), (m, v)) in params
-            .iter_mut()
-            .zip(grads)
-            .zip(self.m.iter_mut().zip(self.v.iter_mut()))
-        {
-            for k in 0..p.len() {
-                let gk = gr[k];
-                m[k] = self.beta1 * m[k] + (1.0 - self.beta1) * gk;
-                v[k] = self.beta2 * v[k] + (1.0 - self.beta2) * gk * gk;
-                let denom = (v[k] / bc2).sqrt() + self.eps;
-                p[k] -= step * m[k] / denom;
-            }
+        AdamStep {
+            beta1: self.beta1,
+            beta2: self.beta2,
+            eps: self.eps,
+            bc2: 1.0 - self.beta2.powi(self.t),
+            step: self.lr / bc1,
+        }
+    }
+}
+
+/// The constants of one Adam step.
+#[derive(Clone, Copy)]
+struct AdamStep {
+    beta1: f32,
+    beta2: f32,
+    eps: f32,
+    bc2: f32,
+    step: f32,
+}
+
+impl AdamStep {
+    /// One parameter tensor (iterators, so the loop vectorises).
+    fn apply(self, p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32]) {
+        for (((p, &g), m), v) in p.iter_mut().zip(g).zip(m.iter_mut()).zip(v.iter_mut()) {
+            *m = self.beta1 * *m + (1.0 - self.beta1) * g;
+            *v = self.beta2 * *v + (1.0 - self.beta2) * g * g;
+            let denom = (*v / self.bc2).sqrt() + self.eps;
+            *p -= self.step * *m / denom;
         }
     }
 }

@@ -6,7 +6,7 @@
 //! hand here and pushed through the networks with [`Mlp::vjp`].
 
 use crate::augment::{self, concat_rows, AugmentParams, CriticSnapshot, UncertaintyOf};
-use crate::nn::{Activation, Adam, MaskRng, Mlp, MlpSpec, Pass};
+use crate::nn::{Activation, Adam, MaskRng, Mlp, MlpSpec, Needs, Pass};
 use crate::store::{Batch, Normalizer};
 
 /// CORL's tanh-Gaussian head: `log σ = clamp(raw − 1, −20, 2)`.
@@ -511,22 +511,36 @@ pub fn train_critics(
     weights: Option<&[f32]>,
     rng: &mut MaskRng,
 ) -> (f64, f64) {
-    let mut critic_loss = 0.0;
-    let mut q_sum = 0.0;
-    for (which, (net, opt)) in critics.into_iter().zip(opts).enumerate() {
+    // The two critics train at once, each on its own generator: the second
+    // starts where the first one's masks end, so the draws (and results)
+    // are those of training them one after the other.
+    let [c1, c2] = critics;
+    let [o1, o2] = opts;
+    let mut r1 = rng.clone();
+    let mut r2;
+    let train = |net: &mut Mlp, opt: &mut Adam, r: &mut MaskRng| {
         let mut loss = 0.0;
-        let v = net.vjp(x, n, Pass::Stochastic(rng), |q| {
+        let v = net.vjp_for(Needs::Params, x, n, Pass::Stochastic(r), |q| {
             let (l, g) = td_grad(q, target, weights);
             loss = l;
             g
         });
-        if which == 0 {
-            q_sum = v.out.iter().map(|&q| q as f64).sum::<f64>();
-        }
-        critic_loss += loss;
         opt.step_grads(net, &v.param_grads);
-    }
-    (critic_loss, q_sum)
+        (loss, v.out)
+    };
+    let ((l1, q1), (l2, _)) = if rayon::current_num_threads() > 1 && crate::nn::backend() == crate::nn::Backend::Fast {
+        r2 = rng.clone();
+        r2.discard(c1.mask_draws(n));
+        crate::nn::join(|| train(c1, o1, &mut r1), || train(c2, o2, &mut r2))
+    } else {
+        let first = train(c1, o1, &mut r1);
+        // Sequentially the second critic continues the first one's stream
+        // (the same state as the split generator on the fast path).
+        r2 = r1.clone();
+        (first, train(c2, o2, &mut r2))
+    };
+    *rng = r2;
+    (l1 + l2, q1.iter().map(|&q| q as f64).sum::<f64>())
 }
 
 /// BCQ's and BEAR's target: `y_i = r_i + γ · not_done_i · max_k soft_min(Q'_1, Q'_2)`

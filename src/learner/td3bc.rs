@@ -25,7 +25,7 @@ use crate::augment::{self, concat_rows as concat, AugmentParams, CriticSnapshot,
 use super::common::{mean_weight, train_critics, uwac_weight, Policy};
 use super::UpdateStats;
 use crate::error::{Error, Result};
-use crate::nn::{Activation, Adam, Checkpoint, MaskRng, Mlp, MlpSpec, Pass};
+use crate::nn::{Activation, Adam, Checkpoint, MaskRng, Mlp, MlpSpec, Needs, Pass};
 use crate::store::{Batch, Normalizer};
 
 /// TD3+BC hyperparameters (defaults: CORL).
@@ -242,8 +242,8 @@ impl Td3Bc {
             *v = (*v + noise as f32).clamp(-self.max_action, self.max_action);
         }
         let xn = concat(&b.next_obs, od, &next_a, ad, n);
-        let tq1 = self.critic1_target.forward(&xn, n, Pass::Mean);
-        let tq2 = self.critic2_target.forward(&xn, n, Pass::Mean);
+        let (c1, c2) = (&self.critic1_target, &self.critic2_target);
+        let (tq1, tq2) = crate::nn::join(|| c1.forward(&xn, n, Pass::Mean), || c2.forward(&xn, n, Pass::Mean));
         (0..n)
             .map(|i| (b.reward[i] as f64 + p.gamma * b.not_done[i] as f64 * tq1[i].min(tq2[i]) as f64) as f32)
             .collect()
@@ -277,10 +277,10 @@ impl Td3Bc {
             let critic1 = &self.critic1;
             let w_ref = weights.as_deref();
             let mut loss = 0.0f64;
-            let v = self.actor.vjp(&b.obs, n, Pass::Mean, |pi| {
+            let v = self.actor.vjp_for(Needs::Params, &b.obs, n, Pass::Mean, |pi| {
                 let xa = concat(&b.obs, od, pi, ad, n);
                 let mut lmbda = 0.0f64;
-                let q = critic1.vjp(&xa, n, Pass::Mean, |qv| {
+                let q = critic1.vjp_for(Needs::Input, &xa, n, Pass::Mean, |qv| {
                     let mean_abs = qv.iter().map(|v| v.abs() as f64).sum::<f64>() / n as f64;
                     lmbda = p.alpha / mean_abs.max(1e-8);
                     let wq: f64 = qv

@@ -295,3 +295,60 @@ fn td3bc_updates_agree_between_the_fast_path_and_dfdx() {
         }
     }
 }
+
+/// The AVX-512 multiply against an f64 reference, over odd shapes (row and
+/// column remainders, k beyond one packed block), all three operand layouts,
+/// accumulate on and off; and bit-identical results on 1 and 2 threads.
+#[cfg(target_arch = "x86_64")]
+#[test]
+fn avx512_sgemm_matches_a_reference_and_ignores_the_thread_count() {
+    use uada::sgemm::{available, sgemm, Operand};
+    if !available() {
+        eprintln!("skipped: this CPU has no AVX-512");
+        return;
+    }
+    let pool = |t| rayon::ThreadPoolBuilder::new().num_threads(t).build().unwrap();
+    let (one, two) = (pool(1), pool(2));
+    let shapes = [(1, 1, 1), (7, 5, 3), (8, 32, 16), (9, 33, 17), (256, 256, 256), (256, 1, 256), (6, 256, 256), (77, 23, 600), (300, 70, 1100)];
+    for &(m, n, k) in &shapes {
+        let a = inputs(m * k, 1, 11);
+        let b = inputs(k * n, 1, 12);
+        // (label, a's (cs, rs), b's (cs, rs)) for row-major A, Aᵀ stored, Bᵀ stored.
+        let layouts: [(&str, (isize, isize), (isize, isize)); 3] = [
+            ("A·B", (1, k as isize), (1, n as isize)),
+            ("Aᵀ·B", (m as isize, 1), (1, n as isize)),
+            ("A·Bᵀ", (1, k as isize), (k as isize, 1)),
+        ];
+        for (label, (acs, ars), (bcs, brs)) in layouts {
+            for accumulate in [false, true] {
+                let c0 = inputs(m * n, 1, 13);
+                let mut want = vec![0.0f64; m * n];
+                for i in 0..m {
+                    for j in 0..n {
+                        let mut s = if accumulate { c0[i * n + j] as f64 } else { 0.0 };
+                        for p in 0..k {
+                            let x = a[(i as isize * ars + p as isize * acs) as usize] as f64;
+                            let y = b[(p as isize * brs + j as isize * bcs) as usize] as f64;
+                            s += x * y;
+                        }
+                        want[i * n + j] = s;
+                    }
+                }
+                let run = |pool: &rayon::ThreadPool, threads| {
+                    let mut c = c0.clone();
+                    pool.install(|| unsafe {
+                        sgemm(m, n, k, c.as_mut_ptr(), n, accumulate, Operand { ptr: a.as_ptr(), cs: acs, rs: ars }, Operand { ptr: b.as_ptr(), cs: bcs, rs: brs }, threads)
+                    });
+                    c
+                };
+                let got1 = run(&one, 1);
+                let got2 = run(&two, 2);
+                assert_eq!(got1, got2, "{label} {m}×{n}×{k}: thread count changed the result");
+                for (idx, (&g, &w)) in got1.iter().zip(&want).enumerate() {
+                    let tol = 1e-5 * (k as f64).sqrt() * (1.0 + w.abs());
+                    assert!((g as f64 - w).abs() <= tol, "{label} {m}×{n}×{k} acc={accumulate} element {idx}: {g} vs {w}");
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,306 @@
+//! f32 matrix multiply on AVX-512, for the network fast path.
+//!
+//! The `gemm` crate that dfdx uses reaches its AVX-512 kernels only when
+//! built on nightly Rust; on stable it runs AVX2 kernels, which on this
+//! machine's cores (Sapphire Rapids, two 512-bit FMA ports) top out at about
+//! half of what the FMA units can do. This module is a small BLIS-style
+//! multiply with one AVX-512 micro-kernel that the fast path calls instead
+//! when the CPU has `avx512f` (checked at run time, once); elsewhere
+//! [`crate::nn`] keeps calling the `gemm` crate.
+//!
+//! Layout: `C (m × n, row stride ldc) (+)= A (m × k) · B (k × n)`, the
+//! operands given by element pointers and (column, row) strides, so the
+//! three layouts the backward pass needs (`X·Wᵀ`, `Gᵀ·X`, `G·W`) need no
+//! transposed copies. `k` is cut into blocks of [`KC`]; each block packs `B`
+//! into panels of [`NR`] columns (zero-padded) and each strip of [`MR`] rows
+//! of `A` into a contiguous buffer, then the micro-kernel keeps an
+//! `MR × NR` tile of `C` in 16 registers.
+//!
+//! Results do not depend on the thread count: threads split rows and column
+//! panels, never `k`, so every element sums its products in the same order.
+
+use std::arch::x86_64::*;
+
+use rayon::prelude::*;
+
+/// Rows of `C` per micro-tile.
+pub const MR: usize = 8;
+/// Columns of `C` per micro-tile (two 16-lane registers).
+pub const NR: usize = 32;
+/// Depth of one packed block.
+pub const KC: usize = 256;
+
+/// Whether this CPU runs the AVX-512 kernel (checked once).
+pub fn available() -> bool {
+    static AVX512: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *AVX512.get_or_init(|| {
+        std::env::var("UADA_NO_AVX512").is_err() && is_x86_feature_detected!("avx512f")
+    })
+}
+
+/// An operand: element `(i, j)` is at `ptr + i·rs + j·cs`.
+#[derive(Clone, Copy)]
+pub struct Operand {
+    pub ptr: *const f32,
+    pub cs: isize,
+    pub rs: isize,
+}
+
+impl Operand {
+    #[inline(always)]
+    unsafe fn at(&self, i: usize, j: usize) -> f32 {
+        *self.ptr.offset(i as isize * self.rs + j as isize * self.cs)
+    }
+}
+
+#[derive(Clone, Copy)]
+struct SendPtr(*mut f32);
+// SAFETY: tasks write disjoint tiles of C (see `sgemm`).
+unsafe impl Send for SendPtr {}
+unsafe impl Sync for SendPtr {}
+impl SendPtr {
+    // A method, so closures capture the wrapper and not the bare pointer.
+    fn get(&self) -> *mut f32 {
+        self.0
+    }
+}
+#[derive(Clone, Copy)]
+struct SendOperand(Operand);
+// SAFETY: operands are only read while `sgemm` runs.
+unsafe impl Send for SendOperand {}
+unsafe impl Sync for SendOperand {}
+impl SendOperand {
+    fn get(&self) -> Operand {
+        self.0
+    }
+}
+
+thread_local! {
+    static PACKED_B: std::cell::Cell<Vec<f32>> = const { std::cell::Cell::new(Vec::new()) };
+    static PACKED_A: std::cell::Cell<Vec<f32>> = const { std::cell::Cell::new(Vec::new()) };
+}
+
+/// Rows of `A` packed together (and kept in L2) by one task.
+pub const MC: usize = 128;
+
+/// A buffer of at least `len` floats from `slot`, and the offset of its
+/// first 64-byte aligned element. The buffer is taken out of the
+/// thread-local (not borrowed), so a nested call on this thread while it
+/// waits on rayon just allocates its own.
+fn scratch(slot: &'static std::thread::LocalKey<std::cell::Cell<Vec<f32>>>, len: usize) -> (Vec<f32>, usize) {
+    let mut v = slot.with(|c| c.take());
+    if v.len() < len + 16 {
+        v = vec![0.0; len + 16];
+    }
+    let off = v.as_ptr().align_offset(64).min(15);
+    (v, off)
+}
+
+/// `c (m × n, row stride ldc) = (accumulate ? c : 0) + a · b`, split over
+/// rayon tasks on the current pool when `threads > 1` and the product is
+/// big enough.
+///
+/// Loop order (BLIS): for each depth block, `B` is packed once; each task
+/// packs a block of up to [`MC`] rows of `A` (it stays in L2) and, for each
+/// panel of `B` in its share (the panel stays in L1), runs the micro-kernel
+/// down the block's strips.
+///
+/// # Safety
+/// The CPU must support AVX-512F ([`available`]); every element the
+/// strides describe must be inside live allocations; `c` must not overlap
+/// `a` or `b`, and `ldc ≥ n`.
+#[allow(clippy::too_many_arguments)]
+pub unsafe fn sgemm(m: usize, n: usize, k: usize, c: *mut f32, ldc: usize, accumulate: bool, a: Operand, b: Operand, threads: usize) {
+    if m == 0 || n == 0 {
+        return;
+    }
+    if k == 0 {
+        if !accumulate {
+            for i in 0..m {
+                std::ptr::write_bytes(c.add(i * ldc), 0, n);
+            }
+        }
+        return;
+    }
+    let panels = n.div_ceil(NR);
+    let blocks = m.div_ceil(MC);
+    let (mut pb, off) = scratch(&PACKED_B, panels * NR * KC.min(k));
+    let c_ptr = SendPtr(c);
+    let a_op = SendOperand(a);
+    // Tasks: row blocks × chunks of panels, enough for the pool to balance.
+    let parallel = threads > 1 && m * n * k >= 64 * 64 * 64;
+    let chunks = if parallel && blocks < 2 * threads { panels.min((2 * threads).div_ceil(blocks)) } else { 1 };
+    let per_chunk = panels.div_ceil(chunks);
+    let tasks = blocks * chunks;
+    let mut p0 = 0;
+    while p0 < k {
+        let kc = KC.min(k - p0);
+        let load_c = accumulate || p0 > 0;
+        let packed = &mut pb[off..off + panels * NR * kc];
+        pack_b(packed, b, p0, kc, n);
+        let packed: &[f32] = packed;
+        let run = |t: usize| {
+            let (blk, ch) = (t / chunks, t % chunks);
+            let i0 = blk * MC;
+            let rows = MC.min(m - i0);
+            let strips = rows.div_ceil(MR);
+            let (mut pa, aoff) = scratch(&PACKED_A, strips * MR * kc);
+            let ap = pa.as_mut_ptr().add(aoff);
+            for s in 0..strips {
+                pack_a(ap.add(s * MR * kc), a_op.get(), i0 + s * MR, MR.min(rows - s * MR), p0, kc);
+            }
+            let first = ch * per_chunk;
+            let last = panels.min(first + per_chunk);
+            for j in first..last {
+                let cols = NR.min(n - j * NR);
+                let bp = packed.as_ptr().add(j * NR * kc);
+                for s in 0..strips {
+                    let r0 = i0 + s * MR;
+                    let dst = c_ptr.get().add(r0 * ldc + j * NR);
+                    kernel_dispatch(MR.min(m - r0), kc, ap.add(s * MR * kc), bp, dst, ldc, cols, load_c);
+                }
+            }
+            PACKED_A.with(|c| c.set(pa));
+        };
+        if parallel {
+            (0..tasks).into_par_iter().for_each(run);
+        } else {
+            (0..tasks).for_each(run);
+        }
+        p0 += kc;
+    }
+    PACKED_B.with(|c| c.set(pb));
+}
+
+/// Packs rows `i0..i0+rows`, depths `p0..p0+kc` of `a`: `ap[p·MR + r]`.
+unsafe fn pack_a(ap: *mut f32, a: Operand, i0: usize, rows: usize, p0: usize, kc: usize) {
+    if a.cs == 1 {
+        for r in 0..rows {
+            let src = a.ptr.offset((i0 + r) as isize * a.rs + p0 as isize);
+            for p in 0..kc {
+                *ap.add(p * MR + r) = *src.add(p);
+            }
+        }
+    } else if a.rs == 1 {
+        // Rows contiguous at each depth (A = Gᵀ with G row-major).
+        for p in 0..kc {
+            let src = a.ptr.offset(i0 as isize + (p0 + p) as isize * a.cs);
+            std::ptr::copy_nonoverlapping(src, ap.add(p * MR), rows);
+        }
+    } else {
+        for p in 0..kc {
+            for r in 0..rows {
+                *ap.add(p * MR + r) = a.at(i0 + r, p0 + p);
+            }
+        }
+    }
+}
+
+/// Packs depths `p0..p0+kc` of `b` into panels of `NR` columns, zero-padded:
+/// `pb[j·NR·kc + p·NR + jj]`.
+unsafe fn pack_b(pb: &mut [f32], b: Operand, p0: usize, kc: usize, n: usize) {
+    let panels = n.div_ceil(NR);
+    for j in 0..panels {
+        let panel = &mut pb[j * NR * kc..(j + 1) * NR * kc];
+        let cols = NR.min(n - j * NR);
+        if b.rs == 1 {
+            // Columns contiguous in depth (B = Wᵀ with W row-major).
+            for jj in 0..cols {
+                let src = b.ptr.offset((j * NR + jj) as isize * b.cs + p0 as isize);
+                for p in 0..kc {
+                    panel[p * NR + jj] = *src.add(p);
+                }
+            }
+            if cols < NR {
+                for p in 0..kc {
+                    panel[p * NR + cols..(p + 1) * NR].fill(0.0);
+                }
+            }
+        } else if b.cs == 1 {
+            // Rows contiguous (B row-major).
+            for p in 0..kc {
+                let row = &mut panel[p * NR..(p + 1) * NR];
+                let src = std::slice::from_raw_parts(b.ptr.offset((p0 + p) as isize * b.rs + (j * NR) as isize), cols);
+                row[..cols].copy_from_slice(src);
+                row[cols..].fill(0.0);
+            }
+        } else {
+            for p in 0..kc {
+                let row = &mut panel[p * NR..(p + 1) * NR];
+                for (jj, v) in row.iter_mut().enumerate() {
+                    *v = if jj < cols { b.at(p0 + p, j * NR + jj) } else { 0.0 };
+                }
+            }
+        }
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+unsafe fn kernel_dispatch(rows: usize, kc: usize, ap: *const f32, bp: *const f32, c: *mut f32, ldc: usize, cols: usize, load_c: bool) {
+    match rows {
+        8 => kernel::<8>(kc, ap, bp, c, ldc, cols, load_c),
+        7 => kernel::<7>(kc, ap, bp, c, ldc, cols, load_c),
+        6 => kernel::<6>(kc, ap, bp, c, ldc, cols, load_c),
+        5 => kernel::<5>(kc, ap, bp, c, ldc, cols, load_c),
+        4 => kernel::<4>(kc, ap, bp, c, ldc, cols, load_c),
+        3 => kernel::<3>(kc, ap, bp, c, ldc, cols, load_c),
+        2 => kernel::<2>(kc, ap, bp, c, ldc, cols, load_c),
+        _ => kernel::<1>(kc, ap, bp, c, ldc, cols, load_c),
+    }
+}
+
+/// One `R × NR` tile: `c (+)= Σ_p ap[p,·] ⊗ bp[p,·]`, storing `cols` columns.
+#[target_feature(enable = "avx512f")]
+unsafe fn kernel<const R: usize>(kc: usize, ap: *const f32, bp: *const f32, c: *mut f32, ldc: usize, cols: usize, load_c: bool) {
+    let mut lo = [_mm512_setzero_ps(); R];
+    let mut hi = [_mm512_setzero_ps(); R];
+    for p in 0..kc {
+        let b0 = _mm512_load_ps(bp.add(p * NR));
+        let b1 = _mm512_load_ps(bp.add(p * NR + 16));
+        let a = ap.add(p * MR);
+        for r in 0..R {
+            let x = _mm512_set1_ps(*a.add(r));
+            lo[r] = _mm512_fmadd_ps(x, b0, lo[r]);
+            hi[r] = _mm512_fmadd_ps(x, b1, hi[r]);
+        }
+    }
+    let m0: __mmask16 = if cols >= 16 { 0xFFFF } else { ((1u32 << cols) - 1) as u16 };
+    let m1: __mmask16 = if cols >= NR { 0xFFFF } else if cols > 16 { ((1u32 << (cols - 16)) - 1) as u16 } else { 0 };
+    for r in 0..R {
+        let row = c.add(r * ldc);
+        // Masked-off lanes are never touched, so the second half's address
+        // may lie past the row when `cols ≤ 16`.
+        let row_hi = row.wrapping_add(16);
+        let (mut v0, mut v1) = (lo[r], hi[r]);
+        if load_c {
+            v0 = _mm512_add_ps(_mm512_maskz_loadu_ps(m0, row), v0);
+            v1 = _mm512_add_ps(_mm512_maskz_loadu_ps(m1, row_hi), v1);
+        }
+        _mm512_mask_storeu_ps(row, m0, v0);
+        _mm512_mask_storeu_ps(row_hi, m1, v1);
+    }
+}
+
+/// Achieved GFLOP/s of an `m×k · k×n` multiply through [`sgemm`] on the
+/// current rayon pool (`None` without AVX-512).
+pub fn gflops(m: usize, k: usize, n: usize, reps: usize) -> Option<f64> {
+    if !available() {
+        return None;
+    }
+    let a = vec![0.5f32; m * k];
+    let b = vec![0.25f32; k * n];
+    let mut c = vec![0.0f32; m * n];
+    let threads = rayon::current_num_threads();
+    let go = |c: &mut Vec<f32>| unsafe {
+        // SAFETY: AVX-512 checked above; row-major buffers of the sizes given.
+        sgemm(m, n, k, c.as_mut_ptr(), n, false, Operand { ptr: a.as_ptr(), cs: 1, rs: k as isize }, Operand { ptr: b.as_ptr(), cs: 1, rs: n as isize }, threads)
+    };
+    go(&mut c);
+    let t0 = std::time::Instant::now();
+    for _ in 0..reps.max(1) {
+        go(&mut c);
+        std::hint::black_box(&c);
+    }
+    Some(2.0 * (m * k * n) as f64 * reps.max(1) as f64 / t0.elapsed().as_secs_f64() / 1e9)
+}
