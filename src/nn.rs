@@ -185,10 +185,12 @@ pub enum Pass<'a> {
 pub struct Mlp {
     spec: MlpSpec,
     dev: Cpu,
-    weights: Vec<Mat>,
-    biases: Vec<Vect>,
-    /// Host copies of the parameters for the fast path (`[out, in]` row-major),
-    /// kept equal to the dfdx tensors by every write.
+    /// The parameters as dfdx tensors, built from the host copies on first
+    /// use after each write (the fast path never needs them, so training on
+    /// it pays no copies).
+    tensors: std::sync::OnceLock<(Vec<Mat>, Vec<Vect>)>,
+    /// The parameters (`[out, in]` row-major): the fast path's, and the
+    /// source of the dfdx tensors.
     host_w: Vec<Vec<f32>>,
     host_b: Vec<Vec<f32>>,
 }
@@ -343,7 +345,7 @@ fn gemm_into(dst: &mut [f32], a: &[f32], b: &[f32], m: usize, n: usize, k: usize
             (1, k as isize, 1, n as isize)
         }
     };
-    let threads = rayon::current_num_threads();
+    let threads = if SERIAL_GEMM.with(|c| c.get()) { 1 } else { rayon::current_num_threads() };
     #[cfg(target_arch = "x86_64")]
     if crate::sgemm::available() {
         use crate::sgemm::{sgemm, Operand};
@@ -400,9 +402,24 @@ fn gemm_into(dst: &mut [f32], a: &[f32], b: &[f32], m: usize, n: usize, k: usize
 
 /// `rayon::join` whose two halves run on this thread's backend (a stolen
 /// half would otherwise run on the pool thread's own).
+/// Inside, each half's matrix multiplies run on one thread: the two halves
+/// already keep both cores busy, and splitting their multiplies as well
+/// only adds hand-offs.
 pub fn join<A: Send, B: Send>(a: impl FnOnce() -> A + Send, b: impl FnOnce() -> B + Send) -> (A, B) {
     let be = backend();
-    rayon::join(|| with_backend(be, a), || with_backend(be, b))
+    rayon::join(|| serially(be, a), || serially(be, b))
+}
+
+thread_local! {
+    static SERIAL_GEMM: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// Runs `f` on backend `be` with this thread's multiplies kept serial.
+fn serially<R>(be: Backend, f: impl FnOnce() -> R) -> R {
+    let prev = SERIAL_GEMM.with(|c| c.replace(true));
+    let r = with_backend(be, f);
+    SERIAL_GEMM.with(|c| c.set(prev));
+    r
 }
 
 /// Which gradients a backward pass must produce ([`Mlp::vjp_for`]).
@@ -453,8 +470,6 @@ impl Mlp {
         let dev = Cpu::default();
         let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
         let widths = spec.widths();
-        let mut weights = Vec::new();
-        let mut biases = Vec::new();
         let mut host_w = Vec::new();
         let mut host_b = Vec::new();
         for w in widths.windows(2) {
@@ -464,16 +479,13 @@ impl Mlp {
                 .map(|_| rng.gen_range(-bound..bound))
                 .collect();
             let bv: Vec<f32> = (0..fan_out).map(|_| rng.gen_range(-bound..bound)).collect();
-            host_w.push(wv.clone());
-            host_b.push(bv.clone());
-            weights.push(dev.tensor_from_vec(wv, (fan_out, fan_in)));
-            biases.push(dev.tensor_from_vec(bv, (fan_out,)));
+            host_w.push(wv);
+            host_b.push(bv);
         }
         Mlp {
             spec,
             dev,
-            weights,
-            biases,
+            tensors: std::sync::OnceLock::new(),
             host_w,
             host_b,
         }
@@ -486,13 +498,14 @@ impl Mlp {
 
     /// Number of weight layers.
     pub fn num_layers(&self) -> usize {
-        self.weights.len()
+        self.host_w.len()
     }
 
     fn forward_t<T: Tape<f32, Cpu> + Merge<NoneTape>>(&self, mut x: Mat<T>, mut pass: Pass<'_>) -> Mat<T> {
         let p = self.spec.dropout;
-        let layers = self.weights.len();
-        for (i, (w, b)) in self.weights.iter().zip(&self.biases).enumerate() {
+        let layers = self.host_w.len();
+        let (weights, biases) = self.tensors();
+        for (i, (w, b)) in weights.iter().zip(biases).enumerate() {
             let drop_here = p > 0.0 && (i > 0 || self.spec.dropout_on_input);
             if drop_here {
                 if let Pass::Stochastic(rng) = &mut pass {
@@ -798,8 +811,9 @@ impl Mlp {
         let shape = *y.shape();
         let c = self.dev.tensor_from_vec(dy, shape);
         let grads = (y * c).sum::<(), _>().backward();
-        let mut param_grads = Vec::with_capacity(2 * self.weights.len());
-        for (w, b) in self.weights.iter().zip(&self.biases) {
+        let mut param_grads = Vec::with_capacity(2 * self.host_w.len());
+        let (weights, biases) = self.tensors();
+        for (w, b) in weights.iter().zip(biases) {
             param_grads.push(grads.get(w).as_vec());
             param_grads.push(grads.get(b).as_vec());
         }
@@ -822,12 +836,16 @@ impl Mlp {
 
     /// Replaces the parameters (same layout as [`Mlp::params`]).
     pub fn set_params(&mut self, params: &[Vec<f32>]) {
-        for (i, (w, b)) in self.weights.iter_mut().zip(self.biases.iter_mut()).enumerate() {
-            w.copy_from(&params[2 * i]);
-            b.copy_from(&params[2 * i + 1]);
-            self.host_w[i].copy_from_slice(&params[2 * i]);
-            self.host_b[i].copy_from_slice(&params[2 * i + 1]);
-        }
+        self.update_params(|i, p| p.copy_from_slice(&params[i]));
+    }
+
+    /// The dfdx tensors of the current parameters.
+    fn tensors(&self) -> &(Vec<Mat>, Vec<Vect>) {
+        self.tensors.get_or_init(|| {
+            let ws = self.host_w.iter().zip(&self.host_b).map(|(w, b)| self.dev.tensor_from_vec(w.clone(), (b.len(), w.len() / b.len().max(1)))).collect();
+            let bs = self.host_b.iter().map(|b| self.dev.tensor_from_vec(b.clone(), (b.len(),))).collect();
+            (ws, bs)
+        })
     }
 
     /// `self ← τ·source + (1 − τ)·self` (polyak averaging of a target copy).
@@ -850,20 +868,20 @@ impl Mlp {
     }
 
     /// Edits every parameter in place (`f(i, values)`, layout of
-    /// [`Mlp::params`]), then copies them into the dfdx tensors.
+    /// [`Mlp::params`]); the dfdx tensors are rebuilt when next needed.
     fn update_params(&mut self, mut f: impl FnMut(usize, &mut [f32])) {
         for (i, (w, b)) in self.host_w.iter_mut().zip(self.host_b.iter_mut()).enumerate() {
             f(2 * i, w);
             f(2 * i + 1, b);
-            self.weights[i].copy_from(w);
-            self.biases[i].copy_from(b);
         }
+        self.tensors = std::sync::OnceLock::new();
     }
 
     /// Gradients of this network's parameters in `g`, same layout as [`Mlp::params`].
     pub fn param_grads(&self, g: &GradientSet) -> Vec<Vec<f32>> {
         let mut out = Vec::new();
-        for (w, b) in self.weights.iter().zip(&self.biases) {
+        let (weights, biases) = self.tensors();
+        for (w, b) in weights.iter().zip(biases) {
             out.push(g.grads.get(w).as_vec());
             out.push(g.grads.get(b).as_vec());
         }
@@ -873,10 +891,10 @@ impl Mlp {
     /// Named tensors for a checkpoint: `{prefix}.layers.{i}.weight` (`[out, in]`) and `.bias`.
     pub fn named_tensors(&self, prefix: &str) -> Vec<(String, Vec<usize>, Vec<f32>)> {
         let mut out = Vec::new();
-        for (i, (w, b)) in self.weights.iter().zip(&self.biases).enumerate() {
-            let (o, inp) = *w.shape();
-            out.push((format!("{prefix}.layers.{i}.weight"), vec![o, inp], w.as_vec()));
-            out.push((format!("{prefix}.layers.{i}.bias"), vec![o], b.as_vec()));
+        for (i, (w, b)) in self.host_w.iter().zip(&self.host_b).enumerate() {
+            let (o, inp) = (b.len(), w.len() / b.len().max(1));
+            out.push((format!("{prefix}.layers.{i}.weight"), vec![o, inp], w.clone()));
+            out.push((format!("{prefix}.layers.{i}.bias"), vec![o], b.clone()));
         }
         out
     }
@@ -885,7 +903,7 @@ impl Mlp {
     pub fn load_named(&mut self, prefix: &str, ckpt: &Checkpoint) -> Result<()> {
         let mut params = Vec::new();
         let widths = self.spec.widths();
-        for i in 0..self.weights.len() {
+        for i in 0..self.host_w.len() {
             let (o, inp) = (widths[i + 1], widths[i]);
             params.push(ckpt.tensor(&format!("{prefix}.layers.{i}.weight"), &[o, inp])?);
             params.push(ckpt.tensor(&format!("{prefix}.layers.{i}.bias"), &[o])?);

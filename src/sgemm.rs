@@ -77,7 +77,6 @@ impl SendOperand {
 
 thread_local! {
     static PACKED_B: std::cell::Cell<Vec<f32>> = const { std::cell::Cell::new(Vec::new()) };
-    static PACKED_A: std::cell::Cell<Vec<f32>> = const { std::cell::Cell::new(Vec::new()) };
 }
 
 /// Rows of `A` packed together (and kept in L2) by one task.
@@ -122,6 +121,10 @@ pub unsafe fn sgemm(m: usize, n: usize, k: usize, c: *mut f32, ldc: usize, accum
         }
         return;
     }
+    if n <= NARROW && a.cs == 1 && b.rs == 1 {
+        narrow(m, n, k, c, ldc, accumulate, a, b, threads);
+        return;
+    }
     let panels = n.div_ceil(NR);
     let blocks = m.div_ceil(MC);
     let (mut pb, off) = scratch(&PACKED_B, panels * NR * KC.min(k));
@@ -144,11 +147,7 @@ pub unsafe fn sgemm(m: usize, n: usize, k: usize, c: *mut f32, ldc: usize, accum
             let i0 = blk * MC;
             let rows = MC.min(m - i0);
             let strips = rows.div_ceil(MR);
-            let (mut pa, aoff) = scratch(&PACKED_A, strips * MR * kc);
-            let ap = pa.as_mut_ptr().add(aoff);
-            for s in 0..strips {
-                pack_a(ap.add(s * MR * kc), a_op.get(), i0 + s * MR, MR.min(rows - s * MR), p0, kc);
-            }
+            let a = a_op.get();
             let first = ch * per_chunk;
             let last = panels.min(first + per_chunk);
             for j in first..last {
@@ -157,10 +156,10 @@ pub unsafe fn sgemm(m: usize, n: usize, k: usize, c: *mut f32, ldc: usize, accum
                 for s in 0..strips {
                     let r0 = i0 + s * MR;
                     let dst = c_ptr.get().add(r0 * ldc + j * NR);
-                    kernel_dispatch(MR.min(m - r0), kc, ap.add(s * MR * kc), bp, dst, ldc, cols, load_c);
+                    let at = Operand { ptr: a.ptr.offset(r0 as isize * a.rs + p0 as isize * a.cs), ..a };
+                    kernel_dispatch(MR.min(m - r0), kc, at, bp, dst, ldc, cols, load_c);
                 }
             }
-            PACKED_A.with(|c| c.set(pa));
         };
         if parallel {
             (0..tasks).into_par_iter().for_each(run);
@@ -172,28 +171,53 @@ pub unsafe fn sgemm(m: usize, n: usize, k: usize, c: *mut f32, ldc: usize, accum
     PACKED_B.with(|c| c.set(pb));
 }
 
-/// Packs rows `i0..i0+rows`, depths `p0..p0+kc` of `a`: `ap[p·MR + r]`.
-unsafe fn pack_a(ap: *mut f32, a: Operand, i0: usize, rows: usize, p0: usize, kc: usize) {
-    if a.cs == 1 {
-        for r in 0..rows {
-            let src = a.ptr.offset((i0 + r) as isize * a.rs + p0 as isize);
-            for p in 0..kc {
-                *ap.add(p * MR + r) = *src.add(p);
+/// Widest `n` that [`narrow`] handles: a tile would waste most of its lanes.
+const NARROW: usize = 6;
+
+/// `c (+)= a·b` for `n ≤ NARROW` with `a`'s rows and `b`'s columns
+/// contiguous (a network's output layer, `X·Wᵀ`): one dot product per
+/// element, 32 lanes at a time, rows split over `threads`.
+#[allow(clippy::too_many_arguments)]
+unsafe fn narrow(m: usize, n: usize, k: usize, c: *mut f32, ldc: usize, accumulate: bool, a: Operand, b: Operand, threads: usize) {
+    let c_ptr = SendPtr(c);
+    let (a_op, b_op) = (SendOperand(a), SendOperand(b));
+    let rows = |i0: usize, i1: usize| {
+        let (a, b) = (a_op.get(), b_op.get());
+        for i in i0..i1 {
+            let x = a.ptr.offset(i as isize * a.rs);
+            for j in 0..n {
+                let y = b.ptr.offset(j as isize * b.cs);
+                let d = dot(x, y, k);
+                let dst = c_ptr.get().add(i * ldc + j);
+                *dst = if accumulate { *dst + d } else { d };
             }
         }
-    } else if a.rs == 1 {
-        // Rows contiguous at each depth (A = Gᵀ with G row-major).
-        for p in 0..kc {
-            let src = a.ptr.offset(i0 as isize + (p0 + p) as isize * a.cs);
-            std::ptr::copy_nonoverlapping(src, ap.add(p * MR), rows);
-        }
+    };
+    const ROWS_PER_TASK: usize = 256;
+    if threads > 1 && m * n * k >= 64 * 64 * 64 {
+        (0..m.div_ceil(ROWS_PER_TASK)).into_par_iter().for_each(|t| rows(t * ROWS_PER_TASK, m.min((t + 1) * ROWS_PER_TASK)));
     } else {
-        for p in 0..kc {
-            for r in 0..rows {
-                *ap.add(p * MR + r) = a.at(i0 + r, p0 + p);
-            }
-        }
+        rows(0, m);
     }
+}
+
+/// `Σ_p x[p]·y[p]` over `k` contiguous elements.
+#[target_feature(enable = "avx512f")]
+unsafe fn dot(x: *const f32, y: *const f32, k: usize) -> f32 {
+    let (mut s0, mut s1) = (_mm512_setzero_ps(), _mm512_setzero_ps());
+    let mut p = 0;
+    while p + 32 <= k {
+        s0 = _mm512_fmadd_ps(_mm512_loadu_ps(x.add(p)), _mm512_loadu_ps(y.add(p)), s0);
+        s1 = _mm512_fmadd_ps(_mm512_loadu_ps(x.add(p + 16)), _mm512_loadu_ps(y.add(p + 16)), s1);
+        p += 32;
+    }
+    while p < k {
+        let left = (k - p).min(16);
+        let mask: __mmask16 = if left == 16 { 0xFFFF } else { ((1u32 << left) - 1) as u16 };
+        s0 = _mm512_fmadd_ps(_mm512_maskz_loadu_ps(mask, x.add(p)), _mm512_maskz_loadu_ps(mask, y.add(p)), s0);
+        p += left;
+    }
+    _mm512_reduce_add_ps(_mm512_add_ps(s0, s1))
 }
 
 /// Packs depths `p0..p0+kc` of `b` into panels of `NR` columns, zero-padded:
@@ -237,30 +261,36 @@ unsafe fn pack_b(pb: &mut [f32], b: Operand, p0: usize, kc: usize, n: usize) {
 
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-unsafe fn kernel_dispatch(rows: usize, kc: usize, ap: *const f32, bp: *const f32, c: *mut f32, ldc: usize, cols: usize, load_c: bool) {
+unsafe fn kernel_dispatch(rows: usize, kc: usize, a: Operand, bp: *const f32, c: *mut f32, ldc: usize, cols: usize, load_c: bool) {
     match rows {
-        8 => kernel::<8>(kc, ap, bp, c, ldc, cols, load_c),
-        7 => kernel::<7>(kc, ap, bp, c, ldc, cols, load_c),
-        6 => kernel::<6>(kc, ap, bp, c, ldc, cols, load_c),
-        5 => kernel::<5>(kc, ap, bp, c, ldc, cols, load_c),
-        4 => kernel::<4>(kc, ap, bp, c, ldc, cols, load_c),
-        3 => kernel::<3>(kc, ap, bp, c, ldc, cols, load_c),
-        2 => kernel::<2>(kc, ap, bp, c, ldc, cols, load_c),
-        _ => kernel::<1>(kc, ap, bp, c, ldc, cols, load_c),
+        8 => kernel::<8>(kc, a, bp, c, ldc, cols, load_c),
+        7 => kernel::<7>(kc, a, bp, c, ldc, cols, load_c),
+        6 => kernel::<6>(kc, a, bp, c, ldc, cols, load_c),
+        5 => kernel::<5>(kc, a, bp, c, ldc, cols, load_c),
+        4 => kernel::<4>(kc, a, bp, c, ldc, cols, load_c),
+        3 => kernel::<3>(kc, a, bp, c, ldc, cols, load_c),
+        2 => kernel::<2>(kc, a, bp, c, ldc, cols, load_c),
+        _ => kernel::<1>(kc, a, bp, c, ldc, cols, load_c),
     }
 }
 
 /// One `R × NR` tile: `c (+)= Σ_p ap[p,·] ⊗ bp[p,·]`, storing `cols` columns.
 #[target_feature(enable = "avx512f")]
-unsafe fn kernel<const R: usize>(kc: usize, ap: *const f32, bp: *const f32, c: *mut f32, ldc: usize, cols: usize, load_c: bool) {
+unsafe fn kernel<const R: usize>(kc: usize, a: Operand, bp: *const f32, c: *mut f32, ldc: usize, cols: usize, load_c: bool) {
     let mut lo = [_mm512_setzero_ps(); R];
     let mut hi = [_mm512_setzero_ps(); R];
+    // `A` is read in place (each element broadcast once per tile): its
+    // rows or columns stay in L1 across the tile's depth loop.
+    let mut rows = [a.ptr; R];
+    for (r, ptr) in rows.iter_mut().enumerate() {
+        *ptr = a.ptr.offset(r as isize * a.rs);
+    }
     for p in 0..kc {
         let b0 = _mm512_load_ps(bp.add(p * NR));
         let b1 = _mm512_load_ps(bp.add(p * NR + 16));
-        let a = ap.add(p * MR);
+        let step = p as isize * a.cs;
         for r in 0..R {
-            let x = _mm512_set1_ps(*a.add(r));
+            let x = _mm512_set1_ps(*rows[r].offset(step));
             lo[r] = _mm512_fmadd_ps(x, b0, lo[r]);
             hi[r] = _mm512_fmadd_ps(x, b1, hi[r]);
         }
