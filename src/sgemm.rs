@@ -126,45 +126,66 @@ pub unsafe fn sgemm(m: usize, n: usize, k: usize, c: *mut f32, ldc: usize, accum
         return;
     }
     let panels = n.div_ceil(NR);
-    let blocks = m.div_ceil(MC);
     let (mut pb, off) = scratch(&PACKED_B, panels * NR * KC.min(k));
     let c_ptr = SendPtr(c);
     let a_op = SendOperand(a);
-    // Tasks: row blocks × chunks of panels, enough for the pool to balance.
+    let b_op = SendOperand(b);
     let parallel = threads > 1 && m * n * k >= 64 * 64 * 64;
-    let chunks = if parallel && blocks < 2 * threads { panels.min((2 * threads).div_ceil(blocks)) } else { 1 };
+    // Up to OWN_ROWS rows with a panel per thread, each task packs its own
+    // panels and runs every row against them: no serial packing, one
+    // fork-join. Otherwise B is packed first (in parallel) and tasks split
+    // row blocks × chunks of panels.
+    const OWN_ROWS: usize = 512;
+    let own_panels = parallel && m <= OWN_ROWS && panels >= threads;
+    let blocks = m.div_ceil(MC);
+    let chunks = if own_panels {
+        threads.min(panels)
+    } else if parallel && blocks < 2 * threads {
+        panels.min((2 * threads).div_ceil(blocks))
+    } else {
+        1
+    };
     let per_chunk = panels.div_ceil(chunks);
-    let tasks = blocks * chunks;
     let mut p0 = 0;
     while p0 < k {
         let kc = KC.min(k - p0);
         let load_c = accumulate || p0 > 0;
-        let packed = &mut pb[off..off + panels * NR * kc];
-        pack_b(packed, b, p0, kc, n);
-        let packed: &[f32] = packed;
-        let run = |t: usize| {
-            let (blk, ch) = (t / chunks, t % chunks);
-            let i0 = blk * MC;
-            let rows = MC.min(m - i0);
-            let strips = rows.div_ceil(MR);
+        let packed = SendPtr(pb.as_mut_ptr().add(off));
+        // Rows i0..i1 against panels first..last (already packed).
+        let compute = |i0: usize, i1: usize, first: usize, last: usize| {
             let a = a_op.get();
-            let first = ch * per_chunk;
-            let last = panels.min(first + per_chunk);
-            for j in first..last {
-                let cols = NR.min(n - j * NR);
-                let bp = packed.as_ptr().add(j * NR * kc);
-                for s in 0..strips {
-                    let r0 = i0 + s * MR;
-                    let dst = c_ptr.get().add(r0 * ldc + j * NR);
-                    let at = Operand { ptr: a.ptr.offset(r0 as isize * a.rs + p0 as isize * a.cs), ..a };
-                    kernel_dispatch(MR.min(m - r0), kc, at, bp, dst, ldc, cols, load_c);
+            for blk in (i0..i1).step_by(MC) {
+                let rows = MC.min(i1 - blk);
+                for j in first..last {
+                    let cols = NR.min(n - j * NR);
+                    let bp = packed.get().add(j * NR * kc) as *const f32;
+                    for r0 in (blk..blk + rows).step_by(MR) {
+                        let dst = c_ptr.get().add(r0 * ldc + j * NR);
+                        let at = Operand { ptr: a.ptr.offset(r0 as isize * a.rs + p0 as isize * a.cs), ..a };
+                        kernel_dispatch(MR.min(blk + rows - r0), kc, at, bp, dst, ldc, cols, load_c);
+                    }
                 }
             }
         };
-        if parallel {
-            (0..tasks).into_par_iter().for_each(run);
+        // SAFETY (all three branches): panel j lives at packed + j·NR·kc,
+        // inside the scratch buffer; concurrent tasks pack disjoint panels
+        // and write disjoint tiles of C.
+        let pack = |j: usize| pack_panel(std::slice::from_raw_parts_mut(packed.get().add(j * NR * kc), NR * kc), b_op.get(), p0, kc, n, j);
+        if own_panels {
+            (0..chunks).into_par_iter().for_each(|ch| {
+                let (first, last) = (ch * per_chunk, panels.min((ch + 1) * per_chunk));
+                (first..last).for_each(pack);
+                compute(0, m, first, last);
+            });
+        } else if parallel {
+            (0..panels).into_par_iter().for_each(pack);
+            (0..blocks * chunks).into_par_iter().for_each(|t| {
+                let (blk, ch) = (t / chunks, t % chunks);
+                compute(blk * MC, m.min((blk + 1) * MC), ch * per_chunk, panels.min((ch + 1) * per_chunk));
+            });
         } else {
-            (0..tasks).for_each(run);
+            (0..panels).for_each(pack);
+            compute(0, m, 0, panels);
         }
         p0 += kc;
     }
@@ -220,40 +241,36 @@ unsafe fn dot(x: *const f32, y: *const f32, k: usize) -> f32 {
     _mm512_reduce_add_ps(_mm512_add_ps(s0, s1))
 }
 
-/// Packs depths `p0..p0+kc` of `b` into panels of `NR` columns, zero-padded:
-/// `pb[j·NR·kc + p·NR + jj]`.
-unsafe fn pack_b(pb: &mut [f32], b: Operand, p0: usize, kc: usize, n: usize) {
-    let panels = n.div_ceil(NR);
-    for j in 0..panels {
-        let panel = &mut pb[j * NR * kc..(j + 1) * NR * kc];
-        let cols = NR.min(n - j * NR);
-        if b.rs == 1 {
-            // Columns contiguous in depth (B = Wᵀ with W row-major).
-            for jj in 0..cols {
-                let src = b.ptr.offset((j * NR + jj) as isize * b.cs + p0 as isize);
-                for p in 0..kc {
-                    panel[p * NR + jj] = *src.add(p);
-                }
-            }
-            if cols < NR {
-                for p in 0..kc {
-                    panel[p * NR + cols..(p + 1) * NR].fill(0.0);
-                }
-            }
-        } else if b.cs == 1 {
-            // Rows contiguous (B row-major).
+/// Packs depths `p0..p0+kc` of columns `j·NR..` of `b` into one panel,
+/// zero-padded: `panel[p·NR + jj]`.
+unsafe fn pack_panel(panel: &mut [f32], b: Operand, p0: usize, kc: usize, n: usize, j: usize) {
+    let cols = NR.min(n - j * NR);
+    if b.rs == 1 {
+        // Columns contiguous in depth (B = Wᵀ with W row-major).
+        for jj in 0..cols {
+            let src = b.ptr.offset((j * NR + jj) as isize * b.cs + p0 as isize);
             for p in 0..kc {
-                let row = &mut panel[p * NR..(p + 1) * NR];
-                let src = std::slice::from_raw_parts(b.ptr.offset((p0 + p) as isize * b.rs + (j * NR) as isize), cols);
-                row[..cols].copy_from_slice(src);
-                row[cols..].fill(0.0);
+                panel[p * NR + jj] = *src.add(p);
             }
-        } else {
+        }
+        if cols < NR {
             for p in 0..kc {
-                let row = &mut panel[p * NR..(p + 1) * NR];
-                for (jj, v) in row.iter_mut().enumerate() {
-                    *v = if jj < cols { b.at(p0 + p, j * NR + jj) } else { 0.0 };
-                }
+                panel[p * NR + cols..(p + 1) * NR].fill(0.0);
+            }
+        }
+    } else if b.cs == 1 {
+        // Rows contiguous (B row-major).
+        for p in 0..kc {
+            let row = &mut panel[p * NR..(p + 1) * NR];
+            let src = std::slice::from_raw_parts(b.ptr.offset((p0 + p) as isize * b.rs + (j * NR) as isize), cols);
+            row[..cols].copy_from_slice(src);
+            row[cols..].fill(0.0);
+        }
+    } else {
+        for p in 0..kc {
+            let row = &mut panel[p * NR..(p + 1) * NR];
+            for (jj, v) in row.iter_mut().enumerate() {
+                *v = if jj < cols { b.at(p0 + p, j * NR + jj) } else { 0.0 };
             }
         }
     }
