@@ -116,9 +116,11 @@ pub fn run_all(quick: bool, scratch: &Path, dataset: &Path, uada_exe: Option<&Pa
         // cores, appended to originals preallocated from the footer.
         let t = time(1, || {
             let mut all = Transitions::with_capacity(17, 6, n);
+            let (spare_tx, spare_rx) = crossbeam_channel::bounded(cpus);
             all_fast.install(|| {
-                io::for_each_block_parallel(&file, io::DEFAULT_BATCH_ROWS, cpus, |b| {
+                io::for_each_block_recycling(&file, io::DEFAULT_BATCH_ROWS, cpus, || spare_rx.try_recv().ok(), |b| {
                     all.extend(&b);
+                    let _ = spare_tx.try_send(b);
                     Ok(())
                 })
             })

@@ -411,18 +411,53 @@ pub fn for_each_block_parallel(
     path: &Path,
     batch_rows: usize,
     threads: usize,
+    each: impl FnMut(Transitions) -> Result<()>,
+) -> Result<()> {
+    for_each_block_recycling(path, batch_rows, threads, || None, each)
+}
+
+/// [`for_each_block_parallel`] that decodes into blocks `spare` hands back
+/// (ones `each` is done with), so a long read stops allocating (and
+/// faulting in) fresh memory for every row group.
+///
+/// Row groups in the writer's own layout are decoded straight from their
+/// pages ([`crate::pages`]) and come as one block each; others go through
+/// the Arrow reader in blocks of `batch_rows`.
+pub fn for_each_block_recycling(
+    path: &Path,
+    batch_rows: usize,
+    threads: usize,
+    spare: impl Fn() -> Option<Transitions> + Sync,
     mut each: impl FnMut(Transitions) -> Result<()>,
 ) -> Result<()> {
     use rayon::prelude::*;
     let counts = TransitionReader::row_group_rows(path)?;
+    let starts: Vec<u64> = counts
+        .iter()
+        .scan(0u64, |acc, &c| {
+            let s = *acc;
+            *acc += c;
+            Some(s)
+        })
+        .collect();
+    let direct = direct_reader(path)?;
+    let arrow = |g: usize| TransitionReader::open_groups(path, batch_rows, Some(&[g]))?.collect::<Result<Vec<_>>>();
+    let decode = |g: usize| -> Result<Vec<Transitions>> {
+        if let Some((od, ad)) = direct {
+            // A reader of its own per task: readers over one `File` share
+            // its seek position.
+            let block = guard_panics(path, || crate::pages::decode_row_group(path, &open_serialized(path)?, g, starts[g], od, ad, spare()))?;
+            if let Some(t) = block {
+                return Ok(vec![t]);
+            }
+        }
+        arrow(g)
+    };
     let window = threads.max(1);
     let mut start = 0usize;
     while start < counts.len() {
         let end = (start + window).min(counts.len());
-        let decoded: Vec<Result<Vec<Transitions>>> = (start..end)
-            .into_par_iter()
-            .map(|g| TransitionReader::open_groups(path, batch_rows, Some(&[g]))?.collect::<Result<Vec<_>>>())
-            .collect();
+        let decoded: Vec<Result<Vec<Transitions>>> = (start..end).into_par_iter().map(decode).collect();
         for blocks in decoded {
             for b in blocks? {
                 each(b)?;
@@ -431,6 +466,38 @@ pub fn for_each_block_parallel(
         start = end;
     }
     Ok(())
+}
+
+/// A reader for [`crate::pages`] and the file's widths, when the file is
+/// in the writer's own layout (dataset columns only, exactly our Arrow
+/// types); `None` sends every row group through the Arrow reader, as does
+/// `UADA_ARROW_READ=1` (for comparisons).
+fn direct_reader(path: &Path) -> Result<Option<(usize, usize)>> {
+    if std::env::var_os("UADA_ARROW_READ").is_some() {
+        return Ok(None);
+    }
+    let probe = TransitionReader::open(path)?;
+    let (od, ad) = (probe.obs_dim, probe.act_dim);
+    if probe.has_provenance || od == 0 || ad == 0 {
+        return Ok(None);
+    }
+    let want = schema::transition_schema(od, ad, false);
+    let got = arrow::record_batch::RecordBatchReader::schema(&probe.reader);
+    let same = got.fields().len() == want.fields().len()
+        && got.fields().iter().zip(want.fields()).all(|(a, b)| a.name() == b.name() && a.data_type() == b.data_type() && !a.is_nullable());
+    if !same {
+        return Ok(None);
+    }
+    let reader = guard_panics(path, || open_serialized(path))?;
+    Ok(crate::pages::layout_matches(&reader).then_some((od, ad)))
+}
+
+fn open_serialized(path: &Path) -> Result<parquet::file::reader::SerializedFileReader<File>> {
+    let file = File::open(path).map_err(|e| Error::io(path, e))?;
+    parquet::file::reader::SerializedFileReader::new(file).map_err(|e| Error::Parquet {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })
 }
 
 fn parse_meta(path: &Path, mut kv: BTreeMap<String, String>) -> Result<(DatasetMeta, (Option<usize>, Option<usize>))> {
@@ -602,8 +669,18 @@ fn push_floats(
             })
         }
     }
-    if let Some(i) = out[start..].iter().position(|v| !v.is_finite()) {
-        let v = out[start + i];
+    check_finite(path, name, &out[start..], width, row0)
+}
+
+/// The error for the first non-finite value of a column block (`width`
+/// values per row, the first row being `row0`).
+pub(crate) fn check_finite(path: &Path, name: &str, values: &[f32], width: usize, row0: u64) -> Result<()> {
+    // A branch-free scan per chunk (it vectorises), then the exact position.
+    const CHUNK: usize = 4096;
+    let bad_chunk = values.chunks(CHUNK).position(|c| c.iter().fold(false, |acc, v| acc | !v.is_finite()));
+    let found = bad_chunk.and_then(|k| values[k * CHUNK..].iter().position(|v| !v.is_finite()).map(|i| k * CHUNK + i));
+    if let Some(i) = found {
+        let v = values[i];
         return Err(Error::Row {
             path: path.to_path_buf(),
             column: name.into(),
@@ -956,7 +1033,17 @@ impl TransitionWriter {
             Codec::Snappy => Compression::SNAPPY,
             Codec::None => Compression::UNCOMPRESSED,
         };
-        let props = WriterProperties::builder()
+        // Float columns are written PLAIN: measured values almost never
+        // repeat, so a dictionary only adds a page that falls back after
+        // the first megabyte and costs a gather on every read.
+        let mut props = WriterProperties::builder();
+        for name in [schema::OBS, schema::ACTION, schema::NEXT_OBS] {
+            props = props.set_column_dictionary_enabled(parquet::schema::types::ColumnPath::from(vec![name.to_string(), "list".into(), "item".into()]), false);
+        }
+        for name in [schema::REWARD, schema::UNCERTAINTY, schema::EPSILON] {
+            props = props.set_column_dictionary_enabled(parquet::schema::types::ColumnPath::from(name), false);
+        }
+        let props = props
             .set_compression(compression)
             .set_max_row_group_row_count(Some(opts.row_group_rows.max(1)))
             .set_key_value_metadata(Some(

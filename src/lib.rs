@@ -1,6 +1,7 @@
 //! uada: uncertainty-aware data augmentation for offline RL.
 pub mod error;
 pub mod io;
+pub mod pages;
 pub mod nn;
 #[cfg(target_arch = "x86_64")]
 pub mod sgemm;

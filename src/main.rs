@@ -485,23 +485,44 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 }
                 return Ok(());
             }
+            // The PyTorch reference runs before and after our table, and the
+            // ratios use its better run of each figure: on a shared machine
+            // the speed drifts over minutes, and this way a slow spell can
+            // only count against us.
+            let run_reference = |py: &std::path::Path| -> anyhow::Result<serde_json::Value> {
+                let script = std::path::Path::new("benches/reference/torch_ref.py");
+                let out = std::process::Command::new(py)
+                    .arg(script)
+                    .output()
+                    .with_context(|| format!("running {} {}", py.display(), script.display()))?;
+                let text = String::from_utf8_lossy(&out.stdout);
+                Ok(serde_json::from_str(text.trim()).unwrap_or_else(|_| {
+                    serde_json::json!({"skipped": format!("reference failed: {}", String::from_utf8_lossy(&out.stderr).trim())})
+                }))
+            };
+            let before = reference.as_deref().map(run_reference).transpose()?;
             let scratch = std::env::temp_dir().join(format!("uada-bench-{}", std::process::id()));
             let exe = std::env::current_exe().ok();
             let rows = uada::bench::run_all(quick, &scratch, &dataset, exe.as_deref());
             let _ = std::fs::remove_dir_all(&scratch);
             let rows = rows?;
-            let reference = match reference {
-                None => serde_json::json!({"skipped": "no --reference interpreter given"}),
-                Some(py) => {
-                    let script = std::path::Path::new("benches/reference/torch_ref.py");
-                    let out = std::process::Command::new(&py)
-                        .arg(script)
-                        .output()
-                        .with_context(|| format!("running {} {}", py.display(), script.display()))?;
-                    let text = String::from_utf8_lossy(&out.stdout);
-                    serde_json::from_str(text.trim()).unwrap_or_else(|_| {
-                        serde_json::json!({"skipped": format!("reference failed: {}", String::from_utf8_lossy(&out.stderr).trim())})
-                    })
+            let after = reference.as_deref().map(run_reference).transpose()?;
+            let reference = match (before, after) {
+                (None, _) | (_, None) => serde_json::json!({"skipped": "no --reference interpreter given"}),
+                (Some(b), Some(_)) if b.get("skipped").is_some() => b,
+                (Some(b), Some(a)) => {
+                    let mut best = serde_json::Map::new();
+                    for (key, v) in b.as_object().into_iter().flatten() {
+                        let later = a.get(key);
+                        let value = match (v.as_f64(), later.and_then(|x| x.as_f64())) {
+                            (Some(x), Some(y)) => serde_json::json!(x.max(y)),
+                            _ => v.clone(),
+                        };
+                        best.insert(key.clone(), value);
+                    }
+                    best.insert("before".into(), b);
+                    best.insert("after".into(), a);
+                    serde_json::Value::Object(best)
                 }
             };
             if json {
@@ -519,7 +540,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                             ("td3bc updates/s (uada all threads)", find("td3bc update, "), "td3bc_updates_per_s"),
                         ] {
                             if let (Some(o), Some(t)) = (ours, reference[key].as_f64()) {
-                                println!("{label}: uada {o:.1}, PyTorch {t:.1}, ratio {:.2}", o / t);
+                                let runs = (reference["before"][key].as_f64().unwrap_or(f64::NAN), reference["after"][key].as_f64().unwrap_or(f64::NAN));
+                                println!("{label}: uada {o:.1}, PyTorch {t:.1} (better of {:.1} before, {:.1} after), ratio {:.2}", runs.0, runs.1, o / t);
                             }
                         }
                     }

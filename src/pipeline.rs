@@ -532,6 +532,9 @@ pub fn run(cfg: &PipelineConfig, opts: &RunOptions) -> Result<RunSummary> {
 
     // `None` marks the end of the dataset: a source that hangs up without it failed.
     let (src_tx, src_rx) = bounded::<Option<Transitions>>(4);
+    // Blocks the store has copied go back to the source for the next row
+    // groups, so loading does not allocate memory per row group.
+    let (spare_tx, spare_rx) = bounded::<Transitions>(4);
     let (aug_tx, aug_rx) = bounded::<AugMsg>(4);
     let (sink_tx, sink_rx) = bounded::<AugMsg>(8);
     let (norm_sampler_tx, norm_sampler_rx) = bounded::<Normalizer>(1);
@@ -564,7 +567,8 @@ pub fn run(cfg: &PipelineConfig, opts: &RunOptions) -> Result<RunSummary> {
                     .map_err(|e| Error::Other(format!("source thread pool: {e}")))?;
                 let mut halted = None;
                 let r = pool.install(|| {
-                    crate::io::for_each_block_parallel(&path, rows, threads, |block| match ctl.send(&src_tx, Some(block)) {
+                    let spare = || spare_rx.try_recv().ok();
+                    crate::io::for_each_block_recycling(&path, rows, threads, spare, |block| match ctl.send(&src_tx, Some(block)) {
                         Ok(()) => Ok(()),
                         Err(h) => {
                             halted = Some(h);
@@ -611,8 +615,12 @@ pub fn run(cfg: &PipelineConfig, opts: &RunOptions) -> Result<RunSummary> {
                                 let mut o = Transitions::with_capacity(block.obs_dim, block.act_dim, total.max(block.len()));
                                 o.extend(&block);
                                 originals = Some(o);
+                                let _ = spare_tx.try_send(block);
                             }
-                            Some(o) => o.extend(&block),
+                            Some(o) => {
+                                o.extend(&block);
+                                let _ = spare_tx.try_send(block);
+                            }
                         },
                         Some(None) => break,
                         // the source hung up without finishing: it failed
