@@ -85,12 +85,29 @@ pub fn run_all(quick: bool, scratch: &Path, dataset: &Path, uada_exe: Option<&Pa
     let all_fast = pool_on(cpus, nn::Backend::Fast);
     let mut rows = Vec::new();
 
-    let ceiling = all.install(|| nn::matmul_gflops(1024, 1024, 1024, if quick { 3 } else { 10 }));
-    let ceiling1 = one.install(|| nn::matmul_gflops(1024, 1024, 1024, if quick { 2 } else { 5 }));
-    let mut r = row(format!("gemm 1024³ f32 ({cpus} threads)"), ceiling, "GFLOP/s");
-    r.note = "ceiling for the network rows".into();
+    // The ceiling is the faster of the `gemm` crate (dfdx's, AVX2 on
+    // stable Rust) and our AVX-512 kernel, on a large multiply.
+    let crate_all = all.install(|| nn::matmul_gflops(1024, 1024, 1024, if quick { 3 } else { 10 }));
+    let crate_one = one.install(|| nn::matmul_gflops(1024, 1024, 1024, if quick { 2 } else { 5 }));
+    rows.push(row(format!("gemm crate 1024³ f32 ({cpus} threads)"), crate_all, "GFLOP/s"));
+    rows.push(row("gemm crate 1024³ f32 (1 thread)", crate_one, "GFLOP/s"));
+    #[cfg(target_arch = "x86_64")]
+    let (ours_all, ours_one) = (
+        all.install(|| crate::sgemm::gflops(1024, 1024, 1024, if quick { 3 } else { 10 })),
+        one.install(|| crate::sgemm::gflops(1024, 1024, 1024, if quick { 2 } else { 5 })),
+    );
+    #[cfg(not(target_arch = "x86_64"))]
+    let (ours_all, ours_one): (Option<f64>, Option<f64>) = (None, None);
+    if let (Some(a), Some(o)) = (ours_all, ours_one) {
+        rows.push(row(format!("uada AVX-512 sgemm 1024³ f32 ({cpus} threads)"), a, "GFLOP/s"));
+        rows.push(row("uada AVX-512 sgemm 1024³ f32 (1 thread)", o, "GFLOP/s"));
+    }
+    let ceiling = crate_all.max(ours_all.unwrap_or(0.0));
+    let ceiling1 = crate_one.max(ours_one.unwrap_or(0.0));
+    let mut r = row(format!("gemm ceiling ({cpus} threads)"), ceiling, "GFLOP/s");
+    r.note = "the faster of the two above: the network rows' ceiling".into();
     rows.push(r);
-    rows.push(row("gemm 1024³ f32 (1 thread)", ceiling1, "GFLOP/s"));
+    rows.push(row("gemm ceiling (1 thread)", ceiling1, "GFLOP/s"));
 
     // Parquet write and read, D4RL shape.
     let n = if quick { 100_000 } else { 1_000_000 };
@@ -128,7 +145,23 @@ pub fn run_all(quick: bool, scratch: &Path, dataset: &Path, uada_exe: Option<&Pa
             all.len()
         });
         let mut rd = row(format!("parquet read {codec:?} into the store ({cpus} threads)"), n as f64 / t, "rows/s");
-        rd.note = format!("{:.0} MB/s of file; row groups in parallel", bytes / t / 1e6);
+        let direct_rate = n as f64 / t;
+        rd.note = format!("{:.0} MB/s of file; row groups in parallel, decoded from their pages", bytes / t / 1e6);
+        rows.push(rd);
+        // The same through the Arrow reader (the path before page decoding).
+        let t = time(1, || {
+            let mut all = Transitions::with_capacity(17, 6, n);
+            all_fast.install(|| {
+                io::for_each_block_via_arrow(&file, io::DEFAULT_BATCH_ROWS, cpus, |b| {
+                    all.extend(&b);
+                    Ok(())
+                })
+            })
+            .expect("written above");
+            all.len()
+        });
+        let mut rd = row(format!("parquet read {codec:?} into the store via Arrow ({cpus} threads)"), n as f64 / t, "rows/s");
+        rd.note = format!("page decoding / this: {:.2}", direct_rate / (n as f64 / t));
         rows.push(rd);
     }
 

@@ -44,6 +44,9 @@ pub fn transition_reader(data: &[u8]) {
             }
         }
     }
+    // The source stage's reader, whose row groups in the writer's layout
+    // decode straight from their pages.
+    let _ = crate::io::for_each_block_parallel(&path, 64, 1, |_| Ok(()));
 }
 
 /// A converter on a file of the given format, output to a scratch Parquet file.

@@ -428,6 +428,24 @@ pub fn for_each_block_recycling(
     batch_rows: usize,
     threads: usize,
     spare: impl Fn() -> Option<Transitions> + Sync,
+    each: impl FnMut(Transitions) -> Result<()>,
+) -> Result<()> {
+    let direct = direct_reader(path)?;
+    blocks_in_parallel(path, batch_rows, threads, direct, spare, each)
+}
+
+/// [`for_each_block_parallel`] with every row group through the Arrow
+/// reader: the baseline the benchmarks compare page decoding with.
+pub fn for_each_block_via_arrow(path: &Path, batch_rows: usize, threads: usize, each: impl FnMut(Transitions) -> Result<()>) -> Result<()> {
+    blocks_in_parallel(path, batch_rows, threads, None, || None, each)
+}
+
+fn blocks_in_parallel(
+    path: &Path,
+    batch_rows: usize,
+    threads: usize,
+    direct: Option<(usize, usize)>,
+    spare: impl Fn() -> Option<Transitions> + Sync,
     mut each: impl FnMut(Transitions) -> Result<()>,
 ) -> Result<()> {
     use rayon::prelude::*;
@@ -440,7 +458,6 @@ pub fn for_each_block_recycling(
             Some(s)
         })
         .collect();
-    let direct = direct_reader(path)?;
     let arrow = |g: usize| TransitionReader::open_groups(path, batch_rows, Some(&[g]))?.collect::<Result<Vec<_>>>();
     let decode = |g: usize| -> Result<Vec<Transitions>> {
         if let Some((od, ad)) = direct {
@@ -470,12 +487,8 @@ pub fn for_each_block_recycling(
 
 /// A reader for [`crate::pages`] and the file's widths, when the file is
 /// in the writer's own layout (dataset columns only, exactly our Arrow
-/// types); `None` sends every row group through the Arrow reader, as does
-/// `UADA_ARROW_READ=1` (for comparisons).
+/// types); `None` sends every row group through the Arrow reader.
 fn direct_reader(path: &Path) -> Result<Option<(usize, usize)>> {
-    if std::env::var_os("UADA_ARROW_READ").is_some() {
-        return Ok(None);
-    }
     let probe = TransitionReader::open(path)?;
     let (od, ad) = (probe.obs_dim, probe.act_dim);
     if probe.has_provenance || od == 0 || ad == 0 {

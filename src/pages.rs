@@ -431,9 +431,10 @@ fn hybrid(at: &Where, mut buf: &[u8], bit_width: u8, n: usize, mut f: impl FnMut
             left -= len;
         } else {
             let groups = (header >> 1) as usize;
-            let bytes = buf.get(..groups * bw).ok_or_else(|| at.err("level or index stream ends inside a bit-packed run"))?;
-            buf = &buf[groups * bw..];
-            let count = (groups * 8).min(left);
+            let nbytes = groups.checked_mul(bw).filter(|&b| b <= buf.len()).ok_or_else(|| at.err("level or index stream ends inside a bit-packed run"))?;
+            let bytes = &buf[..nbytes];
+            buf = &buf[nbytes..];
+            let count = groups.saturating_mul(8).min(left);
             if count == 0 {
                 return Err(at.err("empty bit-packed run in a level or index stream"));
             }
@@ -456,4 +457,74 @@ fn varint(buf: &mut &[u8]) -> Option<u64> {
         }
     }
     None
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn at() -> Where<'static> {
+        Where { path: Path::new("t.parquet"), column: "obs", group: 0, row0: 100 }
+    }
+
+    /// Rows of 3 elements: repetition levels 0,1,1 per row, bit-packed
+    /// (one group of 8, least significant bit first).
+    #[test]
+    fn bit_packed_repetition_levels_follow_the_row_width() {
+        // levels 0,1,1,0,1,1 (+ 2 padding bits): 0b0011_0110
+        let ok = [0x03, 0b0011_0110];
+        check_levels(&at(), &ok, 6, 0, 3, Levels::Repetition).unwrap();
+        // levels 0,1,0,1,1,… : the first row holds 2 elements.
+        let short = [0x03, 0b0011_1010];
+        let e = check_levels(&at(), &short, 6, 0, 3, Levels::Repetition).unwrap_err().to_string();
+        assert!(e.contains("row 100 does not hold exactly 3 elements"), "{e}");
+        // The same stream is fine starting mid-row (a page that begins at element 1).
+        let mid = [0x03, 0b0001_1011];
+        check_levels(&at(), &mid, 5, 1, 3, Levels::Repetition).unwrap();
+    }
+
+    #[test]
+    fn rle_runs_of_levels_are_checked_against_row_starts() {
+        // definition levels: one run of six 1s is fine, a run of 0s is an empty list
+        check_levels(&at(), &[12, 1], 6, 0, 3, Levels::Definition).unwrap();
+        let e = check_levels(&at(), &[12, 0], 6, 0, 3, Levels::Definition).unwrap_err().to_string();
+        assert!(e.contains("row 100 has an empty or null list"), "{e}");
+        // repetition: a run of 1s crossing a row start
+        let e = check_levels(&at(), &[2, 0, 8, 1], 5, 0, 3, Levels::Repetition).unwrap_err().to_string();
+        assert!(e.contains("row 101"), "{e}");
+        // width 1: every level is a row start
+        check_levels(&at(), &[8, 0], 4, 0, 1, Levels::Repetition).unwrap();
+        // a run value that does not fit the bit width
+        assert!(check_levels(&at(), &[8, 2], 4, 0, 3, Levels::Definition).is_err());
+    }
+
+    #[test]
+    fn damaged_streams_are_errors_not_panics() {
+        // ends early, bit-packed run past the end, huge group count
+        assert!(check_levels(&at(), &[], 3, 0, 3, Levels::Repetition).is_err());
+        assert!(check_levels(&at(), &[0x05, 0xff], 16, 0, 3, Levels::Repetition).is_err());
+        let huge = [0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0x7f, 0x00];
+        assert!(check_levels(&at(), &huge, 3, 0, 3, Levels::Repetition).is_err());
+    }
+
+    #[test]
+    fn bit_unpacking_reads_values_least_significant_first() {
+        // 3-bit values 1..=8 (8 wraps to 0): packed into 3 bytes
+        let vals: Vec<u64> = (1..=8).map(|v| v % 8).collect();
+        let mut bits = 0u32;
+        let mut bytes = vec![0u8; 3];
+        for (i, &v) in vals.iter().enumerate() {
+            for b in 0..3 {
+                if (v >> b) & 1 == 1 {
+                    let pos = 3 * i + b;
+                    bytes[pos / 8] |= 1 << (pos % 8);
+                }
+            }
+            bits += 3;
+        }
+        assert_eq!(bits, 24);
+        let mut out = Vec::new();
+        unpack(&bytes, 3, 8, &mut out);
+        assert_eq!(out, vals);
+    }
 }

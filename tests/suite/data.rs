@@ -76,6 +76,45 @@ fn parallel_row_group_reading_equals_the_sequential_reader() {
     assert!(seen <= 1742, "blocks after the bad row were handed on ({seen} rows)");
 }
 
+/// Row groups decoded straight from their pages (`uada::pages`) equal the
+/// Arrow reader's rows: the shipped datasets (written before float columns
+/// went PLAIN, so their first pages are dictionary-encoded), each codec,
+/// and blocks recycled from row groups of other sizes.
+#[test]
+fn direct_page_decoding_equals_the_arrow_reader() {
+    let read_direct = |path: &std::path::Path, recycle: bool| {
+        let (tx, rx) = crossbeam_channel::bounded::<Transitions>(2);
+        let mut all: Option<Transitions> = None;
+        io::for_each_block_recycling(path, 1 << 20, 2, || if recycle { rx.try_recv().ok() } else { None }, |b| {
+            match &mut all {
+                None => all = Some(b.clone()),
+                Some(a) => a.extend(&b),
+            }
+            let _ = tx.try_send(b);
+            Ok(())
+        })
+        .unwrap();
+        all.unwrap()
+    };
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("data");
+    for name in ["pendulum-medium-v0.parquet", "mountaincar-medium-v0.parquet"] {
+        let path = root.join(name);
+        let (arrow, _) = io::read_transitions(&path).unwrap();
+        assert_eq!(read_direct(&path, true), arrow, "{name}");
+    }
+    let dir = temp_dir("data_direct_pages");
+    let (t, m) = small_dataset(5000);
+    for (codec, groups) in [(io::Codec::Zstd, 700), (io::Codec::Snappy, 1300), (io::Codec::None, 333)] {
+        let path = dir.join(format!("{codec:?}.parquet"));
+        io::write_transitions(&path, &t, &m, WriteOptions { codec, row_group_rows: groups, ..Default::default() }).unwrap();
+        let (arrow, _) = io::read_transitions(&path).unwrap();
+        assert_eq!(arrow, t);
+        assert_eq!(read_direct(&path, false), t, "{codec:?}");
+        // the last row group is shorter: recycled blocks shrink and grow
+        assert_eq!(read_direct(&path, true), t, "{codec:?}, recycled blocks");
+    }
+}
+
 #[test]
 fn provenance_columns_round_trip() {
     let dir = temp_dir("data_provenance");
