@@ -72,10 +72,13 @@ fn bench_quick_reports_every_stage() {
     let dir = temp_dir("bench_quick");
     let rows = uada::bench::run_all(true, &dir, Path::new("data/pendulum-medium-v0.parquet"), None).unwrap();
     for stage in [
-        "gemm 1024³",
+        "gemm crate 1024³",
+        "gemm ceiling",
         "parquet write Zstd",
         "parquet read Zstd",
         "parquet read None",
+        "parquet read Zstd into the store",
+        "parquet read Zstd into the store via Arrow",
         "store insert",
         "store sample",
         "augment uada T=10 ",
