@@ -46,7 +46,8 @@ pub struct DatasetConfig {
     /// Environment for evaluation (default: the file's `uada.env`).
     #[serde(default)]
     pub env: Option<String>,
-    /// Rows per record batch read.
+    /// Rows per record batch read through the Arrow reader (row groups in
+    /// the writer's own layout are decoded from their pages as one block each).
     #[serde(default = "default_batch_rows")]
     pub batch_rows: usize,
 }
