@@ -192,6 +192,20 @@ pub unsafe fn sgemm(m: usize, n: usize, k: usize, c: *mut f32, ldc: usize, accum
     PACKED_B.with(|c| c.set(pb));
 }
 
+/// `panel[p·NR + jj] = src[jj·cs + p]` for a full panel.
+#[target_feature(enable = "avx512f")]
+unsafe fn gather_panel(panel: &mut [f32], src: *const f32, cs: isize, kc: usize) {
+    let lanes: [i32; 16] = std::array::from_fn(|l| l as i32 * cs as i32);
+    let idx = _mm512_loadu_si512(lanes.as_ptr() as *const _);
+    let out = panel.as_mut_ptr();
+    for p in 0..kc {
+        let lo = _mm512_i32gather_ps::<4>(idx, src.add(p) as *const _);
+        let hi = _mm512_i32gather_ps::<4>(idx, src.offset(16 * cs).add(p) as *const _);
+        _mm512_store_ps(out.add(p * NR), lo);
+        _mm512_store_ps(out.add(p * NR + 16), hi);
+    }
+}
+
 /// Widest `n` that [`narrow`] handles: a tile would waste most of its lanes.
 const NARROW: usize = 6;
 
@@ -245,8 +259,11 @@ unsafe fn dot(x: *const f32, y: *const f32, k: usize) -> f32 {
 /// zero-padded: `panel[p·NR + jj]`.
 unsafe fn pack_panel(panel: &mut [f32], b: Operand, p0: usize, kc: usize, n: usize, j: usize) {
     let cols = NR.min(n - j * NR);
-    if b.rs == 1 {
-        // Columns contiguous in depth (B = Wᵀ with W row-major).
+    if b.rs == 1 && cols == NR && b.cs.unsigned_abs() * NR < (i32::MAX as usize) {
+        // Columns contiguous in depth (B = Wᵀ with W row-major): each depth
+        // row of the panel is two 16-lane gathers down the columns.
+        gather_panel(panel, b.ptr.offset((j * NR) as isize * b.cs + p0 as isize), b.cs, kc);
+    } else if b.rs == 1 {
         for jj in 0..cols {
             let src = b.ptr.offset((j * NR + jj) as isize * b.cs + p0 as isize);
             for p in 0..kc {
