@@ -315,16 +315,13 @@ pub fn run_all(quick: bool, scratch: &Path, dataset: &Path, uada_exe: Option<&Pa
         io::write_transitions(&input, &t, &meta, WriteOptions::default())?;
     }
     let opts = crate::offline::OfflineOptions::default();
-    let rep = crate::offline::augment_file(&ckpt, &input, &scratch.join("augment-output.parquet"), &opts)?;
-    let mut r = row(format!("uada augment (whole process, {} rows, T=100)", rep.rows_in), rep.transitions_per_s, "transitions/s");
-    r.note = format!("{} critics as trained by the pipeline row", dataset.display());
-    rows.push(r);
-    {
+    // The in-memory rate is measured before and after the whole-process
+    // run and averaged: over a run of minutes the machine's speed drifts.
+    let in_memory_rate = |limit: usize| -> Result<(usize, f64)> {
         let (agent, norm, ck) = crate::learner::Agent::load(&ckpt)?;
         let snap = agent.snapshot(ck.meta_parse("learner_steps").unwrap_or(0), norm);
         let mut a = Augmenter::new(opts.params.clone(), opts.seed)?;
         let reader = TransitionReader::open_with_batch_rows(&input, opts.block_rows)?;
-        let limit = 100_000usize;
         let mut blocks = Vec::new();
         let mut have = 0usize;
         for b in reader {
@@ -342,9 +339,19 @@ pub fn run_all(quick: bool, scratch: &Path, dataset: &Path, uada_exe: Option<&Pa
             std::hint::black_box(all_fast.install(|| a.augment(&snap, b, &ids)));
             done += b.len();
         }
-        let in_memory = done as f64 / t0.elapsed().as_secs_f64();
+        Ok((done, done as f64 / t0.elapsed().as_secs_f64()))
+    };
+    let limit = if quick { 2_000 } else { 60_000 };
+    let (_, before) = in_memory_rate(limit)?;
+    let rep = crate::offline::augment_file(&ckpt, &input, &scratch.join("augment-output.parquet"), &opts)?;
+    let mut r = row(format!("uada augment (whole process, {} rows, T=100)", rep.rows_in), rep.transitions_per_s, "transitions/s");
+    r.note = format!("{} critics as trained by the pipeline row", dataset.display());
+    rows.push(r);
+    {
+        let (done, after) = in_memory_rate(limit)?;
+        let in_memory = 0.5 * (before + after);
         let mut r = row(format!("augmenter in memory, same checkpoint ({done} rows, T=100)"), in_memory, "transitions/s");
-        r.note = "no reading or writing".into();
+        r.note = format!("no reading or writing; mean of {before:.0} before and {after:.0} after the whole-process run");
         rows.push(r);
         let mut r = row("uada augment whole process / augmenter in memory", rep.transitions_per_s / in_memory, "ratio");
         r.note = "same run; target ≥ 0.9".into();

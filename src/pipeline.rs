@@ -534,7 +534,7 @@ pub fn run(cfg: &PipelineConfig, opts: &RunOptions) -> Result<RunSummary> {
     let (src_tx, src_rx) = bounded::<Option<Transitions>>(4);
     // Blocks the store has copied go back to the source for the next row
     // groups, so loading does not allocate memory per row group.
-    let (spare_tx, spare_rx) = bounded::<Transitions>(4);
+    let (spare_tx, spare_rx) = bounded::<Transitions>(2);
     let (aug_tx, aug_rx) = bounded::<AugMsg>(4);
     let (sink_tx, sink_rx) = bounded::<AugMsg>(8);
     let (norm_sampler_tx, norm_sampler_rx) = bounded::<Normalizer>(1);

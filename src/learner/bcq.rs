@@ -17,7 +17,7 @@
 //! `eval_candidates` actions, perturbs them and takes the best under `Q_1`.
 
 use crate::augment::{concat_rows as concat, CriticSnapshot};
-use crate::nn::{Activation, Adam, MaskRng, Mlp, Pass};
+use crate::nn::{Activation, Adam, MaskRng, Mlp, Needs, Pass};
 use crate::store::{Batch, Normalizer};
 
 use super::common::{
@@ -262,7 +262,7 @@ impl Bcq {
         let critic1 = &self.critic1;
         let w_ref = weights.as_deref();
         let mut actor_loss = 0.0;
-        let v = self.actor.vjp(&xa, n, Pass::Mean, |xi| {
+        let v = self.actor.vjp_for(Needs::Params, &xa, n, Pass::Mean, |xi| {
             let mut free = vec![true; n * ad];
             let a: Vec<f32> = sampled
                 .iter()
@@ -274,7 +274,7 @@ impl Bcq {
                     v.clamp(-m, m)
                 })
                 .collect();
-            let q = critic1.vjp(&concat(&b.obs, od, &a, ad, n), n, Pass::Mean, |q| {
+            let q = critic1.vjp_for(Needs::Input, &concat(&b.obs, od, &a, ad, n), n, Pass::Mean, |q| {
                 actor_loss = -q
                     .iter()
                     .enumerate()

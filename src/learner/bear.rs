@@ -22,7 +22,7 @@
 //! mean action `M·tanh(μ(s))`.
 
 use crate::augment::{concat_rows as concat, CriticSnapshot};
-use crate::nn::{Activation, Adam, MaskRng, Mlp, Pass};
+use crate::nn::{Activation, Adam, MaskRng, Mlp, Needs, Pass};
 use crate::store::{Batch, Normalizer};
 
 use super::common::{
@@ -269,7 +269,7 @@ impl Bear {
         let w_ref = weights.as_deref();
         let mut actor_loss = 0.0f64;
         let mut mmd_mean = 0.0f64;
-        let v = self.actor.vjp(&b.obs, n, Pass::Mean, |raw| {
+        let v = self.actor.vjp_for(Needs::Params, &b.obs, n, Pass::Mean, |raw| {
             let s = tanh_gaussian_sample(raw, n, ad, k, m, rng);
             let mut dl_da = vec![0f32; n * k * ad];
             // MMD per state, on actions scaled into [−1, 1].

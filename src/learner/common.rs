@@ -301,7 +301,7 @@ impl Vae {
         let decoder = &self.decoder;
         let mut dec_grads = Vec::new();
         let mut loss = 0.0f64;
-        let enc = self.encoder.vjp(&x, n, Pass::Mean, |raw| {
+        let enc = self.encoder.vjp_for(Needs::Params, &x, n, Pass::Mean, |raw| {
             let mut z = vec![0f32; n * l];
             let mut sigma_xi = vec![0f32; n * l];
             let mut sigma = vec![0f32; n * l];
@@ -563,11 +563,11 @@ pub fn min_q_action_grad(critics: [&Mlp; 2], x: &[f32], n: usize, od: usize, wei
     let w = |i: usize| weights.map_or(1.0, |w| w[i]);
     let q2 = critics[1].forward(x, n, Pass::Mean);
     let mut q1 = Vec::new();
-    let v1 = critics[0].vjp(x, n, Pass::Mean, |out| {
+    let v1 = critics[0].vjp_for(Needs::Input, x, n, Pass::Mean, |out| {
         q1 = out.to_vec();
         (0..n).map(|i| if out[i] <= q2[i] { -w(i) / n as f32 } else { 0.0 }).collect()
     });
-    let v2 = critics[1].vjp(x, n, Pass::Mean, |out| {
+    let v2 = critics[1].vjp_for(Needs::Input, x, n, Pass::Mean, |out| {
         (0..n).map(|i| if out[i] < q1[i] { -w(i) / n as f32 } else { 0.0 }).collect()
     });
     let width = x.len() / n.max(1);

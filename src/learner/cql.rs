@@ -22,7 +22,7 @@
 //! is on.
 
 use crate::augment::{concat_rows as concat, CriticSnapshot};
-use crate::nn::{Activation, Adam, MaskRng, Mlp, Pass};
+use crate::nn::{Activation, Adam, MaskRng, Mlp, Needs, Pass};
 use crate::store::{Batch, Normalizer};
 
 use super::common::{
@@ -258,7 +258,7 @@ impl Cql {
         let mut actor_loss = 0.0f64;
         let mut mean_logp = 0.0f64;
         let w_ref = weights.as_deref();
-        let actor_vjp = self.actor.vjp(&b.obs, n, Pass::Mean, |raw| {
+        let actor_vjp = self.actor.vjp_for(Needs::Params, &b.obs, n, Pass::Mean, |raw| {
             let s = tanh_gaussian_sample(raw, n, ad, 1, m, rng);
             let x = concat(&b.obs, od, &s.action, ad, n);
             let (dl_da, qmin) = min_q_action_grad([critic1, critic2], &x, n, od, w_ref);
@@ -310,7 +310,7 @@ impl Cql {
             let mut loss = 0.0;
             let mut qs = 0.0;
             let mut gap = 0.0;
-            let v = net.vjp(&rows.rows, rows.total, Pass::Stochastic(&mut self.rng), |q| {
+            let v = net.vjp_for(Needs::Params, &rows.rows, rows.total, Pass::Stochastic(&mut self.rng), |q| {
                 let (td, mut g) = td_grad(&q[..n], &target, weights.as_deref());
                 let (gp, cg) = cql_term(q, &rows.log_density, n, p.n_actions, p.temperature);
                 let coef = (p.cql_alpha * alpha_prime) as f32;
