@@ -63,10 +63,18 @@ fn time<T>(reps: usize, mut f: impl FnMut() -> T) -> f64 {
     t0.elapsed().as_secs_f64() / reps.max(1) as f64
 }
 
+/// One figure of `benches/reference/torch_ref.py PART` under `py` (`None`
+/// when the script fails or torch is missing).
+fn torch_figure(py: &Path, part: &str, key: &str) -> Option<f64> {
+    let out = std::process::Command::new(py).arg("benches/reference/torch_ref.py").arg(part).output().ok()?;
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).ok()?;
+    v.get(key)?.as_f64()
+}
+
 /// Runs the whole table. `scratch` holds temporary files. With `uada_exe`
 /// (the `uada` binary), the peak-memory row runs a pipeline in a child
 /// process, so its peak RSS is the run's alone.
-pub fn run_all(quick: bool, scratch: &Path, dataset: &Path, uada_exe: Option<&Path>) -> Result<Vec<BenchRow>> {
+pub fn run_all(quick: bool, scratch: &Path, dataset: &Path, uada_exe: Option<&Path>, reference: Option<&Path>) -> Result<Vec<BenchRow>> {
     std::fs::create_dir_all(scratch).map_err(|e| crate::Error::io(scratch, e))?;
     let cpus = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(2);
     let all = rayon::ThreadPoolBuilder::new().num_threads(cpus).build().expect("pool");
@@ -177,6 +185,9 @@ pub fn run_all(quick: bool, scratch: &Path, dataset: &Path, uada_exe: Option<&Pa
     let t = time(reps, || store.sample_into(256, &mut rng, None, &mut buf, &mut ids));
     rows.push(row("store sample (batch 256)", 256.0 / t, "rows/s"));
 
+    // (stage, ours, PyTorch just before, PyTorch just after, unit)
+    let mut adjacent_rows: Vec<(&str, f64, f64, f64, &str)> = Vec::new();
+
     // Augmenters on a 256-row batch, 3×256 critics (DESIGN §6 shape).
     let norm = Normalizer::fit(&data);
     let params = Td3BcParams { hidden: vec![256, 256, 256], ..Td3BcParams::default() };
@@ -201,7 +212,13 @@ pub fn run_all(quick: bool, scratch: &Path, dataset: &Path, uada_exe: Option<&Pa
         let mut a = Augmenter::new(AugmentParams { method, mc_samples: t_passes, ..AugmentParams::default() }, 4)?;
         pool.install(|| a.augment(&snap, &batch, &bids));
         let reps = if quick { 1 } else if t_passes == 100 { 6 } else { 20 };
+        let adjacent = label == "augment uada T=100";
+        let torch_before = if adjacent { reference.and_then(|py| torch_figure(py, "uada", "uada_t100_transitions_per_s")) } else { None };
         let t = time(reps, || pool.install(|| a.augment(&snap, &batch, &bids)));
+        let torch_after = if adjacent { reference.and_then(|py| torch_figure(py, "uada", "uada_t100_transitions_per_s")) } else { None };
+        if let (Some(b), Some(af)) = (torch_before, torch_after) {
+            adjacent_rows.push(("augment uada T=100", 256.0 / t, b, af, "transitions/s"));
+        }
         let mut r = row(format!("{label} (batch 256, 3×256)"), 256.0 / t, "transitions/s");
         if method == Method::Uada {
             let gf = 2.0 * t_passes as f64 * 256.0 * 2.0 * macs / t / 1e9;
@@ -233,10 +250,16 @@ pub fn run_all(quick: bool, scratch: &Path, dataset: &Path, uada_exe: Option<&Pa
         pool.install(|| learner.update(&batches[0]));
         let steps = if quick { 20 } else { 200 };
         let mut k = 0;
+        let adjacent = std::ptr::eq(pool, &all_fast);
+        let torch_before = if adjacent { reference.and_then(|py| torch_figure(py, "td3bc", "td3bc_updates_per_s")) } else { None };
         let t = time(steps, || {
             k += 1;
             pool.install(|| learner.update(&batches[k % batches.len()]))
         });
+        let torch_after = if adjacent { reference.and_then(|py| torch_figure(py, "td3bc", "td3bc_updates_per_s")) } else { None };
+        if let (Some(b), Some(a)) = (torch_before, torch_after) {
+            adjacent_rows.push(("td3bc update", 1.0 / t, b, a, "updates/s"));
+        }
         let mut r = row(label, 1.0 / t, "updates/s");
         r.gflops = Some(flops / t / 1e9);
         if std::ptr::eq(pool, &all_fast) {
@@ -252,6 +275,15 @@ pub fn run_all(quick: bool, scratch: &Path, dataset: &Path, uada_exe: Option<&Pa
     let mut r = row("td3bc fast path / dfdx ops, 1 thread", td3bc_rates[0] / td3bc_rates[1], "ratio");
     r.note = "same run".into();
     rows.push(r);
+    for (what, ours, before, after, unit) in adjacent_rows {
+        let torch = 0.5 * (before + after);
+        let mut r = row(format!("PyTorch {what}, {cpus} threads, run beside ours"), torch, unit);
+        r.note = format!("mean of {before:.1} just before and {after:.1} just after our figure");
+        rows.push(r);
+        let mut r = row(format!("{what} ({cpus} threads) / PyTorch beside it"), ours / torch, "ratio");
+        r.note = format!("target ≥ {}", if what.starts_with("td3bc") { "1.5" } else { "3" });
+        rows.push(r);
+    }
     // The other learners with their papers' network sizes.
     for algo in ["cql", "bcq", "bear"] {
         let lc: crate::config::LearnerConfig = toml::from_str(&format!("algo = \"{algo}\"")).expect("defaults");

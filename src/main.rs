@@ -503,7 +503,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             let before = reference.as_deref().map(run_reference).transpose()?;
             let scratch = std::env::temp_dir().join(format!("uada-bench-{}", std::process::id()));
             let exe = std::env::current_exe().ok();
-            let rows = uada::bench::run_all(quick, &scratch, &dataset, exe.as_deref());
+            let rows = uada::bench::run_all(quick, &scratch, &dataset, exe.as_deref(), reference.as_deref());
             let _ = std::fs::remove_dir_all(&scratch);
             let rows = rows?;
             let after = reference.as_deref().map(run_reference).transpose()?;

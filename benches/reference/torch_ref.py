@@ -7,8 +7,10 @@ Times, on CPU with 2 threads, the same work as uada's bench rows:
 - one TD3+BC update (batch 256, 256-256 networks, CORL settings).
 
 Prints one JSON object: {"torch": version, "uada_t100_transitions_per_s": ...,
-"uada_t10_transitions_per_s": ..., "td3bc_updates_per_s": ...}. Exits 3 when
-torch is not installed.
+"uada_t10_transitions_per_s": ..., "td3bc_updates_per_s": ...}. Arguments
+`uada` and/or `td3bc` run only those parts (`uada bench` runs each right
+before and after its own figure, so both see the machine in the same state).
+Exits 3 when torch is not installed.
 """
 import copy
 import json
@@ -60,7 +62,8 @@ def main():
     s, a = torch.randn(B, OD), torch.rand(B, AD) * 2 - 1
     r, s2, nd = torch.randn(B), torch.randn(B, OD), torch.ones(B)
     out = {"torch": torch.__version__}
-    for t_passes, reps in [(10, 20), (100, 5)]:
+    parts = sys.argv[1:] or ["uada", "td3bc"]
+    for t_passes, reps in [(10, 20), (100, 5)] if "uada" in parts else []:
         uada_batch(t_passes, crit[0], crit[1], crit[2], actor, s, a, r, s2, nd)
         t0 = time.perf_counter()
         for _ in range(reps):
@@ -94,6 +97,9 @@ def main():
                     for pp, tp in zip(net.parameters(), tgt.parameters()):
                         tp.mul_(0.995).add_(0.005 * pp)
 
+    if "td3bc" not in parts:
+        print(json.dumps(out))
+        return
     for i in range(10):
         update(i)
     n = 100

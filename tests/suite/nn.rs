@@ -352,3 +352,33 @@ fn avx512_sgemm_matches_a_reference_and_ignores_the_thread_count() {
         }
     }
 }
+
+/// TD3+BC on the fast path gives the same bits on 1 and 2 threads: the two
+/// critics train at once on split mask generators, and multiplies split
+/// rows and panels but never depth.
+#[test]
+fn td3bc_updates_do_not_depend_on_the_thread_count() {
+    use uada::store::Batch;
+    let n = 256;
+    let mut r = MaskRng::new(9);
+    let b = Batch {
+        n,
+        obs_dim: 17,
+        act_dim: 6,
+        obs: (0..n * 17).map(|_| r.normal() as f32).collect(),
+        action: (0..n * 6).map(|_| (r.uniform() as f32 - 0.5) * 2.0).collect(),
+        reward: (0..n).map(|_| r.normal() as f32).collect(),
+        next_obs: (0..n * 17).map(|_| r.normal() as f32).collect(),
+        not_done: vec![1.0; n],
+        augmented_rows: 0,
+    };
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        pool.install(|| {
+            let mut agent = Td3Bc::new(Td3BcParams::default(), 17, 6, 1.0, 3);
+            let losses: Vec<f64> = (0..4).map(|_| agent.update(&b).critic_loss).collect();
+            (agent.critic1.params(), agent.critic2.params(), agent.actor.params(), losses)
+        })
+    };
+    assert_eq!(run(1), run(2));
+}
