@@ -444,7 +444,7 @@ fn blocks_in_parallel(
     path: &Path,
     batch_rows: usize,
     threads: usize,
-    direct: Option<(usize, usize)>,
+    direct: Option<(usize, usize, usize)>,
     spare: impl Fn() -> Option<Transitions> + Sync,
     mut each: impl FnMut(Transitions) -> Result<()>,
 ) -> Result<()> {
@@ -460,10 +460,10 @@ fn blocks_in_parallel(
         .collect();
     let arrow = |g: usize| TransitionReader::open_groups(path, batch_rows, Some(&[g]))?.collect::<Result<Vec<_>>>();
     let decode = |g: usize| -> Result<Vec<Transitions>> {
-        if let Some((od, ad)) = direct {
+        if let Some((od, ad, file_len)) = direct {
             // A reader of its own per task: readers over one `File` share
             // its seek position.
-            let block = guard_panics(path, || crate::pages::decode_row_group(path, &open_serialized(path)?, g, starts[g], od, ad, spare()))?;
+            let block = guard_panics(path, || crate::pages::decode_row_group(path, &open_serialized(path)?, g, starts[g], od, ad, file_len, spare()))?;
             if let Some(t) = block {
                 return Ok(vec![t]);
             }
@@ -487,8 +487,9 @@ fn blocks_in_parallel(
 
 /// A reader for [`crate::pages`] and the file's widths, when the file is
 /// in the writer's own layout (dataset columns only, exactly our Arrow
-/// types); `None` sends every row group through the Arrow reader.
-fn direct_reader(path: &Path) -> Result<Option<(usize, usize)>> {
+/// types), with the file's length; `None` sends every row group through
+/// the Arrow reader.
+fn direct_reader(path: &Path) -> Result<Option<(usize, usize, usize)>> {
     let probe = TransitionReader::open(path)?;
     let (od, ad) = (probe.obs_dim, probe.act_dim);
     if probe.has_provenance || od == 0 || ad == 0 {
@@ -502,7 +503,8 @@ fn direct_reader(path: &Path) -> Result<Option<(usize, usize)>> {
         return Ok(None);
     }
     let reader = guard_panics(path, || open_serialized(path))?;
-    Ok(crate::pages::layout_matches(&reader).then_some((od, ad)))
+    let file_len = std::fs::metadata(path).map_err(|e| Error::io(path, e))?.len() as usize;
+    Ok(crate::pages::layout_matches(&reader).then_some((od, ad, file_len)))
 }
 
 fn open_serialized(path: &Path) -> Result<parquet::file::reader::SerializedFileReader<File>> {

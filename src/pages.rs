@@ -56,9 +56,10 @@ pub fn layout_matches(reader: &SerializedFileReader<File>) -> bool {
         })
 }
 
-/// Decodes row group `g` (rows `row0..`) into a block (`into`, reused
-/// when given, or a new one), or `Ok(None)` when one of its pages is laid
-/// out in a way this module leaves to the Arrow reader.
+/// Decodes row group `g` (rows `row0..`) of a file of `file_len` bytes
+/// into a block (`into`, reused when given, or a new one), or `Ok(None)`
+/// when the row group is laid out in a way this module leaves to the Arrow
+/// reader.
 pub fn decode_row_group(
     path: &Path,
     reader: &SerializedFileReader<File>,
@@ -66,10 +67,20 @@ pub fn decode_row_group(
     row0: u64,
     obs_dim: usize,
     act_dim: usize,
+    file_len: usize,
     into: Option<Transitions>,
 ) -> Result<Option<Transitions>> {
     let rg = reader.get_row_group(g).map_err(|e| parquet_err(path, e))?;
     let rows = rg.metadata().num_rows().max(0) as usize;
+    // The block is sized from the footer before any page is read. A row
+    // count far beyond what the file's bytes could plausibly hold (float
+    // data compresses a few times, not a hundred) goes to the Arrow reader,
+    // which allocates batch by batch: a damaged or forged footer then costs
+    // an error, not a huge allocation.
+    let row_bytes = 4 * (2 * obs_dim + act_dim + 1) + 14;
+    if rows.saturating_mul(row_bytes) > file_len.saturating_mul(64).saturating_add(64 << 20) {
+        return Ok(None);
+    }
     let mut t = match into {
         Some(t) => resized(t, obs_dim, act_dim, rows),
         None => Transitions::zeroed(obs_dim, act_dim, rows),
