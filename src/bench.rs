@@ -171,6 +171,15 @@ pub fn run_all(quick: bool, scratch: &Path, dataset: &Path, uada_exe: Option<&Pa
         let mut rd = row(format!("parquet read {codec:?} into the store via Arrow ({cpus} threads)"), n as f64 / t, "rows/s");
         rd.note = format!("page decoding / this: {:.2}", direct_rate / (n as f64 / t));
         rows.push(rd);
+        // pyarrow on the same file, into contiguous numpy arrays.
+        if let Some(rate) = reference.and_then(|py| {
+            let out = std::process::Command::new(py).arg("benches/reference/arrow_read.py").arg(&file).output().ok()?;
+            serde_json::from_slice::<serde_json::Value>(&out.stdout).ok()?.get("rows_per_s")?.as_f64()
+        }) {
+            let mut rd = row(format!("pyarrow read {codec:?} into numpy ({cpus} threads)"), rate, "rows/s");
+            rd.note = format!("same file, best of 3; ours (page decoding) / this: {:.2}", direct_rate / rate);
+            rows.push(rd);
+        }
     }
 
     // Store insert and sample.
