@@ -12,9 +12,12 @@
 //! operands given by element pointers and (column, row) strides, so the
 //! three layouts the backward pass needs (`X·Wᵀ`, `Gᵀ·X`, `G·W`) need no
 //! transposed copies. `k` is cut into blocks of [`KC`]; each block packs `B`
-//! into panels of [`NR`] columns (zero-padded) and each strip of [`MR`] rows
-//! of `A` into a contiguous buffer, then the micro-kernel keeps an
-//! `MR × NR` tile of `C` in 16 registers.
+//! into panels of [`NR`] columns (zero-padded; a transposed `B` with AVX-512
+//! gathers), and the micro-kernel keeps an `MR × NR` tile of `C` in 16
+//! registers while it broadcasts `A`'s elements straight from `A` (its rows
+//! or columns stay in L1 across a tile). Outputs at most six columns wide
+//! (a network's last layer) take a dot-product path instead of a tile that
+//! would waste most of its lanes.
 //!
 //! Results do not depend on the thread count: threads split rows and column
 //! panels, never `k`, so every element sums its products in the same order.
