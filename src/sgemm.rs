@@ -82,7 +82,7 @@ thread_local! {
     static PACKED_B: std::cell::Cell<Vec<f32>> = const { std::cell::Cell::new(Vec::new()) };
 }
 
-/// Rows of `A` packed together (and kept in L2) by one task.
+/// Rows of `A` one task runs down each panel of `B` (they stay in L2).
 pub const MC: usize = 128;
 
 /// A buffer of at least `len` floats from `slot`, and the offset of its
@@ -102,10 +102,11 @@ fn scratch(slot: &'static std::thread::LocalKey<std::cell::Cell<Vec<f32>>>, len:
 /// rayon tasks on the current pool when `threads > 1` and the product is
 /// big enough.
 ///
-/// Loop order (BLIS): for each depth block, `B` is packed once; each task
-/// packs a block of up to [`MC`] rows of `A` (it stays in L2) and, for each
-/// panel of `B` in its share (the panel stays in L1), runs the micro-kernel
-/// down the block's strips.
+/// Loop order (BLIS): for each depth block, `B` is packed once (by the
+/// tasks that use each panel, or in parallel beforehand); a task takes
+/// blocks of up to [`MC`] rows of `A` (they stay in L2) and, for each panel
+/// of `B` in its share (the panel stays in L1), runs the micro-kernel down
+/// the block's strips of [`MR`] rows.
 ///
 /// # Safety
 /// The CPU must support AVX-512F ([`available`]); every element the
