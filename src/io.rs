@@ -492,9 +492,10 @@ fn blocks_in_parallel(
 fn direct_reader(path: &Path) -> Result<Option<(usize, usize, usize)>> {
     let probe = TransitionReader::open(path)?;
     let (od, ad) = (probe.obs_dim, probe.act_dim);
-    if probe.has_provenance || od == 0 || ad == 0 {
+    if od == 0 || ad == 0 {
         return Ok(None);
     }
+    // Exactly the dataset columns (no provenance) with our types.
     let want = schema::transition_schema(od, ad, false);
     let got = arrow::record_batch::RecordBatchReader::schema(&probe.reader);
     let same = got.fields().len() == want.fields().len()

@@ -52,7 +52,6 @@ pub fn layout_matches(reader: &SerializedFileReader<File>) -> bool {
             path.first().map(String::as_str) == Some(name)
                 && c.physical_type() == ty
                 && (c.max_rep_level(), c.max_def_level()) == if list { (1, 1) } else { (0, 0) }
-                && c.self_type().is_primitive()
         })
 }
 
@@ -60,6 +59,7 @@ pub fn layout_matches(reader: &SerializedFileReader<File>) -> bool {
 /// into a block (`into`, reused when given, or a new one), or `Ok(None)`
 /// when the row group is laid out in a way this module leaves to the Arrow
 /// reader.
+#[allow(clippy::too_many_arguments)]
 pub fn decode_row_group(
     path: &Path,
     reader: &SerializedFileReader<File>,
@@ -177,7 +177,7 @@ fn floats(at: &Where, pages: &mut dyn PageReader, width: usize, list: bool, out:
 
 /// Decodes one column chunk of a fixed-width physical type into `out`
 /// (`rows × width` values); a `list` column's pages carry levels.
-fn column<T: Copy + Default>(
+fn column<T: Copy>(
     at: &Where,
     pages: &mut dyn PageReader,
     width: usize,
@@ -374,7 +374,7 @@ fn check_levels(at: &Where, buf: &[u8], n: usize, first: usize, width: usize, ki
 /// `dst.len()` values).
 fn copy_plain<T: Copy>(dst: &mut [T], src: &[u8], read: &impl Fn(&[u8]) -> T) {
     let size = std::mem::size_of::<T>();
-    debug_assert_eq!(src.len(), dst.len() * size);
+    debug_assert_eq!(src.len(), std::mem::size_of_val(dst));
     if cfg!(target_endian = "little") {
         // SAFETY: T is f32, u32 or u64 here, whose in-memory form on a
         // little-endian target is their PLAIN encoding; the lengths match.

@@ -516,8 +516,6 @@ pub fn train_critics(
     // are those of training them one after the other.
     let [c1, c2] = critics;
     let [o1, o2] = opts;
-    let mut r1 = rng.clone();
-    let mut r2;
     let train = |net: &mut Mlp, opt: &mut Adam, r: &mut MaskRng| {
         let mut loss = 0.0;
         let v = net.vjp_for(Needs::Params, x, n, Pass::Stochastic(r), |q| {
@@ -529,17 +527,16 @@ pub fn train_critics(
         (loss, v.out)
     };
     let ((l1, q1), (l2, _)) = if rayon::current_num_threads() > 1 && crate::nn::backend() == crate::nn::Backend::Fast {
-        r2 = rng.clone();
+        let mut r1 = rng.clone();
+        let mut r2 = rng.clone();
         r2.discard(c1.mask_draws(n));
-        crate::nn::join(|| train(c1, o1, &mut r1), || train(c2, o2, &mut r2))
+        let both = crate::nn::join(|| train(c1, o1, &mut r1), || train(c2, o2, &mut r2));
+        *rng = r2;
+        both
     } else {
-        let first = train(c1, o1, &mut r1);
-        // Sequentially the second critic continues the first one's stream
-        // (the same state as the split generator on the fast path).
-        r2 = r1.clone();
-        (first, train(c2, o2, &mut r2))
+        let first = train(c1, o1, rng);
+        (first, train(c2, o2, rng))
     };
-    *rng = r2;
     (l1 + l2, q1.iter().map(|&q| q as f64).sum::<f64>())
 }
 
