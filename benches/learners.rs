@@ -13,7 +13,7 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use uada::config::PipelineConfig;
+use uada::pipeline::config::PipelineConfig;
 use uada::pipeline::{self, RunOptions, RunSummary};
 
 fn mean_std(v: &[f64]) -> (f64, f64) {
@@ -107,9 +107,14 @@ fn main() {
         series.push((label.clone(), pts));
     }
     let refs: Vec<(&str, Vec<(f64, f64, f64)>)> = series.iter().map(|(n, p)| (n.as_str(), p.clone())).collect();
-    uada::png::band_chart("pendulum-medium-v0: learners, mean and std over seeds", "learner step", "normalised score", &refs)
-        .save(&out_root.join("learners_curves.png"))
-        .unwrap();
+    uada::plot::band_chart(
+        &out_root.join("learners_curves.png"),
+        "pendulum-medium-v0: learners, mean ± std over seeds",
+        "learner step (updates)",
+        "normalised score (0 = random, 100 = expert)",
+        &refs,
+    )
+    .unwrap();
     std::fs::write(
         out_root.join("learners.json"),
         serde_json::to_vec_pretty(&serde_json::json!({ "seeds": seeds, "rows": json_rows })).unwrap(),

@@ -14,9 +14,9 @@
 
 use std::path::Path;
 
-use uada::collect;
-use uada::config::PipelineConfig;
-use uada::io;
+use uada::tools::collect;
+use uada::pipeline::config::PipelineConfig;
+use uada::data::io;
 use uada::pipeline::{self, RunOptions, RunSummary};
 
 fn mean_std(v: &[f64]) -> (f64, f64) {
@@ -102,8 +102,14 @@ fn main() {
         })
         .collect();
     let refs: Vec<(&str, Vec<(f64, f64, f64)>)> = series.iter().map(|(l, p)| (l.as_str(), p.clone())).collect();
-    let svg = uada::plot::band_chart("pendulum-medium-v0: normalised score", "learner step", "normalised score", &refs);
-    std::fs::write(out_root.join("quality_curves.svg"), svg).unwrap();
+    uada::plot::band_chart(
+        &out_root.join("quality_curves.svg"),
+        "pendulum-medium-v0: normalised score",
+        "learner step (updates)",
+        "normalised score (0 = random, 100 = expert)",
+        &refs,
+    )
+    .unwrap();
     let json = serde_json::json!({ "behaviour_score": behaviour, "seeds": seeds, "rows": json_rows, "updates_ratio_on_off": ups(1) / ups(0) });
     std::fs::write(out_root.join("quality.json"), serde_json::to_string_pretty(&json).unwrap()).unwrap();
     println!("curves: target/bench/quality_curves.svg, numbers: target/bench/quality.json");

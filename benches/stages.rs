@@ -8,12 +8,12 @@ use std::hint::black_box;
 
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion, Throughput};
 use uada::augment::{AugmentParams, Augmenter, Method};
-use uada::bench::synthetic;
-use uada::io::{self, TransitionReader, WriteOptions};
+use uada::tools::bench::synthetic;
+use uada::data::io::{self, TransitionReader, WriteOptions};
 use uada::learner::{Td3Bc, Td3BcParams};
 use uada::nn::MaskRng;
-use uada::schema::{DatasetMeta, Transitions};
-use uada::store::{Batch, Normalizer, ReplayStore};
+use uada::data::schema::{DatasetMeta, Transitions};
+use uada::replay::{Batch, Normalizer, ReplayStore};
 
 const ROWS: usize = 200_000;
 
@@ -102,7 +102,7 @@ fn learner(c: &mut Criterion) {
     // update is tens to hundreds of milliseconds).
     g.sample_size(10);
     for algo in ["cql", "bcq", "bear"] {
-        let lc: uada::config::LearnerConfig = toml::from_str(&format!("algo = \"{algo}\"")).unwrap();
+        let lc: uada::learner::Config = toml::from_str(&format!("algo = \"{algo}\"")).unwrap();
         let mut agent = uada::learner::Agent::new(&lc, 17, 6, 1.0, 0);
         g.bench_function(format!("{algo}_update_256"), |b| {
             b.iter(|| {

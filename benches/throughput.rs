@@ -15,8 +15,8 @@ use std::time::Instant;
 use uada::augment::{AugmentParams, Augmenter, Method};
 use uada::learner::{Td3Bc, Td3BcParams};
 use uada::nn::{self, MaskRng};
-use uada::schema::Transitions;
-use uada::store::{Batch, Normalizer};
+use uada::data::schema::Transitions;
+use uada::replay::{Batch, Normalizer};
 
 fn synthetic(rows: usize, od: usize, ad: usize, seed: u64) -> Transitions {
     let mut r = MaskRng::new(seed);

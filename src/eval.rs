@@ -8,8 +8,9 @@ use crate::env;
 use crate::error::Result;
 use crate::learner::Policy;
 use crate::nn::MaskRng;
-use crate::schema::DatasetMeta;
-use crate::store::Normalizer;
+use crate::data::schema::DatasetMeta;
+use crate::replay::Normalizer;
+use serde::Deserialize;
 
 /// Returns of one evaluation.
 #[derive(Debug, Clone, PartialEq)]
@@ -69,4 +70,39 @@ pub fn evaluate(
         mean_return: mean,
         std_return: std,
     })
+}
+
+/// `[eval]`: periodic evaluation in the environment.
+#[derive(Debug, Clone, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    /// Evaluate every this many learner steps (0: only at the end).
+    #[serde(default = "default_eval_every")]
+    pub every: u64,
+    #[serde(default = "default_eval_episodes")]
+    pub episodes: usize,
+}
+
+fn default_eval_every() -> u64 {
+    5_000
+}
+fn default_eval_episodes() -> usize {
+    10
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        toml::from_str("").expect("all eval fields have defaults")
+    }
+}
+
+impl Config {
+    /// Every out-of-range value, each naming its `eval.` key.
+    pub fn problems(&self) -> Vec<String> {
+        let mut p = Vec::new();
+        if self.episodes == 0 {
+            p.push("eval.episodes: must be at least 1, got 0".into());
+        }
+        p
+    }
 }

@@ -8,13 +8,13 @@
 
 use std::path::PathBuf;
 
-use crate::config::PipelineConfig;
-use crate::convert::{ConvertOptions, Format};
-use crate::io::{Codec, TransitionReader};
+use crate::pipeline::config::PipelineConfig;
+use crate::data::convert::{ConvertOptions, Format};
+use crate::data::io::{Codec, TransitionReader};
 
 /// libfuzzer-sys installs a panic hook that aborts at once, even for a
 /// panic the code under test catches and reports as an error (as
-/// [`crate::io::guard_panics`] does). Restoring the default hook keeps those
+/// [`crate::data::io::guard_panics`] does). Restoring the default hook keeps those
 /// recoverable; a panic that escapes still reaches libfuzzer-sys's own
 /// `catch_unwind`, which aborts and records the crash.
 fn init() {
@@ -46,7 +46,7 @@ pub fn transition_reader(data: &[u8]) {
     }
     // The source stage's reader, whose row groups in the writer's layout
     // decode straight from their pages.
-    let _ = crate::io::for_each_block_parallel(&path, 64, 1, |_| Ok(()));
+    let _ = crate::data::io::for_each_block_parallel(&path, 64, 1, |_| Ok(()));
 }
 
 /// A converter on a file of the given format, output to a scratch Parquet file.
@@ -70,7 +70,7 @@ pub fn convert(format: Format, data: &[u8]) {
         codec: Codec::Snappy,
         chunk_rows: 64,
     };
-    let _ = crate::convert::convert(&input, &output, &opts);
+    let _ = crate::data::convert::convert(&input, &output, &opts);
 }
 
 /// The pipeline-file parser and validator.
@@ -81,6 +81,6 @@ pub fn pipeline_toml(data: &[u8]) {
     };
     if let Ok(cfg) = PipelineConfig::from_toml(text, std::path::Path::new("fuzz.toml")) {
         let _ = cfg.validate();
-        let _ = crate::resume::fingerprint(&cfg, cfg.seed, 3, 1, 10);
+        let _ = crate::pipeline::resume::fingerprint(&cfg, cfg.seed, 3, 1, 10);
     }
 }

@@ -1,30 +1,34 @@
 //! uada: uncertainty-aware data augmentation for offline RL.
+//!
+//! The modules are layered; each imports only the ones above it in this list:
+//!
+//! - [`error`]: the crate's error type;
+//! - [`data`]: the transition table (schema, streaming reader and writer,
+//!   page decoding, format conversion, dataset report);
+//! - [`nn`]: networks with runtime widths, their backward passes, the
+//!   AVX-512 multiply, Adam, MC-dropout masks, safetensors checkpoints;
+//! - [`env`]: the built-in environments;
+//! - [`replay`]: the replay store, the state normaliser, learner batches;
+//! - [`learner`]: TD3+BC, CQL, BCQ, BEAR/UWAC, their configs, policies and
+//!   the critic snapshots they publish;
+//! - [`augment`]: UADA and the S4RL baselines;
+//! - [`eval`]: scoring a policy in an environment;
+//! - [`plot`]: charts (plotters);
+//! - [`pipeline`]: the dataflow run: stages, channels, checkpoints, resume;
+//! - [`tools`]: what is built on runs (experiments, benchmarks, soak,
+//!   offline augmentation, data collection);
+//! - [`fuzzing`]: entry points of the fuzz targets.
 pub mod error;
-pub mod io;
-pub mod pages;
+pub mod data;
 pub mod nn;
-#[cfg(target_arch = "x86_64")]
-pub mod sgemm;
-pub mod schema;
+pub mod env;
+pub mod replay;
+pub mod learner;
+pub mod augment;
+pub mod eval;
+pub mod plot;
+pub mod pipeline;
+pub mod tools;
+pub mod fuzzing;
 
 pub use error::{Error, Result};
-pub mod collect;
-pub mod env;
-pub mod augment;
-pub mod store;
-pub mod learner;
-pub mod eval;
-pub mod config;
-pub mod pipeline;
-pub mod plot;
-pub mod convert;
-pub mod inspect;
-pub mod offline;
-pub mod bench;
-pub mod experiment;
-pub mod png;
-pub mod soak;
-pub mod checkpoint;
-pub mod signal;
-pub mod resume;
-pub mod fuzzing;

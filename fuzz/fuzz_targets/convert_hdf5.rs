@@ -1,2 +1,2 @@
 #![no_main]
-libfuzzer_sys::fuzz_target!(|data: &[u8]| uada::fuzzing::convert(uada::convert::Format::D4rl, data));
+libfuzzer_sys::fuzz_target!(|data: &[u8]| uada::fuzzing::convert(uada::data::convert::Format::D4rl, data));

@@ -1,2 +1,2 @@
 #![no_main]
-libfuzzer_sys::fuzz_target!(|data: &[u8]| uada::fuzzing::convert(uada::convert::Format::Npz, data));
+libfuzzer_sys::fuzz_target!(|data: &[u8]| uada::fuzzing::convert(uada::data::convert::Format::Npz, data));

@@ -16,9 +16,10 @@
 //! `φ·M` from the decoded one in any dimension. Acting decodes
 //! `eval_candidates` actions, perturbs them and takes the best under `Q_1`.
 
-use crate::augment::{concat_rows as concat, CriticSnapshot};
+use crate::nn::concat_rows as concat;
+use super::snapshot::CriticSnapshot;
 use crate::nn::{Activation, Adam, MaskRng, Mlp, Needs, Pass};
-use crate::store::{Batch, Normalizer};
+use crate::replay::{Batch, Normalizer};
 
 use super::common::{
     mean_weight, plain_spec, repeat_each, soft_clipped_target, train_critics, uwac_weights, Policy, Vae,

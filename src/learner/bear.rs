@@ -21,9 +21,10 @@
 //! variants is left out, `log λ` starts at 0, and acting uses the policy's
 //! mean action `M·tanh(μ(s))`.
 
-use crate::augment::{concat_rows as concat, CriticSnapshot};
+use crate::nn::concat_rows as concat;
+use super::snapshot::CriticSnapshot;
 use crate::nn::{Activation, Adam, MaskRng, Mlp, Needs, Pass};
-use crate::store::{Batch, Normalizer};
+use crate::replay::{Batch, Normalizer};
 
 use super::common::{
     mean_weight, min_q_action_grad, mmd, plain_spec, repeat_each, soft_clipped_target, tanh_gaussian_sample,

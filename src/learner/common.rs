@@ -5,9 +5,10 @@
 //! Losses that are plain functions of network outputs are differentiated by
 //! hand here and pushed through the networks with [`Mlp::vjp`].
 
-use crate::augment::{self, concat_rows, AugmentParams, CriticSnapshot, UncertaintyOf};
+use crate::nn::concat_rows;
+use super::snapshot::{self, CriticSnapshot, McSpec, UncertaintyOf};
 use crate::nn::{Activation, Adam, MaskRng, Mlp, MlpSpec, Needs, Pass};
-use crate::store::{Batch, Normalizer};
+use crate::replay::{Batch, Normalizer};
 
 /// CORL's tanh-Gaussian head: `log σ = clamp(raw − 1, −20, 2)`.
 pub const LOG_STD_MIN: f32 = -20.0;
@@ -464,12 +465,12 @@ pub fn uwac_weights(
         normalizer: Normalizer::identity(od),
         gamma,
     };
-    let p = AugmentParams {
+    let p = McSpec {
         mc_samples,
-        uncertainty_of: UncertaintyOf::Target,
-        ..AugmentParams::default()
+        sigma2: 0.0,
+        of: UncertaintyOf::Target,
     };
-    let vars = augment::uncertainty(&snap, &p, &b.obs, &b.action, &b.reward, &b.next_obs, &b.not_done, b.n, rng);
+    let vars = snapshot::uncertainty(&snap, &p, &b.obs, &b.action, &b.reward, &b.next_obs, &b.not_done, b.n, rng);
     vars.iter().map(|&v| uwac_weight(v, beta, w_max) as f32).collect()
 }
 

@@ -21,9 +21,10 @@
 //! action `M·tanh(μ(s))` is what evaluation runs. `w = 1` unless UWAC weighting
 //! is on.
 
-use crate::augment::{concat_rows as concat, CriticSnapshot};
+use crate::nn::concat_rows as concat;
+use super::snapshot::CriticSnapshot;
 use crate::nn::{Activation, Adam, MaskRng, Mlp, Needs, Pass};
-use crate::store::{Batch, Normalizer};
+use crate::replay::{Batch, Normalizer};
 
 use super::common::{
     mean_weight, min_q_action_grad, plain_spec, repeat_each, tanh_gaussian_sample, td_grad, uwac_weights, Policy,

@@ -9,7 +9,9 @@
 pub mod bcq;
 pub mod bear;
 pub mod common;
+pub mod config;
 pub mod cql;
+pub mod snapshot;
 pub mod td3bc;
 
 use std::path::Path;
@@ -17,14 +19,14 @@ use std::path::Path;
 pub use bcq::{Bcq, BcqParams};
 pub use bear::{Bear, BearParams};
 pub use common::{uwac_weight, Kernel, Policy};
+pub use config::{Algo, Config};
 pub use cql::{Cql, CqlParams};
+pub use snapshot::{CriticSnapshot, McSpec, UncertaintyOf};
 pub use td3bc::{Td3Bc, Td3BcParams};
 
-use crate::augment::CriticSnapshot;
-use crate::config::{Algo, LearnerConfig};
 use crate::error::{Error, Result};
 use crate::nn::{Adam, Checkpoint, MaskRng, Mlp};
-use crate::store::{Batch, Normalizer};
+use crate::replay::{Batch, Normalizer};
 
 /// Losses and statistics of one update.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -50,7 +52,7 @@ pub enum Agent {
 
 impl Agent {
     /// A fresh learner as the `[learner]` table describes it.
-    pub fn new(cfg: &LearnerConfig, obs_dim: usize, act_dim: usize, max_action: f32, seed: u64) -> Agent {
+    pub fn new(cfg: &Config, obs_dim: usize, act_dim: usize, max_action: f32, seed: u64) -> Agent {
         match cfg.algo {
             Algo::Td3bc => Agent::Td3Bc(Td3Bc::new(cfg.td3bc_params(), obs_dim, act_dim, max_action, seed)),
             Algo::Cql => Agent::Cql(Cql::new(cfg.cql_params(), obs_dim, act_dim, max_action, seed)),
@@ -276,7 +278,7 @@ impl Agent {
     /// Saves every network, the normalisation and the metadata needed to
     /// rebuild the agent (DESIGN §5 names; the full `[learner]` table as
     /// JSON under `learner_config`).
-    pub fn save(&self, path: &Path, cfg: &LearnerConfig, normalizer: &Normalizer, extra: &[(&str, String)]) -> Result<()> {
+    pub fn save(&self, path: &Path, cfg: &Config, normalizer: &Normalizer, extra: &[(&str, String)]) -> Result<()> {
         let mut me = self.clone();
         let (od, ad, max_action) = me.dims();
         let mut ck = Checkpoint::new();
@@ -303,7 +305,7 @@ impl Agent {
         md.insert("max_action".into(), max_action.to_string());
         md.insert("gamma".into(), cfg.gamma.to_string());
         md.insert("learner_steps".into(), self.steps().to_string());
-        md.insert("uada.schema_version".into(), crate::schema::SCHEMA_VERSION.to_string());
+        md.insert("uada.schema_version".into(), crate::data::schema::SCHEMA_VERSION.to_string());
         md.insert(
             "learner_config".into(),
             serde_json::to_string(cfg).map_err(|e| Error::Other(format!("learner config: {e}")))?,
@@ -322,7 +324,7 @@ impl Agent {
             let (a, norm, ck) = Td3Bc::load(path)?;
             return Ok((Agent::Td3Bc(a), norm, ck));
         };
-        let cfg: LearnerConfig = serde_json::from_str(json).map_err(|e| Error::Checkpoint {
+        let cfg: Config = serde_json::from_str(json).map_err(|e| Error::Checkpoint {
             path: path.to_path_buf(),
             message: format!("metadata `learner_config` is not a learner table: {e}"),
         })?;

@@ -21,12 +21,13 @@
 
 use std::path::Path;
 
-use crate::augment::{self, concat_rows as concat, AugmentParams, CriticSnapshot, UncertaintyOf};
+use crate::nn::concat_rows as concat;
+use super::snapshot::{self, CriticSnapshot, McSpec, UncertaintyOf};
 use super::common::{mean_weight, train_critics, uwac_weight, Policy};
 use super::UpdateStats;
 use crate::error::{Error, Result};
 use crate::nn::{Activation, Adam, Checkpoint, MaskRng, Mlp, MlpSpec, Needs, Pass};
-use crate::store::{Batch, Normalizer};
+use crate::replay::{Batch, Normalizer};
 
 /// TD3+BC hyperparameters (defaults: CORL).
 #[derive(Debug, Clone, PartialEq)]
@@ -208,12 +209,12 @@ impl Td3Bc {
     /// UWAC weights `clamp(β / Var, 0, w_max)` for a batch.
     pub fn uwac_weights(&mut self, b: &Batch) -> (Vec<f32>, Vec<f64>) {
         let snap = self.snapshot(0, Normalizer::identity(self.obs_dim));
-        let p = AugmentParams {
+        let p = McSpec {
             mc_samples: self.params.uwac_mc_samples,
-            uncertainty_of: UncertaintyOf::Target,
-            ..AugmentParams::default()
+            sigma2: 0.0,
+            of: UncertaintyOf::Target,
         };
-        let vars = augment::uncertainty(
+        let vars = snapshot::uncertainty(
             &snap, &p, &b.obs, &b.action, &b.reward, &b.next_obs, &b.not_done, b.n, &mut self.rng,
         );
         let w = vars
@@ -431,7 +432,7 @@ impl Td3Bc {
         md.insert("max_action".into(), self.max_action.to_string());
         md.insert("gamma".into(), self.params.gamma.to_string());
         md.insert("learner_steps".into(), self.steps.to_string());
-        md.insert("uada.schema_version".into(), crate::schema::SCHEMA_VERSION.to_string());
+        md.insert("uada.schema_version".into(), crate::data::schema::SCHEMA_VERSION.to_string());
         for (k, v) in extra {
             md.insert((*k).to_string(), v.clone());
         }

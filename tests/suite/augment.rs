@@ -3,8 +3,8 @@
 use uada::augment::{self, AugmentParams, Augmenter, CriticSnapshot, Direction, Method, UncertaintyOf};
 use uada::learner::{Td3Bc, Td3BcParams};
 use uada::nn::MaskRng;
-use uada::schema::{Origin, Transitions};
-use uada::store::{Batch, Normalizer, ReplayStore};
+use uada::data::schema::{Origin, Transitions};
+use uada::replay::{Batch, Normalizer, ReplayStore};
 
 use crate::support::small_dataset;
 

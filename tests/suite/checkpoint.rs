@@ -2,7 +2,7 @@
 
 use std::collections::BTreeMap;
 
-use uada::checkpoint::{self, MANIFEST};
+use uada::pipeline::checkpoint::{self, MANIFEST};
 
 use crate::support::*;
 
@@ -73,20 +73,20 @@ fn a_checkpoint_from_a_newer_schema_is_refused_with_both_versions() {
     let run = temp_dir("ckpt_schema");
     let dir = write(&run, 5, 1);
     let m = std::fs::read_to_string(dir.join(MANIFEST)).unwrap();
-    let newer = uada::schema::SCHEMA_VERSION + 1;
+    let newer = uada::data::schema::SCHEMA_VERSION + 1;
     let m = m.replace(
-        &format!("\"schema_version\": {}", uada::schema::SCHEMA_VERSION),
+        &format!("\"schema_version\": {}", uada::data::schema::SCHEMA_VERSION),
         &format!("\"schema_version\": {newer}"),
     );
     std::fs::write(dir.join(MANIFEST), m).unwrap();
     let err = checkpoint::latest(&run).unwrap_err().to_string();
-    assert!(err.contains(&format!("version {newer}")) && err.contains(&format!("version {}", uada::schema::SCHEMA_VERSION)), "{err}");
+    assert!(err.contains(&format!("version {newer}")) && err.contains(&format!("version {}", uada::data::schema::SCHEMA_VERSION)), "{err}");
 }
 
 #[test]
 fn the_resume_check_names_the_first_differing_key_and_ignores_run_only_keys() {
-    use uada::config::PipelineConfig;
-    use uada::resume::{first_difference, fingerprint};
+    use uada::pipeline::config::PipelineConfig;
+    use uada::pipeline::resume::{first_difference, fingerprint};
     let base = "[dataset]\npath = \"a.parquet\"\n[learner]\nsteps = 100\n";
     let parse = |s: &str| PipelineConfig::from_toml(s, std::path::Path::new("p.toml")).unwrap();
     let a = fingerprint(&parse(base), 1, 3, 1, 1000);

@@ -50,7 +50,7 @@ fn collect_run_and_eval_work_together() {
     let data = dir.join("pendulum-random.parquet");
     let o = uada(&["collect", "--env", "Pendulum-v1", "--policy", "random", "--transitions", "1200", "--seed", "5", "-o", data.to_str().unwrap()]);
     assert!(o.status.success(), "{}", stderr(&o));
-    let (t, meta) = uada::io::read_transitions(&data).unwrap();
+    let (t, meta) = uada::data::io::read_transitions(&data).unwrap();
     assert_eq!(t.len(), 1200);
     assert_eq!(meta.dataset, "pendulum-random-v0");
     assert_eq!(t.timeout.iter().filter(|&&x| x).count(), 6, "six 200-step episodes");

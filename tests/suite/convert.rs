@@ -4,9 +4,9 @@
 
 use std::path::{Path, PathBuf};
 
-use uada::convert::{self, ConvertOptions, Format};
-use uada::io;
-use uada::schema::Transitions;
+use uada::data::convert::{self, ConvertOptions, Format};
+use uada::data::io;
+use uada::data::schema::Transitions;
 
 use crate::support::*;
 
@@ -28,7 +28,7 @@ fn fixture(name: &str) -> PathBuf {
     Path::new("data/fixtures").join(name)
 }
 
-fn run(input: &Path, dir: &Path, format: Option<Format>) -> (convert::ConvertReport, Transitions, uada::schema::DatasetMeta) {
+fn run(input: &Path, dir: &Path, format: Option<Format>) -> (convert::ConvertReport, Transitions, uada::data::schema::DatasetMeta) {
     let out = dir.join("out.parquet");
     let opts = ConvertOptions { format, chunk_rows: 128, ..ConvertOptions::default() };
     let r = convert::convert(input, &out, &opts).unwrap();
@@ -247,7 +247,7 @@ fn inspect_reports_counts_returns_and_per_dimension_statistics() {
     let dir = temp_dir("conv_inspect");
     let out = dir.join("d.parquet");
     convert::convert(&fixture("d4rl-small.hdf5"), &out, &ConvertOptions::default()).unwrap();
-    let rep = uada::inspect::inspect(&out).unwrap();
+    let rep = uada::data::inspect::inspect(&out).unwrap();
     assert_eq!((rep.rows, rep.episodes, rep.obs_dim, rep.act_dim), (600, 7, 5, 2));
     assert_eq!((rep.terminals, rep.timeouts), (2, 5));
     assert!(rep.non_finite.values().all(|&v| v == 0));
@@ -272,7 +272,7 @@ fn inspect_reports_counts_returns_and_per_dimension_statistics() {
     assert!(rep.to_text().contains("episodes 7"));
 
     // the shipped dataset has reference scores
-    let shipped = uada::inspect::inspect(Path::new("data/pendulum-medium-v0.parquet")).unwrap();
+    let shipped = uada::data::inspect::inspect(Path::new("data/pendulum-medium-v0.parquet")).unwrap();
     let n = shipped.normalized_score.unwrap();
     assert!(n.min < n.mean && n.mean < n.max);
     assert_eq!(shipped.rows, 100_000);

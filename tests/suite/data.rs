@@ -5,8 +5,8 @@ use std::sync::Arc;
 use arrow::array::{ArrayRef, BooleanArray, Float32Array, Float64Array, Int64Array, ListArray, RecordBatch, StringArray, UInt32Array, UInt64Array};
 use arrow::datatypes::{DataType, Field, Float64Type, Schema};
 use parquet::arrow::ArrowWriter;
-use uada::io::{self, TransitionReader, TransitionWriter, WriteOptions};
-use uada::schema::{self, Origin, Transitions};
+use uada::data::io::{self, TransitionReader, TransitionWriter, WriteOptions};
+use uada::data::schema::{self, Origin, Transitions};
 use uada::Error;
 
 use crate::support::*;
@@ -76,7 +76,7 @@ fn parallel_row_group_reading_equals_the_sequential_reader() {
     assert!(seen <= 1742, "blocks after the bad row were handed on ({seen} rows)");
 }
 
-/// Row groups decoded straight from their pages (`uada::pages`) equal the
+/// Row groups decoded straight from their pages (`uada::data::pages`) equal the
 /// Arrow reader's rows: the shipped datasets (written before float columns
 /// went PLAIN, so their first pages are dictionary-encoded), each codec,
 /// and blocks recycled from row groups of other sizes.

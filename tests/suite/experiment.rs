@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use uada::experiment::{self, Experiment};
+use uada::tools::experiment::{self, Experiment};
 
 use crate::support::*;
 
@@ -70,9 +70,9 @@ fn a_grid_writes_results_csv_markdown_and_png_plots() {
     for line in md.lines().filter(|l| l.starts_with("| small |")) {
         assert_eq!(line.matches("**").count(), 2, "{line}");
     }
-    for png in ["curves_small.png", "epsilon_vs_uncertainty.png"] {
+    for png in ["curves_small.png", "uada_small.png"] {
         let bytes = std::fs::read(out.join(png)).unwrap();
-        assert_eq!(uada::png::png_size(&bytes).unwrap(), (900, 560), "{png}");
+        assert_eq!(uada::plot::png_size(&bytes).unwrap(), (900, 560), "{png}");
     }
 }
 

@@ -4,7 +4,7 @@
 
 use std::path::Path;
 
-use uada::convert::Format;
+use uada::data::convert::Format;
 
 fn replay(target: &str, run: impl Fn(&[u8])) -> usize {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz");
@@ -39,7 +39,7 @@ fn fuzz_seeds_and_saved_crashes_never_panic() {
 /// The error reading a saved crash input of the `transition_reader` target gives.
 fn reader_error(name: &str) -> (String, String) {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz/regressions/transition_reader").join(name);
-    let r = uada::io::TransitionReader::open(&path).and_then(|r| r.collect::<uada::Result<Vec<_>>>());
+    let r = uada::data::io::TransitionReader::open(&path).and_then(|r| r.collect::<uada::Result<Vec<_>>>());
     let err = r.err().expect("a damaged file must be an error").to_string();
     (path.display().to_string(), err)
 }

@@ -3,13 +3,14 @@
 
 use std::path::Path;
 
-use uada::config::{LearnerConfig, PipelineConfig};
+use uada::learner::Config as LearnerConfig;
+use uada::pipeline::config::PipelineConfig;
 use uada::learner::common::{mmd, perturb, tanh_gaussian_sample, uwac_weights, Kernel, Policy, Vae};
 use uada::learner::cql::cql_term;
 use uada::learner::{Agent, Bcq, BcqParams, Bear, BearParams, Cql, CqlParams};
 use uada::nn::{Activation, MaskRng, Mlp, MlpSpec};
 use uada::pipeline::{self, RunOptions};
-use uada::store::Batch;
+use uada::replay::Batch;
 
 use crate::support::*;
 
@@ -232,7 +233,7 @@ fn uwac_weights_favour_low_uncertainty_for_every_learner() {
         target_critic1: c[2].clone(),
         target_critic2: c[3].clone(),
         next_policy: policy,
-        normalizer: uada::store::Normalizer::identity(1),
+        normalizer: uada::replay::Normalizer::identity(1),
         gamma: 0.99,
     };
     let p = uada::augment::AugmentParams { mc_samples: 50, ..Default::default() };
@@ -325,7 +326,7 @@ fn bad_learner_values_are_named_before_anything_runs() {
     // defaults differ per learner
     let mut lc: LearnerConfig = toml::from_str("algo = \"bcq\"").unwrap();
     assert_eq!(lc.resolved_shared(), (1e-3, 1e-3, vec![400, 300]));
-    lc.algo = uada::config::Algo::Cql;
+    lc.algo = uada::learner::Algo::Cql;
     assert_eq!(lc.resolved_shared().2, vec![256, 256, 256]);
 }
 

@@ -84,10 +84,10 @@ fn reset_range_time_limit_and_expert() {
 fn shipped_mountain_car_datasets_span_random_to_expert() {
     let mut scores = Vec::new();
     for p in ["random", "medium", "expert"] {
-        let (t, meta) = uada::io::read_transitions(format!("data/mountaincar-{p}-v0.parquet")).unwrap();
+        let (t, meta) = uada::data::io::read_transitions(format!("data/mountaincar-{p}-v0.parquet")).unwrap();
         assert_eq!((t.obs_dim, t.act_dim, t.len()), (2, 1, 100_000));
         assert_eq!(meta.env, "MountainCarContinuous-v0");
-        let r = uada::collect::episode_returns(&t);
+        let r = uada::tools::collect::episode_returns(&t);
         scores.push(meta.normalized_score(r.iter().sum::<f64>() / r.len() as f64).unwrap());
     }
     assert!(scores[0] < 5.0 && (40.0..=60.0).contains(&scores[1]) && scores[2] > 95.0, "{scores:?}");

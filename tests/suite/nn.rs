@@ -2,7 +2,7 @@
 
 use uada::learner::{Td3Bc, Td3BcParams};
 use uada::nn::{Activation, Adam, Checkpoint, MaskRng, Mlp, MlpSpec, Pass};
-use uada::store::Normalizer;
+use uada::replay::Normalizer;
 
 use crate::support::temp_dir;
 
@@ -245,7 +245,7 @@ fn fast_path_matches_dfdx_to_float_rounding() {
 #[test]
 fn td3bc_updates_agree_between_the_fast_path_and_dfdx() {
     use uada::nn::{with_backend, Backend};
-    use uada::store::Batch;
+    use uada::replay::Batch;
     let n = 64;
     let mut r = MaskRng::new(5);
     let b = Batch {
@@ -302,7 +302,7 @@ fn td3bc_updates_agree_between_the_fast_path_and_dfdx() {
 #[cfg(target_arch = "x86_64")]
 #[test]
 fn avx512_sgemm_matches_a_reference_and_ignores_the_thread_count() {
-    use uada::sgemm::{available, sgemm, Operand};
+    use uada::nn::sgemm::{available, sgemm, Operand};
     if !available() {
         eprintln!("skipped: this CPU has no AVX-512");
         return;
@@ -358,7 +358,7 @@ fn avx512_sgemm_matches_a_reference_and_ignores_the_thread_count() {
 /// rows and panels but never depth.
 #[test]
 fn td3bc_updates_do_not_depend_on_the_thread_count() {
-    use uada::store::Batch;
+    use uada::replay::Batch;
     let n = 256;
     let mut r = MaskRng::new(9);
     let b = Batch {
@@ -381,4 +381,28 @@ fn td3bc_updates_do_not_depend_on_the_thread_count() {
         })
     };
     assert_eq!(run(1), run(2));
+}
+
+#[test]
+fn the_same_checkpoint_gives_the_same_bytes_whatever_the_metadata_order() {
+    // Two maps filled in opposite orders (each with its own hasher keys)
+    // iterate differently; the written header must not.
+    let build = |reverse: bool| {
+        let mut ck = Checkpoint::new();
+        ck.push("a.weight", vec![2, 3], (0..6).map(|v| v as f32).collect());
+        ck.push("a.bias", vec![2], vec![0.5, -0.5]);
+        let mut keys: Vec<usize> = (0..40).collect();
+        if reverse {
+            keys.reverse();
+        }
+        for k in keys {
+            ck.metadata.insert(format!("key{k}"), format!("value {k}"));
+        }
+        ck.to_bytes(std::path::Path::new("test.safetensors")).unwrap()
+    };
+    let (a, b) = (build(false), build(true));
+    assert_eq!(a, b, "checkpoint bytes depend on the metadata's insertion order");
+    let back = Checkpoint::from_bytes(&a, std::path::Path::new("test.safetensors")).unwrap();
+    assert_eq!(back.tensor("a.bias", &[2]).unwrap(), vec![0.5, -0.5]);
+    assert_eq!(back.meta("key17").unwrap(), "value 17");
 }

@@ -3,12 +3,12 @@
 use std::path::Path;
 
 use uada::augment::{AugmentParams, Augmenter, Method};
-use uada::config::PipelineConfig;
-use uada::io::{self, TransitionReader};
+use uada::pipeline::config::PipelineConfig;
+use uada::data::io::{self, TransitionReader};
 use uada::learner::Td3Bc;
-use uada::offline::{self, OfflineOptions};
+use uada::tools::offline::{self, OfflineOptions};
 use uada::pipeline::{self, RunOptions};
-use uada::schema::Origin;
+use uada::data::schema::Origin;
 
 use crate::support::*;
 
@@ -35,7 +35,7 @@ fn offline_augmentation_matches_the_augment_stage_and_keeps_provenance() {
     let snap = agent.snapshot(version, norm);
     let mut aug = Augmenter::new(params, 5).unwrap();
     let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
-    let mut expected = uada::schema::Transitions::new(3, 1);
+    let mut expected = uada::data::schema::Transitions::new(3, 1);
     let mut row0 = 0u64;
     for block in TransitionReader::open_with_batch_rows(&data, 400).unwrap() {
         let block = block.unwrap();
@@ -70,7 +70,7 @@ fn offline_augmentation_matches_the_augment_stage_and_keeps_provenance() {
 #[test]
 fn bench_quick_reports_every_stage() {
     let dir = temp_dir("bench_quick");
-    let rows = uada::bench::run_all(true, &dir, Path::new("data/pendulum-medium-v0.parquet"), None, None).unwrap();
+    let rows = uada::tools::bench::run_all(true, &dir, Path::new("data/pendulum-medium-v0.parquet"), None, None).unwrap();
     for stage in [
         "gemm crate 1024³",
         "gemm ceiling",
@@ -96,5 +96,5 @@ fn bench_quick_reports_every_stage() {
     }
     let uada100 = rows.iter().find(|r| r.stage.starts_with("augment uada T=100")).unwrap();
     assert!(uada100.gflops.unwrap() > 0.0 && uada100.of_ceiling.unwrap() > 0.0);
-    assert!(uada::bench::to_text(&rows).contains("transitions/s"));
+    assert!(uada::tools::bench::to_text(&rows).contains("transitions/s"));
 }

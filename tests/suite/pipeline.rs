@@ -3,10 +3,10 @@
 use std::path::Path;
 use std::time::Instant;
 
-use uada::config::PipelineConfig;
-use uada::io;
+use uada::pipeline::config::PipelineConfig;
+use uada::data::io;
 use uada::pipeline::{self, RunOptions};
-use uada::schema::Origin;
+use uada::data::schema::Origin;
 
 use crate::support::*;
 

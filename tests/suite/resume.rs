@@ -8,8 +8,8 @@ use std::process::{Child, Command, Output, Stdio};
 use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
-use uada::io::TransitionReader;
-use uada::schema::Transitions;
+use uada::data::io::TransitionReader;
+use uada::data::schema::Transitions;
 
 use crate::support::*;
 
@@ -289,7 +289,7 @@ fn resume_refuses_a_checkpoint_of_a_newer_schema_naming_both_versions() {
     let t = text(&o);
     assert!(!o.status.success(), "{t}");
     assert!(
-        t.contains("schema version 99") && t.contains(&format!("up to version {}", uada::schema::SCHEMA_VERSION)),
+        t.contains("schema version 99") && t.contains(&format!("up to version {}", uada::data::schema::SCHEMA_VERSION)),
         "{t}"
     );
     assert!(newest > 0);

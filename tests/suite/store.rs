@@ -1,8 +1,8 @@
 //! The replay store: capacity, eviction order, sampling.
 
 use uada::nn::MaskRng;
-use uada::schema::{Origin, Transitions};
-use uada::store::{Normalizer, ReplayStore};
+use uada::data::schema::{Origin, Transitions};
+use uada::replay::{Normalizer, ReplayStore};
 
 use crate::support::small_dataset;
 

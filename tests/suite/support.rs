@@ -2,9 +2,9 @@
 
 use std::path::{Path, PathBuf};
 
-use uada::collect::{self, Behavior};
-use uada::io::{self, WriteOptions};
-use uada::schema::{DatasetMeta, Transitions};
+use uada::tools::collect::{self, Behavior};
+use uada::data::io::{self, WriteOptions};
+use uada::data::schema::{DatasetMeta, Transitions};
 
 /// A fresh empty folder under the target dir, removed and recreated per call.
 pub fn temp_dir(name: &str) -> PathBuf {

@@ -1,0 +1,117 @@
+//! `[augment]` of a pipeline file: the augmenter and its schedule.
+
+use serde::Deserialize;
+
+use super::{AugmentParams, Direction, Method, UncertaintyOf};
+
+/// `[augment]`: the augmenter stage (DESIGN §2).
+#[derive(Debug, Clone, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    #[serde(default = "default_method")]
+    pub method: Method,
+    /// `T`, stochastic passes per transition.
+    #[serde(default = "default_mc_samples", alias = "T")]
+    pub mc_samples: usize,
+    #[serde(default = "default_lambda")]
+    pub lambda: f64,
+    #[serde(default = "default_epsilon_max")]
+    pub epsilon_max: f64,
+    #[serde(default = "default_var_floor")]
+    pub var_floor: f64,
+    /// σ² of Eq. 3.
+    #[serde(default)]
+    pub sigma2: f64,
+    #[serde(default = "default_uncertainty_of")]
+    pub uncertainty_of: UncertaintyOf,
+    #[serde(default = "default_direction")]
+    pub direction: Direction,
+    #[serde(default = "default_gaussian_std")]
+    pub gaussian_std: f64,
+    #[serde(default = "default_adversarial_epsilon")]
+    pub adversarial_epsilon: f64,
+    /// Rows sampled from the store per augmented batch.
+    #[serde(default = "default_batch_size")]
+    pub batch_size: usize,
+    /// One augmented batch per this many learner steps.
+    #[serde(default = "one")]
+    pub augment_every: u64,
+    /// Rows per parallel chunk inside a batch.
+    #[serde(default = "default_chunk_rows")]
+    pub chunk_rows: usize,
+}
+
+fn default_method() -> Method {
+    Method::Uada
+}
+fn default_mc_samples() -> usize {
+    AugmentParams::default().mc_samples
+}
+fn default_lambda() -> f64 {
+    AugmentParams::default().lambda
+}
+fn default_epsilon_max() -> f64 {
+    AugmentParams::default().epsilon_max
+}
+fn default_var_floor() -> f64 {
+    AugmentParams::default().var_floor
+}
+fn default_uncertainty_of() -> UncertaintyOf {
+    UncertaintyOf::Target
+}
+fn default_direction() -> Direction {
+    Direction::Gradient
+}
+fn default_gaussian_std() -> f64 {
+    AugmentParams::default().gaussian_std
+}
+fn default_adversarial_epsilon() -> f64 {
+    AugmentParams::default().adversarial_epsilon
+}
+fn default_batch_size() -> usize {
+    256
+}
+fn default_chunk_rows() -> usize {
+    AugmentParams::default().chunk_rows
+}
+fn one() -> u64 {
+    1
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        toml::from_str("").expect("all augment fields have defaults")
+    }
+}
+
+impl Config {
+    /// The numeric parameters of the augmenter.
+    pub fn params(&self) -> AugmentParams {
+        AugmentParams {
+            method: self.method,
+            mc_samples: self.mc_samples,
+            lambda: self.lambda,
+            epsilon_max: self.epsilon_max,
+            var_floor: self.var_floor,
+            sigma2: self.sigma2,
+            uncertainty_of: self.uncertainty_of,
+            direction: self.direction,
+            gaussian_std: self.gaussian_std,
+            adversarial_epsilon: self.adversarial_epsilon,
+            chunk_rows: self.chunk_rows,
+        }
+    }
+
+    /// Every out-of-range value, each naming its `augment.` key.
+    pub fn problems(&self) -> Vec<String> {
+        let mut p = self.params().problems("augment");
+        if self.batch_size == 0 {
+            p.push("augment.batch_size: must be at least 1, got 0".into());
+        }
+        if self.augment_every == 0 {
+            p.push("augment.augment_every: must be at least 1, got 0".into());
+        }
+        p
+    }
+}
+

@@ -1,0 +1,322 @@
+//! Augmenters: UADA (uncertainty-aware gradient steps) and the S4RL
+//! baselines (Gaussian noise, fixed-ε adversarial steps).
+//!
+//! UADA, per transition `(s, a, r, s', terminal)`, in the normalised state
+//! space:
+//! 1. `Var = σ² + (1/T)Σ y_t² − ((1/T)Σ y_t)²` over `T` stochastic (MC
+//!    dropout) passes, where `y_t = r + γ(1 − terminal)·min_j Q'_j,t(s', π'(s'))`
+//!    (`uncertainty_of = "target"`) or `y_t = min_j Q_j,t(s, a)` (`"q"`).
+//!    It is computed in f64 as the mean squared deviation, which equals the
+//!    formula exactly and is exactly `σ²` when all passes agree.
+//! 2. `ε = clamp(λ / max(Var, var_floor), 0, ε_max)`.
+//! 3. `g = ∇_s(−Q_1(s, a))` under the mean pass; the step direction is `g`,
+//!    `g/‖g‖₂` or `sign(g)`.
+//! 4. `T(s) = s + ε·dir`, mapped back to raw units; `a, r, s'` and the flags
+//!    are kept and provenance is filled.
+//!
+//! A batch is split into row chunks that run in parallel on the caller's
+//! rayon pool; each chunk stacks its `T` passes into one matrix so a pass
+//! costs one matmul per layer. Chunk generators are seeded from
+//! `(seed, chunk index)`, so results do not depend on thread scheduling.
+
+pub mod config;
+
+pub use config::Config;
+
+use rayon::prelude::*;
+
+use crate::error::{Error, Result};
+pub use crate::learner::snapshot::{mc_variance, CriticSnapshot, McSpec, UncertaintyOf};
+use crate::nn::{concat_rows, MaskRng, Mlp};
+use crate::data::schema::{Origin, Transitions};
+
+/// Which augmentation a stage applies.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Method {
+    None,
+    Uada,
+    Gaussian,
+    Adversarial,
+}
+
+impl Method {
+    /// The provenance origin of records this method makes.
+    pub fn origin(self) -> Origin {
+        match self {
+            Method::None => Origin::Dataset,
+            Method::Uada => Origin::Uada,
+            Method::Gaussian => Origin::Gaussian,
+            Method::Adversarial => Origin::Adversarial,
+        }
+    }
+}
+
+/// Step direction from the gradient `g`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Direction {
+    /// `g` itself (the paper's isometrically scaled full gradient).
+    Gradient,
+    /// `g/‖g‖₂`: ε is a distance.
+    L2,
+    /// `sign(g)` (FGSM).
+    Sign,
+}
+
+/// Numeric settings of an augmenter.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AugmentParams {
+    pub method: Method,
+    /// `T`, stochastic passes per transition.
+    pub mc_samples: usize,
+    pub lambda: f64,
+    pub epsilon_max: f64,
+    pub var_floor: f64,
+    /// Inherent data noise `σ²` of Eq. 3.
+    pub sigma2: f64,
+    pub uncertainty_of: UncertaintyOf,
+    pub direction: Direction,
+    /// Gaussian baseline std (normalised units).
+    pub gaussian_std: f64,
+    /// Adversarial baseline fixed ε.
+    pub adversarial_epsilon: f64,
+    /// Rows per parallel chunk.
+    pub chunk_rows: usize,
+}
+
+impl Default for AugmentParams {
+    fn default() -> Self {
+        AugmentParams {
+            method: Method::Uada,
+            mc_samples: 100,
+            lambda: 1e-4,
+            epsilon_max: 1e-3,
+            var_floor: 1e-2,
+            sigma2: 0.0,
+            uncertainty_of: UncertaintyOf::Target,
+            direction: Direction::Gradient,
+            gaussian_std: 3e-4,
+            adversarial_epsilon: 1e-4,
+            chunk_rows: 32,
+        }
+    }
+}
+
+impl AugmentParams {
+    /// Every out-of-range value, each naming its key.
+    pub fn problems(&self, prefix: &str) -> Vec<String> {
+        let mut p = Vec::new();
+        if self.mc_samples == 0 {
+            p.push(format!("{prefix}.mc_samples: must be at least 1, got 0"));
+        }
+        let checks: [(&str, f64, bool, &str); 6] = [
+            ("lambda", self.lambda, self.lambda >= 0.0, "must be ≥ 0"),
+            ("epsilon_max", self.epsilon_max, self.epsilon_max >= 0.0, "must be ≥ 0"),
+            ("var_floor", self.var_floor, self.var_floor > 0.0, "must be > 0"),
+            ("sigma2", self.sigma2, self.sigma2 >= 0.0, "must be ≥ 0"),
+            ("gaussian_std", self.gaussian_std, self.gaussian_std >= 0.0, "must be ≥ 0"),
+            (
+                "adversarial_epsilon",
+                self.adversarial_epsilon,
+                self.adversarial_epsilon >= 0.0,
+                "must be ≥ 0",
+            ),
+        ];
+        for (key, v, ok, why) in checks {
+            if !v.is_finite() || !ok {
+                p.push(format!("{prefix}.{key}: {why}, got {v}"));
+            }
+        }
+        if self.chunk_rows == 0 {
+            p.push(format!("{prefix}.chunk_rows: must be at least 1, got 0"));
+        }
+        p
+    }
+
+    /// The uncertainty estimate these settings ask for.
+    pub fn mc_spec(&self) -> McSpec {
+        McSpec {
+            mc_samples: self.mc_samples,
+            sigma2: self.sigma2,
+            of: self.uncertainty_of,
+        }
+    }
+
+    /// Eq. 4: `clamp(λ / max(Var, var_floor), 0, ε_max)`.
+    pub fn epsilon_for(&self, var: f64) -> f64 {
+        (self.lambda / var.max(self.var_floor)).clamp(0.0, self.epsilon_max)
+    }
+}
+
+/// `Var` of Eq. 3 for `n` normalised rows, with `T = p.mc_samples` passes
+/// (see [`crate::learner::snapshot::uncertainty`]).
+#[allow(clippy::too_many_arguments)]
+pub fn uncertainty(
+    snap: &CriticSnapshot,
+    p: &AugmentParams,
+    obs_n: &[f32],
+    action: &[f32],
+    reward: &[f32],
+    next_obs_n: &[f32],
+    not_done: &[f32],
+    n: usize,
+    rng: &mut MaskRng,
+) -> Vec<f64> {
+    crate::learner::snapshot::uncertainty(snap, &p.mc_spec(), obs_n, action, reward, next_obs_n, not_done, n, rng)
+}
+
+/// `g = ∇_s(−Q_1(s, a))` in normalised units, `n × obs_dim`.
+pub fn state_gradient(critic1: &Mlp, obs_n: &[f32], action: &[f32], n: usize) -> Vec<f32> {
+    let od = obs_n.len() / n.max(1);
+    let ad = action.len() / n.max(1);
+    let x = concat_rows(obs_n, od, action, ad, n);
+    let (_, grad) = critic1.input_gradient(&x, n);
+    let w = od + ad;
+    let mut g = Vec::with_capacity(n * od);
+    for i in 0..n {
+        g.extend(grad[i * w..i * w + od].iter().map(|v| -v));
+    }
+    g
+}
+
+fn direction(g: &[f32], mode: Direction) -> Vec<f32> {
+    match mode {
+        Direction::Gradient => g.to_vec(),
+        Direction::Sign => g
+            .iter()
+            .map(|&v| if v > 0.0 { 1.0 } else if v < 0.0 { -1.0 } else { 0.0 })
+            .collect(),
+        Direction::L2 => {
+            let norm = g.iter().map(|v| (*v as f64).powi(2)).sum::<f64>().sqrt();
+            if norm > 0.0 {
+                g.iter().map(|&v| (v as f64 / norm) as f32).collect()
+            } else {
+                vec![0.0; g.len()]
+            }
+        }
+    }
+}
+
+/// An augmenter stage's computation, independent of threads and channels.
+#[derive(Debug, Clone)]
+pub struct Augmenter {
+    pub params: AugmentParams,
+    seed: u64,
+    batches: u64,
+}
+
+impl Augmenter {
+    /// An augmenter whose random draws derive from `seed`.
+    pub fn new(params: AugmentParams, seed: u64) -> Result<Self> {
+        let problems = params.problems("augment");
+        if !problems.is_empty() {
+            return Err(Error::Config { problems });
+        }
+        Ok(Augmenter {
+            params,
+            seed,
+            batches: 0,
+        })
+    }
+
+    /// Batches augmented so far (each batch's random draws derive from it).
+    pub fn batches(&self) -> u64 {
+        self.batches
+    }
+
+    /// Sets the batch counter (resuming from a checkpoint).
+    pub fn set_batches(&mut self, n: u64) {
+        self.batches = n;
+    }
+
+    /// Augments every row of `src` (raw units; `ids` are their row ids).
+    ///
+    /// Runs on the current rayon pool. Returns the new records with
+    /// provenance; `method = none` returns an empty block.
+    pub fn augment(&mut self, snap: &CriticSnapshot, src: &Transitions, ids: &[u64]) -> Transitions {
+        let (od, ad) = (src.obs_dim, src.act_dim);
+        if self.params.method == Method::None || src.is_empty() {
+            return Transitions::new(od, ad);
+        }
+        let batch_seed = self
+            .seed
+            .wrapping_mul(0x9E37_79B9_7F4A_7C15)
+            .wrapping_add(self.batches);
+        self.batches += 1;
+        let rows = src.len();
+        let chunk = self.params.chunk_rows;
+        let starts: Vec<usize> = (0..rows).step_by(chunk).collect();
+        let p = &self.params;
+        let parts: Vec<(Vec<f32>, Vec<f64>, Vec<f64>)> = starts
+            .par_iter()
+            .map(|&start| {
+                let end = (start + chunk).min(rows);
+                let n = end - start;
+                let mut rng = MaskRng::new(batch_seed ^ (start as u64).wrapping_mul(0xD6E8_FEB8_6659_FD93));
+                let mut obs_n = src.obs[start * od..end * od].to_vec();
+                snap.normalizer.normalize(&mut obs_n);
+                let action = &src.action[start * ad..end * ad];
+                let (vars, eps): (Vec<f64>, Vec<f64>) = match p.method {
+                    Method::Uada => {
+                        let mut next_n = src.next_obs[start * od..end * od].to_vec();
+                        snap.normalizer.normalize(&mut next_n);
+                        let not_done: Vec<f32> = src.terminal[start..end]
+                            .iter()
+                            .map(|&d| if d { 0.0 } else { 1.0 })
+                            .collect();
+                        let v = uncertainty(
+                            snap,
+                            p,
+                            &obs_n,
+                            action,
+                            &src.reward[start..end],
+                            &next_n,
+                            &not_done,
+                            n,
+                            &mut rng,
+                        );
+                        let e = v.iter().map(|&v| p.epsilon_for(v)).collect();
+                        (v, e)
+                    }
+                    Method::Adversarial => (vec![0.0; n], vec![p.adversarial_epsilon; n]),
+                    Method::Gaussian | Method::None => (vec![0.0; n], vec![p.gaussian_std; n]),
+                };
+                let mut new_obs = obs_n.clone();
+                match p.method {
+                    Method::Gaussian => {
+                        for v in new_obs.iter_mut() {
+                            *v += (p.gaussian_std * rng.normal()) as f32;
+                        }
+                    }
+                    _ => {
+                        let g = state_gradient(&snap.critic1, &obs_n, action, n);
+                        for i in 0..n {
+                            let d = direction(&g[i * od..(i + 1) * od], p.direction);
+                            for k in 0..od {
+                                new_obs[i * od + k] += (eps[i] * d[k] as f64) as f32;
+                            }
+                        }
+                    }
+                }
+                snap.normalizer.denormalize(&mut new_obs);
+                (new_obs, vars, eps)
+            })
+            .collect();
+        // Everything but the state and the provenance is the source's.
+        let mut out = src.clone();
+        out.obs.clear();
+        out.uncertainty.clear();
+        out.epsilon.clear();
+        for (new_obs, vars, eps) in parts {
+            out.obs.extend_from_slice(&new_obs);
+            out.uncertainty.extend(vars.iter().map(|&v| v as f32));
+            out.epsilon.extend(eps.iter().map(|&e| e as f32));
+        }
+        out.origin = vec![self.params.method.origin(); rows];
+        out.parent = ids.to_vec();
+        out.generation = src.generation.iter().map(|g| g + 1).collect();
+        out.critic_version = vec![snap.version; rows];
+        out
+    }
+}

@@ -1,0 +1,60 @@
+//! `uada convert`: turns D4RL, Minari, npz, CSV or flat Parquet data into the transition table.
+
+use std::path::PathBuf;
+
+use uada::data::convert::{self, ConvertOptions, Format};
+use uada::data::io::Codec;
+
+/// Convert a D4RL/Minari HDF5, NumPy .npz, CSV or flat Parquet dataset to uada Parquet.
+#[derive(clap::Args)]
+pub struct ConvertArgs {
+    pub input: PathBuf,
+    #[arg(short = 'o', long = "output")]
+    pub output: PathBuf,
+    /// Input format (default: detected from the file).
+    #[arg(long, value_enum)]
+    pub format: Option<Format>,
+    /// Environment name to record in the metadata.
+    #[arg(long)]
+    pub env: Option<String>,
+    #[arg(long, default_value_t = 131_072)]
+    pub row_group_rows: usize,
+    #[arg(long, value_enum, default_value_t = Codec::Zstd)]
+    pub compression: Codec,
+}
+
+impl ConvertArgs {
+    pub fn run(self) -> anyhow::Result<()> {
+        let ConvertArgs { input, output, format, env, row_group_rows, compression } = self;
+        let opts = ConvertOptions {
+            format,
+            env,
+            row_group_rows: row_group_rows.max(1),
+            codec: compression,
+            ..ConvertOptions::default()
+        };
+        let t0 = std::time::Instant::now();
+        let r = convert::convert(&input, &output, &opts)?;
+        let secs = t0.elapsed().as_secs_f64();
+        println!(
+            "converted {} ({:?}): {} rows in, {} transitions out ({} episodes, obs {}, act {}) in {:.2} s ({:.0} rows/s)",
+            input.display(),
+            r.format,
+            r.rows_in,
+            r.rows_out,
+            r.episodes,
+            r.obs_dim,
+            r.act_dim,
+            secs,
+            r.rows_in as f64 / secs.max(1e-9)
+        );
+        if r.derived_next_obs {
+            println!(
+                "next_observations absent: derived from the next row; dropped {} rows with no next observation (timeouts and the last row)",
+                r.rows_dropped
+            );
+        }
+        println!("wrote {}", output.display());
+        Ok(())
+    }
+}

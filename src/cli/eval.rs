@@ -1,0 +1,58 @@
+//! `uada eval`: scores a saved policy in an environment.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+
+use uada::data::io;
+
+/// Evaluate a saved policy in a built-in environment.
+#[derive(clap::Args)]
+pub struct EvalArgs {
+    #[arg(long)]
+    pub checkpoint: PathBuf,
+    /// Environment (default: the checkpoint's).
+    #[arg(long)]
+    pub env: Option<String>,
+    #[arg(long, default_value_t = 10)]
+    pub episodes: usize,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Dataset whose reference scores normalise the return.
+    #[arg(long)]
+    pub dataset: Option<PathBuf>,
+}
+
+impl EvalArgs {
+    pub fn run(self) -> anyhow::Result<()> {
+        let EvalArgs { checkpoint, env, episodes, seed, dataset } = self;
+        let (agent, norm, ck) = uada::learner::Agent::load(&checkpoint)?;
+        let env = match env {
+            Some(e) => e,
+            None => ck
+                .meta("env")
+                .map(str::to_string)
+                .context("the checkpoint names no environment; pass --env")?,
+        };
+        let meta = match dataset {
+            Some(d) => io::TransitionReader::open(&d)?.meta().clone(),
+            None => uada::data::schema::DatasetMeta {
+                ref_min_score: ck.meta_parse("ref_min_score").ok(),
+                ref_max_score: ck.meta_parse("ref_max_score").ok(),
+                ..Default::default()
+            },
+        };
+        if episodes == 0 {
+            anyhow::bail!("--episodes must be at least 1");
+        }
+        let r = uada::eval::evaluate(&agent.policy(), &norm, &env, episodes, seed, &meta)?;
+        println!(
+            "{env}: {episodes} episodes, mean return {:.1} ± {:.1}",
+            r.mean_return, r.std_return
+        );
+        if let Some(s) = r.normalized_score {
+            println!("normalised score {s:.1}");
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,61 @@
+//! The `uada` command line: one file per subcommand, its clap arguments
+//! next to its handler.
+
+mod augment;
+mod bench;
+mod collect;
+mod convert;
+mod eval;
+mod experiment;
+mod inspect;
+mod run;
+mod validate;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(name = "uada", version, about = "Uncertainty-aware data augmentation for offline RL")]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand)]
+pub enum Command {
+    /// Run a pipeline file: augment, train and evaluate, writing a run folder.
+    Run(run::RunArgs),
+    /// Run a grid of datasets × learners × augmenters × seeds (resumable) and
+    /// write results.csv, results.md and PNG plots.
+    Experiment(experiment::ExperimentArgs),
+    /// Check a pipeline file and its dataset without running anything.
+    Validate(validate::ValidateArgs),
+    /// Evaluate a saved policy in a built-in environment.
+    Eval(eval::EvalArgs),
+    /// Convert a D4RL/Minari HDF5, NumPy .npz, CSV or flat Parquet dataset to uada Parquet.
+    Convert(convert::ConvertArgs),
+    /// Describe a transition file: rows, episodes, returns, per-dimension statistics, metadata.
+    Inspect(inspect::InspectArgs),
+    /// Augment a whole dataset offline with a trained critic (writes the augmented copies with provenance).
+    Augment(augment::AugmentArgs),
+    /// Throughput of every stage (and, with --reference, the PyTorch figures of the same run).
+    Bench(bench::BenchArgs),
+    /// Collect a dataset from a scripted behaviour policy.
+    Collect(collect::CollectArgs),
+}
+
+impl Command {
+    /// Runs the subcommand.
+    pub fn run(self) -> anyhow::Result<()> {
+        match self {
+            Command::Run(a) => a.run(),
+            Command::Experiment(a) => a.run(),
+            Command::Validate(a) => a.run(),
+            Command::Eval(a) => a.run(),
+            Command::Convert(a) => a.run(),
+            Command::Inspect(a) => a.run(),
+            Command::Augment(a) => a.run(),
+            Command::Bench(a) => a.run(),
+            Command::Collect(a) => a.run(),
+        }
+    }
+}

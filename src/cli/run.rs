@@ -1,0 +1,98 @@
+//! `uada run`: runs a pipeline file and prints its summary.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+
+use uada::pipeline::config::PipelineConfig;
+use uada::pipeline::{self, RunOptions};
+
+/// Run a pipeline file: augment, train and evaluate, writing a run folder.
+#[derive(clap::Args)]
+pub struct RunArgs {
+    /// Pipeline file (TOML).
+    pub pipeline: PathBuf,
+    /// Run folder (default: `[output] dir`, else runs/<name>).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Seed of every random draw (default: the file's `seed`).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Threads of the learner's pool.
+    #[arg(long, default_value_t = 1)]
+    pub learner_threads: usize,
+    /// Threads of the augmenter's pool (default: cores − 1, at least 1).
+    #[arg(long)]
+    pub augment_threads: Option<usize>,
+    /// Do not draw a progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+    /// Stop learning after this many seconds (then evaluate and write outputs as usual).
+    #[arg(long)]
+    pub max_seconds: Option<f64>,
+    /// Continue from the run folder's newest complete checkpoint (from step 0 if it has none).
+    #[arg(long)]
+    pub resume: bool,
+    /// Single-threaded, synchronous stages: the same seed gives the same
+    /// weights bit for bit, whether or not the run was interrupted and resumed.
+    #[arg(long)]
+    pub deterministic: bool,
+}
+
+impl RunArgs {
+    pub fn run(self) -> anyhow::Result<()> {
+        let RunArgs { pipeline: path, out, seed, learner_threads, augment_threads, quiet, max_seconds, resume, deterministic } = self;
+        let cfg = PipelineConfig::load(&path)?;
+        uada::pipeline::signal::install();
+        let defaults = RunOptions::default();
+        let opts = RunOptions {
+            out,
+            seed,
+            learner_threads,
+            augment_threads: augment_threads.unwrap_or(defaults.augment_threads),
+            progress: !quiet,
+            max_seconds,
+            resume,
+            deterministic,
+        };
+        let s = pipeline::run(&cfg, &opts).with_context(|| format!("running {}", path.display()))?;
+        if let Some(step) = s.interrupted_at {
+            let mut cmd = format!("uada run {} --out {} --resume", path.display(), s.run_dir.display());
+            if let Some(seed) = seed {
+                cmd.push_str(&format!(" --seed {seed}"));
+            }
+            if deterministic {
+                cmd.push_str(" --deterministic");
+            }
+            println!("interrupted after step {step}; no outputs were written yet. To continue:\n  {cmd}");
+            return Ok(());
+        }
+        println!("run folder: {}", s.run_dir.display());
+        if let Some(step) = s.resumed_from {
+            println!("resumed from the checkpoint at step {step}");
+        }
+        println!(
+            "steps {} in {:.1} s ({:.1} updates/s, learner waited {:.1}% of its time)",
+            s.steps,
+            s.wall_s,
+            s.updates_per_s,
+            100.0 * s.learner_wait_fraction
+        );
+        println!(
+            "augmented {} records ({:.0}/s), store holds {} originals + {} augmented",
+            s.augmented_total, s.augmented_per_s, s.originals, s.augmented_held
+        );
+        if let (Some(u), Some(e)) = (s.mean_uncertainty, s.mean_epsilon) {
+            println!("mean uncertainty {u:.4}, mean epsilon {e:.3e}");
+        }
+        match (s.final_score, s.final_return) {
+            (Some(sc), Some(r)) => println!(
+                "final normalised score {sc:.1} (return {r:.1}), best {:.1}",
+                s.best_score.unwrap_or(sc)
+            ),
+            (None, Some(r)) => println!("final return {r:.1}"),
+            _ => {}
+        }
+        Ok(())
+    }
+}

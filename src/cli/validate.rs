@@ -1,0 +1,32 @@
+//! `uada validate`: checks a pipeline file, its dataset and environment.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+
+use uada::pipeline::{self, config::PipelineConfig};
+
+/// Check a pipeline file and its dataset without running anything.
+#[derive(clap::Args)]
+pub struct ValidateArgs {
+    pub pipeline: PathBuf,
+}
+
+impl ValidateArgs {
+    pub fn run(self) -> anyhow::Result<()> {
+        let ValidateArgs { pipeline: path } = self;
+        let cfg = PipelineConfig::load(&path)?;
+        let (meta, od, ad, env) =
+            pipeline::check(&cfg).with_context(|| format!("validating {}", path.display()))?;
+        println!(
+            "{}: valid ({} on {}, obs {od}, act {ad}, learner {:?}, augment {:?}, {} steps)",
+            path.display(),
+            if meta.dataset.is_empty() { "dataset" } else { &meta.dataset },
+            env,
+            cfg.learner.algo,
+            cfg.augment.method,
+            cfg.learner.steps
+        );
+        Ok(())
+    }
+}

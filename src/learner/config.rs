@@ -1,0 +1,444 @@
+//! `[learner]` of a pipeline file: which learner, and its hyperparameters.
+
+use serde::Deserialize;
+
+use crate::nn::Activation;
+
+use super::{BcqParams, BearParams, CqlParams, Kernel, Td3BcParams};
+
+/// Learner algorithm.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Algo {
+    Td3bc,
+    Cql,
+    Bcq,
+    Bear,
+}
+
+impl Algo {
+    /// Every learner name pipeline files accept.
+    pub const NAMES: [&'static str; 4] = ["td3bc", "cql", "bcq", "bear"];
+
+    /// The name pipeline files use.
+    pub fn name(self) -> &'static str {
+        match self {
+            Algo::Td3bc => "td3bc",
+            Algo::Cql => "cql",
+            Algo::Bcq => "bcq",
+            Algo::Bear => "bear",
+        }
+    }
+}
+
+/// `[learner]`: which learner and its hyperparameters (DESIGN §5).
+///
+/// Keys shared by all learners come first. `actor_lr`, `critic_lr` and
+/// `hidden` default per learner: TD3+BC 3e-4/3e-4, 256-256 (CORL); CQL
+/// 1e-4/3e-4, 256-256-256 (CORL); BCQ 1e-3/1e-3, 400-300 (Fujimoto et al.);
+/// BEAR 1e-4/3e-4, 400-300 (Kumar et al.). Keys of other learners are
+/// accepted and ignored, so one file can switch `algo`.
+#[derive(Debug, Clone, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    #[serde(default = "default_algo")]
+    pub algo: Algo,
+    /// Learner updates in the run.
+    #[serde(default = "default_steps")]
+    pub steps: u64,
+    #[serde(default = "default_batch_size")]
+    pub batch_size: usize,
+    /// Publish a critic snapshot to the augmenter every this many steps.
+    #[serde(default = "default_snapshot_every")]
+    pub snapshot_every: u64,
+    /// Write a `train` line to metrics.jsonl every this many steps.
+    #[serde(default = "default_log_every")]
+    pub log_every: u64,
+    #[serde(default = "d_alpha")]
+    pub alpha: f64,
+    #[serde(default = "d_gamma")]
+    pub gamma: f64,
+    #[serde(default = "d_tau")]
+    pub tau: f64,
+    #[serde(default = "d_policy_noise")]
+    pub policy_noise: f64,
+    #[serde(default = "d_noise_clip")]
+    pub noise_clip: f64,
+    #[serde(default = "d_policy_delay")]
+    pub policy_delay: u64,
+    /// Actor / policy learning rate (default per learner).
+    #[serde(default)]
+    pub actor_lr: Option<f64>,
+    /// Critic learning rate (default per learner).
+    #[serde(default)]
+    pub critic_lr: Option<f64>,
+    /// Hidden widths of actor and critics (default per learner).
+    #[serde(default)]
+    pub hidden: Option<Vec<usize>>,
+    #[serde(default = "d_activation")]
+    pub activation: Activation,
+    /// MC-dropout rate of the critics.
+    #[serde(default = "d_dropout")]
+    pub dropout: f64,
+    #[serde(default)]
+    pub dropout_on_input: bool,
+    /// UWAC: weight losses by `clamp(β / Var, 0, w_max)`.
+    #[serde(default)]
+    pub uncertainty_weighting: bool,
+    #[serde(default = "d_beta")]
+    pub uwac_beta: f64,
+    #[serde(default = "d_w_max")]
+    pub uwac_w_max: f64,
+    #[serde(default = "d_uwac_t")]
+    pub uwac_mc_samples: usize,
+
+    // CQL
+    /// Weight of the conservative term.
+    #[serde(default = "d_cql_alpha")]
+    pub cql_alpha: f64,
+    /// Sampled actions of each kind per state.
+    #[serde(default = "d_ten")]
+    pub cql_n_actions: usize,
+    #[serde(default = "d_one_f")]
+    pub cql_temperature: f64,
+    /// Lagrange variant: tune α' towards `cql_target_action_gap`.
+    #[serde(default)]
+    pub cql_lagrange: bool,
+    #[serde(default = "d_gap")]
+    pub cql_target_action_gap: f64,
+    /// Automatic entropy tuning (target entropy −act_dim).
+    #[serde(default = "yes")]
+    pub auto_entropy: bool,
+    /// SAC temperature when `auto_entropy = false`.
+    #[serde(default)]
+    pub sac_alpha: f64,
+
+    // BCQ and BEAR
+    /// Hidden widths of the behaviour VAE.
+    #[serde(default = "d_vae_hidden")]
+    pub vae_hidden: Vec<usize>,
+    #[serde(default = "d_vae_lr")]
+    pub vae_lr: f64,
+    /// VAE latent width (default 2·act_dim).
+    #[serde(default)]
+    pub latent_dim: Option<usize>,
+    /// λ of the soft clipped double-Q target `λ min + (1 − λ) max`.
+    #[serde(default = "d_target_lambda")]
+    pub target_lambda: f64,
+    /// Sampled next actions in the target (and MMD samples for BEAR).
+    #[serde(default = "d_ten")]
+    pub n_samples: usize,
+    /// BCQ perturbation bound φ (share of the action bound).
+    #[serde(default = "d_phi")]
+    pub bcq_phi: f64,
+    /// BCQ candidates decoded when acting.
+    #[serde(default = "d_ten")]
+    pub eval_candidates: usize,
+    /// BEAR MMD kernel: `laplacian` or `gaussian`.
+    #[serde(default = "d_kernel")]
+    pub mmd_kernel: Kernel,
+    /// BEAR kernel width σ.
+    #[serde(default = "d_sigma")]
+    pub mmd_sigma: f64,
+    /// BEAR MMD threshold ε.
+    #[serde(default = "d_threshold")]
+    pub mmd_threshold: f64,
+    #[serde(default = "d_lagrange_lr")]
+    pub lagrange_lr: f64,
+    /// BEAR updates that train the actor on the MMD term alone.
+    #[serde(default = "d_warmup")]
+    pub warmup_steps: u64,
+}
+
+fn d_cql_alpha() -> f64 {
+    CqlParams::default().cql_alpha
+}
+fn d_ten() -> usize {
+    10
+}
+fn d_one_f() -> f64 {
+    1.0
+}
+fn d_gap() -> f64 {
+    CqlParams::default().target_action_gap
+}
+fn d_vae_hidden() -> Vec<usize> {
+    BcqParams::default().vae_hidden
+}
+fn d_vae_lr() -> f64 {
+    BcqParams::default().vae_lr
+}
+fn d_target_lambda() -> f64 {
+    BcqParams::default().lmbda
+}
+fn d_phi() -> f64 {
+    BcqParams::default().phi
+}
+fn d_kernel() -> Kernel {
+    BearParams::default().kernel
+}
+fn d_sigma() -> f64 {
+    BearParams::default().kernel_sigma
+}
+fn d_threshold() -> f64 {
+    BearParams::default().mmd_threshold
+}
+fn d_lagrange_lr() -> f64 {
+    BearParams::default().lagrange_lr
+}
+fn d_warmup() -> u64 {
+    BearParams::default().warmup_steps
+}
+
+fn default_algo() -> Algo {
+    Algo::Td3bc
+}
+fn default_batch_size() -> usize {
+    256
+}
+fn default_steps() -> u64 {
+    100_000
+}
+fn default_snapshot_every() -> u64 {
+    100
+}
+fn default_log_every() -> u64 {
+    100
+}
+fn d_alpha() -> f64 {
+    Td3BcParams::default().alpha
+}
+fn d_gamma() -> f64 {
+    Td3BcParams::default().gamma
+}
+fn d_tau() -> f64 {
+    Td3BcParams::default().tau
+}
+fn d_policy_noise() -> f64 {
+    Td3BcParams::default().policy_noise
+}
+fn d_noise_clip() -> f64 {
+    Td3BcParams::default().noise_clip
+}
+fn d_policy_delay() -> u64 {
+    Td3BcParams::default().policy_delay
+}
+fn d_activation() -> Activation {
+    Activation::Relu
+}
+fn d_dropout() -> f64 {
+    Td3BcParams::default().dropout
+}
+fn d_beta() -> f64 {
+    Td3BcParams::default().uwac_beta
+}
+fn d_w_max() -> f64 {
+    Td3BcParams::default().uwac_w_max
+}
+fn d_uwac_t() -> usize {
+    Td3BcParams::default().uwac_mc_samples
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        toml::from_str("").expect("all learner fields have defaults")
+    }
+}
+
+impl Config {
+    /// `(actor_lr, critic_lr, hidden)` with the learner's defaults filled in.
+    pub fn resolved_shared(&self) -> (f64, f64, Vec<usize>) {
+        let (a, c, h) = match self.algo {
+            Algo::Td3bc => {
+                let d = Td3BcParams::default();
+                (d.actor_lr, d.critic_lr, d.hidden)
+            }
+            Algo::Cql => {
+                let d = CqlParams::default();
+                (d.actor_lr, d.critic_lr, d.hidden)
+            }
+            Algo::Bcq => {
+                let d = BcqParams::default();
+                (d.actor_lr, d.critic_lr, d.hidden)
+            }
+            Algo::Bear => {
+                let d = BearParams::default();
+                (d.actor_lr, d.critic_lr, d.hidden)
+            }
+        };
+        (
+            self.actor_lr.unwrap_or(a),
+            self.critic_lr.unwrap_or(c),
+            self.hidden.clone().unwrap_or(h),
+        )
+    }
+
+    /// CQL hyperparameters.
+    pub fn cql_params(&self) -> CqlParams {
+        let (actor_lr, critic_lr, hidden) = self.resolved_shared();
+        CqlParams {
+            gamma: self.gamma,
+            tau: self.tau,
+            actor_lr,
+            critic_lr,
+            hidden,
+            activation: self.activation,
+            dropout: self.dropout,
+            dropout_on_input: self.dropout_on_input,
+            cql_alpha: self.cql_alpha,
+            n_actions: self.cql_n_actions,
+            temperature: self.cql_temperature,
+            lagrange: self.cql_lagrange,
+            target_action_gap: self.cql_target_action_gap,
+            auto_entropy: self.auto_entropy,
+            fixed_alpha: self.sac_alpha,
+            uncertainty_weighting: self.uncertainty_weighting,
+            uwac_beta: self.uwac_beta,
+            uwac_w_max: self.uwac_w_max,
+            uwac_mc_samples: self.uwac_mc_samples,
+        }
+    }
+
+    /// BCQ hyperparameters.
+    pub fn bcq_params(&self) -> BcqParams {
+        let (actor_lr, critic_lr, hidden) = self.resolved_shared();
+        BcqParams {
+            gamma: self.gamma,
+            tau: self.tau,
+            actor_lr,
+            critic_lr,
+            vae_lr: self.vae_lr,
+            hidden,
+            vae_hidden: self.vae_hidden.clone(),
+            latent_dim: self.latent_dim,
+            activation: self.activation,
+            dropout: self.dropout,
+            dropout_on_input: self.dropout_on_input,
+            phi: self.bcq_phi,
+            lmbda: self.target_lambda,
+            n_samples: self.n_samples,
+            eval_candidates: self.eval_candidates,
+            uncertainty_weighting: self.uncertainty_weighting,
+            uwac_beta: self.uwac_beta,
+            uwac_w_max: self.uwac_w_max,
+            uwac_mc_samples: self.uwac_mc_samples,
+        }
+    }
+
+    /// BEAR hyperparameters.
+    pub fn bear_params(&self) -> BearParams {
+        let (actor_lr, critic_lr, hidden) = self.resolved_shared();
+        BearParams {
+            gamma: self.gamma,
+            tau: self.tau,
+            actor_lr,
+            critic_lr,
+            vae_lr: self.vae_lr,
+            lagrange_lr: self.lagrange_lr,
+            hidden,
+            vae_hidden: self.vae_hidden.clone(),
+            latent_dim: self.latent_dim,
+            activation: self.activation,
+            dropout: self.dropout,
+            dropout_on_input: self.dropout_on_input,
+            lmbda: self.target_lambda,
+            n_samples: self.n_samples,
+            kernel: self.mmd_kernel,
+            kernel_sigma: self.mmd_sigma,
+            mmd_threshold: self.mmd_threshold,
+            warmup_steps: self.warmup_steps,
+            uncertainty_weighting: self.uncertainty_weighting,
+            uwac_beta: self.uwac_beta,
+            uwac_w_max: self.uwac_w_max,
+            uwac_mc_samples: self.uwac_mc_samples,
+        }
+    }
+
+    /// Every out-of-range learner value, each naming its `learner.` key.
+    pub fn problems(&self) -> Vec<String> {
+        // The shared keys are checked through TD3+BC's rules whatever the algo.
+        let mut p = self.td3bc_params().problems("learner");
+        let mut check = |key: &str, v: f64, ok: bool, why: &str| {
+            if !v.is_finite() || !ok {
+                p.push(format!("learner.{key}: {why}, got {v}"));
+            }
+        };
+        match self.algo {
+            Algo::Td3bc => {}
+            Algo::Cql => {
+                check("cql_alpha", self.cql_alpha, self.cql_alpha >= 0.0, "must be ≥ 0");
+                check("cql_temperature", self.cql_temperature, self.cql_temperature > 0.0, "must be > 0");
+                check("cql_target_action_gap", self.cql_target_action_gap, true, "must be finite");
+                check("sac_alpha", self.sac_alpha, self.sac_alpha >= 0.0, "must be ≥ 0");
+            }
+            Algo::Bcq | Algo::Bear => {
+                check("vae_lr", self.vae_lr, self.vae_lr > 0.0, "must be > 0");
+                check(
+                    "target_lambda",
+                    self.target_lambda,
+                    (0.0..=1.0).contains(&self.target_lambda),
+                    "must be in [0, 1]",
+                );
+                if self.algo == Algo::Bcq {
+                    check("bcq_phi", self.bcq_phi, self.bcq_phi > 0.0 && self.bcq_phi <= 1.0, "must be in (0, 1]");
+                } else {
+                    check("mmd_sigma", self.mmd_sigma, self.mmd_sigma > 0.0, "kernel σ must be > 0");
+                    check("mmd_threshold", self.mmd_threshold, self.mmd_threshold >= 0.0, "must be ≥ 0");
+                    check("lagrange_lr", self.lagrange_lr, self.lagrange_lr > 0.0, "must be > 0");
+                }
+            }
+        }
+        let counts: [(&str, usize, bool); 5] = [
+            ("cql_n_actions", self.cql_n_actions, self.algo == Algo::Cql),
+            ("n_samples", self.n_samples, matches!(self.algo, Algo::Bcq | Algo::Bear)),
+            ("eval_candidates", self.eval_candidates, self.algo == Algo::Bcq),
+            ("latent_dim", self.latent_dim.unwrap_or(1), matches!(self.algo, Algo::Bcq | Algo::Bear)),
+            ("vae_hidden", self.vae_hidden.iter().copied().min().unwrap_or(0), matches!(self.algo, Algo::Bcq | Algo::Bear)),
+        ];
+        for (key, v, applies) in counts {
+            if applies && v == 0 {
+                p.push(format!("learner.{key}: must be at least 1 (every width positive), got 0"));
+            }
+        }
+        let positive: [(&str, u64); 4] = [
+            ("steps", self.steps),
+            ("batch_size", self.batch_size as u64),
+            ("snapshot_every", self.snapshot_every),
+            ("log_every", self.log_every),
+        ];
+        for (key, v) in positive {
+            if v == 0 {
+                p.push(format!("learner.{key}: must be at least 1, got 0"));
+            }
+        }
+        p
+    }
+
+    /// TD3+BC hyperparameters.
+    pub fn td3bc_params(&self) -> Td3BcParams {
+        let (actor_lr, critic_lr, hidden) = self.resolved_shared();
+        Td3BcParams {
+            alpha: self.alpha,
+            gamma: self.gamma,
+            tau: self.tau,
+            policy_noise: self.policy_noise,
+            noise_clip: self.noise_clip,
+            policy_delay: self.policy_delay,
+            actor_lr,
+            critic_lr,
+            hidden,
+            activation: self.activation,
+            dropout: self.dropout,
+            dropout_on_input: self.dropout_on_input,
+            uncertainty_weighting: self.uncertainty_weighting,
+            uwac_beta: self.uwac_beta,
+            uwac_w_max: self.uwac_w_max,
+            uwac_mc_samples: self.uwac_mc_samples,
+        }
+    }
+}
+
+
+fn yes() -> bool {
+    true
+}

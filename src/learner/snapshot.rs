@@ -1,0 +1,150 @@
+//! Critic snapshots and their MC-dropout uncertainty.
+//!
+//! A learner publishes a [`CriticSnapshot`] (its critics, target critics and
+//! the policy of the TD target) for the augmenter; [`uncertainty`] is Eq. 3
+//! over `T` stochastic passes of such a snapshot, used by UADA's step size
+//! and by UWAC's loss weights alike, which is why it lives with the
+//! learners rather than with the augmenters.
+
+use crate::error::Result;
+use crate::nn::{concat_rows, MaskRng, Mlp, Pass};
+use crate::replay::Normalizer;
+
+use super::Policy;
+
+/// What the MC-dropout variance measures.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum UncertaintyOf {
+    /// The TD target under dropout of the target critics (Algorithm 1 step 6).
+    Target,
+    /// `min_j Q_j(s, a)` under dropout of the online critics.
+    Q,
+}
+
+/// How an MC-dropout variance is estimated.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct McSpec {
+    /// `T`, stochastic passes per row.
+    pub mc_samples: usize,
+    /// Inherent data noise `σ²` of Eq. 3.
+    pub sigma2: f64,
+    pub of: UncertaintyOf,
+}
+
+/// The networks an augmenter uses, published by the learner.
+#[derive(Debug, Clone)]
+pub struct CriticSnapshot {
+    /// Increases with every publication (1 for the first).
+    pub version: u64,
+    pub critic1: Mlp,
+    pub critic2: Mlp,
+    pub target_critic1: Mlp,
+    pub target_critic2: Mlp,
+    /// `π'(s')` of the TD target (the learner's target or acting policy).
+    pub next_policy: Policy,
+    pub normalizer: Normalizer,
+    pub gamma: f64,
+}
+
+impl CriticSnapshot {
+    fn nets_mut(&mut self) -> Vec<(&'static str, &mut Mlp)> {
+        let mut v: Vec<(&'static str, &mut Mlp)> = vec![
+            ("critic1", &mut self.critic1),
+            ("critic2", &mut self.critic2),
+            ("target_critic1", &mut self.target_critic1),
+            ("target_critic2", &mut self.target_critic2),
+        ];
+        v.extend(self.next_policy.nets_mut());
+        v
+    }
+
+    /// Every network of the snapshot and its version as safetensors bytes.
+    pub fn to_bytes(&self) -> Result<Vec<u8>> {
+        let mut me = self.clone();
+        let mut ck = crate::nn::Checkpoint::new();
+        for (name, net) in me.nets_mut() {
+            ck.push_net(name, net);
+        }
+        ck.metadata.insert("version".into(), self.version.to_string());
+        ck.to_bytes(std::path::Path::new("snapshot"))
+    }
+
+    /// A snapshot saved by [`CriticSnapshot::to_bytes`], rebuilt on
+    /// `template` (a snapshot of the same learner, which supplies the
+    /// structure, normaliser and γ); `origin` names the file in errors.
+    pub fn from_bytes(mut template: CriticSnapshot, bytes: &[u8], origin: &std::path::Path) -> Result<CriticSnapshot> {
+        let ck = crate::nn::Checkpoint::from_bytes(bytes, origin)?;
+        for (name, net) in template.nets_mut() {
+            net.load_named(name, &ck)?;
+        }
+        template.version = ck.meta_parse("version")?;
+        Ok(template)
+    }
+}
+
+/// Per-row results of the uncertainty estimate.
+pub fn mc_variance(samples: &[f64], t: usize, rows: usize, sigma2: f64) -> Vec<f64> {
+    // samples laid out [t][row]
+    (0..rows)
+        .map(|i| {
+            let mean = (0..t).map(|k| samples[k * rows + i]).sum::<f64>() / t as f64;
+            let msd = (0..t)
+                .map(|k| (samples[k * rows + i] - mean).powi(2))
+                .sum::<f64>()
+                / t as f64;
+            sigma2 + msd
+        })
+        .collect()
+}
+
+fn repeat_rows(x: &[f32], times: usize) -> Vec<f32> {
+    let mut out = Vec::with_capacity(x.len() * times);
+    for _ in 0..times {
+        out.extend_from_slice(x);
+    }
+    out
+}
+
+/// `Var` of Eq. 3 for `n` normalised rows, with `T = spec.mc_samples` passes.
+#[allow(clippy::too_many_arguments)]
+pub fn uncertainty(
+    snap: &CriticSnapshot,
+    spec: &McSpec,
+    obs_n: &[f32],
+    action: &[f32],
+    reward: &[f32],
+    next_obs_n: &[f32],
+    not_done: &[f32],
+    n: usize,
+    rng: &mut MaskRng,
+) -> Vec<f64> {
+    let od = snap.normalizer.mean.len();
+    let ad = snap.next_policy.act_dim();
+    let t = spec.mc_samples;
+    let (x, c1, c2) = match spec.of {
+        UncertaintyOf::Target => {
+            let next_a = snap.next_policy.act(next_obs_n, n, rng);
+            (
+                concat_rows(next_obs_n, od, &next_a, ad, n),
+                &snap.target_critic1,
+                &snap.target_critic2,
+            )
+        }
+        UncertaintyOf::Q => (concat_rows(obs_n, od, action, ad, n), &snap.critic1, &snap.critic2),
+    };
+    let stacked = repeat_rows(&x, t);
+    let q1 = c1.forward(&stacked, n * t, Pass::Stochastic(rng));
+    let q2 = c2.forward(&stacked, n * t, Pass::Stochastic(rng));
+    let samples: Vec<f64> = (0..n * t)
+        .map(|k| {
+            let i = k % n;
+            let q = q1[k].min(q2[k]) as f64;
+            match spec.of {
+                UncertaintyOf::Target => reward[i] as f64 + snap.gamma * not_done[i] as f64 * q,
+                UncertaintyOf::Q => q,
+            }
+        })
+        .collect();
+    mc_variance(&samples, t, n, spec.sigma2)
+}

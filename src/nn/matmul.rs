@@ -1,0 +1,121 @@
+//! The one matrix multiply every layer calls: our AVX-512 kernel
+//! ([`super::sgemm`]) where the CPU has it, the `gemm` crate elsewhere,
+//! on the current rayon pool unless a [`join`] half keeps it serial.
+
+use super::{backend, with_backend, Backend};
+
+/// Operand layouts of [`gemm_into`] (all buffers row-major).
+#[derive(Clone, Copy)]
+pub(super) enum Layout {
+    /// `dst (m × n) = a (m × k) · bᵀ`, `b` stored `n × k`.
+    XWt,
+    /// `dst (m × n) = aᵀ · b`, `a` stored `k × m`, `b` stored `k × n`.
+    GtX,
+    /// `dst (m × n) = a (m × k) · b (k × n)`.
+    GW,
+}
+
+/// `dst (+)= a·b` in one of the layouts, on the current rayon pool.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn gemm_into(dst: &mut [f32], a: &[f32], b: &[f32], m: usize, n: usize, k: usize, layout: Layout, accumulate: bool) {
+    assert_eq!(dst.len(), m * n);
+    if m == 0 || n == 0 {
+        return;
+    }
+    if k == 0 {
+        if !accumulate {
+            dst.iter_mut().for_each(|v| *v = 0.0);
+        }
+        return;
+    }
+    // (col stride, row stride) of the left and right operands.
+    let (lhs_cs, lhs_rs, rhs_cs, rhs_rs) = match layout {
+        Layout::XWt => {
+            assert!(a.len() >= m * k && b.len() >= n * k);
+            (1, k as isize, k as isize, 1)
+        }
+        Layout::GtX => {
+            assert!(a.len() >= k * m && b.len() >= k * n);
+            (m as isize, 1, 1, n as isize)
+        }
+        Layout::GW => {
+            assert!(a.len() >= m * k && b.len() >= k * n);
+            (1, k as isize, 1, n as isize)
+        }
+    };
+    let threads = if SERIAL_GEMM.with(|c| c.get()) { 1 } else { rayon::current_num_threads() };
+    #[cfg(target_arch = "x86_64")]
+    if crate::nn::sgemm::available() {
+        use crate::nn::sgemm::{sgemm, Operand};
+        // SAFETY: AVX-512 is present; the asserts above keep every element
+        // the strides describe inside the buffers, and dst is a separate
+        // m × n row-major buffer.
+        unsafe {
+            sgemm(
+                m,
+                n,
+                k,
+                dst.as_mut_ptr(),
+                n,
+                accumulate,
+                Operand { ptr: a.as_ptr(), cs: lhs_cs, rs: lhs_rs },
+                Operand { ptr: b.as_ptr(), cs: rhs_cs, rs: rhs_rs },
+                threads,
+            );
+        }
+        return;
+    }
+    let par = if threads > 1 && m * n * k >= 64 * 64 * 64 {
+        gemm::Parallelism::Rayon(threads)
+    } else {
+        gemm::Parallelism::None
+    };
+    // SAFETY: the asserts above keep every index gemm forms inside the
+    // buffers: dst is m × n row-major (cs 1, rs n); the operands' strides
+    // describe row-major buffers of the checked sizes.
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            dst.as_mut_ptr(),
+            1,
+            n as isize,
+            accumulate,
+            a.as_ptr(),
+            lhs_cs,
+            lhs_rs,
+            b.as_ptr(),
+            rhs_cs,
+            rhs_rs,
+            1.0,
+            1.0,
+            false,
+            false,
+            false,
+            par,
+        );
+    }
+}
+
+/// `rayon::join` whose two halves run on this thread's backend (a stolen
+/// half would otherwise run on the pool thread's own).
+/// Inside, each half's matrix multiplies run on one thread: the two halves
+/// already keep both cores busy, and splitting their multiplies as well
+/// only adds hand-offs.
+pub fn join<A: Send, B: Send>(a: impl FnOnce() -> A + Send, b: impl FnOnce() -> B + Send) -> (A, B) {
+    let be = backend();
+    rayon::join(|| serially(be, a), || serially(be, b))
+}
+
+thread_local! {
+    static SERIAL_GEMM: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// Runs `f` on backend `be` with this thread's multiplies kept serial.
+fn serially<R>(be: Backend, f: impl FnOnce() -> R) -> R {
+    let prev = SERIAL_GEMM.with(|c| c.replace(true));
+    let r = with_backend(be, f);
+    SERIAL_GEMM.with(|c| c.set(prev));
+    r
+}

@@ -1,0 +1,440 @@
+//! The multi-layer perceptron: parameters as plain row-major buffers, and
+//! the fast forward and backward passes (one multiply per layer through
+//! [`super::matmul`], hand-written activation, dropout and backward steps,
+//! masks drawn in the same order as the dfdx path so both agree to float
+//! rounding).
+
+use rand::{Rng, SeedableRng};
+
+use crate::error::Result;
+
+use super::dfdx::DfdxParams;
+use super::matmul::{gemm_into, Layout};
+use super::{backend, Activation, Backend, Checkpoint, MlpSpec, Needs, Pass, Vjp};
+
+/// A multi-layer perceptron with runtime widths.
+#[derive(Clone, Debug)]
+pub struct Mlp {
+    pub(super) spec: MlpSpec,
+    /// The parameters as dfdx tensors, built from the host copies on first
+    /// use after each write (the fast path never needs them, so training on
+    /// it pays no copies).
+    pub(super) dfdx: DfdxParams,
+    /// The parameters (`[out, in]` row-major): the fast path's, and the
+    /// source of the dfdx tensors.
+    pub(super) host_w: Vec<Vec<f32>>,
+    pub(super) host_b: Vec<Vec<f32>>,
+}
+
+thread_local! {
+    static BUFFERS: std::cell::RefCell<Vec<Vec<f32>>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// A scratch buffer of `len` elements from this thread's pool. Its contents
+/// are stale: callers overwrite every element before reading any.
+fn take_buf(len: usize) -> Vec<f32> {
+    let reused = BUFFERS.with(|p| {
+        let mut p = p.borrow_mut();
+        let best = p
+            .iter()
+            .enumerate()
+            .filter(|(_, b)| b.capacity() >= len)
+            .min_by_key(|(_, b)| b.capacity())
+            .map(|(i, _)| i);
+        best.map(|i| p.swap_remove(i))
+    });
+    match reused {
+        Some(mut b) => {
+            if b.len() >= len {
+                b.truncate(len);
+            } else {
+                b.resize(len, 0.0);
+            }
+            b
+        }
+        None => vec![0.0; len],
+    }
+}
+
+/// Returns a buffer to this thread's pool (at most 32 are kept).
+fn give_buf(b: Vec<f32>) {
+    if b.capacity() == 0 {
+        return;
+    }
+    BUFFERS.with(|p| {
+        let mut p = p.borrow_mut();
+        if p.len() < 32 {
+            p.push(b);
+        }
+    });
+}
+
+/// A kept forward pass of the fast path.
+#[derive(Debug, Default)]
+struct KeptPass {
+    /// Each layer's input after dropout.
+    inputs: Vec<Vec<f32>>,
+    masks: Vec<Option<Vec<f32>>>,
+    /// Each layer's output after its activation.
+    outputs: Vec<Vec<f32>>,
+    out: Vec<f32>,
+}
+
+impl Drop for KeptPass {
+    fn drop(&mut self) {
+        for b in self.inputs.drain(..).chain(self.outputs.drain(..)) {
+            give_buf(b);
+        }
+        give_buf(std::mem::take(&mut self.out));
+        for m in self.masks.drain(..).flatten() {
+            give_buf(m);
+        }
+    }
+}
+
+impl Mlp {
+    /// A freshly initialised network (PyTorch's `nn.Linear` default:
+    /// weights and biases uniform in ±1/√fan_in).
+    pub fn new(spec: MlpSpec, seed: u64) -> Self {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+        let widths = spec.widths();
+        let mut host_w = Vec::new();
+        let mut host_b = Vec::new();
+        for w in widths.windows(2) {
+            let (fan_in, fan_out) = (w[0], w[1]);
+            let bound = 1.0 / (fan_in as f32).sqrt();
+            let wv: Vec<f32> = (0..fan_in * fan_out)
+                .map(|_| rng.gen_range(-bound..bound))
+                .collect();
+            let bv: Vec<f32> = (0..fan_out).map(|_| rng.gen_range(-bound..bound)).collect();
+            host_w.push(wv);
+            host_b.push(bv);
+        }
+        Mlp {
+            spec,
+            dfdx: DfdxParams::default(),
+            host_w,
+            host_b,
+        }
+    }
+
+    /// The network's shape.
+    pub fn spec(&self) -> &MlpSpec {
+        &self.spec
+    }
+
+    /// Number of weight layers.
+    pub fn num_layers(&self) -> usize {
+        self.host_w.len()
+    }
+
+    /// Forward pass over `n` rows of `input` (row-major, `n × input` values).
+    pub fn forward(&self, input: &[f32], n: usize, pass: Pass<'_>) -> Vec<f32> {
+        match backend() {
+            Backend::Fast => {
+                assert_eq!(input.len(), n * self.spec.input, "input is not n × input");
+                self.fused_forward(input, n, pass)
+            }
+            Backend::Dfdx => self.forward_dfdx(input, n, pass),
+        }
+    }
+
+    /// The fast forward pass: one gemm per layer straight into the output
+    /// buffer (bias preloaded), activations in place, dropout masks drawn in
+    /// the same order as the dfdx path so both give the same numbers. With
+    /// `keep`, the layer inputs, masks and outputs are kept for [`Mlp::fast_backward`].
+    fn fast_forward(&self, input: &[f32], n: usize, pass: Pass<'_>) -> KeptPass {
+        assert_eq!(input.len(), n * self.spec.input, "input is not n × input");
+        self.kept_forward(input, n, pass)
+    }
+
+    /// Forward only: after each layer's gemm one pass adds the bias, applies
+    /// the activation and multiplies by the next layer's dropout mask, drawn
+    /// on the fly in the same order as [`MaskRng::fill_mask`] would draw it.
+    fn fused_forward(&self, input: &[f32], n: usize, mut pass: Pass<'_>) -> Vec<f32> {
+        let p = self.spec.dropout;
+        let layers = self.host_w.len();
+        let mut x = take_buf(input.len());
+        x.copy_from_slice(input);
+        if p > 0.0 && self.spec.dropout_on_input {
+            if let Pass::Stochastic(rng) = &mut pass {
+                let mut m = take_buf(x.len());
+                rng.fill_mask(&mut m, p);
+                x.iter_mut().zip(&m).for_each(|(v, k)| *v *= k);
+                give_buf(m);
+            }
+        }
+        for i in 0..layers {
+            let b = &self.host_b[i];
+            let (out_w, in_w) = (b.len(), self.host_w[i].len() / b.len().max(1));
+            let mut y = take_buf(n * out_w);
+            gemm_into(&mut y, &x, &self.host_w[i], n, out_w, in_w, Layout::XWt, false);
+            let last = i + 1 == layers;
+            if last {
+                for row in y.chunks_exact_mut(out_w) {
+                    for (v, &bk) in row.iter_mut().zip(b) {
+                        let z = *v + bk;
+                        *v = match self.spec.tanh_output_scale {
+                            Some(scale) => z.tanh() * scale,
+                            None => z,
+                        };
+                    }
+                }
+            } else {
+                let act = self.spec.activation;
+                let f = |z: f32| match act {
+                    Activation::Relu => z.max(0.0),
+                    Activation::Tanh => z.tanh(),
+                };
+                for row in y.chunks_exact_mut(out_w) {
+                    for (v, &bk) in row.iter_mut().zip(b) {
+                        *v = f(*v + bk);
+                    }
+                }
+                // The next layer's input mask: the draws of `fill_mask`
+                // over the whole `n × out` buffer, as `kept_forward` makes.
+                if let (Pass::Stochastic(rng), true) = (&mut pass, p > 0.0) {
+                    let mut m = take_buf(y.len());
+                    rng.fill_mask(&mut m, p);
+                    y.iter_mut().zip(&m).for_each(|(v, k)| *v *= k);
+                    give_buf(m);
+                }
+            }
+            give_buf(std::mem::replace(&mut x, y));
+        }
+        // Hand out an exact-size copy so a caller never holds a big pooled buffer.
+        let out = x.clone();
+        give_buf(x);
+        out
+    }
+
+    /// How many outputs of a [`MaskRng`] one stochastic forward pass over
+    /// `n` rows draws on the fast path (one [`MaskRng::fill_mask`] per
+    /// dropped layer input, four elements per output), so that passes of
+    /// two networks can run at once on generators split at that point.
+    pub fn mask_draws(&self, n: usize) -> u64 {
+        if self.spec.dropout <= 0.0 {
+            return 0;
+        }
+        let widths = self.spec.widths();
+        let first = usize::from(!self.spec.dropout_on_input);
+        widths[first..widths.len() - 1].iter().map(|&w| (n * w).div_ceil(4) as u64).sum()
+    }
+
+    /// Forward keeping every layer's input, mask and output for the backward pass.
+    fn kept_forward(&self, input: &[f32], n: usize, mut pass: Pass<'_>) -> KeptPass {
+        let keep = true;
+        let p = self.spec.dropout;
+        let layers = self.host_w.len();
+        let mut trace = KeptPass::default();
+        let mut x = take_buf(input.len());
+        x.copy_from_slice(input);
+        for i in 0..layers {
+            let (out_w, in_w) = (self.host_b[i].len(), self.host_w[i].len() / self.host_b[i].len().max(1));
+            let drop_here = p > 0.0 && (i > 0 || self.spec.dropout_on_input);
+            let mut mask = None;
+            if drop_here {
+                if let Pass::Stochastic(rng) = &mut pass {
+                    let mut m = take_buf(n * in_w);
+                    rng.fill_mask(&mut m, p);
+                    for (v, k) in x.iter_mut().zip(&m) {
+                        *v *= k;
+                    }
+                    mask = Some(m);
+                }
+            }
+            let mut y = take_buf(n * out_w);
+            for row in y.chunks_exact_mut(out_w) {
+                row.copy_from_slice(&self.host_b[i]);
+            }
+            // y (n × out) += x (n × in) · Wᵀ, W stored [out, in] row-major.
+            gemm_into(&mut y, &x, &self.host_w[i], n, out_w, in_w, Layout::XWt, true);
+            if i + 1 < layers {
+                match self.spec.activation {
+                    Activation::Relu => y.iter_mut().for_each(|v| *v = v.max(0.0)),
+                    Activation::Tanh => y.iter_mut().for_each(|v| *v = v.tanh()),
+                }
+            } else if let Some(scale) = self.spec.tanh_output_scale {
+                y.iter_mut().for_each(|v| *v = v.tanh() * scale);
+            }
+            if keep {
+                trace.inputs.push(std::mem::take(&mut x));
+                trace.masks.push(mask);
+                let mut kept = take_buf(y.len());
+                kept.copy_from_slice(&y);
+                trace.outputs.push(kept);
+            }
+            x = y;
+        }
+        trace.out = x;
+        trace
+    }
+
+    /// Backpropagates `dy` (`n × output`) through a kept forward pass:
+    /// `(∂L/∂params, ∂L/∂input)`.
+    fn fast_backward(&self, trace: &KeptPass, dy: Vec<f32>, n: usize, needs: Needs) -> (Vec<Vec<f32>>, Vec<f32>) {
+        let layers = self.host_w.len();
+        let mut grads = if needs == Needs::Input { Vec::new() } else { vec![Vec::new(); 2 * layers] };
+        let mut g = dy;
+        for i in (0..layers).rev() {
+            let (out_w, in_w) = (self.host_b[i].len(), self.host_w[i].len() / self.host_b[i].len().max(1));
+            let y = &trace.outputs[i];
+            // ∂L/∂z from ∂L/∂y through the activation.
+            if i + 1 < layers {
+                match self.spec.activation {
+                    // A select, not a branch, so the loop vectorises.
+                    Activation::Relu => g.iter_mut().zip(y).for_each(|(d, &v)| *d = if v > 0.0 { *d } else { 0.0 }),
+                    Activation::Tanh => g.iter_mut().zip(y).for_each(|(d, &v)| *d *= 1.0 - v * v),
+                }
+            } else if let Some(scale) = self.spec.tanh_output_scale {
+                g.iter_mut().zip(y).for_each(|(d, &v)| {
+                    let t = v / scale;
+                    *d *= scale * (1.0 - t * t);
+                });
+            }
+            if needs != Needs::Input {
+                let x = &trace.inputs[i];
+                // ∂W (out × in) = gᵀ (out × n) · x (n × in); ∂b = column sums of g.
+                let mut dw = vec![0.0f32; out_w * in_w];
+                gemm_into(&mut dw, &g, x, out_w, in_w, n, Layout::GtX, false);
+                let mut db = vec![0.0f32; out_w];
+                for row in g.chunks_exact(out_w) {
+                    for (acc, v) in db.iter_mut().zip(row) {
+                        *acc += v;
+                    }
+                }
+                grads[2 * i] = dw;
+                grads[2 * i + 1] = db;
+            }
+            if i == 0 && needs == Needs::Params {
+                // Nobody asked for ∂L/∂input: skip the first layer's `g · W`.
+                give_buf(std::mem::take(&mut g));
+                break;
+            }
+            // ∂x (n × in) = g (n × out) · W (out × in), then through the mask.
+            let mut dx = take_buf(n * in_w);
+            gemm_into(&mut dx, &g, &self.host_w[i], n, in_w, out_w, Layout::GW, false);
+            if let Some(m) = &trace.masks[i] {
+                dx.iter_mut().zip(m).for_each(|(d, k)| *d *= k);
+            }
+            give_buf(std::mem::replace(&mut g, dx));
+        }
+        (grads, g)
+    }
+
+    /// Outputs and ∂(Σ outputs)/∂input for each of `n` rows, under the mean pass.
+    ///
+    /// For a single-output network the gradient of row `i` is ∂y_i/∂x_i,
+    /// since rows do not interact.
+    pub fn input_gradient(&self, input: &[f32], n: usize) -> (Vec<f32>, Vec<f32>) {
+        if backend() == Backend::Fast {
+            let v = self.vjp_for(Needs::Input, input, n, Pass::Mean, |y| vec![1.0; y.len()]);
+            return (v.out, v.input_grad);
+        }
+        self.input_gradient_dfdx(input, n)
+    }
+
+    /// Forward pass plus a vector–Jacobian product in one go.
+    ///
+    /// Runs the forward pass over `n` rows on a tape, hands the outputs to
+    /// `dy_of`, which returns `∂L/∂outputs` (same layout), and backpropagates
+    /// that: the result holds the outputs, `∂L/∂parameters` (layout of
+    /// [`Mlp::params`]) and `∂L/∂input`. Losses that are plain functions of a
+    /// network's outputs (CQL's log-sum-exp, MMD, tanh-Gaussian log-densities)
+    /// are differentiated by hand this way, and chains of networks are joined
+    /// through `∂L/∂input`. A stochastic pass uses the same masks forward and
+    /// backward.
+    pub fn vjp(&self, input: &[f32], n: usize, pass: Pass<'_>, dy_of: impl FnOnce(&[f32]) -> Vec<f32>) -> Vjp {
+        self.vjp_for(Needs::Both, input, n, pass, dy_of)
+    }
+
+    /// [`Mlp::vjp`] computing only what `needs` names: on the fast path the
+    /// other gradients are skipped (and left empty in the result); the
+    /// values computed are the same either way.
+    pub fn vjp_for(&self, needs: Needs, input: &[f32], n: usize, pass: Pass<'_>, dy_of: impl FnOnce(&[f32]) -> Vec<f32>) -> Vjp {
+        match backend() {
+            Backend::Fast => {
+                let trace = self.fast_forward(input, n, pass);
+                let dy = dy_of(&trace.out);
+                assert_eq!(dy.len(), trace.out.len(), "∂L/∂outputs must match the outputs");
+                let (param_grads, pooled_grad) = self.fast_backward(&trace, dy, n, needs);
+                let input_grad = pooled_grad.clone();
+                give_buf(pooled_grad);
+                Vjp {
+                    out: trace.out.clone(),
+                    param_grads,
+                    input_grad,
+                }
+            }
+            Backend::Dfdx => self.vjp_dfdx(input, n, pass, dy_of),
+        }
+    }
+
+    /// Parameters flattened per tensor: `[w0, b0, w1, b1, …]`.
+    pub fn params(&self) -> Vec<Vec<f32>> {
+        let mut out = Vec::with_capacity(2 * self.host_w.len());
+        for (w, b) in self.host_w.iter().zip(&self.host_b) {
+            out.push(w.clone());
+            out.push(b.clone());
+        }
+        out
+    }
+
+    /// Replaces the parameters (same layout as [`Mlp::params`]).
+    pub fn set_params(&mut self, params: &[Vec<f32>]) {
+        self.update_params(|i, p| p.copy_from_slice(&params[i]));
+    }
+
+    /// `self ← τ·source + (1 − τ)·self` (polyak averaging of a target copy).
+    pub fn polyak_from(&mut self, source: &Mlp, tau: f32) {
+        self.update_params(|i, mine| {
+            let src = source.param(i);
+            for (a, &b) in mine.iter_mut().zip(src) {
+                *a = tau * b + (1.0 - tau) * *a;
+            }
+        });
+    }
+
+    /// Parameter `i` in the layout of [`Mlp::params`] (`W₀, b₀, W₁, …`).
+    pub(super) fn param(&self, i: usize) -> &[f32] {
+        if i % 2 == 0 {
+            &self.host_w[i / 2]
+        } else {
+            &self.host_b[i / 2]
+        }
+    }
+
+    /// Edits every parameter in place (`f(i, values)`, layout of
+    /// [`Mlp::params`]); the dfdx tensors are rebuilt when next needed.
+    pub(super) fn update_params(&mut self, mut f: impl FnMut(usize, &mut [f32])) {
+        for (i, (w, b)) in self.host_w.iter_mut().zip(self.host_b.iter_mut()).enumerate() {
+            f(2 * i, w);
+            f(2 * i + 1, b);
+        }
+        self.dfdx.invalidate();
+    }
+
+    /// Named tensors for a checkpoint: `{prefix}.layers.{i}.weight` (`[out, in]`) and `.bias`.
+    pub fn named_tensors(&self, prefix: &str) -> Vec<(String, Vec<usize>, Vec<f32>)> {
+        let mut out = Vec::new();
+        for (i, (w, b)) in self.host_w.iter().zip(&self.host_b).enumerate() {
+            let (o, inp) = (b.len(), w.len() / b.len().max(1));
+            out.push((format!("{prefix}.layers.{i}.weight"), vec![o, inp], w.clone()));
+            out.push((format!("{prefix}.layers.{i}.bias"), vec![o], b.clone()));
+        }
+        out
+    }
+
+    /// Loads parameters named as by [`Mlp::named_tensors`] from a checkpoint.
+    pub fn load_named(&mut self, prefix: &str, ckpt: &Checkpoint) -> Result<()> {
+        let mut params = Vec::new();
+        let widths = self.spec.widths();
+        for i in 0..self.host_w.len() {
+            let (o, inp) = (widths[i + 1], widths[i]);
+            params.push(ckpt.tensor(&format!("{prefix}.layers.{i}.weight"), &[o, inp])?);
+            params.push(ckpt.tensor(&format!("{prefix}.layers.{i}.bias"), &[o])?);
+        }
+        self.set_params(&params);
+        Ok(())
+    }
+}

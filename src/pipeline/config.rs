@@ -1,0 +1,147 @@
+//! Pipeline files: a TOML description of the dataflow.
+//!
+//! Every table denies unknown keys, every field has a named default, and
+//! [`PipelineConfig::validate`] reports every bad value at once (each naming
+//! its key) before any thread starts. How many threads stages use is a CLI
+//! flag, not part of the file, so the same file runs on any machine.
+
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+
+use crate::error::{Error, Result};
+
+/// A whole pipeline file.
+#[derive(Debug, Clone, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct PipelineConfig {
+    /// Run name (default: the file's stem).
+    #[serde(default)]
+    pub name: Option<String>,
+    /// Seed of every random draw (overridden by `--seed`).
+    #[serde(default)]
+    pub seed: u64,
+    pub dataset: DatasetConfig,
+    #[serde(default)]
+    pub store: crate::replay::Config,
+    #[serde(default)]
+    pub augment: crate::augment::Config,
+    #[serde(default)]
+    pub learner: crate::learner::Config,
+    #[serde(default)]
+    pub eval: crate::eval::Config,
+    #[serde(default)]
+    pub output: OutputConfig,
+}
+
+/// `[dataset]`: the source stage.
+#[derive(Debug, Clone, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct DatasetConfig {
+    /// Parquet transition file; relative paths are relative to the working directory.
+    pub path: PathBuf,
+    /// Environment for evaluation (default: the file's `uada.env`).
+    #[serde(default)]
+    pub env: Option<String>,
+    /// Rows per record batch read through the Arrow reader (row groups in
+    /// the writer's own layout are decoded from their pages as one block each).
+    #[serde(default = "default_batch_rows")]
+    pub batch_rows: usize,
+}
+
+fn default_batch_rows() -> usize {
+    crate::data::io::DEFAULT_BATCH_ROWS
+}
+
+/// `[output]`: what the run folder receives.
+#[derive(Debug, Clone, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct OutputConfig {
+    /// Run folder (default `runs/<name>`; `--out` overrides).
+    #[serde(default)]
+    pub dir: Option<PathBuf>,
+    /// Write `augmented.parquet`.
+    #[serde(default = "yes")]
+    pub write_augmented: bool,
+    /// Write a resumable checkpoint every this many learner steps (0: never;
+    /// Ctrl-C still writes one). See `uada run --resume`.
+    #[serde(default = "default_checkpoint_every")]
+    pub checkpoint_every: u64,
+    /// Complete checkpoints kept (older ones are removed; at least 1).
+    #[serde(default = "default_checkpoint_keep")]
+    pub checkpoint_keep: usize,
+}
+
+fn default_checkpoint_every() -> u64 {
+    10_000
+}
+fn default_checkpoint_keep() -> usize {
+    2
+}
+
+fn yes() -> bool {
+    true
+}
+
+impl Default for OutputConfig {
+    fn default() -> Self {
+        toml::from_str("").expect("all output fields have defaults")
+    }
+}
+
+impl PipelineConfig {
+    /// Parses a pipeline file (unknown keys are errors naming the key).
+    pub fn from_toml(text: &str, origin: &Path) -> Result<Self> {
+        let mut cfg: PipelineConfig = toml::from_str(text).map_err(|e| {
+            Error::config(format!("{}: {}", origin.display(), e.to_string().trim_end()))
+        })?;
+        if cfg.name.is_none() {
+            cfg.name = origin.file_stem().map(|s| s.to_string_lossy().into_owned());
+        }
+        Ok(cfg)
+    }
+
+    /// Reads and parses a pipeline file.
+    pub fn load(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        Self::from_toml(&text, path)
+    }
+
+    /// The run name.
+    pub fn name(&self) -> &str {
+        self.name.as_deref().unwrap_or("run")
+    }
+
+    /// Every out-of-range value, each naming its key; empty when the file is valid.
+    pub fn problems(&self) -> Vec<String> {
+        let mut p = self.augment.problems();
+        p.extend(self.learner.problems());
+        if self.output.checkpoint_keep == 0 {
+            p.push("output.checkpoint_keep: must be at least 1, got 0".into());
+        }
+        p.extend(self.eval.problems());
+        p.extend(self.store.problems());
+        if self.dataset.batch_rows == 0 {
+            p.push("dataset.batch_rows: must be at least 1, got 0".into());
+        }
+        if let Some(env) = &self.dataset.env {
+            if !crate::env::ENV_NAMES.contains(&env.as_str()) {
+                p.push(format!(
+                    "dataset.env: unknown environment `{env}`; expected one of {}",
+                    crate::env::ENV_NAMES.join(", ")
+                ));
+            }
+        }
+        p
+    }
+
+    /// Fails with every problem listed, or succeeds.
+    pub fn validate(&self) -> Result<()> {
+        let problems = self.problems();
+        if problems.is_empty() {
+            Ok(())
+        } else {
+            Err(Error::Config { problems })
+        }
+    }
+}

@@ -1,0 +1,445 @@
+//! What a pipeline checkpoint holds and how a run resumes from one.
+//!
+//! A run folder being trained holds:
+//!
+//! ```text
+//! RUN/replay/part-000000.parquet …   augmented records, in insertion order
+//! RUN/checkpoints/step-000000010000/ agent.safetensors  (networks, targets, optimisers, generator, step)
+//!                                    snapshot.safetensors (the critic snapshot the augmenter uses)
+//!                                    state.json          (RNG states, counters, the parts below)
+//!                                    metrics.jsonl       (the metrics written up to the step)
+//!                                    pipeline.json       (the resolved pipeline, for the mismatch check)
+//!                                    manifest.json       (written last: names, sizes, CRC-32s)
+//! ```
+//!
+//! The replay parts are the augmented region of the store as Parquet
+//! segments: the augmented sink closes the part it is writing at every
+//! checkpoint, so a checkpoint lists the parts (with sizes and checksums)
+//! that hold every record inserted before it. The store's region is the
+//! newest `held` of those records; record `q` sits in slot `q % capacity`,
+//! so it is rebuilt exactly. Parts are immutable once renamed into place;
+//! on resume, parts not listed by the chosen checkpoint (written after it,
+//! or left half-written by a kill) are removed. When the run finishes, the
+//! parts become `augmented.parquet` and the checkpoints are removed: they
+//! exist to finish an unfinished run.
+//!
+//! A checkpoint is refused for a different pipeline: every key of the
+//! resolved file must match except `name`, `dataset.path`,
+//! `dataset.batch_rows`, `learner.steps` (a run may be extended),
+//! `eval.*`, `output.dir` and the checkpoint cadence, none of which change
+//! what is learned; the dataset's widths and row count, and the seed in
+//! effect, must match too.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+
+use crate::pipeline::checkpoint::{self, Manifest};
+use crate::pipeline::config::PipelineConfig;
+use crate::error::{Error, Result};
+use crate::data::io::{TransitionReader, TransitionWriter, WriteOptions};
+use crate::data::schema::{DatasetMeta, Transitions};
+
+/// The replay parts' folder.
+pub fn parts_dir(run_dir: &Path) -> PathBuf {
+    run_dir.join("replay")
+}
+
+/// Rows per row group of a replay part.
+pub const PART_ROW_GROUP_ROWS: usize = 16 * 1024;
+
+/// One closed replay part.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct PartInfo {
+    pub name: String,
+    /// Insertion index of its first record.
+    pub first: u64,
+    pub rows: u64,
+    pub bytes: u64,
+    pub crc32: u32,
+}
+
+/// Sums behind the mean uncertainty and ε of the summary and the log window.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct AugSums {
+    pub window_eps: f64,
+    pub window_var: f64,
+    pub window_n: u64,
+    pub total_eps: f64,
+    pub total_var: f64,
+    pub total_n: u64,
+}
+
+/// `state.json`: everything but the networks and the metrics.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct RunState {
+    pub step: u64,
+    /// Version of the latest critic snapshot (0: none yet).
+    pub snapshot_version: u64,
+    pub sampler_rng: [u64; 4],
+    pub augmenter_rng: [u64; 4],
+    pub augmenter_batches: u64,
+    pub store_inserted: u64,
+    pub store_evicted: u64,
+    pub store_held: u64,
+    /// Augmented records produced (the summary's total).
+    pub augmented: u64,
+    pub parts: Vec<PartInfo>,
+    pub aug_sums: AugSums,
+    pub ticks_dropped: u64,
+    /// Learner seconds and seconds waited before this checkpoint.
+    pub learner_s: f64,
+    pub wait_s: f64,
+    /// The learner's log window: critic, actor, actor updates, Q sums and the
+    /// learner-specific sums since the last `train` line.
+    pub window: (f64, f64, u64, f64),
+    pub extra_sums: Vec<(String, f64)>,
+}
+
+/// A checkpoint chosen to resume from.
+pub struct Resumed {
+    pub dir: PathBuf,
+    /// Newer checkpoint folders passed over, each with the reason.
+    pub skipped: Vec<String>,
+    pub state: RunState,
+    pub agent: Vec<u8>,
+    pub snapshot: Option<Vec<u8>>,
+    pub metrics: String,
+}
+
+/// The resolved pipeline as compared on resume (see the module docs).
+pub fn fingerprint(cfg: &PipelineConfig, seed: u64, obs_dim: usize, act_dim: usize, rows: u64) -> Value {
+    let mut v = serde_json::to_value(cfg).unwrap_or(Value::Null);
+    if let Value::Object(m) = &mut v {
+        m.insert("seed".into(), Value::from(seed));
+        if let Some(Value::Object(d)) = m.get_mut("dataset") {
+            d.insert("obs_dim".into(), Value::from(obs_dim));
+            d.insert("act_dim".into(), Value::from(act_dim));
+            d.insert("rows".into(), Value::from(rows));
+        }
+    }
+    v
+}
+
+fn flatten(prefix: &str, v: &Value, out: &mut BTreeMap<String, Value>) {
+    match v {
+        Value::Object(m) => {
+            for (k, x) in m {
+                let key = if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") };
+                flatten(&key, x, out);
+            }
+        }
+        other => {
+            out.insert(prefix.to_string(), other.clone());
+        }
+    }
+}
+
+fn may_differ(key: &str) -> bool {
+    matches!(
+        key,
+        "name" | "dataset.path" | "dataset.batch_rows" | "learner.steps" | "output.dir" | "output.checkpoint_every" | "output.checkpoint_keep"
+    ) || key.starts_with("eval.")
+}
+
+/// The first key (in sorted order) whose value differs between a
+/// checkpoint's pipeline and this one, with both values.
+pub fn first_difference(saved: &Value, now: &Value) -> Option<(String, String, String)> {
+    let (mut a, mut b) = (BTreeMap::new(), BTreeMap::new());
+    flatten("", saved, &mut a);
+    flatten("", now, &mut b);
+    let keys: std::collections::BTreeSet<&String> = a.keys().chain(b.keys()).collect();
+    let show = |v: Option<&Value>| v.map(|v| v.to_string()).unwrap_or_else(|| "(absent)".into());
+    let found = keys
+        .into_iter()
+        .filter(|k| !may_differ(k))
+        .find(|k| a.get(*k) != b.get(*k))
+        .map(|k| (k.clone(), show(a.get(k)), show(b.get(k))));
+    found
+}
+
+fn read_in(dir: &Path, name: &str) -> Result<Vec<u8>> {
+    let path = dir.join(name);
+    std::fs::read(&path).map_err(|e| Error::io(&path, e))
+}
+
+fn parse_state(dir: &Path) -> Result<RunState> {
+    let path = dir.join("state.json");
+    let bytes = read_in(dir, "state.json")?;
+    serde_json::from_slice(&bytes).map_err(|e| Error::Checkpoint {
+        path,
+        message: format!("not a valid run state: {e}"),
+    })
+}
+
+/// Checks the replay parts a checkpoint lists against their sizes and checksums.
+fn verify_parts(run_dir: &Path, state: &RunState, all: bool) -> Result<()> {
+    let total = state.parts.last().map(|p| p.first + p.rows).unwrap_or(0);
+    let start = total.saturating_sub(state.store_held);
+    for p in state.parts.iter().filter(|p| all || p.first + p.rows > start) {
+        let path = parts_dir(run_dir).join(&p.name);
+        let (bytes, crc) = crate::data::io::file_crc32(&path).map_err(|_| Error::Checkpoint {
+            path: path.clone(),
+            message: "replay part listed by the checkpoint is missing or unreadable".into(),
+        })?;
+        if bytes != p.bytes {
+            return Err(Error::Checkpoint {
+                path,
+                message: format!("{bytes} bytes; the checkpoint says {}", p.bytes),
+            });
+        }
+        if crc != p.crc32 {
+            return Err(Error::Checkpoint {
+                path,
+                message: format!("checksum {crc:08x} does not match the checkpoint's {:08x}", p.crc32),
+            });
+        }
+    }
+    Ok(())
+}
+
+/// The newest usable checkpoint of `run_dir`, checked against the pipeline
+/// `now` (its [`fingerprint`]). `Ok(None)` when the folder has none.
+pub fn load(run_dir: &Path, now: &Value) -> Result<Option<Resumed>> {
+    // Every part is needed when they become augmented.parquet at the end.
+    let all = now.pointer("/output/write_augmented").and_then(Value::as_bool).unwrap_or(true);
+    let check = |dir: &Path, _: &Manifest| -> Result<()> {
+        let state = parse_state(dir)?;
+        verify_parts(run_dir, &state, all)
+    };
+    let Some(found) = checkpoint::latest_where(run_dir, check)? else {
+        return Ok(None);
+    };
+    let dir = found.dir;
+    let saved_path = dir.join("pipeline.json");
+    let saved: Value = serde_json::from_slice(&read_in(&dir, "pipeline.json")?).map_err(|e| Error::Checkpoint {
+        path: saved_path.clone(),
+        message: format!("not valid JSON: {e}"),
+    })?;
+    if let Some((key, was, is)) = first_difference(&saved, now) {
+        return Err(Error::Checkpoint {
+            path: dir.clone(),
+            message: format!(
+                "this checkpoint is of a different pipeline: `{key}` was {was} there and is {is} now; \
+                 resume with the pipeline file it was written by, or use another --out folder"
+            ),
+        });
+    }
+    let state = parse_state(&dir)?;
+    let agent = read_in(&dir, "agent.safetensors")?;
+    let snapshot = if found.manifest.files.iter().any(|f| f.name == "snapshot.safetensors") {
+        Some(read_in(&dir, "snapshot.safetensors")?)
+    } else {
+        None
+    };
+    let metrics_bytes = read_in(&dir, "metrics.jsonl")?;
+    let metrics = String::from_utf8(metrics_bytes).map_err(|_| Error::Checkpoint {
+        path: dir.join("metrics.jsonl"),
+        message: "not UTF-8 text".into(),
+    })?;
+    Ok(Some(Resumed {
+        dir,
+        skipped: found.skipped,
+        state,
+        agent,
+        snapshot,
+        metrics,
+    }))
+}
+
+/// Removes every file in the parts folder that `keep` does not list
+/// (parts written after the checkpoint resumed from, half-written parts).
+pub fn clean_parts(run_dir: &Path, keep: &[PartInfo]) -> Result<()> {
+    let dir = parts_dir(run_dir);
+    let rd = match std::fs::read_dir(&dir) {
+        Ok(rd) => rd,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+        Err(e) => return Err(Error::io(&dir, e)),
+    };
+    for entry in rd {
+        let entry = entry.map_err(|e| Error::io(&dir, e))?;
+        let name = entry.file_name().to_string_lossy().into_owned();
+        if !keep.iter().any(|p| p.name == name) {
+            let path = entry.path();
+            std::fs::remove_file(&path).map_err(|e| Error::io(&path, e))?;
+        }
+    }
+    Ok(())
+}
+
+/// The newest `held` records of the parts, oldest first.
+pub fn read_tail(run_dir: &Path, parts: &[PartInfo], held: u64, obs_dim: usize, act_dim: usize) -> Result<Transitions> {
+    let mut need = held;
+    let mut from = parts.len();
+    while need > 0 && from > 0 {
+        from -= 1;
+        need = need.saturating_sub(parts[from].rows);
+    }
+    let total: u64 = parts[from..].iter().map(|p| p.rows).sum();
+    let skip = total.saturating_sub(held) as usize;
+    let mut out = Transitions::with_capacity(obs_dim, act_dim, held as usize);
+    let mut seen = 0usize;
+    for p in &parts[from..] {
+        let path = parts_dir(run_dir).join(&p.name);
+        for block in TransitionReader::open(&path)? {
+            let block = block?;
+            for i in 0..block.len() {
+                if seen >= skip {
+                    out.push_from(&block, i);
+                }
+                seen += 1;
+            }
+        }
+    }
+    if out.len() as u64 != held {
+        return Err(Error::Checkpoint {
+            path: parts_dir(run_dir),
+            message: format!("the replay parts hold {} of the {held} records the checkpoint needs", out.len()),
+        });
+    }
+    Ok(out)
+}
+
+/// Joins the parts into one file at `out` (a rename when there is one part).
+pub fn merge_parts(run_dir: &Path, parts: &[PartInfo], out: &Path, meta: &DatasetMeta, obs_dim: usize, act_dim: usize) -> Result<()> {
+    let opts = WriteOptions {
+        provenance: true,
+        ..WriteOptions::default()
+    };
+    if parts.len() == 1 {
+        let from = parts_dir(run_dir).join(&parts[0].name);
+        return std::fs::rename(&from, out).map_err(|e| Error::io(out, e));
+    }
+    let mut w = TransitionWriter::create(out, meta, obs_dim, act_dim, opts)?;
+    for p in parts {
+        let path = parts_dir(run_dir).join(&p.name);
+        for block in TransitionReader::open(&path)? {
+            w.write(&block?)?;
+        }
+    }
+    w.finish()?;
+    Ok(())
+}
+
+/// A part being written: a hidden temporary file until [`PartWriter::close`].
+pub struct PartWriter {
+    writer: TransitionWriter,
+    name: String,
+    path: PathBuf,
+    first: u64,
+}
+
+impl PartWriter {
+    /// Starts part number `index` whose first record has insertion index `first`.
+    pub fn create(run_dir: &Path, index: usize, first: u64, meta: &DatasetMeta, obs_dim: usize, act_dim: usize) -> Result<Self> {
+        let dir = parts_dir(run_dir);
+        std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
+        let name = format!("part-{index:06}.parquet");
+        let path = dir.join(&name);
+        // Small row groups: the writer buffers one row group in memory, and a
+        // part stays open until the next checkpoint (a 128k-row group held
+        // ~26 MB here and showed as growth in the soak).
+        let opts = WriteOptions {
+            provenance: true,
+            row_group_rows: PART_ROW_GROUP_ROWS,
+            ..WriteOptions::default()
+        };
+        let writer = TransitionWriter::create(&path, meta, obs_dim, act_dim, opts)?;
+        Ok(PartWriter { writer, name, path, first })
+    }
+
+    /// Appends records.
+    pub fn write(&mut self, t: &Transitions) -> Result<()> {
+        self.writer.write(t)
+    }
+
+    /// Rows written so far.
+    pub fn rows(&self) -> u64 {
+        self.writer.rows()
+    }
+
+    /// Closes, syncs and renames the part into place; returns what a checkpoint lists.
+    pub fn close(self) -> Result<PartInfo> {
+        let rows = self.writer.finish()?;
+        let (bytes, crc32) = crate::data::io::file_crc32(&self.path)?;
+        if let Ok(f) = std::fs::File::open(self.path.parent().unwrap_or(Path::new("."))) {
+            let _ = f.sync_all();
+        }
+        Ok(PartInfo {
+            name: self.name,
+            first: self.first,
+            rows,
+            bytes,
+            crc32,
+        })
+    }
+}
+
+/// With `write_augmented = false` the parts are needed only for the store's
+/// region: removes parts holding no record of any remaining checkpoint's
+/// region (records older than the oldest region start).
+pub fn prune_parts(run_dir: &Path) -> Result<()> {
+    let mut floor = u64::MAX;
+    let mut parts: Vec<PartInfo> = Vec::new();
+    for (_, dir) in checkpoint::folders(run_dir)? {
+        if !dir.join(checkpoint::MANIFEST).exists() {
+            continue;
+        }
+        let Ok(state) = parse_state(&dir) else { continue };
+        let total = state.parts.last().map(|p| p.first + p.rows).unwrap_or(0);
+        floor = floor.min(total.saturating_sub(state.store_held));
+        if state.parts.len() > parts.len() {
+            parts = state.parts;
+        }
+    }
+    for p in parts.iter().filter(|p| p.first + p.rows <= floor) {
+        let path = parts_dir(run_dir).join(&p.name);
+        match std::fs::remove_file(&path) {
+            Ok(()) => {}
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+            Err(e) => return Err(Error::io(&path, e)),
+        }
+    }
+    Ok(())
+}
+
+/// Prepares the run folder: picks the checkpoint to resume from, or makes
+/// sure a fresh run does not silently discard an unfinished one.
+pub fn prepare_run_dir(run_dir: &Path, resume_requested: bool, fingerprint: &serde_json::Value, verbose: bool) -> Result<Option<Resumed>> {
+    let ckpt_root = run_dir.join("checkpoints");
+    if resume_requested {
+        match load(run_dir, fingerprint)? {
+            Some(r) => {
+                for s in &r.skipped {
+                    eprintln!("passed over checkpoint {s}");
+                }
+                eprintln!("resuming from {} (step {})", r.dir.display(), r.state.step);
+                clean_parts(run_dir, &r.state.parts)?;
+                return Ok(Some(r));
+            }
+            None => {
+                if checkpoint::any(run_dir)? {
+                    // damaged checkpoints are worth a word even when quiet
+                    eprintln!(
+                        "no complete checkpoint under {} (every folder there is incomplete or damaged); starting at step 0",
+                        ckpt_root.display()
+                    );
+                } else if verbose {
+                    eprintln!("no checkpoint in {}; starting at step 0", run_dir.display());
+                }
+                if ckpt_root.exists() {
+                    std::fs::remove_dir_all(&ckpt_root).map_err(|e| Error::io(&ckpt_root, e))?;
+                }
+            }
+        }
+    } else if checkpoint::any(run_dir)? {
+        return Err(Error::Checkpoint {
+            path: ckpt_root,
+            message: "holds checkpoints of an unfinished run; pass --resume to continue it, or remove this folder to start over".into(),
+        });
+    }
+    clean_parts(run_dir, &[])?;
+    Ok(None)
+}

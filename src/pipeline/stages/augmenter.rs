@@ -1,0 +1,62 @@
+//! Augmenter stage: one augmented batch per tick.
+//!
+//! - receives: ticks from the learner;
+//! - sends: per tick, the augmented block of `batch` rows sampled from the
+//!   store and augmented with the latest critic snapshot on its own rayon
+//!   pool (or `Skipped` when no snapshot exists yet), to the store stage;
+//! - checkpoints: adds its generator state and batch counter to the
+//!   barrier's cut and passes it on.
+
+use crossbeam_channel::{Receiver, Sender};
+
+use crate::augment::Augmenter;
+use crate::nn::MaskRng;
+use crate::pipeline::control::{stage_pool, Control, Stage, StageResult};
+use crate::pipeline::messages::{AugMsg, Tick};
+
+use super::{SharedStore, SnapshotSlot};
+
+pub struct AugmenterStage {
+    pub augmenter: Augmenter,
+    /// Draws the rows of each batch from the store.
+    pub rng: MaskRng,
+    pub store: SharedStore,
+    pub snapshot: SnapshotSlot,
+    /// Rows per augmented batch.
+    pub batch: usize,
+    pub threads: usize,
+    pub tick_rx: Receiver<Tick>,
+    pub aug_tx: Sender<AugMsg>,
+}
+
+impl Stage for AugmenterStage {
+    const NAME: &'static str = "augmenter";
+    type Output = ();
+
+    fn run(mut self, ctl: &Control) -> StageResult<()> {
+        let pool = stage_pool(Self::NAME, "augment", self.threads)?;
+        while let Some(tick) = ctl.recv(&self.tick_rx)? {
+            match tick {
+                Tick::Barrier(mut b) => {
+                    b.cut.aug_rng = self.rng.state();
+                    b.cut.aug_batches = self.augmenter.batches();
+                    ctl.send(&self.aug_tx, AugMsg::Barrier(b))?;
+                }
+                Tick::Augment => {
+                    let Some(snap) = self.snapshot.lock().clone() else {
+                        ctl.send(&self.aug_tx, AugMsg::Skipped)?;
+                        continue;
+                    };
+                    let (src, ids) = {
+                        let guard = self.store.read();
+                        let s = guard.as_ref().expect("store built before augmentation");
+                        s.sample(self.batch, &mut self.rng, None)
+                    };
+                    let out = pool.install(|| self.augmenter.augment(&snap, &src, &ids));
+                    ctl.send(&self.aug_tx, AugMsg::Block(out))?;
+                }
+            }
+        }
+        Ok(())
+    }
+}

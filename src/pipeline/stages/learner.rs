@@ -1,0 +1,263 @@
+//! Learner stage: trains the agent on the sampler's batches and drives the
+//! rest of the pipeline.
+//!
+//! - receives: the state normaliser (once), then one batch per update; in
+//!   deterministic mode an acknowledgement from the store per tick;
+//! - sends: a critic snapshot every `snapshot_every` steps (into the shared
+//!   slot), a tick to the augmenter every `augment_every` steps (dropped and
+//!   counted when the augmenter is busy, unless deterministic), a `train`
+//!   line every `log_every` steps, and the actor to the evaluator every
+//!   `eval.every` steps and at the end; in deterministic mode a request per
+//!   batch to the sampler;
+//! - checkpoints: starts them, every `checkpoint_every` steps and on a
+//!   signal ([`crate::pipeline::barrier`]);
+//! - finishes: saves `checkpoint.safetensors` (unless interrupted) and
+//!   reports its step count and timings.
+
+use std::path::PathBuf;
+use std::sync::atomic::Ordering;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use crossbeam_channel::{Receiver, Sender, TrySendError};
+
+use crate::learner::{Agent, CriticSnapshot};
+use crate::pipeline::barrier::{write_run_checkpoint, LearnerProgress};
+use crate::pipeline::control::{stage_pool, Control, Halt, Stage, StageResult};
+use crate::pipeline::messages::{EvalMsg, EvalRequest, MetricEvent, Tick};
+use crate::replay::{Batch, Normalizer};
+
+pub use crate::pipeline::barrier::CheckpointCtx;
+
+/// What a resumed learner continues from.
+pub struct LearnerRestore {
+    /// The checkpoint folder (named in errors).
+    pub dir: PathBuf,
+    pub agent: Vec<u8>,
+    pub snapshot: Option<Vec<u8>>,
+    pub step: u64,
+    pub snapshot_version: u64,
+    pub window: (f64, f64, u64, f64),
+    pub extra_sums: Vec<(String, f64)>,
+    pub learner_s: f64,
+    pub wait_s: f64,
+}
+
+/// What the learner reports when it finishes.
+pub struct LearnerReport {
+    pub steps: u64,
+    pub learner_s: f64,
+    pub wait_s: f64,
+    /// A signal stopped it (a checkpoint was written instead of outputs).
+    pub interrupted: bool,
+}
+
+pub struct LearnerStage {
+    pub cfg: crate::learner::Config,
+    pub act_dim: usize,
+    pub max_action: f32,
+    pub seed: u64,
+    /// Learner steps between evaluations (0: only at the end).
+    pub eval_every: u64,
+    pub augment_every: u64,
+    /// Whether an augmenter runs (snapshots and ticks are sent).
+    pub augmenting: bool,
+    pub threads: usize,
+    pub max_seconds: Option<f64>,
+    pub checkpoint_every: u64,
+    /// `checkpoint.safetensors` and the metadata saved with it.
+    pub save_path: PathBuf,
+    pub save_extra: Vec<(&'static str, String)>,
+    pub cx: CheckpointCtx,
+    pub restore: Option<LearnerRestore>,
+    pub deterministic: bool,
+    pub norm_rx: Receiver<Normalizer>,
+    pub batch_rx: Receiver<Batch>,
+    pub want_tx: Sender<()>,
+    pub ack_rx: Receiver<()>,
+    pub tick_tx: Sender<Tick>,
+    pub eval_tx: Sender<EvalMsg>,
+    pub metric_tx: Sender<MetricEvent>,
+}
+
+/// Sums over the steps since the last `train` line.
+struct Window {
+    /// Critic loss, actor loss, actor updates, mean Q.
+    sums: (f64, f64, u64, f64),
+    /// Learner-specific values (CQL's α, BEAR's MMD, …).
+    extra: Vec<(String, f64)>,
+    last: Instant,
+}
+
+impl Stage for LearnerStage {
+    const NAME: &'static str = "learner";
+    type Output = LearnerReport;
+
+    fn run(mut self, ctl: &Control) -> StageResult<LearnerReport> {
+        let pool = stage_pool(Self::NAME, "learner", self.threads)?;
+        let Some(norm) = ctl.recv(&self.norm_rx)? else {
+            return Err(Halt::Stopped);
+        };
+        let od = norm.mean.len();
+        let lc = self.cfg.clone();
+        let mut agent = Agent::new(&lc, od, self.act_dim, self.max_action, self.seed);
+        let mut win = Window { sums: (0.0, 0.0, 0, 0.0), extra: Vec::new(), last: Instant::now() };
+        let mut version = 0u64;
+        let mut first_step = 1u64;
+        let (mut learner_s0, mut wait_s0) = (0.0, 0.0);
+        if let Some(r) = self.restore.take() {
+            agent.restore_state(&r.agent, &r.dir.join("agent.safetensors"))?;
+            if let Some(bytes) = r.snapshot {
+                let snap = CriticSnapshot::from_bytes(agent.snapshot(0, norm.clone()), &bytes, &r.dir.join("snapshot.safetensors"))?;
+                *self.cx.snapshot.lock() = Some(Arc::new(snap));
+            }
+            first_step = r.step + 1;
+            version = r.snapshot_version;
+            win.sums = r.window;
+            win.extra = r.extra_sums;
+            learner_s0 = r.learner_s;
+            wait_s0 = r.wait_s;
+        }
+        let mut wait = Duration::ZERO;
+        let t0 = Instant::now();
+        win.last = Instant::now();
+        let mut steps_done = first_step - 1;
+        let mut interrupted = false;
+        for step in first_step..=lc.steps {
+            let w0 = Instant::now();
+            if self.deterministic {
+                ctl.send(&self.want_tx, ())?;
+            }
+            let Some(b) = ctl.recv(&self.batch_rx)? else {
+                return Err(Halt::Stopped);
+            };
+            wait += w0.elapsed();
+            let stats = pool.install(|| agent.update(&b));
+            win.sums.0 += stats.critic_loss;
+            win.sums.3 += stats.q_mean;
+            if let Some(a) = stats.actor_loss {
+                win.sums.1 += a;
+                win.sums.2 += 1;
+            }
+            for (k, v) in &stats.extra {
+                match win.extra.iter_mut().find(|(name, _)| name == k) {
+                    Some(e) => e.1 += v,
+                    None => win.extra.push((k.to_string(), *v)),
+                }
+            }
+            ctl.steps.store(step, Ordering::Relaxed);
+            if self.augmenting && step % lc.snapshot_every == 0 {
+                version += 1;
+                let snap = Arc::new(pool.install(|| agent.snapshot(version, norm.clone())));
+                *self.cx.snapshot.lock() = Some(snap);
+                ctl.snapshots.store(version, Ordering::Relaxed);
+            }
+            if self.augmenting && version > 0 && step % self.augment_every == 0 {
+                self.tick(ctl)?;
+            }
+            if step % lc.log_every == 0 {
+                let elapsed = learner_s0 + t0.elapsed().as_secs_f64();
+                let line = train_line(ctl, &mut win, step, lc.log_every, version, &b, elapsed);
+                ctl.send(&self.metric_tx, MetricEvent::Train(line))?;
+            }
+            steps_done = step;
+            let time_up = self.max_seconds.is_some_and(|m| t0.elapsed().as_secs_f64() >= m);
+            if (self.eval_every > 0 && step % self.eval_every == 0) || step == lc.steps || time_up {
+                let req = EvalRequest { step, policy: agent.policy(), normalizer: norm.clone() };
+                ctl.send(&self.eval_tx, EvalMsg::Eval(req))?;
+            }
+            interrupted = crate::pipeline::signal::interrupted() && step < lc.steps && !time_up;
+            let ck = self.checkpoint_every;
+            if interrupted || (ck > 0 && step % ck == 0 && step < lc.steps && !time_up) {
+                let progress = LearnerProgress {
+                    step,
+                    version,
+                    window: win.sums,
+                    extra_sums: &win.extra,
+                    learner_s: learner_s0 + t0.elapsed().as_secs_f64(),
+                    wait_s: wait_s0 + wait.as_secs_f64(),
+                };
+                let dir = write_run_checkpoint(ctl, &self.cx, &self.tick_tx, &self.eval_tx, &agent, progress)?;
+                if interrupted {
+                    eprintln!("stopped by a signal after step {step}; checkpoint written to {}", dir.display());
+                }
+            }
+            if interrupted || time_up {
+                break;
+            }
+        }
+        let learner_s = learner_s0 + t0.elapsed().as_secs_f64();
+        if !interrupted {
+            let extra: Vec<(&str, String)> = self.save_extra.iter().map(|(k, v)| (*k, v.clone())).collect();
+            agent.save(&self.save_path, &lc, &norm, &extra)?;
+        }
+        Ok(LearnerReport {
+            steps: steps_done,
+            learner_s,
+            wait_s: wait_s0 + wait.as_secs_f64(),
+            interrupted,
+        })
+    }
+}
+
+impl LearnerStage {
+    /// Asks the augmenter for a batch: in deterministic mode waits until it
+    /// is in the store; otherwise drops (and counts) the tick when the
+    /// augmenter is still busy.
+    fn tick(&self, ctl: &Control) -> StageResult<()> {
+        if self.deterministic {
+            ctl.send(&self.tick_tx, Tick::Augment)?;
+            ctl.recv(&self.ack_rx)?.ok_or(Halt::Stopped)?;
+            return Ok(());
+        }
+        match self.tick_tx.try_send(Tick::Augment) {
+            Ok(()) => Ok(()),
+            Err(TrySendError::Full(_)) => {
+                ctl.ticks_dropped.fetch_add(1, Ordering::Relaxed);
+                Ok(())
+            }
+            Err(TrySendError::Disconnected(_)) => Err(Halt::Stopped),
+        }
+    }
+}
+
+/// The `train` line of `metrics.jsonl` for the window ending at `step`;
+/// empties the window and the store's augmentation window.
+fn train_line(ctl: &Control, win: &mut Window, step: u64, log_every: u64, version: u64, b: &Batch, elapsed_s: f64) -> serde_json::Value {
+    let k = log_every as f64;
+    let (mu, me) = {
+        let mut st = ctl.aug_stats();
+        let r = if st.window_n > 0 {
+            (Some(st.window_var / st.window_n as f64), Some(st.window_eps / st.window_n as f64))
+        } else {
+            (None, None)
+        };
+        st.window_eps = 0.0;
+        st.window_var = 0.0;
+        st.window_n = 0;
+        r
+    };
+    let dt = win.last.elapsed().as_secs_f64().max(1e-9);
+    win.last = Instant::now();
+    let w = win.sums;
+    let mut line = serde_json::json!({
+        "kind": "train",
+        "step": step,
+        "critic_loss": w.0 / k,
+        "actor_loss": if w.2 > 0 { Some(w.1 / w.2 as f64) } else { None },
+        "q_mean": w.3 / k,
+        "mean_uncertainty": mu,
+        "mean_epsilon": me,
+        "store_size": ctl.store_len.load(Ordering::Relaxed),
+        "augmented_total": ctl.augmented.load(Ordering::Relaxed),
+        "critic_version": version,
+        "updates_per_s": k / dt,
+        "augmented_fraction_in_batch": b.augmented_rows as f64 / b.n.max(1) as f64,
+        "elapsed_s": elapsed_s,
+    });
+    for (name, sum) in win.extra.drain(..) {
+        line[name.as_str()] = serde_json::json!(sum / k);
+    }
+    win.sums = (0.0, 0.0, 0, 0.0);
+    line
+}

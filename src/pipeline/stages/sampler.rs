@@ -1,0 +1,63 @@
+//! Sampler stage: draws learner minibatches from the replay store.
+//!
+//! - receives: the state normaliser from the store stage (once); in
+//!   deterministic mode one request per batch from the learner;
+//! - sends: normalised [`Batch`]es to the learner, prefetching up to the
+//!   channel's capacity when free-running;
+//! - checkpoints: nothing to do; its generator is shared, and the learner
+//!   records its state.
+//!
+//! It ends when the learner hangs up.
+
+use crossbeam_channel::{Receiver, Sender};
+
+use crate::data::schema::Transitions;
+use crate::pipeline::control::{Control, Halt, Stage, StageResult};
+use crate::replay::{Batch, Normalizer};
+
+use super::{SharedRng, SharedStore};
+
+pub struct Sampler {
+    pub store: SharedStore,
+    pub rng: SharedRng,
+    /// Rows per learner batch.
+    pub batch: usize,
+    /// Fixed share of augmented rows per batch (`None`: uniform).
+    pub fraction: Option<f64>,
+    pub deterministic: bool,
+    pub norm_rx: Receiver<Normalizer>,
+    pub want_rx: Receiver<()>,
+    pub batch_tx: Sender<Batch>,
+}
+
+impl Stage for Sampler {
+    const NAME: &'static str = "sampler";
+    type Output = ();
+
+    fn run(self, ctl: &Control) -> StageResult<()> {
+        let Some(norm) = ctl.recv(&self.norm_rx)? else {
+            return Err(Halt::Stopped);
+        };
+        let mut buf = Transitions::default();
+        let mut ids = Vec::new();
+        loop {
+            if self.deterministic && ctl.recv(&self.want_rx)?.is_none() {
+                // the learner finished and hung up
+                return Ok(());
+            }
+            {
+                let guard = self.store.read();
+                let s = guard.as_ref().expect("store built before sampling");
+                let mut rng = self.rng.lock();
+                s.sample_into(self.batch, &mut rng, self.fraction, &mut buf, &mut ids);
+            }
+            let b = Batch::from_transitions(&buf, &norm);
+            match ctl.send(&self.batch_tx, b) {
+                Ok(()) => {}
+                // the learner finished and hung up
+                Err(Halt::Stopped) if !ctl.stopped() => return Ok(()),
+                Err(h) => return Err(h),
+            }
+        }
+    }
+}

@@ -1,0 +1,327 @@
+//! Charts of a run's numbers, drawn with `plotters`.
+//!
+//! Every chart is written as PNG or SVG, chosen by the file's extension,
+//! under a temporary name and renamed when complete. Text is rendered from
+//! DejaVu Sans, which is embedded in the binary (`src/plot/fonts/`, with its
+//! licence), so no system font library is needed; PNGs are encoded with the
+//! `png` crate from plotters' RGB buffer.
+//!
+//! - [`band_chart`]: lines of means with shaded `mean ± spread` bands (the
+//!   learning curves of runs, experiments and benches; the soak's RSS);
+//! - [`histogram_panels`]: side-by-side distributions on log-scaled x axes
+//!   with marked bounds (UADA's uncertainty and step lengths).
+
+use std::ops::Range;
+use std::path::Path;
+use std::sync::Once;
+
+use plotters::coord::Shift;
+use plotters::prelude::*;
+
+use crate::error::{Error, Result};
+
+/// The embedded font (DejaVu Sans, Bitstream Vera licence).
+static FONT: &[u8] = include_bytes!("fonts/DejaVuSans.ttf");
+const FAMILY: &str = "sans-serif";
+
+/// Width and height of every chart, in pixels.
+pub const SIZE: (u32, u32) = (900, 560);
+
+/// Series colours (colour-blind safe, Okabe–Ito).
+const PALETTE: [RGBColor; 8] = [
+    RGBColor(0, 114, 178),
+    RGBColor(213, 94, 0),
+    RGBColor(0, 158, 115),
+    RGBColor(204, 121, 167),
+    RGBColor(230, 159, 0),
+    RGBColor(86, 180, 233),
+    RGBColor(120, 120, 120),
+    RGBColor(240, 228, 66),
+];
+
+fn colour(i: usize) -> RGBColor {
+    PALETTE[i % PALETTE.len()]
+}
+
+fn register_font() {
+    static ONCE: Once = Once::new();
+    ONCE.call_once(|| {
+        if plotters::style::register_font(FAMILY, FontStyle::Normal, FONT).is_err() {
+            panic!("the embedded DejaVu Sans font does not parse");
+        }
+    });
+}
+
+fn draw_err(e: impl std::fmt::Display) -> Error {
+    Error::Other(format!("drawing a chart: {e}"))
+}
+
+/// Draws on a PNG or SVG canvas of [`SIZE`] by `path`'s extension and
+/// writes the file atomically.
+fn render(path: &Path, draw: impl FnOnce(DrawingArea<BitMapBackend<'_>, Shift>) -> Result<()>, draw_svg: impl FnOnce(DrawingArea<SVGBackend<'_>, Shift>) -> Result<()>) -> Result<()> {
+    register_font();
+    let (w, h) = SIZE;
+    let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
+    match ext.as_str() {
+        "png" => {
+            let mut rgb = vec![255u8; (w * h * 3) as usize];
+            {
+                let root = BitMapBackend::with_buffer(&mut rgb, (w, h)).into_drawing_area();
+                draw(root)?;
+            }
+            crate::data::io::write_atomic(path, &encode_png(&rgb, w, h)?)
+        }
+        "svg" => {
+            let mut svg = String::new();
+            {
+                let root = SVGBackend::with_string(&mut svg, (w, h)).into_drawing_area();
+                draw_svg(root)?;
+            }
+            crate::data::io::write_atomic(path, svg.as_bytes())
+        }
+        _ => Err(Error::Other(format!("{}: charts are written as .png or .svg", path.display()))),
+    }
+}
+
+fn encode_png(rgb: &[u8], w: u32, h: u32) -> Result<Vec<u8>> {
+    let mut out = Vec::new();
+    let mut enc = png::Encoder::new(&mut out, w, h);
+    enc.set_color(png::ColorType::Rgb);
+    enc.set_depth(png::BitDepth::Eight);
+    let mut writer = enc.write_header().map_err(draw_err)?;
+    writer.write_image_data(rgb).map_err(draw_err)?;
+    writer.finish().map_err(draw_err)?;
+    Ok(out)
+}
+
+/// A `(x, mean, spread)` series and its legend entry.
+pub type BandSeries<'a> = (&'a str, Vec<(f64, f64, f64)>);
+
+/// A padded range covering `values` (a unit range around a single value).
+fn fit(values: impl Iterator<Item = f64>) -> Range<f64> {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for v in values.filter(|v| v.is_finite()) {
+        lo = lo.min(v);
+        hi = hi.max(v);
+    }
+    if !lo.is_finite() {
+        return 0.0..1.0;
+    }
+    if hi - lo < 1e-12 {
+        let pad = if lo.abs() > 0.0 { lo.abs() * 0.1 } else { 1.0 };
+        return lo - pad..hi + pad;
+    }
+    let pad = (hi - lo) * 0.05;
+    lo - pad..hi + pad
+}
+
+/// Lines of means with shaded `mean ± spread` bands, a legend and labelled
+/// axes, written to `path` (`.png` or `.svg`).
+pub fn band_chart(path: &Path, title: &str, x_label: &str, y_label: &str, series: &[BandSeries<'_>]) -> Result<()> {
+    render(
+        path,
+        |root| draw_bands(root, title, x_label, y_label, series),
+        |root| draw_bands(root, title, x_label, y_label, series),
+    )
+}
+
+fn draw_bands<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, title: &str, x_label: &str, y_label: &str, series: &[BandSeries<'_>]) -> Result<()> {
+    root.fill(&WHITE).map_err(draw_err)?;
+    let xs = fit(series.iter().flat_map(|(_, s)| s.iter().map(|p| p.0)));
+    let ys = fit(series.iter().flat_map(|(_, s)| s.iter().flat_map(|p| [p.1 - p.2, p.1 + p.2])));
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, (FAMILY, 22))
+        .margin(16)
+        .x_label_area_size(52)
+        .y_label_area_size(72)
+        .build_cartesian_2d(xs, ys)
+        .map_err(draw_err)?;
+    chart
+        .configure_mesh()
+        .x_desc(x_label)
+        .y_desc(y_label)
+        .label_style((FAMILY, 14))
+        .axis_desc_style((FAMILY, 16))
+        .light_line_style(RGBColor(235, 235, 235))
+        .draw()
+        .map_err(draw_err)?;
+    for (i, (_, pts)) in series.iter().enumerate() {
+        if pts.iter().any(|p| p.2 > 0.0) {
+            let mut poly: Vec<(f64, f64)> = pts.iter().map(|p| (p.0, p.1 + p.2)).collect();
+            poly.extend(pts.iter().rev().map(|p| (p.0, p.1 - p.2)));
+            chart
+                .draw_series(std::iter::once(Polygon::new(poly, colour(i).mix(0.18).filled())))
+                .map_err(draw_err)?;
+        }
+    }
+    for (i, (name, pts)) in series.iter().enumerate() {
+        let c = colour(i);
+        chart
+            .draw_series(LineSeries::new(pts.iter().map(|p| (p.0, p.1)), c.stroke_width(2)))
+            .map_err(draw_err)?
+            .label(*name)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], c.stroke_width(3)));
+        chart
+            .draw_series(pts.iter().map(|p| Circle::new((p.0, p.1), 3, c.filled())))
+            .map_err(draw_err)?;
+    }
+    if series.iter().any(|(n, _)| !n.is_empty()) {
+        chart
+            .configure_series_labels()
+            .label_font((FAMILY, 14))
+            .background_style(WHITE.mix(0.85))
+            .border_style(RGBColor(180, 180, 180))
+            .position(SeriesLabelPosition::LowerRight)
+            .draw()
+            .map_err(draw_err)?;
+    }
+    root.present().map_err(draw_err)
+}
+
+/// One panel of [`histogram_panels`]: samples per series on a log-scaled x
+/// axis, with labelled vertical markers (bounds of the quantity).
+pub struct Histogram<'a> {
+    pub title: &'a str,
+    pub x_label: &'a str,
+    pub series: Vec<(&'a str, Vec<f64>)>,
+    /// `(label, x)`: a dashed vertical line at `x`.
+    pub markers: Vec<(String, f64)>,
+}
+
+/// Panels side by side, each the distributions of its series as share of
+/// samples per log-spaced bin (outlined steps, one colour per series).
+/// Non-positive and non-finite samples cannot be placed on a log axis and
+/// are left out (their count is in the legend).
+pub fn histogram_panels(path: &Path, title: &str, panels: &[Histogram<'_>]) -> Result<()> {
+    render(path, |root| draw_histograms(root, title, panels), |root| draw_histograms(root, title, panels))
+}
+
+/// Bins of equal width in log₁₀ space.
+const BINS: usize = 40;
+
+fn draw_histograms<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, title: &str, panels: &[Histogram<'_>]) -> Result<()> {
+    root.fill(&WHITE).map_err(draw_err)?;
+    let root = root.titled(title, (FAMILY, 22)).map_err(draw_err)?;
+    let areas = root.split_evenly((1, panels.len().max(1)));
+    for (panel, area) in panels.iter().zip(areas) {
+        let positive = |v: &f64| v.is_finite() && *v > 0.0;
+        let logs = panel
+            .series
+            .iter()
+            .flat_map(|(_, s)| s.iter().filter(|v| positive(v)).map(|v| v.log10()))
+            .chain(panel.markers.iter().filter(|m| positive(&m.1)).map(|m| m.1.log10()));
+        let r = fit(logs);
+        let (lo, hi) = (r.start, r.end);
+        let width = (hi - lo) / BINS as f64;
+        let mut hists = Vec::new();
+        let mut top = 0.0f64;
+        for (_, samples) in &panel.series {
+            let mut counts = vec![0usize; BINS];
+            let kept: Vec<f64> = samples.iter().copied().filter(positive).collect();
+            for v in &kept {
+                let b = (((v.log10() - lo) / width) as usize).min(BINS - 1);
+                counts[b] += 1;
+            }
+            let share: Vec<f64> = counts.iter().map(|&c| c as f64 / kept.len().max(1) as f64).collect();
+            top = share.iter().copied().fold(top, f64::max);
+            hists.push((share, samples.len() - kept.len()));
+        }
+        let (x0, x1) = (10f64.powf(lo), 10f64.powf(hi));
+        let mut chart = ChartBuilder::on(&area)
+            .caption(panel.title, (FAMILY, 16))
+            .margin(14)
+            .x_label_area_size(52)
+            .y_label_area_size(64)
+            .build_cartesian_2d((x0..x1).log_scale(), 0.0..(top * 1.1).max(1e-9))
+            .map_err(draw_err)?;
+        chart
+            .configure_mesh()
+            .x_desc(panel.x_label)
+            .y_desc("share of records per bin")
+            .x_label_formatter(&|v| format!("{v:.0e}"))
+            .label_style((FAMILY, 13))
+            .axis_desc_style((FAMILY, 15))
+            .light_line_style(RGBColor(235, 235, 235))
+            .draw()
+            .map_err(draw_err)?;
+        for (i, ((name, samples), (share, dropped))) in panel.series.iter().zip(&hists).enumerate() {
+            let c = colour(i);
+            let mut steps = Vec::with_capacity(2 * BINS + 2);
+            steps.push((x0.max(10f64.powf(lo)), 0.0));
+            for (b, &s) in share.iter().enumerate() {
+                steps.push((10f64.powf(lo + b as f64 * width), s));
+                steps.push((10f64.powf(lo + (b + 1) as f64 * width), s));
+            }
+            steps.push((10f64.powf(hi), 0.0));
+            let label = if *dropped > 0 {
+                format!("{name} (n = {}, {dropped} ≤ 0 left out)", samples.len())
+            } else {
+                format!("{name} (n = {})", samples.len())
+            };
+            chart
+                .draw_series(std::iter::once(Polygon::new(steps.clone(), c.mix(0.15).filled())))
+                .map_err(draw_err)?;
+            chart
+                .draw_series(LineSeries::new(steps, c.stroke_width(2)))
+                .map_err(draw_err)?
+                .label(label)
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], c.stroke_width(3)));
+        }
+        let ymax = (top * 1.1).max(1e-9);
+        for (k, (label, x)) in panel.markers.iter().enumerate() {
+            if !positive(x) {
+                continue;
+            }
+            let dashes: Vec<PathElement<(f64, f64)>> = (0..20)
+                .filter(|j| j % 2 == 0)
+                .map(|j| PathElement::new(vec![(*x, ymax * j as f64 / 20.0), (*x, ymax * (j + 1) as f64 / 20.0)], BLACK.stroke_width(1)))
+                .collect();
+            chart.draw_series(dashes).map_err(draw_err)?;
+            let y = ymax * (0.95 - 0.07 * k as f64);
+            chart
+                .draw_series(std::iter::once(Text::new(format!(" {label}"), (*x, y), (FAMILY, 13).into_font().color(&BLACK))))
+                .map_err(draw_err)?;
+        }
+        chart
+            .configure_series_labels()
+            .label_font((FAMILY, 13))
+            .background_style(WHITE.mix(0.85))
+            .border_style(RGBColor(180, 180, 180))
+            .position(SeriesLabelPosition::UpperRight)
+            .draw()
+            .map_err(draw_err)?;
+    }
+    root.present().map_err(draw_err)
+}
+
+/// Normalised score (or return, when no reference scores) against learner
+/// step, from `(step, normalised score, mean return)` evaluation points.
+pub fn write_learning_curve(path: &Path, run_name: &str, label: &str, evals: &[(f64, Option<f64>, f64)]) -> Result<()> {
+    let scored = evals.iter().all(|p| p.1.is_some());
+    let pts: Vec<(f64, f64, f64)> = evals
+        .iter()
+        .map(|&(step, score, ret)| (step, if scored { score.unwrap_or(0.0) } else { ret }, 0.0))
+        .collect();
+    band_chart(
+        path,
+        &format!("Learning curve: {run_name}"),
+        "learner step (updates)",
+        if scored { "normalised score (0 = random, 100 = expert)" } else { "mean episode return" },
+        &[(label, pts)],
+    )
+}
+
+/// `(width, height)` of a PNG file's bytes, after checking its signature
+/// and header checksum (a format check for tests and users).
+pub fn png_size(bytes: &[u8]) -> Result<(u32, u32)> {
+    if bytes.len() < 33 || &bytes[..8] != b"\x89PNG\r\n\x1a\n" || &bytes[12..16] != b"IHDR" {
+        return Err(Error::Other("not a PNG file".into()));
+    }
+    let crc = u32::from_be_bytes([bytes[29], bytes[30], bytes[31], bytes[32]]);
+    if crc != crate::data::io::crc32(&bytes[12..29]) {
+        return Err(Error::Other("PNG IHDR checksum mismatch".into()));
+    }
+    let w = u32::from_be_bytes([bytes[16], bytes[17], bytes[18], bytes[19]]);
+    let h = u32::from_be_bytes([bytes[20], bytes[21], bytes[22], bytes[23]]);
+    Ok((w, h))
+}

@@ -1,0 +1,698 @@
+//! `uada experiment SPEC.toml`: a grid of datasets × learners × augmenters ×
+//! seeds, each cell a pipeline run, summarised as the paper's table.
+//!
+//! A spec names a base pipeline file and the grid:
+//!
+//! ```toml
+//! name = "pendulum-grid"
+//! base = "../quickstart.toml"        # relative to the spec file
+//! datasets = ["data/pendulum-medium-v0.parquet"]   # relative to the working directory
+//! learners = ["td3bc", "cql"]
+//! augmenters = ["none", "gaussian", "adversarial", "uada"]
+//! seeds = [0, 1, 2]
+//! jobs = 1                           # cells run at once (--jobs overrides)
+//! [overrides.learner]                # merged into every cell's pipeline
+//! steps = 10000
+//! [learner_overrides.cql]            # merged into [learner] of CQL cells
+//! hidden = [64, 64]
+//! [augment_overrides.uada]           # merged into [augment] of UADA cells
+//! lambda = 1e-4
+//! ```
+//!
+//! Every cell's pipeline is built and validated, and every dataset opened,
+//! before the first cell runs. Each cell runs in `OUT/cells/<id>/` and
+//! keeps its resolved pipeline as `cell.toml`; a cell whose `summary.json`
+//! exists and whose `cell.toml` matches is finished and is not rerun, so an
+//! interrupted experiment resumes where it stopped (a changed cell is rerun).
+//! A failing cell stops the experiment with its id; finished cells stay.
+//!
+//! Outputs in `OUT/`: `results.csv` (one row per run), `results.md` (mean ±
+//! std over seeds per dataset and learner+augmenter, best per row in bold,
+//! for the final and the best score), `curves_<dataset>.png` (normalised
+//! score against step, mean and ±std band over seeds) and, when UADA cells
+//! ran, `epsilon_vs_uncertainty.png` (each augmented record's ε against its
+//! Var, log–log, a sample per run).
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::Mutex;
+use std::time::Instant;
+
+use serde::Deserialize;
+
+use crate::learner::Algo;
+use crate::pipeline::config::PipelineConfig;
+use crate::error::{Error, Result};
+use crate::data::io::TransitionReader;
+use crate::pipeline::{self, RunOptions, RunSummary};
+
+/// Augmenter names a grid accepts.
+pub const AUGMENTER_NAMES: [&str; 4] = ["none", "uada", "gaussian", "adversarial"];
+
+/// An experiment file.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExperimentSpec {
+    #[serde(default)]
+    pub name: Option<String>,
+    /// Base pipeline file (relative to the spec file).
+    pub base: PathBuf,
+    pub datasets: Vec<PathBuf>,
+    pub learners: Vec<String>,
+    pub augmenters: Vec<String>,
+    pub seeds: Vec<u64>,
+    /// Output folder (default `runs/experiments/<name>`).
+    #[serde(default)]
+    pub out: Option<PathBuf>,
+    #[serde(default = "one")]
+    pub jobs: usize,
+    /// Tables merged into every cell's pipeline (`[overrides.learner]`, …).
+    #[serde(default)]
+    pub overrides: toml::Table,
+    /// Per learner: merged into `[learner]`.
+    #[serde(default)]
+    pub learner_overrides: BTreeMap<String, toml::Table>,
+    /// Per augmenter: merged into `[augment]`.
+    #[serde(default)]
+    pub augment_overrides: BTreeMap<String, toml::Table>,
+}
+
+fn one() -> usize {
+    1
+}
+
+/// One run of the grid.
+#[derive(Debug, Clone)]
+pub struct Cell {
+    pub id: String,
+    pub dataset: String,
+    pub learner: String,
+    pub augmenter: String,
+    pub seed: u64,
+    /// The resolved pipeline file.
+    pub toml: String,
+    pub config: PipelineConfig,
+    pub dir: PathBuf,
+}
+
+/// A loaded, checked experiment.
+#[derive(Debug, Clone)]
+pub struct Experiment {
+    pub name: String,
+    pub out: PathBuf,
+    pub jobs: usize,
+    pub cells: Vec<Cell>,
+}
+
+/// One row of `results.csv`.
+#[derive(Debug, Clone)]
+pub struct ResultRow {
+    pub cell: Cell,
+    pub summary: RunSummary,
+    /// Whether this invocation ran the cell (false: finished earlier).
+    pub ran_now: bool,
+}
+
+/// What [`run`] did.
+#[derive(Debug, Clone)]
+pub struct ExperimentReport {
+    pub rows: Vec<ResultRow>,
+    pub skipped: usize,
+    pub ran: usize,
+    pub wall_s: f64,
+    pub out: PathBuf,
+}
+
+fn merge(into: &mut toml::Table, from: &toml::Table) {
+    for (k, v) in from {
+        match (into.get_mut(k), v) {
+            (Some(toml::Value::Table(a)), toml::Value::Table(b)) => merge(a, b),
+            _ => {
+                into.insert(k.clone(), v.clone());
+            }
+        }
+    }
+}
+
+fn table_mut<'a>(t: &'a mut toml::Table, key: &str) -> &'a mut toml::Table {
+    let v = t
+        .entry(key.to_string())
+        .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+    if !v.is_table() {
+        *v = toml::Value::Table(toml::Table::new());
+    }
+    v.as_table_mut().expect("made a table above")
+}
+
+fn stem(p: &Path) -> String {
+    p.file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| p.display().to_string())
+}
+
+impl Experiment {
+    /// Reads a spec, builds every cell and checks everything a run would
+    /// need; all problems are reported together.
+    pub fn load(spec_path: &Path, out: Option<&Path>, jobs: Option<usize>) -> Result<Experiment> {
+        let text = std::fs::read_to_string(spec_path).map_err(|e| Error::io(spec_path, e))?;
+        let spec: ExperimentSpec = toml::from_str(&text)
+            .map_err(|e| Error::config(format!("{}: {}", spec_path.display(), e.to_string().trim_end())))?;
+        let mut problems = Vec::new();
+        for l in &spec.learners {
+            if !Algo::NAMES.contains(&l.as_str()) {
+                problems.push(format!("learners: unknown learner `{l}`; expected one of {}", Algo::NAMES.join(", ")));
+            }
+        }
+        for a in &spec.augmenters {
+            if !AUGMENTER_NAMES.contains(&a.as_str()) {
+                problems.push(format!(
+                    "augmenters: unknown augmenter `{a}`; expected one of {}",
+                    AUGMENTER_NAMES.join(", ")
+                ));
+            }
+        }
+        for (key, list_len) in [
+            ("datasets", spec.datasets.len()),
+            ("learners", spec.learners.len()),
+            ("augmenters", spec.augmenters.len()),
+            ("seeds", spec.seeds.len()),
+        ] {
+            if list_len == 0 {
+                problems.push(format!("{key}: must list at least one entry"));
+            }
+        }
+        // Overrides of a known learner/augmenter outside the grid are kept for
+        // later grids; an unknown name is a typo.
+        for k in spec.learner_overrides.keys() {
+            if !Algo::NAMES.contains(&k.as_str()) {
+                problems.push(format!(
+                    "learner_overrides.{k}: unknown learner `{k}`; expected one of {}",
+                    Algo::NAMES.join(", ")
+                ));
+            }
+        }
+        for k in spec.augment_overrides.keys() {
+            if !AUGMENTER_NAMES.contains(&k.as_str()) {
+                problems.push(format!(
+                    "augment_overrides.{k}: unknown augmenter `{k}`; expected one of {}",
+                    AUGMENTER_NAMES.join(", ")
+                ));
+            }
+        }
+        let jobs = jobs.unwrap_or(spec.jobs);
+        if jobs == 0 {
+            problems.push("jobs: must be at least 1, got 0".into());
+        }
+        let mut stems = std::collections::HashSet::new();
+        for d in &spec.datasets {
+            if !d.exists() {
+                problems.push(format!("datasets: {} does not exist", d.display()));
+            } else if let Err(e) = TransitionReader::open(d) {
+                problems.push(format!("datasets: {e}"));
+            }
+            if !stems.insert(stem(d)) {
+                problems.push(format!("datasets: two datasets are named `{}`", stem(d)));
+            }
+        }
+        let base_path = spec_path.parent().unwrap_or(Path::new(".")).join(&spec.base);
+        let base_text = match std::fs::read_to_string(&base_path) {
+            Ok(t) => Some(t),
+            Err(e) => {
+                problems.push(format!("base: {}: {e}", base_path.display()));
+                None
+            }
+        };
+        if !problems.is_empty() {
+            return Err(Error::Config { problems });
+        }
+        let base: toml::Table = toml::from_str(base_text.as_deref().unwrap_or(""))
+            .map_err(|e| Error::config(format!("{}: {}", base_path.display(), e.to_string().trim_end())))?;
+        let name = spec.name.clone().unwrap_or_else(|| stem(spec_path));
+        let out = out
+            .map(Path::to_path_buf)
+            .or(spec.out.clone())
+            .unwrap_or_else(|| Path::new("runs").join("experiments").join(&name));
+
+        let mut cells = Vec::new();
+        for d in &spec.datasets {
+            for l in &spec.learners {
+                for a in &spec.augmenters {
+                    for &seed in &spec.seeds {
+                        let id = format!("{}__{l}__{a}__s{seed}", stem(d));
+                        let mut t = base.clone();
+                        merge(&mut t, &spec.overrides);
+                        t.insert("name".into(), toml::Value::String(id.clone()));
+                        t.insert("seed".into(), toml::Value::Integer(seed as i64));
+                        table_mut(&mut t, "dataset").insert("path".into(), toml::Value::String(d.display().to_string()));
+                        table_mut(&mut t, "learner").insert("algo".into(), toml::Value::String(l.clone()));
+                        table_mut(&mut t, "augment").insert("method".into(), toml::Value::String(a.clone()));
+                        if let Some(o) = spec.learner_overrides.get(l) {
+                            merge(table_mut(&mut t, "learner"), o);
+                        }
+                        if let Some(o) = spec.augment_overrides.get(a) {
+                            merge(table_mut(&mut t, "augment"), o);
+                        }
+                        let text = toml::to_string(&t).map_err(|e| Error::Other(format!("cell {id}: {e}")))?;
+                        match PipelineConfig::from_toml(&text, Path::new(&format!("{id}.toml"))) {
+                            Ok(cfg) => {
+                                problems.extend(cfg.problems().into_iter().map(|p| format!("cell {id}: {p}")));
+                                cells.push(Cell {
+                                    dir: out.join("cells").join(&id),
+                                    id,
+                                    dataset: stem(d),
+                                    learner: l.clone(),
+                                    augmenter: a.clone(),
+                                    seed,
+                                    toml: text,
+                                    config: cfg,
+                                });
+                            }
+                            Err(e) => problems.push(format!("cell {id}: {e}")),
+                        }
+                    }
+                }
+            }
+        }
+        // dims and environment, once per dataset
+        let mut seen = std::collections::HashSet::new();
+        for c in &cells {
+            if seen.insert(c.dataset.clone()) {
+                if let Err(e) = pipeline::check(&c.config) {
+                    problems.push(format!("cell {}: {e}", c.id));
+                }
+            }
+        }
+        if !problems.is_empty() {
+            return Err(Error::Config { problems });
+        }
+        Ok(Experiment { name, out, jobs, cells })
+    }
+}
+
+/// The finished summary of a cell, if its folder holds one for the same pipeline.
+pub fn finished(cell: &Cell) -> Option<RunSummary> {
+    let toml = std::fs::read_to_string(cell.dir.join("cell.toml")).ok()?;
+    if toml != cell.toml {
+        return None;
+    }
+    let json = std::fs::read(cell.dir.join("summary.json")).ok()?;
+    serde_json::from_slice(&json).ok()
+}
+
+/// Runs every unfinished cell (`jobs` at a time), then writes the results.
+/// `max_cells` stops after that many cells have run in this invocation
+/// (the rest stay for a later resume).
+pub fn run(exp: &Experiment, max_cells: Option<usize>) -> Result<ExperimentReport> {
+    let started = Instant::now();
+    std::fs::create_dir_all(exp.out.join("cells")).map_err(|e| Error::io(&exp.out, e))?;
+    let mut rows: Vec<Option<ResultRow>> = vec![None; exp.cells.len()];
+    let mut todo = Vec::new();
+    for (i, c) in exp.cells.iter().enumerate() {
+        match finished(c) {
+            Some(summary) => {
+                rows[i] = Some(ResultRow {
+                    cell: c.clone(),
+                    summary,
+                    ran_now: false,
+                })
+            }
+            None => todo.push(i),
+        }
+    }
+    let skipped = exp.cells.len() - todo.len();
+    if skipped > 0 {
+        eprintln!("{}: {skipped} of {} cells finished earlier; not rerun", exp.name, exp.cells.len());
+    }
+    if let Some(m) = max_cells {
+        todo.truncate(m);
+    }
+    let total = todo.len();
+    let next = AtomicUsize::new(0);
+    let done = AtomicUsize::new(0);
+    let failed = AtomicBool::new(false);
+    let results = Mutex::new(Vec::new());
+    let error: Mutex<Option<Error>> = Mutex::new(None);
+    let jobs = exp.jobs.max(1).min(total.max(1));
+    // Each job gets a share of the cores for its augmenter.
+    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(2);
+    let aug_threads = (cores / jobs).saturating_sub(1).max(1);
+    std::thread::scope(|s| {
+        for _ in 0..jobs {
+            s.spawn(|| loop {
+                if failed.load(Ordering::Relaxed) {
+                    return;
+                }
+                let k = next.fetch_add(1, Ordering::Relaxed);
+                if k >= total {
+                    return;
+                }
+                let cell = &exp.cells[todo[k]];
+                let t0 = Instant::now();
+                let outcome = (|| -> Result<RunSummary> {
+                    std::fs::create_dir_all(&cell.dir).map_err(|e| Error::io(&cell.dir, e))?;
+                    let _ = std::fs::remove_file(cell.dir.join("summary.json"));
+                    crate::data::io::write_atomic(cell.dir.join("cell.toml"), cell.toml.as_bytes())?;
+                    let opts = RunOptions {
+                        out: Some(cell.dir.clone()),
+                        augment_threads: aug_threads,
+                        learner_threads: 1,
+                        progress: false,
+                        // a cell killed part-way continues from its last checkpoint
+                        resume: true,
+                        ..RunOptions::default()
+                    };
+                    pipeline::run(&cell.config, &opts)
+                })();
+                match outcome {
+                    Ok(summary) => {
+                        let n = done.fetch_add(1, Ordering::Relaxed) + 1;
+                        eprintln!(
+                            "[{n}/{total}] {}: final {}, best {} ({:.0} s, {:.0} updates/s)",
+                            cell.id,
+                            fmt_opt(summary.final_score),
+                            fmt_opt(summary.best_score),
+                            t0.elapsed().as_secs_f64(),
+                            summary.updates_per_s
+                        );
+                        results.lock().unwrap_or_else(|p| p.into_inner()).push((todo[k], summary));
+                    }
+                    Err(e) => {
+                        failed.store(true, Ordering::Relaxed);
+                        let mut slot = error.lock().unwrap_or_else(|p| p.into_inner());
+                        if slot.is_none() {
+                            *slot = Some(Error::Stage {
+                                stage: format!("experiment cell {}", cell.id),
+                                source: Box::new(e),
+                            });
+                        }
+                        return;
+                    }
+                }
+            });
+        }
+    });
+    for (i, summary) in results.into_inner().unwrap_or_else(|p| p.into_inner()) {
+        rows[i] = Some(ResultRow {
+            cell: exp.cells[i].clone(),
+            summary,
+            ran_now: true,
+        });
+    }
+    let ran = rows.iter().flatten().filter(|r| r.ran_now).count();
+    let rows: Vec<ResultRow> = rows.into_iter().flatten().collect();
+    // What finished is summarised even when a cell failed.
+    write_results(exp, &rows)?;
+    if let Some(e) = error.into_inner().unwrap_or_else(|p| p.into_inner()) {
+        return Err(e);
+    }
+    Ok(ExperimentReport {
+        rows,
+        skipped,
+        ran,
+        wall_s: started.elapsed().as_secs_f64(),
+        out: exp.out.clone(),
+    })
+}
+
+fn fmt_opt(v: Option<f64>) -> String {
+    v.map(|v| format!("{v:.1}")).unwrap_or_else(|| "-".into())
+}
+
+fn mean_std(v: &[f64]) -> (f64, f64) {
+    let n = v.len().max(1) as f64;
+    let m = v.iter().sum::<f64>() / n;
+    let s = (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / n).sqrt();
+    (m, s)
+}
+
+/// The column label of a learner + augmenter pair, as the paper names them.
+pub fn column_label(learner: &str, augmenter: &str) -> String {
+    let l = match learner {
+        "td3bc" => "TD3+BC",
+        "cql" => "CQL",
+        "bcq" => "BCQ",
+        "bear" => "BEAR",
+        other => other,
+    };
+    match augmenter {
+        "none" => l.to_string(),
+        "uada" => format!("{l}+UADA"),
+        "gaussian" => format!("{l}+S4RL-N"),
+        "adversarial" => format!("{l}+S4RL-Adv"),
+        other => format!("{l}+{other}"),
+    }
+}
+
+fn csv_field(s: &str) -> String {
+    if s.contains([',', '"', '\n']) {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_string()
+    }
+}
+
+/// The markdown table of one score over the grid: rows datasets, columns
+/// learner+augmenter in spec order, best mean per row in bold.
+pub fn markdown_table(exp: &Experiment, rows: &[ResultRow], score: impl Fn(&RunSummary) -> Option<f64>) -> String {
+    let mut columns: Vec<(String, String)> = Vec::new();
+    let mut datasets: Vec<String> = Vec::new();
+    for c in &exp.cells {
+        let key = (c.learner.clone(), c.augmenter.clone());
+        if !columns.contains(&key) {
+            columns.push(key);
+        }
+        if !datasets.contains(&c.dataset) {
+            datasets.push(c.dataset.clone());
+        }
+    }
+    let mut out = String::new();
+    let _ = write!(out, "| dataset |");
+    for (l, a) in &columns {
+        let _ = write!(out, " {} |", column_label(l, a));
+    }
+    out.push('\n');
+    out.push_str("|---|");
+    for _ in &columns {
+        out.push_str("---|");
+    }
+    out.push('\n');
+    for d in &datasets {
+        let stats: Vec<Option<(f64, f64, usize)>> = columns
+            .iter()
+            .map(|(l, a)| {
+                let v: Vec<f64> = rows
+                    .iter()
+                    .filter(|r| &r.cell.dataset == d && &r.cell.learner == l && &r.cell.augmenter == a)
+                    .filter_map(|r| score(&r.summary))
+                    .collect();
+                (!v.is_empty()).then(|| {
+                    let (m, s) = mean_std(&v);
+                    (m, s, v.len())
+                })
+            })
+            .collect();
+        let best = stats.iter().flatten().map(|s| s.0).fold(f64::MIN, f64::max);
+        let all_seeds = exp
+            .cells
+            .iter()
+            .filter(|c| &c.dataset == d)
+            .map(|c| c.seed)
+            .collect::<std::collections::BTreeSet<_>>()
+            .len();
+        let _ = write!(out, "| {d} |");
+        for s in &stats {
+            match s {
+                Some((m, sd, n)) => {
+                    let cell = format!("{m:.1} ± {sd:.1}");
+                    // a partly finished grid says how many seeds a mean covers
+                    let seeds = if *n < all_seeds { format!(" ({n} seeds)") } else { String::new() };
+                    if *m == best {
+                        let _ = write!(out, " **{cell}**{seeds} |");
+                    } else {
+                        let _ = write!(out, " {cell}{seeds} |");
+                    }
+                }
+                None => out.push_str(" – |"),
+            }
+        }
+        out.push('\n');
+    }
+    out
+}
+
+fn write_results(exp: &Experiment, rows: &[ResultRow]) -> Result<()> {
+    // results.csv
+    let mut csv = String::from(
+        "dataset,learner,augmenter,seed,final_score,best_score,final_return,steps,wall_s,updates_per_s,mean_epsilon,mean_uncertainty,augmented_total\n",
+    );
+    let o = |v: Option<f64>| v.map(|v| format!("{v}")).unwrap_or_default();
+    for r in rows {
+        let s = &r.summary;
+        let _ = writeln!(
+            csv,
+            "{},{},{},{},{},{},{},{},{:.3},{:.3},{},{},{}",
+            csv_field(&r.cell.dataset),
+            r.cell.learner,
+            r.cell.augmenter,
+            r.cell.seed,
+            o(s.final_score),
+            o(s.best_score),
+            o(s.final_return),
+            s.steps,
+            s.wall_s,
+            s.updates_per_s,
+            o(s.mean_epsilon),
+            o(s.mean_uncertainty),
+            s.augmented_total
+        );
+    }
+    crate::data::io::write_atomic(exp.out.join("results.csv"), csv.as_bytes())?;
+
+    // results.md
+    let seeds: std::collections::BTreeSet<u64> = exp.cells.iter().map(|c| c.seed).collect();
+    let wall: f64 = rows.iter().map(|r| r.summary.wall_s).sum();
+    let mut md = format!(
+        "# {}\n\nNormalised score (100 = expert, 0 = random), mean ± std over seeds {:?}; best per row in bold. {} of {} runs finished; their wall time adds up to {:.0} s.\n\n## Final score\n\n",
+        exp.name,
+        seeds,
+        rows.len(),
+        exp.cells.len(),
+        wall
+    );
+    md.push_str(&markdown_table(exp, rows, |s| s.final_score));
+    md.push_str("\n## Best score during training\n\n");
+    md.push_str(&markdown_table(exp, rows, |s| s.best_score));
+    md.push_str("\nColumns: S4RL-N is S4RL's Gaussian noise, S4RL-Adv its adversarial step (fixed ε); UADA is the uncertainty-aware step.\n");
+    crate::data::io::write_atomic(exp.out.join("results.md"), md.as_bytes())?;
+
+    // learning curves per dataset
+    let mut datasets: Vec<String> = Vec::new();
+    for c in &exp.cells {
+        if !datasets.contains(&c.dataset) {
+            datasets.push(c.dataset.clone());
+        }
+    }
+    for d in &datasets {
+        let mut series: Vec<(String, Vec<(f64, f64, f64)>)> = Vec::new();
+        let mut keys: Vec<(String, String)> = Vec::new();
+        for r in rows.iter().filter(|r| &r.cell.dataset == d) {
+            let k = (r.cell.learner.clone(), r.cell.augmenter.clone());
+            if !keys.contains(&k) {
+                keys.push(k);
+            }
+        }
+        for (l, a) in &keys {
+            let runs: Vec<&RunSummary> = rows
+                .iter()
+                .filter(|r| &r.cell.dataset == d && &r.cell.learner == l && &r.cell.augmenter == a)
+                .map(|r| &r.summary)
+                .collect();
+            let mut by_step: BTreeMap<u64, Vec<f64>> = BTreeMap::new();
+            for s in &runs {
+                for p in &s.evals {
+                    if let Some(v) = p.normalized_score {
+                        by_step.entry(p.step).or_default().push(v);
+                    }
+                }
+            }
+            let pts = by_step
+                .into_iter()
+                .map(|(step, v)| {
+                    let (m, sd) = mean_std(&v);
+                    (step as f64, m, sd)
+                })
+                .collect();
+            series.push((column_label(l, a), pts));
+        }
+        if series.is_empty() {
+            continue;
+        }
+        let refs: Vec<(&str, Vec<(f64, f64, f64)>)> = series.iter().map(|(n, p)| (n.as_str(), p.clone())).collect();
+        crate::plot::band_chart(
+            &exp.out.join(format!("curves_{d}.png")),
+            &format!("{d}: normalised score, mean ± std over seeds"),
+            "learner step (updates)",
+            "normalised score (0 = random, 100 = expert)",
+            &refs,
+        )?;
+    }
+
+    // UADA: distributions of Var and of the step length ‖δ‖ per dataset
+    for d in &datasets {
+        let mut vars: Vec<(String, Vec<f64>)> = Vec::new();
+        let mut steps: Vec<(String, Vec<f64>)> = Vec::new();
+        let mut bounds: Option<crate::augment::AugmentParams> = None;
+        for r in rows.iter().filter(|r| &r.cell.dataset == d && r.cell.augmenter == "uada") {
+            let label = column_label(&r.cell.learner, "uada");
+            let (v, delta) = uada_samples(&r.cell.config.dataset.path, &r.cell.dir.join("augmented.parquet"), 4000)?;
+            bounds.get_or_insert_with(|| r.cell.config.augment.params());
+            for (list, new) in [(&mut vars, v), (&mut steps, delta)] {
+                match list.iter_mut().find(|(n, _)| n == &label) {
+                    Some((_, x)) => x.extend(new),
+                    None => list.push((label.clone(), new)),
+                }
+            }
+        }
+        let Some(p) = bounds else { continue };
+        let panels = [
+            crate::plot::Histogram {
+                title: "uncertainty Var of the TD target",
+                x_label: "Var (return units², log scale)",
+                series: vars.iter().map(|(n, v)| (n.as_str(), v.clone())).collect(),
+                markers: vec![
+                    (format!("var_floor = {:.0e}", p.var_floor), p.var_floor),
+                    (format!("λ/ε_max = {:.0e} (ε = ε_max below)", p.lambda / p.epsilon_max), p.lambda / p.epsilon_max),
+                ],
+            },
+            crate::plot::Histogram {
+                title: "step length ‖δ‖ = ‖T(s) − s‖",
+                x_label: "‖δ‖ (normalised state units, log scale)",
+                series: steps.iter().map(|(n, v)| (n.as_str(), v.clone())).collect(),
+                markers: vec![(format!("ε_max = {:.0e}", p.epsilon_max), p.epsilon_max)],
+            },
+        ];
+        crate::plot::histogram_panels(&exp.out.join(format!("uada_{d}.png")), &format!("{d}: UADA records (all seeds)"), &panels)?;
+    }
+    Ok(())
+}
+
+/// Up to `max` evenly spaced records of an augmented file: their `Var`
+/// and their step length `‖δ‖` in normalised state units (states divided by
+/// the originals' std, as the augmenter sees them). A record's parent is an
+/// original (id < N, a row of `dataset`) or an earlier augmented record
+/// (id N + q, row q of the same file, which holds every augmented record in
+/// arrival order).
+pub fn uada_samples(dataset: &Path, augmented: &Path, max: usize) -> Result<(Vec<f64>, Vec<f64>)> {
+    if !augmented.exists() {
+        return Ok((Vec::new(), Vec::new()));
+    }
+    let (orig, _) = crate::data::io::read_transitions(dataset)?;
+    let (aug, _) = crate::data::io::read_transitions(augmented)?;
+    let norm = crate::replay::Normalizer::fit(&orig);
+    let (n0, od) = (orig.len() as u64, orig.obs_dim);
+    let stride = aug.len().div_ceil(max.max(1)).max(1);
+    let (mut vars, mut deltas) = (Vec::new(), Vec::new());
+    for i in (0..aug.len()).step_by(stride) {
+        let p = aug.parent[i];
+        let parent = if p < n0 {
+            orig.obs_row(p as usize)
+        } else if ((p - n0) as usize) < aug.len() {
+            aug.obs_row((p - n0) as usize)
+        } else {
+            continue;
+        };
+        let d2: f64 = aug
+            .obs_row(i)
+            .iter()
+            .zip(parent)
+            .zip(&norm.std)
+            .map(|((a, b), s)| ((a - b) as f64 / *s as f64).powi(2))
+            .sum();
+        debug_assert_eq!(parent.len(), od);
+        vars.push(aug.uncertainty[i] as f64);
+        deltas.push(d2.sqrt());
+    }
+    Ok((vars, deltas))
+}

@@ -1,0 +1,8 @@
+//! What is built on top of pipeline runs: experiment grids, benchmarks, the
+//! memory soak, offline augmentation of whole files and behaviour-data
+//! collection.
+pub mod bench;
+pub mod collect;
+pub mod experiment;
+pub mod offline;
+pub mod soak;
