@@ -136,10 +136,13 @@ fn draw_bands<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, title: &str, x_l
         .y_label_area_size(72)
         .build_cartesian_2d(xs, ys)
         .map_err(draw_err)?;
+    let integral_x = series.iter().all(|(_, s)| s.iter().all(|p| p.0.fract() == 0.0));
+    let x_fmt = move |v: &f64| if integral_x { format!("{v:.0}") } else { format!("{v}") };
     chart
         .configure_mesh()
         .x_desc(x_label)
         .y_desc(y_label)
+        .x_label_formatter(&x_fmt)
         .label_style((FAMILY, 14))
         .axis_desc_style((FAMILY, 16))
         .light_line_style(RGBColor(235, 235, 235))
@@ -210,8 +213,12 @@ fn draw_histograms<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, title: &str
             .iter()
             .flat_map(|(_, s)| s.iter().filter(|v| positive(v)).map(|v| v.log10()))
             .chain(panel.markers.iter().filter(|m| positive(&m.1)).map(|m| m.1.log10()));
+        // Whole decades, at least two, so the axis is labelled at powers of ten.
         let r = fit(logs);
-        let (lo, hi) = (r.start, r.end);
+        let (lo, mut hi) = (r.start.floor(), r.end.ceil());
+        if hi - lo < 2.0 {
+            hi = lo + 2.0;
+        }
         let width = (hi - lo) / BINS as f64;
         let mut hists = Vec::new();
         let mut top = 0.0f64;
@@ -238,10 +245,11 @@ fn draw_histograms<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, title: &str
             .configure_mesh()
             .x_desc(panel.x_label)
             .y_desc("share of records per bin")
+            .x_labels(6)
             .x_label_formatter(&|v| format!("{v:.0e}"))
             .label_style((FAMILY, 13))
             .axis_desc_style((FAMILY, 15))
-            .light_line_style(RGBColor(235, 235, 235))
+            .light_line_style(WHITE)
             .draw()
             .map_err(draw_err)?;
         for (i, ((name, samples), (share, dropped))) in panel.series.iter().zip(&hists).enumerate() {
@@ -268,19 +276,17 @@ fn draw_histograms<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, title: &str
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], c.stroke_width(3)));
         }
         let ymax = (top * 1.1).max(1e-9);
-        for (k, (label, x)) in panel.markers.iter().enumerate() {
-            if !positive(x) {
-                continue;
-            }
-            let dashes: Vec<PathElement<(f64, f64)>> = (0..20)
+        for (label, x) in panel.markers.iter().filter(|m| positive(&m.1)) {
+            let x = *x;
+            let dashes: Vec<PathElement<(f64, f64)>> = (0..40)
                 .filter(|j| j % 2 == 0)
-                .map(|j| PathElement::new(vec![(*x, ymax * j as f64 / 20.0), (*x, ymax * (j + 1) as f64 / 20.0)], BLACK.stroke_width(1)))
+                .map(|j| PathElement::new(vec![(x, ymax * j as f64 / 40.0), (x, ymax * (j + 1) as f64 / 40.0)], BLACK.stroke_width(1)))
                 .collect();
-            chart.draw_series(dashes).map_err(draw_err)?;
-            let y = ymax * (0.95 - 0.07 * k as f64);
             chart
-                .draw_series(std::iter::once(Text::new(format!(" {label}"), (*x, y), (FAMILY, 13).into_font().color(&BLACK))))
-                .map_err(draw_err)?;
+                .draw_series(dashes)
+                .map_err(draw_err)?
+                .label(label.as_str())
+                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 8, y)], BLACK.stroke_width(1)));
         }
         chart
             .configure_series_labels()
