@@ -62,6 +62,7 @@ pub mod stages;
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
+use std::thread::JoinHandle;
 use std::time::Instant;
 
 use crossbeam_channel::bounded;
@@ -286,14 +287,7 @@ pub fn run(cfg: &PipelineConfig, opts: &RunOptions) -> Result<RunSummary> {
         checkpoint_every: cfg.output.checkpoint_every,
         save_path: run_dir.join("checkpoint.safetensors"),
         save_extra: plan.save_extra(seed),
-        cx: CheckpointCtx {
-            run_dir: run_dir.clone(),
-            keep: cfg.output.checkpoint_keep.max(1),
-            write_augmented: cfg.output.write_augmented,
-            fingerprint: plan.fingerprint.clone(),
-            sampler_rng,
-            snapshot: snapshot.clone(),
-        },
+        cx: plan.checkpoint_ctx(cfg, sampler_rng, snapshot.clone()),
         restore: resumed.map(LearnerRestore::from),
         deterministic: det,
         norm_rx: norm_learner_rx,
@@ -335,28 +329,11 @@ pub fn run(cfg: &PipelineConfig, opts: &RunOptions) -> Result<RunSummary> {
         sink_rx,
     })?;
 
-    // Supervise: draw progress, stop everything promptly on the first failure.
-    let mut bar = opts.progress.then(|| Progress::new(cfg.learner.steps, started));
-    let running = || {
-        !(handles.iter().all(|h| h.is_finished()) && learner.is_finished() && metrics.is_finished() && sink.is_finished())
-    };
-    control::supervise(&ctl, running, || bar.iter_mut().for_each(|b| b.update(&ctl)));
-    let mut results_ok = true;
-    for h in handles {
-        results_ok &= h.join().ok().flatten().is_some();
-    }
-    let (report, metrics, sink) = (learner.join().ok().flatten(), metrics.join().ok().flatten(), sink.join().ok().flatten());
-    if let Some(bar) = &bar {
-        bar.finish();
-    }
-    if let Some((stage, e)) = ctl.take_error() {
-        return Err(Error::Stage { stage, source: Box::new(e) });
-    }
-    let (Some(report), Some((metrics_tmp, evals)), Some((parts, aug_meta)), true) = (report, metrics, sink, results_ok) else {
-        return Err(Error::Other("the pipeline stopped before finishing".into()));
-    };
+    let running = Running { others: handles, learner, metrics, sink };
+    let bar = opts.progress.then(|| Progress::new(cfg.learner.steps, started));
+    let Finished { report, metrics, evals, parts, aug_meta } = running.supervise(&ctl, bar)?;
     if !report.interrupted {
-        commit_outputs(cfg, &plan, metrics_tmp, &parts, &aug_meta)?;
+        commit_outputs(cfg, &plan, metrics, &parts, &aug_meta)?;
     }
     let summary = summarize(cfg, &plan, &ctl, &store, &report, evals, started);
     if !report.interrupted {
@@ -373,6 +350,50 @@ fn write_summary(summary: &RunSummary) -> Result<()> {
         summary.evals.iter().map(|p| (p.step as f64, p.normalized_score, p.mean_return)).collect();
     let label = format!("{} ({:?}, seed {})", summary.name, summary.method, summary.seed);
     crate::plot::write_learning_curve(&summary.run_dir.join("learning_curve.svg"), &summary.name, &label, &curve)
+}
+
+/// The spawned stages: the four whose outputs the run needs, and the rest.
+struct Running {
+    others: Vec<JoinHandle<Option<()>>>,
+    learner: JoinHandle<Option<LearnerReport>>,
+    metrics: JoinHandle<Option<(TempPath, Vec<EvalPoint>)>>,
+    sink: JoinHandle<Option<(Vec<PartInfo>, DatasetMeta)>>,
+}
+
+/// What the stages hand back when every one of them finished.
+struct Finished {
+    report: LearnerReport,
+    /// `metrics.jsonl` under its temporary name.
+    metrics: TempPath,
+    evals: Vec<EvalPoint>,
+    parts: Vec<PartInfo>,
+    aug_meta: DatasetMeta,
+}
+
+impl Running {
+    /// Draws progress until every stage has finished or one failed (then
+    /// every other stage stops within a poll), joins them all and returns
+    /// their outputs or the first error.
+    fn supervise(self, ctl: &Control, mut bar: Option<Progress>) -> Result<Finished> {
+        let Running { others, learner, metrics, sink } = self;
+        let running = || !(others.iter().all(|h| h.is_finished()) && learner.is_finished() && metrics.is_finished() && sink.is_finished());
+        control::supervise(ctl, running, || bar.iter_mut().for_each(|b| b.update(ctl)));
+        let mut all_ok = true;
+        for h in others {
+            all_ok &= h.join().ok().flatten().is_some();
+        }
+        let (report, metrics, sink) = (learner.join().ok().flatten(), metrics.join().ok().flatten(), sink.join().ok().flatten());
+        if let Some(bar) = &bar {
+            bar.finish();
+        }
+        if let Some((stage, e)) = ctl.take_error() {
+            return Err(Error::Stage { stage, source: Box::new(e) });
+        }
+        match (report, metrics, sink, all_ok) {
+            (Some(report), Some((metrics, evals)), Some((parts, aug_meta)), true) => Ok(Finished { report, metrics, evals, parts, aug_meta }),
+            _ => Err(Error::Other("the pipeline stopped before finishing".into())),
+        }
+    }
 }
 
 /// What a run settles before any stage starts: the dataset and environment
@@ -418,6 +439,18 @@ impl Plan {
             }
         }
         Ok(Plan { meta, env_name, seed, run_dir, obs_dim, act_dim, max_action, fingerprint, resumed })
+    }
+
+    /// What the learner needs to write checkpoints into the run folder.
+    fn checkpoint_ctx(&self, cfg: &PipelineConfig, sampler_rng: SharedRng, snapshot: SnapshotSlot) -> CheckpointCtx {
+        CheckpointCtx {
+            run_dir: self.run_dir.clone(),
+            keep: cfg.output.checkpoint_keep.max(1),
+            write_augmented: cfg.output.write_augmented,
+            fingerprint: self.fingerprint.clone(),
+            sampler_rng,
+            snapshot,
+        }
     }
 
     /// Metadata saved with `checkpoint.safetensors`.

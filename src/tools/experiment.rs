@@ -152,6 +152,70 @@ fn stem(p: &Path) -> String {
         .unwrap_or_else(|| p.display().to_string())
 }
 
+impl ExperimentSpec {
+    /// Every problem of the spec's own values (names, lists, datasets),
+    /// each naming its key; `jobs` is the value in force.
+    fn problems(&self, jobs: usize) -> Vec<String> {
+        let mut problems = Vec::new();
+    for l in &self.learners {
+        if !Algo::NAMES.contains(&l.as_str()) {
+            problems.push(format!("learners: unknown learner `{l}`; expected one of {}", Algo::NAMES.join(", ")));
+        }
+    }
+    for a in &self.augmenters {
+        if !AUGMENTER_NAMES.contains(&a.as_str()) {
+            problems.push(format!(
+                "augmenters: unknown augmenter `{a}`; expected one of {}",
+                AUGMENTER_NAMES.join(", ")
+            ));
+        }
+    }
+    for (key, list_len) in [
+        ("datasets", self.datasets.len()),
+        ("learners", self.learners.len()),
+        ("augmenters", self.augmenters.len()),
+        ("seeds", self.seeds.len()),
+    ] {
+        if list_len == 0 {
+            problems.push(format!("{key}: must list at least one entry"));
+        }
+    }
+    // Overrides of a known learner/augmenter outside the grid are kept for
+    // later grids; an unknown name is a typo.
+    for k in self.learner_overrides.keys() {
+        if !Algo::NAMES.contains(&k.as_str()) {
+            problems.push(format!(
+                "learner_overrides.{k}: unknown learner `{k}`; expected one of {}",
+                Algo::NAMES.join(", ")
+            ));
+        }
+    }
+    for k in self.augment_overrides.keys() {
+        if !AUGMENTER_NAMES.contains(&k.as_str()) {
+            problems.push(format!(
+                "augment_overrides.{k}: unknown augmenter `{k}`; expected one of {}",
+                AUGMENTER_NAMES.join(", ")
+            ));
+        }
+    }
+    if jobs == 0 {
+        problems.push("jobs: must be at least 1, got 0".into());
+    }
+    let mut stems = std::collections::HashSet::new();
+    for d in &self.datasets {
+        if !d.exists() {
+            problems.push(format!("datasets: {} does not exist", d.display()));
+        } else if let Err(e) = TransitionReader::open(d) {
+            problems.push(format!("datasets: {e}"));
+        }
+        if !stems.insert(stem(d)) {
+            problems.push(format!("datasets: two datasets are named `{}`", stem(d)));
+        }
+    }
+        problems
+    }
+}
+
 impl Experiment {
     /// Reads a spec, builds every cell and checks everything a run would
     /// need; all problems are reported together.
@@ -159,63 +223,8 @@ impl Experiment {
         let text = std::fs::read_to_string(spec_path).map_err(|e| Error::io(spec_path, e))?;
         let spec: ExperimentSpec = toml::from_str(&text)
             .map_err(|e| Error::config(format!("{}: {}", spec_path.display(), e.to_string().trim_end())))?;
-        let mut problems = Vec::new();
-        for l in &spec.learners {
-            if !Algo::NAMES.contains(&l.as_str()) {
-                problems.push(format!("learners: unknown learner `{l}`; expected one of {}", Algo::NAMES.join(", ")));
-            }
-        }
-        for a in &spec.augmenters {
-            if !AUGMENTER_NAMES.contains(&a.as_str()) {
-                problems.push(format!(
-                    "augmenters: unknown augmenter `{a}`; expected one of {}",
-                    AUGMENTER_NAMES.join(", ")
-                ));
-            }
-        }
-        for (key, list_len) in [
-            ("datasets", spec.datasets.len()),
-            ("learners", spec.learners.len()),
-            ("augmenters", spec.augmenters.len()),
-            ("seeds", spec.seeds.len()),
-        ] {
-            if list_len == 0 {
-                problems.push(format!("{key}: must list at least one entry"));
-            }
-        }
-        // Overrides of a known learner/augmenter outside the grid are kept for
-        // later grids; an unknown name is a typo.
-        for k in spec.learner_overrides.keys() {
-            if !Algo::NAMES.contains(&k.as_str()) {
-                problems.push(format!(
-                    "learner_overrides.{k}: unknown learner `{k}`; expected one of {}",
-                    Algo::NAMES.join(", ")
-                ));
-            }
-        }
-        for k in spec.augment_overrides.keys() {
-            if !AUGMENTER_NAMES.contains(&k.as_str()) {
-                problems.push(format!(
-                    "augment_overrides.{k}: unknown augmenter `{k}`; expected one of {}",
-                    AUGMENTER_NAMES.join(", ")
-                ));
-            }
-        }
         let jobs = jobs.unwrap_or(spec.jobs);
-        if jobs == 0 {
-            problems.push("jobs: must be at least 1, got 0".into());
-        }
-        let mut stems = std::collections::HashSet::new();
-        for d in &spec.datasets {
-            if !d.exists() {
-                problems.push(format!("datasets: {} does not exist", d.display()));
-            } else if let Err(e) = TransitionReader::open(d) {
-                problems.push(format!("datasets: {e}"));
-            }
-            if !stems.insert(stem(d)) {
-                problems.push(format!("datasets: two datasets are named `{}`", stem(d)));
-            }
-        }
+        let mut problems = spec.problems(jobs);
         let base_path = spec_path.parent().unwrap_or(Path::new(".")).join(&spec.base);
         let base_text = match std::fs::read_to_string(&base_path) {
             Ok(t) => Some(t),
@@ -235,46 +244,7 @@ impl Experiment {
             .or(spec.out.clone())
             .unwrap_or_else(|| Path::new("runs").join("experiments").join(&name));
 
-        let mut cells = Vec::new();
-        for d in &spec.datasets {
-            for l in &spec.learners {
-                for a in &spec.augmenters {
-                    for &seed in &spec.seeds {
-                        let id = format!("{}__{l}__{a}__s{seed}", stem(d));
-                        let mut t = base.clone();
-                        merge(&mut t, &spec.overrides);
-                        t.insert("name".into(), toml::Value::String(id.clone()));
-                        t.insert("seed".into(), toml::Value::Integer(seed as i64));
-                        table_mut(&mut t, "dataset").insert("path".into(), toml::Value::String(d.display().to_string()));
-                        table_mut(&mut t, "learner").insert("algo".into(), toml::Value::String(l.clone()));
-                        table_mut(&mut t, "augment").insert("method".into(), toml::Value::String(a.clone()));
-                        if let Some(o) = spec.learner_overrides.get(l) {
-                            merge(table_mut(&mut t, "learner"), o);
-                        }
-                        if let Some(o) = spec.augment_overrides.get(a) {
-                            merge(table_mut(&mut t, "augment"), o);
-                        }
-                        let text = toml::to_string(&t).map_err(|e| Error::Other(format!("cell {id}: {e}")))?;
-                        match PipelineConfig::from_toml(&text, Path::new(&format!("{id}.toml"))) {
-                            Ok(cfg) => {
-                                problems.extend(cfg.problems().into_iter().map(|p| format!("cell {id}: {p}")));
-                                cells.push(Cell {
-                                    dir: out.join("cells").join(&id),
-                                    id,
-                                    dataset: stem(d),
-                                    learner: l.clone(),
-                                    augmenter: a.clone(),
-                                    seed,
-                                    toml: text,
-                                    config: cfg,
-                                });
-                            }
-                            Err(e) => problems.push(format!("cell {id}: {e}")),
-                        }
-                    }
-                }
-            }
-        }
+        let cells = build_cells(&spec, &base, &out, &mut problems)?;
         // dims and environment, once per dataset
         let mut seen = std::collections::HashSet::new();
         for c in &cells {
@@ -289,6 +259,53 @@ impl Experiment {
         }
         Ok(Experiment { name, out, jobs, cells })
     }
+}
+
+/// Every cell of the grid: the base pipeline with the overrides, the
+/// cell's dataset, learner, augmenter and seed merged in; a cell whose
+/// pipeline is invalid adds its problems.
+fn build_cells(spec: &ExperimentSpec, base: &toml::Table, out: &Path, problems: &mut Vec<String>) -> Result<Vec<Cell>> {
+    let mut cells = Vec::new();
+    for d in &spec.datasets {
+        for l in &spec.learners {
+            for a in &spec.augmenters {
+                for &seed in &spec.seeds {
+                    let id = format!("{}__{l}__{a}__s{seed}", stem(d));
+                    let mut t = base.clone();
+                    merge(&mut t, &spec.overrides);
+                    t.insert("name".into(), toml::Value::String(id.clone()));
+                    t.insert("seed".into(), toml::Value::Integer(seed as i64));
+                    table_mut(&mut t, "dataset").insert("path".into(), toml::Value::String(d.display().to_string()));
+                    table_mut(&mut t, "learner").insert("algo".into(), toml::Value::String(l.clone()));
+                    table_mut(&mut t, "augment").insert("method".into(), toml::Value::String(a.clone()));
+                    if let Some(o) = spec.learner_overrides.get(l) {
+                        merge(table_mut(&mut t, "learner"), o);
+                    }
+                    if let Some(o) = spec.augment_overrides.get(a) {
+                        merge(table_mut(&mut t, "augment"), o);
+                    }
+                    let text = toml::to_string(&t).map_err(|e| Error::Other(format!("cell {id}: {e}")))?;
+                    match PipelineConfig::from_toml(&text, Path::new(&format!("{id}.toml"))) {
+                        Ok(cfg) => {
+                            problems.extend(cfg.problems().into_iter().map(|p| format!("cell {id}: {p}")));
+                            cells.push(Cell {
+                                dir: out.join("cells").join(&id),
+                                id,
+                                dataset: stem(d),
+                                learner: l.clone(),
+                                augmenter: a.clone(),
+                                seed,
+                                toml: text,
+                                config: cfg,
+                            });
+                        }
+                        Err(e) => problems.push(format!("cell {id}: {e}")),
+                    }
+                }
+            }
+        }
+    }
+    Ok(cells)
 }
 
 /// The finished summary of a cell, if its folder holds one for the same pipeline.
@@ -522,6 +539,8 @@ pub fn markdown_table(exp: &Experiment, rows: &[ResultRow], score: impl Fn(&RunS
     out
 }
 
+/// `results.csv` (one row per finished cell), `results.md` (the tables)
+/// and the plots.
 fn write_results(exp: &Experiment, rows: &[ResultRow]) -> Result<()> {
     // results.csv
     let mut csv = String::from(
@@ -566,8 +585,12 @@ fn write_results(exp: &Experiment, rows: &[ResultRow]) -> Result<()> {
     md.push_str(&markdown_table(exp, rows, |s| s.best_score));
     md.push_str("\nColumns: S4RL-N is S4RL's Gaussian noise, S4RL-Adv its adversarial step (fixed ε); UADA is the uncertainty-aware step.\n");
     crate::data::io::write_atomic(exp.out.join("results.md"), md.as_bytes())?;
+    write_plots(exp, rows)
+}
 
-    // learning curves per dataset
+/// The learning curves per dataset (`curves_<dataset>.png`) and, for UADA
+/// cells, the distributions of Var and ‖δ‖ (`uada_<dataset>.png`).
+fn write_plots(exp: &Experiment, rows: &[ResultRow]) -> Result<()> {
     let mut datasets: Vec<String> = Vec::new();
     for c in &exp.cells {
         if !datasets.contains(&c.dataset) {

@@ -179,3 +179,43 @@ fn max_seconds_ends_a_run_early_with_every_output() {
     assert!(out.join("checkpoint.safetensors").exists() && out.join("summary.json").exists());
     assert!(s.peak_rss_bytes.unwrap() > 0 && s.store_column_bytes.unwrap() > 0);
 }
+
+/// A stage runs on its own, wired to channels by hand: the metrics sink
+/// writes lines in arrival order under a temporary name, answers a
+/// checkpoint barrier with exactly the lines sent before it, and hands back
+/// the file (uncommitted) and the evaluation points when its inputs end.
+#[test]
+fn the_metrics_sink_alone_answers_a_barrier_with_the_lines_before_it() {
+    use std::sync::Arc;
+    use uada::pipeline::control::{spawn, Control};
+    use uada::pipeline::messages::MetricEvent;
+    use uada::pipeline::stages::MetricsSink;
+    use uada::pipeline::EvalPoint;
+
+    let dir = temp_dir("metrics-sink-alone");
+    let path = dir.join("metrics.jsonl");
+    let earlier = "{\"kind\":\"train\",\"step\":0}\n".to_string();
+    let (tx, rx) = crossbeam_channel::bounded(8);
+    let ctl = Arc::new(Control::default());
+    let sink = spawn(&ctl, MetricsSink { path: path.clone(), earlier: earlier.clone(), metric_rx: rx }).unwrap();
+    tx.send(MetricEvent::Train(serde_json::json!({"kind": "train", "step": 1}))).unwrap();
+    let point = EvalPoint { step: 1, mean_return: -500.0, std_return: 20.0, normalized_score: Some(61.5) };
+    tx.send(MetricEvent::Eval(point)).unwrap();
+    let (reply_tx, reply_rx) = crossbeam_channel::bounded(1);
+    tx.send(MetricEvent::Barrier(reply_tx)).unwrap();
+    let at_barrier = reply_rx.recv_timeout(std::time::Duration::from_secs(5)).expect("the barrier is answered");
+    tx.send(MetricEvent::Train(serde_json::json!({"kind": "train", "step": 2}))).unwrap();
+    drop(tx);
+    let (tmp, evals) = sink.join().unwrap().expect("the sink finishes when its senders are gone");
+    let lines: Vec<&str> = at_barrier.lines().collect();
+    assert_eq!(lines.len(), 3, "earlier line, train and eval before the barrier: {at_barrier}");
+    assert!(at_barrier.starts_with(&earlier), "{at_barrier}");
+    assert!(lines[2].contains("\"kind\":\"eval\"") && lines[2].contains("61.5"), "{}", lines[2]);
+    assert!(!path.exists(), "metrics.jsonl is committed only when the run succeeds");
+    tmp.commit().unwrap();
+    let written = std::fs::read_to_string(&path).unwrap();
+    assert_eq!(written.lines().count(), 4, "{written}");
+    assert!(written.starts_with(&at_barrier));
+    assert_eq!(evals, vec![point]);
+    assert!(ctl.take_error().is_none());
+}

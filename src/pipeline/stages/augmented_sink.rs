@@ -17,6 +17,7 @@ use crate::pipeline::control::{Control, Stage, StageResult};
 use crate::pipeline::messages::{AugMsg, Barrier};
 use crate::pipeline::resume::{PartInfo, PartWriter};
 
+/// Writes augmented records to the replay parts, closing one per barrier.
 pub struct AugmentedSink {
     pub run_dir: PathBuf,
     pub meta: DatasetMeta,

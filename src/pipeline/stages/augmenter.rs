@@ -16,6 +16,7 @@ use crate::pipeline::messages::{AugMsg, Tick};
 
 use super::{SharedStore, SnapshotSlot};
 
+/// Augments one sampled batch per learner tick with the latest snapshot.
 pub struct AugmenterStage {
     pub augmenter: Augmenter,
     /// Draws the rows of each batch from the store.

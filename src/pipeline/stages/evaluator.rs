@@ -17,6 +17,7 @@ use crate::pipeline::control::{Control, Stage, StageResult};
 use crate::pipeline::messages::{EvalMsg, MetricEvent};
 use crate::pipeline::EvalPoint;
 
+/// Scores each actor the learner sends in the environment.
 pub struct Evaluator {
     pub env_name: String,
     pub episodes: usize,

@@ -52,6 +52,8 @@ pub struct LearnerReport {
     pub interrupted: bool,
 }
 
+/// Trains the agent and drives snapshots, ticks, evaluations and
+/// checkpoints.
 pub struct LearnerStage {
     pub cfg: crate::learner::Config,
     pub act_dim: usize,

@@ -20,6 +20,7 @@ use crate::pipeline::control::{Control, Stage, StageResult};
 use crate::pipeline::messages::MetricEvent;
 use crate::pipeline::EvalPoint;
 
+/// Writes `metrics.jsonl` and collects the evaluation points.
 pub struct MetricsSink {
     pub path: PathBuf,
     /// Lines of the checkpoint a resumed run continues from.

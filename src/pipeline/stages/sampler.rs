@@ -17,6 +17,7 @@ use crate::replay::{Batch, Normalizer};
 
 use super::{SharedRng, SharedStore};
 
+/// Draws normalised learner batches from the store.
 pub struct Sampler {
     pub store: SharedStore,
     pub rng: SharedRng,

@@ -16,6 +16,8 @@ use crate::data::schema::Transitions;
 use crate::error::Error;
 use crate::pipeline::control::{stage_pool, Control, Stage, StageResult};
 
+/// Streams the dataset's blocks to the store stage (see the module doc for
+/// its channels).
 pub struct Source {
     pub path: PathBuf,
     /// Rows per record batch on the Arrow path.

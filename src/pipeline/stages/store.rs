@@ -38,6 +38,8 @@ pub struct StoreRestore {
     pub evicted: u64,
 }
 
+/// Builds the replay store from the source's blocks, then inserts the
+/// augmenter's blocks and forwards them to the augmented sink.
 pub struct StoreStage {
     pub store: SharedStore,
     /// The dataset (its row count sizes the originals once).
