@@ -149,23 +149,6 @@ impl AugmentParams {
     }
 }
 
-/// `Var` of Eq. 3 for `n` normalised rows, with `T = p.mc_samples` passes
-/// (see [`crate::learner::snapshot::uncertainty`]).
-#[allow(clippy::too_many_arguments)]
-pub fn uncertainty(
-    snap: &CriticSnapshot,
-    p: &AugmentParams,
-    obs_n: &[f32],
-    action: &[f32],
-    reward: &[f32],
-    next_obs_n: &[f32],
-    not_done: &[f32],
-    n: usize,
-    rng: &mut MaskRng,
-) -> Vec<f64> {
-    crate::learner::snapshot::uncertainty(snap, &p.mc_spec(), obs_n, action, reward, next_obs_n, not_done, n, rng)
-}
-
 /// `g = ∇_s(−Q_1(s, a))` in normalised units, `n × obs_dim`.
 pub fn state_gradient(critic1: &Mlp, obs_n: &[f32], action: &[f32], n: usize) -> Vec<f32> {
     let od = obs_n.len() / n.max(1);
@@ -265,9 +248,9 @@ impl Augmenter {
                             .iter()
                             .map(|&d| if d { 0.0 } else { 1.0 })
                             .collect();
-                        let v = uncertainty(
+                        let v = crate::learner::snapshot::uncertainty(
                             snap,
-                            p,
+                            &p.mc_spec(),
                             &obs_n,
                             action,
                             &src.reward[start..end],

@@ -237,7 +237,7 @@ fn uwac_weights_favour_low_uncertainty_for_every_learner() {
         gamma: 0.99,
     };
     let p = uada::augment::AugmentParams { mc_samples: 50, ..Default::default() };
-    let vars = uada::augment::uncertainty(&snap, &p, &b.obs, &b.action, &b.reward, &b.next_obs, &b.not_done, b.n, &mut MaskRng::new(1));
+    let vars = uada::learner::snapshot::uncertainty(&snap, &p.mc_spec(), &b.obs, &b.action, &b.reward, &b.next_obs, &b.not_done, b.n, &mut MaskRng::new(1));
     for (wi, v) in w.iter().zip(&vars) {
         assert!(close(*wi as f64, (0.05 / v).clamp(0.0, 1.5), 1e-5), "w {wi} for Var {v}");
     }
