@@ -6,7 +6,7 @@ use anyhow::Context;
 
 use uada::data::io;
 
-/// Evaluate a saved policy in a built-in environment.
+/// Evaluate a saved policy in a built-in environment (`--json` for scripts).
 #[derive(clap::Args)]
 pub struct EvalArgs {
     #[arg(long)]
@@ -18,14 +18,19 @@ pub struct EvalArgs {
     pub episodes: usize,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Dataset whose reference scores normalise the return.
+    /// Dataset whose reference scores normalise the return (default: the
+    /// checkpoint's, else D4RL's for Hopper, HalfCheetah and Walker2d).
     #[arg(long)]
     pub dataset: Option<PathBuf>,
+    /// Print JSON (`env`, `episodes`, `seed`, `returns`, `mean_return`,
+    /// `std_return`, `normalized_score`) instead of text, for scripts.
+    #[arg(long)]
+    pub json: bool,
 }
 
 impl EvalArgs {
     pub fn run(self) -> anyhow::Result<()> {
-        let EvalArgs { checkpoint, env, episodes, seed, dataset } = self;
+        let EvalArgs { checkpoint, env, episodes, seed, dataset, json } = self;
         let (agent, norm, ck) = uada::learner::Agent::load(&checkpoint)?;
         let env = match env {
             Some(e) => e,
@@ -36,16 +41,34 @@ impl EvalArgs {
         };
         let meta = match dataset {
             Some(d) => io::TransitionReader::open(&d)?.meta().clone(),
-            None => uada::data::schema::DatasetMeta {
-                ref_min_score: ck.meta_parse("ref_min_score").ok(),
-                ref_max_score: ck.meta_parse("ref_max_score").ok(),
-                ..Default::default()
-            },
+            None => {
+                let mut m = uada::data::schema::DatasetMeta {
+                    env: env.clone(),
+                    ref_min_score: ck.meta_parse("ref_min_score").ok(),
+                    ref_max_score: ck.meta_parse("ref_max_score").ok(),
+                    ..Default::default()
+                };
+                m.fill_d4rl_reference();
+                m
+            }
         };
         if episodes == 0 {
             anyhow::bail!("--episodes must be at least 1");
         }
         let r = uada::eval::evaluate(&agent.policy(), &norm, &env, episodes, seed, &meta)?;
+        if json {
+            let out = serde_json::json!({
+                "env": env,
+                "episodes": episodes,
+                "seed": seed,
+                "returns": r.returns,
+                "mean_return": r.mean_return,
+                "std_return": r.std_return,
+                "normalized_score": r.normalized_score,
+            });
+            println!("{}", serde_json::to_string_pretty(&out)?);
+            return Ok(());
+        }
         println!(
             "{env}: {episodes} episodes, mean return {:.1} ± {:.1}",
             r.mean_return, r.std_return

@@ -83,7 +83,38 @@ pub struct DatasetMeta {
     pub extra: BTreeMap<String, String>,
 }
 
+/// D4RL's reference returns `(random, expert)` of its MuJoCo locomotion
+/// tasks (Fu et al. 2020; DESIGN §3), by task family.
+pub const D4RL_REFERENCE_SCORES: [(&str, f64, f64); 3] = [
+    ("hopper", -20.272305, 3234.3),
+    ("halfcheetah", -280.178953, 12135.0),
+    ("walker2d", 1.629008, 4592.3),
+];
+
+/// D4RL's `(ref_min, ref_max)` for an environment or dataset name of one of
+/// its locomotion families (`Hopper-v5`, `hopper-medium-v2`,
+/// `gymnasium:Walker2d-v5`, …), matched case-insensitively on the name's
+/// first word; `None` for any other name.
+pub fn d4rl_reference(name: &str) -> Option<(f64, f64)> {
+    let base = name.rsplit(':').next().unwrap_or(name).to_ascii_lowercase();
+    let family = base.split(['-', '_']).next().unwrap_or("");
+    D4RL_REFERENCE_SCORES.iter().find(|(f, _, _)| *f == family).map(|&(_, lo, hi)| (lo, hi))
+}
+
 impl DatasetMeta {
+    /// Fills missing reference scores with D4RL's when the environment or
+    /// the dataset names one of its locomotion families (see
+    /// [`d4rl_reference`]); scores already present are kept.
+    pub fn fill_d4rl_reference(&mut self) {
+        if self.ref_min_score.is_some() && self.ref_max_score.is_some() {
+            return;
+        }
+        if let Some((lo, hi)) = d4rl_reference(&self.env).or_else(|| d4rl_reference(&self.dataset)) {
+            self.ref_min_score = Some(lo);
+            self.ref_max_score = Some(hi);
+        }
+    }
+
     /// Normalised score `100 · (R − min)/(max − min)` when reference scores are known.
     pub fn normalized_score(&self, ret: f64) -> Option<f64> {
         match (self.ref_min_score, self.ref_max_score) {

@@ -66,6 +66,21 @@ fn collect_run_and_eval_work_together() {
     assert!(o.status.success(), "{}", stderr(&o));
     let stdout = String::from_utf8_lossy(&o.stdout);
     assert!(stdout.contains("Pendulum-v1: 2 episodes") && stdout.contains("normalised score"), "{stdout}");
+    // --json: per-episode returns, their mean and std, the normalised score
+    let o = uada(&["eval", "--checkpoint", ck.to_str().unwrap(), "--episodes", "3", "--seed", "4", "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).expect("eval --json prints JSON");
+    let returns: Vec<f64> = v["returns"].as_array().unwrap().iter().map(|r| r.as_f64().unwrap()).collect();
+    assert_eq!(returns.len(), 3, "{v}");
+    let mean = returns.iter().sum::<f64>() / 3.0;
+    let std = (returns.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / 3.0).sqrt();
+    assert!((v["mean_return"].as_f64().unwrap() - mean).abs() < 1e-9, "{v}");
+    assert!((v["std_return"].as_f64().unwrap() - std).abs() < 1e-9, "{v}");
+    let score = meta.normalized_score(mean).unwrap();
+    assert!((v["normalized_score"].as_f64().unwrap() - score).abs() < 1e-9, "{v} vs {score}");
+    assert_eq!(v["env"], "Pendulum-v1");
+    let again = uada(&["eval", "--checkpoint", ck.to_str().unwrap(), "--episodes", "3", "--seed", "4", "--json"]);
+    assert_eq!(o.stdout, again.stdout, "the same seed gives the same evaluation");
     let o = uada(&["eval", "--checkpoint", data.to_str().unwrap()]);
     assert!(!o.status.success());
     assert!(stderr(&o).contains("pendulum-random.parquet"));

@@ -277,3 +277,34 @@ fn inspect_reports_counts_returns_and_per_dimension_statistics() {
     assert!(n.min < n.mean && n.mean < n.max);
     assert_eq!(shipped.rows, 100_000);
 }
+
+#[test]
+fn locomotion_datasets_get_d4rls_reference_scores_and_others_none() {
+    use uada::data::schema::d4rl_reference;
+    assert_eq!(d4rl_reference("Hopper-v5"), Some((-20.272305, 3234.3)));
+    assert_eq!(d4rl_reference("halfcheetah-medium-replay-v2"), Some((-280.178953, 12135.0)));
+    assert_eq!(d4rl_reference("gymnasium:Walker2d-v5"), Some((1.629008, 4592.3)));
+    assert_eq!(d4rl_reference("Pendulum-v1"), None);
+    assert_eq!(d4rl_reference("hoppers-v0"), None);
+    // by the environment given on the command line
+    let dir = temp_dir("conv_d4rl_refs");
+    let out = dir.join("out.parquet");
+    let opts = ConvertOptions { format: Some(Format::D4rl), env: Some("Hopper-v5".into()), ..ConvertOptions::default() };
+    convert::convert(&fixture("d4rl-small.hdf5"), &out, &opts).unwrap();
+    let (_, m) = io::read_transitions(&out).unwrap();
+    assert_eq!((m.ref_min_score, m.ref_max_score), (Some(-20.272305), Some(3234.3)));
+    assert!((m.normalized_score(3234.3).unwrap() - 100.0).abs() < 1e-9);
+    // by the file's name, D4RL style
+    let named = dir.join("walker2d-medium-v2.hdf5");
+    std::fs::copy(fixture("d4rl-small.hdf5"), &named).unwrap();
+    let out2 = dir.join("out2.parquet");
+    convert::convert(&named, &out2, &ConvertOptions { format: Some(Format::D4rl), ..ConvertOptions::default() }).unwrap();
+    let (_, m) = io::read_transitions(&out2).unwrap();
+    assert_eq!((m.ref_min_score, m.ref_max_score), (Some(1.629008), Some(4592.3)));
+    // and none for other tasks
+    let out3 = dir.join("out3.parquet");
+    let opts = ConvertOptions { format: Some(Format::D4rl), env: Some("Pendulum-v1".into()), ..ConvertOptions::default() };
+    convert::convert(&fixture("d4rl-small.hdf5"), &out3, &opts).unwrap();
+    let (_, m) = io::read_transitions(&out3).unwrap();
+    assert_eq!((m.ref_min_score, m.ref_max_score), (None, None));
+}

@@ -306,6 +306,9 @@ fn convert_inner(input: &Path, output: &Path, opts: &ConvertOptions) -> Result<C
         codec: opts.codec,
         row_group_rows: opts.row_group_rows,
     };
+    if format != Format::Minari {
+        meta.fill_d4rl_reference();
+    }
     let (rows_in, od, ad, derived, (rows_out, dropped, episodes)) = match format {
         Format::D4rl => write_rows(&mut hdf5::D4rlSource::open(input)?, input, output, &meta, write_opts, opts.chunk_rows)?,
         Format::Npz => write_rows(&mut npz::NpzSource::open(input)?, input, output, &meta, write_opts, opts.chunk_rows)?,
@@ -327,6 +330,7 @@ fn convert_inner(input: &Path, output: &Path, opts: &ConvertOptions) -> Result<C
             }
             meta.ref_min_score = m.ref_min_score;
             meta.ref_max_score = m.ref_max_score;
+            meta.fill_d4rl_reference();
             let r = hdf5::convert_minari(input, output, &meta, write_opts)?;
             (r.0 as usize, r.3, r.4, false, (r.0, 0, r.2))
         }
