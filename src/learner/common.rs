@@ -6,7 +6,7 @@
 //! hand here and pushed through the networks with [`Mlp::vjp`].
 
 use crate::nn::concat_rows;
-use super::snapshot::{self, CriticSnapshot, McSpec, UncertaintyOf};
+use super::snapshot::{self, CriticSnapshot, McSpec};
 use crate::nn::{Activation, Adam, MaskRng, Mlp, MlpSpec, Needs, Pass};
 use crate::replay::{Batch, Normalizer};
 
@@ -465,11 +465,7 @@ pub fn uwac_weights(
         normalizer: Normalizer::identity(od),
         gamma,
     };
-    let p = McSpec {
-        mc_samples,
-        sigma2: 0.0,
-        of: UncertaintyOf::Target,
-    };
+    let p = McSpec::target(mc_samples);
     let vars = snapshot::uncertainty(&snap, &p, &b.obs, &b.action, &b.reward, &b.next_obs, &b.not_done, b.n, rng);
     vars.iter().map(|&v| uwac_weight(v, beta, w_max) as f32).collect()
 }

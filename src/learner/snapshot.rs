@@ -32,6 +32,13 @@ pub struct McSpec {
     pub of: UncertaintyOf,
 }
 
+impl McSpec {
+    /// The TD target's variance over `mc_samples` passes, `σ² = 0` (UWAC's weights).
+    pub fn target(mc_samples: usize) -> McSpec {
+        McSpec { mc_samples, sigma2: 0.0, of: UncertaintyOf::Target }
+    }
+}
+
 /// The networks an augmenter uses, published by the learner.
 #[derive(Debug, Clone)]
 pub struct CriticSnapshot {

@@ -22,7 +22,7 @@
 use std::path::Path;
 
 use crate::nn::concat_rows as concat;
-use super::snapshot::{self, CriticSnapshot, McSpec, UncertaintyOf};
+use super::snapshot::{self, CriticSnapshot, McSpec};
 use super::common::{mean_weight, train_critics, uwac_weight, Policy};
 use super::UpdateStats;
 use crate::error::{Error, Result};
@@ -209,11 +209,7 @@ impl Td3Bc {
     /// UWAC weights `clamp(β / Var, 0, w_max)` for a batch.
     pub fn uwac_weights(&mut self, b: &Batch) -> (Vec<f32>, Vec<f64>) {
         let snap = self.snapshot(0, Normalizer::identity(self.obs_dim));
-        let p = McSpec {
-            mc_samples: self.params.uwac_mc_samples,
-            sigma2: 0.0,
-            of: UncertaintyOf::Target,
-        };
+        let p = McSpec::target(self.params.uwac_mc_samples);
         let vars = snapshot::uncertainty(
             &snap, &p, &b.obs, &b.action, &b.reward, &b.next_obs, &b.not_done, b.n, &mut self.rng,
         );

@@ -286,7 +286,7 @@ pub fn run(cfg: &PipelineConfig, opts: &RunOptions) -> Result<RunSummary> {
         max_seconds: opts.max_seconds,
         checkpoint_every: cfg.output.checkpoint_every,
         save_path: run_dir.join("checkpoint.safetensors"),
-        save_extra: plan.save_extra(seed),
+        save_extra: plan.save_extra(),
         cx: plan.checkpoint_ctx(cfg, sampler_rng, snapshot.clone()),
         restore: resumed.map(LearnerRestore::from),
         deterministic: det,
@@ -454,8 +454,8 @@ impl Plan {
     }
 
     /// Metadata saved with `checkpoint.safetensors`.
-    fn save_extra(&self, seed: u64) -> Vec<(&'static str, String)> {
-        let mut extra = vec![("env", self.env_name.clone()), ("dataset", self.meta.dataset.clone()), ("seed", seed.to_string())];
+    fn save_extra(&self) -> Vec<(&'static str, String)> {
+        let mut extra = vec![("env", self.env_name.clone()), ("dataset", self.meta.dataset.clone()), ("seed", self.seed.to_string())];
         let refs = [("ref_min_score", self.meta.ref_min_score), ("ref_max_score", self.meta.ref_max_score)];
         extra.extend(refs.into_iter().filter_map(|(k, v)| v.map(|v| (k, v.to_string()))));
         extra

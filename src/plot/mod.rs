@@ -234,12 +234,13 @@ fn draw_histograms<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, title: &str
             hists.push((share, samples.len() - kept.len()));
         }
         let (x0, x1) = (10f64.powf(lo), 10f64.powf(hi));
+        let ymax = (top * 1.1).max(1e-9);
         let mut chart = ChartBuilder::on(&area)
             .caption(panel.title, (FAMILY, 16))
             .margin(14)
             .x_label_area_size(52)
             .y_label_area_size(64)
-            .build_cartesian_2d((x0..x1).log_scale(), 0.0..(top * 1.1).max(1e-9))
+            .build_cartesian_2d((x0..x1).log_scale(), 0.0..ymax)
             .map_err(draw_err)?;
         chart
             .configure_mesh()
@@ -255,12 +256,12 @@ fn draw_histograms<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, title: &str
         for (i, ((name, samples), (share, dropped))) in panel.series.iter().zip(&hists).enumerate() {
             let c = colour(i);
             let mut steps = Vec::with_capacity(2 * BINS + 2);
-            steps.push((x0.max(10f64.powf(lo)), 0.0));
+            steps.push((x0, 0.0));
             for (b, &s) in share.iter().enumerate() {
                 steps.push((10f64.powf(lo + b as f64 * width), s));
                 steps.push((10f64.powf(lo + (b + 1) as f64 * width), s));
             }
-            steps.push((10f64.powf(hi), 0.0));
+            steps.push((x1, 0.0));
             let label = if *dropped > 0 {
                 format!("{name} (n = {}, {dropped} ≤ 0 left out)", samples.len())
             } else {
@@ -275,7 +276,6 @@ fn draw_histograms<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, title: &str
                 .label(label)
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], c.stroke_width(3)));
         }
-        let ymax = (top * 1.1).max(1e-9);
         for (label, x) in panel.markers.iter().filter(|m| positive(&m.1)) {
             let x = *x;
             let dashes: Vec<PathElement<(f64, f64)>> = (0..40)

@@ -209,7 +209,8 @@ fn parquet_rows(p: &Pools, quick: bool, scratch: &Path, reference: Option<&Path>
 }
 
 /// Store insert and sample; returns the store for the learner rows.
-fn store_rows(quick: bool, data: &Transitions, n: usize, rows: &mut Vec<BenchRow>) -> ReplayStore {
+fn store_rows(quick: bool, data: &Transitions, rows: &mut Vec<BenchRow>) -> ReplayStore {
+    let n = data.len();
     let mut store = ReplayStore::new(data.clone(), n);
     let aug = synthetic(n / 2, 17, 6, 2);
     let t = time(1, || store.insert_augmented(&aug).len());
@@ -461,7 +462,7 @@ pub fn run_all(quick: bool, scratch: &Path, dataset: &Path, uada_exe: Option<&Pa
     let mut rows = Vec::new();
     let ceilings = gemm_rows(&pools, quick, &mut rows);
     let data = parquet_rows(&pools, quick, scratch, reference, &mut rows);
-    let store = store_rows(quick, &data, data.len(), &mut rows);
+    let store = store_rows(quick, &data, &mut rows);
     let mut beside = Vec::new();
     let norm = augmenter_rows(&pools, quick, &data, ceilings.0, reference, &mut beside, &mut rows)?;
     learner_rows(&pools, quick, &store, &norm, ceilings, reference, beside, &mut rows);

@@ -46,6 +46,8 @@ use crate::learner::Algo;
 use crate::pipeline::config::PipelineConfig;
 use crate::error::{Error, Result};
 use crate::data::io::TransitionReader;
+use crate::data::schema::Transitions;
+use crate::replay::Normalizer;
 use crate::pipeline::{self, RunOptions, RunSummary};
 
 /// Augmenter names a grid accepts.
@@ -647,9 +649,17 @@ fn write_plots(exp: &Experiment, rows: &[ResultRow]) -> Result<()> {
         let mut vars: Vec<(String, Vec<f64>)> = Vec::new();
         let mut steps: Vec<(String, Vec<f64>)> = Vec::new();
         let mut bounds: Option<crate::augment::AugmentParams> = None;
+        // The cells of one dataset share its file: read it once.
+        let mut originals: Option<(Transitions, Normalizer)> = None;
         for r in rows.iter().filter(|r| &r.cell.dataset == d && r.cell.augmenter == "uada") {
             let label = column_label(&r.cell.learner, "uada");
-            let (v, delta) = uada_samples(&r.cell.config.dataset.path, &r.cell.dir.join("augmented.parquet"), 4000)?;
+            if originals.is_none() {
+                let (orig, _) = crate::data::io::read_transitions(&r.cell.config.dataset.path)?;
+                let norm = Normalizer::fit(&orig);
+                originals = Some((orig, norm));
+            }
+            let (orig, norm) = originals.as_ref().expect("read above");
+            let (v, delta) = uada_samples(orig, norm, &r.cell.dir.join("augmented.parquet"), 4000)?;
             bounds.get_or_insert_with(|| r.cell.config.augment.params());
             for (list, new) in [(&mut vars, v), (&mut steps, delta)] {
                 match list.iter_mut().find(|(n, _)| n == &label) {
@@ -683,18 +693,16 @@ fn write_plots(exp: &Experiment, rows: &[ResultRow]) -> Result<()> {
 
 /// Up to `max` evenly spaced records of an augmented file: their `Var`
 /// and their step length `‖δ‖` in normalised state units (states divided by
-/// the originals' std, as the augmenter sees them). A record's parent is an
-/// original (id < N, a row of `dataset`) or an earlier augmented record
-/// (id N + q, row q of the same file, which holds every augmented record in
-/// arrival order).
-pub fn uada_samples(dataset: &Path, augmented: &Path, max: usize) -> Result<(Vec<f64>, Vec<f64>)> {
+/// `norm`, the originals' std, as the augmenter sees them). A record's
+/// parent is an original (id < N, a row of `orig`) or an earlier augmented
+/// record (id N + q, row q of the same file, which holds every augmented
+/// record in arrival order).
+pub fn uada_samples(orig: &Transitions, norm: &Normalizer, augmented: &Path, max: usize) -> Result<(Vec<f64>, Vec<f64>)> {
     if !augmented.exists() {
         return Ok((Vec::new(), Vec::new()));
     }
-    let (orig, _) = crate::data::io::read_transitions(dataset)?;
     let (aug, _) = crate::data::io::read_transitions(augmented)?;
-    let norm = crate::replay::Normalizer::fit(&orig);
-    let (n0, od) = (orig.len() as u64, orig.obs_dim);
+    let n0 = orig.len() as u64;
     let stride = aug.len().div_ceil(max.max(1)).max(1);
     let (mut vars, mut deltas) = (Vec::new(), Vec::new());
     for i in (0..aug.len()).step_by(stride) {
@@ -713,7 +721,6 @@ pub fn uada_samples(dataset: &Path, augmented: &Path, max: usize) -> Result<(Vec
             .zip(&norm.std)
             .map(|((a, b), s)| ((a - b) as f64 / *s as f64).powi(2))
             .sum();
-        debug_assert_eq!(parent.len(), od);
         vars.push(aug.uncertainty[i] as f64);
         deltas.push(d2.sqrt());
     }

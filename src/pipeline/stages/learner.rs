@@ -190,8 +190,7 @@ impl Stage for LearnerStage {
         }
         let learner_s = learner_s0 + t0.elapsed().as_secs_f64();
         if !interrupted {
-            let extra: Vec<(&str, String)> = self.save_extra.iter().map(|(k, v)| (*k, v.clone())).collect();
-            agent.save(&self.save_path, &lc, &norm, &extra)?;
+            agent.save(&self.save_path, &lc, &norm, &self.save_extra)?;
         }
         Ok(LearnerReport {
             steps: steps_done,
