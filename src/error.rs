@@ -47,6 +47,9 @@ pub enum Error {
     /// A pipeline or command configuration problem; one line per problem.
     #[error("{}", .problems.join("\n"))]
     Config { problems: Vec<String> },
+    /// An environment that cannot be made or stepped (the Gymnasium bridge).
+    #[error("environment `{env}`: {message}")]
+    Env { env: String, message: String },
     /// A checkpoint that cannot be read or does not match.
     #[error("{path}: checkpoint: {message}")]
     Checkpoint { path: PathBuf, message: String },

@@ -1,4 +1,4 @@
-//! Policy evaluation in a built-in environment.
+//! Policy evaluation in an environment (built in, or Gymnasium's).
 //!
 //! The `K` episodes run in lockstep so each step is one batched forward pass
 //! of the actor. Episode `k` resets with `seed + k`, so an evaluation is
@@ -22,24 +22,51 @@ pub struct EvalResult {
     pub normalized_score: Option<f64>,
 }
 
-/// Runs `episodes` episodes of `policy` (which sees normalised states).
-/// Policies that draw (BCQ's candidates) use a generator seeded from `seed`,
-/// so evaluations stay reproducible.
+/// Runs `episodes` episodes of `policy` (which sees normalised states) in
+/// `episodes` fresh environments `env_name` (a Gymnasium id runs through
+/// the bridge with interpreter `python`, see [`env::python_interpreter`]).
 pub fn evaluate(
     policy: &Policy,
     norm: &Normalizer,
     env_name: &str,
+    python: Option<&str>,
     episodes: usize,
     seed: u64,
     meta: &DatasetMeta,
 ) -> Result<EvalResult> {
-    let mut envs: Vec<Box<dyn env::Env>> = (0..episodes).map(|_| env::make(env_name)).collect::<Result<_>>()?;
-    let od = envs.first().map(|e| e.obs_dim()).unwrap_or(0);
-    let mut obs: Vec<Vec<f32>> = envs
-        .iter_mut()
-        .enumerate()
-        .map(|(k, e)| e.reset(Some(seed.wrapping_add(k as u64))))
-        .collect();
+    let mut envs = env::make_vec(env_name, episodes, python)?;
+    evaluate_in(envs.as_mut(), policy, norm, seed, meta)
+}
+
+/// Runs one episode per environment of `envs`, in lock step. Episode `k`
+/// resets with `seed + k`. Policies that draw (BCQ's candidates) use a
+/// generator seeded from `seed`, so evaluations stay reproducible.
+pub fn evaluate_in(
+    envs: &mut dyn env::VecEnv,
+    policy: &Policy,
+    norm: &Normalizer,
+    seed: u64,
+    meta: &DatasetMeta,
+) -> Result<EvalResult> {
+    let episodes = envs.len();
+    let spec = envs.spec();
+    let od = spec.obs_dim;
+    if norm.mean.len() != od || policy.act_dim() != spec.act_dim {
+        return Err(crate::error::Error::Env {
+            env: spec.id.clone(),
+            message: format!(
+                "the policy takes {}-dimensional observations and gives {}-dimensional actions; \
+                 the environment's are {od} and {}",
+                norm.mean.len(),
+                policy.act_dim(),
+                spec.act_dim
+            ),
+        });
+    }
+    let all: Vec<usize> = (0..episodes).collect();
+    let seeds: Vec<u64> = (0..episodes as u64).map(|k| seed.wrapping_add(k)).collect();
+    let first = envs.reset(&all, &seeds)?;
+    let mut obs: Vec<Vec<f32>> = first.chunks(od.max(1)).map(<[f32]>::to_vec).collect();
     let mut rng = MaskRng::new(seed ^ 0xE7A1);
     let mut returns = vec![0.0; episodes];
     let mut active: Vec<bool> = vec![true; episodes];
@@ -51,9 +78,7 @@ pub fn evaluate(
         }
         norm.normalize(&mut x);
         let acts = policy.act(&x, idx.len(), &mut rng);
-        let ad = acts.len() / idx.len();
-        for (j, &k) in idx.iter().enumerate() {
-            let s = envs[k].step(&acts[j * ad..(j + 1) * ad]);
+        for (s, &k) in envs.step(&idx, &acts)?.into_iter().zip(&idx) {
             returns[k] += s.reward;
             obs[k] = s.obs;
             if s.terminated || s.truncated {
@@ -81,6 +106,10 @@ pub struct Config {
     pub every: u64,
     #[serde(default = "default_eval_episodes")]
     pub episodes: usize,
+    /// Python interpreter for Gymnasium environments (default
+    /// `$UADA_PYTHON`, else `python3`).
+    #[serde(default)]
+    pub python: Option<String>,
 }
 
 fn default_eval_every() -> u64 {

@@ -1,31 +1,77 @@
-//! `uada collect`: a dataset from a scripted behaviour policy.
+//! `uada collect`: a dataset from a behaviour policy (scripted, random, a
+//! saved checkpoint, or a recorded replay buffer's prefix).
 
 use std::path::PathBuf;
 
 use uada::data::io::{self, Codec, WriteOptions};
-use uada::tools::collect::{self, Behavior};
+use uada::tools::collect::{self, Behavior, Source, SourceOptions};
 
-/// Collect a dataset from a scripted behaviour policy.
+/// Collect a dataset from a behaviour policy.
 #[derive(clap::Args)]
 pub struct CollectArgs {
+    /// Environment id (built in, or any Gymnasium id such as Hopper-v5).
     #[arg(long)]
     pub env: String,
-    #[arg(long, value_enum)]
-    pub policy: Behavior,
+    /// Behaviour: a scripted one of a built-in environment (expert, medium,
+    /// medium-replay, medium-expert), `random`, `checkpoint:PATH` (repeat to
+    /// take turns by episode) or `replay:PATH` (the first --transitions rows
+    /// of a recorded buffer).
+    #[arg(long, required = true)]
+    pub policy: Vec<String>,
     #[arg(long)]
     pub transitions: usize,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Gaussian noise std (action units) added to checkpoint actions.
+    #[arg(long, default_value_t = 0.0)]
+    pub noise: f64,
+    /// Dataset name stored in the metadata (e.g. hopper-medium-v2).
+    #[arg(long)]
+    pub name: Option<String>,
+    /// Python interpreter for a Gymnasium environment (default
+    /// `$UADA_PYTHON`, else `python3`).
+    #[arg(long)]
+    pub python: Option<String>,
     #[arg(short = 'o', long = "output")]
     pub output: PathBuf,
     #[arg(long, value_enum, default_value_t = Codec::Zstd)]
     pub compression: Codec,
 }
 
+/// A scripted behaviour's name (`random` counts for built-in environments).
+fn behavior(name: &str) -> Option<Behavior> {
+    <Behavior as clap::ValueEnum>::from_str(name, false).ok()
+}
+
+fn scripted(name: &str) -> Option<Behavior> {
+    behavior(name).filter(|b| *b != Behavior::Random)
+}
+
 impl CollectArgs {
     pub fn run(self) -> anyhow::Result<()> {
-        let CollectArgs { env, policy, transitions, seed, output, compression } = self;
-        let (data, meta) = collect::collect(&env, policy, transitions, seed)?;
+        let CollectArgs { env, policy, transitions, seed, noise, name, python, output, compression } = self;
+        let (data, mut meta) = match policy.as_slice() {
+            [one] if behavior(one).is_some() && !uada::env::is_bridged(&env) => {
+                collect::collect(&env, behavior(one).expect("checked"), transitions, seed)?
+            }
+            _ => {
+                if let Some(p) = policy.iter().find(|p| scripted(p).is_some()) {
+                    anyhow::bail!(
+                        "--policy {p}: scripted behaviours exist for the built-in environments ({}) only, one at a time; \
+                         for {env} use random, checkpoint:PATH or replay:PATH",
+                        uada::env::ENV_NAMES.join(", ")
+                    );
+                }
+                let sources = policy
+                    .iter()
+                    .map(|p| p.parse::<Source>().map_err(|e| anyhow::anyhow!("--policy {e}")))
+                    .collect::<anyhow::Result<Vec<_>>>()?;
+                collect::collect_from(&env, &sources, transitions, seed, &SourceOptions { python, noise, name: name.clone() })?
+            }
+        };
+        if let Some(n) = name {
+            meta.dataset = n;
+        }
         let rows = io::write_transitions(
             &output,
             &data,
@@ -42,12 +88,14 @@ impl CollectArgs {
             returns.len(),
             output.display()
         );
-        println!(
-            "behaviour mean return {mean:.1} (normalised {:.1}); ref_min {:.1} (random), ref_max {:.1} (expert)",
-            meta.normalized_score(mean).unwrap_or(f64::NAN),
-            meta.ref_min_score.unwrap_or(f64::NAN),
-            meta.ref_max_score.unwrap_or(f64::NAN)
-        );
+        match meta.normalized_score(mean) {
+            Some(s) => println!(
+                "behaviour mean return {mean:.1} (normalised {s:.1}); ref_min {:.1}, ref_max {:.1}",
+                meta.ref_min_score.unwrap_or(f64::NAN),
+                meta.ref_max_score.unwrap_or(f64::NAN)
+            ),
+            None => println!("behaviour mean return {mean:.1} (no reference scores for {env})"),
+        }
         Ok(())
     }
 }

@@ -6,7 +6,7 @@ use anyhow::Context;
 
 use uada::data::io;
 
-/// Evaluate a saved policy in a built-in environment (`--json` for scripts).
+/// Evaluate a saved policy in an environment, built in or Gymnasium's (`--json` for scripts).
 #[derive(clap::Args)]
 pub struct EvalArgs {
     #[arg(long)]
@@ -16,6 +16,10 @@ pub struct EvalArgs {
     pub env: Option<String>,
     #[arg(long, default_value_t = 10)]
     pub episodes: usize,
+    /// Python interpreter for a Gymnasium environment (default
+    /// `$UADA_PYTHON`, else `python3`).
+    #[arg(long)]
+    pub python: Option<String>,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Dataset whose reference scores normalise the return (default: the
@@ -30,7 +34,7 @@ pub struct EvalArgs {
 
 impl EvalArgs {
     pub fn run(self) -> anyhow::Result<()> {
-        let EvalArgs { checkpoint, env, episodes, seed, dataset, json } = self;
+        let EvalArgs { checkpoint, env, episodes, python, seed, dataset, json } = self;
         let (agent, norm, ck) = uada::learner::Agent::load(&checkpoint)?;
         let env = match env {
             Some(e) => e,
@@ -55,7 +59,7 @@ impl EvalArgs {
         if episodes == 0 {
             anyhow::bail!("--episodes must be at least 1");
         }
-        let r = uada::eval::evaluate(&agent.policy(), &norm, &env, episodes, seed, &meta)?;
+        let r = uada::eval::evaluate(&agent.policy(), &norm, &env, python.as_deref(), episodes, seed, &meta)?;
         if json {
             let out = serde_json::json!({
                 "env": env,

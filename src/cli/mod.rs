@@ -9,6 +9,7 @@ mod eval;
 mod experiment;
 mod inspect;
 mod run;
+mod train_online;
 mod validate;
 
 use clap::{Parser, Subcommand};
@@ -29,7 +30,7 @@ pub enum Command {
     Experiment(experiment::ExperimentArgs),
     /// Check a pipeline file and its dataset without running anything.
     Validate(validate::ValidateArgs),
-    /// Evaluate a saved policy in a built-in environment.
+    /// Evaluate a saved policy in an environment (built in, or any Gymnasium id).
     Eval(eval::EvalArgs),
     /// Convert a D4RL/Minari HDF5, NumPy .npz, CSV or flat Parquet dataset to uada Parquet.
     Convert(convert::ConvertArgs),
@@ -39,8 +40,10 @@ pub enum Command {
     Augment(augment::AugmentArgs),
     /// Throughput of every stage (and, with --reference, the PyTorch figures of the same run).
     Bench(bench::BenchArgs),
-    /// Collect a dataset from a scripted behaviour policy.
+    /// Collect a dataset from a behaviour policy: scripted, random or a saved checkpoint.
     Collect(collect::CollectArgs),
+    /// Train TD3 online in an environment, saving behaviour policies and the replay buffer.
+    TrainOnline(train_online::TrainOnlineArgs),
 }
 
 impl Command {
@@ -56,6 +59,7 @@ impl Command {
             Command::Augment(a) => a.run(),
             Command::Bench(a) => a.run(),
             Command::Collect(a) => a.run(),
+            Command::TrainOnline(a) => a.run(),
         }
     }
 }

@@ -16,8 +16,8 @@ impl ValidateArgs {
     pub fn run(self) -> anyhow::Result<()> {
         let ValidateArgs { pipeline: path } = self;
         let cfg = PipelineConfig::load(&path)?;
-        let (meta, od, ad, env) =
-            pipeline::check(&cfg).with_context(|| format!("validating {}", path.display()))?;
+        let (meta, env) = pipeline::check(&cfg).with_context(|| format!("validating {}", path.display()))?;
+        let (od, ad, env) = (env.obs_dim, env.act_dim, env.id);
         println!(
             "{}: valid ({} on {}, obs {od}, act {ad}, learner {:?}, augment {:?}, {} steps)",
             path.display(),

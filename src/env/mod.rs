@@ -1,10 +1,19 @@
-//! Built-in environments for evaluation and data collection.
+//! Environments for evaluation and data collection: built-in ones and any
+//! Gymnasium environment through a Python child ([`gym`]).
 //!
-//! Each matches its Gymnasium namesake in dynamics, reward, observation
-//! layout, initial-state distribution and time limit. Random numbers come
-//! from our own seeded generator, so the *distribution* of initial states is
-//! Gymnasium's but the draws for a given seed are not numpy's.
+//! The built-in environments match their Gymnasium namesakes in dynamics,
+//! reward, observation layout, initial-state distribution and time limit.
+//! Random numbers come from our own seeded generator, so the *distribution*
+//! of initial states is Gymnasium's but the draws for a given seed are not
+//! numpy's. An id that is not built in, or any id written
+//! `gymnasium:ID` (e.g. `gymnasium:Pendulum-v1`), runs in Gymnasium itself,
+//! with Gymnasium's seeding.
+//!
+//! Everything that steps environments does it through [`VecEnv`], a batch
+//! of K environments of one id stepped together, so K lock-step episodes
+//! cost one round trip to the Python child per step.
 
+pub mod gym;
 pub mod mountain_car;
 pub mod pendulum;
 
@@ -35,6 +44,149 @@ pub trait Env: Send {
     fn reset(&mut self, seed: Option<u64>) -> Vec<f32>;
     /// Applies an action (clipped to the bounds, as Gymnasium does).
     fn step(&mut self, action: &[f32]) -> Step;
+}
+
+/// What an environment is: dims, bounds and time limit.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct EnvSpec {
+    /// The id as the user wrote it (`Hopper-v5`, `gymnasium:Pendulum-v1`).
+    pub id: String,
+    pub obs_dim: usize,
+    pub act_dim: usize,
+    /// Observation bounds (±inf where unbounded).
+    pub obs_low: Vec<f64>,
+    pub obs_high: Vec<f64>,
+    pub act_low: Vec<f32>,
+    pub act_high: Vec<f32>,
+    pub max_episode_steps: usize,
+}
+
+impl EnvSpec {
+    /// The largest action magnitude, the scale of a tanh actor.
+    pub fn max_action(&self) -> f32 {
+        self.act_low.iter().chain(&self.act_high).fold(0.0f32, |m, v| m.max(v.abs()))
+    }
+
+    /// Uniform random actions in the bounds for `n` environments.
+    pub fn random_actions(&self, n: usize, rng: &mut crate::nn::MaskRng) -> Vec<f32> {
+        let mut a = Vec::with_capacity(n * self.act_dim);
+        for _ in 0..n {
+            for (&l, &h) in self.act_low.iter().zip(&self.act_high) {
+                a.push(l + (h - l) * rng.uniform() as f32);
+            }
+        }
+        a
+    }
+}
+
+/// A batch of K environments of one id, stepped together.
+///
+/// `idx` names which of the K take part in a call, so finished episodes
+/// drop out of a lock-step evaluation.
+pub trait VecEnv: Send {
+    fn spec(&self) -> &EnvSpec;
+    /// K, the number of environments held.
+    fn len(&self) -> usize;
+    fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    /// Resets environments `idx[j]` with `seeds[j]`; their observations, row-major.
+    fn reset(&mut self, idx: &[usize], seeds: &[u64]) -> Result<Vec<f32>>;
+    /// Steps environments `idx[j]` with action row `j` of `actions`.
+    fn step(&mut self, idx: &[usize], actions: &[f32]) -> Result<Vec<Step>>;
+}
+
+/// K built-in environments as a [`VecEnv`].
+pub struct Local {
+    spec: EnvSpec,
+    envs: Vec<Box<dyn Env>>,
+}
+
+impl Local {
+    pub fn new(name: &str, k: usize) -> Result<Local> {
+        let envs: Vec<Box<dyn Env>> = (0..k.max(1)).map(|_| make(name)).collect::<Result<_>>()?;
+        let e = &envs[0];
+        let (act_low, act_high) = e.action_bounds();
+        let (obs_low, obs_high) = builtin_obs_bounds(name);
+        let spec = EnvSpec {
+            id: name.to_string(),
+            obs_dim: e.obs_dim(),
+            act_dim: e.act_dim(),
+            obs_low,
+            obs_high,
+            act_low,
+            act_high,
+            max_episode_steps: e.max_episode_steps(),
+        };
+        Ok(Local { spec, envs })
+    }
+}
+
+fn builtin_obs_bounds(name: &str) -> (Vec<f64>, Vec<f64>) {
+    match name {
+        "Pendulum-v1" => (vec![-1.0, -1.0, -pendulum::MAX_SPEED], vec![1.0, 1.0, pendulum::MAX_SPEED]),
+        _ => (
+            vec![mountain_car::MIN_POSITION, -mountain_car::MAX_SPEED],
+            vec![mountain_car::MAX_POSITION, mountain_car::MAX_SPEED],
+        ),
+    }
+}
+
+impl VecEnv for Local {
+    fn spec(&self) -> &EnvSpec {
+        &self.spec
+    }
+    fn len(&self) -> usize {
+        self.envs.len()
+    }
+    fn reset(&mut self, idx: &[usize], seeds: &[u64]) -> Result<Vec<f32>> {
+        let mut out = Vec::with_capacity(idx.len() * self.spec.obs_dim);
+        for (&i, &s) in idx.iter().zip(seeds) {
+            out.extend(self.envs[i].reset(Some(s)));
+        }
+        Ok(out)
+    }
+    fn step(&mut self, idx: &[usize], actions: &[f32]) -> Result<Vec<Step>> {
+        let ad = self.spec.act_dim;
+        Ok(idx.iter().enumerate().map(|(j, &i)| self.envs[i].step(&actions[j * ad..(j + 1) * ad])).collect())
+    }
+}
+
+/// Prefix that forces an id through Gymnasium even when it is built in.
+pub const GYMNASIUM_PREFIX: &str = "gymnasium:";
+
+/// Environment variable naming the bridge's Python interpreter.
+pub const PYTHON_ENV_VAR: &str = "UADA_PYTHON";
+
+/// The interpreter for the bridge: `explicit` (`--python`, `[eval] python`),
+/// else `$UADA_PYTHON`, else `python3`.
+pub fn python_interpreter(explicit: Option<&str>) -> String {
+    explicit
+        .map(str::to_string)
+        .or_else(|| std::env::var(PYTHON_ENV_VAR).ok().filter(|s| !s.is_empty()))
+        .unwrap_or_else(|| "python3".into())
+}
+
+/// Whether `id` runs in a Python child rather than built in.
+pub fn is_bridged(id: &str) -> bool {
+    id.starts_with(GYMNASIUM_PREFIX) || !ENV_NAMES.contains(&id)
+}
+
+/// K environments of `id`: built in, or Gymnasium in one child of `python`
+/// (see [`python_interpreter`]).
+pub fn make_vec(id: &str, k: usize, python: Option<&str>) -> Result<Box<dyn VecEnv>> {
+    if !is_bridged(id) {
+        return Ok(Box::new(Local::new(id, k)?));
+    }
+    let gym_id = id.strip_prefix(GYMNASIUM_PREFIX).unwrap_or(id);
+    let mut b = gym::GymBridge::spawn(gym_id, k, &python_interpreter(python))?;
+    b.set_id(id);
+    Ok(Box::new(b))
+}
+
+/// The spec of `id` (starts and stops a bridge child for Gymnasium ids).
+pub fn spec(id: &str, python: Option<&str>) -> Result<EnvSpec> {
+    Ok(make_vec(id, 1, python)?.spec().clone())
 }
 
 /// Names of the built-in environments.

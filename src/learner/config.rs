@@ -56,6 +56,10 @@ pub struct Config {
     pub log_every: u64,
     #[serde(default = "d_alpha")]
     pub alpha: f64,
+    /// TD3+BC's behaviour-cloning term; `false` is plain TD3 (actor loss
+    /// `−mean Q`, no λ), which `uada train-online` uses.
+    #[serde(default = "yes")]
+    pub behavior_cloning: bool,
     #[serde(default = "d_gamma")]
     pub gamma: f64,
     #[serde(default = "d_tau")]
@@ -419,6 +423,7 @@ impl Config {
         let (actor_lr, critic_lr, hidden) = self.resolved_shared();
         Td3BcParams {
             alpha: self.alpha,
+            behavior_cloning: self.behavior_cloning,
             gamma: self.gamma,
             tau: self.tau,
             policy_noise: self.policy_noise,

@@ -13,6 +13,9 @@
 //!   targets ← τ·online + (1 − τ)·targets
 //! ```
 //!
+//! With `behavior_cloning = false` the actor loss is plain TD3's,
+//! `L_π = −mean w Q_1(s, π(s))` (no λ, no BC term).
+//!
 //! `w = 1` unless `uncertainty_weighting` is on; then
 //! `w = clamp(β / Var, 0, w_max)` with `Var` the MC-dropout variance of the
 //! TD target (Eq. 3, `uwac_mc_samples` passes of the target critics).
@@ -33,6 +36,8 @@ use crate::replay::{Batch, Normalizer};
 #[derive(Debug, Clone, PartialEq)]
 pub struct Td3BcParams {
     pub alpha: f64,
+    /// The BC term and λ; `false` is plain TD3 (online training).
+    pub behavior_cloning: bool,
     pub gamma: f64,
     pub tau: f64,
     pub policy_noise: f64,
@@ -54,6 +59,7 @@ impl Default for Td3BcParams {
     fn default() -> Self {
         Td3BcParams {
             alpha: 2.5,
+            behavior_cloning: true,
             gamma: 0.99,
             tau: 0.005,
             policy_noise: 0.2,
@@ -276,10 +282,12 @@ impl Td3Bc {
             let mut loss = 0.0f64;
             let v = self.actor.vjp_for(Needs::Params, &b.obs, n, Pass::Mean, |pi| {
                 let xa = concat(&b.obs, od, pi, ad, n);
-                let mut lmbda = 0.0f64;
+                let mut lmbda = 1.0f64;
                 let q = critic1.vjp_for(Needs::Input, &xa, n, Pass::Mean, |qv| {
-                    let mean_abs = qv.iter().map(|v| v.abs() as f64).sum::<f64>() / n as f64;
-                    lmbda = p.alpha / mean_abs.max(1e-8);
+                    if p.behavior_cloning {
+                        let mean_abs = qv.iter().map(|v| v.abs() as f64).sum::<f64>() / n as f64;
+                        lmbda = p.alpha / mean_abs.max(1e-8);
+                    }
                     let wq: f64 = qv
                         .iter()
                         .enumerate()
@@ -291,7 +299,7 @@ impl Td3Bc {
                         .map(|i| (-lmbda * w_ref.map_or(1.0, |w| w[i]) as f64 / n as f64) as f32)
                         .collect()
                 });
-                let scale = 2.0 / (n * ad) as f32;
+                let scale = if p.behavior_cloning { 2.0 / (n * ad) as f32 } else { 0.0 };
                 let mut bc = 0.0f64;
                 let g: Vec<f32> = (0..n * ad)
                     .map(|e| {
@@ -301,7 +309,9 @@ impl Td3Bc {
                         q.input_grad[i * (od + ad) + od + d] + scale * diff
                     })
                     .collect();
-                loss += bc / (n * ad) as f64;
+                if p.behavior_cloning {
+                    loss += bc / (n * ad) as f64;
+                }
                 g
             });
             actor_loss = Some(loss);
@@ -365,8 +375,12 @@ impl Td3Bc {
             let q = self.critic1.forward_graph(s2.concat(pi), Pass::Mean);
             let qv = q.values();
             let mean_abs = qv.iter().map(|v| v.abs() as f64).sum::<f64>() / n as f64;
-            let lmbda = p.alpha / mean_abs.max(1e-8);
-            let loss = q.weighted_mean(weights.as_deref()).scale(-lmbda as f32).add(bc);
+            let loss = if p.behavior_cloning {
+                let lmbda = p.alpha / mean_abs.max(1e-8);
+                q.weighted_mean(weights.as_deref()).scale(-lmbda as f32).add(bc)
+            } else {
+                q.weighted_mean(weights.as_deref()).scale(-1.0)
+            };
             actor_loss = Some(loss.values()[0] as f64);
             let grads = loss.backward();
             self.actor_opt.step(&mut self.actor, &grads);

@@ -125,9 +125,9 @@ impl PipelineConfig {
             p.push("dataset.batch_rows: must be at least 1, got 0".into());
         }
         if let Some(env) = &self.dataset.env {
-            if !crate::env::ENV_NAMES.contains(&env.as_str()) {
+            if env.trim().is_empty() || env.trim_start_matches(crate::env::GYMNASIUM_PREFIX).is_empty() {
                 p.push(format!(
-                    "dataset.env: unknown environment `{env}`; expected one of {}",
+                    "dataset.env: `{env}` is not an environment id; expected a built-in one ({}) or a Gymnasium id such as Hopper-v5",
                     crate::env::ENV_NAMES.join(", ")
                 ));
             }

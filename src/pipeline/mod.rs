@@ -181,7 +181,7 @@ pub struct RunSummary {
 
 /// Checks a pipeline without running it: every value, the dataset's schema
 /// and metadata, and the environment. Returns the opened dataset's facts.
-pub fn check(cfg: &PipelineConfig) -> Result<(DatasetMeta, usize, usize, String)> {
+pub fn check(cfg: &PipelineConfig) -> Result<(DatasetMeta, crate::env::EnvSpec)> {
     cfg.validate()?;
     let reader = TransitionReader::open(&cfg.dataset.path)?;
     let meta = reader.meta().clone();
@@ -195,19 +195,18 @@ pub fn check(cfg: &PipelineConfig) -> Result<(DatasetMeta, usize, usize, String)
             )))
         }
     };
-    let env = crate::env::make(&env_name)?;
+    let env = crate::env::spec(&env_name, cfg.eval.python.as_deref())?;
     let (od, ad) = (reader.obs_dim(), reader.act_dim());
-    if (od != 0 && od != env.obs_dim()) || (ad != 0 && ad != env.act_dim()) {
+    if (od != 0 && od != env.obs_dim) || (ad != 0 && ad != env.act_dim) {
         return Err(Error::Dataset {
             path: cfg.dataset.path.clone(),
             message: format!(
                 "obs/act widths {od}/{ad} do not match environment {env_name} ({}/{})",
-                env.obs_dim(),
-                env.act_dim()
+                env.obs_dim, env.act_dim
             ),
         });
     }
-    Ok((meta, od, ad, env_name))
+    Ok((meta, env))
 }
 
 /// Runs a pipeline to completion, or until a signal stops it (see
@@ -311,6 +310,7 @@ pub fn run(cfg: &PipelineConfig, opts: &RunOptions) -> Result<RunSummary> {
     })?);
     handles.push(spawn(&ctl, Evaluator {
         env_name: plan.env_name.clone(),
+        python: cfg.eval.python.clone(),
         episodes: cfg.eval.episodes,
         seed: 1_000_000u64.wrapping_add(seed.wrapping_mul(1_000)),
         meta: plan.meta.clone(),
@@ -412,7 +412,8 @@ struct Plan {
 
 impl Plan {
     fn new(cfg: &PipelineConfig, opts: &RunOptions) -> Result<Plan> {
-        let (meta, _, _, env_name) = check(cfg)?;
+        let (meta, env) = check(cfg)?;
+        let env_name = env.id.clone();
         let rows = TransitionReader::open(&cfg.dataset.path)?.total_rows();
         let seed = opts.seed.unwrap_or(cfg.seed);
         let run_dir = opts
@@ -421,10 +422,8 @@ impl Plan {
             .or_else(|| cfg.output.dir.clone())
             .unwrap_or_else(|| Path::new("runs").join(cfg.name()));
         std::fs::create_dir_all(&run_dir).map_err(|e| Error::io(&run_dir, e))?;
-        let env = crate::env::make(&env_name)?;
-        let (obs_dim, act_dim) = (env.obs_dim(), env.act_dim());
-        let (low, high) = env.action_bounds();
-        let max_action = low.iter().chain(&high).map(|v| v.abs()).fold(0.0f32, f32::max);
+        let (obs_dim, act_dim) = (env.obs_dim, env.act_dim);
+        let max_action = env.max_action();
         let fingerprint = resume::fingerprint(cfg, seed, obs_dim, act_dim, rows);
         let resumed = resume::prepare_run_dir(&run_dir, opts.resume, &fingerprint, opts.progress)?;
         if let Some(r) = &resumed {

@@ -14,6 +14,20 @@
 //! policy and `ref_max` that of the expert, each over [`REF_EPISODES`]
 //! episodes from seeds derived from the collection seed, measured here and
 //! stored in the file's metadata.
+//!
+//! Any environment, Gymnasium's included ([`collect_from`]):
+//! - `random`: uniform actions in the action space's bounds;
+//! - `checkpoint:PATH`: a saved actor (`uada run`, `uada train-online`),
+//!   deterministic, plus `N(0, σ²)` per action dimension with `--noise σ`
+//!   (in action units), clipped to the bounds; several `--policy` values
+//!   take turns by episode (a `medium-expert` mix);
+//! - `replay:PATH`: the first `--transitions` rows of a recorded replay
+//!   buffer (`uada train-online`'s `replay.parquet`), D4RL's
+//!   `medium-replay` construction; a cut episode's last row becomes a
+//!   timeout.
+//!
+//! Their reference scores are D4RL's for Hopper, HalfCheetah and Walker2d,
+//! the measured ones for the built-in environments, and absent otherwise.
 
 use crate::env::{self, mountain_car, pendulum, Env};
 use crate::error::{Error, Result};
@@ -237,4 +251,217 @@ pub fn episode_returns(t: &Transitions) -> Vec<f64> {
         out.push(r);
     }
     out
+}
+
+/// A behaviour for [`collect_from`]: `random`, `checkpoint:PATH` or `replay:PATH`.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Source {
+    Random,
+    Checkpoint(std::path::PathBuf),
+    Replay(std::path::PathBuf),
+}
+
+impl std::str::FromStr for Source {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        if s == "random" {
+            Ok(Source::Random)
+        } else if let Some(p) = s.strip_prefix("checkpoint:") {
+            Ok(Source::Checkpoint(p.into()))
+        } else if let Some(p) = s.strip_prefix("replay:") {
+            Ok(Source::Replay(p.into()))
+        } else {
+            Err(format!(
+                "`{s}`: expected random, expert, medium, medium-replay, medium-expert, checkpoint:PATH or replay:PATH"
+            ))
+        }
+    }
+}
+
+impl Source {
+    fn label(&self, noise: f64) -> String {
+        match self {
+            Source::Random => "random".into(),
+            Source::Checkpoint(p) => {
+                let name = p.file_name().map_or_else(|| p.display().to_string(), |n| n.to_string_lossy().into_owned());
+                if noise > 0.0 {
+                    format!("checkpoint:{name}+noise{noise}")
+                } else {
+                    format!("checkpoint:{name}")
+                }
+            }
+            Source::Replay(p) => format!("replay:{}", p.display()),
+        }
+    }
+}
+
+/// How [`collect_from`] collects.
+#[derive(Debug, Clone)]
+pub struct SourceOptions {
+    /// Interpreter for a Gymnasium environment.
+    pub python: Option<String>,
+    /// Gaussian action noise (action units) for checkpoint policies.
+    pub noise: f64,
+    /// The dataset name stored in the metadata (default `<task>-<behaviour>-v0`).
+    pub name: Option<String>,
+}
+
+fn task_short(env_name: &str) -> String {
+    match env_name {
+        "MountainCarContinuous-v0" => "mountaincar".to_string(),
+        _ => env_name
+            .trim_start_matches(env::GYMNASIUM_PREFIX)
+            .split('-')
+            .next()
+            .unwrap_or(env_name)
+            .to_lowercase(),
+    }
+}
+
+/// Reference scores for a dataset of `env_name`: D4RL's when it is one of
+/// its tasks, the measured random/expert returns of a built-in one.
+fn reference_scores(env_name: &str, seed: u64) -> Result<(Option<f64>, Option<f64>)> {
+    if let Some((lo, hi)) = crate::data::schema::d4rl_reference(env_name) {
+        return Ok((Some(lo), Some(hi)));
+    }
+    if env::is_bridged(env_name) {
+        return Ok((None, None));
+    }
+    let ref_seed = seed.wrapping_add(1 << 32);
+    Ok((
+        Some(mean_return(env_name, Behavior::Random, REF_EPISODES, ref_seed)?),
+        Some(mean_return(env_name, Behavior::Expert, REF_EPISODES, ref_seed)?),
+    ))
+}
+
+/// Collects `transitions` rows in `env_name` (built in or Gymnasium) from
+/// `sources`, which take turns by episode (episode `e` resets with seed
+/// `seed·7919 + e`).
+pub fn collect_from(
+    env_name: &str,
+    sources: &[Source],
+    transitions: usize,
+    seed: u64,
+    opts: &SourceOptions,
+) -> Result<(Transitions, DatasetMeta)> {
+    if transitions == 0 {
+        return Err(Error::config("--transitions must be at least 1"));
+    }
+    if sources.is_empty() {
+        return Err(Error::config("--policy: name at least one behaviour"));
+    }
+    if let [Source::Replay(path)] = sources {
+        return replay_prefix(env_name, path, transitions, opts);
+    }
+    if sources.iter().any(|s| matches!(s, Source::Replay(_))) {
+        return Err(Error::config("--policy replay:PATH cannot be mixed with other policies"));
+    }
+    if !(opts.noise >= 0.0 && opts.noise.is_finite()) {
+        return Err(Error::config(format!("--noise: must be a finite value ≥ 0, got {}", opts.noise)));
+    }
+    let mut envs = env::make_vec(env_name, 1, opts.python.as_deref())?;
+    let spec = envs.spec().clone();
+    let mut actors = Vec::new();
+    for s in sources {
+        actors.push(match s {
+            Source::Checkpoint(p) => {
+                let (agent, norm, _) = crate::learner::Agent::load(p)?;
+                if norm.mean.len() != spec.obs_dim || agent.policy().act_dim() != spec.act_dim {
+                    return Err(Error::Checkpoint {
+                        path: p.clone(),
+                        message: format!(
+                            "its actor takes {}-dimensional observations and gives {}-dimensional actions; {env_name}'s are {} and {}",
+                            norm.mean.len(),
+                            agent.policy().act_dim(),
+                            spec.obs_dim,
+                            spec.act_dim
+                        ),
+                    });
+                }
+                Some((agent.policy(), norm))
+            }
+            _ => None,
+        });
+    }
+    let mut data = Transitions::with_capacity(spec.obs_dim, spec.act_dim, transitions);
+    let mut rng = MaskRng::new(seed ^ 0xC011_EC7);
+    let mut episode = 0u64;
+    while data.len() < transitions {
+        let actor = &actors[episode as usize % actors.len()];
+        let mut obs = envs.reset(&[0], &[seed.wrapping_mul(7_919).wrapping_add(episode)])?;
+        let mut step = 0u32;
+        loop {
+            let a = match actor {
+                None => spec.random_actions(1, &mut rng),
+                Some((policy, norm)) => {
+                    let mut x = obs.clone();
+                    norm.normalize(&mut x);
+                    let mut a = policy.act(&x, 1, &mut rng);
+                    for (k, v) in a.iter_mut().enumerate() {
+                        let noisy = *v + (opts.noise * rng.normal()) as f32;
+                        *v = noisy.clamp(spec.act_low[k], spec.act_high[k]);
+                    }
+                    a
+                }
+            };
+            let s = envs.step(&[0], &a)?.remove(0);
+            let last_row = data.len() + 1 == transitions;
+            let timeout = s.truncated || (last_row && !s.terminated);
+            data.push_dataset_row(&obs, &a, s.reward as f32, &s.obs, s.terminated, timeout, episode, step);
+            step += 1;
+            obs = s.obs;
+            if s.terminated || s.truncated || data.len() >= transitions {
+                break;
+            }
+        }
+        episode += 1;
+    }
+    let behavior: Vec<String> = sources.iter().map(|s| s.label(opts.noise)).collect();
+    let kind = if sources.iter().all(|s| *s == Source::Random) { "random" } else { "policy" };
+    let (ref_min_score, ref_max_score) = reference_scores(env_name, seed)?;
+    let meta = DatasetMeta {
+        env: env_name.to_string(),
+        dataset: opts.name.clone().unwrap_or_else(|| format!("{}-{kind}-v0", task_short(env_name))),
+        behavior: behavior.join(","),
+        ref_min_score,
+        ref_max_score,
+        extra: [
+            ("uada.collect_seed".to_string(), seed.to_string()),
+            ("uada.episodes".to_string(), episode.to_string()),
+        ]
+        .into_iter()
+        .collect(),
+    };
+    Ok((data, meta))
+}
+
+/// The first `transitions` rows of a recorded buffer.
+fn replay_prefix(env_name: &str, path: &std::path::Path, transitions: usize, opts: &SourceOptions) -> Result<(Transitions, DatasetMeta)> {
+    let (all, mut meta) = crate::data::io::read_transitions(path)?;
+    if !meta.env.is_empty() && meta.env != env_name {
+        return Err(Error::Dataset {
+            path: path.to_path_buf(),
+            message: format!("was recorded in {}, not --env {env_name}", meta.env),
+        });
+    }
+    if all.len() < transitions {
+        return Err(Error::Dataset {
+            path: path.to_path_buf(),
+            message: format!("holds {} transitions; --transitions asks for {transitions}", all.len()),
+        });
+    }
+    let mut data = Transitions::with_capacity(all.obs_dim, all.act_dim, transitions);
+    for i in 0..transitions {
+        data.push_from(&all, i);
+    }
+    let last = transitions - 1;
+    if !data.terminal[last] {
+        data.timeout[last] = true;
+    }
+    meta.env = env_name.to_string();
+    meta.behavior = format!("replay:{} (first {transitions} rows)", path.display());
+    meta.dataset = opts.name.clone().unwrap_or_else(|| format!("{}-medium-replay-v0", task_short(env_name)));
+    meta.fill_d4rl_reference();
+    meta.extra.insert("uada.episodes".into(), (data.episode[last] + 1 - data.episode[0]).to_string());
+    Ok((data, meta))
 }

@@ -1,8 +1,9 @@
 //! What is built on top of pipeline runs: experiment grids, benchmarks, the
-//! memory soak, offline augmentation of whole files and behaviour-data
-//! collection.
+//! memory soak, offline augmentation of whole files, online TD3 and
+//! behaviour-data collection.
 pub mod bench;
 pub mod collect;
 pub mod experiment;
 pub mod offline;
+pub mod online;
 pub mod soak;

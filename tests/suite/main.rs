@@ -6,6 +6,7 @@ mod cli;
 mod convert;
 mod data;
 mod experiment;
+mod gym;
 mod fuzz_regressions;
 mod learners;
 mod mountain_car;

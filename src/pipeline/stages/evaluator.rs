@@ -1,4 +1,5 @@
-//! Evaluator stage: scores actors in the environment.
+//! Evaluator stage: scores actors in the environment (one set of K
+//! environments, a single bridge child for Gymnasium ids, for the whole run).
 //!
 //! - receives: evaluation requests (an actor, its normaliser and step) from
 //!   the learner;
@@ -20,6 +21,8 @@ use crate::pipeline::EvalPoint;
 /// Scores each actor the learner sends in the environment.
 pub struct Evaluator {
     pub env_name: String,
+    /// Interpreter for a Gymnasium environment (`[eval] python`).
+    pub python: Option<String>,
     pub episodes: usize,
     /// Seed of the first episode.
     pub seed: u64,
@@ -34,6 +37,8 @@ impl Stage for Evaluator {
     type Output = ();
 
     fn run(self, ctl: &Control) -> StageResult<()> {
+        // Made at the first request and kept: one bridge child per run.
+        let mut envs: Option<Box<dyn crate::env::VecEnv>> = None;
         while let Some(msg) = ctl.recv(&self.eval_rx)? {
             let req = match msg {
                 EvalMsg::Eval(req) => req,
@@ -42,7 +47,11 @@ impl Stage for Evaluator {
                     continue;
                 }
             };
-            let r = eval::evaluate(&req.policy, &req.normalizer, &self.env_name, self.episodes, self.seed, &self.meta)?;
+            let envs = match &mut envs {
+                Some(e) => e,
+                None => envs.insert(crate::env::make_vec(&self.env_name, self.episodes, self.python.as_deref())?),
+            };
+            let r = eval::evaluate_in(envs.as_mut(), &req.policy, &req.normalizer, self.seed, &self.meta)?;
             if let Some(s) = r.normalized_score {
                 ctl.set_score(s);
             }

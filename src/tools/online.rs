@@ -1,0 +1,387 @@
+//! `uada train-online`: online TD3 (Fujimoto et al. 2018) to make behaviour
+//! policies, the way D4RL made its datasets (D4RL used SAC).
+//!
+//! Settings (Fujimoto et al.'s, and their reference code's): actor and two
+//! critics 256-256 ReLU, Adam 3e-4, batch 256, γ 0.99, τ 0.005, target
+//! policy noise 0.2 clipped at 0.5, policy delay 2; the first
+//! [`OnlineConfig::start_steps`] (25k) actions are uniform, later ones the
+//! actor's plus `N(0, (0.1·max_action)²)`, clipped; one update per
+//! environment step once the start steps are done. States are not
+//! normalised (the identity normaliser is saved). Critics have no dropout.
+//! A terminal transition stops bootstrapping; a time-limit cut does not.
+//!
+//! Every [`OnlineConfig::save_every`] steps the actor is evaluated
+//! (deterministic, [`OnlineConfig::eval_episodes`] episodes with seeds
+//! from [`EVAL_SEED`], in lock step) and saved as
+//! `policy_<step>.safetensors` (the pipeline's checkpoint format, loadable
+//! by `uada eval` and `uada collect --policy checkpoint:`) with its
+//! evaluation in the metadata (`eval_return`, `eval_std`,
+//! `eval_episodes`, `eval_seed`, `env_steps`). The replay buffer so far is
+//! written as `replay.parquet` (every transition in the order it was
+//! collected, with D4RL's reference scores when the task is one of its),
+//! and `curve.csv` / `curve.png` grow by one point. Each file is replaced
+//! atomically.
+//!
+//! Resume: `state.safetensors` (networks, optimisers, generator) and
+//! `state.json` are written at each save; `--resume` continues from the last
+//! save with the saved replay buffer. The environment's mid-episode state is
+//! not saved: a resumed run starts a fresh episode.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use crate::data::io::{self, WriteOptions};
+use crate::data::schema::{DatasetMeta, Transitions};
+use crate::env::{self, VecEnv};
+use crate::error::{Error, Result};
+use crate::learner::{self, Agent};
+use crate::nn::MaskRng;
+use crate::replay::{Batch, Normalizer};
+
+/// Seed of the first evaluation episode (then `+1`, `+2`, …).
+pub const EVAL_SEED: u64 = 10_000;
+
+/// What `uada train-online` runs.
+#[derive(Debug, Clone)]
+pub struct OnlineConfig {
+    pub env: String,
+    pub python: Option<String>,
+    /// Environment steps (= learner updates after the start steps).
+    pub steps: u64,
+    pub out: PathBuf,
+    pub seed: u64,
+    /// Uniform-action steps before learning starts.
+    pub start_steps: u64,
+    /// Exploration noise std, as a fraction of the largest action.
+    pub expl_noise: f64,
+    pub batch_size: usize,
+    /// Evaluate and save every this many environment steps.
+    pub save_every: u64,
+    pub eval_episodes: usize,
+    pub resume: bool,
+    pub progress: bool,
+}
+
+impl OnlineConfig {
+    /// Fujimoto et al.'s settings for `env`.
+    pub fn new(env: &str, steps: u64, out: PathBuf) -> Self {
+        OnlineConfig {
+            env: env.to_string(),
+            python: None,
+            steps,
+            out,
+            seed: 0,
+            start_steps: 25_000,
+            expl_noise: 0.1,
+            batch_size: 256,
+            save_every: 10_000,
+            eval_episodes: 10,
+            resume: false,
+            progress: true,
+        }
+    }
+
+    /// The `[learner]` table of the agent: TD3 (no BC term, no dropout).
+    pub fn learner_config(&self) -> learner::Config {
+        let mut c = learner::Config::default();
+        c.algo = learner::Algo::Td3bc;
+        c.behavior_cloning = false;
+        c.dropout = 0.0;
+        c.batch_size = self.batch_size;
+        c.hidden = Some(vec![256, 256]);
+        c.actor_lr = Some(3e-4);
+        c.critic_lr = Some(3e-4);
+        c.steps = self.steps;
+        c
+    }
+
+    fn problems(&self) -> Vec<String> {
+        let mut p = Vec::new();
+        if self.steps == 0 {
+            p.push("--steps: must be at least 1".into());
+        }
+        if self.save_every == 0 {
+            p.push("--save-every: must be at least 1".into());
+        }
+        if self.eval_episodes == 0 {
+            p.push("--eval-episodes: must be at least 1".into());
+        }
+        if self.batch_size == 0 {
+            p.push("--batch-size: must be at least 1".into());
+        }
+        if !(self.expl_noise >= 0.0) {
+            p.push(format!("--expl-noise: must be ≥ 0, got {}", self.expl_noise));
+        }
+        p
+    }
+}
+
+/// One evaluation point of the run.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct OnlinePoint {
+    pub step: u64,
+    pub mean_return: f64,
+    pub std_return: f64,
+    pub normalized_score: Option<f64>,
+    pub checkpoint: String,
+}
+
+#[derive(serde::Serialize, serde::Deserialize)]
+struct State {
+    env: String,
+    seed: u64,
+    step: u64,
+    episodes: u64,
+    points: Vec<OnlinePoint>,
+}
+
+/// What a finished run produced.
+#[derive(Debug, Clone)]
+pub struct OnlineSummary {
+    pub points: Vec<OnlinePoint>,
+    pub transitions: usize,
+    pub episodes: u64,
+    pub seconds: f64,
+}
+
+fn meta_for(env: &str, seed: u64) -> DatasetMeta {
+    let short = env.trim_start_matches(env::GYMNASIUM_PREFIX).split('-').next().unwrap_or(env).to_lowercase();
+    let mut m = DatasetMeta {
+        env: env.to_string(),
+        dataset: format!("{short}-online-replay"),
+        behavior: "td3-online".into(),
+        ..Default::default()
+    };
+    m.fill_d4rl_reference();
+    m.extra.insert("uada.collect_seed".into(), seed.to_string());
+    m
+}
+
+/// Trains TD3 in `cfg.env`, writing checkpoints, the replay buffer and the curve.
+pub fn train(cfg: &OnlineConfig) -> Result<OnlineSummary> {
+    let problems = cfg.problems();
+    if !problems.is_empty() {
+        return Err(Error::Config { problems });
+    }
+    std::fs::create_dir_all(&cfg.out).map_err(|e| Error::io(&cfg.out, e))?;
+    let mut envs = env::make_vec(&cfg.env, 1, cfg.python.as_deref())?;
+    let mut eval_envs = env::make_vec(&cfg.env, cfg.eval_episodes, cfg.python.as_deref())?;
+    let spec = envs.spec().clone();
+    let (od, ad) = (spec.obs_dim, spec.act_dim);
+    let max_action = spec.max_action();
+    let lcfg = cfg.learner_config();
+    let mut agent = Agent::new(&lcfg, od, ad, max_action, cfg.seed);
+    let norm = Normalizer::identity(od);
+    let meta = meta_for(&cfg.env, cfg.seed);
+    let mut replay = Transitions::with_capacity(od, ad, cfg.steps as usize);
+    let mut state = State { env: cfg.env.clone(), seed: cfg.seed, step: 0, episodes: 0, points: Vec::new() };
+
+    let state_json = cfg.out.join("state.json");
+    if cfg.resume && state_json.exists() {
+        let text = std::fs::read_to_string(&state_json).map_err(|e| Error::io(&state_json, e))?;
+        state = serde_json::from_str(&text).map_err(|e| Error::Checkpoint {
+            path: state_json.clone(),
+            message: format!("not a train-online state: {e}"),
+        })?;
+        if state.env != cfg.env || state.seed != cfg.seed {
+            return Err(Error::Checkpoint {
+                path: state_json.clone(),
+                message: format!(
+                    "was written for --env {} --seed {}; this run is --env {} --seed {}",
+                    state.env, state.seed, cfg.env, cfg.seed
+                ),
+            });
+        }
+        let sp = cfg.out.join("state.safetensors");
+        let bytes = std::fs::read(&sp).map_err(|e| Error::io(&sp, e))?;
+        agent.restore_state(&bytes, &sp)?;
+        let rp = cfg.out.join("replay.parquet");
+        replay = io::read_transitions(&rp)?.0;
+        if replay.len() as u64 != state.step {
+            return Err(Error::Checkpoint {
+                path: rp,
+                message: format!("holds {} transitions; state.json is at step {}", replay.len(), state.step),
+            });
+        }
+    } else if !cfg.resume && state_json.exists() {
+        return Err(Error::Checkpoint {
+            path: cfg.out.clone(),
+            message: "holds an earlier train-online run; pass --resume to continue it or choose another --out".into(),
+        });
+    }
+
+    let started = Instant::now();
+    let first_step = state.step;
+    let bar = progress_bar(cfg, first_step);
+    // The generator of a resumed run is re-derived from the step, so a
+    // resume is reproducible (but not the uninterrupted run's draws).
+    let mut rng = MaskRng::new(cfg.seed.wrapping_mul(0x9E37_79B9).wrapping_add(state.step));
+    let mut obs = envs.reset(&[0], &[cfg.seed.wrapping_mul(1_000_003).wrapping_add(state.episodes)])?;
+    let mut ep_step = 0u32;
+    let mut ep_return = 0.0f64;
+    let mut last_return: Option<f64> = None;
+    let mut sample = Transitions::with_capacity(od, ad, cfg.batch_size);
+    let policy_noise = cfg.expl_noise * max_action as f64;
+    while state.step < cfg.steps {
+        let action = if state.step < cfg.start_steps {
+            spec.random_actions(1, &mut rng)
+        } else {
+            let mut a = agent.policy().act(&obs, 1, &mut rng);
+            for (k, v) in a.iter_mut().enumerate() {
+                *v = (*v + (policy_noise * rng.normal()) as f32).clamp(spec.act_low[k], spec.act_high[k]);
+            }
+            a
+        };
+        let s = envs.step(&[0], &action)?.remove(0);
+        ep_return += s.reward;
+        replay.push_dataset_row(&obs, &action, s.reward as f32, &s.obs, s.terminated, s.truncated, state.episodes, ep_step);
+        ep_step += 1;
+        state.step += 1;
+        obs = s.obs;
+        if s.terminated || s.truncated {
+            state.episodes += 1;
+            last_return = Some(ep_return);
+            ep_return = 0.0;
+            ep_step = 0;
+            obs = envs.reset(&[0], &[cfg.seed.wrapping_mul(1_000_003).wrapping_add(state.episodes)])?;
+        }
+        if state.step > cfg.start_steps {
+            sample_rows(&replay, cfg.batch_size, &mut rng, &mut sample);
+            agent.update(&Batch::from_transitions(&sample, &norm));
+        }
+        if state.step % cfg.save_every == 0 || state.step == cfg.steps {
+            // The episode in flight is cut here: mark its last row a timeout
+            // so the saved buffer is a valid dataset (a resume starts anew).
+            let mut saved = replay.clone();
+            if ep_step > 0 {
+                if let Some(t) = saved.timeout.last_mut() {
+                    *t = true;
+                }
+            }
+            let point = save_point(cfg, &agent, &lcfg, &norm, &meta, eval_envs.as_mut(), &saved, &mut state)?;
+            bar.println(format!(
+                "step {}: eval return {:.1} ± {:.1}{}",
+                point.step,
+                point.mean_return,
+                point.std_return,
+                point.normalized_score.map_or(String::new(), |s| format!(" (normalised {s:.1})"))
+            ));
+        }
+        if state.step % 100 == 0 {
+            bar.set_position(state.step);
+            let rate = (state.step - first_step) as f64 / started.elapsed().as_secs_f64().max(1e-9);
+            bar.set_message(format!(
+                "{rate:.0} steps/s | episodes {} | last episode {}",
+                state.episodes,
+                last_return.map_or("-".into(), |r| format!("{r:.1}"))
+            ));
+        }
+    }
+    bar.finish_and_clear();
+    Ok(OnlineSummary {
+        points: state.points,
+        transitions: replay.len(),
+        episodes: state.episodes,
+        seconds: started.elapsed().as_secs_f64(),
+    })
+}
+
+fn progress_bar(cfg: &OnlineConfig, at: u64) -> indicatif::ProgressBar {
+    let bar = if cfg.progress {
+        indicatif::ProgressBar::new(cfg.steps)
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} env steps  {msg}")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    bar.set_position(at);
+    bar
+}
+
+/// Uniform sample with replacement of `n` rows of `t` into `out`.
+fn sample_rows(t: &Transitions, n: usize, rng: &mut MaskRng, out: &mut Transitions) {
+    *out = Transitions::with_capacity(t.obs_dim, t.act_dim, n);
+    for _ in 0..n {
+        out.push_from(t, rng.below(t.len() as u64) as usize);
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn save_point(
+    cfg: &OnlineConfig,
+    agent: &Agent,
+    lcfg: &learner::Config,
+    norm: &Normalizer,
+    meta: &DatasetMeta,
+    eval_envs: &mut dyn VecEnv,
+    replay: &Transitions,
+    state: &mut State,
+) -> Result<OnlinePoint> {
+    let r = crate::eval::evaluate_in(eval_envs, &agent.policy(), norm, EVAL_SEED, meta)?;
+    let name = format!("policy_{}.safetensors", state.step);
+    let extra = [
+        ("env", cfg.env.clone()),
+        ("dataset", meta.dataset.clone()),
+        ("seed", cfg.seed.to_string()),
+        ("env_steps", state.step.to_string()),
+        ("eval_return", r.mean_return.to_string()),
+        ("eval_std", r.std_return.to_string()),
+        ("eval_episodes", cfg.eval_episodes.to_string()),
+        ("eval_seed", EVAL_SEED.to_string()),
+        ("ref_min_score", meta.ref_min_score.map_or(String::new(), |v| v.to_string())),
+        ("ref_max_score", meta.ref_max_score.map_or(String::new(), |v| v.to_string())),
+    ];
+    let extra: Vec<(&str, String)> = extra.into_iter().filter(|(_, v)| !v.is_empty()).collect();
+    agent.save(&cfg.out.join(&name), lcfg, norm, &extra)?;
+    io::write_transitions(cfg.out.join("replay.parquet"), replay, meta, WriteOptions::default())?;
+    let point = OnlinePoint {
+        step: state.step,
+        mean_return: r.mean_return,
+        std_return: r.std_return,
+        normalized_score: r.normalized_score,
+        checkpoint: name,
+    };
+    state.points.push(point.clone());
+    write_atomic(&cfg.out.join("state.safetensors"), &agent.state_bytes()?)?;
+    let json = serde_json::to_string_pretty(&*state).map_err(|e| Error::Other(format!("state.json: {e}")))?;
+    write_atomic(&cfg.out.join("state.json"), json.as_bytes())?;
+    write_curve(&cfg.out, &cfg.env, &state.points)?;
+    Ok(point)
+}
+
+/// Writes `bytes` to `path` through a temporary name and a rename.
+fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let tmp = path.with_extension("tmp");
+    std::fs::write(&tmp, bytes).map_err(|e| Error::io(&tmp, e))?;
+    std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
+}
+
+/// `curve.csv` and `curve.png`: evaluation return against environment step.
+pub fn write_curve(dir: &Path, env_name: &str, points: &[OnlinePoint]) -> Result<()> {
+    let mut csv = String::from("step,mean_return,std_return,normalized_score,checkpoint\n");
+    for p in points {
+        csv.push_str(&format!(
+            "{},{},{},{},{}\n",
+            p.step,
+            p.mean_return,
+            p.std_return,
+            p.normalized_score.map_or(String::new(), |s| s.to_string()),
+            p.checkpoint
+        ));
+    }
+    write_atomic(&dir.join("curve.csv"), csv.as_bytes())?;
+    let pts: Vec<(f64, f64, f64)> = points.iter().map(|p| (p.step as f64, p.mean_return, p.std_return)).collect();
+    let png = dir.join("curve.png");
+    let tmp = dir.join(".curve.png.tmp.png");
+    crate::plot::band_chart(
+        &tmp,
+        &format!("Online TD3 on {env_name}"),
+        "environment step",
+        "evaluation return (mean ± std)",
+        &[("TD3", pts)],
+    )?;
+    std::fs::rename(&tmp, &png).map_err(|e| Error::io(&png, e))
+}

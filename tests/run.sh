@@ -1,0 +1,32 @@
+#!/usr/bin/env bash
+# The test command (README): makes the Python environments the Gymnasium
+# bridge tests use, from PyPI, then runs the whole suite with them required.
+#
+#   target/pyenv            gymnasium[mujoco] (the bridge's tests, benches)
+#   target/pyenv-nomujoco   gymnasium alone (the "no MuJoCo" error case)
+#
+# Both live under target/, so `cargo clean` removes them; they are reused
+# when present. PYTHON names the interpreter that makes them (python3).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+python=${PYTHON:-python3}
+gym_pin="gymnasium==1.4.0"
+gym_mujoco_pin="gymnasium[mujoco]==1.4.0"
+mujoco_pin="mujoco==4.0.1"
+make_venv() { # dir check packages...
+  local dir=$1 check=$2
+  shift 2
+  if ! "$dir/bin/python" -c "$check" 2>/dev/null; then
+    rm -rf "$dir"
+    "$python" -m venv "$dir"
+    "$dir/bin/python" -m pip install --quiet --disable-pip-version-check "$@"
+  fi
+}
+start=$(date +%s)
+make_venv target/pyenv "import gymnasium, mujoco, imageio" "$gym_mujoco_pin" "$mujoco_pin"
+make_venv target/pyenv-nomujoco "import gymnasium" "$gym_pin"
+echo "tests/run.sh: Python environments ready in $(( $(date +%s) - start )) s"
+export UADA_PYTHON="$PWD/target/pyenv/bin/python"
+export UADA_PYTHON_NO_MUJOCO="$PWD/target/pyenv-nomujoco/bin/python"
+export UADA_REQUIRE_GYMNASIUM=1
+cargo test --release "$@"
