@@ -26,6 +26,16 @@ pub struct BenchArgs {
     /// Augmented region of the soak run (default: a tenth of the originals).
     #[arg(long)]
     pub soak_capacity: Option<usize>,
+    /// Python with gymnasium[mujoco] for the bridge rows (default
+    /// `$UADA_PYTHON`; without either the bridge rows are skipped).
+    #[arg(long)]
+    pub python: Option<String>,
+    /// Environment of the bridge rows.
+    #[arg(long, default_value = "Hopper-v5")]
+    pub gym_env: String,
+    /// Only the Gymnasium bridge rows.
+    #[arg(long)]
+    pub bridge_only: bool,
     /// Folder for the soak's outputs.
     #[arg(long, default_value = "runs/soak")]
     pub soak_out: PathBuf,
@@ -33,7 +43,7 @@ pub struct BenchArgs {
 
 impl BenchArgs {
     pub fn run(self) -> anyhow::Result<()> {
-        let BenchArgs { json, quick, reference, dataset, soak, soak_capacity, soak_out } = self;
+        let BenchArgs { json, quick, reference, dataset, python, gym_env, bridge_only, soak, soak_capacity, soak_out } = self;
         if let Some(minutes) = soak {
             let r = uada::tools::soak::soak(minutes, &dataset, soak_capacity, &soak_out)?;
             if json {
@@ -64,7 +74,23 @@ impl BenchArgs {
         let before = reference.as_deref().map(run_reference).transpose()?;
         let scratch = std::env::temp_dir().join(format!("uada-bench-{}", std::process::id()));
         let exe = std::env::current_exe().ok();
-        let rows = uada::tools::bench::run_all(quick, &scratch, &dataset, exe.as_deref(), reference.as_deref());
+        let python = python.or_else(|| std::env::var(uada::env::PYTHON_ENV_VAR).ok().filter(|s| !s.is_empty()));
+        if python.is_none() {
+            eprintln!("bench: Gymnasium bridge rows skipped (no --python and no {})", uada::env::PYTHON_ENV_VAR);
+        }
+        let gym = python.as_deref().map(|p| (p, gym_env.as_str()));
+        if bridge_only {
+            let (p, id) = gym.context("--bridge-only needs --python or UADA_PYTHON")?;
+            let mut rows = Vec::new();
+            uada::tools::bridge_bench::bridge_rows(quick, p, id, &mut rows)?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&rows)?);
+            } else {
+                print!("{}", uada::tools::bench::to_text(&rows));
+            }
+            return Ok(());
+        }
+        let rows = uada::tools::bench::run_all(quick, &scratch, &dataset, exe.as_deref(), reference.as_deref(), gym);
         let _ = std::fs::remove_dir_all(&scratch);
         let rows = rows?;
         let after = reference.as_deref().map(run_reference).transpose()?;

@@ -456,7 +456,10 @@ fn offline_rows(p: &Pools, quick: bool, scratch: &Path, dataset: &Path, rows: &m
 /// Runs the whole table. `scratch` holds temporary files. With `uada_exe`
 /// (the `uada` binary), the peak-memory row runs a pipeline in a child
 /// process, so its peak RSS is the run's alone.
-pub fn run_all(quick: bool, scratch: &Path, dataset: &Path, uada_exe: Option<&Path>, reference: Option<&Path>) -> Result<Vec<BenchRow>> {
+///
+/// The Gymnasium bridge rows run when `gym` names a Python with
+/// `gymnasium[mujoco]` and an environment id (Hopper-v5 by default).
+pub fn run_all(quick: bool, scratch: &Path, dataset: &Path, uada_exe: Option<&Path>, reference: Option<&Path>, gym: Option<(&str, &str)>) -> Result<Vec<BenchRow>> {
     std::fs::create_dir_all(scratch).map_err(|e| crate::Error::io(scratch, e))?;
     let pools = Pools::new();
     let mut rows = Vec::new();
@@ -470,6 +473,9 @@ pub fn run_all(quick: bool, scratch: &Path, dataset: &Path, uada_exe: Option<&Pa
     offline_rows(&pools, quick, scratch, dataset, &mut rows)?;
     if let Some(exe) = uada_exe {
         rows.push(peak_memory_row(exe, scratch, if quick { 50_000 } else { 1_000_000 })?);
+    }
+    if let Some((python, id)) = gym {
+        crate::tools::bridge_bench::bridge_rows(quick, python, id, &mut rows)?;
     }
     Ok(rows)
 }

@@ -70,7 +70,7 @@ fn offline_augmentation_matches_the_augment_stage_and_keeps_provenance() {
 #[test]
 fn bench_quick_reports_every_stage() {
     let dir = temp_dir("bench_quick");
-    let rows = uada::tools::bench::run_all(true, &dir, Path::new("data/pendulum-medium-v0.parquet"), None, None).unwrap();
+    let rows = uada::tools::bench::run_all(true, &dir, Path::new("data/pendulum-medium-v0.parquet"), None, None, None).unwrap();
     for stage in [
         "gemm crate 1024³",
         "gemm ceiling",
