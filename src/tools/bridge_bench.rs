@@ -14,7 +14,7 @@
 use std::time::Instant;
 
 use super::bench::BenchRow;
-use crate::env::{self, VecEnv as _};
+use crate::env;
 use crate::error::{Error, Result};
 use crate::nn::MaskRng;
 

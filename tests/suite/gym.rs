@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use uada::env::{self, VecEnv as _};
+use uada::env;
 
 use crate::support::temp_dir;
 
@@ -408,4 +408,114 @@ fn eval_and_collect_run_through_the_bridge() {
         .unwrap();
     assert!(o.status.success());
     assert_eq!(uada::data::io::read_transitions(&again).unwrap().0.obs, t.obs);
+}
+
+fn uada(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_uada")).args(args).output().unwrap()
+}
+
+fn eval_json(checkpoint: &Path, episodes: &str, seed: &str, extra: &[&str]) -> serde_json::Value {
+    let mut args = vec!["eval", "--checkpoint", checkpoint.to_str().unwrap(), "--episodes", episodes, "--seed", seed, "--json"];
+    args.extend_from_slice(extra);
+    let o = uada(&args);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    serde_json::from_slice(&o.stdout).unwrap()
+}
+
+#[test]
+fn train_online_saves_policies_whose_eval_matches_and_resumes() {
+    let dir = temp_dir("train-online-pendulum");
+    let out = dir.join("run");
+    let o = uada(&[
+        "train-online", "--env", "Pendulum-v1", "--steps", "1200", "--start-steps", "400", "--save-every", "600",
+        "--eval-episodes", "2", "--batch-size", "64", "--quiet", "--out", out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let curve = std::fs::read_to_string(out.join("curve.csv")).unwrap();
+    assert_eq!(curve.lines().count(), 3, "{curve}");
+    assert!(uada::plot::png_size(&std::fs::read(out.join("curve.png")).unwrap()).is_ok());
+    let (replay, meta) = uada::data::io::read_transitions(out.join("replay.parquet")).unwrap();
+    assert_eq!(replay.len(), 1200);
+    assert_eq!(meta.behavior, "td3-online");
+    // Pendulum never terminates: every 200th row is a time-limit cut.
+    assert!(replay.terminal.iter().all(|&d| !d));
+    assert_eq!(replay.timeout.iter().filter(|&&t| t).count(), 6);
+    // The return stored with a policy is what `uada eval` gives for the same seeds.
+    let ck = out.join("policy_1200.safetensors");
+    let stored: f64 = uada::nn::Checkpoint::load(&ck).unwrap().meta_parse("eval_return").unwrap();
+    let v = eval_json(&ck, "2", &uada::tools::online::EVAL_SEED.to_string(), &[]);
+    assert_eq!(v["mean_return"].as_f64().unwrap(), stored);
+    // A second run into the same folder is refused; --resume continues.
+    let more = |extra: &[&str]| {
+        let mut a = vec![
+            "train-online", "--env", "Pendulum-v1", "--steps", "1800", "--start-steps", "400", "--save-every", "600",
+            "--eval-episodes", "2", "--batch-size", "64", "--quiet", "--out", out.to_str().unwrap(),
+        ];
+        a.extend_from_slice(extra);
+        uada(&a)
+    };
+    let o = more(&[]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--resume"));
+    let o = more(&["--resume"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(std::fs::read_to_string(out.join("curve.csv")).unwrap().lines().count(), 4);
+    assert_eq!(uada::data::io::read_transitions(out.join("replay.parquet")).unwrap().0.len(), 1800);
+    // The replay prefix is a D4RL medium-replay construction.
+    let prefix = dir.join("prefix.parquet");
+    let o = uada(&[
+        "collect", "--env", "Pendulum-v1", "--policy", &format!("replay:{}", out.join("replay.parquet").display()),
+        "--transitions", "500", "-o", prefix.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (p, _) = uada::data::io::read_transitions(&prefix).unwrap();
+    assert_eq!(p.len(), 500);
+    assert_eq!(p.obs[..], replay.obs[..500 * 3]);
+    assert!(p.timeout[499], "the cut episode ends in a timeout");
+}
+
+#[test]
+fn train_online_and_checkpoint_collection_through_the_bridge() {
+    let Some(py) = gym_python("train_online_and_checkpoint_collection_through_the_bridge") else { return };
+    let dir = temp_dir("train-online-hopper");
+    let out = dir.join("run");
+    let o = uada(&[
+        "train-online", "--env", "Hopper-v5", "--steps", "400", "--start-steps", "200", "--save-every", "400",
+        "--eval-episodes", "3", "--batch-size", "32", "--quiet", "--python", &py, "--out", out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let ck = out.join("policy_400.safetensors");
+    let c = uada::nn::Checkpoint::load(&ck).unwrap();
+    assert_eq!(c.meta("env").unwrap(), "Hopper-v5");
+    assert_eq!(c.meta_parse::<f64>("ref_max_score").unwrap(), 3234.3);
+    let stored: f64 = c.meta_parse("eval_return").unwrap();
+    let v = eval_json(&ck, "3", &uada::tools::online::EVAL_SEED.to_string(), &["--python", &py]);
+    assert_eq!(v["mean_return"].as_f64().unwrap(), stored);
+    assert_eq!(v["returns"].as_array().unwrap().len(), 3);
+    assert!(v["normalized_score"].as_f64().is_some());
+    // Two checkpoints taking turns, with action noise.
+    let data = dir.join("mix.parquet");
+    let spec = format!("checkpoint:{}", ck.display());
+    let o = uada(&[
+        "collect", "--env", "Hopper-v5", "--policy", &spec, "--policy", "random", "--noise", "0.1", "--transitions", "300",
+        "--name", "hopper-mix-v0", "--python", &py, "-o", data.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (t, meta) = uada::data::io::read_transitions(&data).unwrap();
+    assert_eq!(t.len(), 300);
+    assert_eq!(meta.dataset, "hopper-mix-v0");
+    assert!(meta.behavior.starts_with("checkpoint:policy_400.safetensors+noise0.1,random"), "{}", meta.behavior);
+    // A checkpoint of another task is refused with its dims.
+    let pend = temp_dir("train-online-pend-ck");
+    let o = uada(&[
+        "train-online", "--env", "Pendulum-v1", "--steps", "300", "--start-steps", "100", "--save-every", "300",
+        "--eval-episodes", "1", "--batch-size", "32", "--quiet", "--out", pend.join("r").to_str().unwrap(),
+    ]);
+    assert!(o.status.success());
+    let spec = format!("checkpoint:{}", pend.join("r/policy_300.safetensors").display());
+    let o = uada(&["collect", "--env", "Hopper-v5", "--policy", &spec, "--transitions", "10", "--python", &py, "-o", dir.join("x.parquet").to_str().unwrap()]);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("3-dimensional observations") && err.contains("11 and 3"), "{err}");
+    assert!(!dir.join("x.parquet").exists());
 }
