@@ -519,3 +519,40 @@ fn train_online_and_checkpoint_collection_through_the_bridge() {
     assert!(err.contains("3-dimensional observations") && err.contains("11 and 3"), "{err}");
     assert!(!dir.join("x.parquet").exists());
 }
+
+#[test]
+fn a_pipeline_on_hopper_data_evaluates_through_the_bridge() {
+    let Some(py) = gym_python("a_pipeline_on_hopper_data_evaluates_through_the_bridge") else { return };
+    let dir = temp_dir("gym-pipeline");
+    let data = dir.join("hopper-random.parquet");
+    let o = uada(&["collect", "--env", "Hopper-v5", "--policy", "random", "--transitions", "2000", "--python", &py, "-o", data.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let cfg = dir.join("p.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "name = \"hop\"\n[dataset]\npath = \"{}\"\n[augment]\nmethod = \"uada\"\nmc_samples = 10\n[learner]\nsteps = 300\nhidden = [32, 32]\n[eval]\nevery = 150\nepisodes = 3\npython = \"{py}\"\n[output]\ncheckpoint_every = 0\n",
+            data.display()
+        ),
+    )
+    .unwrap();
+    let o = uada(&["validate", cfg.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("on Hopper-v5, obs 11, act 3"), "{}", String::from_utf8_lossy(&o.stdout));
+    let out = dir.join("run");
+    let o = uada(&["run", cfg.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let summary: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
+    let evals = summary["evals"].as_array().unwrap();
+    assert_eq!(evals.len(), 2, "{summary}");
+    assert!(evals.iter().all(|e| e["normalized_score"].as_f64().is_some()));
+    // The final checkpoint scores the same through `uada eval` (same seeds).
+    let seed = 1_000_000u64.to_string();
+    let v = eval_json(&out.join("checkpoint.safetensors"), "3", &seed, &["--python", &py]);
+    assert_eq!(v["mean_return"].as_f64().unwrap(), evals[1]["mean_return"].as_f64().unwrap());
+    // A wrong interpreter fails the run before any thread starts, naming it.
+    std::fs::write(&cfg, std::fs::read_to_string(&cfg).unwrap().replace(&py, "/nonexistent/python3")).unwrap();
+    let o = uada(&["run", cfg.to_str().unwrap(), "--out", dir.join("bad").to_str().unwrap(), "--quiet"]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("cannot start Python `/nonexistent/python3`"));
+}
