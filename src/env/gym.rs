@@ -20,6 +20,9 @@
 //! error carrying the tail of its stderr; a reply slower than
 //! [`REPLY_TIMEOUT`] (or [`HELLO_TIMEOUT`] at start) is an error, never a
 //! hang; a non-finite observation or reward is an error naming the step.
+//! Replies are read on the caller's thread with `poll(2)` bounding each wait
+//! (no reader thread: a step costs one write and one read, measured in
+//! `uada bench --bridge-only`).
 //! The child ends when its stdin closes (so it cannot outlive a killed
 //! parent by more than one step) and is killed when the bridge is dropped.
 
@@ -28,7 +31,9 @@ use std::process::{Child, ChildStdin, Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use crossbeam_channel::{Receiver, RecvTimeoutError};
+use std::os::fd::AsRawFd;
+use std::process::ChildStdout;
+use std::time::Instant;
 
 use super::{EnvSpec, Step, VecEnv};
 use crate::error::{Error, Result};
@@ -56,7 +61,9 @@ pub struct GymBridge {
     python: String,
     child: Child,
     stdin: Option<ChildStdin>,
-    frames: Receiver<std::io::Result<Vec<u8>>>,
+    stdout: ChildStdout,
+    /// Bytes read from stdout not yet returned as a frame.
+    inbox: Vec<u8>,
     stderr: Arc<Mutex<Vec<u8>>>,
     /// Steps taken per environment, for error messages.
     steps: Vec<u64>,
@@ -116,24 +123,6 @@ impl GymBridge {
                 }
             })
             .map_err(|e| err(format!("cannot start the bridge's stderr reader: {e}")))?;
-        let (tx, frames) = crossbeam_channel::bounded(4);
-        std::thread::Builder::new()
-            .name("gym-stdout".into())
-            .spawn(move || {
-                let mut r = std::io::BufReader::new(stdout);
-                loop {
-                    let mut len = [0u8; 4];
-                    let frame = r.read_exact(&mut len).and_then(|_| {
-                        let mut body = vec![0u8; u32::from_le_bytes(len) as usize];
-                        r.read_exact(&mut body).map(|_| body)
-                    });
-                    let end = frame.is_err();
-                    if tx.send(frame).is_err() || end {
-                        return;
-                    }
-                }
-            })
-            .map_err(|e| err(format!("cannot start the bridge's stdout reader: {e}")))?;
         let stdin = child.stdin.take();
         let mut bridge = GymBridge {
             id: id.to_string(),
@@ -142,7 +131,8 @@ impl GymBridge {
             python: python.to_string(),
             child,
             stdin,
-            frames,
+            stdout,
+            inbox: Vec::new(),
             stderr,
             steps: vec![0; k.max(1)],
             buf: Vec::new(),
@@ -220,13 +210,13 @@ impl GymBridge {
     /// Reads the next frame, expecting tag `want`; `E` frames and child
     /// death become errors naming `what` the parent was waiting for.
     fn reply(&mut self, want: u8, timeout: Duration, what: &str) -> Result<Vec<u8>> {
-        let frame = match self.frames.recv_timeout(timeout) {
-            Ok(Ok(f)) => f,
-            Ok(Err(_)) | Err(RecvTimeoutError::Disconnected) => {
+        let frame = match self.read_frame(timeout) {
+            Ok(Some(f)) => f,
+            Ok(None) => {
                 let report = self.death_report();
                 return Err(self.error(format!("{report} (while waiting for {what})")));
             }
-            Err(RecvTimeoutError::Timeout) => {
+            Err(()) => {
                 let _ = self.child.kill();
                 let report = self.death_report();
                 return Err(self.error(format!(
@@ -250,6 +240,48 @@ impl GymBridge {
             )));
         }
         Ok(body.to_vec())
+    }
+
+    /// The next whole frame from the child's stdout, read on this thread:
+    /// `Ok(None)` at end of file (the child exited or closed it), `Err(())`
+    /// when nothing complete arrived within `timeout`. `poll(2)` bounds each
+    /// wait, so there is no reader thread and no hop per step.
+    fn read_frame(&mut self, timeout: Duration) -> std::result::Result<Option<Vec<u8>>, ()> {
+        let deadline = Instant::now() + timeout;
+        let mut chunk = [0u8; 65536];
+        loop {
+            if self.inbox.len() >= 4 {
+                let len = u32::from_le_bytes(self.inbox[..4].try_into().expect("4 bytes")) as usize;
+                if self.inbox.len() >= 4 + len {
+                    let frame = self.inbox[4..4 + len].to_vec();
+                    self.inbox.drain(..4 + len);
+                    return Ok(Some(frame));
+                }
+            }
+            let left = deadline.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                return Err(());
+            }
+            let mut fds = libc::pollfd { fd: self.stdout.as_raw_fd(), events: libc::POLLIN, revents: 0 };
+            let ms = left.as_millis().clamp(1, i32::MAX as u128) as i32;
+            // SAFETY: one valid pollfd for the duration of the call.
+            let ready = unsafe { libc::poll(&mut fds, 1, ms) };
+            if ready < 0 {
+                if std::io::Error::last_os_error().kind() == std::io::ErrorKind::Interrupted {
+                    continue;
+                }
+                return Ok(None);
+            }
+            if ready == 0 {
+                continue;
+            }
+            match self.stdout.read(&mut chunk) {
+                Ok(0) => return Ok(None),
+                Ok(n) => self.inbox.extend_from_slice(&chunk[..n]),
+                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+                Err(_) => return Ok(None),
+            }
+        }
     }
 
     /// Turns the child's `kind:detail` error into a message saying what to do.
