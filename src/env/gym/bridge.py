@@ -21,15 +21,9 @@ _out = os.fdopen(os.dup(1), "wb", buffering=0)
 os.dup2(2, 1)
 _in = os.fdopen(os.dup(0), "rb", buffering=0)
 
-# The parent handles Ctrl-C; this child ends when the parent closes stdin,
-# and Linux kills it if the parent dies (PR_SET_PDEATHSIG).
+# The parent handles Ctrl-C; this child ends when the parent closes its
+# stdin (on exit, on failure, or when the parent is killed).
 signal.signal(signal.SIGINT, signal.SIG_IGN)
-try:
-    import ctypes
-
-    ctypes.CDLL(None).prctl(1, signal.SIGKILL)
-except Exception:
-    pass
 
 
 def send(tag, payload):
