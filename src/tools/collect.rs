@@ -193,29 +193,14 @@ pub fn collect(
             noise,
             rng: MaskRng::new(seed.wrapping_mul(1_000_003).wrapping_add(episode)),
         };
-        let mut obs = e.reset(Some(seed.wrapping_mul(7_919).wrapping_add(episode)));
-        let mut step = 0u32;
-        loop {
-            let a = actor.act(&obs);
-            let s = e.step(&a);
-            let last_row = data.len() + 1 == transitions;
-            let timeout = s.truncated || (last_row && !s.terminated);
-            data.push_dataset_row(&obs, &a, s.reward as f32, &s.obs, s.terminated, timeout, episode, step);
-            step += 1;
-            obs = s.obs;
-            if s.terminated || s.truncated || data.len() >= transitions {
-                break;
-            }
-        }
+        let obs = e.reset(Some(seed.wrapping_mul(7_919).wrapping_add(episode)));
+        record_episode(&mut data, transitions, episode, obs, |o| actor.act(o), |a| Ok(e.step(a)))?;
         episode += 1;
     }
     let ref_seed = seed.wrapping_add(1 << 32);
     let ref_min = mean_return(env_name, Behavior::Random, REF_EPISODES, ref_seed)?;
     let ref_max = mean_return(env_name, Behavior::Expert, REF_EPISODES, ref_seed)?;
-    let short = match env_name {
-        "MountainCarContinuous-v0" => "mountaincar".to_string(),
-        _ => env_name.split('-').next().unwrap_or(env_name).to_lowercase(),
-    };
+    let short = task_short(env_name);
     let meta = DatasetMeta {
         env: env_name.to_string(),
         dataset: format!("{short}-{}-v0", behavior.name()),
@@ -230,6 +215,32 @@ pub fn collect(
         .collect(),
     };
     Ok((data, meta))
+}
+
+/// Appends one episode from `obs` to `data`, stopping at `transitions`
+/// rows: `act` picks each action, `step` applies it. A time-limit cut, or
+/// the cut at the last row, is a timeout.
+fn record_episode(
+    data: &mut Transitions,
+    transitions: usize,
+    episode: u64,
+    mut obs: Vec<f32>,
+    mut act: impl FnMut(&[f32]) -> Vec<f32>,
+    mut step: impl FnMut(&[f32]) -> Result<env::Step>,
+) -> Result<()> {
+    let mut t = 0u32;
+    loop {
+        let a = act(&obs);
+        let s = step(&a)?;
+        let last_row = data.len() + 1 == transitions;
+        let timeout = s.truncated || (last_row && !s.terminated);
+        data.push_dataset_row(&obs, &a, s.reward as f32, &s.obs, s.terminated, timeout, episode, t);
+        t += 1;
+        obs = s.obs;
+        if s.terminated || s.truncated || data.len() >= transitions {
+            return Ok(());
+        }
+    }
 }
 
 /// Per-episode returns of a dataset (episodes in row order).
@@ -388,32 +399,21 @@ pub fn collect_from(
     let mut episode = 0u64;
     while data.len() < transitions {
         let actor = &actors[episode as usize % actors.len()];
-        let mut obs = envs.reset(&[0], &[seed.wrapping_mul(7_919).wrapping_add(episode)])?;
-        let mut step = 0u32;
-        loop {
-            let a = match actor {
-                None => spec.random_actions(1, &mut rng),
-                Some((policy, norm)) => {
-                    let mut x = obs.clone();
-                    norm.normalize(&mut x);
-                    let mut a = policy.act(&x, 1, &mut rng);
-                    for (k, v) in a.iter_mut().enumerate() {
-                        let noisy = *v + (opts.noise * rng.normal()) as f32;
-                        *v = noisy.clamp(spec.act_low[k], spec.act_high[k]);
-                    }
-                    a
+        let obs = envs.reset(&[0], &[seed.wrapping_mul(7_919).wrapping_add(episode)])?;
+        let act = |obs: &[f32]| match actor {
+            None => spec.random_actions(1, &mut rng),
+            Some((policy, norm)) => {
+                let mut x = obs.to_vec();
+                norm.normalize(&mut x);
+                let mut a = policy.act(&x, 1, &mut rng);
+                for (k, v) in a.iter_mut().enumerate() {
+                    let noisy = *v + (opts.noise * rng.normal()) as f32;
+                    *v = noisy.clamp(spec.act_low[k], spec.act_high[k]);
                 }
-            };
-            let s = envs.step(&[0], &a)?.remove(0);
-            let last_row = data.len() + 1 == transitions;
-            let timeout = s.truncated || (last_row && !s.terminated);
-            data.push_dataset_row(&obs, &a, s.reward as f32, &s.obs, s.terminated, timeout, episode, step);
-            step += 1;
-            obs = s.obs;
-            if s.terminated || s.truncated || data.len() >= transitions {
-                break;
+                a
             }
-        }
+        };
+        record_episode(&mut data, transitions, episode, obs, act, |a| Ok(envs.step(&[0], a)?.remove(0)))?;
         episode += 1;
     }
     let behavior: Vec<String> = sources.iter().map(|s| s.label(opts.noise)).collect();

@@ -556,3 +556,41 @@ fn a_pipeline_on_hopper_data_evaluates_through_the_bridge() {
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("cannot start Python `/nonexistent/python3`"));
 }
+
+#[test]
+fn shipped_hopper_checkpoints_score_what_they_recorded_and_pipelines_validate() {
+    let Some(py) = gym_python("shipped_hopper_checkpoints_score_what_they_recorded_and_pipelines_validate") else { return };
+    for name in ["hopper-td3-medium", "hopper-td3-expert"] {
+        let ck = PathBuf::from(format!("data/mujoco/{name}.safetensors"));
+        let c = uada::nn::Checkpoint::load(&ck).unwrap();
+        let stored: f64 = c.meta_parse("eval_return").unwrap();
+        let episodes = c.meta("eval_episodes").unwrap().to_string();
+        let seed = c.meta("eval_seed").unwrap().to_string();
+        let v = eval_json(&ck, &episodes, &seed, &["--python", &py]);
+        assert_eq!(v["env"], "Hopper-v5");
+        let got = v["mean_return"].as_f64().unwrap();
+        // They were saved on a machine running the AVX-512 kernel: with the
+        // same kernel the return is the same bit for bit; another kernel
+        // rounds differently and Hopper amplifies it (measured here with
+        // UADA_NO_AVX512=1: 1,164.8 vs 1,163.4 and 3,042.1 vs 3,059.8).
+        #[cfg(target_arch = "x86_64")]
+        let same_kernel = uada::nn::sgemm::available();
+        #[cfg(not(target_arch = "x86_64"))]
+        let same_kernel = false;
+        if same_kernel {
+            assert_eq!(got, stored, "{name}");
+        } else {
+            assert!((got - stored).abs() <= 0.05 * stored.abs(), "{name}: {got} vs recorded {stored}");
+        }
+    }
+    for p in ["pipelines/hopper-medium-td3bc.toml", "pipelines/hopper-medium-td3bc-uada.toml"] {
+        let o = Command::new(env!("CARGO_BIN_EXE_uada")).args(["validate", p]).env("UADA_PYTHON", &py).output().unwrap();
+        assert!(o.status.success(), "{p}: {}", String::from_utf8_lossy(&o.stderr));
+    }
+    let o = Command::new(env!("CARGO_BIN_EXE_uada"))
+        .args(["experiment", "pipelines/experiments/hopper-medium.toml", "--dry-run"])
+        .env("UADA_PYTHON", &py)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
