@@ -113,7 +113,11 @@ impl BenchArgs {
             }
         };
         if json {
-            println!("{}", serde_json::to_string_pretty(&serde_json::json!({"rows": rows, "reference": reference}))?);
+            let (cpu, kernel) = uada::tools::bench::machine();
+            println!(
+                "{}",
+                serde_json::to_string_pretty(&serde_json::json!({"cpu": cpu, "kernel": kernel, "rows": rows, "reference": reference}))?
+            );
         } else {
             print!("{}", uada::tools::bench::to_text(&rows));
             match reference.get("skipped") {

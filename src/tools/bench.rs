@@ -522,10 +522,37 @@ fn peak_memory_row(exe: &Path, scratch: &Path, n: usize) -> Result<BenchRow> {
     Ok(r)
 }
 
+/// The CPU model (`/proc/cpuinfo`'s `model name`) and the matrix kernel
+/// this process runs, printed at the top of the table: the figures depend
+/// on both, and the machines here change CPU vendor from day to day.
+pub fn machine() -> (String, String) {
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|t| {
+            t.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split_once(':'))
+                .map(|(_, v)| v.trim().to_string())
+        })
+        .unwrap_or_else(|| std::env::consts::ARCH.to_string());
+    #[cfg(target_arch = "x86_64")]
+    let kernel = if nn::sgemm::available() {
+        "AVX-512 sgemm (ours)".to_string()
+    } else {
+        "gemm crate (no AVX-512)".to_string()
+    };
+    #[cfg(not(target_arch = "x86_64"))]
+    let kernel = "gemm crate".to_string();
+    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    (format!("{cpu} ({cores} cores)"), kernel)
+}
+
 /// The table as text.
 pub fn to_text(rows: &[BenchRow]) -> String {
     use std::fmt::Write;
     let mut s = String::new();
+    let (cpu, kernel) = machine();
+    let _ = writeln!(s, "CPU: {cpu}; matrix kernel: {kernel}");
     let _ = writeln!(s, "{:<52} {:>14} {:<14} {:>9} {:>8}  note", "stage", "value", "unit", "GFLOP/s", "ceiling");
     for r in rows {
         let g = r.gflops.map(|g| format!("{g:.1}")).unwrap_or_default();
