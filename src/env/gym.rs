@@ -21,8 +21,11 @@
 //! [`REPLY_TIMEOUT`] (or [`HELLO_TIMEOUT`] at start) is an error, never a
 //! hang; a non-finite observation or reward is an error naming the step.
 //! Replies are read on the caller's thread with `poll(2)` bounding each wait
-//! (no reader thread: a step costs one write and one read, measured in
-//! `uada bench --bridge-only`).
+//! (no reader thread: a step costs one write and one read). The caller spins
+//! for up to [`SPIN`] before sleeping: on an idle 2-core VM, sleeping cost a
+//! wake-up per step and halved the bridge's rate at K = 10 (measured with
+//! `uada bench --bridge-only`: 0.46–0.74 of direct Gymnasium without the
+//! spin, 0.82–0.88 with it).
 //! The child ends when its stdin closes (so it cannot outlive a killed
 //! parent by more than one step) and is killed when the bridge is dropped.
 
@@ -45,6 +48,8 @@ pub const BRIDGE_SCRIPT: &str = include_str!("gym/bridge.py");
 pub const HELLO_TIMEOUT: Duration = Duration::from_secs(120);
 /// How long one reset or step request may take.
 pub const REPLY_TIMEOUT: Duration = Duration::from_secs(60);
+/// How long a wait for a reply spins before sleeping in `poll(2)`.
+pub const SPIN: Duration = Duration::from_micros(2000);
 /// Bytes of the child's stderr kept for error messages.
 const STDERR_TAIL: usize = 4096;
 
@@ -263,9 +268,21 @@ impl GymBridge {
                 return Err(());
             }
             let mut fds = libc::pollfd { fd: self.stdout.as_raw_fd(), events: libc::POLLIN, revents: 0 };
-            let ms = left.as_millis().clamp(1, i32::MAX as u128) as i32;
-            // SAFETY: one valid pollfd for the duration of the call.
-            let ready = unsafe { libc::poll(&mut fds, 1, ms) };
+            // Spin (non-blocking polls) for a short while first: a reply
+            // usually comes within a millisecond, and sleeping in poll(2)
+            // costs a wake-up per step on an idle machine.
+            let spin_until = Instant::now() + SPIN;
+            let mut ready = 0;
+            while ready == 0 && Instant::now() < spin_until {
+                // SAFETY: one valid pollfd for the duration of the call.
+                ready = unsafe { libc::poll(&mut fds, 1, 0) };
+                std::hint::spin_loop();
+            }
+            if ready == 0 {
+                let ms = left.as_millis().clamp(1, i32::MAX as u128) as i32;
+                // SAFETY: as above.
+                ready = unsafe { libc::poll(&mut fds, 1, ms) };
+            }
             if ready < 0 {
                 if std::io::Error::last_os_error().kind() == std::io::ErrorKind::Interrupted {
                     continue;
