@@ -201,20 +201,33 @@ pub fn collect(
     let ref_min = mean_return(env_name, Behavior::Random, REF_EPISODES, ref_seed)?;
     let ref_max = mean_return(env_name, Behavior::Expert, REF_EPISODES, ref_seed)?;
     let short = task_short(env_name);
-    let meta = DatasetMeta {
+    let dataset = format!("{short}-{}-v0", behavior.name());
+    let meta = collection_meta(env_name, dataset, behavior.name().to_string(), (Some(ref_min), Some(ref_max)), seed, episode);
+    Ok((data, meta))
+}
+
+/// The metadata of a collected dataset.
+fn collection_meta(
+    env_name: &str,
+    dataset: String,
+    behavior: String,
+    (ref_min_score, ref_max_score): (Option<f64>, Option<f64>),
+    seed: u64,
+    episodes: u64,
+) -> DatasetMeta {
+    DatasetMeta {
         env: env_name.to_string(),
-        dataset: format!("{short}-{}-v0", behavior.name()),
-        behavior: behavior.name().to_string(),
-        ref_min_score: Some(ref_min),
-        ref_max_score: Some(ref_max),
+        dataset,
+        behavior,
+        ref_min_score,
+        ref_max_score,
         extra: [
             ("uada.collect_seed".to_string(), seed.to_string()),
-            ("uada.episodes".to_string(), episode.to_string()),
+            ("uada.episodes".to_string(), episodes.to_string()),
         ]
         .into_iter()
         .collect(),
-    };
-    Ok((data, meta))
+    }
 }
 
 /// Appends one episode from `obs` to `data`, stopping at `transitions`
@@ -419,19 +432,8 @@ pub fn collect_from(
     let behavior: Vec<String> = sources.iter().map(|s| s.label(opts.noise)).collect();
     let kind = if sources.iter().all(|s| *s == Source::Random) { "random" } else { "policy" };
     let (ref_min_score, ref_max_score) = reference_scores(env_name, seed)?;
-    let meta = DatasetMeta {
-        env: env_name.to_string(),
-        dataset: opts.name.clone().unwrap_or_else(|| format!("{}-{kind}-v0", task_short(env_name))),
-        behavior: behavior.join(","),
-        ref_min_score,
-        ref_max_score,
-        extra: [
-            ("uada.collect_seed".to_string(), seed.to_string()),
-            ("uada.episodes".to_string(), episode.to_string()),
-        ]
-        .into_iter()
-        .collect(),
-    };
+    let dataset = opts.name.clone().unwrap_or_else(|| format!("{}-{kind}-v0", task_short(env_name)));
+    let meta = collection_meta(env_name, dataset, behavior.join(","), (ref_min_score, ref_max_score), seed, episode);
     Ok((data, meta))
 }
 
