@@ -74,7 +74,7 @@ impl BenchArgs {
         let before = reference.as_deref().map(run_reference).transpose()?;
         let scratch = std::env::temp_dir().join(format!("uada-bench-{}", std::process::id()));
         let exe = std::env::current_exe().ok();
-        let python = python.or_else(|| std::env::var(uada::env::PYTHON_ENV_VAR).ok().filter(|s| !s.is_empty()));
+        let python = uada::env::configured_python(python.as_deref());
         if python.is_none() {
             eprintln!("bench: Gymnasium bridge rows skipped (no --python and no {})", uada::env::PYTHON_ENV_VAR);
         }

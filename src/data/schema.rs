@@ -293,6 +293,26 @@ impl Transitions {
     }
 
     /// Appends row `i` of `other` (same widths).
+    /// Empties every column (keeping their allocations) and sets the widths.
+    pub fn clear(&mut self, obs_dim: usize, act_dim: usize) {
+        self.obs_dim = obs_dim;
+        self.act_dim = act_dim;
+        self.obs.clear();
+        self.action.clear();
+        self.reward.clear();
+        self.next_obs.clear();
+        self.terminal.clear();
+        self.timeout.clear();
+        self.episode.clear();
+        self.step.clear();
+        self.origin.clear();
+        self.parent.clear();
+        self.uncertainty.clear();
+        self.epsilon.clear();
+        self.generation.clear();
+        self.critic_version.clear();
+    }
+
     pub fn push_from(&mut self, other: &Transitions, i: usize) {
         debug_assert_eq!(self.obs_dim, other.obs_dim);
         debug_assert_eq!(self.act_dim, other.act_dim);

@@ -178,11 +178,6 @@ impl GymBridge {
         self.spec.id = id.to_string();
     }
 
-    /// The interpreter this bridge runs.
-    pub fn python(&self) -> &str {
-        &self.python
-    }
-
     fn error(&self, message: String) -> Error {
         Error::Env { env: self.id.clone(), message }
     }

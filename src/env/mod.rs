@@ -158,13 +158,17 @@ pub const GYMNASIUM_PREFIX: &str = "gymnasium:";
 /// Environment variable naming the bridge's Python interpreter.
 pub const PYTHON_ENV_VAR: &str = "UADA_PYTHON";
 
-/// The interpreter for the bridge: `explicit` (`--python`, `[eval] python`),
-/// else `$UADA_PYTHON`, else `python3`.
-pub fn python_interpreter(explicit: Option<&str>) -> String {
+/// The interpreter the user named: `explicit` (`--python`, `[eval]
+/// python`), else a non-empty `$UADA_PYTHON`.
+pub fn configured_python(explicit: Option<&str>) -> Option<String> {
     explicit
         .map(str::to_string)
         .or_else(|| std::env::var(PYTHON_ENV_VAR).ok().filter(|s| !s.is_empty()))
-        .unwrap_or_else(|| "python3".into())
+}
+
+/// The interpreter for the bridge: [`configured_python`], else `python3`.
+pub fn python_interpreter(explicit: Option<&str>) -> String {
+    configured_python(explicit).unwrap_or_else(|| "python3".into())
 }
 
 /// Whether `id` runs in a Python child rather than built in.

@@ -184,7 +184,7 @@ impl ReplayStore {
         ids: &mut Vec<u64>,
     ) {
         let (od, ad) = self.dims();
-        clear(out, od, ad);
+        out.clear(od, ad);
         ids.clear();
         let n_orig = self.originals.len() as u64;
         for _ in 0..n {
@@ -218,25 +218,6 @@ impl ReplayStore {
         self.sample_into(n, rng, augmented_fraction, &mut out, &mut ids);
         (out, ids)
     }
-}
-
-fn clear(t: &mut Transitions, od: usize, ad: usize) {
-    t.obs_dim = od;
-    t.act_dim = ad;
-    t.obs.clear();
-    t.action.clear();
-    t.reward.clear();
-    t.next_obs.clear();
-    t.terminal.clear();
-    t.timeout.clear();
-    t.episode.clear();
-    t.step.clear();
-    t.origin.clear();
-    t.parent.clear();
-    t.uncertainty.clear();
-    t.epsilon.clear();
-    t.generation.clear();
-    t.critic_version.clear();
 }
 
 fn write_row(dst: &mut Transitions, slot: usize, src: &Transitions, i: usize) {

@@ -330,7 +330,9 @@ pub struct SourceOptions {
     pub name: Option<String>,
 }
 
-fn task_short(env_name: &str) -> String {
+/// The task's short name in dataset names: `hopper` for `Hopper-v5` (and
+/// `gymnasium:Hopper-v5`), `mountaincar` for MountainCarContinuous-v0.
+pub fn task_short(env_name: &str) -> String {
     match env_name {
         "MountainCarContinuous-v0" => "mountaincar".to_string(),
         _ => env_name

@@ -145,10 +145,9 @@ pub struct OnlineSummary {
 }
 
 fn meta_for(env: &str, seed: u64) -> DatasetMeta {
-    let short = env.trim_start_matches(env::GYMNASIUM_PREFIX).split('-').next().unwrap_or(env).to_lowercase();
     let mut m = DatasetMeta {
         env: env.to_string(),
-        dataset: format!("{short}-online-replay"),
+        dataset: format!("{}-online-replay", crate::tools::collect::task_short(env)),
         behavior: "td3-online".into(),
         ..Default::default()
     };
@@ -250,15 +249,18 @@ pub fn train(cfg: &OnlineConfig) -> Result<OnlineSummary> {
             agent.update(&Batch::from_transitions(&sample, &norm));
         }
         if state.step % cfg.save_every == 0 || state.step == cfg.steps {
-            // The episode in flight is cut here: mark its last row a timeout
-            // so the saved buffer is a valid dataset (a resume starts anew).
-            let mut saved = replay.clone();
-            if ep_step > 0 {
-                if let Some(t) = saved.timeout.last_mut() {
-                    *t = true;
-                }
+            // The episode in flight is cut here: its last row is saved as a
+            // timeout so the file is a valid dataset (a resume starts anew),
+            // and the flag is put back for the run that goes on.
+            let cut = ep_step > 0;
+            if cut {
+                *replay.timeout.last_mut().expect("a row was pushed this step") = true;
             }
-            let point = save_point(cfg, &agent, &lcfg, &norm, &meta, eval_envs.as_mut(), &saved, &mut state)?;
+            let saved = save_point(cfg, &agent, &lcfg, &norm, &meta, eval_envs.as_mut(), &replay, &mut state);
+            if cut {
+                *replay.timeout.last_mut().expect("a row was pushed this step") = false;
+            }
+            let point = saved?;
             bar.println(format!(
                 "step {}: eval return {:.1} ± {:.1}{}",
                 point.step,
@@ -301,9 +303,9 @@ fn progress_bar(cfg: &OnlineConfig, at: u64) -> indicatif::ProgressBar {
     bar
 }
 
-/// Uniform sample with replacement of `n` rows of `t` into `out`.
+/// Uniform sample with replacement of `n` rows of `t` into `out` (cleared first).
 fn sample_rows(t: &Transitions, n: usize, rng: &mut MaskRng, out: &mut Transitions) {
-    *out = Transitions::with_capacity(t.obs_dim, t.act_dim, n);
+    out.clear(t.obs_dim, t.act_dim);
     for _ in 0..n {
         out.push_from(t, rng.below(t.len() as u64) as usize);
     }
@@ -345,18 +347,11 @@ fn save_point(
         checkpoint: name,
     };
     state.points.push(point.clone());
-    write_atomic(&cfg.out.join("state.safetensors"), &agent.state_bytes()?)?;
+    io::write_atomic(cfg.out.join("state.safetensors"), &agent.state_bytes()?)?;
     let json = serde_json::to_string_pretty(&*state).map_err(|e| Error::Other(format!("state.json: {e}")))?;
-    write_atomic(&cfg.out.join("state.json"), json.as_bytes())?;
+    io::write_atomic(cfg.out.join("state.json"), json.as_bytes())?;
     write_curve(&cfg.out, &cfg.env, &state.points)?;
     Ok(point)
-}
-
-/// Writes `bytes` to `path` through a temporary name and a rename.
-fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, bytes).map_err(|e| Error::io(&tmp, e))?;
-    std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
 }
 
 /// `curve.csv` and `curve.png`: evaluation return against environment step.
@@ -372,7 +367,7 @@ pub fn write_curve(dir: &Path, env_name: &str, points: &[OnlinePoint]) -> Result
             p.checkpoint
         ));
     }
-    write_atomic(&dir.join("curve.csv"), csv.as_bytes())?;
+    io::write_atomic(dir.join("curve.csv"), csv.as_bytes())?;
     let pts: Vec<(f64, f64, f64)> = points.iter().map(|p| (p.step as f64, p.mean_return, p.std_return)).collect();
     let png = dir.join("curve.png");
     let tmp = dir.join(".curve.png.tmp.png");

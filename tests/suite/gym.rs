@@ -422,14 +422,23 @@ fn eval_json(checkpoint: &Path, episodes: &str, seed: &str, extra: &[&str]) -> s
     serde_json::from_slice(&o.stdout).unwrap()
 }
 
+/// `uada train-online` with `[steps, start_steps, save_every, eval_episodes,
+/// batch_size]`, quiet, into `out`, plus `extra` flags.
+fn train_online(env: &str, n: [u32; 5], out: &Path, extra: &[&str]) -> std::process::Output {
+    let n = n.map(|v| v.to_string());
+    let mut a = vec![
+        "train-online", "--env", env, "--steps", &n[0], "--start-steps", &n[1], "--save-every", &n[2],
+        "--eval-episodes", &n[3], "--batch-size", &n[4], "--quiet", "--out", out.to_str().unwrap(),
+    ];
+    a.extend_from_slice(extra);
+    uada(&a)
+}
+
 #[test]
 fn train_online_saves_policies_whose_eval_matches_and_resumes() {
     let dir = temp_dir("train-online-pendulum");
     let out = dir.join("run");
-    let o = uada(&[
-        "train-online", "--env", "Pendulum-v1", "--steps", "1200", "--start-steps", "400", "--save-every", "600",
-        "--eval-episodes", "2", "--batch-size", "64", "--quiet", "--out", out.to_str().unwrap(),
-    ]);
+    let o = train_online("Pendulum-v1", [1200, 400, 600, 2, 64], &out, &[]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let curve = std::fs::read_to_string(out.join("curve.csv")).unwrap();
     assert_eq!(curve.lines().count(), 3, "{curve}");
@@ -446,14 +455,7 @@ fn train_online_saves_policies_whose_eval_matches_and_resumes() {
     let v = eval_json(&ck, "2", &uada::tools::online::EVAL_SEED.to_string(), &[]);
     assert_eq!(v["mean_return"].as_f64().unwrap(), stored);
     // A second run into the same folder is refused; --resume continues.
-    let more = |extra: &[&str]| {
-        let mut a = vec![
-            "train-online", "--env", "Pendulum-v1", "--steps", "1800", "--start-steps", "400", "--save-every", "600",
-            "--eval-episodes", "2", "--batch-size", "64", "--quiet", "--out", out.to_str().unwrap(),
-        ];
-        a.extend_from_slice(extra);
-        uada(&a)
-    };
+    let more = |extra: &[&str]| train_online("Pendulum-v1", [1800, 400, 600, 2, 64], &out, extra);
     let o = more(&[]);
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("--resume"));
@@ -479,10 +481,7 @@ fn train_online_and_checkpoint_collection_through_the_bridge() {
     let Some(py) = gym_python("train_online_and_checkpoint_collection_through_the_bridge") else { return };
     let dir = temp_dir("train-online-hopper");
     let out = dir.join("run");
-    let o = uada(&[
-        "train-online", "--env", "Hopper-v5", "--steps", "400", "--start-steps", "200", "--save-every", "400",
-        "--eval-episodes", "3", "--batch-size", "32", "--quiet", "--python", &py, "--out", out.to_str().unwrap(),
-    ]);
+    let o = train_online("Hopper-v5", [400, 200, 400, 3, 32], &out, &["--python", &py]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let ck = out.join("policy_400.safetensors");
     let c = uada::nn::Checkpoint::load(&ck).unwrap();
@@ -507,10 +506,7 @@ fn train_online_and_checkpoint_collection_through_the_bridge() {
     assert!(meta.behavior.starts_with("checkpoint:policy_400.safetensors+noise0.1,random"), "{}", meta.behavior);
     // A checkpoint of another task is refused with its dims.
     let pend = temp_dir("train-online-pend-ck");
-    let o = uada(&[
-        "train-online", "--env", "Pendulum-v1", "--steps", "300", "--start-steps", "100", "--save-every", "300",
-        "--eval-episodes", "1", "--batch-size", "32", "--quiet", "--out", pend.join("r").to_str().unwrap(),
-    ]);
+    let o = train_online("Pendulum-v1", [300, 100, 300, 1, 32], &pend.join("r"), &[]);
     assert!(o.status.success());
     let spec = format!("checkpoint:{}", pend.join("r/policy_300.safetensors").display());
     let o = uada(&["collect", "--env", "Hopper-v5", "--policy", &spec, "--transitions", "10", "--python", &py, "-o", dir.join("x.parquet").to_str().unwrap()]);
