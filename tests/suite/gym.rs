@@ -13,7 +13,7 @@ use std::time::{Duration, Instant};
 
 use uada::env;
 
-use crate::support::temp_dir;
+use crate::support::{same_through_json, temp_dir};
 
 /// The interpreter with `gymnasium` and `mujoco`, or `None` (after saying why).
 pub fn gym_python(test: &str) -> Option<String> {
@@ -453,7 +453,8 @@ fn train_online_saves_policies_whose_eval_matches_and_resumes() {
     let ck = out.join("policy_1200.safetensors");
     let stored: f64 = uada::nn::Checkpoint::load(&ck).unwrap().meta_parse("eval_return").unwrap();
     let v = eval_json(&ck, "2", &uada::tools::online::EVAL_SEED.to_string(), &[]);
-    assert_eq!(v["mean_return"].as_f64().unwrap(), stored);
+    let got = v["mean_return"].as_f64().unwrap();
+    assert!(same_through_json(got, stored), "{got} vs {stored}");
     // A second run into the same folder is refused; --resume continues.
     let more = |extra: &[&str]| train_online("Pendulum-v1", [1800, 400, 600, 2, 64], &out, extra);
     let o = more(&[]);
@@ -489,7 +490,8 @@ fn train_online_and_checkpoint_collection_through_the_bridge() {
     assert_eq!(c.meta_parse::<f64>("ref_max_score").unwrap(), 3234.3);
     let stored: f64 = c.meta_parse("eval_return").unwrap();
     let v = eval_json(&ck, "3", &uada::tools::online::EVAL_SEED.to_string(), &["--python", &py]);
-    assert_eq!(v["mean_return"].as_f64().unwrap(), stored);
+    let got = v["mean_return"].as_f64().unwrap();
+    assert!(same_through_json(got, stored), "{got} vs {stored}");
     assert_eq!(v["returns"].as_array().unwrap().len(), 3);
     assert!(v["normalized_score"].as_f64().is_some());
     // Two checkpoints taking turns, with action noise.
@@ -545,7 +547,8 @@ fn a_pipeline_on_hopper_data_evaluates_through_the_bridge() {
     // The final checkpoint scores the same through `uada eval` (same seeds).
     let seed = 1_000_000u64.to_string();
     let v = eval_json(&out.join("checkpoint.safetensors"), "3", &seed, &["--python", &py]);
-    assert_eq!(v["mean_return"].as_f64().unwrap(), evals[1]["mean_return"].as_f64().unwrap());
+    let (got, want) = (v["mean_return"].as_f64().unwrap(), evals[1]["mean_return"].as_f64().unwrap());
+    assert!(same_through_json(got, want), "{got} vs {want}");
     // A wrong interpreter fails the run before any thread starts, naming it.
     std::fs::write(&cfg, std::fs::read_to_string(&cfg).unwrap().replace(&py, "/nonexistent/python3")).unwrap();
     let o = uada(&["run", cfg.to_str().unwrap(), "--out", dir.join("bad").to_str().unwrap(), "--quiet"]);
@@ -574,7 +577,7 @@ fn shipped_hopper_checkpoints_score_what_they_recorded_and_pipelines_validate() 
         #[cfg(not(target_arch = "x86_64"))]
         let same_kernel = false;
         if same_kernel {
-            assert_eq!(got, stored, "{name}");
+            assert!(same_through_json(got, stored), "{name}: {got} vs {stored}");
         } else {
             assert!((got - stored).abs() <= 0.05 * stored.abs(), "{name}: {got} vs recorded {stored}");
         }

@@ -89,7 +89,8 @@ fn small_run_writes_every_output_with_the_promised_invariants() {
     assert_eq!(train.len(), 8);
     assert!(train.iter().all(|l| l["critic_loss"].is_f64()));
     assert!(train.iter().any(|l| l["mean_epsilon"].is_f64() && l["mean_uncertainty"].is_f64()));
-    assert_eq!(s.final_score, evals[1]["normalized_score"].as_f64());
+    let (fin, last) = (s.final_score.unwrap(), evals[1]["normalized_score"].as_f64().unwrap());
+    assert!(crate::support::same_through_json(fin, last), "{fin} vs {last}");
 }
 
 #[test]

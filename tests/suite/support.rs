@@ -48,3 +48,11 @@ pub fn files_in(dir: &Path) -> Vec<String> {
     v.sort();
     v
 }
+
+/// `a` and `b` are the same f64 up to JSON's parsing: serde_json (without
+/// its `float_roundtrip` feature) may read the shortest decimal form of a
+/// float back one ulp off, so values that crossed a JSON file are compared
+/// to 1e-12 relative.
+pub fn same_through_json(a: f64, b: f64) -> bool {
+    a == b || (a - b).abs() <= 1e-12 * a.abs().max(b.abs())
+}
