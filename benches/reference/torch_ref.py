@@ -1,19 +1,49 @@
-"""PyTorch reference for `uada bench --reference PYTHON`.
+"""PyTorch (and d3rlpy) reference for `uada bench --reference PYTHON`.
 
-Times, on CPU with 2 threads, the same work as uada's bench rows:
-- one UADA augmentation of a 256-row batch (obs 17, act 6; 3x256 ReLU critics
-  with dropout 0.1 after each hidden layer; T stochastic passes of two target
-  critics, the Eq. 3 variance, Eq. 4 step and the input gradient of Q1);
-- one TD3+BC update (batch 256, 256-256 networks, CORL settings).
+Times on CPU, with as many threads as uada's rows use (`os.cpu_count()`, or
+`UADA_BENCH_THREADS`), the same work as uada's bench rows, each written in
+every reasonable way we know, and reports the fastest way with the others:
 
-Prints one JSON object: {"torch": version, "uada_t100_transitions_per_s": ...,
-"uada_t10_transitions_per_s": ..., "td3bc_updates_per_s": ...}. Arguments
-`uada` and/or `td3bc` run only those parts (`uada bench` runs each right
-before and after its own figure, so both see the machine in the same state).
-Exits 3 when torch is not installed.
+- `uada`: one UADA augmentation of a 256-row batch (obs 17, act 6; 3x256
+  ReLU critics with dropout 0.1 after each hidden layer; T stochastic passes
+  of two target critics, the Eq. 3 variance, the Eq. 4 step and the input
+  gradient of Q1), at T = 10 and T = 100. Variants: the T passes stacked
+  into one matmul per layer or looped; under `no_grad` or `inference_mode`;
+  the stacked passes through `torch.compile`.
+- `td3bc`: one TD3+BC update (batch 256, 256-256 networks, CORL settings,
+  critics with dropout 0.1 as uada's). Variants: Adam's default loop or
+  `foreach`/`fused`, Polyak averaging by a parameter loop or one
+  `torch._foreach` call, the two critics as one batched ensemble (`bmm`),
+  and the networks through `torch.compile`.
+- `cql` (CORL's CQL update: SAC policy, twin critics, 10 random, 10 pi(s)
+  and 10 pi(s') actions per state, logsumexp, automatic entropy), `bcq`
+  (Fujimoto's: VAE 750-750, perturbation model, 10 candidates per next
+  state) and `bear` (VAE 750-750, tanh-Gaussian actor, Laplacian MMD over 10
+  samples, Lagrange multiplier, past warm-up): the plain way and with
+  `fused` Adam and `_foreach` Polyak (`inference_mode` cannot make their
+  targets: a loss saves them for its backward pass).
+- `d3rlpy`: d3rlpy's own `TD3PlusBC` and `CQL` `update` on the same batch
+  shapes and network sizes, when d3rlpy is installed.
+
+Each figure is the best of several timed blocks (the same statistic as
+uada's rows: on a shared machine the least disturbed block is the closest to
+what the code can do), with variants interleaved block by block so a burst
+of load hits them alike.
+
+Prints one JSON object: {"torch": version, "threads": n, PART: {"best": rate,
+"variant": name, "unit": ..., "variants": {name: rate or "failed: why"}}}
+plus flat keys `uada_t100_transitions_per_s`, `uada_t10_transitions_per_s`,
+`td3bc_updates_per_s`, `cql_updates_per_s`, `bcq_updates_per_s`,
+`bear_updates_per_s`, `d3rlpy_td3bc_updates_per_s`,
+`d3rlpy_cql_updates_per_s`. Arguments name the parts to run (default: all
+but `d3rlpy`; `uada:10` or `uada:100` for one T); `uada bench` runs each part right before and after its own
+figure, so both see the machine in the same state. `UADA_TORCH_COMPILE=0`
+skips the `torch.compile` variants. Exits 3 when torch is not installed.
 """
 import copy
 import json
+import math
+import os
 import sys
 import time
 
@@ -25,8 +55,11 @@ except ImportError:
     print(json.dumps({"skipped": "torch is not installed"}))
     sys.exit(3)
 
-torch.set_num_threads(2)
+THREADS = int(os.environ.get("UADA_BENCH_THREADS", os.cpu_count() or 1))
+torch.set_num_threads(THREADS)
+COMPILE = os.environ.get("UADA_TORCH_COMPILE", "1") != "0"
 OD, AD, B = 17, 6, 256
+GAMMA, TAU = 0.99, 0.005
 
 
 def mlp(inp, hidden, out, p=0.0):
@@ -40,73 +73,490 @@ def mlp(inp, hidden, out, p=0.0):
     return nn.Sequential(*layers)
 
 
-def uada_batch(t_passes, q1, q1t, q2t, actor_t, s, a, r, s2, nd):
+def best_rates(variants, blocks, per_block, units):
+    """{name: units per second of the best block, or "failed: why"}.
+
+    Each variant is a callable `step(i)`; each gets two warm-up calls (where
+    `torch.compile` compiles), then blocks of `per_block` calls, interleaved."""
+    best, out = {}, {}
+    for name, step in list(variants.items()):
+        try:
+            step(0)
+            step(1)
+            best[name] = math.inf
+        except Exception as e:  # a variant this torch cannot run is reported, not fatal
+            out[name] = f"failed: {type(e).__name__}: {str(e).splitlines()[0][:160] if str(e) else ''}"
+    i = 2
+    for _ in range(blocks):
+        for name in best:
+            t0 = time.perf_counter()
+            for _ in range(per_block):
+                variants[name](i)
+                i += 1
+            best[name] = min(best[name], (time.perf_counter() - t0) / per_block)
+    for name, t in best.items():
+        out[name] = units / t
+    return out
+
+
+def summary(rates, unit):
+    ok = {k: v for k, v in rates.items() if isinstance(v, float)}
+    name = max(ok, key=ok.get) if ok else None
+    return {"best": ok.get(name), "variant": name, "unit": unit, "variants": rates}
+
+
+def polyak_loop(pairs):
     with torch.no_grad():
-        a2 = actor_t(s2)
-        x = torch.cat([s2, a2], 1).repeat(t_passes, 1)
-        q1t.train(); q2t.train()
-        y = torch.minimum(q1t(x), q2t(x)).view(t_passes, -1)
-        y = r + 0.99 * nd * y
-        var = y.var(0, unbiased=False)
-        eps = torch.clamp(1e-3 / torch.clamp(var, min=1e-2), 0, 1e-2)
-    s = s.clone().requires_grad_(True)
-    q1.eval()
-    (-q1(torch.cat([s, a], 1))).sum().backward()
-    return s.detach() + eps[:, None] * s.grad
+        for net, tgt in pairs:
+            for pp, tp in zip(net.parameters(), tgt.parameters()):
+                tp.mul_(1 - TAU).add_(TAU * pp)
 
 
-def main():
+def polyak_foreach(pairs):
+    src = [p for net, _ in pairs for p in net.parameters()]
+    dst = [p for _, tgt in pairs for p in tgt.parameters()]
+    with torch.no_grad():
+        torch._foreach_lerp_(dst, src, TAU)
+
+
+def adam(params, lr, how):
+    if how == "fused":
+        return torch.optim.Adam(params, lr=lr, fused=True)
+    if how == "foreach":
+        return torch.optim.Adam(params, lr=lr, foreach=True)
+    return torch.optim.Adam(params, lr=lr, foreach=False)
+
+
+def batch():
+    g = torch.Generator().manual_seed(0)
+    s, a = torch.randn(B, OD, generator=g), torch.rand(B, AD, generator=g) * 2 - 1
+    r, s2 = torch.randn(B, 1, generator=g), torch.randn(B, OD, generator=g)
+    nd = torch.ones(B, 1)
+    return s, a, r, s2, nd
+
+
+# ---------------------------------------------------------------- UADA
+
+def uada_part(out, only=None):
     torch.manual_seed(0)
     crit = [mlp(OD + AD, [256] * 3, 1, 0.1) for _ in range(3)]
     actor = nn.Sequential(mlp(OD, [256, 256], AD), nn.Tanh())
-    s, a = torch.randn(B, OD), torch.rand(B, AD) * 2 - 1
-    r, s2, nd = torch.randn(B), torch.randn(B, OD), torch.ones(B)
-    out = {"torch": torch.__version__}
-    parts = sys.argv[1:] or ["uada", "td3bc"]
-    for t_passes, reps in [(10, 20), (100, 5)] if "uada" in parts else []:
-        uada_batch(t_passes, crit[0], crit[1], crit[2], actor, s, a, r, s2, nd)
-        t0 = time.perf_counter()
-        for _ in range(reps):
-            uada_batch(t_passes, crit[0], crit[1], crit[2], actor, s, a, r, s2, nd)
-        out[f"uada_t{t_passes}_transitions_per_s"] = B * reps / (time.perf_counter() - t0)
+    s, a, r, s2, nd = batch()
+    r, nd = r[:, 0], nd[:, 0]
+    q1, q1t, q2t = crit
 
-    # TD3+BC update, CORL settings
-    q1, q2 = mlp(OD + AD, [256, 256], 1), mlp(OD + AD, [256, 256], 1)
-    pi = nn.Sequential(mlp(OD, [256, 256], AD), nn.Tanh())
-    q1t, q2t, pit = (copy.deepcopy(m) for m in (q1, q2, pi))
-    qopt = torch.optim.Adam(list(q1.parameters()) + list(q2.parameters()), lr=3e-4)
-    popt = torch.optim.Adam(pi.parameters(), lr=3e-4)
+    def grad_step(eps):
+        x = s.clone().requires_grad_(True)
+        q1.eval()
+        (-q1(torch.cat([x, a], 1))).sum().backward()
+        return x.detach() + eps[:, None] * x.grad
 
-    def update(it):
-        with torch.no_grad():
-            noise = (torch.randn_like(a) * 0.2).clamp(-0.5, 0.5)
-            a2 = (pit(s2) + noise).clamp(-1, 1)
-            x2 = torch.cat([s2, a2], 1)
-            y = r[:, None] + 0.99 * nd[:, None] * torch.minimum(q1t(x2), q2t(x2))
-        x = torch.cat([s, a], 1)
-        loss = F.mse_loss(q1(x), y) + F.mse_loss(q2(x), y)
-        qopt.zero_grad(); loss.backward(); qopt.step()
-        if it % 2 == 0:
-            p = pi(s)
-            q = q1(torch.cat([s, p], 1))
-            lmbda = 2.5 / q.abs().mean().detach()
-            ploss = -lmbda * q.mean() + F.mse_loss(p, a)
-            popt.zero_grad(); ploss.backward(); popt.step()
+    def eps_of(y):
+        var = y.var(0, unbiased=False)
+        return torch.clamp(1e-4 / torch.clamp(var, min=1e-2), 0, 1e-3)
+
+    def stacked_y(t_passes):
+        a2 = actor(s2)
+        x = torch.cat([s2, a2], 1).repeat(t_passes, 1)
+        q1t.train(); q2t.train()
+        y = torch.minimum(q1t(x), q2t(x)).view(t_passes, -1)
+        return r + GAMMA * nd * y
+
+    def looped_y(t_passes):
+        a2 = actor(s2)
+        x = torch.cat([s2, a2], 1)
+        q1t.train(); q2t.train()
+        ys = [torch.minimum(q1t(x), q2t(x))[:, 0] for _ in range(t_passes)]
+        return r + GAMMA * nd * torch.stack(ys)
+
+    compiled = torch.compile(stacked_y, dynamic=False) if COMPILE else None
+    for t_passes, blocks in [(10, 30), (100, 8)]:
+        if only is not None and t_passes != only:
+            continue
+        def variant(make, ctx):
+            def step(_i):
+                with ctx():
+                    eps = eps_of(make(t_passes))
+                return grad_step(eps)
+            return step
+        variants = {
+            "stacked, no_grad": variant(stacked_y, torch.no_grad),
+            "stacked, inference_mode": variant(stacked_y, torch.inference_mode),
+            "looped, inference_mode": variant(looped_y, torch.inference_mode),
+        }
+        if compiled is not None:
+            variants["stacked, torch.compile, no_grad"] = variant(compiled, torch.no_grad)
+        key = f"uada_t{t_passes}"
+        out[key] = summary(best_rates(variants, blocks, 1, B), "transitions/s")
+        out[f"{key}_transitions_per_s"] = out[key]["best"]
+
+
+# ---------------------------------------------------------------- TD3+BC
+
+class Ensemble(nn.Module):
+    """`n` MLPs evaluated as one: each layer is a batched matmul (the way
+    CORL's ensemble critics are written)."""
+
+    def __init__(self, n, inp, hidden, out, p):
+        super().__init__()
+        widths = [inp] + hidden + [out]
+        self.w = nn.ParameterList()
+        self.b = nn.ParameterList()
+        for fi, fo in zip(widths[:-1], widths[1:]):
+            bound = 1 / math.sqrt(fi)
+            self.w.append(nn.Parameter(torch.empty(n, fi, fo).uniform_(-bound, bound)))
+            self.b.append(nn.Parameter(torch.empty(n, 1, fo).uniform_(-bound, bound)))
+        self.p = p
+
+    def forward(self, x):  # x: (n, rows, inp) or (rows, inp)
+        if x.dim() == 2:
+            x = x.unsqueeze(0).expand(len(self.w[0]), -1, -1)
+        last = len(self.w) - 1
+        for i, (w, b) in enumerate(zip(self.w, self.b)):
+            x = torch.baddbmm(b, x, w)
+            if i < last:
+                x = F.dropout(F.relu(x), self.p, self.training)
+        return x  # (n, rows, out)
+
+
+def td3bc_part(out):
+    torch.manual_seed(0)
+    s, a, r, s2, nd = batch()
+
+    def make(opt_how, polyak, ensemble=False, compiled=False):
+        pi = nn.Sequential(mlp(OD, [256, 256], AD), nn.Tanh())
+        pit = copy.deepcopy(pi)
+        if ensemble:
+            qs = Ensemble(2, OD + AD, [256, 256], 1, 0.1)
+            qst = copy.deepcopy(qs)
+            crit_params = list(qs.parameters())
+            pairs = [(qs, qst), (pi, pit)]
+        else:
+            q1, q2 = mlp(OD + AD, [256, 256], 1, 0.1), mlp(OD + AD, [256, 256], 1, 0.1)
+            q1t, q2t = copy.deepcopy(q1), copy.deepcopy(q2)
+            crit_params = list(q1.parameters()) + list(q2.parameters())
+            pairs = [(q1, q1t), (q2, q2t), (pi, pit)]
+        qopt = adam(crit_params, 3e-4, opt_how)
+        popt = adam(pi.parameters(), 3e-4, opt_how)
+        f_pi, f_pit = (torch.compile(pi), torch.compile(pit)) if compiled else (pi, pit)
+        if not ensemble:
+            f_q1, f_q2, f_q1t, f_q2t = (torch.compile(m) for m in (q1, q2, q1t, q2t)) if compiled else (q1, q2, q1t, q2t)
+
+        def step(it):
             with torch.no_grad():
-                for net, tgt in ((q1, q1t), (q2, q2t), (pi, pit)):
-                    for pp, tp in zip(net.parameters(), tgt.parameters()):
-                        tp.mul_(0.995).add_(0.005 * pp)
+                noise = (torch.randn_like(a) * 0.2).clamp(-0.5, 0.5)
+                a2 = (f_pit(s2) + noise).clamp(-1, 1)
+                x2 = torch.cat([s2, a2], 1)
+                if ensemble:
+                    qst.eval()
+                    tq = qst(x2).min(0).values
+                else:
+                    q1t.eval(); q2t.eval()
+                    tq = torch.minimum(f_q1t(x2), f_q2t(x2))
+                y = r + GAMMA * nd * tq
+            x = torch.cat([s, a], 1)
+            if ensemble:
+                qs.train()
+                loss = ((qs(x) - y.unsqueeze(0)) ** 2).mean(dim=(1, 2)).sum()
+            else:
+                q1.train(); q2.train()
+                loss = F.mse_loss(f_q1(x), y) + F.mse_loss(f_q2(x), y)
+            qopt.zero_grad(set_to_none=True); loss.backward(); qopt.step()
+            if it % 2 == 0:
+                p = f_pi(s)
+                xp = torch.cat([s, p], 1)
+                if ensemble:
+                    qs.eval()
+                    q = qs(xp)[0]
+                else:
+                    q1.eval()
+                    q = f_q1(xp)
+                lmbda = 2.5 / q.abs().mean().detach()
+                ploss = -lmbda * q.mean() + F.mse_loss(p, a)
+                popt.zero_grad(set_to_none=True); ploss.backward(); popt.step()
+                polyak(pairs)
+        return step
 
-    if "td3bc" not in parts:
-        print(json.dumps(out))
+    variants = {
+        "Adam loop, Polyak loop": make("loop", polyak_loop),
+        "foreach Adam, _foreach Polyak": make("foreach", polyak_foreach),
+        "fused Adam, _foreach Polyak": make("fused", polyak_foreach),
+        "bmm ensemble critics, fused Adam, _foreach Polyak": make("fused", polyak_foreach, ensemble=True),
+    }
+    if COMPILE:
+        variants["torch.compile networks, fused Adam, _foreach Polyak"] = make("fused", polyak_foreach, compiled=True)
+    # blocks of 2 updates: the policy and targets move every second one
+    out["td3bc"] = summary(best_rates(variants, 40, 2, 1.0), "updates/s")
+    out["td3bc_updates_per_s"] = out["td3bc"]["best"]
+
+
+# ---------------------------------------------------------------- CQL, BCQ, BEAR
+
+class TanhGaussian(nn.Module):
+    def __init__(self, hidden):
+        super().__init__()
+        self.net = mlp(OD, hidden, 2 * AD)
+
+    def forward(self, s, k=1):
+        mu, log_std = self.net(s).chunk(2, -1)
+        std = log_std.clamp(-20, 2).exp()
+        if k > 1:
+            mu, std = mu.repeat_interleave(k, 0), std.repeat_interleave(k, 0)
+        u = mu + std * torch.randn_like(mu)
+        act = torch.tanh(u)
+        logp = (-0.5 * ((u - mu) / std) ** 2 - std.log() - 0.5 * math.log(2 * math.pi)).sum(-1)
+        logp = logp - torch.log(1 - act ** 2 + 1e-6).sum(-1)
+        return act, logp
+
+
+def cql_part(out, k=10):
+    torch.manual_seed(0)
+    s, a, r, s2, nd = batch()
+    log_u = -AD * math.log(2.0)
+
+    def make(opt_how, polyak, ctx):
+        pi = TanhGaussian([256] * 3)
+        q1, q2 = mlp(OD + AD, [256] * 3, 1, 0.1), mlp(OD + AD, [256] * 3, 1, 0.1)
+        q1t, q2t = copy.deepcopy(q1), copy.deepcopy(q2)
+        log_alpha = torch.zeros(1, requires_grad=True)
+        popt = adam(pi.parameters(), 1e-4, opt_how)
+        qopt = adam(list(q1.parameters()) + list(q2.parameters()), 3e-4, opt_how)
+        aopt = adam([log_alpha], 1e-4, opt_how)
+
+        def step(_i):
+            a_pi, logp = pi(s)
+            q1.eval(); q2.eval()
+            xq = torch.cat([s, a_pi], 1)
+            q_new = torch.minimum(q1(xq), q2(xq))[:, 0]
+            alpha_loss = -(log_alpha * (logp.detach() - AD)).mean()
+            alpha = log_alpha.exp().detach()
+            actor_loss = (alpha * logp - q_new).mean()
+            aopt.zero_grad(set_to_none=True); alpha_loss.backward(); aopt.step()
+            popt.zero_grad(set_to_none=True); actor_loss.backward(); popt.step()
+            with ctx():
+                a2, _ = pi(s2)
+                x2 = torch.cat([s2, a2], 1)
+                y = r + GAMMA * nd * torch.minimum(q1t(x2), q2t(x2))
+                s_rep = s.repeat_interleave(k, 0)
+                rand = torch.rand(B * k, AD) * 2 - 1
+                a_cur, lp_cur = pi(s, k)
+                a_nxt, lp_nxt = pi(s2, k)
+                rows = torch.cat([torch.cat([s, a], 1), torch.cat([s_rep, rand], 1),
+                                  torch.cat([s_rep, a_cur], 1), torch.cat([s_rep, a_nxt], 1)])
+                dens = torch.cat([torch.full((B, k), log_u), lp_cur.view(B, k), lp_nxt.view(B, k)], 1)
+            q1.train(); q2.train()
+            loss = 0
+            for q in (q1, q2):
+                qa = q(rows)[:, 0]
+                qd = qa[:B]
+                loss = loss + F.mse_loss(qd[:, None], y)
+                ood = torch.cat([qa[B:B + B * k].view(B, k), qa[B + B * k:B + 2 * B * k].view(B, k),
+                                 qa[B + 2 * B * k:].view(B, k)], 1) - dens
+                loss = loss + 10.0 * (torch.logsumexp(ood, 1).mean() - qd.mean())
+            qopt.zero_grad(set_to_none=True); loss.backward(); qopt.step()
+            polyak([(q1, q1t), (q2, q2t)])
+        return step
+
+    variants = {
+        "Adam loop, Polyak loop, no_grad": make("loop", polyak_loop, torch.no_grad),
+        "fused Adam, _foreach Polyak": make("fused", polyak_foreach, torch.no_grad),
+    }
+    out["cql"] = summary(best_rates(variants, 6, 2, 1.0), "updates/s")
+    out["cql_updates_per_s"] = out["cql"]["best"]
+
+
+class Vae(nn.Module):
+    def __init__(self):
+        super().__init__()
+        self.latent = 2 * AD
+        self.enc = mlp(OD + AD, [750, 750], 2 * self.latent)
+        self.dec = mlp(OD + self.latent, [750, 750], AD)
+
+    def loss(self, s, a):
+        mu, log_std = self.enc(torch.cat([s, a], 1)).chunk(2, -1)
+        log_std = log_std.clamp(-4, 15)
+        std = log_std.exp()
+        z = mu + std * torch.randn_like(std)
+        recon = torch.tanh(self.dec(torch.cat([s, z], 1)))
+        kl = -0.5 * (1 + 2 * log_std - mu ** 2 - std ** 2).mean()
+        return F.mse_loss(recon, a) + 0.5 * kl
+
+    def sample(self, s):
+        z = torch.randn(len(s), self.latent).clamp(-0.5, 0.5)
+        return torch.tanh(self.dec(torch.cat([s, z], 1)))
+
+
+def soft_clipped(tq1, tq2, k, r, nd):
+    tq = 0.75 * torch.minimum(tq1, tq2) + 0.25 * torch.maximum(tq1, tq2)
+    return r + GAMMA * nd * tq.view(B, k).max(1, keepdim=True).values
+
+
+def bcq_part(out, k=10, phi=0.05):
+    torch.manual_seed(0)
+    s, a, r, s2, nd = batch()
+
+    def make(opt_how, polyak, ctx):
+        vae = Vae()
+        actor = mlp(OD + AD, [400, 300], AD)
+        actor_t = copy.deepcopy(actor)
+        q1, q2 = mlp(OD + AD, [400, 300], 1, 0.1), mlp(OD + AD, [400, 300], 1, 0.1)
+        q1t, q2t = copy.deepcopy(q1), copy.deepcopy(q2)
+        vopt = adam(vae.parameters(), 1e-3, opt_how)
+        aopt = adam(actor.parameters(), 1e-3, opt_how)
+        qopt = adam(list(q1.parameters()) + list(q2.parameters()), 1e-3, opt_how)
+
+        def perturb(net, st, at):
+            return (at + phi * torch.tanh(net(torch.cat([st, at], 1)))).clamp(-1, 1)
+
+        def step(_i):
+            vl = vae.loss(s, a)
+            vopt.zero_grad(set_to_none=True); vl.backward(); vopt.step()
+            with ctx():
+                s2r = s2.repeat_interleave(k, 0)
+                a2 = perturb(actor_t, s2r, vae.sample(s2r))
+                x2 = torch.cat([s2r, a2], 1)
+                y = soft_clipped(q1t(x2), q2t(x2), k, r, nd)
+            x = torch.cat([s, a], 1)
+            q1.train(); q2.train()
+            ql = F.mse_loss(q1(x), y) + F.mse_loss(q2(x), y)
+            qopt.zero_grad(set_to_none=True); ql.backward(); qopt.step()
+            with ctx():
+                sampled = vae.sample(s)
+            q1.eval()
+            al = -q1(torch.cat([s, perturb(actor, s, sampled)], 1)).mean()
+            aopt.zero_grad(set_to_none=True); al.backward(); aopt.step()
+            polyak([(q1, q1t), (q2, q2t), (actor, actor_t)])
+        return step
+
+    variants = {
+        "Adam loop, Polyak loop, no_grad": make("loop", polyak_loop, torch.no_grad),
+        "fused Adam, _foreach Polyak": make("fused", polyak_foreach, torch.no_grad),
+    }
+    out["bcq"] = summary(best_rates(variants, 8, 2, 1.0), "updates/s")
+    out["bcq_updates_per_s"] = out["bcq"]["best"]
+
+
+def laplacian_mmd(x, y, sigma=20.0):
+    # x, y: (B, k, AD)
+    def kern(u, v):
+        return torch.exp(-(u[:, :, None, :] - v[:, None, :, :]).abs().sum(-1) / (2 * sigma)).mean((1, 2))
+    return torch.sqrt(kern(x, x) + kern(y, y) - 2 * kern(x, y) + 1e-6)
+
+
+def bear_part(out, k=10):
+    torch.manual_seed(0)
+    s, a, r, s2, nd = batch()
+
+    def make(opt_how, polyak, ctx):
+        vae = Vae()
+        actor = TanhGaussian([400, 300])
+        actor_t = copy.deepcopy(actor)
+        q1, q2 = mlp(OD + AD, [400, 300], 1, 0.1), mlp(OD + AD, [400, 300], 1, 0.1)
+        q1t, q2t = copy.deepcopy(q1), copy.deepcopy(q2)
+        log_lagrange = torch.zeros(1, requires_grad=True)
+        vopt = adam(vae.parameters(), 1e-3, opt_how)
+        aopt = adam(actor.parameters(), 1e-4, opt_how)
+        qopt = adam(list(q1.parameters()) + list(q2.parameters()), 3e-4, opt_how)
+        lopt = adam([log_lagrange], 1e-3, opt_how)
+
+        def step(_i):
+            vl = vae.loss(s, a)
+            vopt.zero_grad(set_to_none=True); vl.backward(); vopt.step()
+            with ctx():
+                s2r = s2.repeat_interleave(k, 0)
+                a2, _ = actor_t(s2, k)
+                x2 = torch.cat([s2r, a2], 1)
+                y = soft_clipped(q1t(x2), q2t(x2), k, r, nd)
+            x = torch.cat([s, a], 1)
+            q1.train(); q2.train()
+            ql = F.mse_loss(q1(x), y) + F.mse_loss(q2(x), y)
+            qopt.zero_grad(set_to_none=True); ql.backward(); qopt.step()
+            with ctx():
+                behaviour = vae.sample(s.repeat_interleave(k, 0)).view(B, k, AD)
+            acts, _ = actor(s, k)
+            mmd = laplacian_mmd(acts.view(B, k, AD), behaviour)
+            q1.eval(); q2.eval()
+            xq = torch.cat([s, acts.view(B, k, AD)[:, 0]], 1)
+            qmin = torch.minimum(q1(xq), q2(xq))[:, 0]
+            lag = log_lagrange.exp().detach()
+            al = (-qmin + lag * mmd).mean()
+            aopt.zero_grad(set_to_none=True); al.backward(); aopt.step()
+            ll = -(log_lagrange.exp() * (mmd.detach().mean() - 0.05))
+            lopt.zero_grad(set_to_none=True); ll.backward(); lopt.step()
+            polyak([(q1, q1t), (q2, q2t), (actor, actor_t)])
+        return step
+
+    variants = {
+        "Adam loop, Polyak loop, no_grad": make("loop", polyak_loop, torch.no_grad),
+        "fused Adam, _foreach Polyak": make("fused", polyak_foreach, torch.no_grad),
+    }
+    out["bear"] = summary(best_rates(variants, 8, 2, 1.0), "updates/s")
+    out["bear_updates_per_s"] = out["bear"]["best"]
+
+
+# ---------------------------------------------------------------- d3rlpy
+
+def d3rlpy_part(out):
+    try:
+        import io, contextlib
+        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+            import d3rlpy
+            import numpy as np
+    except ImportError:
+        out["d3rlpy"] = "skipped: d3rlpy is not installed"
         return
-    for i in range(10):
-        update(i)
-    n = 100
-    t0 = time.perf_counter()
-    for i in range(n):
-        update(i)
-    out["td3bc_updates_per_s"] = n / (time.perf_counter() - t0)
+    out["d3rlpy_version"] = d3rlpy.__version__
+    rng = np.random.default_rng(0)
+    f32 = np.float32
+    mb = d3rlpy.dataset.TransitionMiniBatch(
+        observations=rng.standard_normal((B, OD)).astype(f32),
+        actions=rng.uniform(-1, 1, (B, AD)).astype(f32),
+        rewards=rng.standard_normal((B, 1)).astype(f32),
+        next_observations=rng.standard_normal((B, OD)).astype(f32),
+        next_actions=rng.uniform(-1, 1, (B, AD)).astype(f32),
+        terminals=np.zeros((B, 1), f32),
+        intervals=np.ones((B, 1), f32),
+        transitions=[],
+    )
+    enc = d3rlpy.models.VectorEncoderFactory
+    algos = {
+        "td3bc": d3rlpy.algos.TD3PlusBCConfig(
+            batch_size=B,
+            actor_encoder_factory=enc([256, 256]),
+            critic_encoder_factory=enc([256, 256], dropout_rate=0.1),
+        ),
+        "cql": d3rlpy.algos.CQLConfig(
+            batch_size=B,
+            n_action_samples=10,
+            actor_encoder_factory=enc([256, 256, 256]),
+            critic_encoder_factory=enc([256, 256, 256], dropout_rate=0.1),
+        ),
+    }
+    for name, cfg in algos.items():
+        algo = cfg.create(device="cpu:0")
+        algo.create_impl((OD,), AD)
+        rates = best_rates({"d3rlpy update": lambda _i, algo=algo: algo.update(mb)}, 40 if name == "td3bc" else 6, 2, 1.0)
+        out[f"d3rlpy_{name}"] = summary(rates, "updates/s")
+        out[f"d3rlpy_{name}_updates_per_s"] = out[f"d3rlpy_{name}"]["best"]
+
+
+PARTS = {"uada": uada_part, "td3bc": td3bc_part, "cql": cql_part, "bcq": bcq_part, "bear": bear_part, "d3rlpy": d3rlpy_part}
+
+
+def main():
+    out = {"torch": torch.__version__, "threads": THREADS}
+    parts = sys.argv[1:] or ["uada", "td3bc", "cql", "bcq", "bear"]
+    for p in parts:
+        name, _, arg = p.partition(":")
+        if name not in PARTS or (arg and (name != "uada" or arg not in ("10", "100"))):
+            print(json.dumps({"error": f"unknown part {p!r}; expected one of {sorted(PARTS)} (uada:10, uada:100 for one T)"}))
+            sys.exit(2)
+    for p in parts:
+        name, _, arg = p.partition(":")
+        if arg:
+            PARTS[name](out, int(arg))
+        else:
+            PARTS[name](out)
     print(json.dumps(out))
 
 

@@ -231,39 +231,45 @@ impl Augmenter {
         let chunk = self.params.chunk_rows;
         let starts: Vec<usize> = (0..rows).step_by(chunk).collect();
         let p = &self.params;
+        // With at least two chunks per thread the chunks alone keep every
+        // core busy, and their multiplies run serially (splitting them too
+        // only adds hand-offs: 10% at T = 100 on a 2-core Xeon); fewer
+        // chunks split their multiplies over the pool instead.
+        let coarse = starts.len() >= 2 * rayon::current_num_threads();
         let parts: Vec<(Vec<f32>, Vec<f64>, Vec<f64>)> = starts
             .par_iter()
             .map(|&start| {
-                let end = (start + chunk).min(rows);
-                let n = end - start;
-                let mut rng = MaskRng::new(batch_seed ^ (start as u64).wrapping_mul(0xD6E8_FEB8_6659_FD93));
-                let mut obs_n = src.obs[start * od..end * od].to_vec();
-                snap.normalizer.normalize(&mut obs_n);
-                let action = &src.action[start * ad..end * ad];
-                let (vars, eps): (Vec<f64>, Vec<f64>) = match p.method {
-                    Method::Uada => {
-                        let mut next_n = src.next_obs[start * od..end * od].to_vec();
-                        snap.normalizer.normalize(&mut next_n);
-                        let not_done: Vec<f32> = src.terminal[start..end]
-                            .iter()
-                            .map(|&d| if d { 0.0 } else { 1.0 })
-                            .collect();
-                        let v = crate::learner::snapshot::uncertainty(
-                            snap,
-                            &p.mc_spec(),
-                            &obs_n,
-                            action,
-                            &src.reward[start..end],
-                            &next_n,
-                            &not_done,
-                            n,
-                            &mut rng,
-                        );
-                        let e = v.iter().map(|&v| p.epsilon_for(v)).collect();
-                        (v, e)
-                    }
-                    Method::Adversarial => (vec![0.0; n], vec![p.adversarial_epsilon; n]),
-                    Method::Gaussian | Method::None => (vec![0.0; n], vec![p.gaussian_std; n]),
+                let work = || {
+                    let end = (start + chunk).min(rows);
+                    let n = end - start;
+                    let mut rng = MaskRng::new(batch_seed ^ (start as u64).wrapping_mul(0xD6E8_FEB8_6659_FD93));
+                    let mut obs_n = src.obs[start * od..end * od].to_vec();
+                    snap.normalizer.normalize(&mut obs_n);
+                    let action = &src.action[start * ad..end * ad];
+                    let (vars, eps): (Vec<f64>, Vec<f64>) = match p.method {
+                        Method::Uada => {
+                            let mut next_n = src.next_obs[start * od..end * od].to_vec();
+                            snap.normalizer.normalize(&mut next_n);
+                            let not_done: Vec<f32> = src.terminal[start..end]
+                                .iter()
+                                .map(|&d| if d { 0.0 } else { 1.0 })
+                                .collect();
+                            let v = crate::learner::snapshot::uncertainty(
+                                snap,
+                                &p.mc_spec(),
+                                &obs_n,
+                                action,
+                                &src.reward[start..end],
+                                &next_n,
+                                &not_done,
+                                n,
+                                &mut rng,
+                            );
+                            let e = v.iter().map(|&v| p.epsilon_for(v)).collect();
+                            (v, e)
+                        }
+                        Method::Adversarial => (vec![0.0; n], vec![p.adversarial_epsilon; n]),
+                        Method::Gaussian | Method::None => (vec![0.0; n], vec![p.gaussian_std; n]),
                 };
                 let mut new_obs = obs_n.clone();
                 match p.method {
@@ -284,6 +290,12 @@ impl Augmenter {
                 }
                 snap.normalizer.denormalize(&mut new_obs);
                 (new_obs, vars, eps)
+                };
+                if coarse {
+                    crate::nn::serial(work)
+                } else {
+                    work()
+                }
             })
             .collect();
         // Everything but the state and the provenance is the source's.

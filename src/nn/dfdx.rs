@@ -42,13 +42,17 @@ impl Mlp {
         let p = self.spec.dropout;
         let layers = self.host_w.len();
         let (weights, biases) = self.tensors();
+        let masks = match &mut pass {
+            Pass::Stochastic(rng) if p > 0.0 => Some(super::mask::PassMask::draw(rng, p)),
+            _ => None,
+        };
         for (i, (w, b)) in weights.iter().zip(biases).enumerate() {
             let drop_here = p > 0.0 && (i > 0 || self.spec.dropout_on_input);
             if drop_here {
-                if let Pass::Stochastic(rng) = &mut pass {
+                if let Some(pm) = &masks {
                     let (n, width) = *x.shape();
                     let mut m = vec![0.0f32; n * width];
-                    rng.fill_mask(&mut m, p);
+                    pm.fill(i, width, 0, &mut m);
                     let mask = self.dfdx.dev.tensor_from_vec(m, (n, width));
                     x = x * mask;
                 }

@@ -15,16 +15,38 @@ pub(super) enum Layout {
     GW,
 }
 
+/// A forward layer's work after its multiply: `dst ← mask ⊙ act(dst + bias)`
+/// with the mask of the next layer's input ([`super::mask`]), fused into
+/// the AVX-512 kernel's stores, or one pass over `dst` elsewhere.
+pub(super) struct Epilogue<'a> {
+    pub bias: &'a [f32],
+    pub relu: bool,
+    /// The pass's masks and the layer whose input `dst` is.
+    pub mask: Option<(&'a super::mask::PassMask, usize)>,
+}
+
 /// `dst (+)= a·b` in one of the layouts, on the current rayon pool.
 #[allow(clippy::too_many_arguments)]
 pub(super) fn gemm_into(dst: &mut [f32], a: &[f32], b: &[f32], m: usize, n: usize, k: usize, layout: Layout, accumulate: bool) {
+    gemm_then(dst, a, b, m, n, k, layout, accumulate, None)
+}
+
+/// [`gemm_into`], then `epilogue` on `dst` (`m × n`).
+#[allow(clippy::too_many_arguments)]
+pub(super) fn gemm_then(dst: &mut [f32], a: &[f32], b: &[f32], m: usize, n: usize, k: usize, layout: Layout, accumulate: bool, epilogue: Option<Epilogue<'_>>) {
     assert_eq!(dst.len(), m * n);
+    if let Some(e) = &epilogue {
+        assert_eq!(e.bias.len(), n, "one bias per output column");
+    }
     if m == 0 || n == 0 {
         return;
     }
     if k == 0 {
         if !accumulate {
             dst.iter_mut().for_each(|v| *v = 0.0);
+        }
+        if let Some(e) = epilogue {
+            apply_epilogue(dst, n, &e);
         }
         return;
     }
@@ -46,12 +68,18 @@ pub(super) fn gemm_into(dst: &mut [f32], a: &[f32], b: &[f32], m: usize, n: usiz
     let threads = if SERIAL_GEMM.with(|c| c.get()) { 1 } else { rayon::current_num_threads() };
     #[cfg(target_arch = "x86_64")]
     if crate::nn::sgemm::available() {
-        use crate::nn::sgemm::{sgemm, Operand};
+        use crate::nn::sgemm::{sgemm_then, Operand};
         // SAFETY: AVX-512 is present; the asserts above keep every element
         // the strides describe inside the buffers, and dst is a separate
         // m × n row-major buffer.
         unsafe {
-            sgemm(
+            let epi = epilogue.map(|e| crate::nn::sgemm::Epilogue {
+                bias: e.bias.as_ptr(),
+                relu: e.relu,
+                mask: e.mask.map(|(pm, layer)| (pm.layer(layer), pm.threshold, pm.keep)),
+                row0: 0,
+            });
+            sgemm_then(
                 m,
                 n,
                 k,
@@ -61,6 +89,7 @@ pub(super) fn gemm_into(dst: &mut [f32], a: &[f32], b: &[f32], m: usize, n: usiz
                 Operand { ptr: a.as_ptr(), cs: lhs_cs, rs: lhs_rs },
                 Operand { ptr: b.as_ptr(), cs: rhs_cs, rs: rhs_rs },
                 threads,
+                epi,
             );
         }
         return;
@@ -96,6 +125,24 @@ pub(super) fn gemm_into(dst: &mut [f32], a: &[f32], b: &[f32], m: usize, n: usiz
             par,
         );
     }
+    if let Some(e) = epilogue {
+        apply_epilogue(dst, n, &e);
+    }
+}
+
+/// The epilogue as a pass over `dst` (where the kernel does not fuse it).
+fn apply_epilogue(dst: &mut [f32], n: usize, e: &Epilogue<'_>) {
+    for row in dst.chunks_exact_mut(n) {
+        for (v, &b) in row.iter_mut().zip(e.bias) {
+            *v += b;
+            if e.relu {
+                *v = v.max(0.0);
+            }
+        }
+    }
+    if let Some((pm, layer)) = e.mask {
+        pm.apply(layer, n, dst);
+    }
 }
 
 /// `rayon::join` whose two halves run on this thread's backend (a stolen
@@ -110,6 +157,12 @@ pub fn join<A: Send, B: Send>(a: impl FnOnce() -> A + Send, b: impl FnOnce() -> 
 
 thread_local! {
     static SERIAL_GEMM: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// Runs `f` with this thread's multiplies kept serial (work already split
+/// over the pool at a coarser grain).
+pub fn serial<R>(f: impl FnOnce() -> R) -> R {
+    serially(backend(), f)
 }
 
 /// Runs `f` on backend `be` with this thread's multiplies kept serial.

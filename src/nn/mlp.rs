@@ -9,7 +9,8 @@ use rand::{Rng, SeedableRng};
 use crate::error::Result;
 
 use super::dfdx::DfdxParams;
-use super::matmul::{gemm_into, Layout};
+use super::mask::PassMask;
+use super::matmul::{gemm_into, gemm_then, Epilogue, Layout};
 use super::{backend, Activation, Backend, Checkpoint, MlpSpec, Needs, Pass, Vjp};
 
 /// A multi-layer perceptron with runtime widths.
@@ -148,56 +149,41 @@ impl Mlp {
         self.kept_forward(input, n, pass)
     }
 
-    /// Forward only: after each layer's gemm one pass adds the bias, applies
-    /// the activation and multiplies by the next layer's dropout mask, drawn
-    /// on the fly in the same order as [`MaskRng::fill_mask`] would draw it.
+    /// Forward only: each layer's multiply adds the bias, applies ReLU and
+    /// multiplies by the next layer's dropout mask as it stores each tile
+    /// ([`super::matmul::Epilogue`]); a tanh network takes one more pass.
     fn fused_forward(&self, input: &[f32], n: usize, mut pass: Pass<'_>) -> Vec<f32> {
         let p = self.spec.dropout;
         let layers = self.host_w.len();
+        let masks = match &mut pass {
+            Pass::Stochastic(rng) if p > 0.0 => Some(PassMask::draw(rng, p)),
+            _ => None,
+        };
         let mut x = take_buf(input.len());
         x.copy_from_slice(input);
-        if p > 0.0 && self.spec.dropout_on_input {
-            if let Pass::Stochastic(rng) = &mut pass {
-                let mut m = take_buf(x.len());
-                rng.fill_mask(&mut m, p);
-                x.iter_mut().zip(&m).for_each(|(v, k)| *v *= k);
-                give_buf(m);
-            }
+        if let (Some(pm), true) = (&masks, self.spec.dropout_on_input) {
+            pm.apply(0, self.spec.input, &mut x);
         }
         for i in 0..layers {
             let b = &self.host_b[i];
             let (out_w, in_w) = (b.len(), self.host_w[i].len() / b.len().max(1));
             let mut y = take_buf(n * out_w);
-            gemm_into(&mut y, &x, &self.host_w[i], n, out_w, in_w, Layout::XWt, false);
             let last = i + 1 == layers;
+            let relu = !last && self.spec.activation == Activation::Relu;
+            let epilogue = Epilogue {
+                bias: b,
+                relu,
+                mask: if relu { masks.as_ref().map(|pm| (pm, i + 1)) } else { None },
+            };
+            gemm_then(&mut y, &x, &self.host_w[i], n, out_w, in_w, Layout::XWt, false, Some(epilogue));
             if last {
-                for row in y.chunks_exact_mut(out_w) {
-                    for (v, &bk) in row.iter_mut().zip(b) {
-                        let z = *v + bk;
-                        *v = match self.spec.tanh_output_scale {
-                            Some(scale) => z.tanh() * scale,
-                            None => z,
-                        };
-                    }
+                if let Some(scale) = self.spec.tanh_output_scale {
+                    y.iter_mut().for_each(|v| *v = v.tanh() * scale);
                 }
-            } else {
-                let act = self.spec.activation;
-                let f = |z: f32| match act {
-                    Activation::Relu => z.max(0.0),
-                    Activation::Tanh => z.tanh(),
-                };
-                for row in y.chunks_exact_mut(out_w) {
-                    for (v, &bk) in row.iter_mut().zip(b) {
-                        *v = f(*v + bk);
-                    }
-                }
-                // The next layer's input mask: the draws of `fill_mask`
-                // over the whole `n × out` buffer, as `kept_forward` makes.
-                if let (Pass::Stochastic(rng), true) = (&mut pass, p > 0.0) {
-                    let mut m = take_buf(y.len());
-                    rng.fill_mask(&mut m, p);
-                    y.iter_mut().zip(&m).for_each(|(v, k)| *v *= k);
-                    give_buf(m);
+            } else if !relu {
+                y.iter_mut().for_each(|v| *v = v.tanh());
+                if let Some(pm) = &masks {
+                    pm.apply(i + 1, out_w, &mut y);
                 }
             }
             give_buf(std::mem::replace(&mut x, y));
@@ -208,17 +194,11 @@ impl Mlp {
         out
     }
 
-    /// How many outputs of a [`MaskRng`] one stochastic forward pass over
-    /// `n` rows draws on the fast path (one [`MaskRng::fill_mask`] per
-    /// dropped layer input, four elements per output), so that passes of
-    /// two networks can run at once on generators split at that point.
-    pub fn mask_draws(&self, n: usize) -> u64 {
-        if self.spec.dropout <= 0.0 {
-            return 0;
-        }
-        let widths = self.spec.widths();
-        let first = usize::from(!self.spec.dropout_on_input);
-        widths[first..widths.len() - 1].iter().map(|&w| (n * w).div_ceil(4) as u64).sum()
+    /// How many outputs of a [`MaskRng`] one stochastic forward pass draws:
+    /// one key when the network has dropout ([`super::mask`]), so that
+    /// passes of two networks can run at once on generators split there.
+    pub fn mask_draws(&self, _n: usize) -> u64 {
+        u64::from(self.spec.dropout > 0.0)
     }
 
     /// Forward keeping every layer's input, mask and output for the backward pass.
@@ -227,6 +207,10 @@ impl Mlp {
         let p = self.spec.dropout;
         let layers = self.host_w.len();
         let mut trace = KeptPass::default();
+        let masks = match &mut pass {
+            Pass::Stochastic(rng) if p > 0.0 => Some(PassMask::draw(rng, p)),
+            _ => None,
+        };
         let mut x = take_buf(input.len());
         x.copy_from_slice(input);
         for i in 0..layers {
@@ -234,9 +218,9 @@ impl Mlp {
             let drop_here = p > 0.0 && (i > 0 || self.spec.dropout_on_input);
             let mut mask = None;
             if drop_here {
-                if let Pass::Stochastic(rng) = &mut pass {
+                if let Some(pm) = &masks {
                     let mut m = take_buf(n * in_w);
-                    rng.fill_mask(&mut m, p);
+                    pm.fill(i, in_w, 0, &mut m);
                     for (v, k) in x.iter_mut().zip(&m) {
                         *v *= k;
                     }

@@ -8,21 +8,24 @@
 //! [`Adam`], [`Graph`] and plain `f32` slices.
 //!
 //! Weights are stored as `[out, in]`, like `torch.nn.Linear`, so checkpoints
-//! load in PyTorch unchanged. Dropout (MC dropout) multiplies by a mask drawn
-//! from a fast counter-free generator ([`MaskRng`]) instead of dfdx's
-//! per-element ChaCha draw; a mask keeps an element with probability `1 − p`
-//! and scales kept elements by `1/(1 − p)`.
+//! load in PyTorch unchanged. Dropout (MC dropout) multiplies by a mask
+//! hashed from a per-pass key and each element's position ([`mask`])
+//! instead of dfdx's per-element ChaCha draw, so the AVX-512 kernel can
+//! apply it as it stores each tile; a mask keeps an element with
+//! probability `1 − p` and scales kept elements by `1/(1 − p)`.
 //!
 //! Files: [`mlp`] (the network and its fast forward and backward passes),
 //! [`dfdx`] (dfdx's tensor ops and tape for the same network, the
 //! reference path, and [`Graph`] losses; the only file that names dfdx),
 //! [`matmul`] (the one multiply every layer calls, dispatched to
-//! [`sgemm`] or the `gemm` crate), [`sgemm`] (the AVX-512 kernel),
-//! [`rng`] (MC-dropout masks), [`adam`] and [`safetensors`] (checkpoints
+//! [`sgemm`] or the `gemm` crate), [`sgemm`] (the AVX-512 kernel, its
+//! fused bias/ReLU/dropout epilogue and its start-up tuning), [`mask`]
+//! (MC-dropout masks), [`rng`] (the generator of noise and mask keys), [`adam`] and [`safetensors`] (checkpoints
 //! named as PyTorch names them).
 
 pub mod adam;
 pub mod dfdx;
+pub mod mask;
 pub mod matmul;
 pub mod mlp;
 pub mod rng;
@@ -32,7 +35,7 @@ pub mod sgemm;
 
 pub use adam::Adam;
 pub use dfdx::{matmul_gflops, GradientSet, Graph};
-pub use matmul::join;
+pub use matmul::{join, serial};
 pub use mlp::Mlp;
 pub use rng::MaskRng;
 pub use safetensors::Checkpoint;

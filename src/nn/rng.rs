@@ -1,9 +1,8 @@
-//! The generator of MC-dropout masks and noise (xoshiro256++).
+//! The generator of noise, sampling and MC-dropout mask keys (xoshiro256++).
 
-/// Fast generator for dropout masks and noise (xoshiro256++).
-///
-/// dfdx's own dropout draws one ChaCha number per element, which costs about
-/// as much as the matmuls it guards; this draws 4 mask elements per `u64`.
+/// Fast generator for noise, sampling and the keys of dropout masks
+/// (xoshiro256++); the masks themselves are hashed from a key and each
+/// element's position ([`super::mask`]).
 #[derive(Debug, Clone)]
 pub struct MaskRng {
     s: [u64; 4],
@@ -69,32 +68,10 @@ impl MaskRng {
         ((self.next_u64() as u128 * n as u128) >> 64) as u64
     }
 
-    /// Fills `out` with a dropout mask: 0 with probability `p`, else `1/(1−p)`.
     /// Advances the generator by `draws` outputs, as if they were drawn.
     pub fn discard(&mut self, draws: u64) {
         for _ in 0..draws {
             self.next_u64();
-        }
-    }
-
-    pub fn fill_mask(&mut self, out: &mut [f32], p: f32) {
-        let threshold = (p as f64 * 65536.0).round() as u32;
-        let keep = 1.0 / (1.0 - p);
-        let mut chunks = out.chunks_exact_mut(4);
-        for c in &mut chunks {
-            let r = self.next_u64();
-            for (k, v) in c.iter_mut().enumerate() {
-                let lane = ((r >> (16 * k)) & 0xFFFF) as u32;
-                *v = if lane >= threshold { keep } else { 0.0 };
-            }
-        }
-        let rest = chunks.into_remainder();
-        if !rest.is_empty() {
-            let r = self.next_u64();
-            for (k, v) in rest.iter_mut().enumerate() {
-                let lane = ((r >> (16 * k)) & 0xFFFF) as u32;
-                *v = if lane >= threshold { keep } else { 0.0 };
-            }
         }
     }
 }

@@ -13,25 +13,85 @@
 //! three layouts the backward pass needs (`X·Wᵀ`, `Gᵀ·X`, `G·W`) need no
 //! transposed copies. `k` is cut into blocks of [`KC`]; each block packs `B`
 //! into panels of [`NR`] columns (zero-padded; a transposed `B` with AVX-512
-//! gathers), and the micro-kernel keeps an `MR × NR` tile of `C` in 16
+//! gathers), and the micro-kernel keeps an `mr × NR` tile of `C` in `2·mr`
 //! registers while it broadcasts `A`'s elements straight from `A` (its rows
 //! or columns stay in L1 across a tile). Outputs at most six columns wide
 //! (a network's last layer) take a dot-product path instead of a tile that
-//! would waste most of its lanes.
+//! would waste most of its lanes. A forward layer's bias, ReLU and dropout
+//! mask are applied to each tile before it is stored ([`Epilogue`]).
 //!
-//! Results do not depend on the thread count: threads split rows and column
-//! panels, never `k`, so every element sums its products in the same order.
+//! The tile height `mr` is measured, not assumed ([`tuning`]): at first use
+//! each of [`MR_CANDIDATES`] runs a layer-sized multiply and the fastest is
+//! kept. (Profiling on an Intel Xeon found the tile shape worth a few per
+//! cent either way, 8 rows best on the AMD EPYC it was first tuned on; what
+//! had held UADA to 43% of the ceiling there was the work outside the
+//! multiply, now in the epilogue: see [`super::mask`].)
+//!
+//! Results do not depend on the thread count or the tile height: threads
+//! split rows and column panels, never `k`, and every element sums its
+//! products in the same order for any `mr`.
 
 use std::arch::x86_64::*;
 
 use rayon::prelude::*;
 
-/// Rows of `C` per micro-tile.
+use super::mask::{simd::group_masks, LayerKey, GROUP};
+
+/// Rows of `C` per micro-tile where nothing was measured (no AVX-512).
 pub const MR: usize = 8;
 /// Columns of `C` per micro-tile (two 16-lane registers).
 pub const NR: usize = 32;
 /// Depth of one packed block.
 pub const KC: usize = 256;
+
+/// Micro-tile rows and depth block in force, and how they were chosen.
+#[derive(Clone, Copy, Debug)]
+pub struct Tuning {
+    /// Rows of `C` per micro-tile (`2·mr` accumulators of 16 lanes).
+    pub mr: usize,
+    /// Depth block. Fixed at [`KC`]: it sets the order in which each element
+    /// sums its products, so choosing it per machine would change results.
+    pub kc: usize,
+    /// GFLOP/s each of [`MR_CANDIDATES`] reached at start-up (one thread,
+    /// best of several calls); zeros when `UADA_SGEMM_MR` chose.
+    pub measured: [f64; MR_CANDIDATES.len()],
+}
+
+/// Micro-tile heights tried at start-up. All keep the tile in registers
+/// (14 rows: 28 accumulators, two of `B`, one broadcast).
+pub const MR_CANDIDATES: [usize; 4] = [6, 8, 12, 14];
+
+/// The tuning in force: `UADA_SGEMM_MR` if set (1–14), otherwise the
+/// candidate height that ran a layer-sized multiply (384 × 256 · 256, the
+/// 3×256 critics' shape) fastest on this machine, measured once, on first
+/// use, in about 20 ms. The micro-tile height changes only speed: every
+/// element sums its products in the same order for any height.
+pub fn tuning() -> Tuning {
+    static T: std::sync::OnceLock<Tuning> = std::sync::OnceLock::new();
+    *T.get_or_init(|| {
+        let forced = std::env::var("UADA_SGEMM_MR").ok().and_then(|v| v.parse::<usize>().ok()).filter(|mr| (1..=14).contains(mr));
+        match forced {
+            Some(mr) => Tuning { mr, kc: KC, measured: [0.0; MR_CANDIDATES.len()] },
+            None if available() => autotune(),
+            None => Tuning { mr: MR, kc: KC, measured: [0.0; MR_CANDIDATES.len()] },
+        }
+    })
+}
+
+/// Times each of [`MR_CANDIDATES`] on one thread, rounds interleaved so a
+/// burst of load on a shared machine hits every candidate alike, and keeps
+/// the fastest (best call of each).
+fn autotune() -> Tuning {
+    let mut measured = [0.0f64; MR_CANDIDATES.len()];
+    for _round in 0..3 {
+        for (i, &mr) in MR_CANDIDATES.iter().enumerate() {
+            let g = gflops_with(Tuning { mr, kc: KC, measured: [0.0; MR_CANDIDATES.len()] }, 384, 256, 256, 3, 1).unwrap_or(0.0);
+            measured[i] = measured[i].max(g);
+        }
+    }
+    let best = (0..MR_CANDIDATES.len()).max_by(|&a, &b| measured[a].total_cmp(&measured[b])).unwrap_or(1);
+    Tuning { mr: MR_CANDIDATES[best], kc: KC, measured }
+}
 
 /// Whether this CPU runs the AVX-512 kernel (checked once).
 pub fn available() -> bool {
@@ -106,7 +166,7 @@ fn scratch(slot: &'static std::thread::LocalKey<std::cell::Cell<Vec<f32>>>, len:
 /// tasks that use each panel, or in parallel beforehand); a task takes
 /// blocks of up to [`MC`] rows of `A` (they stay in L2) and, for each panel
 /// of `B` in its share (the panel stays in L1), runs the micro-kernel down
-/// the block's strips of [`MR`] rows.
+/// the block's strips of `mr` rows.
 ///
 /// # Safety
 /// The CPU must support AVX-512F ([`available`]); every element the
@@ -114,23 +174,87 @@ fn scratch(slot: &'static std::thread::LocalKey<std::cell::Cell<Vec<f32>>>, len:
 /// `a` or `b`, and `ldc ≥ n`.
 #[allow(clippy::too_many_arguments)]
 pub unsafe fn sgemm(m: usize, n: usize, k: usize, c: *mut f32, ldc: usize, accumulate: bool, a: Operand, b: Operand, threads: usize) {
+    sgemm_then(m, n, k, c, ldc, accumulate, a, b, threads, None)
+}
+
+/// What the kernel does to a tile of a layer's output before storing it:
+/// `y = mask ⊙ act(acc + bias)`, so the forward pass needs no second pass
+/// over its output. The mask is [`super::mask`]'s for the output viewed as
+/// the next layer's input, rows counted from `row0`.
+#[derive(Clone, Copy)]
+pub struct Epilogue {
+    /// `n` biases.
+    pub bias: *const f32,
+    pub relu: bool,
+    /// Key words, threshold and keep scale of the mask.
+    pub mask: Option<(LayerKey, u32, f32)>,
+    /// Global index of `C`'s first row (for the mask's counters).
+    pub row0: usize,
+}
+// SAFETY: the bias is only read while `sgemm_then` runs.
+unsafe impl Send for Epilogue {}
+unsafe impl Sync for Epilogue {}
+
+impl Epilogue {
+    /// The epilogue of one element (the paths that do not fuse it).
+    #[inline]
+    unsafe fn scalar(&self, v: f32, n: usize, i: usize, j: usize) -> f32 {
+        let mut v = v + *self.bias.add(j);
+        if self.relu {
+            v = v.max(0.0);
+        }
+        if let Some((k, threshold, keep)) = self.mask {
+            let groups = n.div_ceil(GROUP);
+            let (g, o) = (j / GROUP, j % GROUP);
+            let h = super::mask::hash(k, (((self.row0 + i) * groups + g) * 16 + o % 16) as u32);
+            let half = if o < 16 { h & 0xFFFF } else { h >> 16 };
+            v = if half >= threshold { v * keep } else { 0.0 };
+        }
+        v
+    }
+}
+
+/// [`sgemm`], then `epilogue` on every element of `C` (fused into the
+/// kernel's stores on the last depth block).
+///
+/// # Safety
+/// As [`sgemm`]; `epilogue.bias` must point at `n` floats.
+#[allow(clippy::too_many_arguments)]
+pub unsafe fn sgemm_then(m: usize, n: usize, k: usize, c: *mut f32, ldc: usize, accumulate: bool, a: Operand, b: Operand, threads: usize, epilogue: Option<Epilogue>) {
+    sgemm_tuned(tuning(), m, n, k, c, ldc, accumulate, a, b, threads, epilogue)
+}
+
+/// [`sgemm_then`] with the given micro-tile rows and depth block.
+///
+/// # Safety
+/// As [`sgemm_then`]; `tune.mr` in `1..=14`, `tune.kc ≥ 1`.
+#[allow(clippy::too_many_arguments)]
+pub unsafe fn sgemm_tuned(tune: Tuning, m: usize, n: usize, k: usize, c: *mut f32, ldc: usize, accumulate: bool, a: Operand, b: Operand, threads: usize, epilogue: Option<Epilogue>) {
     if m == 0 || n == 0 {
         return;
     }
-    if k == 0 {
-        if !accumulate {
+    if k == 0 && !accumulate {
+        for i in 0..m {
+            std::ptr::write_bytes(c.add(i * ldc), 0, n);
+        }
+    }
+    if k == 0 || (n <= NARROW && a.cs == 1 && b.rs == 1) {
+        if k > 0 {
+            narrow(m, n, k, c, ldc, accumulate, a, b, threads);
+        }
+        if let Some(e) = epilogue {
             for i in 0..m {
-                std::ptr::write_bytes(c.add(i * ldc), 0, n);
+                for j in 0..n {
+                    let v = c.add(i * ldc + j);
+                    *v = e.scalar(*v, n, i, j);
+                }
             }
         }
         return;
     }
-    if n <= NARROW && a.cs == 1 && b.rs == 1 {
-        narrow(m, n, k, c, ldc, accumulate, a, b, threads);
-        return;
-    }
     let panels = n.div_ceil(NR);
-    let (mut pb, off) = scratch(&PACKED_B, panels * NR * KC.min(k));
+    let (mr, kcmax) = (tune.mr, tune.kc);
+    let (mut pb, off) = scratch(&PACKED_B, panels * NR * kcmax.min(k));
     let c_ptr = SendPtr(c);
     let a_op = SendOperand(a);
     let b_op = SendOperand(b);
@@ -152,8 +276,9 @@ pub unsafe fn sgemm(m: usize, n: usize, k: usize, c: *mut f32, ldc: usize, accum
     let per_chunk = panels.div_ceil(chunks);
     let mut p0 = 0;
     while p0 < k {
-        let kc = KC.min(k - p0);
+        let kc = kcmax.min(k - p0);
         let load_c = accumulate || p0 > 0;
+        let epi = if p0 + kc == k { epilogue } else { None };
         let packed = SendPtr(pb.as_mut_ptr().add(off));
         // Rows i0..i1 against panels first..last (already packed).
         let compute = |i0: usize, i1: usize, first: usize, last: usize| {
@@ -163,10 +288,11 @@ pub unsafe fn sgemm(m: usize, n: usize, k: usize, c: *mut f32, ldc: usize, accum
                 for j in first..last {
                     let cols = NR.min(n - j * NR);
                     let bp = packed.get().add(j * NR * kc) as *const f32;
-                    for r0 in (blk..blk + rows).step_by(MR) {
+                    for r0 in (blk..blk + rows).step_by(mr) {
                         let dst = c_ptr.get().add(r0 * ldc + j * NR);
                         let at = Operand { ptr: a.ptr.offset(r0 as isize * a.rs + p0 as isize * a.cs), ..a };
-                        kernel_dispatch(MR.min(blk + rows - r0), kc, at, bp, dst, ldc, cols, load_c);
+                        let tile_epi = epi.map(|e| TileEpilogue { e, row: r0, group: j, groups: panels });
+                        kernel_dispatch(mr.min(blk + rows - r0), kc, at, bp, dst, ldc, cols, load_c, tile_epi);
                     }
                 }
             }
@@ -297,24 +423,44 @@ unsafe fn pack_panel(panel: &mut [f32], b: Operand, p0: usize, kc: usize, n: usi
     }
 }
 
+/// The epilogue as one tile sees it: its first row (in `C`) and its
+/// column group (the panel index; panels are [`GROUP`] columns wide).
+#[derive(Clone, Copy)]
+struct TileEpilogue {
+    e: Epilogue,
+    row: usize,
+    group: usize,
+    groups: usize,
+}
+
+const _: () = assert!(NR == GROUP, "a panel is one mask group");
+
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-unsafe fn kernel_dispatch(rows: usize, kc: usize, a: Operand, bp: *const f32, c: *mut f32, ldc: usize, cols: usize, load_c: bool) {
+unsafe fn kernel_dispatch(rows: usize, kc: usize, a: Operand, bp: *const f32, c: *mut f32, ldc: usize, cols: usize, load_c: bool, epi: Option<TileEpilogue>) {
     match rows {
-        8 => kernel::<8>(kc, a, bp, c, ldc, cols, load_c),
-        7 => kernel::<7>(kc, a, bp, c, ldc, cols, load_c),
-        6 => kernel::<6>(kc, a, bp, c, ldc, cols, load_c),
-        5 => kernel::<5>(kc, a, bp, c, ldc, cols, load_c),
-        4 => kernel::<4>(kc, a, bp, c, ldc, cols, load_c),
-        3 => kernel::<3>(kc, a, bp, c, ldc, cols, load_c),
-        2 => kernel::<2>(kc, a, bp, c, ldc, cols, load_c),
-        _ => kernel::<1>(kc, a, bp, c, ldc, cols, load_c),
+        14 => kernel::<14>(kc, a, bp, c, ldc, cols, load_c, epi),
+        13 => kernel::<13>(kc, a, bp, c, ldc, cols, load_c, epi),
+        12 => kernel::<12>(kc, a, bp, c, ldc, cols, load_c, epi),
+        11 => kernel::<11>(kc, a, bp, c, ldc, cols, load_c, epi),
+        10 => kernel::<10>(kc, a, bp, c, ldc, cols, load_c, epi),
+        9 => kernel::<9>(kc, a, bp, c, ldc, cols, load_c, epi),
+        8 => kernel::<8>(kc, a, bp, c, ldc, cols, load_c, epi),
+        7 => kernel::<7>(kc, a, bp, c, ldc, cols, load_c, epi),
+        6 => kernel::<6>(kc, a, bp, c, ldc, cols, load_c, epi),
+        5 => kernel::<5>(kc, a, bp, c, ldc, cols, load_c, epi),
+        4 => kernel::<4>(kc, a, bp, c, ldc, cols, load_c, epi),
+        3 => kernel::<3>(kc, a, bp, c, ldc, cols, load_c, epi),
+        2 => kernel::<2>(kc, a, bp, c, ldc, cols, load_c, epi),
+        _ => kernel::<1>(kc, a, bp, c, ldc, cols, load_c, epi),
     }
 }
 
-/// One `R × NR` tile: `c (+)= Σ_p ap[p,·] ⊗ bp[p,·]`, storing `cols` columns.
+/// One `R × NR` tile: `c (+)= Σ_p ap[p,·] ⊗ bp[p,·]`, then the epilogue,
+/// storing `cols` columns.
+#[allow(clippy::too_many_arguments)]
 #[target_feature(enable = "avx512f")]
-unsafe fn kernel<const R: usize>(kc: usize, a: Operand, bp: *const f32, c: *mut f32, ldc: usize, cols: usize, load_c: bool) {
+unsafe fn kernel<const R: usize>(kc: usize, a: Operand, bp: *const f32, c: *mut f32, ldc: usize, cols: usize, load_c: bool, epi: Option<TileEpilogue>) {
     let mut lo = [_mm512_setzero_ps(); R];
     let mut hi = [_mm512_setzero_ps(); R];
     // `A` is read in place (each element broadcast once per tile): its
@@ -345,6 +491,22 @@ unsafe fn kernel<const R: usize>(kc: usize, a: Operand, bp: *const f32, c: *mut 
             v0 = _mm512_add_ps(_mm512_maskz_loadu_ps(m0, row), v0);
             v1 = _mm512_add_ps(_mm512_maskz_loadu_ps(m1, row_hi), v1);
         }
+        if let Some(t) = epi {
+            let bias = t.e.bias.add(t.group * NR);
+            v0 = _mm512_add_ps(v0, _mm512_maskz_loadu_ps(m0, bias));
+            v1 = _mm512_add_ps(v1, _mm512_maskz_loadu_ps(m1, bias.wrapping_add(16)));
+            if t.e.relu {
+                v0 = _mm512_max_ps(v0, _mm512_setzero_ps());
+                v1 = _mm512_max_ps(v1, _mm512_setzero_ps());
+            }
+            if let Some((key, threshold, keep)) = t.e.mask {
+                let base = (((t.e.row0 + t.row + r) * t.groups + t.group) * 16) as u32;
+                let (k0, k1) = group_masks(key, base, threshold);
+                let keep = _mm512_set1_ps(keep);
+                v0 = _mm512_maskz_mul_ps(k0, v0, keep);
+                v1 = _mm512_maskz_mul_ps(k1, v1, keep);
+            }
+        }
         _mm512_mask_storeu_ps(row, m0, v0);
         _mm512_mask_storeu_ps(row_hi, m1, v1);
     }
@@ -356,19 +518,29 @@ pub fn gflops(m: usize, k: usize, n: usize, reps: usize) -> Option<f64> {
     if !available() {
         return None;
     }
+    gflops_with(tuning(), m, k, n, reps, rayon::current_num_threads())
+}
+
+/// [`gflops`] under a given tuning and thread count; the best of `reps`
+/// timed calls.
+pub fn gflops_with(tune: Tuning, m: usize, k: usize, n: usize, reps: usize, threads: usize) -> Option<f64> {
+    if !available() {
+        return None;
+    }
     let a = vec![0.5f32; m * k];
     let b = vec![0.25f32; k * n];
     let mut c = vec![0.0f32; m * n];
-    let threads = rayon::current_num_threads();
     let go = |c: &mut Vec<f32>| unsafe {
         // SAFETY: AVX-512 checked above; row-major buffers of the sizes given.
-        sgemm(m, n, k, c.as_mut_ptr(), n, false, Operand { ptr: a.as_ptr(), cs: 1, rs: k as isize }, Operand { ptr: b.as_ptr(), cs: 1, rs: n as isize }, threads)
+        sgemm_tuned(tune, m, n, k, c.as_mut_ptr(), n, false, Operand { ptr: a.as_ptr(), cs: 1, rs: k as isize }, Operand { ptr: b.as_ptr(), cs: 1, rs: n as isize }, threads, None)
     };
     go(&mut c);
-    let t0 = std::time::Instant::now();
+    let mut best = f64::INFINITY;
     for _ in 0..reps.max(1) {
+        let t0 = std::time::Instant::now();
         go(&mut c);
         std::hint::black_box(&c);
+        best = best.min(t0.elapsed().as_secs_f64());
     }
-    Some(2.0 * (m * k * n) as f64 * reps.max(1) as f64 / t0.elapsed().as_secs_f64() / 1e9)
+    Some(2.0 * (m * k * n) as f64 / best / 1e9)
 }

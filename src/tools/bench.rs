@@ -55,20 +55,85 @@ pub fn synthetic(rows: usize, od: usize, ad: usize, seed: u64) -> Transitions {
     t
 }
 
-fn time<T>(reps: usize, mut f: impl FnMut() -> T) -> f64 {
-    let t0 = Instant::now();
-    for _ in 0..reps.max(1) {
-        std::hint::black_box(f());
-    }
-    t0.elapsed().as_secs_f64() / reps.max(1) as f64
+fn time<T>(reps: usize, f: impl FnMut() -> T) -> f64 {
+    time_blocks(reps, 1, f)
 }
 
-/// One figure of `benches/reference/torch_ref.py PART` under `py` (`None`
+/// Seconds per call: the best of `blocks` blocks of `per_block` calls. On
+/// a shared machine the least disturbed block is the closest to what the
+/// code can do; the PyTorch reference times itself the same way.
+fn time_blocks<T>(blocks: usize, per_block: usize, mut f: impl FnMut() -> T) -> f64 {
+    let mut best = f64::INFINITY;
+    for _ in 0..blocks.max(1) {
+        let t0 = Instant::now();
+        for _ in 0..per_block.max(1) {
+            std::hint::black_box(f());
+        }
+        best = best.min(t0.elapsed().as_secs_f64() / per_block.max(1) as f64);
+    }
+    best
+}
+
+/// The JSON of `benches/reference/torch_ref.py PART` under `py` (`None`
 /// when the script fails or torch is missing).
-fn torch_figure(py: &Path, part: &str, key: &str) -> Option<f64> {
+fn reference_part(py: &Path, part: &str) -> Option<serde_json::Value> {
     let out = std::process::Command::new(py).arg("benches/reference/torch_ref.py").arg(part).output().ok()?;
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).ok()?;
-    v.get(key)?.as_f64()
+    serde_json::from_slice(&out.stdout).ok()
+}
+
+/// A reference figure: the rate of its fastest variant, and that variant.
+#[derive(Debug, Clone)]
+struct RefFigure {
+    rate: f64,
+    variant: String,
+}
+
+fn ref_figure(v: &serde_json::Value, key: &str) -> Option<RefFigure> {
+    Some(RefFigure { rate: v.get(key)?.get("best")?.as_f64()?, variant: v[key]["variant"].as_str().unwrap_or("").to_string() })
+}
+
+/// Our figure with the reference's run just before and just after it.
+struct Beside {
+    stage: String,
+    ours: f64,
+    unit: &'static str,
+    /// Who the reference is ("PyTorch", "d3rlpy").
+    peer: &'static str,
+    before: RefFigure,
+    after: RefFigure,
+    /// The ratio the throughput issue asks for, if it names one.
+    target: Option<f64>,
+}
+
+/// Runs reference `part` (key `key` of its JSON), then `ours`, then the
+/// reference again; records the comparison when both runs gave a figure.
+fn beside_reference(reference: Option<&Path>, part: &str, key: &str, peer: &'static str, stage: &str, unit: &'static str, target: Option<f64>, out: &mut Vec<Beside>, ours: impl FnOnce() -> f64) -> f64 {
+    let before = reference.and_then(|py| reference_part(py, part)).and_then(|v| ref_figure(&v, key));
+    let value = ours();
+    if let Some(before) = before {
+        if let Some(after) = reference.and_then(|py| reference_part(py, part)).and_then(|v| ref_figure(&v, key)) {
+            out.push(Beside { stage: stage.to_string(), ours: value, unit, peer, before, after, target });
+        }
+    }
+    value
+}
+
+/// The reference rows and the ratio rows of every comparison. The ratio
+/// is against the better of the reference's two runs, so a slow spell on a
+/// shared machine can only count against us.
+fn beside_rows(cpus: usize, beside: Vec<Beside>, rows: &mut Vec<BenchRow>) {
+    for b in beside {
+        let better = if b.after.rate > b.before.rate { &b.after } else { &b.before };
+        let mut r = row(format!("{} {}, {cpus} threads, beside ours", b.peer, b.stage), better.rate, b.unit);
+        r.note = format!("fastest way: {}; better of {:.1} just before and {:.1} just after ours", better.variant, b.before.rate, b.after.rate);
+        rows.push(r);
+        let mut r = row(format!("{} ({cpus} threads) / {}", b.stage, b.peer), b.ours / better.rate, "ratio");
+        r.note = match b.target {
+            Some(t) => format!("same run; target ≥ {t}"),
+            None => "same run".into(),
+        };
+        rows.push(r);
+    }
 }
 
 /// The thread pools the rows run on (each stage owns its pool in a run).
@@ -103,8 +168,6 @@ impl Pools {
     }
 }
 
-/// A same-run PyTorch figure and ours: `(stage, ours, before, after, unit)`.
-type Beside = (&'static str, f64, f64, f64, &'static str);
 
 /// The gemm rows and the ceilings (all threads, one thread) they set.
 fn gemm_rows(p: &Pools, quick: bool, rows: &mut Vec<BenchRow>) -> (f64, f64) {
@@ -242,6 +305,7 @@ fn augmenter_rows(p: &Pools, quick: bool, data: &Transitions, ceiling: f64, refe
     };
     let bids: Vec<u64> = (0..256).collect();
     let macs = critic_spec(&params, 17, 6).macs_per_row() as f64;
+    let actor_macs = actor_spec(&params, 17, 6, 1.0).macs_per_row() as f64;
     for (label, method, t_passes, pool) in [
         ("augment uada T=10", Method::Uada, 10usize, &all_fast),
         ("augment uada T=100", Method::Uada, 100, &all_fast),
@@ -251,17 +315,20 @@ fn augmenter_rows(p: &Pools, quick: bool, data: &Transitions, ceiling: f64, refe
     ] {
         let mut a = Augmenter::new(AugmentParams { method, mc_samples: t_passes, ..AugmentParams::default() }, 4)?;
         pool.install(|| a.augment(&snap, &batch, &bids));
-        let reps = if quick { 1 } else if t_passes == 100 { 6 } else { 20 };
-        let adjacent = label == "augment uada T=100";
-        let torch_before = if adjacent { reference.and_then(|py| torch_figure(py, "uada", "uada_t100_transitions_per_s")) } else { None };
-        let t = time(reps, || pool.install(|| a.augment(&snap, &batch, &bids)));
-        let torch_after = if adjacent { reference.and_then(|py| torch_figure(py, "uada", "uada_t100_transitions_per_s")) } else { None };
-        if let (Some(b), Some(af)) = (torch_before, torch_after) {
-            adjacent_rows.push(("augment uada T=100", 256.0 / t, b, af, "transitions/s"));
-        }
+        let reps = if quick { 1 } else if t_passes == 100 { 8 } else { 30 };
+        let mut measure = || time(reps, || pool.install(|| a.augment(&snap, &batch, &bids)));
+        let rate = match label {
+            "augment uada T=100" => beside_reference(reference, "uada:100", "uada_t100", "PyTorch", label, "transitions/s", Some(5.0), adjacent_rows, || 256.0 / measure()),
+            "augment uada T=10" => beside_reference(reference, "uada:10", "uada_t10", "PyTorch", label, "transitions/s", None, adjacent_rows, || 256.0 / measure()),
+            _ => 256.0 / measure(),
+        };
+        let t = 256.0 / rate;
         let mut r = row(format!("{label} (batch 256, 3×256)"), 256.0 / t, "transitions/s");
         if method == Method::Uada {
-            let gf = 2.0 * t_passes as f64 * 256.0 * 2.0 * macs / t / 1e9;
+            // The T passes of both critics, and the gradient step: critic 1
+            // forward and back to its input, and the policy's next actions.
+            let work = 2.0 * t_passes as f64 * macs + 2.0 * macs + actor_macs;
+            let gf = 2.0 * 256.0 * work / t / 1e9;
             r.gflops = Some(gf);
             r.of_ceiling = Some(gf / ceiling);
         }
@@ -298,18 +365,26 @@ fn learner_rows(p: &Pools, quick: bool, store: &ReplayStore, norm: &Normalizer, 
     ] {
         let mut learner = Td3Bc::new(lparams.clone(), 17, 6, 1.0, 0);
         pool.install(|| learner.update(&batches[0]));
-        let steps = if quick { 20 } else { 200 };
+        let pairs = if quick { 10 } else { 100 };
         let mut k = 0;
-        let adjacent = std::ptr::eq(pool, &all_fast);
-        let torch_before = if adjacent { reference.and_then(|py| torch_figure(py, "td3bc", "td3bc_updates_per_s")) } else { None };
-        let t = time(steps, || {
-            k += 1;
-            pool.install(|| learner.update(&batches[k % batches.len()]))
-        });
-        let torch_after = if adjacent { reference.and_then(|py| torch_figure(py, "td3bc", "td3bc_updates_per_s")) } else { None };
-        if let (Some(b), Some(a)) = (torch_before, torch_after) {
-            adjacent_rows.push(("td3bc update", 1.0 / t, b, a, "updates/s"));
-        }
+        let mut measure = || {
+            // Blocks of two updates: the policy and targets move every second one.
+            time_blocks(pairs, 2, || {
+                k += 1;
+                pool.install(|| learner.update(&batches[k % batches.len()]))
+            })
+        };
+        let t = if std::ptr::eq(pool, &all_fast) {
+            let mut t = 0.0;
+            let rate = beside_reference(reference, "td3bc", "td3bc", "PyTorch", "td3bc update", "updates/s", Some(2.0), &mut adjacent_rows, || {
+                t = measure();
+                1.0 / t
+            });
+            let _ = rate;
+            t
+        } else {
+            measure()
+        };
         let mut r = row(label, 1.0 / t, "updates/s");
         r.gflops = Some(flops / t / 1e9);
         if std::ptr::eq(pool, &all_fast) {
@@ -325,35 +400,58 @@ fn learner_rows(p: &Pools, quick: bool, store: &ReplayStore, norm: &Normalizer, 
     let mut r = row("td3bc fast path / dfdx ops, 1 thread", td3bc_rates[0] / td3bc_rates[1], "ratio");
     r.note = "same run".into();
     rows.push(r);
-    for (what, ours, before, after, unit) in adjacent_rows {
-        let torch = 0.5 * (before + after);
-        let mut r = row(format!("PyTorch {what}, {cpus} threads, run beside ours"), torch, unit);
-        r.note = format!("mean of {before:.1} just before and {after:.1} just after our figure");
-        rows.push(r);
-        let mut r = row(format!("{what} ({cpus} threads) / PyTorch beside it"), ours / torch, "ratio");
-        r.note = format!("target ≥ {}", if what.starts_with("td3bc") { "1.5" } else { "3" });
-        rows.push(r);
-    }
-    // The other learners with their papers' network sizes.
+    // The other learners with their papers' network sizes, on one thread
+    // as the pipeline runs them and on all threads beside PyTorch. BEAR is
+    // timed past its warm-up (its actor loss then includes Q), as the
+    // reference is.
     for algo in ["cql", "bcq", "bear"] {
-        let lc: crate::learner::Config = toml::from_str(&format!("algo = \"{algo}\"")).expect("defaults");
-        let mut agent = crate::learner::Agent::new(&lc, 17, 6, 1.0, 0);
-        one_fast.install(|| agent.update(&batches[0]));
-        let steps = if quick { 3 } else { 20 };
-        let mut k = 0;
-        let t = time(steps, || {
-            k += 1;
-            one_fast.install(|| agent.update(&batches[k % batches.len()]))
-        });
+        let text = if algo == "bear" { format!("algo = \"{algo}\"\nwarmup_steps = 0") } else { format!("algo = \"{algo}\"") };
+        let lc: crate::learner::Config = toml::from_str(&text).expect("defaults");
         let (_, _, hidden) = lc.resolved_shared();
-        let mut r = row(format!("{algo} update (batch 256, {hidden:?})"), 1.0 / t, "updates/s");
-        r.note = match algo {
-            "cql" => "critics see 31 rows per transition (10 random, 10 π(s), 10 π(s') actions)".into(),
+        let what = match algo {
+            "cql" => "critics see 31 rows per transition (10 random, 10 π(s), 10 π(s') actions)".to_string(),
             _ => format!("VAE {:?}, 10 sampled actions per state", lc.vae_hidden),
         };
-        rows.push(r);
+        for pool in [&one_fast, &all_fast] {
+            let mut agent = crate::learner::Agent::new(&lc, 17, 6, 1.0, 0);
+            pool.install(|| agent.update(&batches[0]));
+            let pairs = if quick { 2 } else if algo == "cql" { 6 } else { 10 };
+            let mut k = 0;
+            let mut measure = || {
+                time_blocks(pairs, 2, || {
+                    k += 1;
+                    pool.install(|| agent.update(&batches[k % batches.len()]))
+                })
+            };
+            let all = std::ptr::eq(pool, &all_fast);
+            let rate = if all {
+                beside_reference(reference, algo, algo, "PyTorch", &format!("{algo} update"), "updates/s", Some(1.5), &mut adjacent_rows, || 1.0 / measure())
+            } else {
+                1.0 / measure()
+            };
+            let threads = if all { format!(", {cpus} threads") } else { String::new() };
+            let mut r = row(format!("{algo} update{threads} (batch 256, {hidden:?})"), rate, "updates/s");
+            r.note = what.clone();
+            rows.push(r);
+        }
     }
-
+    // d3rlpy, what users pick instead: its own updates beside our
+    // all-thread rows (measured again, right between its two runs).
+    for (algo, target) in [("td3bc", Some(5.0)), ("cql", None)] {
+        let lc: crate::learner::Config = toml::from_str(&format!("algo = \"{algo}\"")).expect("defaults");
+        let mut agent = crate::learner::Agent::new(&lc, 17, 6, 1.0, 0);
+        all_fast.install(|| agent.update(&batches[0]));
+        let pairs = if quick { 2 } else if algo == "cql" { 6 } else { 100 };
+        let mut k = 0;
+        let key = format!("d3rlpy_{algo}");
+        beside_reference(reference, "d3rlpy", &key, "d3rlpy", &format!("{algo} update"), "updates/s", target, &mut adjacent_rows, || {
+            1.0 / time_blocks(pairs, 2, || {
+                k += 1;
+                all_fast.install(|| agent.update(&batches[k % batches.len()]))
+            })
+        });
+    }
+    beside_rows(cpus, adjacent_rows, rows);
 }
 
 /// The whole pipeline on the shipped dataset, augmentation off then on.
@@ -537,7 +635,19 @@ pub fn machine() -> (String, String) {
         .unwrap_or_else(|| std::env::consts::ARCH.to_string());
     #[cfg(target_arch = "x86_64")]
     let kernel = if nn::sgemm::available() {
-        "AVX-512 sgemm (ours)".to_string()
+        let t = nn::sgemm::tuning();
+        let measured: Vec<String> = nn::sgemm::MR_CANDIDATES
+            .iter()
+            .zip(t.measured)
+            .filter(|(_, g)| *g > 0.0)
+            .map(|(mr, g)| format!("{mr}: {g:.0}"))
+            .collect();
+        let how = if measured.is_empty() {
+            "set by UADA_SGEMM_MR".to_string()
+        } else {
+            format!("fastest at start-up, 1-thread GFLOP/s by height {}", measured.join(", "))
+        };
+        format!("AVX-512 sgemm (ours), {}×{} tiles ({how})", t.mr, nn::sgemm::NR)
     } else {
         "gemm crate (no AVX-512)".to_string()
     };

@@ -61,12 +61,104 @@ fn input_gradient_matches_finite_differences() {
 
 #[test]
 fn dropout_masks_keep_one_minus_p_scaled() {
-    let mut r = MaskRng::new(1);
-    let mut m = vec![0.0f32; 100_003];
-    r.fill_mask(&mut m, 0.1);
+    use uada::nn::mask::PassMask;
+    let pm = PassMask::draw(&mut MaskRng::new(1), 0.1);
+    let (rows, width) = (331, 303);
+    let mut m = vec![0.0f32; rows * width];
+    pm.fill(2, width, 0, &mut m);
     let zeros = m.iter().filter(|&&v| v == 0.0).count() as f64 / m.len() as f64;
     assert!((zeros - 0.1).abs() < 0.005, "dropped share {zeros}");
     assert!(m.iter().all(|&v| v == 0.0 || (v - 1.0 / 0.9).abs() < 1e-6));
+    // Neighbours are not correlated: the share of pairs dropped together
+    // (same row, next column; same column, next row) is about p².
+    let both = |d: usize| {
+        let pairs = (0..m.len() - d).filter(|&i| (d != 1 || i % width != width - 1) && m[i] == 0.0 && m[i + d] == 0.0).count();
+        pairs as f64 / (m.len() - d) as f64
+    };
+    for d in [1, 16, width] {
+        assert!((both(d) - 0.01).abs() < 0.003, "pairs {d} apart dropped together: {}", both(d));
+    }
+    // Another layer and another pass give other masks.
+    let mut other = vec![0.0f32; rows * width];
+    pm.fill(3, width, 0, &mut other);
+    assert_ne!(m, other);
+    PassMask::draw(&mut MaskRng::new(2), 0.1).fill(2, width, 0, &mut other);
+    assert_ne!(m, other);
+}
+
+/// The vector fill, the in-place application and the definition agree
+/// element by element, for widths that end mid-group and rows counted from
+/// an offset.
+#[test]
+fn mask_fill_apply_and_definition_agree() {
+    use uada::nn::mask::PassMask;
+    let pm = PassMask::draw(&mut MaskRng::new(7), 0.25);
+    for width in [1, 16, 17, 31, 32, 33, 48, 300] {
+        let (rows, row0) = (9, 5);
+        let mut filled = vec![0.0f32; rows * width];
+        pm.fill(1, width, row0, &mut filled);
+        let k = pm.layer(1);
+        for r in 0..rows {
+            for c in 0..width {
+                let want = if pm.kept(k, width, row0 + r, c) { pm.keep } else { 0.0 };
+                assert_eq!(filled[r * width + c], want, "width {width}, row {r}, col {c}");
+            }
+        }
+        let mut full = vec![0.0f32; (row0 + rows) * width];
+        pm.fill(1, width, 0, &mut full);
+        assert_eq!(&full[row0 * width..], &filled[..], "width {width}: a row offset is the same rows of a taller fill");
+        let mut ones = vec![1.0f32; (row0 + rows) * width];
+        pm.apply(1, width, &mut ones);
+        assert_eq!(ones, full, "width {width}: apply multiplies by the same mask");
+    }
+}
+
+/// The micro-tile height chosen at start-up changes only speed: every
+/// height gives the same bits, with and without the fused epilogue.
+#[cfg(target_arch = "x86_64")]
+#[test]
+fn every_tile_height_gives_the_same_bits() {
+    use uada::nn::sgemm::{available, sgemm_tuned, Epilogue, Operand, Tuning, KC, MR_CANDIDATES};
+    if !available() {
+        return;
+    }
+    let (m, k, n) = (53, 300, 70);
+    let a = inputs(m, k, 1);
+    let w = inputs(n, k, 2);
+    let bias = inputs(1, n, 3);
+    let pm = uada::nn::mask::PassMask::draw(&mut MaskRng::new(4), 0.1);
+    let run = |mr: usize, fused: bool| {
+        let mut c = vec![0.0f32; m * n];
+        let epi = fused.then(|| Epilogue { bias: bias.as_ptr(), relu: true, mask: Some((pm.layer(1), pm.threshold, pm.keep)), row0: 0 });
+        // SAFETY: AVX-512 checked; a is m × k and w is n × k row-major (B = wᵀ), c is m × n.
+        unsafe {
+            sgemm_tuned(
+                Tuning { mr, kc: KC, measured: [0.0; MR_CANDIDATES.len()] },
+                m, n, k, c.as_mut_ptr(), n, false,
+                Operand { ptr: a.as_ptr(), cs: 1, rs: k as isize },
+                Operand { ptr: w.as_ptr(), cs: k as isize, rs: 1 },
+                2, epi,
+            )
+        };
+        c
+    };
+    for fused in [false, true] {
+        let want = run(8, fused);
+        for mr in 1..=14 {
+            assert_eq!(run(mr, fused), want, "height {mr}, epilogue {fused}");
+        }
+    }
+    // The fused epilogue is the plain product with bias, ReLU and the mask after it.
+    let plain = run(8, false);
+    let fused = run(8, true);
+    let k1 = pm.layer(1);
+    for i in 0..m {
+        for j in 0..n {
+            let v = (plain[i * n + j] + bias[j]).max(0.0);
+            let want = if pm.kept(k1, n, i, j) { v * pm.keep } else { 0.0 };
+            assert_eq!(fused[i * n + j], want, "({i}, {j})");
+        }
+    }
 }
 
 #[test]
@@ -181,6 +273,17 @@ fn fast_path_matches_dfdx_to_float_rounding() {
         MlpSpec {
             input: 5,
             hidden: vec![64, 48],
+            output: 1,
+            activation: Activation::Relu,
+            tanh_output_scale: None,
+            dropout: 0.1,
+            dropout_on_input: false,
+        },
+        // A width past one depth block (the epilogue runs on the last
+        // block) and widths that end mid-way through a mask group.
+        MlpSpec {
+            input: 23,
+            hidden: vec![300, 40],
             output: 1,
             activation: Activation::Relu,
             tanh_output_scale: None,

@@ -1,0 +1,194 @@
+//! MC-dropout masks as a function of position: counter-based, so any tiling
+//! of a layer (or a kernel's store epilogue) can make them.
+//!
+//! A stochastic pass draws one 64-bit key from its [`MaskRng`]; the mask of
+//! the input of layer `l` keeps element `(row, col)` when a 16-bit value
+//! hashed from `(key, l, row, col)` is at least `round(p · 65536)`, and
+//! scales kept elements by `1/(1 − p)`. The value is half of a 32-bit hash:
+//! columns are taken in groups of 32 (the multiply's panel width), and
+//! column `32g + o` of a row uses the low (`o < 16`) or high half of the hash
+//! of counter `(row · groups + g) · 16 + o mod 16`. The hash is two rounds of
+//! Wellons' `lowbias32` with the layer's key words mixed in, a bijection on
+//! the counter for each key.
+//!
+//! Why not a stream: profiling UADA on an Intel Xeon (perf, T = 100) put
+//! 15% of the time in drawing masks from xoshiro256++ one `u64` per four
+//! elements and another 18% in the separate pass that applied bias, ReLU
+//! and the mask to each layer's output, which does not fit in L2 at T = 100.
+//! A stream fixes the order of the draws, so the mask could only be made
+//! after the whole layer; a hash of the position lets the AVX-512 kernel
+//! apply bias, ReLU and the mask to each tile while it is still in registers
+//! ([`super::sgemm`]), sixteen lanes at a time, and makes the masks
+//! independent of how rows are split over threads. The fast path, the dfdx
+//! path and the backward passes all take their masks from here, so they
+//! agree exactly.
+
+use super::MaskRng;
+
+/// Columns per hash group (one AVX-512 register of 32-bit hashes covers
+/// 32 columns: the low halves give the first 16, the high halves the rest).
+pub const GROUP: usize = 32;
+
+/// The masks of one stochastic pass.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PassMask {
+    key: u64,
+    /// Keep when the 16-bit value is at least this.
+    pub threshold: u32,
+    /// Scale of a kept element, `1/(1 − p)`.
+    pub keep: f32,
+}
+
+/// The two key words of layer `l`'s mask.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct LayerKey {
+    pub k0: u32,
+    pub k1: u32,
+}
+
+#[inline(always)]
+fn lowbias32(mut x: u32) -> u32 {
+    x ^= x >> 16;
+    x = x.wrapping_mul(0x7feb_352d);
+    x ^= x >> 15;
+    x = x.wrapping_mul(0x846c_a68b);
+    x ^ (x >> 16)
+}
+
+/// The 32-bit hash of `counter` under a layer's key.
+#[inline(always)]
+pub fn hash(k: LayerKey, counter: u32) -> u32 {
+    lowbias32(lowbias32(counter ^ k.k0) ^ k.k1)
+}
+
+impl PassMask {
+    /// A pass's masks at dropout rate `p`, drawing one value from `rng`.
+    pub fn draw(rng: &mut MaskRng, p: f32) -> Self {
+        PassMask {
+            key: rng.next_u64(),
+            threshold: (p as f64 * 65536.0).round() as u32,
+            keep: 1.0 / (1.0 - p),
+        }
+    }
+
+    /// The key words of the mask on the input of layer `layer`.
+    pub fn layer(&self, layer: usize) -> LayerKey {
+        // SplitMix64 of (key, layer): distinct layers get unrelated words.
+        let mut z = self.key.wrapping_add((layer as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^= z >> 31;
+        LayerKey { k0: z as u32, k1: (z >> 32) as u32 }
+    }
+
+    /// Whether element `(row, col)` of a `width`-column layer input is kept
+    /// (the definition; [`PassMask::fill`] and the kernel make the same).
+    pub fn kept(&self, k: LayerKey, width: usize, row: usize, col: usize) -> bool {
+        let groups = width.div_ceil(GROUP);
+        let (g, o) = (col / GROUP, col % GROUP);
+        let counter = ((row * groups + g) * 16 + o % 16) as u32;
+        let h = hash(k, counter);
+        let half = if o < 16 { h & 0xFFFF } else { h >> 16 };
+        half >= self.threshold
+    }
+
+    /// Writes the mask (`0` or `1/(1 − p)`) of layer `layer`'s input for
+    /// rows `row0..row0 + out.len()/width` into `out` (row-major).
+    pub fn fill(&self, layer: usize, width: usize, row0: usize, out: &mut [f32]) {
+        let k = self.layer(layer);
+        #[cfg(target_arch = "x86_64")]
+        if super::sgemm::available() {
+            // SAFETY: AVX-512F is present (checked at run time).
+            unsafe { fill_avx512(self, k, width, row0, out) };
+            return;
+        }
+        fill_scalar(self, k, width, row0, out);
+    }
+
+    /// `x ← x ⊙ mask` for layer `layer`'s input (`n × width`, row-major).
+    pub fn apply(&self, layer: usize, width: usize, x: &mut [f32]) {
+        let k = self.layer(layer);
+        let groups = width.div_ceil(GROUP);
+        for (row, r) in x.chunks_exact_mut(width).enumerate() {
+            for (g, seg) in r.chunks_mut(GROUP).enumerate() {
+                let base = ((row * groups + g) * 16) as u32;
+                for (o, v) in seg.iter_mut().enumerate() {
+                    let h = hash(k, base + (o % 16) as u32);
+                    let half = if o < 16 { h & 0xFFFF } else { h >> 16 };
+                    if half < self.threshold {
+                        *v = 0.0;
+                    } else {
+                        *v *= self.keep;
+                    }
+                }
+            }
+        }
+    }
+}
+
+fn fill_scalar(m: &PassMask, k: LayerKey, width: usize, row0: usize, out: &mut [f32]) {
+    let groups = width.div_ceil(GROUP);
+    for (r, row) in out.chunks_exact_mut(width).enumerate() {
+        for (g, seg) in row.chunks_mut(GROUP).enumerate() {
+            let base = (((row0 + r) * groups + g) * 16) as u32;
+            for (o, v) in seg.iter_mut().enumerate() {
+                let h = hash(k, base + (o % 16) as u32);
+                let half = if o < 16 { h & 0xFFFF } else { h >> 16 };
+                *v = if half >= m.threshold { m.keep } else { 0.0 };
+            }
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+pub(super) mod simd {
+    use std::arch::x86_64::*;
+
+    use super::LayerKey;
+
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn lowbias32(x: __m512i) -> __m512i {
+        let x = _mm512_xor_si512(x, _mm512_srli_epi32::<16>(x));
+        let x = _mm512_mullo_epi32(x, _mm512_set1_epi32(0x7feb_352d_u32 as i32));
+        let x = _mm512_xor_si512(x, _mm512_srli_epi32::<15>(x));
+        let x = _mm512_mullo_epi32(x, _mm512_set1_epi32(0x846c_a68b_u32 as i32));
+        _mm512_xor_si512(x, _mm512_srli_epi32::<16>(x))
+    }
+
+    /// Keep-masks of the 32 columns of group `g` in one row: lanes of the
+    /// first 16 columns, lanes of the next 16. `base` is the group's first
+    /// counter, `(row · groups + g) · 16`.
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    pub unsafe fn group_masks(k: LayerKey, base: u32, threshold: u32) -> (__mmask16, __mmask16) {
+        let lanes = _mm512_set_epi32(15, 14, 13, 12, 11, 10, 9, 8, 7, 6, 5, 4, 3, 2, 1, 0);
+        let c = _mm512_add_epi32(_mm512_set1_epi32(base as i32), lanes);
+        let h = lowbias32(_mm512_xor_si512(lowbias32(_mm512_xor_si512(c, _mm512_set1_epi32(k.k0 as i32))), _mm512_set1_epi32(k.k1 as i32)));
+        let t = _mm512_set1_epi32(threshold as i32);
+        let lo = _mm512_and_si512(h, _mm512_set1_epi32(0xFFFF));
+        let hi = _mm512_srli_epi32::<16>(h);
+        (_mm512_cmpge_epu32_mask(lo, t), _mm512_cmpge_epu32_mask(hi, t))
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn fill_avx512(m: &PassMask, k: LayerKey, width: usize, row0: usize, out: &mut [f32]) {
+    use std::arch::x86_64::*;
+    let groups = width.div_ceil(GROUP);
+    let keep = _mm512_set1_ps(m.keep);
+    for (r, row) in out.chunks_exact_mut(width).enumerate() {
+        for g in 0..groups {
+            let base = (((row0 + r) * groups + g) * 16) as u32;
+            let (k0, k1) = simd::group_masks(k, base, m.threshold);
+            let c0 = g * GROUP;
+            let cols = (width - c0).min(GROUP);
+            let w0: __mmask16 = if cols >= 16 { 0xFFFF } else { ((1u32 << cols) - 1) as u16 };
+            let w1: __mmask16 = if cols >= 32 { 0xFFFF } else if cols > 16 { ((1u32 << (cols - 16)) - 1) as u16 } else { 0 };
+            let p = row.as_mut_ptr().add(c0);
+            _mm512_mask_storeu_ps(p, w0, _mm512_maskz_mov_ps(k0, keep));
+            _mm512_mask_storeu_ps(p.wrapping_add(16), w1, _mm512_maskz_mov_ps(k1, keep));
+        }
+    }
+}
