@@ -242,8 +242,8 @@ impl Bcq {
         let xi = self.actor_target.forward(&concat(&rep, od, &dec, ad, n * k), n * k, Pass::Mean);
         let a_next: Vec<f32> = dec.iter().zip(&xi).map(|(&a, &x)| (a + x).clamp(-m, m)).collect();
         let xn = concat(&rep, od, &a_next, ad, n * k);
-        let tq1 = self.critic1_target.forward(&xn, n * k, Pass::Mean);
-        let tq2 = self.critic2_target.forward(&xn, n * k, Pass::Mean);
+        let (c1, c2) = (&self.critic1_target, &self.critic2_target);
+        let (tq1, tq2) = crate::nn::join(|| c1.forward(&xn, n * k, Pass::Mean), || c2.forward(&xn, n * k, Pass::Mean));
         let target = soft_clipped_target(&tq1, &tq2, k, p.lmbda, p.gamma, b);
 
         let x = concat(&b.obs, od, &b.action, ad, n);

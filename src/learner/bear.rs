@@ -21,6 +21,8 @@
 //! variants is left out, `log λ` starts at 0, and acting uses the policy's
 //! mean action `M·tanh(μ(s))`.
 
+use rayon::prelude::*;
+
 use crate::nn::concat_rows as concat;
 use super::snapshot::CriticSnapshot;
 use crate::nn::{Activation, Adam, MaskRng, Mlp, Needs, Pass};
@@ -246,8 +248,8 @@ impl Bear {
         let nxt = tanh_gaussian_sample(&raw_t, n, ad, k, m, &mut self.rng);
         let rep = repeat_each(&b.next_obs, od, n, k);
         let xn = concat(&rep, od, &nxt.action, ad, n * k);
-        let tq1 = self.critic1_target.forward(&xn, n * k, Pass::Mean);
-        let tq2 = self.critic2_target.forward(&xn, n * k, Pass::Mean);
+        let (c1, c2) = (&self.critic1_target, &self.critic2_target);
+        let (tq1, tq2) = crate::nn::join(|| c1.forward(&xn, n * k, Pass::Mean), || c2.forward(&xn, n * k, Pass::Mean));
         let target = soft_clipped_target(&tq1, &tq2, k, p.lmbda, p.gamma, b);
 
         let x = concat(&b.obs, od, &b.action, ad, n);
@@ -273,11 +275,17 @@ impl Bear {
         let v = self.actor.vjp_for(Needs::Params, &b.obs, n, Pass::Mean, |raw| {
             let s = tanh_gaussian_sample(raw, n, ad, k, m, rng);
             let mut dl_da = vec![0f32; n * k * ad];
-            // MMD per state, on actions scaled into [−1, 1].
-            for i in 0..n {
-                let xs: Vec<f32> = s.action[i * k * ad..(i + 1) * k * ad].iter().map(|a| a / m).collect();
-                let ys = &behaviour[i * k * ad..(i + 1) * k * ad];
-                let (value, g) = mmd(&xs, ys, k, k, ad, p.kernel, p.kernel_sigma);
+            // MMD per state, on actions scaled into [−1, 1]; states in
+            // parallel, summed in order.
+            let per_state: Vec<(f64, Vec<f32>)> = (0..n)
+                .into_par_iter()
+                .map(|i| {
+                    let xs: Vec<f32> = s.action[i * k * ad..(i + 1) * k * ad].iter().map(|a| a / m).collect();
+                    let ys = &behaviour[i * k * ad..(i + 1) * k * ad];
+                    mmd(&xs, ys, k, k, ad, p.kernel, p.kernel_sigma)
+                })
+                .collect();
+            for (i, (value, g)) in per_state.into_iter().enumerate() {
                 mmd_mean += value;
                 actor_loss += lagrange as f64 * value / n as f64;
                 for (e, gv) in g.iter().enumerate() {

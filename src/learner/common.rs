@@ -508,12 +508,7 @@ pub fn train_critics(
     weights: Option<&[f32]>,
     rng: &mut MaskRng,
 ) -> (f64, f64) {
-    // The two critics train at once, each on its own generator: the second
-    // starts where the first one's masks end, so the draws (and results)
-    // are those of training them one after the other.
-    let [c1, c2] = critics;
-    let [o1, o2] = opts;
-    let train = |net: &mut Mlp, opt: &mut Adam, r: &mut MaskRng| {
+    let ((l1, q1), (l2, _)) = for_both_critics(critics, opts, rng, |_, net, opt, r| {
         let mut loss = 0.0;
         let v = net.vjp_for(Needs::Params, x, n, Pass::Stochastic(r), |q| {
             let (l, g) = td_grad(q, target, weights);
@@ -522,19 +517,38 @@ pub fn train_critics(
         });
         opt.step_grads(net, &v.param_grads);
         (loss, v.out)
-    };
-    let ((l1, q1), (l2, _)) = if rayon::current_num_threads() > 1 && crate::nn::backend() == crate::nn::Backend::Fast {
+    });
+    (l1 + l2, q1.iter().map(|&q| q as f64).sum::<f64>())
+}
+
+/// Runs `train(j, critic_j, optimiser_j, generator)` for both critics, where
+/// `train` makes exactly one stochastic pass of its critic and draws nothing
+/// else. With a pool of two or more threads on the fast path they run at
+/// once, each on its own generator: the second starts where the first one's
+/// mask key ends, so the draws (and results) are those of running them one
+/// after the other, which is what happens otherwise. Each half keeps its
+/// multiplies serial: the halves already keep both cores busy, and every
+/// other step of a critic update (activations, masks, gradients of the
+/// loss, Adam) is split with them.
+pub fn for_both_critics<R: Send>(
+    critics: [&mut Mlp; 2],
+    opts: [&mut Adam; 2],
+    rng: &mut MaskRng,
+    train: impl Fn(usize, &mut Mlp, &mut Adam, &mut MaskRng) -> R + Sync,
+) -> (R, R) {
+    let [c1, c2] = critics;
+    let [o1, o2] = opts;
+    if rayon::current_num_threads() > 1 && crate::nn::backend() == crate::nn::Backend::Fast {
         let mut r1 = rng.clone();
         let mut r2 = rng.clone();
-        r2.discard(c1.mask_draws(n));
-        let both = crate::nn::join(|| train(c1, o1, &mut r1), || train(c2, o2, &mut r2));
+        r2.discard(c1.mask_draws(0));
+        let both = crate::nn::join(|| train(0, c1, o1, &mut r1), || train(1, c2, o2, &mut r2));
         *rng = r2;
         both
     } else {
-        let first = train(c1, o1, rng);
-        (first, train(c2, o2, rng))
-    };
-    (l1 + l2, q1.iter().map(|&q| q as f64).sum::<f64>())
+        let first = train(0, c1, o1, rng);
+        (first, train(1, c2, o2, rng))
+    }
 }
 
 /// BCQ's and BEAR's target: `y_i = r_i + γ · not_done_i · max_k soft_min(Q'_1, Q'_2)`

@@ -27,7 +27,7 @@ use crate::nn::{Activation, Adam, MaskRng, Mlp, Needs, Pass};
 use crate::replay::{Batch, Normalizer};
 
 use super::common::{
-    mean_weight, min_q_action_grad, plain_spec, repeat_each, tanh_gaussian_sample, td_grad, uwac_weights, Policy,
+    for_both_critics, mean_weight, min_q_action_grad, plain_spec, repeat_each, tanh_gaussian_sample, td_grad, uwac_weights, Policy,
 };
 use super::UpdateStats;
 
@@ -299,22 +299,13 @@ impl Cql {
         } else {
             1.0
         };
-        let mut critic_loss = 0.0;
-        let mut q_sum = 0.0;
-        let mut gaps = [0.0f64; 2];
-        for which in 0..2 {
-            let (net, opt) = if which == 0 {
-                (&mut self.critic1, &mut self.critic1_opt)
-            } else {
-                (&mut self.critic2, &mut self.critic2_opt)
-            };
-            let mut loss = 0.0;
-            let mut qs = 0.0;
-            let mut gap = 0.0;
-            let v = net.vjp_for(Needs::Params, &rows.rows, rows.total, Pass::Stochastic(&mut self.rng), |q| {
-                let (td, mut g) = td_grad(&q[..n], &target, weights.as_deref());
+        let w_ref = weights.as_deref();
+        let coef = (p.cql_alpha * alpha_prime) as f32;
+        let train = |_: usize, net: &mut Mlp, opt: &mut Adam, rng: &mut MaskRng| {
+            let (mut loss, mut qs, mut gap) = (0.0, 0.0, 0.0);
+            let v = net.vjp_for(Needs::Params, &rows.rows, rows.total, Pass::Stochastic(rng), |q| {
+                let (td, mut g) = td_grad(&q[..n], &target, w_ref);
                 let (gp, cg) = cql_term(q, &rows.log_density, n, p.n_actions, p.temperature);
-                let coef = (p.cql_alpha * alpha_prime) as f32;
                 g.resize(q.len(), 0.0);
                 for (gi, ci) in g.iter_mut().zip(&cg) {
                     *gi += coef * ci;
@@ -330,12 +321,16 @@ impl Cql {
                 g
             });
             opt.step_grads(net, &v.param_grads);
-            critic_loss += loss;
-            gaps[which] = gap;
-            if which == 0 {
-                q_sum = qs;
-            }
-        }
+            (loss, qs, gap)
+        };
+        let ((l1, q_sum, g1), (l2, _, g2)) = for_both_critics(
+            [&mut self.critic1, &mut self.critic2],
+            [&mut self.critic1_opt, &mut self.critic2_opt],
+            &mut self.rng,
+            train,
+        );
+        let critic_loss = l1 + l2;
+        let gaps = [g1, g2];
         if p.lagrange {
             // L_α' = −½ Σ_j α' · α_cql · (gap_j − target_gap); ∂/∂log α' = that loss (α' = exp).
             let g = -0.5 * alpha_prime * p.cql_alpha * ((gaps[0] - p.target_action_gap) + (gaps[1] - p.target_action_gap));

@@ -40,7 +40,9 @@ fn take_buf(len: usize) -> Vec<f32> {
             .iter()
             .enumerate()
             .filter(|(_, b)| b.capacity() >= len)
-            .min_by_key(|(_, b)| b.capacity())
+            // Prefer one already that long: growing a truncated buffer
+            // zeroes the new part (memset was 3% of a BEAR update).
+            .min_by_key(|(_, b)| (b.len() < len, b.capacity()))
             .map(|(i, _)| i);
         best.map(|i| p.swap_remove(i))
     });

@@ -315,7 +315,7 @@ fn augmenter_rows(p: &Pools, quick: bool, data: &Transitions, ceiling: f64, refe
     ] {
         let mut a = Augmenter::new(AugmentParams { method, mc_samples: t_passes, ..AugmentParams::default() }, 4)?;
         pool.install(|| a.augment(&snap, &batch, &bids));
-        let reps = if quick { 1 } else if t_passes == 100 { 8 } else { 30 };
+        let reps = if quick { 3 } else if t_passes == 100 { 8 } else { 30 };
         let mut measure = || time(reps, || pool.install(|| a.augment(&snap, &batch, &bids)));
         let rate = match label {
             "augment uada T=100" => beside_reference(reference, "uada:100", "uada_t100", "PyTorch", label, "transitions/s", Some(5.0), adjacent_rows, || 256.0 / measure()),

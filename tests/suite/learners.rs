@@ -373,3 +373,26 @@ fn a_restored_training_state_continues_bit_for_bit() {
         }
     }
 }
+
+/// Every learner gives the same networks on one thread and on two: the
+/// critics that train at once draw what they would draw one after the
+/// other, and the parallel loops (BEAR's MMD per state) sum in order.
+#[test]
+fn updates_do_not_depend_on_the_thread_count() {
+    for algo in ["td3bc", "cql", "bcq", "bear"] {
+        let text = if algo == "bear" { format!("algo = \"{algo}\"\nwarmup_steps = 0\nhidden = [32, 32]\nvae_hidden = [32, 32]") } else { format!("algo = \"{algo}\"\nhidden = [32, 32]") };
+        let lc: LearnerConfig = toml::from_str(&text).unwrap();
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            pool.install(|| {
+                let mut agent = Agent::new(&lc, 1, 1, 1.0, 7);
+                for k in 0..4 {
+                    agent.update(&narrow_batch(64, k));
+                }
+                let snap = agent.snapshot(1, uada::replay::Normalizer { mean: vec![0.0], std: vec![1.0] });
+                (snap.critic1.params(), snap.critic2.params(), snap.target_critic1.params())
+            })
+        };
+        assert!(run(1) == run(2), "{algo}: one thread and two threads differ");
+    }
+}
