@@ -2,7 +2,7 @@
 
 use serde::Deserialize;
 
-use super::{AugmentParams, Direction, Method, UncertaintyOf};
+use super::{AugmentParams, Direction, LambdaMode, Method, UncertaintyOf};
 
 /// `[augment]`: the augmenter stage (DESIGN §2).
 #[derive(Debug, Clone, Deserialize, serde::Serialize)]
@@ -15,6 +15,10 @@ pub struct Config {
     pub mc_samples: usize,
     #[serde(default = "default_lambda")]
     pub lambda: f64,
+    /// `absolute` (Eq. 4 as written) or `relative` (`lambda` is the median
+    /// ε wanted): see [`super::LambdaMode`].
+    #[serde(default)]
+    pub lambda_mode: LambdaMode,
     #[serde(default = "default_epsilon_max")]
     pub epsilon_max: f64,
     #[serde(default = "default_var_floor")]
@@ -39,6 +43,30 @@ pub struct Config {
     /// Rows per parallel chunk inside a batch.
     #[serde(default = "default_chunk_rows")]
     pub chunk_rows: usize,
+    /// When batches are augmented: `async` (default) or `every_batch`.
+    #[serde(default)]
+    pub schedule: Schedule,
+}
+
+/// When the augmenter runs ([`Config::schedule`]).
+///
+/// - `async`: the augmenter samples its own batches of `batch_size` rows
+///   from the store, one per `augment_every` learner steps at most, on its
+///   own threads; when it is slower than the learner, ticks are dropped and
+///   the learner never waits.
+/// - `every_batch`: the paper's Algorithm 1 (steps 6–8). After each update
+///   the learner's own minibatch is augmented with the critics of that
+///   update (a snapshot every step, whatever `snapshot_every` says), the new
+///   records go into the store for future training, and the learner waits
+///   until they are in before its next update. `batch_size` and
+///   `augment_every` do not apply; the augmenter runs on the learner's and
+///   its own threads together, since the learner is idle meanwhile.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Schedule {
+    #[default]
+    Async,
+    EveryBatch,
 }
 
 fn default_method() -> Method {
@@ -91,6 +119,7 @@ impl Config {
             method: self.method,
             mc_samples: self.mc_samples,
             lambda: self.lambda,
+            lambda_mode: self.lambda_mode,
             epsilon_max: self.epsilon_max,
             var_floor: self.var_floor,
             sigma2: self.sigma2,

@@ -64,6 +64,29 @@ pub enum Direction {
     Sign,
 }
 
+/// How `lambda` sets UADA's step size ([`AugmentParams::lambda_mode`]).
+///
+/// Eq. 4's `ε = λ / Var` ties ε to the scale of the TD targets' variance,
+/// which differs by orders of magnitude between tasks (Pendulum's targets
+/// are in the hundreds, Hopper's in the thousands), so one λ means a
+/// different step on every task.
+///
+/// - `absolute` (default): Eq. 4 as written, `ε = clamp(λ / max(Var, floor), 0, ε_max)`.
+/// - `relative`: `lambda` is the median step wanted. On the first batch
+///   each critic snapshot augments, the augmenter sets
+///   `λ_eff = lambda · median(max(Var, floor))` over that batch, so its
+///   median ε is `lambda` (the middle row for odd sizes, the lower of the
+///   two middle ε for even sizes; before the `ε_max` clamp), and uses
+///   `λ_eff` in Eq. 4 for every batch until the next snapshot. Within a
+///   batch ε stays ∝ 1/Var exactly as Eq. 4 says; only its scale adapts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Deserialize, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LambdaMode {
+    #[default]
+    Absolute,
+    Relative,
+}
+
 /// Numeric settings of an augmenter.
 #[derive(Debug, Clone, PartialEq)]
 pub struct AugmentParams {
@@ -71,6 +94,7 @@ pub struct AugmentParams {
     /// `T`, stochastic passes per transition.
     pub mc_samples: usize,
     pub lambda: f64,
+    pub lambda_mode: LambdaMode,
     pub epsilon_max: f64,
     pub var_floor: f64,
     /// Inherent data noise `σ²` of Eq. 3.
@@ -91,6 +115,7 @@ impl Default for AugmentParams {
             method: Method::Uada,
             mc_samples: 100,
             lambda: 1e-4,
+            lambda_mode: LambdaMode::Absolute,
             epsilon_max: 1e-3,
             var_floor: 1e-2,
             sigma2: 0.0,
@@ -145,7 +170,26 @@ impl AugmentParams {
 
     /// Eq. 4: `clamp(λ / max(Var, var_floor), 0, ε_max)`.
     pub fn epsilon_for(&self, var: f64) -> f64 {
-        (self.lambda / var.max(self.var_floor)).clamp(0.0, self.epsilon_max)
+        self.epsilon_with(self.lambda, var)
+    }
+
+    /// Eq. 4 with a given `λ`.
+    pub fn epsilon_with(&self, lambda: f64, var: f64) -> f64 {
+        (lambda / var.max(self.var_floor)).clamp(0.0, self.epsilon_max)
+    }
+
+    /// The `λ` that makes the median ε of a batch with these variances
+    /// equal `target` ([`LambdaMode::Relative`]): `target` times the
+    /// `max(Var, floor)` of the row whose ε is the (lower) median.
+    pub fn relative_lambda(&self, target: f64, vars: &[f64]) -> f64 {
+        if vars.is_empty() {
+            return target;
+        }
+        let mut v: Vec<f64> = vars.iter().map(|&x| x.max(self.var_floor)).collect();
+        // ε ascending is Var descending: the lower median ε is the
+        // ((n − 1)/2)-th largest variance.
+        v.sort_by(|a, b| b.total_cmp(a));
+        target * v[(v.len() - 1) / 2]
     }
 }
 
@@ -181,12 +225,25 @@ fn direction(g: &[f32], mode: Direction) -> Vec<f32> {
     }
 }
 
+/// One chunk of a batch between the two phases of [`Augmenter::augment`]:
+/// its states (normalised, then augmented and raw), variances, steps and
+/// generator.
+struct ChunkWork {
+    start: usize,
+    obs: Vec<f32>,
+    vars: Vec<f64>,
+    eps: Vec<f64>,
+    rng: MaskRng,
+}
+
 /// An augmenter stage's computation, independent of threads and channels.
 #[derive(Debug, Clone)]
 pub struct Augmenter {
     pub params: AugmentParams,
     seed: u64,
     batches: u64,
+    /// Relative mode: the snapshot version `λ_eff` was set on, and `λ_eff`.
+    scale: Option<(u64, f64)>,
 }
 
 impl Augmenter {
@@ -200,7 +257,27 @@ impl Augmenter {
             params,
             seed,
             batches: 0,
+            scale: None,
         })
+    }
+
+    /// The `λ` Eq. 4 uses now: `lambda` in absolute mode, the last
+    /// calibrated `λ_eff` in relative mode (`None` before the first UADA batch).
+    pub fn effective_lambda(&self) -> Option<f64> {
+        match self.params.lambda_mode {
+            LambdaMode::Absolute => Some(self.params.lambda),
+            LambdaMode::Relative => self.scale.map(|(_, l)| l),
+        }
+    }
+
+    /// The relative mode's calibration `(snapshot version, λ_eff)` (for checkpoints).
+    pub fn scale(&self) -> Option<(u64, f64)> {
+        self.scale
+    }
+
+    /// Restores a calibration saved by [`Augmenter::scale`].
+    pub fn set_scale(&mut self, scale: Option<(u64, f64)>) {
+        self.scale = scale;
     }
 
     /// Batches augmented so far (each batch's random draws derive from it).
@@ -236,17 +313,18 @@ impl Augmenter {
         // only adds hand-offs: 10% at T = 100 on a 2-core Xeon); fewer
         // chunks split their multiplies over the pool instead.
         let coarse = starts.len() >= 2 * rayon::current_num_threads();
-        let parts: Vec<(Vec<f32>, Vec<f64>, Vec<f64>)> = starts
+        let in_chunks = |f: &(dyn Fn() -> ChunkWork + Sync)| if coarse { crate::nn::serial(f) } else { f() };
+        // Phase 1, per chunk: normalised states and (UADA) the variances.
+        let mut chunks: Vec<ChunkWork> = starts
             .par_iter()
             .map(|&start| {
-                let work = || {
+                in_chunks(&|| {
                     let end = (start + chunk).min(rows);
                     let n = end - start;
                     let mut rng = MaskRng::new(batch_seed ^ (start as u64).wrapping_mul(0xD6E8_FEB8_6659_FD93));
                     let mut obs_n = src.obs[start * od..end * od].to_vec();
                     snap.normalizer.normalize(&mut obs_n);
-                    let action = &src.action[start * ad..end * ad];
-                    let (vars, eps): (Vec<f64>, Vec<f64>) = match p.method {
+                    let vars = match p.method {
                         Method::Uada => {
                             let mut next_n = src.next_obs[start * od..end * od].to_vec();
                             snap.normalizer.normalize(&mut next_n);
@@ -254,50 +332,76 @@ impl Augmenter {
                                 .iter()
                                 .map(|&d| if d { 0.0 } else { 1.0 })
                                 .collect();
-                            let v = crate::learner::snapshot::uncertainty(
+                            crate::learner::snapshot::uncertainty(
                                 snap,
                                 &p.mc_spec(),
                                 &obs_n,
-                                action,
+                                &src.action[start * ad..end * ad],
                                 &src.reward[start..end],
                                 &next_n,
                                 &not_done,
                                 n,
                                 &mut rng,
-                            );
-                            let e = v.iter().map(|&v| p.epsilon_for(v)).collect();
-                            (v, e)
+                            )
                         }
-                        Method::Adversarial => (vec![0.0; n], vec![p.adversarial_epsilon; n]),
-                        Method::Gaussian | Method::None => (vec![0.0; n], vec![p.gaussian_std; n]),
+                        _ => vec![0.0; n],
+                    };
+                    ChunkWork { start, obs: obs_n, vars, eps: Vec::new(), rng }
+                })
+            })
+            .collect();
+        // The step size: Eq. 4's λ, or (relative mode) λ_eff set on the
+        // first batch of each snapshot.
+        let lambda = match p.lambda_mode {
+            LambdaMode::Absolute => p.lambda,
+            LambdaMode::Relative => match self.scale {
+                Some((version, l)) if version == snap.version => l,
+                _ => {
+                    let all: Vec<f64> = chunks.iter().flat_map(|c| c.vars.iter().copied()).collect();
+                    let l = p.relative_lambda(p.lambda, &all);
+                    self.scale = Some((snap.version, l));
+                    l
+                }
+            },
+        };
+        // Phase 2, per chunk: ε and the step.
+        chunks.par_iter_mut().for_each(|c| {
+            let work = |c: &mut ChunkWork| {
+                let n = c.vars.len();
+                let start = c.start;
+                let action = &src.action[start * ad..(start + n) * ad];
+                c.eps = match p.method {
+                    Method::Uada => c.vars.iter().map(|&v| p.epsilon_with(lambda, v)).collect(),
+                    Method::Adversarial => vec![p.adversarial_epsilon; n],
+                    Method::Gaussian | Method::None => vec![p.gaussian_std; n],
                 };
-                let mut new_obs = obs_n.clone();
+                let mut new_obs = c.obs.clone();
                 match p.method {
                     Method::Gaussian => {
                         for v in new_obs.iter_mut() {
-                            *v += (p.gaussian_std * rng.normal()) as f32;
+                            *v += (p.gaussian_std * c.rng.normal()) as f32;
                         }
                     }
                     _ => {
-                        let g = state_gradient(&snap.critic1, &obs_n, action, n);
+                        let g = state_gradient(&snap.critic1, &c.obs, action, n);
                         for i in 0..n {
                             let d = direction(&g[i * od..(i + 1) * od], p.direction);
                             for k in 0..od {
-                                new_obs[i * od + k] += (eps[i] * d[k] as f64) as f32;
+                                new_obs[i * od + k] += (c.eps[i] * d[k] as f64) as f32;
                             }
                         }
                     }
                 }
                 snap.normalizer.denormalize(&mut new_obs);
-                (new_obs, vars, eps)
-                };
-                if coarse {
-                    crate::nn::serial(work)
-                } else {
-                    work()
-                }
-            })
-            .collect();
+                c.obs = new_obs;
+            };
+            if coarse {
+                crate::nn::serial(|| work(c))
+            } else {
+                work(c)
+            }
+        });
+        let parts: Vec<(Vec<f32>, Vec<f64>, Vec<f64>)> = chunks.into_iter().map(|c| (c.obs, c.vars, c.eps)).collect();
         // Everything but the state and the provenance is the source's.
         let mut out = src.clone();
         out.obs.clear();

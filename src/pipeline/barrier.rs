@@ -74,6 +74,7 @@ pub fn write_run_checkpoint(
         sampler_rng: cx.sampler_rng.lock().state(),
         augmenter_rng: cut.aug_rng,
         augmenter_batches: cut.aug_batches,
+        augmenter_scale: cut.aug_scale,
         store_inserted: cut.inserted,
         store_evicted: cut.evicted,
         store_held: cut.held,

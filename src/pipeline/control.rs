@@ -64,6 +64,8 @@ pub struct Control {
     pub snapshots: AtomicU64,
     last_score_bits: AtomicU64,
     has_score: AtomicBool,
+    /// The augmenter's `λ` in force (none before it has augmented).
+    lambda: Mutex<Option<f64>>,
     aug_stats: Mutex<AugSums>,
 }
 
@@ -77,8 +79,21 @@ impl Control {
             ctl.ticks_dropped.store(st.ticks_dropped, Ordering::Relaxed);
             ctl.snapshots.store(st.snapshot_version, Ordering::Relaxed);
             *ctl.aug_stats() = st.aug_sums;
+            if let Some((_, l)) = st.augmenter_scale {
+                ctl.set_effective_lambda(Some(l));
+            }
         }
         ctl
+    }
+
+    /// Records the augmenter's `λ` in force (relative mode: its last `λ_eff`).
+    pub fn set_effective_lambda(&self, l: Option<f64>) {
+        *self.lambda.lock().unwrap_or_else(|e| e.into_inner()) = l;
+    }
+
+    /// The augmenter's `λ` in force, once it has augmented.
+    pub fn effective_lambda(&self) -> Option<f64> {
+        *self.lambda.lock().unwrap_or_else(|e| e.into_inner())
     }
 
     /// Whether the run is stopping.

@@ -19,6 +19,8 @@ pub struct Cut {
     pub aug_rng: [u64; 4],
     /// Batches the augmenter has made (its per-batch seeds derive from it).
     pub aug_batches: u64,
+    /// The relative step size's calibration `(snapshot version, λ_eff)`.
+    pub aug_scale: Option<(u64, f64)>,
     /// The store's counters.
     pub inserted: u64,
     pub evicted: u64,
@@ -41,6 +43,9 @@ pub struct Barrier {
 pub enum Tick {
     /// Sample a batch from the store and augment it.
     Augment,
+    /// Augment these rows (raw units) with these store ids: a learner
+    /// minibatch under the every-batch schedule.
+    AugmentRows(Box<(Transitions, Vec<u64>)>),
     Barrier(Box<Barrier>),
 }
 

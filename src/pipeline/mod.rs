@@ -156,7 +156,19 @@ pub struct RunSummary {
     pub augmented_evicted: u64,
     pub augmented_per_s: f64,
     pub ticks_dropped: u64,
+    /// Augmented records per learner step (this process's steps, from
+    /// `resumed_from` on).
+    #[serde(default)]
+    pub augmented_per_step: f64,
+    /// Time the learner spent waiting for the every-batch augmentation
+    /// since the run started or resumed, over its total time.
+    #[serde(default)]
+    pub augment_wait_fraction: f64,
     pub snapshots: u64,
+    /// The UADA `λ` in force at the end (`lambda_mode = "relative"`: the
+    /// last `λ_eff`; absent before any UADA batch).
+    #[serde(default)]
+    pub effective_lambda: Option<f64>,
     pub mean_uncertainty: Option<f64>,
     pub mean_epsilon: Option<f64>,
     pub final_return: Option<f64>,
@@ -219,6 +231,7 @@ pub fn run(cfg: &PipelineConfig, opts: &RunOptions) -> Result<RunSummary> {
     let started = Instant::now();
     let plan = Plan::new(cfg, opts)?;
     let (det, seed, run_dir) = (opts.deterministic, plan.seed, plan.run_dir.clone());
+    let every_batch = cfg.augment.schedule == crate::augment::config::Schedule::EveryBatch && cfg.augment.method != Method::None;
     let resumed = plan.resumed.as_ref();
     let ctl = Arc::new(Control::resuming(resumed.map(|r| &r.state)));
     let store = SharedStore::default();
@@ -240,8 +253,9 @@ pub fn run(cfg: &PipelineConfig, opts: &RunOptions) -> Result<RunSummary> {
     let (tick_tx, tick_rx) = bounded::<Tick>(2);
     let (eval_tx, eval_rx) = bounded::<EvalMsg>(2);
     let (metric_tx, metric_rx) = bounded::<MetricEvent>(256);
-    // Deterministic mode only: the learner asks for each batch, and the
-    // store acknowledges each augmentation once it is inserted.
+    // Deterministic mode: the learner asks for each batch. Deterministic
+    // mode and the every-batch schedule: the store acknowledges each
+    // augmentation once it is inserted.
     let (want_tx, want_rx) = bounded::<()>(1);
     let (ack_tx, ack_rx) = bounded::<()>(1);
 
@@ -254,7 +268,7 @@ pub fn run(cfg: &PipelineConfig, opts: &RunOptions) -> Result<RunSummary> {
             capacity: cfg.store.augmented_capacity,
             run_dir: run_dir.clone(),
             restore: resumed.map(StoreRestore::from),
-            deterministic: det,
+            acknowledge: det || every_batch,
             src_rx,
             spare_tx,
             aug_rx,
@@ -268,6 +282,7 @@ pub fn run(cfg: &PipelineConfig, opts: &RunOptions) -> Result<RunSummary> {
             batch: cfg.learner.batch_size,
             fraction: cfg.store.augmented_fraction,
             deterministic: det,
+            keep_source: every_batch,
             norm_rx: norm_sampler_rx,
             want_rx,
             batch_tx,
@@ -281,6 +296,7 @@ pub fn run(cfg: &PipelineConfig, opts: &RunOptions) -> Result<RunSummary> {
         eval_every: cfg.eval.every,
         augment_every: cfg.augment.augment_every,
         augmenting: cfg.augment.method != Method::None,
+        every_batch,
         threads: if det { 1 } else { opts.learner_threads.max(1) },
         max_seconds: opts.max_seconds,
         checkpoint_every: cfg.output.checkpoint_every,
@@ -304,7 +320,15 @@ pub fn run(cfg: &PipelineConfig, opts: &RunOptions) -> Result<RunSummary> {
         store: store.clone(),
         snapshot,
         batch: cfg.augment.batch_size,
-        threads: if det { 1 } else { opts.augment_threads.max(1) },
+        // Under the every-batch schedule the learner idles while the
+        // augmenter runs, so the augmenter takes its threads too.
+        threads: if det {
+            1
+        } else if every_batch {
+            opts.augment_threads.max(1) + opts.learner_threads.max(1)
+        } else {
+            opts.augment_threads.max(1)
+        },
         tick_rx,
         aug_tx,
     })?);
@@ -474,6 +498,7 @@ fn augmenter_for(cfg: &PipelineConfig, seed: u64, resumed: Option<&Resumed>) -> 
     let mut rng = MaskRng::new(seed.wrapping_add(37));
     if let Some(r) = resumed {
         augmenter.set_batches(r.state.augmenter_batches);
+        augmenter.set_scale(r.state.augmenter_scale);
         rng = MaskRng::from_state(r.state.augmenter_rng);
     }
     Ok((augmenter, rng))
@@ -571,7 +596,14 @@ fn summarize(
         augmented_evicted: evicted,
         augmented_per_s: aug_total as f64 / learner_s,
         ticks_dropped: ctl.ticks_dropped.load(Ordering::Relaxed),
+        augmented_per_step: {
+            let first = plan.resumed.as_ref().map_or(0, |r| r.state.step);
+            let before = plan.resumed.as_ref().map_or(0, |r| r.state.store_inserted);
+            (aug_total - before.min(aug_total)) as f64 / (report.steps.saturating_sub(first)).max(1) as f64
+        },
+        augment_wait_fraction: report.augment_wait_s / learner_s,
         snapshots: ctl.snapshots.load(Ordering::Relaxed),
+        effective_lambda: if cfg.augment.method == Method::Uada { ctl.effective_lambda() } else { None },
         mean_uncertainty: (st.total_n > 0).then(|| st.total_var / st.total_n as f64),
         mean_epsilon: (st.total_n > 0).then(|| st.total_eps / st.total_n as f64),
         final_return: last.map(|p| p.mean_return),

@@ -81,6 +81,9 @@ pub struct RunState {
     pub sampler_rng: [u64; 4],
     pub augmenter_rng: [u64; 4],
     pub augmenter_batches: u64,
+    /// The relative step size's calibration (absent: none yet, or absolute mode).
+    #[serde(default)]
+    pub augmenter_scale: Option<(u64, f64)>,
     pub store_inserted: u64,
     pub store_evicted: u64,
     pub store_held: u64,

@@ -18,6 +18,9 @@ pub struct Batch {
     pub not_done: Vec<f32>,
     /// How many rows came from the augmented region.
     pub augmented_rows: usize,
+    /// The sampled rows in raw units and their store ids, kept when the
+    /// every-batch schedule will augment this minibatch.
+    pub source: Option<Box<(Transitions, Vec<u64>)>>,
 }
 
 impl Batch {
@@ -37,6 +40,7 @@ impl Batch {
             next_obs,
             not_done: t.terminal.iter().map(|&d| if d { 0.0 } else { 1.0 }).collect(),
             augmented_rows: t.generation.iter().filter(|&&g| g > 0).count(),
+            source: None,
         }
     }
 }

@@ -17,6 +17,9 @@
 //! hidden = [64, 64]
 //! [augment_overrides.uada]           # merged into [augment] of UADA cells
 //! lambda = 1e-4
+//! [sweep]                            # every cell once per combination,
+//! "augment.lambda" = [1e-4, 1e-3]    # set after the overrides
+//! "augment.schedule" = ["async", "every_batch"]
 //! ```
 //!
 //! Every cell's pipeline is built and validated, and every dataset opened,
@@ -26,12 +29,16 @@
 //! interrupted experiment resumes where it stopped (a changed cell is rerun).
 //! A failing cell stops the experiment with its id; finished cells stay.
 //!
-//! Outputs in `OUT/`: `results.csv` (one row per run), `results.md` (mean ±
-//! std over seeds per dataset and learner+augmenter, best per row in bold,
-//! for the final and the best score), `curves_<dataset>.png` (normalised
-//! score against step, mean and ±std band over seeds) and, when UADA cells
-//! ran, `epsilon_vs_uncertainty.png` (each augmented record's ε against its
-//! Var, log–log, a sample per run).
+//! A swept cell's id ends in `__<last key part>=<value>` per swept key.
+//!
+//! Outputs in `OUT/`: `results.csv` (one row per run, a column per swept
+//! key), `results.md` (mean ± std over seeds per dataset and
+//! learner+augmenter+swept values, best per row in bold, for the final and
+//! the best score), `curves_<dataset>.png` (normalised score against step,
+//! mean and ±std band over seeds), `sweep_<key>_<dataset>.png` (final score
+//! against each swept value, mean ± std over seeds, one line per setting of
+//! the other axes) and, when UADA cells ran, `uada_<dataset>.png` (the
+//! distributions of Var and of the step length ‖δ‖).
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -79,6 +86,11 @@ pub struct ExperimentSpec {
     /// Per augmenter: merged into `[augment]`.
     #[serde(default)]
     pub augment_overrides: BTreeMap<String, toml::Table>,
+    /// Values to sweep, per dotted pipeline key (`"augment.lambda" = [1e-4,
+    /// 1e-3]`): every cell of the grid runs once per combination, after all
+    /// overrides (a swept key wins).
+    #[serde(default)]
+    pub sweep: BTreeMap<String, Vec<toml::Value>>,
 }
 
 fn one() -> usize {
@@ -93,6 +105,8 @@ pub struct Cell {
     pub learner: String,
     pub augmenter: String,
     pub seed: u64,
+    /// The swept keys and this cell's value of each (as written in TOML).
+    pub sweep: Vec<(String, String)>,
     /// The resolved pipeline file.
     pub toml: String,
     pub config: PipelineConfig,
@@ -203,6 +217,20 @@ impl ExperimentSpec {
     if jobs == 0 {
         problems.push("jobs: must be at least 1, got 0".into());
     }
+    for (key, values) in &self.sweep {
+        let parts: Vec<&str> = key.split('.').collect();
+        if parts.len() < 2 || parts.iter().any(|p| p.is_empty()) {
+            problems.push(format!("sweep.\"{key}\": expected a dotted pipeline key such as \"augment.lambda\""));
+        } else if ["name", "seed", "dataset.path", "learner.algo", "augment.method"].contains(&key.as_str()) {
+            problems.push(format!("sweep.\"{key}\": set by the grid itself (datasets, learners, augmenters, seeds)"));
+        }
+        if values.is_empty() {
+            problems.push(format!("sweep.\"{key}\": must list at least one value"));
+        }
+        if values.iter().any(|v| v.is_table() || v.is_array()) {
+            problems.push(format!("sweep.\"{key}\": values must be numbers, strings or booleans"));
+        }
+    }
     let mut stems = std::collections::HashSet::new();
     for d in &self.datasets {
         if !d.exists() {
@@ -272,7 +300,12 @@ fn build_cells(spec: &ExperimentSpec, base: &toml::Table, out: &Path, problems: 
         for l in &spec.learners {
             for a in &spec.augmenters {
                 for &seed in &spec.seeds {
-                    let id = format!("{}__{l}__{a}__s{seed}", stem(d));
+                  for combo in sweep_combinations(&spec.sweep) {
+                    let mut id = format!("{}__{l}__{a}__s{seed}", stem(d));
+                    for (key, v) in &combo {
+                        let short = key.rsplit('.').next().unwrap_or(key);
+                        let _ = write!(id, "__{short}={}", value_text(v).replace(['/', ' ', '"'], "_"));
+                    }
                     let mut t = base.clone();
                     merge(&mut t, &spec.overrides);
                     t.insert("name".into(), toml::Value::String(id.clone()));
@@ -286,6 +319,15 @@ fn build_cells(spec: &ExperimentSpec, base: &toml::Table, out: &Path, problems: 
                     if let Some(o) = spec.augment_overrides.get(a) {
                         merge(table_mut(&mut t, "augment"), o);
                     }
+                    for (key, v) in &combo {
+                        let mut parts: Vec<&str> = key.split('.').collect();
+                        let last = parts.pop().expect("checked: dotted");
+                        let mut at = &mut t;
+                        for p in parts {
+                            at = table_mut(at, p);
+                        }
+                        at.insert(last.to_string(), v.clone());
+                    }
                     let text = toml::to_string(&t).map_err(|e| Error::Other(format!("cell {id}: {e}")))?;
                     match PipelineConfig::from_toml(&text, Path::new(&format!("{id}.toml"))) {
                         Ok(cfg) => {
@@ -297,17 +339,46 @@ fn build_cells(spec: &ExperimentSpec, base: &toml::Table, out: &Path, problems: 
                                 learner: l.clone(),
                                 augmenter: a.clone(),
                                 seed,
+                                sweep: combo.iter().map(|(k, v)| (k.clone(), value_text(v))).collect(),
                                 toml: text,
                                 config: cfg,
                             });
                         }
                         Err(e) => problems.push(format!("cell {id}: {e}")),
                     }
+                  }
                 }
             }
         }
     }
     Ok(cells)
+}
+
+/// Every combination of the swept values, keys in order (one empty
+/// combination without a sweep).
+fn sweep_combinations(sweep: &BTreeMap<String, Vec<toml::Value>>) -> Vec<Vec<(String, toml::Value)>> {
+    let mut combos = vec![Vec::new()];
+    for (key, values) in sweep {
+        combos = combos
+            .into_iter()
+            .flat_map(|c| {
+                values.iter().map(move |v| {
+                    let mut c = c.clone();
+                    c.push((key.clone(), v.clone()));
+                    c
+                })
+            })
+            .collect();
+    }
+    combos
+}
+
+/// A swept value as a table cell shows it (strings without quotes).
+fn value_text(v: &toml::Value) -> String {
+    match v {
+        toml::Value::String(s) => s.clone(),
+        other => other.to_string(),
+    }
 }
 
 /// The finished summary of a cell, if its folder holds one for the same pipeline.
@@ -464,6 +535,24 @@ pub fn column_label(learner: &str, augmenter: &str) -> String {
     }
 }
 
+/// What a table column or a curve stands for: learner, augmenter and the
+/// swept values (seeds are averaged over).
+type Variant = (String, String, Vec<(String, String)>);
+
+fn variant(c: &Cell) -> Variant {
+    (c.learner.clone(), c.augmenter.clone(), c.sweep.clone())
+}
+
+/// [`column_label`] with the swept values, by the last part of their keys.
+pub fn variant_label(v: &Variant) -> String {
+    let base = column_label(&v.0, &v.1);
+    if v.2.is_empty() {
+        return base;
+    }
+    let vals: Vec<String> = v.2.iter().map(|(k, x)| format!("{}={x}", k.rsplit('.').next().unwrap_or(k))).collect();
+    format!("{base} ({})", vals.join(", "))
+}
+
 fn csv_field(s: &str) -> String {
     if s.contains([',', '"', '\n']) {
         format!("\"{}\"", s.replace('"', "\"\""))
@@ -475,10 +564,10 @@ fn csv_field(s: &str) -> String {
 /// The markdown table of one score over the grid: rows datasets, columns
 /// learner+augmenter in spec order, best mean per row in bold.
 pub fn markdown_table(exp: &Experiment, rows: &[ResultRow], score: impl Fn(&RunSummary) -> Option<f64>) -> String {
-    let mut columns: Vec<(String, String)> = Vec::new();
+    let mut columns: Vec<Variant> = Vec::new();
     let mut datasets: Vec<String> = Vec::new();
     for c in &exp.cells {
-        let key = (c.learner.clone(), c.augmenter.clone());
+        let key = variant(c);
         if !columns.contains(&key) {
             columns.push(key);
         }
@@ -488,8 +577,8 @@ pub fn markdown_table(exp: &Experiment, rows: &[ResultRow], score: impl Fn(&RunS
     }
     let mut out = String::new();
     let _ = write!(out, "| dataset |");
-    for (l, a) in &columns {
-        let _ = write!(out, " {} |", column_label(l, a));
+    for v in &columns {
+        let _ = write!(out, " {} |", variant_label(v));
     }
     out.push('\n');
     out.push_str("|---|");
@@ -500,10 +589,10 @@ pub fn markdown_table(exp: &Experiment, rows: &[ResultRow], score: impl Fn(&RunS
     for d in &datasets {
         let stats: Vec<Option<(f64, f64, usize)>> = columns
             .iter()
-            .map(|(l, a)| {
+            .map(|col| {
                 let v: Vec<f64> = rows
                     .iter()
-                    .filter(|r| &r.cell.dataset == d && &r.cell.learner == l && &r.cell.augmenter == a)
+                    .filter(|r| &r.cell.dataset == d && &variant(&r.cell) == col)
                     .filter_map(|r| score(&r.summary))
                     .collect();
                 (!v.is_empty()).then(|| {
@@ -545,19 +634,23 @@ pub fn markdown_table(exp: &Experiment, rows: &[ResultRow], score: impl Fn(&RunS
 /// and the plots.
 fn write_results(exp: &Experiment, rows: &[ResultRow]) -> Result<()> {
     // results.csv
-    let mut csv = String::from(
-        "dataset,learner,augmenter,seed,final_score,best_score,final_return,steps,wall_s,updates_per_s,mean_epsilon,mean_uncertainty,augmented_total\n",
-    );
+    let swept: Vec<String> = exp.cells.first().map(|c| c.sweep.iter().map(|(k, _)| k.clone()).collect()).unwrap_or_default();
+    let mut csv = String::from("dataset,learner,augmenter,seed");
+    for k in &swept {
+        csv.push(',');
+        csv.push_str(&csv_field(k));
+    }
+    csv.push_str(",final_score,best_score,final_return,steps,wall_s,updates_per_s,mean_epsilon,mean_uncertainty,effective_lambda,augmented_total,augmented_per_step\n");
     let o = |v: Option<f64>| v.map(|v| format!("{v}")).unwrap_or_default();
     for r in rows {
         let s = &r.summary;
+        let _ = write!(csv, "{},{},{},{}", csv_field(&r.cell.dataset), r.cell.learner, r.cell.augmenter, r.cell.seed);
+        for (_, v) in &r.cell.sweep {
+            let _ = write!(csv, ",{}", csv_field(v));
+        }
         let _ = writeln!(
             csv,
-            "{},{},{},{},{},{},{},{},{:.3},{:.3},{},{},{}",
-            csv_field(&r.cell.dataset),
-            r.cell.learner,
-            r.cell.augmenter,
-            r.cell.seed,
+            ",{},{},{},{},{:.3},{:.3},{},{},{},{},{:.3}",
             o(s.final_score),
             o(s.best_score),
             o(s.final_return),
@@ -566,7 +659,9 @@ fn write_results(exp: &Experiment, rows: &[ResultRow]) -> Result<()> {
             s.updates_per_s,
             o(s.mean_epsilon),
             o(s.mean_uncertainty),
-            s.augmented_total
+            o(s.effective_lambda),
+            s.augmented_total,
+            s.augmented_per_step
         );
     }
     crate::data::io::write_atomic(exp.out.join("results.csv"), csv.as_bytes())?;
@@ -601,17 +696,17 @@ fn write_plots(exp: &Experiment, rows: &[ResultRow]) -> Result<()> {
     }
     for d in &datasets {
         let mut series: Vec<(String, Vec<(f64, f64, f64)>)> = Vec::new();
-        let mut keys: Vec<(String, String)> = Vec::new();
+        let mut keys: Vec<Variant> = Vec::new();
         for r in rows.iter().filter(|r| &r.cell.dataset == d) {
-            let k = (r.cell.learner.clone(), r.cell.augmenter.clone());
+            let k = variant(&r.cell);
             if !keys.contains(&k) {
                 keys.push(k);
             }
         }
-        for (l, a) in &keys {
+        for key in &keys {
             let runs: Vec<&RunSummary> = rows
                 .iter()
-                .filter(|r| &r.cell.dataset == d && &r.cell.learner == l && &r.cell.augmenter == a)
+                .filter(|r| &r.cell.dataset == d && &variant(&r.cell) == key)
                 .map(|r| &r.summary)
                 .collect();
             let mut by_step: BTreeMap<u64, Vec<f64>> = BTreeMap::new();
@@ -629,7 +724,7 @@ fn write_plots(exp: &Experiment, rows: &[ResultRow]) -> Result<()> {
                     (step as f64, m, sd)
                 })
                 .collect();
-            series.push((column_label(l, a), pts));
+            series.push((variant_label(key), pts));
         }
         if series.is_empty() {
             continue;
@@ -644,6 +739,82 @@ fn write_plots(exp: &Experiment, rows: &[ResultRow]) -> Result<()> {
         )?;
     }
 
+    // Score against each swept value, per dataset, one line per variant of
+    // the other axes (numbers on a log axis when they span a factor of 10
+    // or more, anything else by position).
+    let swept: Vec<String> = exp.cells.first().map(|c| c.sweep.iter().map(|(k, _)| k.clone()).collect()).unwrap_or_default();
+    for (ki, key) in swept.iter().enumerate() {
+        let mut values: Vec<String> = Vec::new();
+        for c in &exp.cells {
+            if !values.contains(&c.sweep[ki].1) {
+                values.push(c.sweep[ki].1.clone());
+            }
+        }
+        let nums: Option<Vec<f64>> = values.iter().map(|v| v.parse::<f64>().ok()).collect();
+        let log = nums.as_ref().is_some_and(|n| {
+            let (lo, hi) = n.iter().fold((f64::MAX, f64::MIN), |(a, b), &x| (a.min(x), b.max(x)));
+            lo > 0.0 && hi / lo >= 10.0
+        });
+        let x_of = |v: &str| -> f64 {
+            let i = values.iter().position(|x| x == v).unwrap_or(0);
+            match &nums {
+                Some(n) if log => n[i].log10(),
+                Some(n) => n[i],
+                None => i as f64,
+            }
+        };
+        let short = key.rsplit('.').next().unwrap_or(key);
+        for d in &datasets {
+            let mut lines: Vec<(String, Vec<(f64, f64, f64)>)> = Vec::new();
+            let mut others: Vec<Variant> = Vec::new();
+            for c in exp.cells.iter().filter(|c| &c.dataset == d) {
+                let mut v = variant(c);
+                v.2.remove(ki);
+                if !others.contains(&v) {
+                    others.push(v);
+                }
+            }
+            for o in &others {
+                let mut pts = Vec::new();
+                for val in &values {
+                    let scores: Vec<f64> = rows
+                        .iter()
+                        .filter(|r| &r.cell.dataset == d && &r.cell.sweep[ki].1 == val)
+                        .filter(|r| {
+                            let mut v = variant(&r.cell);
+                            v.2.remove(ki);
+                            &v == o
+                        })
+                        .filter_map(|r| r.summary.final_score)
+                        .collect();
+                    if !scores.is_empty() {
+                        let (m, sd) = mean_std(&scores);
+                        pts.push((x_of(val), m, sd));
+                    }
+                }
+                if !pts.is_empty() {
+                    lines.push((variant_label(o), pts));
+                }
+            }
+            if lines.is_empty() {
+                continue;
+            }
+            let refs: Vec<(&str, Vec<(f64, f64, f64)>)> = lines.iter().map(|(n, p)| (n.as_str(), p.clone())).collect();
+            let x_label = match (&nums, log) {
+                (Some(_), true) => format!("log10 {key}"),
+                (Some(_), false) => key.clone(),
+                (None, _) => format!("{key}: {}", values.iter().enumerate().map(|(i, v)| format!("{i} = {v}")).collect::<Vec<_>>().join(", ")),
+            };
+            crate::plot::band_chart(
+                &exp.out.join(format!("sweep_{short}_{d}.png")),
+                &format!("{d}: final normalised score against {key}, mean ± std over seeds"),
+                &x_label,
+                "final normalised score",
+                &refs,
+            )?;
+        }
+    }
+
     // UADA: distributions of Var and of the step length ‖δ‖ per dataset
     for d in &datasets {
         let mut vars: Vec<(String, Vec<f64>)> = Vec::new();
@@ -652,7 +823,7 @@ fn write_plots(exp: &Experiment, rows: &[ResultRow]) -> Result<()> {
         // The cells of one dataset share its file: read it once.
         let mut originals: Option<(Transitions, Normalizer)> = None;
         for r in rows.iter().filter(|r| &r.cell.dataset == d && r.cell.augmenter == "uada") {
-            let label = column_label(&r.cell.learner, "uada");
+            let label = variant_label(&variant(&r.cell));
             if originals.is_none() {
                 let (orig, _) = crate::data::io::read_transitions(&r.cell.config.dataset.path)?;
                 let norm = Normalizer::fit(&orig);

@@ -163,3 +163,46 @@ fn bad_specs_are_refused_before_anything_runs() {
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("learner.cql_alpha"));
 }
+
+/// `[sweep]`: every cell once per combination of the swept values, a
+/// results.csv column per swept key, the values in the table's columns and
+/// a plot of score against each swept value.
+#[test]
+fn a_sweep_runs_each_combination_with_a_column_per_key() {
+    let dir = temp_dir("exp_sweep");
+    let data = write_small(&dir, "small.parquet", 1500, 500);
+    let spec = write_spec_steps(&dir, &data, r#"["td3bc"]"#, r#"["uada"]"#, "[0, 1]", 60);
+    let text = std::fs::read_to_string(&spec).unwrap()
+        + "[sweep]\n\"augment.lambda\" = [1e-4, 1e-2]\n\"augment.schedule\" = [\"async\", \"every_batch\"]\n";
+    std::fs::write(&spec, text).unwrap();
+    let exp = Experiment::load(&spec, None, None).unwrap();
+    assert_eq!(exp.cells.len(), 8, "2 λ × 2 schedules × 2 seeds");
+    assert!(exp.cells.iter().any(|c| c.id.ends_with("__lambda=0.01__schedule=every_batch")), "{:?}", exp.cells.iter().map(|c| &c.id).collect::<Vec<_>>());
+    for c in &exp.cells {
+        let (lambda, schedule) = (&c.sweep[0].1, &c.sweep[1].1);
+        assert_eq!(c.config.augment.lambda, lambda.parse::<f64>().unwrap());
+        assert_eq!(format!("{:?}", c.config.augment.schedule).to_lowercase().replace("everybatch", "every_batch"), *schedule);
+    }
+    experiment::run(&exp, None).unwrap();
+    let out = dir.join("out");
+    let csv = std::fs::read_to_string(out.join("results.csv")).unwrap();
+    let lines: Vec<&str> = csv.lines().collect();
+    assert!(lines[0].starts_with("dataset,learner,augmenter,seed,augment.lambda,augment.schedule,final_score"), "{}", lines[0]);
+    assert_eq!(lines.len(), 9);
+    for schedule in ["async", "every_batch"] {
+        assert_eq!(lines.iter().filter(|l| l.contains(&format!(",0.01,{schedule},"))).count(), 2, "{csv}");
+    }
+    // every-batch cells augment 64 rows per step
+    let eb: Vec<&&str> = lines.iter().filter(|l| l.contains(",every_batch,")).collect();
+    assert!(eb.iter().all(|l| l.ends_with(",64.000")), "{eb:?}");
+    let md = std::fs::read_to_string(out.join("results.md")).unwrap();
+    assert!(md.contains("TD3+BC+UADA (lambda=0.01, schedule=every_batch)"), "{md}");
+    for f in ["sweep_lambda_small.png", "sweep_schedule_small.png"] {
+        assert!(std::fs::read(out.join(f)).unwrap().starts_with(b"\x89PNG"), "{f}");
+    }
+    // a key the grid sets itself, or a malformed one, is refused by name
+    let bad = std::fs::read_to_string(&spec).unwrap().replace("\"augment.lambda\"", "\"augment.method\"");
+    std::fs::write(&spec, bad).unwrap();
+    let e = Experiment::load(&spec, None, None).unwrap_err().to_string();
+    assert!(e.contains("sweep.\"augment.method\""), "{e}");
+}

@@ -125,6 +125,7 @@ fn narrow_batch(n: usize, seed: u64) -> Batch {
         next_obs,
         not_done: vec![1.0; n],
         augmented_rows: 0,
+        source: None,
     }
 }
 

@@ -361,6 +361,7 @@ fn td3bc_updates_agree_between_the_fast_path_and_dfdx() {
         next_obs: (0..n * 3).map(|_| r.normal() as f32).collect(),
         not_done: (0..n).map(|i| if i % 9 == 0 { 0.0 } else { 1.0 }).collect(),
         augmented_rows: 0,
+        source: None,
     };
     for uwac in [false, true] {
         let params = Td3BcParams {
@@ -474,6 +475,7 @@ fn td3bc_updates_do_not_depend_on_the_thread_count() {
         next_obs: (0..n * 17).map(|_| r.normal() as f32).collect(),
         not_done: vec![1.0; n],
         augmented_rows: 0,
+        source: None,
     };
     let run = |threads: usize| {
         let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();

@@ -88,7 +88,9 @@ fn bench_quick_reports_every_stage() {
         "td3bc update",
         "pipeline learner, augmentation none",
         "pipeline learner, augmentation uada",
-        "pipeline learner rate, uada on / off",
+        "pipeline learner rate, uada async / off",
+        "pipeline learner, augmentation uada, schedule every_batch",
+        "pipeline learner rate, uada every_batch / off",
         "uada augment (whole process",
     ] {
         let r = rows.iter().find(|r| r.stage.starts_with(stage)).unwrap_or_else(|| panic!("no row for {stage}"));

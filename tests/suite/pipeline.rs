@@ -220,3 +220,83 @@ fn the_metrics_sink_alone_answers_a_barrier_with_the_lines_before_it() {
     assert_eq!(evals, vec![point]);
     assert!(ctl.take_error().is_none());
 }
+
+/// The every-batch schedule (Algorithm 1): each learner minibatch is
+/// augmented exactly once, with the critics of its own update, before the
+/// next update; nothing is dropped and no separate batches are sampled.
+#[test]
+fn every_batch_augments_each_learner_minibatch_exactly_once() {
+    let dir = temp_dir("pipe_every_batch");
+    let data = write_small(&dir, "d.parquet", 2000, 500);
+    let text = tiny_toml(&data, "uada")
+        .replace("steps = 400", "steps = 60")
+        .replace("every = 200", "every = 0")
+        .replace("augmented_capacity = 600", "augmented_capacity = 100000")
+        .replace("batch_size = 64\n[learner]", "batch_size = 7\nschedule = \"every_batch\"\n[learner]");
+    let cfg = PipelineConfig::from_toml(&text, Path::new("eb.toml")).unwrap();
+    for deterministic in [false, true] {
+        let out = dir.join(format!("run-{deterministic}"));
+        let s = pipeline::run(&cfg, &RunOptions { deterministic, ..opts(&out) }).unwrap();
+        assert_eq!(s.steps, 60);
+        // 64 rows per learner batch (not the augmenter's own batch_size of 7), every step.
+        assert_eq!(s.augmented_total, 60 * 64, "deterministic {deterministic}");
+        assert_eq!(s.augmented_per_step, 64.0);
+        assert_eq!(s.ticks_dropped, 0);
+        assert_eq!(s.snapshots, 60, "a snapshot per step");
+        let (aug, _) = io::read_transitions(out.join("augmented.parquet")).unwrap();
+        assert_eq!(aug.len(), 60 * 64);
+        // block k was made with the critics of update k + 1
+        for k in 0..60 {
+            assert!(aug.critic_version[k * 64..(k + 1) * 64].iter().all(|&v| v == k as u64 + 1), "block {k}");
+        }
+        assert!(s.augment_wait_fraction > 0.0 && s.augment_wait_fraction < 1.0);
+    }
+}
+
+/// Relative λ: on the first batch of a snapshot the median ε is the
+/// requested value and ε·max(Var, floor) is one constant (λ_eff) over the
+/// batch; later batches of the same snapshot keep λ_eff, a new snapshot
+/// sets it again; absolute mode uses λ itself.
+#[test]
+fn relative_lambda_gives_the_requested_median_epsilon() {
+    use uada::augment::{AugmentParams, Augmenter, LambdaMode, Method};
+    use uada::learner::{Td3Bc, Td3BcParams};
+    use uada::replay::Normalizer;
+    let (data, _) = small_dataset(600);
+    let norm = Normalizer::fit(&data);
+    let agent = Td3Bc::new(Td3BcParams { hidden: vec![32, 32], ..Td3BcParams::default() }, data.obs_dim, data.act_dim, 2.0, 1);
+    let params = AugmentParams { method: Method::Uada, mc_samples: 20, lambda: 3e-3, lambda_mode: LambdaMode::Relative, epsilon_max: 10.0, var_floor: 1e-8, ..AugmentParams::default() };
+    let mut a = Augmenter::new(params.clone(), 5).unwrap();
+    let batch = |from: usize, n: usize| {
+        let mut b = uada::data::schema::Transitions::new(data.obs_dim, data.act_dim);
+        for i in from..from + n {
+            b.push_from(&data, i);
+        }
+        (b, (from as u64..(from + n) as u64).collect::<Vec<_>>())
+    };
+    let snap1 = agent.snapshot(1, norm.clone());
+    for n in [101, 100] {
+        let mut a = Augmenter::new(params.clone(), 5).unwrap();
+        let (b, ids) = batch(0, n);
+        let out = a.augment(&snap1, &b, &ids);
+        let mut eps: Vec<f64> = out.epsilon.iter().map(|&e| e as f64).collect();
+        eps.sort_by(|x, y| x.total_cmp(y));
+        let median = eps[(n - 1) / 2];
+        assert!((median - 3e-3).abs() <= 1e-6 * 3e-3, "n = {n}: median ε {median}");
+        let l = a.effective_lambda().unwrap();
+        for i in 0..n {
+            let prod = out.epsilon[i] as f64 * (out.uncertainty[i] as f64).max(1e-8);
+            assert!((prod - l).abs() <= 1e-5 * l, "row {i}: ε·Var {prod} vs λ_eff {l}");
+        }
+    }
+    let (b1, ids1) = batch(0, 101);
+    a.augment(&snap1, &b1, &ids1);
+    let l1 = a.effective_lambda().unwrap();
+    let (b2, ids2) = batch(200, 101);
+    a.augment(&snap1, &b2, &ids2);
+    assert_eq!(a.effective_lambda(), Some(l1), "same snapshot: λ_eff kept");
+    a.augment(&agent.snapshot(2, norm.clone()), &b2, &ids2);
+    assert_ne!(a.effective_lambda(), Some(l1), "new snapshot: λ_eff set on its first batch");
+    let abs = Augmenter::new(AugmentParams { lambda_mode: LambdaMode::Absolute, ..params }, 5).unwrap();
+    assert_eq!(abs.effective_lambda(), Some(3e-3));
+}

@@ -1,9 +1,10 @@
 //! Augmenter stage: one augmented batch per tick.
 //!
-//! - receives: ticks from the learner;
-//! - sends: per tick, the augmented block of `batch` rows sampled from the
-//!   store and augmented with the latest critic snapshot on its own rayon
-//!   pool (or `Skipped` when no snapshot exists yet), to the store stage;
+//! - receives: ticks from the learner, each asking for a batch sampled here
+//!   or (every-batch schedule) carrying the learner's minibatch;
+//! - sends: per tick, the augmented block of `batch` sampled rows or of the
+//!   learner's rows, augmented with the latest critic snapshot on its own
+//!   rayon pool (or `Skipped` when no snapshot exists yet), to the store stage;
 //! - checkpoints: adds its generator state and batch counter to the
 //!   barrier's cut and passes it on.
 
@@ -41,6 +42,7 @@ impl Stage for AugmenterStage {
                 Tick::Barrier(mut b) => {
                     b.cut.aug_rng = self.rng.state();
                     b.cut.aug_batches = self.augmenter.batches();
+                    b.cut.aug_scale = self.augmenter.scale();
                     ctl.send(&self.aug_tx, AugMsg::Barrier(b))?;
                 }
                 Tick::Augment => {
@@ -54,6 +56,17 @@ impl Stage for AugmenterStage {
                         s.sample(self.batch, &mut self.rng, None)
                     };
                     let out = pool.install(|| self.augmenter.augment(&snap, &src, &ids));
+                    ctl.set_effective_lambda(self.augmenter.effective_lambda());
+                    ctl.send(&self.aug_tx, AugMsg::Block(out))?;
+                }
+                Tick::AugmentRows(rows) => {
+                    let Some(snap) = self.snapshot.lock().clone() else {
+                        ctl.send(&self.aug_tx, AugMsg::Skipped)?;
+                        continue;
+                    };
+                    let (src, ids) = *rows;
+                    let out = pool.install(|| self.augmenter.augment(&snap, &src, &ids));
+                    ctl.set_effective_lambda(self.augmenter.effective_lambda());
                     ctl.send(&self.aug_tx, AugMsg::Block(out))?;
                 }
             }

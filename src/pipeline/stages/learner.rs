@@ -5,7 +5,9 @@
 //!   deterministic mode an acknowledgement from the store per tick;
 //! - sends: a critic snapshot every `snapshot_every` steps (into the shared
 //!   slot), a tick to the augmenter every `augment_every` steps (dropped and
-//!   counted when the augmenter is busy, unless deterministic), a `train`
+//!   counted when the augmenter is busy, unless deterministic); under the
+//!   every-batch schedule a snapshot and its minibatch after every update,
+//!   waiting for the store's acknowledgement; a `train`
 //!   line every `log_every` steps, and the actor to the evaluator every
 //!   `eval.every` steps and at the end; in deterministic mode a request per
 //!   batch to the sampler;
@@ -48,6 +50,8 @@ pub struct LearnerReport {
     pub steps: u64,
     pub learner_s: f64,
     pub wait_s: f64,
+    /// Waiting for every-batch augmentation (this process's part of the run).
+    pub augment_wait_s: f64,
     /// A signal stopped it (a checkpoint was written instead of outputs).
     pub interrupted: bool,
 }
@@ -64,6 +68,9 @@ pub struct LearnerStage {
     pub augment_every: u64,
     /// Whether an augmenter runs (snapshots and ticks are sent).
     pub augmenting: bool,
+    /// The every-batch schedule: after each update, a snapshot, then this
+    /// minibatch augmented and in the store before the next update.
+    pub every_batch: bool,
     pub threads: usize,
     pub max_seconds: Option<f64>,
     pub checkpoint_every: u64,
@@ -121,6 +128,8 @@ impl Stage for LearnerStage {
             wait_s0 = r.wait_s;
         }
         let mut wait = Duration::ZERO;
+        // Time spent waiting for the every-batch augmentation.
+        let mut augment_wait = Duration::ZERO;
         let t0 = Instant::now();
         win.last = Instant::now();
         let mut steps_done = first_step - 1;
@@ -130,7 +139,7 @@ impl Stage for LearnerStage {
             if self.deterministic {
                 ctl.send(&self.want_tx, ())?;
             }
-            let Some(b) = ctl.recv(&self.batch_rx)? else {
+            let Some(mut b) = ctl.recv(&self.batch_rx)? else {
                 return Err(Halt::Stopped);
             };
             wait += w0.elapsed();
@@ -148,13 +157,20 @@ impl Stage for LearnerStage {
                 }
             }
             ctl.steps.store(step, Ordering::Relaxed);
-            if self.augmenting && step % lc.snapshot_every == 0 {
+            let snapshot_now = if self.every_batch { true } else { step % lc.snapshot_every == 0 };
+            if self.augmenting && snapshot_now {
                 version += 1;
                 let snap = Arc::new(pool.install(|| agent.snapshot(version, norm.clone())));
                 *self.cx.snapshot.lock() = Some(snap);
                 ctl.snapshots.store(version, Ordering::Relaxed);
             }
-            if self.augmenting && version > 0 && step % self.augment_every == 0 {
+            if self.augmenting && self.every_batch {
+                let rows = b.source.take().expect("the sampler keeps the rows under the every-batch schedule");
+                let w0 = Instant::now();
+                ctl.send(&self.tick_tx, Tick::AugmentRows(rows))?;
+                ctl.recv(&self.ack_rx)?.ok_or(Halt::Stopped)?;
+                augment_wait += w0.elapsed();
+            } else if self.augmenting && version > 0 && step % self.augment_every == 0 {
                 self.tick(ctl)?;
             }
             if step % lc.log_every == 0 {
@@ -196,6 +212,7 @@ impl Stage for LearnerStage {
             steps: steps_done,
             learner_s,
             wait_s: wait_s0 + wait.as_secs_f64(),
+            augment_wait_s: augment_wait.as_secs_f64(),
             interrupted,
         })
     }
@@ -254,6 +271,7 @@ fn train_line(ctl: &Control, win: &mut Window, step: u64, log_every: u64, versio
         "critic_version": version,
         "updates_per_s": k / dt,
         "augmented_fraction_in_batch": b.augmented_rows as f64 / b.n.max(1) as f64,
+        "effective_lambda": ctl.effective_lambda(),
         "elapsed_s": elapsed_s,
     });
     for (name, sum) in win.extra.drain(..) {

@@ -3,7 +3,8 @@
 //! - receives: the state normaliser from the store stage (once); in
 //!   deterministic mode one request per batch from the learner;
 //! - sends: normalised [`Batch`]es to the learner, prefetching up to the
-//!   channel's capacity when free-running;
+//!   channel's capacity when free-running (with their raw rows and ids
+//!   under the every-batch schedule);
 //! - checkpoints: nothing to do; its generator is shared, and the learner
 //!   records its state.
 //!
@@ -26,6 +27,8 @@ pub struct Sampler {
     /// Fixed share of augmented rows per batch (`None`: uniform).
     pub fraction: Option<f64>,
     pub deterministic: bool,
+    /// Keep each batch's raw rows and ids (the every-batch schedule).
+    pub keep_source: bool,
     pub norm_rx: Receiver<Normalizer>,
     pub want_rx: Receiver<()>,
     pub batch_tx: Sender<Batch>,
@@ -52,7 +55,10 @@ impl Stage for Sampler {
                 let mut rng = self.rng.lock();
                 s.sample_into(self.batch, &mut rng, self.fraction, &mut buf, &mut ids);
             }
-            let b = Batch::from_transitions(&buf, &norm);
+            let mut b = Batch::from_transitions(&buf, &norm);
+            if self.keep_source {
+                b.source = Some(Box::new((buf.clone(), ids.clone())));
+            }
             match ctl.send(&self.batch_tx, b) {
                 Ok(()) => {}
                 // the learner finished and hung up

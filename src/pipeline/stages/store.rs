@@ -5,8 +5,8 @@
 //! - sends: each copied source block back to the source for reuse; the
 //!   state normaliser (fitted on the originals) to the sampler and the
 //!   learner once the store is built; every augmented block, after
-//!   inserting it, to the augmented sink; in deterministic mode an
-//!   acknowledgement per augmenter message;
+//!   inserting it, to the augmented sink; in deterministic mode and under
+//!   the every-batch schedule an acknowledgement per augmenter message;
 //! - checkpoints: adds the store's counters, the augmented total and the
 //!   augmentation sums to the barrier's cut and passes it to the sink.
 //!
@@ -48,7 +48,9 @@ pub struct StoreStage {
     pub capacity: Option<usize>,
     pub run_dir: PathBuf,
     pub restore: Option<StoreRestore>,
-    pub deterministic: bool,
+    /// Acknowledge each augmenter message once inserted (deterministic
+    /// mode and the every-batch schedule, where the learner waits for it).
+    pub acknowledge: bool,
     pub src_rx: Receiver<Option<Transitions>>,
     pub spare_tx: Sender<Transitions>,
     pub aug_rx: Receiver<AugMsg>,
@@ -77,19 +79,19 @@ impl Stage for StoreStage {
         for tx in &self.norm_txs {
             ctl.send(tx, norm.clone())?;
         }
-        let StoreStage { store, deterministic, aug_rx, sink_tx, ack_tx, norm_txs, .. } = self;
+        let StoreStage { store, acknowledge, aug_rx, sink_tx, ack_tx, norm_txs, .. } = self;
         drop(norm_txs);
         while let Some(msg) = ctl.recv(&aug_rx)? {
             match msg {
                 AugMsg::Block(block) => {
                     insert(ctl, &store, &block);
                     ctl.send(&sink_tx, AugMsg::Block(block))?;
-                    if deterministic {
+                    if acknowledge {
                         ctl.send(&ack_tx, ())?;
                     }
                 }
                 AugMsg::Skipped => {
-                    if deterministic {
+                    if acknowledge {
                         ctl.send(&ack_tx, ())?;
                     }
                 }
