@@ -81,9 +81,12 @@ pub struct Config {
     pub hidden: Option<Vec<usize>>,
     #[serde(default = "d_activation")]
     pub activation: Activation,
-    /// MC-dropout rate of the critics.
-    #[serde(default = "d_dropout")]
-    pub dropout: f64,
+    /// MC-dropout rate of the critics. Unset: in a pipeline, 0.1 when
+    /// something needs MC dropout (the UADA augmenter, UWAC weighting) and
+    /// 0 otherwise, as the baselines' authors train them
+    /// ([`Config::resolve_dropout`]); on its own, 0.1.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dropout: Option<f64>,
     #[serde(default)]
     pub dropout_on_input: bool,
     /// UWAC: weight losses by `clamp(β / Var, 0, w_max)`.
@@ -230,9 +233,8 @@ fn d_policy_delay() -> u64 {
 fn d_activation() -> Activation {
     Activation::Relu
 }
-fn d_dropout() -> f64 {
-    Td3BcParams::default().dropout
-}
+/// The critics' dropout where nothing decided it.
+pub const MC_DROPOUT: f64 = 0.1;
 fn d_beta() -> f64 {
     Td3BcParams::default().uwac_beta
 }
@@ -250,6 +252,19 @@ impl Default for Config {
 }
 
 impl Config {
+    /// The critics' dropout in force: as set, or [`MC_DROPOUT`].
+    pub fn dropout(&self) -> f64 {
+        self.dropout.unwrap_or(MC_DROPOUT)
+    }
+
+    /// Fills an unset `dropout`: [`MC_DROPOUT`] when MC dropout is needed
+    /// (`mc_needed`: the UADA augmenter) or UWAC weighting is on, else 0.
+    pub fn resolve_dropout(&mut self, mc_needed: bool) {
+        if self.dropout.is_none() {
+            self.dropout = Some(if mc_needed || self.uncertainty_weighting { MC_DROPOUT } else { 0.0 });
+        }
+    }
+
     /// `(actor_lr, critic_lr, hidden)` with the learner's defaults filled in.
     pub fn resolved_shared(&self) -> (f64, f64, Vec<usize>) {
         let (a, c, h) = match self.algo {
@@ -287,7 +302,7 @@ impl Config {
             critic_lr,
             hidden,
             activation: self.activation,
-            dropout: self.dropout,
+            dropout: self.dropout(),
             dropout_on_input: self.dropout_on_input,
             cql_alpha: self.cql_alpha,
             n_actions: self.cql_n_actions,
@@ -316,7 +331,7 @@ impl Config {
             vae_hidden: self.vae_hidden.clone(),
             latent_dim: self.latent_dim,
             activation: self.activation,
-            dropout: self.dropout,
+            dropout: self.dropout(),
             dropout_on_input: self.dropout_on_input,
             phi: self.bcq_phi,
             lmbda: self.target_lambda,
@@ -343,7 +358,7 @@ impl Config {
             vae_hidden: self.vae_hidden.clone(),
             latent_dim: self.latent_dim,
             activation: self.activation,
-            dropout: self.dropout,
+            dropout: self.dropout(),
             dropout_on_input: self.dropout_on_input,
             lmbda: self.target_lambda,
             n_samples: self.n_samples,
@@ -433,7 +448,7 @@ impl Config {
             critic_lr,
             hidden,
             activation: self.activation,
-            dropout: self.dropout,
+            dropout: self.dropout(),
             dropout_on_input: self.dropout_on_input,
             uncertainty_weighting: self.uncertainty_weighting,
             uwac_beta: self.uwac_beta,

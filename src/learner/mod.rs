@@ -297,7 +297,7 @@ impl Agent {
         let md = &mut ck.metadata;
         md.insert("learner".into(), self.name().into());
         md.insert("activation".into(), cfg.activation.name().into());
-        md.insert("dropout".into(), cfg.dropout.to_string());
+        md.insert("dropout".into(), cfg.dropout().to_string());
         md.insert("dropout_on_input".into(), cfg.dropout_on_input.to_string());
         md.insert("obs_dim".into(), od.to_string());
         md.insert("act_dim".into(), ad.to_string());

@@ -4,14 +4,21 @@
 //! One update on a batch `(s, a, r, s', not_done)` of normalised states:
 //!
 //! ```text
-//! ã   = clip(π'(s') + clip(N(0, policy_noise²), ±noise_clip), ±max_action)
+//! ã   = clip(π'(s') + M·clip(N(0, policy_noise²), ±noise_clip), ±M)   (M = max_action)
 //! y   = r + γ · not_done · min(Q'_1(s', ã), Q'_2(s', ã))        (mean pass)
 //! L_Q = mean w (Q_1(s,a) − y)² + mean w (Q_2(s,a) − y)²          (dropout on)
 //! every policy_delay updates:
 //!   λ   = α / mean|Q_1(s, π(s))|                                 (detached)
-//!   L_π = −λ · mean w Q_1(s, π(s)) + mean (π(s) − a)²            (mean pass)
+//!   L_π = −λ · mean w Q_1(s, π(s)) + mean ((π(s) − a)/M)²        (mean pass)
 //!   targets ← τ·online + (1 − τ)·targets
 //! ```
+//!
+//! The BC term and the target noise are in normalised action units (`a/M`),
+//! as the reference code (Fujimoto et al.'s, CORL's) means them: its
+//! `policy_noise` and `noise_clip` are multiplied by `max_action`, and its
+//! BC term is the same on any range once actions are scaled to ±1 (d3rlpy's
+//! `MinMaxActionScaler`). On a ±1 range (MuJoCo) nothing changes; on
+//! Pendulum's ±2 the raw-unit BC term would be 4× stronger (α ÷ 4 in effect).
 //!
 //! With `behavior_cloning = false` the actor loss is plain TD3's,
 //! `L_π = −mean w Q_1(s, π(s))` (no λ, no BC term).
@@ -241,7 +248,8 @@ impl Td3Bc {
         let p = &self.params;
         let mut next_a = self.actor_target.forward(&b.next_obs, n, Pass::Mean);
         for v in next_a.iter_mut() {
-            let noise = (p.policy_noise * self.rng.normal()).clamp(-p.noise_clip, p.noise_clip);
+            let m = self.max_action as f64;
+            let noise = m * (p.policy_noise * self.rng.normal()).clamp(-p.noise_clip, p.noise_clip);
             *v = (*v + noise as f32).clamp(-self.max_action, self.max_action);
         }
         let xn = concat(&b.next_obs, od, &next_a, ad, n);
@@ -299,7 +307,9 @@ impl Td3Bc {
                         .map(|i| (-lmbda * w_ref.map_or(1.0, |w| w[i]) as f64 / n as f64) as f32)
                         .collect()
                 });
-                let scale = if p.behavior_cloning { 2.0 / (n * ad) as f32 } else { 0.0 };
+                // (π − a)²/M²: normalised action units.
+                let m2 = self.max_action * self.max_action;
+                let scale = if p.behavior_cloning { 2.0 / ((n * ad) as f32 * m2) } else { 0.0 };
                 let mut bc = 0.0f64;
                 let g: Vec<f32> = (0..n * ad)
                     .map(|e| {
@@ -310,7 +320,7 @@ impl Td3Bc {
                     })
                     .collect();
                 if p.behavior_cloning {
-                    loss += bc / (n * ad) as f64;
+                    loss += bc / ((n * ad) as f64 * m2 as f64);
                 }
                 g
             });
@@ -370,7 +380,8 @@ impl Td3Bc {
         if self.steps % p.policy_delay == 0 {
             let s = self.actor.graph_input(&b.obs, n, od);
             let pi = self.actor.forward_graph(s, Pass::Mean);
-            let bc = pi.branch().weighted_mse(&b.action, None);
+            let m2 = self.max_action * self.max_action;
+            let bc = pi.branch().weighted_mse(&b.action, None).scale(1.0 / m2);
             let s2 = self.actor.graph_input(&b.obs, n, od);
             let q = self.critic1.forward_graph(s2.concat(pi), Pass::Mean);
             let qv = q.values();

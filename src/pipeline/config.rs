@@ -98,6 +98,8 @@ impl PipelineConfig {
         if cfg.name.is_none() {
             cfg.name = origin.file_stem().map(|s| s.to_string_lossy().into_owned());
         }
+        // Baselines train critics without dropout, as their authors do.
+        cfg.learner.resolve_dropout(cfg.augment.method == crate::augment::Method::Uada);
         Ok(cfg)
     }
 

@@ -86,7 +86,7 @@ impl OnlineConfig {
         let mut c = learner::Config::default();
         c.algo = learner::Algo::Td3bc;
         c.behavior_cloning = false;
-        c.dropout = 0.0;
+        c.dropout = Some(0.0);
         c.batch_size = self.batch_size;
         c.hidden = Some(vec![256, 256]);
         c.actor_lr = Some(3e-4);

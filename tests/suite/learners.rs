@@ -397,3 +397,40 @@ fn updates_do_not_depend_on_the_thread_count() {
         assert!(run(1) == run(2), "{algo}: one thread and two threads differ");
     }
 }
+
+/// TD3+BC's BC term is in normalised action units, `mean((π(s) − a)/M)²`,
+/// on both paths, so α means the same on Pendulum's ±2 as on MuJoCo's ±1
+/// (the reference code's meaning).
+#[test]
+fn td3bc_behaviour_cloning_is_in_normalised_action_units() {
+    use uada::learner::{Td3Bc, Td3BcParams};
+    use uada::nn::{with_backend, Backend, Pass};
+    for backend in [Backend::Fast, Backend::Dfdx] {
+        let m = 2.0f32;
+        let params = Td3BcParams { alpha: 0.0, policy_delay: 1, hidden: vec![16, 16], ..Td3BcParams::default() };
+        let mut agent = Td3Bc::new(params, 1, 1, m, 3);
+        let mut b = narrow_batch(32, 4);
+        b.action.iter_mut().for_each(|a| *a *= m);
+        let pi = agent.actor.forward(&b.obs, b.n, Pass::Mean);
+        let want: f64 = pi.iter().zip(&b.action).map(|(p, a)| (((p - a) / m) as f64).powi(2)).sum::<f64>() / b.n as f64;
+        let got = with_backend(backend, || agent.update(&b)).actor_loss.unwrap();
+        assert!((got - want).abs() <= 1e-5 * want.max(1e-9), "{backend:?}: actor loss {got}, BC in normalised units {want}");
+    }
+}
+
+/// A pipeline's critics train without dropout unless something needs MC
+/// dropout (the UADA augmenter, UWAC weighting); a value set is kept.
+#[test]
+fn baselines_train_critics_without_dropout() {
+    let cfg = |augment: &str, learner: &str| {
+        let text = format!("[dataset]\npath = \"x.parquet\"\n[augment]\nmethod = \"{augment}\"\n[learner]\n{learner}\n");
+        PipelineConfig::from_toml(&text, Path::new("p.toml")).unwrap().learner.dropout
+    };
+    assert_eq!(cfg("none", ""), Some(0.0));
+    assert_eq!(cfg("gaussian", ""), Some(0.0));
+    assert_eq!(cfg("adversarial", ""), Some(0.0));
+    assert_eq!(cfg("uada", ""), Some(0.1));
+    assert_eq!(cfg("none", "uncertainty_weighting = true"), Some(0.1));
+    assert_eq!(cfg("none", "dropout = 0.3"), Some(0.3));
+    assert_eq!(cfg("uada", "dropout = 0.0"), Some(0.0));
+}
