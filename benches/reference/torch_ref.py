@@ -292,6 +292,17 @@ def td3bc_part(out):
 
 # ---------------------------------------------------------------- CQL, BCQ, BEAR
 
+def learner_figures(out, name, make, blocks):
+    """Times `make(adam_how, polyak, target_ctx)`'s update both ways, in
+    blocks of two updates, and records the summary under `name`."""
+    variants = {
+        "Adam loop, Polyak loop, no_grad": make("loop", polyak_loop, torch.no_grad),
+        "fused Adam, _foreach Polyak": make("fused", polyak_foreach, torch.no_grad),
+    }
+    out[name] = summary(best_rates(variants, blocks, 2, 1.0), "updates/s")
+    out[f"{name}_updates_per_s"] = out[name]["best"]
+
+
 class TanhGaussian(nn.Module):
     def __init__(self, hidden):
         super().__init__()
@@ -357,12 +368,7 @@ def cql_part(out, k=10):
             polyak([(q1, q1t), (q2, q2t)])
         return step
 
-    variants = {
-        "Adam loop, Polyak loop, no_grad": make("loop", polyak_loop, torch.no_grad),
-        "fused Adam, _foreach Polyak": make("fused", polyak_foreach, torch.no_grad),
-    }
-    out["cql"] = summary(best_rates(variants, 6, 2, 1.0), "updates/s")
-    out["cql_updates_per_s"] = out["cql"]["best"]
+    learner_figures(out, "cql", make, 6)
 
 
 class Vae(nn.Module):
@@ -428,12 +434,7 @@ def bcq_part(out, k=10, phi=0.05):
             polyak([(q1, q1t), (q2, q2t), (actor, actor_t)])
         return step
 
-    variants = {
-        "Adam loop, Polyak loop, no_grad": make("loop", polyak_loop, torch.no_grad),
-        "fused Adam, _foreach Polyak": make("fused", polyak_foreach, torch.no_grad),
-    }
-    out["bcq"] = summary(best_rates(variants, 8, 2, 1.0), "updates/s")
-    out["bcq_updates_per_s"] = out["bcq"]["best"]
+    learner_figures(out, "bcq", make, 8)
 
 
 def laplacian_mmd(x, y, sigma=20.0):
@@ -486,12 +487,7 @@ def bear_part(out, k=10):
             polyak([(q1, q1t), (q2, q2t), (actor, actor_t)])
         return step
 
-    variants = {
-        "Adam loop, Polyak loop, no_grad": make("loop", polyak_loop, torch.no_grad),
-        "fused Adam, _foreach Polyak": make("fused", polyak_foreach, torch.no_grad),
-    }
-    out["bear"] = summary(best_rates(variants, 8, 2, 1.0), "updates/s")
-    out["bear_updates_per_s"] = out["bear"]["best"]
+    learner_figures(out, "bear", make, 8)
 
 
 # ---------------------------------------------------------------- d3rlpy

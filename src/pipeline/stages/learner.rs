@@ -157,7 +157,7 @@ impl Stage for LearnerStage {
                 }
             }
             ctl.steps.store(step, Ordering::Relaxed);
-            let snapshot_now = if self.every_batch { true } else { step % lc.snapshot_every == 0 };
+            let snapshot_now = self.every_batch || step % lc.snapshot_every == 0;
             if self.augmenting && snapshot_now {
                 version += 1;
                 let snap = Arc::new(pool.install(|| agent.snapshot(version, norm.clone())));
