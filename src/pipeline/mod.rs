@@ -171,6 +171,14 @@ pub struct RunSummary {
     pub effective_lambda: Option<f64>,
     pub mean_uncertainty: Option<f64>,
     pub mean_epsilon: Option<f64>,
+    /// Every augmented record's Var, ε and step length ‖δ‖ (normalised
+    /// state units), counted in half-decade bins ([`resume::LogHist`]).
+    #[serde(default)]
+    pub var_hist: resume::LogHist,
+    #[serde(default)]
+    pub eps_hist: resume::LogHist,
+    #[serde(default)]
+    pub delta_hist: resume::LogHist,
     pub final_return: Option<f64>,
     pub final_score: Option<f64>,
     pub best_score: Option<f64>,
@@ -606,6 +614,9 @@ fn summarize(
         effective_lambda: if cfg.augment.method == Method::Uada { ctl.effective_lambda() } else { None },
         mean_uncertainty: (st.total_n > 0).then(|| st.total_var / st.total_n as f64),
         mean_epsilon: (st.total_n > 0).then(|| st.total_eps / st.total_n as f64),
+        var_hist: st.var_hist,
+        eps_hist: st.eps_hist,
+        delta_hist: st.delta_hist,
         final_return: last.map(|p| p.mean_return),
         final_score: last.and_then(|p| p.normalized_score),
         best_score: best,

@@ -61,7 +61,8 @@ pub struct PartInfo {
     pub crc32: u32,
 }
 
-/// Sums behind the mean uncertainty and ε of the summary and the log window.
+/// Sums behind the mean uncertainty and ε of the summary and the log window,
+/// and the run's distributions of Var, ε and the step length ‖δ‖.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct AugSums {
     pub window_eps: f64,
@@ -70,6 +71,45 @@ pub struct AugSums {
     pub total_eps: f64,
     pub total_var: f64,
     pub total_n: u64,
+    #[serde(default)]
+    pub var_hist: LogHist,
+    #[serde(default)]
+    pub eps_hist: LogHist,
+    /// ‖T(s) − s‖ in normalised state units.
+    #[serde(default)]
+    pub delta_hist: LogHist,
+}
+
+/// Counts of values in half-decade bins from 1e-10 to 1e6 (the first bin
+/// also holds everything smaller, zero included; the last everything
+/// larger): the distributions of every augmented record, kept in a few
+/// hundred bytes however many records a run makes (an every-batch run
+/// makes 256 per learner step).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct LogHist {
+    pub counts: [u64; LogHist::BINS],
+}
+
+impl LogHist {
+    pub const BINS: usize = 32;
+    /// `log10` of the first bin's upper edge is `LOWEST + 0.5`.
+    pub const LOWEST: f64 = -10.0;
+
+    /// Counts `v`.
+    pub fn add(&mut self, v: f64) {
+        let b = if v > 0.0 { ((v.log10() - Self::LOWEST) * 2.0).floor() } else { 0.0 };
+        self.counts[(b.max(0.0) as usize).min(Self::BINS - 1)] += 1;
+    }
+
+    /// The geometric centre of bin `i`.
+    pub fn centre(i: usize) -> f64 {
+        10f64.powf(Self::LOWEST + (i as f64 + 0.5) / 2.0)
+    }
+
+    /// The number of values counted.
+    pub fn total(&self) -> u64 {
+        self.counts.iter().sum()
+    }
 }
 
 /// `state.json`: everything but the networks and the metrics.

@@ -830,7 +830,13 @@ fn write_plots(exp: &Experiment, rows: &[ResultRow]) -> Result<()> {
                 originals = Some((orig, norm));
             }
             let (orig, norm) = originals.as_ref().expect("read above");
-            let (v, delta) = uada_samples(orig, norm, &r.cell.dir.join("augmented.parquet"), 4000)?;
+            let (mut v, mut delta) = uada_samples(orig, norm, &r.cell.dir.join("augmented.parquet"), 4000)?;
+            if v.is_empty() {
+                // No augmented.parquet (`write_augmented = false`): the
+                // run's own counts, each bin at its centre.
+                v = hist_samples(&r.summary.var_hist, 4000);
+                delta = hist_samples(&r.summary.delta_hist, 4000);
+            }
             bounds.get_or_insert_with(|| r.cell.config.augment.params());
             for (list, new) in [(&mut vars, v), (&mut steps, delta)] {
                 match list.iter_mut().find(|(n, _)| n == &label) {
@@ -860,6 +866,22 @@ fn write_plots(exp: &Experiment, rows: &[ResultRow]) -> Result<()> {
         crate::plot::histogram_panels(&exp.out.join(format!("uada_{d}.png")), &format!("{d}: UADA records (all seeds)"), &panels)?;
     }
     Ok(())
+}
+
+/// About `max` values distributed as a [`crate::pipeline::resume::LogHist`]
+/// counts them, each at its bin's centre.
+pub fn hist_samples(h: &crate::pipeline::resume::LogHist, max: usize) -> Vec<f64> {
+    let total = h.total();
+    if total == 0 {
+        return Vec::new();
+    }
+    let scale = (max as f64 / total as f64).min(1.0);
+    let mut out = Vec::new();
+    for (i, &c) in h.counts.iter().enumerate() {
+        let k = (c as f64 * scale).round() as usize;
+        out.extend(std::iter::repeat_n(crate::pipeline::resume::LogHist::centre(i), k));
+    }
+    out
 }
 
 /// Up to `max` evenly spaced records of an augmented file: their `Var`

@@ -250,6 +250,12 @@ fn every_batch_augments_each_learner_minibatch_exactly_once() {
             assert!(aug.critic_version[k * 64..(k + 1) * 64].iter().all(|&v| v == k as u64 + 1), "block {k}");
         }
         assert!(s.augment_wait_fraction > 0.0 && s.augment_wait_fraction < 1.0);
+        // every record is in the run's distributions of Var, ε and ‖δ‖
+        for (what, h) in [("var", &s.var_hist), ("eps", &s.eps_hist), ("delta", &s.delta_hist)] {
+            assert_eq!(h.total(), s.augmented_total, "{what}");
+        }
+        // ‖δ‖ = ε·‖∇‖ > 0: not everything in the lowest bin
+        assert!(s.delta_hist.counts[0] < s.augmented_total);
     }
 }
 

@@ -17,6 +17,28 @@ use crate::pipeline::messages::{AugMsg, Tick};
 
 use super::{SharedStore, SnapshotSlot};
 
+/// Publishes the λ in force and counts each new record's step length
+/// `‖T(s) − s‖` in normalised state units (before the block goes on, so a
+/// checkpoint barrier behind it finds it counted).
+fn record(ctl: &Control, augmenter: &Augmenter, snap: &crate::learner::CriticSnapshot, src: &crate::data::schema::Transitions, out: &crate::data::schema::Transitions) {
+    ctl.set_effective_lambda(augmenter.effective_lambda());
+    if out.is_empty() {
+        return;
+    }
+    let std = &snap.normalizer.std;
+    let mut st = ctl.aug_stats();
+    for i in 0..out.len() {
+        let d2: f64 = out
+            .obs_row(i)
+            .iter()
+            .zip(src.obs_row(i))
+            .zip(std)
+            .map(|((a, b), s)| ((a - b) as f64 / *s as f64).powi(2))
+            .sum();
+        st.delta_hist.add(d2.sqrt());
+    }
+}
+
 /// Augments one sampled batch per learner tick with the latest snapshot.
 pub struct AugmenterStage {
     pub augmenter: Augmenter,
@@ -56,7 +78,7 @@ impl Stage for AugmenterStage {
                         s.sample(self.batch, &mut self.rng, None)
                     };
                     let out = pool.install(|| self.augmenter.augment(&snap, &src, &ids));
-                    ctl.set_effective_lambda(self.augmenter.effective_lambda());
+                    record(ctl, &self.augmenter, &snap, &src, &out);
                     ctl.send(&self.aug_tx, AugMsg::Block(out))?;
                 }
                 Tick::AugmentRows(rows) => {
@@ -66,7 +88,7 @@ impl Stage for AugmenterStage {
                     };
                     let (src, ids) = *rows;
                     let out = pool.install(|| self.augmenter.augment(&snap, &src, &ids));
-                    ctl.set_effective_lambda(self.augmenter.effective_lambda());
+                    record(ctl, &self.augmenter, &snap, &src, &out);
                     ctl.send(&self.aug_tx, AugMsg::Block(out))?;
                 }
             }

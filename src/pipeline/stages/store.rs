@@ -161,4 +161,8 @@ fn insert(ctl: &Control, store: &SharedStore, block: &Transitions) {
     st.total_eps += e;
     st.total_var += u;
     st.total_n += block.len() as u64;
+    for (&v, &eps) in block.uncertainty.iter().zip(&block.epsilon) {
+        st.var_hist.add(v as f64);
+        st.eps_hist.add(eps as f64);
+    }
 }
