@@ -9,6 +9,12 @@
 //!
 //! `UADA_BENCH_STEPS=S` overrides the learner steps; `UADA_BENCH_LEARNERS=cql,bear`
 //! picks learners.
+//!
+//! With `UADA_REFERENCE_PYTHON=PY` (an interpreter with d3rlpy, pyarrow and
+//! gymnasium), TD3+BC and CQL are also trained by d3rlpy on the same file
+//! with the same steps, network widths, seeds and evaluation episodes
+//! (`benches/reference/d3rlpy_quality.py`), and each row says whether ours
+//! is within the seed spread of d3rlpy's or better.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -38,6 +44,8 @@ fn main() {
         ("bear", "BEAR", "pipelines/pendulum-bear.toml"),
     ];
     let mut rows: Vec<(String, Vec<RunSummary>)> = Vec::new();
+    // (learner, library, final scores per seed) of the d3rlpy reference
+    let mut references: Vec<(String, String, Vec<f64>)> = Vec::new();
     for (key, label, file) in all {
         if pick.as_ref().is_some_and(|p| !p.iter().any(|k| k == key)) {
             continue;
@@ -65,6 +73,26 @@ fn main() {
             runs.push(s);
         }
         rows.push((label.to_string(), runs));
+        if let (Some(py), true) = (std::env::var_os("UADA_REFERENCE_PYTHON"), matches!(key, "td3bc" | "cql")) {
+            let hidden = cfg.learner.resolved_shared().2;
+            let out = std::process::Command::new(py)
+                .arg("benches/reference/d3rlpy_quality.py")
+                .arg(&cfg.dataset.path)
+                .args(["--algo", key, "--steps", &cfg.learner.steps.to_string(), "--episodes", &cfg.eval.episodes.to_string()])
+                .args(["--seeds", &(0..seeds).map(|s| s.to_string()).collect::<Vec<_>>().join(",")])
+                .args(["--hidden", &hidden.iter().map(|h| h.to_string()).collect::<Vec<_>>().join(",")])
+                .output()
+                .unwrap();
+            let text = String::from_utf8_lossy(&out.stdout);
+            match text.lines().last().and_then(|l| serde_json::from_str::<serde_json::Value>(l).ok()) {
+                Some(v) if v.get("final_scores").is_some() => {
+                    let finals: Vec<f64> = v["final_scores"].as_array().unwrap().iter().filter_map(|x| x.as_f64()).collect();
+                    eprintln!("{} {label}: finals {finals:?}", v["library"].as_str().unwrap_or("d3rlpy"));
+                    references.push((label.to_string(), v["library"].as_str().unwrap_or("d3rlpy").to_string(), finals));
+                }
+                _ => eprintln!("d3rlpy reference for {label} failed: {}{}", text.trim(), String::from_utf8_lossy(&out.stderr).lines().last().unwrap_or("")),
+            }
+        }
     }
 
     println!();
@@ -105,6 +133,14 @@ fn main() {
             })
             .collect();
         series.push((label.clone(), pts));
+    }
+    for (label, library, finals) in &references {
+        let (m, sd) = mean_std(finals);
+        let ours: Vec<f64> = rows.iter().find(|(l, _)| l == label).map(|(_, r)| r.iter().filter_map(|s| s.final_score).collect()).unwrap_or_default();
+        let (om, osd) = mean_std(&ours);
+        let verdict = if om >= m - sd.max(osd) { "ours within the seed spread of theirs or better" } else { "ours below theirs beyond the seed spread" };
+        println!("{library} {label:<8} {:>14}   uada {:.1} ± {:.1}: {verdict}", format!("{m:.1} ± {sd:.1}"), om, osd);
+        json_rows.push(serde_json::json!({ "learner": label, "library": library, "final_mean": m, "final_std": sd, "finals": finals }));
     }
     let refs: Vec<(&str, Vec<(f64, f64, f64)>)> = series.iter().map(|(n, p)| (n.as_str(), p.clone())).collect();
     uada::plot::band_chart(

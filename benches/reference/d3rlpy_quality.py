@@ -50,6 +50,7 @@ def main():
     ap.add_argument("--steps", type=int, default=20000)
     ap.add_argument("--seeds", default="0")
     ap.add_argument("--episodes", type=int, default=100)
+    ap.add_argument("--hidden", default=None, help="widths of every network, e.g. 64,64 (default: d3rlpy's for TD3+BC, CORL's 256-256-256 for CQL)")
     a = ap.parse_args()
     obs, act, rew, term, tout, meta = load(a.dataset)
     env_id = meta["uada.env"]
@@ -71,12 +72,13 @@ def main():
             observation_scaler=d3rlpy.preprocessing.StandardObservationScaler(),
             action_scaler=d3rlpy.preprocessing.MinMaxActionScaler(minimum=low, maximum=high),
         )
+        hidden = [int(h) for h in a.hidden.split(",")] if a.hidden else ([256, 256] if a.algo == "td3bc" else [256, 256, 256])
+        common.update(actor_encoder_factory=enc(hidden), critic_encoder_factory=enc(hidden))
         if a.algo == "td3bc":
             cfg = d3rlpy.algos.TD3PlusBCConfig(actor_learning_rate=3e-4, critic_learning_rate=3e-4, alpha=2.5, **common)
         else:
             cfg = d3rlpy.algos.CQLConfig(
-                actor_learning_rate=1e-4, critic_learning_rate=3e-4, conservative_weight=10.0, n_action_samples=10,
-                actor_encoder_factory=enc([256, 256, 256]), critic_encoder_factory=enc([256, 256, 256]), **common)
+                actor_learning_rate=1e-4, critic_learning_rate=3e-4, conservative_weight=10.0, n_action_samples=10, **common)
         algo = cfg.create(device="cpu:0")
         t0 = time.perf_counter()
         with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
