@@ -137,7 +137,17 @@ fn draw_bands<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, title: &str, x_l
         .build_cartesian_2d(xs, ys)
         .map_err(draw_err)?;
     let integral_x = series.iter().all(|(_, s)| s.iter().all(|p| p.0.fract() == 0.0));
-    let x_fmt = move |v: &f64| if integral_x { format!("{v:.0}") } else { format!("{v}") };
+    // Whole numbers without decimals; a tick between integral data points
+    // (e.g. log10 of a swept value) keeps two.
+    let x_fmt = move |v: &f64| {
+        if integral_x && v.fract() == 0.0 {
+            format!("{v:.0}")
+        } else if integral_x {
+            format!("{v:.2}")
+        } else {
+            format!("{v}")
+        }
+    };
     chart
         .configure_mesh()
         .x_desc(x_label)
