@@ -392,6 +392,18 @@ class Vae(nn.Module):
         return torch.tanh(self.dec(torch.cat([s, z], 1)))
 
 
+def vae_step(vae, vopt, s, a):
+    vl = vae.loss(s, a)
+    vopt.zero_grad(set_to_none=True); vl.backward(); vopt.step()
+
+
+def twin_td_step(q1, q2, qopt, x, y):
+    """One step of both critics (dropout on) towards the target `y`."""
+    q1.train(); q2.train()
+    ql = F.mse_loss(q1(x), y) + F.mse_loss(q2(x), y)
+    qopt.zero_grad(set_to_none=True); ql.backward(); qopt.step()
+
+
 def soft_clipped(tq1, tq2, k, r, nd):
     tq = 0.75 * torch.minimum(tq1, tq2) + 0.25 * torch.maximum(tq1, tq2)
     return r + GAMMA * nd * tq.view(B, k).max(1, keepdim=True).values
@@ -415,17 +427,13 @@ def bcq_part(out, k=10, phi=0.05):
             return (at + phi * torch.tanh(net(torch.cat([st, at], 1)))).clamp(-1, 1)
 
         def step(_i):
-            vl = vae.loss(s, a)
-            vopt.zero_grad(set_to_none=True); vl.backward(); vopt.step()
+            vae_step(vae, vopt, s, a)
             with ctx():
                 s2r = s2.repeat_interleave(k, 0)
                 a2 = perturb(actor_t, s2r, vae.sample(s2r))
                 x2 = torch.cat([s2r, a2], 1)
                 y = soft_clipped(q1t(x2), q2t(x2), k, r, nd)
-            x = torch.cat([s, a], 1)
-            q1.train(); q2.train()
-            ql = F.mse_loss(q1(x), y) + F.mse_loss(q2(x), y)
-            qopt.zero_grad(set_to_none=True); ql.backward(); qopt.step()
+            twin_td_step(q1, q2, qopt, torch.cat([s, a], 1), y)
             with ctx():
                 sampled = vae.sample(s)
             q1.eval()
@@ -461,17 +469,13 @@ def bear_part(out, k=10):
         lopt = adam([log_lagrange], 1e-3, opt_how)
 
         def step(_i):
-            vl = vae.loss(s, a)
-            vopt.zero_grad(set_to_none=True); vl.backward(); vopt.step()
+            vae_step(vae, vopt, s, a)
             with ctx():
                 s2r = s2.repeat_interleave(k, 0)
                 a2, _ = actor_t(s2, k)
                 x2 = torch.cat([s2r, a2], 1)
                 y = soft_clipped(q1t(x2), q2t(x2), k, r, nd)
-            x = torch.cat([s, a], 1)
-            q1.train(); q2.train()
-            ql = F.mse_loss(q1(x), y) + F.mse_loss(q2(x), y)
-            qopt.zero_grad(set_to_none=True); ql.backward(); qopt.step()
+            twin_td_step(q1, q2, qopt, torch.cat([s, a], 1), y)
             with ctx():
                 behaviour = vae.sample(s.repeat_interleave(k, 0)).view(B, k, AD)
             acts, _ = actor(s, k)

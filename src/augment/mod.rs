@@ -225,6 +225,16 @@ fn direction(g: &[f32], mode: Direction) -> Vec<f32> {
     }
 }
 
+/// Runs one chunk's work: with serial multiplies when the chunks alone keep
+/// every core busy (`coarse`), else with multiplies split over the pool.
+fn in_chunks<R>(coarse: bool, f: impl FnOnce() -> R) -> R {
+    if coarse {
+        crate::nn::serial(f)
+    } else {
+        f()
+    }
+}
+
 /// One chunk of a batch between the two phases of [`Augmenter::augment`]:
 /// its states (normalised, then augmented and raw), variances, steps and
 /// generator.
@@ -313,12 +323,11 @@ impl Augmenter {
         // only adds hand-offs: 10% at T = 100 on a 2-core Xeon); fewer
         // chunks split their multiplies over the pool instead.
         let coarse = starts.len() >= 2 * rayon::current_num_threads();
-        let in_chunks = |f: &(dyn Fn() -> ChunkWork + Sync)| if coarse { crate::nn::serial(f) } else { f() };
         // Phase 1, per chunk: normalised states and (UADA) the variances.
         let mut chunks: Vec<ChunkWork> = starts
             .par_iter()
             .map(|&start| {
-                in_chunks(&|| {
+                in_chunks(coarse, || {
                     let end = (start + chunk).min(rows);
                     let n = end - start;
                     let mut rng = MaskRng::new(batch_seed ^ (start as u64).wrapping_mul(0xD6E8_FEB8_6659_FD93));
@@ -395,11 +404,7 @@ impl Augmenter {
                 snap.normalizer.denormalize(&mut new_obs);
                 c.obs = new_obs;
             };
-            if coarse {
-                crate::nn::serial(|| work(c))
-            } else {
-                work(c)
-            }
+            in_chunks(coarse, || work(c))
         });
         let parts: Vec<(Vec<f32>, Vec<f64>, Vec<f64>)> = chunks.into_iter().map(|c| (c.obs, c.vars, c.eps)).collect();
         // Everything but the state and the provenance is the source's.

@@ -47,6 +47,16 @@ impl Normalizer {
         }
     }
 
+    /// `‖(a − b)/std‖₂`: the distance of two raw states in normalised units.
+    pub fn distance(&self, a: &[f32], b: &[f32]) -> f64 {
+        a.iter()
+            .zip(b)
+            .zip(&self.std)
+            .map(|((x, y), s)| ((x - y) as f64 / *s as f64).powi(2))
+            .sum::<f64>()
+            .sqrt()
+    }
+
     /// Normalises rows in place (`(x − mean)/std`).
     pub fn normalize(&self, rows: &mut [f32]) {
         let d = self.mean.len();

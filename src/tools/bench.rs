@@ -375,13 +375,7 @@ fn learner_rows(p: &Pools, quick: bool, store: &ReplayStore, norm: &Normalizer, 
             })
         };
         let t = if std::ptr::eq(pool, &all_fast) {
-            let mut t = 0.0;
-            let rate = beside_reference(reference, "td3bc", "td3bc", "PyTorch", "td3bc update", "updates/s", Some(2.0), &mut adjacent_rows, || {
-                t = measure();
-                1.0 / t
-            });
-            let _ = rate;
-            t
+            1.0 / beside_reference(reference, "td3bc", "td3bc", "PyTorch", "td3bc update", "updates/s", Some(2.0), &mut adjacent_rows, || 1.0 / measure())
         } else {
             measure()
         };

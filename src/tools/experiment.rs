@@ -907,15 +907,8 @@ pub fn uada_samples(orig: &Transitions, norm: &Normalizer, augmented: &Path, max
         } else {
             continue;
         };
-        let d2: f64 = aug
-            .obs_row(i)
-            .iter()
-            .zip(parent)
-            .zip(&norm.std)
-            .map(|((a, b), s)| ((a - b) as f64 / *s as f64).powi(2))
-            .sum();
         vars.push(aug.uncertainty[i] as f64);
-        deltas.push(d2.sqrt());
+        deltas.push(norm.distance(aug.obs_row(i), parent));
     }
     Ok((vars, deltas))
 }

@@ -25,17 +25,9 @@ fn record(ctl: &Control, augmenter: &Augmenter, snap: &crate::learner::CriticSna
     if out.is_empty() {
         return;
     }
-    let std = &snap.normalizer.std;
     let mut st = ctl.aug_stats();
     for i in 0..out.len() {
-        let d2: f64 = out
-            .obs_row(i)
-            .iter()
-            .zip(src.obs_row(i))
-            .zip(std)
-            .map(|((a, b), s)| ((a - b) as f64 / *s as f64).powi(2))
-            .sum();
-        st.delta_hist.add(d2.sqrt());
+        st.delta_hist.add(snap.normalizer.distance(out.obs_row(i), src.obs_row(i)));
     }
 }
 
