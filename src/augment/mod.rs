@@ -305,15 +305,22 @@ impl Augmenter {
     /// Runs on the current rayon pool. Returns the new records with
     /// provenance; `method = none` returns an empty block.
     pub fn augment(&mut self, snap: &CriticSnapshot, src: &Transitions, ids: &[u64]) -> Transitions {
+        let key = self.batches;
+        self.batches += 1;
+        self.augment_keyed(snap, src, ids, key)
+    }
+
+    /// Augments `src` with draws derived from `(seed, key)` alone, not from
+    /// the batches augmented before it, so a block gives the same records
+    /// wherever and in whatever order it is augmented (the offline path keys
+    /// each block by its first row id: shards, Python and Ray agree with one
+    /// unsharded `uada augment`). Leaves the batch counter as it is.
+    pub fn augment_keyed(&mut self, snap: &CriticSnapshot, src: &Transitions, ids: &[u64], key: u64) -> Transitions {
         let (od, ad) = (src.obs_dim, src.act_dim);
         if self.params.method == Method::None || src.is_empty() {
             return Transitions::new(od, ad);
         }
-        let batch_seed = self
-            .seed
-            .wrapping_mul(0x9E37_79B9_7F4A_7C15)
-            .wrapping_add(self.batches);
-        self.batches += 1;
+        let batch_seed = self.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(key);
         let rows = src.len();
         let chunk = self.params.chunk_rows;
         let starts: Vec<usize> = (0..rows).step_by(chunk).collect();
@@ -384,43 +391,153 @@ impl Augmenter {
                     Method::Adversarial => vec![p.adversarial_epsilon; n],
                     Method::Gaussian | Method::None => vec![p.gaussian_std; n],
                 };
-                let mut new_obs = c.obs.clone();
-                match p.method {
-                    Method::Gaussian => {
-                        for v in new_obs.iter_mut() {
-                            *v += (p.gaussian_std * c.rng.normal()) as f32;
-                        }
-                    }
-                    _ => {
-                        let g = state_gradient(&snap.critic1, &c.obs, action, n);
-                        for i in 0..n {
-                            let d = direction(&g[i * od..(i + 1) * od], p.direction);
-                            for k in 0..od {
-                                new_obs[i * od + k] += (c.eps[i] * d[k] as f64) as f32;
-                            }
-                        }
-                    }
-                }
-                snap.normalizer.denormalize(&mut new_obs);
-                c.obs = new_obs;
+                let rng = &mut c.rng;
+                c.obs = stepped(p, snap, &c.obs, action, &c.eps, n, |_| rng.normal());
             };
             in_chunks(coarse, || work(c))
         });
         let parts: Vec<(Vec<f32>, Vec<f64>, Vec<f64>)> = chunks.into_iter().map(|c| (c.obs, c.vars, c.eps)).collect();
-        // Everything but the state and the provenance is the source's.
-        let mut out = src.clone();
-        out.obs.clear();
-        out.uncertainty.clear();
-        out.epsilon.clear();
-        for (new_obs, vars, eps) in parts {
-            out.obs.extend_from_slice(&new_obs);
-            out.uncertainty.extend(vars.iter().map(|&v| v as f32));
-            out.epsilon.extend(eps.iter().map(|&e| e as f32));
-        }
-        out.origin = vec![self.params.method.origin(); rows];
-        out.parent = ids.to_vec();
-        out.generation = src.generation.iter().map(|g| g + 1).collect();
-        out.critic_version = vec![snap.version; rows];
-        out
+        records(p.method, snap, src, ids, parts)
     }
+
+    /// Augments `src` as copy `copy` with every draw a function of
+    /// `(seed, copy, row id)` alone: row `i`'s record is the same whichever
+    /// rows are augmented with it, in whatever batches, shards or processes.
+    /// This is the offline path (`uada augment`, `--shard`, Python, Ray).
+    ///
+    /// Row id `r` is row `r mod KEY_BLOCK_ROWS` of key block
+    /// `r / KEY_BLOCK_ROWS`; a block's MC-dropout masks are those of one
+    /// stacked `T`-pass matrix over the whole block
+    /// ([`crate::learner::snapshot::uncertainty_keyed`]), and Gaussian noise
+    /// is drawn per row. Runs of consecutive ids within a block are split
+    /// into chunks that run in parallel on the caller's rayon pool. `λ` is
+    /// Eq. 4's as given (the relative mode calibrates on a batch, so it is
+    /// refused here). Leaves the batch counter as it is.
+    pub fn augment_rows(&self, snap: &CriticSnapshot, src: &Transitions, ids: &[u64], copy: u64) -> Result<Transitions> {
+        let p = &self.params;
+        let (od, ad) = (src.obs_dim, src.act_dim);
+        if ids.len() != src.len() {
+            return Err(Error::Other(format!("{} row ids for {} rows", ids.len(), src.len())));
+        }
+        if p.lambda_mode == LambdaMode::Relative && p.method == Method::Uada {
+            return Err(Error::config(
+                "lambda_mode = \"relative\" calibrates λ on a batch, so each row would depend on its batch; offline augmentation takes an absolute lambda",
+            ));
+        }
+        if p.method == Method::None || src.is_empty() {
+            return Ok(Transitions::new(od, ad));
+        }
+        let copy_key = crate::nn::split_key(self.seed, copy);
+        // (start, rows, block key, row within the block)
+        let mut units: Vec<(usize, usize, u64, usize)> = Vec::new();
+        let mut i = 0;
+        while i < ids.len() {
+            let (block, off) = (ids[i] / KEY_BLOCK_ROWS, (ids[i] % KEY_BLOCK_ROWS) as usize);
+            let mut n = 1;
+            while i + n < ids.len() && n < p.chunk_rows && ids[i + n] == ids[i] + n as u64 && (off + n) < KEY_BLOCK_ROWS as usize {
+                n += 1;
+            }
+            units.push((i, n, crate::nn::split_key(copy_key, block), off));
+            i += n;
+        }
+        let coarse = units.len() >= 2 * rayon::current_num_threads();
+        let parts: Vec<(Vec<f32>, Vec<f64>, Vec<f64>)> = units
+            .par_iter()
+            .map(|&(start, n, key, off)| {
+                in_chunks(coarse, || {
+                    let end = start + n;
+                    let mut obs_n = src.obs[start * od..end * od].to_vec();
+                    snap.normalizer.normalize(&mut obs_n);
+                    let action = &src.action[start * ad..end * ad];
+                    let vars = match p.method {
+                        Method::Uada => {
+                            let mut next_n = src.next_obs[start * od..end * od].to_vec();
+                            snap.normalizer.normalize(&mut next_n);
+                            let not_done: Vec<f32> = src.terminal[start..end].iter().map(|&d| if d { 0.0 } else { 1.0 }).collect();
+                            crate::learner::snapshot::uncertainty_keyed(
+                                snap,
+                                &p.mc_spec(),
+                                &obs_n,
+                                action,
+                                &src.reward[start..end],
+                                &next_n,
+                                &not_done,
+                                n,
+                                key,
+                                off,
+                            )
+                        }
+                        _ => vec![0.0; n],
+                    };
+                    let eps: Vec<f64> = match p.method {
+                        Method::Uada => vars.iter().map(|&v| p.epsilon_for(v)).collect(),
+                        Method::Adversarial => vec![p.adversarial_epsilon; n],
+                        Method::Gaussian | Method::None => vec![p.gaussian_std; n],
+                    };
+                    // Gaussian noise: a generator per row, keyed by its place in the block
+                    let mut row_rng: Option<(usize, MaskRng)> = None;
+                    let obs = stepped(p, snap, &obs_n, action, &eps, n, |row| {
+                        if row_rng.as_ref().is_none_or(|(r, _)| *r != row) {
+                            row_rng = Some((row, MaskRng::new(crate::nn::split_key(key, 1 + (off + row) as u64))));
+                        }
+                        row_rng.as_mut().map_or(0.0, |(_, g)| g.normal())
+                    });
+                    (obs, vars, eps)
+                })
+            })
+            .collect();
+        Ok(records(p.method, snap, src, ids, parts))
+    }
+}
+
+/// Rows per key block of [`Augmenter::augment_rows`] (row ids `b·16384 ..`
+/// share block `b`'s key).
+pub const KEY_BLOCK_ROWS: u64 = 16_384;
+
+/// The augmented (raw) states of `n` normalised rows `obs_n` with step sizes
+/// `eps`: Gaussian noise of std `gaussian_std` (`normal(row)` draws one
+/// value for row `row`, element by element in order), or a step of `eps`
+/// along the direction of critic 1's state gradient.
+fn stepped(p: &AugmentParams, snap: &CriticSnapshot, obs_n: &[f32], action: &[f32], eps: &[f64], n: usize, mut normal: impl FnMut(usize) -> f64) -> Vec<f32> {
+    let od = obs_n.len() / n.max(1);
+    let mut new_obs = obs_n.to_vec();
+    match p.method {
+        Method::Gaussian => {
+            for (k, v) in new_obs.iter_mut().enumerate() {
+                *v += (p.gaussian_std * normal(k / od.max(1))) as f32;
+            }
+        }
+        _ => {
+            let g = state_gradient(&snap.critic1, obs_n, action, n);
+            for i in 0..n {
+                let d = direction(&g[i * od..(i + 1) * od], p.direction);
+                for k in 0..od {
+                    new_obs[i * od + k] += (eps[i] * d[k] as f64) as f32;
+                }
+            }
+        }
+    }
+    snap.normalizer.denormalize(&mut new_obs);
+    new_obs
+}
+
+/// The records of augmented rows: the source's columns with the new states
+/// `(states, Var, ε)` of each part (in order) and the provenance filled.
+fn records(method: Method, snap: &CriticSnapshot, src: &Transitions, ids: &[u64], parts: Vec<(Vec<f32>, Vec<f64>, Vec<f64>)>) -> Transitions {
+    let rows = src.len();
+    // Everything but the state and the provenance is the source's.
+    let mut out = src.clone();
+    out.obs.clear();
+    out.uncertainty.clear();
+    out.epsilon.clear();
+    for (new_obs, vars, eps) in parts {
+        out.obs.extend_from_slice(&new_obs);
+        out.uncertainty.extend(vars.iter().map(|&v| v as f32));
+        out.epsilon.extend(eps.iter().map(|&e| e as f32));
+    }
+    out.origin = vec![method.origin(); rows];
+    out.parent = ids.to_vec();
+    out.generation = src.generation.iter().map(|g| g + 1).collect();
+    out.critic_version = vec![snap.version; rows];
+    out
 }

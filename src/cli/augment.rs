@@ -31,6 +31,10 @@ pub struct AugmentArgs {
     pub threads: Option<usize>,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Only shard I of N (0-based): a contiguous range of the input's row
+    /// groups. The N outputs concatenated in order are the unsharded output.
+    #[arg(long, value_name = "I/N")]
+    pub shard: Option<String>,
     #[arg(long)]
     pub quiet: bool,
 }
@@ -53,7 +57,8 @@ pub enum CliDirection {
 
 impl AugmentArgs {
     pub fn run(self) -> anyhow::Result<()> {
-        let AugmentArgs { input, checkpoint, output, method, mc_samples, lambda, epsilon_max, var_floor, direction, copies, threads, seed, quiet } = self;
+        let AugmentArgs { input, checkpoint, output, method, mc_samples, lambda, epsilon_max, var_floor, direction, copies, threads, seed, shard, quiet } = self;
+        let shard = shard.as_deref().map(uada::tools::offline::Shard::parse).transpose()?;
         use uada::augment::{AugmentParams, Direction, Method};
         let defaults = uada::tools::offline::OfflineOptions::default();
         let opts = uada::tools::offline::OfflineOptions {
@@ -78,6 +83,7 @@ impl AugmentArgs {
             threads: threads.unwrap_or(defaults.threads),
             seed,
             progress: !quiet,
+            shard,
             ..defaults
         };
         let r = uada::tools::offline::augment_file(&checkpoint, &input, &output, &opts)?;
@@ -85,6 +91,9 @@ impl AugmentArgs {
             "augmented {} rows × {copies} → {} records in {:.1} s ({:.0} transitions/s); mean uncertainty {:.4}, mean epsilon {:.3e}",
             r.rows_in, r.rows_out, r.seconds, r.transitions_per_s, r.mean_uncertainty, r.mean_epsilon
         );
+        if let Some(sh) = shard {
+            println!("shard {}/{}: rows {} of the input", sh.index, sh.count, r.rows_in);
+        }
         println!("wrote {}", output.display());
         Ok(())
     }

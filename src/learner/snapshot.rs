@@ -126,32 +126,88 @@ pub fn uncertainty(
     n: usize,
     rng: &mut MaskRng,
 ) -> Vec<f64> {
-    let od = snap.normalizer.mean.len();
-    let ad = snap.next_policy.act_dim();
+    let (x, c1, c2) = mc_input(snap, spec, obs_n, action, next_obs_n, n, rng);
     let t = spec.mc_samples;
-    let (x, c1, c2) = match spec.of {
-        UncertaintyOf::Target => {
-            let next_a = snap.next_policy.act(next_obs_n, n, rng);
-            (
-                concat_rows(next_obs_n, od, &next_a, ad, n),
-                &snap.target_critic1,
-                &snap.target_critic2,
-            )
-        }
-        UncertaintyOf::Q => (concat_rows(obs_n, od, action, ad, n), &snap.critic1, &snap.critic2),
-    };
     let stacked = repeat_rows(&x, t);
     let q1 = c1.forward(&stacked, n * t, Pass::Stochastic(rng));
     let q2 = c2.forward(&stacked, n * t, Pass::Stochastic(rng));
+    // laid out [t][row]
+    let samples: Vec<f64> = (0..n * t).map(|k| td_sample(spec, snap.gamma, q1[k], q2[k], reward[k % n], not_done[k % n])).collect();
+    mc_variance(&samples, t, n, spec.sigma2)
+}
+
+/// [`uncertainty`] with every draw a function of the key and the row's
+/// index alone, so a row's `Var` does not depend on the rows estimated with
+/// it: rows `0..n` here are rows `row0..row0 + n` of a block keyed by `key`.
+/// The `T` passes of a row are consecutive rows of the stacked matrix (row
+/// `(row0 + i)·T + t` of the block's), and each critic's masks are those of
+/// its own key at those rows ([`Pass::Keyed`]). The offline augmenter
+/// relies on this: any split of a file into batches, shards or Ray blocks
+/// gives the records of one unsharded run. (BCQ's policy samples its
+/// candidate actions from a generator seeded by `key` and `row0`, so only
+/// BCQ's rows depend on how they were batched.)
+#[allow(clippy::too_many_arguments)]
+pub fn uncertainty_keyed(
+    snap: &CriticSnapshot,
+    spec: &McSpec,
+    obs_n: &[f32],
+    action: &[f32],
+    reward: &[f32],
+    next_obs_n: &[f32],
+    not_done: &[f32],
+    n: usize,
+    key: u64,
+    row0: usize,
+) -> Vec<f64> {
+    let mut rng = MaskRng::new(key ^ (row0 as u64).wrapping_mul(0xD6E8_FEB8_6659_FD93));
+    let (x, c1, c2) = mc_input(snap, spec, obs_n, action, next_obs_n, n, &mut rng);
+    let t = spec.mc_samples;
+    let width = x.len() / n.max(1);
+    let stacked = super::common::repeat_each(&x, width, n, t);
+    let keyed = |salt: u64| Pass::Keyed {
+        key: crate::nn::split_key(key, salt),
+        row0: row0 * t,
+    };
+    let q1 = c1.forward(&stacked, n * t, keyed(1));
+    let q2 = c2.forward(&stacked, n * t, keyed(2));
+    // [row][t] here; mc_variance takes [t][row]
     let samples: Vec<f64> = (0..n * t)
         .map(|k| {
-            let i = k % n;
-            let q = q1[k].min(q2[k]) as f64;
-            match spec.of {
-                UncertaintyOf::Target => reward[i] as f64 + snap.gamma * not_done[i] as f64 * q,
-                UncertaintyOf::Q => q,
-            }
+            let (ti, i) = (k / n, k % n);
+            let j = i * t + ti;
+            td_sample(spec, snap.gamma, q1[j], q2[j], reward[i], not_done[i])
         })
         .collect();
     mc_variance(&samples, t, n, spec.sigma2)
+}
+
+/// The critics' input rows and the two critics Eq. 3 passes them through.
+#[allow(clippy::too_many_arguments)]
+fn mc_input<'a>(
+    snap: &'a CriticSnapshot,
+    spec: &McSpec,
+    obs_n: &[f32],
+    action: &[f32],
+    next_obs_n: &[f32],
+    n: usize,
+    rng: &mut MaskRng,
+) -> (Vec<f32>, &'a Mlp, &'a Mlp) {
+    let od = snap.normalizer.mean.len();
+    let ad = snap.next_policy.act_dim();
+    match spec.of {
+        UncertaintyOf::Target => {
+            let next_a = snap.next_policy.act(next_obs_n, n, rng);
+            (concat_rows(next_obs_n, od, &next_a, ad, n), &snap.target_critic1, &snap.target_critic2)
+        }
+        UncertaintyOf::Q => (concat_rows(obs_n, od, action, ad, n), &snap.critic1, &snap.critic2),
+    }
+}
+
+/// One MC sample of Eq. 3: the TD target (or `min Q`) of a stochastic pass.
+fn td_sample(spec: &McSpec, gamma: f64, q1: f32, q2: f32, reward: f32, not_done: f32) -> f64 {
+    let q = q1.min(q2) as f64;
+    match spec.of {
+        UncertaintyOf::Target => reward as f64 + gamma * not_done as f64 * q,
+        UncertaintyOf::Q => q,
+    }
 }

@@ -42,10 +42,7 @@ impl Mlp {
         let p = self.spec.dropout;
         let layers = self.host_w.len();
         let (weights, biases) = self.tensors();
-        let masks = match &mut pass {
-            Pass::Stochastic(rng) if p > 0.0 => Some(super::mask::PassMask::draw(rng, p)),
-            _ => None,
-        };
+        let masks = super::mask::PassMask::of(&mut pass, p);
         for (i, (w, b)) in weights.iter().zip(biases).enumerate() {
             let drop_here = p > 0.0 && (i > 0 || self.spec.dropout_on_input);
             if drop_here {

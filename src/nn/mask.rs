@@ -33,6 +33,9 @@ pub const GROUP: usize = 32;
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PassMask {
     key: u64,
+    /// Added to every row index before hashing: a pass over rows
+    /// `row0..row0 + n` of a larger matrix makes that matrix's masks.
+    pub row0: usize,
     /// Keep when the 16-bit value is at least this.
     pub threshold: u32,
     /// Scale of a kept element, `1/(1 − p)`.
@@ -64,10 +67,26 @@ pub fn hash(k: LayerKey, counter: u32) -> u32 {
 impl PassMask {
     /// A pass's masks at dropout rate `p`, drawing one value from `rng`.
     pub fn draw(rng: &mut MaskRng, p: f32) -> Self {
+        Self::keyed(rng.next_u64(), 0, p)
+    }
+
+    /// A pass's masks from a given key, rows counted from `row0`.
+    pub fn keyed(key: u64, row0: usize, p: f32) -> Self {
         PassMask {
-            key: rng.next_u64(),
+            key,
+            row0,
             threshold: (p as f64 * 65536.0).round() as u32,
             keep: 1.0 / (1.0 - p),
+        }
+    }
+
+    /// The masks a forward pass of a network with dropout rate `p` uses
+    /// (`None` for a mean pass or `p = 0`; a stochastic pass draws its key).
+    pub fn of(pass: &mut super::Pass<'_>, p: f32) -> Option<Self> {
+        match pass {
+            super::Pass::Stochastic(rng) if p > 0.0 => Some(Self::draw(rng, p)),
+            super::Pass::Keyed { key, row0 } if p > 0.0 => Some(Self::keyed(*key, *row0, p)),
+            _ => None,
         }
     }
 
@@ -86,7 +105,7 @@ impl PassMask {
     pub fn kept(&self, k: LayerKey, width: usize, row: usize, col: usize) -> bool {
         let groups = width.div_ceil(GROUP);
         let (g, o) = (col / GROUP, col % GROUP);
-        let counter = ((row * groups + g) * 16 + o % 16) as u32;
+        let counter = (((self.row0 + row) * groups + g) * 16 + o % 16) as u32;
         let h = hash(k, counter);
         let half = if o < 16 { h & 0xFFFF } else { h >> 16 };
         half >= self.threshold
@@ -99,10 +118,10 @@ impl PassMask {
         #[cfg(target_arch = "x86_64")]
         if super::sgemm::available() {
             // SAFETY: AVX-512F is present (checked at run time).
-            unsafe { fill_avx512(self, k, width, row0, out) };
+            unsafe { fill_avx512(self, k, width, self.row0 + row0, out) };
             return;
         }
-        fill_scalar(self, k, width, row0, out);
+        fill_scalar(self, k, width, self.row0 + row0, out);
     }
 
     /// `x ← x ⊙ mask` for layer `layer`'s input (`n × width`, row-major).
@@ -111,7 +130,7 @@ impl PassMask {
         let groups = width.div_ceil(GROUP);
         for (row, r) in x.chunks_exact_mut(width).enumerate() {
             for (g, seg) in r.chunks_mut(GROUP).enumerate() {
-                let base = ((row * groups + g) * 16) as u32;
+                let base = (((self.row0 + row) * groups + g) * 16) as u32;
                 for (o, v) in seg.iter_mut().enumerate() {
                     let h = hash(k, base + (o % 16) as u32);
                     let half = if o < 16 { h & 0xFFFF } else { h >> 16 };

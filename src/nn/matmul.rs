@@ -77,7 +77,7 @@ pub(super) fn gemm_then(dst: &mut [f32], a: &[f32], b: &[f32], m: usize, n: usiz
                 bias: e.bias.as_ptr(),
                 relu: e.relu,
                 mask: e.mask.map(|(pm, layer)| (pm.layer(layer), pm.threshold, pm.keep)),
-                row0: 0,
+                row0: e.mask.map_or(0, |(pm, _)| pm.row0),
             });
             sgemm_then(
                 m,

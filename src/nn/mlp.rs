@@ -157,10 +157,7 @@ impl Mlp {
     fn fused_forward(&self, input: &[f32], n: usize, mut pass: Pass<'_>) -> Vec<f32> {
         let p = self.spec.dropout;
         let layers = self.host_w.len();
-        let masks = match &mut pass {
-            Pass::Stochastic(rng) if p > 0.0 => Some(PassMask::draw(rng, p)),
-            _ => None,
-        };
+        let masks = PassMask::of(&mut pass, p);
         let mut x = take_buf(input.len());
         x.copy_from_slice(input);
         if let (Some(pm), true) = (&masks, self.spec.dropout_on_input) {
@@ -209,10 +206,7 @@ impl Mlp {
         let p = self.spec.dropout;
         let layers = self.host_w.len();
         let mut trace = KeptPass::default();
-        let masks = match &mut pass {
-            Pass::Stochastic(rng) if p > 0.0 => Some(PassMask::draw(rng, p)),
-            _ => None,
-        };
+        let masks = PassMask::of(&mut pass, p);
         let mut x = take_buf(input.len());
         x.copy_from_slice(input);
         for i in 0..layers {

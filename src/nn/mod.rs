@@ -37,7 +37,7 @@ pub use adam::Adam;
 pub use dfdx::{matmul_gflops, GradientSet, Graph};
 pub use matmul::{join, serial};
 pub use mlp::Mlp;
-pub use rng::MaskRng;
+pub use rng::{split_key, MaskRng};
 pub use safetensors::Checkpoint;
 
 /// Hidden-layer activation.
@@ -95,6 +95,10 @@ pub enum Pass<'a> {
     Mean,
     /// Fresh masks from the given generator (a stochastic pass).
     Stochastic(&'a mut MaskRng),
+    /// The masks of `key` with rows counted from `row0` (a stochastic pass
+    /// over rows `row0..` of a larger matrix makes that matrix's masks
+    /// there, so a row's masks do not depend on the rows passed with it).
+    Keyed { key: u64, row0: usize },
 }
 
 /// Which implementation the network passes use.

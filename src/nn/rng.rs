@@ -1,5 +1,14 @@
 //! The generator of noise, sampling and MC-dropout mask keys (xoshiro256++).
 
+/// A key derived from `key` and `salt` (SplitMix64's finaliser of their
+/// mix): unrelated keys for the parts of one keyed computation.
+pub fn split_key(key: u64, salt: u64) -> u64 {
+    let mut x = key ^ salt.wrapping_add(1).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    x = (x ^ (x >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    x = (x ^ (x >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    x ^ (x >> 31)
+}
+
 /// Fast generator for noise, sampling and the keys of dropout masks
 /// (xoshiro256++); the masks themselves are hashed from a key and each
 /// element's position ([`super::mask`]).

@@ -12,15 +12,21 @@ use uada::data::schema::Origin;
 
 use crate::support::*;
 
-#[test]
-fn offline_augmentation_matches_the_augment_stage_and_keeps_provenance() {
-    let dir = temp_dir("offline");
-    let data = write_small(&dir, "d.parquet", 1500, 500);
-    let cfg = PipelineConfig::from_toml(&crate::pipeline::tiny_toml(&data, "none"), Path::new("t.toml")).unwrap();
+/// A tiny TD3+BC checkpoint trained on `data` with UADA (so its critics
+/// have MC dropout).
+fn checkpoint(dir: &Path, data: &Path) -> std::path::PathBuf {
+    let cfg = PipelineConfig::from_toml(&crate::pipeline::tiny_toml(data, "uada"), Path::new("t.toml")).unwrap();
+    assert_eq!(cfg.learner.dropout(), 0.1);
     let run = dir.join("run");
     pipeline::run(&cfg, &RunOptions { out: Some(run.clone()), ..RunOptions::default() }).unwrap();
-    let ckpt = run.join("checkpoint.safetensors");
+    run.join("checkpoint.safetensors")
+}
 
+#[test]
+fn offline_records_depend_on_the_row_id_alone_and_keep_provenance() {
+    let dir = temp_dir("offline");
+    let data = write_small(&dir, "d.parquet", 1500, 500);
+    let ckpt = checkpoint(&dir, &data);
     let params = AugmentParams { method: Method::Uada, mc_samples: 12, ..AugmentParams::default() };
     let opts = OfflineOptions { params: params.clone(), copies: 2, threads: 2, seed: 5, block_rows: 400, ..OfflineOptions::default() };
     let out = dir.join("aug.parquet");
@@ -29,32 +35,53 @@ fn offline_augmentation_matches_the_augment_stage_and_keeps_provenance() {
     let (got, meta) = io::read_transitions(&out).unwrap();
     assert_eq!(meta.env, "Pendulum-v1");
 
-    // the same computation through the stage's Augmenter, one thread
+    // The same records from the stage's Augmenter on one thread, rows taken
+    // 7 at a time (other blocks, other chunks, other threads).
     let (agent, norm, ck) = Td3Bc::load(&ckpt).unwrap();
     let version: u64 = ck.meta_parse("learner_steps").unwrap();
     let snap = agent.snapshot(version, norm);
-    let mut aug = Augmenter::new(params, 5).unwrap();
+    let aug = Augmenter::new(params.clone(), 5).unwrap();
     let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
-    let mut expected = uada::data::schema::Transitions::new(3, 1);
-    let mut row0 = 0u64;
-    for block in TransitionReader::open_with_batch_rows(&data, 400).unwrap() {
-        let block = block.unwrap();
-        let ids: Vec<u64> = (row0..row0 + block.len() as u64).collect();
-        for _ in 0..2 {
-            expected.extend(&pool.install(|| aug.augment(&snap, &block, &ids)));
+    let (src, _) = io::read_transitions(&data).unwrap();
+    let mut by_copy = vec![uada::data::schema::Transitions::new(3, 1); 2];
+    for start in (0..src.len()).step_by(7) {
+        let mut piece = uada::data::schema::Transitions::new(3, 1);
+        for i in start..(start + 7).min(src.len()) {
+            piece.push_from(&src, i);
         }
-        row0 += block.len() as u64;
+        let ids: Vec<u64> = (start as u64..(start + piece.len()) as u64).collect();
+        for (c, all) in by_copy.iter_mut().enumerate() {
+            all.extend(&pool.install(|| aug.augment_rows(&snap, &piece, &ids, c as u64)).unwrap());
+        }
+    }
+    // augment_file's order: row group by row group (500), block by block
+    // (400 + 100), copy by copy
+    let mut expected = uada::data::schema::Transitions::new(3, 1);
+    for g in 0..3 {
+        for (a, b) in [(0, 400), (400, 500)] {
+            for all in &by_copy {
+                for i in g * 500 + a..g * 500 + b {
+                    expected.push_from(all, i);
+                }
+            }
+        }
     }
     assert_eq!(got, expected);
     assert!(got.origin.iter().all(|&o| o == Origin::Uada));
     assert!(got.critic_version.iter().all(|&v| v == 400));
-    let (src, _) = io::read_transitions(&data).unwrap();
+    assert!(got.uncertainty.iter().all(|&v| v > 0.0), "UADA records carry their Var");
     for i in 0..got.len() {
         let p = got.parent[i] as usize;
         assert_eq!(got.action_row(i), src.action_row(p));
         assert_eq!(got.next_obs_row(i), src.next_obs_row(p));
         assert_eq!(got.generation[i], 1);
     }
+    // the two copies of a row differ (their own masks), the seed matters
+    assert_ne!(by_copy[0].obs, by_copy[1].obs);
+    let other_seed = offline::augment_file(&ckpt, &data, &dir.join("s6.parquet"), &OfflineOptions { seed: 6, ..opts.clone() }).unwrap();
+    assert_eq!(other_seed.rows_out, 3000);
+    assert_ne!(io::read_transitions(dir.join("s6.parquet")).unwrap().0.obs, got.obs);
+
     // a checkpoint of other widths is refused, naming both
     let other = dir.join("other.parquet");
     let (mut t, m) = small_dataset(10);
@@ -65,6 +92,41 @@ fn offline_augmentation_matches_the_augment_stage_and_keeps_provenance() {
     let err = offline::augment_file(&ckpt, &other, &dir.join("x.parquet"), &opts).unwrap_err().to_string();
     assert!(err.contains("other.parquet") && err.contains("checkpoint"), "{err}");
     assert!(!dir.join("x.parquet").exists());
+}
+
+#[test]
+fn shards_concatenated_in_order_are_the_unsharded_output() {
+    let dir = temp_dir("offline_shards");
+    let data = write_small(&dir, "d.parquet", 1500, 200); // 8 row groups
+    let ckpt = checkpoint(&dir, &data);
+    for method in [Method::Uada, Method::Gaussian, Method::Adversarial] {
+        let params = AugmentParams { method, mc_samples: 10, ..AugmentParams::default() };
+        let opts = OfflineOptions { params, copies: 2, threads: 2, seed: 3, block_rows: 150, ..OfflineOptions::default() };
+        let whole = dir.join("whole.parquet");
+        offline::augment_file(&ckpt, &data, &whole, &opts).unwrap();
+        let (want, _) = io::read_transitions(&whole).unwrap();
+        let mut union = uada::data::schema::Transitions::new(3, 1);
+        let mut rows = Vec::new();
+        for i in 0..4 {
+            let shard = dir.join(format!("shard{i}.parquet"));
+            let sh = offline::Shard::parse(&format!("{i}/4")).unwrap();
+            let rep = offline::augment_file(&ckpt, &data, &shard, &OfflineOptions { shard: Some(sh), ..opts.clone() }).unwrap();
+            rows.push(rep.rows_in);
+            union.extend(&io::read_transitions(&shard).unwrap().0);
+        }
+        assert_eq!(rows, vec![400, 400, 400, 300], "{method:?}: two row groups a shard");
+        assert_eq!(union, want, "{method:?}: the union of 4 shards differs from the unsharded output");
+    }
+    // more shards than row groups: the extra shards write empty files
+    let params = AugmentParams { method: Method::Adversarial, ..AugmentParams::default() };
+    let opts = OfflineOptions { params, shard: Some(offline::Shard::parse("0/10").unwrap()), ..OfflineOptions::default() };
+    let empty = dir.join("empty.parquet");
+    assert_eq!(offline::augment_file(&ckpt, &data, &empty, &opts).unwrap().rows_out, 0);
+    assert_eq!(TransitionReader::open(&empty).unwrap().total_rows(), 0);
+    for bad in ["4/4", "1", "a/2", "0/0", "-1/3"] {
+        let e = offline::Shard::parse(bad).unwrap_err().to_string();
+        assert!(e.contains("--shard") && e.contains("I/N"), "{bad}: {e}");
+    }
 }
 
 #[test]

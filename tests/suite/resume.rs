@@ -168,23 +168,32 @@ fn sigkill_at_random_points_then_resume_ends_bit_for_bit_as_the_uninterrupted_ru
     eprintln!("kill delays drawn with seed {seed}");
     let mut resumed_from = Vec::new();
     let mut last = None;
+    // The output of the attempt that ran to the end: a resumed attempt can
+    // finish on its own before its kill lands (the run is short), and a
+    // further `--resume` would then start a finished folder afresh.
+    let mut finished = None;
     for round in 0..4 {
-        let mut child = run_cmd(&pipeline, &out, round > 0).stdout(Stdio::null()).stderr(Stdio::piped()).spawn().unwrap();
+        let mut child = run_cmd(&pipeline, &out, round > 0).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
         // Past a new checkpoint, then a random moment: mid-step, mid-write of
         // a checkpoint or replay part, or mid-manifest.
-        let Some(step) = wait_for_checkpoint(&mut child, &out, last) else {
-            break;
-        };
-        std::thread::sleep(Duration::from_micros(rng.below(150_000)));
-        let _ = child.kill(); // SIGKILL
+        let step = wait_for_checkpoint(&mut child, &out, last);
+        if step.is_some() {
+            std::thread::sleep(Duration::from_micros(rng.below(150_000)));
+            let _ = child.kill(); // SIGKILL
+        }
         let o = child.wait_with_output().unwrap();
         let err = String::from_utf8_lossy(&o.stderr).into_owned();
         if let Some(l) = err.lines().find(|l| l.starts_with("resuming from")) {
             resumed_from.push(l.to_string());
         }
-        last = newest_complete(&out).or(Some(step));
+        if o.status.success() {
+            finished = Some(o);
+            break;
+        }
+        assert!(step.is_some(), "attempt {round} failed before its kill: {}", text(&o));
+        last = newest_complete(&out).or(step);
     }
-    let o = finish(&pipeline, &out, true);
+    let o = finished.unwrap_or_else(|| finish(&pipeline, &out, true));
     assert!(o.status.success(), "{}", text(&o));
     let t = text(&o);
     assert!(t.contains("resuming from") && t.contains("resumed from the checkpoint at step"), "{t}");

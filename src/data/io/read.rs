@@ -36,7 +36,6 @@ pub struct TransitionReader {
     act_dim: usize,
     total_rows: u64,
     rows_read: u64,
-    has_provenance: bool,
     finished: bool,
 }
 
@@ -141,7 +140,6 @@ impl TransitionReader {
         let (meta, meta_dims) = parse_meta(&path, kv)?;
 
         let (obs_dim, act_dim) = check_schema(&path, &schema, meta_dims)?;
-        let has_provenance = schema.field_with_name(schema::ORIGIN).is_ok();
         let mut rows_read = 0u64;
         let builder = match groups {
             None => builder,
@@ -175,7 +173,6 @@ impl TransitionReader {
             act_dim,
             total_rows,
             rows_read,
-            has_provenance,
             finished: false,
         })
     }
@@ -201,10 +198,41 @@ impl TransitionReader {
         &self.path
     }
 
+    /// The rest of the file as Arrow record batches in the file's own
+    /// columns and types (no conversion to [`Transitions`]), after the
+    /// schema and metadata checks of [`TransitionReader::open`]; what the
+    /// Python package's `uada.read` hands to pyarrow.
+    pub fn into_arrow(self) -> Result<(SchemaRef, Vec<RecordBatch>)> {
+        use arrow::array::RecordBatchReader as _;
+        let TransitionReader { path, reader, .. } = self;
+        let schema = reader.schema();
+        let batches = guard_panics(&path, || {
+            reader.collect::<std::result::Result<Vec<_>, _>>().map_err(|e| Error::Parquet {
+                path: path.clone(),
+                message: e.to_string(),
+            })
+        })?;
+        Ok((schema, batches))
+    }
+
     fn decode(&mut self, batch: &RecordBatch) -> Result<Transitions> {
-        let row0 = self.rows_read;
-        let n = batch.num_rows();
-        let path = self.path.clone();
+        let t = decode_batch(&self.path, batch, self.rows_read, self.obs_dim, self.act_dim)?;
+        self.obs_dim = t.obs_dim;
+        self.act_dim = t.act_dim;
+        self.rows_read += t.len() as u64;
+        Ok(t)
+    }
+}
+
+/// The transitions of one Arrow record batch in the transition schema
+/// (with the provenance columns when it has an `origin` column); `source`
+/// names the data in errors and `row0` is its first row's number. Widths of
+/// 0 are found from the batch. Used by the Parquet reader and by the Python
+/// package for batches that come from pyarrow.
+pub fn decode_batch(source: &Path, batch: &RecordBatch, row0: u64, obs_dim: usize, act_dim: usize) -> Result<Transitions> {
+    let n = batch.num_rows();
+    let path = source.to_path_buf();
+    let has_provenance = batch.schema().field_with_name(schema::ORIGIN).is_ok();
         let col = |name: &str| -> Result<&ArrayRef> {
             batch.column_by_name(name).ok_or_else(|| Error::Column {
                 path: path.clone(),
@@ -212,7 +240,7 @@ impl TransitionReader {
                 message: "missing".into(),
             })
         };
-        let (obs, od) = vector_column(&path, schema::OBS, col(schema::OBS)?, row0, self.obs_dim)?;
+        let (obs, od) = vector_column(&path, schema::OBS, col(schema::OBS)?, row0, obs_dim)?;
         // next_obs finds its own width, so a mismatch is reported as one.
         let (next_obs, nd) =
             vector_column(&path, schema::NEXT_OBS, col(schema::NEXT_OBS)?, row0, 0)?;
@@ -224,7 +252,7 @@ impl TransitionReader {
             });
         }
         let (action, ad) =
-            vector_column(&path, schema::ACTION, col(schema::ACTION)?, row0, self.act_dim)?;
+            vector_column(&path, schema::ACTION, col(schema::ACTION)?, row0, act_dim)?;
         if od == 0 || ad == 0 {
             return Err(Error::Column {
                 path,
@@ -232,8 +260,6 @@ impl TransitionReader {
                 message: "width 0; expected at least one element per row".into(),
             });
         }
-        self.obs_dim = od;
-        self.act_dim = ad;
         let reward = scalar_float(&path, schema::REWARD, col(schema::REWARD)?, row0)?;
         let terminal = bool_column(&path, schema::TERMINAL, col(schema::TERMINAL)?, row0)?;
         let timeout = bool_column(&path, schema::TIMEOUT, col(schema::TIMEOUT)?, row0)?;
@@ -264,7 +290,7 @@ impl TransitionReader {
             step,
             ..Default::default()
         };
-        if self.has_provenance {
+        if has_provenance {
             t.origin = origin_column(&path, col(schema::ORIGIN)?, row0)?;
             t.parent = int_column(&path, schema::PARENT, col(schema::PARENT)?, row0)?;
             t.uncertainty =
@@ -284,9 +310,7 @@ impl TransitionReader {
             t.generation = vec![0; n];
             t.critic_version = vec![0; n];
         }
-        self.rows_read += n as u64;
-        Ok(t)
-    }
+    Ok(t)
 }
 
 impl Iterator for TransitionReader {

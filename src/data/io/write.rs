@@ -238,6 +238,14 @@ impl TransitionWriter {
 
 /// Builds an Arrow record batch for `t` under `schema`.
 pub fn to_record_batch(t: &Transitions, schema: &SchemaRef, provenance: bool) -> RecordBatch {
+    to_record_batch_reusing(t, schema, provenance, &|_| None)
+}
+
+/// [`to_record_batch`], taking a column from `reuse` (by name) instead of
+/// building it when `reuse` offers an array of the schema's type and `t`'s
+/// length: the Python package hands an input's unchanged columns (action,
+/// reward, `s'`, flags) back to pyarrow this way, without copying them.
+pub fn to_record_batch_reusing(t: &Transitions, schema: &SchemaRef, provenance: bool, reuse: &dyn Fn(&str) -> Option<ArrayRef>) -> RecordBatch {
     let list = |values: &[f32], w: usize| -> ArrayRef {
         Arc::new(FixedSizeListArray::new(
             Arc::new(Field::new("item", DataType::Float32, false)),
@@ -246,30 +254,39 @@ pub fn to_record_batch(t: &Transitions, schema: &SchemaRef, provenance: bool) ->
             None,
         ))
     };
-    let mut cols: Vec<ArrayRef> = vec![
-        list(&t.obs, t.obs_dim),
-        list(&t.action, t.act_dim),
-        Arc::new(Float32Array::from(t.reward.clone())),
-        list(&t.next_obs, t.obs_dim),
-        Arc::new(BooleanArray::from(t.terminal.clone())),
-        Arc::new(BooleanArray::from(t.timeout.clone())),
-        Arc::new(UInt64Array::from(t.episode.clone())),
-        Arc::new(UInt32Array::from(t.step.clone())),
-    ];
-    if provenance {
-        let keys = UInt8Array::from(t.origin.iter().map(|&o| o as u8).collect::<Vec<_>>());
-        let values = StringArray::from(Origin::ALL.iter().map(|o| o.name()).collect::<Vec<_>>());
-        let dict = DictionaryArray::<UInt8Type>::try_new(keys, Arc::new(values))
-            .expect("origin codes index the fixed dictionary");
-        cols.extend([
-            Arc::new(dict) as ArrayRef,
-            Arc::new(UInt64Array::from(t.parent.clone())),
-            Arc::new(Float32Array::from(t.uncertainty.clone())),
-            Arc::new(Float32Array::from(t.epsilon.clone())),
-            Arc::new(UInt32Array::from(t.generation.clone())),
-            Arc::new(UInt64Array::from(t.critic_version.clone())),
-        ]);
-    }
+    let build = |name: &str| -> ArrayRef {
+        match name {
+            schema::OBS => list(&t.obs, t.obs_dim),
+            schema::ACTION => list(&t.action, t.act_dim),
+            schema::REWARD => Arc::new(Float32Array::from(t.reward.clone())),
+            schema::NEXT_OBS => list(&t.next_obs, t.obs_dim),
+            schema::TERMINAL => Arc::new(BooleanArray::from(t.terminal.clone())),
+            schema::TIMEOUT => Arc::new(BooleanArray::from(t.timeout.clone())),
+            schema::EPISODE => Arc::new(UInt64Array::from(t.episode.clone())),
+            schema::STEP => Arc::new(UInt32Array::from(t.step.clone())),
+            schema::ORIGIN => {
+                let keys = UInt8Array::from(t.origin.iter().map(|&o| o as u8).collect::<Vec<_>>());
+                let values = StringArray::from(Origin::ALL.iter().map(|o| o.name()).collect::<Vec<_>>());
+                Arc::new(DictionaryArray::<UInt8Type>::try_new(keys, Arc::new(values)).expect("origin codes index the fixed dictionary"))
+            }
+            schema::PARENT => Arc::new(UInt64Array::from(t.parent.clone())),
+            schema::UNCERTAINTY => Arc::new(Float32Array::from(t.uncertainty.clone())),
+            schema::EPSILON => Arc::new(Float32Array::from(t.epsilon.clone())),
+            schema::GENERATION => Arc::new(UInt32Array::from(t.generation.clone())),
+            schema::CRITIC_VERSION => Arc::new(UInt64Array::from(t.critic_version.clone())),
+            other => unreachable!("{other} is not a transition column"),
+        }
+    };
+    let cols: Vec<ArrayRef> = schema
+        .fields()
+        .iter()
+        .map(|f| {
+            reuse(f.name())
+                .filter(|a| a.data_type() == f.data_type() && a.len() == t.len() && a.null_count() == 0)
+                .unwrap_or_else(|| build(f.name()))
+        })
+        .collect();
+    debug_assert_eq!(cols.len(), if provenance { 14 } else { 8 });
     RecordBatch::try_new(schema.clone(), cols).expect("columns match the transition schema")
 }
 
