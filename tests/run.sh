@@ -4,6 +4,10 @@
 #
 #   target/pyenv            gymnasium[mujoco] (the bridge's tests, benches)
 #   target/pyenv-nomujoco   gymnasium alone (the "no MuJoCo" error case)
+#   target/pyenv-uada       maturin, pyarrow, pytest and ray[data]: the
+#                           Python package (python/) is built there as a
+#                           wheel, installed, and its tests run with pytest
+#                           after cargo's (a local Ray cluster included)
 #
 # Both live under target/, so `cargo clean` removes them; they are reused
 # when present. PYTHON names the interpreter that makes them (python3).
@@ -25,8 +29,20 @@ make_venv() { # dir check packages...
 start=$(date +%s)
 make_venv target/pyenv "import gymnasium, mujoco, imageio" "$gym_mujoco_pin" "$mujoco_pin"
 make_venv target/pyenv-nomujoco "import gymnasium" "$gym_pin"
+make_venv target/pyenv-uada "import maturin, pyarrow, pytest, ray.data" \
+  "maturin==1.16.0" "pyarrow==26.0.1" "pytest==9.0.*" "ray[data]==2.61.0"
 echo "tests/run.sh: Python environments ready in $(( $(date +%s) - start )) s"
 export UADA_PYTHON="$PWD/target/pyenv/bin/python"
 export UADA_PYTHON_NO_MUJOCO="$PWD/target/pyenv-nomujoco/bin/python"
 export UADA_REQUIRE_GYMNASIUM=1
 cargo test --release "$@"
+case " $* " in *" --no-run "*) exit 0 ;; esac
+# The Python package: the wheel in the release profile (sharing the build
+# above), installed into its environment, then its tests against the CLI
+# that cargo just built.
+start=$(date +%s)
+rm -rf target/wheels
+target/pyenv-uada/bin/maturin build --release --quiet -m python/Cargo.toml -i target/pyenv-uada/bin/python -o target/wheels
+target/pyenv-uada/bin/pip install --quiet --disable-pip-version-check --force-reinstall --no-deps target/wheels/uada-*.whl
+echo "tests/run.sh: wheel built and installed in $(( $(date +%s) - start )) s"
+UADA_BIN="$PWD/target/release/uada" target/pyenv-uada/bin/python -m pytest -q python/tests

@@ -18,6 +18,11 @@
 //! rayon pool; each chunk stacks its `T` passes into one matrix so a pass
 //! costs one matmul per layer. Chunk generators are seeded from
 //! `(seed, chunk index)`, so results do not depend on thread scheduling.
+//!
+//! The offline path ([`Augmenter::augment_rows`]: `uada augment`, its
+//! shards, the Python package and Ray) goes further: every draw is a
+//! function of `(seed, copy, row id)`, so a record does not depend on which
+//! rows were augmented with it either.
 
 pub mod config;
 
@@ -310,12 +315,8 @@ impl Augmenter {
         self.augment_keyed(snap, src, ids, key)
     }
 
-    /// Augments `src` with draws derived from `(seed, key)` alone, not from
-    /// the batches augmented before it, so a block gives the same records
-    /// wherever and in whatever order it is augmented (the offline path keys
-    /// each block by its first row id: shards, Python and Ray agree with one
-    /// unsharded `uada augment`). Leaves the batch counter as it is.
-    pub fn augment_keyed(&mut self, snap: &CriticSnapshot, src: &Transitions, ids: &[u64], key: u64) -> Transitions {
+    /// [`Augmenter::augment`] with the draws of batch number `key`.
+    fn augment_keyed(&mut self, snap: &CriticSnapshot, src: &Transitions, ids: &[u64], key: u64) -> Transitions {
         let (od, ad) = (src.obs_dim, src.act_dim);
         if self.params.method == Method::None || src.is_empty() {
             return Transitions::new(od, ad);

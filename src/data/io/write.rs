@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use arrow::array::{
-    ArrayRef, BooleanArray, DictionaryArray, FixedSizeListArray, Float32Array,
+    Array, ArrayRef, BooleanArray, DictionaryArray, FixedSizeListArray, Float32Array,
     RecordBatch, StringArray, UInt32Array, UInt64Array, UInt8Array,
 };
 use arrow::datatypes::{
@@ -282,12 +282,33 @@ pub fn to_record_batch_reusing(t: &Transitions, schema: &SchemaRef, provenance: 
         .iter()
         .map(|f| {
             reuse(f.name())
-                .filter(|a| a.data_type() == f.data_type() && a.len() == t.len() && a.null_count() == 0)
+                .filter(|a| a.len() == t.len() && a.null_count() == 0)
+                .and_then(|a| as_type(a, f.data_type()))
                 .unwrap_or_else(|| build(f.name()))
         })
         .collect();
     debug_assert_eq!(cols.len(), if provenance { 14 } else { 8 });
     RecordBatch::try_new(schema.clone(), cols).expect("columns match the transition schema")
+}
+
+/// `a` as an array of type `want` without copying it: itself, or a
+/// fixed-size list of the same width and element type whose child field is
+/// named differently (pyarrow names it `element` after a Parquet round
+/// trip, we `item`), re-wrapped around the same child array.
+fn as_type(a: ArrayRef, want: &DataType) -> Option<ArrayRef> {
+    if a.data_type() == want {
+        return Some(a);
+    }
+    match (a.data_type(), want) {
+        (DataType::FixedSizeList(have, n), DataType::FixedSizeList(field, m)) if n == m && have.data_type() == field.data_type() => {
+            let list = a.as_any().downcast_ref::<FixedSizeListArray>()?;
+            if list.values().null_count() > 0 && !field.is_nullable() {
+                return None;
+            }
+            Some(Arc::new(FixedSizeListArray::new(field.clone(), *m, list.values().clone(), None)))
+        }
+        _ => None,
+    }
 }
 
 /// Writes a whole table in one call.

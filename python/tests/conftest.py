@@ -1,0 +1,70 @@
+"""Fixtures of the Python package's tests: the repository's shipped data,
+the `uada` CLI built by `cargo test --release`, and a small checkpoint
+trained through `uada.run` (TD3+BC with UADA, so its critics have MC
+dropout)."""
+
+import os
+import pathlib
+import subprocess
+
+import pyarrow.parquet as pq
+import pytest
+
+import uada
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+PENDULUM = ROOT / "data" / "pendulum-medium-v0.parquet"
+
+
+@pytest.fixture(scope="session")
+def uada_bin():
+    path = pathlib.Path(os.environ.get("UADA_BIN", ROOT / "target" / "release" / "uada"))
+    if not path.exists():
+        pytest.fail(f"{path}: the uada CLI is not built (cargo build --release, or set UADA_BIN)")
+    return path
+
+
+def cli(uada_bin, *args):
+    """Runs the CLI; returns its completed process (raises on failure)."""
+    p = subprocess.run([str(uada_bin), *map(str, args)], capture_output=True, text=True)
+    assert p.returncode == 0, p.stdout + p.stderr
+    return p
+
+
+@pytest.fixture(scope="session")
+def small(tmp_path_factory):
+    """The first 6,000 rows of pendulum-medium in row groups of 2,000."""
+    d = tmp_path_factory.mktemp("data")
+    t = pq.read_table(PENDULUM).slice(0, 6000)
+    path = d / "small.parquet"
+    pq.write_table(t, path, row_group_size=2000)
+    return path
+
+
+@pytest.fixture(scope="session")
+def checkpoint(tmp_path_factory, small):
+    d = tmp_path_factory.mktemp("run")
+    pipeline = d / "p.toml"
+    pipeline.write_text(
+        f"""
+name = "pytest"
+seed = 1
+[dataset]
+path = "{small}"
+[augment]
+method = "uada"
+mc_samples = 10
+lambda = 1e-3
+[learner]
+steps = 300
+batch_size = 64
+hidden = [32, 32]
+dropout = 0.1
+[eval]
+every = 300
+episodes = 1
+"""
+    )
+    summary = uada.run(pipeline, out=d / "out")
+    assert summary["steps"] == 300
+    return d / "out" / "checkpoint.safetensors"

@@ -1,0 +1,22 @@
+"""uada from Python: uncertainty-aware data augmentation (UADA) for offline RL.
+
+The data path and the offline augmenter of the ``uada`` Rust crate, over
+Arrow: tables go in and out through the Arrow C Data Interface without
+copying their columns.
+
+- :func:`read` -- a uada transition file as a ``pyarrow.Table``
+- :func:`convert` -- D4RL/Minari HDF5, ``.npz``, CSV or flat Parquet to a
+  transition file
+- :func:`inspect` -- what ``uada inspect`` reports, as a ``dict``
+- :class:`Augmenter` -- a trained checkpoint's augmenter for Arrow batches
+  (what ``uada augment`` runs)
+- :func:`run` -- run a pipeline file, returning its summary
+- :mod:`uada.ray` -- the augmenter on a Ray cluster (Ray Data)
+
+Errors are raised as :class:`UadaError` with the CLI's message, which names
+the file, column, row or key at fault.
+"""
+
+from ._uada import KEY_BLOCK_ROWS, Augmenter, UadaError, convert, inspect, read, run
+
+__all__ = ["Augmenter", "UadaError", "KEY_BLOCK_ROWS", "convert", "inspect", "read", "run"]

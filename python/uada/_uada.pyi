@@ -1,0 +1,57 @@
+"""Type stubs of the extension module (see ``uada/__init__.py``)."""
+
+from os import PathLike
+from typing import Any, Dict, Optional, Tuple, Union
+
+import pyarrow
+
+_Path = Union[str, "PathLike[str]"]
+
+KEY_BLOCK_ROWS: int
+"""Rows per key block: row id ``r`` draws from block ``r // KEY_BLOCK_ROWS``'s key."""
+
+class UadaError(Exception):
+    """Bad data, a bad pipeline file or a failed run (the CLI's message)."""
+
+def read(path: _Path) -> pyarrow.Table:
+    """A uada transition file as a ``pyarrow.Table`` (its own columns and types)."""
+
+def convert(src: _Path, dst: _Path, format: Optional[str] = None, env: Optional[str] = None) -> Dict[str, Any]:
+    """Converts ``src`` (``d4rl-hdf5``, ``minari``, ``npz``, ``csv``, ``parquet``; detected when None) to a transition file."""
+
+def inspect(path: _Path) -> Dict[str, Any]:
+    """What ``uada inspect`` reports: rows, widths, metadata, per-dimension statistics."""
+
+def run(pipeline_path: _Path, out: Optional[_Path] = None, seed: Optional[int] = None) -> Dict[str, Any]:
+    """Runs a pipeline file (as ``uada run``); returns the run summary."""
+
+class Augmenter:
+    """A trained checkpoint's offline augmenter (``uada augment``).
+
+    Each record depends only on the checkpoint, the parameters, the seed,
+    its row id and its copy, so any split of the data into batches gives
+    the records of one ``uada augment`` over the whole file.
+    """
+
+    def __init__(
+        self,
+        checkpoint: _Path,
+        method: str = "uada",
+        mc_samples: int = 100,
+        lam: float = 1e-4,
+        epsilon_max: float = 1e-3,
+        var_floor: float = 1e-2,
+        direction: str = "gradient",
+        seed: int = 0,
+        threads: Optional[int] = None,
+        copies: int = 1,
+    ) -> None: ...
+    @property
+    def dims(self) -> Tuple[int, int]:
+        """``(obs_dim, act_dim)`` of the checkpoint."""
+    def __call__(self, batch: Union[pyarrow.Table, pyarrow.RecordBatch], first_row: int = 0) -> pyarrow.Table:
+        """The augmented records (with provenance) of a batch in the transition schema.
+
+        Row ids come from a ``row_id`` column when the batch has one, else
+        ``first_row, first_row + 1, ...``; they become the records' ``parent``.
+        """
