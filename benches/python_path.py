@@ -2,7 +2,7 @@
 `uada augment` (the CLI), `uada.Augmenter` from Python, and Ray Data with 1
 and 2 actors, at T = 100 on the same rows, checkpoint and seed.
 
-    target/pyenv-uada/bin/python benches/python_path.py [--rows 32768] [--out results/python]
+    target/pyenv-uada/bin/python benches/python_path.py [--rows 131072] [--out results/python]
 
 Needs the package installed (`bash tests/run.sh` does it) and the CLI built
 (`target/release/uada`, or UADA_BIN). Trains a checkpoint with the paper's
@@ -22,9 +22,12 @@ import subprocess
 import tempfile
 import time
 
+import pyarrow as pa
 import pyarrow.parquet as pq
+import ray
 
 import uada
+import uada.ray
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 BLOCK = 16384
@@ -51,7 +54,7 @@ def best(f, repeats):
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--rows", type=int, default=2 * BLOCK)
+    ap.add_argument("--rows", type=int, default=8 * BLOCK)
     ap.add_argument("--mc-samples", type=int, default=100)
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--out", type=pathlib.Path, default=None)
@@ -60,7 +63,9 @@ def main():
     cores = os.cpu_count()
     work = pathlib.Path(tempfile.mkdtemp(prefix="uada-pypath-"))
     data = work / "rows.parquet"
-    pq.write_table(pq.read_table(ROOT / "data" / "pendulum-medium-v0.parquet").slice(0, args.rows), data, row_group_size=BLOCK)
+    source = pq.read_table(ROOT / "data" / "pendulum-medium-v0.parquet")
+    source = pa.concat_tables([source] * (args.rows // source.num_rows + 1)).slice(0, args.rows)
+    pq.write_table(source, data, row_group_size=BLOCK)
     pipeline = work / "p.toml"
     pipeline.write_text(
         f'name = "pypath"\n[dataset]\npath = "{data}"\n[augment]\nmethod = "uada"\nmc_samples = 10\n'
@@ -94,20 +99,24 @@ def main():
     results["python_tr_s"] = rows / py_s
 
     # 3. Ray Data on a local cluster, 1 actor × all cores and `cores` actors × 1 thread
-    import ray
-    import uada.ray
-
+    first = work / "one-block.parquet"
+    pq.write_table(source.slice(0, BLOCK), first, row_group_size=BLOCK)
     ray.init(num_cpus=cores, include_dashboard=False, log_to_driver=False)
     for actors in sorted({1, cores}):
         threads = max(1, cores // actors)
 
-        def run_ray():
-            ds = uada.ray.read_transitions([data])
+        def run_ray(files=(data,), expect=rows):
+            ds = uada.ray.read_transitions(list(files))
             out = uada.ray.augment_dataset(ds, ckpt, mc_samples=T, concurrency=actors, threads_per_actor=threads)
             n = sum(len(ray.get(r)) for r in out.to_arrow_refs())
-            assert n == rows
+            assert n == expect
 
-        results[f"ray_{actors}_actors_tr_s"] = rows / best(run_ray, reps)
+        whole = best(run_ray, reps)
+        one = best(lambda: run_ray([first], BLOCK), reps)
+        results[f"ray_{actors}_actors_tr_s"] = rows / whole
+        # a run over one block, less that block's share of the long run:
+        # the fixed cost of a run (actors started, checkpoint loaded)
+        results[f"ray_{actors}_actors_fixed_s"] = one - whole / (rows / BLOCK)
     ray.shutdown()
 
     per_block = lambda tr_s: BLOCK / tr_s
@@ -120,9 +129,13 @@ def main():
         ("cli_loop_tr_s", "uada augment, its augmentation loop"),
         ("cli_process_tr_s", "uada augment, whole process"),
         ("python_tr_s", "uada.Augmenter (Python)"),
-    ] + [(k, f"Ray Data, {k.split('_')[1]} actor(s)") for k in results if k.startswith("ray_")]:
+    ] + [(k, f"Ray Data, {k.split('_')[1]} actor(s)") for k in results if k.startswith("ray_") and k.endswith("_tr_s")]:
         tr = results[key]
         lines.append(f"{label:<40} {tr:>14.0f} {per_block(tr):>16.3f} {per_block(tr) - base:>+15.3f}")
+    for k in [k for k in results if k.endswith("_fixed_s")]:
+        actors = k.split("_")[1]
+        marginal = per_block(results[f"ray_{actors}_actors_tr_s"]) - results[k] / (rows / BLOCK) - base
+        lines.append(f"Ray Data, {actors} actor(s): fixed cost of a run {results[k]:.2f} s (actors, checkpoint), beyond it {marginal:+.3f} s per block")
     text = "\n".join(lines)
     print(text)
     if args.out:

@@ -1,5 +1,7 @@
 """uada.ray on a real local Ray cluster (ray.init(num_cpus=2))."""
 
+import signal
+
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
@@ -55,11 +57,32 @@ def test_augment_dataset_equals_uada_augment_on_the_concatenated_file(cluster, p
         assert g.column(name).to_pylist() == w.column(name).to_pylist(), f"column {name} differs"
 
 
+class _Deadline:
+    """Fails the test (instead of hanging CI) if the block takes too long."""
+
+    def __init__(self, seconds):
+        self.seconds = seconds
+
+    def _fire(self, *_):
+        raise TimeoutError(f"no result after {self.seconds} s: a Ray task waits for CPUs that actors hold")
+
+    def __enter__(self):
+        self.old = signal.signal(signal.SIGALRM, self._fire)
+        signal.alarm(self.seconds)
+
+    def __exit__(self, *_):
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, self.old)
+
+
 def test_written_dataset_reads_back(cluster, parts, checkpoint, tmp_path):
     files, _ = parts
     ds = uada.ray.read_transitions(files[:2])
     out = tmp_path / "aug"
-    uada.ray.augment_dataset(ds, checkpoint, method="adversarial").repartition(1).write_parquet(str(out))
+    # one actor holding both CPUs of the cluster: the reads must still run
+    aug = uada.ray.augment_dataset(ds, checkpoint, method="adversarial", concurrency=1, threads_per_actor=2)
+    with _Deadline(180):
+        aug.repartition(1).write_parquet(str(out))
     written = sorted(out.glob("*.parquet"))
     assert len(written) == 1
     info = uada.inspect(written[0])

@@ -89,12 +89,17 @@ def _read_row_groups(items: pa.Table) -> pa.Table:
 def read_transitions(paths: _Paths) -> "ray.data.Dataset":
     """A Ray dataset of uada transition files with a global ``row_id`` column.
 
-    One read task per row group (run by Ray wherever it schedules them), so
-    the files are read in parallel and rows keep their ids on any block.
+    One read task per row group (run by Ray wherever it schedules them, and
+    reserving no CPU), so the files are read in parallel and rows keep their
+    ids on any block.
     """
     items = _row_groups(_files(paths))
     ds = ray.data.from_items(items, override_num_blocks=max(1, len(items)))
-    return ds.map_batches(_read_row_groups, batch_format="pyarrow", batch_size=1)
+    # The read tasks reserve no CPU: augmenting actors may hold every CPU
+    # of the cluster (one actor with all cores is a natural setting), and a
+    # read that waited for a CPU would then never run. Reads are short
+    # next to the augmentation they feed.
+    return ds.map_batches(_read_row_groups, batch_format="pyarrow", batch_size=1, num_cpus=0)
 
 
 class _AugmentBatches:
