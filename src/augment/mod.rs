@@ -310,18 +310,15 @@ impl Augmenter {
     /// Runs on the current rayon pool. Returns the new records with
     /// provenance; `method = none` returns an empty block.
     pub fn augment(&mut self, snap: &CriticSnapshot, src: &Transitions, ids: &[u64]) -> Transitions {
-        let key = self.batches;
-        self.batches += 1;
-        self.augment_keyed(snap, src, ids, key)
-    }
-
-    /// [`Augmenter::augment`] with the draws of batch number `key`.
-    fn augment_keyed(&mut self, snap: &CriticSnapshot, src: &Transitions, ids: &[u64], key: u64) -> Transitions {
         let (od, ad) = (src.obs_dim, src.act_dim);
         if self.params.method == Method::None || src.is_empty() {
             return Transitions::new(od, ad);
         }
-        let batch_seed = self.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(key);
+        let batch_seed = self
+            .seed
+            .wrapping_mul(0x9E37_79B9_7F4A_7C15)
+            .wrapping_add(self.batches);
+        self.batches += 1;
         let rows = src.len();
         let chunk = self.params.chunk_rows;
         let starts: Vec<usize> = (0..rows).step_by(chunk).collect();

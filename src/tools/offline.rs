@@ -137,19 +137,9 @@ impl OfflineAugmenter {
         (self.snap.normalizer.mean.len(), self.snap.next_policy.act_dim())
     }
 
-    /// The learner step of the checkpoint (the records' `critic_version`).
-    pub fn version(&self) -> u64 {
-        self.snap.version
-    }
-
     /// The method's name as files name it (`uada`, `gaussian`, `adversarial`).
     pub fn method_name(&self) -> String {
         format!("{:?}", self.augmenter.params.method).to_lowercase()
-    }
-
-    /// Augmented copies made of every row.
-    pub fn copies(&self) -> usize {
-        self.copies
     }
 
     /// Refuses data of other widths than the checkpoint's, naming `source`.
@@ -226,6 +216,8 @@ pub fn augment_file(checkpoint: &Path, input: &Path, output: &Path, opts: &Offli
         let mut next_id: u64 = counts[..g].iter().sum();
         for block in TransitionReader::open_groups(input, opts.block_rows.max(1), Some(&[g]))? {
             let block = block?;
+            // (List-typed files show their widths only in their rows)
+            aug.check_dims(input, block.obs_dim, block.act_dim)?;
             let ids: Vec<u64> = (next_id..next_id + block.len() as u64).collect();
             for out in aug.augment(&block, &ids)? {
                 sum_var += out.uncertainty.iter().map(|&v| v as f64).sum::<f64>();
