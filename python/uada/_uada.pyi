@@ -17,7 +17,7 @@ def read(path: _Path) -> pyarrow.Table:
     """A uada transition file as a ``pyarrow.Table`` (its own columns and types)."""
 
 def convert(src: _Path, dst: _Path, format: Optional[str] = None, env: Optional[str] = None) -> Dict[str, Any]:
-    """Converts ``src`` (``d4rl-hdf5``, ``minari``, ``npz``, ``csv``, ``parquet``; detected when None) to a transition file."""
+    """Converts ``src`` (format ``d4rl``, ``minari``, ``npz``, ``csv`` or ``parquet-flat``; detected when None) to a transition file; returns the report."""
 
 def inspect(path: _Path) -> Dict[str, Any]:
     """What ``uada inspect`` reports: rows, widths, metadata, per-dimension statistics."""
