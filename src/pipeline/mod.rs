@@ -32,7 +32,7 @@
 //! evaluation request (evaluator → metrics), waits for both, and writes the
 //! checkpoint described in [`crate::pipeline::resume`]. `RunOptions::deterministic`
 //! puts the stages in lock step: the sampler draws a batch only when the
-//! learner asks, ticks are never dropped, the learner waits until each
+//! learner asks (as it always does under the every-batch schedule), ticks are never dropped, the learner waits until each
 //! augmented block is in the store, and every pool has one thread, so the
 //! run is a function of the pipeline and the seed alone.
 //!
@@ -257,13 +257,16 @@ pub fn run(cfg: &PipelineConfig, opts: &RunOptions) -> Result<RunSummary> {
     let (sink_tx, sink_rx) = bounded::<AugMsg>(8);
     let (norm_sampler_tx, norm_sampler_rx) = bounded::<Normalizer>(1);
     let (norm_learner_tx, norm_learner_rx) = bounded::<Normalizer>(1);
-    let (batch_tx, batch_rx) = bounded::<Batch>(if det { 1 } else { 8 });
+    // Under the every-batch schedule each batch is drawn on request, after
+    // the previous batch's augmented rows are in the store.
+    let on_request = det || every_batch;
+    let (batch_tx, batch_rx) = bounded::<Batch>(if on_request { 1 } else { 8 });
     let (tick_tx, tick_rx) = bounded::<Tick>(2);
     let (eval_tx, eval_rx) = bounded::<EvalMsg>(2);
     let (metric_tx, metric_rx) = bounded::<MetricEvent>(256);
-    // Deterministic mode: the learner asks for each batch. Deterministic
-    // mode and the every-batch schedule: the store acknowledges each
-    // augmentation once it is inserted.
+    // Deterministic mode and the every-batch schedule: the learner asks for
+    // each batch, and the store acknowledges each augmentation once it is
+    // inserted.
     let (want_tx, want_rx) = bounded::<()>(1);
     let (ack_tx, ack_rx) = bounded::<()>(1);
 
@@ -289,7 +292,7 @@ pub fn run(cfg: &PipelineConfig, opts: &RunOptions) -> Result<RunSummary> {
             rng: sampler_rng.clone(),
             batch: cfg.learner.batch_size,
             fraction: cfg.store.augmented_fraction,
-            deterministic: det,
+            on_request,
             keep_source: every_batch,
             norm_rx: norm_sampler_rx,
             want_rx,
@@ -313,6 +316,7 @@ pub fn run(cfg: &PipelineConfig, opts: &RunOptions) -> Result<RunSummary> {
         cx: plan.checkpoint_ctx(cfg, sampler_rng, snapshot.clone()),
         restore: resumed.map(LearnerRestore::from),
         deterministic: det,
+        on_request,
         norm_rx: norm_learner_rx,
         batch_rx,
         want_tx,

@@ -257,6 +257,15 @@ fn every_batch_augments_each_learner_minibatch_exactly_once() {
         // ‖δ‖ = ε·‖∇‖ > 0: not everything in the lowest bin
         assert!(s.delta_hist.counts[0] < s.augmented_total);
     }
+    // Free-running (threads as the CLI sets them), the schedule still
+    // repeats bit for bit: each batch is drawn after the one before it is
+    // augmented and stored, never prefetched ahead of it.
+    let again = dir.join("run-false-again");
+    pipeline::run(&cfg, &opts(&again)).unwrap();
+    for file in ["augmented.parquet", "checkpoint.safetensors"] {
+        let (a, b) = (std::fs::read(dir.join("run-false").join(file)).unwrap(), std::fs::read(again.join(file)).unwrap());
+        assert!(a == b, "{file} differs between two runs of the same pipeline and seed");
+    }
 }
 
 /// Relative λ: on the first batch of a snapshot the median ε is the

@@ -9,8 +9,9 @@
 //!   every-batch schedule a snapshot and its minibatch after every update,
 //!   waiting for the store's acknowledgement; a `train`
 //!   line every `log_every` steps, and the actor to the evaluator every
-//!   `eval.every` steps and at the end; in deterministic mode a request per
-//!   batch to the sampler;
+//!   `eval.every` steps and at the end; in deterministic mode and under the
+//!   every-batch schedule a request per batch to the sampler (so that each
+//!   batch is drawn after the previous one's augmented rows are stored);
 //! - checkpoints: starts them, every `checkpoint_every` steps and on a
 //!   signal ([`crate::pipeline::barrier`]);
 //! - finishes: saves `checkpoint.safetensors` (unless interrupted) and
@@ -80,6 +81,9 @@ pub struct LearnerStage {
     pub cx: CheckpointCtx,
     pub restore: Option<LearnerRestore>,
     pub deterministic: bool,
+    /// Ask the sampler for each batch (deterministic mode, every-batch
+    /// schedule).
+    pub on_request: bool,
     pub norm_rx: Receiver<Normalizer>,
     pub batch_rx: Receiver<Batch>,
     pub want_tx: Sender<()>,
@@ -136,7 +140,7 @@ impl Stage for LearnerStage {
         let mut interrupted = false;
         for step in first_step..=lc.steps {
             let w0 = Instant::now();
-            if self.deterministic {
+            if self.on_request {
                 ctl.send(&self.want_tx, ())?;
             }
             let Some(mut b) = ctl.recv(&self.batch_rx)? else {

@@ -1,10 +1,13 @@
 //! Sampler stage: draws learner minibatches from the replay store.
 //!
 //! - receives: the state normaliser from the store stage (once); in
-//!   deterministic mode one request per batch from the learner;
+//!   deterministic mode and under the every-batch schedule one request per
+//!   batch from the learner;
 //! - sends: normalised [`Batch`]es to the learner, prefetching up to the
-//!   channel's capacity when free-running (with their raw rows and ids
-//!   under the every-batch schedule);
+//!   channel's capacity when free-running (under the every-batch schedule
+//!   on request, with their raw rows and ids: a prefetched batch would
+//!   miss the augmented rows of the batches before it by a number of steps
+//!   that depends on timing, and runs would not repeat);
 //! - checkpoints: nothing to do; its generator is shared, and the learner
 //!   records its state.
 //!
@@ -26,7 +29,8 @@ pub struct Sampler {
     pub batch: usize,
     /// Fixed share of augmented rows per batch (`None`: uniform).
     pub fraction: Option<f64>,
-    pub deterministic: bool,
+    /// Draw a batch only when the learner asks for one.
+    pub on_request: bool,
     /// Keep each batch's raw rows and ids (the every-batch schedule).
     pub keep_source: bool,
     pub norm_rx: Receiver<Normalizer>,
@@ -45,7 +49,7 @@ impl Stage for Sampler {
         let mut buf = Transitions::default();
         let mut ids = Vec::new();
         loop {
-            if self.deterministic && ctl.recv(&self.want_rx)?.is_none() {
+            if self.on_request && ctl.recv(&self.want_rx)?.is_none() {
                 // the learner finished and hung up
                 return Ok(());
             }
