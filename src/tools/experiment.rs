@@ -20,6 +20,11 @@
 //! [sweep]                            # every cell once per combination,
 //! "augment.lambda" = [1e-4, 1e-3]    # set after the overrides
 //! "augment.schedule" = ["async", "every_batch"]
+//! [published]                        # scores from a paper, shown beside ours
+//! source = "UADA paper, Table 2 (D4RL hopper-*-v2, 1M steps)"
+//! [published.scores.hopper-medium-v0]   # a dataset of the grid (file stem)
+//! "TD3+BC" = 29.0                    # a column label of the grid
+//! "TD3+BC+UADA" = 32.5
 //! ```
 //!
 //! Every cell's pipeline is built and validated, and every dataset opened,
@@ -39,6 +44,13 @@
 //! against each swept value, mean ± std over seeds, one line per setting of
 //! the other axes) and, when UADA cells ran, `uada_<dataset>.png` (the
 //! distributions of Var and of the step length ‖δ‖).
+//!
+//! With `[published]`, `results.md` ends with a table of each published
+//! score beside ours (final score, seeds and learner steps behind it) and
+//! each column's difference from the column without augmentation, ours
+//! and published: published scores come from other data and budgets, so
+//! the differences between augmenters are what compares. A swept column
+//! is compared under its base label (one row per setting).
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -91,6 +103,20 @@ pub struct ExperimentSpec {
     /// overrides (a swept key wins).
     #[serde(default)]
     pub sweep: BTreeMap<String, Vec<toml::Value>>,
+    /// Published scores to show beside ours.
+    #[serde(default)]
+    pub published: Option<Published>,
+}
+
+/// `[published]`: scores from a paper, per dataset of the grid and column
+/// label ([`column_label`]).
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Published {
+    /// Where the numbers come from (printed above the table).
+    pub source: String,
+    /// Dataset (file stem) → column label → score.
+    pub scores: BTreeMap<String, BTreeMap<String, f64>>,
 }
 
 fn one() -> usize {
@@ -120,6 +146,7 @@ pub struct Experiment {
     pub out: PathBuf,
     pub jobs: usize,
     pub cells: Vec<Cell>,
+    pub published: Option<Published>,
 }
 
 /// One row of `results.csv`.
@@ -242,6 +269,25 @@ impl ExperimentSpec {
             problems.push(format!("datasets: two datasets are named `{}`", stem(d)));
         }
     }
+    if let Some(p) = &self.published {
+        let labels: Vec<String> = self
+            .learners
+            .iter()
+            .flat_map(|l| self.augmenters.iter().map(move |a| column_label(l, a)))
+            .collect();
+        for (d, scores) in &p.scores {
+            if !stems.contains(d) {
+                let mut known: Vec<&String> = stems.iter().collect();
+                known.sort();
+                problems.push(format!("published.scores.{d}: not a dataset of the grid; expected one of {known:?}"));
+            }
+            for label in scores.keys() {
+                if !labels.contains(label) {
+                    problems.push(format!("published.scores.{d}.\"{label}\": not a column of the grid; expected one of {labels:?}"));
+                }
+            }
+        }
+    }
         problems
     }
 }
@@ -287,7 +333,7 @@ impl Experiment {
         if !problems.is_empty() {
             return Err(Error::Config { problems });
         }
-        Ok(Experiment { name, out, jobs, cells })
+        Ok(Experiment { name, out, jobs, cells, published: spec.published })
     }
 }
 
@@ -630,6 +676,62 @@ pub fn markdown_table(exp: &Experiment, rows: &[ResultRow], score: impl Fn(&RunS
     out
 }
 
+/// Final scores of one dataset's finished cells of one variant.
+fn finals(rows: &[ResultRow], dataset: &str, v: &Variant) -> Vec<(f64, u64)> {
+    rows.iter()
+        .filter(|r| r.cell.dataset == dataset && &variant(&r.cell) == v)
+        .filter_map(|r| r.summary.final_score.map(|f| (f, r.summary.steps)))
+        .collect()
+}
+
+/// The `[published]` section of `results.md`: each published score beside
+/// ours, and both as differences from their column without augmentation.
+pub fn published_table(exp: &Experiment, p: &Published, rows: &[ResultRow]) -> String {
+    let mut columns: Vec<Variant> = Vec::new();
+    for c in &exp.cells {
+        if !columns.contains(&variant(c)) {
+            columns.push(variant(c));
+        }
+    }
+    let mut out = format!(
+        "\n## Beside the published scores\n\nPublished: {}. Ours: final score, mean ± std over seeds (seeds × learner steps). Δ: the column minus the same learner without augmentation (ours with the same swept values).\n\n| dataset | column | ours | published | ours Δ | published Δ |\n|---|---|---|---|---|---|\n",
+        p.source
+    );
+    let stat = |v: &[(f64, u64)]| {
+        let (m, s) = mean_std(&v.iter().map(|x| x.0).collect::<Vec<_>>());
+        (m, s)
+    };
+    for (d, scores) in &p.scores {
+        for v in &columns {
+            let label = column_label(&v.0, &v.1);
+            let Some(&published) = scores.get(&label) else { continue };
+            let ours = finals(rows, d, v);
+            let base_label = column_label(&v.0, "none");
+            let published_base = scores.get(&base_label).copied();
+            let base = finals(rows, d, &(v.0.clone(), "none".to_string(), v.2.clone()));
+            let ours_text = if ours.is_empty() {
+                "–".to_string()
+            } else {
+                let (m, s) = stat(&ours);
+                let steps: std::collections::BTreeSet<u64> = ours.iter().map(|x| x.1).collect();
+                let steps: Vec<String> = steps.iter().map(|s| s.to_string()).collect();
+                format!("{m:.1} ± {s:.1} ({} × {})", ours.len(), steps.join("/"))
+            };
+            let ours_delta = if ours.is_empty() || base.is_empty() || v.1 == "none" {
+                "–".to_string()
+            } else {
+                format!("{:+.1}", stat(&ours).0 - stat(&base).0)
+            };
+            let published_delta = match published_base {
+                Some(b) if v.1 != "none" => format!("{:+.1}", published - b),
+                _ => "–".to_string(),
+            };
+            let _ = writeln!(out, "| {d} | {} | {ours_text} | {published:.1} | {ours_delta} | {published_delta} |", variant_label(v));
+        }
+    }
+    out
+}
+
 /// `results.csv` (one row per finished cell), `results.md` (the tables)
 /// and the plots.
 fn write_results(exp: &Experiment, rows: &[ResultRow]) -> Result<()> {
@@ -681,6 +783,9 @@ fn write_results(exp: &Experiment, rows: &[ResultRow]) -> Result<()> {
     md.push_str("\n## Best score during training\n\n");
     md.push_str(&markdown_table(exp, rows, |s| s.best_score));
     md.push_str("\nColumns: S4RL-N is S4RL's Gaussian noise, S4RL-Adv its adversarial step (fixed ε); UADA is the uncertainty-aware step.\n");
+    if let Some(p) = &exp.published {
+        md.push_str(&published_table(exp, p, rows));
+    }
     crate::data::io::write_atomic(exp.out.join("results.md"), md.as_bytes())?;
     write_plots(exp, rows)
 }

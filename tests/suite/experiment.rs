@@ -206,3 +206,45 @@ fn a_sweep_runs_each_combination_with_a_column_per_key() {
     let e = Experiment::load(&spec, None, None).unwrap_err().to_string();
     assert!(e.contains("sweep.\"augment.method\""), "{e}");
 }
+
+/// `[published]`: each published score beside ours, with the seeds and
+/// steps behind ours and both differences from the column without
+/// augmentation; a dataset or column the grid lacks is refused by name.
+#[test]
+fn published_scores_are_tabled_beside_ours() {
+    let dir = temp_dir("exp_published");
+    let data = write_small(&dir, "small.parquet", 1500, 500);
+    let spec = write_spec_steps(&dir, &data, r#"["td3bc"]"#, r#"["none", "gaussian"]"#, "[0, 1]", 40);
+    let plain = std::fs::read_to_string(&spec).unwrap();
+    let published = "[published]\nsource = \"a paper, Table 2\"\n[published.scores.small]\n\"TD3+BC\" = 29.0\n\"TD3+BC+S4RL-N\" = 32.5\n";
+    std::fs::write(&spec, format!("{plain}{published}")).unwrap();
+    let exp = Experiment::load(&spec, None, None).unwrap();
+    experiment::run(&exp, None).unwrap();
+    let out = dir.join("out");
+    let csv = std::fs::read_to_string(out.join("results.csv")).unwrap();
+    let mean = |aug: &str| {
+        let v: Vec<f64> = csv
+            .lines()
+            .filter(|l| l.split(',').nth(2) == Some(aug))
+            .map(|l| l.split(',').nth(4).unwrap().parse::<f64>().unwrap())
+            .collect();
+        assert_eq!(v.len(), 2, "{csv}");
+        v.iter().sum::<f64>() / 2.0
+    };
+    let md = std::fs::read_to_string(out.join("results.md")).unwrap();
+    assert!(md.contains("## Beside the published scores") && md.contains("Published: a paper, Table 2."), "{md}");
+    let row = md.lines().find(|l| l.starts_with("| small | TD3+BC+S4RL-N |")).unwrap_or_else(|| panic!("{md}"));
+    let cols: Vec<&str> = row.split('|').map(str::trim).collect();
+    assert!(cols[3].starts_with(&format!("{:.1} ± ", mean("gaussian"))) && cols[3].ends_with("(2 × 40)"), "{row}");
+    assert_eq!(cols[4], "32.5", "{row}");
+    assert_eq!(cols[5], format!("{:+.1}", mean("gaussian") - mean("none")), "{row}");
+    assert_eq!(cols[6], "+3.5", "{row}");
+    let base = md.lines().find(|l| l.starts_with("| small | TD3+BC |")).unwrap_or_else(|| panic!("{md}"));
+    assert!(base.ends_with("| 29.0 | – | – |"), "{base}");
+    // unknown dataset and a column the grid does not run
+    let bad = published.replace("scores.small", "scores.nope").replace("\"TD3+BC+S4RL-N\"", "\"TD3+BC+UADA\"");
+    std::fs::write(&spec, format!("{plain}{bad}")).unwrap();
+    let e = Experiment::load(&spec, None, None).unwrap_err().to_string();
+    assert!(e.contains("published.scores.nope: not a dataset of the grid") && e.contains("[\"small\"]"), "{e}");
+    assert!(e.contains("published.scores.nope.\"TD3+BC+UADA\": not a column of the grid"), "{e}");
+}
