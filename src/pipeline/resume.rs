@@ -110,6 +110,32 @@ impl LogHist {
     pub fn total(&self) -> u64 {
         self.counts.iter().sum()
     }
+
+    /// The `q`-quantile (`0 ≤ q ≤ 1`), interpolated log-linearly inside
+    /// its bin (a value in the first or last bin is that bin's edge);
+    /// `None` when nothing was counted.
+    pub fn quantile(&self, q: f64) -> Option<f64> {
+        let total = self.total();
+        if total == 0 {
+            return None;
+        }
+        let target = q.clamp(0.0, 1.0) * total as f64;
+        let mut below = 0u64;
+        for (i, &c) in self.counts.iter().enumerate() {
+            if c > 0 && (below + c) as f64 >= target {
+                let within = ((target - below as f64) / c as f64).clamp(0.0, 1.0);
+                let lo = Self::LOWEST + i as f64 / 2.0;
+                let log = match i {
+                    0 => lo + 0.5,
+                    _ if i == Self::BINS - 1 => lo,
+                    _ => lo + within / 2.0,
+                };
+                return Some(10f64.powf(log));
+            }
+            below += c;
+        }
+        Some(10f64.powf(Self::LOWEST + Self::BINS as f64 / 2.0))
+    }
 }
 
 /// `state.json`: everything but the networks and the metrics.

@@ -676,6 +676,73 @@ pub fn markdown_table(exp: &Experiment, rows: &[ResultRow], score: impl Fn(&RunS
     out
 }
 
+/// The `## Augmentation` section of `results.md`: per dataset and
+/// augmenting column, what the augmenter did (means over seeds of each
+/// run's medians, from its counts of every record): the TD target's
+/// variance, ε, the step length ‖δ‖ in normalised state units, the
+/// effective λ, records per learner step, and the augmented share of the
+/// store at the end (the expected augmented share of a learner batch, the
+/// store being sampled uniformly). A median in the lowest count (below
+/// 3.2e-10) prints as 0: S4RL's records carry Var 0 and S4RL-N's ε 0.
+/// Empty when no cell augmented.
+pub fn augmentation_table(exp: &Experiment, rows: &[ResultRow]) -> String {
+    let mut columns: Vec<Variant> = Vec::new();
+    let mut datasets: Vec<String> = Vec::new();
+    for c in exp.cells.iter().filter(|c| c.augmenter != "none") {
+        if !columns.contains(&variant(c)) {
+            columns.push(variant(c));
+        }
+        if !datasets.contains(&c.dataset) {
+            datasets.push(c.dataset.clone());
+        }
+    }
+    let mut out = String::from(
+        "\n## Augmentation\n\nMeans over the finished seeds of each run's medians over all its augmented records (half-decade counts, interpolated): Var of the TD target (return units²), ε, the step length ‖δ‖ = ‖T(s) − s‖ in normalised state units; λ_eff (the λ in force at the end); records made per learner step; the augmented share of the store at the end, which is the expected augmented share of a learner batch.\n\n| dataset | column | seeds | Var | ε | ‖δ‖ | λ_eff | records / step | augmented share |\n|---|---|---|---|---|---|---|---|---|\n",
+    );
+    let mut any = false;
+    for d in &datasets {
+        for v in &columns {
+            let runs: Vec<&RunSummary> = rows.iter().filter(|r| &r.cell.dataset == d && &variant(&r.cell) == v).map(|r| &r.summary).collect();
+            if runs.is_empty() {
+                continue;
+            }
+            any = true;
+            let avg = |f: &dyn Fn(&RunSummary) -> Option<f64>| {
+                let v: Vec<f64> = runs.iter().filter_map(|s| f(s)).collect();
+                (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+            };
+            let floor = 10f64.powf(crate::pipeline::resume::LogHist::LOWEST + 0.5);
+            let sci = |x: Option<f64>| match x {
+                Some(x) if x <= floor => "0".to_string(),
+                Some(x) => format!("{x:.2e}"),
+                None => "–".into(),
+            };
+            let var = avg(&|s| s.var_hist.quantile(0.5));
+            let eps = avg(&|s| s.eps_hist.quantile(0.5));
+            let delta = avg(&|s| s.delta_hist.quantile(0.5));
+            let lambda = avg(&|s| s.effective_lambda);
+            let per_step = avg(&|s| Some(s.augmented_per_step)).unwrap_or(0.0);
+            let share = avg(&|s| Some(s.augmented_held as f64 / (s.originals + s.augmented_held).max(1) as f64)).unwrap_or(0.0);
+            let _ = writeln!(
+                out,
+                "| {d} | {} | {} | {} | {} | {} | {} | {per_step:.1} | {:.1}% |",
+                variant_label(v),
+                runs.len(),
+                sci(var),
+                sci(eps),
+                sci(delta),
+                sci(lambda),
+                share * 100.0
+            );
+        }
+    }
+    if any {
+        out
+    } else {
+        String::new()
+    }
+}
+
 /// Final scores of one dataset's finished cells of one variant.
 fn finals(rows: &[ResultRow], dataset: &str, v: &Variant) -> Vec<(f64, u64)> {
     rows.iter()
@@ -783,6 +850,7 @@ fn write_results(exp: &Experiment, rows: &[ResultRow]) -> Result<()> {
     md.push_str("\n## Best score during training\n\n");
     md.push_str(&markdown_table(exp, rows, |s| s.best_score));
     md.push_str("\nColumns: S4RL-N is S4RL's Gaussian noise, S4RL-Adv its adversarial step (fixed ε); UADA is the uncertainty-aware step.\n");
+    md.push_str(&augmentation_table(exp, rows));
     if let Some(p) = &exp.published {
         md.push_str(&published_table(exp, p, rows));
     }

@@ -66,10 +66,31 @@ fn a_grid_writes_results_csv_markdown_and_png_plots() {
     for col in ["TD3+BC", "TD3+BC+UADA", "CQL", "CQL+UADA", "| small |", "**", " ± "] {
         assert!(md.contains(col), "results.md lacks {col:?}:\n{md}");
     }
-    // exactly one bold cell per row of each table
-    for line in md.lines().filter(|l| l.starts_with("| small |")) {
+    // exactly one bold cell per row of each score table
+    let (scores, augmentation) = md.split_once("## Augmentation").unwrap_or_else(|| panic!("no augmentation section:\n{md}"));
+    for line in scores.lines().filter(|l| l.starts_with("| small |")) {
         assert_eq!(line.matches("**").count(), 2, "{line}");
     }
+    // the augmentation table: one row per augmenting column, its medians
+    // positive, and the store's augmented share as the summaries say
+    for (label, learner) in [("TD3+BC+UADA", "td3bc"), ("CQL+UADA", "cql")] {
+        let row = augmentation.lines().find(|l| l.starts_with(&format!("| small | {label} |"))).unwrap_or_else(|| panic!("{augmentation}"));
+        let cols: Vec<&str> = row.split('|').map(str::trim).collect();
+        assert_eq!(cols[3], "2", "{row}");
+        for (what, c) in [("Var", cols[4]), ("ε", cols[5]), ("‖δ‖", cols[6]), ("λ_eff", cols[7])] {
+            assert!(c.parse::<f64>().is_ok_and(|v| v > 0.0), "{what} in {row}");
+        }
+        let mut share = 0.0;
+        for seed in 0..2 {
+            let text = std::fs::read_to_string(out.join(format!("cells/small__{learner}__uada__s{seed}/summary.json"))).unwrap();
+            let s: serde_json::Value = serde_json::from_str(&text).unwrap();
+            let (held, originals) = (s["augmented_held"].as_f64().unwrap(), s["originals"].as_f64().unwrap());
+            share += 100.0 * held / (held + originals) / 2.0;
+        }
+        assert!(share > 0.0);
+        assert_eq!(cols[9], format!("{share:.1}%"), "{row}");
+    }
+    assert!(!augmentation.contains("| small | TD3+BC |"), "no row for a column without augmentation");
     for png in ["curves_small.png", "uada_small.png"] {
         let bytes = std::fs::read(out.join(png)).unwrap();
         assert_eq!(uada::plot::png_size(&bytes).unwrap(), (900, 560), "{png}");
@@ -233,13 +254,14 @@ fn published_scores_are_tabled_beside_ours() {
     };
     let md = std::fs::read_to_string(out.join("results.md")).unwrap();
     assert!(md.contains("## Beside the published scores") && md.contains("Published: a paper, Table 2."), "{md}");
-    let row = md.lines().find(|l| l.starts_with("| small | TD3+BC+S4RL-N |")).unwrap_or_else(|| panic!("{md}"));
+    let section = md.split_once("## Beside the published scores").unwrap().1;
+    let row = section.lines().find(|l| l.starts_with("| small | TD3+BC+S4RL-N |")).unwrap_or_else(|| panic!("{md}"));
     let cols: Vec<&str> = row.split('|').map(str::trim).collect();
     assert!(cols[3].starts_with(&format!("{:.1} ± ", mean("gaussian"))) && cols[3].ends_with("(2 × 40)"), "{row}");
     assert_eq!(cols[4], "32.5", "{row}");
     assert_eq!(cols[5], format!("{:+.1}", mean("gaussian") - mean("none")), "{row}");
     assert_eq!(cols[6], "+3.5", "{row}");
-    let base = md.lines().find(|l| l.starts_with("| small | TD3+BC |")).unwrap_or_else(|| panic!("{md}"));
+    let base = section.lines().find(|l| l.starts_with("| small | TD3+BC |")).unwrap_or_else(|| panic!("{md}"));
     assert!(base.ends_with("| 29.0 | – | – |"), "{base}");
     // unknown dataset and a column the grid does not run
     let bad = published.replace("scores.small", "scores.nope").replace("\"TD3+BC+S4RL-N\"", "\"TD3+BC+UADA\"");
@@ -247,4 +269,24 @@ fn published_scores_are_tabled_beside_ours() {
     let e = Experiment::load(&spec, None, None).unwrap_err().to_string();
     assert!(e.contains("published.scores.nope: not a dataset of the grid") && e.contains("[\"small\"]"), "{e}");
     assert!(e.contains("published.scores.nope.\"TD3+BC+UADA\": not a column of the grid"), "{e}");
+}
+
+/// The medians of the augmentation table come from `LogHist::quantile`:
+/// exact up to interpolation inside a half-decade count.
+#[test]
+fn log_hist_quantiles_interpolate_inside_their_count() {
+    use uada::pipeline::resume::LogHist;
+    assert_eq!(LogHist::default().quantile(0.5), None);
+    let mut h = LogHist::default();
+    // log-uniform over 1e-3 … 1e3
+    for i in 0..6000 {
+        h.add(10f64.powf(-3.0 + 6.0 * (i as f64 + 0.5) / 6000.0));
+    }
+    for (q, want) in [(0.5, 1.0), (0.25, 10f64.powf(-1.5)), (0.9, 10f64.powf(2.4))] {
+        let got = h.quantile(q).unwrap();
+        assert!((got.log10() - want.log10()).abs() < 0.01, "q {q}: {got} vs {want}");
+    }
+    let mut zeros = LogHist::default();
+    zeros.add(0.0);
+    assert!(zeros.quantile(0.5).unwrap() <= 10f64.powf(LogHist::LOWEST + 0.5));
 }
