@@ -39,11 +39,26 @@
 //! Outputs in `OUT/`: `results.csv` (one row per run, a column per swept
 //! key), `results.md` (mean ± std over seeds per dataset and
 //! learner+augmenter+swept values, best per row in bold, for the final and
-//! the best score), `curves_<dataset>.png` (normalised score against step,
-//! mean and ±std band over seeds), `sweep_<key>_<dataset>.png` (final score
-//! against each swept value, mean ± std over seeds, one line per setting of
-//! the other axes) and, when UADA cells ran, `uada_<dataset>.png` (the
+//! the best score; then each UADA column against the best S4RL column and
+//! the learner without augmentation, with a verdict on the seed spread,
+//! and per augmenting column what the augmenter did), `curves_<dataset>.png`
+//! (normalised score against step, mean and ±std band over seeds),
+//! `sweep_<key>_<dataset>.png` (final score against each swept value of a
+//! key swept over two or more, mean ± std over seeds, one line per setting
+//! of the other axes) and, when UADA cells ran, `uada_<dataset>.png` (the
 //! distributions of Var and of the step length ‖δ‖).
+//!
+//! `[[extra]]` adds grids to the same tables (see [`ExtraGrid`]), such as
+//! a UADA sweep on one dataset beside the main grid's baselines:
+//!
+//! ```toml
+//! [[extra]]
+//! datasets = ["data/mujoco/hopper-medium-v0.parquet"]
+//! augmenters = ["uada"]
+//! [extra.sweep]
+//! "augment.lambda" = [1e-4, 1e-3]
+//! "augment.mc_samples" = [20]      # one value: set and labelled, not plotted
+//! ```
 //!
 //! With `[published]`, `results.md` ends with a table of each published
 //! score beside ours (final score, seeds and learner steps behind it) and
@@ -103,9 +118,44 @@ pub struct ExperimentSpec {
     /// overrides (a swept key wins).
     #[serde(default)]
     pub sweep: BTreeMap<String, Vec<toml::Value>>,
+    /// More cells in the same tables (`[[extra]]`): each a grid of its own
+    /// over the main grid's base and overrides, usually with a sweep.
+    #[serde(default)]
+    pub extra: Vec<ExtraGrid>,
     /// Published scores to show beside ours.
     #[serde(default)]
     pub published: Option<Published>,
+}
+
+/// `[[extra]]`: a further grid in the same experiment. Lists it leaves out
+/// are the main grid's; its datasets must be among the main grid's; its
+/// `sweep` replaces the main one (and may be empty). Its cells share the
+/// tables, the plots and the output folder with the main grid's, so a
+/// swept UADA column stands beside the baselines it is compared with; a
+/// cell already in the grid (the same id) is an error.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExtraGrid {
+    #[serde(default)]
+    pub datasets: Option<Vec<PathBuf>>,
+    #[serde(default)]
+    pub learners: Option<Vec<String>>,
+    #[serde(default)]
+    pub augmenters: Option<Vec<String>>,
+    #[serde(default)]
+    pub seeds: Option<Vec<u64>>,
+    #[serde(default)]
+    pub sweep: BTreeMap<String, Vec<toml::Value>>,
+}
+
+/// One grid's lists, the main one's or an `[[extra]]`'s with its gaps
+/// filled.
+struct Axes<'a> {
+    datasets: &'a [PathBuf],
+    learners: &'a [String],
+    augmenters: &'a [String],
+    seeds: &'a [u64],
+    sweep: &'a BTreeMap<String, Vec<toml::Value>>,
 }
 
 /// `[published]`: scores from a paper, per dataset of the grid and column
@@ -244,19 +294,35 @@ impl ExperimentSpec {
     if jobs == 0 {
         problems.push("jobs: must be at least 1, got 0".into());
     }
-    for (key, values) in &self.sweep {
-        let parts: Vec<&str> = key.split('.').collect();
-        if parts.len() < 2 || parts.iter().any(|p| p.is_empty()) {
-            problems.push(format!("sweep.\"{key}\": expected a dotted pipeline key such as \"augment.lambda\""));
-        } else if ["name", "seed", "dataset.path", "learner.algo", "augment.method"].contains(&key.as_str()) {
-            problems.push(format!("sweep.\"{key}\": set by the grid itself (datasets, learners, augmenters, seeds)"));
+    sweep_problems("sweep", &self.sweep, &mut problems);
+    for (i, x) in self.extra.iter().enumerate() {
+        let at = format!("extra[{i}]");
+        for l in x.learners.iter().flatten() {
+            if !Algo::NAMES.contains(&l.as_str()) {
+                problems.push(format!("{at}.learners: unknown learner `{l}`; expected one of {}", Algo::NAMES.join(", ")));
+            }
         }
-        if values.is_empty() {
-            problems.push(format!("sweep.\"{key}\": must list at least one value"));
+        for a in x.augmenters.iter().flatten() {
+            if !AUGMENTER_NAMES.contains(&a.as_str()) {
+                problems.push(format!("{at}.augmenters: unknown augmenter `{a}`; expected one of {}", AUGMENTER_NAMES.join(", ")));
+            }
         }
-        if values.iter().any(|v| v.is_table() || v.is_array()) {
-            problems.push(format!("sweep.\"{key}\": values must be numbers, strings or booleans"));
+        for d in x.datasets.iter().flatten() {
+            if !self.datasets.contains(d) {
+                problems.push(format!("{at}.datasets: {} is not among the grid's datasets", d.display()));
+            }
         }
+        for (key, empty) in [
+            ("datasets", x.datasets.as_ref().is_some_and(Vec::is_empty)),
+            ("learners", x.learners.as_ref().is_some_and(Vec::is_empty)),
+            ("augmenters", x.augmenters.as_ref().is_some_and(Vec::is_empty)),
+            ("seeds", x.seeds.as_ref().is_some_and(Vec::is_empty)),
+        ] {
+            if empty {
+                problems.push(format!("{at}.{key}: must list at least one entry (or be left out)"));
+            }
+        }
+        sweep_problems(&format!("{at}.sweep"), &x.sweep, &mut problems);
     }
     let mut stems = std::collections::HashSet::new();
     for d in &self.datasets {
@@ -289,6 +355,24 @@ impl ExperimentSpec {
         }
     }
         problems
+    }
+}
+
+/// The problems of one `[sweep]` table, each naming `at."key"`.
+fn sweep_problems(at: &str, sweep: &BTreeMap<String, Vec<toml::Value>>, problems: &mut Vec<String>) {
+    for (key, values) in sweep {
+        let parts: Vec<&str> = key.split('.').collect();
+        if parts.len() < 2 || parts.iter().any(|p| p.is_empty()) {
+            problems.push(format!("{at}.\"{key}\": expected a dotted pipeline key such as \"augment.lambda\""));
+        } else if ["name", "seed", "dataset.path", "learner.algo", "augment.method"].contains(&key.as_str()) {
+            problems.push(format!("{at}.\"{key}\": set by the grid itself (datasets, learners, augmenters, seeds)"));
+        }
+        if values.is_empty() {
+            problems.push(format!("{at}.\"{key}\": must list at least one value"));
+        }
+        if values.iter().any(|v| v.is_table() || v.is_array()) {
+            problems.push(format!("{at}.\"{key}\": values must be numbers, strings or booleans"));
+        }
     }
 }
 
@@ -337,67 +421,105 @@ impl Experiment {
     }
 }
 
-/// Every cell of the grid: the base pipeline with the overrides, the
-/// cell's dataset, learner, augmenter and seed merged in; a cell whose
-/// pipeline is invalid adds its problems.
+/// Every cell of the grid and of each `[[extra]]`: the base pipeline with
+/// the overrides, the cell's dataset, learner, augmenter and seed merged
+/// in, then its swept values; a cell whose pipeline is invalid, or whose
+/// id is taken, adds its problems.
 fn build_cells(spec: &ExperimentSpec, base: &toml::Table, out: &Path, problems: &mut Vec<String>) -> Result<Vec<Cell>> {
-    let mut cells = Vec::new();
-    for d in &spec.datasets {
-        for l in &spec.learners {
-            for a in &spec.augmenters {
-                for &seed in &spec.seeds {
-                  for combo in sweep_combinations(&spec.sweep) {
-                    let mut id = format!("{}__{l}__{a}__s{seed}", stem(d));
-                    for (key, v) in &combo {
-                        let short = key.rsplit('.').next().unwrap_or(key);
-                        let _ = write!(id, "__{short}={}", value_text(v).replace(['/', ' ', '"'], "_"));
-                    }
-                    let mut t = base.clone();
-                    merge(&mut t, &spec.overrides);
-                    t.insert("name".into(), toml::Value::String(id.clone()));
-                    t.insert("seed".into(), toml::Value::Integer(seed as i64));
-                    table_mut(&mut t, "dataset").insert("path".into(), toml::Value::String(d.display().to_string()));
-                    table_mut(&mut t, "learner").insert("algo".into(), toml::Value::String(l.clone()));
-                    table_mut(&mut t, "augment").insert("method".into(), toml::Value::String(a.clone()));
-                    if let Some(o) = spec.learner_overrides.get(l) {
-                        merge(table_mut(&mut t, "learner"), o);
-                    }
-                    if let Some(o) = spec.augment_overrides.get(a) {
-                        merge(table_mut(&mut t, "augment"), o);
-                    }
-                    for (key, v) in &combo {
-                        let mut parts: Vec<&str> = key.split('.').collect();
-                        let last = parts.pop().expect("checked: dotted");
-                        let mut at = &mut t;
-                        for p in parts {
-                            at = table_mut(at, p);
+    let main = Axes { datasets: &spec.datasets, learners: &spec.learners, augmenters: &spec.augmenters, seeds: &spec.seeds, sweep: &spec.sweep };
+    let mut grids = vec![("grid".to_string(), main)];
+    for (i, x) in spec.extra.iter().enumerate() {
+        grids.push((
+            format!("extra[{i}]"),
+            Axes {
+                datasets: x.datasets.as_deref().unwrap_or(&spec.datasets),
+                learners: x.learners.as_deref().unwrap_or(&spec.learners),
+                augmenters: x.augmenters.as_deref().unwrap_or(&spec.augmenters),
+                seeds: x.seeds.as_deref().unwrap_or(&spec.seeds),
+                sweep: &x.sweep,
+            },
+        ));
+    }
+    let mut cells: Vec<Cell> = Vec::new();
+    for (at, g) in &grids {
+        for d in g.datasets {
+            for l in g.learners {
+                for a in g.augmenters {
+                    for &seed in g.seeds {
+                        for combo in sweep_combinations(g.sweep) {
+                            if let Some(c) = build_cell(spec, base, out, (d, l, a, seed), &combo, problems)? {
+                                if cells.iter().any(|x| x.id == c.id) {
+                                    problems.push(format!("{at}: cell {} is already in the grid", c.id));
+                                } else {
+                                    cells.push(c);
+                                }
+                            }
                         }
-                        at.insert(last.to_string(), v.clone());
                     }
-                    let text = toml::to_string(&t).map_err(|e| Error::Other(format!("cell {id}: {e}")))?;
-                    match PipelineConfig::from_toml(&text, Path::new(&format!("{id}.toml"))) {
-                        Ok(cfg) => {
-                            problems.extend(cfg.problems().into_iter().map(|p| format!("cell {id}: {p}")));
-                            cells.push(Cell {
-                                dir: out.join("cells").join(&id),
-                                id,
-                                dataset: stem(d),
-                                learner: l.clone(),
-                                augmenter: a.clone(),
-                                seed,
-                                sweep: combo.iter().map(|(k, v)| (k.clone(), value_text(v))).collect(),
-                                toml: text,
-                                config: cfg,
-                            });
-                        }
-                        Err(e) => problems.push(format!("cell {id}: {e}")),
-                    }
-                  }
                 }
             }
         }
     }
     Ok(cells)
+}
+
+/// One cell (`None`, with its problem added, when its pipeline does not parse).
+fn build_cell(
+    spec: &ExperimentSpec,
+    base: &toml::Table,
+    out: &Path,
+    (d, l, a, seed): (&PathBuf, &String, &String, u64),
+    combo: &[(String, toml::Value)],
+    problems: &mut Vec<String>,
+) -> Result<Option<Cell>> {
+    let mut id = format!("{}__{l}__{a}__s{seed}", stem(d));
+    for (key, v) in combo {
+        let short = key.rsplit('.').next().unwrap_or(key);
+        let _ = write!(id, "__{short}={}", value_text(v).replace(['/', ' ', '"'], "_"));
+    }
+    let mut t = base.clone();
+    merge(&mut t, &spec.overrides);
+    t.insert("name".into(), toml::Value::String(id.clone()));
+    t.insert("seed".into(), toml::Value::Integer(seed as i64));
+    table_mut(&mut t, "dataset").insert("path".into(), toml::Value::String(d.display().to_string()));
+    table_mut(&mut t, "learner").insert("algo".into(), toml::Value::String(l.clone()));
+    table_mut(&mut t, "augment").insert("method".into(), toml::Value::String(a.clone()));
+    if let Some(o) = spec.learner_overrides.get(l) {
+        merge(table_mut(&mut t, "learner"), o);
+    }
+    if let Some(o) = spec.augment_overrides.get(a) {
+        merge(table_mut(&mut t, "augment"), o);
+    }
+    for (key, v) in combo {
+        let mut parts: Vec<&str> = key.split('.').collect();
+        let last = parts.pop().expect("checked: dotted");
+        let mut at = &mut t;
+        for p in parts {
+            at = table_mut(at, p);
+        }
+        at.insert(last.to_string(), v.clone());
+    }
+    let text = toml::to_string(&t).map_err(|e| Error::Other(format!("cell {id}: {e}")))?;
+    match PipelineConfig::from_toml(&text, Path::new(&format!("{id}.toml"))) {
+        Ok(cfg) => {
+            problems.extend(cfg.problems().into_iter().map(|p| format!("cell {id}: {p}")));
+            Ok(Some(Cell {
+                dir: out.join("cells").join(&id),
+                id,
+                dataset: stem(d),
+                learner: l.clone(),
+                augmenter: a.clone(),
+                seed,
+                sweep: combo.iter().map(|(k, v)| (k.clone(), value_text(v))).collect(),
+                toml: text,
+                config: cfg,
+            }))
+        }
+        Err(e) => {
+            problems.push(format!("cell {id}: {e}"));
+            Ok(None)
+        }
+    }
 }
 
 /// Every combination of the swept values, keys in order (one empty
@@ -425,6 +547,26 @@ fn value_text(v: &toml::Value) -> String {
         toml::Value::String(s) => s.clone(),
         other => other.to_string(),
     }
+}
+
+impl Cell {
+    /// This cell's value of a swept key, if its grid sweeps it.
+    pub fn swept(&self, key: &str) -> Option<&str> {
+        self.sweep.iter().find(|(k, _)| k == key).map(|(_, v)| v.as_str())
+    }
+}
+
+/// Every swept key of the experiment, in order of first appearance.
+fn swept_keys(exp: &Experiment) -> Vec<String> {
+    let mut keys: Vec<String> = Vec::new();
+    for c in &exp.cells {
+        for (k, _) in &c.sweep {
+            if !keys.contains(k) {
+                keys.push(k.clone());
+            }
+        }
+    }
+    keys
 }
 
 /// The finished summary of a cell, if its folder holds one for the same pipeline.
@@ -697,7 +839,7 @@ pub fn augmentation_table(exp: &Experiment, rows: &[ResultRow]) -> String {
         }
     }
     let mut out = String::from(
-        "\n## Augmentation\n\nMeans over the finished seeds of each run's medians over all its augmented records (half-decade counts, interpolated): Var of the TD target (return units²), ε, the step length ‖δ‖ = ‖T(s) − s‖ in normalised state units; λ_eff (the λ in force at the end); records made per learner step; the augmented share of the store at the end, which is the expected augmented share of a learner batch.\n\n| dataset | column | seeds | Var | ε | ‖δ‖ | λ_eff | records / step | augmented share |\n|---|---|---|---|---|---|---|---|---|\n",
+        "\n## Augmentation\n\nMeans over the finished seeds of each run's medians over all its augmented records (read from half-decade counts, so each within a factor of √10): Var of the TD target (return units²), ε, the step length ‖δ‖ = ‖T(s) − s‖ in normalised state units; λ_eff (the λ in force at the end); records made per learner step; the augmented share of the store at the end, which is the expected augmented share of a learner batch.\n\n| dataset | column | seeds | Var | ε | ‖δ‖ | λ_eff | records / step | augmented share |\n|---|---|---|---|---|---|---|---|---|\n",
     );
     let mut any = false;
     for d in &datasets {
@@ -743,6 +885,98 @@ pub fn augmentation_table(exp: &Experiment, rows: &[ResultRow]) -> String {
     }
 }
 
+/// The final scores of the column without augmentation that `v` is
+/// compared with: the same learner with the same swept values, else
+/// unswept (an `[[extra]]` sweep of UADA alone).
+fn baseline_finals(rows: &[ResultRow], dataset: &str, v: &Variant) -> Vec<(f64, u64)> {
+    let same = finals(rows, dataset, &(v.0.clone(), "none".to_string(), v.2.clone()));
+    if same.is_empty() {
+        finals(rows, dataset, &(v.0.clone(), "none".to_string(), Vec::new()))
+    } else {
+        same
+    }
+}
+
+/// How two sets of final scores compare: the difference of means and
+/// whether it exceeds the seed spread (the sum of the two standard
+/// deviations, i.e. the mean ± std bands do not overlap).
+fn verdict(a: &[(f64, u64)], b: &[(f64, u64)]) -> (f64, &'static str) {
+    let (ma, sa) = mean_std(&a.iter().map(|x| x.0).collect::<Vec<_>>());
+    let (mb, sb) = mean_std(&b.iter().map(|x| x.0).collect::<Vec<_>>());
+    let d = ma - mb;
+    let word = if a.len() < 2 || b.len() < 2 {
+        "too few seeds"
+    } else if d > sa + sb {
+        "better, beyond the seed spread"
+    } else if d < -(sa + sb) {
+        "worse, beyond the seed spread"
+    } else {
+        "within the seed spread"
+    };
+    (d, word)
+}
+
+/// The `## UADA against the baselines` section of `results.md`: per
+/// dataset and UADA column, the difference from the best S4RL column of
+/// the same learner (by mean final score) and from the learner without
+/// augmentation, each with its verdict ([`verdict`]). Empty without UADA
+/// cells.
+pub fn comparison_table(exp: &Experiment, rows: &[ResultRow]) -> String {
+    let mut columns: Vec<Variant> = Vec::new();
+    let mut datasets: Vec<String> = Vec::new();
+    for c in &exp.cells {
+        if !columns.contains(&variant(c)) {
+            columns.push(variant(c));
+        }
+        if !datasets.contains(&c.dataset) {
+            datasets.push(c.dataset.clone());
+        }
+    }
+    let show = |v: &[(f64, u64)]| {
+        let (m, s) = mean_std(&v.iter().map(|x| x.0).collect::<Vec<_>>());
+        format!("{m:.1} ± {s:.1} ({})", v.len())
+    };
+    let mut out = String::from(
+        "\n## UADA against the baselines\n\nFinal scores, mean ± std (seeds). Δ: UADA's mean minus the other's; beyond the seed spread when |Δ| exceeds the sum of the two standard deviations (the ± std bands do not overlap).\n\n| dataset | column | UADA | best S4RL | Δ | | no augmentation | Δ | |\n|---|---|---|---|---|---|---|---|---|\n",
+    );
+    let mut any = false;
+    for d in &datasets {
+        for v in columns.iter().filter(|v| v.1 == "uada") {
+            let ours = finals(rows, d, v);
+            if ours.is_empty() {
+                continue;
+            }
+            any = true;
+            let best = columns
+                .iter()
+                .filter(|c| c.0 == v.0 && (c.1 == "gaussian" || c.1 == "adversarial"))
+                .map(|c| (c, finals(rows, d, c)))
+                .filter(|(_, f)| !f.is_empty())
+                .max_by(|a, b| mean_std(&a.1.iter().map(|x| x.0).collect::<Vec<_>>()).0.total_cmp(&mean_std(&b.1.iter().map(|x| x.0).collect::<Vec<_>>()).0));
+            let (s4rl, s4rl_d, s4rl_w) = match &best {
+                Some((c, f)) => {
+                    let (dd, w) = verdict(&ours, f);
+                    (format!("{}: {}", variant_label(c), show(f)), format!("{dd:+.1}"), w.to_string())
+                }
+                None => ("–".into(), "–".into(), String::new()),
+            };
+            let base = baseline_finals(rows, d, v);
+            let (none, none_d, none_w) = if base.is_empty() {
+                ("–".into(), "–".into(), String::new())
+            } else {
+                let (dd, w) = verdict(&ours, &base);
+                (show(&base), format!("{dd:+.1}"), w.to_string())
+            };
+            let _ = writeln!(out, "| {d} | {} | {} | {s4rl} | {s4rl_d} | {s4rl_w} | {none} | {none_d} | {none_w} |", variant_label(v), show(&ours));
+        }
+    }
+    if any {
+        out
+    } else {
+        String::new()
+    }
+}
+
 /// Final scores of one dataset's finished cells of one variant.
 fn finals(rows: &[ResultRow], dataset: &str, v: &Variant) -> Vec<(f64, u64)> {
     rows.iter()
@@ -775,7 +1009,7 @@ pub fn published_table(exp: &Experiment, p: &Published, rows: &[ResultRow]) -> S
             let ours = finals(rows, d, v);
             let base_label = column_label(&v.0, "none");
             let published_base = scores.get(&base_label).copied();
-            let base = finals(rows, d, &(v.0.clone(), "none".to_string(), v.2.clone()));
+            let base = baseline_finals(rows, d, v);
             let ours_text = if ours.is_empty() {
                 "–".to_string()
             } else {
@@ -803,7 +1037,7 @@ pub fn published_table(exp: &Experiment, p: &Published, rows: &[ResultRow]) -> S
 /// and the plots.
 fn write_results(exp: &Experiment, rows: &[ResultRow]) -> Result<()> {
     // results.csv
-    let swept: Vec<String> = exp.cells.first().map(|c| c.sweep.iter().map(|(k, _)| k.clone()).collect()).unwrap_or_default();
+    let swept = swept_keys(exp);
     let mut csv = String::from("dataset,learner,augmenter,seed");
     for k in &swept {
         csv.push(',');
@@ -814,8 +1048,8 @@ fn write_results(exp: &Experiment, rows: &[ResultRow]) -> Result<()> {
     for r in rows {
         let s = &r.summary;
         let _ = write!(csv, "{},{},{},{}", csv_field(&r.cell.dataset), r.cell.learner, r.cell.augmenter, r.cell.seed);
-        for (_, v) in &r.cell.sweep {
-            let _ = write!(csv, ",{}", csv_field(v));
+        for k in &swept {
+            let _ = write!(csv, ",{}", r.cell.swept(k).map(csv_field).unwrap_or_default());
         }
         let _ = writeln!(
             csv,
@@ -850,6 +1084,7 @@ fn write_results(exp: &Experiment, rows: &[ResultRow]) -> Result<()> {
     md.push_str("\n## Best score during training\n\n");
     md.push_str(&markdown_table(exp, rows, |s| s.best_score));
     md.push_str("\nColumns: S4RL-N is S4RL's Gaussian noise, S4RL-Adv its adversarial step (fixed ε); UADA is the uncertainty-aware step.\n");
+    md.push_str(&comparison_table(exp, rows));
     md.push_str(&augmentation_table(exp, rows));
     if let Some(p) = &exp.published {
         md.push_str(&published_table(exp, p, rows));
@@ -915,13 +1150,24 @@ fn write_plots(exp: &Experiment, rows: &[ResultRow]) -> Result<()> {
     // Score against each swept value, per dataset, one line per variant of
     // the other axes (numbers on a log axis when they span a factor of 10
     // or more, anything else by position).
-    let swept: Vec<String> = exp.cells.first().map(|c| c.sweep.iter().map(|(k, _)| k.clone()).collect()).unwrap_or_default();
-    for (ki, key) in swept.iter().enumerate() {
+    for key in &swept_keys(exp) {
+        // the variant of a cell on the other axes
+        let others_of = |c: &Cell| {
+            let mut v = variant(c);
+            v.2.retain(|(k, _)| k != key);
+            v
+        };
         let mut values: Vec<String> = Vec::new();
         for c in &exp.cells {
-            if !values.contains(&c.sweep[ki].1) {
-                values.push(c.sweep[ki].1.clone());
+            if let Some(v) = c.swept(key) {
+                if !values.iter().any(|x| x == v) {
+                    values.push(v.to_string());
+                }
             }
+        }
+        if values.len() < 2 {
+            // a key set to one value (a label, such as T for a sweep) has no curve
+            continue;
         }
         let nums: Option<Vec<f64>> = values.iter().map(|v| v.parse::<f64>().ok()).collect();
         let log = nums.as_ref().is_some_and(|n| {
@@ -940,9 +1186,8 @@ fn write_plots(exp: &Experiment, rows: &[ResultRow]) -> Result<()> {
         for d in &datasets {
             let mut lines: Vec<(String, Vec<(f64, f64, f64)>)> = Vec::new();
             let mut others: Vec<Variant> = Vec::new();
-            for c in exp.cells.iter().filter(|c| &c.dataset == d) {
-                let mut v = variant(c);
-                v.2.remove(ki);
+            for c in exp.cells.iter().filter(|c| &c.dataset == d && c.swept(key).is_some()) {
+                let v = others_of(c);
                 if !others.contains(&v) {
                     others.push(v);
                 }
@@ -952,12 +1197,8 @@ fn write_plots(exp: &Experiment, rows: &[ResultRow]) -> Result<()> {
                 for val in &values {
                     let scores: Vec<f64> = rows
                         .iter()
-                        .filter(|r| &r.cell.dataset == d && &r.cell.sweep[ki].1 == val)
-                        .filter(|r| {
-                            let mut v = variant(&r.cell);
-                            v.2.remove(ki);
-                            &v == o
-                        })
+                        .filter(|r| &r.cell.dataset == d && r.cell.swept(key) == Some(val.as_str()))
+                        .filter(|r| &others_of(&r.cell) == o)
                         .filter_map(|r| r.summary.final_score)
                         .collect();
                     if !scores.is_empty() {

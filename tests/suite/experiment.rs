@@ -67,7 +67,8 @@ fn a_grid_writes_results_csv_markdown_and_png_plots() {
         assert!(md.contains(col), "results.md lacks {col:?}:\n{md}");
     }
     // exactly one bold cell per row of each score table
-    let (scores, augmentation) = md.split_once("## Augmentation").unwrap_or_else(|| panic!("no augmentation section:\n{md}"));
+    let scores = md.split_once("## UADA against the baselines").unwrap_or_else(|| panic!("no comparison section:\n{md}")).0;
+    let augmentation = md.split_once("## Augmentation").unwrap_or_else(|| panic!("no augmentation section:\n{md}")).1;
     for line in scores.lines().filter(|l| l.starts_with("| small |")) {
         assert_eq!(line.matches("**").count(), 2, "{line}");
     }
@@ -289,4 +290,73 @@ fn log_hist_quantiles_interpolate_inside_their_count() {
     let mut zeros = LogHist::default();
     zeros.add(0.0);
     assert!(zeros.quantile(0.5).unwrap() <= 10f64.powf(LogHist::LOWEST + 0.5));
+}
+
+/// `[[extra]]`: a UADA sweep in the same tables as the baselines of the
+/// main grid; results.csv leaves the swept column empty for the main
+/// grid's rows, and the comparison section sets each UADA column against
+/// the best S4RL column and the learner without augmentation.
+#[test]
+fn extra_grids_share_the_tables_and_the_comparison() {
+    let dir = temp_dir("exp_extra");
+    let data = write_small(&dir, "small.parquet", 1500, 500);
+    let spec = write_spec_steps(&dir, &data, r#"["td3bc"]"#, r#"["none", "gaussian", "adversarial"]"#, "[0, 1]", 60);
+    let plain = std::fs::read_to_string(&spec).unwrap();
+    let extra = "[[extra]]\naugmenters = [\"uada\"]\n[extra.sweep]\n\"augment.lambda\" = [1e-4, 1e-2]\n";
+    std::fs::write(&spec, format!("{plain}{extra}")).unwrap();
+    let exp = Experiment::load(&spec, None, None).unwrap();
+    assert_eq!(exp.cells.len(), 6 + 4, "3 baselines × 2 seeds, then 2 λ × 2 seeds");
+    experiment::run(&exp, None).unwrap();
+    let out = dir.join("out");
+    let csv = std::fs::read_to_string(out.join("results.csv")).unwrap();
+    let lines: Vec<&str> = csv.lines().collect();
+    assert!(lines[0].starts_with("dataset,learner,augmenter,seed,augment.lambda,final_score"), "{}", lines[0]);
+    assert!(lines.iter().filter(|l| l.contains(",none,") || l.contains(",gaussian,")).all(|l| l.split(',').nth(4) == Some("")), "{csv}");
+    assert_eq!(lines.iter().filter(|l| l.contains(",uada,") && l.split(',').nth(4) == Some("0.01")).count(), 2, "{csv}");
+    let finals = |aug: &str, lambda: &str| -> Vec<f64> {
+        lines[1..]
+            .iter()
+            .filter(|l| l.split(',').nth(2) == Some(aug) && l.split(',').nth(4) == Some(lambda))
+            .map(|l| l.split(',').nth(5).unwrap().parse().unwrap())
+            .collect()
+    };
+    let ms = |v: &[f64]| {
+        let m = v.iter().sum::<f64>() / v.len() as f64;
+        (m, (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / v.len() as f64).sqrt())
+    };
+    let md = std::fs::read_to_string(out.join("results.md")).unwrap();
+    assert!(md.contains("| TD3+BC+UADA (lambda=0.0001) | TD3+BC+UADA (lambda=0.01) |"), "{md}");
+    let section = md.split_once("## UADA against the baselines").unwrap_or_else(|| panic!("{md}")).1;
+    let (n, a) = (ms(&finals("gaussian", "")), ms(&finals("adversarial", "")));
+    let (best_label, best) = if a.0 > n.0 { ("TD3+BC+S4RL-Adv", a) } else { ("TD3+BC+S4RL-N", n) };
+    let none = ms(&finals("none", ""));
+    for lambda in ["0.0001", "0.01"] {
+        let row = section.lines().find(|l| l.starts_with(&format!("| small | TD3+BC+UADA (lambda={lambda}) |"))).unwrap_or_else(|| panic!("{section}"));
+        let cols: Vec<&str> = row.split('|').map(str::trim).collect();
+        let u = ms(&finals("uada", lambda));
+        assert!(cols[4].starts_with(&format!("{best_label}: ")), "{row}");
+        for (col, other, word_col) in [(5, best, 6), (8, none, 9)] {
+            let d = u.0 - other.0;
+            assert_eq!(cols[col], format!("{d:+.1}"), "{row}");
+            let word = if d > u.1 + other.1 {
+                "better, beyond the seed spread"
+            } else if d < -(u.1 + other.1) {
+                "worse, beyond the seed spread"
+            } else {
+                "within the seed spread"
+            };
+            assert_eq!(cols[word_col], word, "{row}");
+        }
+    }
+    assert!(std::fs::read(out.join("sweep_lambda_small.png")).unwrap().starts_with(b"\x89PNG"));
+    // a dataset outside the grid, a cell the grid has, a key the grid sets
+    for (bad, want) in [
+        ("[[extra]]\ndatasets = [\"elsewhere.parquet\"]\n", "extra[0].datasets: elsewhere.parquet is not among the grid's datasets"),
+        ("[[extra]]\naugmenters = [\"none\"]\n", "extra[0]: cell small__td3bc__none__s0 is already in the grid"),
+        ("[[extra]]\n[extra.sweep]\n\"augment.method\" = [\"uada\"]\n", "extra[0].sweep.\"augment.method\": set by the grid itself"),
+    ] {
+        std::fs::write(&spec, format!("{plain}{bad}")).unwrap();
+        let e = Experiment::load(&spec, None, None).unwrap_err().to_string();
+        assert!(e.contains(want), "{e}");
+    }
 }
