@@ -557,7 +557,7 @@ fn a_pipeline_on_hopper_data_evaluates_through_the_bridge() {
 }
 
 #[test]
-fn shipped_hopper_checkpoints_score_what_they_recorded_and_pipelines_validate() {
+fn shipped_hopper_checkpoints_score_what_they_recorded_and_pipelines_and_experiments_validate() {
     let Some(py) = gym_python("shipped_hopper_checkpoints_score_what_they_recorded_and_pipelines_validate") else { return };
     for name in ["hopper-td3-medium", "hopper-td3-expert"] {
         let ck = PathBuf::from(format!("data/mujoco/{name}.safetensors"));
@@ -586,10 +586,20 @@ fn shipped_hopper_checkpoints_score_what_they_recorded_and_pipelines_validate() 
         let o = Command::new(env!("CARGO_BIN_EXE_uada")).args(["validate", p]).env("UADA_PYTHON", &py).output().unwrap();
         assert!(o.status.success(), "{p}: {}", String::from_utf8_lossy(&o.stderr));
     }
-    let o = Command::new(env!("CARGO_BIN_EXE_uada"))
-        .args(["experiment", "pipelines/experiments/hopper-medium.toml", "--dry-run"])
-        .env("UADA_PYTHON", &py)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // every shipped experiment builds and checks all its cells
+    let mut n = 0;
+    for entry in std::fs::read_dir("pipelines/experiments").unwrap() {
+        let spec = entry.unwrap().path();
+        if spec.extension().is_none_or(|e| e != "toml") {
+            continue;
+        }
+        let o = Command::new(env!("CARGO_BIN_EXE_uada"))
+            .args(["experiment", spec.to_str().unwrap(), "--dry-run"])
+            .env("UADA_PYTHON", &py)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}: {}", spec.display(), String::from_utf8_lossy(&o.stderr));
+        n += 1;
+    }
+    assert!(n >= 5, "{n} experiment specs");
 }
