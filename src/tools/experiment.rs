@@ -38,7 +38,7 @@
 //!
 //! Outputs in `OUT/`: `results.csv` (one row per run, a column per swept
 //! key), `results.md` (mean ± std over seeds per dataset and
-//! learner+augmenter+swept values, best per row in bold, for the final and
+//! learner+augmenter+swept values, best per dataset in bold, for the final and
 //! the best score; then each UADA column against the best S4RL column and
 //! the learner without augmentation, with a verdict on the seed spread,
 //! and per augmenting column what the augmenter did), `curves_<dataset>.png`
@@ -65,7 +65,8 @@
 //! each column's difference from the column without augmentation, ours
 //! and published: published scores come from other data and budgets, so
 //! the differences between augmenters are what compares. A swept column
-//! is compared under its base label (one row per setting).
+//! is compared under its base label (one row per setting) when the grid
+//! has no column of that label with the base pipeline's settings.
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -749,8 +750,13 @@ fn csv_field(s: &str) -> String {
     }
 }
 
+/// Columns beyond which [`markdown_table`] puts the variants in rows.
+const WIDE: usize = 5;
+
 /// The markdown table of one score over the grid: rows datasets, columns
-/// learner+augmenter in spec order, best mean per row in bold.
+/// learner+augmenter(+swept values) in spec order, best mean per dataset in
+/// bold; with more than [`WIDE`] variants (a sweep) the other way round,
+/// a row per variant and a column per dataset.
 pub fn markdown_table(exp: &Experiment, rows: &[ResultRow], score: impl Fn(&RunSummary) -> Option<f64>) -> String {
     let mut columns: Vec<Variant> = Vec::new();
     let mut datasets: Vec<String> = Vec::new();
@@ -763,17 +769,8 @@ pub fn markdown_table(exp: &Experiment, rows: &[ResultRow], score: impl Fn(&RunS
             datasets.push(c.dataset.clone());
         }
     }
-    let mut out = String::new();
-    let _ = write!(out, "| dataset |");
-    for v in &columns {
-        let _ = write!(out, " {} |", variant_label(v));
-    }
-    out.push('\n');
-    out.push_str("|---|");
-    for _ in &columns {
-        out.push_str("---|");
-    }
-    out.push('\n');
+    // text[dataset][variant]
+    let mut text: Vec<Vec<String>> = Vec::new();
     for d in &datasets {
         let stats: Vec<Option<(f64, f64, usize)>> = columns
             .iter()
@@ -790,30 +787,54 @@ pub fn markdown_table(exp: &Experiment, rows: &[ResultRow], score: impl Fn(&RunS
             })
             .collect();
         let best = stats.iter().flatten().map(|s| s.0).fold(f64::MIN, f64::max);
-        let all_seeds = exp
-            .cells
+        let text_row = columns
             .iter()
-            .filter(|c| &c.dataset == d)
-            .map(|c| c.seed)
-            .collect::<std::collections::BTreeSet<_>>()
-            .len();
-        let _ = write!(out, "| {d} |");
-        for s in &stats {
-            match s {
+            .zip(&stats)
+            .map(|(col, s)| match s {
                 Some((m, sd, n)) => {
                     let cell = format!("{m:.1} ± {sd:.1}");
                     // a partly finished grid says how many seeds a mean covers
+                    let all_seeds = exp
+                        .cells
+                        .iter()
+                        .filter(|c| &c.dataset == d && &variant(c) == col)
+                        .map(|c| c.seed)
+                        .collect::<std::collections::BTreeSet<_>>()
+                        .len();
                     let seeds = if *n < all_seeds { format!(" ({n} seeds)") } else { String::new() };
                     if *m == best {
-                        let _ = write!(out, " **{cell}**{seeds} |");
+                        format!("**{cell}**{seeds}")
                     } else {
-                        let _ = write!(out, " {cell}{seeds} |");
+                        format!("{cell}{seeds}")
                     }
                 }
-                None => out.push_str(" – |"),
-            }
+                None => "–".to_string(),
+            })
+            .collect();
+        text.push(text_row);
+    }
+    let line = |first: &str, rest: &mut dyn Iterator<Item = String>| {
+        let mut l = format!("| {first} |");
+        for x in rest {
+            let _ = write!(l, " {x} |");
         }
-        out.push('\n');
+        l.push('\n');
+        l
+    };
+    let rule = |n: usize| format!("|---|{}\n", "---|".repeat(n));
+    let mut out = String::new();
+    if columns.len() <= WIDE {
+        out.push_str(&line("dataset", &mut columns.iter().map(variant_label)));
+        out.push_str(&rule(columns.len()));
+        for (d, row) in datasets.iter().zip(&text) {
+            out.push_str(&line(d, &mut row.iter().cloned()));
+        }
+    } else {
+        out.push_str(&line("column", &mut datasets.iter().cloned()));
+        out.push_str(&rule(datasets.len()));
+        for (j, v) in columns.iter().enumerate() {
+            out.push_str(&line(&variant_label(v), &mut text.iter().map(|row| row[j].clone())));
+        }
     }
     out
 }
@@ -1002,10 +1023,21 @@ pub fn published_table(exp: &Experiment, p: &Published, rows: &[ResultRow]) -> S
         let (m, s) = mean_std(&v.iter().map(|x| x.0).collect::<Vec<_>>());
         (m, s)
     };
-    for (d, scores) in &p.scores {
+    let mut datasets: Vec<&String> = Vec::new();
+    for c in &exp.cells {
+        if !datasets.contains(&&c.dataset) {
+            datasets.push(&c.dataset);
+        }
+    }
+    // in the grid's order
+    for (d, scores) in datasets.iter().filter_map(|d| p.scores.get(*d).map(|s| (*d, s))) {
         for v in &columns {
             let label = column_label(&v.0, &v.1);
             let Some(&published) = scores.get(&label) else { continue };
+            // swept columns only when the grid has no column of the label as the base sets it
+            if !v.2.is_empty() && columns.iter().any(|c| c.0 == v.0 && c.1 == v.1 && c.2.is_empty()) {
+                continue;
+            }
             let ours = finals(rows, d, v);
             let base_label = column_label(&v.0, "none");
             let published_base = scores.get(&base_label).copied();
@@ -1073,7 +1105,7 @@ fn write_results(exp: &Experiment, rows: &[ResultRow]) -> Result<()> {
     let seeds: std::collections::BTreeSet<u64> = exp.cells.iter().map(|c| c.seed).collect();
     let wall: f64 = rows.iter().map(|r| r.summary.wall_s).sum();
     let mut md = format!(
-        "# {}\n\nNormalised score (100 = expert, 0 = random), mean ± std over seeds {:?}; best per row in bold. {} of {} runs finished; their wall time adds up to {:.0} s.\n\n## Final score\n\n",
+        "# {}\n\nNormalised score (100 = expert, 0 = random), mean ± std over seeds {:?}; best per dataset in bold; a column without values in brackets has the base pipeline's settings (each cell's `cell.toml` has them all). {} of {} runs finished; their wall time adds up to {:.0} s.\n\n## Final score\n\n",
         exp.name,
         seeds,
         rows.len(),

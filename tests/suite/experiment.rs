@@ -302,10 +302,10 @@ fn extra_grids_share_the_tables_and_the_comparison() {
     let data = write_small(&dir, "small.parquet", 1500, 500);
     let spec = write_spec_steps(&dir, &data, r#"["td3bc"]"#, r#"["none", "gaussian", "adversarial"]"#, "[0, 1]", 60);
     let plain = std::fs::read_to_string(&spec).unwrap();
-    let extra = "[[extra]]\naugmenters = [\"uada\"]\n[extra.sweep]\n\"augment.lambda\" = [1e-4, 1e-2]\n";
+    let extra = "[[extra]]\naugmenters = [\"uada\"]\n[extra.sweep]\n\"augment.lambda\" = [1e-4, 1e-3, 1e-2]\n";
     std::fs::write(&spec, format!("{plain}{extra}")).unwrap();
     let exp = Experiment::load(&spec, None, None).unwrap();
-    assert_eq!(exp.cells.len(), 6 + 4, "3 baselines × 2 seeds, then 2 λ × 2 seeds");
+    assert_eq!(exp.cells.len(), 6 + 6, "3 baselines × 2 seeds, then 3 λ × 2 seeds");
     experiment::run(&exp, None).unwrap();
     let out = dir.join("out");
     let csv = std::fs::read_to_string(out.join("results.csv")).unwrap();
@@ -325,7 +325,13 @@ fn extra_grids_share_the_tables_and_the_comparison() {
         (m, (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / v.len() as f64).sqrt())
     };
     let md = std::fs::read_to_string(out.join("results.md")).unwrap();
-    assert!(md.contains("| TD3+BC+UADA (lambda=0.0001) | TD3+BC+UADA (lambda=0.01) |"), "{md}");
+    // six columns: a row per column, a column per dataset, the best in bold
+    let finals_table = md.split_once("## Final score").unwrap().1.split_once("## Best").unwrap().0;
+    assert!(finals_table.contains("| column | small |\n|---|---|\n| TD3+BC | "), "{md}");
+    for label in ["TD3+BC+S4RL-Adv", "TD3+BC+UADA (lambda=0.0001)", "TD3+BC+UADA (lambda=0.001)", "TD3+BC+UADA (lambda=0.01)"] {
+        assert!(finals_table.contains(&format!("\n| {label} | ")), "{label}: {md}");
+    }
+    assert_eq!(finals_table.matches("**").count(), 2, "one best: {finals_table}");
     let section = md.split_once("## UADA against the baselines").unwrap_or_else(|| panic!("{md}")).1;
     let (n, a) = (ms(&finals("gaussian", "")), ms(&finals("adversarial", "")));
     let (best_label, best) = if a.0 > n.0 { ("TD3+BC+S4RL-Adv", a) } else { ("TD3+BC+S4RL-N", n) };
