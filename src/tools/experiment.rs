@@ -251,19 +251,7 @@ impl ExperimentSpec {
     /// each naming its key; `jobs` is the value in force.
     fn problems(&self, jobs: usize) -> Vec<String> {
         let mut problems = Vec::new();
-    for l in &self.learners {
-        if !Algo::NAMES.contains(&l.as_str()) {
-            problems.push(format!("learners: unknown learner `{l}`; expected one of {}", Algo::NAMES.join(", ")));
-        }
-    }
-    for a in &self.augmenters {
-        if !AUGMENTER_NAMES.contains(&a.as_str()) {
-            problems.push(format!(
-                "augmenters: unknown augmenter `{a}`; expected one of {}",
-                AUGMENTER_NAMES.join(", ")
-            ));
-        }
-    }
+    name_problems("", &self.learners, &self.augmenters, &mut problems);
     for (key, list_len) in [
         ("datasets", self.datasets.len()),
         ("learners", self.learners.len()),
@@ -298,16 +286,7 @@ impl ExperimentSpec {
     sweep_problems("sweep", &self.sweep, &mut problems);
     for (i, x) in self.extra.iter().enumerate() {
         let at = format!("extra[{i}]");
-        for l in x.learners.iter().flatten() {
-            if !Algo::NAMES.contains(&l.as_str()) {
-                problems.push(format!("{at}.learners: unknown learner `{l}`; expected one of {}", Algo::NAMES.join(", ")));
-            }
-        }
-        for a in x.augmenters.iter().flatten() {
-            if !AUGMENTER_NAMES.contains(&a.as_str()) {
-                problems.push(format!("{at}.augmenters: unknown augmenter `{a}`; expected one of {}", AUGMENTER_NAMES.join(", ")));
-            }
-        }
+        name_problems(&format!("{at}."), x.learners.as_deref().unwrap_or_default(), x.augmenters.as_deref().unwrap_or_default(), &mut problems);
         for d in x.datasets.iter().flatten() {
             if !self.datasets.contains(d) {
                 problems.push(format!("{at}.datasets: {} is not among the grid's datasets", d.display()));
@@ -356,6 +335,21 @@ impl ExperimentSpec {
         }
     }
         problems
+    }
+}
+
+/// Unknown learner and augmenter names, each naming `{at}learners` or
+/// `{at}augmenters`.
+fn name_problems(at: &str, learners: &[String], augmenters: &[String], problems: &mut Vec<String>) {
+    for l in learners {
+        if !Algo::NAMES.contains(&l.as_str()) {
+            problems.push(format!("{at}learners: unknown learner `{l}`; expected one of {}", Algo::NAMES.join(", ")));
+        }
+    }
+    for a in augmenters {
+        if !AUGMENTER_NAMES.contains(&a.as_str()) {
+            problems.push(format!("{at}augmenters: unknown augmenter `{a}`; expected one of {}", AUGMENTER_NAMES.join(", ")));
+        }
     }
 }
 
@@ -750,17 +744,12 @@ fn csv_field(s: &str) -> String {
     }
 }
 
-/// Columns beyond which [`markdown_table`] puts the variants in rows.
-const WIDE: usize = 5;
-
-/// The markdown table of one score over the grid: rows datasets, columns
-/// learner+augmenter(+swept values) in spec order, best mean per dataset in
-/// bold; with more than [`WIDE`] variants (a sweep) the other way round,
-/// a row per variant and a column per dataset.
-pub fn markdown_table(exp: &Experiment, rows: &[ResultRow], score: impl Fn(&RunSummary) -> Option<f64>) -> String {
+/// The variants and datasets of the cells `keep` picks, in spec order:
+/// the columns and rows of every table.
+fn layout(exp: &Experiment, keep: impl Fn(&Cell) -> bool) -> (Vec<Variant>, Vec<String>) {
     let mut columns: Vec<Variant> = Vec::new();
     let mut datasets: Vec<String> = Vec::new();
-    for c in &exp.cells {
+    for c in exp.cells.iter().filter(|c| keep(c)) {
         let key = variant(c);
         if !columns.contains(&key) {
             columns.push(key);
@@ -769,6 +758,18 @@ pub fn markdown_table(exp: &Experiment, rows: &[ResultRow], score: impl Fn(&RunS
             datasets.push(c.dataset.clone());
         }
     }
+    (columns, datasets)
+}
+
+/// Columns beyond which [`markdown_table`] puts the variants in rows.
+const WIDE: usize = 5;
+
+/// The markdown table of one score over the grid: rows datasets, columns
+/// learner+augmenter(+swept values) in spec order, best mean per dataset in
+/// bold; with more than [`WIDE`] variants (a sweep) the other way round,
+/// a row per variant and a column per dataset.
+pub fn markdown_table(exp: &Experiment, rows: &[ResultRow], score: impl Fn(&RunSummary) -> Option<f64>) -> String {
+    let (columns, datasets) = layout(exp, |_| true);
     // text[dataset][variant]
     let mut text: Vec<Vec<String>> = Vec::new();
     for d in &datasets {
@@ -849,16 +850,7 @@ pub fn markdown_table(exp: &Experiment, rows: &[ResultRow], score: impl Fn(&RunS
 /// 3.2e-10) prints as 0: S4RL's records carry Var 0 and S4RL-N's ε 0.
 /// Empty when no cell augmented.
 pub fn augmentation_table(exp: &Experiment, rows: &[ResultRow]) -> String {
-    let mut columns: Vec<Variant> = Vec::new();
-    let mut datasets: Vec<String> = Vec::new();
-    for c in exp.cells.iter().filter(|c| c.augmenter != "none") {
-        if !columns.contains(&variant(c)) {
-            columns.push(variant(c));
-        }
-        if !datasets.contains(&c.dataset) {
-            datasets.push(c.dataset.clone());
-        }
-    }
+    let (columns, datasets) = layout(exp, |c| c.augmenter != "none");
     let mut out = String::from(
         "\n## Augmentation\n\nMeans over the finished seeds of each run's medians over all its augmented records (read from half-decade counts, so each within a factor of √10): Var of the TD target (return units²), ε, the step length ‖δ‖ = ‖T(s) − s‖ in normalised state units; λ_eff (the λ in force at the end); records made per learner step; the augmented share of the store at the end, which is the expected augmented share of a learner batch.\n\n| dataset | column | seeds | Var | ε | ‖δ‖ | λ_eff | records / step | augmented share |\n|---|---|---|---|---|---|---|---|---|\n",
     );
@@ -943,16 +935,7 @@ fn verdict(a: &[(f64, u64)], b: &[(f64, u64)]) -> (f64, &'static str) {
 /// augmentation, each with its verdict ([`verdict`]). Empty without UADA
 /// cells.
 pub fn comparison_table(exp: &Experiment, rows: &[ResultRow]) -> String {
-    let mut columns: Vec<Variant> = Vec::new();
-    let mut datasets: Vec<String> = Vec::new();
-    for c in &exp.cells {
-        if !columns.contains(&variant(c)) {
-            columns.push(variant(c));
-        }
-        if !datasets.contains(&c.dataset) {
-            datasets.push(c.dataset.clone());
-        }
-    }
+    let (columns, datasets) = layout(exp, |_| true);
     let show = |v: &[(f64, u64)]| {
         let (m, s) = mean_std(&v.iter().map(|x| x.0).collect::<Vec<_>>());
         format!("{m:.1} ± {s:.1} ({})", v.len())
@@ -1009,12 +992,7 @@ fn finals(rows: &[ResultRow], dataset: &str, v: &Variant) -> Vec<(f64, u64)> {
 /// The `[published]` section of `results.md`: each published score beside
 /// ours, and both as differences from their column without augmentation.
 pub fn published_table(exp: &Experiment, p: &Published, rows: &[ResultRow]) -> String {
-    let mut columns: Vec<Variant> = Vec::new();
-    for c in &exp.cells {
-        if !columns.contains(&variant(c)) {
-            columns.push(variant(c));
-        }
-    }
+    let (columns, datasets) = layout(exp, |_| true);
     let mut out = format!(
         "\n## Beside the published scores\n\nPublished: {}. Ours: final score, mean ± std over seeds (seeds × learner steps). Δ: the column minus the same learner without augmentation (ours with the same swept values).\n\n| dataset | column | ours | published | ours Δ | published Δ |\n|---|---|---|---|---|---|\n",
         p.source
@@ -1023,14 +1001,8 @@ pub fn published_table(exp: &Experiment, p: &Published, rows: &[ResultRow]) -> S
         let (m, s) = mean_std(&v.iter().map(|x| x.0).collect::<Vec<_>>());
         (m, s)
     };
-    let mut datasets: Vec<&String> = Vec::new();
-    for c in &exp.cells {
-        if !datasets.contains(&&c.dataset) {
-            datasets.push(&c.dataset);
-        }
-    }
     // in the grid's order
-    for (d, scores) in datasets.iter().filter_map(|d| p.scores.get(*d).map(|s| (*d, s))) {
+    for (d, scores) in datasets.iter().filter_map(|d| p.scores.get(d).map(|s| (d, s))) {
         for v in &columns {
             let label = column_label(&v.0, &v.1);
             let Some(&published) = scores.get(&label) else { continue };
