@@ -51,7 +51,9 @@ fn small_run_writes_every_output_with_the_promised_invariants() {
     let data = write_small(&dir, "d.parquet", 2000, 500);
     let cfg = PipelineConfig::from_toml(&tiny_toml(&data, "uada"), Path::new("tiny.toml")).unwrap();
     let out = dir.join("run");
-    let s = pipeline::run(&cfg, &opts(&out)).unwrap();
+    // Lock step: the async augmenter answers every tick, so the record count
+    // (and the eviction asserted below) does not depend on the machine's load.
+    let s = pipeline::run(&cfg, &RunOptions { deterministic: true, ..opts(&out) }).unwrap();
     assert_eq!(
         files_in(&out),
         ["augmented.parquet", "checkpoint.safetensors", "learning_curve.svg", "metrics.jsonl", "summary.json"]
