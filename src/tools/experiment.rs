@@ -802,7 +802,7 @@ pub fn markdown_table(exp: &Experiment, rows: &[ResultRow], score: impl Fn(&RunS
                         .map(|c| c.seed)
                         .collect::<std::collections::BTreeSet<_>>()
                         .len();
-                    let seeds = if *n < all_seeds { format!(" ({n} seeds)") } else { String::new() };
+                    let seeds = if *n < all_seeds { format!(" ({n} seed{})", if *n == 1 { "" } else { "s" }) } else { String::new() };
                     if *m == best {
                         format!("**{cell}**{seeds}")
                     } else {
@@ -1238,6 +1238,9 @@ fn write_plots(exp: &Experiment, rows: &[ResultRow]) -> Result<()> {
         let mut vars: Vec<(String, Vec<f64>)> = Vec::new();
         let mut steps: Vec<(String, Vec<f64>)> = Vec::new();
         let mut bounds: Option<crate::augment::AugmentParams> = None;
+        // The λ in force in the first column's runs (the main grid's): its
+        // own under an absolute λ, the mean final λ_eff under a relative one.
+        let mut first_lambdas: Vec<f64> = Vec::new();
         // The cells of one dataset share its file: read it once.
         let mut originals: Option<(Transitions, Normalizer)> = None;
         for r in rows.iter().filter(|r| &r.cell.dataset == d && r.cell.augmenter == "uada") {
@@ -1256,6 +1259,13 @@ fn write_plots(exp: &Experiment, rows: &[ResultRow]) -> Result<()> {
                 delta = hist_samples(&r.summary.delta_hist, 4000);
             }
             bounds.get_or_insert_with(|| r.cell.config.augment.params());
+            if vars.first().is_none_or(|(n, _)| n == &label) {
+                let p = r.cell.config.augment.params();
+                match p.lambda_mode {
+                    crate::augment::LambdaMode::Absolute => first_lambdas.push(p.lambda),
+                    crate::augment::LambdaMode::Relative => first_lambdas.extend(r.summary.effective_lambda),
+                }
+            }
             for (list, new) in [(&mut vars, v), (&mut steps, delta)] {
                 match list.iter_mut().find(|(n, _)| n == &label) {
                     Some((_, x)) => x.extend(new),
@@ -1264,15 +1274,19 @@ fn write_plots(exp: &Experiment, rows: &[ResultRow]) -> Result<()> {
             }
         }
         let Some(p) = bounds else { continue };
+        let mut var_markers = vec![(format!("var_floor = {:.0e}", p.var_floor), p.var_floor)];
+        if !first_lambdas.is_empty() {
+            let lambda = first_lambdas.iter().sum::<f64>() / first_lambdas.len() as f64;
+            let name = if vars.len() > 1 { format!(" in {}", vars[0].0) } else { String::new() };
+            let t = lambda / p.epsilon_max;
+            var_markers.push((format!("λ/ε_max = {t:.1e}{name} (ε = ε_max below)"), t));
+        }
         let panels = [
             crate::plot::Histogram {
                 title: "uncertainty Var of the TD target",
                 x_label: "Var (return units², log scale)",
                 series: vars.iter().map(|(n, v)| (n.as_str(), v.clone())).collect(),
-                markers: vec![
-                    (format!("var_floor = {:.0e}", p.var_floor), p.var_floor),
-                    (format!("λ/ε_max = {:.0e} (ε = ε_max below)", p.lambda / p.epsilon_max), p.lambda / p.epsilon_max),
-                ],
+                markers: var_markers,
             },
             crate::plot::Histogram {
                 title: "step length ‖δ‖ = ‖T(s) − s‖",
