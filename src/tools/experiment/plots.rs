@@ -1,0 +1,254 @@
+//! The experiment's plots: learning curves per dataset, the final score
+//! against each swept value, and the UADA records' distributions of Var
+//! and of the step length ‖δ‖.
+
+use super::tables::{mean_std, variant, variant_label, Variant};
+use super::*;
+
+/// The learning curves per dataset (`curves_<dataset>.png`) and, for UADA
+/// cells, the distributions of Var and ‖δ‖ (`uada_<dataset>.png`).
+pub(super) fn write_plots(exp: &Experiment, rows: &[ResultRow]) -> Result<()> {
+    let mut datasets: Vec<String> = Vec::new();
+    for c in &exp.cells {
+        if !datasets.contains(&c.dataset) {
+            datasets.push(c.dataset.clone());
+        }
+    }
+    for d in &datasets {
+        let mut series: Vec<(String, Vec<(f64, f64, f64)>)> = Vec::new();
+        let mut keys: Vec<Variant> = Vec::new();
+        for r in rows.iter().filter(|r| &r.cell.dataset == d) {
+            let k = variant(&r.cell);
+            if !keys.contains(&k) {
+                keys.push(k);
+            }
+        }
+        for key in &keys {
+            let runs: Vec<&RunSummary> = rows
+                .iter()
+                .filter(|r| &r.cell.dataset == d && &variant(&r.cell) == key)
+                .map(|r| &r.summary)
+                .collect();
+            let mut by_step: BTreeMap<u64, Vec<f64>> = BTreeMap::new();
+            for s in &runs {
+                for p in &s.evals {
+                    if let Some(v) = p.normalized_score {
+                        by_step.entry(p.step).or_default().push(v);
+                    }
+                }
+            }
+            let pts = by_step
+                .into_iter()
+                .map(|(step, v)| {
+                    let (m, sd) = mean_std(&v);
+                    (step as f64, m, sd)
+                })
+                .collect();
+            series.push((variant_label(key), pts));
+        }
+        if series.is_empty() {
+            continue;
+        }
+        let refs: Vec<(&str, Vec<(f64, f64, f64)>)> = series.iter().map(|(n, p)| (n.as_str(), p.clone())).collect();
+        crate::plot::band_chart(
+            &exp.out.join(format!("curves_{d}.png")),
+            &format!("{d}: normalised score, mean ± std over seeds"),
+            "learner step (updates)",
+            "normalised score (0 = random, 100 = expert)",
+            &refs,
+        )?;
+    }
+
+    // Score against each swept value, per dataset, one line per variant of
+    // the other axes (numbers on a log axis when they span a factor of 10
+    // or more, anything else by position).
+    for key in &swept_keys(exp) {
+        // the variant of a cell on the other axes
+        let others_of = |c: &Cell| {
+            let mut v = variant(c);
+            v.2.retain(|(k, _)| k != key);
+            v
+        };
+        let mut values: Vec<String> = Vec::new();
+        for c in &exp.cells {
+            if let Some(v) = c.swept(key) {
+                if !values.iter().any(|x| x == v) {
+                    values.push(v.to_string());
+                }
+            }
+        }
+        if values.len() < 2 {
+            // a key set to one value (a label, such as T for a sweep) has no curve
+            continue;
+        }
+        let nums: Option<Vec<f64>> = values.iter().map(|v| v.parse::<f64>().ok()).collect();
+        let log = nums.as_ref().is_some_and(|n| {
+            let (lo, hi) = n.iter().fold((f64::MAX, f64::MIN), |(a, b), &x| (a.min(x), b.max(x)));
+            lo > 0.0 && hi / lo >= 10.0
+        });
+        let x_of = |v: &str| -> f64 {
+            let i = values.iter().position(|x| x == v).unwrap_or(0);
+            match &nums {
+                Some(n) if log => n[i].log10(),
+                Some(n) => n[i],
+                None => i as f64,
+            }
+        };
+        let short = key.rsplit('.').next().unwrap_or(key);
+        for d in &datasets {
+            let mut lines: Vec<(String, Vec<(f64, f64, f64)>)> = Vec::new();
+            let mut others: Vec<Variant> = Vec::new();
+            for c in exp.cells.iter().filter(|c| &c.dataset == d && c.swept(key).is_some()) {
+                let v = others_of(c);
+                if !others.contains(&v) {
+                    others.push(v);
+                }
+            }
+            for o in &others {
+                let mut pts = Vec::new();
+                for val in &values {
+                    let scores: Vec<f64> = rows
+                        .iter()
+                        .filter(|r| &r.cell.dataset == d && r.cell.swept(key) == Some(val.as_str()))
+                        .filter(|r| &others_of(&r.cell) == o)
+                        .filter_map(|r| r.summary.final_score)
+                        .collect();
+                    if !scores.is_empty() {
+                        let (m, sd) = mean_std(&scores);
+                        pts.push((x_of(val), m, sd));
+                    }
+                }
+                if !pts.is_empty() {
+                    lines.push((variant_label(o), pts));
+                }
+            }
+            if lines.is_empty() {
+                continue;
+            }
+            let refs: Vec<(&str, Vec<(f64, f64, f64)>)> = lines.iter().map(|(n, p)| (n.as_str(), p.clone())).collect();
+            let x_label = match (&nums, log) {
+                (Some(_), true) => format!("log10 {key}"),
+                (Some(_), false) => key.clone(),
+                (None, _) => format!("{key}: {}", values.iter().enumerate().map(|(i, v)| format!("{i} = {v}")).collect::<Vec<_>>().join(", ")),
+            };
+            crate::plot::band_chart(
+                &exp.out.join(format!("sweep_{short}_{d}.png")),
+                &format!("{d}: final normalised score against {key}, mean ± std over seeds"),
+                &x_label,
+                "final normalised score",
+                &refs,
+            )?;
+        }
+    }
+
+    // UADA: distributions of Var and of the step length ‖δ‖ per dataset
+    for d in &datasets {
+        let mut vars: Vec<(String, Vec<f64>)> = Vec::new();
+        let mut steps: Vec<(String, Vec<f64>)> = Vec::new();
+        let mut bounds: Option<crate::augment::AugmentParams> = None;
+        // The λ in force in the first column's runs (the main grid's): its
+        // own under an absolute λ, the mean final λ_eff under a relative one.
+        let mut first_lambdas: Vec<f64> = Vec::new();
+        // The cells of one dataset share its file: read it once.
+        let mut originals: Option<(Transitions, Normalizer)> = None;
+        for r in rows.iter().filter(|r| &r.cell.dataset == d && r.cell.augmenter == "uada") {
+            let label = variant_label(&variant(&r.cell));
+            if originals.is_none() {
+                let (orig, _) = crate::data::io::read_transitions(&r.cell.config.dataset.path)?;
+                let norm = Normalizer::fit(&orig);
+                originals = Some((orig, norm));
+            }
+            let (orig, norm) = originals.as_ref().expect("read above");
+            let (mut v, mut delta) = uada_samples(orig, norm, &r.cell.dir.join("augmented.parquet"), 4000)?;
+            if v.is_empty() {
+                // No augmented.parquet (`write_augmented = false`): the
+                // run's own counts, each bin at its centre.
+                v = hist_samples(&r.summary.var_hist, 4000);
+                delta = hist_samples(&r.summary.delta_hist, 4000);
+            }
+            bounds.get_or_insert_with(|| r.cell.config.augment.params());
+            if vars.first().is_none_or(|(n, _)| n == &label) {
+                let p = r.cell.config.augment.params();
+                match p.lambda_mode {
+                    crate::augment::LambdaMode::Absolute => first_lambdas.push(p.lambda),
+                    crate::augment::LambdaMode::Relative => first_lambdas.extend(r.summary.effective_lambda),
+                }
+            }
+            for (list, new) in [(&mut vars, v), (&mut steps, delta)] {
+                match list.iter_mut().find(|(n, _)| n == &label) {
+                    Some((_, x)) => x.extend(new),
+                    None => list.push((label.clone(), new)),
+                }
+            }
+        }
+        let Some(p) = bounds else { continue };
+        let mut var_markers = vec![(format!("var_floor = {:.0e}", p.var_floor), p.var_floor)];
+        if !first_lambdas.is_empty() {
+            let lambda = first_lambdas.iter().sum::<f64>() / first_lambdas.len() as f64;
+            let name = if vars.len() > 1 { format!(" in {}", vars[0].0) } else { String::new() };
+            let t = lambda / p.epsilon_max;
+            var_markers.push((format!("λ/ε_max = {t:.1e}{name} (ε = ε_max below)"), t));
+        }
+        let panels = [
+            crate::plot::Histogram {
+                title: "uncertainty Var of the TD target",
+                x_label: "Var (return units², log scale)",
+                series: vars.iter().map(|(n, v)| (n.as_str(), v.clone())).collect(),
+                markers: var_markers,
+            },
+            crate::plot::Histogram {
+                title: "step length ‖δ‖ = ‖T(s) − s‖",
+                x_label: "‖δ‖ (normalised state units, log scale)",
+                series: steps.iter().map(|(n, v)| (n.as_str(), v.clone())).collect(),
+                markers: vec![(format!("ε_max = {:.0e}", p.epsilon_max), p.epsilon_max)],
+            },
+        ];
+        crate::plot::histogram_panels(&exp.out.join(format!("uada_{d}.png")), &format!("{d}: UADA records (all seeds)"), &panels)?;
+    }
+    Ok(())
+}
+
+/// About `max` values distributed as a [`crate::pipeline::resume::LogHist`]
+/// counts them, each at its bin's centre.
+pub fn hist_samples(h: &crate::pipeline::resume::LogHist, max: usize) -> Vec<f64> {
+    let total = h.total();
+    if total == 0 {
+        return Vec::new();
+    }
+    let scale = (max as f64 / total as f64).min(1.0);
+    let mut out = Vec::new();
+    for (i, &c) in h.counts.iter().enumerate() {
+        let k = (c as f64 * scale).round() as usize;
+        out.extend(std::iter::repeat_n(crate::pipeline::resume::LogHist::centre(i), k));
+    }
+    out
+}
+
+/// Up to `max` evenly spaced records of an augmented file: their `Var`
+/// and their step length `‖δ‖` in normalised state units (states divided by
+/// `norm`, the originals' std, as the augmenter sees them). A record's
+/// parent is an original (id < N, a row of `orig`) or an earlier augmented
+/// record (id N + q, row q of the same file, which holds every augmented
+/// record in arrival order).
+pub fn uada_samples(orig: &Transitions, norm: &Normalizer, augmented: &Path, max: usize) -> Result<(Vec<f64>, Vec<f64>)> {
+    if !augmented.exists() {
+        return Ok((Vec::new(), Vec::new()));
+    }
+    let (aug, _) = crate::data::io::read_transitions(augmented)?;
+    let n0 = orig.len() as u64;
+    let stride = aug.len().div_ceil(max.max(1)).max(1);
+    let (mut vars, mut deltas) = (Vec::new(), Vec::new());
+    for i in (0..aug.len()).step_by(stride) {
+        let p = aug.parent[i];
+        let parent = if p < n0 {
+            orig.obs_row(p as usize)
+        } else if ((p - n0) as usize) < aug.len() {
+            aug.obs_row((p - n0) as usize)
+        } else {
+            continue;
+        };
+        vars.push(aug.uncertainty[i] as f64);
+        deltas.push(norm.distance(aug.obs_row(i), parent));
+    }
+    Ok((vars, deltas))
+}
