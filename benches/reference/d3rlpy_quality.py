@@ -50,8 +50,11 @@ def main():
     ap.add_argument("--steps", type=int, default=20000)
     ap.add_argument("--seeds", default="0")
     ap.add_argument("--episodes", type=int, default=100)
+    ap.add_argument("--threads", type=int, default=1, help="torch threads (default 1, as uada's learner; several threads of small networks on a shared machine wait on each other)")
     ap.add_argument("--hidden", default=None, help="widths of every network, e.g. 64,64 (default: d3rlpy's for TD3+BC, CORL's 256-256-256 for CQL)")
     a = ap.parse_args()
+    import torch
+    torch.set_num_threads(a.threads)
     obs, act, rew, term, tout, meta = load(a.dataset)
     env_id = meta["uada.env"]
     lo, hi = float(meta["uada.ref_min_score"]), float(meta["uada.ref_max_score"])
