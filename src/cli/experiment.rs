@@ -41,6 +41,9 @@ impl ExperimentArgs {
             }
             return Ok(());
         }
+        // Ctrl-C or SIGTERM: running cells write a checkpoint and stop, no
+        // new cell starts, and the same command continues later.
+        uada::pipeline::signal::install();
         let r = uada::tools::experiment::run(&exp, max_cells)?;
         println!(
             "ran {} cells, skipped {} finished ones, in {:.1} s; results in {}/results.md",

@@ -579,7 +579,9 @@ pub fn finished(cell: &Cell) -> Option<RunSummary> {
         return None;
     }
     let json = std::fs::read(cell.dir.join("summary.json")).ok()?;
-    serde_json::from_slice(&json).ok()
+    let summary: RunSummary = serde_json::from_slice(&json).ok()?;
+    // a run stopped by a signal wrote its summary but has steps left
+    summary.interrupted_at.is_none().then_some(summary)
 }
 
 /// Runs every unfinished cell (`jobs` at a time), then writes the results.
@@ -622,7 +624,9 @@ pub fn run(exp: &Experiment, max_cells: Option<usize>) -> Result<ExperimentRepor
     std::thread::scope(|s| {
         for _ in 0..jobs {
             s.spawn(|| loop {
-                if failed.load(Ordering::Relaxed) {
+                // a signal (SIGINT, SIGTERM) stops the running cells at a
+                // checkpoint and starts no more
+                if failed.load(Ordering::Relaxed) || pipeline::signal::interrupted() {
                     return;
                 }
                 let k = next.fetch_add(1, Ordering::Relaxed);
@@ -647,6 +651,9 @@ pub fn run(exp: &Experiment, max_cells: Option<usize>) -> Result<ExperimentRepor
                     pipeline::run(&cell.config, &opts)
                 })();
                 match outcome {
+                    Ok(summary) if summary.interrupted_at.is_some() => {
+                        eprintln!("{}: stopped by a signal; it continues from its checkpoint next time", cell.id);
+                    }
                     Ok(summary) => {
                         let n = done.fetch_add(1, Ordering::Relaxed) + 1;
                         eprintln!(
