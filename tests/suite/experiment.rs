@@ -151,6 +151,42 @@ fn an_interrupted_experiment_resumes_without_redoing_finished_cells() {
 }
 
 #[test]
+fn ctrl_c_checkpoints_the_running_cell_and_starts_no_other() {
+    let dir = temp_dir("exp_sigint");
+    let data = write_small(&dir, "small.parquet", 1500, 500);
+    // long enough that the signal lands inside the first cell
+    let spec = write_spec_steps(&dir, &data, r#"["td3bc"]"#, r#"["none", "gaussian"]"#, "[0]", 2_000_000);
+    let cells = dir.join("out").join("cells");
+    let first = cells.join("small__td3bc__none__s0");
+    let child = Command::new(env!("CARGO_BIN_EXE_uada"))
+        .args(["experiment", spec.to_str().unwrap()])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let t0 = Instant::now();
+    while !first.join("cell.toml").exists() {
+        assert!(t0.elapsed() < Duration::from_secs(60), "the first cell never started");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    std::thread::sleep(Duration::from_millis(1500));
+    unsafe {
+        libc::kill(child.id() as libc::pid_t, libc::SIGINT);
+    }
+    let t1 = Instant::now();
+    let o = child.wait_with_output().unwrap();
+    let text = format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+    assert!(o.status.success(), "Ctrl-C must exit 0: {text}");
+    assert!(t1.elapsed() < Duration::from_secs(30), "took {:?} to stop", t1.elapsed());
+    assert!(text.contains("small__td3bc__none__s0: stopped by a signal; it continues from its checkpoint"), "{text}");
+    assert!(!first.join("summary.json").exists(), "an interrupted cell is not finished");
+    assert!(std::fs::read_dir(first.join("checkpoints")).unwrap().count() >= 1, "a checkpoint at the stop");
+    assert!(!cells.join("small__td3bc__gaussian__s0").exists(), "no cell starts after the signal");
+    let exp = Experiment::load(&spec, None, None).unwrap();
+    assert!(exp.cells.iter().all(|c| experiment::finished(c).is_none()));
+}
+
+#[test]
 fn bad_specs_are_refused_before_anything_runs() {
     let dir = temp_dir("exp_bad");
     let data = write_small(&dir, "small.parquet", 300, 300);

@@ -33,6 +33,9 @@
 //! exists and whose `cell.toml` matches is finished and is not rerun, so an
 //! interrupted experiment resumes where it stopped (a changed cell is rerun).
 //! A failing cell stops the experiment with its id; finished cells stay.
+//! A signal (the CLI installs [`crate::pipeline::signal`]'s handler) stops
+//! the running cells at a checkpoint and starts no more; an interrupted
+//! cell is not finished and resumes from that checkpoint.
 //!
 //! A swept cell's id ends in `__<last key part>=<value>` per swept key.
 //!
