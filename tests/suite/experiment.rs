@@ -186,6 +186,47 @@ fn ctrl_c_checkpoints_the_running_cell_and_starts_no_other() {
     assert!(exp.cells.iter().all(|c| experiment::finished(c).is_none()));
 }
 
+/// A grid that runs for hours can be read while it runs: each finished
+/// cell rewrites the tables and plots before the next cell starts.
+#[test]
+fn the_tables_are_rewritten_as_each_cell_finishes() {
+    let dir = temp_dir("exp_progress");
+    let data = write_small(&dir, "small.parquet", 1500, 500);
+    let spec = write_spec_steps(&dir, &data, r#"["td3bc"]"#, r#"["none"]"#, "[0]", 2_000_000);
+    let text = std::fs::read_to_string(&spec).unwrap() + "[sweep]\n\"learner.steps\" = [60, 2000000]\n";
+    std::fs::write(&spec, text).unwrap();
+    let out = dir.join("out");
+    let long = out.join("cells").join("small__td3bc__none__s0__steps=2000000");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_uada"))
+        .args(["experiment", spec.to_str().unwrap()])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let t0 = Instant::now();
+    while !long.join("cell.toml").exists() {
+        assert!(t0.elapsed() < Duration::from_secs(120), "the second cell never started");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // read while the long cell runs
+    let md = std::fs::read_to_string(out.join("results.md"));
+    let csv = std::fs::read_to_string(out.join("results.csv"));
+    let curves = out.join("curves_small.png").exists();
+    unsafe {
+        libc::kill(child.id() as libc::pid_t, libc::SIGINT);
+    }
+    assert!(child.wait().unwrap().success());
+    let md = md.expect("results.md is written when the first cell finishes");
+    assert!(md.contains("1 of 2 runs finished"), "{md}");
+    let csv = csv.expect("results.csv too");
+    assert_eq!(csv.lines().count(), 2, "a header and the finished cell: {csv}");
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let row: Vec<&str> = csv.lines().nth(1).unwrap().split(',').collect();
+    let steps = header.iter().position(|h| *h == "steps").unwrap();
+    assert_eq!(row[steps], "60", "the finished cell is the short one: {csv}");
+    assert!(curves, "and the plots");
+}
+
 #[test]
 fn bad_specs_are_refused_before_anything_runs() {
     let dir = temp_dir("exp_bad");

@@ -588,8 +588,10 @@ pub fn finished(cell: &Cell) -> Option<RunSummary> {
 }
 
 /// Runs every unfinished cell (`jobs` at a time), then writes the results.
-/// `max_cells` stops after that many cells have run in this invocation
-/// (the rest stay for a later resume).
+/// The tables and plots are also rewritten from the cells finished so far
+/// each time a cell finishes, so a grid that runs for hours can be read
+/// while it runs. `max_cells` stops after that many cells have run in this
+/// invocation (the rest stay for a later resume).
 pub fn run(exp: &Experiment, max_cells: Option<usize>) -> Result<ExperimentReport> {
     let started = Instant::now();
     std::fs::create_dir_all(exp.out.join("cells")).map_err(|e| Error::io(&exp.out, e))?;
@@ -618,7 +620,9 @@ pub fn run(exp: &Experiment, max_cells: Option<usize>) -> Result<ExperimentRepor
     let next = AtomicUsize::new(0);
     let done = AtomicUsize::new(0);
     let failed = AtomicBool::new(false);
-    let results = Mutex::new(Vec::new());
+    // finished rows (earlier ones and this invocation's), behind one lock
+    // that also serialises the rewrites of the tables and plots
+    let rows = Mutex::new(rows);
     let error: Mutex<Option<Error>> = Mutex::new(None);
     let jobs = exp.jobs.max(1).min(total.max(1));
     // Each job gets a share of the cores for its augmenter.
@@ -667,7 +671,18 @@ pub fn run(exp: &Experiment, max_cells: Option<usize>) -> Result<ExperimentRepor
                             t0.elapsed().as_secs_f64(),
                             summary.updates_per_s
                         );
-                        results.lock().unwrap_or_else(|p| p.into_inner()).push((todo[k], summary));
+                        let mut rows = rows.lock().unwrap_or_else(|p| p.into_inner());
+                        rows[todo[k]] = Some(ResultRow {
+                            cell: cell.clone(),
+                            summary,
+                            ran_now: true,
+                        });
+                        let so_far: Vec<ResultRow> = rows.iter().flatten().cloned().collect();
+                        if let Err(e) = write_results(exp, &so_far).and_then(|()| write_plots(exp, &so_far)) {
+                            failed.store(true, Ordering::Relaxed);
+                            error.lock().unwrap_or_else(|p| p.into_inner()).get_or_insert(e);
+                            return;
+                        }
                     }
                     Err(e) => {
                         failed.store(true, Ordering::Relaxed);
@@ -684,13 +699,7 @@ pub fn run(exp: &Experiment, max_cells: Option<usize>) -> Result<ExperimentRepor
             });
         }
     });
-    for (i, summary) in results.into_inner().unwrap_or_else(|p| p.into_inner()) {
-        rows[i] = Some(ResultRow {
-            cell: exp.cells[i].clone(),
-            summary,
-            ran_now: true,
-        });
-    }
+    let rows = rows.into_inner().unwrap_or_else(|p| p.into_inner());
     let ran = rows.iter().flatten().filter(|r| r.ran_now).count();
     let rows: Vec<ResultRow> = rows.into_iter().flatten().collect();
     // What finished is summarised even when a cell failed.
