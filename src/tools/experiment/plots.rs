@@ -61,7 +61,8 @@ pub(super) fn write_plots(exp: &Experiment, rows: &[ResultRow]) -> Result<()> {
 
     // Score against each swept value, per dataset, one line per variant of
     // the other axes (numbers on a log axis when they span a factor of 10
-    // or more, anything else by position).
+    // or more, anything else by position), beside the same learners'
+    // unswept columns as flat bands.
     for key in &swept_keys(exp) {
         // the variant of a cell on the other axes
         let others_of = |c: &Cell| {
@@ -124,6 +125,27 @@ pub(super) fn write_plots(exp: &Experiment, rows: &[ResultRow]) -> Result<()> {
             }
             if lines.is_empty() {
                 continue;
+            }
+            // the same learners' columns without a sweep (the baselines),
+            // as flat mean ± std bands across the swept range
+            let (x0, x1) = values.iter().map(|v| x_of(v)).fold((f64::MAX, f64::MIN), |(a, b), x| (a.min(x), b.max(x)));
+            let mut flat: Vec<Variant> = Vec::new();
+            for r in rows.iter().filter(|r| &r.cell.dataset == d && r.cell.sweep.is_empty() && others.iter().any(|o| o.0 == r.cell.learner)) {
+                let v = variant(&r.cell);
+                if !flat.contains(&v) {
+                    flat.push(v);
+                }
+            }
+            for v in &flat {
+                let scores: Vec<f64> = rows
+                    .iter()
+                    .filter(|r| &r.cell.dataset == d && &variant(&r.cell) == v)
+                    .filter_map(|r| r.summary.final_score)
+                    .collect();
+                if !scores.is_empty() {
+                    let (m, sd) = mean_std(&scores);
+                    lines.push((format!("{} (not swept)", variant_label(v)), vec![(x0, m, sd), (x1, m, sd)]));
+                }
             }
             let refs: Vec<(&str, Vec<(f64, f64, f64)>)> = lines.iter().map(|(n, p)| (n.as_str(), p.clone())).collect();
             let x_label = match (&nums, log) {
