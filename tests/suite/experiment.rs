@@ -35,6 +35,16 @@ cql_n_actions = 4
     path
 }
 
+/// `uada experiment SPEC` as a child process, its output to `stdio()`.
+fn spawn_experiment(spec: &Path, stdio: fn() -> std::process::Stdio) -> std::process::Child {
+    Command::new(env!("CARGO_BIN_EXE_uada"))
+        .args(["experiment", spec.to_str().unwrap()])
+        .stdout(stdio())
+        .stderr(stdio())
+        .spawn()
+        .unwrap()
+}
+
 fn write_spec(dir: &Path, data: &Path, learners: &str, augmenters: &str, seeds: &str) -> PathBuf {
     write_spec_steps(dir, data, learners, augmenters, seeds, 80)
 }
@@ -108,12 +118,7 @@ fn an_interrupted_experiment_resumes_without_redoing_finished_cells() {
     let first = cells.join("small__td3bc__none__s0").join("summary.json");
 
     // Kill the process once the first cell has finished.
-    let mut child = Command::new(env!("CARGO_BIN_EXE_uada"))
-        .args(["experiment", spec.to_str().unwrap()])
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut child = spawn_experiment(&spec, std::process::Stdio::null);
     let t0 = Instant::now();
     while !first.exists() {
         assert!(t0.elapsed() < Duration::from_secs(120), "first cell never finished");
@@ -158,12 +163,7 @@ fn ctrl_c_checkpoints_the_running_cell_and_starts_no_other() {
     let spec = write_spec_steps(&dir, &data, r#"["td3bc"]"#, r#"["none", "gaussian"]"#, "[0]", 2_000_000);
     let cells = dir.join("out").join("cells");
     let first = cells.join("small__td3bc__none__s0");
-    let child = Command::new(env!("CARGO_BIN_EXE_uada"))
-        .args(["experiment", spec.to_str().unwrap()])
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
+    let child = spawn_experiment(&spec, std::process::Stdio::piped);
     let t0 = Instant::now();
     while !first.join("cell.toml").exists() {
         assert!(t0.elapsed() < Duration::from_secs(60), "the first cell never started");
@@ -197,12 +197,7 @@ fn the_tables_are_rewritten_as_each_cell_finishes() {
     std::fs::write(&spec, text).unwrap();
     let out = dir.join("out");
     let long = out.join("cells").join("small__td3bc__none__s0__steps=2000000");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_uada"))
-        .args(["experiment", spec.to_str().unwrap()])
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut child = spawn_experiment(&spec, std::process::Stdio::null);
     let t0 = Instant::now();
     while !long.join("cell.toml").exists() {
         assert!(t0.elapsed() < Duration::from_secs(120), "the second cell never started");
