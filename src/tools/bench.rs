@@ -494,8 +494,11 @@ fn offline_rows(p: &Pools, quick: bool, scratch: &Path, dataset: &Path, rows: &m
     let rows_file = if quick { 2_000 } else { 1_000_000 };
     let input = scratch.join(format!("augment-input-{rows_file}.parquet"));
     {
-        let (t, meta) = if rows_file <= 100_000 {
-            let (full, meta) = io::read_transitions(dataset)?;
+        // The dataset's first rows; a million rows are collected afresh only
+        // for Pendulum (fast to simulate here). Another task's file (the
+        // checkpoint has its dimensions) is taken whole if it is smaller.
+        let (full, meta) = io::read_transitions(dataset)?;
+        let (t, meta) = if rows_file <= full.len() || meta.env != "Pendulum-v1" {
             let take = rows_file.min(full.len());
             let mut part = Transitions::with_capacity(full.obs_dim, full.act_dim, take);
             for i in 0..take {
