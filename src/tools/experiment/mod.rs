@@ -47,8 +47,10 @@
 //! and per augmenting column what the augmenter did), `curves_<dataset>.png`
 //! (normalised score against step, mean and ±std band over seeds),
 //! `sweep_<key>_<dataset>.png` (final score against each swept value of a
-//! key swept over two or more, mean ± std over seeds, one line per setting
-//! of the other axes) and, when UADA cells ran, `uada_<dataset>.png` (the
+//! key that takes two or more values on that dataset, mean ± std over
+//! seeds, one line per setting of the other axes; a dataset that runs one
+//! value, such as a best setting carried over from another dataset's
+//! sweep, has none) and, when UADA cells ran, `uada_<dataset>.png` (the
 //! distributions of Var and of the step length ‖δ‖).
 //!
 //! `[[extra]]` adds grids to the same tables (see [`ExtraGrid`]), such as

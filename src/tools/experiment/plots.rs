@@ -97,6 +97,14 @@ pub(super) fn write_plots(exp: &Experiment, rows: &[ResultRow]) -> Result<()> {
         };
         let short = key.rsplit('.').next().unwrap_or(key);
         for d in &datasets {
+            // a dataset that runs only one of the values (a best setting
+            // carried over from another dataset's sweep) has no curve either
+            let mut here: Vec<&str> = exp.cells.iter().filter(|c| &c.dataset == d).filter_map(|c| c.swept(key)).collect();
+            here.sort_unstable();
+            here.dedup();
+            if here.len() < 2 {
+                continue;
+            }
             let mut lines: Vec<(String, Vec<(f64, f64, f64)>)> = Vec::new();
             let mut others: Vec<Variant> = Vec::new();
             for c in exp.cells.iter().filter(|c| &c.dataset == d && c.swept(key).is_some()) {
