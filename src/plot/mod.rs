@@ -128,6 +128,27 @@ pub fn band_chart(path: &Path, title: &str, x_label: &str, y_label: &str, series
     )
 }
 
+/// A tick label on a fractional axis: three decimals at most, trailing
+/// zeros dropped (a tick at -1.4 reads `-1.4`, not the float's
+/// `-1.4000000000000001`); magnitudes below 0.01 in scientific notation,
+/// below 1e-12 as 0.
+fn tick(v: f64) -> String {
+    if v.abs() < 1e-12 {
+        // a zero tick that the axis arithmetic left as -2.7e-16
+        return "0".into();
+    }
+    if v.abs() < 1e-2 {
+        return format!("{v:.1e}");
+    }
+    let s = format!("{v:.3}");
+    let s = s.trim_end_matches('0').trim_end_matches('.');
+    if s == "-0" {
+        "0".into()
+    } else {
+        s.to_string()
+    }
+}
+
 /// More named series than this and the legend goes below the plot area,
 /// where it hides nothing.
 const LEGEND_INSIDE_MAX: usize = 5;
@@ -164,7 +185,7 @@ fn draw_bands<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, title: &str, x_l
         } else if integral_x {
             format!("{v:.2}")
         } else {
-            format!("{v}")
+            tick(*v)
         }
     };
     chart
@@ -420,6 +441,17 @@ pub fn png_size(bytes: &[u8]) -> Result<(u32, u32)> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn fractional_ticks_read_as_short_decimals() {
+        assert_eq!(tick(-1.4000000000000001), "-1.4");
+        assert_eq!(tick(-2.0), "-2");
+        assert_eq!(tick(0.25), "0.25");
+        assert_eq!(tick(-0.0001), "-1.0e-4");
+        assert_eq!(tick(0.0), "0");
+        assert_eq!(tick(-2.7e-16), "0");
+        assert_eq!(tick(1234.5678), "1234.568");
+    }
 
     #[test]
     fn the_legend_takes_the_corner_the_lines_leave_free() {

@@ -291,7 +291,7 @@ fn a_sweep_runs_each_combination_with_a_column_per_key() {
     assert!(eb.iter().all(|l| l.ends_with(",64.000")), "{eb:?}");
     let md = std::fs::read_to_string(out.join("results.md")).unwrap();
     assert!(md.contains("TD3+BC+UADA (lambda=0.01, schedule=every_batch)"), "{md}");
-    for f in ["sweep_lambda_small.png", "sweep_schedule_small.png"] {
+    for f in ["sweep_lambda_small.png", "sweep_schedule_small.png", "steps_small.png"] {
         assert!(std::fs::read(out.join(f)).unwrap().starts_with(b"\x89PNG"), "{f}");
     }
     // a key the grid sets itself, or a malformed one, is refused by name

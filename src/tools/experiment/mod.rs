@@ -50,7 +50,9 @@
 //! key that takes two or more values on that dataset, mean ± std over
 //! seeds, one line per setting of the other axes; a dataset that runs one
 //! value, such as a best setting carried over from another dataset's
-//! sweep, has none) and, when UADA cells ran, `uada_<dataset>.png` (the
+//! sweep, has none), `steps_<dataset>.png` (each augmenting column's
+//! final score against its median step length ‖δ‖, S4RL and UADA side by
+//! side, beside the learners without augmentation) and, when UADA cells ran, `uada_<dataset>.png` (the
 //! distributions of Var and of the step length ‖δ‖).
 //!
 //! `[[extra]]` adds grids to the same tables (see [`ExtraGrid`]), such as

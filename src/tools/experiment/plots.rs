@@ -1,6 +1,7 @@
 //! The experiment's plots: learning curves per dataset, the final score
-//! against each swept value, and the UADA records' distributions of Var
-//! and of the step length ‖δ‖.
+//! against each swept value and against each augmenting column's step
+//! length, and the UADA records' distributions of Var and of the step
+//! length ‖δ‖.
 
 use super::tables::{mean_std, variant, variant_label, Variant};
 use super::*;
@@ -171,6 +172,10 @@ pub(super) fn write_plots(exp: &Experiment, rows: &[ResultRow]) -> Result<()> {
         }
     }
 
+    for d in &datasets {
+        step_plot(exp, rows, d)?;
+    }
+
     // UADA: distributions of Var and of the step length ‖δ‖ per dataset
     for d in &datasets {
         let mut vars: Vec<(String, Vec<f64>)> = Vec::new();
@@ -281,4 +286,83 @@ pub fn uada_samples(orig: &Transitions, norm: &Normalizer, augmented: &Path, max
         deltas.push(norm.distance(aug.obs_row(i), parent));
     }
     Ok((vars, deltas))
+}
+
+/// The keys that set how far an augmenter moves a state: a column's place
+/// on the x axis of [`step_plot`], not a line of its own.
+const STEP_KEYS: [&str; 4] = ["augment.lambda", "augment.epsilon_max", "augment.gaussian_std", "augment.adversarial_epsilon"];
+
+/// `steps_<dataset>.png`: each augmenting column's final score (mean ± std
+/// over seeds) against its median step length ‖δ‖ (the mean over seeds of
+/// each run's median, log scale), one line per learner + augmenter + the
+/// swept values other than the step sizes, so S4RL and UADA are set side
+/// by side at the step lengths they actually took; the same learners'
+/// columns without augmentation as flat bands. Drawn when the dataset has
+/// augmenting columns at two or more step lengths.
+fn step_plot(exp: &Experiment, rows: &[ResultRow], d: &str) -> Result<()> {
+    let line_of = |c: &Cell| {
+        let mut v = variant(c);
+        v.2.retain(|(k, _)| !STEP_KEYS.contains(&k.as_str()));
+        v
+    };
+    let floor = 10f64.powf(crate::pipeline::resume::LogHist::LOWEST + 0.5);
+    let mut columns: Vec<Variant> = Vec::new();
+    for r in rows.iter().filter(|r| r.cell.dataset == d && r.cell.augmenter != "none") {
+        let v = variant(&r.cell);
+        if !columns.contains(&v) {
+            columns.push(v);
+        }
+    }
+    // (line, x = log10 median ‖δ‖, mean, std)
+    let mut points: Vec<(Variant, f64, f64, f64)> = Vec::new();
+    for v in &columns {
+        let runs: Vec<&ResultRow> = rows.iter().filter(|r| r.cell.dataset == d && &variant(&r.cell) == v).collect();
+        let deltas: Vec<f64> = runs.iter().filter_map(|r| r.summary.delta_hist.quantile(0.5)).filter(|&x| x > floor).collect();
+        let scores: Vec<f64> = runs.iter().filter_map(|r| r.summary.final_score).collect();
+        if deltas.is_empty() || scores.is_empty() {
+            continue;
+        }
+        let delta = deltas.iter().sum::<f64>() / deltas.len() as f64;
+        let (m, sd) = mean_std(&scores);
+        points.push((line_of(&runs[0].cell), delta.log10(), m, sd));
+    }
+    if points.len() < 2 {
+        return Ok(());
+    }
+    let mut lines: Vec<(String, Vec<(f64, f64, f64)>)> = Vec::new();
+    let mut order: Vec<Variant> = Vec::new();
+    for (l, ..) in &points {
+        if !order.contains(l) {
+            order.push(l.clone());
+        }
+    }
+    for l in &order {
+        let mut pts: Vec<(f64, f64, f64)> = points.iter().filter(|p| &p.0 == l).map(|p| (p.1, p.2, p.3)).collect();
+        pts.sort_by(|a, b| a.0.total_cmp(&b.0));
+        lines.push((variant_label(l), pts));
+    }
+    let (x0, x1) = points.iter().fold((f64::MAX, f64::MIN), |(a, b), p| (a.min(p.1), b.max(p.1)));
+    let learners: Vec<&str> = order.iter().map(|l| l.0.as_str()).collect();
+    let mut flat: Vec<Variant> = Vec::new();
+    for r in rows.iter().filter(|r| r.cell.dataset == d && r.cell.augmenter == "none" && learners.contains(&r.cell.learner.as_str())) {
+        let v = variant(&r.cell);
+        if !flat.contains(&v) {
+            flat.push(v);
+        }
+    }
+    for v in &flat {
+        let scores: Vec<f64> = rows.iter().filter(|r| r.cell.dataset == d && &variant(&r.cell) == v).filter_map(|r| r.summary.final_score).collect();
+        if !scores.is_empty() {
+            let (m, sd) = mean_std(&scores);
+            lines.push((format!("{} (no augmentation)", variant_label(v)), vec![(x0, m, sd), (x1, m, sd)]));
+        }
+    }
+    let refs: Vec<(&str, Vec<(f64, f64, f64)>)> = lines.iter().map(|(n, p)| (n.as_str(), p.clone())).collect();
+    crate::plot::band_chart(
+        &exp.out.join(format!("steps_{d}.png")),
+        &format!("{d}: final score against the median step length, mean ± std over seeds"),
+        "log10 median ‖δ‖ = ‖T(s) − s‖ (normalised state units)",
+        "final normalised score",
+        &refs,
+    )
 }
