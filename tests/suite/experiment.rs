@@ -342,6 +342,10 @@ fn published_scores_are_tabled_beside_ours() {
     let e = Experiment::load(&spec, None, None).unwrap_err().to_string();
     assert!(e.contains("published.scores.nope: not a dataset of the grid") && e.contains("[\"small\"]"), "{e}");
     assert!(e.contains("published.scores.nope.\"TD3+BC+UADA\": not a column of the grid"), "{e}");
+    // a column that only an [[extra]] grid runs is one of the grid's
+    let uada = published.replace("\"TD3+BC+S4RL-N\"", "\"TD3+BC+UADA\"");
+    std::fs::write(&spec, format!("{plain}[[extra]]\naugmenters = [\"uada\"]\n{uada}")).unwrap();
+    Experiment::load(&spec, None, None).unwrap();
 }
 
 /// The medians of the augmentation table come from `LogHist::quantile`:

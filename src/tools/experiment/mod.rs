@@ -331,11 +331,21 @@ impl ExperimentSpec {
         }
     }
     if let Some(p) = &self.published {
-        let labels: Vec<String> = self
-            .learners
-            .iter()
-            .flat_map(|l| self.augmenters.iter().map(move |a| column_label(l, a)))
-            .collect();
+        // the main grid's columns and every extra grid's (an extra leaves
+        // out what it takes from the main grid)
+        let mut labels: Vec<String> = Vec::new();
+        let grids = std::iter::once((&self.learners, &self.augmenters))
+            .chain(self.extra.iter().map(|x| (x.learners.as_ref().unwrap_or(&self.learners), x.augmenters.as_ref().unwrap_or(&self.augmenters))));
+        for (learners, augmenters) in grids {
+            for l in learners {
+                for a in augmenters {
+                    let label = column_label(l, a);
+                    if !labels.contains(&label) {
+                        labels.push(label);
+                    }
+                }
+            }
+        }
         for (d, scores) in &p.scores {
             if !stems.contains(d) {
                 let mut known: Vec<&String> = stems.iter().collect();
