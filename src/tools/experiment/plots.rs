@@ -138,24 +138,8 @@ pub(super) fn write_plots(exp: &Experiment, rows: &[ResultRow]) -> Result<()> {
             // the same learners' columns without a sweep (the baselines),
             // as flat mean ± std bands across the swept range
             let (x0, x1) = values.iter().map(|v| x_of(v)).fold((f64::MAX, f64::MIN), |(a, b), x| (a.min(x), b.max(x)));
-            let mut flat: Vec<Variant> = Vec::new();
-            for r in rows.iter().filter(|r| &r.cell.dataset == d && r.cell.sweep.is_empty() && others.iter().any(|o| o.0 == r.cell.learner)) {
-                let v = variant(&r.cell);
-                if !flat.contains(&v) {
-                    flat.push(v);
-                }
-            }
-            for v in &flat {
-                let scores: Vec<f64> = rows
-                    .iter()
-                    .filter(|r| &r.cell.dataset == d && &variant(&r.cell) == v)
-                    .filter_map(|r| r.summary.final_score)
-                    .collect();
-                if !scores.is_empty() {
-                    let (m, sd) = mean_std(&scores);
-                    lines.push((format!("{} (not swept)", variant_label(v)), vec![(x0, m, sd), (x1, m, sd)]));
-                }
-            }
+            let unswept = |c: &Cell| c.sweep.is_empty() && others.iter().any(|o| o.0 == c.learner);
+            lines.extend(flat_bands(rows, d, unswept, "not swept", (x0, x1)));
             let refs: Vec<(&str, Vec<(f64, f64, f64)>)> = lines.iter().map(|(n, p)| (n.as_str(), p.clone())).collect();
             let x_label = match (&nums, log) {
                 (Some(_), true) => format!("log10 {key}"),
@@ -288,6 +272,28 @@ pub fn uada_samples(orig: &Transitions, norm: &Normalizer, augmented: &Path, max
     Ok((vars, deltas))
 }
 
+/// The final score of each column of dataset `d` whose cells `keep` picks,
+/// as a flat mean ± std band from `x.0` to `x.1`, labelled with `note`: the
+/// columns a line plot sets its lines against.
+fn flat_bands(rows: &[ResultRow], d: &str, keep: impl Fn(&Cell) -> bool, note: &str, x: (f64, f64)) -> Vec<(String, Vec<(f64, f64, f64)>)> {
+    let mut columns: Vec<Variant> = Vec::new();
+    for r in rows.iter().filter(|r| r.cell.dataset == d && keep(&r.cell)) {
+        let v = variant(&r.cell);
+        if !columns.contains(&v) {
+            columns.push(v);
+        }
+    }
+    let mut out = Vec::new();
+    for v in &columns {
+        let scores: Vec<f64> = rows.iter().filter(|r| r.cell.dataset == d && &variant(&r.cell) == v).filter_map(|r| r.summary.final_score).collect();
+        if !scores.is_empty() {
+            let (m, sd) = mean_std(&scores);
+            out.push((format!("{} ({note})", variant_label(v)), vec![(x.0, m, sd), (x.1, m, sd)]));
+        }
+    }
+    out
+}
+
 /// The keys that set how far an augmenter moves a state: a column's place
 /// on the x axis of [`step_plot`], not a line of its own.
 const STEP_KEYS: [&str; 4] = ["augment.lambda", "augment.epsilon_max", "augment.gaussian_std", "augment.adversarial_epsilon"];
@@ -343,20 +349,8 @@ fn step_plot(exp: &Experiment, rows: &[ResultRow], d: &str) -> Result<()> {
     }
     let (x0, x1) = points.iter().fold((f64::MAX, f64::MIN), |(a, b), p| (a.min(p.1), b.max(p.1)));
     let learners: Vec<&str> = order.iter().map(|l| l.0.as_str()).collect();
-    let mut flat: Vec<Variant> = Vec::new();
-    for r in rows.iter().filter(|r| r.cell.dataset == d && r.cell.augmenter == "none" && learners.contains(&r.cell.learner.as_str())) {
-        let v = variant(&r.cell);
-        if !flat.contains(&v) {
-            flat.push(v);
-        }
-    }
-    for v in &flat {
-        let scores: Vec<f64> = rows.iter().filter(|r| r.cell.dataset == d && &variant(&r.cell) == v).filter_map(|r| r.summary.final_score).collect();
-        if !scores.is_empty() {
-            let (m, sd) = mean_std(&scores);
-            lines.push((format!("{} (no augmentation)", variant_label(v)), vec![(x0, m, sd), (x1, m, sd)]));
-        }
-    }
+    let plain = |c: &Cell| c.augmenter == "none" && learners.contains(&c.learner.as_str());
+    lines.extend(flat_bands(rows, d, plain, "no augmentation", (x0, x1)));
     let refs: Vec<(&str, Vec<(f64, f64, f64)>)> = lines.iter().map(|(n, p)| (n.as_str(), p.clone())).collect();
     crate::plot::band_chart(
         &exp.out.join(format!("steps_{d}.png")),
