@@ -430,6 +430,14 @@ fn extra_grids_share_the_tables_and_the_comparison() {
             assert_eq!(cols[word_col], word, "{row}");
         }
     }
+    // the augmentation table: S4RL computes no Var (a dash), UADA does
+    let augmentation = md.split_once("## Augmentation").unwrap_or_else(|| panic!("{md}")).1;
+    for (label, has_var) in [("TD3+BC+S4RL-N", false), ("TD3+BC+S4RL-Adv", false), ("TD3+BC+UADA (lambda=0.001)", true)] {
+        let row = augmentation.lines().find(|l| l.starts_with(&format!("| small | {label} |"))).unwrap_or_else(|| panic!("{augmentation}"));
+        let var = row.split('|').map(str::trim).nth(4).unwrap();
+        assert_eq!(var.parse::<f64>().is_ok_and(|v| v > 0.0), has_var, "Var in {row}");
+        assert!(has_var || var == "–", "{row}");
+    }
     assert!(std::fs::read(out.join("sweep_lambda_small.png")).unwrap().starts_with(b"\x89PNG"));
     // a dataset outside the grid, a cell the grid has, a key the grid sets
     for (bad, want) in [

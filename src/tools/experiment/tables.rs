@@ -164,12 +164,12 @@ pub fn markdown_table(exp: &Experiment, rows: &[ResultRow], score: impl Fn(&RunS
 /// effective λ, records per learner step, and the augmented share of the
 /// store at the end (the expected augmented share of a learner batch, the
 /// store being sampled uniformly). A median in the lowest count (below
-/// 3.2e-10) prints as 0: S4RL's records carry Var 0 and S4RL-N's ε 0.
-/// Empty when no cell augmented.
+/// 3.2e-10) prints as 0. Var prints as – for the S4RL columns: they do not
+/// compute it (their records carry Var 0). Empty when no cell augmented.
 pub fn augmentation_table(exp: &Experiment, rows: &[ResultRow]) -> String {
     let (columns, datasets) = layout(exp, |c| c.augmenter != "none");
     let mut out = String::from(
-        "\n## Augmentation\n\nMeans over the finished seeds of each run's medians over all its augmented records (read from half-decade counts, so each within a factor of √10): Var of the TD target (return units²), ε, the step length ‖δ‖ = ‖T(s) − s‖ in normalised state units; λ_eff (the λ in force at the end); records made per learner step; the augmented share of the store at the end, which is the expected augmented share of a learner batch.\n\n| dataset | column | seeds | Var | ε | ‖δ‖ | λ_eff | records / step | augmented share |\n|---|---|---|---|---|---|---|---|---|\n",
+        "\n## Augmentation\n\nMeans over the finished seeds of each run's medians over all its augmented records (read from half-decade counts, so each within a factor of √10): Var of the TD target (return units²), ε, the step length ‖δ‖ = ‖T(s) − s‖ in normalised state units; λ_eff (the λ in force at the end); records made per learner step; the augmented share of the store at the end, which is the expected augmented share of a learner batch. S4RL does not compute Var (–).\n\n| dataset | column | seeds | Var | ε | ‖δ‖ | λ_eff | records / step | augmented share |\n|---|---|---|---|---|---|---|---|---|\n",
     );
     let mut any = false;
     for d in &datasets {
@@ -189,7 +189,7 @@ pub fn augmentation_table(exp: &Experiment, rows: &[ResultRow]) -> String {
                 Some(x) => format!("{x:.2e}"),
                 None => "–".into(),
             };
-            let var = avg(&|s| s.var_hist.quantile(0.5));
+            let var = if v.1 == "uada" { avg(&|s| s.var_hist.quantile(0.5)) } else { None };
             let eps = avg(&|s| s.eps_hist.quantile(0.5));
             let delta = avg(&|s| s.delta_hist.quantile(0.5));
             let lambda = avg(&|s| s.effective_lambda);
