@@ -101,6 +101,12 @@ impl LogHist {
         self.counts[(b.max(0.0) as usize).min(Self::BINS - 1)] += 1;
     }
 
+    /// The first bin's upper edge: a quantile at or below it is a value
+    /// counted in the lowest bin (zero included).
+    pub fn first_edge() -> f64 {
+        10f64.powf(Self::LOWEST + 0.5)
+    }
+
     /// The geometric centre of bin `i`.
     pub fn centre(i: usize) -> f64 {
         10f64.powf(Self::LOWEST + (i as f64 + 0.5) / 2.0)

@@ -272,10 +272,9 @@ pub fn uada_samples(orig: &Transitions, norm: &Normalizer, augmented: &Path, max
     Ok((vars, deltas))
 }
 
-/// The final score of each column of dataset `d` whose cells `keep` picks,
-/// as a flat mean ± std band from `x.0` to `x.1`, labelled with `note`: the
-/// columns a line plot sets its lines against.
-fn flat_bands(rows: &[ResultRow], d: &str, keep: impl Fn(&Cell) -> bool, note: &str, x: (f64, f64)) -> Vec<(String, Vec<(f64, f64, f64)>)> {
+/// The columns of dataset `d`'s finished cells that `keep` picks, in the
+/// order of `rows`.
+fn columns_in(rows: &[ResultRow], d: &str, keep: impl Fn(&Cell) -> bool) -> Vec<Variant> {
     let mut columns: Vec<Variant> = Vec::new();
     for r in rows.iter().filter(|r| r.cell.dataset == d && keep(&r.cell)) {
         let v = variant(&r.cell);
@@ -283,6 +282,14 @@ fn flat_bands(rows: &[ResultRow], d: &str, keep: impl Fn(&Cell) -> bool, note: &
             columns.push(v);
         }
     }
+    columns
+}
+
+/// The final score of each column of dataset `d` whose cells `keep` picks,
+/// as a flat mean ± std band from `x.0` to `x.1`, labelled with `note`: the
+/// columns a line plot sets its lines against.
+fn flat_bands(rows: &[ResultRow], d: &str, keep: impl Fn(&Cell) -> bool, note: &str, x: (f64, f64)) -> Vec<(String, Vec<(f64, f64, f64)>)> {
+    let columns = columns_in(rows, d, keep);
     let mut out = Vec::new();
     for v in &columns {
         let scores: Vec<f64> = rows.iter().filter(|r| r.cell.dataset == d && &variant(&r.cell) == v).filter_map(|r| r.summary.final_score).collect();
@@ -311,14 +318,8 @@ fn step_plot(exp: &Experiment, rows: &[ResultRow], d: &str) -> Result<()> {
         v.2.retain(|(k, _)| !STEP_KEYS.contains(&k.as_str()));
         v
     };
-    let floor = 10f64.powf(crate::pipeline::resume::LogHist::LOWEST + 0.5);
-    let mut columns: Vec<Variant> = Vec::new();
-    for r in rows.iter().filter(|r| r.cell.dataset == d && r.cell.augmenter != "none") {
-        let v = variant(&r.cell);
-        if !columns.contains(&v) {
-            columns.push(v);
-        }
-    }
+    let floor = crate::pipeline::resume::LogHist::first_edge();
+    let columns = columns_in(rows, d, |c| c.augmenter != "none");
     // (line, x = log10 median ‖δ‖, mean, std)
     let mut points: Vec<(Variant, f64, f64, f64)> = Vec::new();
     for v in &columns {

@@ -183,7 +183,7 @@ pub fn augmentation_table(exp: &Experiment, rows: &[ResultRow]) -> String {
                 let v: Vec<f64> = runs.iter().filter_map(|s| f(s)).collect();
                 (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
             };
-            let floor = 10f64.powf(crate::pipeline::resume::LogHist::LOWEST + 0.5);
+            let floor = crate::pipeline::resume::LogHist::first_edge();
             let sci = |x: Option<f64>| match x {
                 Some(x) if x <= floor => "0".to_string(),
                 Some(x) => format!("{x:.2e}"),
