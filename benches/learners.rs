@@ -21,6 +21,7 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
+use uada::learner::Learner;
 use uada::pipeline::config::PipelineConfig;
 use uada::pipeline::{self, RunOptions, RunSummary};
 

@@ -14,6 +14,7 @@
 
 use std::path::Path;
 
+use uada::learner::Learner;
 use uada::tools::collect;
 use uada::pipeline::config::PipelineConfig;
 use uada::data::io;

@@ -7,6 +7,7 @@
 use std::hint::black_box;
 
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion, Throughput};
+use uada::learner::Learner;
 use uada::augment::{AugmentParams, Augmenter, Method};
 use uada::tools::bench::synthetic;
 use uada::data::io::{self, TransitionReader, WriteOptions};

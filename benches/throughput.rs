@@ -3,7 +3,7 @@
 //! `cargo bench --bench throughput` prints, on synthetic batches:
 //! - UADA augmentation of a 256-row batch at T = 10 and T = 100, for the
 //!   Pendulum shape (obs 3, act 1, 256-256 critics) and the D4RL shape of
-//!   DESIGN §6 (obs 17, act 6, 3×256 critics): transitions/s and achieved
+//!   the Hopper shape (obs 17, act 6, 3×256 critics): transitions/s and achieved
 //!   GFLOP/s as a share of a large gemm measured in the same run;
 //! - TD3+BC updates/s (batch 256) for the same shapes, with achieved GFLOP/s.
 //!
@@ -12,6 +12,7 @@
 
 use std::time::Instant;
 
+use uada::learner::Learner;
 use uada::augment::{AugmentParams, Augmenter, Method};
 use uada::learner::{Td3Bc, Td3BcParams};
 use uada::nn::{self, MaskRng};

@@ -52,14 +52,11 @@ fn read<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyAny>> {
 #[pyfunction]
 #[pyo3(signature = (src, dst, format=None, env=None))]
 fn convert<'py>(py: Python<'py>, src: PathBuf, dst: PathBuf, format: Option<String>, env: Option<String>) -> PyResult<Bound<'py, PyAny>> {
-    use clap::ValueEnum;
+    use uada::data::convert::Format;
     let format = match format {
         None => None,
-        Some(f) => Some(uada::data::convert::Format::from_str(&f, true).map_err(|_| {
-            let names: Vec<String> = uada::data::convert::Format::value_variants()
-                .iter()
-                .filter_map(|v| v.to_possible_value().map(|p| p.get_name().to_string()))
-                .collect();
+        Some(f) => Some(Format::from_name(&f).ok_or_else(|| {
+            let names: Vec<&str> = Format::ALL.iter().map(|f| f.name()).collect();
             UadaError::new_err(format!("format {f:?}: expected one of {}", names.join(", ")))
         })?),
     };

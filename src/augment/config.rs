@@ -2,9 +2,9 @@
 
 use serde::Deserialize;
 
-use super::{AugmentParams, Direction, LambdaMode, Method, UncertaintyOf};
+use super::params::{AugmentParams, Direction, LambdaMode, Method, UncertaintyOf};
 
-/// `[augment]`: the augmenter stage (DESIGN §2).
+/// `[augment]`: the augmenter stage (UADA's Algorithm 1 and the S4RL baselines).
 #[derive(Debug, Clone, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct Config {
@@ -16,7 +16,7 @@ pub struct Config {
     #[serde(default = "default_lambda")]
     pub lambda: f64,
     /// `absolute` (Eq. 4 as written) or `relative` (`lambda` is the median
-    /// ε wanted): see [`super::LambdaMode`].
+    /// ε wanted): see [`super::params::LambdaMode`].
     #[serde(default)]
     pub lambda_mode: LambdaMode,
     #[serde(default = "default_epsilon_max")]

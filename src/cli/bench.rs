@@ -66,7 +66,7 @@ impl BenchArgs {
         if bridge_only {
             let (p, id) = gym.context("--bridge-only needs --python or UADA_PYTHON")?;
             let mut rows = Vec::new();
-            uada::tools::bridge_bench::bridge_rows(quick, p, id, &mut rows)?;
+            uada::tools::bench::bridge::bridge_rows(quick, p, id, &mut rows)?;
             if json {
                 println!("{}", serde_json::to_string_pretty(&rows)?);
             } else {

@@ -3,7 +3,8 @@
 
 use std::path::PathBuf;
 
-use uada::data::io::{self, Codec, WriteOptions};
+use super::choices::CliCodec;
+use uada::data::io::{self, WriteOptions};
 use uada::tools::collect::{self, Behavior, Source, SourceOptions};
 
 /// Collect a dataset from a behaviour policy.
@@ -34,13 +35,13 @@ pub struct CollectArgs {
     pub python: Option<String>,
     #[arg(short = 'o', long = "output")]
     pub output: PathBuf,
-    #[arg(long, value_enum, default_value_t = Codec::Zstd)]
-    pub compression: Codec,
+    #[arg(long, value_enum, default_value_t = CliCodec::Zstd)]
+    pub compression: CliCodec,
 }
 
 /// A scripted behaviour's name (`random` counts for built-in environments).
 fn behavior(name: &str) -> Option<Behavior> {
-    <Behavior as clap::ValueEnum>::from_str(name, false).ok()
+    Behavior::from_name(name)
 }
 
 fn scripted(name: &str) -> Option<Behavior> {
@@ -77,7 +78,7 @@ impl CollectArgs {
             &data,
             &meta,
             WriteOptions {
-                codec: compression,
+                codec: compression.into(),
                 ..WriteOptions::default()
             },
         )?;

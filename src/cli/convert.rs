@@ -2,8 +2,8 @@
 
 use std::path::PathBuf;
 
-use uada::data::convert::{self, ConvertOptions, Format};
-use uada::data::io::Codec;
+use super::choices::{CliCodec, CliFormat};
+use uada::data::convert::{self, ConvertOptions};
 
 /// Convert a D4RL/Minari HDF5, NumPy .npz, CSV or flat Parquet dataset to uada Parquet.
 #[derive(clap::Args)]
@@ -13,24 +13,24 @@ pub struct ConvertArgs {
     pub output: PathBuf,
     /// Input format (default: detected from the file).
     #[arg(long, value_enum)]
-    pub format: Option<Format>,
+    pub format: Option<CliFormat>,
     /// Environment name to record in the metadata.
     #[arg(long)]
     pub env: Option<String>,
     #[arg(long, default_value_t = 131_072)]
     pub row_group_rows: usize,
-    #[arg(long, value_enum, default_value_t = Codec::Zstd)]
-    pub compression: Codec,
+    #[arg(long, value_enum, default_value_t = CliCodec::Zstd)]
+    pub compression: CliCodec,
 }
 
 impl ConvertArgs {
     pub fn run(self) -> anyhow::Result<()> {
         let ConvertArgs { input, output, format, env, row_group_rows, compression } = self;
         let opts = ConvertOptions {
-            format,
+            format: format.map(Into::into),
             env,
             row_group_rows: row_group_rows.max(1),
-            codec: compression,
+            codec: compression.into(),
             ..ConvertOptions::default()
         };
         let t0 = std::time::Instant::now();

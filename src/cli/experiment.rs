@@ -43,7 +43,7 @@ impl ExperimentArgs {
         }
         // Ctrl-C or SIGTERM: running cells write a checkpoint and stop, no
         // new cell starts, and the same command continues later.
-        uada::pipeline::signal::install();
+        uada::pipeline::signal::install().map_err(|e| anyhow::anyhow!("installing the SIGINT/SIGTERM handlers: {e}"))?;
         let r = uada::tools::experiment::run(&exp, max_cells)?;
         println!(
             "ran {} cells, skipped {} finished ones, in {:.1} s; results in {}/results.md",

@@ -3,6 +3,7 @@
 
 mod augment;
 mod bench;
+mod choices;
 mod collect;
 mod convert;
 mod eval;

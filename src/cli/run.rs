@@ -43,7 +43,7 @@ impl RunArgs {
     pub fn run(self) -> anyhow::Result<()> {
         let RunArgs { pipeline: path, out, seed, learner_threads, augment_threads, quiet, max_seconds, resume, deterministic } = self;
         let cfg = PipelineConfig::load(&path)?;
-        uada::pipeline::signal::install();
+        uada::pipeline::signal::install().map_err(|e| anyhow::anyhow!("installing the SIGINT/SIGTERM handlers: {e}"))?;
         let defaults = RunOptions::default();
         let opts = RunOptions {
             out,

@@ -84,7 +84,7 @@ pub struct DatasetMeta {
 }
 
 /// D4RL's reference returns `(random, expert)` of its MuJoCo locomotion
-/// tasks (Fu et al. 2020; DESIGN §3), by task family.
+/// tasks (Fu et al. 2020), by task family.
 pub const D4RL_REFERENCE_SCORES: [(&str, f64, f64); 3] = [
     ("hopper", -20.272305, 3234.3),
     ("halfcheetah", -280.178953, 12135.0),

@@ -38,7 +38,7 @@ use std::os::fd::AsRawFd;
 use std::process::ChildStdout;
 use std::time::Instant;
 
-use super::{EnvSpec, Step, VecEnv};
+use super::spec::{EnvSpec, Step, VecEnv, ENV_NAMES};
 use crate::error::{Error, Result};
 
 /// The helper script run by the child.
@@ -311,7 +311,7 @@ impl GymBridge {
             }
             "unknown" => format!(
                 "unknown environment: not built in ({}) and Gymnasium says: {}",
-                super::ENV_NAMES.join(", "),
+                ENV_NAMES.join(", "),
                 detail.trim()
             ),
             "space" => detail.trim().to_string(),

@@ -16,7 +16,7 @@
 
 use rand::{Rng, SeedableRng};
 
-use super::{Env, Step};
+use super::spec::{Env, Step};
 
 pub const MIN_POSITION: f64 = -1.2;
 pub const MAX_POSITION: f64 = 0.6;

@@ -16,7 +16,7 @@
 
 use rand::{Rng, SeedableRng};
 
-use super::{Env, Step};
+use super::spec::{Env, Step};
 
 pub const MAX_SPEED: f64 = 8.0;
 pub const MAX_TORQUE: f64 = 2.0;

@@ -16,15 +16,15 @@
 //! `φ·M` from the decoded one in any dimension. Acting decodes
 //! `eval_candidates` actions, perturbs them and takes the best under `Q_1`.
 
+use super::policy::Policy;
+use super::specs::{dropout_critic_spec, plain_spec};
+use super::snapshot::{uwac_weights, CriticSnapshot, UwacSpec};
+use super::twin::{mean_weight, soft_clipped_target, TwinCritic};
+use super::vae::Vae;
+use super::core::{Core, Learner, Parts, UpdateStats};
 use crate::nn::concat_rows as concat;
-use super::snapshot::CriticSnapshot;
-use crate::nn::{Activation, Adam, MaskRng, Mlp, Needs, Pass};
+use crate::nn::{repeat_each, Activation, Adam, Mlp, Needs, Pass};
 use crate::replay::{Batch, Normalizer};
-
-use super::common::{
-    mean_weight, plain_spec, repeat_each, soft_clipped_target, train_critics, uwac_weights, Policy, Vae,
-};
-use super::UpdateStats;
 
 /// BCQ hyperparameters (defaults: Fujimoto et al. 2019).
 #[derive(Debug, Clone, PartialEq)]
@@ -85,22 +85,13 @@ impl Default for BcqParams {
 #[derive(Debug, Clone)]
 pub struct Bcq {
     pub params: BcqParams,
-    pub obs_dim: usize,
-    pub act_dim: usize,
-    pub max_action: f32,
+    pub core: Core,
     /// Perturbation network `ξ` on `[s, a]`, output `φ·M·tanh(·)`.
     pub actor: Mlp,
     pub actor_target: Mlp,
-    pub critic1: Mlp,
-    pub critic2: Mlp,
-    pub critic1_target: Mlp,
-    pub critic2_target: Mlp,
+    pub critics: TwinCritic,
     pub vae: Vae,
     actor_opt: Adam,
-    critic1_opt: Adam,
-    critic2_opt: Adam,
-    rng: MaskRng,
-    steps: u64,
 }
 
 impl Bcq {
@@ -117,15 +108,8 @@ impl Bcq {
             ),
             seed.wrapping_add(1),
         );
-        let c_spec = super::common::dropout_critic_spec(
-            obs_dim + act_dim,
-            &params.hidden,
-            params.activation,
-            params.dropout,
-            params.dropout_on_input,
-        );
-        let critic1 = Mlp::new(c_spec.clone(), seed.wrapping_add(2));
-        let critic2 = Mlp::new(c_spec, seed.wrapping_add(3));
+        let c_spec = dropout_critic_spec(obs_dim + act_dim, &params.hidden, params.activation, params.dropout, params.dropout_on_input);
+        let critics = TwinCritic::new(c_spec, [seed.wrapping_add(2), seed.wrapping_add(3)], params.critic_lr);
         let vae = Vae::new(
             obs_dim,
             act_dim,
@@ -138,129 +122,63 @@ impl Bcq {
         );
         Bcq {
             actor_opt: Adam::new(params.actor_lr as f32),
-            critic1_opt: Adam::new(params.critic_lr as f32),
-            critic2_opt: Adam::new(params.critic_lr as f32),
             actor_target: actor.clone(),
-            critic1_target: critic1.clone(),
-            critic2_target: critic2.clone(),
             actor,
-            critic1,
-            critic2,
+            critics,
             vae,
             params,
-            obs_dim,
-            act_dim,
-            max_action,
-            rng: MaskRng::new(seed ^ 0xBC0),
-            steps: 0,
+            core: Core::new(obs_dim, act_dim, max_action, seed ^ 0xBC0),
         }
-    }
-
-    /// Updates done so far.
-    pub fn steps(&self) -> u64 {
-        self.steps
-    }
-
-    pub(crate) fn set_steps(&mut self, steps: u64) {
-        self.steps = steps;
-    }
-
-    /// Every optimiser with the name of what it trains (for checkpoints).
-    pub(crate) fn optimizers_mut(&mut self) -> Vec<(&'static str, &mut Adam)> {
-        let [enc, dec] = self.vae.optimizers_mut();
-        vec![
-            ("actor", &mut self.actor_opt),
-            ("critic1", &mut self.critic1_opt),
-            ("critic2", &mut self.critic2_opt),
-            ("vae.encoder", enc),
-            ("vae.decoder", dec),
-        ]
-    }
-
-    /// The agent's generator (for checkpoints).
-    pub(crate) fn rng_mut(&mut self) -> &mut MaskRng {
-        &mut self.rng
     }
 
     fn policy_with(&self, actor: &Mlp, candidates: usize) -> Policy {
         Policy::Bcq {
             decoder: self.vae.decoder.clone(),
             actor: actor.clone(),
-            critic: self.critic1.clone(),
+            critic: self.critics.critic1.clone(),
             latent: self.vae.latent,
-            act_dim: self.act_dim,
+            act_dim: self.core.act_dim,
             candidates,
-            max_action: self.max_action,
-        }
-    }
-
-    /// The acting policy.
-    pub fn policy(&self) -> Policy {
-        self.policy_with(&self.actor, self.params.eval_candidates)
-    }
-
-    /// The networks the augmenter needs; `π'(s')` is the BCQ policy with the target perturbation.
-    pub fn snapshot(&self, version: u64, normalizer: Normalizer) -> CriticSnapshot {
-        CriticSnapshot {
-            version,
-            critic1: self.critic1.clone(),
-            critic2: self.critic2.clone(),
-            target_critic1: self.critic1_target.clone(),
-            target_critic2: self.critic2_target.clone(),
-            next_policy: self.policy_with(&self.actor_target, self.params.eval_candidates),
-            normalizer,
-            gamma: self.params.gamma,
+            max_action: self.core.max_action,
         }
     }
 
     /// One BCQ update.
-    pub fn update(&mut self, b: &Batch) -> UpdateStats {
-        let (n, od, ad) = (b.n, self.obs_dim, self.act_dim);
+    fn update_bcq(&mut self, b: &Batch) -> UpdateStats {
+        let (n, od, ad) = (b.n, self.core.obs_dim, self.core.act_dim);
         let p = self.params.clone();
-        let m = self.max_action;
+        let m = self.core.max_action;
         let weights = if p.uncertainty_weighting {
             let policy = self.policy_with(&self.actor_target, p.eval_candidates);
-            Some(uwac_weights(
-                [&self.critic1, &self.critic2, &self.critic1_target, &self.critic2_target],
-                policy,
-                p.gamma,
-                b,
-                p.uwac_mc_samples,
-                p.uwac_beta,
-                p.uwac_w_max,
-                &mut self.rng,
-            ))
+            let snap = self.critics.snapshot(0, policy, Normalizer::identity(od), p.gamma);
+            let spec = UwacSpec {
+                mc_samples: p.uwac_mc_samples,
+                beta: p.uwac_beta,
+                w_max: p.uwac_w_max,
+            };
+            Some(uwac_weights(&snap, b, &spec, &mut self.core.rng))
         } else {
             None
         };
-        let vae_loss = self.vae.train(&b.obs, &b.action, n, &mut self.rng);
+        let vae_loss = self.vae.train(&b.obs, &b.action, n, &mut self.core.rng);
 
         // Target: K decoded, perturbed candidates per next state.
         let k = p.n_samples;
         let rep = repeat_each(&b.next_obs, od, n, k);
-        let dec = self.vae.sample(&rep, n * k, &mut self.rng);
+        let dec = self.vae.sample(&rep, n * k, &mut self.core.rng);
         let xi = self.actor_target.forward(&concat(&rep, od, &dec, ad, n * k), n * k, Pass::Mean);
         let a_next: Vec<f32> = dec.iter().zip(&xi).map(|(&a, &x)| (a + x).clamp(-m, m)).collect();
         let xn = concat(&rep, od, &a_next, ad, n * k);
-        let (c1, c2) = (&self.critic1_target, &self.critic2_target);
-        let (tq1, tq2) = crate::nn::join(|| c1.forward(&xn, n * k, Pass::Mean), || c2.forward(&xn, n * k, Pass::Mean));
+        let (tq1, tq2) = self.critics.target_values(&xn, n * k);
         let target = soft_clipped_target(&tq1, &tq2, k, p.lmbda, p.gamma, b);
 
         let x = concat(&b.obs, od, &b.action, ad, n);
-        let (critic_loss, q_sum) = train_critics(
-            [&mut self.critic1, &mut self.critic2],
-            [&mut self.critic1_opt, &mut self.critic2_opt],
-            &x,
-            n,
-            &target,
-            weights.as_deref(),
-            &mut self.rng,
-        );
+        let (critic_loss, q_sum) = self.critics.train_td(&x, n, &target, weights.as_deref(), &mut self.core.rng);
 
         // Perturbation model: maximise Q_1 of the perturbed decoded action.
-        let sampled = self.vae.sample(&b.obs, n, &mut self.rng);
+        let sampled = self.vae.sample(&b.obs, n, &mut self.core.rng);
         let xa = concat(&b.obs, od, &sampled, ad, n);
-        let critic1 = &self.critic1;
+        let critic1 = &self.critics.critic1;
         let w_ref = weights.as_deref();
         let mut actor_loss = 0.0;
         let v = self.actor.vjp_for(Needs::Params, &xa, n, Pass::Mean, |xi| {
@@ -299,9 +217,8 @@ impl Bcq {
 
         let tau = p.tau as f32;
         self.actor_target.polyak_from(&self.actor, tau);
-        self.critic1_target.polyak_from(&self.critic1, tau);
-        self.critic2_target.polyak_from(&self.critic2, tau);
-        self.steps += 1;
+        self.critics.polyak(tau);
+        self.core.steps += 1;
         UpdateStats {
             critic_loss,
             actor_loss: Some(actor_loss),
@@ -309,5 +226,59 @@ impl Bcq {
             mean_weight: mean_weight(weights.as_deref()),
             extra: vec![("vae_loss", vae_loss)],
         }
+    }
+}
+
+impl Learner for Bcq {
+    fn name(&self) -> &'static str {
+        "bcq"
+    }
+
+    fn core(&self) -> &Core {
+        &self.core
+    }
+
+    fn core_mut(&mut self) -> &mut Core {
+        &mut self.core
+    }
+
+    fn update(&mut self, b: &Batch) -> UpdateStats {
+        self.update_bcq(b)
+    }
+
+    /// `π'(s')` is the BCQ policy with the target perturbation.
+    fn snapshot(&self, version: u64, normalizer: Normalizer) -> CriticSnapshot {
+        let next = self.policy_with(&self.actor_target, self.params.eval_candidates);
+        self.critics.snapshot(version, next, normalizer, self.params.gamma)
+    }
+
+    /// Decodes `eval_candidates` actions, perturbs them and takes the best under `Q_1`.
+    fn policy(&self) -> Policy {
+        self.policy_with(&self.actor, self.params.eval_candidates)
+    }
+
+    fn parts_mut(&mut self) -> Parts<'_> {
+        let (nets, opts) = self.critics.parts_mut();
+        let mut p = Parts {
+            nets: vec![("actor", &mut self.actor), ("target_actor", &mut self.actor_target)],
+            scalars: Vec::new(),
+            optimizers: vec![("actor", &mut self.actor_opt)],
+        };
+        p.nets.extend(nets);
+        p.optimizers.extend(opts);
+        let [(enc, enc_opt), (dec, dec_opt)] = self.vae.parts_mut();
+        p.nets.push(("vae.encoder", enc));
+        p.nets.push(("vae.decoder", dec));
+        p.optimizers.push(("vae.encoder", enc_opt));
+        p.optimizers.push(("vae.decoder", dec_opt));
+        p
+    }
+
+    fn clone_box(&self) -> Box<dyn Learner> {
+        Box::new(self.clone())
+    }
+
+    fn critic_hidden(&self) -> Vec<usize> {
+        self.critics.hidden()
     }
 }

@@ -23,16 +23,17 @@
 
 use rayon::prelude::*;
 
+use super::mmd::{mmd, Kernel};
+use super::policy::Policy;
+use super::specs::{dropout_critic_spec, plain_spec};
+use super::snapshot::{uwac_weights, CriticSnapshot, UwacSpec};
+use super::tanh_gaussian::tanh_gaussian_sample;
+use super::twin::{mean_weight, soft_clipped_target, TwinCritic};
+use super::vae::Vae;
+use super::core::{Core, Learner, Parts, UpdateStats};
 use crate::nn::concat_rows as concat;
-use super::snapshot::CriticSnapshot;
-use crate::nn::{Activation, Adam, MaskRng, Mlp, Needs, Pass};
+use crate::nn::{repeat_each, Activation, Adam, Mlp, Needs, Pass};
 use crate::replay::{Batch, Normalizer};
-
-use super::common::{
-    mean_weight, min_q_action_grad, mmd, plain_spec, repeat_each, soft_clipped_target, tanh_gaussian_sample,
-    train_critics, uwac_weights, Kernel, Policy, Vae,
-};
-use super::UpdateStats;
 
 /// BEAR hyperparameters (defaults: Kumar et al. 2019's code).
 #[derive(Debug, Clone, PartialEq)]
@@ -97,24 +98,15 @@ impl Default for BearParams {
 #[derive(Debug, Clone)]
 pub struct Bear {
     pub params: BearParams,
-    pub obs_dim: usize,
-    pub act_dim: usize,
-    pub max_action: f32,
+    pub core: Core,
     /// Tanh-Gaussian policy: outputs `[μ | raw log σ]`.
     pub actor: Mlp,
     pub actor_target: Mlp,
-    pub critic1: Mlp,
-    pub critic2: Mlp,
-    pub critic1_target: Mlp,
-    pub critic2_target: Mlp,
+    pub critics: TwinCritic,
     pub vae: Vae,
     pub log_lagrange: f32,
     actor_opt: Adam,
-    critic1_opt: Adam,
-    critic2_opt: Adam,
     lagrange_opt: Adam,
-    rng: MaskRng,
-    steps: u64,
 }
 
 impl Bear {
@@ -125,15 +117,8 @@ impl Bear {
             plain_spec(obs_dim, &params.hidden, 2 * act_dim, params.activation, None),
             seed.wrapping_add(1),
         );
-        let c_spec = super::common::dropout_critic_spec(
-            obs_dim + act_dim,
-            &params.hidden,
-            params.activation,
-            params.dropout,
-            params.dropout_on_input,
-        );
-        let critic1 = Mlp::new(c_spec.clone(), seed.wrapping_add(2));
-        let critic2 = Mlp::new(c_spec, seed.wrapping_add(3));
+        let c_spec = dropout_critic_spec(obs_dim + act_dim, &params.hidden, params.activation, params.dropout, params.dropout_on_input);
+        let critics = TwinCritic::new(c_spec, [seed.wrapping_add(2), seed.wrapping_add(3)], params.critic_lr);
         let vae = Vae::new(
             obs_dim,
             act_dim,
@@ -146,129 +131,62 @@ impl Bear {
         );
         Bear {
             actor_opt: Adam::new(params.actor_lr as f32),
-            critic1_opt: Adam::new(params.critic_lr as f32),
-            critic2_opt: Adam::new(params.critic_lr as f32),
             lagrange_opt: Adam::new(params.lagrange_lr as f32),
             actor_target: actor.clone(),
-            critic1_target: critic1.clone(),
-            critic2_target: critic2.clone(),
             actor,
-            critic1,
-            critic2,
+            critics,
             vae,
             log_lagrange: 0.0,
             params,
-            obs_dim,
-            act_dim,
-            max_action,
-            rng: MaskRng::new(seed ^ 0xBEA),
-            steps: 0,
+            core: Core::new(obs_dim, act_dim, max_action, seed ^ 0xBEA),
         }
-    }
-
-    /// Updates done so far.
-    pub fn steps(&self) -> u64 {
-        self.steps
-    }
-
-    pub(crate) fn set_steps(&mut self, steps: u64) {
-        self.steps = steps;
-    }
-
-    /// Every optimiser with the name of what it trains (for checkpoints).
-    pub(crate) fn optimizers_mut(&mut self) -> Vec<(&'static str, &mut Adam)> {
-        let [enc, dec] = self.vae.optimizers_mut();
-        vec![
-            ("actor", &mut self.actor_opt),
-            ("critic1", &mut self.critic1_opt),
-            ("critic2", &mut self.critic2_opt),
-            ("log_lagrange", &mut self.lagrange_opt),
-            ("vae.encoder", enc),
-            ("vae.decoder", dec),
-        ]
-    }
-
-    /// The agent's generator (for checkpoints).
-    pub(crate) fn rng_mut(&mut self) -> &mut MaskRng {
-        &mut self.rng
     }
 
     fn policy_of(&self, net: &Mlp) -> Policy {
         Policy::TanhGaussian {
             net: net.clone(),
-            act_dim: self.act_dim,
-            max_action: self.max_action,
-        }
-    }
-
-    /// The acting policy (mean action).
-    pub fn policy(&self) -> Policy {
-        self.policy_of(&self.actor)
-    }
-
-    /// The networks the augmenter needs; `π'(s')` is the target policy's mean action.
-    pub fn snapshot(&self, version: u64, normalizer: Normalizer) -> CriticSnapshot {
-        CriticSnapshot {
-            version,
-            critic1: self.critic1.clone(),
-            critic2: self.critic2.clone(),
-            target_critic1: self.critic1_target.clone(),
-            target_critic2: self.critic2_target.clone(),
-            next_policy: self.policy_of(&self.actor_target),
-            normalizer,
-            gamma: self.params.gamma,
+            act_dim: self.core.act_dim,
+            max_action: self.core.max_action,
         }
     }
 
     /// One BEAR update.
-    pub fn update(&mut self, b: &Batch) -> UpdateStats {
-        let (n, od, ad) = (b.n, self.obs_dim, self.act_dim);
+    fn update_bear(&mut self, b: &Batch) -> UpdateStats {
+        let (n, od, ad) = (b.n, self.core.obs_dim, self.core.act_dim);
         let p = self.params.clone();
-        let m = self.max_action;
+        let m = self.core.max_action;
         let k = p.n_samples;
         let weights = if p.uncertainty_weighting {
             let policy = self.policy_of(&self.actor_target);
-            Some(uwac_weights(
-                [&self.critic1, &self.critic2, &self.critic1_target, &self.critic2_target],
-                policy,
-                p.gamma,
-                b,
-                p.uwac_mc_samples,
-                p.uwac_beta,
-                p.uwac_w_max,
-                &mut self.rng,
-            ))
+            let snap = self.critics.snapshot(0, policy, Normalizer::identity(od), p.gamma);
+            let spec = UwacSpec {
+                mc_samples: p.uwac_mc_samples,
+                beta: p.uwac_beta,
+                w_max: p.uwac_w_max,
+            };
+            Some(uwac_weights(&snap, b, &spec, &mut self.core.rng))
         } else {
             None
         };
-        let vae_loss = self.vae.train(&b.obs, &b.action, n, &mut self.rng);
+        let vae_loss = self.vae.train(&b.obs, &b.action, n, &mut self.core.rng);
 
         // Target: K samples of π' per next state, soft clipped double Q, max over samples.
         let raw_t = self.actor_target.forward(&b.next_obs, n, Pass::Mean);
-        let nxt = tanh_gaussian_sample(&raw_t, n, ad, k, m, &mut self.rng);
+        let nxt = tanh_gaussian_sample(&raw_t, n, ad, k, m, &mut self.core.rng);
         let rep = repeat_each(&b.next_obs, od, n, k);
         let xn = concat(&rep, od, &nxt.action, ad, n * k);
-        let (c1, c2) = (&self.critic1_target, &self.critic2_target);
-        let (tq1, tq2) = crate::nn::join(|| c1.forward(&xn, n * k, Pass::Mean), || c2.forward(&xn, n * k, Pass::Mean));
+        let (tq1, tq2) = self.critics.target_values(&xn, n * k);
         let target = soft_clipped_target(&tq1, &tq2, k, p.lmbda, p.gamma, b);
 
         let x = concat(&b.obs, od, &b.action, ad, n);
-        let (critic_loss, q_sum) = train_critics(
-            [&mut self.critic1, &mut self.critic2],
-            [&mut self.critic1_opt, &mut self.critic2_opt],
-            &x,
-            n,
-            &target,
-            weights.as_deref(),
-            &mut self.rng,
-        );
+        let (critic_loss, q_sum) = self.critics.train_td(&x, n, &target, weights.as_deref(), &mut self.core.rng);
 
         // Actor: Q of one sample plus the Lagrange-weighted MMD to the behaviour model.
         let rep_s = repeat_each(&b.obs, od, n, k);
-        let behaviour: Vec<f32> = self.vae.sample(&rep_s, n * k, &mut self.rng).iter().map(|a| a / m).collect();
+        let behaviour: Vec<f32> = self.vae.sample(&rep_s, n * k, &mut self.core.rng).iter().map(|a| a / m).collect();
         let lagrange = self.log_lagrange.exp();
-        let use_q = self.steps >= p.warmup_steps;
-        let (critic1, critic2, rng) = (&self.critic1, &self.critic2, &mut self.rng);
+        let use_q = self.core.steps >= p.warmup_steps;
+        let (critics, rng) = (&self.critics, &mut self.core.rng);
         let w_ref = weights.as_deref();
         let mut actor_loss = 0.0f64;
         let mut mmd_mean = 0.0f64;
@@ -298,7 +216,7 @@ impl Bear {
                     .flat_map(|i| s.action[i * k * ad..i * k * ad + ad].iter().copied())
                     .collect();
                 let xq = concat(&b.obs, od, &first, ad, n);
-                let (g, qmin) = min_q_action_grad([critic1, critic2], &xq, n, od, w_ref);
+                let (g, qmin) = critics.min_q_action_grad(&xq, n, od, w_ref);
                 for i in 0..n {
                     let w = w_ref.map_or(1.0, |w| w[i]) as f64;
                     actor_loss -= w * qmin[i] as f64 / n as f64;
@@ -319,9 +237,8 @@ impl Bear {
 
         let tau = p.tau as f32;
         self.actor_target.polyak_from(&self.actor, tau);
-        self.critic1_target.polyak_from(&self.critic1, tau);
-        self.critic2_target.polyak_from(&self.critic2, tau);
-        self.steps += 1;
+        self.critics.polyak(tau);
+        self.core.steps += 1;
         UpdateStats {
             critic_loss,
             actor_loss: Some(actor_loss),
@@ -333,5 +250,59 @@ impl Bear {
                 ("lagrange", lagrange as f64),
             ],
         }
+    }
+}
+
+impl Learner for Bear {
+    fn name(&self) -> &'static str {
+        "bear"
+    }
+
+    fn core(&self) -> &Core {
+        &self.core
+    }
+
+    fn core_mut(&mut self) -> &mut Core {
+        &mut self.core
+    }
+
+    fn update(&mut self, b: &Batch) -> UpdateStats {
+        self.update_bear(b)
+    }
+
+    /// `π'(s')` is the target policy's mean action.
+    fn snapshot(&self, version: u64, normalizer: Normalizer) -> CriticSnapshot {
+        self.critics.snapshot(version, self.policy_of(&self.actor_target), normalizer, self.params.gamma)
+    }
+
+    /// The mean action `M·tanh(μ(s))`.
+    fn policy(&self) -> Policy {
+        self.policy_of(&self.actor)
+    }
+
+    fn parts_mut(&mut self) -> Parts<'_> {
+        let (nets, opts) = self.critics.parts_mut();
+        let mut p = Parts {
+            nets: vec![("actor", &mut self.actor), ("target_actor", &mut self.actor_target)],
+            scalars: vec![("log_lagrange", &mut self.log_lagrange)],
+            optimizers: vec![("actor", &mut self.actor_opt)],
+        };
+        p.nets.extend(nets);
+        p.optimizers.extend(opts);
+        p.optimizers.push(("log_lagrange", &mut self.lagrange_opt));
+        let [(enc, enc_opt), (dec, dec_opt)] = self.vae.parts_mut();
+        p.nets.push(("vae.encoder", enc));
+        p.nets.push(("vae.decoder", dec));
+        p.optimizers.push(("vae.encoder", enc_opt));
+        p.optimizers.push(("vae.decoder", dec_opt));
+        p
+    }
+
+    fn clone_box(&self) -> Box<dyn Learner> {
+        Box::new(self.clone())
+    }
+
+    fn critic_hidden(&self) -> Vec<usize> {
+        self.critics.hidden()
     }
 }

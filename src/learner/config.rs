@@ -4,7 +4,11 @@ use serde::Deserialize;
 
 use crate::nn::Activation;
 
-use super::{BcqParams, BearParams, CqlParams, Kernel, Td3BcParams};
+use super::bcq::BcqParams;
+use super::bear::BearParams;
+use super::cql::CqlParams;
+use super::mmd::Kernel;
+use super::td3bc::Td3BcParams;
 
 /// Learner algorithm.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
@@ -31,7 +35,7 @@ impl Algo {
     }
 }
 
-/// `[learner]`: which learner and its hyperparameters (DESIGN §5).
+/// `[learner]`: which learner and its hyperparameters (CORL's settings by default).
 ///
 /// Keys shared by all learners come first. `actor_lr`, `critic_lr` and
 /// `hidden` default per learner: TD3+BC 3e-4/3e-4, 256-256 (CORL); CQL

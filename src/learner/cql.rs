@@ -21,15 +21,15 @@
 //! action `M·tanh(μ(s))` is what evaluation runs. `w = 1` unless UWAC weighting
 //! is on.
 
+use super::policy::Policy;
+use super::specs::{dropout_critic_spec, plain_spec};
+use super::snapshot::{uwac_weights, CriticSnapshot, UwacSpec};
+use super::tanh_gaussian::tanh_gaussian_sample;
+use super::twin::{clipped_target, mean_weight, td_grad, TwinCritic};
+use super::core::{Core, Learner, Parts, UpdateStats};
 use crate::nn::concat_rows as concat;
-use super::snapshot::CriticSnapshot;
-use crate::nn::{Activation, Adam, MaskRng, Mlp, Needs, Pass};
+use crate::nn::{repeat_each, Activation, Adam, MaskRng, Mlp, Needs, Pass};
 use crate::replay::{Batch, Normalizer};
-
-use super::common::{
-    for_both_critics, mean_weight, min_q_action_grad, plain_spec, repeat_each, tanh_gaussian_sample, td_grad, uwac_weights, Policy,
-};
-use super::UpdateStats;
 
 /// CQL hyperparameters (defaults: CORL).
 #[derive(Debug, Clone, PartialEq)]
@@ -89,24 +89,15 @@ impl Default for CqlParams {
 #[derive(Debug, Clone)]
 pub struct Cql {
     pub params: CqlParams,
-    pub obs_dim: usize,
-    pub act_dim: usize,
-    pub max_action: f32,
+    pub core: Core,
     /// Tanh-Gaussian policy: outputs `[μ | raw log σ]`.
     pub actor: Mlp,
-    pub critic1: Mlp,
-    pub critic2: Mlp,
-    pub critic1_target: Mlp,
-    pub critic2_target: Mlp,
+    pub critics: TwinCritic,
     pub log_alpha: f32,
     pub log_alpha_prime: f32,
     actor_opt: Adam,
-    critic1_opt: Adam,
-    critic2_opt: Adam,
     alpha_opt: Adam,
     alpha_prime_opt: Adam,
-    rng: MaskRng,
-    steps: u64,
 }
 
 impl Cql {
@@ -116,82 +107,17 @@ impl Cql {
             plain_spec(obs_dim, &params.hidden, 2 * act_dim, params.activation, None),
             seed.wrapping_add(1),
         );
-        let c_spec = super::common::dropout_critic_spec(
-            obs_dim + act_dim,
-            &params.hidden,
-            params.activation,
-            params.dropout,
-            params.dropout_on_input,
-        );
-        let critic1 = Mlp::new(c_spec.clone(), seed.wrapping_add(2));
-        let critic2 = Mlp::new(c_spec, seed.wrapping_add(3));
+        let c_spec = dropout_critic_spec(obs_dim + act_dim, &params.hidden, params.activation, params.dropout, params.dropout_on_input);
         Cql {
             actor_opt: Adam::new(params.actor_lr as f32),
-            critic1_opt: Adam::new(params.critic_lr as f32),
-            critic2_opt: Adam::new(params.critic_lr as f32),
             alpha_opt: Adam::new(params.actor_lr as f32),
             alpha_prime_opt: Adam::new(params.critic_lr as f32),
-            critic1_target: critic1.clone(),
-            critic2_target: critic2.clone(),
+            critics: TwinCritic::new(c_spec, [seed.wrapping_add(2), seed.wrapping_add(3)], params.critic_lr),
             actor,
-            critic1,
-            critic2,
             log_alpha: 0.0,
             log_alpha_prime: 0.0,
             params,
-            obs_dim,
-            act_dim,
-            max_action,
-            rng: MaskRng::new(seed ^ 0xC01),
-            steps: 0,
-        }
-    }
-
-    /// Updates done so far.
-    pub fn steps(&self) -> u64 {
-        self.steps
-    }
-
-    pub(crate) fn set_steps(&mut self, steps: u64) {
-        self.steps = steps;
-    }
-
-    /// Every optimiser with the name of what it trains (for checkpoints).
-    pub(crate) fn optimizers_mut(&mut self) -> Vec<(&'static str, &mut Adam)> {
-        vec![
-            ("actor", &mut self.actor_opt),
-            ("critic1", &mut self.critic1_opt),
-            ("critic2", &mut self.critic2_opt),
-            ("log_alpha", &mut self.alpha_opt),
-            ("log_alpha_prime", &mut self.alpha_prime_opt),
-        ]
-    }
-
-    /// The agent's generator (for checkpoints).
-    pub(crate) fn rng_mut(&mut self) -> &mut MaskRng {
-        &mut self.rng
-    }
-
-    /// The acting policy (mean action).
-    pub fn policy(&self) -> Policy {
-        Policy::TanhGaussian {
-            net: self.actor.clone(),
-            act_dim: self.act_dim,
-            max_action: self.max_action,
-        }
-    }
-
-    /// The networks the augmenter needs, stamped with `version`.
-    pub fn snapshot(&self, version: u64, normalizer: Normalizer) -> CriticSnapshot {
-        CriticSnapshot {
-            version,
-            critic1: self.critic1.clone(),
-            critic2: self.critic2.clone(),
-            target_critic1: self.critic1_target.clone(),
-            target_critic2: self.critic2_target.clone(),
-            next_policy: self.policy(),
-            normalizer,
-            gamma: self.params.gamma,
+            core: Core::new(obs_dim, act_dim, max_action, seed ^ 0xC01),
         }
     }
 
@@ -199,7 +125,7 @@ impl Cql {
     /// batch, with `K` fresh OOD samples of each kind (the quantity `L_cql` pushes down).
     pub fn conservative_gap(&mut self, critic_index: usize, b: &Batch) -> f64 {
         let x = self.critic_input(b);
-        let net = if critic_index == 0 { &self.critic1 } else { &self.critic2 };
+        let net = if critic_index == 0 { &self.critics.critic1 } else { &self.critics.critic2 };
         let q = net.forward(&x.rows, x.total, Pass::Mean);
         let (gap, _) = cql_term(&q, &x.log_density, b.n, self.params.n_actions, self.params.temperature);
         gap
@@ -208,16 +134,16 @@ impl Cql {
     /// The stacked critic input `[data; random; π(s); π(s')]` (all at `s`) and
     /// the log-density subtracted from each OOD row.
     fn critic_input(&mut self, b: &Batch) -> CriticRows {
-        let (n, od, ad, k, m) = (b.n, self.obs_dim, self.act_dim, self.params.n_actions, self.max_action);
+        let (n, od, ad, k, m) = (b.n, self.core.obs_dim, self.core.act_dim, self.params.n_actions, self.core.max_action);
         let rep = repeat_each(&b.obs, od, n, k);
         let rand: Vec<f32> = (0..n * k * ad)
-            .map(|_| ((2.0 * self.rng.uniform() - 1.0) as f32) * m)
+            .map(|_| ((2.0 * self.core.rng.uniform() - 1.0) as f32) * m)
             .collect();
         let log_u = -(ad as f32) * (2.0 * m).ln();
         let raw_s = self.actor.forward(&b.obs, n, Pass::Mean);
-        let cur = tanh_gaussian_sample(&raw_s, n, ad, k, m, &mut self.rng);
+        let cur = tanh_gaussian_sample(&raw_s, n, ad, k, m, &mut self.core.rng);
         let raw_next = self.actor.forward(&b.next_obs, n, Pass::Mean);
-        let nxt = tanh_gaussian_sample(&raw_next, n, ad, k, m, &mut self.rng);
+        let nxt = tanh_gaussian_sample(&raw_next, n, ad, k, m, &mut self.core.rng);
         let mut rows = concat(&b.obs, od, &b.action, ad, n);
         rows.extend(concat(&rep, od, &rand, ad, n * k));
         rows.extend(concat(&rep, od, &cur.action, ad, n * k));
@@ -232,37 +158,37 @@ impl Cql {
         }
     }
 
+    /// The UWAC spec of the `[learner]` table.
+    fn uwac(&self) -> UwacSpec {
+        UwacSpec {
+            mc_samples: self.params.uwac_mc_samples,
+            beta: self.params.uwac_beta,
+            w_max: self.params.uwac_w_max,
+        }
+    }
+
     /// One CQL update.
-    pub fn update(&mut self, b: &Batch) -> UpdateStats {
-        let (n, od, ad) = (b.n, self.obs_dim, self.act_dim);
+    fn update_cql(&mut self, b: &Batch) -> UpdateStats {
+        let (n, od, ad) = (b.n, self.core.obs_dim, self.core.act_dim);
         let p = self.params.clone();
-        let m = self.max_action;
+        let m = self.core.max_action;
         let weights = if p.uncertainty_weighting {
-            let policy = self.policy();
-            Some(uwac_weights(
-                [&self.critic1, &self.critic2, &self.critic1_target, &self.critic2_target],
-                policy,
-                p.gamma,
-                b,
-                p.uwac_mc_samples,
-                p.uwac_beta,
-                p.uwac_w_max,
-                &mut self.rng,
-            ))
+            let snap = self.snapshot(0, Normalizer::identity(od));
+            Some(uwac_weights(&snap, b, &self.uwac(), &mut self.core.rng))
         } else {
             None
         };
         let alpha = if p.auto_entropy { self.log_alpha.exp() } else { p.fixed_alpha as f32 };
 
         // Policy and temperature.
-        let (critic1, critic2, rng) = (&self.critic1, &self.critic2, &mut self.rng);
+        let (critics, rng) = (&self.critics, &mut self.core.rng);
         let mut actor_loss = 0.0f64;
         let mut mean_logp = 0.0f64;
         let w_ref = weights.as_deref();
         let actor_vjp = self.actor.vjp_for(Needs::Params, &b.obs, n, Pass::Mean, |raw| {
             let s = tanh_gaussian_sample(raw, n, ad, 1, m, rng);
             let x = concat(&b.obs, od, &s.action, ad, n);
-            let (dl_da, qmin) = min_q_action_grad([critic1, critic2], &x, n, od, w_ref);
+            let (dl_da, qmin) = critics.min_q_action_grad(&x, n, od, w_ref);
             let mut dl_dlogp = vec![0f32; n];
             for i in 0..n {
                 let w = w_ref.map_or(1.0, |w| w[i]);
@@ -284,13 +210,11 @@ impl Cql {
 
         // TD target from one policy sample at s'.
         let raw_next = self.actor.forward(&b.next_obs, n, Pass::Mean);
-        let nxt = tanh_gaussian_sample(&raw_next, n, ad, 1, m, &mut self.rng);
+        let nxt = tanh_gaussian_sample(&raw_next, n, ad, 1, m, &mut self.core.rng);
         let xn = concat(&b.next_obs, od, &nxt.action, ad, n);
-        let tq1 = self.critic1_target.forward(&xn, n, Pass::Mean);
-        let tq2 = self.critic2_target.forward(&xn, n, Pass::Mean);
-        let target: Vec<f32> = (0..n)
-            .map(|i| (b.reward[i] as f64 + p.gamma * b.not_done[i] as f64 * tq1[i].min(tq2[i]) as f64) as f32)
-            .collect();
+        let tq1 = self.critics.target1.forward(&xn, n, Pass::Mean);
+        let tq2 = self.critics.target2.forward(&xn, n, Pass::Mean);
+        let target = clipped_target(&tq1, &tq2, p.gamma, b);
 
         // Critics: TD + conservative term, trained with dropout.
         let rows = self.critic_input(b);
@@ -323,12 +247,7 @@ impl Cql {
             opt.step_grads(net, &v.param_grads);
             (loss, qs, gap)
         };
-        let ((l1, q_sum, g1), (l2, _, g2)) = for_both_critics(
-            [&mut self.critic1, &mut self.critic2],
-            [&mut self.critic1_opt, &mut self.critic2_opt],
-            &mut self.rng,
-            train,
-        );
+        let ((l1, q_sum, g1), (l2, _, g2)) = self.critics.for_both(&mut self.core.rng, train);
         let critic_loss = l1 + l2;
         let gaps = [g1, g2];
         if p.lagrange {
@@ -339,10 +258,8 @@ impl Cql {
             self.log_alpha_prime = la[0][0];
         }
         self.actor_opt.step_grads(&mut self.actor, &actor_vjp.param_grads);
-        let tau = p.tau as f32;
-        self.critic1_target.polyak_from(&self.critic1, tau);
-        self.critic2_target.polyak_from(&self.critic2, tau);
-        self.steps += 1;
+        self.critics.polyak(p.tau as f32);
+        self.core.steps += 1;
         UpdateStats {
             critic_loss,
             actor_loss: Some(actor_loss),
@@ -354,6 +271,60 @@ impl Cql {
                 ("alpha_prime", alpha_prime),
             ],
         }
+    }
+}
+
+impl Learner for Cql {
+    fn name(&self) -> &'static str {
+        "cql"
+    }
+
+    fn core(&self) -> &Core {
+        &self.core
+    }
+
+    fn core_mut(&mut self) -> &mut Core {
+        &mut self.core
+    }
+
+    fn update(&mut self, b: &Batch) -> UpdateStats {
+        self.update_cql(b)
+    }
+
+    /// `π'(s')` of the TD target is the acting policy's mean action.
+    fn snapshot(&self, version: u64, normalizer: Normalizer) -> CriticSnapshot {
+        self.critics.snapshot(version, self.policy(), normalizer, self.params.gamma)
+    }
+
+    /// The mean action `M·tanh(μ(s))`.
+    fn policy(&self) -> Policy {
+        Policy::TanhGaussian {
+            net: self.actor.clone(),
+            act_dim: self.core.act_dim,
+            max_action: self.core.max_action,
+        }
+    }
+
+    fn parts_mut(&mut self) -> Parts<'_> {
+        let (nets, opts) = self.critics.parts_mut();
+        let mut p = Parts {
+            nets: vec![("actor", &mut self.actor)],
+            scalars: vec![("log_alpha", &mut self.log_alpha), ("log_alpha_prime", &mut self.log_alpha_prime)],
+            optimizers: vec![("actor", &mut self.actor_opt)],
+        };
+        p.nets.extend(nets);
+        p.optimizers.extend(opts);
+        p.optimizers.push(("log_alpha", &mut self.alpha_opt));
+        p.optimizers.push(("log_alpha_prime", &mut self.alpha_prime_opt));
+        p
+    }
+
+    fn clone_box(&self) -> Box<dyn Learner> {
+        Box::new(self.clone())
+    }
+
+    fn critic_hidden(&self) -> Vec<usize> {
+        self.critics.hidden()
     }
 }
 

@@ -7,10 +7,10 @@
 //! learners rather than with the augmenters.
 
 use crate::error::Result;
-use crate::nn::{concat_rows, MaskRng, Mlp, Pass};
-use crate::replay::Normalizer;
+use crate::nn::{concat_rows, repeat_each, MaskRng, Mlp, Pass};
+use crate::replay::{Batch, Normalizer};
 
-use super::Policy;
+use super::policy::Policy;
 
 /// What the MC-dropout variance measures.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
@@ -90,6 +90,32 @@ impl CriticSnapshot {
     }
 }
 
+/// The rows an MC-dropout variance is estimated on: `n` transitions with
+/// normalised states.
+#[derive(Debug, Clone, Copy)]
+pub struct TdRows<'a> {
+    pub obs: &'a [f32],
+    pub action: &'a [f32],
+    pub reward: &'a [f32],
+    pub next_obs: &'a [f32],
+    pub not_done: &'a [f32],
+    pub n: usize,
+}
+
+impl<'a> TdRows<'a> {
+    /// Every row of a learner batch.
+    pub fn of(b: &'a Batch) -> Self {
+        TdRows {
+            obs: &b.obs,
+            action: &b.action,
+            reward: &b.reward,
+            next_obs: &b.next_obs,
+            not_done: &b.not_done,
+            n: b.n,
+        }
+    }
+}
+
 /// Per-row results of the uncertainty estimate.
 pub fn mc_variance(samples: &[f64], t: usize, rows: usize, sigma2: f64) -> Vec<f64> {
     // samples laid out [t][row]
@@ -113,26 +139,18 @@ fn repeat_rows(x: &[f32], times: usize) -> Vec<f32> {
     out
 }
 
-/// `Var` of Eq. 3 for `n` normalised rows, with `T = spec.mc_samples` passes.
-#[allow(clippy::too_many_arguments)]
-pub fn uncertainty(
-    snap: &CriticSnapshot,
-    spec: &McSpec,
-    obs_n: &[f32],
-    action: &[f32],
-    reward: &[f32],
-    next_obs_n: &[f32],
-    not_done: &[f32],
-    n: usize,
-    rng: &mut MaskRng,
-) -> Vec<f64> {
-    let (x, c1, c2) = mc_input(snap, spec, obs_n, action, next_obs_n, n, rng);
+/// `Var` of Eq. 3 for `rows`, with `T = spec.mc_samples` passes.
+pub fn uncertainty(snap: &CriticSnapshot, spec: &McSpec, rows: TdRows, rng: &mut MaskRng) -> Vec<f64> {
+    let n = rows.n;
+    let (x, c1, c2) = mc_input(snap, spec, rows, rng);
     let t = spec.mc_samples;
     let stacked = repeat_rows(&x, t);
     let q1 = c1.forward(&stacked, n * t, Pass::Stochastic(rng));
     let q2 = c2.forward(&stacked, n * t, Pass::Stochastic(rng));
     // laid out [t][row]
-    let samples: Vec<f64> = (0..n * t).map(|k| td_sample(spec, snap.gamma, q1[k], q2[k], reward[k % n], not_done[k % n])).collect();
+    let samples: Vec<f64> = (0..n * t)
+        .map(|k| td_sample(spec, snap.gamma, q1[k], q2[k], rows.reward[k % n], rows.not_done[k % n]))
+        .collect();
     mc_variance(&samples, t, n, spec.sigma2)
 }
 
@@ -146,24 +164,13 @@ pub fn uncertainty(
 /// gives the records of one unsharded run. (BCQ's policy samples its
 /// candidate actions from a generator seeded by `key` and `row0`, so only
 /// BCQ's rows depend on how they were batched.)
-#[allow(clippy::too_many_arguments)]
-pub fn uncertainty_keyed(
-    snap: &CriticSnapshot,
-    spec: &McSpec,
-    obs_n: &[f32],
-    action: &[f32],
-    reward: &[f32],
-    next_obs_n: &[f32],
-    not_done: &[f32],
-    n: usize,
-    key: u64,
-    row0: usize,
-) -> Vec<f64> {
+pub fn uncertainty_keyed(snap: &CriticSnapshot, spec: &McSpec, rows: TdRows, key: u64, row0: usize) -> Vec<f64> {
+    let n = rows.n;
     let mut rng = MaskRng::new(key ^ (row0 as u64).wrapping_mul(0xD6E8_FEB8_6659_FD93));
-    let (x, c1, c2) = mc_input(snap, spec, obs_n, action, next_obs_n, n, &mut rng);
+    let (x, c1, c2) = mc_input(snap, spec, rows, &mut rng);
     let t = spec.mc_samples;
     let width = x.len() / n.max(1);
-    let stacked = super::common::repeat_each(&x, width, n, t);
+    let stacked = repeat_each(&x, width, n, t);
     let keyed = |salt: u64| Pass::Keyed {
         key: crate::nn::split_key(key, salt),
         row0: row0 * t,
@@ -175,31 +182,22 @@ pub fn uncertainty_keyed(
         .map(|k| {
             let (ti, i) = (k / n, k % n);
             let j = i * t + ti;
-            td_sample(spec, snap.gamma, q1[j], q2[j], reward[i], not_done[i])
+            td_sample(spec, snap.gamma, q1[j], q2[j], rows.reward[i], rows.not_done[i])
         })
         .collect();
     mc_variance(&samples, t, n, spec.sigma2)
 }
 
 /// The critics' input rows and the two critics Eq. 3 passes them through.
-#[allow(clippy::too_many_arguments)]
-fn mc_input<'a>(
-    snap: &'a CriticSnapshot,
-    spec: &McSpec,
-    obs_n: &[f32],
-    action: &[f32],
-    next_obs_n: &[f32],
-    n: usize,
-    rng: &mut MaskRng,
-) -> (Vec<f32>, &'a Mlp, &'a Mlp) {
-    let od = snap.normalizer.mean.len();
+fn mc_input<'a>(snap: &'a CriticSnapshot, spec: &McSpec, rows: TdRows, rng: &mut MaskRng) -> (Vec<f32>, &'a Mlp, &'a Mlp) {
+    let (n, od) = (rows.n, snap.normalizer.mean.len());
     let ad = snap.next_policy.act_dim();
     match spec.of {
         UncertaintyOf::Target => {
-            let next_a = snap.next_policy.act(next_obs_n, n, rng);
-            (concat_rows(next_obs_n, od, &next_a, ad, n), &snap.target_critic1, &snap.target_critic2)
+            let next_a = snap.next_policy.act(rows.next_obs, n, rng);
+            (concat_rows(rows.next_obs, od, &next_a, ad, n), &snap.target_critic1, &snap.target_critic2)
         }
-        UncertaintyOf::Q => (concat_rows(obs_n, od, action, ad, n), &snap.critic1, &snap.critic2),
+        UncertaintyOf::Q => (concat_rows(rows.obs, od, rows.action, ad, n), &snap.critic1, &snap.critic2),
     }
 }
 
@@ -209,5 +207,37 @@ fn td_sample(spec: &McSpec, gamma: f64, q1: f32, q2: f32, reward: f32, not_done:
     match spec.of {
         UncertaintyOf::Target => reward as f64 + gamma * not_done as f64 * q,
         UncertaintyOf::Q => q,
+    }
+}
+
+/// UWAC's weighting (Wu et al. 2021): `T` passes of the TD target and the
+/// clamp of `β / Var`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct UwacSpec {
+    pub mc_samples: usize,
+    pub beta: f64,
+    pub w_max: f64,
+}
+
+/// UWAC weights `clamp(β / Var, 0, w_max)` for a batch, with `Var` the
+/// MC-dropout variance of the TD target of `snap` (its normaliser is not
+/// used: the batch's states are normalised already).
+pub fn uwac_weights(snap: &CriticSnapshot, b: &Batch, spec: &UwacSpec, rng: &mut MaskRng) -> Vec<f32> {
+    uwac_weights_and_vars(snap, b, spec, rng).0
+}
+
+/// [`uwac_weights`] and the variances they came from.
+pub fn uwac_weights_and_vars(snap: &CriticSnapshot, b: &Batch, spec: &UwacSpec, rng: &mut MaskRng) -> (Vec<f32>, Vec<f64>) {
+    let vars = uncertainty(snap, &McSpec::target(spec.mc_samples), TdRows::of(b), rng);
+    let w = vars.iter().map(|&v| uwac_weight(v, spec.beta, spec.w_max) as f32).collect();
+    (w, vars)
+}
+
+/// UWAC weight `clamp(β / Var, 0, w_max)`.
+pub fn uwac_weight(var: f64, beta: f64, w_max: f64) -> f64 {
+    if var <= 0.0 {
+        w_max
+    } else {
+        (beta / var).clamp(0.0, w_max)
     }
 }

@@ -31,12 +31,14 @@
 
 use std::path::Path;
 
-use crate::nn::concat_rows as concat;
-use super::snapshot::{self, CriticSnapshot, McSpec};
-use super::common::{mean_weight, train_critics, uwac_weight, Policy};
-use super::UpdateStats;
+use super::policy::Policy;
+use super::snapshot::{uwac_weights_and_vars, CriticSnapshot, UwacSpec};
+use super::specs::dropout_critic_spec;
+use super::twin::{clipped_target, mean_weight, TwinCritic};
+use super::core::{Core, Learner, Parts, UpdateStats};
 use crate::error::{Error, Result};
-use crate::nn::{Activation, Adam, Checkpoint, MaskRng, Mlp, MlpSpec, Needs, Pass};
+use crate::nn::concat_rows as concat;
+use crate::nn::{Activation, Adam, Checkpoint, Mlp, MlpSpec, Needs, Pass};
 use crate::replay::{Batch, Normalizer};
 
 /// TD3+BC hyperparameters (defaults: CORL).
@@ -130,20 +132,11 @@ impl Td3BcParams {
 #[derive(Debug, Clone)]
 pub struct Td3Bc {
     pub params: Td3BcParams,
-    pub obs_dim: usize,
-    pub act_dim: usize,
-    pub max_action: f32,
+    pub core: Core,
     pub actor: Mlp,
     pub actor_target: Mlp,
-    pub critic1: Mlp,
-    pub critic2: Mlp,
-    pub critic1_target: Mlp,
-    pub critic2_target: Mlp,
+    pub critics: TwinCritic,
     actor_opt: Adam,
-    critic1_opt: Adam,
-    critic2_opt: Adam,
-    rng: MaskRng,
-    steps: u64,
 }
 
 /// Actor network shape (no dropout) for the given dims.
@@ -161,7 +154,7 @@ pub fn actor_spec(params: &Td3BcParams, obs_dim: usize, act_dim: usize, max_acti
 
 /// Critic network shape (MC dropout) for the given dims.
 pub fn critic_spec(params: &Td3BcParams, obs_dim: usize, act_dim: usize) -> MlpSpec {
-    super::common::dropout_critic_spec(obs_dim + act_dim, &params.hidden, params.activation, params.dropout, params.dropout_on_input)
+    dropout_critic_spec(obs_dim + act_dim, &params.hidden, params.activation, params.dropout, params.dropout_on_input)
 }
 
 impl Td3Bc {
@@ -170,100 +163,47 @@ impl Td3Bc {
         let a_spec = actor_spec(&params, obs_dim, act_dim, max_action);
         let c_spec = critic_spec(&params, obs_dim, act_dim);
         let actor = Mlp::new(a_spec, seed.wrapping_add(1));
-        let critic1 = Mlp::new(c_spec.clone(), seed.wrapping_add(2));
-        let critic2 = Mlp::new(c_spec, seed.wrapping_add(3));
         Td3Bc {
             actor_opt: Adam::new(params.actor_lr as f32),
-            critic1_opt: Adam::new(params.critic_lr as f32),
-            critic2_opt: Adam::new(params.critic_lr as f32),
             actor_target: actor.clone(),
-            critic1_target: critic1.clone(),
-            critic2_target: critic2.clone(),
             actor,
-            critic1,
-            critic2,
+            critics: TwinCritic::new(c_spec, [seed.wrapping_add(2), seed.wrapping_add(3)], params.critic_lr),
             params,
-            obs_dim,
-            act_dim,
-            max_action,
-            rng: MaskRng::new(seed ^ 0xA11CE),
-            steps: 0,
+            core: Core::new(obs_dim, act_dim, max_action, seed ^ 0xA11CE),
         }
     }
 
-    /// Updates done so far.
-    pub fn steps(&self) -> u64 {
-        self.steps
-    }
-
-    pub(crate) fn set_steps(&mut self, steps: u64) {
-        self.steps = steps;
-    }
-
-    /// Every optimiser with the name of what it trains (for checkpoints).
-    pub(crate) fn optimizers_mut(&mut self) -> Vec<(&'static str, &mut Adam)> {
-        vec![
-            ("actor", &mut self.actor_opt),
-            ("critic1", &mut self.critic1_opt),
-            ("critic2", &mut self.critic2_opt),
-        ]
-    }
-
-    /// The agent's generator (for checkpoints).
-    pub(crate) fn rng_mut(&mut self) -> &mut MaskRng {
-        &mut self.rng
-    }
-
-    /// The acting policy.
-    pub fn policy(&self) -> Policy {
-        Policy::Deterministic(self.actor.clone())
-    }
-
-    /// UWAC weights `clamp(β / Var, 0, w_max)` for a batch.
+    /// UWAC weights `clamp(β / Var, 0, w_max)` for a batch, and the variances.
     pub fn uwac_weights(&mut self, b: &Batch) -> (Vec<f32>, Vec<f64>) {
-        let snap = self.snapshot(0, Normalizer::identity(self.obs_dim));
-        let p = McSpec::target(self.params.uwac_mc_samples);
-        let vars = snapshot::uncertainty(
-            &snap, &p, &b.obs, &b.action, &b.reward, &b.next_obs, &b.not_done, b.n, &mut self.rng,
-        );
-        let w = vars
-            .iter()
-            .map(|&v| uwac_weight(v, self.params.uwac_beta, self.params.uwac_w_max) as f32)
-            .collect();
-        (w, vars)
-    }
-
-    /// One TD3+BC update (on the fast network path unless the dfdx backend
-    /// is selected, which runs the same update on dfdx's tape).
-    pub fn update(&mut self, b: &Batch) -> UpdateStats {
-        match crate::nn::backend() {
-            crate::nn::Backend::Fast => self.update_fast(b),
-            crate::nn::Backend::Dfdx => self.update_graph(b),
-        }
+        let snap = self.snapshot(0, Normalizer::identity(self.core.obs_dim));
+        let spec = UwacSpec {
+            mc_samples: self.params.uwac_mc_samples,
+            beta: self.params.uwac_beta,
+            w_max: self.params.uwac_w_max,
+        };
+        uwac_weights_and_vars(&snap, b, &spec, &mut self.core.rng)
     }
 
     /// The TD target with policy smoothing (mean passes), shared by both paths.
     fn td_target(&mut self, b: &Batch) -> Vec<f32> {
-        let (n, od, ad) = (b.n, self.obs_dim, self.act_dim);
+        let (n, od, ad) = (b.n, self.core.obs_dim, self.core.act_dim);
         let p = &self.params;
+        let max_action = self.core.max_action;
         let mut next_a = self.actor_target.forward(&b.next_obs, n, Pass::Mean);
         for v in next_a.iter_mut() {
-            let m = self.max_action as f64;
-            let noise = m * (p.policy_noise * self.rng.normal()).clamp(-p.noise_clip, p.noise_clip);
-            *v = (*v + noise as f32).clamp(-self.max_action, self.max_action);
+            let m = max_action as f64;
+            let noise = m * (p.policy_noise * self.core.rng.normal()).clamp(-p.noise_clip, p.noise_clip);
+            *v = (*v + noise as f32).clamp(-max_action, max_action);
         }
         let xn = concat(&b.next_obs, od, &next_a, ad, n);
-        let (c1, c2) = (&self.critic1_target, &self.critic2_target);
-        let (tq1, tq2) = crate::nn::join(|| c1.forward(&xn, n, Pass::Mean), || c2.forward(&xn, n, Pass::Mean));
-        (0..n)
-            .map(|i| (b.reward[i] as f64 + p.gamma * b.not_done[i] as f64 * tq1[i].min(tq2[i]) as f64) as f32)
-            .collect()
+        let (tq1, tq2) = self.critics.target_values(&xn, n);
+        clipped_target(&tq1, &tq2, p.gamma, b)
     }
 
     /// The update through [`Mlp::vjp`]: hand-derived loss gradients, one
     /// forward and one backward per network.
     fn update_fast(&mut self, b: &Batch) -> UpdateStats {
-        let (n, od, ad) = (b.n, self.obs_dim, self.act_dim);
+        let (n, od, ad) = (b.n, self.core.obs_dim, self.core.act_dim);
         let p = self.params.clone();
         let weights = if p.uncertainty_weighting {
             Some(self.uwac_weights(b).0)
@@ -272,20 +212,13 @@ impl Td3Bc {
         };
         let target = self.td_target(b);
         let x = concat(&b.obs, od, &b.action, ad, n);
-        let (critic_loss, q_sum) = train_critics(
-            [&mut self.critic1, &mut self.critic2],
-            [&mut self.critic1_opt, &mut self.critic2_opt],
-            &x,
-            n,
-            &target,
-            weights.as_deref(),
-            &mut self.rng,
-        );
+        let (critic_loss, q_sum) = self.critics.train_td(&x, n, &target, weights.as_deref(), &mut self.core.rng);
 
         let mut actor_loss = None;
-        self.steps += 1;
-        if self.steps % p.policy_delay == 0 {
-            let critic1 = &self.critic1;
+        self.core.steps += 1;
+        if self.core.steps % p.policy_delay == 0 {
+            let critic1 = &self.critics.critic1;
+            let max_action = self.core.max_action;
             let w_ref = weights.as_deref();
             let mut loss = 0.0f64;
             let v = self.actor.vjp_for(Needs::Params, &b.obs, n, Pass::Mean, |pi| {
@@ -308,7 +241,7 @@ impl Td3Bc {
                         .collect()
                 });
                 // (π − a)²/M²: normalised action units.
-                let m2 = self.max_action * self.max_action;
+                let m2 = max_action * max_action;
                 let scale = if p.behavior_cloning { 2.0 / ((n * ad) as f32 * m2) } else { 0.0 };
                 let mut bc = 0.0f64;
                 let g: Vec<f32> = (0..n * ad)
@@ -328,8 +261,7 @@ impl Td3Bc {
             self.actor_opt.step_grads(&mut self.actor, &v.param_grads);
             let tau = p.tau as f32;
             self.actor_target.polyak_from(&self.actor, tau);
-            self.critic1_target.polyak_from(&self.critic1, tau);
-            self.critic2_target.polyak_from(&self.critic2, tau);
+            self.critics.polyak(tau);
         }
         UpdateStats {
             critic_loss,
@@ -342,7 +274,7 @@ impl Td3Bc {
 
     /// The update on dfdx's tape (the reference path).
     fn update_graph(&mut self, b: &Batch) -> UpdateStats {
-        let (n, od, ad) = (b.n, self.obs_dim, self.act_dim);
+        let (n, od, ad) = (b.n, self.core.obs_dim, self.core.act_dim);
         let p = self.params.clone();
         let weights = if p.uncertainty_weighting {
             Some(self.uwac_weights(b).0)
@@ -359,13 +291,9 @@ impl Td3Bc {
         let mut critic_loss = 0.0;
         let mut q_sum = 0.0;
         for which in 0..2 {
-            let (net, opt) = if which == 0 {
-                (&mut self.critic1, &mut self.critic1_opt)
-            } else {
-                (&mut self.critic2, &mut self.critic2_opt)
-            };
+            let (net, opt) = self.critics.pair_mut(which);
             let g = net.graph_input(&x, n, od + ad);
-            let q = net.forward_graph(g, Pass::Stochastic(&mut self.rng));
+            let q = net.forward_graph(g, Pass::Stochastic(&mut self.core.rng));
             if which == 0 {
                 q_sum = q.values().iter().map(|&v| v as f64).sum::<f64>();
             }
@@ -376,14 +304,14 @@ impl Td3Bc {
         }
 
         let mut actor_loss = None;
-        self.steps += 1;
-        if self.steps % p.policy_delay == 0 {
+        self.core.steps += 1;
+        if self.core.steps % p.policy_delay == 0 {
             let s = self.actor.graph_input(&b.obs, n, od);
             let pi = self.actor.forward_graph(s, Pass::Mean);
-            let m2 = self.max_action * self.max_action;
+            let m2 = self.core.max_action * self.core.max_action;
             let bc = pi.branch().weighted_mse(&b.action, None).scale(1.0 / m2);
             let s2 = self.actor.graph_input(&b.obs, n, od);
-            let q = self.critic1.forward_graph(s2.concat(pi), Pass::Mean);
+            let q = self.critics.critic1.forward_graph(s2.concat(pi), Pass::Mean);
             let qv = q.values();
             let mean_abs = qv.iter().map(|v| v.abs() as f64).sum::<f64>() / n as f64;
             let loss = if p.behavior_cloning {
@@ -398,8 +326,7 @@ impl Td3Bc {
 
             let tau = p.tau as f32;
             self.actor_target.polyak_from(&self.actor, tau);
-            self.critic1_target.polyak_from(&self.critic1, tau);
-            self.critic2_target.polyak_from(&self.critic2, tau);
+            self.critics.polyak(tau);
         }
         UpdateStats {
             critic_loss,
@@ -410,31 +337,19 @@ impl Td3Bc {
         }
     }
 
-    /// The networks the augmenter needs, stamped with `version`.
-    pub fn snapshot(&self, version: u64, normalizer: Normalizer) -> CriticSnapshot {
-        CriticSnapshot {
-            version,
-            critic1: self.critic1.clone(),
-            critic2: self.critic2.clone(),
-            target_critic1: self.critic1_target.clone(),
-            target_critic2: self.critic2_target.clone(),
-            next_policy: Policy::Deterministic(self.actor_target.clone()),
-            normalizer,
-            gamma: self.params.gamma,
-        }
-    }
-
     /// Saves all networks, the normalisation and the metadata needed to rebuild them.
     pub fn save(&self, path: &Path, normalizer: &Normalizer, extra: &[(&str, String)]) -> Result<()> {
         let mut ck = Checkpoint::new();
+        let c = &self.critics;
+        let od = self.core.obs_dim;
         ck.push_net("actor", &self.actor);
-        ck.push_net("critic1", &self.critic1);
-        ck.push_net("critic2", &self.critic2);
+        ck.push_net("critic1", &c.critic1);
+        ck.push_net("critic2", &c.critic2);
         ck.push_net("target_actor", &self.actor_target);
-        ck.push_net("target_critic1", &self.critic1_target);
-        ck.push_net("target_critic2", &self.critic2_target);
-        ck.push("obs_mean", vec![self.obs_dim], normalizer.mean.clone());
-        ck.push("obs_std", vec![self.obs_dim], normalizer.std.clone());
+        ck.push_net("target_critic1", &c.target1);
+        ck.push_net("target_critic2", &c.target2);
+        ck.push("obs_mean", vec![od], normalizer.mean.clone());
+        ck.push("obs_std", vec![od], normalizer.std.clone());
         let hidden = self
             .params
             .hidden
@@ -447,12 +362,12 @@ impl Td3Bc {
         md.insert("activation".into(), self.params.activation.name().into());
         md.insert("dropout".into(), self.params.dropout.to_string());
         md.insert("dropout_on_input".into(), self.params.dropout_on_input.to_string());
-        md.insert("obs_dim".into(), self.obs_dim.to_string());
-        md.insert("act_dim".into(), self.act_dim.to_string());
+        md.insert("obs_dim".into(), od.to_string());
+        md.insert("act_dim".into(), self.core.act_dim.to_string());
         md.insert("hidden".into(), hidden);
-        md.insert("max_action".into(), self.max_action.to_string());
+        md.insert("max_action".into(), self.core.max_action.to_string());
         md.insert("gamma".into(), self.params.gamma.to_string());
-        md.insert("learner_steps".into(), self.steps.to_string());
+        md.insert("learner_steps".into(), self.core.steps.to_string());
         md.insert("uada.schema_version".into(), crate::data::schema::SCHEMA_VERSION.to_string());
         for (k, v) in extra {
             md.insert((*k).to_string(), v.clone());
@@ -502,16 +417,68 @@ impl Td3Bc {
         };
         let mut agent = Td3Bc::new(params, obs_dim, act_dim, max_action, 0);
         agent.actor.load_named("actor", &ck)?;
-        agent.critic1.load_named("critic1", &ck)?;
-        agent.critic2.load_named("critic2", &ck)?;
         agent.actor_target.load_named("target_actor", &ck)?;
-        agent.critic1_target.load_named("target_critic1", &ck)?;
-        agent.critic2_target.load_named("target_critic2", &ck)?;
-        agent.steps = ck.meta_parse("learner_steps").unwrap_or(0);
+        for (name, net) in agent.critics.parts_mut().0 {
+            net.load_named(name, &ck)?;
+        }
+        agent.core.steps = ck.meta_parse("learner_steps").unwrap_or(0);
         let normalizer = Normalizer {
             mean: ck.tensor("obs_mean", &[obs_dim])?,
             std: ck.tensor("obs_std", &[obs_dim])?,
         };
         Ok((agent, normalizer, ck))
+    }
+}
+
+impl Learner for Td3Bc {
+    fn name(&self) -> &'static str {
+        "td3bc"
+    }
+
+    fn core(&self) -> &Core {
+        &self.core
+    }
+
+    fn core_mut(&mut self) -> &mut Core {
+        &mut self.core
+    }
+
+    /// One TD3+BC update (on the fast network path unless the dfdx backend
+    /// is selected, which runs the same update on dfdx's tape).
+    fn update(&mut self, b: &Batch) -> UpdateStats {
+        match crate::nn::backend() {
+            crate::nn::Backend::Fast => self.update_fast(b),
+            crate::nn::Backend::Dfdx => self.update_graph(b),
+        }
+    }
+
+    /// `π'(s')` of the TD target is the target actor (no smoothing noise).
+    fn snapshot(&self, version: u64, normalizer: Normalizer) -> CriticSnapshot {
+        let next = Policy::Deterministic(self.actor_target.clone());
+        self.critics.snapshot(version, next, normalizer, self.params.gamma)
+    }
+
+    fn policy(&self) -> Policy {
+        Policy::Deterministic(self.actor.clone())
+    }
+
+    fn parts_mut(&mut self) -> Parts<'_> {
+        let (nets, opts) = self.critics.parts_mut();
+        let mut p = Parts {
+            nets: vec![("actor", &mut self.actor), ("target_actor", &mut self.actor_target)],
+            scalars: Vec::new(),
+            optimizers: vec![("actor", &mut self.actor_opt)],
+        };
+        p.nets.extend(nets);
+        p.optimizers.extend(opts);
+        p
+    }
+
+    fn clone_box(&self) -> Box<dyn Learner> {
+        Box::new(self.clone())
+    }
+
+    fn critic_hidden(&self) -> Vec<usize> {
+        self.critics.hidden()
     }
 }

@@ -1,6 +1,7 @@
 //! Adam (Kingma & Ba), as `torch.optim.Adam`, updating parameters in place.
 
-use super::{GradientSet, Mlp};
+use super::dfdx::tensors::GradientSet;
+use super::mlp::Mlp;
 
 /// Adam (Kingma & Ba) over one network's parameters, as `torch.optim.Adam`.
 #[derive(Debug, Clone)]

@@ -23,7 +23,8 @@
 //! path and the backward passes all take their masks from here, so they
 //! agree exactly.
 
-use super::MaskRng;
+use super::rng::MaskRng;
+use super::spec::Pass;
 
 /// Columns per hash group (one AVX-512 register of 32-bit hashes covers
 /// 32 columns: the low halves give the first 16, the high halves the rest).
@@ -82,10 +83,10 @@ impl PassMask {
 
     /// The masks a forward pass of a network with dropout rate `p` uses
     /// (`None` for a mean pass or `p = 0`; a stochastic pass draws its key).
-    pub fn of(pass: &mut super::Pass<'_>, p: f32) -> Option<Self> {
+    pub fn of(pass: &mut Pass<'_>, p: f32) -> Option<Self> {
         match pass {
-            super::Pass::Stochastic(rng) if p > 0.0 => Some(Self::draw(rng, p)),
-            super::Pass::Keyed { key, row0 } if p > 0.0 => Some(Self::keyed(*key, *row0, p)),
+            Pass::Stochastic(rng) if p > 0.0 => Some(Self::draw(rng, p)),
+            Pass::Keyed { key, row0 } if p > 0.0 => Some(Self::keyed(*key, *row0, p)),
             _ => None,
         }
     }
@@ -116,7 +117,7 @@ impl PassMask {
     pub fn fill(&self, layer: usize, width: usize, row0: usize, out: &mut [f32]) {
         let k = self.layer(layer);
         #[cfg(target_arch = "x86_64")]
-        if super::sgemm::available() {
+        if super::cpu::avx512() {
             // SAFETY: AVX-512F is present (checked at run time).
             unsafe { fill_avx512(self, k, width, self.row0 + row0, out) };
             return;
@@ -163,7 +164,7 @@ fn fill_scalar(m: &PassMask, k: LayerKey, width: usize, row0: usize, out: &mut [
 pub(super) mod simd {
     use std::arch::x86_64::*;
 
-    use super::LayerKey;
+    use crate::nn::mask::LayerKey;
 
     #[inline]
     #[target_feature(enable = "avx512f")]

@@ -2,7 +2,7 @@
 //! ([`super::sgemm`]) where the CPU has it, the `gemm` crate elsewhere,
 //! on the current rayon pool unless a [`join`] half keeps it serial.
 
-use super::{backend, with_backend, Backend};
+use super::backend::{backend, with_backend, Backend};
 
 /// Operand layouts of [`gemm_into`] (all buffers row-major).
 #[derive(Clone, Copy)]

@@ -8,10 +8,12 @@ use rand::{Rng, SeedableRng};
 
 use crate::error::Result;
 
-use super::dfdx::DfdxParams;
+use super::dfdx::tensors::DfdxParams;
 use super::mask::PassMask;
 use super::matmul::{gemm_into, gemm_then, Epilogue, Layout};
-use super::{backend, Activation, Backend, Checkpoint, MlpSpec, Needs, Pass, Vjp};
+use super::backend::{backend, Backend};
+use super::safetensors::Checkpoint;
+use super::spec::{Activation, MlpSpec, Needs, Pass, Vjp};
 
 /// A multi-layer perceptron with runtime widths.
 #[derive(Clone, Debug)]
@@ -416,5 +418,12 @@ impl Mlp {
         }
         self.set_params(&params);
         Ok(())
+    }
+}
+
+impl Checkpoint {
+    /// Adds every tensor of `net` under `prefix` (`prefix.layers.0.weight`, …).
+    pub fn push_net(&mut self, prefix: &str, net: &Mlp) {
+        self.extend(net.named_tensors(prefix));
     }
 }

@@ -1,5 +1,8 @@
 //! The generator of noise, sampling and MC-dropout mask keys (xoshiro256++).
 
+use rand_xoshiro::rand_core::{RngCore, SeedableRng};
+use rand_xoshiro::Xoshiro256PlusPlus;
+
 /// A key derived from `key` and `salt` (SplitMix64's finaliser of their
 /// mix): unrelated keys for the parts of one keyed computation.
 pub fn split_key(key: u64, salt: u64) -> u64 {
@@ -9,53 +12,51 @@ pub fn split_key(key: u64, salt: u64) -> u64 {
     x ^ (x >> 31)
 }
 
-/// Fast generator for noise, sampling and the keys of dropout masks
-/// (xoshiro256++); the masks themselves are hashed from a key and each
+/// The generator of noise, sampling and the keys of dropout masks:
+/// `rand_xoshiro`'s xoshiro256++, seeded by SplitMix64 from a `u64`, with
+/// the conversions below (53-bit uniforms, Box–Muller normals, Lemire's
+/// bounded integers). The masks themselves are hashed from a key and each
 /// element's position ([`super::mask`]).
+///
+/// The normal is Box–Muller rather than `rand_distr`'s ziggurat: every
+/// committed result and every `--deterministic` run's bytes come from this
+/// stream, which the ziggurat would change. The `rng` bench
+/// (`cargo bench --bench stages -- rng`) measures both.
 #[derive(Debug, Clone)]
 pub struct MaskRng {
-    s: [u64; 4],
+    inner: Xoshiro256PlusPlus,
 }
 
 impl MaskRng {
     /// Seeds the generator (SplitMix64 expansion of `seed`).
     pub fn new(seed: u64) -> Self {
-        let mut z = seed;
-        let mut next = || {
-            z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
-            let mut x = z;
-            x = (x ^ (x >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-            x = (x ^ (x >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-            x ^ (x >> 31)
-        };
-        MaskRng {
-            s: [next(), next(), next(), next()],
-        }
+        MaskRng { inner: Xoshiro256PlusPlus::seed_from_u64(seed) }
     }
 
-    /// The generator's whole state (for checkpoints).
+    /// The generator's whole state (for checkpoints): xoshiro's four words,
+    /// read through its serde form.
     pub fn state(&self) -> [u64; 4] {
-        self.s
+        #[derive(serde::Deserialize)]
+        struct Words {
+            s: [u64; 4],
+        }
+        let v = serde_json::to_value(&self.inner).expect("xoshiro's state serialises");
+        serde_json::from_value::<Words>(v).expect("xoshiro's serde form is its four words").s
     }
 
     /// A generator continuing from a saved [`MaskRng::state`].
     pub fn from_state(s: [u64; 4]) -> Self {
-        MaskRng { s }
+        let mut seed = [0u8; 32];
+        for (chunk, w) in seed.chunks_exact_mut(8).zip(s) {
+            chunk.copy_from_slice(&w.to_le_bytes());
+        }
+        MaskRng { inner: Xoshiro256PlusPlus::from_seed(seed) }
     }
 
     /// Next 64 random bits.
     #[inline]
     pub fn next_u64(&mut self) -> u64 {
-        let s = &mut self.s;
-        let result = (s[0].wrapping_add(s[3])).rotate_left(23).wrapping_add(s[0]);
-        let t = s[1] << 17;
-        s[2] ^= s[0];
-        s[3] ^= s[1];
-        s[1] ^= s[2];
-        s[0] ^= s[3];
-        s[2] ^= t;
-        s[3] = s[3].rotate_left(45);
-        result
+        self.inner.next_u64()
     }
 
     /// Uniform in [0, 1).

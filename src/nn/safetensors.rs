@@ -5,8 +5,6 @@ use std::path::Path;
 
 use crate::error::{Error, Result};
 
-use super::Mlp;
-
 /// A safetensors checkpoint being written or read.
 #[derive(Debug, Default)]
 pub struct Checkpoint {
@@ -27,9 +25,10 @@ impl Checkpoint {
         self.tensors.push((name.into(), shape, data));
     }
 
-    /// Adds every tensor of `net` under `prefix`.
-    pub fn push_net(&mut self, prefix: &str, net: &Mlp) {
-        self.tensors.extend(net.named_tensors(prefix));
+    /// Adds tensors `(name, shape, data)` (a network's: see
+    /// `Checkpoint::push_net` in [`super::mlp`]).
+    pub fn extend(&mut self, tensors: impl IntoIterator<Item = (String, Vec<usize>, Vec<f32>)>) {
+        self.tensors.extend(tensors);
     }
 
     /// Writes the file atomically.

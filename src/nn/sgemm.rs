@@ -93,12 +93,9 @@ fn autotune() -> Tuning {
     Tuning { mr: MR_CANDIDATES[best], kc: KC, measured }
 }
 
-/// Whether this CPU runs the AVX-512 kernel (checked once).
+/// Whether this CPU runs the AVX-512 kernel (checked once; [`super::cpu`]).
 pub fn available() -> bool {
-    static AVX512: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
-    *AVX512.get_or_init(|| {
-        std::env::var("UADA_NO_AVX512").is_err() && is_x86_feature_detected!("avx512f")
-    })
+    super::cpu::avx512()
 }
 
 /// An operand: element `(i, j)` is at `ptr + i·rs + j·cs`.

@@ -19,7 +19,7 @@ use crate::pipeline::checkpoint;
 use crate::pipeline::control::{Control, Halt, StageResult};
 use crate::pipeline::messages::{Barrier, Cut, EvalMsg, Tick};
 use crate::pipeline::resume::{self, RunState};
-use crate::pipeline::stages::{SharedRng, SnapshotSlot};
+use crate::pipeline::shared::{SharedRng, SnapshotSlot};
 
 /// Everything the learner needs to write a checkpoint besides its own state.
 pub struct CheckpointCtx {

@@ -5,11 +5,11 @@
 //! each stage that passes it on records its state after all earlier work.
 
 use crossbeam_channel::Sender;
+use serde::{Deserialize, Serialize};
 
 use crate::data::schema::Transitions;
 use crate::learner::Policy;
 use crate::pipeline::resume::{AugSums, PartInfo};
-use crate::pipeline::EvalPoint;
 use crate::replay::Normalizer;
 
 /// What a checkpoint barrier collects as it passes augmenter → store → sink.
@@ -78,4 +78,13 @@ pub enum MetricEvent {
     Eval(EvalPoint),
     /// Reply with every line written so far.
     Barrier(Sender<String>),
+}
+
+/// One evaluation point.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct EvalPoint {
+    pub step: u64,
+    pub mean_return: f64,
+    pub std_return: f64,
+    pub normalized_score: Option<f64>,
 }

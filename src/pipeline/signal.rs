@@ -1,45 +1,44 @@
-//! Graceful stop on Ctrl-C (SIGINT) and SIGTERM.
+//! Graceful stop on Ctrl-C (SIGINT) and SIGTERM, through `signal-hook`.
 //!
 //! [`install`] makes either signal set a flag instead of killing the
 //! process; the pipeline's learner checks [`interrupted`] after every step,
-//! writes a checkpoint and ends the run cleanly (exit 0). The handler then
-//! restores the default action, so a second Ctrl-C kills at once. Only the
-//! `uada` binary installs it; library users get the default behaviour
+//! writes a checkpoint and ends the run cleanly (exit 0). A second signal
+//! while the flag is set ends the process at once (exit status 1). Only
+//! the `uada` binary installs it; library users get the default behaviour
 //! unless they call [`install`] themselves.
 
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, OnceLock};
 
-static INTERRUPTED: AtomicBool = AtomicBool::new(false);
-
-extern "C" fn on_signal(sig: libc::c_int) {
-    // Only async-signal-safe work: an atomic store and `signal`.
-    INTERRUPTED.store(true, Ordering::SeqCst);
-    unsafe {
-        libc::signal(sig, libc::SIG_DFL);
-    }
+/// The stop flag, shared with signal-hook's handlers.
+fn flag() -> &'static Arc<AtomicBool> {
+    static FLAG: OnceLock<Arc<AtomicBool>> = OnceLock::new();
+    FLAG.get_or_init(|| Arc::new(AtomicBool::new(false)))
 }
 
-/// Routes SIGINT and SIGTERM to the stop flag.
-pub fn install() {
-    let handler = on_signal as extern "C" fn(libc::c_int) as libc::sighandler_t;
-    // SAFETY: the handler only performs async-signal-safe operations.
-    unsafe {
-        libc::signal(libc::SIGINT, handler);
-        libc::signal(libc::SIGTERM, handler);
+/// Routes SIGINT and SIGTERM to the stop flag (a second one while it is
+/// set exits). Returns an error when a handler cannot be registered.
+pub fn install() -> std::io::Result<()> {
+    use signal_hook::consts::{SIGINT, SIGTERM};
+    for sig in [SIGINT, SIGTERM] {
+        // Registered first, so it sees the flag as the previous signal left it.
+        signal_hook::flag::register_conditional_shutdown(sig, 1, Arc::clone(flag()))?;
+        signal_hook::flag::register(sig, Arc::clone(flag()))?;
     }
+    Ok(())
 }
 
 /// True once SIGINT or SIGTERM arrived (after [`install`]), or after [`request`].
 pub fn interrupted() -> bool {
-    INTERRUPTED.load(Ordering::SeqCst)
+    flag().load(Ordering::SeqCst)
 }
 
 /// Asks a running pipeline to stop as a signal would (for embedding and tests).
 pub fn request() {
-    INTERRUPTED.store(true, Ordering::SeqCst);
+    flag().store(true, Ordering::SeqCst);
 }
 
 /// Clears the flag.
 pub fn clear() {
-    INTERRUPTED.store(false, Ordering::SeqCst);
+    flag().store(false, Ordering::SeqCst);
 }

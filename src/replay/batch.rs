@@ -3,7 +3,7 @@
 
 use crate::data::schema::Transitions;
 
-use super::Normalizer;
+use super::normalizer::Normalizer;
 
 /// A minibatch as learners see it: normalised states, `not_done = 1 − terminal`.
 #[derive(Debug, Clone, Default)]

@@ -46,7 +46,7 @@ pub const MOUNTAIN_CAR_MEDIUM_FLIP: f64 = 0.31;
 pub const REF_EPISODES: u64 = 200;
 
 /// A behaviour policy for `uada collect`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Behavior {
     Random,
     Expert,
@@ -65,6 +65,13 @@ impl Behavior {
             Behavior::MediumReplay => "medium-replay",
             Behavior::MediumExpert => "medium-expert",
         }
+    }
+
+    /// The behaviour named `name` ([`Behavior::name`]'s spelling).
+    pub fn from_name(name: &str) -> Option<Behavior> {
+        [Behavior::Random, Behavior::Expert, Behavior::Medium, Behavior::MediumReplay, Behavior::MediumExpert]
+            .into_iter()
+            .find(|b| b.name() == name)
     }
 }
 

@@ -2,7 +2,6 @@
 //! memory soak, offline augmentation of whole files, online TD3 and
 //! behaviour-data collection.
 pub mod bench;
-pub mod bridge_bench;
 pub mod collect;
 pub mod experiment;
 pub mod offline;

@@ -1,5 +1,6 @@
 //! UADA and the baselines: Eq. 3 variance, Eq. 4 step size, directions, provenance.
 
+use uada::learner::Learner;
 use uada::augment::{self, AugmentParams, Augmenter, CriticSnapshot, Direction, Method, UncertaintyOf};
 use uada::learner::{Td3Bc, Td3BcParams};
 use uada::nn::MaskRng;

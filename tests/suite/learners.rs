@@ -3,9 +3,14 @@
 
 use std::path::Path;
 
+use uada::learner::Learner;
 use uada::learner::Config as LearnerConfig;
 use uada::pipeline::config::PipelineConfig;
-use uada::learner::common::{mmd, perturb, tanh_gaussian_sample, uwac_weights, Kernel, Policy, Vae};
+use uada::learner::mmd::{mmd, Kernel};
+use uada::learner::policy::Policy;
+use uada::learner::snapshot::{uwac_weights, TdRows, UwacSpec};
+use uada::learner::tanh_gaussian::tanh_gaussian_sample;
+use uada::learner::vae::{perturb, Vae};
 use uada::learner::cql::cql_term;
 use uada::learner::{Agent, Bcq, BcqParams, Bear, BearParams, Cql, CqlParams};
 use uada::nn::{Activation, MaskRng, Mlp, MlpSpec};
@@ -145,7 +150,7 @@ fn cql_q_gap(cql_alpha: f64) -> f64 {
     let b = narrow_batch(200, 999);
     let q = |a: &[f32]| -> f64 {
         let x: Vec<f32> = b.obs.iter().zip(a).flat_map(|(s, a)| [*s, *a]).collect();
-        agent.critic1.forward(&x, b.n, uada::nn::Pass::Mean).iter().map(|&v| v as f64).sum::<f64>() / b.n as f64
+        agent.critics.critic1.forward(&x, b.n, uada::nn::Pass::Mean).iter().map(|&v| v as f64).sum::<f64>() / b.n as f64
     };
     let data = q(&b.action);
     let ood = 0.5 * (q(&vec![1.0; b.n]) + q(&vec![-1.0; b.n]));
@@ -220,13 +225,12 @@ fn uwac_weights_favour_low_uncertainty_for_every_learner() {
     };
     let c: Vec<Mlp> = (0..4).map(|i| Mlp::new(spec.clone(), i)).collect();
     let policy = Policy::Deterministic(Mlp::new(
-        uada::learner::common::plain_spec(1, &[8], 1, Activation::Relu, Some(1.0)),
+        uada::learner::specs::plain_spec(1, &[8], 1, Activation::Relu, Some(1.0)),
         9,
     ));
     let mut b = narrow_batch(64, 3);
     // spread the next states so the variance differs across rows
     b.next_obs.iter_mut().enumerate().for_each(|(i, s)| *s *= 1.0 + i as f32 * 0.3);
-    let w = uwac_weights([&c[0], &c[1], &c[2], &c[3]], policy.clone(), 0.99, &b, 50, 0.05, 1.5, &mut MaskRng::new(1));
     let snap = uada::augment::CriticSnapshot {
         version: 0,
         critic1: c[0].clone(),
@@ -237,8 +241,10 @@ fn uwac_weights_favour_low_uncertainty_for_every_learner() {
         normalizer: uada::replay::Normalizer::identity(1),
         gamma: 0.99,
     };
+    let uwac = UwacSpec { mc_samples: 50, beta: 0.05, w_max: 1.5 };
+    let w = uwac_weights(&snap, &b, &uwac, &mut MaskRng::new(1));
     let p = uada::augment::AugmentParams { mc_samples: 50, ..Default::default() };
-    let vars = uada::learner::snapshot::uncertainty(&snap, &p.mc_spec(), &b.obs, &b.action, &b.reward, &b.next_obs, &b.not_done, b.n, &mut MaskRng::new(1));
+    let vars = uada::learner::snapshot::uncertainty(&snap, &p.mc_spec(), TdRows::of(&b), &mut MaskRng::new(1));
     for (wi, v) in w.iter().zip(&vars) {
         assert!(close(*wi as f64, (0.05 / v).clamp(0.0, 1.5), 1e-5), "w {wi} for Var {v}");
     }

@@ -1,5 +1,6 @@
 //! Networks: input gradients, dropout, Adam, polyak updates, checkpoints.
 
+use uada::learner::Learner;
 use uada::learner::{Td3Bc, Td3BcParams};
 use uada::nn::{Activation, Adam, Checkpoint, MaskRng, Mlp, MlpSpec, Pass};
 use uada::replay::Normalizer;
@@ -260,7 +261,7 @@ fn checkpoint_uses_torch_names_and_round_trips() {
     let (back, norm2, _) = Td3Bc::load(&path).unwrap();
     assert_eq!(norm2, norm);
     assert_eq!(back.actor.params(), agent.actor.params());
-    assert_eq!(back.critic2_target.params(), agent.critic2_target.params());
+    assert_eq!(back.critics.target2.params(), agent.critics.target2.params());
     let err = ck.tensor("actor.layers.0.weight", &[3, 256]).unwrap_err().to_string();
     assert!(err.contains("actor.layers.0.weight") && err.contains("[256, 3]"), "{err}");
 }
@@ -387,9 +388,9 @@ fn td3bc_updates_agree_between_the_fast_path_and_dfdx() {
         }
         for (net_f, net_d) in [
             (&fast.actor, &dfdx.actor),
-            (&fast.critic1, &dfdx.critic1),
-            (&fast.critic2, &dfdx.critic2),
-            (&fast.critic1_target, &dfdx.critic1_target),
+            (&fast.critics.critic1, &dfdx.critics.critic1),
+            (&fast.critics.critic2, &dfdx.critics.critic2),
+            (&fast.critics.target1, &dfdx.critics.target1),
         ] {
             for (pf, pd) in net_f.params().iter().zip(net_d.params()) {
                 for (x, y) in pf.iter().zip(&pd) {
@@ -482,7 +483,7 @@ fn td3bc_updates_do_not_depend_on_the_thread_count() {
         pool.install(|| {
             let mut agent = Td3Bc::new(Td3BcParams::default(), 17, 6, 1.0, 3);
             let losses: Vec<f64> = (0..4).map(|_| agent.update(&b).critic_loss).collect();
-            (agent.critic1.params(), agent.critic2.params(), agent.actor.params(), losses)
+            (agent.critics.critic1.params(), agent.critics.critic2.params(), agent.actor.params(), losses)
         })
     };
     assert_eq!(run(1), run(2));
@@ -510,4 +511,18 @@ fn the_same_checkpoint_gives_the_same_bytes_whatever_the_metadata_order() {
     let back = Checkpoint::from_bytes(&a, std::path::Path::new("test.safetensors")).unwrap();
     assert_eq!(back.tensor("a.bias", &[2]).unwrap(), vec![0.5, -0.5]);
     assert_eq!(back.meta("key17").unwrap(), "value 17");
+}
+
+/// The generator is xoshiro256++ seeded by SplitMix64 (Vigna's reference
+/// algorithms; the values below were computed with them, independently of
+/// the crate), and its saved state continues the same stream.
+#[test]
+fn mask_rng_is_xoshiro256pp_seeded_by_splitmix64() {
+    let mut r = MaskRng::new(42);
+    assert_eq!(r.state(), [13679457532755275413, 2949826092126892291, 5139283748462763858, 6349198060258255764]);
+    let first = [r.next_u64(), r.next_u64()];
+    assert_eq!(first, [15021278609987233951, 5881210131331364753]);
+    let mut back = MaskRng::from_state(r.state());
+    assert_eq!(back.next_u64(), 18149643915985481100);
+    assert_eq!(r.next_u64(), 18149643915985481100);
 }

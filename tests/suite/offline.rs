@@ -2,6 +2,7 @@
 
 use std::path::Path;
 
+use uada::learner::Learner;
 use uada::augment::{AugmentParams, Augmenter, Method};
 use uada::pipeline::config::PipelineConfig;
 use uada::data::io::{self, TransitionReader};

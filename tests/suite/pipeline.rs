@@ -3,6 +3,7 @@
 use std::path::Path;
 use std::time::Instant;
 
+use uada::learner::Learner;
 use uada::pipeline::config::PipelineConfig;
 use uada::data::io;
 use uada::pipeline::{self, RunOptions};

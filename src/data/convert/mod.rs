@@ -33,7 +33,7 @@ use crate::data::io::{Codec, TransitionWriter, WriteOptions};
 use crate::data::schema::{DatasetMeta, Transitions};
 
 /// Input formats.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Format {
     D4rl,
@@ -41,6 +41,27 @@ pub enum Format {
     Npz,
     Csv,
     ParquetFlat,
+}
+
+impl Format {
+    /// Every format, in the order `--help` lists them.
+    pub const ALL: [Format; 5] = [Format::D4rl, Format::Minari, Format::Npz, Format::Csv, Format::ParquetFlat];
+
+    /// The name the CLI and the Python package spell it with.
+    pub fn name(self) -> &'static str {
+        match self {
+            Format::D4rl => "d4rl",
+            Format::Minari => "minari",
+            Format::Npz => "npz",
+            Format::Csv => "csv",
+            Format::ParquetFlat => "parquet-flat",
+        }
+    }
+
+    /// The format named `name` (case-insensitive).
+    pub fn from_name(name: &str) -> Option<Format> {
+        Format::ALL.into_iter().find(|f| f.name().eq_ignore_ascii_case(name))
+    }
 }
 
 /// Options of a conversion.

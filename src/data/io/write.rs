@@ -25,7 +25,7 @@ use crate::error::{Error, Result};
 use crate::data::schema::{self, DatasetMeta, Origin, Transitions};
 
 /// Parquet compression codec for written files.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Codec {
     #[default]

@@ -15,7 +15,7 @@ use crate::nn::MaskRng;
 use crate::pipeline::control::{stage_pool, Control, Stage, StageResult};
 use crate::pipeline::messages::{AugMsg, Tick};
 
-use super::{SharedStore, SnapshotSlot};
+use crate::pipeline::shared::{SharedStore, SnapshotSlot};
 
 /// Publishes the λ in force and counts each new record's step length
 /// `‖T(s) − s‖` in normalised state units (before the block goes on, so a

@@ -16,7 +16,7 @@ use crate::data::schema::DatasetMeta;
 use crate::eval;
 use crate::pipeline::control::{Control, Stage, StageResult};
 use crate::pipeline::messages::{EvalMsg, MetricEvent};
-use crate::pipeline::EvalPoint;
+use crate::pipeline::messages::EvalPoint;
 
 /// Scores each actor the learner sends in the environment.
 pub struct Evaluator {

@@ -28,6 +28,7 @@ use crate::learner::{Agent, CriticSnapshot};
 use crate::pipeline::barrier::{write_run_checkpoint, LearnerProgress};
 use crate::pipeline::control::{stage_pool, Control, Halt, Stage, StageResult};
 use crate::pipeline::messages::{EvalMsg, EvalRequest, MetricEvent, Tick};
+use crate::pipeline::mode::Mode;
 use crate::replay::{Batch, Normalizer};
 
 pub use crate::pipeline::barrier::CheckpointCtx;
@@ -69,9 +70,10 @@ pub struct LearnerStage {
     pub augment_every: u64,
     /// Whether an augmenter runs (snapshots and ticks are sent).
     pub augmenting: bool,
-    /// The every-batch schedule: after each update, a snapshot, then this
+    /// How batches, ticks and augmentations are handed over; under the
+    /// every-batch schedule, after each update a snapshot, then this
     /// minibatch augmented and in the store before the next update.
-    pub every_batch: bool,
+    pub mode: Mode,
     pub threads: usize,
     pub max_seconds: Option<f64>,
     pub checkpoint_every: u64,
@@ -80,10 +82,6 @@ pub struct LearnerStage {
     pub save_extra: Vec<(&'static str, String)>,
     pub cx: CheckpointCtx,
     pub restore: Option<LearnerRestore>,
-    pub deterministic: bool,
-    /// Ask the sampler for each batch (deterministic mode, every-batch
-    /// schedule).
-    pub on_request: bool,
     pub norm_rx: Receiver<Normalizer>,
     pub batch_rx: Receiver<Batch>,
     pub want_tx: Sender<()>,
@@ -140,7 +138,7 @@ impl Stage for LearnerStage {
         let mut interrupted = false;
         for step in first_step..=lc.steps {
             let w0 = Instant::now();
-            if self.on_request {
+            if self.mode.on_request() {
                 ctl.send(&self.want_tx, ())?;
             }
             let Some(mut b) = ctl.recv(&self.batch_rx)? else {
@@ -161,14 +159,14 @@ impl Stage for LearnerStage {
                 }
             }
             ctl.steps.store(step, Ordering::Relaxed);
-            let snapshot_now = self.every_batch || step % lc.snapshot_every == 0;
+            let snapshot_now = self.mode.every_batch() || step % lc.snapshot_every == 0;
             if self.augmenting && snapshot_now {
                 version += 1;
                 let snap = Arc::new(pool.install(|| agent.snapshot(version, norm.clone())));
                 *self.cx.snapshot.lock() = Some(snap);
                 ctl.snapshots.store(version, Ordering::Relaxed);
             }
-            if self.augmenting && self.every_batch {
+            if self.augmenting && self.mode.every_batch() {
                 let rows = b.source.take().expect("the sampler keeps the rows under the every-batch schedule");
                 let w0 = Instant::now();
                 ctl.send(&self.tick_tx, Tick::AugmentRows(rows))?;
@@ -227,7 +225,7 @@ impl LearnerStage {
     /// is in the store; otherwise drops (and counts) the tick when the
     /// augmenter is still busy.
     fn tick(&self, ctl: &Control) -> StageResult<()> {
-        if self.deterministic {
+        if self.mode.deterministic() {
             ctl.send(&self.tick_tx, Tick::Augment)?;
             ctl.recv(&self.ack_rx)?.ok_or(Halt::Stopped)?;
             return Ok(());

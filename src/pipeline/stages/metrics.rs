@@ -18,7 +18,7 @@ use crate::data::io::TempPath;
 use crate::error::Error;
 use crate::pipeline::control::{Control, Stage, StageResult};
 use crate::pipeline::messages::MetricEvent;
-use crate::pipeline::EvalPoint;
+use crate::pipeline::messages::EvalPoint;
 
 /// Writes `metrics.jsonl` and collects the evaluation points.
 pub struct MetricsSink {

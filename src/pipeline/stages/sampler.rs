@@ -19,7 +19,8 @@ use crate::data::schema::Transitions;
 use crate::pipeline::control::{Control, Halt, Stage, StageResult};
 use crate::replay::{Batch, Normalizer};
 
-use super::{SharedRng, SharedStore};
+use crate::pipeline::mode::Mode;
+use crate::pipeline::shared::{SharedRng, SharedStore};
 
 /// Draws normalised learner batches from the store.
 pub struct Sampler {
@@ -29,10 +30,9 @@ pub struct Sampler {
     pub batch: usize,
     /// Fixed share of augmented rows per batch (`None`: uniform).
     pub fraction: Option<f64>,
-    /// Draw a batch only when the learner asks for one.
-    pub on_request: bool,
-    /// Keep each batch's raw rows and ids (the every-batch schedule).
-    pub keep_source: bool,
+    /// Draw a batch only when the learner asks for one (lock step, every
+    /// batch); keep each batch's raw rows and ids (every batch).
+    pub mode: Mode,
     pub norm_rx: Receiver<Normalizer>,
     pub want_rx: Receiver<()>,
     pub batch_tx: Sender<Batch>,
@@ -49,7 +49,7 @@ impl Stage for Sampler {
         let mut buf = Transitions::default();
         let mut ids = Vec::new();
         loop {
-            if self.on_request && ctl.recv(&self.want_rx)?.is_none() {
+            if self.mode.on_request() && ctl.recv(&self.want_rx)?.is_none() {
                 // the learner finished and hung up
                 return Ok(());
             }
@@ -60,7 +60,7 @@ impl Stage for Sampler {
                 s.sample_into(self.batch, &mut rng, self.fraction, &mut buf, &mut ids);
             }
             let mut b = Batch::from_transitions(&buf, &norm);
-            if self.keep_source {
+            if self.mode.every_batch() {
                 b.source = Some(Box::new((buf.clone(), ids.clone())));
             }
             match ctl.send(&self.batch_tx, b) {

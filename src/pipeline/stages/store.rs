@@ -26,7 +26,8 @@ use crate::pipeline::messages::AugMsg;
 use crate::pipeline::resume::{self, PartInfo};
 use crate::replay::{Normalizer, ReplayStore};
 
-use super::SharedStore;
+use crate::pipeline::mode::Mode;
+use crate::pipeline::shared::SharedStore;
 
 /// What a resumed run restores into the augmented region.
 pub struct StoreRestore {
@@ -48,9 +49,9 @@ pub struct StoreStage {
     pub capacity: Option<usize>,
     pub run_dir: PathBuf,
     pub restore: Option<StoreRestore>,
-    /// Acknowledge each augmenter message once inserted (deterministic
-    /// mode and the every-batch schedule, where the learner waits for it).
-    pub acknowledge: bool,
+    /// Acknowledge each augmenter message once inserted (lock step and
+    /// the every-batch schedule, where the learner waits for it).
+    pub mode: Mode,
     pub src_rx: Receiver<Option<Transitions>>,
     pub spare_tx: Sender<Transitions>,
     pub aug_rx: Receiver<AugMsg>,
@@ -79,19 +80,19 @@ impl Stage for StoreStage {
         for tx in &self.norm_txs {
             ctl.send(tx, norm.clone())?;
         }
-        let StoreStage { store, acknowledge, aug_rx, sink_tx, ack_tx, norm_txs, .. } = self;
+        let StoreStage { store, mode, aug_rx, sink_tx, ack_tx, norm_txs, .. } = self;
         drop(norm_txs);
         while let Some(msg) = ctl.recv(&aug_rx)? {
             match msg {
                 AugMsg::Block(block) => {
                     insert(ctl, &store, &block);
                     ctl.send(&sink_tx, AugMsg::Block(block))?;
-                    if acknowledge {
+                    if mode.acknowledge() {
                         ctl.send(&ack_tx, ())?;
                     }
                 }
                 AugMsg::Skipped => {
-                    if acknowledge {
+                    if mode.acknowledge() {
                         ctl.send(&ack_tx, ())?;
                     }
                 }

@@ -4,10 +4,18 @@
 //! length ‖δ‖.
 
 use super::tables::{mean_std, variant, variant_label, Variant};
-use super::*;
+use std::collections::BTreeMap;
+use std::path::Path;
 
-/// The learning curves per dataset (`curves_<dataset>.png`) and, for UADA
-/// cells, the distributions of Var and ‖δ‖ (`uada_<dataset>.png`).
+use super::grid::{swept_keys, Cell, Experiment, ResultRow};
+use crate::data::schema::Transitions;
+use crate::error::Result;
+use crate::pipeline::RunSummary;
+use crate::replay::Normalizer;
+
+/// The learning curves per dataset (`curves_<dataset>.png`), the score
+/// against each swept key, the score against the step length, and for
+/// UADA cells the distributions of Var and ‖δ‖ (`uada_<dataset>.png`).
 pub(super) fn write_plots(exp: &Experiment, rows: &[ResultRow]) -> Result<()> {
     let mut datasets: Vec<String> = Vec::new();
     for c in &exp.cells {
@@ -16,214 +24,228 @@ pub(super) fn write_plots(exp: &Experiment, rows: &[ResultRow]) -> Result<()> {
         }
     }
     for d in &datasets {
-        let mut series: Vec<(String, Vec<(f64, f64, f64)>)> = Vec::new();
-        let mut keys: Vec<Variant> = Vec::new();
-        for r in rows.iter().filter(|r| &r.cell.dataset == d) {
-            let k = variant(&r.cell);
-            if !keys.contains(&k) {
-                keys.push(k);
-            }
-        }
-        for key in &keys {
-            let runs: Vec<&RunSummary> = rows
-                .iter()
-                .filter(|r| &r.cell.dataset == d && &variant(&r.cell) == key)
-                .map(|r| &r.summary)
-                .collect();
-            let mut by_step: BTreeMap<u64, Vec<f64>> = BTreeMap::new();
-            for s in &runs {
-                for p in &s.evals {
-                    if let Some(v) = p.normalized_score {
-                        by_step.entry(p.step).or_default().push(v);
-                    }
-                }
-            }
-            let pts = by_step
-                .into_iter()
-                .map(|(step, v)| {
-                    let (m, sd) = mean_std(&v);
-                    (step as f64, m, sd)
-                })
-                .collect();
-            series.push((variant_label(key), pts));
-        }
-        if series.is_empty() {
-            continue;
-        }
-        let refs: Vec<(&str, Vec<(f64, f64, f64)>)> = series.iter().map(|(n, p)| (n.as_str(), p.clone())).collect();
-        crate::plot::band_chart(
-            &exp.out.join(format!("curves_{d}.png")),
-            &format!("{d}: normalised score, mean ± std over seeds"),
-            "learner step (updates)",
-            "normalised score (0 = random, 100 = expert)",
-            &refs,
-        )?;
+        curve_plot(exp, rows, d)?;
     }
-
-    // Score against each swept value, per dataset, one line per variant of
-    // the other axes (numbers on a log axis when they span a factor of 10
-    // or more, anything else by position), beside the same learners'
-    // unswept columns as flat bands.
     for key in &swept_keys(exp) {
-        // the variant of a cell on the other axes
-        let others_of = |c: &Cell| {
-            let mut v = variant(c);
-            v.2.retain(|(k, _)| k != key);
-            v
-        };
-        let mut values: Vec<String> = Vec::new();
-        for c in &exp.cells {
-            if let Some(v) = c.swept(key) {
-                if !values.iter().any(|x| x == v) {
-                    values.push(v.to_string());
-                }
-            }
-        }
-        if values.len() < 2 {
-            // a key set to one value (a label, such as T for a sweep) has no curve
-            continue;
-        }
-        let nums: Option<Vec<f64>> = values.iter().map(|v| v.parse::<f64>().ok()).collect();
-        let log = nums.as_ref().is_some_and(|n| {
-            let (lo, hi) = n.iter().fold((f64::MAX, f64::MIN), |(a, b), &x| (a.min(x), b.max(x)));
-            lo > 0.0 && hi / lo >= 10.0
-        });
-        let x_of = |v: &str| -> f64 {
-            let i = values.iter().position(|x| x == v).unwrap_or(0);
-            match &nums {
-                Some(n) if log => n[i].log10(),
-                Some(n) => n[i],
-                None => i as f64,
-            }
-        };
-        let short = key.rsplit('.').next().unwrap_or(key);
-        for d in &datasets {
-            // a dataset that runs only one of the values (a best setting
-            // carried over from another dataset's sweep) has no curve either
-            let mut here: Vec<&str> = exp.cells.iter().filter(|c| &c.dataset == d).filter_map(|c| c.swept(key)).collect();
-            here.sort_unstable();
-            here.dedup();
-            if here.len() < 2 {
-                continue;
-            }
-            let mut lines: Vec<(String, Vec<(f64, f64, f64)>)> = Vec::new();
-            let mut others: Vec<Variant> = Vec::new();
-            for c in exp.cells.iter().filter(|c| &c.dataset == d && c.swept(key).is_some()) {
-                let v = others_of(c);
-                if !others.contains(&v) {
-                    others.push(v);
-                }
-            }
-            for o in &others {
-                let mut pts = Vec::new();
-                for val in &values {
-                    let scores: Vec<f64> = rows
-                        .iter()
-                        .filter(|r| &r.cell.dataset == d && r.cell.swept(key) == Some(val.as_str()))
-                        .filter(|r| &others_of(&r.cell) == o)
-                        .filter_map(|r| r.summary.final_score)
-                        .collect();
-                    if !scores.is_empty() {
-                        let (m, sd) = mean_std(&scores);
-                        pts.push((x_of(val), m, sd));
-                    }
-                }
-                if !pts.is_empty() {
-                    lines.push((variant_label(o), pts));
-                }
-            }
-            if lines.is_empty() {
-                continue;
-            }
-            // the same learners' columns without a sweep (the baselines),
-            // as flat mean ± std bands across the swept range
-            let (x0, x1) = values.iter().map(|v| x_of(v)).fold((f64::MAX, f64::MIN), |(a, b), x| (a.min(x), b.max(x)));
-            let unswept = |c: &Cell| c.sweep.is_empty() && others.iter().any(|o| o.0 == c.learner);
-            lines.extend(flat_bands(rows, d, unswept, "not swept", (x0, x1)));
-            let refs: Vec<(&str, Vec<(f64, f64, f64)>)> = lines.iter().map(|(n, p)| (n.as_str(), p.clone())).collect();
-            let x_label = match (&nums, log) {
-                (Some(_), true) => format!("log10 {key}"),
-                (Some(_), false) => key.clone(),
-                (None, _) => format!("{key}: {}", values.iter().enumerate().map(|(i, v)| format!("{i} = {v}")).collect::<Vec<_>>().join(", ")),
-            };
-            crate::plot::band_chart(
-                &exp.out.join(format!("sweep_{short}_{d}.png")),
-                &format!("{d}: final normalised score against {key}, mean ± std over seeds"),
-                &x_label,
-                "final normalised score",
-                &refs,
-            )?;
-        }
+        sweep_plots(exp, rows, key, &datasets)?;
     }
-
     for d in &datasets {
         step_plot(exp, rows, d)?;
     }
-
-    // UADA: distributions of Var and of the step length ‖δ‖ per dataset
     for d in &datasets {
-        let mut vars: Vec<(String, Vec<f64>)> = Vec::new();
-        let mut steps: Vec<(String, Vec<f64>)> = Vec::new();
-        let mut bounds: Option<crate::augment::AugmentParams> = None;
-        // The λ in force in the first column's runs (the main grid's): its
-        // own under an absolute λ, the mean final λ_eff under a relative one.
-        let mut first_lambdas: Vec<f64> = Vec::new();
-        // The cells of one dataset share its file: read it once.
-        let mut originals: Option<(Transitions, Normalizer)> = None;
-        for r in rows.iter().filter(|r| &r.cell.dataset == d && r.cell.augmenter == "uada") {
-            let label = variant_label(&variant(&r.cell));
-            if originals.is_none() {
-                let (orig, _) = crate::data::io::read_transitions(&r.cell.config.dataset.path)?;
-                let norm = Normalizer::fit(&orig);
-                originals = Some((orig, norm));
-            }
-            let (orig, norm) = originals.as_ref().expect("read above");
-            let (mut v, mut delta) = uada_samples(orig, norm, &r.cell.dir.join("augmented.parquet"), 4000)?;
-            if v.is_empty() {
-                // No augmented.parquet (`write_augmented = false`): the
-                // run's own counts, each bin at its centre.
-                v = hist_samples(&r.summary.var_hist, 4000);
-                delta = hist_samples(&r.summary.delta_hist, 4000);
-            }
-            bounds.get_or_insert_with(|| r.cell.config.augment.params());
-            if vars.first().is_none_or(|(n, _)| n == &label) {
-                let p = r.cell.config.augment.params();
-                match p.lambda_mode {
-                    crate::augment::LambdaMode::Absolute => first_lambdas.push(p.lambda),
-                    crate::augment::LambdaMode::Relative => first_lambdas.extend(r.summary.effective_lambda),
-                }
-            }
-            for (list, new) in [(&mut vars, v), (&mut steps, delta)] {
-                match list.iter_mut().find(|(n, _)| n == &label) {
-                    Some((_, x)) => x.extend(new),
-                    None => list.push((label.clone(), new)),
-                }
-            }
-        }
-        let Some(p) = bounds else { continue };
-        let mut var_markers = vec![(format!("var_floor = {:.0e}", p.var_floor), p.var_floor)];
-        if !first_lambdas.is_empty() {
-            let lambda = first_lambdas.iter().sum::<f64>() / first_lambdas.len() as f64;
-            let name = if vars.len() > 1 { format!(" in {}", vars[0].0) } else { String::new() };
-            let t = lambda / p.epsilon_max;
-            var_markers.push((format!("λ/ε_max = {t:.1e}{name} (ε = ε_max below)"), t));
-        }
-        let panels = [
-            crate::plot::Histogram {
-                title: "uncertainty Var of the TD target",
-                x_label: "Var (return units², log scale)",
-                series: vars.iter().map(|(n, v)| (n.as_str(), v.clone())).collect(),
-                markers: var_markers,
-            },
-            crate::plot::Histogram {
-                title: "step length ‖δ‖ = ‖T(s) − s‖",
-                x_label: "‖δ‖ (normalised state units, log scale)",
-                series: steps.iter().map(|(n, v)| (n.as_str(), v.clone())).collect(),
-                markers: vec![(format!("ε_max = {:.0e}", p.epsilon_max), p.epsilon_max)],
-            },
-        ];
-        crate::plot::histogram_panels(&exp.out.join(format!("uada_{d}.png")), &format!("{d}: UADA records (all seeds)"), &panels)?;
+        uada_plot(exp, rows, d)?;
     }
+    Ok(())
+}
+
+/// The learning curves of dataset `d` (`curves_<d>.png`), one band per column.
+fn curve_plot(exp: &Experiment, rows: &[ResultRow], d: &str) -> Result<()> {
+    let mut series: Vec<(String, Vec<(f64, f64, f64)>)> = Vec::new();
+    let mut keys: Vec<Variant> = Vec::new();
+    for r in rows.iter().filter(|r| r.cell.dataset == d) {
+        let k = variant(&r.cell);
+        if !keys.contains(&k) {
+            keys.push(k);
+        }
+    }
+    for key in &keys {
+        let runs: Vec<&RunSummary> = rows
+            .iter()
+            .filter(|r| r.cell.dataset == d && &variant(&r.cell) == key)
+            .map(|r| &r.summary)
+            .collect();
+        let mut by_step: BTreeMap<u64, Vec<f64>> = BTreeMap::new();
+        for s in &runs {
+            for p in &s.evals {
+                if let Some(v) = p.normalized_score {
+                    by_step.entry(p.step).or_default().push(v);
+                }
+            }
+        }
+        let pts = by_step
+            .into_iter()
+            .map(|(step, v)| {
+                let (m, sd) = mean_std(&v);
+                (step as f64, m, sd)
+            })
+            .collect();
+        series.push((variant_label(key), pts));
+    }
+    if series.is_empty() {
+        return Ok(());
+    }
+    let refs: Vec<(&str, Vec<(f64, f64, f64)>)> = series.iter().map(|(n, p)| (n.as_str(), p.clone())).collect();
+    crate::plot::band_chart(
+        &exp.out.join(format!("curves_{d}.png")),
+        &format!("{d}: normalised score, mean ± std over seeds"),
+        "learner step (updates)",
+        "normalised score (0 = random, 100 = expert)",
+        &refs,
+    )?;
+    Ok(())
+}
+
+/// Score against swept key `key`, per dataset, one line per variant of
+/// the other axes (numbers on a log axis when they span a factor of 10
+/// or more, anything else by position), beside the same learners'
+/// unswept columns as flat bands (`sweep_<key>_<dataset>.png`).
+fn sweep_plots(exp: &Experiment, rows: &[ResultRow], key: &String, datasets: &[String]) -> Result<()> {
+    // the variant of a cell on the other axes
+    let others_of = |c: &Cell| {
+        let mut v = variant(c);
+        v.2.retain(|(k, _)| k != key);
+        v
+    };
+    let mut values: Vec<String> = Vec::new();
+    for c in &exp.cells {
+        if let Some(v) = c.swept(key) {
+            if !values.iter().any(|x| x == v) {
+                values.push(v.to_string());
+            }
+        }
+    }
+    if values.len() < 2 {
+        // a key set to one value (a label, such as T for a sweep) has no curve
+        return Ok(());
+    }
+    let nums: Option<Vec<f64>> = values.iter().map(|v| v.parse::<f64>().ok()).collect();
+    let log = nums.as_ref().is_some_and(|n| {
+        let (lo, hi) = n.iter().fold((f64::MAX, f64::MIN), |(a, b), &x| (a.min(x), b.max(x)));
+        lo > 0.0 && hi / lo >= 10.0
+    });
+    let x_of = |v: &str| -> f64 {
+        let i = values.iter().position(|x| x == v).unwrap_or(0);
+        match &nums {
+            Some(n) if log => n[i].log10(),
+            Some(n) => n[i],
+            None => i as f64,
+        }
+    };
+    let short = key.rsplit('.').next().unwrap_or(key);
+    for d in datasets {
+        // a dataset that runs only one of the values (a best setting
+        // carried over from another dataset's sweep) has no curve either
+        let mut here: Vec<&str> = exp.cells.iter().filter(|c| &c.dataset == d).filter_map(|c| c.swept(key)).collect();
+        here.sort_unstable();
+        here.dedup();
+        if here.len() < 2 {
+            continue;
+        }
+        let mut lines: Vec<(String, Vec<(f64, f64, f64)>)> = Vec::new();
+        let mut others: Vec<Variant> = Vec::new();
+        for c in exp.cells.iter().filter(|c| &c.dataset == d && c.swept(key).is_some()) {
+            let v = others_of(c);
+            if !others.contains(&v) {
+                others.push(v);
+            }
+        }
+        for o in &others {
+            let mut pts = Vec::new();
+            for val in &values {
+                let scores: Vec<f64> = rows
+                    .iter()
+                    .filter(|r| &r.cell.dataset == d && r.cell.swept(key) == Some(val.as_str()))
+                    .filter(|r| &others_of(&r.cell) == o)
+                    .filter_map(|r| r.summary.final_score)
+                    .collect();
+                if !scores.is_empty() {
+                    let (m, sd) = mean_std(&scores);
+                    pts.push((x_of(val), m, sd));
+                }
+            }
+            if !pts.is_empty() {
+                lines.push((variant_label(o), pts));
+            }
+        }
+        if lines.is_empty() {
+            continue;
+        }
+        // the same learners' columns without a sweep (the baselines),
+        // as flat mean ± std bands across the swept range
+        let (x0, x1) = values.iter().map(|v| x_of(v)).fold((f64::MAX, f64::MIN), |(a, b), x| (a.min(x), b.max(x)));
+        let unswept = |c: &Cell| c.sweep.is_empty() && others.iter().any(|o| o.0 == c.learner);
+        lines.extend(flat_bands(rows, d, unswept, "not swept", (x0, x1)));
+        let refs: Vec<(&str, Vec<(f64, f64, f64)>)> = lines.iter().map(|(n, p)| (n.as_str(), p.clone())).collect();
+        let x_label = match (&nums, log) {
+            (Some(_), true) => format!("log10 {key}"),
+            (Some(_), false) => key.clone(),
+            (None, _) => format!("{key}: {}", values.iter().enumerate().map(|(i, v)| format!("{i} = {v}")).collect::<Vec<_>>().join(", ")),
+        };
+        crate::plot::band_chart(
+            &exp.out.join(format!("sweep_{short}_{d}.png")),
+            &format!("{d}: final normalised score against {key}, mean ± std over seeds"),
+            &x_label,
+            "final normalised score",
+            &refs,
+        )?;
+    }
+    Ok(())
+}
+
+/// UADA's distributions of Var and of the step length ‖δ‖ on dataset `d`
+/// (`uada_<d>.png`), one series per UADA column.
+fn uada_plot(exp: &Experiment, rows: &[ResultRow], d: &str) -> Result<()> {
+    let mut vars: Vec<(String, Vec<f64>)> = Vec::new();
+    let mut steps: Vec<(String, Vec<f64>)> = Vec::new();
+    let mut bounds: Option<crate::augment::AugmentParams> = None;
+    // The λ in force in the first column's runs (the main grid's): its
+    // own under an absolute λ, the mean final λ_eff under a relative one.
+    let mut first_lambdas: Vec<f64> = Vec::new();
+    // The cells of one dataset share its file: read it once.
+    let mut originals: Option<(Transitions, Normalizer)> = None;
+    for r in rows.iter().filter(|r| r.cell.dataset == d && r.cell.augmenter == "uada") {
+        let label = variant_label(&variant(&r.cell));
+        if originals.is_none() {
+            let (orig, _) = crate::data::io::read_transitions(&r.cell.config.dataset.path)?;
+            let norm = Normalizer::fit(&orig);
+            originals = Some((orig, norm));
+        }
+        let (orig, norm) = originals.as_ref().expect("read above");
+        let (mut v, mut delta) = uada_samples(orig, norm, &r.cell.dir.join("augmented.parquet"), 4000)?;
+        if v.is_empty() {
+            // No augmented.parquet (`write_augmented = false`): the
+            // run's own counts, each bin at its centre.
+            v = hist_samples(&r.summary.var_hist, 4000);
+            delta = hist_samples(&r.summary.delta_hist, 4000);
+        }
+        bounds.get_or_insert_with(|| r.cell.config.augment.params());
+        if vars.first().is_none_or(|(n, _)| n == &label) {
+            let p = r.cell.config.augment.params();
+            match p.lambda_mode {
+                crate::augment::LambdaMode::Absolute => first_lambdas.push(p.lambda),
+                crate::augment::LambdaMode::Relative => first_lambdas.extend(r.summary.effective_lambda),
+            }
+        }
+        for (list, new) in [(&mut vars, v), (&mut steps, delta)] {
+            match list.iter_mut().find(|(n, _)| n == &label) {
+                Some((_, x)) => x.extend(new),
+                None => list.push((label.clone(), new)),
+            }
+        }
+    }
+    let Some(p) = bounds else { return Ok(()) };
+    let mut var_markers = vec![(format!("var_floor = {:.0e}", p.var_floor), p.var_floor)];
+    if !first_lambdas.is_empty() {
+        let lambda = first_lambdas.iter().sum::<f64>() / first_lambdas.len() as f64;
+        let name = if vars.len() > 1 { format!(" in {}", vars[0].0) } else { String::new() };
+        let t = lambda / p.epsilon_max;
+        var_markers.push((format!("λ/ε_max = {t:.1e}{name} (ε = ε_max below)"), t));
+    }
+    let panels = [
+        crate::plot::Histogram {
+            title: "uncertainty Var of the TD target",
+            x_label: "Var (return units², log scale)",
+            series: vars.iter().map(|(n, v)| (n.as_str(), v.clone())).collect(),
+            markers: var_markers,
+        },
+        crate::plot::Histogram {
+            title: "step length ‖δ‖ = ‖T(s) − s‖",
+            x_label: "‖δ‖ (normalised state units, log scale)",
+            series: steps.iter().map(|(n, v)| (n.as_str(), v.clone())).collect(),
+            markers: vec![(format!("ε_max = {:.0e}", p.epsilon_max), p.epsilon_max)],
+        },
+    ];
+    crate::plot::histogram_panels(&exp.out.join(format!("uada_{d}.png")), &format!("{d}: UADA records (all seeds)"), &panels)?;
     Ok(())
 }
 

@@ -4,7 +4,10 @@
 
 use std::fmt::Write as _;
 
-use super::*;
+use super::grid::{swept_keys, Cell, Experiment, ResultRow};
+use super::spec::Published;
+use crate::error::Result;
+use crate::pipeline::RunSummary;
 
 pub(super) fn fmt_opt(v: Option<f64>) -> String {
     v.map(|v| format!("{v:.1}")).unwrap_or_else(|| "-".into())

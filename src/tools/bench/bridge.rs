@@ -13,7 +13,7 @@
 
 use std::time::Instant;
 
-use super::bench::BenchRow;
+use super::row::BenchRow;
 use crate::env;
 use crate::error::{Error, Result};
 use crate::nn::MaskRng;

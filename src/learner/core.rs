@@ -1,0 +1,82 @@
+//! What every learner is to the rest of the crate: the [`Learner`] trait,
+//! the state every learner holds besides its networks ([`Core`]), its
+//! checkpointed parts by name ([`Parts`]) and what an update reports
+//! ([`UpdateStats`]).
+
+use super::policy::Policy;
+use super::snapshot::CriticSnapshot;
+use crate::nn::{Adam, MaskRng, Mlp};
+use crate::replay::{Batch, Normalizer};
+
+/// Losses and statistics of one update.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct UpdateStats {
+    pub critic_loss: f64,
+    /// Set on updates that also trained the actor.
+    pub actor_loss: Option<f64>,
+    pub q_mean: f64,
+    /// Mean UWAC weight (1 when weighting is off).
+    pub mean_weight: f64,
+    /// Learner-specific values (temperature, CQL gap, MMD, VAE loss, …).
+    pub extra: Vec<(&'static str, f64)>,
+}
+
+/// What every learner holds besides its networks: the shapes it acts on,
+/// its generator (dropout masks, policy noise, sampled actions) and its
+/// update count.
+#[derive(Debug, Clone)]
+pub struct Core {
+    pub obs_dim: usize,
+    pub act_dim: usize,
+    pub max_action: f32,
+    pub rng: MaskRng,
+    pub steps: u64,
+}
+
+impl Core {
+    /// A learner at step 0 whose generator starts from `seed`.
+    pub fn new(obs_dim: usize, act_dim: usize, max_action: f32, seed: u64) -> Self {
+        Core {
+            obs_dim,
+            act_dim,
+            max_action,
+            rng: MaskRng::new(seed),
+            steps: 0,
+        }
+    }
+}
+
+/// A learner's trained state by checkpoint name: networks (online and
+/// target), learned scalars and optimisers, each list in a fixed order.
+#[derive(Default)]
+pub struct Parts<'a> {
+    pub nets: Vec<(&'static str, &'a mut Mlp)>,
+    pub scalars: Vec<(&'static str, &'a mut f32)>,
+    pub optimizers: Vec<(&'static str, &'a mut Adam)>,
+}
+
+/// An offline learner: updates on normalised batches, publishes its critics
+/// for the augmenter, acts, and exposes its state for checkpoints.
+pub trait Learner: std::fmt::Debug + Send + Sync {
+    /// The learner's name as pipeline files spell it (`algo = "…"`).
+    fn name(&self) -> &'static str;
+    fn core(&self) -> &Core;
+    fn core_mut(&mut self) -> &mut Core;
+    /// One update on a normalised batch.
+    fn update(&mut self, b: &Batch) -> UpdateStats;
+    /// The networks the augmenter needs, stamped with `version`.
+    fn snapshot(&self, version: u64, normalizer: Normalizer) -> CriticSnapshot;
+    /// The policy evaluation runs.
+    fn policy(&self) -> Policy;
+    /// Every network, learned scalar and optimiser by checkpoint name.
+    fn parts_mut(&mut self) -> Parts<'_>;
+    /// A boxed copy (an [`Agent`] is cloned to write its checkpoint).
+    fn clone_box(&self) -> Box<dyn Learner>;
+    /// The first hidden widths of the critics (checkpoint metadata `hidden`).
+    fn critic_hidden(&self) -> Vec<usize>;
+
+    /// Updates done so far.
+    fn steps(&self) -> u64 {
+        self.core().steps
+    }
+}

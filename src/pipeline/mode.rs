@@ -1,0 +1,72 @@
+//! How the stages hand work to each other: the one setting that decides
+//! whether batches are prefetched or drawn on request, whether ticks can be
+//! dropped, whether the store acknowledges each augmentation and whether a
+//! batch keeps its source rows.
+
+/// The run's hand-off mode, from the `[augment]` schedule and
+/// `--deterministic`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mode {
+    /// The asynchronous schedule, free-running: the sampler prefetches
+    /// batches, a tick that finds the augmenter busy is dropped and
+    /// counted, and every pool has its configured threads.
+    Free,
+    /// The asynchronous schedule in lock step (`--deterministic`): the
+    /// learner asks for each batch, waits until each tick's records are in
+    /// the store, and every pool has one thread, so a run is a function of
+    /// the pipeline and the seed alone.
+    LockStep,
+    /// The every-batch schedule (the paper's): the learner asks for each
+    /// batch, the batch keeps its source rows, and after each update those
+    /// rows are augmented with a fresh snapshot and in the store before the
+    /// next batch is drawn. `deterministic` also gives every pool one thread.
+    EveryBatch { deterministic: bool },
+}
+
+impl Mode {
+    /// The mode of a run: `every_batch` is the every-batch schedule with an
+    /// augmenter that does something.
+    pub fn new(every_batch: bool, deterministic: bool) -> Mode {
+        match (every_batch, deterministic) {
+            (true, d) => Mode::EveryBatch { deterministic: d },
+            (false, true) => Mode::LockStep,
+            (false, false) => Mode::Free,
+        }
+    }
+
+    /// The sampler draws a batch only when the learner asks for one.
+    pub fn on_request(self) -> bool {
+        self != Mode::Free
+    }
+
+    /// The store acknowledges each augmenter message once it is inserted.
+    pub fn acknowledge(self) -> bool {
+        self != Mode::Free
+    }
+
+    /// The every-batch schedule: each batch keeps its source rows and is
+    /// augmented after its update.
+    pub fn every_batch(self) -> bool {
+        matches!(self, Mode::EveryBatch { .. })
+    }
+
+    /// Every pool runs one thread (`--deterministic`).
+    pub fn deterministic(self) -> bool {
+        matches!(self, Mode::LockStep | Mode::EveryBatch { deterministic: true })
+    }
+
+    /// The learner's and the augmenter's pool sizes from the options':
+    /// one each in deterministic mode; under the every-batch schedule the
+    /// learner idles while the augmenter runs, so the augmenter takes the
+    /// learner's threads too.
+    pub fn threads(self, learner: usize, augmenter: usize) -> (usize, usize) {
+        let (l, a) = (learner.max(1), augmenter.max(1));
+        if self.deterministic() {
+            (1, 1)
+        } else if self.every_batch() {
+            (l, a + l)
+        } else {
+            (l, a)
+        }
+    }
+}

@@ -1,0 +1,226 @@
+//! What a run settles before its stages start, and how it ends: the
+//! options outside the pipeline file, the checks of the dataset and the
+//! environment, the run folder and the checkpoint to resume from, the
+//! stages' state restored from that checkpoint, and the outputs put in
+//! place when every stage succeeded.
+
+use std::path::{Path, PathBuf};
+
+use super::config::PipelineConfig;
+use super::resume::{self, PartInfo, Resumed};
+use super::shared::{SharedRng, SnapshotSlot};
+use super::stages::learner::{CheckpointCtx, LearnerRestore};
+use super::stages::store::StoreRestore;
+use crate::augment::Augmenter;
+use crate::data::io::{TempPath, TransitionReader, TransitionWriter, WriteOptions};
+use crate::data::schema::DatasetMeta;
+use crate::error::{Error, Result};
+use crate::nn::MaskRng;
+
+/// Options that are not part of the pipeline file.
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    /// Run folder (overrides `[output] dir`).
+    pub out: Option<PathBuf>,
+    /// Seed (overrides the file's `seed`).
+    pub seed: Option<u64>,
+    /// Threads of the learner's rayon pool.
+    pub learner_threads: usize,
+    /// Threads of the augmenter's rayon pool.
+    pub augment_threads: usize,
+    /// Draw a progress bar (or plain progress lines when stderr is not a terminal).
+    pub progress: bool,
+    /// Stop training after this many seconds of learning (the run then ends
+    /// normally: final evaluation, checkpoint, outputs), whatever `steps` says.
+    pub max_seconds: Option<f64>,
+    /// Continue from the run folder's newest complete checkpoint (start at
+    /// step 0 when it has none).
+    pub resume: bool,
+    /// Single-threaded, synchronous stages: the learner waits for each
+    /// sampled batch and each augmentation, so a run (interrupted and
+    /// resumed or not) is a pure function of the pipeline and the seed.
+    pub deterministic: bool,
+}
+
+impl Default for RunOptions {
+    fn default() -> Self {
+        let cpus = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(2);
+        RunOptions {
+            out: None,
+            seed: None,
+            learner_threads: 1,
+            augment_threads: cpus.saturating_sub(1).max(1),
+            progress: false,
+            max_seconds: None,
+            resume: false,
+            deterministic: false,
+        }
+    }
+}
+
+/// Checks a pipeline without running it: every value, the dataset's schema
+/// and metadata, and the environment. Returns the opened dataset's facts.
+pub fn check(cfg: &PipelineConfig) -> Result<(DatasetMeta, crate::env::EnvSpec)> {
+    cfg.validate()?;
+    let reader = TransitionReader::open(&cfg.dataset.path)?;
+    let meta = reader.meta().clone();
+    let env_name = match (&cfg.dataset.env, meta.env.is_empty()) {
+        (Some(e), _) => e.clone(),
+        (None, false) => meta.env.clone(),
+        (None, true) => {
+            return Err(Error::config(format!(
+                "dataset.env: not set, and {} has no `uada.env` metadata; expected an environment name",
+                cfg.dataset.path.display()
+            )))
+        }
+    };
+    let env = crate::env::spec(&env_name, cfg.eval.python.as_deref())?;
+    let (od, ad) = (reader.obs_dim(), reader.act_dim());
+    if (od != 0 && od != env.obs_dim) || (ad != 0 && ad != env.act_dim) {
+        return Err(Error::Dataset {
+            path: cfg.dataset.path.clone(),
+            message: format!(
+                "obs/act widths {od}/{ad} do not match environment {env_name} ({}/{})",
+                env.obs_dim, env.act_dim
+            ),
+        });
+    }
+    Ok((meta, env))
+}
+
+/// What a run settles before any stage starts: the dataset and environment
+/// checked, the run folder prepared, the checkpoint to resume from.
+pub struct Plan {
+    pub meta: DatasetMeta,
+    pub env_name: String,
+    pub seed: u64,
+    pub run_dir: PathBuf,
+    pub obs_dim: usize,
+    pub act_dim: usize,
+    pub max_action: f32,
+    pub fingerprint: serde_json::Value,
+    pub resumed: Option<Resumed>,
+}
+
+impl Plan {
+    pub fn new(cfg: &PipelineConfig, opts: &RunOptions) -> Result<Plan> {
+        let (meta, env) = check(cfg)?;
+        let env_name = env.id.clone();
+        let rows = TransitionReader::open(&cfg.dataset.path)?.total_rows();
+        let seed = opts.seed.unwrap_or(cfg.seed);
+        let run_dir = opts
+            .out
+            .clone()
+            .or_else(|| cfg.output.dir.clone())
+            .unwrap_or_else(|| Path::new("runs").join(cfg.name()));
+        std::fs::create_dir_all(&run_dir).map_err(|e| Error::io(&run_dir, e))?;
+        let (obs_dim, act_dim) = (env.obs_dim, env.act_dim);
+        let max_action = env.max_action();
+        let fingerprint = resume::fingerprint(cfg, seed, obs_dim, act_dim, rows);
+        let resumed = resume::prepare_run_dir(&run_dir, opts.resume, &fingerprint, opts.progress)?;
+        if let Some(r) = &resumed {
+            if r.state.step >= cfg.learner.steps {
+                return Err(Error::Checkpoint {
+                    path: r.dir.clone(),
+                    message: format!(
+                        "is at step {}, and learner.steps is {}: nothing is left to run (raise learner.steps to train longer)",
+                        r.state.step, cfg.learner.steps
+                    ),
+                });
+            }
+        }
+        Ok(Plan { meta, env_name, seed, run_dir, obs_dim, act_dim, max_action, fingerprint, resumed })
+    }
+
+    /// What the learner needs to write checkpoints into the run folder.
+    pub fn checkpoint_ctx(&self, cfg: &PipelineConfig, sampler_rng: SharedRng, snapshot: SnapshotSlot) -> CheckpointCtx {
+        CheckpointCtx {
+            run_dir: self.run_dir.clone(),
+            keep: cfg.output.checkpoint_keep.max(1),
+            write_augmented: cfg.output.write_augmented,
+            fingerprint: self.fingerprint.clone(),
+            sampler_rng,
+            snapshot,
+        }
+    }
+
+    /// Metadata saved with `checkpoint.safetensors`.
+    pub fn save_extra(&self) -> Vec<(&'static str, String)> {
+        let mut extra = vec![("env", self.env_name.clone()), ("dataset", self.meta.dataset.clone()), ("seed", self.seed.to_string())];
+        let refs = [("ref_min_score", self.meta.ref_min_score), ("ref_max_score", self.meta.ref_max_score)];
+        extra.extend(refs.into_iter().filter_map(|(k, v)| v.map(|v| (k, v.to_string()))));
+        extra
+    }
+
+    /// Metadata of `augmented.parquet`.
+    pub fn augmented_meta(&self, cfg: &PipelineConfig) -> DatasetMeta {
+        let name = if self.meta.dataset.is_empty() { cfg.name() } else { &self.meta.dataset };
+        DatasetMeta { dataset: format!("{name}-augmented"), ..self.meta.clone() }
+    }
+}
+
+/// The augmenter and its sampling generator, at the checkpoint's state
+/// when resuming.
+pub fn augmenter_for(cfg: &PipelineConfig, seed: u64, resumed: Option<&Resumed>) -> Result<(Augmenter, MaskRng)> {
+    let mut augmenter = Augmenter::new(cfg.augment.params(), seed.wrapping_add(23))?;
+    let mut rng = MaskRng::new(seed.wrapping_add(37));
+    if let Some(r) = resumed {
+        augmenter.set_batches(r.state.augmenter_batches);
+        augmenter.set_scale(r.state.augmenter_scale);
+        rng = MaskRng::from_state(r.state.augmenter_rng);
+    }
+    Ok((augmenter, rng))
+}
+
+impl From<&Resumed> for StoreRestore {
+    fn from(r: &Resumed) -> Self {
+        StoreRestore {
+            dir: r.dir.clone(),
+            parts: r.state.parts.clone(),
+            held: r.state.store_held,
+            inserted: r.state.store_inserted,
+            evicted: r.state.store_evicted,
+        }
+    }
+}
+
+impl From<&Resumed> for LearnerRestore {
+    fn from(r: &Resumed) -> Self {
+        LearnerRestore {
+            dir: r.dir.clone(),
+            agent: r.agent.clone(),
+            snapshot: r.snapshot.clone(),
+            step: r.state.step,
+            snapshot_version: r.state.snapshot_version,
+            window: r.state.window,
+            extra_sums: r.state.extra_sums.clone(),
+            learner_s: r.state.learner_s,
+            wait_s: r.state.wait_s,
+        }
+    }
+}
+
+/// Everything succeeded: puts the outputs in place; the checkpoints and
+/// replay parts of an unfinished run are no longer needed.
+pub fn commit_outputs(cfg: &PipelineConfig, plan: &Plan, metrics: TempPath, parts: &[PartInfo], aug_meta: &DatasetMeta) -> Result<()> {
+    let run_dir = &plan.run_dir;
+    let (od, ad) = (plan.obs_dim, plan.act_dim);
+    metrics.commit()?;
+    let aug_path = run_dir.join("augmented.parquet");
+    if cfg.output.write_augmented {
+        if parts.is_empty() {
+            let opts = WriteOptions { provenance: true, ..WriteOptions::default() };
+            TransitionWriter::create(&aug_path, aug_meta, od, ad, opts)?.finish()?;
+        } else {
+            resume::merge_parts(run_dir, parts, &aug_path, aug_meta, od, ad)?;
+        }
+    }
+    for dir in [resume::parts_dir(run_dir), run_dir.join("checkpoints")] {
+        match std::fs::remove_dir_all(&dir) {
+            Ok(()) => {}
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+            Err(e) => return Err(Error::io(&dir, e)),
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,168 @@
+//! What a finished run reports: `summary.json` (and its learning curve),
+//! built from the stages' reports and the store's counters.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use serde::{Deserialize, Serialize};
+
+use super::control::Control;
+use super::resume;
+use super::plan::Plan;
+use super::shared::SharedStore;
+use super::stages::learner::LearnerReport;
+use super::config::PipelineConfig;
+use crate::augment::Method;
+use crate::error::{Error, Result};
+
+pub use super::messages::EvalPoint;
+
+
+/// What a finished run reports (also written to `summary.json`).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct RunSummary {
+    pub name: String,
+    pub run_dir: PathBuf,
+    pub seed: u64,
+    pub method: Method,
+    pub steps: u64,
+    pub wall_s: f64,
+    pub learner_s: f64,
+    pub updates_per_s: f64,
+    /// Share of the learner's time spent waiting on its batch channel.
+    pub learner_wait_fraction: f64,
+    pub originals: usize,
+    pub augmented_total: u64,
+    pub augmented_held: usize,
+    pub augmented_evicted: u64,
+    pub augmented_per_s: f64,
+    pub ticks_dropped: u64,
+    /// Augmented records per learner step (this process's steps, from
+    /// `resumed_from` on).
+    #[serde(default)]
+    pub augmented_per_step: f64,
+    /// Time the learner spent waiting for the every-batch augmentation
+    /// since the run started or resumed, over its total time.
+    #[serde(default)]
+    pub augment_wait_fraction: f64,
+    pub snapshots: u64,
+    /// The UADA `λ` in force at the end (`lambda_mode = "relative"`: the
+    /// last `λ_eff`; absent before any UADA batch).
+    #[serde(default)]
+    pub effective_lambda: Option<f64>,
+    pub mean_uncertainty: Option<f64>,
+    pub mean_epsilon: Option<f64>,
+    /// Every augmented record's Var, ε and step length ‖δ‖ (normalised
+    /// state units), counted in half-decade bins ([`resume::LogHist`]).
+    #[serde(default)]
+    pub var_hist: resume::LogHist,
+    #[serde(default)]
+    pub eps_hist: resume::LogHist,
+    #[serde(default)]
+    pub delta_hist: resume::LogHist,
+    pub final_return: Option<f64>,
+    pub final_score: Option<f64>,
+    pub best_score: Option<f64>,
+    /// Peak resident memory of the process at the end of the run (Linux `VmHWM`).
+    #[serde(default)]
+    pub peak_rss_bytes: Option<u64>,
+    /// Bytes of the stored columns (the transition columns plus `origin`, `source_id` and `epsilon`) for the
+    /// originals plus the augmented capacity.
+    #[serde(default)]
+    pub store_column_bytes: Option<u64>,
+    /// Step of the checkpoint this run resumed from.
+    #[serde(default)]
+    pub resumed_from: Option<u64>,
+    /// Set when a signal stopped the run: the step of the checkpoint written
+    /// (no outputs were committed; `--resume` continues).
+    #[serde(default)]
+    pub interrupted_at: Option<u64>,
+    pub evals: Vec<EvalPoint>,
+}
+
+/// `summary.json` and `learning_curve.svg` of a finished run.
+pub fn write_summary(summary: &RunSummary) -> Result<()> {
+    let json = serde_json::to_vec_pretty(summary).map_err(|e| Error::Other(e.to_string()))?;
+    crate::data::io::write_atomic(summary.run_dir.join("summary.json"), &json)?;
+    let curve: Vec<(f64, Option<f64>, f64)> =
+        summary.evals.iter().map(|p| (p.step as f64, p.normalized_score, p.mean_return)).collect();
+    let label = format!("{} ({:?}, seed {})", summary.name, summary.method, summary.seed);
+    crate::plot::write_learning_curve(&summary.run_dir.join("learning_curve.svg"), &summary.name, &label, &curve)
+}
+
+/// The run's summary from the stages' reports and the store's counters.
+pub fn summarize(
+    cfg: &PipelineConfig,
+    plan: &Plan,
+    ctl: &Control,
+    store: &SharedStore,
+    report: &LearnerReport,
+    evals: Vec<EvalPoint>,
+    started: Instant,
+) -> RunSummary {
+    use std::sync::atomic::Ordering;
+    let (aug_total, held, evicted, originals, column_bytes) = {
+        let guard = store.read();
+        let s = guard.as_ref().expect("store built");
+        (s.inserted(), s.augmented_len(), s.evicted(), s.originals_len(), s.column_bytes() as u64)
+    };
+    let st = *ctl.aug_stats();
+    let last = evals.last().copied();
+    let best = evals
+        .iter()
+        .filter_map(|p| p.normalized_score)
+        .fold(None, |b: Option<f64>, s| Some(b.map_or(s, |b| b.max(s))));
+    let learner_s = report.learner_s.max(1e-9);
+    RunSummary {
+        name: cfg.name().to_string(),
+        run_dir: plan.run_dir.clone(),
+        seed: plan.seed,
+        method: cfg.augment.method,
+        steps: report.steps,
+        wall_s: started.elapsed().as_secs_f64(),
+        learner_s: report.learner_s,
+        updates_per_s: report.steps as f64 / learner_s,
+        learner_wait_fraction: report.wait_s / learner_s,
+        originals,
+        augmented_total: aug_total,
+        augmented_held: held,
+        augmented_evicted: evicted,
+        augmented_per_s: aug_total as f64 / learner_s,
+        ticks_dropped: ctl.ticks_dropped.load(Ordering::Relaxed),
+        augmented_per_step: {
+            let first = plan.resumed.as_ref().map_or(0, |r| r.state.step);
+            let before = plan.resumed.as_ref().map_or(0, |r| r.state.store_inserted);
+            (aug_total - before.min(aug_total)) as f64 / (report.steps.saturating_sub(first)).max(1) as f64
+        },
+        augment_wait_fraction: report.augment_wait_s / learner_s,
+        snapshots: ctl.snapshots.load(Ordering::Relaxed),
+        effective_lambda: if cfg.augment.method == Method::Uada { ctl.effective_lambda() } else { None },
+        mean_uncertainty: (st.total_n > 0).then(|| st.total_var / st.total_n as f64),
+        mean_epsilon: (st.total_n > 0).then(|| st.total_eps / st.total_n as f64),
+        var_hist: st.var_hist,
+        eps_hist: st.eps_hist,
+        delta_hist: st.delta_hist,
+        final_return: last.map(|p| p.mean_return),
+        final_score: last.and_then(|p| p.normalized_score),
+        best_score: best,
+        peak_rss_bytes: peak_rss_bytes(),
+        store_column_bytes: Some(column_bytes),
+        resumed_from: plan.resumed.as_ref().map(|r| r.state.step),
+        interrupted_at: report.interrupted.then_some(report.steps),
+        evals,
+    }
+}
+
+/// The process's peak resident set size (`getrusage`'s `ru_maxrss`, which
+/// Linux reports in KiB).
+pub fn peak_rss_bytes() -> Option<u64> {
+    let mut usage = std::mem::MaybeUninit::<libc::rusage>::zeroed();
+    // SAFETY: `getrusage` writes a whole `rusage` into the pointer it is given.
+    let rc = unsafe { libc::getrusage(libc::RUSAGE_SELF, usage.as_mut_ptr()) };
+    if rc != 0 {
+        return None;
+    }
+    // SAFETY: the call succeeded, so the struct is initialised.
+    let kib = unsafe { usage.assume_init() }.ru_maxrss;
+    u64::try_from(kib).ok().map(|k| k * 1024)
+}

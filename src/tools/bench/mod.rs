@@ -1,0 +1,62 @@
+//! `uada bench`: throughput of every stage, each beside a same-run baseline.
+//!
+//! Every figure is measured in this process, in this run: the network paths
+//! are reported as achieved GFLOP/s next to a large-gemm ceiling measured
+//! first, and the pipeline's learner rate with augmentation on is reported as
+//! a ratio to the rate with it off. Data is synthetic of D4RL shape
+//! (obs 17, act 6) unless a row says otherwise; `--quick` shrinks every size.
+
+//!
+//! One file per section of the report: [`gemm`] (the ceilings),
+//! [`parquet`], [`store`], [`augmenter`], [`learner`], [`pipeline`],
+//! [`offline`], [`memory`] and [`bridge`] (the Gymnasium bridge); [`row`]
+//! (the row type, timing and thread pools), [`reference`] (the peers' scripts
+//! and the comparison rows) and [`report`] (the header and the text table).
+
+mod augmenter;
+pub mod bridge;
+mod gemm;
+mod learner;
+mod memory;
+mod offline;
+mod parquet;
+mod pipeline;
+mod reference;
+pub mod report;
+pub mod row;
+mod store;
+
+use std::path::Path;
+
+use crate::error::Result;
+
+pub use report::{machine, to_text};
+pub use row::{synthetic, BenchRow};
+use row::Pools;
+
+/// Runs the whole table. `scratch` holds temporary files. With `uada_exe`
+/// (the `uada` binary), the peak-memory row runs a pipeline in a child
+/// process, so its peak RSS is the run's alone.
+///
+/// The Gymnasium bridge rows run when `gym` names a Python with
+/// `gymnasium[mujoco]` and an environment id (Hopper-v5 by default).
+pub fn run_all(quick: bool, scratch: &Path, dataset: &Path, uada_exe: Option<&Path>, reference: Option<&Path>, gym: Option<(&str, &str)>) -> Result<Vec<BenchRow>> {
+    std::fs::create_dir_all(scratch).map_err(|e| crate::Error::io(scratch, e))?;
+    let pools = Pools::new();
+    let mut rows = Vec::new();
+    let ceilings = gemm::gemm_rows(&pools, quick, &mut rows);
+    let data = parquet::parquet_rows(&pools, quick, scratch, reference, &mut rows);
+    let store = store::store_rows(quick, &data, &mut rows);
+    let mut beside = Vec::new();
+    let norm = augmenter::augmenter_rows(&pools, quick, &data, ceilings.0, reference, &mut beside, &mut rows)?;
+    learner::learner_rows(&pools, quick, &store, &norm, ceilings, reference, beside, &mut rows);
+    pipeline::pipeline_rows(quick, scratch, dataset, &mut rows)?;
+    offline::offline_rows(&pools, quick, scratch, dataset, &mut rows)?;
+    if let Some(exe) = uada_exe {
+        rows.push(memory::peak_memory_row(exe, scratch, if quick { 50_000 } else { 1_000_000 })?);
+    }
+    if let Some((python, id)) = gym {
+        bridge::bridge_rows(quick, python, id, &mut rows)?;
+    }
+    Ok(rows)
+}

@@ -1,0 +1,57 @@
+//! The machine header and the table as text.
+
+use super::row::BenchRow;
+use crate::nn;
+
+/// The CPU model (`/proc/cpuinfo`'s `model name`) and the matrix kernel
+/// this process runs, printed at the top of the table: the figures depend
+/// on both, and the machines here change CPU vendor from day to day.
+pub fn machine() -> (String, String) {
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|t| {
+            t.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split_once(':'))
+                .map(|(_, v)| v.trim().to_string())
+        })
+        .unwrap_or_else(|| std::env::consts::ARCH.to_string());
+    #[cfg(target_arch = "x86_64")]
+    let kernel = if nn::sgemm::available() {
+        let t = nn::sgemm::tuning();
+        let measured: Vec<String> = nn::sgemm::MR_CANDIDATES
+            .iter()
+            .zip(t.measured)
+            .filter(|(_, g)| *g > 0.0)
+            .map(|(mr, g)| format!("{mr}: {g:.0}"))
+            .collect();
+        let how = if measured.is_empty() {
+            "set by UADA_SGEMM_MR".to_string()
+        } else {
+            format!("fastest at start-up, 1-thread GFLOP/s by height {}", measured.join(", "))
+        };
+        format!("AVX-512 sgemm (ours), {}×{} tiles ({how})", t.mr, nn::sgemm::NR)
+    } else {
+        "gemm crate (no AVX-512)".to_string()
+    };
+    #[cfg(not(target_arch = "x86_64"))]
+    let kernel = "gemm crate".to_string();
+    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    (format!("{cpu} ({cores} cores)"), kernel)
+}
+
+/// The table as text.
+pub fn to_text(rows: &[BenchRow]) -> String {
+    use std::fmt::Write;
+    let mut s = String::new();
+    let (cpu, kernel) = machine();
+    let _ = writeln!(s, "CPU: {cpu}; matrix kernel: {kernel}");
+    let _ = writeln!(s, "{:<52} {:>14} {:<14} {:>9} {:>8}  note", "stage", "value", "unit", "GFLOP/s", "ceiling");
+    for r in rows {
+        let g = r.gflops.map(|g| format!("{g:.1}")).unwrap_or_default();
+        let c = r.of_ceiling.map(|c| format!("{:.0}%", 100.0 * c)).unwrap_or_default();
+        let v = if r.value >= 100.0 { format!("{:.0}", r.value) } else { format!("{:.3}", r.value) };
+        let _ = writeln!(s, "{:<52} {:>14} {:<14} {:>9} {:>8}  {}", r.stage, v, r.unit, g, c, r.note);
+    }
+    s
+}

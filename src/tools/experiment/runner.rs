@@ -1,0 +1,155 @@
+//! Running a grid: each unfinished cell as a pipeline run on a pool of
+//! `jobs` threads, finished cells kept, the tables and plots rewritten as
+//! cells finish.
+
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::Mutex;
+use std::time::Instant;
+
+use super::grid::{Cell, Experiment, ExperimentReport, ResultRow};
+use super::plots::write_plots;
+use super::tables::{fmt_opt, write_results};
+use crate::error::{Error, Result};
+use crate::pipeline::{self, RunOptions, RunSummary};
+
+/// The finished summary of a cell, if its folder holds one for the same pipeline.
+pub fn finished(cell: &Cell) -> Option<RunSummary> {
+    let toml = std::fs::read_to_string(cell.dir.join("cell.toml")).ok()?;
+    if toml != cell.toml {
+        return None;
+    }
+    let json = std::fs::read(cell.dir.join("summary.json")).ok()?;
+    let summary: RunSummary = serde_json::from_slice(&json).ok()?;
+    // a run stopped by a signal wrote its summary but has steps left
+    summary.interrupted_at.is_none().then_some(summary)
+}
+
+/// Runs every unfinished cell (`jobs` at a time), then writes the results.
+/// The tables and plots are also rewritten from the cells finished so far
+/// each time a cell finishes, so a grid that runs for hours can be read
+/// while it runs. `max_cells` stops after that many cells have run in this
+/// invocation (the rest stay for a later resume).
+pub fn run(exp: &Experiment, max_cells: Option<usize>) -> Result<ExperimentReport> {
+    let started = Instant::now();
+    std::fs::create_dir_all(exp.out.join("cells")).map_err(|e| Error::io(&exp.out, e))?;
+    let mut rows: Vec<Option<ResultRow>> = vec![None; exp.cells.len()];
+    let mut todo = Vec::new();
+    for (i, c) in exp.cells.iter().enumerate() {
+        match finished(c) {
+            Some(summary) => {
+                rows[i] = Some(ResultRow {
+                    cell: c.clone(),
+                    summary,
+                    ran_now: false,
+                })
+            }
+            None => todo.push(i),
+        }
+    }
+    let skipped = exp.cells.len() - todo.len();
+    if skipped > 0 {
+        eprintln!("{}: {skipped} of {} cells finished earlier; not rerun", exp.name, exp.cells.len());
+    }
+    if let Some(m) = max_cells {
+        todo.truncate(m);
+    }
+    let total = todo.len();
+    let next = AtomicUsize::new(0);
+    let done = AtomicUsize::new(0);
+    let failed = AtomicBool::new(false);
+    // finished rows (earlier ones and this invocation's), behind one lock
+    // that also serialises the rewrites of the tables and plots
+    let rows = Mutex::new(rows);
+    let error: Mutex<Option<Error>> = Mutex::new(None);
+    let jobs = exp.jobs.max(1).min(total.max(1));
+    // Each job gets a share of the cores for its augmenter.
+    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(2);
+    let aug_threads = (cores / jobs).saturating_sub(1).max(1);
+    std::thread::scope(|s| {
+        for _ in 0..jobs {
+            s.spawn(|| loop {
+                // a signal (SIGINT, SIGTERM) stops the running cells at a
+                // checkpoint and starts no more
+                if failed.load(Ordering::Relaxed) || pipeline::signal::interrupted() {
+                    return;
+                }
+                let k = next.fetch_add(1, Ordering::Relaxed);
+                if k >= total {
+                    return;
+                }
+                let cell = &exp.cells[todo[k]];
+                let t0 = Instant::now();
+                let outcome = (|| -> Result<RunSummary> {
+                    std::fs::create_dir_all(&cell.dir).map_err(|e| Error::io(&cell.dir, e))?;
+                    let _ = std::fs::remove_file(cell.dir.join("summary.json"));
+                    crate::data::io::write_atomic(cell.dir.join("cell.toml"), cell.toml.as_bytes())?;
+                    let opts = RunOptions {
+                        out: Some(cell.dir.clone()),
+                        augment_threads: aug_threads,
+                        learner_threads: 1,
+                        progress: false,
+                        // a cell killed part-way continues from its last checkpoint
+                        resume: true,
+                        ..RunOptions::default()
+                    };
+                    pipeline::run(&cell.config, &opts)
+                })();
+                match outcome {
+                    Ok(summary) if summary.interrupted_at.is_some() => {
+                        eprintln!("{}: stopped by a signal; it continues from its checkpoint next time", cell.id);
+                    }
+                    Ok(summary) => {
+                        let n = done.fetch_add(1, Ordering::Relaxed) + 1;
+                        eprintln!(
+                            "[{n}/{total}] {}: final {}, best {} ({:.0} s, {:.0} updates/s)",
+                            cell.id,
+                            fmt_opt(summary.final_score),
+                            fmt_opt(summary.best_score),
+                            t0.elapsed().as_secs_f64(),
+                            summary.updates_per_s
+                        );
+                        let mut rows = rows.lock().unwrap_or_else(|p| p.into_inner());
+                        rows[todo[k]] = Some(ResultRow {
+                            cell: cell.clone(),
+                            summary,
+                            ran_now: true,
+                        });
+                        let so_far: Vec<ResultRow> = rows.iter().flatten().cloned().collect();
+                        if let Err(e) = write_results(exp, &so_far).and_then(|()| write_plots(exp, &so_far)) {
+                            failed.store(true, Ordering::Relaxed);
+                            error.lock().unwrap_or_else(|p| p.into_inner()).get_or_insert(e);
+                            return;
+                        }
+                    }
+                    Err(e) => {
+                        failed.store(true, Ordering::Relaxed);
+                        let mut slot = error.lock().unwrap_or_else(|p| p.into_inner());
+                        if slot.is_none() {
+                            *slot = Some(Error::Stage {
+                                stage: format!("experiment cell {}", cell.id),
+                                source: Box::new(e),
+                            });
+                        }
+                        return;
+                    }
+                }
+            });
+        }
+    });
+    let rows = rows.into_inner().unwrap_or_else(|p| p.into_inner());
+    let ran = rows.iter().flatten().filter(|r| r.ran_now).count();
+    let rows: Vec<ResultRow> = rows.into_iter().flatten().collect();
+    // What finished is summarised even when a cell failed.
+    write_results(exp, &rows)?;
+    write_plots(exp, &rows)?;
+    if let Some(e) = error.into_inner().unwrap_or_else(|p| p.into_inner()) {
+        return Err(e);
+    }
+    Ok(ExperimentReport {
+        rows,
+        skipped,
+        ran,
+        wall_s: started.elapsed().as_secs_f64(),
+        out: exp.out.clone(),
+    })
+}
