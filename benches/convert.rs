@@ -18,10 +18,7 @@ use std::time::{Duration, Instant};
 
 fn peak_rss_kib(pid: u32) -> Option<u64> {
     let s = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
-    s.lines()
-        .find(|l| l.starts_with("VmHWM:"))
-        .and_then(|l| l.split_whitespace().nth(1))
-        .and_then(|v| v.parse().ok())
+    s.lines().find(|l| l.starts_with("VmHWM:")).and_then(|l| l.split_whitespace().nth(1)).and_then(|v| v.parse().ok())
 }
 
 /// Runs a command, returning (seconds, peak RSS in KiB).
@@ -90,9 +87,14 @@ fn main() {
     base.args(["--baseline", input.to_str().unwrap()]);
     let (base_s, base_kib) = measure(base);
     let out_bytes = rows as f64 * ((2 * 17 + 6 + 1) as f64 * 4.0 + 2.0 + 12.0);
-    println!("D4RL-shaped HDF5, {rows} rows (obs 17, act 6), gzip chunks; input {:.0} MiB", std::fs::metadata(&input).unwrap().len() as f64 / 1048576.0);
+    println!(
+        "D4RL-shaped HDF5, {rows} rows (obs 17, act 6), gzip chunks; input {:.0} MiB",
+        std::fs::metadata(&input).unwrap().len() as f64 / 1048576.0
+    );
     println!("{:<40} {:>12} {:>14} {:>16}", "", "rows/s", "peak RSS MiB", "× output in-mem");
-    for (label, s, kib) in [("uada convert (stream, validate, write)", conv_s, conv_kib), ("baseline hdf5 → arrow (read only)", base_s, base_kib)] {
+    for (label, s, kib) in
+        [("uada convert (stream, validate, write)", conv_s, conv_kib), ("baseline hdf5 → arrow (read only)", base_s, base_kib)]
+    {
         println!("{label:<40} {:>12.0} {:>14.1} {:>16.2}", rows as f64 / s, kib as f64 / 1024.0, kib as f64 * 1024.0 / out_bytes);
     }
     println!("throughput ratio convert / baseline: {:.2}", base_s / conv_s);

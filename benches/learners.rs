@@ -20,8 +20,8 @@
 
 use std::collections::BTreeMap;
 use std::path::Path;
+use uada::plot::Band;
 
-use uada::learner::Learner;
 use uada::pipeline::config::PipelineConfig;
 use uada::pipeline::{self, RunOptions, RunSummary};
 
@@ -35,9 +35,7 @@ fn mean_std(v: &[f64]) -> (f64, f64) {
 fn main() {
     let seeds: u64 = std::env::var("UADA_BENCH_SEEDS").ok().and_then(|s| s.parse().ok()).unwrap_or(1);
     let steps: Option<u64> = std::env::var("UADA_BENCH_STEPS").ok().and_then(|s| s.parse().ok());
-    let pick: Option<Vec<String>> = std::env::var("UADA_BENCH_LEARNERS")
-        .ok()
-        .map(|s| s.split(',').map(|x| x.trim().to_string()).collect());
+    let pick: Option<Vec<String>> = std::env::var("UADA_BENCH_LEARNERS").ok().map(|s| s.split(',').map(|x| x.trim().to_string()).collect());
     let out_root = Path::new("target/bench");
     std::fs::create_dir_all(out_root).unwrap();
     let all = [
@@ -60,11 +58,8 @@ fn main() {
         }
         let mut runs = Vec::new();
         for seed in 0..seeds {
-            let opts = RunOptions {
-                out: Some(out_root.join(format!("learners-{key}-seed{seed}"))),
-                seed: Some(seed),
-                ..RunOptions::default()
-            };
+            let opts =
+                RunOptions { out: Some(out_root.join(format!("learners-{key}-seed{seed}"))), seed: Some(seed), ..RunOptions::default() };
             let s = pipeline::run(&cfg, &opts).unwrap();
             eprintln!(
                 "{label} seed {seed}: final {:.1} best {:.1} | {:.1} updates/s | {:.0} s",
@@ -93,7 +88,11 @@ fn main() {
                     eprintln!("{} {label}: finals {finals:?}", v["library"].as_str().unwrap_or("d3rlpy"));
                     references.push((label.to_string(), v["library"].as_str().unwrap_or("d3rlpy").to_string(), finals));
                 }
-                _ => eprintln!("d3rlpy reference for {label} failed: {}{}", text.trim(), String::from_utf8_lossy(&out.stderr).lines().last().unwrap_or("")),
+                _ => eprintln!(
+                    "d3rlpy reference for {label} failed: {}{}",
+                    text.trim(),
+                    String::from_utf8_lossy(&out.stderr).lines().last().unwrap_or("")
+                ),
             }
         }
     }
@@ -139,13 +138,18 @@ fn main() {
     }
     for (label, library, finals) in &references {
         let (m, sd) = mean_std(finals);
-        let ours: Vec<f64> = rows.iter().find(|(l, _)| l == label).map(|(_, r)| r.iter().filter_map(|s| s.final_score).collect()).unwrap_or_default();
+        let ours: Vec<f64> =
+            rows.iter().find(|(l, _)| l == label).map(|(_, r)| r.iter().filter_map(|s| s.final_score).collect()).unwrap_or_default();
         let (om, osd) = mean_std(&ours);
-        let verdict = if om >= m - sd.max(osd) { "ours within the seed spread of theirs or better" } else { "ours below theirs beyond the seed spread" };
+        let verdict = if om >= m - sd.max(osd) {
+            "ours within the seed spread of theirs or better"
+        } else {
+            "ours below theirs beyond the seed spread"
+        };
         println!("{library} {label:<8} {:>14}   uada {:.1} ± {:.1}: {verdict}", format!("{m:.1} ± {sd:.1}"), om, osd);
         json_rows.push(serde_json::json!({ "learner": label, "library": library, "final_mean": m, "final_std": sd, "finals": finals }));
     }
-    let refs: Vec<(&str, Vec<(f64, f64, f64)>)> = series.iter().map(|(n, p)| (n.as_str(), p.clone())).collect();
+    let refs: Vec<(&str, Band)> = series.iter().map(|(n, p)| (n.as_str(), p.clone())).collect();
     uada::plot::band_chart(
         &out_root.join("learners_curves.png"),
         "pendulum-medium-v0: learners, mean ± std over seeds",

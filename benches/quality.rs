@@ -13,12 +13,12 @@
 //! overrides the learner steps (for a quick look).
 
 use std::path::Path;
+use uada::plot::Band;
 
-use uada::learner::Learner;
-use uada::tools::collect;
-use uada::pipeline::config::PipelineConfig;
 use uada::data::io;
+use uada::pipeline::config::PipelineConfig;
 use uada::pipeline::{self, RunOptions, RunSummary};
+use uada::tools::collect;
 
 fn mean_std(v: &[f64]) -> (f64, f64) {
     let n = v.len().max(1) as f64;
@@ -88,7 +88,7 @@ fn main() {
     let ups = |i: usize| mean_std(&rows[i].1.iter().map(|r| r.updates_per_s).collect::<Vec<_>>()).0;
     println!("learner updates/s, UADA on / off: {:.3}", ups(1) / ups(0));
 
-    let series: Vec<(String, Vec<(f64, f64, f64)>)> = rows
+    let series: Vec<(String, Band)> = rows
         .iter()
         .map(|(label, runs)| {
             let n = runs[0].evals.len();
@@ -102,7 +102,7 @@ fn main() {
             (format!("{label} (mean ± std of {seeds} seeds)"), pts)
         })
         .collect();
-    let refs: Vec<(&str, Vec<(f64, f64, f64)>)> = series.iter().map(|(l, p)| (l.as_str(), p.clone())).collect();
+    let refs: Vec<(&str, Band)> = series.iter().map(|(l, p)| (l.as_str(), p.clone())).collect();
     uada::plot::band_chart(
         &out_root.join("quality_curves.svg"),
         "pendulum-medium-v0: normalised score",
@@ -111,7 +111,8 @@ fn main() {
         &refs,
     )
     .unwrap();
-    let json = serde_json::json!({ "behaviour_score": behaviour, "seeds": seeds, "rows": json_rows, "updates_ratio_on_off": ups(1) / ups(0) });
+    let json =
+        serde_json::json!({ "behaviour_score": behaviour, "seeds": seeds, "rows": json_rows, "updates_ratio_on_off": ups(1) / ups(0) });
     std::fs::write(out_root.join("quality.json"), serde_json::to_string_pretty(&json).unwrap()).unwrap();
     println!("curves: target/bench/quality_curves.svg, numbers: target/bench/quality.json");
 }

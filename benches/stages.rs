@@ -7,14 +7,14 @@
 use std::hint::black_box;
 
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion, Throughput};
-use uada::learner::Learner;
 use uada::augment::{AugmentParams, Augmenter, Method};
-use uada::tools::bench::synthetic;
 use uada::data::io::{self, TransitionReader, WriteOptions};
+use uada::data::schema::{DatasetMeta, Transitions};
+use uada::learner::Learner;
 use uada::learner::{Td3Bc, Td3BcParams};
 use uada::nn::MaskRng;
-use uada::data::schema::{DatasetMeta, Transitions};
 use uada::replay::{Batch, Normalizer, ReplayStore};
+use uada::tools::bench::synthetic;
 
 const ROWS: usize = 200_000;
 
@@ -74,7 +74,12 @@ fn augment(c: &mut Criterion) {
     let mut g = c.benchmark_group("augment");
     g.sample_size(10);
     g.throughput(Throughput::Elements(256));
-    for (name, method, t) in [("uada_t10", Method::Uada, 10), ("uada_t100", Method::Uada, 100), ("gaussian", Method::Gaussian, 1), ("adversarial", Method::Adversarial, 1)] {
+    for (name, method, t) in [
+        ("uada_t10", Method::Uada, 10),
+        ("uada_t100", Method::Uada, 100),
+        ("gaussian", Method::Gaussian, 1),
+        ("adversarial", Method::Adversarial, 1),
+    ] {
         let mut a = Augmenter::new(AugmentParams { method, mc_samples: t, ..AugmentParams::default() }, 6).unwrap();
         g.bench_function(name, |b| b.iter(|| black_box(a.augment(&snap, &batch, &ids))));
     }
@@ -85,9 +90,7 @@ fn learner(c: &mut Criterion) {
     let data = synthetic(4096, 17, 6, 7);
     let norm = Normalizer::fit(&data);
     let store = ReplayStore::new(data, 0);
-    let batches: Vec<Batch> = (0..8)
-        .map(|k| Batch::from_transitions(&store.sample(256, &mut MaskRng::new(k), None).0, &norm))
-        .collect();
+    let batches: Vec<Batch> = (0..8).map(|k| Batch::from_transitions(&store.sample(256, &mut MaskRng::new(k), None).0, &norm)).collect();
     let mut agent = Td3Bc::new(Td3BcParams::default(), 17, 6, 1.0, 0);
     let mut k = 0;
     let mut g = c.benchmark_group("learner");

@@ -12,11 +12,11 @@
 
 use std::time::Instant;
 
-use uada::learner::Learner;
 use uada::augment::{AugmentParams, Augmenter, Method};
+use uada::data::schema::Transitions;
+use uada::learner::Learner;
 use uada::learner::{Td3Bc, Td3BcParams};
 use uada::nn::{self, MaskRng};
-use uada::data::schema::Transitions;
 use uada::replay::{Batch, Normalizer};
 
 fn synthetic(rows: usize, od: usize, ad: usize, seed: u64) -> Transitions {
@@ -58,7 +58,13 @@ fn main() {
         for t in [10usize, 100] {
             let mut aug = Augmenter::new(AugmentParams { method: Method::Uada, mc_samples: t, ..AugmentParams::default() }, 3).unwrap();
             all.install(|| aug.augment(&snap, &batch, &ids));
-            let reps = if quick { 2 } else if t == 100 { 8 } else { 30 };
+            let reps = if quick {
+                2
+            } else if t == 100 {
+                8
+            } else {
+                30
+            };
             let t0 = Instant::now();
             for _ in 0..reps {
                 std::hint::black_box(all.install(|| aug.augment(&snap, &batch, &ids)));
@@ -67,13 +73,7 @@ fn main() {
             // 2 target critics × T passes × 256 rows, 2 FLOP per MAC (the gradient pass adds ~1/T·3 more)
             let flops = 2.0 * t as f64 * 256.0 * 2.0 * macs;
             let gf = flops / secs / 1e9;
-            println!(
-                "{:<34} {:>10.0} tr/s {:>10.1} {:>11.1}%",
-                format!("uada T={t} [{label}]"),
-                256.0 / secs,
-                gf,
-                100.0 * gf / ceiling
-            );
+            println!("{:<34} {:>10.0} tr/s {:>10.1} {:>11.1}%", format!("uada T={t} [{label}]"), 256.0 / secs, gf, 100.0 * gf / ceiling);
         }
         // learner
         let mut rng = MaskRng::new(5);
@@ -103,13 +103,7 @@ fn main() {
         // per update: critics fwd+bwd (3×) ×2, 3 target forwards, actor step every 2nd update (actor 3× + critic 3×)
         let flops_per_update = 256.0 * 2.0 * (2.0 * 3.0 * macs + 2.0 * macs + a_macs + 0.5 * (3.0 * a_macs + 3.0 * macs));
         let gf = flops_per_update / secs / 1e9;
-        println!(
-            "{:<34} {:>8.1} upd/s {:>10.1} {:>11.1}%",
-            format!("td3bc update [{label}]"),
-            1.0 / secs,
-            gf,
-            100.0 * gf / ceiling1
-        );
+        println!("{:<34} {:>8.1} upd/s {:>10.1} {:>11.1}%", format!("td3bc update [{label}]"), 1.0 / secs, gf, 100.0 * gf / ceiling1);
     }
     println!();
     println!("(learner share is of the 1-thread ceiling; augmenter share of the {cpus}-thread ceiling)");

@@ -21,26 +21,13 @@ pub enum Error {
     Parquet { path: PathBuf, message: String },
     /// A column is absent, mistyped or holds values outside the schema.
     #[error("{path}: column `{column}`: {message}")]
-    Column {
-        path: PathBuf,
-        column: String,
-        message: String,
-    },
+    Column { path: PathBuf, column: String, message: String },
     /// A key (HDF5 dataset, .npz array) is absent or holds the wrong thing.
     #[error("{path}: key `{key}`: {message}")]
-    Key {
-        path: PathBuf,
-        key: String,
-        message: String,
-    },
+    Key { path: PathBuf, key: String, message: String },
     /// A bad value at a specific row.
     #[error("{path}: column `{column}`, row {row}: {message}")]
-    Row {
-        path: PathBuf,
-        column: String,
-        row: u64,
-        message: String,
-    },
+    Row { path: PathBuf, column: String, row: u64, message: String },
     /// A dataset with no usable rows or inconsistent metadata.
     #[error("{path}: {message}")]
     Dataset { path: PathBuf, message: String },
@@ -71,17 +58,12 @@ pub type Result<T, E = Error> = std::result::Result<T, E>;
 impl Error {
     /// Wraps an `std::io::Error` with the path it concerns.
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
-        Error::Io {
-            path: path.into(),
-            source,
-        }
+        Error::Io { path: path.into(), source }
     }
 
     /// A single configuration problem.
     pub fn config(problem: impl Into<String>) -> Self {
-        Error::Config {
-            problems: vec![problem.into()],
-        }
+        Error::Config { problems: vec![problem.into()] }
     }
 }
 

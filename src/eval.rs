@@ -4,11 +4,11 @@
 //! of the actor. Episode `k` resets with `seed + k`, so an evaluation is
 //! reproducible and the same seeds score every checkpoint of a run.
 
+use crate::data::schema::DatasetMeta;
 use crate::env;
 use crate::error::Result;
 use crate::learner::Policy;
 use crate::nn::MaskRng;
-use crate::data::schema::DatasetMeta;
 use crate::replay::Normalizer;
 use serde::Deserialize;
 
@@ -41,13 +41,7 @@ pub fn evaluate(
 /// Runs one episode per environment of `envs`, in lock step. Episode `k`
 /// resets with `seed + k`. Policies that draw (BCQ's candidates) use a
 /// generator seeded from `seed`, so evaluations stay reproducible.
-pub fn evaluate_in(
-    envs: &mut dyn env::VecEnv,
-    policy: &Policy,
-    norm: &Normalizer,
-    seed: u64,
-    meta: &DatasetMeta,
-) -> Result<EvalResult> {
+pub fn evaluate_in(envs: &mut dyn env::VecEnv, policy: &Policy, norm: &Normalizer, seed: u64, meta: &DatasetMeta) -> Result<EvalResult> {
     let episodes = envs.len();
     let spec = envs.spec();
     let od = spec.obs_dim;
@@ -89,12 +83,7 @@ pub fn evaluate_in(
     let n = episodes.max(1) as f64;
     let mean = returns.iter().sum::<f64>() / n;
     let std = (returns.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / n).sqrt();
-    Ok(EvalResult {
-        normalized_score: meta.normalized_score(mean),
-        returns,
-        mean_return: mean,
-        std_return: std,
-    })
+    Ok(EvalResult { normalized_score: meta.normalized_score(mean), returns, mean_return: mean, std_return: std })
 }
 
 /// `[eval]`: periodic evaluation in the environment.

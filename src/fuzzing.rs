@@ -8,9 +8,9 @@
 
 use std::path::PathBuf;
 
-use crate::pipeline::config::PipelineConfig;
 use crate::data::convert::{ConvertOptions, Format};
 use crate::data::io::{Codec, TransitionReader};
+use crate::pipeline::config::PipelineConfig;
 
 /// libfuzzer-sys installs a panic hook that aborts at once, even for a
 /// panic the code under test catches and reports as an error (as
@@ -63,13 +63,8 @@ pub fn convert(format: Format, data: &[u8]) {
     if std::fs::write(&input, data).is_err() {
         return;
     }
-    let opts = ConvertOptions {
-        format: Some(format),
-        env: Some("Pendulum-v1".into()),
-        row_group_rows: 256,
-        codec: Codec::Snappy,
-        chunk_rows: 64,
-    };
+    let opts =
+        ConvertOptions { format: Some(format), env: Some("Pendulum-v1".into()), row_group_rows: 256, codec: Codec::Snappy, chunk_rows: 64 };
     let _ = crate::data::convert::convert(&input, &output, &opts);
 }
 

@@ -18,17 +18,17 @@
 //! - [`tools`]: what is built on runs (experiments, benchmarks, soak,
 //!   offline augmentation, data collection);
 //! - [`fuzzing`]: entry points of the fuzz targets.
-pub mod error;
-pub mod data;
-pub mod nn;
-pub mod env;
-pub mod replay;
-pub mod learner;
 pub mod augment;
+pub mod data;
+pub mod env;
+pub mod error;
 pub mod eval;
-pub mod plot;
-pub mod pipeline;
-pub mod tools;
 pub mod fuzzing;
+pub mod learner;
+pub mod nn;
+pub mod pipeline;
+pub mod plot;
+pub mod replay;
+pub mod tools;
 
 pub use error::{Error, Result};

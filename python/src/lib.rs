@@ -156,11 +156,8 @@ impl Augmenter {
     #[pyo3(signature = (batch, first_row=0))]
     fn __call__<'py>(&self, py: Python<'py>, batch: &Bound<'py, PyAny>, first_row: u64) -> PyResult<Bound<'py, PyAny>> {
         let is_table = batch.hasattr("to_batches")?;
-        let batches: Vec<RecordBatch> = if is_table {
-            Table::from_pyarrow_bound(batch)?.into_inner().0
-        } else {
-            vec![RecordBatch::from_pyarrow_bound(batch)?]
-        };
+        let batches: Vec<RecordBatch> =
+            if is_table { Table::from_pyarrow_bound(batch)?.into_inner().0 } else { vec![RecordBatch::from_pyarrow_bound(batch)?] };
         let (od, ad) = self.inner.dims();
         // the input's metadata (env, reference scores) travels with the
         // records, so a file written from them (Ray's write_parquet) is a
@@ -186,7 +183,8 @@ impl Augmenter {
                 let mut out = Vec::new();
                 for (b, (t, ids)) in batches.iter().zip(&decoded) {
                     for copy in self.inner.augment(t, ids)? {
-                        let reuse = |name: &str| -> Option<ArrayRef> { passthrough(name).then(|| b.column_by_name(name).cloned()).flatten() };
+                        let reuse =
+                            |name: &str| -> Option<ArrayRef> { passthrough(name).then(|| b.column_by_name(name).cloned()).flatten() };
                         out.push(to_record_batch_reusing(&copy, &out_schema, true, &reuse));
                     }
                 }

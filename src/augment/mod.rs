@@ -32,11 +32,11 @@ pub use params::{AugmentParams, Direction, LambdaMode, Method};
 
 use rayon::prelude::*;
 
-use crate::error::{Error, Result};
-pub use crate::learner::snapshot::{mc_variance, CriticSnapshot, McSpec, UncertaintyOf};
-use crate::learner::snapshot::TdRows;
-use crate::nn::{concat_rows, MaskRng, Mlp};
 use crate::data::schema::Transitions;
+use crate::error::{Error, Result};
+use crate::learner::snapshot::TdRows;
+pub use crate::learner::snapshot::{mc_variance, CriticSnapshot, McSpec, UncertaintyOf};
+use crate::nn::{concat_rows, MaskRng, Mlp};
 
 /// `g = ∇_s(−Q_1(s, a))` in normalised units, `n × obs_dim`.
 pub fn state_gradient(critic1: &Mlp, obs_n: &[f32], action: &[f32], n: usize) -> Vec<f32> {
@@ -57,7 +57,15 @@ fn direction(g: &[f32], mode: Direction) -> Vec<f32> {
         Direction::Gradient => g.to_vec(),
         Direction::Sign => g
             .iter()
-            .map(|&v| if v > 0.0 { 1.0 } else if v < 0.0 { -1.0 } else { 0.0 })
+            .map(|&v| {
+                if v > 0.0 {
+                    1.0
+                } else if v < 0.0 {
+                    -1.0
+                } else {
+                    0.0
+                }
+            })
             .collect(),
         Direction::L2 => {
             let norm = g.iter().map(|v| (*v as f64).powi(2)).sum::<f64>().sqrt();
@@ -108,12 +116,7 @@ impl Augmenter {
         if !problems.is_empty() {
             return Err(Error::Config { problems });
         }
-        Ok(Augmenter {
-            params,
-            seed,
-            batches: 0,
-            scale: None,
-        })
+        Ok(Augmenter { params, seed, batches: 0, scale: None })
     }
 
     /// The `λ` Eq. 4 uses now: `lambda` in absolute mode, the last
@@ -154,10 +157,7 @@ impl Augmenter {
         if self.params.method == Method::None || src.is_empty() {
             return Transitions::new(od, ad);
         }
-        let batch_seed = self
-            .seed
-            .wrapping_mul(0x9E37_79B9_7F4A_7C15)
-            .wrapping_add(self.batches);
+        let batch_seed = self.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(self.batches);
         self.batches += 1;
         let rows = src.len();
         let chunk = self.params.chunk_rows;
@@ -182,10 +182,7 @@ impl Augmenter {
                         Method::Uada => {
                             let mut next_n = src.next_obs[start * od..end * od].to_vec();
                             snap.normalizer.normalize(&mut next_n);
-                            let not_done: Vec<f32> = src.terminal[start..end]
-                                .iter()
-                                .map(|&d| if d { 0.0 } else { 1.0 })
-                                .collect();
+                            let not_done: Vec<f32> = src.terminal[start..end].iter().map(|&d| if d { 0.0 } else { 1.0 }).collect();
                             let rows = TdRows {
                                 obs: &obs_n,
                                 action: &src.action[start * ad..end * ad],
@@ -290,14 +287,8 @@ impl Augmenter {
                             let mut next_n = src.next_obs[start * od..end * od].to_vec();
                             snap.normalizer.normalize(&mut next_n);
                             let not_done: Vec<f32> = src.terminal[start..end].iter().map(|&d| if d { 0.0 } else { 1.0 }).collect();
-                            let rows = TdRows {
-                                obs: &obs_n,
-                                action,
-                                reward: &src.reward[start..end],
-                                next_obs: &next_n,
-                                not_done: &not_done,
-                                n,
-                            };
+                            let rows =
+                                TdRows { obs: &obs_n, action, reward: &src.reward[start..end], next_obs: &next_n, not_done: &not_done, n };
                             crate::learner::snapshot::uncertainty_keyed(snap, &p.mc_spec(), rows, key, off)
                         }
                         _ => vec![0.0; n],
@@ -331,7 +322,15 @@ pub const KEY_BLOCK_ROWS: u64 = 16_384;
 /// `eps`: Gaussian noise of std `gaussian_std` (`normal(row)` draws one
 /// value for row `row`, element by element in order), or a step of `eps`
 /// along the direction of critic 1's state gradient.
-fn stepped(p: &AugmentParams, snap: &CriticSnapshot, obs_n: &[f32], action: &[f32], eps: &[f64], n: usize, mut normal: impl FnMut(usize) -> f64) -> Vec<f32> {
+fn stepped(
+    p: &AugmentParams,
+    snap: &CriticSnapshot,
+    obs_n: &[f32],
+    action: &[f32],
+    eps: &[f64],
+    n: usize,
+    mut normal: impl FnMut(usize) -> f64,
+) -> Vec<f32> {
     let od = obs_n.len() / n.max(1);
     let mut new_obs = obs_n.to_vec();
     match p.method {
@@ -356,7 +355,13 @@ fn stepped(p: &AugmentParams, snap: &CriticSnapshot, obs_n: &[f32], action: &[f3
 
 /// The records of augmented rows: the source's columns with the new states
 /// `(states, Var, ε)` of each part (in order) and the provenance filled.
-fn records(method: Method, snap: &CriticSnapshot, src: &Transitions, ids: &[u64], parts: Vec<(Vec<f32>, Vec<f64>, Vec<f64>)>) -> Transitions {
+fn records(
+    method: Method,
+    snap: &CriticSnapshot,
+    src: &Transitions,
+    ids: &[u64],
+    parts: Vec<(Vec<f32>, Vec<f64>, Vec<f64>)>,
+) -> Transitions {
     let rows = src.len();
     // Everything but the state and the provenance is the source's.
     let mut out = src.clone();

@@ -2,9 +2,9 @@
 //! read, and every setting of Eq. 2–4 and the S4RL baselines
 //! ([`AugmentParams`]), with their checks.
 
-pub use crate::learner::snapshot::UncertaintyOf;
 use crate::data::schema::Origin;
 use crate::learner::snapshot::McSpec;
+pub use crate::learner::snapshot::UncertaintyOf;
 
 /// Which augmentation a stage applies.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
@@ -117,12 +117,7 @@ impl AugmentParams {
             ("var_floor", self.var_floor, self.var_floor > 0.0, "must be > 0"),
             ("sigma2", self.sigma2, self.sigma2 >= 0.0, "must be ≥ 0"),
             ("gaussian_std", self.gaussian_std, self.gaussian_std >= 0.0, "must be ≥ 0"),
-            (
-                "adversarial_epsilon",
-                self.adversarial_epsilon,
-                self.adversarial_epsilon >= 0.0,
-                "must be ≥ 0",
-            ),
+            ("adversarial_epsilon", self.adversarial_epsilon, self.adversarial_epsilon >= 0.0, "must be ≥ 0"),
         ];
         for (key, v, ok, why) in checks {
             if !v.is_finite() || !ok {
@@ -137,11 +132,7 @@ impl AugmentParams {
 
     /// The uncertainty estimate these settings ask for.
     pub fn mc_spec(&self) -> McSpec {
-        McSpec {
-            mc_samples: self.mc_samples,
-            sigma2: self.sigma2,
-            of: self.uncertainty_of,
-        }
+        McSpec { mc_samples: self.mc_samples, sigma2: self.sigma2, of: self.uncertainty_of }
     }
 
     /// Eq. 4: `clamp(λ / max(Var, var_floor), 0, ε_max)`.

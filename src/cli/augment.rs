@@ -57,7 +57,22 @@ pub enum CliDirection {
 
 impl AugmentArgs {
     pub fn run(self) -> anyhow::Result<()> {
-        let AugmentArgs { input, checkpoint, output, method, mc_samples, lambda, epsilon_max, var_floor, direction, copies, threads, seed, shard, quiet } = self;
+        let AugmentArgs {
+            input,
+            checkpoint,
+            output,
+            method,
+            mc_samples,
+            lambda,
+            epsilon_max,
+            var_floor,
+            direction,
+            copies,
+            threads,
+            seed,
+            shard,
+            quiet,
+        } = self;
         let shard = shard.as_deref().map(uada::tools::offline::Shard::parse).transpose()?;
         use uada::augment::{AugmentParams, Direction, Method};
         let defaults = uada::tools::offline::OfflineOptions::default();

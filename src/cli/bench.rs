@@ -79,10 +79,7 @@ impl BenchArgs {
         let rows = rows?;
         if json {
             let (cpu, kernel) = uada::tools::bench::machine();
-            println!(
-                "{}",
-                serde_json::to_string_pretty(&serde_json::json!({"cpu": cpu, "kernel": kernel, "rows": rows}))?
-            );
+            println!("{}", serde_json::to_string_pretty(&serde_json::json!({"cpu": cpu, "kernel": kernel, "rows": rows}))?);
         } else {
             print!("{}", uada::tools::bench::to_text(&rows));
             if reference.is_none() {

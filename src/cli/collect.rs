@@ -73,22 +73,10 @@ impl CollectArgs {
         if let Some(n) = name {
             meta.dataset = n;
         }
-        let rows = io::write_transitions(
-            &output,
-            &data,
-            &meta,
-            WriteOptions {
-                codec: compression.into(),
-                ..WriteOptions::default()
-            },
-        )?;
+        let rows = io::write_transitions(&output, &data, &meta, WriteOptions { codec: compression.into(), ..WriteOptions::default() })?;
         let returns = collect::episode_returns(&data);
         let mean = returns.iter().sum::<f64>() / returns.len().max(1) as f64;
-        println!(
-            "wrote {rows} transitions ({} episodes) to {}",
-            returns.len(),
-            output.display()
-        );
+        println!("wrote {rows} transitions ({} episodes) to {}", returns.len(), output.display());
         match meta.normalized_score(mean) {
             Some(s) => println!(
                 "behaviour mean return {mean:.1} (normalised {s:.1}); ref_min {:.1}, ref_max {:.1}",

@@ -38,10 +38,7 @@ impl EvalArgs {
         let (agent, norm, ck) = uada::learner::Agent::load(&checkpoint)?;
         let env = match env {
             Some(e) => e,
-            None => ck
-                .meta("env")
-                .map(str::to_string)
-                .context("the checkpoint names no environment; pass --env")?,
+            None => ck.meta("env").map(str::to_string).context("the checkpoint names no environment; pass --env")?,
         };
         let meta = match dataset {
             Some(d) => io::TransitionReader::open(&d)?.meta().clone(),
@@ -73,10 +70,7 @@ impl EvalArgs {
             println!("{}", serde_json::to_string_pretty(&out)?);
             return Ok(());
         }
-        println!(
-            "{env}: {episodes} episodes, mean return {:.1} ± {:.1}",
-            r.mean_return, r.std_return
-        );
+        println!("{env}: {episodes} episodes, mean return {:.1} ± {:.1}", r.mean_return, r.std_return);
         if let Some(s) = r.normalized_score {
             println!("normalised score {s:.1}");
         }

@@ -27,14 +27,7 @@ impl ExperimentArgs {
         let ExperimentArgs { spec, out, jobs, max_cells, dry_run } = self;
         let exp = uada::tools::experiment::Experiment::load(&spec, out.as_deref(), jobs)?;
         let done = exp.cells.iter().filter(|c| uada::tools::experiment::finished(c).is_some()).count();
-        println!(
-            "{}: {} cells ({} finished earlier), {} at a time, into {}",
-            exp.name,
-            exp.cells.len(),
-            done,
-            exp.jobs,
-            exp.out.display()
-        );
+        println!("{}: {} cells ({} finished earlier), {} at a time, into {}", exp.name, exp.cells.len(), done, exp.jobs, exp.out.display());
         if dry_run {
             for c in &exp.cells {
                 println!("  {}", c.id);
@@ -53,10 +46,7 @@ impl ExperimentArgs {
             r.out.display()
         );
         if r.rows.len() < exp.cells.len() {
-            println!(
-                "{} cells remain; run the same command again to continue",
-                exp.cells.len() - r.rows.len()
-            );
+            println!("{} cells remain; run the same command again to continue", exp.cells.len() - r.rows.len());
         }
         Ok(())
     }

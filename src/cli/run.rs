@@ -86,10 +86,7 @@ impl RunArgs {
             println!("mean uncertainty {u:.4}, mean epsilon {e:.3e}");
         }
         match (s.final_score, s.final_return) {
-            (Some(sc), Some(r)) => println!(
-                "final normalised score {sc:.1} (return {r:.1}), best {:.1}",
-                s.best_score.unwrap_or(sc)
-            ),
+            (Some(sc), Some(r)) => println!("final normalised score {sc:.1} (return {r:.1}), best {:.1}", s.best_score.unwrap_or(sc)),
             (None, Some(r)) => println!("final return {r:.1}"),
             _ => {}
         }

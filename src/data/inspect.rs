@@ -12,8 +12,8 @@ use std::path::Path;
 use polars::prelude::*;
 use serde::Serialize;
 
-use crate::error::{Error, Result};
 use crate::data::io::TransitionReader;
+use crate::error::{Error, Result};
 
 /// Summary statistics of one dimension.
 #[derive(Debug, Clone, Serialize, PartialEq)]
@@ -53,10 +53,7 @@ pub struct Inspection {
 }
 
 fn pl(path: &Path, e: PolarsError) -> Error {
-    Error::Dataset {
-        path: path.to_path_buf(),
-        message: format!("polars: {e}"),
-    }
+    Error::Dataset { path: path.to_path_buf(), message: format!("polars: {e}") }
 }
 
 fn scalar(df: &DataFrame, name: &str) -> f64 {
@@ -97,8 +94,7 @@ pub fn inspect(path: &Path) -> Result<Inspection> {
     let meta = reader.meta().clone();
     drop(reader);
     let name = path.to_string_lossy().into_owned();
-    let lf = LazyFrame::scan_parquet(PlRefPath::new(name.as_str()), ScanArgsParquet::default())
-        .map_err(|e| pl(path, e))?;
+    let lf = LazyFrame::scan_parquet(PlRefPath::new(name.as_str()), ScanArgsParquet::default()).map_err(|e| pl(path, e))?;
 
     let mut exprs = vec![
         len().alias("rows"),
@@ -109,16 +105,7 @@ pub fn inspect(path: &Path) -> Result<Inspection> {
     ];
     for (c, w) in [("obs", od), ("next_obs", od), ("action", ad)] {
         for k in 0..w {
-            exprs.push(
-                col(c)
-                    .arr()
-                    .get(lit(k as i64), false)
-                    .is_finite()
-                    .not()
-                    .cast(DataType::UInt64)
-                    .sum()
-                    .alias(format!("nf_{c}_{k}")),
-            );
+            exprs.push(col(c).arr().get(lit(k as i64), false).is_finite().not().cast(DataType::UInt64).sum().alias(format!("nf_{c}_{k}")));
         }
     }
     exprs.extend(dim_exprs("obs", od));
@@ -128,19 +115,15 @@ pub fn inspect(path: &Path) -> Result<Inspection> {
     let returns = lf
         .group_by([col("episode")])
         .agg([col("reward").cast(DataType::Float64).sum().alias("ret")])
-        .select([
-            col("ret").min().alias("min"),
-            col("ret").mean().alias("mean"),
-            col("ret").max().alias("max"),
-        ])
+        .select([col("ret").min().alias("min"), col("ret").mean().alias("mean"), col("ret").max().alias("max")])
         .collect()
         .map_err(|e| pl(path, e))?;
-    let episode_return = Spread {
-        min: scalar(&returns, "min"),
-        mean: scalar(&returns, "mean"),
-        max: scalar(&returns, "max"),
-    };
-    let normalized_score = match (meta.normalized_score(episode_return.min), meta.normalized_score(episode_return.mean), meta.normalized_score(episode_return.max)) {
+    let episode_return = Spread { min: scalar(&returns, "min"), mean: scalar(&returns, "mean"), max: scalar(&returns, "max") };
+    let normalized_score = match (
+        meta.normalized_score(episode_return.min),
+        meta.normalized_score(episode_return.mean),
+        meta.normalized_score(episode_return.max),
+    ) {
         (Some(min), Some(mean), Some(max)) => Some(Spread { min, mean, max }),
         _ => None,
     };

@@ -23,8 +23,8 @@ use parquet::basic::{Encoding, Type as Physical};
 use parquet::column::page::{Page, PageReader};
 use parquet::file::reader::{FileReader, SerializedFileReader};
 
-use crate::error::{Error, Result};
 use crate::data::schema::{self, Transitions};
+use crate::error::{Error, Result};
 
 /// The eight dataset columns, in file order, as the writer lays them out:
 /// (name, physical type, list column).
@@ -157,18 +157,12 @@ struct Where<'a> {
 
 impl Where<'_> {
     fn err(&self, message: impl std::fmt::Display) -> Error {
-        Error::Parquet {
-            path: self.path.to_path_buf(),
-            message: format!("column `{}`, row group {}: {message}", self.column, self.group),
-        }
+        Error::Parquet { path: self.path.to_path_buf(), message: format!("column `{}`, row group {}: {message}", self.column, self.group) }
     }
 }
 
 fn parquet_err(path: &Path, e: parquet::errors::ParquetError) -> Error {
-    Error::Parquet {
-        path: path.to_path_buf(),
-        message: e.to_string(),
-    }
+    Error::Parquet { path: path.to_path_buf(), message: e.to_string() }
 }
 
 fn floats(at: &Where, pages: &mut dyn PageReader, width: usize, list: bool, out: &mut [f32]) -> Result<bool> {
@@ -294,7 +288,10 @@ fn bools(at: &Where, pages: &mut dyn PageReader, out: &mut [bool]) -> Result<boo
 
 /// Splits off a level section: a 4-byte little-endian length, then that many bytes.
 fn take_prefixed<'a>(at: &Where, data: &mut &'a [u8]) -> Result<&'a [u8]> {
-    let len = data.get(..4).map(|b| u32::from_le_bytes(b.try_into().expect("4 bytes")) as usize).ok_or_else(|| at.err("data page ends inside a level length"))?;
+    let len = data
+        .get(..4)
+        .map(|b| u32::from_le_bytes(b.try_into().expect("4 bytes")) as usize)
+        .ok_or_else(|| at.err("data page ends inside a level length"))?;
     let body = data.get(4..4 + len).ok_or_else(|| at.err(format!("level section of {len} bytes runs past the page")))?;
     *data = &data[4 + len..];
     Ok(body)
@@ -316,12 +313,14 @@ fn check_levels(at: &Where, buf: &[u8], n: usize, first: usize, width: usize, ki
         let row = at.row0 + (e / width) as u64;
         match kind {
             Levels::Definition => at.err(format!("row {row} has an empty or null list (definition level {v}); expected {width} elements")),
-            Levels::Repetition => at.err(format!("row {row} does not hold exactly {width} elements (repetition level {v} at element {})", e % width)),
+            Levels::Repetition => {
+                at.err(format!("row {row} does not hold exactly {width} elements (repetition level {v} at element {})", e % width))
+            }
         }
     };
     let want = |e: usize| match kind {
         Levels::Definition => 1,
-        Levels::Repetition => u64::from(e % width != 0),
+        Levels::Repetition => u64::from(!e.is_multiple_of(width)),
     };
     // expected[r]: the byte of 8 levels starting at position r of a row.
     let expected: Vec<u8> = (0..width).map(|r| (0..8).fold(0u8, |b, i| b | ((want(r + i) as u8) << i))).collect();
@@ -334,13 +333,13 @@ fn check_levels(at: &Where, buf: &[u8], n: usize, first: usize, width: usize, ki
                     }
                 } else if v == 1 {
                     // A run of continuations must not reach a row start.
-                    if e % width == 0 || e % width + len > width {
-                        let at_start = if e % width == 0 { e } else { e + (width - e % width) };
+                    if e.is_multiple_of(width) || e % width + len > width {
+                        let at_start = if e.is_multiple_of(width) { e } else { e + (width - e % width) };
                         return Err(bad(at_start, 1));
                     }
-                } else if len > 1 || e % width != 0 {
+                } else if len > 1 || !e.is_multiple_of(width) {
                     // A run of starts: only rows of one element allow more than one.
-                    let off = if e % width != 0 { e } else { e + 1 };
+                    let off = if !e.is_multiple_of(width) { e } else { e + 1 };
                     return Err(bad(off, 0));
                 }
                 e += len;
@@ -442,7 +441,10 @@ fn hybrid(at: &Where, mut buf: &[u8], bit_width: u8, n: usize, mut f: impl FnMut
             left -= len;
         } else {
             let groups = (header >> 1) as usize;
-            let nbytes = groups.checked_mul(bw).filter(|&b| b <= buf.len()).ok_or_else(|| at.err("level or index stream ends inside a bit-packed run"))?;
+            let nbytes = groups
+                .checked_mul(bw)
+                .filter(|&b| b <= buf.len())
+                .ok_or_else(|| at.err("level or index stream ends inside a bit-packed run"))?;
             let bytes = &buf[..nbytes];
             buf = &buf[nbytes..];
             let count = groups.saturating_mul(8).min(left);

@@ -48,12 +48,7 @@ pub enum Origin {
 
 impl Origin {
     /// All origins, in dictionary order.
-    pub const ALL: [Origin; 4] = [
-        Origin::Dataset,
-        Origin::Uada,
-        Origin::Gaussian,
-        Origin::Adversarial,
-    ];
+    pub const ALL: [Origin; 4] = [Origin::Dataset, Origin::Uada, Origin::Gaussian, Origin::Adversarial];
 
     /// The name written to the `origin` column.
     pub fn name(self) -> &'static str {
@@ -85,11 +80,8 @@ pub struct DatasetMeta {
 
 /// D4RL's reference returns `(random, expert)` of its MuJoCo locomotion
 /// tasks (Fu et al. 2020), by task family.
-pub const D4RL_REFERENCE_SCORES: [(&str, f64, f64); 3] = [
-    ("hopper", -20.272305, 3234.3),
-    ("halfcheetah", -280.178953, 12135.0),
-    ("walker2d", 1.629008, 4592.3),
-];
+pub const D4RL_REFERENCE_SCORES: [(&str, f64, f64); 3] =
+    [("hopper", -20.272305, 3234.3), ("halfcheetah", -280.178953, 12135.0), ("walker2d", 1.629008, 4592.3)];
 
 /// D4RL's `(ref_min, ref_max)` for an environment or dataset name of one of
 /// its locomotion families (`Hopper-v5`, `hopper-medium-v2`,
@@ -150,12 +142,7 @@ impl DatasetMeta {
 
 /// The Arrow schema of a transition file.
 pub fn transition_schema(obs_dim: usize, act_dim: usize, provenance: bool) -> Schema {
-    let list = |n: usize| {
-        DataType::FixedSizeList(
-            Arc::new(Field::new("item", DataType::Float32, false)),
-            n as i32,
-        )
-    };
+    let list = |n: usize| DataType::FixedSizeList(Arc::new(Field::new("item", DataType::Float32, false)), n as i32);
     let mut fields = vec![
         Field::new(OBS, list(obs_dim), false),
         Field::new(ACTION, list(act_dim), false),
@@ -168,11 +155,7 @@ pub fn transition_schema(obs_dim: usize, act_dim: usize, provenance: bool) -> Sc
     ];
     if provenance {
         fields.extend([
-            Field::new(
-                ORIGIN,
-                DataType::Dictionary(Box::new(DataType::UInt8), Box::new(DataType::Utf8)),
-                false,
-            ),
+            Field::new(ORIGIN, DataType::Dictionary(Box::new(DataType::UInt8), Box::new(DataType::Utf8)), false),
             Field::new(PARENT, DataType::UInt64, false),
             Field::new(UNCERTAINTY, DataType::Float32, false),
             Field::new(EPSILON, DataType::Float32, false),
@@ -216,11 +199,7 @@ pub struct Transitions {
 impl Transitions {
     /// An empty block for the given widths.
     pub fn new(obs_dim: usize, act_dim: usize) -> Self {
-        Transitions {
-            obs_dim,
-            act_dim,
-            ..Default::default()
-        }
+        Transitions { obs_dim, act_dim, ..Default::default() }
     }
 
     /// An empty block with room for `rows` transitions.

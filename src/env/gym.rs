@@ -143,21 +143,17 @@ impl GymBridge {
             buf: Vec::new(),
         };
         let hello = bridge.reply(b'H', HELLO_TIMEOUT, "start")?;
-        let h: Hello = serde_json::from_slice(&hello)
-            .map_err(|e| err(format!("the bridge's hello is not valid: {e}")))?;
-        let max_episode_steps = h.max_episode_steps.ok_or_else(|| {
-            err("has no time limit (`max_episode_steps` is None); uada needs one to end episodes".into())
-        })?;
+        let h: Hello = serde_json::from_slice(&hello).map_err(|e| err(format!("the bridge's hello is not valid: {e}")))?;
+        let max_episode_steps = h
+            .max_episode_steps
+            .ok_or_else(|| err("has no time limit (`max_episode_steps` is None); uada needs one to end episodes".into()))?;
         if h.obs_low.len() != h.obs_dim || h.act_low.len() != h.act_dim || h.act_high.len() != h.act_dim {
             return Err(err("the bridge's hello has bounds of the wrong length".into()));
         }
         let end = |v: &[Option<f64>], inf: f64| v.iter().map(|x| x.unwrap_or(inf)).collect::<Vec<f64>>();
         let (act_low, act_high) = (end(&h.act_low, f64::NEG_INFINITY), end(&h.act_high, f64::INFINITY));
         if act_low.iter().chain(&act_high).any(|v| !v.is_finite()) {
-            return Err(err(format!(
-                "action space Box({:?}, {:?}) is unbounded; uada needs finite action bounds",
-                act_low, act_high
-            )));
+            return Err(err(format!("action space Box({:?}, {:?}) is unbounded; uada needs finite action bounds", act_low, act_high)));
         }
         bridge.spec = EnvSpec {
             id: id.to_string(),
@@ -219,25 +215,17 @@ impl GymBridge {
             Err(()) => {
                 let _ = self.child.kill();
                 let report = self.death_report();
-                return Err(self.error(format!(
-                    "no reply within {} s to {what}; the child was killed. {report}",
-                    timeout.as_secs()
-                )));
+                return Err(self.error(format!("no reply within {} s to {what}; the child was killed. {report}", timeout.as_secs())));
             }
         };
-        let (&tag, body) = frame
-            .split_first()
-            .ok_or_else(|| self.error("the bridge sent an empty frame".into()))?;
+        let (&tag, body) = frame.split_first().ok_or_else(|| self.error("the bridge sent an empty frame".into()))?;
         if tag == b'E' {
             let msg = String::from_utf8_lossy(body).to_string();
             let _ = self.child.wait();
             return Err(self.explain(&msg));
         }
         if tag != want {
-            return Err(self.error(format!(
-                "the bridge sent frame `{}` where `{}` was expected",
-                tag as char, want as char
-            )));
+            return Err(self.error(format!("the bridge sent frame `{}` where `{}` was expected", tag as char, want as char)));
         }
         Ok(body.to_vec())
     }
@@ -303,17 +291,9 @@ impl GymBridge {
         let message = match kind {
             "missing" => {
                 let (module, why) = detail.split_once(':').unwrap_or((detail, ""));
-                format!(
-                    "Python `{py}` cannot use `{module}` ({}); install it with: {}",
-                    why.trim(),
-                    install_hint(py)
-                )
+                format!("Python `{py}` cannot use `{module}` ({}); install it with: {}", why.trim(), install_hint(py))
             }
-            "unknown" => format!(
-                "unknown environment: not built in ({}) and Gymnasium says: {}",
-                ENV_NAMES.join(", "),
-                detail.trim()
-            ),
+            "unknown" => format!("unknown environment: not built in ({}) and Gymnasium says: {}", ENV_NAMES.join(", "), detail.trim()),
             "space" => detail.trim().to_string(),
             _ => format!("the Gymnasium bridge failed: {}", detail.trim()),
         };
@@ -386,10 +366,7 @@ impl VecEnv for GymBridge {
         for (j, &i) in idx.iter().enumerate() {
             self.steps[i] = 0;
             if let Some(d) = obs[j * od..(j + 1) * od].iter().position(|v| !v.is_finite()) {
-                return Err(self.error(format!(
-                    "reset with seed {} returned a non-finite observation (dimension {d})",
-                    seeds[j]
-                )));
+                return Err(self.error(format!("reset with seed {} returned a non-finite observation (dimension {d})", seeds[j])));
             }
         }
         Ok(obs)

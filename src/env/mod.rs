@@ -51,10 +51,7 @@ impl Local {
 fn builtin_obs_bounds(name: &str) -> (Vec<f64>, Vec<f64>) {
     match name {
         "Pendulum-v1" => (vec![-1.0, -1.0, -pendulum::MAX_SPEED], vec![1.0, 1.0, pendulum::MAX_SPEED]),
-        _ => (
-            vec![mountain_car::MIN_POSITION, -mountain_car::MAX_SPEED],
-            vec![mountain_car::MAX_POSITION, mountain_car::MAX_SPEED],
-        ),
+        _ => (vec![mountain_car::MIN_POSITION, -mountain_car::MAX_SPEED], vec![mountain_car::MAX_POSITION, mountain_car::MAX_SPEED]),
     }
 }
 
@@ -87,9 +84,7 @@ pub const PYTHON_ENV_VAR: &str = "UADA_PYTHON";
 /// The interpreter the user named: `explicit` (`--python`, `[eval]
 /// python`), else a non-empty `$UADA_PYTHON`.
 pub fn configured_python(explicit: Option<&str>) -> Option<String> {
-    explicit
-        .map(str::to_string)
-        .or_else(|| std::env::var(PYTHON_ENV_VAR).ok().filter(|s| !s.is_empty()))
+    explicit.map(str::to_string).or_else(|| std::env::var(PYTHON_ENV_VAR).ok().filter(|s| !s.is_empty()))
 }
 
 /// The interpreter for the bridge: [`configured_python`], else `python3`.
@@ -119,16 +114,12 @@ pub fn spec(id: &str, python: Option<&str>) -> Result<EnvSpec> {
     Ok(make_vec(id, 1, python)?.spec().clone())
 }
 
-
 /// Builds a built-in environment by its Gymnasium id.
 pub fn make(name: &str) -> Result<Box<dyn Env>> {
     match name {
         "Pendulum-v1" => Ok(Box::new(pendulum::Pendulum::new(0))),
         "MountainCarContinuous-v0" => Ok(Box::new(mountain_car::MountainCar::new(0))),
-        other => Err(Error::config(format!(
-            "unknown environment `{other}`; expected one of {}",
-            ENV_NAMES.join(", ")
-        ))),
+        other => Err(Error::config(format!("unknown environment `{other}`; expected one of {}", ENV_NAMES.join(", ")))),
     }
 }
 

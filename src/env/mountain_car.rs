@@ -38,12 +38,7 @@ pub struct MountainCar {
 impl MountainCar {
     /// A car whose generator starts from `seed`.
     pub fn new(seed: u64) -> Self {
-        MountainCar {
-            position: -0.5,
-            velocity: 0.0,
-            steps: 0,
-            rng: rand::rngs::StdRng::seed_from_u64(seed),
-        }
+        MountainCar { position: -0.5, velocity: 0.0, steps: 0, rng: rand::rngs::StdRng::seed_from_u64(seed) }
     }
 
     /// Puts the car in a given state.
@@ -98,12 +93,7 @@ impl Env for MountainCar {
         self.position = position as f32;
         self.velocity = velocity as f32;
         self.steps += 1;
-        Step {
-            obs: vec![self.position, self.velocity],
-            reward,
-            terminated,
-            truncated: !terminated && self.steps >= MAX_EPISODE_STEPS,
-        }
+        Step { obs: vec![self.position, self.velocity], reward, terminated, truncated: !terminated && self.steps >= MAX_EPISODE_STEPS }
     }
 }
 

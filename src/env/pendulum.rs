@@ -43,12 +43,7 @@ pub struct Pendulum {
 impl Pendulum {
     /// A pendulum whose generator starts from `seed`.
     pub fn new(seed: u64) -> Self {
-        Pendulum {
-            theta: 0.0,
-            theta_dot: 0.0,
-            steps: 0,
-            rng: rand::rngs::StdRng::seed_from_u64(seed),
-        }
+        Pendulum { theta: 0.0, theta_dot: 0.0, steps: 0, rng: rand::rngs::StdRng::seed_from_u64(seed) }
     }
 
     /// Puts the pendulum in a given state (for tests and scripted starts).
@@ -60,11 +55,7 @@ impl Pendulum {
 
     /// The observation `[cos θ, sin θ, θ̇]`.
     pub fn observation(&self) -> Vec<f32> {
-        vec![
-            self.theta.cos() as f32,
-            self.theta.sin() as f32,
-            self.theta_dot as f32,
-        ]
+        vec![self.theta.cos() as f32, self.theta.sin() as f32, self.theta_dot as f32]
     }
 }
 
@@ -99,18 +90,12 @@ impl Env for Pendulum {
         let u = (action[0] as f64).clamp(-MAX_TORQUE, MAX_TORQUE);
         let (th, thdot) = (self.theta, self.theta_dot);
         let cost = angle_normalize(th).powi(2) + 0.1 * thdot.powi(2) + 0.001 * u.powi(2);
-        let new_thdot = (thdot + (3.0 * G / (2.0 * L) * th.sin() + 3.0 / (M * L * L) * u) * DT)
-            .clamp(-MAX_SPEED, MAX_SPEED);
+        let new_thdot = (thdot + (3.0 * G / (2.0 * L) * th.sin() + 3.0 / (M * L * L) * u) * DT).clamp(-MAX_SPEED, MAX_SPEED);
         let new_th = th + new_thdot * DT;
         self.theta = new_th;
         self.theta_dot = new_thdot;
         self.steps += 1;
-        Step {
-            obs: self.observation(),
-            reward: -cost,
-            terminated: false,
-            truncated: self.steps >= MAX_EPISODE_STEPS,
-        }
+        Step { obs: self.observation(), reward: -cost, terminated: false, truncated: self.steps >= MAX_EPISODE_STEPS }
     }
 }
 

@@ -16,12 +16,12 @@
 //! `φ·M` from the decoded one in any dimension. Acting decodes
 //! `eval_candidates` actions, perturbs them and takes the best under `Q_1`.
 
+use super::core::{Core, Learner, Parts, UpdateStats};
 use super::policy::Policy;
-use super::specs::{dropout_critic_spec, plain_spec};
 use super::snapshot::{uwac_weights, CriticSnapshot, UwacSpec};
+use super::specs::{dropout_critic_spec, plain_spec};
 use super::twin::{mean_weight, soft_clipped_target, TwinCritic};
 use super::vae::Vae;
-use super::core::{Core, Learner, Parts, UpdateStats};
 use crate::nn::concat_rows as concat;
 use crate::nn::{repeat_each, Activation, Adam, Mlp, Needs, Pass};
 use crate::replay::{Batch, Normalizer};
@@ -99,27 +99,13 @@ impl Bcq {
     pub fn new(params: BcqParams, obs_dim: usize, act_dim: usize, max_action: f32, seed: u64) -> Self {
         let latent = params.latent_dim.unwrap_or(2 * act_dim);
         let actor = Mlp::new(
-            plain_spec(
-                obs_dim + act_dim,
-                &params.hidden,
-                act_dim,
-                params.activation,
-                Some((params.phi as f32) * max_action),
-            ),
+            plain_spec(obs_dim + act_dim, &params.hidden, act_dim, params.activation, Some((params.phi as f32) * max_action)),
             seed.wrapping_add(1),
         );
         let c_spec = dropout_critic_spec(obs_dim + act_dim, &params.hidden, params.activation, params.dropout, params.dropout_on_input);
         let critics = TwinCritic::new(c_spec, [seed.wrapping_add(2), seed.wrapping_add(3)], params.critic_lr);
-        let vae = Vae::new(
-            obs_dim,
-            act_dim,
-            latent,
-            &params.vae_hidden,
-            params.activation,
-            max_action,
-            params.vae_lr,
-            seed.wrapping_add(4),
-        );
+        let vae =
+            Vae::new(obs_dim, act_dim, latent, &params.vae_hidden, params.activation, max_action, params.vae_lr, seed.wrapping_add(4));
         Bcq {
             actor_opt: Adam::new(params.actor_lr as f32),
             actor_target: actor.clone(),
@@ -151,11 +137,7 @@ impl Bcq {
         let weights = if p.uncertainty_weighting {
             let policy = self.policy_with(&self.actor_target, p.eval_candidates);
             let snap = self.critics.snapshot(0, policy, Normalizer::identity(od), p.gamma);
-            let spec = UwacSpec {
-                mc_samples: p.uwac_mc_samples,
-                beta: p.uwac_beta,
-                w_max: p.uwac_w_max,
-            };
+            let spec = UwacSpec { mc_samples: p.uwac_mc_samples, beta: p.uwac_beta, w_max: p.uwac_w_max };
             Some(uwac_weights(&snap, b, &spec, &mut self.core.rng))
         } else {
             None
@@ -194,12 +176,7 @@ impl Bcq {
                 })
                 .collect();
             let q = critic1.vjp_for(Needs::Input, &concat(&b.obs, od, &a, ad, n), n, Pass::Mean, |q| {
-                actor_loss = -q
-                    .iter()
-                    .enumerate()
-                    .map(|(i, &v)| (w_ref.map_or(1.0, |w| w[i]) * v) as f64)
-                    .sum::<f64>()
-                    / n as f64;
+                actor_loss = -q.iter().enumerate().map(|(i, &v)| (w_ref.map_or(1.0, |w| w[i]) * v) as f64).sum::<f64>() / n as f64;
                 (0..n).map(|i| -w_ref.map_or(1.0, |w| w[i]) / n as f32).collect()
             });
             (0..n * ad)

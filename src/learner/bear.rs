@@ -23,14 +23,14 @@
 
 use rayon::prelude::*;
 
+use super::core::{Core, Learner, Parts, UpdateStats};
 use super::mmd::{mmd, Kernel};
 use super::policy::Policy;
-use super::specs::{dropout_critic_spec, plain_spec};
 use super::snapshot::{uwac_weights, CriticSnapshot, UwacSpec};
+use super::specs::{dropout_critic_spec, plain_spec};
 use super::tanh_gaussian::tanh_gaussian_sample;
 use super::twin::{mean_weight, soft_clipped_target, TwinCritic};
 use super::vae::Vae;
-use super::core::{Core, Learner, Parts, UpdateStats};
 use crate::nn::concat_rows as concat;
 use crate::nn::{repeat_each, Activation, Adam, Mlp, Needs, Pass};
 use crate::replay::{Batch, Normalizer};
@@ -113,22 +113,11 @@ impl Bear {
     /// A fresh agent; all random draws derive from `seed`.
     pub fn new(params: BearParams, obs_dim: usize, act_dim: usize, max_action: f32, seed: u64) -> Self {
         let latent = params.latent_dim.unwrap_or(2 * act_dim);
-        let actor = Mlp::new(
-            plain_spec(obs_dim, &params.hidden, 2 * act_dim, params.activation, None),
-            seed.wrapping_add(1),
-        );
+        let actor = Mlp::new(plain_spec(obs_dim, &params.hidden, 2 * act_dim, params.activation, None), seed.wrapping_add(1));
         let c_spec = dropout_critic_spec(obs_dim + act_dim, &params.hidden, params.activation, params.dropout, params.dropout_on_input);
         let critics = TwinCritic::new(c_spec, [seed.wrapping_add(2), seed.wrapping_add(3)], params.critic_lr);
-        let vae = Vae::new(
-            obs_dim,
-            act_dim,
-            latent,
-            &params.vae_hidden,
-            params.activation,
-            max_action,
-            params.vae_lr,
-            seed.wrapping_add(4),
-        );
+        let vae =
+            Vae::new(obs_dim, act_dim, latent, &params.vae_hidden, params.activation, max_action, params.vae_lr, seed.wrapping_add(4));
         Bear {
             actor_opt: Adam::new(params.actor_lr as f32),
             lagrange_opt: Adam::new(params.lagrange_lr as f32),
@@ -143,11 +132,7 @@ impl Bear {
     }
 
     fn policy_of(&self, net: &Mlp) -> Policy {
-        Policy::TanhGaussian {
-            net: net.clone(),
-            act_dim: self.core.act_dim,
-            max_action: self.core.max_action,
-        }
+        Policy::TanhGaussian { net: net.clone(), act_dim: self.core.act_dim, max_action: self.core.max_action }
     }
 
     /// One BEAR update.
@@ -159,11 +144,7 @@ impl Bear {
         let weights = if p.uncertainty_weighting {
             let policy = self.policy_of(&self.actor_target);
             let snap = self.critics.snapshot(0, policy, Normalizer::identity(od), p.gamma);
-            let spec = UwacSpec {
-                mc_samples: p.uwac_mc_samples,
-                beta: p.uwac_beta,
-                w_max: p.uwac_w_max,
-            };
+            let spec = UwacSpec { mc_samples: p.uwac_mc_samples, beta: p.uwac_beta, w_max: p.uwac_w_max };
             Some(uwac_weights(&snap, b, &spec, &mut self.core.rng))
         } else {
             None
@@ -212,9 +193,7 @@ impl Bear {
             }
             mmd_mean /= n as f64;
             if use_q {
-                let first: Vec<f32> = (0..n)
-                    .flat_map(|i| s.action[i * k * ad..i * k * ad + ad].iter().copied())
-                    .collect();
+                let first: Vec<f32> = (0..n).flat_map(|i| s.action[i * k * ad..i * k * ad + ad].iter().copied()).collect();
                 let xq = concat(&b.obs, od, &first, ad, n);
                 let (g, qmin) = critics.min_q_action_grad(&xq, n, od, w_ref);
                 for i in 0..n {
@@ -244,11 +223,7 @@ impl Bear {
             actor_loss: Some(actor_loss),
             q_mean: q_sum / n as f64,
             mean_weight: mean_weight(weights.as_deref()),
-            extra: vec![
-                ("vae_loss", vae_loss),
-                ("mmd", mmd_mean),
-                ("lagrange", lagrange as f64),
-            ],
+            extra: vec![("vae_loss", vae_loss), ("mmd", mmd_mean), ("lagrange", lagrange as f64)],
         }
     }
 }

@@ -289,11 +289,7 @@ impl Config {
                 (d.actor_lr, d.critic_lr, d.hidden)
             }
         };
-        (
-            self.actor_lr.unwrap_or(a),
-            self.critic_lr.unwrap_or(c),
-            self.hidden.clone().unwrap_or(h),
-        )
+        (self.actor_lr.unwrap_or(a), self.critic_lr.unwrap_or(c), self.hidden.clone().unwrap_or(h))
     }
 
     /// CQL hyperparameters.
@@ -396,12 +392,7 @@ impl Config {
             }
             Algo::Bcq | Algo::Bear => {
                 check("vae_lr", self.vae_lr, self.vae_lr > 0.0, "must be > 0");
-                check(
-                    "target_lambda",
-                    self.target_lambda,
-                    (0.0..=1.0).contains(&self.target_lambda),
-                    "must be in [0, 1]",
-                );
+                check("target_lambda", self.target_lambda, (0.0..=1.0).contains(&self.target_lambda), "must be in [0, 1]");
                 if self.algo == Algo::Bcq {
                     check("bcq_phi", self.bcq_phi, self.bcq_phi > 0.0 && self.bcq_phi <= 1.0, "must be in (0, 1]");
                 } else {
@@ -461,7 +452,6 @@ impl Config {
         }
     }
 }
-
 
 fn yes() -> bool {
     true

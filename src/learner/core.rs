@@ -36,13 +36,7 @@ pub struct Core {
 impl Core {
     /// A learner at step 0 whose generator starts from `seed`.
     pub fn new(obs_dim: usize, act_dim: usize, max_action: f32, seed: u64) -> Self {
-        Core {
-            obs_dim,
-            act_dim,
-            max_action,
-            rng: MaskRng::new(seed),
-            steps: 0,
-        }
+        Core { obs_dim, act_dim, max_action, rng: MaskRng::new(seed), steps: 0 }
     }
 }
 

@@ -21,12 +21,12 @@
 //! action `M·tanh(μ(s))` is what evaluation runs. `w = 1` unless UWAC weighting
 //! is on.
 
+use super::core::{Core, Learner, Parts, UpdateStats};
 use super::policy::Policy;
-use super::specs::{dropout_critic_spec, plain_spec};
 use super::snapshot::{uwac_weights, CriticSnapshot, UwacSpec};
+use super::specs::{dropout_critic_spec, plain_spec};
 use super::tanh_gaussian::tanh_gaussian_sample;
 use super::twin::{clipped_target, mean_weight, td_grad, TwinCritic};
-use super::core::{Core, Learner, Parts, UpdateStats};
 use crate::nn::concat_rows as concat;
 use crate::nn::{repeat_each, Activation, Adam, MaskRng, Mlp, Needs, Pass};
 use crate::replay::{Batch, Normalizer};
@@ -103,10 +103,7 @@ pub struct Cql {
 impl Cql {
     /// A fresh agent; all random draws derive from `seed`.
     pub fn new(params: CqlParams, obs_dim: usize, act_dim: usize, max_action: f32, seed: u64) -> Self {
-        let actor = Mlp::new(
-            plain_spec(obs_dim, &params.hidden, 2 * act_dim, params.activation, None),
-            seed.wrapping_add(1),
-        );
+        let actor = Mlp::new(plain_spec(obs_dim, &params.hidden, 2 * act_dim, params.activation, None), seed.wrapping_add(1));
         let c_spec = dropout_critic_spec(obs_dim + act_dim, &params.hidden, params.activation, params.dropout, params.dropout_on_input);
         Cql {
             actor_opt: Adam::new(params.actor_lr as f32),
@@ -136,9 +133,7 @@ impl Cql {
     fn critic_input(&mut self, b: &Batch) -> CriticRows {
         let (n, od, ad, k, m) = (b.n, self.core.obs_dim, self.core.act_dim, self.params.n_actions, self.core.max_action);
         let rep = repeat_each(&b.obs, od, n, k);
-        let rand: Vec<f32> = (0..n * k * ad)
-            .map(|_| ((2.0 * self.core.rng.uniform() - 1.0) as f32) * m)
-            .collect();
+        let rand: Vec<f32> = (0..n * k * ad).map(|_| ((2.0 * self.core.rng.uniform() - 1.0) as f32) * m).collect();
         let log_u = -(ad as f32) * (2.0 * m).ln();
         let raw_s = self.actor.forward(&b.obs, n, Pass::Mean);
         let cur = tanh_gaussian_sample(&raw_s, n, ad, k, m, &mut self.core.rng);
@@ -151,20 +146,12 @@ impl Cql {
         let mut log_density = vec![log_u; n * k];
         log_density.extend(&cur.log_prob);
         log_density.extend(&nxt.log_prob);
-        CriticRows {
-            rows,
-            total: n + 3 * n * k,
-            log_density,
-        }
+        CriticRows { rows, total: n + 3 * n * k, log_density }
     }
 
     /// The UWAC spec of the `[learner]` table.
     fn uwac(&self) -> UwacSpec {
-        UwacSpec {
-            mc_samples: self.params.uwac_mc_samples,
-            beta: self.params.uwac_beta,
-            w_max: self.params.uwac_w_max,
-        }
+        UwacSpec { mc_samples: self.params.uwac_mc_samples, beta: self.params.uwac_beta, w_max: self.params.uwac_w_max }
     }
 
     /// One CQL update.
@@ -218,11 +205,7 @@ impl Cql {
 
         // Critics: TD + conservative term, trained with dropout.
         let rows = self.critic_input(b);
-        let alpha_prime = if p.lagrange {
-            self.log_alpha_prime.exp().clamp(0.0, 1e6) as f64
-        } else {
-            1.0
-        };
+        let alpha_prime = if p.lagrange { self.log_alpha_prime.exp().clamp(0.0, 1e6) as f64 } else { 1.0 };
         let w_ref = weights.as_deref();
         let coef = (p.cql_alpha * alpha_prime) as f32;
         let train = |_: usize, net: &mut Mlp, opt: &mut Adam, rng: &mut MaskRng| {
@@ -235,11 +218,7 @@ impl Cql {
                     *gi += coef * ci;
                 }
                 gap = gp;
-                let cql = if p.lagrange {
-                    alpha_prime * p.cql_alpha * (gp - p.target_action_gap)
-                } else {
-                    p.cql_alpha * gp
-                };
+                let cql = if p.lagrange { alpha_prime * p.cql_alpha * (gp - p.target_action_gap) } else { p.cql_alpha * gp };
                 loss = td + cql;
                 qs = q[..n].iter().map(|&v| v as f64).sum();
                 g
@@ -265,11 +244,7 @@ impl Cql {
             actor_loss: Some(actor_loss),
             q_mean: q_sum / n as f64,
             mean_weight: mean_weight(weights.as_deref()),
-            extra: vec![
-                ("alpha", alpha as f64),
-                ("cql_gap", 0.5 * (gaps[0] + gaps[1])),
-                ("alpha_prime", alpha_prime),
-            ],
+            extra: vec![("alpha", alpha as f64), ("cql_gap", 0.5 * (gaps[0] + gaps[1])), ("alpha_prime", alpha_prime)],
         }
     }
 }
@@ -298,11 +273,7 @@ impl Learner for Cql {
 
     /// The mean action `M·tanh(μ(s))`.
     fn policy(&self) -> Policy {
-        Policy::TanhGaussian {
-            net: self.actor.clone(),
-            act_dim: self.core.act_dim,
-            max_action: self.core.max_action,
-        }
+        Policy::TanhGaussian { net: self.actor.clone(), act_dim: self.core.act_dim, max_action: self.core.max_action }
     }
 
     fn parts_mut(&mut self) -> Parts<'_> {

@@ -53,21 +53,12 @@ pub fn mmd(x: &[f32], y: &[f32], kx: usize, ky: usize, d: usize, kernel: Kernel,
     let mut kxy = 0.0;
     for j in 0..kx {
         for l in 0..ky {
-            kxy += kernel_and_grad(
-                &x[j * d..(j + 1) * d],
-                &y[l * d..(l + 1) * d],
-                kernel,
-                sigma,
-                Some(&mut gxy[j * d..(j + 1) * d]),
-            );
+            kxy += kernel_and_grad(&x[j * d..(j + 1) * d], &y[l * d..(l + 1) * d], kernel, sigma, Some(&mut gxy[j * d..(j + 1) * d]));
         }
     }
     let (nxx, nyy, nxy) = ((kx * kx) as f64, (ky * ky) as f64, (kx * ky) as f64);
     let sq = kxx / nxx + kyy / nyy - 2.0 * kxy / nxy;
     let value = (sq + 1e-6).max(1e-12).sqrt();
-    let grad = (0..kx * d)
-        .map(|e| ((2.0 * gxx[e] / nxx - 2.0 * gxy[e] / nxy) / (2.0 * value)) as f32)
-        .collect();
+    let grad = (0..kx * d).map(|e| ((2.0 * gxx[e] / nxx - 2.0 * gxy[e] / nxy) / (2.0 * value)) as f32).collect();
     (value, grad)
 }
-

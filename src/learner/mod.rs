@@ -31,6 +31,7 @@ pub mod vae;
 
 use std::path::Path;
 
+pub use self::core::{Core, Learner, Parts, UpdateStats};
 pub use bcq::{Bcq, BcqParams};
 pub use bear::{Bear, BearParams};
 pub use config::{Algo, Config};
@@ -40,7 +41,6 @@ pub use policy::Policy;
 pub use snapshot::{uwac_weight, CriticSnapshot, McSpec, UncertaintyOf};
 pub use td3bc::{Td3Bc, Td3BcParams};
 pub use twin::TwinCritic;
-pub use self::core::{Core, Learner, Parts, UpdateStats};
 
 use crate::error::{Error, Result};
 use crate::nn::{Checkpoint, MaskRng};
@@ -177,14 +177,10 @@ impl Agent {
             .split(',')
             .map(|w| w.parse::<u64>())
             .collect::<std::result::Result<_, _>>()
-            .map_err(|_| Error::Checkpoint {
-                path: origin.to_path_buf(),
-                message: "metadata `rng` is not four integers".into(),
-            })?;
-        let state: [u64; 4] = words.try_into().map_err(|_| Error::Checkpoint {
-            path: origin.to_path_buf(),
-            message: "metadata `rng` is not four integers".into(),
-        })?;
+            .map_err(|_| Error::Checkpoint { path: origin.to_path_buf(), message: "metadata `rng` is not four integers".into() })?;
+        let state: [u64; 4] = words
+            .try_into()
+            .map_err(|_| Error::Checkpoint { path: origin.to_path_buf(), message: "metadata `rng` is not four integers".into() })?;
         let core = self.0.core_mut();
         core.rng = MaskRng::from_state(state);
         core.steps = ck.meta_parse("learner_steps")?;
@@ -222,10 +218,7 @@ impl Agent {
         md.insert("gamma".into(), cfg.gamma.to_string());
         md.insert("learner_steps".into(), self.steps().to_string());
         md.insert("uada.schema_version".into(), crate::data::schema::SCHEMA_VERSION.to_string());
-        md.insert(
-            "learner_config".into(),
-            serde_json::to_string(cfg).map_err(|e| Error::Other(format!("learner config: {e}")))?,
-        );
+        md.insert("learner_config".into(), serde_json::to_string(cfg).map_err(|e| Error::Other(format!("learner config: {e}")))?);
         for (k, v) in extra {
             md.insert((*k).to_string(), v.clone());
         }
@@ -256,10 +249,7 @@ impl Agent {
             *v = ck.tensor(name, &[1])?[0];
         }
         agent.0.core_mut().steps = ck.meta_parse("learner_steps").unwrap_or(0);
-        let normalizer = Normalizer {
-            mean: ck.tensor("obs_mean", &[obs_dim])?,
-            std: ck.tensor("obs_std", &[obs_dim])?,
-        };
+        let normalizer = Normalizer { mean: ck.tensor("obs_mean", &[obs_dim])?, std: ck.tensor("obs_std", &[obs_dim])? };
         Ok((agent, normalizer, ck))
     }
 }

@@ -6,6 +6,10 @@ use crate::nn::{concat_rows, repeat_each, MaskRng, Mlp, Pass};
 
 /// How a trained agent picks actions (evaluation, and `π'(s')` in the UADA
 /// target uncertainty). Every variant sees normalised states.
+// BCQ's variant holds three networks' handles; a policy is built once per
+// evaluation or snapshot, so its size does not matter and boxing would only
+// add an indirection to every match.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone)]
 pub enum Policy {
     /// `a = π(s)` (TD3+BC's actor).
@@ -14,15 +18,7 @@ pub enum Policy {
     TanhGaussian { net: Mlp, act_dim: usize, max_action: f32 },
     /// BCQ: decode `candidates` actions from the VAE (`z ~ N(0, 1)` clipped to
     /// ±0.5), perturb each, keep the one with the highest `Q_1`.
-    Bcq {
-        decoder: Mlp,
-        actor: Mlp,
-        critic: Mlp,
-        latent: usize,
-        act_dim: usize,
-        candidates: usize,
-        max_action: f32,
-    },
+    Bcq { decoder: Mlp, actor: Mlp, critic: Mlp, latent: usize, act_dim: usize, candidates: usize, max_action: f32 },
 }
 
 impl Policy {
@@ -58,15 +54,7 @@ impl Policy {
                 }
                 out
             }
-            Policy::Bcq {
-                decoder,
-                actor,
-                critic,
-                latent,
-                act_dim,
-                candidates,
-                max_action,
-            } => {
+            Policy::Bcq { decoder, actor, critic, latent, act_dim, candidates, max_action } => {
                 let (ad, c) = (*act_dim, *candidates);
                 let od = obs_n.len() / n.max(1);
                 let rep = repeat_each(obs_n, od, n, c);
@@ -75,9 +63,7 @@ impl Policy {
                 let q = critic.forward(&concat_rows(&rep, od, &a, ad, n * c), n * c, Pass::Mean);
                 let mut out = Vec::with_capacity(n * ad);
                 for i in 0..n {
-                    let best = (0..c)
-                        .max_by(|&x, &y| q[i * c + x].total_cmp(&q[i * c + y]))
-                        .unwrap_or(0);
+                    let best = (0..c).max_by(|&x, &y| q[i * c + x].total_cmp(&q[i * c + y])).unwrap_or(0);
                     let r = i * c + best;
                     out.extend_from_slice(&a[r * ad..(r + 1) * ad]);
                 }

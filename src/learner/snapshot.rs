@@ -105,14 +105,7 @@ pub struct TdRows<'a> {
 impl<'a> TdRows<'a> {
     /// Every row of a learner batch.
     pub fn of(b: &'a Batch) -> Self {
-        TdRows {
-            obs: &b.obs,
-            action: &b.action,
-            reward: &b.reward,
-            next_obs: &b.next_obs,
-            not_done: &b.not_done,
-            n: b.n,
-        }
+        TdRows { obs: &b.obs, action: &b.action, reward: &b.reward, next_obs: &b.next_obs, not_done: &b.not_done, n: b.n }
     }
 }
 
@@ -122,10 +115,7 @@ pub fn mc_variance(samples: &[f64], t: usize, rows: usize, sigma2: f64) -> Vec<f
     (0..rows)
         .map(|i| {
             let mean = (0..t).map(|k| samples[k * rows + i]).sum::<f64>() / t as f64;
-            let msd = (0..t)
-                .map(|k| (samples[k * rows + i] - mean).powi(2))
-                .sum::<f64>()
-                / t as f64;
+            let msd = (0..t).map(|k| (samples[k * rows + i] - mean).powi(2)).sum::<f64>() / t as f64;
             sigma2 + msd
         })
         .collect()
@@ -148,9 +138,8 @@ pub fn uncertainty(snap: &CriticSnapshot, spec: &McSpec, rows: TdRows, rng: &mut
     let q1 = c1.forward(&stacked, n * t, Pass::Stochastic(rng));
     let q2 = c2.forward(&stacked, n * t, Pass::Stochastic(rng));
     // laid out [t][row]
-    let samples: Vec<f64> = (0..n * t)
-        .map(|k| td_sample(spec, snap.gamma, q1[k], q2[k], rows.reward[k % n], rows.not_done[k % n]))
-        .collect();
+    let samples: Vec<f64> =
+        (0..n * t).map(|k| td_sample(spec, snap.gamma, q1[k], q2[k], rows.reward[k % n], rows.not_done[k % n])).collect();
     mc_variance(&samples, t, n, spec.sigma2)
 }
 
@@ -171,10 +160,7 @@ pub fn uncertainty_keyed(snap: &CriticSnapshot, spec: &McSpec, rows: TdRows, key
     let t = spec.mc_samples;
     let width = x.len() / n.max(1);
     let stacked = repeat_each(&x, width, n, t);
-    let keyed = |salt: u64| Pass::Keyed {
-        key: crate::nn::split_key(key, salt),
-        row0: row0 * t,
-    };
+    let keyed = |salt: u64| Pass::Keyed { key: crate::nn::split_key(key, salt), row0: row0 * t };
     let q1 = c1.forward(&stacked, n * t, keyed(1));
     let q2 = c2.forward(&stacked, n * t, keyed(2));
     // [row][t] here; mc_variance takes [t][row]

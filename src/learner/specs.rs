@@ -5,15 +5,7 @@ use crate::nn::{Activation, MlpSpec};
 
 /// A plain MLP spec (no dropout).
 pub fn plain_spec(input: usize, hidden: &[usize], output: usize, activation: Activation, tanh: Option<f32>) -> MlpSpec {
-    MlpSpec {
-        input,
-        hidden: hidden.to_vec(),
-        output,
-        activation,
-        tanh_output_scale: tanh,
-        dropout: 0.0,
-        dropout_on_input: false,
-    }
+    MlpSpec { input, hidden: hidden.to_vec(), output, activation, tanh_output_scale: tanh, dropout: 0.0, dropout_on_input: false }
 }
 
 /// An MC-dropout critic on `[s, a]` with one output (every learner's critics).

@@ -31,11 +31,11 @@
 
 use std::path::Path;
 
+use super::core::{Core, Learner, Parts, UpdateStats};
 use super::policy::Policy;
 use super::snapshot::{uwac_weights_and_vars, CriticSnapshot, UwacSpec};
 use super::specs::dropout_critic_spec;
 use super::twin::{clipped_target, mean_weight, TwinCritic};
-use super::core::{Core, Learner, Parts, UpdateStats};
 use crate::error::{Error, Result};
 use crate::nn::concat_rows as concat;
 use crate::nn::{Activation, Adam, Checkpoint, Mlp, MlpSpec, Needs, Pass};
@@ -104,12 +104,7 @@ impl Td3BcParams {
         check("noise_clip", self.noise_clip, self.noise_clip >= 0.0, "must be ≥ 0");
         check("actor_lr", self.actor_lr, self.actor_lr > 0.0, "must be > 0");
         check("critic_lr", self.critic_lr, self.critic_lr > 0.0, "must be > 0");
-        check(
-            "dropout",
-            self.dropout,
-            (0.0..1.0).contains(&self.dropout),
-            "must be in [0, 1)",
-        );
+        check("dropout", self.dropout, (0.0..1.0).contains(&self.dropout), "must be in [0, 1)");
         check("uwac_beta", self.uwac_beta, self.uwac_beta > 0.0, "must be > 0");
         check("uwac_w_max", self.uwac_w_max, self.uwac_w_max > 0.0, "must be > 0");
         if self.policy_delay == 0 {
@@ -119,10 +114,7 @@ impl Td3BcParams {
             p.push(format!("{prefix}.uwac_mc_samples: must be at least 1, got 0"));
         }
         if self.hidden.is_empty() || self.hidden.contains(&0) {
-            p.push(format!(
-                "{prefix}.hidden: must list at least one positive width, got {:?}",
-                self.hidden
-            ));
+            p.push(format!("{prefix}.hidden: must list at least one positive width, got {:?}", self.hidden));
         }
         p
     }
@@ -176,11 +168,7 @@ impl Td3Bc {
     /// UWAC weights `clamp(β / Var, 0, w_max)` for a batch, and the variances.
     pub fn uwac_weights(&mut self, b: &Batch) -> (Vec<f32>, Vec<f64>) {
         let snap = self.snapshot(0, Normalizer::identity(self.core.obs_dim));
-        let spec = UwacSpec {
-            mc_samples: self.params.uwac_mc_samples,
-            beta: self.params.uwac_beta,
-            w_max: self.params.uwac_w_max,
-        };
+        let spec = UwacSpec { mc_samples: self.params.uwac_mc_samples, beta: self.params.uwac_beta, w_max: self.params.uwac_w_max };
         uwac_weights_and_vars(&snap, b, &spec, &mut self.core.rng)
     }
 
@@ -205,18 +193,14 @@ impl Td3Bc {
     fn update_fast(&mut self, b: &Batch) -> UpdateStats {
         let (n, od, ad) = (b.n, self.core.obs_dim, self.core.act_dim);
         let p = self.params.clone();
-        let weights = if p.uncertainty_weighting {
-            Some(self.uwac_weights(b).0)
-        } else {
-            None
-        };
+        let weights = if p.uncertainty_weighting { Some(self.uwac_weights(b).0) } else { None };
         let target = self.td_target(b);
         let x = concat(&b.obs, od, &b.action, ad, n);
         let (critic_loss, q_sum) = self.critics.train_td(&x, n, &target, weights.as_deref(), &mut self.core.rng);
 
         let mut actor_loss = None;
         self.core.steps += 1;
-        if self.core.steps % p.policy_delay == 0 {
+        if self.core.steps.is_multiple_of(p.policy_delay) {
             let critic1 = &self.critics.critic1;
             let max_action = self.core.max_action;
             let w_ref = weights.as_deref();
@@ -229,16 +213,10 @@ impl Td3Bc {
                         let mean_abs = qv.iter().map(|v| v.abs() as f64).sum::<f64>() / n as f64;
                         lmbda = p.alpha / mean_abs.max(1e-8);
                     }
-                    let wq: f64 = qv
-                        .iter()
-                        .enumerate()
-                        .map(|(i, &v)| w_ref.map_or(1.0, |w| w[i]) as f64 * v as f64)
-                        .sum::<f64>()
-                        / n as f64;
+                    let wq: f64 =
+                        qv.iter().enumerate().map(|(i, &v)| w_ref.map_or(1.0, |w| w[i]) as f64 * v as f64).sum::<f64>() / n as f64;
                     loss = -lmbda * wq;
-                    (0..n)
-                        .map(|i| (-lmbda * w_ref.map_or(1.0, |w| w[i]) as f64 / n as f64) as f32)
-                        .collect()
+                    (0..n).map(|i| (-lmbda * w_ref.map_or(1.0, |w| w[i]) as f64 / n as f64) as f32).collect()
                 });
                 // (π − a)²/M²: normalised action units.
                 let m2 = max_action * max_action;
@@ -263,24 +241,14 @@ impl Td3Bc {
             self.actor_target.polyak_from(&self.actor, tau);
             self.critics.polyak(tau);
         }
-        UpdateStats {
-            critic_loss,
-            actor_loss,
-            q_mean: q_sum / n as f64,
-            mean_weight: mean_weight(weights.as_deref()),
-            extra: Vec::new(),
-        }
+        UpdateStats { critic_loss, actor_loss, q_mean: q_sum / n as f64, mean_weight: mean_weight(weights.as_deref()), extra: Vec::new() }
     }
 
     /// The update on dfdx's tape (the reference path).
     fn update_graph(&mut self, b: &Batch) -> UpdateStats {
         let (n, od, ad) = (b.n, self.core.obs_dim, self.core.act_dim);
         let p = self.params.clone();
-        let weights = if p.uncertainty_weighting {
-            Some(self.uwac_weights(b).0)
-        } else {
-            None
-        };
+        let weights = if p.uncertainty_weighting { Some(self.uwac_weights(b).0) } else { None };
 
         // Target with policy smoothing, mean pass.
         let target = self.td_target(b);
@@ -305,7 +273,7 @@ impl Td3Bc {
 
         let mut actor_loss = None;
         self.core.steps += 1;
-        if self.core.steps % p.policy_delay == 0 {
+        if self.core.steps.is_multiple_of(p.policy_delay) {
             let s = self.actor.graph_input(&b.obs, n, od);
             let pi = self.actor.forward_graph(s, Pass::Mean);
             let m2 = self.core.max_action * self.core.max_action;
@@ -316,7 +284,7 @@ impl Td3Bc {
             let mean_abs = qv.iter().map(|v| v.abs() as f64).sum::<f64>() / n as f64;
             let loss = if p.behavior_cloning {
                 let lmbda = p.alpha / mean_abs.max(1e-8);
-                q.weighted_mean(weights.as_deref()).scale(-lmbda as f32).add(bc)
+                q.weighted_mean(weights.as_deref()).scale(-lmbda as f32) + bc
             } else {
                 q.weighted_mean(weights.as_deref()).scale(-1.0)
             };
@@ -328,13 +296,7 @@ impl Td3Bc {
             self.actor_target.polyak_from(&self.actor, tau);
             self.critics.polyak(tau);
         }
-        UpdateStats {
-            critic_loss,
-            actor_loss,
-            q_mean: q_sum / n as f64,
-            mean_weight: mean_weight(weights.as_deref()),
-            extra: Vec::new(),
-        }
+        UpdateStats { critic_loss, actor_loss, q_mean: q_sum / n as f64, mean_weight: mean_weight(weights.as_deref()), extra: Vec::new() }
     }
 
     /// Saves all networks, the normalisation and the metadata needed to rebuild them.
@@ -350,13 +312,7 @@ impl Td3Bc {
         ck.push_net("target_critic2", &c.target2);
         ck.push("obs_mean", vec![od], normalizer.mean.clone());
         ck.push("obs_std", vec![od], normalizer.std.clone());
-        let hidden = self
-            .params
-            .hidden
-            .iter()
-            .map(|h| h.to_string())
-            .collect::<Vec<_>>()
-            .join(",");
+        let hidden = self.params.hidden.iter().map(|h| h.to_string()).collect::<Vec<_>>().join(",");
         let md = &mut ck.metadata;
         md.insert("learner".into(), "td3bc".into());
         md.insert("activation".into(), self.params.activation.name().into());
@@ -380,10 +336,7 @@ impl Td3Bc {
         let ck = Checkpoint::load(path)?;
         let learner = ck.meta("learner")?;
         if learner != "td3bc" {
-            return Err(Error::Checkpoint {
-                path: path.to_path_buf(),
-                message: format!("learner is `{learner}`; expected `td3bc`"),
-            });
+            return Err(Error::Checkpoint { path: path.to_path_buf(), message: format!("learner is `{learner}`; expected `td3bc`") });
         }
         let obs_dim: usize = ck.meta_parse("obs_dim")?;
         let act_dim: usize = ck.meta_parse("act_dim")?;
@@ -393,18 +346,12 @@ impl Td3Bc {
             .split(',')
             .map(|h| h.trim().parse::<usize>())
             .collect::<std::result::Result<_, _>>()
-            .map_err(|_| Error::Checkpoint {
-                path: path.to_path_buf(),
-                message: "metadata `hidden` is not a list of widths".into(),
-            })?;
+            .map_err(|_| Error::Checkpoint { path: path.to_path_buf(), message: "metadata `hidden` is not a list of widths".into() })?;
         let activation = match ck.meta("activation")? {
             "relu" => Activation::Relu,
             "tanh" => Activation::Tanh,
             other => {
-                return Err(Error::Checkpoint {
-                    path: path.to_path_buf(),
-                    message: format!("activation `{other}`; expected relu or tanh"),
-                })
+                return Err(Error::Checkpoint { path: path.to_path_buf(), message: format!("activation `{other}`; expected relu or tanh") })
             }
         };
         let params = Td3BcParams {
@@ -422,10 +369,7 @@ impl Td3Bc {
             net.load_named(name, &ck)?;
         }
         agent.core.steps = ck.meta_parse("learner_steps").unwrap_or(0);
-        let normalizer = Normalizer {
-            mean: ck.tensor("obs_mean", &[obs_dim])?,
-            std: ck.tensor("obs_std", &[obs_dim])?,
-        };
+        let normalizer = Normalizer { mean: ck.tensor("obs_mean", &[obs_dim])?, std: ck.tensor("obs_std", &[obs_dim])? };
         Ok((agent, normalizer, ck))
     }
 }

@@ -123,11 +123,7 @@ impl TwinCritic {
     /// multiplies serial: the halves already keep both cores busy, and every
     /// other step of a critic update (activations, masks, gradients of the
     /// loss, Adam) is split with them.
-    pub fn for_both<R: Send>(
-        &mut self,
-        rng: &mut MaskRng,
-        train: impl Fn(usize, &mut Mlp, &mut Adam, &mut MaskRng) -> R + Sync,
-    ) -> (R, R) {
+    pub fn for_both<R: Send>(&mut self, rng: &mut MaskRng, train: impl Fn(usize, &mut Mlp, &mut Adam, &mut MaskRng) -> R + Sync) -> (R, R) {
         let (c1, o1, c2, o2) = (&mut self.critic1, &mut self.opt1, &mut self.critic2, &mut self.opt2);
         if rayon::current_num_threads() > 1 && crate::nn::backend() == crate::nn::Backend::Fast {
             let mut r1 = rng.clone();
@@ -153,9 +149,9 @@ impl TwinCritic {
             q1 = out.to_vec();
             (0..n).map(|i| if out[i] <= q2[i] { -w(i) / n as f32 } else { 0.0 }).collect()
         });
-        let v2 = self.critic2.vjp_for(Needs::Input, x, n, Pass::Mean, |out| {
-            (0..n).map(|i| if out[i] < q1[i] { -w(i) / n as f32 } else { 0.0 }).collect()
-        });
+        let v2 = self
+            .critic2
+            .vjp_for(Needs::Input, x, n, Pass::Mean, |out| (0..n).map(|i| if out[i] < q1[i] { -w(i) / n as f32 } else { 0.0 }).collect());
         let width = x.len() / n.max(1);
         let ad = width - od;
         let mut grad = vec![0f32; n * ad];
@@ -172,9 +168,7 @@ impl TwinCritic {
 
 /// `y_i = r_i + γ · not_done_i · min(q1_i, q2_i)`: the clipped double-Q target.
 pub fn clipped_target(q1: &[f32], q2: &[f32], gamma: f64, b: &Batch) -> Vec<f32> {
-    (0..b.n)
-        .map(|i| (b.reward[i] as f64 + gamma * b.not_done[i] as f64 * q1[i].min(q2[i]) as f64) as f32)
-        .collect()
+    (0..b.n).map(|i| (b.reward[i] as f64 + gamma * b.not_done[i] as f64 * q1[i].min(q2[i]) as f64) as f32).collect()
 }
 
 /// `0.75·min + 0.25·max` of two critics' values (BCQ's and BEAR's soft clipped double Q), for `λ = mix`.
@@ -188,9 +182,7 @@ pub fn soft_min(q1: f32, q2: f32, mix: f64) -> f64 {
 pub fn soft_clipped_target(tq1: &[f32], tq2: &[f32], k: usize, mix: f64, gamma: f64, b: &Batch) -> Vec<f32> {
     (0..b.n)
         .map(|i| {
-            let best = (0..k)
-                .map(|j| soft_min(tq1[i * k + j], tq2[i * k + j], mix))
-                .fold(f64::MIN, f64::max);
+            let best = (0..k).map(|j| soft_min(tq1[i * k + j], tq2[i * k + j], mix)).fold(f64::MIN, f64::max);
             (b.reward[i] as f64 + gamma * b.not_done[i] as f64 * best) as f32
         })
         .collect()

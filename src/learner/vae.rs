@@ -6,9 +6,7 @@ use crate::nn::{concat_rows, Activation, Adam, MaskRng, Mlp, Needs, Pass};
 
 /// The VAE decoder's action for each row: `z ~ N(0, 1)` clipped to ±0.5, as BCQ samples.
 pub fn decode(decoder: &Mlp, obs_n: &[f32], od: usize, latent: usize, n: usize, rng: &mut MaskRng) -> Vec<f32> {
-    let z: Vec<f32> = (0..n * latent)
-        .map(|_| (rng.normal() as f32).clamp(-0.5, 0.5))
-        .collect();
+    let z: Vec<f32> = (0..n * latent).map(|_| (rng.normal() as f32).clamp(-0.5, 0.5)).collect();
     decoder.forward(&concat_rows(obs_n, od, &z, latent, n), n, Pass::Mean)
 }
 
@@ -16,10 +14,7 @@ pub fn decode(decoder: &Mlp, obs_n: &[f32], od: usize, latent: usize, n: usize, 
 /// already `φ·M·tanh(·)`.
 pub fn perturb(actor: &Mlp, obs_n: &[f32], od: usize, a: &[f32], ad: usize, n: usize, max_action: f32) -> Vec<f32> {
     let xi = actor.forward(&concat_rows(obs_n, od, a, ad, n), n, Pass::Mean);
-    a.iter()
-        .zip(&xi)
-        .map(|(&a, &x)| (a + x).clamp(-max_action, max_action))
-        .collect()
+    a.iter().zip(&xi).map(|(&a, &x)| (a + x).clamp(-max_action, max_action)).collect()
 }
 
 /// The behaviour model of BCQ and BEAR: a conditional VAE on `(s, a)`.
@@ -51,10 +46,7 @@ impl Vae {
     ) -> Self {
         Vae {
             encoder: Mlp::new(plain_spec(obs_dim + act_dim, hidden, 2 * latent, activation, None), seed),
-            decoder: Mlp::new(
-                plain_spec(obs_dim + latent, hidden, act_dim, activation, Some(max_action)),
-                seed.wrapping_add(1),
-            ),
+            decoder: Mlp::new(plain_spec(obs_dim + latent, hidden, act_dim, activation, Some(max_action)), seed.wrapping_add(1)),
             latent,
             obs_dim,
             act_dim,
@@ -137,4 +129,3 @@ impl Vae {
         decode(&self.decoder, obs_n, self.obs_dim, self.latent, n, rng)
     }
 }
-

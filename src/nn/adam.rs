@@ -18,15 +18,7 @@ pub struct Adam {
 impl Adam {
     /// Adam with PyTorch's defaults and learning rate `lr`.
     pub fn new(lr: f32) -> Self {
-        Adam {
-            lr,
-            beta1: 0.9,
-            beta2: 0.999,
-            eps: 1e-8,
-            t: 0,
-            m: Vec::new(),
-            v: Vec::new(),
-        }
+        Adam { lr, beta1: 0.9, beta2: 0.999, eps: 1e-8, t: 0, m: Vec::new(), v: Vec::new() }
     }
 
     /// Steps taken so far.
@@ -78,13 +70,7 @@ impl Adam {
         }
         self.t += 1;
         let bc1 = 1.0 - self.beta1.powi(self.t);
-        AdamStep {
-            beta1: self.beta1,
-            beta2: self.beta2,
-            eps: self.eps,
-            bc2: 1.0 - self.beta2.powi(self.t),
-            step: self.lr / bc1,
-        }
+        AdamStep { beta1: self.beta1, beta2: self.beta2, eps: self.eps, bc2: 1.0 - self.beta2.powi(self.t), step: self.lr / bc1 }
     }
 }
 

@@ -73,12 +73,7 @@ impl PassMask {
 
     /// A pass's masks from a given key, rows counted from `row0`.
     pub fn keyed(key: u64, row0: usize, p: f32) -> Self {
-        PassMask {
-            key,
-            row0,
-            threshold: (p as f64 * 65536.0).round() as u32,
-            keep: 1.0 / (1.0 - p),
-        }
+        PassMask { key, row0, threshold: (p as f64 * 65536.0).round() as u32, keep: 1.0 / (1.0 - p) }
     }
 
     /// The masks a forward pass of a network with dropout rate `p` uses
@@ -205,7 +200,13 @@ unsafe fn fill_avx512(m: &PassMask, k: LayerKey, width: usize, row0: usize, out:
             let c0 = g * GROUP;
             let cols = (width - c0).min(GROUP);
             let w0: __mmask16 = if cols >= 16 { 0xFFFF } else { ((1u32 << cols) - 1) as u16 };
-            let w1: __mmask16 = if cols >= 32 { 0xFFFF } else if cols > 16 { ((1u32 << (cols - 16)) - 1) as u16 } else { 0 };
+            let w1: __mmask16 = if cols >= 32 {
+                0xFFFF
+            } else if cols > 16 {
+                ((1u32 << (cols - 16)) - 1) as u16
+            } else {
+                0
+            };
             let p = row.as_mut_ptr().add(c0);
             _mm512_mask_storeu_ps(p, w0, _mm512_maskz_mov_ps(k0, keep));
             _mm512_mask_storeu_ps(p.wrapping_add(16), w1, _mm512_maskz_mov_ps(k1, keep));

@@ -33,7 +33,17 @@ pub(super) fn gemm_into(dst: &mut [f32], a: &[f32], b: &[f32], m: usize, n: usiz
 
 /// [`gemm_into`], then `epilogue` on `dst` (`m × n`).
 #[allow(clippy::too_many_arguments)]
-pub(super) fn gemm_then(dst: &mut [f32], a: &[f32], b: &[f32], m: usize, n: usize, k: usize, layout: Layout, accumulate: bool, epilogue: Option<Epilogue<'_>>) {
+pub(super) fn gemm_then(
+    dst: &mut [f32],
+    a: &[f32],
+    b: &[f32],
+    m: usize,
+    n: usize,
+    k: usize,
+    layout: Layout,
+    accumulate: bool,
+    epilogue: Option<Epilogue<'_>>,
+) {
     assert_eq!(dst.len(), m * n);
     if let Some(e) = &epilogue {
         assert_eq!(e.bias.len(), n, "one bias per output column");
@@ -94,11 +104,7 @@ pub(super) fn gemm_then(dst: &mut [f32], a: &[f32], b: &[f32], m: usize, n: usiz
         }
         return;
     }
-    let par = if threads > 1 && m * n * k >= 64 * 64 * 64 {
-        gemm::Parallelism::Rayon(threads)
-    } else {
-        gemm::Parallelism::None
-    };
+    let par = if threads > 1 && m * n * k >= 64 * 64 * 64 { gemm::Parallelism::Rayon(threads) } else { gemm::Parallelism::None };
     // SAFETY: the asserts above keep every index gemm forms inside the
     // buffers: dst is m × n row-major (cs 1, rs n); the operands' strides
     // describe row-major buffers of the checked sizes.

@@ -8,10 +8,10 @@ use rand::{Rng, SeedableRng};
 
 use crate::error::Result;
 
+use super::backend::{backend, Backend};
 use super::dfdx::tensors::DfdxParams;
 use super::mask::PassMask;
 use super::matmul::{gemm_into, gemm_then, Epilogue, Layout};
-use super::backend::{backend, Backend};
 use super::safetensors::Checkpoint;
 use super::spec::{Activation, MlpSpec, Needs, Pass, Vjp};
 
@@ -108,19 +108,12 @@ impl Mlp {
         for w in widths.windows(2) {
             let (fan_in, fan_out) = (w[0], w[1]);
             let bound = 1.0 / (fan_in as f32).sqrt();
-            let wv: Vec<f32> = (0..fan_in * fan_out)
-                .map(|_| rng.gen_range(-bound..bound))
-                .collect();
+            let wv: Vec<f32> = (0..fan_in * fan_out).map(|_| rng.gen_range(-bound..bound)).collect();
             let bv: Vec<f32> = (0..fan_out).map(|_| rng.gen_range(-bound..bound)).collect();
             host_w.push(wv);
             host_b.push(bv);
         }
-        Mlp {
-            spec,
-            dfdx: DfdxParams::default(),
-            host_w,
-            host_b,
-        }
+        Mlp { spec, dfdx: DfdxParams::default(), host_w, host_b }
     }
 
     /// The network's shape.
@@ -171,11 +164,7 @@ impl Mlp {
             let mut y = take_buf(n * out_w);
             let last = i + 1 == layers;
             let relu = !last && self.spec.activation == Activation::Relu;
-            let epilogue = Epilogue {
-                bias: b,
-                relu,
-                mask: if relu { masks.as_ref().map(|pm| (pm, i + 1)) } else { None },
-            };
+            let epilogue = Epilogue { bias: b, relu, mask: if relu { masks.as_ref().map(|pm| (pm, i + 1)) } else { None } };
             gemm_then(&mut y, &x, &self.host_w[i], n, out_w, in_w, Layout::XWt, false, Some(epilogue));
             if last {
                 if let Some(scale) = self.spec.tanh_output_scale {
@@ -342,11 +331,7 @@ impl Mlp {
                 let (param_grads, pooled_grad) = self.fast_backward(&trace, dy, n, needs);
                 let input_grad = pooled_grad.clone();
                 give_buf(pooled_grad);
-                Vjp {
-                    out: trace.out.clone(),
-                    param_grads,
-                    input_grad,
-                }
+                Vjp { out: trace.out.clone(), param_grads, input_grad }
             }
             Backend::Dfdx => self.vjp_dfdx(input, n, pass, dy_of),
         }
@@ -379,7 +364,7 @@ impl Mlp {
 
     /// Parameter `i` in the layout of [`Mlp::params`] (`W₀, b₀, W₁, …`).
     pub(super) fn param(&self, i: usize) -> &[f32] {
-        if i % 2 == 0 {
+        if i.is_multiple_of(2) {
             &self.host_w[i / 2]
         } else {
             &self.host_b[i / 2]

@@ -33,17 +33,16 @@ pub mod mlp;
 pub mod rng;
 pub mod rows;
 pub mod safetensors;
-pub mod spec;
 #[cfg(target_arch = "x86_64")]
 pub mod sgemm;
+pub mod spec;
 
 pub use adam::Adam;
+pub use backend::{backend, set_thread_backend, with_backend, Backend};
 pub use dfdx::{matmul_gflops, GradientSet, Graph};
 pub use matmul::{join, serial};
 pub use mlp::Mlp;
 pub use rng::{split_key, MaskRng};
-pub use backend::{backend, set_thread_backend, with_backend, Backend};
 pub use rows::{concat_rows, repeat_each};
 pub use safetensors::Checkpoint;
 pub use spec::{add_grads, Activation, MlpSpec, Needs, Pass, Vjp};
-

@@ -40,25 +40,15 @@ impl Checkpoint {
     /// The safetensors bytes; `path` names the destination in errors.
     pub fn to_bytes(&self, path: &Path) -> Result<Vec<u8>> {
         let bytes_of = |v: &[f32]| -> Vec<u8> { v.iter().flat_map(|x| x.to_le_bytes()).collect() };
-        let raw: Vec<(String, Vec<usize>, Vec<u8>)> = self
-            .tensors
-            .iter()
-            .map(|(n, s, d)| (n.clone(), s.clone(), bytes_of(d)))
-            .collect();
+        let raw: Vec<(String, Vec<usize>, Vec<u8>)> = self.tensors.iter().map(|(n, s, d)| (n.clone(), s.clone(), bytes_of(d))).collect();
         let views: Vec<(String, safetensors::tensor::TensorView<'_>)> = raw
             .iter()
             .map(|(n, s, d)| {
-                (
-                    n.clone(),
-                    safetensors::tensor::TensorView::new(safetensors::Dtype::F32, s.clone(), d)
-                        .expect("shape matches data"),
-                )
+                (n.clone(), safetensors::tensor::TensorView::new(safetensors::Dtype::F32, s.clone(), d).expect("shape matches data"))
             })
             .collect();
-        let bytes = safetensors::serialize(views, &Some(self.metadata.clone())).map_err(|e| Error::Checkpoint {
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        })?;
+        let bytes = safetensors::serialize(views, &Some(self.metadata.clone()))
+            .map_err(|e| Error::Checkpoint { path: path.to_path_buf(), message: e.to_string() })?;
         Ok(canonical_header(bytes))
     }
 
@@ -70,32 +60,19 @@ impl Checkpoint {
 
     /// Parses safetensors bytes; `path` names their origin in errors.
     pub fn from_bytes(bytes: &[u8], path: &Path) -> Result<Checkpoint> {
-        let err = |m: String| Error::Checkpoint {
-            path: path.to_path_buf(),
-            message: m,
-        };
-        let st = safetensors::SafeTensors::deserialize(&bytes)
-            .map_err(|e| err(format!("not a safetensors file: {e}")))?;
-        let (_, header) = safetensors::SafeTensors::read_metadata(&bytes)
-            .map_err(|e| err(format!("not a safetensors file: {e}")))?;
+        let err = |m: String| Error::Checkpoint { path: path.to_path_buf(), message: m };
+        let st = safetensors::SafeTensors::deserialize(bytes).map_err(|e| err(format!("not a safetensors file: {e}")))?;
+        let (_, header) = safetensors::SafeTensors::read_metadata(bytes).map_err(|e| err(format!("not a safetensors file: {e}")))?;
         let metadata = header.metadata().clone().unwrap_or_default();
         let mut tensors = Vec::new();
         for (name, view) in st.tensors() {
             if view.dtype() != safetensors::Dtype::F32 {
                 return Err(err(format!("tensor `{name}` is {:?}; expected F32", view.dtype())));
             }
-            let data: Vec<f32> = view
-                .data()
-                .chunks_exact(4)
-                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-                .collect();
+            let data: Vec<f32> = view.data().chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
             tensors.push((name, view.shape().to_vec(), data));
         }
-        Ok(Checkpoint {
-            tensors,
-            metadata,
-            path: path.to_path_buf(),
-        })
+        Ok(Checkpoint { tensors, metadata, path: path.to_path_buf() })
     }
 
     /// A tensor's data, checking its shape.
@@ -104,10 +81,7 @@ impl Checkpoint {
             .tensors
             .iter()
             .find(|(n, _, _)| n == name)
-            .ok_or_else(|| Error::Checkpoint {
-                path: self.path.clone(),
-                message: format!("tensor `{name}` missing"),
-            })?;
+            .ok_or_else(|| Error::Checkpoint { path: self.path.clone(), message: format!("tensor `{name}` missing") })?;
         if s != shape {
             return Err(Error::Checkpoint {
                 path: self.path.clone(),
@@ -128,10 +102,7 @@ impl Checkpoint {
             .iter()
             .find(|(n, _, _)| n == name)
             .map(|(_, _, d)| d.clone())
-            .ok_or_else(|| Error::Checkpoint {
-                path: self.path.clone(),
-                message: format!("tensor `{name}` missing"),
-            })
+            .ok_or_else(|| Error::Checkpoint { path: self.path.clone(), message: format!("tensor `{name}` missing") })
     }
 
     /// A metadata value.
@@ -139,19 +110,13 @@ impl Checkpoint {
         self.metadata
             .get(key)
             .map(String::as_str)
-            .ok_or_else(|| Error::Checkpoint {
-                path: self.path.clone(),
-                message: format!("metadata key `{key}` missing"),
-            })
+            .ok_or_else(|| Error::Checkpoint { path: self.path.clone(), message: format!("metadata key `{key}` missing") })
     }
 
     /// A parsed metadata value.
     pub fn meta_parse<T: std::str::FromStr>(&self, key: &str) -> Result<T> {
         let v = self.meta(key)?;
-        v.parse().map_err(|_| Error::Checkpoint {
-            path: self.path.clone(),
-            message: format!("metadata key `{key}` = {v:?} is not valid"),
-        })
+        v.parse().map_err(|_| Error::Checkpoint { path: self.path.clone(), message: format!("metadata key `{key}` = {v:?} is not valid") })
     }
 }
 

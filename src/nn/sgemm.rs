@@ -217,7 +217,18 @@ impl Epilogue {
 /// # Safety
 /// As [`sgemm`]; `epilogue.bias` must point at `n` floats.
 #[allow(clippy::too_many_arguments)]
-pub unsafe fn sgemm_then(m: usize, n: usize, k: usize, c: *mut f32, ldc: usize, accumulate: bool, a: Operand, b: Operand, threads: usize, epilogue: Option<Epilogue>) {
+pub unsafe fn sgemm_then(
+    m: usize,
+    n: usize,
+    k: usize,
+    c: *mut f32,
+    ldc: usize,
+    accumulate: bool,
+    a: Operand,
+    b: Operand,
+    threads: usize,
+    epilogue: Option<Epilogue>,
+) {
     sgemm_tuned(tuning(), m, n, k, c, ldc, accumulate, a, b, threads, epilogue)
 }
 
@@ -226,7 +237,19 @@ pub unsafe fn sgemm_then(m: usize, n: usize, k: usize, c: *mut f32, ldc: usize, 
 /// # Safety
 /// As [`sgemm_then`]; `tune.mr` in `1..=14`, `tune.kc ≥ 1`.
 #[allow(clippy::too_many_arguments)]
-pub unsafe fn sgemm_tuned(tune: Tuning, m: usize, n: usize, k: usize, c: *mut f32, ldc: usize, accumulate: bool, a: Operand, b: Operand, threads: usize, epilogue: Option<Epilogue>) {
+pub unsafe fn sgemm_tuned(
+    tune: Tuning,
+    m: usize,
+    n: usize,
+    k: usize,
+    c: *mut f32,
+    ldc: usize,
+    accumulate: bool,
+    a: Operand,
+    b: Operand,
+    threads: usize,
+    epilogue: Option<Epilogue>,
+) {
     if m == 0 || n == 0 {
         return;
     }
@@ -434,7 +457,17 @@ const _: () = assert!(NR == GROUP, "a panel is one mask group");
 
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-unsafe fn kernel_dispatch(rows: usize, kc: usize, a: Operand, bp: *const f32, c: *mut f32, ldc: usize, cols: usize, load_c: bool, epi: Option<TileEpilogue>) {
+unsafe fn kernel_dispatch(
+    rows: usize,
+    kc: usize,
+    a: Operand,
+    bp: *const f32,
+    c: *mut f32,
+    ldc: usize,
+    cols: usize,
+    load_c: bool,
+    epi: Option<TileEpilogue>,
+) {
     match rows {
         14 => kernel::<14>(kc, a, bp, c, ldc, cols, load_c, epi),
         13 => kernel::<13>(kc, a, bp, c, ldc, cols, load_c, epi),
@@ -457,7 +490,16 @@ unsafe fn kernel_dispatch(rows: usize, kc: usize, a: Operand, bp: *const f32, c:
 /// storing `cols` columns.
 #[allow(clippy::too_many_arguments)]
 #[target_feature(enable = "avx512f")]
-unsafe fn kernel<const R: usize>(kc: usize, a: Operand, bp: *const f32, c: *mut f32, ldc: usize, cols: usize, load_c: bool, epi: Option<TileEpilogue>) {
+unsafe fn kernel<const R: usize>(
+    kc: usize,
+    a: Operand,
+    bp: *const f32,
+    c: *mut f32,
+    ldc: usize,
+    cols: usize,
+    load_c: bool,
+    epi: Option<TileEpilogue>,
+) {
     let mut lo = [_mm512_setzero_ps(); R];
     let mut hi = [_mm512_setzero_ps(); R];
     // `A` is read in place (each element broadcast once per tile): its
@@ -477,7 +519,13 @@ unsafe fn kernel<const R: usize>(kc: usize, a: Operand, bp: *const f32, c: *mut 
         }
     }
     let m0: __mmask16 = if cols >= 16 { 0xFFFF } else { ((1u32 << cols) - 1) as u16 };
-    let m1: __mmask16 = if cols >= NR { 0xFFFF } else if cols > 16 { ((1u32 << (cols - 16)) - 1) as u16 } else { 0 };
+    let m1: __mmask16 = if cols >= NR {
+        0xFFFF
+    } else if cols > 16 {
+        ((1u32 << (cols - 16)) - 1) as u16
+    } else {
+        0
+    };
     for r in 0..R {
         let row = c.add(r * ldc);
         // Masked-off lanes are never touched, so the second half's address
@@ -529,7 +577,19 @@ pub fn gflops_with(tune: Tuning, m: usize, k: usize, n: usize, reps: usize, thre
     let mut c = vec![0.0f32; m * n];
     let go = |c: &mut Vec<f32>| unsafe {
         // SAFETY: AVX-512 checked above; row-major buffers of the sizes given.
-        sgemm_tuned(tune, m, n, k, c.as_mut_ptr(), n, false, Operand { ptr: a.as_ptr(), cs: 1, rs: k as isize }, Operand { ptr: b.as_ptr(), cs: 1, rs: n as isize }, threads, None)
+        sgemm_tuned(
+            tune,
+            m,
+            n,
+            k,
+            c.as_mut_ptr(),
+            n,
+            false,
+            Operand { ptr: a.as_ptr(), cs: 1, rs: k as isize },
+            Operand { ptr: b.as_ptr(), cs: 1, rs: n as isize },
+            threads,
+            None,
+        )
     };
     go(&mut c);
     let mut best = f64::INFINITY;

@@ -57,13 +57,7 @@ pub fn write_run_checkpoint(
     p: LearnerProgress<'_>,
 ) -> StageResult<PathBuf> {
     let (cut_tx, cut_rx) = bounded::<Cut>(1);
-    ctl.send(
-        tick_tx,
-        Tick::Barrier(Box::new(Barrier {
-            cut: Cut::default(),
-            reply: cut_tx,
-        })),
-    )?;
+    ctl.send(tick_tx, Tick::Barrier(Box::new(Barrier { cut: Cut::default(), reply: cut_tx })))?;
     let (m_tx, m_rx) = bounded::<String>(1);
     ctl.send(eval_tx, EvalMsg::Barrier(m_tx))?;
     let cut = ctl.recv(&cut_rx)?.ok_or(Halt::Stopped)?;

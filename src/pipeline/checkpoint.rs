@@ -17,8 +17,8 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use crate::error::{Error, Result};
 use crate::data::schema::SCHEMA_VERSION;
+use crate::error::{Error, Result};
 
 /// The manifest's file name.
 pub const MANIFEST: &str = "manifest.json";
@@ -83,19 +83,10 @@ pub fn write(run_dir: &Path, step: u64, files: &[(&str, &[u8])], meta: BTreeMap<
             });
         }
         crate::data::io::write_atomic(dir.join(name), bytes)?;
-        entries.push(ManifestEntry {
-            name: name.to_string(),
-            bytes: bytes.len() as u64,
-            crc32: crate::data::io::crc32(bytes),
-        });
+        entries.push(ManifestEntry { name: name.to_string(), bytes: bytes.len() as u64, crc32: crate::data::io::crc32(bytes) });
     }
     sync_dir(&dir)?;
-    let manifest = Manifest {
-        schema_version: SCHEMA_VERSION,
-        step,
-        files: entries,
-        meta,
-    };
+    let manifest = Manifest { schema_version: SCHEMA_VERSION, step, files: entries, meta };
     let json = serde_json::to_vec_pretty(&manifest).map_err(|e| Error::Other(e.to_string()))?;
     crate::data::io::write_atomic(&manifest_path, &json)?;
     sync_dir(&dir)?;
@@ -107,17 +98,13 @@ pub fn write(run_dir: &Path, step: u64, files: &[(&str, &[u8])], meta: BTreeMap<
 pub fn verify(dir: &Path) -> Result<Manifest> {
     let bad = |path: PathBuf, message: String| Error::Checkpoint { path, message };
     let manifest_path = dir.join(MANIFEST);
-    let text = std::fs::read(&manifest_path)
-        .map_err(|_| bad(manifest_path.clone(), "no manifest: the checkpoint is incomplete".into()))?;
-    let manifest: Manifest = serde_json::from_slice(&text)
-        .map_err(|e| bad(manifest_path.clone(), format!("the manifest is not valid: {e}")))?;
+    let text = std::fs::read(&manifest_path).map_err(|_| bad(manifest_path.clone(), "no manifest: the checkpoint is incomplete".into()))?;
+    let manifest: Manifest =
+        serde_json::from_slice(&text).map_err(|e| bad(manifest_path.clone(), format!("the manifest is not valid: {e}")))?;
     if manifest.schema_version > SCHEMA_VERSION {
         return Err(bad(
             manifest_path,
-            format!(
-                "written by schema version {}; this build reads up to version {SCHEMA_VERSION}",
-                manifest.schema_version
-            ),
+            format!("written by schema version {}; this build reads up to version {SCHEMA_VERSION}", manifest.schema_version),
         ));
     }
     for e in &manifest.files {
@@ -150,7 +137,7 @@ pub fn folders(run_dir: &Path) -> Result<Vec<(u64, PathBuf)>> {
             out.push((step, entry.path()));
         }
     }
-    out.sort_by(|a, b| b.0.cmp(&a.0));
+    out.sort_by_key(|e| std::cmp::Reverse(e.0));
     Ok(out)
 }
 

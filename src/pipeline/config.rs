@@ -92,9 +92,8 @@ impl Default for OutputConfig {
 impl PipelineConfig {
     /// Parses a pipeline file (unknown keys are errors naming the key).
     pub fn from_toml(text: &str, origin: &Path) -> Result<Self> {
-        let mut cfg: PipelineConfig = toml::from_str(text).map_err(|e| {
-            Error::config(format!("{}: {}", origin.display(), e.to_string().trim_end()))
-        })?;
+        let mut cfg: PipelineConfig =
+            toml::from_str(text).map_err(|e| Error::config(format!("{}: {}", origin.display(), e.to_string().trim_end())))?;
         if cfg.name.is_none() {
             cfg.name = origin.file_stem().map(|s| s.to_string_lossy().into_owned());
         }

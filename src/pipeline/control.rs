@@ -128,9 +128,7 @@ impl Control {
 
     /// The latest normalised score, once there is one.
     pub fn score(&self) -> Option<f64> {
-        self.has_score
-            .load(Ordering::Relaxed)
-            .then(|| f64::from_bits(self.last_score_bits.load(Ordering::Relaxed)))
+        self.has_score.load(Ordering::Relaxed).then(|| f64::from_bits(self.last_score_bits.load(Ordering::Relaxed)))
     }
 
     /// Sends `v`, waiting while the channel is full; [`Halt::Stopped`] when

@@ -50,6 +50,9 @@ pub enum Tick {
 }
 
 /// Augmenter → store → augmented sink.
+// A message is moved through a bounded channel a few times a second; its
+// size does not matter, and boxing the block would add an allocation each.
+#[allow(clippy::large_enum_variant)]
 pub enum AugMsg {
     Block(Transitions),
     /// A tick that found no snapshot (acknowledged in deterministic mode).
@@ -58,6 +61,8 @@ pub enum AugMsg {
 }
 
 /// Learner → evaluator.
+// As for `AugMsg`: one message per evaluation.
+#[allow(clippy::large_enum_variant)]
 pub enum EvalMsg {
     Eval(EvalRequest),
     /// Passed on to the metrics sink, which replies with its text so far.

@@ -81,14 +81,13 @@ use config::PipelineConfig;
 use control::{spawn, Control};
 use messages::{AugMsg, EvalMsg, MetricEvent, Tick};
 use mode::Mode;
-use plan::{augmenter_for, commit_outputs, Plan};
+use plan::{augmenter_for, Plan};
 use progress::Progress;
 use resume::PartInfo;
 use shared::{SharedRng, SharedStore, SnapshotSlot};
-use stages::learner::LearnerRestore;
 use stages::store::StoreRestore;
-use stages::{AugmentedSink, AugmenterStage, Evaluator, LearnerReport, LearnerStage, MetricsSink, Sampler, Source, StoreStage};
-use summary::{summarize, write_summary};
+use stages::{AugmenterStage, LearnerReport, LearnerStage, Sampler, Source, StoreStage};
+use summary::Finished;
 
 pub use plan::{check, RunOptions};
 pub use summary::{peak_rss_bytes, EvalPoint, RunSummary};
@@ -135,98 +134,65 @@ pub fn run(cfg: &PipelineConfig, opts: &RunOptions) -> Result<RunSummary> {
     let path = cfg.dataset.path.clone();
     let mut handles = vec![
         spawn(&ctl, Source { path: path.clone(), batch_rows: cfg.dataset.batch_rows, tx: src_tx, spare: spare_rx })?,
-        spawn(&ctl, StoreStage {
-            store: store.clone(),
-            path,
-            capacity: cfg.store.augmented_capacity,
-            run_dir: run_dir.clone(),
-            restore: resumed.map(StoreRestore::from),
-            mode,
-            src_rx,
-            spare_tx,
-            aug_rx,
-            sink_tx,
-            norm_txs: vec![norm_sampler_tx, norm_learner_tx],
-            ack_tx,
-        })?,
-        spawn(&ctl, Sampler {
-            store: store.clone(),
-            rng: sampler_rng.clone(),
-            batch: cfg.learner.batch_size,
-            fraction: cfg.store.augmented_fraction,
-            mode,
-            norm_rx: norm_sampler_rx,
-            want_rx,
-            batch_tx,
-        })?,
+        spawn(
+            &ctl,
+            StoreStage {
+                store: store.clone(),
+                path,
+                capacity: cfg.store.augmented_capacity,
+                run_dir: run_dir.clone(),
+                restore: resumed.map(StoreRestore::from),
+                mode,
+                src_rx,
+                spare_tx,
+                aug_rx,
+                sink_tx,
+                norm_txs: vec![norm_sampler_tx, norm_learner_tx],
+                ack_tx,
+            },
+        )?,
+        spawn(
+            &ctl,
+            Sampler {
+                store: store.clone(),
+                rng: sampler_rng.clone(),
+                batch: cfg.learner.batch_size,
+                fraction: cfg.store.augmented_fraction,
+                mode,
+                norm_rx: norm_sampler_rx,
+                want_rx,
+                batch_tx,
+            },
+        )?,
     ];
-    let learner = spawn(&ctl, LearnerStage {
-        cfg: cfg.learner.clone(),
-        act_dim: plan.act_dim,
-        max_action: plan.max_action,
-        seed,
-        eval_every: cfg.eval.every,
-        augment_every: cfg.augment.augment_every,
-        augmenting: cfg.augment.method != Method::None,
-        mode,
-        threads: learner_threads,
-        max_seconds: opts.max_seconds,
-        checkpoint_every: cfg.output.checkpoint_every,
-        save_path: run_dir.join("checkpoint.safetensors"),
-        save_extra: plan.save_extra(),
-        cx: plan.checkpoint_ctx(cfg, sampler_rng, snapshot.clone()),
-        restore: resumed.map(LearnerRestore::from),
-        norm_rx: norm_learner_rx,
-        batch_rx,
-        want_tx,
-        ack_rx,
-        tick_tx,
-        eval_tx,
-        metric_tx: metric_tx.clone(),
-    })?;
+    let cx = plan.checkpoint_ctx(cfg, sampler_rng, snapshot.clone());
+    let setup = plan.learner_setup(cfg, opts, mode, learner_threads, cx);
+    let learner = spawn(
+        &ctl,
+        LearnerStage { setup, norm_rx: norm_learner_rx, batch_rx, want_tx, ack_rx, tick_tx, eval_tx, metric_tx: metric_tx.clone() },
+    )?;
     let (augmenter, aug_rng) = augmenter_for(cfg, seed, resumed)?;
-    handles.push(spawn(&ctl, AugmenterStage {
-        augmenter,
-        rng: aug_rng,
-        store: store.clone(),
-        snapshot,
-        batch: cfg.augment.batch_size,
-        threads: augment_threads,
-        tick_rx,
-        aug_tx,
-    })?);
-    handles.push(spawn(&ctl, Evaluator {
-        env_name: plan.env_name.clone(),
-        python: cfg.eval.python.clone(),
-        episodes: cfg.eval.episodes,
-        seed: 1_000_000u64.wrapping_add(seed.wrapping_mul(1_000)),
-        meta: plan.meta.clone(),
-        eval_rx,
-        metric_tx,
-    })?);
-    let metrics = spawn(&ctl, MetricsSink {
-        path: run_dir.join("metrics.jsonl"),
-        earlier: resumed.map(|r| r.metrics.clone()).unwrap_or_default(),
-        metric_rx,
-    })?;
-    let sink = spawn(&ctl, AugmentedSink {
-        run_dir: run_dir.clone(),
-        meta: plan.augmented_meta(cfg),
-        parts: resumed.map(|r| r.state.parts.clone()).unwrap_or_default(),
-        sink_rx,
-    })?;
+    handles.push(spawn(
+        &ctl,
+        AugmenterStage {
+            augmenter,
+            rng: aug_rng,
+            store: store.clone(),
+            snapshot,
+            batch: cfg.augment.batch_size,
+            threads: augment_threads,
+            tick_rx,
+            aug_tx,
+        },
+    )?);
+    handles.push(spawn(&ctl, plan.evaluator(cfg, eval_rx, metric_tx))?);
+    let metrics = spawn(&ctl, plan.metrics_sink(metric_rx))?;
+    let sink = spawn(&ctl, plan.augmented_sink(cfg, sink_rx))?;
 
     let running = Running { others: handles, learner, metrics, sink };
     let bar = opts.progress.then(|| Progress::new(cfg.learner.steps, started));
-    let Finished { report, metrics, evals, parts, aug_meta } = running.supervise(&ctl, bar)?;
-    if !report.interrupted {
-        commit_outputs(cfg, &plan, metrics, &parts, &aug_meta)?;
-    }
-    let summary = summarize(cfg, &plan, &ctl, &store, &report, evals, started);
-    if !report.interrupted {
-        write_summary(&summary)?;
-    }
-    Ok(summary)
+    let finished = running.supervise(&ctl, bar)?;
+    summary::finish(cfg, &plan, &ctl, &store, finished, started)
 }
 
 /// The spawned stages: the four whose outputs the run needs, and the rest.
@@ -235,16 +201,6 @@ struct Running {
     learner: JoinHandle<Option<LearnerReport>>,
     metrics: JoinHandle<Option<(TempPath, Vec<EvalPoint>)>>,
     sink: JoinHandle<Option<(Vec<PartInfo>, DatasetMeta)>>,
-}
-
-/// What the stages hand back when every one of them finished.
-struct Finished {
-    report: LearnerReport,
-    /// `metrics.jsonl` under its temporary name.
-    metrics: TempPath,
-    evals: Vec<EvalPoint>,
-    parts: Vec<PartInfo>,
-    aug_meta: DatasetMeta,
 }
 
 impl Running {
@@ -267,7 +223,9 @@ impl Running {
             return Err(Error::Stage { stage, source: Box::new(e) });
         }
         match (report, metrics, sink, all_ok) {
-            (Some(report), Some((metrics, evals)), Some((parts, aug_meta)), true) => Ok(Finished { report, metrics, evals, parts, aug_meta }),
+            (Some(report), Some((metrics, evals)), Some((parts, aug_meta)), true) => {
+                Ok(Finished { report, metrics, evals, parts, aug_meta })
+            }
             _ => Err(Error::Other("the pipeline stopped before finishing".into())),
         }
     }

@@ -7,11 +7,16 @@
 use std::path::{Path, PathBuf};
 
 use super::config::PipelineConfig;
+use super::messages::{EvalMsg, MetricEvent};
+use super::mode::Mode;
 use super::resume::{self, PartInfo, Resumed};
 use super::shared::{SharedRng, SnapshotSlot};
-use super::stages::learner::{CheckpointCtx, LearnerRestore};
+use super::stages::learner::{CheckpointCtx, LearnerRestore, LearnerSetup};
 use super::stages::store::StoreRestore;
-use crate::augment::Augmenter;
+use super::stages::{AugmentedSink, Evaluator, MetricsSink};
+use crossbeam_channel::{Receiver, Sender};
+
+use crate::augment::{Augmenter, Method};
 use crate::data::io::{TempPath, TransitionReader, TransitionWriter, WriteOptions};
 use crate::data::schema::DatasetMeta;
 use crate::error::{Error, Result};
@@ -79,10 +84,7 @@ pub fn check(cfg: &PipelineConfig) -> Result<(DatasetMeta, crate::env::EnvSpec)>
     if (od != 0 && od != env.obs_dim) || (ad != 0 && ad != env.act_dim) {
         return Err(Error::Dataset {
             path: cfg.dataset.path.clone(),
-            message: format!(
-                "obs/act widths {od}/{ad} do not match environment {env_name} ({}/{})",
-                env.obs_dim, env.act_dim
-            ),
+            message: format!("obs/act widths {od}/{ad} do not match environment {env_name} ({}/{})", env.obs_dim, env.act_dim),
         });
     }
     Ok((meta, env))
@@ -108,11 +110,7 @@ impl Plan {
         let env_name = env.id.clone();
         let rows = TransitionReader::open(&cfg.dataset.path)?.total_rows();
         let seed = opts.seed.unwrap_or(cfg.seed);
-        let run_dir = opts
-            .out
-            .clone()
-            .or_else(|| cfg.output.dir.clone())
-            .unwrap_or_else(|| Path::new("runs").join(cfg.name()));
+        let run_dir = opts.out.clone().or_else(|| cfg.output.dir.clone()).unwrap_or_else(|| Path::new("runs").join(cfg.name()));
         std::fs::create_dir_all(&run_dir).map_err(|e| Error::io(&run_dir, e))?;
         let (obs_dim, act_dim) = (env.obs_dim, env.act_dim);
         let max_action = env.max_action();
@@ -141,6 +139,56 @@ impl Plan {
             fingerprint: self.fingerprint.clone(),
             sampler_rng,
             snapshot,
+        }
+    }
+
+    /// The learner stage's settings for this run.
+    pub fn learner_setup(&self, cfg: &PipelineConfig, opts: &RunOptions, mode: Mode, threads: usize, cx: CheckpointCtx) -> LearnerSetup {
+        LearnerSetup {
+            cfg: cfg.learner.clone(),
+            act_dim: self.act_dim,
+            max_action: self.max_action,
+            seed: self.seed,
+            eval_every: cfg.eval.every,
+            augment_every: cfg.augment.augment_every,
+            augmenting: cfg.augment.method != Method::None,
+            mode,
+            threads,
+            max_seconds: opts.max_seconds,
+            checkpoint_every: cfg.output.checkpoint_every,
+            save_path: self.run_dir.join("checkpoint.safetensors"),
+            save_extra: self.save_extra(),
+            cx,
+            restore: self.resumed.as_ref().map(LearnerRestore::from),
+        }
+    }
+
+    /// The evaluator stage: `[eval]` episodes in the run's environment.
+    pub fn evaluator(&self, cfg: &PipelineConfig, eval_rx: Receiver<EvalMsg>, metric_tx: Sender<MetricEvent>) -> Evaluator {
+        Evaluator {
+            env_name: self.env_name.clone(),
+            python: cfg.eval.python.clone(),
+            episodes: cfg.eval.episodes,
+            seed: 1_000_000u64.wrapping_add(self.seed.wrapping_mul(1_000)),
+            meta: self.meta.clone(),
+            eval_rx,
+            metric_tx,
+        }
+    }
+
+    /// The metrics sink: `metrics.jsonl`, continuing a resumed run's lines.
+    pub fn metrics_sink(&self, metric_rx: Receiver<MetricEvent>) -> MetricsSink {
+        let earlier = self.resumed.as_ref().map(|r| r.metrics.clone()).unwrap_or_default();
+        MetricsSink { path: self.run_dir.join("metrics.jsonl"), earlier, metric_rx }
+    }
+
+    /// The augmented sink: `augmented.parquet`'s parts, continuing a resumed run's.
+    pub fn augmented_sink(&self, cfg: &PipelineConfig, sink_rx: Receiver<super::messages::AugMsg>) -> AugmentedSink {
+        AugmentedSink {
+            run_dir: self.run_dir.clone(),
+            meta: self.augmented_meta(cfg),
+            parts: self.resumed.as_ref().map(|r| r.state.parts.clone()).unwrap_or_default(),
+            sink_rx,
         }
     }
 

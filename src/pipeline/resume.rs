@@ -36,11 +36,11 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
-use crate::pipeline::checkpoint::{self, Manifest};
-use crate::pipeline::config::PipelineConfig;
-use crate::error::{Error, Result};
 use crate::data::io::{TransitionReader, TransitionWriter, WriteOptions};
 use crate::data::schema::{DatasetMeta, Transitions};
+use crate::error::{Error, Result};
+use crate::pipeline::checkpoint::{self, Manifest};
+use crate::pipeline::config::PipelineConfig;
 
 /// The replay parts' folder.
 pub fn parts_dir(run_dir: &Path) -> PathBuf {
@@ -215,7 +215,13 @@ fn flatten(prefix: &str, v: &Value, out: &mut BTreeMap<String, Value>) {
 fn may_differ(key: &str) -> bool {
     matches!(
         key,
-        "name" | "dataset.path" | "dataset.batch_rows" | "learner.steps" | "output.dir" | "output.checkpoint_every" | "output.checkpoint_keep"
+        "name"
+            | "dataset.path"
+            | "dataset.batch_rows"
+            | "learner.steps"
+            | "output.dir"
+            | "output.checkpoint_every"
+            | "output.checkpoint_keep"
     ) || key.starts_with("eval.")
 }
 
@@ -227,11 +233,8 @@ pub fn first_difference(saved: &Value, now: &Value) -> Option<(String, String, S
     flatten("", now, &mut b);
     let keys: std::collections::BTreeSet<&String> = a.keys().chain(b.keys()).collect();
     let show = |v: Option<&Value>| v.map(|v| v.to_string()).unwrap_or_else(|| "(absent)".into());
-    let found = keys
-        .into_iter()
-        .filter(|k| !may_differ(k))
-        .find(|k| a.get(*k) != b.get(*k))
-        .map(|k| (k.clone(), show(a.get(k)), show(b.get(k))));
+    let found =
+        keys.into_iter().filter(|k| !may_differ(k)).find(|k| a.get(*k) != b.get(*k)).map(|k| (k.clone(), show(a.get(k)), show(b.get(k))));
     found
 }
 
@@ -243,10 +246,7 @@ fn read_in(dir: &Path, name: &str) -> Result<Vec<u8>> {
 fn parse_state(dir: &Path) -> Result<RunState> {
     let path = dir.join("state.json");
     let bytes = read_in(dir, "state.json")?;
-    serde_json::from_slice(&bytes).map_err(|e| Error::Checkpoint {
-        path,
-        message: format!("not a valid run state: {e}"),
-    })
+    serde_json::from_slice(&bytes).map_err(|e| Error::Checkpoint { path, message: format!("not a valid run state: {e}") })
 }
 
 /// Checks the replay parts a checkpoint lists against their sizes and checksums.
@@ -260,16 +260,10 @@ fn verify_parts(run_dir: &Path, state: &RunState, all: bool) -> Result<()> {
             message: "replay part listed by the checkpoint is missing or unreadable".into(),
         })?;
         if bytes != p.bytes {
-            return Err(Error::Checkpoint {
-                path,
-                message: format!("{bytes} bytes; the checkpoint says {}", p.bytes),
-            });
+            return Err(Error::Checkpoint { path, message: format!("{bytes} bytes; the checkpoint says {}", p.bytes) });
         }
         if crc != p.crc32 {
-            return Err(Error::Checkpoint {
-                path,
-                message: format!("checksum {crc:08x} does not match the checkpoint's {:08x}", p.crc32),
-            });
+            return Err(Error::Checkpoint { path, message: format!("checksum {crc:08x} does not match the checkpoint's {:08x}", p.crc32) });
         }
     }
     Ok(())
@@ -289,10 +283,8 @@ pub fn load(run_dir: &Path, now: &Value) -> Result<Option<Resumed>> {
     };
     let dir = found.dir;
     let saved_path = dir.join("pipeline.json");
-    let saved: Value = serde_json::from_slice(&read_in(&dir, "pipeline.json")?).map_err(|e| Error::Checkpoint {
-        path: saved_path.clone(),
-        message: format!("not valid JSON: {e}"),
-    })?;
+    let saved: Value = serde_json::from_slice(&read_in(&dir, "pipeline.json")?)
+        .map_err(|e| Error::Checkpoint { path: saved_path.clone(), message: format!("not valid JSON: {e}") })?;
     if let Some((key, was, is)) = first_difference(&saved, now) {
         return Err(Error::Checkpoint {
             path: dir.clone(),
@@ -310,18 +302,9 @@ pub fn load(run_dir: &Path, now: &Value) -> Result<Option<Resumed>> {
         None
     };
     let metrics_bytes = read_in(&dir, "metrics.jsonl")?;
-    let metrics = String::from_utf8(metrics_bytes).map_err(|_| Error::Checkpoint {
-        path: dir.join("metrics.jsonl"),
-        message: "not UTF-8 text".into(),
-    })?;
-    Ok(Some(Resumed {
-        dir,
-        skipped: found.skipped,
-        state,
-        agent,
-        snapshot,
-        metrics,
-    }))
+    let metrics = String::from_utf8(metrics_bytes)
+        .map_err(|_| Error::Checkpoint { path: dir.join("metrics.jsonl"), message: "not UTF-8 text".into() })?;
+    Ok(Some(Resumed { dir, skipped: found.skipped, state, agent, snapshot, metrics }))
 }
 
 /// Removes every file in the parts folder that `keep` does not list
@@ -379,10 +362,7 @@ pub fn read_tail(run_dir: &Path, parts: &[PartInfo], held: u64, obs_dim: usize, 
 
 /// Joins the parts into one file at `out` (a rename when there is one part).
 pub fn merge_parts(run_dir: &Path, parts: &[PartInfo], out: &Path, meta: &DatasetMeta, obs_dim: usize, act_dim: usize) -> Result<()> {
-    let opts = WriteOptions {
-        provenance: true,
-        ..WriteOptions::default()
-    };
+    let opts = WriteOptions { provenance: true, ..WriteOptions::default() };
     if parts.len() == 1 {
         let from = parts_dir(run_dir).join(&parts[0].name);
         return std::fs::rename(&from, out).map_err(|e| Error::io(out, e));
@@ -416,11 +396,7 @@ impl PartWriter {
         // Small row groups: the writer buffers one row group in memory, and a
         // part stays open until the next checkpoint (a 128k-row group held
         // ~26 MB here and showed as growth in the soak).
-        let opts = WriteOptions {
-            provenance: true,
-            row_group_rows: PART_ROW_GROUP_ROWS,
-            ..WriteOptions::default()
-        };
+        let opts = WriteOptions { provenance: true, row_group_rows: PART_ROW_GROUP_ROWS, ..WriteOptions::default() };
         let writer = TransitionWriter::create(&path, meta, obs_dim, act_dim, opts)?;
         Ok(PartWriter { writer, name, path, first })
     }
@@ -442,13 +418,7 @@ impl PartWriter {
         if let Ok(f) = std::fs::File::open(self.path.parent().unwrap_or(Path::new("."))) {
             let _ = f.sync_all();
         }
-        Ok(PartInfo {
-            name: self.name,
-            first: self.first,
-            rows,
-            bytes,
-            crc32,
-        })
+        Ok(PartInfo { name: self.name, first: self.first, rows, bytes, crc32 })
     }
 }
 

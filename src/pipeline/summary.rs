@@ -6,17 +6,19 @@ use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
+use super::config::PipelineConfig;
 use super::control::Control;
+use super::plan::{commit_outputs, Plan};
 use super::resume;
-use super::plan::Plan;
+use super::resume::PartInfo;
 use super::shared::SharedStore;
 use super::stages::learner::LearnerReport;
-use super::config::PipelineConfig;
 use crate::augment::Method;
+use crate::data::io::TempPath;
+use crate::data::schema::DatasetMeta;
 use crate::error::{Error, Result};
 
 pub use super::messages::EvalPoint;
-
 
 /// What a finished run reports (also written to `summary.json`).
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -80,12 +82,42 @@ pub struct RunSummary {
     pub evals: Vec<EvalPoint>,
 }
 
+/// What the stages hand back when every one of them finished.
+pub struct Finished {
+    pub report: LearnerReport,
+    /// `metrics.jsonl` under its temporary name.
+    pub metrics: TempPath,
+    pub evals: Vec<EvalPoint>,
+    pub parts: Vec<PartInfo>,
+    pub aug_meta: DatasetMeta,
+}
+
+/// Ends a run whose stages all finished: unless a signal stopped it, puts
+/// the outputs in place and writes `summary.json`; returns the summary.
+pub fn finish(
+    cfg: &PipelineConfig,
+    plan: &Plan,
+    ctl: &Control,
+    store: &SharedStore,
+    finished: Finished,
+    started: Instant,
+) -> Result<RunSummary> {
+    let Finished { report, metrics, evals, parts, aug_meta } = finished;
+    if !report.interrupted {
+        commit_outputs(cfg, plan, metrics, &parts, &aug_meta)?;
+    }
+    let summary = summarize(cfg, plan, ctl, store, &report, evals, started);
+    if !report.interrupted {
+        write_summary(&summary)?;
+    }
+    Ok(summary)
+}
+
 /// `summary.json` and `learning_curve.svg` of a finished run.
 pub fn write_summary(summary: &RunSummary) -> Result<()> {
     let json = serde_json::to_vec_pretty(summary).map_err(|e| Error::Other(e.to_string()))?;
     crate::data::io::write_atomic(summary.run_dir.join("summary.json"), &json)?;
-    let curve: Vec<(f64, Option<f64>, f64)> =
-        summary.evals.iter().map(|p| (p.step as f64, p.normalized_score, p.mean_return)).collect();
+    let curve: Vec<(f64, Option<f64>, f64)> = summary.evals.iter().map(|p| (p.step as f64, p.normalized_score, p.mean_return)).collect();
     let label = format!("{} ({:?}, seed {})", summary.name, summary.method, summary.seed);
     crate::plot::write_learning_curve(&summary.run_dir.join("learning_curve.svg"), &summary.name, &label, &curve)
 }
@@ -108,10 +140,7 @@ pub fn summarize(
     };
     let st = *ctl.aug_stats();
     let last = evals.last().copied();
-    let best = evals
-        .iter()
-        .filter_map(|p| p.normalized_score)
-        .fold(None, |b: Option<f64>, s| Some(b.map_or(s, |b| b.max(s))));
+    let best = evals.iter().filter_map(|p| p.normalized_score).fold(None, |b: Option<f64>, s| Some(b.map_or(s, |b| b.max(s))));
     let learner_s = report.learner_s.max(1e-9);
     RunSummary {
         name: cfg.name().to_string(),

@@ -58,7 +58,11 @@ fn draw_err(e: impl std::fmt::Display) -> Error {
 
 /// Draws on a PNG or SVG canvas of [`SIZE`] by `path`'s extension and
 /// writes the file atomically.
-fn render(path: &Path, draw: impl FnOnce(DrawingArea<BitMapBackend<'_>, Shift>) -> Result<()>, draw_svg: impl FnOnce(DrawingArea<SVGBackend<'_>, Shift>) -> Result<()>) -> Result<()> {
+fn render(
+    path: &Path,
+    draw: impl FnOnce(DrawingArea<BitMapBackend<'_>, Shift>) -> Result<()>,
+    draw_svg: impl FnOnce(DrawingArea<SVGBackend<'_>, Shift>) -> Result<()>,
+) -> Result<()> {
     register_font();
     let (w, h) = SIZE;
     let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
@@ -94,8 +98,11 @@ fn encode_png(rgb: &[u8], w: u32, h: u32) -> Result<Vec<u8>> {
     Ok(out)
 }
 
+/// A band series' points: `(x, mean, spread)`.
+pub type Band = Vec<(f64, f64, f64)>;
+
 /// A `(x, mean, spread)` series and its legend entry.
-pub type BandSeries<'a> = (&'a str, Vec<(f64, f64, f64)>);
+pub type BandSeries<'a> = (&'a str, Band);
 
 /// A padded range covering `values` (a unit range around a single value).
 fn fit(values: impl Iterator<Item = f64>) -> Range<f64> {
@@ -121,11 +128,7 @@ fn fit(values: impl Iterator<Item = f64>) -> Range<f64> {
 /// when there are more than five named series; past the palette's eight
 /// colours the lines are dashed.
 pub fn band_chart(path: &Path, title: &str, x_label: &str, y_label: &str, series: &[BandSeries<'_>]) -> Result<()> {
-    render(
-        path,
-        |root| draw_bands(root, title, x_label, y_label, series),
-        |root| draw_bands(root, title, x_label, y_label, series),
-    )
+    render(path, |root| draw_bands(root, title, x_label, y_label, series), |root| draw_bands(root, title, x_label, y_label, series))
 }
 
 /// A tick label on a fractional axis: three decimals at most, trailing
@@ -153,7 +156,13 @@ fn tick(v: f64) -> String {
 /// where it hides nothing.
 const LEGEND_INSIDE_MAX: usize = 5;
 
-fn draw_bands<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, title: &str, x_label: &str, y_label: &str, series: &[BandSeries<'_>]) -> Result<()> {
+fn draw_bands<DB: DrawingBackend>(
+    root: DrawingArea<DB, Shift>,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    series: &[BandSeries<'_>],
+) -> Result<()> {
     root.fill(&WHITE).map_err(draw_err)?;
     let named: Vec<usize> = (0..series.len()).filter(|&i| !series[i].0.is_empty()).collect();
     // (plot area, legend area below it and its number of columns)
@@ -202,9 +211,7 @@ fn draw_bands<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, title: &str, x_l
         if pts.iter().any(|p| p.2 > 0.0) {
             let mut poly: Vec<(f64, f64)> = pts.iter().map(|p| (p.0, p.1 + p.2)).collect();
             poly.extend(pts.iter().rev().map(|p| (p.0, p.1 - p.2)));
-            chart
-                .draw_series(std::iter::once(Polygon::new(poly, colour(i).mix(0.18).filled())))
-                .map_err(draw_err)?;
+            chart.draw_series(std::iter::once(Polygon::new(poly, colour(i).mix(0.18).filled()))).map_err(draw_err)?;
         }
     }
     for (i, (name, pts)) in series.iter().enumerate() {
@@ -216,13 +223,8 @@ fn draw_bands<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, title: &str, x_l
         } else {
             chart.draw_series(LineSeries::new(line, c.stroke_width(2)))
         };
-        drawn
-            .map_err(draw_err)?
-            .label(*name)
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], c.stroke_width(3)));
-        chart
-            .draw_series(pts.iter().map(|p| Circle::new((p.0, p.1), 3, c.filled())))
-            .map_err(draw_err)?;
+        drawn.map_err(draw_err)?.label(*name).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], c.stroke_width(3)));
+        chart.draw_series(pts.iter().map(|p| Circle::new((p.0, p.1), 3, c.filled()))).map_err(draw_err)?;
     }
     if let Some((legend, cols)) = below {
         let (w, _) = legend.dim_in_pixel();
@@ -275,8 +277,15 @@ fn legend_corner(series: &[BandSeries<'_>], xs: &Range<f64>, ys: &Range<f64>) ->
         }
     }
     // (corner, legend on the right, legend at the top)
-    let corners = [(SeriesLabelPosition::LowerRight, true, false), (SeriesLabelPosition::UpperRight, true, true), (SeriesLabelPosition::UpperLeft, false, true), (SeriesLabelPosition::LowerLeft, false, false)];
-    let hidden = |right: bool, top: bool| pts.iter().filter(|(x, y)| (if right { *x >= 1.0 - w } else { *x <= w }) && (if top { *y >= 1.0 - h } else { *y <= h })).count();
+    let corners = [
+        (SeriesLabelPosition::LowerRight, true, false),
+        (SeriesLabelPosition::UpperRight, true, true),
+        (SeriesLabelPosition::UpperLeft, false, true),
+        (SeriesLabelPosition::LowerLeft, false, false),
+    ];
+    let hidden = |right: bool, top: bool| {
+        pts.iter().filter(|(x, y)| (if right { *x >= 1.0 - w } else { *x <= w }) && (if top { *y >= 1.0 - h } else { *y <= h })).count()
+    };
     let mut best = (usize::MAX, SeriesLabelPosition::LowerRight);
     for (pos, right, top) in corners {
         let n = hidden(right, top);
@@ -373,9 +382,7 @@ fn draw_histograms<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, title: &str
             } else {
                 format!("{name} (n = {})", samples.len())
             };
-            chart
-                .draw_series(std::iter::once(Polygon::new(steps.clone(), c.mix(0.15).filled())))
-                .map_err(draw_err)?;
+            chart.draw_series(std::iter::once(Polygon::new(steps.clone(), c.mix(0.15).filled()))).map_err(draw_err)?;
             chart
                 .draw_series(LineSeries::new(steps, c.stroke_width(2)))
                 .map_err(draw_err)?
@@ -410,10 +417,8 @@ fn draw_histograms<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, title: &str
 /// step, from `(step, normalised score, mean return)` evaluation points.
 pub fn write_learning_curve(path: &Path, run_name: &str, label: &str, evals: &[(f64, Option<f64>, f64)]) -> Result<()> {
     let scored = evals.iter().all(|p| p.1.is_some());
-    let pts: Vec<(f64, f64, f64)> = evals
-        .iter()
-        .map(|&(step, score, ret)| (step, if scored { score.unwrap_or(0.0) } else { ret }, 0.0))
-        .collect();
+    let pts: Vec<(f64, f64, f64)> =
+        evals.iter().map(|&(step, score, ret)| (step, if scored { score.unwrap_or(0.0) } else { ret }, 0.0)).collect();
     band_chart(
         path,
         &format!("Learning curve: {run_name}"),
@@ -464,7 +469,8 @@ mod tests {
         let falling: Vec<BandSeries<'_>> = vec![("b", vec![(0.0, 10.0, 0.0), (10.0, 0.0, 0.0)])];
         assert!(matches!(legend_corner(&falling, &xs, &ys), SeriesLabelPosition::UpperRight));
         // nothing free: the default
-        let full: Vec<BandSeries<'_>> = vec![("c", vec![(0.0, 0.0, 0.0), (10.0, 0.0, 0.0)]), ("d", vec![(0.0, 10.0, 0.0), (10.0, 10.0, 0.0)])];
+        let full: Vec<BandSeries<'_>> =
+            vec![("c", vec![(0.0, 0.0, 0.0), (10.0, 0.0, 0.0)]), ("d", vec![(0.0, 10.0, 0.0), (10.0, 10.0, 0.0)])];
         assert!(matches!(legend_corner(&full, &xs, &ys), SeriesLabelPosition::LowerRight));
     }
 }

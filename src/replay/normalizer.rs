@@ -32,29 +32,18 @@ impl Normalizer {
         }
         Normalizer {
             mean: mean.iter().map(|&m| m as f32).collect(),
-            std: var
-                .iter()
-                .map(|&v| ((v / n).sqrt() as f32).max(STD_FLOOR))
-                .collect(),
+            std: var.iter().map(|&v| ((v / n).sqrt() as f32).max(STD_FLOOR)).collect(),
         }
     }
 
     /// Identity normalisation.
     pub fn identity(dim: usize) -> Self {
-        Normalizer {
-            mean: vec![0.0; dim],
-            std: vec![1.0; dim],
-        }
+        Normalizer { mean: vec![0.0; dim], std: vec![1.0; dim] }
     }
 
     /// `‖(a − b)/std‖₂`: the distance of two raw states in normalised units.
     pub fn distance(&self, a: &[f32], b: &[f32]) -> f64 {
-        a.iter()
-            .zip(b)
-            .zip(&self.std)
-            .map(|((x, y), s)| ((x - y) as f64 / *s as f64).powi(2))
-            .sum::<f64>()
-            .sqrt()
+        a.iter().zip(b).zip(&self.std).map(|((x, y), s)| ((x - y) as f64 / *s as f64).powi(2)).sum::<f64>().sqrt()
     }
 
     /// Normalises rows in place (`(x − mean)/std`).

@@ -7,8 +7,8 @@
 //! get `N, N+1, …` in arrival order and keep their id until evicted. When the
 //! augmented region is full the oldest record is overwritten first.
 
-use crate::nn::MaskRng;
 use crate::data::schema::Transitions;
+use crate::nn::MaskRng;
 
 /// Originals plus a ring of augmented records.
 #[derive(Debug, Clone)]
@@ -32,17 +32,7 @@ impl ReplayStore {
         let c = augmented_capacity;
         let aug = Transitions::zeroed(od, ad, c);
         let next_id = originals.len() as u64;
-        ReplayStore {
-            originals,
-            aug,
-            aug_ids: vec![0; c],
-            capacity: c,
-            head: 0,
-            len: 0,
-            next_id,
-            inserted: 0,
-            evicted: 0,
-        }
+        ReplayStore { originals, aug, aug_ids: vec![0; c], capacity: c, head: 0, len: 0, next_id, inserted: 0, evicted: 0 }
     }
 
     /// Bytes of the stored columns for the originals and the whole augmented
@@ -128,10 +118,7 @@ impl ReplayStore {
     pub fn restore_augmented(&mut self, records: &Transitions, inserted: u64, evicted: u64) -> Result<(), String> {
         let (od, ad) = self.dims();
         if !records.is_empty() && (records.obs_dim != od || records.act_dim != ad) {
-            return Err(format!(
-                "saved records have obs/act widths {}/{}; the store holds {od}/{ad}",
-                records.obs_dim, records.act_dim
-            ));
+            return Err(format!("saved records have obs/act widths {}/{}; the store holds {od}/{ad}", records.obs_dim, records.act_dim));
         }
         let held = (inserted.min(self.capacity as u64)) as usize;
         if records.len() != held {
@@ -175,14 +162,7 @@ impl ReplayStore {
     /// Uniform over all records unless `augmented_fraction` is set: then each
     /// row comes from the augmented region with that probability (from the
     /// originals while the region is empty).
-    pub fn sample_into(
-        &self,
-        n: usize,
-        rng: &mut MaskRng,
-        augmented_fraction: Option<f64>,
-        out: &mut Transitions,
-        ids: &mut Vec<u64>,
-    ) {
+    pub fn sample_into(&self, n: usize, rng: &mut MaskRng, augmented_fraction: Option<f64>, out: &mut Transitions, ids: &mut Vec<u64>) {
         let (od, ad) = self.dims();
         out.clear(od, ad);
         ids.clear();
@@ -206,12 +186,7 @@ impl ReplayStore {
     }
 
     /// Convenience form of [`ReplayStore::sample_into`].
-    pub fn sample(
-        &self,
-        n: usize,
-        rng: &mut MaskRng,
-        augmented_fraction: Option<f64>,
-    ) -> (Transitions, Vec<u64>) {
+    pub fn sample(&self, n: usize, rng: &mut MaskRng, augmented_fraction: Option<f64>) -> (Transitions, Vec<u64>) {
         let (od, ad) = self.dims();
         let mut out = Transitions::with_capacity(od, ad, n);
         let mut ids = Vec::with_capacity(n);

@@ -29,10 +29,10 @@
 //! Their reference scores are D4RL's for Hopper, HalfCheetah and Walker2d,
 //! the measured ones for the built-in environments, and absent otherwise.
 
+use crate::data::schema::{DatasetMeta, Transitions};
 use crate::env::{self, mountain_car, pendulum, Env};
 use crate::error::{Error, Result};
 use crate::nn::MaskRng;
-use crate::data::schema::{DatasetMeta, Transitions};
 
 /// Probability of a uniform action in the `medium` behaviour.
 pub const MEDIUM_RANDOM_PROB: f64 = 0.6;
@@ -82,18 +82,11 @@ fn episode_quality(b: Behavior, episode: u64, episodes: u64) -> (f64, f64) {
         Behavior::Expert => (0.0, 0.0),
         Behavior::Medium => (MEDIUM_RANDOM_PROB, MEDIUM_NOISE),
         Behavior::MediumReplay => {
-            let q = if episodes <= 1 {
-                1.0
-            } else {
-                episode as f64 / (episodes - 1) as f64
-            };
-            (
-                1.0 + q * (MEDIUM_RANDOM_PROB - 1.0),
-                MEDIUM_NOISE + (1.0 - q) * 1.0,
-            )
+            let q = if episodes <= 1 { 1.0 } else { episode as f64 / (episodes - 1) as f64 };
+            (1.0 + q * (MEDIUM_RANDOM_PROB - 1.0), MEDIUM_NOISE + (1.0 - q) * 1.0)
         }
         Behavior::MediumExpert => {
-            if episode % 2 == 0 {
+            if episode.is_multiple_of(2) {
                 (MEDIUM_RANDOM_PROB, MEDIUM_NOISE)
             } else {
                 (0.0, 0.0)
@@ -133,12 +126,7 @@ struct Actor<'a> {
 impl Actor<'_> {
     fn act(&mut self, obs: &[f32]) -> Vec<f32> {
         if self.random_prob >= 1.0 || self.rng.uniform() < self.random_prob {
-            return self
-                .low
-                .iter()
-                .zip(&self.high)
-                .map(|(&l, &h)| l + (h - l) * self.rng.uniform() as f32)
-                .collect();
+            return self.low.iter().zip(&self.high).map(|(&l, &h)| l + (h - l) * self.rng.uniform() as f32).collect();
         }
         let mut a = expert_action(self.env_name, obs).expect("expert exists for a built-in env");
         if self.flip_prob > 0.0 && self.rng.uniform() < self.flip_prob {
@@ -156,15 +144,8 @@ pub fn mean_return(env_name: &str, behavior: Behavior, episodes: u64, seed: u64)
     let mut e = env::make(env_name)?;
     let (low, high) = e.action_bounds();
     let (random_prob, noise) = episode_quality(behavior, 0, 1);
-    let mut actor = Actor {
-        env_name,
-        flip_prob: flip_prob(env_name, random_prob),
-        low,
-        high,
-        random_prob,
-        noise,
-        rng: MaskRng::new(seed ^ 0x5EED),
-    };
+    let mut actor =
+        Actor { env_name, flip_prob: flip_prob(env_name, random_prob), low, high, random_prob, noise, rng: MaskRng::new(seed ^ 0x5EED) };
     let mut total = 0.0;
     for k in 0..episodes {
         total += env::run_episode(e.as_mut(), seed.wrapping_add(k), &mut |o| actor.act(o));
@@ -173,12 +154,7 @@ pub fn mean_return(env_name: &str, behavior: Behavior, episodes: u64, seed: u64)
 }
 
 /// Collects `transitions` rows from `behavior` in `env_name`.
-pub fn collect(
-    env_name: &str,
-    behavior: Behavior,
-    transitions: usize,
-    seed: u64,
-) -> Result<(Transitions, DatasetMeta)> {
+pub fn collect(env_name: &str, behavior: Behavior, transitions: usize, seed: u64) -> Result<(Transitions, DatasetMeta)> {
     if transitions == 0 {
         return Err(Error::config("--transitions must be at least 1"));
     }
@@ -228,12 +204,9 @@ fn collection_meta(
         behavior,
         ref_min_score,
         ref_max_score,
-        extra: [
-            ("uada.collect_seed".to_string(), seed.to_string()),
-            ("uada.episodes".to_string(), episodes.to_string()),
-        ]
-        .into_iter()
-        .collect(),
+        extra: [("uada.collect_seed".to_string(), seed.to_string()), ("uada.episodes".to_string(), episodes.to_string())]
+            .into_iter()
+            .collect(),
     }
 }
 
@@ -302,9 +275,7 @@ impl std::str::FromStr for Source {
         } else if let Some(p) = s.strip_prefix("replay:") {
             Ok(Source::Replay(p.into()))
         } else {
-            Err(format!(
-                "`{s}`: expected random, expert, medium, medium-replay, medium-expert, checkpoint:PATH or replay:PATH"
-            ))
+            Err(format!("`{s}`: expected random, expert, medium, medium-replay, medium-expert, checkpoint:PATH or replay:PATH"))
         }
     }
 }
@@ -342,12 +313,7 @@ pub struct SourceOptions {
 pub fn task_short(env_name: &str) -> String {
     match env_name {
         "MountainCarContinuous-v0" => "mountaincar".to_string(),
-        _ => env_name
-            .trim_start_matches(env::GYMNASIUM_PREFIX)
-            .split('-')
-            .next()
-            .unwrap_or(env_name)
-            .to_lowercase(),
+        _ => env_name.trim_start_matches(env::GYMNASIUM_PREFIX).split('-').next().unwrap_or(env_name).to_lowercase(),
     }
 }
 
@@ -417,7 +383,7 @@ pub fn collect_from(
         });
     }
     let mut data = Transitions::with_capacity(spec.obs_dim, spec.act_dim, transitions);
-    let mut rng = MaskRng::new(seed ^ 0xC011_EC7);
+    let mut rng = MaskRng::new(seed ^ 0x0C01_1EC7);
     let mut episode = 0u64;
     while data.len() < transitions {
         let actor = &actors[episode as usize % actors.len()];
@@ -450,10 +416,7 @@ pub fn collect_from(
 fn replay_prefix(env_name: &str, path: &std::path::Path, transitions: usize, opts: &SourceOptions) -> Result<(Transitions, DatasetMeta)> {
     let (all, mut meta) = crate::data::io::read_transitions(path)?;
     if !meta.env.is_empty() && meta.env != env_name {
-        return Err(Error::Dataset {
-            path: path.to_path_buf(),
-            message: format!("was recorded in {}, not --env {env_name}", meta.env),
-        });
+        return Err(Error::Dataset { path: path.to_path_buf(), message: format!("was recorded in {}, not --env {env_name}", meta.env) });
     }
     if all.len() < transitions {
         return Err(Error::Dataset {

@@ -18,10 +18,10 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use crate::augment::{AugmentParams, Augmenter, CriticSnapshot, LambdaMode};
-use crate::error::{Error, Result};
 use crate::data::io::{Codec, TransitionReader, TransitionWriter, WriteOptions};
-use crate::learner::Agent;
 use crate::data::schema::{DatasetMeta, Transitions};
+use crate::error::{Error, Result};
+use crate::learner::Agent;
 
 /// Options of an offline augmentation.
 #[derive(Debug, Clone)]
@@ -112,7 +112,9 @@ impl OfflineAugmenter {
         }
         let mut problems = opts.params.problems("augment");
         if opts.params.lambda_mode == LambdaMode::Relative {
-            problems.push("augment.lambda_mode: offline augmentation takes an absolute lambda (\"relative\" calibrates on a learner's batch)".into());
+            problems.push(
+                "augment.lambda_mode: offline augmentation takes an absolute lambda (\"relative\" calibrates on a learner's batch)".into(),
+            );
         }
         if !problems.is_empty() {
             return Err(Error::Config { problems });
@@ -156,9 +158,7 @@ impl OfflineAugmenter {
 
     /// Every copy of `block` (row `i` has id `ids[i]`), copy 0 first.
     pub fn augment(&self, block: &Transitions, ids: &[u64]) -> Result<Vec<Transitions>> {
-        (0..self.copies as u64)
-            .map(|c| self.pool.install(|| self.augmenter.augment_rows(&self.snap, block, ids, c)))
-            .collect()
+        (0..self.copies as u64).map(|c| self.pool.install(|| self.augmenter.augment_rows(&self.snap, block, ids, c))).collect()
     }
 }
 
@@ -177,29 +177,14 @@ pub fn augment_file(checkpoint: &Path, input: &Path, output: &Path, opts: &Offli
     let whole = TransitionReader::open_groups(input, opts.block_rows.max(1), None)?;
     aug.check_dims(input, whole.obs_dim(), whole.act_dim())?;
     if whole.total_rows() == 0 {
-        return Err(Error::Dataset {
-            path: input.to_path_buf(),
-            message: "the dataset is empty; expected at least one transition".into(),
-        });
+        return Err(Error::Dataset { path: input.to_path_buf(), message: "the dataset is empty; expected at least one transition".into() });
     }
     let total: u64 = counts[groups.clone()].iter().sum();
-    let meta = DatasetMeta {
-        dataset: format!("{}-{}", whole.meta().dataset, aug.method_name()),
-        ..whole.meta().clone()
-    };
+    let meta = DatasetMeta { dataset: format!("{}-{}", whole.meta().dataset, aug.method_name()), ..whole.meta().clone() };
     drop(whole);
     let (od, ad) = aug.dims();
-    let mut writer = TransitionWriter::create(
-        output,
-        &meta,
-        od,
-        ad,
-        WriteOptions {
-            provenance: true,
-            codec: opts.codec,
-            ..WriteOptions::default()
-        },
-    )?;
+    let mut writer =
+        TransitionWriter::create(output, &meta, od, ad, WriteOptions { provenance: true, codec: opts.codec, ..WriteOptions::default() })?;
     let bar = opts.progress.then(|| {
         let b = indicatif::ProgressBar::new(total * opts.copies as u64);
         b.set_style(

@@ -83,16 +83,17 @@ impl OnlineConfig {
 
     /// The `[learner]` table of the agent: TD3 (no BC term, no dropout).
     pub fn learner_config(&self) -> learner::Config {
-        let mut c = learner::Config::default();
-        c.algo = learner::Algo::Td3bc;
-        c.behavior_cloning = false;
-        c.dropout = Some(0.0);
-        c.batch_size = self.batch_size;
-        c.hidden = Some(vec![256, 256]);
-        c.actor_lr = Some(3e-4);
-        c.critic_lr = Some(3e-4);
-        c.steps = self.steps;
-        c
+        learner::Config {
+            algo: learner::Algo::Td3bc,
+            behavior_cloning: false,
+            dropout: Some(0.0),
+            batch_size: self.batch_size,
+            hidden: Some(vec![256, 256]),
+            actor_lr: Some(3e-4),
+            critic_lr: Some(3e-4),
+            steps: self.steps,
+            ..learner::Config::default()
+        }
     }
 
     fn problems(&self) -> Vec<String> {
@@ -109,7 +110,7 @@ impl OnlineConfig {
         if self.batch_size == 0 {
             p.push("--batch-size: must be at least 1".into());
         }
-        if !(self.expl_noise >= 0.0) {
+        if self.expl_noise.is_nan() || self.expl_noise < 0.0 {
             p.push(format!("--expl-noise: must be ≥ 0, got {}", self.expl_noise));
         }
         p
@@ -178,10 +179,8 @@ pub fn train(cfg: &OnlineConfig) -> Result<OnlineSummary> {
     let state_json = cfg.out.join("state.json");
     if cfg.resume && state_json.exists() {
         let text = std::fs::read_to_string(&state_json).map_err(|e| Error::io(&state_json, e))?;
-        state = serde_json::from_str(&text).map_err(|e| Error::Checkpoint {
-            path: state_json.clone(),
-            message: format!("not a train-online state: {e}"),
-        })?;
+        state = serde_json::from_str(&text)
+            .map_err(|e| Error::Checkpoint { path: state_json.clone(), message: format!("not a train-online state: {e}") })?;
         if state.env != cfg.env || state.seed != cfg.seed {
             return Err(Error::Checkpoint {
                 path: state_json.clone(),
@@ -248,7 +247,7 @@ pub fn train(cfg: &OnlineConfig) -> Result<OnlineSummary> {
             sample_rows(&replay, cfg.batch_size, &mut rng, &mut sample);
             agent.update(&Batch::from_transitions(&sample, &norm));
         }
-        if state.step % cfg.save_every == 0 || state.step == cfg.steps {
+        if state.step.is_multiple_of(cfg.save_every) || state.step == cfg.steps {
             // The episode in flight is cut here: its last row is saved as a
             // timeout so the file is a valid dataset (a resume starts anew),
             // and the flag is put back for the run that goes on.
@@ -269,7 +268,7 @@ pub fn train(cfg: &OnlineConfig) -> Result<OnlineSummary> {
                 point.normalized_score.map_or(String::new(), |s| format!(" (normalised {s:.1})"))
             ));
         }
-        if state.step % 100 == 0 {
+        if state.step.is_multiple_of(100) {
             bar.set_position(state.step);
             let rate = (state.step - first_step) as f64 / started.elapsed().as_secs_f64().max(1e-9);
             bar.set_message(format!(
@@ -289,11 +288,7 @@ pub fn train(cfg: &OnlineConfig) -> Result<OnlineSummary> {
 }
 
 fn progress_bar(cfg: &OnlineConfig, at: u64) -> indicatif::ProgressBar {
-    let bar = if cfg.progress {
-        indicatif::ProgressBar::new(cfg.steps)
-    } else {
-        indicatif::ProgressBar::hidden()
-    };
+    let bar = if cfg.progress { indicatif::ProgressBar::new(cfg.steps) } else { indicatif::ProgressBar::hidden() };
     bar.set_style(
         indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} env steps  {msg}")
             .expect("valid template")

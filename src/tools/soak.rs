@@ -17,8 +17,8 @@ use std::time::{Duration, Instant};
 
 use serde::Serialize;
 
-use crate::pipeline::config::PipelineConfig;
 use crate::error::{Error, Result};
+use crate::pipeline::config::PipelineConfig;
 use crate::pipeline::{self, RunOptions};
 
 /// One memory sample.
@@ -85,10 +85,7 @@ pub fn soak(minutes: f64, dataset: &Path, capacity: Option<usize>, out: &Path) -
             let mut samples = Vec::new();
             loop {
                 if let Some(r) = rss_bytes() {
-                    samples.push(RssSample {
-                        t_s: t0.elapsed().as_secs_f64(),
-                        rss_bytes: r,
-                    });
+                    samples.push(RssSample { t_s: t0.elapsed().as_secs_f64(), rss_bytes: r });
                 }
                 // sleep in short slices so the end is prompt
                 for _ in 0..20 {
@@ -100,12 +97,7 @@ pub fn soak(minutes: f64, dataset: &Path, capacity: Option<usize>, out: &Path) -
             }
         })
     };
-    let opts = RunOptions {
-        out: Some(run_dir.clone()),
-        progress: true,
-        max_seconds: Some(minutes * 60.0),
-        ..RunOptions::default()
-    };
+    let opts = RunOptions { out: Some(run_dir.clone()), progress: true, max_seconds: Some(minutes * 60.0), ..RunOptions::default() };
     let result = pipeline::run(&cfg, &opts);
     stop.store(true, Ordering::Relaxed);
     let samples = sampler.join().unwrap_or_default();
@@ -143,12 +135,14 @@ pub fn soak(minutes: f64, dataset: &Path, capacity: Option<usize>, out: &Path) -
     };
     let json = serde_json::to_vec_pretty(&report).map_err(|e| Error::Other(e.to_string()))?;
     crate::data::io::write_atomic(out.join("soak.json"), &json)?;
-    let pts: Vec<(f64, f64, f64)> = report
-        .samples
-        .iter()
-        .map(|s| (s.t_s, s.rss_bytes as f64 / 1048576.0, 0.0))
-        .collect();
-    crate::plot::band_chart(&out.join("soak_rss.png"), "Soak: resident memory of the UADA pipeline", "time since start (s)", "resident set size (MiB)", &[("RSS", pts)])?;
+    let pts: Vec<(f64, f64, f64)> = report.samples.iter().map(|s| (s.t_s, s.rss_bytes as f64 / 1048576.0, 0.0)).collect();
+    crate::plot::band_chart(
+        &out.join("soak_rss.png"),
+        "Soak: resident memory of the UADA pipeline",
+        "time since start (s)",
+        "resident set size (MiB)",
+        &[("RSS", pts)],
+    )?;
     Ok(report)
 }
 

@@ -1,10 +1,10 @@
 //! UADA and the baselines: Eq. 3 variance, Eq. 4 step size, directions, provenance.
 
-use uada::learner::Learner;
 use uada::augment::{self, AugmentParams, Augmenter, CriticSnapshot, Direction, Method, UncertaintyOf};
+use uada::data::schema::{Origin, Transitions};
+use uada::learner::Learner;
 use uada::learner::{Td3Bc, Td3BcParams};
 use uada::nn::MaskRng;
-use uada::data::schema::{Origin, Transitions};
 use uada::replay::{Batch, Normalizer, ReplayStore};
 
 use crate::support::small_dataset;

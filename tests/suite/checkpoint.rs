@@ -74,10 +74,7 @@ fn a_checkpoint_from_a_newer_schema_is_refused_with_both_versions() {
     let dir = write(&run, 5, 1);
     let m = std::fs::read_to_string(dir.join(MANIFEST)).unwrap();
     let newer = uada::data::schema::SCHEMA_VERSION + 1;
-    let m = m.replace(
-        &format!("\"schema_version\": {}", uada::data::schema::SCHEMA_VERSION),
-        &format!("\"schema_version\": {newer}"),
-    );
+    let m = m.replace(&format!("\"schema_version\": {}", uada::data::schema::SCHEMA_VERSION), &format!("\"schema_version\": {newer}"));
     std::fs::write(dir.join(MANIFEST), m).unwrap();
     let err = checkpoint::latest(&run).unwrap_err().to_string();
     assert!(err.contains(&format!("version {newer}")) && err.contains(&format!("version {}", uada::data::schema::SCHEMA_VERSION)), "{err}");
@@ -86,7 +83,7 @@ fn a_checkpoint_from_a_newer_schema_is_refused_with_both_versions() {
 #[test]
 fn the_resume_check_names_the_first_differing_key_and_ignores_run_only_keys() {
     use uada::pipeline::config::PipelineConfig;
-    use uada::pipeline::resume::{first_difference, fingerprint};
+    use uada::pipeline::resume::{fingerprint, first_difference};
     let base = "[dataset]\npath = \"a.parquet\"\n[learner]\nsteps = 100\n";
     let parse = |s: &str| PipelineConfig::from_toml(s, std::path::Path::new("p.toml")).unwrap();
     let a = fingerprint(&parse(base), 1, 3, 1, 1000);

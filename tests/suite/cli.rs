@@ -48,7 +48,19 @@ fn run_on_a_truncated_dataset_fails_naming_the_file_and_writes_nothing() {
 fn collect_run_and_eval_work_together() {
     let dir = temp_dir("cli_flow");
     let data = dir.join("pendulum-random.parquet");
-    let o = uada(&["collect", "--env", "Pendulum-v1", "--policy", "random", "--transitions", "1200", "--seed", "5", "-o", data.to_str().unwrap()]);
+    let o = uada(&[
+        "collect",
+        "--env",
+        "Pendulum-v1",
+        "--policy",
+        "random",
+        "--transitions",
+        "1200",
+        "--seed",
+        "5",
+        "-o",
+        data.to_str().unwrap(),
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let (t, meta) = uada::data::io::read_transitions(&data).unwrap();
     assert_eq!(t.len(), 1200);

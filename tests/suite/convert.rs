@@ -159,7 +159,13 @@ fn csv_and_flat_parquet_round_trip() {
             assert_eq!(t.reward[i], rew(i));
             assert_eq!(t.terminal[i], i == 30);
             assert_eq!(t.timeout[i], i == 19 || i == 49);
-            let (ep, st) = if i < 20 { (0, i) } else if i < 31 { (1, i - 20) } else { (2, i - 31) };
+            let (ep, st) = if i < 20 {
+                (0, i)
+            } else if i < 31 {
+                (1, i - 20)
+            } else {
+                (2, i - 31)
+            };
             assert_eq!((t.episode[i], t.step[i]), (ep as u64, st as u32), "{name} row {i}");
         }
     }
@@ -261,7 +267,7 @@ fn inspect_reports_counts_returns_and_per_dimension_statistics() {
         assert_eq!((d.min, d.max), (min, max));
     }
     let eps = episodes_of(N, &TERMINALS, &TIMEOUTS);
-    let mut returns = vec![0f64; 7];
+    let mut returns = [0f64; 7];
     for i in 0..N {
         returns[eps[i].0 as usize] += rew(i) as f64;
     }

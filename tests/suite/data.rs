@@ -2,7 +2,9 @@
 
 use std::sync::Arc;
 
-use arrow::array::{ArrayRef, BooleanArray, Float32Array, Float64Array, Int64Array, ListArray, RecordBatch, StringArray, UInt32Array, UInt64Array};
+use arrow::array::{
+    ArrayRef, BooleanArray, Float32Array, Float64Array, Int64Array, ListArray, RecordBatch, StringArray, UInt32Array, UInt64Array,
+};
 use arrow::datatypes::{DataType, Field, Float64Type, Schema};
 use parquet::arrow::ArrowWriter;
 use uada::data::io::{self, TransitionReader, TransitionWriter, WriteOptions};
@@ -85,14 +87,20 @@ fn direct_page_decoding_equals_the_arrow_reader() {
     let read_direct = |path: &std::path::Path, recycle: bool| {
         let (tx, rx) = crossbeam_channel::bounded::<Transitions>(2);
         let mut all: Option<Transitions> = None;
-        io::for_each_block_recycling(path, 1 << 20, 2, || if recycle { rx.try_recv().ok() } else { None }, |b| {
-            match &mut all {
-                None => all = Some(b.clone()),
-                Some(a) => a.extend(&b),
-            }
-            let _ = tx.try_send(b);
-            Ok(())
-        })
+        io::for_each_block_recycling(
+            path,
+            1 << 20,
+            2,
+            || if recycle { rx.try_recv().ok() } else { None },
+            |b| {
+                match &mut all {
+                    None => all = Some(b.clone()),
+                    Some(a) => a.extend(&b),
+                }
+                let _ = tx.try_send(b);
+                Ok(())
+            },
+        )
         .unwrap();
         all.unwrap()
     };
@@ -258,7 +266,9 @@ fn obs_and_next_obs_widths_must_agree() {
 #[test]
 fn nan_and_inf_are_reported_with_row_and_column() {
     let dir = temp_dir("data_nan");
-    for (col, value, row) in [("reward", f32::NAN, 13usize), ("obs", f32::INFINITY, 4), ("next_obs", f32::NEG_INFINITY, 19), ("action", f32::NAN, 0)] {
+    for (col, value, row) in
+        [("reward", f32::NAN, 13usize), ("obs", f32::INFINITY, 4), ("next_obs", f32::NEG_INFINITY, 19), ("action", f32::NAN, 0)]
+    {
         let (mut t, m) = small_dataset(30);
         match col {
             "reward" => t.reward[row] = value,

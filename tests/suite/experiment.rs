@@ -37,12 +37,7 @@ cql_n_actions = 4
 
 /// `uada experiment SPEC` as a child process, its output to `stdio()`.
 fn spawn_experiment(spec: &Path, stdio: fn() -> std::process::Stdio) -> std::process::Child {
-    Command::new(env!("CARGO_BIN_EXE_uada"))
-        .args(["experiment", spec.to_str().unwrap()])
-        .stdout(stdio())
-        .stderr(stdio())
-        .spawn()
-        .unwrap()
+    Command::new(env!("CARGO_BIN_EXE_uada")).args(["experiment", spec.to_str().unwrap()]).stdout(stdio()).stderr(stdio()).spawn().unwrap()
 }
 
 fn write_spec(dir: &Path, data: &Path, learners: &str, augmenters: &str, seeds: &str) -> PathBuf {
@@ -130,10 +125,8 @@ fn an_interrupted_experiment_resumes_without_redoing_finished_cells() {
     child.kill().unwrap();
     child.wait().unwrap();
     let before = std::fs::read(&first).unwrap();
-    let finished_before = ["none", "gaussian", "uada"]
-        .iter()
-        .filter(|a| cells.join(format!("small__td3bc__{a}__s0/summary.json")).exists())
-        .count();
+    let finished_before =
+        ["none", "gaussian", "uada"].iter().filter(|a| cells.join(format!("small__td3bc__{a}__s0/summary.json")).exists()).count();
     assert!(finished_before < 3, "the kill should land before the grid finished");
 
     let exp = Experiment::load(&spec, None, None).unwrap();
@@ -148,7 +141,9 @@ fn an_interrupted_experiment_resumes_without_redoing_finished_cells() {
     assert_eq!((r.ran, r.skipped), (0, 3));
 
     // Changing a cell's pipeline makes it unfinished again.
-    let changed = std::fs::read_to_string(&spec).unwrap().replace("[learner_overrides.cql]", "[augment_overrides.uada]\nmc_samples = 5\n[learner_overrides.cql]");
+    let changed = std::fs::read_to_string(&spec)
+        .unwrap()
+        .replace("[learner_overrides.cql]", "[augment_overrides.uada]\nmc_samples = 5\n[learner_overrides.cql]");
     std::fs::write(&spec, changed).unwrap();
     let exp = Experiment::load(&spec, None, None).unwrap();
     let r = experiment::run(&exp, Some(0)).unwrap();
@@ -250,10 +245,7 @@ fn bad_specs_are_refused_before_anything_runs() {
     assert!(!dir.join("out").exists(), "nothing ran, nothing was written");
 
     // through the CLI: non-zero exit and the message
-    let o = Command::new(env!("CARGO_BIN_EXE_uada"))
-        .args(["experiment", spec.to_str().unwrap()])
-        .output()
-        .unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_uada")).args(["experiment", spec.to_str().unwrap()]).output().unwrap();
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("learner.cql_alpha"));
 }
@@ -271,7 +263,11 @@ fn a_sweep_runs_each_combination_with_a_column_per_key() {
     std::fs::write(&spec, text).unwrap();
     let exp = Experiment::load(&spec, None, None).unwrap();
     assert_eq!(exp.cells.len(), 8, "2 λ × 2 schedules × 2 seeds");
-    assert!(exp.cells.iter().any(|c| c.id.ends_with("__lambda=0.01__schedule=every_batch")), "{:?}", exp.cells.iter().map(|c| &c.id).collect::<Vec<_>>());
+    assert!(
+        exp.cells.iter().any(|c| c.id.ends_with("__lambda=0.01__schedule=every_batch")),
+        "{:?}",
+        exp.cells.iter().map(|c| &c.id).collect::<Vec<_>>()
+    );
     for c in &exp.cells {
         let (lambda, schedule) = (&c.sweep[0].1, &c.sweep[1].1);
         assert_eq!(c.config.augment.lambda, lambda.parse::<f64>().unwrap());
@@ -413,7 +409,10 @@ fn extra_grids_share_the_tables_and_the_comparison() {
     let (best_label, best) = if a.0 > n.0 { ("TD3+BC+S4RL-Adv", a) } else { ("TD3+BC+S4RL-N", n) };
     let none = ms(&finals("none", ""));
     for lambda in ["0.0001", "0.01"] {
-        let row = section.lines().find(|l| l.starts_with(&format!("| small | TD3+BC+UADA (lambda={lambda}) |"))).unwrap_or_else(|| panic!("{section}"));
+        let row = section
+            .lines()
+            .find(|l| l.starts_with(&format!("| small | TD3+BC+UADA (lambda={lambda}) |")))
+            .unwrap_or_else(|| panic!("{section}"));
         let cols: Vec<&str> = row.split('|').map(str::trim).collect();
         let u = ms(&finals("uada", lambda));
         assert!(cols[4].starts_with(&format!("{best_label}: ")), "{row}");

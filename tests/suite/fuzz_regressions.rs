@@ -40,7 +40,7 @@ fn fuzz_seeds_and_saved_crashes_never_panic() {
 fn reader_error(name: &str) -> (String, String) {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz/regressions/transition_reader").join(name);
     let r = uada::data::io::TransitionReader::open(&path).and_then(|r| r.collect::<uada::Result<Vec<_>>>());
-    let err = r.err().expect("a damaged file must be an error").to_string();
+    let err = r.expect_err("a damaged file must be an error").to_string();
     (path.display().to_string(), err)
 }
 

@@ -102,13 +102,11 @@ impl TryFrom<String> for Bits {
 fn same_as_gymnasium(py: &str, id: &str, gym_id: &str, seeds: &[u64], max_steps: usize) {
     let mut envs = env::make_vec(id, seeds.len(), Some(py)).unwrap();
     let spec = envs.spec().clone();
-    let actions: Vec<Vec<Vec<f32>>> = (0..seeds.len())
-        .map(|k| (0..max_steps).map(|t| action(k, t, &spec.act_low, &spec.act_high)).collect())
-        .collect();
+    let actions: Vec<Vec<Vec<f32>>> =
+        (0..seeds.len()).map(|k| (0..max_steps).map(|t| action(k, t, &spec.act_low, &spec.act_high)).collect()).collect();
     let dir = temp_dir(&format!("gym-same-{}", gym_id.replace(':', "_")));
     let spec_file = dir.join("spec.json");
-    std::fs::write(&spec_file, serde_json::json!({"id": gym_id, "seeds": seeds, "actions": actions}).to_string())
-        .unwrap();
+    std::fs::write(&spec_file, serde_json::json!({"id": gym_id, "seeds": seeds, "actions": actions}).to_string()).unwrap();
     let out = Command::new(py).args(["-c", REFERENCE]).arg(&spec_file).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let reference: Vec<RefEpisode> = serde_json::from_slice(&out.stdout).unwrap();
@@ -133,12 +131,7 @@ fn same_as_gymnasium(py: &str, id: &str, gym_id: &str, seeds: &[u64], max_steps:
             assert_eq!((s.terminated, s.truncated), (ep.term[t], ep.trunc[t]), "{id}: seed {} step {t} flags", seeds[k]);
         }
         t += 1;
-        let ended: Vec<usize> = reference
-            .iter()
-            .enumerate()
-            .filter(|(_, ep)| ep.rew.len() == t)
-            .map(|(k, _)| k)
-            .collect();
+        let ended: Vec<usize> = reference.iter().enumerate().filter(|(_, ep)| ep.rew.len() == t).map(|(k, _)| k).collect();
         // Our episodes end exactly where Gymnasium's do.
         for (s, &k) in steps.iter().zip(&active) {
             assert_eq!(s.terminated || s.truncated || t == max_steps, ended.contains(&k), "{id}: seed {} end at {t}", seeds[k]);
@@ -427,8 +420,22 @@ fn eval_json(checkpoint: &Path, episodes: &str, seed: &str, extra: &[&str]) -> s
 fn train_online(env: &str, n: [u32; 5], out: &Path, extra: &[&str]) -> std::process::Output {
     let n = n.map(|v| v.to_string());
     let mut a = vec![
-        "train-online", "--env", env, "--steps", &n[0], "--start-steps", &n[1], "--save-every", &n[2],
-        "--eval-episodes", &n[3], "--batch-size", &n[4], "--quiet", "--out", out.to_str().unwrap(),
+        "train-online",
+        "--env",
+        env,
+        "--steps",
+        &n[0],
+        "--start-steps",
+        &n[1],
+        "--save-every",
+        &n[2],
+        "--eval-episodes",
+        &n[3],
+        "--batch-size",
+        &n[4],
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
     ];
     a.extend_from_slice(extra);
     uada(&a)
@@ -467,8 +474,15 @@ fn train_online_saves_policies_whose_eval_matches_and_resumes() {
     // The replay prefix is a D4RL medium-replay construction.
     let prefix = dir.join("prefix.parquet");
     let o = uada(&[
-        "collect", "--env", "Pendulum-v1", "--policy", &format!("replay:{}", out.join("replay.parquet").display()),
-        "--transitions", "500", "-o", prefix.to_str().unwrap(),
+        "collect",
+        "--env",
+        "Pendulum-v1",
+        "--policy",
+        &format!("replay:{}", out.join("replay.parquet").display()),
+        "--transitions",
+        "500",
+        "-o",
+        prefix.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let (p, _) = uada::data::io::read_transitions(&prefix).unwrap();
@@ -498,8 +512,23 @@ fn train_online_and_checkpoint_collection_through_the_bridge() {
     let data = dir.join("mix.parquet");
     let spec = format!("checkpoint:{}", ck.display());
     let o = uada(&[
-        "collect", "--env", "Hopper-v5", "--policy", &spec, "--policy", "random", "--noise", "0.1", "--transitions", "300",
-        "--name", "hopper-mix-v0", "--python", &py, "-o", data.to_str().unwrap(),
+        "collect",
+        "--env",
+        "Hopper-v5",
+        "--policy",
+        &spec,
+        "--policy",
+        "random",
+        "--noise",
+        "0.1",
+        "--transitions",
+        "300",
+        "--name",
+        "hopper-mix-v0",
+        "--python",
+        &py,
+        "-o",
+        data.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let (t, meta) = uada::data::io::read_transitions(&data).unwrap();
@@ -511,7 +540,19 @@ fn train_online_and_checkpoint_collection_through_the_bridge() {
     let o = train_online("Pendulum-v1", [300, 100, 300, 1, 32], &pend.join("r"), &[]);
     assert!(o.status.success());
     let spec = format!("checkpoint:{}", pend.join("r/policy_300.safetensors").display());
-    let o = uada(&["collect", "--env", "Hopper-v5", "--policy", &spec, "--transitions", "10", "--python", &py, "-o", dir.join("x.parquet").to_str().unwrap()]);
+    let o = uada(&[
+        "collect",
+        "--env",
+        "Hopper-v5",
+        "--policy",
+        &spec,
+        "--transitions",
+        "10",
+        "--python",
+        &py,
+        "-o",
+        dir.join("x.parquet").to_str().unwrap(),
+    ]);
     assert!(!o.status.success());
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("3-dimensional observations") && err.contains("11 and 3"), "{err}");
@@ -523,7 +564,19 @@ fn a_pipeline_on_hopper_data_evaluates_through_the_bridge() {
     let Some(py) = gym_python("a_pipeline_on_hopper_data_evaluates_through_the_bridge") else { return };
     let dir = temp_dir("gym-pipeline");
     let data = dir.join("hopper-random.parquet");
-    let o = uada(&["collect", "--env", "Hopper-v5", "--policy", "random", "--transitions", "2000", "--python", &py, "-o", data.to_str().unwrap()]);
+    let o = uada(&[
+        "collect",
+        "--env",
+        "Hopper-v5",
+        "--policy",
+        "random",
+        "--transitions",
+        "2000",
+        "--python",
+        &py,
+        "-o",
+        data.to_str().unwrap(),
+    ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let cfg = dir.join("p.toml");
     std::fs::write(

@@ -3,17 +3,17 @@
 
 use std::path::Path;
 
-use uada::learner::Learner;
-use uada::learner::Config as LearnerConfig;
-use uada::pipeline::config::PipelineConfig;
+use uada::learner::cql::cql_term;
 use uada::learner::mmd::{mmd, Kernel};
 use uada::learner::policy::Policy;
 use uada::learner::snapshot::{uwac_weights, TdRows, UwacSpec};
 use uada::learner::tanh_gaussian::tanh_gaussian_sample;
 use uada::learner::vae::{perturb, Vae};
-use uada::learner::cql::cql_term;
+use uada::learner::Config as LearnerConfig;
+use uada::learner::Learner;
 use uada::learner::{Agent, Bcq, BcqParams, Bear, BearParams, Cql, CqlParams};
 use uada::nn::{Activation, MaskRng, Mlp, MlpSpec};
+use uada::pipeline::config::PipelineConfig;
 use uada::pipeline::{self, RunOptions};
 use uada::replay::Batch;
 
@@ -63,10 +63,8 @@ fn cql_term_gradient_matches_finite_differences() {
         // direct value: mean_i (τ logsumexp((q_ood − dens)/τ) − q_data)
         let mut direct = 0.0;
         for i in 0..n {
-            let xs: Vec<f64> = (0..3)
-                .flat_map(|b| (0..k).map(move |j| b * n * k + i * k + j))
-                .map(|r| (q[n + r] - dens[r]) as f64 / temp)
-                .collect();
+            let xs: Vec<f64> =
+                (0..3).flat_map(|b| (0..k).map(move |j| b * n * k + i * k + j)).map(|r| (q[n + r] - dens[r]) as f64 / temp).collect();
             let lse = xs.iter().map(|x| x.exp()).sum::<f64>().ln() * temp;
             direct += (lse - q[i] as f64) / n as f64;
         }
@@ -120,28 +118,11 @@ fn narrow_batch(n: usize, seed: u64) -> Batch {
     let action: Vec<f32> = obs.iter().map(|s| 0.3 * s + 0.05 * rng.normal() as f32).collect();
     let next_obs: Vec<f32> = obs.iter().map(|s| 0.9 * s).collect();
     let reward: Vec<f32> = obs.iter().map(|s| -s * s).collect();
-    Batch {
-        n,
-        obs_dim: 1,
-        act_dim: 1,
-        obs,
-        action,
-        reward,
-        next_obs,
-        not_done: vec![1.0; n],
-        augmented_rows: 0,
-        source: None,
-    }
+    Batch { n, obs_dim: 1, act_dim: 1, obs, action, reward, next_obs, not_done: vec![1.0; n], augmented_rows: 0, source: None }
 }
 
 fn cql_q_gap(cql_alpha: f64) -> f64 {
-    let params = CqlParams {
-        hidden: vec![32, 32],
-        cql_alpha,
-        dropout: 0.0,
-        critic_lr: 1e-3,
-        ..CqlParams::default()
-    };
+    let params = CqlParams { hidden: vec![32, 32], cql_alpha, dropout: 0.0, critic_lr: 1e-3, ..CqlParams::default() };
     let mut agent = Cql::new(params, 1, 1, 1.0, 3);
     for step in 0..300 {
         agent.update(&narrow_batch(64, step));
@@ -168,12 +149,7 @@ fn cql_conservative_term_lowers_q_on_out_of_distribution_actions() {
 
 #[test]
 fn bcq_actions_stay_within_the_perturbation_bound() {
-    let params = BcqParams {
-        hidden: vec![32, 32],
-        vae_hidden: vec![32, 32],
-        phi: 0.05,
-        ..BcqParams::default()
-    };
+    let params = BcqParams { hidden: vec![32, 32], vae_hidden: vec![32, 32], phi: 0.05, ..BcqParams::default() };
     let m = 2.0f32;
     let mut agent = Bcq::new(params, 1, 1, m, 1);
     for step in 0..100 {
@@ -224,10 +200,7 @@ fn uwac_weights_favour_low_uncertainty_for_every_learner() {
         dropout_on_input: false,
     };
     let c: Vec<Mlp> = (0..4).map(|i| Mlp::new(spec.clone(), i)).collect();
-    let policy = Policy::Deterministic(Mlp::new(
-        uada::learner::specs::plain_spec(1, &[8], 1, Activation::Relu, Some(1.0)),
-        9,
-    ));
+    let policy = Policy::Deterministic(Mlp::new(uada::learner::specs::plain_spec(1, &[8], 1, Activation::Relu, Some(1.0)), 9));
     let mut b = narrow_batch(64, 3);
     // spread the next states so the variance differs across rows
     b.next_obs.iter_mut().enumerate().for_each(|(i, s)| *s *= 1.0 + i as f32 * 0.3);
@@ -387,7 +360,11 @@ fn a_restored_training_state_continues_bit_for_bit() {
 #[test]
 fn updates_do_not_depend_on_the_thread_count() {
     for algo in ["td3bc", "cql", "bcq", "bear"] {
-        let text = if algo == "bear" { format!("algo = \"{algo}\"\nwarmup_steps = 0\nhidden = [32, 32]\nvae_hidden = [32, 32]") } else { format!("algo = \"{algo}\"\nhidden = [32, 32]") };
+        let text = if algo == "bear" {
+            format!("algo = \"{algo}\"\nwarmup_steps = 0\nhidden = [32, 32]\nvae_hidden = [32, 32]")
+        } else {
+            format!("algo = \"{algo}\"\nhidden = [32, 32]")
+        };
         let lc: LearnerConfig = toml::from_str(&text).unwrap();
         let run = |threads: usize| {
             let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();

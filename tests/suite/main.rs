@@ -1,13 +1,16 @@
 //! The integration suite: one test binary, one module per part of the system.
 
+// Element-by-element checks read best as index loops over the expected values.
+#![allow(clippy::needless_range_loop)]
+
 mod augment;
 mod checkpoint;
 mod cli;
 mod convert;
 mod data;
 mod experiment;
-mod gym;
 mod fuzz_regressions;
+mod gym;
 mod learners;
 mod mountain_car;
 mod nn;

@@ -8,15 +8,7 @@ use uada::replay::Normalizer;
 use crate::support::temp_dir;
 
 fn spec(act: Activation, dropout: f32) -> MlpSpec {
-    MlpSpec {
-        input: 6,
-        hidden: vec![32, 32],
-        output: 1,
-        activation: act,
-        tanh_output_scale: None,
-        dropout,
-        dropout_on_input: false,
-    }
+    MlpSpec { input: 6, hidden: vec![32, 32], output: 1, activation: act, tanh_output_scale: None, dropout, dropout_on_input: false }
 }
 
 fn inputs(n: usize, d: usize, seed: u64) -> Vec<f32> {
@@ -135,10 +127,16 @@ fn every_tile_height_gives_the_same_bits() {
         unsafe {
             sgemm_tuned(
                 Tuning { mr, kc: KC, measured: [0.0; MR_CANDIDATES.len()] },
-                m, n, k, c.as_mut_ptr(), n, false,
+                m,
+                n,
+                k,
+                c.as_mut_ptr(),
+                n,
+                false,
                 Operand { ptr: a.as_ptr(), cs: 1, rs: k as isize },
                 Operand { ptr: w.as_ptr(), cs: k as isize, rs: 1 },
-                2, epi,
+                2,
+                epi,
             )
         };
         c
@@ -202,7 +200,15 @@ fn first_adam_step_moves_each_parameter_by_lr_against_its_gradient_sign() {
 #[test]
 fn adam_fits_a_linear_target() {
     let mut net = Mlp::new(
-        MlpSpec { input: 2, hidden: vec![32], output: 1, activation: Activation::Relu, tanh_output_scale: None, dropout: 0.0, dropout_on_input: false },
+        MlpSpec {
+            input: 2,
+            hidden: vec![32],
+            output: 1,
+            activation: Activation::Relu,
+            tanh_output_scale: None,
+            dropout: 0.0,
+            dropout_on_input: false,
+        },
         1,
     );
     let mut opt = Adam::new(1e-2);
@@ -365,11 +371,7 @@ fn td3bc_updates_agree_between_the_fast_path_and_dfdx() {
         source: None,
     };
     for uwac in [false, true] {
-        let params = Td3BcParams {
-            hidden: vec![32, 32],
-            uncertainty_weighting: uwac,
-            ..Td3BcParams::default()
-        };
+        let params = Td3BcParams { hidden: vec![32, 32], uncertainty_weighting: uwac, ..Td3BcParams::default() };
         let run = |backend: Backend| {
             with_backend(backend, || {
                 let mut agent = Td3Bc::new(params.clone(), 3, 1, 2.0, 8);
@@ -414,12 +416,14 @@ fn avx512_sgemm_matches_a_reference_and_ignores_the_thread_count() {
     }
     let pool = |t| rayon::ThreadPoolBuilder::new().num_threads(t).build().unwrap();
     let (one, two) = (pool(1), pool(2));
-    let shapes = [(1, 1, 1), (7, 5, 3), (8, 32, 16), (9, 33, 17), (256, 256, 256), (256, 1, 256), (6, 256, 256), (77, 23, 600), (300, 70, 1100)];
+    let shapes =
+        [(1, 1, 1), (7, 5, 3), (8, 32, 16), (9, 33, 17), (256, 256, 256), (256, 1, 256), (6, 256, 256), (77, 23, 600), (300, 70, 1100)];
     for &(m, n, k) in &shapes {
         let a = inputs(m * k, 1, 11);
         let b = inputs(k * n, 1, 12);
         // (label, a's (cs, rs), b's (cs, rs)) for row-major A, Aᵀ stored, Bᵀ stored.
-        let layouts: [(&str, (isize, isize), (isize, isize)); 3] = [
+        type Strides = (isize, isize);
+        let layouts: [(&str, Strides, Strides); 3] = [
             ("A·B", (1, k as isize), (1, n as isize)),
             ("Aᵀ·B", (m as isize, 1), (1, n as isize)),
             ("A·Bᵀ", (1, k as isize), (k as isize, 1)),
@@ -442,7 +446,17 @@ fn avx512_sgemm_matches_a_reference_and_ignores_the_thread_count() {
                 let run = |pool: &rayon::ThreadPool, threads| {
                     let mut c = c0.clone();
                     pool.install(|| unsafe {
-                        sgemm(m, n, k, c.as_mut_ptr(), n, accumulate, Operand { ptr: a.as_ptr(), cs: acs, rs: ars }, Operand { ptr: b.as_ptr(), cs: bcs, rs: brs }, threads)
+                        sgemm(
+                            m,
+                            n,
+                            k,
+                            c.as_mut_ptr(),
+                            n,
+                            accumulate,
+                            Operand { ptr: a.as_ptr(), cs: acs, rs: ars },
+                            Operand { ptr: b.as_ptr(), cs: bcs, rs: brs },
+                            threads,
+                        )
                     });
                     c
                 };

@@ -2,14 +2,14 @@
 
 use std::path::Path;
 
-use uada::learner::Learner;
 use uada::augment::{AugmentParams, Augmenter, Method};
-use uada::pipeline::config::PipelineConfig;
 use uada::data::io::{self, TransitionReader};
-use uada::learner::Td3Bc;
-use uada::tools::offline::{self, OfflineOptions};
-use uada::pipeline::{self, RunOptions};
 use uada::data::schema::Origin;
+use uada::learner::Learner;
+use uada::learner::Td3Bc;
+use uada::pipeline::config::PipelineConfig;
+use uada::pipeline::{self, RunOptions};
+use uada::tools::offline::{self, OfflineOptions};
 
 use crate::support::*;
 

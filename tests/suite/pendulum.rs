@@ -9,18 +9,9 @@ fn check(start: (f64, f64), actions: &[f32], expected: &[(f64, [f64; 3])]) {
     p.set_state(start.0, start.1);
     for (k, (a, (reward, obs))) in actions.iter().zip(expected).enumerate() {
         let s = p.step(&[*a]);
-        assert!(
-            (s.reward - reward).abs() < 1e-6,
-            "step {k}: reward expected {reward}, got {}",
-            s.reward
-        );
+        assert!((s.reward - reward).abs() < 1e-6, "step {k}: reward expected {reward}, got {}", s.reward);
         for d in 0..3 {
-            assert!(
-                (s.obs[d] as f64 - obs[d]).abs() < 1e-5,
-                "step {k}: obs[{d}] expected {}, got {}",
-                obs[d],
-                s.obs[d]
-            );
+            assert!((s.obs[d] as f64 - obs[d]).abs() < 1e-5, "step {k}: obs[{d}] expected {}, got {}", obs[d], s.obs[d]);
         }
         assert!(!s.terminated);
     }
@@ -28,10 +19,7 @@ fn check(start: (f64, f64), actions: &[f32], expected: &[(f64, [f64; 3])]) {
 
 #[test]
 fn matches_gymnasium_equations_step_by_step() {
-    let actions = [
-        0.3, -1.7, 2.0, 3.5, -2.6, 0.0, 1.25, -0.5, 2.0, 2.0, 2.0, 2.0, -2.0, -2.0, 0.9, -0.1, 1.9,
-        -1.95, 0.05, 1.0,
-    ];
+    let actions = [0.3, -1.7, 2.0, 3.5, -2.6, 0.0, 1.25, -0.5, 2.0, 2.0, 2.0, 2.0, -2.0, -2.0, 0.9, -0.1, 1.9, -1.95, 0.05, 1.0];
     let expected = [
         (-6.3063400000000005, [-0.7934133124154842, 0.6086832638424431, -0.2561458919220325]),
         (-6.195578625609215, [-0.7917476310953722, 0.610848335231313, -0.05463344404020021]),

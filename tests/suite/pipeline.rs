@@ -3,11 +3,11 @@
 use std::path::Path;
 use std::time::Instant;
 
+use uada::data::io;
+use uada::data::schema::Origin;
 use uada::learner::Learner;
 use uada::pipeline::config::PipelineConfig;
-use uada::data::io;
 use uada::pipeline::{self, RunOptions};
-use uada::data::schema::Origin;
 
 use crate::support::*;
 
@@ -55,10 +55,7 @@ fn small_run_writes_every_output_with_the_promised_invariants() {
     // Lock step: the async augmenter answers every tick, so the record count
     // (and the eviction asserted below) does not depend on the machine's load.
     let s = pipeline::run(&cfg, &RunOptions { deterministic: true, ..opts(&out) }).unwrap();
-    assert_eq!(
-        files_in(&out),
-        ["augmented.parquet", "checkpoint.safetensors", "learning_curve.svg", "metrics.jsonl", "summary.json"]
-    );
+    assert_eq!(files_in(&out), ["augmented.parquet", "checkpoint.safetensors", "learning_curve.svg", "metrics.jsonl", "summary.json"]);
     assert_eq!(s.steps, 400);
     assert!(s.augmented_held <= 600, "store held {} > capacity 600", s.augmented_held);
     assert!(s.augmented_total > 600, "expected eviction to happen; only {} augmented", s.augmented_total);
@@ -283,7 +280,15 @@ fn relative_lambda_gives_the_requested_median_epsilon() {
     let (data, _) = small_dataset(600);
     let norm = Normalizer::fit(&data);
     let agent = Td3Bc::new(Td3BcParams { hidden: vec![32, 32], ..Td3BcParams::default() }, data.obs_dim, data.act_dim, 2.0, 1);
-    let params = AugmentParams { method: Method::Uada, mc_samples: 20, lambda: 3e-3, lambda_mode: LambdaMode::Relative, epsilon_max: 10.0, var_floor: 1e-8, ..AugmentParams::default() };
+    let params = AugmentParams {
+        method: Method::Uada,
+        mc_samples: 20,
+        lambda: 3e-3,
+        lambda_mode: LambdaMode::Relative,
+        epsilon_max: 10.0,
+        var_floor: 1e-8,
+        ..AugmentParams::default()
+    };
     let mut a = Augmenter::new(params.clone(), 5).unwrap();
     let batch = |from: usize, n: usize| {
         let mut b = uada::data::schema::Transitions::new(data.obs_dim, data.act_dim);

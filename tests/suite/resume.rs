@@ -122,12 +122,7 @@ fn augmented(out: &Path) -> Transitions {
 }
 
 fn eval_lines(out: &Path) -> Vec<String> {
-    std::fs::read_to_string(out.join("metrics.jsonl"))
-        .unwrap()
-        .lines()
-        .filter(|l| l.contains("\"eval\""))
-        .map(String::from)
-        .collect()
+    std::fs::read_to_string(out.join("metrics.jsonl")).unwrap().lines().filter(|l| l.contains("\"eval\"")).map(String::from).collect()
 }
 
 /// The uninterrupted deterministic run every test compares against.
@@ -246,10 +241,7 @@ fn ctrl_c_checkpoints_and_says_how_to_resume_and_a_damaged_newest_checkpoint_fal
         t.contains("passed over checkpoint") && t.contains(&victim.display().to_string()) && t.contains("checksum"),
         "the refusal names the file and the checksum: {t}"
     );
-    let previous = t
-        .lines()
-        .find_map(|l| l.strip_prefix("resuming from "))
-        .unwrap_or_else(|| panic!("no resume line: {t}"));
+    let previous = t.lines().find_map(|l| l.strip_prefix("resuming from ")).unwrap_or_else(|| panic!("no resume line: {t}"));
     assert!(!previous.contains(&format!("step-{newest:012}")), "the damaged checkpoint was used: {t}");
     assert_same_as_reference(&out);
 }
@@ -297,10 +289,7 @@ fn resume_refuses_a_checkpoint_of_a_newer_schema_naming_both_versions() {
     let o = finish(&pipeline, &out, true);
     let t = text(&o);
     assert!(!o.status.success(), "{t}");
-    assert!(
-        t.contains("schema version 99") && t.contains(&format!("up to version {}", uada::data::schema::SCHEMA_VERSION)),
-        "{t}"
-    );
+    assert!(t.contains("schema version 99") && t.contains(&format!("up to version {}", uada::data::schema::SCHEMA_VERSION)), "{t}");
     assert!(newest > 0);
 }
 

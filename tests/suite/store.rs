@@ -1,7 +1,7 @@
 //! The replay store: capacity, eviction order, sampling.
 
-use uada::nn::MaskRng;
 use uada::data::schema::{Origin, Transitions};
+use uada::nn::MaskRng;
 use uada::replay::{Normalizer, ReplayStore};
 
 use crate::support::small_dataset;

@@ -2,9 +2,9 @@
 
 use std::path::{Path, PathBuf};
 
-use uada::tools::collect::{self, Behavior};
 use uada::data::io::{self, WriteOptions};
 use uada::data::schema::{DatasetMeta, Transitions};
+use uada::tools::collect::{self, Behavior};
 
 /// A fresh empty folder under the target dir, removed and recreated per call.
 pub fn temp_dir(name: &str) -> PathBuf {
@@ -23,27 +23,14 @@ pub fn small_dataset(rows: usize) -> (Transitions, DatasetMeta) {
 pub fn write_small(dir: &Path, name: &str, rows: usize, row_group_rows: usize) -> PathBuf {
     let (t, m) = small_dataset(rows);
     let path = dir.join(name);
-    io::write_transitions(
-        &path,
-        &t,
-        &m,
-        WriteOptions {
-            row_group_rows,
-            ..WriteOptions::default()
-        },
-    )
-    .unwrap();
+    io::write_transitions(&path, &t, &m, WriteOptions { row_group_rows, ..WriteOptions::default() }).unwrap();
     path
 }
 
 /// Files in `dir` (names), sorted.
 pub fn files_in(dir: &Path) -> Vec<String> {
     let mut v: Vec<String> = std::fs::read_dir(dir)
-        .map(|rd| {
-            rd.filter_map(|e| e.ok())
-                .map(|e| e.file_name().to_string_lossy().into_owned())
-                .collect()
-        })
+        .map(|rd| rd.filter_map(|e| e.ok()).map(|e| e.file_name().to_string_lossy().into_owned()).collect())
         .unwrap_or_default();
     v.sort();
     v

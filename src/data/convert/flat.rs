@@ -12,17 +12,12 @@ pub(super) struct FlatSource {
 }
 
 fn pl_err(path: &Path, e: PolarsError) -> Error {
-    Error::Dataset {
-        path: path.to_path_buf(),
-        message: format!("cannot read the table: {e}"),
-    }
+    Error::Dataset { path: path.to_path_buf(), message: format!("cannot read the table: {e}") }
 }
 
 fn numbered(names: &[String], prefix: &str) -> Vec<String> {
-    let mut found: Vec<(usize, String)> = names
-        .iter()
-        .filter_map(|n| n.strip_prefix(prefix).and_then(|k| k.parse::<usize>().ok()).map(|k| (k, n.clone())))
-        .collect();
+    let mut found: Vec<(usize, String)> =
+        names.iter().filter_map(|n| n.strip_prefix(prefix).and_then(|k| k.parse::<usize>().ok()).map(|k| (k, n.clone()))).collect();
     found.sort();
     found.into_iter().map(|(_, n)| n).collect()
 }
@@ -37,7 +32,12 @@ fn float_column(path: &Path, df: &DataFrame, name: &str) -> Result<Vec<f64>> {
         match v {
             Some(x) if x.is_finite() => out.push(x),
             Some(x) => {
-                return Err(Error::Row { path: path.to_path_buf(), column: name.into(), row: i as u64, message: format!("value is {x}; expected a finite number") })
+                return Err(Error::Row {
+                    path: path.to_path_buf(),
+                    column: name.into(),
+                    row: i as u64,
+                    message: format!("value is {x}; expected a finite number"),
+                })
             }
             None => {
                 let orig = s.get(i).map(|a| a.to_string()).unwrap_or_else(|_| "?".into());
@@ -122,7 +122,10 @@ impl FlatSource {
         }
         let rows = df.height();
         if rows == 0 {
-            return Err(Error::Dataset { path: path.to_path_buf(), message: "the dataset is empty; expected at least one transition".into() });
+            return Err(Error::Dataset {
+                path: path.to_path_buf(),
+                message: "the dataset is empty; expected at least one transition".into(),
+            });
         }
         let obs = interleave(path, &df, &obs_names, rows)?;
         let next_obs = interleave(path, &df, &next_names, rows)?;
@@ -141,7 +144,12 @@ impl FlatSource {
                     if v >= 0.0 && v.fract() == 0.0 {
                         Ok(v as u64)
                     } else {
-                        Err(Error::Row { path: path.to_path_buf(), column: name.into(), row: i as u64, message: format!("value {v}; expected a non-negative integer") })
+                        Err(Error::Row {
+                            path: path.to_path_buf(),
+                            column: name.into(),
+                            row: i as u64,
+                            message: format!("value {v}; expected a non-negative integer"),
+                        })
                     }
                 })
                 .collect::<Result<Vec<u64>>>()
@@ -153,16 +161,7 @@ impl FlatSource {
             od: obs_names.len(),
             ad: act_names.len(),
             rows,
-            all: Chunk {
-                obs,
-                next_obs: Some(next_obs),
-                action,
-                reward,
-                terminal,
-                timeout,
-                episode,
-                step,
-            },
+            all: Chunk { obs, next_obs: Some(next_obs), action, reward, terminal, timeout, episode, step },
         })
     }
 }

@@ -4,10 +4,7 @@ use super::*;
 use hdf5_reader::{Datatype, Hdf5File, SliceInfo, SliceInfoElem};
 
 fn h5_err(path: &Path, e: impl std::fmt::Display) -> Error {
-    Error::Dataset {
-        path: path.to_path_buf(),
-        message: format!("not a readable HDF5 file: {e}"),
-    }
+    Error::Dataset { path: path.to_path_buf(), message: format!("not a readable HDF5 file: {e}") }
 }
 
 /// Element kind of a dataset.
@@ -39,11 +36,7 @@ fn read_err(path: &Path, key: &str, what: &str, e: impl std::fmt::Display) -> Er
 
 fn rows_slice(ndim: usize, start: usize, end: usize) -> SliceInfo {
     let mut s = SliceInfo::all(ndim);
-    s.selections[0] = SliceInfoElem::Slice {
-        start: start as u64,
-        end: end as u64,
-        step: 1,
-    };
+    s.selections[0] = SliceInfoElem::Slice { start: start as u64, end: end as u64, step: 1 };
     s
 }
 
@@ -58,9 +51,7 @@ pub(super) struct Column {
 
 impl Column {
     pub(super) fn open(file: &Hdf5File, path: &Path, key: &str, float: bool) -> Result<Column> {
-        let ds = file
-            .dataset(key)
-            .map_err(|_| key_err(path, key, "missing; expected a dataset with this key"))?;
+        let ds = file.dataset(key).map_err(|_| key_err(path, key, "missing; expected a dataset with this key"))?;
         let shape: Vec<usize> = ds.shape().iter().map(|&d| d as usize).collect();
         let k = kind(ds.dtype());
         if float && !matches!(k, Kind::F32 | Kind::F64) {
@@ -74,13 +65,7 @@ impl Column {
             [n, w] => (*n, *w),
             other => return Err(key_err(path, key, format!("has shape {other:?}; expected (rows,) or (rows, width)"))),
         };
-        Ok(Column {
-            ds,
-            key: key.to_string(),
-            kind: k,
-            rows,
-            width,
-        })
+        Ok(Column { ds, key: key.to_string(), kind: k, rows, width })
     }
 
     pub(super) fn floats(&self, path: &Path, start: usize, end: usize) -> Result<Vec<f32>> {
@@ -135,10 +120,7 @@ impl D4rlSource {
         let terminals = Column::open(&file, path, "terminals", false)?;
         let timeouts = Column::open(&file, path, "timeouts", false)?;
         let n = obs.rows;
-        for c in [Some(&action), Some(&reward), next_obs.as_ref(), Some(&terminals), Some(&timeouts)]
-            .into_iter()
-            .flatten()
-        {
+        for c in [Some(&action), Some(&reward), next_obs.as_ref(), Some(&terminals), Some(&timeouts)].into_iter().flatten() {
             if c.rows != n {
                 return Err(key_err(path, &c.key, format!("has {} rows; expected {n} like `observations`", c.rows)));
             }
@@ -148,11 +130,18 @@ impl D4rlSource {
         }
         if let Some(no) = &next_obs {
             if no.width != obs.width {
-                return Err(key_err(path, "next_observations", format!("width {} differs from `observations` width {}; expected equal widths", no.width, obs.width)));
+                return Err(key_err(
+                    path,
+                    "next_observations",
+                    format!("width {} differs from `observations` width {}; expected equal widths", no.width, obs.width),
+                ));
             }
         }
         if n == 0 {
-            return Err(Error::Dataset { path: path.to_path_buf(), message: "the dataset is empty; expected at least one transition".into() });
+            return Err(Error::Dataset {
+                path: path.to_path_buf(),
+                message: "the dataset is empty; expected at least one transition".into(),
+            });
         }
         let terminal = terminals.bools(path)?;
         let timeout = timeouts.bools(path)?;
@@ -215,15 +204,13 @@ fn data_dir(root: &Path) -> PathBuf {
 pub(super) fn minari_meta(root: &Path) -> Result<MinariMeta> {
     let path = data_dir(root).join("metadata.json");
     let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
-    let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| Error::Dataset {
-        path: path.clone(),
-        message: format!("not valid JSON: {e}"),
-    })?;
+    let v: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| Error::Dataset { path: path.clone(), message: format!("not valid JSON: {e}") })?;
     // env_spec is itself a JSON document (a string) in Minari's metadata
     let env = match &v["env_spec"] {
-        serde_json::Value::String(s) => serde_json::from_str::<serde_json::Value>(s)
-            .ok()
-            .and_then(|spec| spec["id"].as_str().map(str::to_string)),
+        serde_json::Value::String(s) => {
+            serde_json::from_str::<serde_json::Value>(s).ok().and_then(|spec| spec["id"].as_str().map(str::to_string))
+        }
         serde_json::Value::Object(o) => o.get("id").and_then(|x| x.as_str()).map(str::to_string),
         _ => None,
     };
@@ -243,37 +230,26 @@ pub(super) fn minari_meta(root: &Path) -> Result<MinariMeta> {
 }
 
 /// Converts a Minari folder; returns (rows, 0, episodes, obs_dim, act_dim).
-pub(super) fn convert_minari(
-    root: &Path,
-    output: &Path,
-    meta: &DatasetMeta,
-    opts: WriteOptions,
-) -> Result<(u64, u64, u64, usize, usize)> {
+pub(super) fn convert_minari(root: &Path, output: &Path, meta: &DatasetMeta, opts: WriteOptions) -> Result<(u64, u64, u64, usize, usize)> {
     let path = data_dir(root).join("main_data.hdf5");
     let file = Hdf5File::open(&path).map_err(|e| h5_err(&path, e))?;
     let root_group = file.root_group().map_err(|e| h5_err(&path, e))?;
     let (groups, _) = root_group.member_names().map_err(|e| h5_err(&path, e))?;
-    let mut ids: Vec<(u64, String)> = groups
-        .iter()
-        .filter_map(|g| g.strip_prefix("episode_").and_then(|i| i.parse().ok()).map(|i| (i, g.clone())))
-        .collect();
+    let mut ids: Vec<(u64, String)> =
+        groups.iter().filter_map(|g| g.strip_prefix("episode_").and_then(|i| i.parse().ok()).map(|i| (i, g.clone()))).collect();
     ids.sort();
     if ids.is_empty() {
-        return Err(Error::Dataset {
-            path,
-            message: "no `episode_{id}` groups; expected a Minari main_data.hdf5".into(),
-        });
+        return Err(Error::Dataset { path, message: "no `episode_{id}` groups; expected a Minari main_data.hdf5".into() });
     }
     let mut writer: Option<TransitionWriter> = None;
     let mut rows = 0u64;
     let mut dims = (0, 0);
     for (id, g) in &ids {
         let key = |k: &str| format!("{g}/{k}");
-        let obs = Column::open(&file, &path, &key("observations"), true)
-            .map_err(|e| match file.group(&key("observations")) {
-                Ok(_) => key_err(&path, &key("observations"), "is a group (a dict observation space); expected one array"),
-                Err(_) => e,
-            })?;
+        let obs = Column::open(&file, &path, &key("observations"), true).map_err(|e| match file.group(&key("observations")) {
+            Ok(_) => key_err(&path, &key("observations"), "is a group (a dict observation space); expected one array"),
+            Err(_) => e,
+        })?;
         let act = Column::open(&file, &path, &key("actions"), true)?;
         let rew = Column::open(&file, &path, &key("rewards"), true)?;
         let term = Column::open(&file, &path, &key("terminations"), false)?;
@@ -291,7 +267,11 @@ pub(super) fn convert_minari(
             dims = (obs.width, act.width);
             writer = Some(TransitionWriter::create(output, meta, obs.width, act.width, opts)?);
         } else if (obs.width, act.width) != dims {
-            return Err(key_err(&path, &obs.key, format!("widths obs {} / act {} differ from the first episode's {} / {}", obs.width, act.width, dims.0, dims.1)));
+            return Err(key_err(
+                &path,
+                &obs.key,
+                format!("widths obs {} / act {} differ from the first episode's {} / {}", obs.width, act.width, dims.0, dims.1),
+            ));
         }
         let o = obs.floats(&path, 0, n + 1)?;
         let a = act.floats(&path, 0, n)?;
@@ -301,7 +281,16 @@ pub(super) fn convert_minari(
         let od = obs.width;
         let mut t = Transitions::with_capacity(od, act.width, n);
         for i in 0..n {
-            t.push_dataset_row(&o[i * od..(i + 1) * od], &a[i * act.width..(i + 1) * act.width], r[i], &o[(i + 1) * od..(i + 2) * od], te[i], tr[i], *id, i as u32);
+            t.push_dataset_row(
+                &o[i * od..(i + 1) * od],
+                &a[i * act.width..(i + 1) * act.width],
+                r[i],
+                &o[(i + 1) * od..(i + 2) * od],
+                te[i],
+                tr[i],
+                *id,
+                i as u32,
+            );
         }
         for (k, p) in t.parent.iter_mut().enumerate() {
             *p = rows + k as u64;

@@ -28,9 +28,9 @@ use std::fs::File;
 use std::io::Read;
 use std::path::{Path, PathBuf};
 
-use crate::error::{Error, Result};
 use crate::data::io::{Codec, TransitionWriter, WriteOptions};
 use crate::data::schema::{DatasetMeta, Transitions};
+use crate::error::{Error, Result};
 
 /// Input formats.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
@@ -79,13 +79,7 @@ pub struct ConvertOptions {
 
 impl Default for ConvertOptions {
     fn default() -> Self {
-        ConvertOptions {
-            format: None,
-            env: None,
-            row_group_rows: 128 * 1024,
-            codec: Codec::Zstd,
-            chunk_rows: 64 * 1024,
-        }
+        ConvertOptions { format: None, env: None, row_group_rows: 128 * 1024, codec: Codec::Zstd, chunk_rows: 64 * 1024 }
     }
 }
 
@@ -105,19 +99,11 @@ pub struct ConvertReport {
 }
 
 fn key_err(path: &Path, key: &str, message: impl Into<String>) -> Error {
-    Error::Key {
-        path: path.to_path_buf(),
-        key: key.to_string(),
-        message: message.into(),
-    }
+    Error::Key { path: path.to_path_buf(), key: key.to_string(), message: message.into() }
 }
 
 fn col_err(path: &Path, column: &str, message: impl Into<String>) -> Error {
-    Error::Column {
-        path: path.to_path_buf(),
-        column: column.to_string(),
-        message: message.into(),
-    }
+    Error::Column { path: path.to_path_buf(), column: column.to_string(), message: message.into() }
 }
 
 /// Detects the format of `input` from its layout, magic bytes and extension.
@@ -132,14 +118,9 @@ pub fn detect_format(input: &Path) -> Result<Format> {
         });
     }
     let mut magic = [0u8; 8];
-    let n = File::open(input)
-        .and_then(|mut f| f.read(&mut magic))
-        .map_err(|e| Error::io(input, e))?;
+    let n = File::open(input).and_then(|mut f| f.read(&mut magic)).map_err(|e| Error::io(input, e))?;
     let magic = &magic[..n];
-    let ext = input
-        .extension()
-        .map(|e| e.to_string_lossy().to_lowercase())
-        .unwrap_or_default();
+    let ext = input.extension().map(|e| e.to_string_lossy().to_lowercase()).unwrap_or_default();
     if magic.starts_with(b"\x89HDF\r\n\x1a\n") {
         return Ok(Format::D4rl);
     }
@@ -155,14 +136,8 @@ pub fn detect_format(input: &Path) -> Result<Format> {
             path: input.to_path_buf(),
             message: "not an HDF5 file (bad signature); expected an HDF5 file written by h5py".into(),
         }),
-        "npz" => Err(Error::Dataset {
-            path: input.to_path_buf(),
-            message: "not a NumPy .npz archive (bad signature)".into(),
-        }),
-        "parquet" => Err(Error::Dataset {
-            path: input.to_path_buf(),
-            message: "not a Parquet file (bad signature)".into(),
-        }),
+        "npz" => Err(Error::Dataset { path: input.to_path_buf(), message: "not a NumPy .npz archive (bad signature)".into() }),
+        "parquet" => Err(Error::Dataset { path: input.to_path_buf(), message: "not a Parquet file (bad signature)".into() }),
         _ => Err(Error::Dataset {
             path: input.to_path_buf(),
             message: "cannot tell the format; pass --format d4rl|minari|npz|csv|parquet-flat".into(),
@@ -201,12 +176,7 @@ fn check_finite(path: &Path, key: &str, values: &[f32], width: usize, row0: usiz
 }
 
 /// Streams `src` into `w`, deriving `s'` and splitting episodes.
-fn assemble(
-    path: &Path,
-    src: &mut dyn RowSource,
-    w: &mut TransitionWriter,
-    chunk_rows: usize,
-) -> Result<(u64, u64, u64)> {
+fn assemble(path: &Path, src: &mut dyn RowSource, w: &mut TransitionWriter, chunk_rows: usize) -> Result<(u64, u64, u64)> {
     let n = src.rows();
     let (od, ad) = (src.obs_dim(), src.act_dim());
     let derive = !src.has_next_obs();
@@ -314,19 +284,12 @@ fn convert_inner(input: &Path, output: &Path, opts: &ConvertOptions) -> Result<C
     };
     let mut meta = DatasetMeta {
         env: opts.env.clone().unwrap_or_default(),
-        dataset: input
-            .file_stem()
-            .map(|s| s.to_string_lossy().into_owned())
-            .unwrap_or_default(),
+        dataset: input.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default(),
         behavior: String::new(),
         ..Default::default()
     };
     meta.extra.insert("uada.source_format".into(), format!("{format:?}").to_lowercase());
-    let write_opts = WriteOptions {
-        provenance: false,
-        codec: opts.codec,
-        row_group_rows: opts.row_group_rows,
-    };
+    let write_opts = WriteOptions { provenance: false, codec: opts.codec, row_group_rows: opts.row_group_rows };
     if format != Format::Minari {
         meta.fill_d4rl_reference();
     }

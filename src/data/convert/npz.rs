@@ -23,24 +23,18 @@ fn parse_npy(path: &Path, key: &str, bytes: Vec<u8>) -> Result<Npy> {
         }
         (u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize, 12)
     };
-    let header = std::str::from_utf8(bytes.get(hstart..hstart + hlen).ok_or_else(|| bad("short header"))?)
-        .map_err(|_| bad("header is not text"))?;
+    let header =
+        std::str::from_utf8(bytes.get(hstart..hstart + hlen).ok_or_else(|| bad("short header"))?).map_err(|_| bad("header is not text"))?;
     let field = |name: &str| -> Option<&str> {
         let i = header.find(&format!("'{name}'"))?;
         Some(header[i + name.len() + 2..].trim_start().trim_start_matches(':').trim_start())
     };
-    let descr = field("descr")
-        .and_then(|s| s.strip_prefix('\''))
-        .and_then(|s| s.split('\'').next())
-        .ok_or_else(|| bad("no descr"))?
-        .to_string();
+    let descr =
+        field("descr").and_then(|s| s.strip_prefix('\'')).and_then(|s| s.split('\'').next()).ok_or_else(|| bad("no descr"))?.to_string();
     if field("fortran_order").is_some_and(|s| s.starts_with("True")) {
         return Err(bad("Fortran-ordered arrays are not supported; save with C order"));
     }
-    let shape_txt = field("shape")
-        .and_then(|s| s.strip_prefix('('))
-        .and_then(|s| s.split(')').next())
-        .ok_or_else(|| bad("no shape"))?;
+    let shape_txt = field("shape").and_then(|s| s.strip_prefix('(')).and_then(|s| s.split(')').next()).ok_or_else(|| bad("no shape"))?;
     let shape: Vec<usize> = shape_txt
         .split(',')
         .map(str::trim)
@@ -74,10 +68,9 @@ impl Npy {
         let (a, b) = (start * w, end * w);
         let v: Vec<f32> = match self.descr.as_str() {
             "<f4" | "=f4" => self.data[a * 4..b * 4].chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect(),
-            "<f8" | "=f8" => self.data[a * 8..b * 8]
-                .chunks_exact(8)
-                .map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes")) as f32)
-                .collect(),
+            "<f8" | "=f8" => {
+                self.data[a * 8..b * 8].chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes")) as f32).collect()
+            }
             other => return Err(key_err(path, key, format!("dtype {other:?}; expected float32 or float64 (little-endian)"))),
         };
         check_finite(path, key, &v, w, start)?;
@@ -88,9 +81,7 @@ impl Npy {
         let n = self.shape.iter().product::<usize>();
         match self.descr.trim_start_matches(['<', '|', '=']).as_bytes().first() {
             Some(b'b' | b'i' | b'u') => Ok((0..n).map(|i| self.data[i * size..(i + 1) * size].iter().any(|&x| x != 0)).collect()),
-            Some(b'f') => Ok((0..n)
-                .map(|i| self.data[i * size..(i + 1) * size].iter().any(|&x| x != 0 && x != 0x80))
-                .collect()),
+            Some(b'f') => Ok((0..n).map(|i| self.data[i * size..(i + 1) * size].iter().any(|&x| x != 0 && x != 0x80)).collect()),
             _ => Err(key_err(path, key, format!("dtype {:?}; expected booleans", self.descr))),
         }
     }
@@ -109,16 +100,12 @@ pub(super) struct NpzSource {
 impl NpzSource {
     pub(super) fn open(path: &Path) -> Result<Self> {
         let file = File::open(path).map_err(|e| Error::io(path, e))?;
-        let mut zip = zip::ZipArchive::new(file).map_err(|e| Error::Dataset {
-            path: path.to_path_buf(),
-            message: format!("not a readable .npz archive: {e}"),
-        })?;
+        let mut zip = zip::ZipArchive::new(file)
+            .map_err(|e| Error::Dataset { path: path.to_path_buf(), message: format!("not a readable .npz archive: {e}") })?;
         let mut arrays: BTreeMap<String, Npy> = BTreeMap::new();
         for i in 0..zip.len() {
-            let mut entry = zip.by_index(i).map_err(|e| Error::Dataset {
-                path: path.to_path_buf(),
-                message: format!("corrupt .npz archive: {e}"),
-            })?;
+            let mut entry =
+                zip.by_index(i).map_err(|e| Error::Dataset { path: path.to_path_buf(), message: format!("corrupt .npz archive: {e}") })?;
             let name = entry.name().trim_end_matches(".npy").to_string();
             if !["observations", "next_observations", "actions", "rewards", "terminals", "timeouts"].contains(&name.as_str()) {
                 continue;
@@ -135,7 +122,13 @@ impl NpzSource {
         let timeouts = take("timeouts")?;
         let next_obs = arrays.remove("next_observations");
         let n = obs.rows();
-        for (k, a) in [("actions", Some(&action)), ("rewards", Some(&reward)), ("terminals", Some(&terminals)), ("timeouts", Some(&timeouts)), ("next_observations", next_obs.as_ref())] {
+        for (k, a) in [
+            ("actions", Some(&action)),
+            ("rewards", Some(&reward)),
+            ("terminals", Some(&terminals)),
+            ("timeouts", Some(&timeouts)),
+            ("next_observations", next_obs.as_ref()),
+        ] {
             if let Some(a) = a {
                 if a.rows() != n {
                     return Err(key_err(path, k, format!("has {} rows; expected {n} like `observations`", a.rows())));
@@ -149,11 +142,18 @@ impl NpzSource {
         }
         if let Some(no) = &next_obs {
             if no.width() != obs.width() {
-                return Err(key_err(path, "next_observations", format!("width {} differs from `observations` width {}; expected equal widths", no.width(), obs.width())));
+                return Err(key_err(
+                    path,
+                    "next_observations",
+                    format!("width {} differs from `observations` width {}; expected equal widths", no.width(), obs.width()),
+                ));
             }
         }
         if n == 0 {
-            return Err(Error::Dataset { path: path.to_path_buf(), message: "the dataset is empty; expected at least one transition".into() });
+            return Err(Error::Dataset {
+                path: path.to_path_buf(),
+                message: "the dataset is empty; expected at least one transition".into(),
+            });
         }
         let terminal = terminals.bools(path, "terminals")?;
         let timeout = timeouts.bools(path, "timeouts")?;

@@ -10,19 +10,17 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use arrow::array::{
-    Array, ArrayRef, BooleanArray, DictionaryArray, FixedSizeListArray, Float32Array,
-    RecordBatch, StringArray, UInt32Array, UInt64Array, UInt8Array,
+    Array, ArrayRef, BooleanArray, DictionaryArray, FixedSizeListArray, Float32Array, RecordBatch, StringArray, UInt32Array, UInt64Array,
+    UInt8Array,
 };
-use arrow::datatypes::{
-    DataType, Field, SchemaRef, UInt8Type,
-};
+use arrow::datatypes::{DataType, Field, SchemaRef, UInt8Type};
 use parquet::arrow::ArrowWriter;
 use parquet::basic::{Compression, ZstdLevel};
 use parquet::file::metadata::KeyValue;
 use parquet::file::properties::WriterProperties;
 
-use crate::error::{Error, Result};
 use crate::data::schema::{self, DatasetMeta, Origin, Transitions};
+use crate::error::{Error, Result};
 
 /// Parquet compression codec for written files.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Deserialize)]
@@ -46,11 +44,7 @@ pub struct WriteOptions {
 
 impl Default for WriteOptions {
     fn default() -> Self {
-        WriteOptions {
-            provenance: false,
-            codec: Codec::Zstd,
-            row_group_rows: 128 * 1024,
-        }
+        WriteOptions { provenance: false, codec: Codec::Zstd, row_group_rows: 128 * 1024 }
     }
 }
 
@@ -66,16 +60,9 @@ impl TempPath {
     /// Reserves a hidden temporary name beside `target`.
     pub fn new(target: impl AsRef<Path>) -> Self {
         let target = target.as_ref().to_path_buf();
-        let name = target
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_else(|| "out".into());
+        let name = target.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "out".into());
         let tmp = target.with_file_name(format!(".{name}.tmp-{}", std::process::id()));
-        TempPath {
-            tmp,
-            target,
-            committed: false,
-        }
+        TempPath { tmp, target, committed: false }
     }
     /// The temporary path to write to.
     pub fn path(&self) -> &Path {
@@ -135,13 +122,7 @@ pub struct TransitionWriter {
 
 impl TransitionWriter {
     /// Starts writing a table of the given widths to (a temporary name beside) `path`.
-    pub fn create(
-        path: impl AsRef<Path>,
-        meta: &DatasetMeta,
-        obs_dim: usize,
-        act_dim: usize,
-        opts: WriteOptions,
-    ) -> Result<Self> {
+    pub fn create(path: impl AsRef<Path>, meta: &DatasetMeta, obs_dim: usize, act_dim: usize, opts: WriteOptions) -> Result<Self> {
         let tmp = TempPath::new(path.as_ref());
         let kv = meta.to_key_values(obs_dim, act_dim);
         let schema = Arc::new(
@@ -158,7 +139,10 @@ impl TransitionWriter {
         // the first megabyte and costs a gather on every read.
         let mut props = WriterProperties::builder();
         for name in [schema::OBS, schema::ACTION, schema::NEXT_OBS] {
-            props = props.set_column_dictionary_enabled(parquet::schema::types::ColumnPath::from(vec![name.to_string(), "list".into(), "item".into()]), false);
+            props = props.set_column_dictionary_enabled(
+                parquet::schema::types::ColumnPath::from(vec![name.to_string(), "list".into(), "item".into()]),
+                false,
+            );
         }
         for name in [schema::REWARD, schema::UNCERTAINTY, schema::EPSILON] {
             props = props.set_column_dictionary_enabled(parquet::schema::types::ColumnPath::from(name), false);
@@ -166,26 +150,12 @@ impl TransitionWriter {
         let props = props
             .set_compression(compression)
             .set_max_row_group_row_count(Some(opts.row_group_rows.max(1)))
-            .set_key_value_metadata(Some(
-                kv.into_iter().map(|(k, v)| KeyValue::new(k, v)).collect(),
-            ))
+            .set_key_value_metadata(Some(kv.into_iter().map(|(k, v)| KeyValue::new(k, v)).collect()))
             .build();
         let file = File::create(tmp.path()).map_err(|e| Error::io(tmp.target(), e))?;
-        let writer = ArrowWriter::try_new(file, schema.clone(), Some(props)).map_err(|e| {
-            Error::Parquet {
-                path: tmp.target().to_path_buf(),
-                message: e.to_string(),
-            }
-        })?;
-        Ok(TransitionWriter {
-            tmp,
-            writer: Some(writer),
-            schema,
-            opts,
-            obs_dim,
-            act_dim,
-            rows: 0,
-        })
+        let writer = ArrowWriter::try_new(file, schema.clone(), Some(props))
+            .map_err(|e| Error::Parquet { path: tmp.target().to_path_buf(), message: e.to_string() })?;
+        Ok(TransitionWriter { tmp, writer: Some(writer), schema, opts, obs_dim, act_dim, rows: 0 })
     }
 
     /// Rows written so far.
@@ -214,10 +184,7 @@ impl TransitionWriter {
             .as_mut()
             .expect("writer open until finish")
             .write(&batch)
-            .map_err(|e| Error::Parquet {
-                path: target,
-                message: e.to_string(),
-            })?;
+            .map_err(|e| Error::Parquet { path: target, message: e.to_string() })?;
         self.rows += t.len() as u64;
         Ok(())
     }
@@ -225,10 +192,7 @@ impl TransitionWriter {
     /// Closes the file, syncs it and renames it into place.
     pub fn finish(mut self) -> Result<u64> {
         let writer = self.writer.take().expect("writer open until finish");
-        writer.close().map_err(|e| Error::Parquet {
-            path: self.tmp.target().to_path_buf(),
-            message: e.to_string(),
-        })?;
+        writer.close().map_err(|e| Error::Parquet { path: self.tmp.target().to_path_buf(), message: e.to_string() })?;
         let rows = self.rows;
         let TransitionWriter { tmp, .. } = self;
         tmp.commit()?;
@@ -245,7 +209,12 @@ pub fn to_record_batch(t: &Transitions, schema: &SchemaRef, provenance: bool) ->
 /// building it when `reuse` offers an array of the schema's type and `t`'s
 /// length: the Python package hands an input's unchanged columns (action,
 /// reward, `s'`, flags) back to pyarrow this way, without copying them.
-pub fn to_record_batch_reusing(t: &Transitions, schema: &SchemaRef, provenance: bool, reuse: &dyn Fn(&str) -> Option<ArrayRef>) -> RecordBatch {
+pub fn to_record_batch_reusing(
+    t: &Transitions,
+    schema: &SchemaRef,
+    provenance: bool,
+    reuse: &dyn Fn(&str) -> Option<ArrayRef>,
+) -> RecordBatch {
     let list = |values: &[f32], w: usize| -> ArrayRef {
         Arc::new(FixedSizeListArray::new(
             Arc::new(Field::new("item", DataType::Float32, false)),
@@ -312,12 +281,7 @@ fn as_type(a: ArrayRef, want: &DataType) -> Option<ArrayRef> {
 }
 
 /// Writes a whole table in one call.
-pub fn write_transitions(
-    path: impl AsRef<Path>,
-    t: &Transitions,
-    meta: &DatasetMeta,
-    opts: WriteOptions,
-) -> Result<u64> {
+pub fn write_transitions(path: impl AsRef<Path>, t: &Transitions, meta: &DatasetMeta, opts: WriteOptions) -> Result<u64> {
     let mut w = TransitionWriter::create(path, meta, t.obs_dim, t.act_dim, opts)?;
     let chunk = opts.row_group_rows.max(1);
     let mut start = 0;

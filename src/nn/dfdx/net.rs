@@ -3,7 +3,7 @@
 
 use dfdx::prelude::*;
 
-use super::tensors::{Mat, Vect, Graph, GradientSet};
+use super::tensors::{GradientSet, Graph, Mat, Vect};
 use crate::nn::mlp::Mlp;
 use crate::nn::spec::{Activation, Pass, Vjp};
 
@@ -57,9 +57,7 @@ impl Mlp {
 
     /// Forward pass on a graph value (records backward ops).
     pub fn forward_graph(&self, x: Graph, pass: Pass<'_>) -> Graph {
-        Graph {
-            t: self.forward_t(x.t, pass),
-        }
+        Graph { t: self.forward_t(x.t, pass) }
     }
 
     /// [`Mlp::vjp`] on dfdx's tape (the reference path).
@@ -79,17 +77,18 @@ impl Mlp {
             param_grads.push(grads.get(w).as_vec());
             param_grads.push(grads.get(b).as_vec());
         }
-        Vjp {
-            out,
-            param_grads,
-            input_grad: grads.get(&x).as_vec(),
-        }
+        Vjp { out, param_grads, input_grad: grads.get(&x).as_vec() }
     }
 
     /// The dfdx tensors of the current parameters.
     pub(crate) fn tensors(&self) -> &(Vec<Mat>, Vec<Vect>) {
         self.dfdx.tensors.get_or_init(|| {
-            let ws = self.host_w.iter().zip(&self.host_b).map(|(w, b)| self.dfdx.dev.tensor_from_vec(w.clone(), (b.len(), w.len() / b.len().max(1)))).collect();
+            let ws = self
+                .host_w
+                .iter()
+                .zip(&self.host_b)
+                .map(|(w, b)| self.dfdx.dev.tensor_from_vec(w.clone(), (b.len(), w.len() / b.len().max(1))))
+                .collect();
             let bs = self.host_b.iter().map(|b| self.dfdx.dev.tensor_from_vec(b.clone(), (b.len(),))).collect();
             (ws, bs)
         })

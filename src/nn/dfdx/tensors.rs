@@ -33,7 +33,6 @@ pub struct GradientSet {
     pub(crate) grads: Grads,
 }
 
-
 impl Graph {
     /// Values currently held.
     pub fn values(&self) -> Vec<f32> {
@@ -48,16 +47,12 @@ impl Graph {
     /// A second handle to the same value whose later ops go on a new tape;
     /// combine the two branches again with [`Graph::add`].
     pub fn branch(&self) -> Graph {
-        Graph {
-            t: self.t.with_empty_tape(),
-        }
+        Graph { t: self.t.with_empty_tape() }
     }
 
     /// Columns `[self | other]`.
     pub fn concat(self, other: Graph) -> Graph {
-        Graph {
-            t: (self.t, other.t).concat_along(Axis::<1>),
-        }
+        Graph { t: (self.t, other.t).concat_along(Axis::<1>) }
     }
 
     /// Weighted mean of squared error against constant targets:
@@ -75,9 +70,7 @@ impl Graph {
             }
             None => sq,
         };
-        Graph {
-            t: sq.mean::<(), _>().broadcast_like::<_, Axes2<0, 1>>(&(1usize, 1usize)),
-        }
+        Graph { t: sq.mean::<(), _>().broadcast_like::<_, Axes2<0, 1>>(&(1usize, 1usize)) }
     }
 
     /// `Σ_i w_i x_i / n_elements` with per-row weights (plain mean when `None`).
@@ -91,9 +84,7 @@ impl Graph {
             }
             None => self.t,
         };
-        Graph {
-            t: x.mean::<(), _>().broadcast_like::<_, Axes2<0, 1>>(&(1usize, 1usize)),
-        }
+        Graph { t: x.mean::<(), _>().broadcast_like::<_, Axes2<0, 1>>(&(1usize, 1usize)) }
     }
 
     /// Multiplies by a constant.
@@ -101,16 +92,9 @@ impl Graph {
         Graph { t: self.t * k }
     }
 
-    /// Sum of two scalars (or equal-shaped values), merging their tapes.
-    pub fn add(self, other: Graph) -> Graph {
-        Graph { t: self.t + other.t }
-    }
-
     /// Runs backward from a scalar graph value.
     pub fn backward(self) -> GradientSet {
-        GradientSet {
-            grads: self.t.sum::<(), _>().backward(),
-        }
+        GradientSet { grads: self.t.sum::<(), _>().backward() }
     }
 }
 
@@ -130,3 +114,11 @@ pub fn matmul_gflops(m: usize, k: usize, n: usize, reps: usize) -> f64 {
     2.0 * (m * k * n) as f64 * reps.max(1) as f64 / secs / 1e9
 }
 
+/// Sum of two scalars (or equal-shaped values), merging their tapes.
+impl std::ops::Add for Graph {
+    type Output = Graph;
+
+    fn add(self, other: Graph) -> Graph {
+        Graph { t: self.t + other.t }
+    }
+}

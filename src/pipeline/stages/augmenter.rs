@@ -20,7 +20,13 @@ use crate::pipeline::shared::{SharedStore, SnapshotSlot};
 /// Publishes the λ in force and counts each new record's step length
 /// `‖T(s) − s‖` in normalised state units (before the block goes on, so a
 /// checkpoint barrier behind it finds it counted).
-fn record(ctl: &Control, augmenter: &Augmenter, snap: &crate::learner::CriticSnapshot, src: &crate::data::schema::Transitions, out: &crate::data::schema::Transitions) {
+fn record(
+    ctl: &Control,
+    augmenter: &Augmenter,
+    snap: &crate::learner::CriticSnapshot,
+    src: &crate::data::schema::Transitions,
+    out: &crate::data::schema::Transitions,
+) {
     ctl.set_effective_lambda(augmenter.effective_lambda());
     if out.is_empty() {
         return;

@@ -15,8 +15,8 @@ use crossbeam_channel::{Receiver, Sender};
 use crate::data::schema::DatasetMeta;
 use crate::eval;
 use crate::pipeline::control::{Control, Stage, StageResult};
-use crate::pipeline::messages::{EvalMsg, MetricEvent};
 use crate::pipeline::messages::EvalPoint;
+use crate::pipeline::messages::{EvalMsg, MetricEvent};
 
 /// Scores each actor the learner sends in the environment.
 pub struct Evaluator {
@@ -55,12 +55,8 @@ impl Stage for Evaluator {
             if let Some(s) = r.normalized_score {
                 ctl.set_score(s);
             }
-            let point = EvalPoint {
-                step: req.step,
-                mean_return: r.mean_return,
-                std_return: r.std_return,
-                normalized_score: r.normalized_score,
-            };
+            let point =
+                EvalPoint { step: req.step, mean_return: r.mean_return, std_return: r.std_return, normalized_score: r.normalized_score };
             ctl.send(&self.metric_tx, MetricEvent::Eval(point))?;
         }
         Ok(())

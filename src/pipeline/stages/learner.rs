@@ -58,9 +58,9 @@ pub struct LearnerReport {
     pub interrupted: bool,
 }
 
-/// Trains the agent and drives snapshots, ticks, evaluations and
-/// checkpoints.
-pub struct LearnerStage {
+/// What the learner stage is told before it starts: its `[learner]`
+/// table, the run's shapes and seed, its cadences and its checkpointing.
+pub struct LearnerSetup {
     pub cfg: crate::learner::Config,
     pub act_dim: usize,
     pub max_action: f32,
@@ -82,6 +82,12 @@ pub struct LearnerStage {
     pub save_extra: Vec<(&'static str, String)>,
     pub cx: CheckpointCtx,
     pub restore: Option<LearnerRestore>,
+}
+
+/// Trains the agent and drives snapshots, ticks, evaluations and
+/// checkpoints.
+pub struct LearnerStage {
+    pub setup: LearnerSetup,
     pub norm_rx: Receiver<Normalizer>,
     pub batch_rx: Receiver<Batch>,
     pub want_tx: Sender<()>,
@@ -105,22 +111,22 @@ impl Stage for LearnerStage {
     type Output = LearnerReport;
 
     fn run(mut self, ctl: &Control) -> StageResult<LearnerReport> {
-        let pool = stage_pool(Self::NAME, "learner", self.threads)?;
+        let pool = stage_pool(Self::NAME, "learner", self.setup.threads)?;
         let Some(norm) = ctl.recv(&self.norm_rx)? else {
             return Err(Halt::Stopped);
         };
         let od = norm.mean.len();
-        let lc = self.cfg.clone();
-        let mut agent = Agent::new(&lc, od, self.act_dim, self.max_action, self.seed);
+        let lc = self.setup.cfg.clone();
+        let mut agent = Agent::new(&lc, od, self.setup.act_dim, self.setup.max_action, self.setup.seed);
         let mut win = Window { sums: (0.0, 0.0, 0, 0.0), extra: Vec::new(), last: Instant::now() };
         let mut version = 0u64;
         let mut first_step = 1u64;
         let (mut learner_s0, mut wait_s0) = (0.0, 0.0);
-        if let Some(r) = self.restore.take() {
+        if let Some(r) = self.setup.restore.take() {
             agent.restore_state(&r.agent, &r.dir.join("agent.safetensors"))?;
             if let Some(bytes) = r.snapshot {
                 let snap = CriticSnapshot::from_bytes(agent.snapshot(0, norm.clone()), &bytes, &r.dir.join("snapshot.safetensors"))?;
-                *self.cx.snapshot.lock() = Some(Arc::new(snap));
+                *self.setup.cx.snapshot.lock() = Some(Arc::new(snap));
             }
             first_step = r.step + 1;
             version = r.snapshot_version;
@@ -138,7 +144,7 @@ impl Stage for LearnerStage {
         let mut interrupted = false;
         for step in first_step..=lc.steps {
             let w0 = Instant::now();
-            if self.mode.on_request() {
+            if self.setup.mode.on_request() {
                 ctl.send(&self.want_tx, ())?;
             }
             let Some(mut b) = ctl.recv(&self.batch_rx)? else {
@@ -159,20 +165,20 @@ impl Stage for LearnerStage {
                 }
             }
             ctl.steps.store(step, Ordering::Relaxed);
-            let snapshot_now = self.mode.every_batch() || step % lc.snapshot_every == 0;
-            if self.augmenting && snapshot_now {
+            let snapshot_now = self.setup.mode.every_batch() || step % lc.snapshot_every == 0;
+            if self.setup.augmenting && snapshot_now {
                 version += 1;
                 let snap = Arc::new(pool.install(|| agent.snapshot(version, norm.clone())));
-                *self.cx.snapshot.lock() = Some(snap);
+                *self.setup.cx.snapshot.lock() = Some(snap);
                 ctl.snapshots.store(version, Ordering::Relaxed);
             }
-            if self.augmenting && self.mode.every_batch() {
+            if self.setup.augmenting && self.setup.mode.every_batch() {
                 let rows = b.source.take().expect("the sampler keeps the rows under the every-batch schedule");
                 let w0 = Instant::now();
                 ctl.send(&self.tick_tx, Tick::AugmentRows(rows))?;
                 ctl.recv(&self.ack_rx)?.ok_or(Halt::Stopped)?;
                 augment_wait += w0.elapsed();
-            } else if self.augmenting && version > 0 && step % self.augment_every == 0 {
+            } else if self.setup.augmenting && version > 0 && step % self.setup.augment_every == 0 {
                 self.tick(ctl)?;
             }
             if step % lc.log_every == 0 {
@@ -181,13 +187,13 @@ impl Stage for LearnerStage {
                 ctl.send(&self.metric_tx, MetricEvent::Train(line))?;
             }
             steps_done = step;
-            let time_up = self.max_seconds.is_some_and(|m| t0.elapsed().as_secs_f64() >= m);
-            if (self.eval_every > 0 && step % self.eval_every == 0) || step == lc.steps || time_up {
+            let time_up = self.setup.max_seconds.is_some_and(|m| t0.elapsed().as_secs_f64() >= m);
+            if (self.setup.eval_every > 0 && step % self.setup.eval_every == 0) || step == lc.steps || time_up {
                 let req = EvalRequest { step, policy: agent.policy(), normalizer: norm.clone() };
                 ctl.send(&self.eval_tx, EvalMsg::Eval(req))?;
             }
             interrupted = crate::pipeline::signal::interrupted() && step < lc.steps && !time_up;
-            let ck = self.checkpoint_every;
+            let ck = self.setup.checkpoint_every;
             if interrupted || (ck > 0 && step % ck == 0 && step < lc.steps && !time_up) {
                 let progress = LearnerProgress {
                     step,
@@ -197,7 +203,7 @@ impl Stage for LearnerStage {
                     learner_s: learner_s0 + t0.elapsed().as_secs_f64(),
                     wait_s: wait_s0 + wait.as_secs_f64(),
                 };
-                let dir = write_run_checkpoint(ctl, &self.cx, &self.tick_tx, &self.eval_tx, &agent, progress)?;
+                let dir = write_run_checkpoint(ctl, &self.setup.cx, &self.tick_tx, &self.eval_tx, &agent, progress)?;
                 if interrupted {
                     eprintln!("stopped by a signal after step {step}; checkpoint written to {}", dir.display());
                 }
@@ -208,7 +214,7 @@ impl Stage for LearnerStage {
         }
         let learner_s = learner_s0 + t0.elapsed().as_secs_f64();
         if !interrupted {
-            agent.save(&self.save_path, &lc, &norm, &self.save_extra)?;
+            agent.save(&self.setup.save_path, &lc, &norm, &self.setup.save_extra)?;
         }
         Ok(LearnerReport {
             steps: steps_done,
@@ -225,7 +231,7 @@ impl LearnerStage {
     /// is in the store; otherwise drops (and counts) the tick when the
     /// augmenter is still busy.
     fn tick(&self, ctl: &Control) -> StageResult<()> {
-        if self.mode.deterministic() {
+        if self.setup.mode.deterministic() {
             ctl.send(&self.tick_tx, Tick::Augment)?;
             ctl.recv(&self.ack_rx)?.ok_or(Halt::Stopped)?;
             return Ok(());

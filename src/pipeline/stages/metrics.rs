@@ -17,8 +17,8 @@ use crossbeam_channel::Receiver;
 use crate::data::io::TempPath;
 use crate::error::Error;
 use crate::pipeline::control::{Control, Stage, StageResult};
-use crate::pipeline::messages::MetricEvent;
 use crate::pipeline::messages::EvalPoint;
+use crate::pipeline::messages::MetricEvent;
 
 /// Writes `metrics.jsonl` and collects the evaluation points.
 pub struct MetricsSink {

@@ -72,8 +72,7 @@ impl Stage for StoreStage {
         let mut s = ReplayStore::new(originals, cap);
         if let Some(r) = &self.restore {
             let records = resume::read_tail(&self.run_dir, &r.parts, r.held, od, ad)?;
-            s.restore_augmented(&records, r.inserted, r.evicted)
-                .map_err(|message| Error::Checkpoint { path: r.dir.clone(), message })?;
+            s.restore_augmented(&records, r.inserted, r.evicted).map_err(|message| Error::Checkpoint { path: r.dir.clone(), message })?;
         }
         ctl.store_len.store(s.len() as u64, Ordering::Relaxed);
         *self.store.write() = Some(s);
@@ -123,9 +122,8 @@ impl StoreStage {
         loop {
             match ctl.recv(&self.src_rx)? {
                 Some(Some(block)) => {
-                    let o = originals.get_or_insert_with(|| {
-                        Transitions::with_capacity(block.obs_dim, block.act_dim, total.max(block.len()))
-                    });
+                    let o =
+                        originals.get_or_insert_with(|| Transitions::with_capacity(block.obs_dim, block.act_dim, total.max(block.len())));
                     o.extend(&block);
                     let _ = self.spare_tx.try_send(block);
                 }

@@ -1,8 +1,6 @@
 //! Every augmenter's rows, beside the references.
 
-use std::path::Path;
-
-use super::reference::{beside_reference, Beside};
+use super::reference::{Compare, Peers};
 use super::row::{row, time, BenchRow, Pools};
 use crate::augment::{AugmentParams, Augmenter, Method};
 use crate::data::schema::Transitions;
@@ -12,9 +10,15 @@ use crate::learner::{Learner, Td3Bc, Td3BcParams};
 use crate::replay::Normalizer;
 
 /// Every augmenter on a 256-row batch, 3×256 critics on Hopper-sized rows (17 + 6).
-pub(super) fn augmenter_rows(p: &Pools, quick: bool, data: &Transitions, ceiling: f64, reference: Option<&Path>, beside: &mut Vec<Beside>, rows: &mut Vec<BenchRow>) -> Result<Normalizer> {
+pub(super) fn augmenter_rows(
+    p: &Pools,
+    quick: bool,
+    data: &Transitions,
+    ceiling: f64,
+    peers: &mut Peers<'_>,
+    rows: &mut Vec<BenchRow>,
+) -> Result<Normalizer> {
     let (all_fast, all_dfdx) = (&p.all_fast, &p.all_dfdx);
-    let adjacent_rows = beside;
     let norm = Normalizer::fit(data);
     let params = Td3BcParams { hidden: vec![256, 256, 256], ..Td3BcParams::default() };
     let agent = Td3Bc::new(params.clone(), 17, 6, 1.0, 0);
@@ -38,11 +42,24 @@ pub(super) fn augmenter_rows(p: &Pools, quick: bool, data: &Transitions, ceiling
     ] {
         let mut a = Augmenter::new(AugmentParams { method, mc_samples: t_passes, ..AugmentParams::default() }, 4)?;
         pool.install(|| a.augment(&snap, &batch, &bids));
-        let reps = if quick { 3 } else if t_passes == 100 { 8 } else { 30 };
+        let reps = if quick {
+            3
+        } else if t_passes == 100 {
+            8
+        } else {
+            30
+        };
         let mut measure = || time(reps, || pool.install(|| a.augment(&snap, &batch, &bids)));
         let rate = match label {
-            "augment uada T=100" => beside_reference(reference, "uada:100", "uada_t100", "PyTorch", label, "transitions/s", Some(5.0), adjacent_rows, || 256.0 / measure()),
-            "augment uada T=10" => beside_reference(reference, "uada:10", "uada_t10", "PyTorch", label, "transitions/s", None, adjacent_rows, || 256.0 / measure()),
+            "augment uada T=100" => {
+                let c =
+                    Compare { part: "uada:100", key: "uada_t100", peer: "PyTorch", stage: label, unit: "transitions/s", target: Some(5.0) };
+                peers.beside(c, || 256.0 / measure())
+            }
+            "augment uada T=10" => {
+                let c = Compare { part: "uada:10", key: "uada_t10", peer: "PyTorch", stage: label, unit: "transitions/s", target: None };
+                peers.beside(c, || 256.0 / measure())
+            }
             _ => 256.0 / measure(),
         };
         let t = 256.0 / rate;

@@ -47,9 +47,9 @@ fn direct(python: &str, id: &str, k: usize, steps: usize) -> Result<f64> {
         .output()
         .map_err(|e| Error::Other(format!("running {python} for the direct Gymnasium baseline: {e}")))?;
     let text = String::from_utf8_lossy(&out.stdout);
-    text.trim().parse().map_err(|_| {
-        Error::Other(format!("the direct Gymnasium baseline failed: {}", String::from_utf8_lossy(&out.stderr).trim()))
-    })
+    text.trim()
+        .parse()
+        .map_err(|_| Error::Other(format!("the direct Gymnasium baseline failed: {}", String::from_utf8_lossy(&out.stderr).trim())))
 }
 
 fn bridged(python: &str, id: &str, k: usize, steps: usize) -> Result<f64> {

@@ -1,25 +1,39 @@
 //! Every learner's update rows, beside the references.
 
-use std::path::Path;
-
-use super::reference::{beside_reference, beside_rows, Beside};
+use super::reference::{beside_rows, Compare, Peers};
 use super::row::{row, time_blocks, BenchRow, Pools};
 use crate::learner::td3bc::{actor_spec, critic_spec};
 use crate::learner::{Learner, Td3Bc, Td3BcParams};
 use crate::nn::MaskRng;
 use crate::replay::{Batch, Normalizer, ReplayStore};
 
-pub(super) fn learner_rows(p: &Pools, quick: bool, store: &ReplayStore, norm: &Normalizer, ceilings: (f64, f64), reference: Option<&Path>, beside: Vec<Beside>, rows: &mut Vec<BenchRow>) {
-    let cpus = p.cpus;
-    let (all_fast, one_fast, one_dfdx) = (&p.all_fast, &p.one_fast, &p.one_dfdx);
-    let (ceiling, ceiling1) = ceilings;
-    let mut adjacent_rows = beside;
+pub(super) fn learner_rows(
+    p: &Pools,
+    quick: bool,
+    store: &ReplayStore,
+    norm: &Normalizer,
+    ceilings: (f64, f64),
+    mut peers: Peers<'_>,
+    rows: &mut Vec<BenchRow>,
+) {
     let batches: Vec<Batch> = (0..8)
         .map(|k| {
             let (s, _) = store.sample(256, &mut MaskRng::new(k), None);
             Batch::from_transitions(&s, norm)
         })
         .collect();
+    td3bc_rows(p, quick, &batches, ceilings, &mut peers, rows);
+    other_rows(p, quick, &batches, &mut peers, rows);
+    d3rlpy_rows(p, quick, &batches, &mut peers);
+    beside_rows(p.cpus, peers.done, rows);
+}
+
+/// TD3+BC on one thread (fast path and dfdx's ops) and on all threads
+/// beside PyTorch, with GFLOP/s against the same-run ceilings.
+fn td3bc_rows(p: &Pools, quick: bool, batches: &[Batch], ceilings: (f64, f64), peers: &mut Peers<'_>, rows: &mut Vec<BenchRow>) {
+    let cpus = p.cpus;
+    let (all_fast, one_fast, one_dfdx) = (&p.all_fast, &p.one_fast, &p.one_dfdx);
+    let (ceiling, ceiling1) = ceilings;
     let lparams = Td3BcParams::default();
     let cm = critic_spec(&lparams, 17, 6).macs_per_row() as f64;
     let am = actor_spec(&lparams, 17, 6, 1.0).macs_per_row() as f64;
@@ -27,9 +41,9 @@ pub(super) fn learner_rows(p: &Pools, quick: bool, store: &ReplayStore, norm: &N
     let mut td3bc_rates = Vec::new();
     let all_threads_label = format!("td3bc update, {cpus} threads (batch 256, 256-256)");
     for (label, pool) in [
-        ("td3bc update (batch 256, 256-256)", &one_fast),
-        ("td3bc update on dfdx ops (batch 256, 256-256)", &one_dfdx),
-        (all_threads_label.as_str(), &all_fast),
+        ("td3bc update (batch 256, 256-256)", one_fast),
+        ("td3bc update on dfdx ops (batch 256, 256-256)", one_dfdx),
+        (all_threads_label.as_str(), all_fast),
     ] {
         let mut learner = Td3Bc::new(lparams.clone(), 17, 6, 1.0, 0);
         pool.install(|| learner.update(&batches[0]));
@@ -42,14 +56,15 @@ pub(super) fn learner_rows(p: &Pools, quick: bool, store: &ReplayStore, norm: &N
                 pool.install(|| learner.update(&batches[k % batches.len()]))
             })
         };
-        let t = if std::ptr::eq(pool, &all_fast) {
-            1.0 / beside_reference(reference, "td3bc", "td3bc", "PyTorch", "td3bc update", "updates/s", Some(2.0), &mut adjacent_rows, || 1.0 / measure())
+        let t = if std::ptr::eq(pool, all_fast) {
+            let c = Compare { part: "td3bc", key: "td3bc", peer: "PyTorch", stage: "td3bc update", unit: "updates/s", target: Some(2.0) };
+            1.0 / peers.beside(c, || 1.0 / measure())
         } else {
             measure()
         };
         let mut r = row(label, 1.0 / t, "updates/s");
         r.gflops = Some(flops / t / 1e9);
-        if std::ptr::eq(pool, &all_fast) {
+        if std::ptr::eq(pool, all_fast) {
             r.of_ceiling = Some(flops / t / 1e9 / ceiling);
             r.note = format!("of the {cpus}-thread ceiling");
         } else {
@@ -62,10 +77,14 @@ pub(super) fn learner_rows(p: &Pools, quick: bool, store: &ReplayStore, norm: &N
     let mut r = row("td3bc fast path / dfdx ops, 1 thread", td3bc_rates[0] / td3bc_rates[1], "ratio");
     r.note = "same run".into();
     rows.push(r);
-    // The other learners with their papers' network sizes, on one thread
-    // as the pipeline runs them and on all threads beside PyTorch. BEAR is
-    // timed past its warm-up (its actor loss then includes Q), as the
-    // reference is.
+}
+
+/// The other learners with their papers' network sizes, on one thread as
+/// the pipeline runs them and on all threads beside PyTorch. BEAR is timed
+/// past its warm-up (its actor loss then includes Q), as the reference is.
+fn other_rows(p: &Pools, quick: bool, batches: &[Batch], peers: &mut Peers<'_>, rows: &mut Vec<BenchRow>) {
+    let cpus = p.cpus;
+    let (all_fast, one_fast) = (&p.all_fast, &p.one_fast);
     for algo in ["cql", "bcq", "bear"] {
         let text = if algo == "bear" { format!("algo = \"{algo}\"\nwarmup_steps = 0") } else { format!("algo = \"{algo}\"") };
         let lc: crate::learner::Config = toml::from_str(&text).expect("defaults");
@@ -74,10 +93,16 @@ pub(super) fn learner_rows(p: &Pools, quick: bool, store: &ReplayStore, norm: &N
             "cql" => "critics see 31 rows per transition (10 random, 10 π(s), 10 π(s') actions)".to_string(),
             _ => format!("VAE {:?}, 10 sampled actions per state", lc.vae_hidden),
         };
-        for pool in [&one_fast, &all_fast] {
+        for pool in [one_fast, all_fast] {
             let mut agent = crate::learner::Agent::new(&lc, 17, 6, 1.0, 0);
             pool.install(|| agent.update(&batches[0]));
-            let pairs = if quick { 2 } else if algo == "cql" { 6 } else { 10 };
+            let pairs = if quick {
+                2
+            } else if algo == "cql" {
+                6
+            } else {
+                10
+            };
             let mut k = 0;
             let mut measure = || {
                 time_blocks(pairs, 2, || {
@@ -85,9 +110,11 @@ pub(super) fn learner_rows(p: &Pools, quick: bool, store: &ReplayStore, norm: &N
                     pool.install(|| agent.update(&batches[k % batches.len()]))
                 })
             };
-            let all = std::ptr::eq(pool, &all_fast);
+            let all = std::ptr::eq(pool, all_fast);
             let rate = if all {
-                beside_reference(reference, algo, algo, "PyTorch", &format!("{algo} update"), "updates/s", Some(1.5), &mut adjacent_rows, || 1.0 / measure())
+                let stage = format!("{algo} update");
+                let c = Compare { part: algo, key: algo, peer: "PyTorch", stage: &stage, unit: "updates/s", target: Some(1.5) };
+                peers.beside(c, || 1.0 / measure())
             } else {
                 1.0 / measure()
             };
@@ -97,21 +124,32 @@ pub(super) fn learner_rows(p: &Pools, quick: bool, store: &ReplayStore, norm: &N
             rows.push(r);
         }
     }
-    // d3rlpy, what users pick instead: its own updates beside our
-    // all-thread rows (measured again, right between its two runs).
+}
+
+/// d3rlpy, what users pick instead: its own updates beside our all-thread
+/// rows (measured again, right between its two runs).
+fn d3rlpy_rows(p: &Pools, quick: bool, batches: &[Batch], peers: &mut Peers<'_>) {
+    let all_fast = &p.all_fast;
     for (algo, target) in [("td3bc", Some(5.0)), ("cql", None)] {
         let lc: crate::learner::Config = toml::from_str(&format!("algo = \"{algo}\"")).expect("defaults");
         let mut agent = crate::learner::Agent::new(&lc, 17, 6, 1.0, 0);
         all_fast.install(|| agent.update(&batches[0]));
-        let pairs = if quick { 2 } else if algo == "cql" { 6 } else { 100 };
+        let pairs = if quick {
+            2
+        } else if algo == "cql" {
+            6
+        } else {
+            100
+        };
         let mut k = 0;
         let key = format!("d3rlpy_{algo}");
-        beside_reference(reference, "d3rlpy", &key, "d3rlpy", &format!("{algo} update"), "updates/s", target, &mut adjacent_rows, || {
+        let stage = format!("{algo} update");
+        let c = Compare { part: "d3rlpy", key: &key, peer: "d3rlpy", stage: &stage, unit: "updates/s", target };
+        peers.beside(c, || {
             1.0 / time_blocks(pairs, 2, || {
                 k += 1;
                 all_fast.install(|| agent.update(&batches[k % batches.len()]))
             })
         });
     }
-    beside_rows(cpus, adjacent_rows, rows);
 }

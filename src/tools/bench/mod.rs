@@ -31,8 +31,8 @@ use std::path::Path;
 use crate::error::Result;
 
 pub use report::{machine, to_text};
-pub use row::{synthetic, BenchRow};
 use row::Pools;
+pub use row::{synthetic, BenchRow};
 
 /// Runs the whole table. `scratch` holds temporary files. With `uada_exe`
 /// (the `uada` binary), the peak-memory row runs a pipeline in a child
@@ -40,16 +40,23 @@ use row::Pools;
 ///
 /// The Gymnasium bridge rows run when `gym` names a Python with
 /// `gymnasium[mujoco]` and an environment id (Hopper-v5 by default).
-pub fn run_all(quick: bool, scratch: &Path, dataset: &Path, uada_exe: Option<&Path>, reference: Option<&Path>, gym: Option<(&str, &str)>) -> Result<Vec<BenchRow>> {
+pub fn run_all(
+    quick: bool,
+    scratch: &Path,
+    dataset: &Path,
+    uada_exe: Option<&Path>,
+    reference: Option<&Path>,
+    gym: Option<(&str, &str)>,
+) -> Result<Vec<BenchRow>> {
     std::fs::create_dir_all(scratch).map_err(|e| crate::Error::io(scratch, e))?;
     let pools = Pools::new();
     let mut rows = Vec::new();
     let ceilings = gemm::gemm_rows(&pools, quick, &mut rows);
     let data = parquet::parquet_rows(&pools, quick, scratch, reference, &mut rows);
     let store = store::store_rows(quick, &data, &mut rows);
-    let mut beside = Vec::new();
-    let norm = augmenter::augmenter_rows(&pools, quick, &data, ceilings.0, reference, &mut beside, &mut rows)?;
-    learner::learner_rows(&pools, quick, &store, &norm, ceilings, reference, beside, &mut rows);
+    let mut peers = reference::Peers { reference, done: Vec::new() };
+    let norm = augmenter::augmenter_rows(&pools, quick, &data, ceilings.0, &mut peers, &mut rows)?;
+    learner::learner_rows(&pools, quick, &store, &norm, ceilings, peers, &mut rows);
     pipeline::pipeline_rows(quick, scratch, dataset, &mut rows)?;
     offline::offline_rows(&pools, quick, scratch, dataset, &mut rows)?;
     if let Some(exe) = uada_exe {

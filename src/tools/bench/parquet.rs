@@ -35,14 +35,21 @@ pub(super) fn parquet_rows(p: &Pools, quick: bool, scratch: &Path, reference: Op
         let t = time(1, || {
             let mut all = Transitions::with_capacity(17, 6, n);
             let (spare_tx, spare_rx) = crossbeam_channel::bounded(cpus);
-            all_fast.install(|| {
-                io::for_each_block_recycling(&file, io::DEFAULT_BATCH_ROWS, cpus, || spare_rx.try_recv().ok(), |b| {
-                    all.extend(&b);
-                    let _ = spare_tx.try_send(b);
-                    Ok(())
+            all_fast
+                .install(|| {
+                    io::for_each_block_recycling(
+                        &file,
+                        io::DEFAULT_BATCH_ROWS,
+                        cpus,
+                        || spare_rx.try_recv().ok(),
+                        |b| {
+                            all.extend(&b);
+                            let _ = spare_tx.try_send(b);
+                            Ok(())
+                        },
+                    )
                 })
-            })
-            .expect("written above");
+                .expect("written above");
             all.len()
         });
         let mut rd = row(format!("parquet read {codec:?} into the store ({cpus} threads)"), n as f64 / t, "rows/s");
@@ -52,13 +59,14 @@ pub(super) fn parquet_rows(p: &Pools, quick: bool, scratch: &Path, reference: Op
         // The same through the Arrow reader (the path before page decoding).
         let t = time(1, || {
             let mut all = Transitions::with_capacity(17, 6, n);
-            all_fast.install(|| {
-                io::for_each_block_via_arrow(&file, io::DEFAULT_BATCH_ROWS, cpus, |b| {
-                    all.extend(&b);
-                    Ok(())
+            all_fast
+                .install(|| {
+                    io::for_each_block_via_arrow(&file, io::DEFAULT_BATCH_ROWS, cpus, |b| {
+                        all.extend(&b);
+                        Ok(())
+                    })
                 })
-            })
-            .expect("written above");
+                .expect("written above");
             all.len()
         });
         let mut rd = row(format!("parquet read {codec:?} into the store via Arrow ({cpus} threads)"), n as f64 / t, "rows/s");

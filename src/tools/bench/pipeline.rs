@@ -12,7 +12,11 @@ pub(super) fn pipeline_rows(quick: bool, scratch: &Path, dataset: &Path, rows: &
     let mut rates = Vec::new();
     // The every-batch schedule waits for T = 100 passes over every learner
     // batch, so it runs fewer steps.
-    for (method, schedule, steps) in [("none", "async", if quick { 300 } else { 2000 }), ("uada", "async", if quick { 300 } else { 2000 }), ("uada", "every_batch", if quick { 20 } else { 100 })] {
+    for (method, schedule, steps) in [
+        ("none", "async", if quick { 300 } else { 2000 }),
+        ("uada", "async", if quick { 300 } else { 2000 }),
+        ("uada", "every_batch", if quick { 20 } else { 100 }),
+    ] {
         let text = format!(
             "name = \"bench-{method}-{schedule}\"\n[dataset]\npath = \"{}\"\n[augment]\nmethod = \"{method}\"\nschedule = \"{schedule}\"\n[learner]\nsteps = {steps}\n[eval]\nevery = 0\nepisodes = 5\n",
             dataset.display(),
@@ -21,7 +25,11 @@ pub(super) fn pipeline_rows(quick: bool, scratch: &Path, dataset: &Path, rows: &
         // the `uada augment` rows read the async run's checkpoint from `pipeline-uada`
         let dir = if schedule == "async" { format!("pipeline-{method}") } else { format!("pipeline-{method}-{schedule}") };
         let s = pipeline::run(&cfg, &RunOptions { out: Some(scratch.join(dir)), ..RunOptions::default() })?;
-        let label = if method == "none" { "pipeline learner, augmentation none".to_string() } else { format!("pipeline learner, augmentation uada, schedule {schedule}") };
+        let label = if method == "none" {
+            "pipeline learner, augmentation none".to_string()
+        } else {
+            format!("pipeline learner, augmentation uada, schedule {schedule}")
+        };
         let mut r = row(label, s.updates_per_s, "steps/s");
         r.note = format!(
             "{:.1} augmented records per learner step ({:.0}/s); learner waited {:.2}% on its batches, {:.1}% on augmentation",

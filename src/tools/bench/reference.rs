@@ -53,17 +53,38 @@ pub(super) struct Beside {
     pub target: Option<f64>,
 }
 
-/// Runs reference `part` (key `key` of its JSON), then `ours`, then the
-/// reference again; records the comparison when both runs gave a figure.
-pub(super) fn beside_reference(reference: Option<&Path>, part: &str, key: &str, peer: &'static str, stage: &str, unit: &'static str, target: Option<f64>, out: &mut Vec<Beside>, ours: impl FnOnce() -> f64) -> f64 {
-    let before = reference.and_then(|py| reference_part(py, part)).and_then(|v| ref_figure(&v, key));
-    let value = ours();
-    if let Some(before) = before {
-        if let Some(after) = reference.and_then(|py| reference_part(py, part)).and_then(|v| ref_figure(&v, key)) {
-            out.push(Beside { stage: stage.to_string(), ours: value, unit, peer, before, after, target });
+/// What one comparison is against: reference `part`'s figure `key`, from
+/// `peer`, for our row `stage` in `unit`, with the target ratio if one is set.
+pub(super) struct Compare<'a> {
+    pub part: &'a str,
+    pub key: &'a str,
+    pub peer: &'static str,
+    pub stage: &'a str,
+    pub unit: &'static str,
+    pub target: Option<f64>,
+}
+
+/// The reference interpreter (none: no comparisons) and the comparisons made.
+pub(super) struct Peers<'a> {
+    pub reference: Option<&'a Path>,
+    pub done: Vec<Beside>,
+}
+
+impl Peers<'_> {
+    /// Runs the reference, then `ours`, then the reference again; records
+    /// the comparison when both reference runs gave a figure. Returns ours.
+    pub(super) fn beside(&mut self, c: Compare<'_>, ours: impl FnOnce() -> f64) -> f64 {
+        let figure = || self.reference.and_then(|py| reference_part(py, c.part)).and_then(|v| ref_figure(&v, c.key));
+        let before = figure();
+        let value = ours();
+        if let Some(before) = before {
+            if let Some(after) = figure() {
+                let (stage, unit, peer, target) = (c.stage.to_string(), c.unit, c.peer, c.target);
+                self.done.push(Beside { stage, ours: value, unit, peer, before, after, target });
+            }
         }
+        value
     }
-    value
 }
 
 /// The reference rows and the ratio rows of every comparison. The ratio
@@ -73,7 +94,8 @@ pub(super) fn beside_rows(cpus: usize, beside: Vec<Beside>, rows: &mut Vec<Bench
     for b in beside {
         let better = if b.after.rate > b.before.rate { &b.after } else { &b.before };
         let mut r = row(format!("{} {}, {cpus} threads, beside ours", b.peer, b.stage), better.rate, b.unit);
-        r.note = format!("fastest way: {}; better of {:.1} just before and {:.1} just after ours", better.variant, b.before.rate, b.after.rate);
+        r.note =
+            format!("fastest way: {}; better of {:.1} just before and {:.1} just after ours", better.variant, b.before.rate, b.after.rate);
         rows.push(r);
         let mut r = row(format!("{} ({cpus} threads) / {}", b.stage, b.peer), b.ours / better.rate, "ratio");
         r.note = match b.target {

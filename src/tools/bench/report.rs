@@ -9,22 +9,13 @@ use crate::nn;
 pub fn machine() -> (String, String) {
     let cpu = std::fs::read_to_string("/proc/cpuinfo")
         .ok()
-        .and_then(|t| {
-            t.lines()
-                .find(|l| l.starts_with("model name"))
-                .and_then(|l| l.split_once(':'))
-                .map(|(_, v)| v.trim().to_string())
-        })
+        .and_then(|t| t.lines().find(|l| l.starts_with("model name")).and_then(|l| l.split_once(':')).map(|(_, v)| v.trim().to_string()))
         .unwrap_or_else(|| std::env::consts::ARCH.to_string());
     #[cfg(target_arch = "x86_64")]
     let kernel = if nn::sgemm::available() {
         let t = nn::sgemm::tuning();
-        let measured: Vec<String> = nn::sgemm::MR_CANDIDATES
-            .iter()
-            .zip(t.measured)
-            .filter(|(_, g)| *g > 0.0)
-            .map(|(mr, g)| format!("{mr}: {g:.0}"))
-            .collect();
+        let measured: Vec<String> =
+            nn::sgemm::MR_CANDIDATES.iter().zip(t.measured).filter(|(_, g)| *g > 0.0).map(|(mr, g)| format!("{mr}: {g:.0}")).collect();
         let how = if measured.is_empty() {
             "set by UADA_SGEMM_MR".to_string()
         } else {

@@ -77,9 +77,7 @@ fn merge(into: &mut toml::Table, from: &toml::Table) {
 }
 
 fn table_mut<'a>(t: &'a mut toml::Table, key: &str) -> &'a mut toml::Table {
-    let v = t
-        .entry(key.to_string())
-        .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+    let v = t.entry(key.to_string()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
     if !v.is_table() {
         *v = toml::Value::Table(toml::Table::new());
     }
@@ -87,9 +85,7 @@ fn table_mut<'a>(t: &'a mut toml::Table, key: &str) -> &'a mut toml::Table {
 }
 
 pub(super) fn stem(p: &Path) -> String {
-    p.file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_else(|| p.display().to_string())
+    p.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| p.display().to_string())
 }
 
 impl Experiment {
@@ -97,8 +93,8 @@ impl Experiment {
     /// need; all problems are reported together.
     pub fn load(spec_path: &Path, out: Option<&Path>, jobs: Option<usize>) -> Result<Experiment> {
         let text = std::fs::read_to_string(spec_path).map_err(|e| Error::io(spec_path, e))?;
-        let spec: ExperimentSpec = toml::from_str(&text)
-            .map_err(|e| Error::config(format!("{}: {}", spec_path.display(), e.to_string().trim_end())))?;
+        let spec: ExperimentSpec =
+            toml::from_str(&text).map_err(|e| Error::config(format!("{}: {}", spec_path.display(), e.to_string().trim_end())))?;
         let jobs = jobs.unwrap_or(spec.jobs);
         let mut problems = spec.problems(jobs);
         let base_path = spec_path.parent().unwrap_or(Path::new(".")).join(&spec.base);
@@ -115,10 +111,7 @@ impl Experiment {
         let base: toml::Table = toml::from_str(base_text.as_deref().unwrap_or(""))
             .map_err(|e| Error::config(format!("{}: {}", base_path.display(), e.to_string().trim_end())))?;
         let name = spec.name.clone().unwrap_or_else(|| stem(spec_path));
-        let out = out
-            .map(Path::to_path_buf)
-            .or(spec.out.clone())
-            .unwrap_or_else(|| Path::new("runs").join("experiments").join(&name));
+        let out = out.map(Path::to_path_buf).or(spec.out.clone()).unwrap_or_else(|| Path::new("runs").join("experiments").join(&name));
 
         let cells = build_cells(&spec, &base, &out, &mut problems)?;
         // dims and environment, once per dataset
@@ -142,7 +135,8 @@ impl Experiment {
 /// in, then its swept values; a cell whose pipeline is invalid, or whose
 /// id is taken, adds its problems.
 fn build_cells(spec: &ExperimentSpec, base: &toml::Table, out: &Path, problems: &mut Vec<String>) -> Result<Vec<Cell>> {
-    let main = Axes { datasets: &spec.datasets, learners: &spec.learners, augmenters: &spec.augmenters, seeds: &spec.seeds, sweep: &spec.sweep };
+    let main =
+        Axes { datasets: &spec.datasets, learners: &spec.learners, augmenters: &spec.augmenters, seeds: &spec.seeds, sweep: &spec.sweep };
     let mut grids = vec![("grid".to_string(), main)];
     for (i, x) in spec.extra.iter().enumerate() {
         grids.push((

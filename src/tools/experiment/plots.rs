@@ -4,6 +4,7 @@
 //! length ‖δ‖.
 
 use super::tables::{mean_std, variant, variant_label, Variant};
+use crate::plot::Band;
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -40,7 +41,7 @@ pub(super) fn write_plots(exp: &Experiment, rows: &[ResultRow]) -> Result<()> {
 
 /// The learning curves of dataset `d` (`curves_<d>.png`), one band per column.
 fn curve_plot(exp: &Experiment, rows: &[ResultRow], d: &str) -> Result<()> {
-    let mut series: Vec<(String, Vec<(f64, f64, f64)>)> = Vec::new();
+    let mut series: Vec<(String, Band)> = Vec::new();
     let mut keys: Vec<Variant> = Vec::new();
     for r in rows.iter().filter(|r| r.cell.dataset == d) {
         let k = variant(&r.cell);
@@ -49,11 +50,7 @@ fn curve_plot(exp: &Experiment, rows: &[ResultRow], d: &str) -> Result<()> {
         }
     }
     for key in &keys {
-        let runs: Vec<&RunSummary> = rows
-            .iter()
-            .filter(|r| r.cell.dataset == d && &variant(&r.cell) == key)
-            .map(|r| &r.summary)
-            .collect();
+        let runs: Vec<&RunSummary> = rows.iter().filter(|r| r.cell.dataset == d && &variant(&r.cell) == key).map(|r| &r.summary).collect();
         let mut by_step: BTreeMap<u64, Vec<f64>> = BTreeMap::new();
         for s in &runs {
             for p in &s.evals {
@@ -74,7 +71,7 @@ fn curve_plot(exp: &Experiment, rows: &[ResultRow], d: &str) -> Result<()> {
     if series.is_empty() {
         return Ok(());
     }
-    let refs: Vec<(&str, Vec<(f64, f64, f64)>)> = series.iter().map(|(n, p)| (n.as_str(), p.clone())).collect();
+    let refs: Vec<(&str, Band)> = series.iter().map(|(n, p)| (n.as_str(), p.clone())).collect();
     crate::plot::band_chart(
         &exp.out.join(format!("curves_{d}.png")),
         &format!("{d}: normalised score, mean ± std over seeds"),
@@ -131,7 +128,7 @@ fn sweep_plots(exp: &Experiment, rows: &[ResultRow], key: &String, datasets: &[S
         if here.len() < 2 {
             continue;
         }
-        let mut lines: Vec<(String, Vec<(f64, f64, f64)>)> = Vec::new();
+        let mut lines: Vec<(String, Band)> = Vec::new();
         let mut others: Vec<Variant> = Vec::new();
         for c in exp.cells.iter().filter(|c| &c.dataset == d && c.swept(key).is_some()) {
             let v = others_of(c);
@@ -165,7 +162,7 @@ fn sweep_plots(exp: &Experiment, rows: &[ResultRow], key: &String, datasets: &[S
         let (x0, x1) = values.iter().map(|v| x_of(v)).fold((f64::MAX, f64::MIN), |(a, b), x| (a.min(x), b.max(x)));
         let unswept = |c: &Cell| c.sweep.is_empty() && others.iter().any(|o| o.0 == c.learner);
         lines.extend(flat_bands(rows, d, unswept, "not swept", (x0, x1)));
-        let refs: Vec<(&str, Vec<(f64, f64, f64)>)> = lines.iter().map(|(n, p)| (n.as_str(), p.clone())).collect();
+        let refs: Vec<(&str, Band)> = lines.iter().map(|(n, p)| (n.as_str(), p.clone())).collect();
         let x_label = match (&nums, log) {
             (Some(_), true) => format!("log10 {key}"),
             (Some(_), false) => key.clone(),
@@ -310,11 +307,12 @@ fn columns_in(rows: &[ResultRow], d: &str, keep: impl Fn(&Cell) -> bool) -> Vec<
 /// The final score of each column of dataset `d` whose cells `keep` picks,
 /// as a flat mean ± std band from `x.0` to `x.1`, labelled with `note`: the
 /// columns a line plot sets its lines against.
-fn flat_bands(rows: &[ResultRow], d: &str, keep: impl Fn(&Cell) -> bool, note: &str, x: (f64, f64)) -> Vec<(String, Vec<(f64, f64, f64)>)> {
+fn flat_bands(rows: &[ResultRow], d: &str, keep: impl Fn(&Cell) -> bool, note: &str, x: (f64, f64)) -> Vec<(String, Band)> {
     let columns = columns_in(rows, d, keep);
     let mut out = Vec::new();
     for v in &columns {
-        let scores: Vec<f64> = rows.iter().filter(|r| r.cell.dataset == d && &variant(&r.cell) == v).filter_map(|r| r.summary.final_score).collect();
+        let scores: Vec<f64> =
+            rows.iter().filter(|r| r.cell.dataset == d && &variant(&r.cell) == v).filter_map(|r| r.summary.final_score).collect();
         if !scores.is_empty() {
             let (m, sd) = mean_std(&scores);
             out.push((format!("{} ({note})", variant_label(v)), vec![(x.0, m, sd), (x.1, m, sd)]));
@@ -358,7 +356,7 @@ fn step_plot(exp: &Experiment, rows: &[ResultRow], d: &str) -> Result<()> {
     if points.len() < 2 {
         return Ok(());
     }
-    let mut lines: Vec<(String, Vec<(f64, f64, f64)>)> = Vec::new();
+    let mut lines: Vec<(String, Band)> = Vec::new();
     let mut order: Vec<Variant> = Vec::new();
     for (l, ..) in &points {
         if !order.contains(l) {
@@ -374,7 +372,7 @@ fn step_plot(exp: &Experiment, rows: &[ResultRow], d: &str) -> Result<()> {
     let learners: Vec<&str> = order.iter().map(|l| l.0.as_str()).collect();
     let plain = |c: &Cell| c.augmenter == "none" && learners.contains(&c.learner.as_str());
     lines.extend(flat_bands(rows, d, plain, "no augmentation", (x0, x1)));
-    let refs: Vec<(&str, Vec<(f64, f64, f64)>)> = lines.iter().map(|(n, p)| (n.as_str(), p.clone())).collect();
+    let refs: Vec<(&str, Band)> = lines.iter().map(|(n, p)| (n.as_str(), p.clone())).collect();
     crate::plot::band_chart(
         &exp.out.join(format!("steps_{d}.png")),
         &format!("{d}: final score against the median step length, mean ± std over seeds"),

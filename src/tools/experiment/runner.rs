@@ -36,13 +36,7 @@ pub fn run(exp: &Experiment, max_cells: Option<usize>) -> Result<ExperimentRepor
     let mut todo = Vec::new();
     for (i, c) in exp.cells.iter().enumerate() {
         match finished(c) {
-            Some(summary) => {
-                rows[i] = Some(ResultRow {
-                    cell: c.clone(),
-                    summary,
-                    ran_now: false,
-                })
-            }
+            Some(summary) => rows[i] = Some(ResultRow { cell: c.clone(), summary, ran_now: false }),
             None => todo.push(i),
         }
     }
@@ -109,11 +103,7 @@ pub fn run(exp: &Experiment, max_cells: Option<usize>) -> Result<ExperimentRepor
                             summary.updates_per_s
                         );
                         let mut rows = rows.lock().unwrap_or_else(|p| p.into_inner());
-                        rows[todo[k]] = Some(ResultRow {
-                            cell: cell.clone(),
-                            summary,
-                            ran_now: true,
-                        });
+                        rows[todo[k]] = Some(ResultRow { cell: cell.clone(), summary, ran_now: true });
                         let so_far: Vec<ResultRow> = rows.iter().flatten().cloned().collect();
                         if let Err(e) = write_results(exp, &so_far).and_then(|()| write_plots(exp, &so_far)) {
                             failed.store(true, Ordering::Relaxed);
@@ -125,10 +115,7 @@ pub fn run(exp: &Experiment, max_cells: Option<usize>) -> Result<ExperimentRepor
                         failed.store(true, Ordering::Relaxed);
                         let mut slot = error.lock().unwrap_or_else(|p| p.into_inner());
                         if slot.is_none() {
-                            *slot = Some(Error::Stage {
-                                stage: format!("experiment cell {}", cell.id),
-                                source: Box::new(e),
-                            });
+                            *slot = Some(Error::Stage { stage: format!("experiment cell {}", cell.id), source: Box::new(e) });
                         }
                         return;
                     }
@@ -145,11 +132,5 @@ pub fn run(exp: &Experiment, max_cells: Option<usize>) -> Result<ExperimentRepor
     if let Some(e) = error.into_inner().unwrap_or_else(|p| p.into_inner()) {
         return Err(e);
     }
-    Ok(ExperimentReport {
-        rows,
-        skipped,
-        ran,
-        wall_s: started.elapsed().as_secs_f64(),
-        out: exp.out.clone(),
-    })
+    Ok(ExperimentReport { rows, skipped, ran, wall_s: started.elapsed().as_secs_f64(), out: exp.out.clone() })
 }

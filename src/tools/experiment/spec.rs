@@ -95,99 +95,101 @@ impl ExperimentSpec {
     /// each naming its key; `jobs` is the value in force.
     pub(super) fn problems(&self, jobs: usize) -> Vec<String> {
         let mut problems = Vec::new();
-    name_problems("", &self.learners, &self.augmenters, &mut problems);
-    for (key, list_len) in [
-        ("datasets", self.datasets.len()),
-        ("learners", self.learners.len()),
-        ("augmenters", self.augmenters.len()),
-        ("seeds", self.seeds.len()),
-    ] {
-        if list_len == 0 {
-            problems.push(format!("{key}: must list at least one entry"));
-        }
-    }
-    // Overrides of a known learner/augmenter outside the grid are kept for
-    // later grids; an unknown name is a typo.
-    for k in self.learner_overrides.keys() {
-        if !Algo::NAMES.contains(&k.as_str()) {
-            problems.push(format!(
-                "learner_overrides.{k}: unknown learner `{k}`; expected one of {}",
-                Algo::NAMES.join(", ")
-            ));
-        }
-    }
-    for k in self.augment_overrides.keys() {
-        if !AUGMENTER_NAMES.contains(&k.as_str()) {
-            problems.push(format!(
-                "augment_overrides.{k}: unknown augmenter `{k}`; expected one of {}",
-                AUGMENTER_NAMES.join(", ")
-            ));
-        }
-    }
-    if jobs == 0 {
-        problems.push("jobs: must be at least 1, got 0".into());
-    }
-    sweep_problems("sweep", &self.sweep, &mut problems);
-    for (i, x) in self.extra.iter().enumerate() {
-        let at = format!("extra[{i}]");
-        name_problems(&format!("{at}."), x.learners.as_deref().unwrap_or_default(), x.augmenters.as_deref().unwrap_or_default(), &mut problems);
-        for d in x.datasets.iter().flatten() {
-            if !self.datasets.contains(d) {
-                problems.push(format!("{at}.datasets: {} is not among the grid's datasets", d.display()));
-            }
-        }
-        for (key, empty) in [
-            ("datasets", x.datasets.as_ref().is_some_and(Vec::is_empty)),
-            ("learners", x.learners.as_ref().is_some_and(Vec::is_empty)),
-            ("augmenters", x.augmenters.as_ref().is_some_and(Vec::is_empty)),
-            ("seeds", x.seeds.as_ref().is_some_and(Vec::is_empty)),
+        name_problems("", &self.learners, &self.augmenters, &mut problems);
+        for (key, list_len) in [
+            ("datasets", self.datasets.len()),
+            ("learners", self.learners.len()),
+            ("augmenters", self.augmenters.len()),
+            ("seeds", self.seeds.len()),
         ] {
-            if empty {
-                problems.push(format!("{at}.{key}: must list at least one entry (or be left out)"));
+            if list_len == 0 {
+                problems.push(format!("{key}: must list at least one entry"));
             }
         }
-        sweep_problems(&format!("{at}.sweep"), &x.sweep, &mut problems);
-    }
-    let mut stems = std::collections::HashSet::new();
-    for d in &self.datasets {
-        if !d.exists() {
-            problems.push(format!("datasets: {} does not exist", d.display()));
-        } else if let Err(e) = TransitionReader::open(d) {
-            problems.push(format!("datasets: {e}"));
+        // Overrides of a known learner/augmenter outside the grid are kept for
+        // later grids; an unknown name is a typo.
+        for k in self.learner_overrides.keys() {
+            if !Algo::NAMES.contains(&k.as_str()) {
+                problems.push(format!("learner_overrides.{k}: unknown learner `{k}`; expected one of {}", Algo::NAMES.join(", ")));
+            }
         }
-        if !stems.insert(stem(d)) {
-            problems.push(format!("datasets: two datasets are named `{}`", stem(d)));
+        for k in self.augment_overrides.keys() {
+            if !AUGMENTER_NAMES.contains(&k.as_str()) {
+                problems.push(format!("augment_overrides.{k}: unknown augmenter `{k}`; expected one of {}", AUGMENTER_NAMES.join(", ")));
+            }
         }
-    }
-    if let Some(p) = &self.published {
-        // the main grid's columns and every extra grid's (an extra leaves
-        // out what it takes from the main grid)
-        let mut labels: Vec<String> = Vec::new();
-        let grids = std::iter::once((&self.learners, &self.augmenters))
-            .chain(self.extra.iter().map(|x| (x.learners.as_ref().unwrap_or(&self.learners), x.augmenters.as_ref().unwrap_or(&self.augmenters))));
-        for (learners, augmenters) in grids {
-            for l in learners {
-                for a in augmenters {
-                    let label = column_label(l, a);
-                    if !labels.contains(&label) {
-                        labels.push(label);
+        if jobs == 0 {
+            problems.push("jobs: must be at least 1, got 0".into());
+        }
+        sweep_problems("sweep", &self.sweep, &mut problems);
+        for (i, x) in self.extra.iter().enumerate() {
+            let at = format!("extra[{i}]");
+            name_problems(
+                &format!("{at}."),
+                x.learners.as_deref().unwrap_or_default(),
+                x.augmenters.as_deref().unwrap_or_default(),
+                &mut problems,
+            );
+            for d in x.datasets.iter().flatten() {
+                if !self.datasets.contains(d) {
+                    problems.push(format!("{at}.datasets: {} is not among the grid's datasets", d.display()));
+                }
+            }
+            for (key, empty) in [
+                ("datasets", x.datasets.as_ref().is_some_and(Vec::is_empty)),
+                ("learners", x.learners.as_ref().is_some_and(Vec::is_empty)),
+                ("augmenters", x.augmenters.as_ref().is_some_and(Vec::is_empty)),
+                ("seeds", x.seeds.as_ref().is_some_and(Vec::is_empty)),
+            ] {
+                if empty {
+                    problems.push(format!("{at}.{key}: must list at least one entry (or be left out)"));
+                }
+            }
+            sweep_problems(&format!("{at}.sweep"), &x.sweep, &mut problems);
+        }
+        let mut stems = std::collections::HashSet::new();
+        for d in &self.datasets {
+            if !d.exists() {
+                problems.push(format!("datasets: {} does not exist", d.display()));
+            } else if let Err(e) = TransitionReader::open(d) {
+                problems.push(format!("datasets: {e}"));
+            }
+            if !stems.insert(stem(d)) {
+                problems.push(format!("datasets: two datasets are named `{}`", stem(d)));
+            }
+        }
+        if let Some(p) = &self.published {
+            // the main grid's columns and every extra grid's (an extra leaves
+            // out what it takes from the main grid)
+            let mut labels: Vec<String> = Vec::new();
+            let grids = std::iter::once((&self.learners, &self.augmenters)).chain(
+                self.extra
+                    .iter()
+                    .map(|x| (x.learners.as_ref().unwrap_or(&self.learners), x.augmenters.as_ref().unwrap_or(&self.augmenters))),
+            );
+            for (learners, augmenters) in grids {
+                for l in learners {
+                    for a in augmenters {
+                        let label = column_label(l, a);
+                        if !labels.contains(&label) {
+                            labels.push(label);
+                        }
+                    }
+                }
+            }
+            for (d, scores) in &p.scores {
+                if !stems.contains(d) {
+                    let mut known: Vec<&String> = stems.iter().collect();
+                    known.sort();
+                    problems.push(format!("published.scores.{d}: not a dataset of the grid; expected one of {known:?}"));
+                }
+                for label in scores.keys() {
+                    if !labels.contains(label) {
+                        problems.push(format!("published.scores.{d}.\"{label}\": not a column of the grid; expected one of {labels:?}"));
                     }
                 }
             }
         }
-        for (d, scores) in &p.scores {
-            if !stems.contains(d) {
-                let mut known: Vec<&String> = stems.iter().collect();
-                known.sort();
-                problems.push(format!("published.scores.{d}: not a dataset of the grid; expected one of {known:?}"));
-            }
-            for label in scores.keys() {
-                if !labels.contains(label) {
-                    problems.push(format!("published.scores.{d}.\"{label}\": not a column of the grid; expected one of {labels:?}"));
-                }
-            }
-        }
-    }
         problems
     }
 }

@@ -96,11 +96,8 @@ pub fn markdown_table(exp: &Experiment, rows: &[ResultRow], score: impl Fn(&RunS
         let stats: Vec<Option<(f64, f64, usize)>> = columns
             .iter()
             .map(|col| {
-                let v: Vec<f64> = rows
-                    .iter()
-                    .filter(|r| &r.cell.dataset == d && &variant(&r.cell) == col)
-                    .filter_map(|r| score(&r.summary))
-                    .collect();
+                let v: Vec<f64> =
+                    rows.iter().filter(|r| &r.cell.dataset == d && &variant(&r.cell) == col).filter_map(|r| score(&r.summary)).collect();
                 (!v.is_empty()).then(|| {
                     let (m, s) = mean_std(&v);
                     (m, s, v.len())
@@ -177,7 +174,8 @@ pub fn augmentation_table(exp: &Experiment, rows: &[ResultRow]) -> String {
     let mut any = false;
     for d in &datasets {
         for v in &columns {
-            let runs: Vec<&RunSummary> = rows.iter().filter(|r| &r.cell.dataset == d && &variant(&r.cell) == v).map(|r| &r.summary).collect();
+            let runs: Vec<&RunSummary> =
+                rows.iter().filter(|r| &r.cell.dataset == d && &variant(&r.cell) == v).map(|r| &r.summary).collect();
             if runs.is_empty() {
                 continue;
             }
@@ -276,7 +274,11 @@ pub fn comparison_table(exp: &Experiment, rows: &[ResultRow]) -> String {
                 .filter(|c| c.0 == v.0 && (c.1 == "gaussian" || c.1 == "adversarial"))
                 .map(|c| (c, finals(rows, d, c)))
                 .filter(|(_, f)| !f.is_empty())
-                .max_by(|a, b| mean_std(&a.1.iter().map(|x| x.0).collect::<Vec<_>>()).0.total_cmp(&mean_std(&b.1.iter().map(|x| x.0).collect::<Vec<_>>()).0));
+                .max_by(|a, b| {
+                    mean_std(&a.1.iter().map(|x| x.0).collect::<Vec<_>>())
+                        .0
+                        .total_cmp(&mean_std(&b.1.iter().map(|x| x.0).collect::<Vec<_>>()).0)
+                });
             let (s4rl, s4rl_d, s4rl_w) = match &best {
                 Some((c, f)) => {
                     let (dd, w) = verdict(&ours, f);
@@ -291,7 +293,12 @@ pub fn comparison_table(exp: &Experiment, rows: &[ResultRow]) -> String {
                 let (dd, w) = verdict(&ours, &base);
                 (show(&base), format!("{dd:+.1}"), w.to_string())
             };
-            let _ = writeln!(out, "| {d} | {} | {} | {s4rl} | {s4rl_d} | {s4rl_w} | {none} | {none_d} | {none_w} |", variant_label(v), show(&ours));
+            let _ = writeln!(
+                out,
+                "| {d} | {} | {} | {s4rl} | {s4rl_d} | {s4rl_w} | {none} | {none_d} | {none_w} |",
+                variant_label(v),
+                show(&ours)
+            );
         }
     }
     if any {
@@ -406,7 +413,9 @@ pub(super) fn write_results(exp: &Experiment, rows: &[ResultRow]) -> Result<()> 
     md.push_str(&markdown_table(exp, rows, |s| s.final_score));
     md.push_str("\n## Best score during training\n\n");
     md.push_str(&markdown_table(exp, rows, |s| s.best_score));
-    md.push_str("\nColumns: S4RL-N is S4RL's Gaussian noise, S4RL-Adv its adversarial step (fixed ε); UADA is the uncertainty-aware step.\n");
+    md.push_str(
+        "\nColumns: S4RL-N is S4RL's Gaussian noise, S4RL-Adv its adversarial step (fixed ε); UADA is the uncertainty-aware step.\n",
+    );
     md.push_str(&comparison_table(exp, rows));
     md.push_str(&augmentation_table(exp, rows));
     if let Some(p) = &exp.published {

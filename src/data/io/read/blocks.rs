@@ -4,19 +4,14 @@
 use std::path::Path;
 
 use super::reader::{guard_panics, open_serialized, TransitionReader};
-use crate::error::{Error, Result};
 use crate::data::schema::{self, Transitions};
+use crate::error::{Error, Result};
 
 /// Decodes a file's row groups `threads` at a time on the current rayon
 /// pool and hands the blocks to `each` in file order. Memory in flight is
 /// bounded by `threads` row groups; results and errors are those of the
 /// sequential reader (row numbers included).
-pub fn for_each_block_parallel(
-    path: &Path,
-    batch_rows: usize,
-    threads: usize,
-    each: impl FnMut(Transitions) -> Result<()>,
-) -> Result<()> {
+pub fn for_each_block_parallel(path: &Path, batch_rows: usize, threads: usize, each: impl FnMut(Transitions) -> Result<()>) -> Result<()> {
     for_each_block_recycling(path, batch_rows, threads, || None, each)
 }
 
@@ -67,7 +62,9 @@ pub(super) fn blocks_in_parallel(
         if let Some((od, ad, file_len)) = direct {
             // A reader of its own per task: readers over one `File` share
             // its seek position.
-            let block = guard_panics(path, || crate::data::pages::decode_row_group(path, &open_serialized(path)?, g, starts[g], od, ad, file_len, spare()))?;
+            let block = guard_panics(path, || {
+                crate::data::pages::decode_row_group(path, &open_serialized(path)?, g, starts[g], od, ad, file_len, spare())
+            })?;
             if let Some(t) = block {
                 return Ok(vec![t]);
             }

@@ -12,8 +12,8 @@ use parquet::file::metadata::KeyValue;
 
 use super::columns::decode_batch;
 use super::schema_check::{check_schema, parse_meta};
-use crate::error::{Error, Result};
 use crate::data::schema::{DatasetMeta, Transitions};
+use crate::error::{Error, Result};
 
 /// Rows per record batch when reading.
 pub const DEFAULT_BATCH_ROWS: usize = 65_536;
@@ -50,10 +50,8 @@ impl TransitionReader {
     fn row_group_rows_inner(path: &Path) -> Result<Vec<u64>> {
         let file = File::open(path).map_err(|e| Error::io(path, e))?;
         let len = file.metadata().map_err(|e| Error::io(path, e))?.len();
-        let builder = ParquetRecordBatchReaderBuilder::try_new(file).map_err(|e| Error::Parquet {
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        })?;
+        let builder = ParquetRecordBatchReaderBuilder::try_new(file)
+            .map_err(|e| Error::Parquet { path: path.to_path_buf(), message: e.to_string() })?;
         check_chunks(path, builder.metadata(), len)?;
         Ok(builder.metadata().row_groups().iter().map(|g| g.num_rows().max(0) as u64).collect())
     }
@@ -69,22 +67,14 @@ impl TransitionReader {
         let path = path.to_path_buf();
         let file = File::open(&path).map_err(|e| Error::io(&path, e))?;
         let len = file.metadata().map_err(|e| Error::io(&path, e))?.len();
-        let builder = ParquetRecordBatchReaderBuilder::try_new(file).map_err(|e| {
-            Error::Parquet {
-                path: path.clone(),
-                message: e.to_string(),
-            }
-        })?;
+        let builder =
+            ParquetRecordBatchReaderBuilder::try_new(file).map_err(|e| Error::Parquet { path: path.clone(), message: e.to_string() })?;
         check_chunks(&path, builder.metadata(), len)?;
         let schema = builder.schema().clone();
         let total_rows = builder.metadata().file_metadata().num_rows().max(0) as u64;
 
         // Metadata: Parquet key-values first, then Arrow schema metadata.
-        let mut kv: BTreeMap<String, String> = schema
-            .metadata()
-            .iter()
-            .map(|(k, v)| (k.clone(), v.clone()))
-            .collect();
+        let mut kv: BTreeMap<String, String> = schema.metadata().iter().map(|(k, v)| (k.clone(), v.clone())).collect();
         if let Some(list) = builder.metadata().file_metadata().key_value_metadata() {
             for KeyValue { key, value } in list {
                 if let Some(v) = value {
@@ -102,10 +92,7 @@ impl TransitionReader {
             Some(g) => {
                 let counts: Vec<u64> = builder.metadata().row_groups().iter().map(|r| r.num_rows().max(0) as u64).collect();
                 if let Some(&bad) = g.iter().find(|&&i| i >= counts.len()) {
-                    return Err(Error::Parquet {
-                        path,
-                        message: format!("row group {bad} requested; the file has {}", counts.len()),
-                    });
+                    return Err(Error::Parquet { path, message: format!("row group {bad} requested; the file has {}", counts.len()) });
                 }
                 if g.windows(2).any(|w| w[1] != w[0] + 1) {
                     return Err(Error::Other("row groups must be consecutive".into()));
@@ -117,20 +104,8 @@ impl TransitionReader {
         let reader = builder
             .with_batch_size(batch_rows.max(1))
             .build()
-            .map_err(|e| Error::Parquet {
-                path: path.clone(),
-                message: e.to_string(),
-            })?;
-        Ok(TransitionReader {
-            path,
-            reader,
-            meta,
-            obs_dim,
-            act_dim,
-            total_rows,
-            rows_read,
-            finished: false,
-        })
+            .map_err(|e| Error::Parquet { path: path.clone(), message: e.to_string() })?;
+        Ok(TransitionReader { path, reader, meta, obs_dim, act_dim, total_rows, rows_read, finished: false })
     }
 
     /// The file's `uada.*` metadata.
@@ -163,10 +138,7 @@ impl TransitionReader {
         let TransitionReader { path, reader, .. } = self;
         let schema = reader.schema();
         let batches = guard_panics(&path, || {
-            reader.collect::<std::result::Result<Vec<_>, _>>().map_err(|e| Error::Parquet {
-                path: path.clone(),
-                message: e.to_string(),
-            })
+            reader.collect::<std::result::Result<Vec<_>, _>>().map_err(|e| Error::Parquet { path: path.clone(), message: e.to_string() })
         })?;
         Ok((schema, batches))
     }
@@ -203,10 +175,7 @@ impl Iterator for TransitionReader {
             }
             Some(Err(e)) => {
                 self.finished = true;
-                Some(Err(Error::Parquet {
-                    path: self.path.clone(),
-                    message: format!("after row {}: {e}", self.rows_read),
-                }))
+                Some(Err(Error::Parquet { path: self.path.clone(), message: format!("after row {}: {e}", self.rows_read) }))
             }
             Some(Ok(batch)) => {
                 let r = self.decode(&batch);
@@ -228,10 +197,7 @@ pub fn guard_panics<T>(path: &Path, f: impl FnOnce() -> Result<T>) -> Result<T> 
         Ok(r) => r,
         Err(panic) => {
             let msg = crate::error::panic_message(panic.as_ref());
-            Err(Error::Dataset {
-                path: path.to_path_buf(),
-                message: format!("the file is damaged: its decoder failed with \"{msg}\""),
-            })
+            Err(Error::Dataset { path: path.to_path_buf(), message: format!("the file is damaged: its decoder failed with \"{msg}\"") })
         }
     }
 }
@@ -285,8 +251,5 @@ pub fn read_transitions(path: impl AsRef<Path>) -> Result<(Transitions, DatasetM
 
 pub(super) fn open_serialized(path: &Path) -> Result<parquet::file::reader::SerializedFileReader<File>> {
     let file = File::open(path).map_err(|e| Error::io(path, e))?;
-    parquet::file::reader::SerializedFileReader::new(file).map_err(|e| Error::Parquet {
-        path: path.to_path_buf(),
-        message: e.to_string(),
-    })
+    parquet::file::reader::SerializedFileReader::new(file).map_err(|e| Error::Parquet { path: path.to_path_buf(), message: e.to_string() })
 }

@@ -7,8 +7,8 @@ use std::path::Path;
 
 use arrow::datatypes::{DataType, SchemaRef};
 
-use crate::error::{Error, Result};
 use crate::data::schema::{self, DatasetMeta, SCHEMA_VERSION};
+use crate::error::{Error, Result};
 
 /// Which element type a float column holds.
 #[derive(Clone, Copy)]
@@ -30,22 +30,19 @@ pub(super) fn check_vector_type(path: &Path, name: &str, dt: &DataType) -> Resul
     let bad = || Error::Column {
         path: path.to_path_buf(),
         column: name.to_string(),
-        message: format!(
-            "expected FixedSizeList<Float32> (or a List of Float32/Float64), found {dt}"
-        ),
+        message: format!("expected FixedSizeList<Float32> (or a List of Float32/Float64), found {dt}"),
     };
     match dt {
-        DataType::FixedSizeList(f, n) if float_kind(f.data_type()).is_some() => {
-            Ok(Some(*n as usize))
-        }
-        DataType::List(f) | DataType::LargeList(f) if float_kind(f.data_type()).is_some() => {
-            Ok(None)
-        }
+        DataType::FixedSizeList(f, n) if float_kind(f.data_type()).is_some() => Ok(Some(*n as usize)),
+        DataType::List(f) | DataType::LargeList(f) if float_kind(f.data_type()).is_some() => Ok(None),
         _ => Err(bad()),
     }
 }
 
-pub(super) fn parse_meta(path: &Path, mut kv: BTreeMap<String, String>) -> Result<(DatasetMeta, (Option<usize>, Option<usize>))> {
+/// The widths the metadata states, `(obs_dim, act_dim)`, where it states them.
+pub(super) type MetaDims = (Option<usize>, Option<usize>);
+
+pub(super) fn parse_meta(path: &Path, mut kv: BTreeMap<String, String>) -> Result<(DatasetMeta, MetaDims)> {
     let bad = |key: &str, v: &str, expected: &str| Error::Dataset {
         path: path.to_path_buf(),
         message: format!("metadata key `{key}` = {v:?}: expected {expected}"),
@@ -55,19 +52,14 @@ pub(super) fn parse_meta(path: &Path, mut kv: BTreeMap<String, String>) -> Resul
         if ver > SCHEMA_VERSION {
             return Err(Error::Dataset {
                 path: path.to_path_buf(),
-                message: format!(
-                    "schema version {ver} is newer than this build supports (version {SCHEMA_VERSION})"
-                ),
+                message: format!("schema version {ver} is newer than this build supports (version {SCHEMA_VERSION})"),
             });
         }
     }
     let mut dim = |key: &str| -> Result<Option<usize>> {
         match kv.remove(key) {
             None => Ok(None),
-            Some(v) => v
-                .parse::<usize>()
-                .map(Some)
-                .map_err(|_| bad(key, &v, "a non-negative integer")),
+            Some(v) => v.parse::<usize>().map(Some).map_err(|_| bad(key, &v, "a non-negative integer")),
         }
     };
     let obs_dim = dim("uada.obs_dim")?;
@@ -95,19 +87,13 @@ pub(super) fn parse_meta(path: &Path, mut kv: BTreeMap<String, String>) -> Resul
 }
 
 /// Checks that every core column exists with an accepted type; returns the widths known so far.
-pub(super) fn check_schema(
-    path: &Path,
-    schema: &SchemaRef,
-    meta_dims: (Option<usize>, Option<usize>),
-) -> Result<(usize, usize)> {
+pub(super) fn check_schema(path: &Path, schema: &SchemaRef, meta_dims: (Option<usize>, Option<usize>)) -> Result<(usize, usize)> {
     let mut problems = Vec::new();
     let field = |name: &str| schema.field_with_name(name).ok();
     let mut widths = [None, None, None];
     for (i, name) in [schema::OBS, schema::NEXT_OBS, schema::ACTION].iter().enumerate() {
         match field(name) {
-            None => problems.push(format!(
-                "column `{name}`: missing; expected FixedSizeList<Float32>"
-            )),
+            None => problems.push(format!("column `{name}`: missing; expected FixedSizeList<Float32>")),
             Some(f) => match check_vector_type(path, name, f.data_type()) {
                 Ok(w) => widths[i] = w,
                 Err(e) => problems.push(strip_path(path, e)),
@@ -117,38 +103,33 @@ pub(super) fn check_schema(
     for name in [schema::REWARD] {
         match field(name) {
             None => problems.push(format!("column `{name}`: missing; expected Float32")),
-            Some(f) if float_kind(f.data_type()).is_none() => problems.push(format!(
-                "column `{name}`: expected Float32, found {}",
-                f.data_type()
-            )),
+            Some(f) if float_kind(f.data_type()).is_none() => {
+                problems.push(format!("column `{name}`: expected Float32, found {}", f.data_type()))
+            }
             _ => {}
         }
     }
     for name in [schema::TERMINAL, schema::TIMEOUT] {
         match field(name) {
             None => problems.push(format!("column `{name}`: missing; expected Boolean")),
-            Some(f) if f.data_type() != &DataType::Boolean => problems.push(format!(
-                "column `{name}`: expected Boolean, found {}",
-                f.data_type()
-            )),
+            Some(f) if f.data_type() != &DataType::Boolean => {
+                problems.push(format!("column `{name}`: expected Boolean, found {}", f.data_type()))
+            }
             _ => {}
         }
     }
     for name in [schema::EPISODE, schema::STEP] {
         match field(name) {
             None => problems.push(format!("column `{name}`: missing; expected an unsigned integer")),
-            Some(f) if !f.data_type().is_integer() => problems.push(format!(
-                "column `{name}`: expected an unsigned integer (UInt64/UInt32), found {}",
-                f.data_type()
-            )),
+            Some(f) if !f.data_type().is_integer() => {
+                problems.push(format!("column `{name}`: expected an unsigned integer (UInt64/UInt32), found {}", f.data_type()))
+            }
             _ => {}
         }
     }
     if let (Some(o), Some(n)) = (widths[0], widths[1]) {
         if o != n {
-            problems.push(format!(
-                "column `next_obs`: width {n} differs from `obs` width {o}; expected equal widths"
-            ));
+            problems.push(format!("column `next_obs`: width {n} differs from `obs` width {o}; expected equal widths"));
         }
     }
     let obs_dim = widths[0].or(meta_dims.0).unwrap_or(0);
@@ -166,10 +147,7 @@ pub(super) fn check_schema(
     if problems.is_empty() {
         Ok((obs_dim, act_dim))
     } else {
-        Err(Error::Dataset {
-            path: path.to_path_buf(),
-            message: problems.join("; "),
-        })
+        Err(Error::Dataset { path: path.to_path_buf(), message: problems.join("; ") })
     }
 }
 
