@@ -11,6 +11,7 @@
 //! on one (as the pipeline runs it). Set `UADA_BENCH_QUICK=1` for a short run.
 
 use std::time::Instant;
+use uada::data::schema::DatasetRow;
 
 use uada::augment::{AugmentParams, Augmenter, Method};
 use uada::data::schema::Transitions;
@@ -26,7 +27,16 @@ fn synthetic(rows: usize, od: usize, ad: usize, seed: u64) -> Transitions {
         let obs: Vec<f32> = (0..od).map(|_| r.normal() as f32).collect();
         let next: Vec<f32> = (0..od).map(|_| r.normal() as f32).collect();
         let act: Vec<f32> = (0..ad).map(|_| (r.uniform() * 2.0 - 1.0) as f32).collect();
-        t.push_dataset_row(&obs, &act, r.normal() as f32, &next, i % 97 == 0, false, (i / 200) as u64, (i % 200) as u32);
+        t.push_dataset_row(DatasetRow {
+            obs: &obs,
+            action: &act,
+            reward: r.normal() as f32,
+            next_obs: &next,
+            terminal: i % 97 == 0,
+            timeout: false,
+            episode: (i / 200) as u64,
+            step: (i % 200) as u32,
+        });
     }
     t
 }

@@ -171,6 +171,22 @@ pub fn transition_schema_ref(obs_dim: usize, act_dim: usize, provenance: bool) -
     Arc::new(transition_schema(obs_dim, act_dim, provenance))
 }
 
+/// One dataset transition as a reader or a collector has it.
+#[derive(Debug, Clone, Copy)]
+pub struct DatasetRow<'a> {
+    pub obs: &'a [f32],
+    pub action: &'a [f32],
+    pub reward: f32,
+    pub next_obs: &'a [f32],
+    /// The episode ended in a terminal state.
+    pub terminal: bool,
+    /// A time limit cut the episode.
+    pub timeout: bool,
+    pub episode: u64,
+    /// Step within the episode.
+    pub step: u32,
+}
+
 /// A block of transitions in columnar form.
 ///
 /// Provenance columns are always present in memory; records read from a
@@ -330,18 +346,8 @@ impl Transitions {
     }
 
     /// Appends one dataset transition (provenance: dataset, parent = `row_id`).
-    #[allow(clippy::too_many_arguments)]
-    pub fn push_dataset_row(
-        &mut self,
-        obs: &[f32],
-        action: &[f32],
-        reward: f32,
-        next_obs: &[f32],
-        terminal: bool,
-        timeout: bool,
-        episode: u64,
-        step: u32,
-    ) {
+    pub fn push_dataset_row(&mut self, r: DatasetRow<'_>) {
+        let DatasetRow { obs, action, reward, next_obs, terminal, timeout, episode, step } = r;
         let row_id = self.len() as u64;
         self.obs.extend_from_slice(obs);
         self.action.extend_from_slice(action);

@@ -21,7 +21,7 @@ use super::policy::Policy;
 use super::snapshot::{uwac_weights, CriticSnapshot, UwacSpec};
 use super::specs::{dropout_critic_spec, plain_spec};
 use super::twin::{mean_weight, soft_clipped_target, TwinCritic};
-use super::vae::Vae;
+use super::vae::{Vae, VaeSpec};
 use crate::nn::concat_rows as concat;
 use crate::nn::{repeat_each, Activation, Adam, Mlp, Needs, Pass};
 use crate::replay::{Batch, Normalizer};
@@ -104,8 +104,18 @@ impl Bcq {
         );
         let c_spec = dropout_critic_spec(obs_dim + act_dim, &params.hidden, params.activation, params.dropout, params.dropout_on_input);
         let critics = TwinCritic::new(c_spec, [seed.wrapping_add(2), seed.wrapping_add(3)], params.critic_lr);
-        let vae =
-            Vae::new(obs_dim, act_dim, latent, &params.vae_hidden, params.activation, max_action, params.vae_lr, seed.wrapping_add(4));
+        let vae = Vae::new(
+            &VaeSpec {
+                obs_dim,
+                act_dim,
+                latent,
+                hidden: params.vae_hidden.clone(),
+                activation: params.activation,
+                max_action,
+                lr: params.vae_lr,
+            },
+            seed.wrapping_add(4),
+        );
         Bcq {
             actor_opt: Adam::new(params.actor_lr as f32),
             actor_target: actor.clone(),

@@ -30,7 +30,7 @@ use super::snapshot::{uwac_weights, CriticSnapshot, UwacSpec};
 use super::specs::{dropout_critic_spec, plain_spec};
 use super::tanh_gaussian::tanh_gaussian_sample;
 use super::twin::{mean_weight, soft_clipped_target, TwinCritic};
-use super::vae::Vae;
+use super::vae::{Vae, VaeSpec};
 use crate::nn::concat_rows as concat;
 use crate::nn::{repeat_each, Activation, Adam, Mlp, Needs, Pass};
 use crate::replay::{Batch, Normalizer};
@@ -116,8 +116,18 @@ impl Bear {
         let actor = Mlp::new(plain_spec(obs_dim, &params.hidden, 2 * act_dim, params.activation, None), seed.wrapping_add(1));
         let c_spec = dropout_critic_spec(obs_dim + act_dim, &params.hidden, params.activation, params.dropout, params.dropout_on_input);
         let critics = TwinCritic::new(c_spec, [seed.wrapping_add(2), seed.wrapping_add(3)], params.critic_lr);
-        let vae =
-            Vae::new(obs_dim, act_dim, latent, &params.vae_hidden, params.activation, max_action, params.vae_lr, seed.wrapping_add(4));
+        let vae = Vae::new(
+            &VaeSpec {
+                obs_dim,
+                act_dim,
+                latent,
+                hidden: params.vae_hidden.clone(),
+                activation: params.activation,
+                max_action,
+                lr: params.vae_lr,
+            },
+            seed.wrapping_add(4),
+        );
         Bear {
             actor_opt: Adam::new(params.actor_lr as f32),
             lagrange_opt: Adam::new(params.lagrange_lr as f32),

@@ -32,18 +32,22 @@ pub struct Vae {
     dec_opt: Adam,
 }
 
+/// The shape and step size of a [`Vae`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct VaeSpec {
+    pub obs_dim: usize,
+    pub act_dim: usize,
+    pub latent: usize,
+    pub hidden: Vec<usize>,
+    pub activation: Activation,
+    pub max_action: f32,
+    pub lr: f64,
+}
+
 impl Vae {
-    #[allow(clippy::too_many_arguments)]
-    pub fn new(
-        obs_dim: usize,
-        act_dim: usize,
-        latent: usize,
-        hidden: &[usize],
-        activation: Activation,
-        max_action: f32,
-        lr: f64,
-        seed: u64,
-    ) -> Self {
+    /// A fresh VAE; its networks are seeded from `seed`.
+    pub fn new(spec: &VaeSpec, seed: u64) -> Self {
+        let VaeSpec { obs_dim, act_dim, latent, ref hidden, activation, max_action, lr } = *spec;
         Vae {
             encoder: Mlp::new(plain_spec(obs_dim + act_dim, hidden, 2 * latent, activation, None), seed),
             decoder: Mlp::new(plain_spec(obs_dim + latent, hidden, act_dim, activation, Some(max_action)), seed.wrapping_add(1)),

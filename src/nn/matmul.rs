@@ -25,21 +25,18 @@ pub(super) struct Epilogue<'a> {
     pub mask: Option<(&'a super::mask::PassMask, usize)>,
 }
 
-/// `dst (+)= a·b` in one of the layouts, on the current rayon pool.
-#[allow(clippy::too_many_arguments)]
-pub(super) fn gemm_into(dst: &mut [f32], a: &[f32], b: &[f32], m: usize, n: usize, k: usize, layout: Layout, accumulate: bool) {
-    gemm_then(dst, a, b, m, n, k, layout, accumulate, None)
+/// `dst (+)= a·b` in one of the layouts, on the current rayon pool; `mnk`
+/// is `(m, n, k)`: `dst` is `m × n` and the product's depth is `k`.
+pub(super) fn gemm_into(dst: &mut [f32], a: &[f32], b: &[f32], mnk: (usize, usize, usize), layout: Layout, accumulate: bool) {
+    gemm_then(dst, a, b, mnk, layout, accumulate, None)
 }
 
 /// [`gemm_into`], then `epilogue` on `dst` (`m × n`).
-#[allow(clippy::too_many_arguments)]
 pub(super) fn gemm_then(
     dst: &mut [f32],
     a: &[f32],
     b: &[f32],
-    m: usize,
-    n: usize,
-    k: usize,
+    (m, n, k): (usize, usize, usize),
     layout: Layout,
     accumulate: bool,
     epilogue: Option<Epilogue<'_>>,
@@ -78,7 +75,7 @@ pub(super) fn gemm_then(
     let threads = if SERIAL_GEMM.with(|c| c.get()) { 1 } else { rayon::current_num_threads() };
     #[cfg(target_arch = "x86_64")]
     if crate::nn::sgemm::available() {
-        use crate::nn::sgemm::{sgemm_then, Operand};
+        use crate::nn::sgemm::{sgemm_then, Gemm, Operand};
         // SAFETY: AVX-512 is present; the asserts above keep every element
         // the strides describe inside the buffers, and dst is a separate
         // m × n row-major buffer.
@@ -89,18 +86,17 @@ pub(super) fn gemm_then(
                 mask: e.mask.map(|(pm, layer)| (pm.layer(layer), pm.threshold, pm.keep)),
                 row0: e.mask.map_or(0, |(pm, _)| pm.row0),
             });
-            sgemm_then(
+            let g = Gemm {
                 m,
                 n,
                 k,
-                dst.as_mut_ptr(),
-                n,
+                c: dst.as_mut_ptr(),
+                ldc: n,
                 accumulate,
-                Operand { ptr: a.as_ptr(), cs: lhs_cs, rs: lhs_rs },
-                Operand { ptr: b.as_ptr(), cs: rhs_cs, rs: rhs_rs },
-                threads,
-                epi,
-            );
+                a: Operand { ptr: a.as_ptr(), cs: lhs_cs, rs: lhs_rs },
+                b: Operand { ptr: b.as_ptr(), cs: rhs_cs, rs: rhs_rs },
+            };
+            sgemm_then(g, threads, epi);
         }
         return;
     }

@@ -165,7 +165,7 @@ impl Mlp {
             let last = i + 1 == layers;
             let relu = !last && self.spec.activation == Activation::Relu;
             let epilogue = Epilogue { bias: b, relu, mask: if relu { masks.as_ref().map(|pm| (pm, i + 1)) } else { None } };
-            gemm_then(&mut y, &x, &self.host_w[i], n, out_w, in_w, Layout::XWt, false, Some(epilogue));
+            gemm_then(&mut y, &x, &self.host_w[i], (n, out_w, in_w), Layout::XWt, false, Some(epilogue));
             if last {
                 if let Some(scale) = self.spec.tanh_output_scale {
                     y.iter_mut().for_each(|v| *v = v.tanh() * scale);
@@ -219,7 +219,7 @@ impl Mlp {
                 row.copy_from_slice(&self.host_b[i]);
             }
             // y (n × out) += x (n × in) · Wᵀ, W stored [out, in] row-major.
-            gemm_into(&mut y, &x, &self.host_w[i], n, out_w, in_w, Layout::XWt, true);
+            gemm_into(&mut y, &x, &self.host_w[i], (n, out_w, in_w), Layout::XWt, true);
             if i + 1 < layers {
                 match self.spec.activation {
                     Activation::Relu => y.iter_mut().for_each(|v| *v = v.max(0.0)),
@@ -267,7 +267,7 @@ impl Mlp {
                 let x = &trace.inputs[i];
                 // ∂W (out × in) = gᵀ (out × n) · x (n × in); ∂b = column sums of g.
                 let mut dw = vec![0.0f32; out_w * in_w];
-                gemm_into(&mut dw, &g, x, out_w, in_w, n, Layout::GtX, false);
+                gemm_into(&mut dw, &g, x, (out_w, in_w, n), Layout::GtX, false);
                 let mut db = vec![0.0f32; out_w];
                 for row in g.chunks_exact(out_w) {
                     for (acc, v) in db.iter_mut().zip(row) {
@@ -284,7 +284,7 @@ impl Mlp {
             }
             // ∂x (n × in) = g (n × out) · W (out × in), then through the mask.
             let mut dx = take_buf(n * in_w);
-            gemm_into(&mut dx, &g, &self.host_w[i], n, in_w, out_w, Layout::GW, false);
+            gemm_into(&mut dx, &g, &self.host_w[i], (n, in_w, out_w), Layout::GW, false);
             if let Some(m) = &trace.masks[i] {
                 dx.iter_mut().zip(m).for_each(|(d, k)| *d *= k);
             }

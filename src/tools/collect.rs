@@ -29,6 +29,7 @@
 //! Their reference scores are D4RL's for Hopper, HalfCheetah and Walker2d,
 //! the measured ones for the built-in environments, and absent otherwise.
 
+use crate::data::schema::DatasetRow;
 use crate::data::schema::{DatasetMeta, Transitions};
 use crate::env::{self, mountain_car, pendulum, Env};
 use crate::error::{Error, Result};
@@ -227,7 +228,16 @@ fn record_episode(
         let s = step(&a)?;
         let last_row = data.len() + 1 == transitions;
         let timeout = s.truncated || (last_row && !s.terminated);
-        data.push_dataset_row(&obs, &a, s.reward as f32, &s.obs, s.terminated, timeout, episode, t);
+        data.push_dataset_row(DatasetRow {
+            obs: &obs,
+            action: &a,
+            reward: s.reward as f32,
+            next_obs: &s.obs,
+            terminal: s.terminated,
+            timeout,
+            episode,
+            step: t,
+        });
         t += 1;
         obs = s.obs;
         if s.terminated || s.truncated || data.len() >= transitions {

@@ -27,6 +27,7 @@
 //! save with the saved replay buffer. The environment's mid-episode state is
 //! not saved: a resumed run starts a fresh episode.
 
+use crate::data::schema::DatasetRow;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -173,40 +174,7 @@ pub fn train(cfg: &OnlineConfig) -> Result<OnlineSummary> {
     let mut agent = Agent::new(&lcfg, od, ad, max_action, cfg.seed);
     let norm = Normalizer::identity(od);
     let meta = meta_for(&cfg.env, cfg.seed);
-    let mut replay = Transitions::with_capacity(od, ad, cfg.steps as usize);
-    let mut state = State { env: cfg.env.clone(), seed: cfg.seed, step: 0, episodes: 0, points: Vec::new() };
-
-    let state_json = cfg.out.join("state.json");
-    if cfg.resume && state_json.exists() {
-        let text = std::fs::read_to_string(&state_json).map_err(|e| Error::io(&state_json, e))?;
-        state = serde_json::from_str(&text)
-            .map_err(|e| Error::Checkpoint { path: state_json.clone(), message: format!("not a train-online state: {e}") })?;
-        if state.env != cfg.env || state.seed != cfg.seed {
-            return Err(Error::Checkpoint {
-                path: state_json.clone(),
-                message: format!(
-                    "was written for --env {} --seed {}; this run is --env {} --seed {}",
-                    state.env, state.seed, cfg.env, cfg.seed
-                ),
-            });
-        }
-        let sp = cfg.out.join("state.safetensors");
-        let bytes = std::fs::read(&sp).map_err(|e| Error::io(&sp, e))?;
-        agent.restore_state(&bytes, &sp)?;
-        let rp = cfg.out.join("replay.parquet");
-        replay = io::read_transitions(&rp)?.0;
-        if replay.len() as u64 != state.step {
-            return Err(Error::Checkpoint {
-                path: rp,
-                message: format!("holds {} transitions; state.json is at step {}", replay.len(), state.step),
-            });
-        }
-    } else if !cfg.resume && state_json.exists() {
-        return Err(Error::Checkpoint {
-            path: cfg.out.clone(),
-            message: "holds an earlier train-online run; pass --resume to continue it or choose another --out".into(),
-        });
-    }
+    let (mut state, mut replay) = restore(cfg, &mut agent, od, ad)?;
 
     let started = Instant::now();
     let first_step = state.step;
@@ -232,7 +200,16 @@ pub fn train(cfg: &OnlineConfig) -> Result<OnlineSummary> {
         };
         let s = envs.step(&[0], &action)?.remove(0);
         ep_return += s.reward;
-        replay.push_dataset_row(&obs, &action, s.reward as f32, &s.obs, s.terminated, s.truncated, state.episodes, ep_step);
+        replay.push_dataset_row(DatasetRow {
+            obs: &obs,
+            action: &action,
+            reward: s.reward as f32,
+            next_obs: &s.obs,
+            terminal: s.terminated,
+            timeout: s.truncated,
+            episode: state.episodes,
+            step: ep_step,
+        });
         ep_step += 1;
         state.step += 1;
         obs = s.obs;
@@ -255,7 +232,8 @@ pub fn train(cfg: &OnlineConfig) -> Result<OnlineSummary> {
             if cut {
                 *replay.timeout.last_mut().expect("a row was pushed this step") = true;
             }
-            let saved = save_point(cfg, &agent, &lcfg, &norm, &meta, eval_envs.as_mut(), &replay, &mut state);
+            let run = RunContext { cfg, lcfg: &lcfg, norm: &norm, meta: &meta };
+            let saved = save_point(&run, &agent, eval_envs.as_mut(), &replay, &mut state);
             if cut {
                 *replay.timeout.last_mut().expect("a row was pushed this step") = false;
             }
@@ -287,6 +265,45 @@ pub fn train(cfg: &OnlineConfig) -> Result<OnlineSummary> {
     })
 }
 
+/// A fresh run's state and empty replay buffer, or (with `--resume` and a
+/// saved run in `--out`) the saved ones, with the agent restored.
+fn restore(cfg: &OnlineConfig, agent: &mut Agent, od: usize, ad: usize) -> Result<(State, Transitions)> {
+    let mut replay = Transitions::with_capacity(od, ad, cfg.steps as usize);
+    let mut state = State { env: cfg.env.clone(), seed: cfg.seed, step: 0, episodes: 0, points: Vec::new() };
+    let state_json = cfg.out.join("state.json");
+    if cfg.resume && state_json.exists() {
+        let text = std::fs::read_to_string(&state_json).map_err(|e| Error::io(&state_json, e))?;
+        state = serde_json::from_str(&text)
+            .map_err(|e| Error::Checkpoint { path: state_json.clone(), message: format!("not a train-online state: {e}") })?;
+        if state.env != cfg.env || state.seed != cfg.seed {
+            return Err(Error::Checkpoint {
+                path: state_json.clone(),
+                message: format!(
+                    "was written for --env {} --seed {}; this run is --env {} --seed {}",
+                    state.env, state.seed, cfg.env, cfg.seed
+                ),
+            });
+        }
+        let sp = cfg.out.join("state.safetensors");
+        let bytes = std::fs::read(&sp).map_err(|e| Error::io(&sp, e))?;
+        agent.restore_state(&bytes, &sp)?;
+        let rp = cfg.out.join("replay.parquet");
+        replay = io::read_transitions(&rp)?.0;
+        if replay.len() as u64 != state.step {
+            return Err(Error::Checkpoint {
+                path: rp,
+                message: format!("holds {} transitions; state.json is at step {}", replay.len(), state.step),
+            });
+        }
+    } else if !cfg.resume && state_json.exists() {
+        return Err(Error::Checkpoint {
+            path: cfg.out.clone(),
+            message: "holds an earlier train-online run; pass --resume to continue it or choose another --out".into(),
+        });
+    }
+    Ok((state, replay))
+}
+
 fn progress_bar(cfg: &OnlineConfig, at: u64) -> indicatif::ProgressBar {
     let bar = if cfg.progress { indicatif::ProgressBar::new(cfg.steps) } else { indicatif::ProgressBar::hidden() };
     bar.set_style(
@@ -306,17 +323,25 @@ fn sample_rows(t: &Transitions, n: usize, rng: &mut MaskRng, out: &mut Transitio
     }
 }
 
-#[allow(clippy::too_many_arguments)]
+/// What every save of a run shares: its options, the agent's `[learner]`
+/// table, the (identity) normaliser and the dataset metadata.
+struct RunContext<'a> {
+    cfg: &'a OnlineConfig,
+    lcfg: &'a learner::Config,
+    norm: &'a Normalizer,
+    meta: &'a DatasetMeta,
+}
+
+/// Evaluates the agent and writes the save point: the policy, the replay
+/// buffer, the curve and the resume state.
 fn save_point(
-    cfg: &OnlineConfig,
+    run: &RunContext<'_>,
     agent: &Agent,
-    lcfg: &learner::Config,
-    norm: &Normalizer,
-    meta: &DatasetMeta,
     eval_envs: &mut dyn VecEnv,
     replay: &Transitions,
     state: &mut State,
 ) -> Result<OnlinePoint> {
+    let RunContext { cfg, lcfg, norm, meta } = *run;
     let r = crate::eval::evaluate_in(eval_envs, &agent.policy(), norm, EVAL_SEED, meta)?;
     let name = format!("policy_{}.safetensors", state.step);
     let extra = [

@@ -8,7 +8,7 @@ use uada::learner::mmd::{mmd, Kernel};
 use uada::learner::policy::Policy;
 use uada::learner::snapshot::{uwac_weights, TdRows, UwacSpec};
 use uada::learner::tanh_gaussian::tanh_gaussian_sample;
-use uada::learner::vae::{perturb, Vae};
+use uada::learner::vae::{perturb, Vae, VaeSpec};
 use uada::learner::Config as LearnerConfig;
 use uada::learner::Learner;
 use uada::learner::{Agent, Bcq, BcqParams, Bear, BearParams, Cql, CqlParams};
@@ -173,7 +173,8 @@ fn bcq_actions_stay_within_the_perturbation_bound() {
 
 #[test]
 fn vae_learns_the_behaviour_actions() {
-    let mut vae = Vae::new(1, 1, 2, &[32, 32], Activation::Relu, 1.0, 1e-3, 0);
+    let spec = VaeSpec { obs_dim: 1, act_dim: 1, latent: 2, hidden: vec![32, 32], activation: Activation::Relu, max_action: 1.0, lr: 1e-3 };
+    let mut vae = Vae::new(&spec, 0);
     let mut rng = MaskRng::new(1);
     let first = vae.train(&narrow_batch(128, 0).obs, &narrow_batch(128, 0).action, 128, &mut rng);
     let mut last = first;

@@ -111,7 +111,7 @@ fn mask_fill_apply_and_definition_agree() {
 #[cfg(target_arch = "x86_64")]
 #[test]
 fn every_tile_height_gives_the_same_bits() {
-    use uada::nn::sgemm::{available, sgemm_tuned, Epilogue, Operand, Tuning, KC, MR_CANDIDATES};
+    use uada::nn::sgemm::{available, sgemm_tuned, Epilogue, Gemm, Operand, Tuning, KC, MR_CANDIDATES};
     if !available() {
         return;
     }
@@ -125,19 +125,17 @@ fn every_tile_height_gives_the_same_bits() {
         let epi = fused.then(|| Epilogue { bias: bias.as_ptr(), relu: true, mask: Some((pm.layer(1), pm.threshold, pm.keep)), row0: 0 });
         // SAFETY: AVX-512 checked; a is m × k and w is n × k row-major (B = wᵀ), c is m × n.
         unsafe {
-            sgemm_tuned(
-                Tuning { mr, kc: KC, measured: [0.0; MR_CANDIDATES.len()] },
+            let g = Gemm {
                 m,
                 n,
                 k,
-                c.as_mut_ptr(),
-                n,
-                false,
-                Operand { ptr: a.as_ptr(), cs: 1, rs: k as isize },
-                Operand { ptr: w.as_ptr(), cs: k as isize, rs: 1 },
-                2,
-                epi,
-            )
+                c: c.as_mut_ptr(),
+                ldc: n,
+                accumulate: false,
+                a: Operand { ptr: a.as_ptr(), cs: 1, rs: k as isize },
+                b: Operand { ptr: w.as_ptr(), cs: k as isize, rs: 1 },
+            };
+            sgemm_tuned(Tuning { mr, kc: KC, measured: [0.0; MR_CANDIDATES.len()] }, g, 2, epi)
         };
         c
     };
@@ -409,7 +407,7 @@ fn td3bc_updates_agree_between_the_fast_path_and_dfdx() {
 #[cfg(target_arch = "x86_64")]
 #[test]
 fn avx512_sgemm_matches_a_reference_and_ignores_the_thread_count() {
-    use uada::nn::sgemm::{available, sgemm, Operand};
+    use uada::nn::sgemm::{available, sgemm, Gemm, Operand};
     if !available() {
         eprintln!("skipped: this CPU has no AVX-512");
         return;
@@ -446,17 +444,17 @@ fn avx512_sgemm_matches_a_reference_and_ignores_the_thread_count() {
                 let run = |pool: &rayon::ThreadPool, threads| {
                     let mut c = c0.clone();
                     pool.install(|| unsafe {
-                        sgemm(
+                        let g = Gemm {
                             m,
                             n,
                             k,
-                            c.as_mut_ptr(),
-                            n,
+                            c: c.as_mut_ptr(),
+                            ldc: n,
                             accumulate,
-                            Operand { ptr: a.as_ptr(), cs: acs, rs: ars },
-                            Operand { ptr: b.as_ptr(), cs: bcs, rs: brs },
-                            threads,
-                        )
+                            a: Operand { ptr: a.as_ptr(), cs: acs, rs: ars },
+                            b: Operand { ptr: b.as_ptr(), cs: bcs, rs: brs },
+                        };
+                        sgemm(g, threads)
                     });
                     c
                 };

@@ -1,5 +1,6 @@
 //! The replay store: capacity, eviction order, sampling.
 
+use uada::data::schema::DatasetRow;
 use uada::data::schema::{Origin, Transitions};
 use uada::nn::MaskRng;
 use uada::replay::{Normalizer, ReplayStore};
@@ -70,7 +71,16 @@ fn sampling_with_an_empty_augmented_region_uses_originals() {
 fn normalizer_fits_mean_and_floored_std() {
     let mut t = Transitions::new(2, 1);
     for i in 0..4 {
-        t.push_dataset_row(&[i as f32, 5.0], &[0.0], 0.0, &[0.0, 0.0], false, false, 0, i);
+        t.push_dataset_row(DatasetRow {
+            obs: &[i as f32, 5.0],
+            action: &[0.0],
+            reward: 0.0,
+            next_obs: &[0.0, 0.0],
+            terminal: false,
+            timeout: false,
+            episode: 0,
+            step: i,
+        });
     }
     let n = Normalizer::fit(&t);
     assert!((n.mean[0] - 1.5).abs() < 1e-6 && (n.mean[1] - 5.0).abs() < 1e-6);

@@ -1,6 +1,7 @@
 //! HDF5 readers (D4RL layout and Minari folders) on `hdf5-reader`.
 
 use super::*;
+use crate::data::schema::DatasetRow;
 use hdf5_reader::{Datatype, Hdf5File, SliceInfo, SliceInfoElem};
 
 fn h5_err(path: &Path, e: impl std::fmt::Display) -> Error {
@@ -281,16 +282,16 @@ pub(super) fn convert_minari(root: &Path, output: &Path, meta: &DatasetMeta, opt
         let od = obs.width;
         let mut t = Transitions::with_capacity(od, act.width, n);
         for i in 0..n {
-            t.push_dataset_row(
-                &o[i * od..(i + 1) * od],
-                &a[i * act.width..(i + 1) * act.width],
-                r[i],
-                &o[(i + 1) * od..(i + 2) * od],
-                te[i],
-                tr[i],
-                *id,
-                i as u32,
-            );
+            t.push_dataset_row(DatasetRow {
+                obs: &o[i * od..(i + 1) * od],
+                action: &a[i * act.width..(i + 1) * act.width],
+                reward: r[i],
+                next_obs: &o[(i + 1) * od..(i + 2) * od],
+                terminal: te[i],
+                timeout: tr[i],
+                episode: *id,
+                step: i as u32,
+            });
         }
         for (k, p) in t.parent.iter_mut().enumerate() {
             *p = rows + k as u64;

@@ -23,6 +23,7 @@
 //! Every error names the file and the key, column or row. The output is
 //! written under a temporary name and renamed only when complete.
 
+use crate::data::schema::DatasetRow;
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::Read;
@@ -217,16 +218,16 @@ fn assemble(path: &Path, src: &mut dyn RowSource, w: &mut TransitionWriter, chun
             if no_next {
                 dropped += 1;
             } else {
-                out.push_dataset_row(
-                    &c.obs[j * od..(j + 1) * od],
-                    &c.action[j * ad..(j + 1) * ad],
-                    c.reward[j],
-                    &next[j * od..(j + 1) * od],
-                    c.terminal[j],
-                    c.timeout[j],
-                    ep,
-                    st,
-                );
+                out.push_dataset_row(DatasetRow {
+                    obs: &c.obs[j * od..(j + 1) * od],
+                    action: &c.action[j * ad..(j + 1) * ad],
+                    reward: c.reward[j],
+                    next_obs: &next[j * od..(j + 1) * od],
+                    terminal: c.terminal[j],
+                    timeout: c.timeout[j],
+                    episode: ep,
+                    step: st,
+                });
             }
             if boundary {
                 episode += 1;

@@ -1,6 +1,7 @@
 //! The table's row, the timing helpers every section uses, the thread
 //! pools the rows run on, and synthetic data of D4RL shape.
 
+use crate::data::schema::DatasetRow;
 use std::time::Instant;
 
 use serde::Serialize;
@@ -36,7 +37,16 @@ pub fn synthetic(rows: usize, od: usize, ad: usize, seed: u64) -> Transitions {
         o.iter_mut().for_each(|v| *v = r.normal() as f32);
         n.iter_mut().for_each(|v| *v = r.normal() as f32);
         a.iter_mut().for_each(|v| *v = (r.uniform() * 2.0 - 1.0) as f32);
-        t.push_dataset_row(&o, &a, r.normal() as f32, &n, i % 997 == 996, i % 1000 == 999, (i / 1000) as u64, (i % 1000) as u32);
+        t.push_dataset_row(DatasetRow {
+            obs: &o,
+            action: &a,
+            reward: r.normal() as f32,
+            next_obs: &n,
+            terminal: i % 997 == 996,
+            timeout: i % 1000 == 999,
+            episode: (i / 1000) as u64,
+            step: (i % 1000) as u32,
+        });
     }
     t
 }

@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use super::spec::{ExperimentSpec, Published};
+use super::spec::{stem, ExperimentSpec, Published};
 use crate::error::{Error, Result};
 use crate::pipeline::config::PipelineConfig;
 use crate::pipeline::{self, RunSummary};
@@ -82,10 +82,6 @@ fn table_mut<'a>(t: &'a mut toml::Table, key: &str) -> &'a mut toml::Table {
         *v = toml::Value::Table(toml::Table::new());
     }
     v.as_table_mut().expect("made a table above")
-}
-
-pub(super) fn stem(p: &Path) -> String {
-    p.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| p.display().to_string())
 }
 
 impl Experiment {

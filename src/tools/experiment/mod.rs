@@ -84,5 +84,5 @@ mod tables;
 pub use grid::{Cell, Experiment, ExperimentReport, ResultRow};
 pub use plots::{hist_samples, uada_samples};
 pub use runner::{finished, run};
-pub use spec::{ExperimentSpec, ExtraGrid, Published, AUGMENTER_NAMES};
-pub use tables::{augmentation_table, column_label, comparison_table, markdown_table, published_table, variant_label};
+pub use spec::{column_label, ExperimentSpec, ExtraGrid, Published, AUGMENTER_NAMES};
+pub use tables::{augmentation_table, comparison_table, markdown_table, published_table, variant_label};

@@ -2,12 +2,10 @@
 //! [`Published`]) and the checks of every value before any cell is built.
 
 use std::collections::BTreeMap;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
 
-use super::grid::stem;
-use super::tables::column_label;
 use crate::data::io::TransitionReader;
 use crate::learner::Algo;
 
@@ -225,4 +223,27 @@ fn sweep_problems(at: &str, sweep: &BTreeMap<String, Vec<toml::Value>>, problems
             problems.push(format!("{at}.\"{key}\": values must be numbers, strings or booleans"));
         }
     }
+}
+
+/// The column label of a learner + augmenter pair, as the paper names them.
+pub fn column_label(learner: &str, augmenter: &str) -> String {
+    let l = match learner {
+        "td3bc" => "TD3+BC",
+        "cql" => "CQL",
+        "bcq" => "BCQ",
+        "bear" => "BEAR",
+        other => other,
+    };
+    match augmenter {
+        "none" => l.to_string(),
+        "uada" => format!("{l}+UADA"),
+        "gaussian" => format!("{l}+S4RL-N"),
+        "adversarial" => format!("{l}+S4RL-Adv"),
+        other => format!("{l}+{other}"),
+    }
+}
+
+/// A dataset's name in the tables: its file stem.
+pub(super) fn stem(p: &Path) -> String {
+    p.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| p.display().to_string())
 }

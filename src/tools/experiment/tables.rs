@@ -5,7 +5,7 @@
 use std::fmt::Write as _;
 
 use super::grid::{swept_keys, Cell, Experiment, ResultRow};
-use super::spec::Published;
+use super::spec::{column_label, Published};
 use crate::error::Result;
 use crate::pipeline::RunSummary;
 
@@ -18,24 +18,6 @@ pub(super) fn mean_std(v: &[f64]) -> (f64, f64) {
     let m = v.iter().sum::<f64>() / n;
     let s = (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / n).sqrt();
     (m, s)
-}
-
-/// The column label of a learner + augmenter pair, as the paper names them.
-pub fn column_label(learner: &str, augmenter: &str) -> String {
-    let l = match learner {
-        "td3bc" => "TD3+BC",
-        "cql" => "CQL",
-        "bcq" => "BCQ",
-        "bear" => "BEAR",
-        other => other,
-    };
-    match augmenter {
-        "none" => l.to_string(),
-        "uada" => format!("{l}+UADA"),
-        "gaussian" => format!("{l}+S4RL-N"),
-        "adversarial" => format!("{l}+S4RL-Adv"),
-        other => format!("{l}+{other}"),
-    }
 }
 
 /// What a table column or a curve stands for: learner, augmenter and the

@@ -4,6 +4,7 @@
 use std::path::Path;
 
 use super::reader::{guard_panics, open_serialized, TransitionReader};
+use crate::data::pages::Direct;
 use crate::data::schema::{self, Transitions};
 use crate::error::{Error, Result};
 
@@ -43,7 +44,7 @@ pub(super) fn blocks_in_parallel(
     path: &Path,
     batch_rows: usize,
     threads: usize,
-    direct: Option<(usize, usize, usize)>,
+    direct: Option<Direct>,
     spare: impl Fn() -> Option<Transitions> + Sync,
     mut each: impl FnMut(Transitions) -> Result<()>,
 ) -> Result<()> {
@@ -59,12 +60,11 @@ pub(super) fn blocks_in_parallel(
         .collect();
     let arrow = |g: usize| TransitionReader::open_groups(path, batch_rows, Some(&[g]))?.collect::<Result<Vec<_>>>();
     let decode = |g: usize| -> Result<Vec<Transitions>> {
-        if let Some((od, ad, file_len)) = direct {
+        if let Some(shape) = direct {
             // A reader of its own per task: readers over one `File` share
             // its seek position.
-            let block = guard_panics(path, || {
-                crate::data::pages::decode_row_group(path, &open_serialized(path)?, g, starts[g], od, ad, file_len, spare())
-            })?;
+            let block =
+                guard_panics(path, || crate::data::pages::decode_row_group(path, &open_serialized(path)?, (g, starts[g]), shape, spare()))?;
             if let Some(t) = block {
                 return Ok(vec![t]);
             }
@@ -90,7 +90,7 @@ pub(super) fn blocks_in_parallel(
 /// in the writer's own layout (dataset columns only, exactly our Arrow
 /// types), with the file's length; `None` sends every row group through
 /// the Arrow reader.
-pub(super) fn direct_reader(path: &Path) -> Result<Option<(usize, usize, usize)>> {
+pub(super) fn direct_reader(path: &Path) -> Result<Option<Direct>> {
     let probe = TransitionReader::open(path)?;
     let (od, ad) = (probe.obs_dim, probe.act_dim);
     if od == 0 || ad == 0 {
@@ -106,5 +106,5 @@ pub(super) fn direct_reader(path: &Path) -> Result<Option<(usize, usize, usize)>
     }
     let reader = guard_panics(path, || open_serialized(path))?;
     let file_len = std::fs::metadata(path).map_err(|e| Error::io(path, e))?.len() as usize;
-    Ok(crate::data::pages::layout_matches(&reader).then_some((od, ad, file_len)))
+    Ok(crate::data::pages::layout_matches(&reader).then_some(Direct { obs_dim: od, act_dim: ad, file_len }))
 }
