@@ -16,7 +16,8 @@
 //! `φ·M` from the decoded one in any dimension. Acting decodes
 //! `eval_candidates` actions, perturbs them and takes the best under `Q_1`.
 
-use super::core::{Core, Learner, Parts, UpdateStats};
+use super::config::{check_count, check_value, Config};
+use super::core::{Core, Kind, Learner, Parts, UpdateStats};
 use super::policy::Policy;
 use super::snapshot::{uwac_weights, CriticSnapshot, UwacSpec};
 use super::specs::{dropout_critic_spec, plain_spec};
@@ -267,5 +268,66 @@ impl Learner for Bcq {
 
     fn critic_hidden(&self) -> Vec<usize> {
         self.critics.hidden()
+    }
+}
+
+/// The `[learner]` table's BCQ (Bcq's parameters from it).
+impl Config {
+    /// BCQ hyperparameters.
+    pub fn bcq_params(&self) -> BcqParams {
+        let (actor_lr, critic_lr, hidden) = self.resolved_shared();
+        BcqParams {
+            gamma: self.gamma,
+            tau: self.tau,
+            actor_lr,
+            critic_lr,
+            vae_lr: self.vae_lr,
+            hidden,
+            vae_hidden: self.vae_hidden.clone(),
+            latent_dim: self.latent_dim,
+            activation: self.activation,
+            dropout: self.dropout(),
+            dropout_on_input: self.dropout_on_input,
+            phi: self.bcq_phi,
+            lmbda: self.target_lambda,
+            n_samples: self.n_samples,
+            eval_candidates: self.eval_candidates,
+            uncertainty_weighting: self.uncertainty_weighting,
+            uwac_beta: self.uwac_beta,
+            uwac_w_max: self.uwac_w_max,
+            uwac_mc_samples: self.uwac_mc_samples,
+        }
+    }
+}
+
+/// `algo = "bcq"`.
+pub struct BcqKind;
+
+impl Kind for BcqKind {
+    fn name(&self) -> &'static str {
+        "bcq"
+    }
+
+    fn label(&self) -> &'static str {
+        "BCQ"
+    }
+
+    fn defaults(&self) -> (f64, f64, Vec<usize>) {
+        let d = BcqParams::default();
+        (d.actor_lr, d.critic_lr, d.hidden)
+    }
+
+    fn problems(&self, cfg: &Config, p: &mut Vec<String>) {
+        check_value(p, "vae_lr", cfg.vae_lr, cfg.vae_lr > 0.0, "must be > 0");
+        check_value(p, "target_lambda", cfg.target_lambda, (0.0..=1.0).contains(&cfg.target_lambda), "must be in [0, 1]");
+        check_value(p, "bcq_phi", cfg.bcq_phi, cfg.bcq_phi > 0.0 && cfg.bcq_phi <= 1.0, "must be in (0, 1]");
+        check_count(p, "n_samples", cfg.n_samples);
+        check_count(p, "eval_candidates", cfg.eval_candidates);
+        check_count(p, "latent_dim", cfg.latent_dim.unwrap_or(1));
+        check_count(p, "vae_hidden", cfg.vae_hidden.iter().copied().min().unwrap_or(0));
+    }
+
+    fn build(&self, cfg: &Config, obs_dim: usize, act_dim: usize, max_action: f32, seed: u64) -> Box<dyn Learner> {
+        Box::new(Bcq::new(cfg.bcq_params(), obs_dim, act_dim, max_action, seed))
     }
 }

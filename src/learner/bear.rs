@@ -23,7 +23,8 @@
 
 use rayon::prelude::*;
 
-use super::core::{Core, Learner, Parts, UpdateStats};
+use super::config::{check_count, check_value, Config};
+use super::core::{Core, Kind, Learner, Parts, UpdateStats};
 use super::mmd::{mmd, Kernel};
 use super::policy::Policy;
 use super::snapshot::{uwac_weights, CriticSnapshot, UwacSpec};
@@ -289,5 +290,70 @@ impl Learner for Bear {
 
     fn critic_hidden(&self) -> Vec<usize> {
         self.critics.hidden()
+    }
+}
+
+/// The `[learner]` table's BEAR (Bear's parameters from it).
+impl Config {
+    /// BEAR hyperparameters.
+    pub fn bear_params(&self) -> BearParams {
+        let (actor_lr, critic_lr, hidden) = self.resolved_shared();
+        BearParams {
+            gamma: self.gamma,
+            tau: self.tau,
+            actor_lr,
+            critic_lr,
+            vae_lr: self.vae_lr,
+            lagrange_lr: self.lagrange_lr,
+            hidden,
+            vae_hidden: self.vae_hidden.clone(),
+            latent_dim: self.latent_dim,
+            activation: self.activation,
+            dropout: self.dropout(),
+            dropout_on_input: self.dropout_on_input,
+            lmbda: self.target_lambda,
+            n_samples: self.n_samples,
+            kernel: self.mmd_kernel,
+            kernel_sigma: self.mmd_sigma,
+            mmd_threshold: self.mmd_threshold,
+            warmup_steps: self.warmup_steps,
+            uncertainty_weighting: self.uncertainty_weighting,
+            uwac_beta: self.uwac_beta,
+            uwac_w_max: self.uwac_w_max,
+            uwac_mc_samples: self.uwac_mc_samples,
+        }
+    }
+}
+
+/// `algo = "bear"`.
+pub struct BearKind;
+
+impl Kind for BearKind {
+    fn name(&self) -> &'static str {
+        "bear"
+    }
+
+    fn label(&self) -> &'static str {
+        "BEAR"
+    }
+
+    fn defaults(&self) -> (f64, f64, Vec<usize>) {
+        let d = BearParams::default();
+        (d.actor_lr, d.critic_lr, d.hidden)
+    }
+
+    fn problems(&self, cfg: &Config, p: &mut Vec<String>) {
+        check_value(p, "vae_lr", cfg.vae_lr, cfg.vae_lr > 0.0, "must be > 0");
+        check_value(p, "target_lambda", cfg.target_lambda, (0.0..=1.0).contains(&cfg.target_lambda), "must be in [0, 1]");
+        check_value(p, "mmd_sigma", cfg.mmd_sigma, cfg.mmd_sigma > 0.0, "kernel σ must be > 0");
+        check_value(p, "mmd_threshold", cfg.mmd_threshold, cfg.mmd_threshold >= 0.0, "must be ≥ 0");
+        check_value(p, "lagrange_lr", cfg.lagrange_lr, cfg.lagrange_lr > 0.0, "must be > 0");
+        check_count(p, "n_samples", cfg.n_samples);
+        check_count(p, "latent_dim", cfg.latent_dim.unwrap_or(1));
+        check_count(p, "vae_hidden", cfg.vae_hidden.iter().copied().min().unwrap_or(0));
+    }
+
+    fn build(&self, cfg: &Config, obs_dim: usize, act_dim: usize, max_action: f32, seed: u64) -> Box<dyn Learner> {
+        Box::new(Bear::new(cfg.bear_params(), obs_dim, act_dim, max_action, seed))
     }
 }

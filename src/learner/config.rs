@@ -6,32 +6,59 @@ use crate::nn::Activation;
 
 use super::bcq::BcqParams;
 use super::bear::BearParams;
+use super::core::Kind;
 use super::cql::CqlParams;
 use super::mmd::Kernel;
 use super::td3bc::Td3BcParams;
 
-/// Learner algorithm.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Algo {
-    Td3bc,
-    Cql,
-    Bcq,
-    Bear,
+/// Declares [`Algo`] from one line per learner: its variant (the `algo`
+/// name pipeline files spell, lowercase) and its [`Kind`]. This is the one
+/// place learners are named; each learner's file holds the rest (its type,
+/// its parameters from the `[learner]` table, their checks, its defaults).
+macro_rules! learners {
+    ($($variant:ident => $kind:path),* $(,)?) => {
+        /// Learner algorithm.
+        #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
+        #[serde(rename_all = "lowercase")]
+        pub enum Algo {
+            $($variant),*
+        }
+
+        impl Algo {
+            /// Every learner, in the order `--help` and errors list them.
+            pub const ALL: &'static [Algo] = &[$(Algo::$variant),*];
+
+            /// The learner's kind: how it is built and checked.
+            pub fn kind(self) -> &'static dyn Kind {
+                match self {
+                    $(Algo::$variant => &$kind),*
+                }
+            }
+        }
+    };
+}
+
+learners! {
+    Td3bc => super::td3bc::Td3BcKind,
+    Cql => super::cql::CqlKind,
+    Bcq => super::bcq::BcqKind,
+    Bear => super::bear::BearKind,
 }
 
 impl Algo {
     /// Every learner name pipeline files accept.
-    pub const NAMES: [&'static str; 4] = ["td3bc", "cql", "bcq", "bear"];
+    pub fn names() -> Vec<&'static str> {
+        Algo::ALL.iter().map(|a| a.name()).collect()
+    }
 
     /// The name pipeline files use.
     pub fn name(self) -> &'static str {
-        match self {
-            Algo::Td3bc => "td3bc",
-            Algo::Cql => "cql",
-            Algo::Bcq => "bcq",
-            Algo::Bear => "bear",
-        }
+        self.kind().name()
+    }
+
+    /// The learner with `algo` name `name`.
+    pub fn from_name(name: &str) -> Option<Algo> {
+        Algo::ALL.iter().copied().find(|a| a.name() == name)
     }
 }
 
@@ -271,149 +298,15 @@ impl Config {
 
     /// `(actor_lr, critic_lr, hidden)` with the learner's defaults filled in.
     pub fn resolved_shared(&self) -> (f64, f64, Vec<usize>) {
-        let (a, c, h) = match self.algo {
-            Algo::Td3bc => {
-                let d = Td3BcParams::default();
-                (d.actor_lr, d.critic_lr, d.hidden)
-            }
-            Algo::Cql => {
-                let d = CqlParams::default();
-                (d.actor_lr, d.critic_lr, d.hidden)
-            }
-            Algo::Bcq => {
-                let d = BcqParams::default();
-                (d.actor_lr, d.critic_lr, d.hidden)
-            }
-            Algo::Bear => {
-                let d = BearParams::default();
-                (d.actor_lr, d.critic_lr, d.hidden)
-            }
-        };
+        let (a, c, h) = self.algo.kind().defaults();
         (self.actor_lr.unwrap_or(a), self.critic_lr.unwrap_or(c), self.hidden.clone().unwrap_or(h))
-    }
-
-    /// CQL hyperparameters.
-    pub fn cql_params(&self) -> CqlParams {
-        let (actor_lr, critic_lr, hidden) = self.resolved_shared();
-        CqlParams {
-            gamma: self.gamma,
-            tau: self.tau,
-            actor_lr,
-            critic_lr,
-            hidden,
-            activation: self.activation,
-            dropout: self.dropout(),
-            dropout_on_input: self.dropout_on_input,
-            cql_alpha: self.cql_alpha,
-            n_actions: self.cql_n_actions,
-            temperature: self.cql_temperature,
-            lagrange: self.cql_lagrange,
-            target_action_gap: self.cql_target_action_gap,
-            auto_entropy: self.auto_entropy,
-            fixed_alpha: self.sac_alpha,
-            uncertainty_weighting: self.uncertainty_weighting,
-            uwac_beta: self.uwac_beta,
-            uwac_w_max: self.uwac_w_max,
-            uwac_mc_samples: self.uwac_mc_samples,
-        }
-    }
-
-    /// BCQ hyperparameters.
-    pub fn bcq_params(&self) -> BcqParams {
-        let (actor_lr, critic_lr, hidden) = self.resolved_shared();
-        BcqParams {
-            gamma: self.gamma,
-            tau: self.tau,
-            actor_lr,
-            critic_lr,
-            vae_lr: self.vae_lr,
-            hidden,
-            vae_hidden: self.vae_hidden.clone(),
-            latent_dim: self.latent_dim,
-            activation: self.activation,
-            dropout: self.dropout(),
-            dropout_on_input: self.dropout_on_input,
-            phi: self.bcq_phi,
-            lmbda: self.target_lambda,
-            n_samples: self.n_samples,
-            eval_candidates: self.eval_candidates,
-            uncertainty_weighting: self.uncertainty_weighting,
-            uwac_beta: self.uwac_beta,
-            uwac_w_max: self.uwac_w_max,
-            uwac_mc_samples: self.uwac_mc_samples,
-        }
-    }
-
-    /// BEAR hyperparameters.
-    pub fn bear_params(&self) -> BearParams {
-        let (actor_lr, critic_lr, hidden) = self.resolved_shared();
-        BearParams {
-            gamma: self.gamma,
-            tau: self.tau,
-            actor_lr,
-            critic_lr,
-            vae_lr: self.vae_lr,
-            lagrange_lr: self.lagrange_lr,
-            hidden,
-            vae_hidden: self.vae_hidden.clone(),
-            latent_dim: self.latent_dim,
-            activation: self.activation,
-            dropout: self.dropout(),
-            dropout_on_input: self.dropout_on_input,
-            lmbda: self.target_lambda,
-            n_samples: self.n_samples,
-            kernel: self.mmd_kernel,
-            kernel_sigma: self.mmd_sigma,
-            mmd_threshold: self.mmd_threshold,
-            warmup_steps: self.warmup_steps,
-            uncertainty_weighting: self.uncertainty_weighting,
-            uwac_beta: self.uwac_beta,
-            uwac_w_max: self.uwac_w_max,
-            uwac_mc_samples: self.uwac_mc_samples,
-        }
     }
 
     /// Every out-of-range learner value, each naming its `learner.` key.
     pub fn problems(&self) -> Vec<String> {
         // The shared keys are checked through TD3+BC's rules whatever the algo.
         let mut p = self.td3bc_params().problems("learner");
-        let mut check = |key: &str, v: f64, ok: bool, why: &str| {
-            if !v.is_finite() || !ok {
-                p.push(format!("learner.{key}: {why}, got {v}"));
-            }
-        };
-        match self.algo {
-            Algo::Td3bc => {}
-            Algo::Cql => {
-                check("cql_alpha", self.cql_alpha, self.cql_alpha >= 0.0, "must be ≥ 0");
-                check("cql_temperature", self.cql_temperature, self.cql_temperature > 0.0, "must be > 0");
-                check("cql_target_action_gap", self.cql_target_action_gap, true, "must be finite");
-                check("sac_alpha", self.sac_alpha, self.sac_alpha >= 0.0, "must be ≥ 0");
-            }
-            Algo::Bcq | Algo::Bear => {
-                check("vae_lr", self.vae_lr, self.vae_lr > 0.0, "must be > 0");
-                check("target_lambda", self.target_lambda, (0.0..=1.0).contains(&self.target_lambda), "must be in [0, 1]");
-                if self.algo == Algo::Bcq {
-                    check("bcq_phi", self.bcq_phi, self.bcq_phi > 0.0 && self.bcq_phi <= 1.0, "must be in (0, 1]");
-                } else {
-                    check("mmd_sigma", self.mmd_sigma, self.mmd_sigma > 0.0, "kernel σ must be > 0");
-                    check("mmd_threshold", self.mmd_threshold, self.mmd_threshold >= 0.0, "must be ≥ 0");
-                    check("lagrange_lr", self.lagrange_lr, self.lagrange_lr > 0.0, "must be > 0");
-                }
-            }
-        }
-        let counts: [(&str, usize, bool); 5] = [
-            ("cql_n_actions", self.cql_n_actions, self.algo == Algo::Cql),
-            ("n_samples", self.n_samples, matches!(self.algo, Algo::Bcq | Algo::Bear)),
-            ("eval_candidates", self.eval_candidates, self.algo == Algo::Bcq),
-            ("latent_dim", self.latent_dim.unwrap_or(1), matches!(self.algo, Algo::Bcq | Algo::Bear)),
-            ("vae_hidden", self.vae_hidden.iter().copied().min().unwrap_or(0), matches!(self.algo, Algo::Bcq | Algo::Bear)),
-        ];
-        for (key, v, applies) in counts {
-            if applies && v == 0 {
-                p.push(format!("learner.{key}: must be at least 1 (every width positive), got 0"));
-            }
-        }
+        self.algo.kind().problems(self, &mut p);
         let positive: [(&str, u64); 4] = [
             ("steps", self.steps),
             ("batch_size", self.batch_size as u64),
@@ -427,32 +320,22 @@ impl Config {
         }
         p
     }
-
-    /// TD3+BC hyperparameters.
-    pub fn td3bc_params(&self) -> Td3BcParams {
-        let (actor_lr, critic_lr, hidden) = self.resolved_shared();
-        Td3BcParams {
-            alpha: self.alpha,
-            behavior_cloning: self.behavior_cloning,
-            gamma: self.gamma,
-            tau: self.tau,
-            policy_noise: self.policy_noise,
-            noise_clip: self.noise_clip,
-            policy_delay: self.policy_delay,
-            actor_lr,
-            critic_lr,
-            hidden,
-            activation: self.activation,
-            dropout: self.dropout(),
-            dropout_on_input: self.dropout_on_input,
-            uncertainty_weighting: self.uncertainty_weighting,
-            uwac_beta: self.uwac_beta,
-            uwac_w_max: self.uwac_w_max,
-            uwac_mc_samples: self.uwac_mc_samples,
-        }
-    }
 }
 
 fn yes() -> bool {
     true
+}
+
+/// Adds `learner.KEY: WHY, got V` when `v` is not finite or not `ok`.
+pub(crate) fn check_value(p: &mut Vec<String>, key: &str, v: f64, ok: bool, why: &str) {
+    if !v.is_finite() || !ok {
+        p.push(format!("learner.{key}: {why}, got {v}"));
+    }
+}
+
+/// Adds `learner.KEY: must be at least 1 …` when a count or width is 0.
+pub(crate) fn check_count(p: &mut Vec<String>, key: &str, v: usize) {
+    if v == 0 {
+        p.push(format!("learner.{key}: must be at least 1 (every width positive), got 0"));
+    }
 }

@@ -3,6 +3,7 @@
 //! checkpointed parts by name ([`Parts`]) and what an update reports
 //! ([`UpdateStats`]).
 
+use super::config::Config;
 use super::policy::Policy;
 use super::snapshot::CriticSnapshot;
 use crate::nn::{Adam, MaskRng, Mlp};
@@ -73,4 +74,20 @@ pub trait Learner: std::fmt::Debug + Send + Sync {
     fn steps(&self) -> u64 {
         self.core().steps
     }
+}
+
+/// A learner as the `[learner]` table names it: how it is built from the
+/// table, its own keys' checks, its defaults and its name in tables. One
+/// per learner file, listed once in [`super::config::Algo`].
+pub trait Kind: Sync {
+    /// `algo = "…"` (lowercase, as [`super::config::Algo`] deserialises it).
+    fn name(&self) -> &'static str;
+    /// The name papers and the results tables use (`TD3+BC`).
+    fn label(&self) -> &'static str;
+    /// `(actor_lr, critic_lr, hidden)` where the table leaves them unset.
+    fn defaults(&self) -> (f64, f64, Vec<usize>);
+    /// Every out-of-range value of this learner's own keys, each naming its key.
+    fn problems(&self, cfg: &Config, p: &mut Vec<String>);
+    /// A fresh learner; every random draw derives from `seed`.
+    fn build(&self, cfg: &Config, obs_dim: usize, act_dim: usize, max_action: f32, seed: u64) -> Box<dyn Learner>;
 }

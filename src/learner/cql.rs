@@ -21,7 +21,8 @@
 //! action `M·tanh(μ(s))` is what evaluation runs. `w = 1` unless UWAC weighting
 //! is on.
 
-use super::core::{Core, Learner, Parts, UpdateStats};
+use super::config::{check_count, check_value, Config};
+use super::core::{Core, Kind, Learner, Parts, UpdateStats};
 use super::policy::Policy;
 use super::snapshot::{uwac_weights, CriticSnapshot, UwacSpec};
 use super::specs::{dropout_critic_spec, plain_spec};
@@ -333,4 +334,63 @@ pub fn cql_term(q: &[f32], log_density: &[f32], n: usize, k: usize, temperature:
         }
     }
     (gap / n as f64, g)
+}
+
+/// The `[learner]` table's CQL (Cql's parameters from it).
+impl Config {
+    /// CQL hyperparameters.
+    pub fn cql_params(&self) -> CqlParams {
+        let (actor_lr, critic_lr, hidden) = self.resolved_shared();
+        CqlParams {
+            gamma: self.gamma,
+            tau: self.tau,
+            actor_lr,
+            critic_lr,
+            hidden,
+            activation: self.activation,
+            dropout: self.dropout(),
+            dropout_on_input: self.dropout_on_input,
+            cql_alpha: self.cql_alpha,
+            n_actions: self.cql_n_actions,
+            temperature: self.cql_temperature,
+            lagrange: self.cql_lagrange,
+            target_action_gap: self.cql_target_action_gap,
+            auto_entropy: self.auto_entropy,
+            fixed_alpha: self.sac_alpha,
+            uncertainty_weighting: self.uncertainty_weighting,
+            uwac_beta: self.uwac_beta,
+            uwac_w_max: self.uwac_w_max,
+            uwac_mc_samples: self.uwac_mc_samples,
+        }
+    }
+}
+
+/// `algo = "cql"`.
+pub struct CqlKind;
+
+impl Kind for CqlKind {
+    fn name(&self) -> &'static str {
+        "cql"
+    }
+
+    fn label(&self) -> &'static str {
+        "CQL"
+    }
+
+    fn defaults(&self) -> (f64, f64, Vec<usize>) {
+        let d = CqlParams::default();
+        (d.actor_lr, d.critic_lr, d.hidden)
+    }
+
+    fn problems(&self, cfg: &Config, p: &mut Vec<String>) {
+        check_value(p, "cql_alpha", cfg.cql_alpha, cfg.cql_alpha >= 0.0, "must be ≥ 0");
+        check_value(p, "cql_temperature", cfg.cql_temperature, cfg.cql_temperature > 0.0, "must be > 0");
+        check_value(p, "cql_target_action_gap", cfg.cql_target_action_gap, true, "must be finite");
+        check_value(p, "sac_alpha", cfg.sac_alpha, cfg.sac_alpha >= 0.0, "must be ≥ 0");
+        check_count(p, "cql_n_actions", cfg.cql_n_actions);
+    }
+
+    fn build(&self, cfg: &Config, obs_dim: usize, act_dim: usize, max_action: f32, seed: u64) -> Box<dyn Learner> {
+        Box::new(Cql::new(cfg.cql_params(), obs_dim, act_dim, max_action, seed))
+    }
 }

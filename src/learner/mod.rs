@@ -31,7 +31,7 @@ pub mod vae;
 
 use std::path::Path;
 
-pub use self::core::{Core, Learner, Parts, UpdateStats};
+pub use self::core::{Core, Kind, Learner, Parts, UpdateStats};
 pub use bcq::{Bcq, BcqParams};
 pub use bear::{Bear, BearParams};
 pub use config::{Algo, Config};
@@ -49,12 +49,7 @@ use crate::replay::{Batch, Normalizer};
 /// A fresh learner as the `[learner]` table describes it: the one place
 /// that names the learner types.
 pub fn build(cfg: &Config, obs_dim: usize, act_dim: usize, max_action: f32, seed: u64) -> Box<dyn Learner> {
-    match cfg.algo {
-        Algo::Td3bc => Box::new(Td3Bc::new(cfg.td3bc_params(), obs_dim, act_dim, max_action, seed)),
-        Algo::Cql => Box::new(Cql::new(cfg.cql_params(), obs_dim, act_dim, max_action, seed)),
-        Algo::Bcq => Box::new(Bcq::new(cfg.bcq_params(), obs_dim, act_dim, max_action, seed)),
-        Algo::Bear => Box::new(Bear::new(cfg.bear_params(), obs_dim, act_dim, max_action, seed)),
-    }
+    cfg.algo.kind().build(cfg, obs_dim, act_dim, max_action, seed)
 }
 
 /// The learner a pipeline runs, behind [`Learner`].

@@ -31,7 +31,8 @@
 
 use std::path::Path;
 
-use super::core::{Core, Learner, Parts, UpdateStats};
+use super::config::Config;
+use super::core::{Core, Kind, Learner, Parts, UpdateStats};
 use super::policy::Policy;
 use super::snapshot::{uwac_weights_and_vars, CriticSnapshot, UwacSpec};
 use super::specs::dropout_critic_spec;
@@ -424,5 +425,58 @@ impl Learner for Td3Bc {
 
     fn critic_hidden(&self) -> Vec<usize> {
         self.critics.hidden()
+    }
+}
+
+/// The `[learner]` table's TD3+BC (Td3Bc's parameters from it).
+impl Config {
+    /// TD3+BC hyperparameters.
+    pub fn td3bc_params(&self) -> Td3BcParams {
+        let (actor_lr, critic_lr, hidden) = self.resolved_shared();
+        Td3BcParams {
+            alpha: self.alpha,
+            behavior_cloning: self.behavior_cloning,
+            gamma: self.gamma,
+            tau: self.tau,
+            policy_noise: self.policy_noise,
+            noise_clip: self.noise_clip,
+            policy_delay: self.policy_delay,
+            actor_lr,
+            critic_lr,
+            hidden,
+            activation: self.activation,
+            dropout: self.dropout(),
+            dropout_on_input: self.dropout_on_input,
+            uncertainty_weighting: self.uncertainty_weighting,
+            uwac_beta: self.uwac_beta,
+            uwac_w_max: self.uwac_w_max,
+            uwac_mc_samples: self.uwac_mc_samples,
+        }
+    }
+}
+
+/// `algo = "td3bc"`.
+pub struct Td3BcKind;
+
+impl Kind for Td3BcKind {
+    fn name(&self) -> &'static str {
+        "td3bc"
+    }
+
+    fn label(&self) -> &'static str {
+        "TD3+BC"
+    }
+
+    fn defaults(&self) -> (f64, f64, Vec<usize>) {
+        let d = Td3BcParams::default();
+        (d.actor_lr, d.critic_lr, d.hidden)
+    }
+
+    fn problems(&self, cfg: &Config, p: &mut Vec<String>) {
+        let _ = (cfg, p); // TD3+BC has no keys of its own beyond the shared ones
+    }
+
+    fn build(&self, cfg: &Config, obs_dim: usize, act_dim: usize, max_action: f32, seed: u64) -> Box<dyn Learner> {
+        Box::new(Td3Bc::new(cfg.td3bc_params(), obs_dim, act_dim, max_action, seed))
     }
 }

@@ -418,3 +418,15 @@ fn baselines_train_critics_without_dropout() {
     assert_eq!(cfg("none", "dropout = 0.3"), Some(0.3));
     assert_eq!(cfg("uada", "dropout = 0.0"), Some(0.0));
 }
+
+/// Every learner's `algo` name parses to its own variant, builds a learner
+/// that reports that name, and has a table label.
+#[test]
+fn every_learner_is_named_once_and_builds_from_its_name() {
+    for &algo in uada::learner::Algo::ALL {
+        let lc: LearnerConfig = toml::from_str(&format!("algo = \"{}\"", algo.name())).unwrap();
+        assert_eq!(lc.algo, algo);
+        assert_eq!(Agent::new(&lc, 3, 1, 2.0, 0).name(), algo.name());
+        assert!(!algo.kind().label().is_empty());
+    }
+}

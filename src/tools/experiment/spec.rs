@@ -107,8 +107,8 @@ impl ExperimentSpec {
         // Overrides of a known learner/augmenter outside the grid are kept for
         // later grids; an unknown name is a typo.
         for k in self.learner_overrides.keys() {
-            if !Algo::NAMES.contains(&k.as_str()) {
-                problems.push(format!("learner_overrides.{k}: unknown learner `{k}`; expected one of {}", Algo::NAMES.join(", ")));
+            if Algo::from_name(k).is_none() {
+                problems.push(format!("learner_overrides.{k}: unknown learner `{k}`; expected one of {}", Algo::names().join(", ")));
             }
         }
         for k in self.augment_overrides.keys() {
@@ -196,8 +196,8 @@ impl ExperimentSpec {
 /// `{at}augmenters`.
 fn name_problems(at: &str, learners: &[String], augmenters: &[String], problems: &mut Vec<String>) {
     for l in learners {
-        if !Algo::NAMES.contains(&l.as_str()) {
-            problems.push(format!("{at}learners: unknown learner `{l}`; expected one of {}", Algo::NAMES.join(", ")));
+        if Algo::from_name(l).is_none() {
+            problems.push(format!("{at}learners: unknown learner `{l}`; expected one of {}", Algo::names().join(", ")));
         }
     }
     for a in augmenters {
@@ -227,13 +227,7 @@ fn sweep_problems(at: &str, sweep: &BTreeMap<String, Vec<toml::Value>>, problems
 
 /// The column label of a learner + augmenter pair, as the paper names them.
 pub fn column_label(learner: &str, augmenter: &str) -> String {
-    let l = match learner {
-        "td3bc" => "TD3+BC",
-        "cql" => "CQL",
-        "bcq" => "BCQ",
-        "bear" => "BEAR",
-        other => other,
-    };
+    let l = Algo::from_name(learner).map_or(learner, |a| a.kind().label());
     match augmenter {
         "none" => l.to_string(),
         "uada" => format!("{l}+UADA"),
