@@ -275,7 +275,8 @@ impl Learner for Bcq {
 impl Config {
     /// BCQ hyperparameters.
     pub fn bcq_params(&self) -> BcqParams {
-        let (actor_lr, critic_lr, hidden) = self.resolved_shared();
+        let d = BcqParams::default();
+        let (actor_lr, critic_lr, hidden) = self.shared_or(d.actor_lr, d.critic_lr, d.hidden);
         BcqParams {
             gamma: self.gamma,
             tau: self.tau,

@@ -297,7 +297,8 @@ impl Learner for Bear {
 impl Config {
     /// BEAR hyperparameters.
     pub fn bear_params(&self) -> BearParams {
-        let (actor_lr, critic_lr, hidden) = self.resolved_shared();
+        let d = BearParams::default();
+        let (actor_lr, critic_lr, hidden) = self.shared_or(d.actor_lr, d.critic_lr, d.hidden);
         BearParams {
             gamma: self.gamma,
             tau: self.tau,

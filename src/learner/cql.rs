@@ -340,7 +340,8 @@ pub fn cql_term(q: &[f32], log_density: &[f32], n: usize, k: usize, temperature:
 impl Config {
     /// CQL hyperparameters.
     pub fn cql_params(&self) -> CqlParams {
-        let (actor_lr, critic_lr, hidden) = self.resolved_shared();
+        let d = CqlParams::default();
+        let (actor_lr, critic_lr, hidden) = self.shared_or(d.actor_lr, d.critic_lr, d.hidden);
         CqlParams {
             gamma: self.gamma,
             tau: self.tau,

@@ -15,6 +15,7 @@
 //! [`vae`] (BCQ's and BEAR's behaviour model), [`mmd`] (BEAR's MMD), one
 //! file per learner, and [`config`] (the `[learner]` table).
 
+pub mod algo;
 pub mod bcq;
 pub mod bear;
 pub mod config;
@@ -43,13 +44,103 @@ pub use td3bc::{Td3Bc, Td3BcParams};
 pub use twin::TwinCritic;
 
 use crate::error::{Error, Result};
+use crate::nn::Activation;
 use crate::nn::{Checkpoint, MaskRng};
 use crate::replay::{Batch, Normalizer};
 
-/// A fresh learner as the `[learner]` table describes it: the one place
-/// that names the learner types.
+/// The learners by [`Algo`]: the one place that maps a `[learner]` table's
+/// `algo` to a learner's [`Kind`] (its type, parameters, checks, defaults).
+pub fn kind(algo: Algo) -> &'static dyn Kind {
+    match algo {
+        Algo::Td3bc => &td3bc::Td3BcKind,
+        Algo::Cql => &cql::CqlKind,
+        Algo::Bcq => &bcq::BcqKind,
+        Algo::Bear => &bear::BearKind,
+    }
+}
+
+/// A fresh learner as the `[learner]` table describes it.
 pub fn build(cfg: &Config, obs_dim: usize, act_dim: usize, max_action: f32, seed: u64) -> Box<dyn Learner> {
-    cfg.algo.kind().build(cfg, obs_dim, act_dim, max_action, seed)
+    kind(cfg.algo).build(cfg, obs_dim, act_dim, max_action, seed)
+}
+
+/// Every key's default: the learners' own (CORL's settings for TD3+BC and
+/// CQL, the reference code's for BCQ and BEAR); `actor_lr`, `critic_lr`,
+/// `hidden` and `dropout` are left unset, to be filled per learner.
+impl Default for Config {
+    fn default() -> Self {
+        Config {
+            algo: Algo::Td3bc,
+            steps: 100_000,
+            batch_size: 256,
+            snapshot_every: 100,
+            log_every: 100,
+            alpha: Td3BcParams::default().alpha,
+            behavior_cloning: true,
+            gamma: Td3BcParams::default().gamma,
+            tau: Td3BcParams::default().tau,
+            policy_noise: Td3BcParams::default().policy_noise,
+            noise_clip: Td3BcParams::default().noise_clip,
+            policy_delay: Td3BcParams::default().policy_delay,
+            actor_lr: Default::default(),
+            critic_lr: Default::default(),
+            hidden: Default::default(),
+            activation: Activation::Relu,
+            dropout: Default::default(),
+            dropout_on_input: Default::default(),
+            uncertainty_weighting: Default::default(),
+            uwac_beta: Td3BcParams::default().uwac_beta,
+            uwac_w_max: Td3BcParams::default().uwac_w_max,
+            uwac_mc_samples: Td3BcParams::default().uwac_mc_samples,
+            cql_alpha: CqlParams::default().cql_alpha,
+            cql_n_actions: 10,
+            cql_temperature: 1.0,
+            cql_lagrange: Default::default(),
+            cql_target_action_gap: CqlParams::default().target_action_gap,
+            auto_entropy: true,
+            sac_alpha: Default::default(),
+            vae_hidden: BcqParams::default().vae_hidden,
+            vae_lr: BcqParams::default().vae_lr,
+            latent_dim: Default::default(),
+            target_lambda: BcqParams::default().lmbda,
+            n_samples: 10,
+            bcq_phi: BcqParams::default().phi,
+            eval_candidates: 10,
+            mmd_kernel: BearParams::default().kernel,
+            mmd_sigma: BearParams::default().kernel_sigma,
+            mmd_threshold: BearParams::default().mmd_threshold,
+            lagrange_lr: BearParams::default().lagrange_lr,
+            warmup_steps: BearParams::default().warmup_steps,
+        }
+    }
+}
+
+/// The `[learner]` table's checks and defaults that depend on the learner.
+impl Config {
+    /// `(actor_lr, critic_lr, hidden)` with the learner's defaults filled in.
+    pub fn resolved_shared(&self) -> (f64, f64, Vec<usize>) {
+        let (a, c, h) = kind(self.algo).defaults();
+        self.shared_or(a, c, h)
+    }
+
+    /// Every out-of-range learner value, each naming its `learner.` key.
+    pub fn problems(&self) -> Vec<String> {
+        // The shared keys are checked through TD3+BC's rules whatever the algo.
+        let mut p = self.td3bc_params().problems("learner");
+        kind(self.algo).problems(self, &mut p);
+        let positive: [(&str, u64); 4] = [
+            ("steps", self.steps),
+            ("batch_size", self.batch_size as u64),
+            ("snapshot_every", self.snapshot_every),
+            ("log_every", self.log_every),
+        ];
+        for (key, v) in positive {
+            if v == 0 {
+                p.push(format!("learner.{key}: must be at least 1, got 0"));
+            }
+        }
+        p
+    }
 }
 
 /// The learner a pipeline runs, behind [`Learner`].

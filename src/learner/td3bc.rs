@@ -432,7 +432,8 @@ impl Learner for Td3Bc {
 impl Config {
     /// TD3+BC hyperparameters.
     pub fn td3bc_params(&self) -> Td3BcParams {
-        let (actor_lr, critic_lr, hidden) = self.resolved_shared();
+        let d = Td3BcParams::default();
+        let (actor_lr, critic_lr, hidden) = self.shared_or(d.actor_lr, d.critic_lr, d.hidden);
         Td3BcParams {
             alpha: self.alpha,
             behavior_cloning: self.behavior_cloning,

@@ -427,6 +427,6 @@ fn every_learner_is_named_once_and_builds_from_its_name() {
         let lc: LearnerConfig = toml::from_str(&format!("algo = \"{}\"", algo.name())).unwrap();
         assert_eq!(lc.algo, algo);
         assert_eq!(Agent::new(&lc, 3, 1, 2.0, 0).name(), algo.name());
-        assert!(!algo.kind().label().is_empty());
+        assert!(!uada::learner::kind(algo).label().is_empty());
     }
 }

@@ -227,7 +227,7 @@ fn sweep_problems(at: &str, sweep: &BTreeMap<String, Vec<toml::Value>>, problems
 
 /// The column label of a learner + augmenter pair, as the paper names them.
 pub fn column_label(learner: &str, augmenter: &str) -> String {
-    let l = Algo::from_name(learner).map_or(learner, |a| a.kind().label());
+    let l = Algo::from_name(learner).map_or(learner, |a| crate::learner::kind(a).label());
     match augmenter {
         "none" => l.to_string(),
         "uada" => format!("{l}+UADA"),
