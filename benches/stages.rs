@@ -118,5 +118,25 @@ fn learner(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, parquet, store, augment, learner);
+/// The generator's normals: our Box–Muller over `rand_xoshiro`'s
+/// xoshiro256++ against `rand_distr`'s ziggurat `StandardNormal` over the
+/// same generator (the choice `src/nn/rng.rs` documents).
+fn rng(c: &mut Criterion) {
+    use rand_distr::Distribution;
+    use rand_xoshiro::rand_core::SeedableRng;
+    let n = 1 << 16;
+    let mut g = c.benchmark_group("rng");
+    g.throughput(Throughput::Elements(n as u64));
+    g.bench_function("normal/box_muller (ours)", |b| {
+        let mut r = uada::nn::MaskRng::new(1);
+        b.iter(|| (0..n).map(|_| r.normal()).sum::<f64>())
+    });
+    g.bench_function("normal/rand_distr ziggurat", |b| {
+        let mut r = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(1);
+        b.iter(|| (0..n).map(|_| -> f64 { rand_distr::StandardNormal.sample(&mut r) }).sum::<f64>())
+    });
+    g.finish();
+}
+
+criterion_group!(benches, parquet, store, augment, learner, rng);
 criterion_main!(benches);

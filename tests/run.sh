@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The test command (README): makes the Python environments the Gymnasium
-# bridge tests use, from PyPI, then runs the whole suite with them required.
+# bridge tests use, from PyPI, checks formatting (rustfmt) and lints
+# (clippy, warnings are errors), then runs the whole suite with them required.
 #
 #   target/pyenv            gymnasium[mujoco] (the bridge's tests, benches)
 #   target/pyenv-nomujoco   gymnasium alone (the "no MuJoCo" error case)
@@ -35,6 +36,12 @@ echo "tests/run.sh: Python environments ready in $(( $(date +%s) - start )) s"
 export UADA_PYTHON="$PWD/target/pyenv/bin/python"
 export UADA_PYTHON_NO_MUJOCO="$PWD/target/pyenv-nomujoco/bin/python"
 export UADA_REQUIRE_GYMNASIUM=1
+# The house style and lints, before anything runs (clippy checks in the
+# release profile, so it shares the build scripts the release build compiled).
+start=$(date +%s)
+cargo fmt --check
+cargo clippy --release --all-targets --quiet -- -D warnings
+echo "tests/run.sh: rustfmt and clippy clean in $(( $(date +%s) - start )) s"
 cargo test --release "$@"
 case " $* " in *" --no-run "*) exit 0 ;; esac
 # The Python package: the wheel in the release profile (sharing the build

@@ -13,7 +13,7 @@ pub struct BenchArgs {
     /// Smaller sizes, for a quick look.
     #[arg(long)]
     pub quick: bool,
-    /// A Python interpreter with torch (and d3rlpy, for its rows): runs benches/reference/torch_ref.py right before and after each compared figure.
+    /// A Python interpreter with torch (and d3rlpy, for its rows): runs benches/reference/torch_ref.py (embedded in the binary) right before and after each compared figure.
     #[arg(long)]
     pub reference: Option<PathBuf>,
     /// Shipped dataset used by the pipeline and `uada augment` rows.

@@ -18,10 +18,14 @@ pub fn split_key(key: u64, salt: u64) -> u64 {
 /// bounded integers). The masks themselves are hashed from a key and each
 /// element's position ([`super::mask`]).
 ///
-/// The normal is Box–Muller rather than `rand_distr`'s ziggurat: every
-/// committed result and every `--deterministic` run's bytes come from this
-/// stream, which the ziggurat would change. The `rng` bench
-/// (`cargo bench --bench stages -- rng`) measures both.
+/// The normal is Box–Muller rather than `rand_distr`'s ziggurat, although
+/// the ziggurat is faster: `cargo bench --bench stages -- rng` measured
+/// 36 M normals/s for ours against 246 M/s (6.8×) on an AMD EPYC (Zen 3,
+/// 2026-12-17). It stays because every committed result and every
+/// `--deterministic` run's bytes come from this stream, which the ziggurat
+/// would change, and because the normals cost little where they are drawn:
+/// a TD3+BC update draws 1,536 (its target policy noise, 256 × 6 on
+/// Hopper), about 40 µs of an update of about 5 ms.
 #[derive(Debug, Clone)]
 pub struct MaskRng {
     inner: Xoshiro256PlusPlus,
