@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The test command (README): makes the Python environments the Gymnasium
-# bridge tests use, from PyPI, checks formatting (rustfmt) and lints
+# bridge tests use, from PyPI, checks formatting (rustfmt), the house rules
+# (tests/house.py: no import cycle, no over-long function or file) and lints
 # (clippy, warnings are errors), then runs the whole suite with them required.
 #
 #   target/pyenv            gymnasium[mujoco] (the bridge's tests, benches)
@@ -40,8 +41,9 @@ export UADA_REQUIRE_GYMNASIUM=1
 # release profile, so it shares the build scripts the release build compiled).
 start=$(date +%s)
 cargo fmt --check
+"$python" tests/house.py src   # no import cycle; functions ≤ 120 lines, files ≤ 500
 cargo clippy --release --all-targets --quiet -- -D warnings
-echo "tests/run.sh: rustfmt and clippy clean in $(( $(date +%s) - start )) s"
+echo "tests/run.sh: rustfmt, house rules and clippy clean in $(( $(date +%s) - start )) s"
 cargo test --release "$@"
 case " $* " in *" --no-run "*) exit 0 ;; esac
 # The Python package: the wheel in the release profile (sharing the build

@@ -3,8 +3,9 @@
 
 use serde::Deserialize;
 
-/// Learner algorithm. A new learner adds its variant here and its arm in
-/// [`super::kind`] (the compiler insists on the second), plus its file.
+/// Learner algorithm. A new learner adds its variant here (with its name
+/// in `NAMED`) and its arm in [`super::kind`], which the compiler asks
+/// for, plus its file.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Algo {
@@ -15,26 +16,26 @@ pub enum Algo {
 }
 
 impl Algo {
-    /// Every learner, in the order `--help` and errors list them.
-    pub const ALL: &'static [Algo] = &[Algo::Td3bc, Algo::Cql, Algo::Bcq, Algo::Bear];
+    /// Every learner with the name pipeline files spell it by (serde's
+    /// lowercase spelling of the variant, which a test checks), in the
+    /// order `--help` and errors list them.
+    const NAMED: [(Algo, &'static str); 4] = [(Algo::Td3bc, "td3bc"), (Algo::Cql, "cql"), (Algo::Bcq, "bcq"), (Algo::Bear, "bear")];
 
-    /// The name pipeline files use (serde's lowercase spelling of the variant).
+    /// Every learner.
+    pub const ALL: [Algo; 4] = [Algo::NAMED[0].0, Algo::NAMED[1].0, Algo::NAMED[2].0, Algo::NAMED[3].0];
+
+    /// The name pipeline files use.
     pub fn name(self) -> &'static str {
-        match self {
-            Algo::Td3bc => "td3bc",
-            Algo::Cql => "cql",
-            Algo::Bcq => "bcq",
-            Algo::Bear => "bear",
-        }
+        Algo::NAMED.iter().find(|(a, _)| *a == self).map_or("", |(_, n)| n)
     }
 
     /// Every learner name pipeline files accept.
     pub fn names() -> Vec<&'static str> {
-        Algo::ALL.iter().map(|a| a.name()).collect()
+        Algo::NAMED.iter().map(|(_, n)| *n).collect()
     }
 
     /// The learner with `algo` name `name`.
     pub fn from_name(name: &str) -> Option<Algo> {
-        Algo::ALL.iter().copied().find(|a| a.name() == name)
+        Algo::NAMED.iter().find(|(_, n)| *n == name).map(|(a, _)| *a)
     }
 }

@@ -423,7 +423,7 @@ fn baselines_train_critics_without_dropout() {
 /// that reports that name, and has a table label.
 #[test]
 fn every_learner_is_named_once_and_builds_from_its_name() {
-    for &algo in uada::learner::Algo::ALL {
+    for algo in uada::learner::Algo::ALL {
         let lc: LearnerConfig = toml::from_str(&format!("algo = \"{}\"", algo.name())).unwrap();
         assert_eq!(lc.algo, algo);
         assert_eq!(Agent::new(&lc, 3, 1, 2.0, 0).name(), algo.name());
