@@ -117,6 +117,23 @@ impl PipelineConfig {
     pub fn problems(&self) -> Vec<String> {
         let mut p = self.augment.problems();
         p.extend(self.learner.problems());
+        // MC dropout needs dropout: with p = 0 every pass is the same and
+        // Var is σ² for every row (UADA steps every row by ε_max).
+        let dropout = self.learner.dropout();
+        if dropout == 0.0 && self.augment.method == crate::augment::Method::Uada {
+            p.push(
+                "learner.dropout: is 0, and augment.method = \"uada\" measures uncertainty by MC dropout of the critics; \
+                 set learner.dropout > 0 (it is 0.1 when unset)"
+                    .into(),
+            );
+        }
+        if dropout == 0.0 && self.learner.uncertainty_weighting {
+            p.push(
+                "learner.dropout: is 0, and learner.uncertainty_weighting (UWAC) weights by MC-dropout variance; \
+                 set learner.dropout > 0 (it is 0.1 when unset)"
+                    .into(),
+            );
+        }
         if self.output.checkpoint_keep == 0 {
             p.push("output.checkpoint_keep: must be at least 1, got 0".into());
         }

@@ -17,7 +17,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use crate::augment::{AugmentParams, Augmenter, CriticSnapshot, LambdaMode};
+use crate::augment::{AugmentParams, Augmenter, CriticSnapshot, LambdaMode, Method};
 use crate::data::io::{Codec, TransitionReader, TransitionWriter, WriteOptions};
 use crate::data::schema::{DatasetMeta, Transitions};
 use crate::error::{Error, Result};
@@ -120,6 +120,18 @@ impl OfflineAugmenter {
             return Err(Error::Config { problems });
         }
         let (agent, norm, ck) = Agent::load(checkpoint)?;
+        if opts.params.method == Method::Uada {
+            let dropout: f64 = ck.meta_parse("dropout")?;
+            if dropout == 0.0 {
+                return Err(Error::Checkpoint {
+                    path: checkpoint.to_path_buf(),
+                    message: "its critics were trained with dropout 0 (metadata `dropout`), so UADA's MC-dropout variance would be \
+                              the same for every row; train the checkpoint with [learner] dropout > 0 (0.1, the default when \
+                              [augment] method = \"uada\")"
+                        .into(),
+                });
+            }
+        }
         let version: u64 = ck.meta_parse("learner_steps").unwrap_or(0);
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(opts.threads.max(1))

@@ -163,3 +163,33 @@ fn bench_quick_reports_every_stage() {
     assert!(uada100.gflops.unwrap() > 0.0 && uada100.of_ceiling.unwrap() > 0.0);
     assert!(uada::tools::bench::to_text(&rows).contains("transitions/s"));
 }
+
+/// UADA on a checkpoint whose critics trained without dropout (a baseline
+/// run's) is refused by name, before any record is written; a pipeline
+/// asking UADA or UWAC of dropout-0 critics is refused by its key.
+#[test]
+fn uada_refuses_critics_trained_without_dropout() {
+    let dir = temp_dir("offline-no-dropout");
+    let data = write_small(&dir, "d.parquet", 600, 200);
+    let cfg = PipelineConfig::from_toml(&crate::pipeline::tiny_toml(&data, "none"), Path::new("t.toml")).unwrap();
+    assert_eq!(cfg.learner.dropout(), 0.0);
+    let run = dir.join("run");
+    pipeline::run(&cfg, &RunOptions { out: Some(run.clone()), ..RunOptions::default() }).unwrap();
+    let ckpt = run.join("checkpoint.safetensors");
+    let opts = OfflineOptions { params: AugmentParams { method: Method::Uada, ..AugmentParams::default() }, ..OfflineOptions::default() };
+    let out = dir.join("aug.parquet");
+    let err = offline::augment_file(&ckpt, &data, &out, &opts).unwrap_err().to_string();
+    assert!(err.contains("checkpoint.safetensors") && err.contains("dropout 0") && err.contains("[learner] dropout"), "{err}");
+    assert!(!out.exists(), "no output file is left");
+    // The S4RL augmenters need no dropout and still run on it.
+    let opts =
+        OfflineOptions { params: AugmentParams { method: Method::Gaussian, ..AugmentParams::default() }, ..OfflineOptions::default() };
+    offline::augment_file(&ckpt, &data, &out, &opts).unwrap();
+
+    let text = crate::pipeline::tiny_toml(&data, "uada").replace("[learner]\n", "[learner]\ndropout = 0.0\n");
+    let err = PipelineConfig::from_toml(&text, Path::new("t.toml")).unwrap().validate().unwrap_err().to_string();
+    assert!(err.contains("learner.dropout: is 0"), "{err}");
+    let text = crate::pipeline::tiny_toml(&data, "none").replace("[learner]\n", "[learner]\ndropout = 0.0\nuncertainty_weighting = true\n");
+    let err = PipelineConfig::from_toml(&text, Path::new("t.toml")).unwrap().validate().unwrap_err().to_string();
+    assert!(err.contains("learner.uncertainty_weighting"), "{err}");
+}
