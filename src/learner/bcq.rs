@@ -254,20 +254,12 @@ impl Learner for Bcq {
         };
         p.nets.extend(nets);
         p.optimizers.extend(opts);
-        let [(enc, enc_opt), (dec, dec_opt)] = self.vae.parts_mut();
-        p.nets.push(("vae.encoder", enc));
-        p.nets.push(("vae.decoder", dec));
-        p.optimizers.push(("vae.encoder", enc_opt));
-        p.optimizers.push(("vae.decoder", dec_opt));
+        self.vae.push_parts(&mut p);
         p
     }
 
-    fn clone_box(&self) -> Box<dyn Learner> {
-        Box::new(self.clone())
-    }
-
-    fn critic_hidden(&self) -> Vec<usize> {
-        self.critics.hidden()
+    fn critics(&self) -> &TwinCritic {
+        &self.critics
     }
 }
 

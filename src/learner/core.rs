@@ -4,9 +4,11 @@
 //! ([`UpdateStats`]).
 
 use super::config::Config;
+pub use super::parts::Parts;
 use super::policy::Policy;
 use super::snapshot::CriticSnapshot;
-use crate::nn::{Adam, MaskRng, Mlp};
+use super::twin::TwinCritic;
+use crate::nn::MaskRng;
 use crate::replay::{Batch, Normalizer};
 
 /// Losses and statistics of one update.
@@ -41,18 +43,9 @@ impl Core {
     }
 }
 
-/// A learner's trained state by checkpoint name: networks (online and
-/// target), learned scalars and optimisers, each list in a fixed order.
-#[derive(Default)]
-pub struct Parts<'a> {
-    pub nets: Vec<(&'static str, &'a mut Mlp)>,
-    pub scalars: Vec<(&'static str, &'a mut f32)>,
-    pub optimizers: Vec<(&'static str, &'a mut Adam)>,
-}
-
 /// An offline learner: updates on normalised batches, publishes its critics
 /// for the augmenter, acts, and exposes its state for checkpoints.
-pub trait Learner: std::fmt::Debug + Send + Sync {
+pub trait Learner: std::fmt::Debug + Send + Sync + CloneLearner {
     /// The learner's name as pipeline files spell it (`algo = "…"`).
     fn name(&self) -> &'static str;
     fn core(&self) -> &Core;
@@ -65,14 +58,24 @@ pub trait Learner: std::fmt::Debug + Send + Sync {
     fn policy(&self) -> Policy;
     /// Every network, learned scalar and optimiser by checkpoint name.
     fn parts_mut(&mut self) -> Parts<'_>;
-    /// A boxed copy (an [`Agent`] is cloned to write its checkpoint).
-    fn clone_box(&self) -> Box<dyn Learner>;
-    /// The first hidden widths of the critics (checkpoint metadata `hidden`).
-    fn critic_hidden(&self) -> Vec<usize>;
+    /// The twin critics (their hidden widths go into checkpoint metadata).
+    fn critics(&self) -> &TwinCritic;
 
     /// Updates done so far.
     fn steps(&self) -> u64 {
         self.core().steps
+    }
+}
+
+/// A boxed copy of a learner (an `Agent` is cloned to write its
+/// checkpoint); every `Clone` learner has it.
+pub trait CloneLearner {
+    fn clone_box(&self) -> Box<dyn Learner>;
+}
+
+impl<T: Learner + Clone + 'static> CloneLearner for T {
+    fn clone_box(&self) -> Box<dyn Learner> {
+        Box::new(self.clone())
     }
 }
 

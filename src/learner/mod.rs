@@ -22,6 +22,7 @@ pub mod config;
 pub mod core;
 pub mod cql;
 pub mod mmd;
+pub mod parts;
 pub mod policy;
 pub mod snapshot;
 pub mod specs;
@@ -32,7 +33,7 @@ pub mod vae;
 
 use std::path::Path;
 
-pub use self::core::{Core, Kind, Learner, Parts, UpdateStats};
+pub use self::core::{CloneLearner, Core, Kind, Learner, Parts, UpdateStats};
 pub use bcq::{Bcq, BcqParams};
 pub use bear::{Bear, BearParams};
 pub use config::{Algo, Config};
@@ -282,7 +283,7 @@ impl Agent {
         let core = self.0.core();
         let (od, ad, max_action) = (core.obs_dim, core.act_dim, core.max_action);
         let mut ck = Checkpoint::new();
-        let hidden = self.0.critic_hidden().iter().map(|h| h.to_string()).collect::<Vec<_>>().join(",");
+        let hidden = self.0.critics().hidden().iter().map(|h| h.to_string()).collect::<Vec<_>>().join(",");
         let parts = me.0.parts_mut();
         for (name, net) in &parts.nets {
             ck.push_net(name, net);

@@ -419,12 +419,8 @@ impl Learner for Td3Bc {
         p
     }
 
-    fn clone_box(&self) -> Box<dyn Learner> {
-        Box::new(self.clone())
-    }
-
-    fn critic_hidden(&self) -> Vec<usize> {
-        self.critics.hidden()
+    fn critics(&self) -> &TwinCritic {
+        &self.critics
     }
 }
 

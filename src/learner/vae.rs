@@ -1,6 +1,7 @@
 //! The behaviour model of BCQ and BEAR, a conditional VAE on `(s, a)`, and
 //! BCQ's decode-then-perturb candidate actions.
 
+use super::parts::Parts;
 use super::specs::plain_spec;
 use crate::nn::{concat_rows, Activation, Adam, MaskRng, Mlp, Needs, Pass};
 
@@ -59,9 +60,13 @@ impl Vae {
         }
     }
 
-    /// The encoder and the decoder, each with its optimiser (for checkpoints).
-    pub(crate) fn parts_mut(&mut self) -> [(&mut Mlp, &mut Adam); 2] {
-        [(&mut self.encoder, &mut self.enc_opt), (&mut self.decoder, &mut self.dec_opt)]
+    /// Adds the encoder and the decoder (`vae.encoder`, `vae.decoder`) and
+    /// their optimisers to a learner's checkpointed parts.
+    pub(crate) fn push_parts<'a>(&'a mut self, p: &mut Parts<'a>) {
+        p.nets.push(("vae.encoder", &mut self.encoder));
+        p.nets.push(("vae.decoder", &mut self.decoder));
+        p.optimizers.push(("vae.encoder", &mut self.enc_opt));
+        p.optimizers.push(("vae.decoder", &mut self.dec_opt));
     }
 
     /// One training step on `n` rows; returns the loss.
