@@ -30,6 +30,7 @@ pub mod dfdx;
 pub mod mask;
 pub mod matmul;
 pub mod mlp;
+pub mod peak;
 pub mod rng;
 pub mod rows;
 pub mod safetensors;

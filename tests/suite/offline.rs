@@ -161,6 +161,19 @@ fn bench_quick_reports_every_stage() {
     }
     let uada100 = rows.iter().find(|r| r.stage.starts_with("augment uada T=100")).unwrap();
     assert!(uada100.gflops.unwrap() > 0.0 && uada100.of_ceiling.unwrap() > 0.0);
+    // Every x86 machine here has AVX2 + FMA at least: the peak is measured
+    // and every network row is given as a share of it (the shares are
+    // timings, so only their presence is asserted).
+    #[cfg(target_arch = "x86_64")]
+    {
+        for threads in ["FMA peak (1 thread)", "FMA peak ("] {
+            let peak = rows.iter().find(|r| r.stage.starts_with(threads)).expect("a peak row");
+            assert!(peak.value > 0.0, "{}: {}", peak.stage, peak.value);
+        }
+        assert!(uada100.of_peak.is_some_and(|s| s > 0.0), "T = 100 share of the peak {:?}", uada100.of_peak);
+        let crate1 = rows.iter().find(|r| r.stage == "gemm crate 1024³ f32 (1 thread)").unwrap();
+        assert!(crate1.of_peak.is_some_and(|s| s > 0.0));
+    }
     assert!(uada::tools::bench::to_text(&rows).contains("transitions/s"));
 }
 

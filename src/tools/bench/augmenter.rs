@@ -1,5 +1,6 @@
 //! Every augmenter's rows, beside the references.
 
+use super::gemm::Limits;
 use super::reference::{Compare, Peers};
 use super::row::{row, time, BenchRow, Pools};
 use crate::augment::{AugmentParams, Augmenter, Method};
@@ -14,7 +15,7 @@ pub(super) fn augmenter_rows(
     p: &Pools,
     quick: bool,
     data: &Transitions,
-    ceiling: f64,
+    limits: Limits,
     peers: &mut Peers<'_>,
     rows: &mut Vec<BenchRow>,
 ) -> Result<Normalizer> {
@@ -70,7 +71,10 @@ pub(super) fn augmenter_rows(
             let work = 2.0 * t_passes as f64 * macs + 2.0 * macs + actor_macs;
             let gf = 2.0 * 256.0 * work / t / 1e9;
             r.gflops = Some(gf);
-            r.of_ceiling = Some(gf / ceiling);
+            (r.of_ceiling, r.of_peak) = {
+                let (c, p) = limits.shares(gf, true);
+                (Some(c), p)
+            };
         }
         rows.push(r);
     }

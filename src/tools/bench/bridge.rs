@@ -89,6 +89,7 @@ pub fn bridge_rows(quick: bool, python: &str, id: &str, rows: &mut Vec<BenchRow>
             unit: "env steps/s".into(),
             gflops: None,
             of_ceiling: None,
+            of_peak: None,
             note: format!("direct Gymnasium {base:.0} steps/s (better of {before:.0}, {after:.0}); ratio {:.2}", ours / base),
         });
     }

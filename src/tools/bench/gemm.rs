@@ -1,11 +1,37 @@
-//! The large-multiply rows that set the network rows' ceiling.
+//! The rows that set the network rows' limits: the cores' FMA peak
+//! (measured on registers alone) and the large-multiply ceiling.
 
 use super::row::{row, BenchRow, Pools};
 use crate::nn;
 
-/// The gemm rows and the ceilings (all threads, one thread) they set.
-pub(super) fn gemm_rows(p: &Pools, quick: bool, rows: &mut Vec<BenchRow>) -> (f64, f64) {
+/// What a network row's GFLOP/s is a share of, all threads and one thread.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Limits {
+    /// The faster large multiply of this run.
+    pub ceiling: (f64, f64),
+    /// The FMA peak (0 where the CPU has no FMA vectors).
+    pub peak: (f64, f64),
+}
+
+impl Limits {
+    /// `gflops` as shares of the ceiling and the peak of `threads` (all or one).
+    pub(super) fn shares(&self, gflops: f64, all: bool) -> (f64, Option<f64>) {
+        let (c, p) = if all { (self.ceiling.0, self.peak.0) } else { (self.ceiling.1, self.peak.1) };
+        (gflops / c, (p > 0.0).then(|| gflops / p))
+    }
+}
+
+/// The FMA peak and gemm rows, and the limits they set.
+pub(super) fn gemm_rows(p: &Pools, quick: bool, rows: &mut Vec<BenchRow>) -> Limits {
     let cpus = p.cpus;
+    let reps = if quick { 2 } else { 5 };
+    let peak_all = nn::peak::fma_peak_gflops(cpus, reps).unwrap_or(0.0);
+    let peak_one = nn::peak::fma_peak_gflops(1, reps).unwrap_or(0.0);
+    for (threads, v) in [(cpus, peak_all), (1, peak_one)] {
+        let mut r = row(format!("FMA peak ({threads} thread{})", if threads == 1 { "" } else { "s" }), v, "GFLOP/s");
+        r.note = format!("{}: independent FMAs on registers, every thread at once", nn::peak::isa());
+        rows.push(r);
+    }
     let (all, one) = (&p.all, &p.one);
     // The ceiling is the faster of the `gemm` crate (dfdx's, AVX2 on
     // stable Rust) and our AVX-512 kernel, on a large multiply.
@@ -30,6 +56,12 @@ pub(super) fn gemm_rows(p: &Pools, quick: bool, rows: &mut Vec<BenchRow>) -> (f6
     r.note = "the faster of the two above: the network rows' ceiling".into();
     rows.push(r);
     rows.push(row("gemm ceiling (1 thread)", ceiling1, "GFLOP/s"));
-
-    (ceiling, ceiling1)
+    let limits = Limits { ceiling: (ceiling, ceiling1), peak: (peak_all, peak_one) };
+    // Every multiply row as a share of the peak of its thread count.
+    for r in rows.iter_mut().filter(|r| r.stage.contains("1024³") || r.stage.starts_with("gemm ceiling")) {
+        let all = !r.stage.contains("(1 thread)");
+        r.gflops = Some(r.value);
+        r.of_peak = limits.shares(r.value, all).1;
+    }
+    limits
 }

@@ -1,5 +1,6 @@
 //! Every learner's update rows, beside the references.
 
+use super::gemm::Limits;
 use super::reference::{beside_rows, Compare, Peers};
 use super::row::{row, time_blocks, BenchRow, Pools};
 use crate::learner::td3bc::{actor_spec, critic_spec};
@@ -12,7 +13,7 @@ pub(super) fn learner_rows(
     quick: bool,
     store: &ReplayStore,
     norm: &Normalizer,
-    ceilings: (f64, f64),
+    limits: Limits,
     mut peers: Peers<'_>,
     rows: &mut Vec<BenchRow>,
 ) {
@@ -22,7 +23,7 @@ pub(super) fn learner_rows(
             Batch::from_transitions(&s, norm)
         })
         .collect();
-    td3bc_rows(p, quick, &batches, ceilings, &mut peers, rows);
+    td3bc_rows(p, quick, &batches, limits, &mut peers, rows);
     other_rows(p, quick, &batches, &mut peers, rows);
     d3rlpy_rows(p, quick, &batches, &mut peers);
     beside_rows(p.cpus, peers.done, rows);
@@ -30,10 +31,9 @@ pub(super) fn learner_rows(
 
 /// TD3+BC on one thread (fast path and dfdx's ops) and on all threads
 /// beside PyTorch, with GFLOP/s against the same-run ceilings.
-fn td3bc_rows(p: &Pools, quick: bool, batches: &[Batch], ceilings: (f64, f64), peers: &mut Peers<'_>, rows: &mut Vec<BenchRow>) {
+fn td3bc_rows(p: &Pools, quick: bool, batches: &[Batch], limits: Limits, peers: &mut Peers<'_>, rows: &mut Vec<BenchRow>) {
     let cpus = p.cpus;
     let (all_fast, one_fast, one_dfdx) = (&p.all_fast, &p.one_fast, &p.one_dfdx);
-    let (ceiling, ceiling1) = ceilings;
     let lparams = Td3BcParams::default();
     let cm = critic_spec(&lparams, 17, 6).macs_per_row() as f64;
     let am = actor_spec(&lparams, 17, 6, 1.0).macs_per_row() as f64;
@@ -64,13 +64,10 @@ fn td3bc_rows(p: &Pools, quick: bool, batches: &[Batch], ceilings: (f64, f64), p
         };
         let mut r = row(label, 1.0 / t, "updates/s");
         r.gflops = Some(flops / t / 1e9);
-        if std::ptr::eq(pool, all_fast) {
-            r.of_ceiling = Some(flops / t / 1e9 / ceiling);
-            r.note = format!("of the {cpus}-thread ceiling");
-        } else {
-            r.of_ceiling = Some(flops / t / 1e9 / ceiling1);
-            r.note = "of the 1-thread ceiling".into();
-        }
+        let all = std::ptr::eq(pool, all_fast);
+        let (c, peak) = limits.shares(flops / t / 1e9, all);
+        (r.of_ceiling, r.of_peak) = (Some(c), peak);
+        r.note = if all { format!("of the {cpus}-thread ceiling and peak") } else { "of the 1-thread ceiling and peak".into() };
         td3bc_rates.push(1.0 / t);
         rows.push(r);
     }

@@ -51,12 +51,12 @@ pub fn run_all(
     std::fs::create_dir_all(scratch).map_err(|e| crate::Error::io(scratch, e))?;
     let pools = Pools::new();
     let mut rows = Vec::new();
-    let ceilings = gemm::gemm_rows(&pools, quick, &mut rows);
+    let limits = gemm::gemm_rows(&pools, quick, &mut rows);
     let data = parquet::parquet_rows(&pools, quick, scratch, reference, &mut rows);
     let store = store::store_rows(quick, &data, &mut rows);
     let mut peers = reference::Peers { reference, done: Vec::new() };
-    let norm = augmenter::augmenter_rows(&pools, quick, &data, ceilings.0, &mut peers, &mut rows)?;
-    learner::learner_rows(&pools, quick, &store, &norm, ceilings, peers, &mut rows);
+    let norm = augmenter::augmenter_rows(&pools, quick, &data, limits, &mut peers, &mut rows)?;
+    learner::learner_rows(&pools, quick, &store, &norm, limits, peers, &mut rows);
     pipeline::pipeline_rows(quick, scratch, dataset, &mut rows)?;
     offline::offline_rows(&pools, quick, scratch, dataset, &mut rows)?;
     if let Some(exe) = uada_exe {

@@ -37,12 +37,12 @@ pub fn to_text(rows: &[BenchRow]) -> String {
     let mut s = String::new();
     let (cpu, kernel) = machine();
     let _ = writeln!(s, "CPU: {cpu}; matrix kernel: {kernel}");
-    let _ = writeln!(s, "{:<52} {:>14} {:<14} {:>9} {:>8}  note", "stage", "value", "unit", "GFLOP/s", "ceiling");
+    let _ = writeln!(s, "{:<52} {:>14} {:<14} {:>9} {:>8} {:>6}  note", "stage", "value", "unit", "GFLOP/s", "ceiling", "peak");
+    let pct = |x: Option<f64>| x.map(|c| format!("{:.0}%", 100.0 * c)).unwrap_or_default();
     for r in rows {
         let g = r.gflops.map(|g| format!("{g:.1}")).unwrap_or_default();
-        let c = r.of_ceiling.map(|c| format!("{:.0}%", 100.0 * c)).unwrap_or_default();
         let v = if r.value >= 100.0 { format!("{:.0}", r.value) } else { format!("{:.3}", r.value) };
-        let _ = writeln!(s, "{:<52} {:>14} {:<14} {:>9} {:>8}  {}", r.stage, v, r.unit, g, c, r.note);
+        let _ = writeln!(s, "{:<52} {:>14} {:<14} {:>9} {:>8} {:>6}  {}", r.stage, v, r.unit, g, pct(r.of_ceiling), pct(r.of_peak), r.note);
     }
     s
 }

@@ -19,11 +19,13 @@ pub struct BenchRow {
     pub gflops: Option<f64>,
     /// `gflops` as a share of the same-run gemm ceiling.
     pub of_ceiling: Option<f64>,
+    /// `gflops` as a share of the cores' measured FMA peak.
+    pub of_peak: Option<f64>,
     pub note: String,
 }
 
 pub(super) fn row(stage: impl Into<String>, value: f64, unit: &str) -> BenchRow {
-    BenchRow { stage: stage.into(), value, unit: unit.into(), gflops: None, of_ceiling: None, note: String::new() }
+    BenchRow { stage: stage.into(), value, unit: unit.into(), gflops: None, of_ceiling: None, of_peak: None, note: String::new() }
 }
 
 /// Synthetic transitions of the given widths.
