@@ -297,10 +297,6 @@ impl Config {
 pub struct BcqKind;
 
 impl Kind for BcqKind {
-    fn name(&self) -> &'static str {
-        "bcq"
-    }
-
     fn label(&self) -> &'static str {
         "BCQ"
     }

@@ -322,10 +322,6 @@ impl Config {
 pub struct BearKind;
 
 impl Kind for BearKind {
-    fn name(&self) -> &'static str {
-        "bear"
-    }
-
     fn label(&self) -> &'static str {
         "BEAR"
     }

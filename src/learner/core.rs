@@ -81,10 +81,8 @@ impl<T: Learner + Clone + 'static> CloneLearner for T {
 
 /// A learner as the `[learner]` table names it: how it is built from the
 /// table, its own keys' checks, its defaults and its name in tables. One
-/// per learner file, listed once in [`super::config::Algo`].
+/// per learner file; [`super::kind`] maps each [`super::algo::Algo`] to its own.
 pub trait Kind: Sync {
-    /// `algo = "…"` (lowercase, as [`super::config::Algo`] deserialises it).
-    fn name(&self) -> &'static str;
     /// The name papers and the results tables use (`TD3+BC`).
     fn label(&self) -> &'static str;
     /// `(actor_lr, critic_lr, hidden)` where the table leaves them unset.

@@ -366,10 +366,6 @@ impl Config {
 pub struct CqlKind;
 
 impl Kind for CqlKind {
-    fn name(&self) -> &'static str {
-        "cql"
-    }
-
     fn label(&self) -> &'static str {
         "CQL"
     }

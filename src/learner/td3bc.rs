@@ -456,10 +456,6 @@ impl Config {
 pub struct Td3BcKind;
 
 impl Kind for Td3BcKind {
-    fn name(&self) -> &'static str {
-        "td3bc"
-    }
-
     fn label(&self) -> &'static str {
         "TD3+BC"
     }
