@@ -14,13 +14,17 @@
 //! apply it as it stores each tile; a mask keeps an element with
 //! probability `1 − p` and scales kept elements by `1/(1 − p)`.
 //!
-//! Files: [`mlp`] (the network and its fast forward and backward passes),
-//! [`dfdx`] (dfdx's tensor ops and tape for the same network, the
-//! reference path, and [`Graph`] losses; the only file that names dfdx),
-//! [`matmul`] (the one multiply every layer calls, dispatched to
-//! [`sgemm`] or the `gemm` crate), [`sgemm`] (the AVX-512 kernel, its
-//! fused bias/ReLU/dropout epilogue and its start-up tuning), [`mask`]
-//! (MC-dropout masks), [`rng`] (the generator of noise and mask keys), [`adam`] and [`safetensors`] (checkpoints
+//! Files: [`spec`] (shapes, passes and the gradients a backward pass
+//! makes), [`mlp`] (the network and its fast forward and backward passes),
+//! [`dfdx`] (dfdx's tensor ops and tape for the same network, the reference
+//! path, and [`Graph`] losses; the only folder that names dfdx),
+//! [`matmul`] (the one multiply every layer calls, dispatched to [`sgemm`]
+//! or the `gemm` crate), [`sgemm`] (the AVX-512 multiply, its fused
+//! bias/ReLU/dropout epilogue and its start-up tuning), [`cpu`] (which
+//! vector instructions the CPU has), [`peak`] (the cores' measured FMA
+//! peak), [`mask`] (MC-dropout masks), [`rng`] (the generator of noise and
+//! mask keys), [`backend`] (fast path or dfdx, per process or thread),
+//! [`rows`] (row-block helpers), [`adam`] and [`safetensors`] (checkpoints
 //! named as PyTorch names them).
 
 pub mod adam;

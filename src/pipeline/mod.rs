@@ -13,7 +13,7 @@
 //!   originals are in (fitting the state normaliser), then inserts augmented
 //!   records as they arrive and forwards them to the augmented sink;
 //! - **sampler** draws learner minibatches from the store;
-//! - **learner** updates TD3+BC, publishes a critic snapshot every
+//! - **learner** updates the learner the file names, publishes a critic snapshot every
 //!   `snapshot_every` steps, sends the augmenter one tick every
 //!   `augment_every` steps and the evaluator the actor every `eval.every`;
 //! - **augmenter** samples a batch per tick and augments it with the latest
@@ -43,12 +43,14 @@
 //! names and renamed only when the whole run succeeded.
 //!
 //! Layout: [`run`] here is the wiring only (make the channels, build each
-//! stage from the pipeline's config, spawn, supervise, join, commit the
-//! outputs); each stage is a type in [`stages`], saying what it receives,
-//! what it sends and what it does at a checkpoint barrier; the messages are
-//! in [`messages`], the shared stop flag and counters in [`control`], the
-//! checkpoint barrier in [`barrier`], and what a checkpoint holds and how a
-//! run resumes in [`resume`] (folder format: [`checkpoint`]).
+//! stage, spawn, supervise, join); what a run settles before it starts and
+//! how its outputs are committed is in [`plan`], its summary in [`summary`],
+//! what the stages share besides channels in [`shared`], how they hand work
+//! over in [`mode`]. Each stage is a type in [`stages`], saying what it
+//! receives, what it sends and what it does at a checkpoint barrier; the
+//! messages are in [`messages`], the shared stop flag and counters in
+//! [`control`], the checkpoint barrier in [`barrier`], and what a checkpoint
+//! holds and how a run resumes in [`resume`] (folder format: [`checkpoint`]).
 
 pub mod barrier;
 pub mod checkpoint;
