@@ -288,7 +288,7 @@ fn restore(cfg: &OnlineConfig, agent: &mut Agent, od: usize, ad: usize) -> Resul
         let bytes = std::fs::read(&sp).map_err(|e| Error::io(&sp, e))?;
         agent.restore_state(&bytes, &sp)?;
         let rp = cfg.out.join("replay.parquet");
-        replay = io::read_transitions(&rp)?.0;
+        replay = read_replay(&cfg.out, &rp, od, ad)?;
         if replay.len() as u64 != state.step {
             return Err(Error::Checkpoint {
                 path: rp,
@@ -302,6 +302,25 @@ fn restore(cfg: &OnlineConfig, agent: &mut Agent, od: usize, ad: usize) -> Resul
         });
     }
     Ok((state, replay))
+}
+
+/// The saved replay buffer: `replay.parquet`, or when it is absent its
+/// parts `replay-part-0.parquet`, `replay-part-1.parquet`, … in order (a
+/// buffer split to keep each committed file small).
+fn read_replay(out: &Path, whole: &Path, od: usize, ad: usize) -> Result<Transitions> {
+    if whole.exists() {
+        return Ok(io::read_transitions(whole)?.0);
+    }
+    let mut all = Transitions::with_capacity(od, ad, 0);
+    let mut k = 0;
+    while out.join(format!("replay-part-{k}.parquet")).exists() {
+        all.extend(&io::read_transitions(out.join(format!("replay-part-{k}.parquet")))?.0);
+        k += 1;
+    }
+    if k == 0 {
+        return Err(Error::Checkpoint { path: whole.to_path_buf(), message: "is missing, and so is replay-part-0.parquet".into() });
+    }
+    Ok(all)
 }
 
 fn progress_bar(cfg: &OnlineConfig, at: u64) -> indicatif::ProgressBar {
