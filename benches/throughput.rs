@@ -11,7 +11,6 @@
 //! on one (as the pipeline runs it). Set `UADA_BENCH_QUICK=1` for a short run.
 
 use std::time::Instant;
-use uada::data::schema::DatasetRow;
 
 use uada::augment::{AugmentParams, Augmenter, Method};
 use uada::data::schema::Transitions;
@@ -19,27 +18,6 @@ use uada::learner::Learner;
 use uada::learner::{Td3Bc, Td3BcParams};
 use uada::nn::{self, MaskRng};
 use uada::replay::{Batch, Normalizer};
-
-fn synthetic(rows: usize, od: usize, ad: usize, seed: u64) -> Transitions {
-    let mut r = MaskRng::new(seed);
-    let mut t = Transitions::with_capacity(od, ad, rows);
-    for i in 0..rows {
-        let obs: Vec<f32> = (0..od).map(|_| r.normal() as f32).collect();
-        let next: Vec<f32> = (0..od).map(|_| r.normal() as f32).collect();
-        let act: Vec<f32> = (0..ad).map(|_| (r.uniform() * 2.0 - 1.0) as f32).collect();
-        t.push_dataset_row(DatasetRow {
-            obs: &obs,
-            action: &act,
-            reward: r.normal() as f32,
-            next_obs: &next,
-            terminal: i % 97 == 0,
-            timeout: false,
-            episode: (i / 200) as u64,
-            step: (i % 200) as u32,
-        });
-    }
-    t
-}
 
 fn main() {
     let quick = std::env::var("UADA_BENCH_QUICK").is_ok();
@@ -54,7 +32,7 @@ fn main() {
 
     let shapes = [("pendulum obs3/act1 256x2", 3usize, 1usize, vec![256usize, 256]), ("d4rl obs17/act6 256x3", 17, 6, vec![256, 256, 256])];
     for (label, od, ad, hidden) in &shapes {
-        let data = synthetic(4096, *od, *ad, 1);
+        let data = uada::tools::bench::synthetic(4096, *od, *ad, 1);
         let norm = Normalizer::fit(&data);
         let params = Td3BcParams { hidden: hidden.clone(), ..Td3BcParams::default() };
         let mut agent = Td3Bc::new(params.clone(), *od, *ad, 1.0, 0);
