@@ -228,6 +228,15 @@ fn row_ids(source: &Path, b: &RecordBatch, row0: u64) -> uada::error::Result<Vec
     }
 }
 
+/// The matrix kernel this process's networks run on: `"avx512"`, `"avx2"`
+/// or `"gemm-crate"` (AVX-512 where the CPU has it, else AVX2 + FMA, else
+/// the `gemm` crate; `UADA_NO_AVX512` / `UADA_NO_AVX2` in the environment
+/// before the first call rule a kernel out).
+#[pyfunction]
+fn kernel() -> &'static str {
+    uada::nn::cpu::kernel().name()
+}
+
 #[pymodule]
 fn _uada(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("UadaError", m.py().get_type::<UadaError>())?;
@@ -235,6 +244,7 @@ fn _uada(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(convert, m)?)?;
     m.add_function(wrap_pyfunction!(inspect, m)?)?;
     m.add_function(wrap_pyfunction!(run, m)?)?;
+    m.add_function(wrap_pyfunction!(kernel, m)?)?;
     m.add_class::<Augmenter>()?;
     m.add("KEY_BLOCK_ROWS", uada::augment::KEY_BLOCK_ROWS)?;
     Ok(())

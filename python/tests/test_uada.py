@@ -1,5 +1,7 @@
 """The Python package against pyarrow and against the uada CLI."""
 
+import os
+
 import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
@@ -117,3 +119,12 @@ def test_run_returns_the_summary_and_names_bad_keys(tmp_path, small):
     p.write_text(f'[dataset]\npath = "{small}"\n[learner]\nstepz = 5\n')
     with pytest.raises(uada.UadaError, match="stepz"):
         uada.run(p, out=tmp_path / "never")
+
+
+def test_kernel_names_the_matrix_kernel():
+    # AVX-512 where the CPU has it, else AVX2 + FMA, else the gemm crate.
+    flags = open("/proc/cpuinfo").read().split()
+    want = "avx512" if "avx512f" in flags else "avx2" if "avx2" in flags and "fma" in flags else "gemm-crate"
+    if os.environ.get("UADA_NO_AVX512") or os.environ.get("UADA_NO_AVX2"):
+        pytest.skip("a UADA_NO_* variable changes the choice")
+    assert uada.kernel() == want

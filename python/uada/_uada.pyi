@@ -22,6 +22,9 @@ def convert(src: _Path, dst: _Path, format: Optional[str] = None, env: Optional[
 def inspect(path: _Path) -> Dict[str, Any]:
     """What ``uada inspect`` reports: rows, widths, metadata, per-dimension statistics."""
 
+def kernel() -> str:
+    """The matrix kernel this process runs: ``"avx512"``, ``"avx2"`` or ``"gemm-crate"``."""
+
 def run(pipeline_path: _Path, out: Optional[_Path] = None, seed: Optional[int] = None) -> Dict[str, Any]:
     """Runs a pipeline file (as ``uada run``); returns the run summary."""
 

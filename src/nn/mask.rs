@@ -110,14 +110,30 @@ impl PassMask {
     /// Writes the mask (`0` or `1/(1 − p)`) of layer `layer`'s input for
     /// rows `row0..row0 + out.len()/width` into `out` (row-major).
     pub fn fill(&self, layer: usize, width: usize, row0: usize, out: &mut [f32]) {
-        let k = self.layer(layer);
+        self.fill_with(super::cpu::kernel(), layer, width, row0, out)
+    }
+
+    /// [`PassMask::fill`] with the vector code of `kernel` (the scalar code
+    /// for the `gemm` crate's, or where the CPU lacks `kernel`'s
+    /// instructions); every choice writes the same mask.
+    pub fn fill_with(&self, kernel: super::cpu::Kernel, layer: usize, width: usize, row0: usize, out: &mut [f32]) {
+        let (k, row0) = (self.layer(layer), self.row0 + row0);
         #[cfg(target_arch = "x86_64")]
-        if super::cpu::avx512() {
-            // SAFETY: AVX-512F is present (checked at run time).
-            unsafe { fill_avx512(self, k, width, self.row0 + row0, out) };
-            return;
+        {
+            use super::cpu::Kernel;
+            if kernel == Kernel::Avx512 && kernel.supported() {
+                // SAFETY: AVX-512F is present (checked at run time).
+                unsafe { fill_avx512(self, k, width, row0, out) };
+                return;
+            }
+            if kernel == Kernel::Avx2 && kernel.supported() {
+                // SAFETY: AVX2 is present (checked at run time).
+                unsafe { fill_avx2(self, k, width, row0, out) };
+                return;
+            }
         }
-        fill_scalar(self, k, width, self.row0 + row0, out);
+        let _ = kernel;
+        fill_scalar(self, k, width, row0, out);
     }
 
     /// `x ← x ⊙ mask` for layer `layer`'s input (`n × width`, row-major).
@@ -184,6 +200,65 @@ pub(super) mod simd {
         let lo = _mm512_and_si512(h, _mm512_set1_epi32(0xFFFF));
         let hi = _mm512_srli_epi32::<16>(h);
         (_mm512_cmpge_epu32_mask(lo, t), _mm512_cmpge_epu32_mask(hi, t))
+    }
+
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    unsafe fn lowbias32_8(x: __m256i) -> __m256i {
+        let x = _mm256_xor_si256(x, _mm256_srli_epi32::<16>(x));
+        let x = _mm256_mullo_epi32(x, _mm256_set1_epi32(0x7feb_352d_u32 as i32));
+        let x = _mm256_xor_si256(x, _mm256_srli_epi32::<15>(x));
+        let x = _mm256_mullo_epi32(x, _mm256_set1_epi32(0x846c_a68b_u32 as i32));
+        _mm256_xor_si256(x, _mm256_srli_epi32::<16>(x))
+    }
+
+    /// Keep-masks (all bits set where kept) of 16 columns of a group in one
+    /// row, as two 8-lane halves: its first 16 columns (`high` false, the
+    /// hashes' low halves) or its last 16 (`high`, the high halves). `base`
+    /// is the group's first counter, as for [`group_masks`].
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    pub unsafe fn half_group_masks(k: LayerKey, base: u32, threshold: u32, high: bool) -> (__m256, __m256) {
+        let lanes = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+        let (k0, k1) = (_mm256_set1_epi32(k.k0 as i32), _mm256_set1_epi32(k.k1 as i32));
+        // 16-bit values are below 2³¹, so a signed compare with threshold − 1 is `≥ threshold`.
+        let t = _mm256_set1_epi32(threshold as i32 - 1);
+        let keep = |first: u32| {
+            let c = _mm256_add_epi32(_mm256_set1_epi32(first as i32), lanes);
+            let h = lowbias32_8(_mm256_xor_si256(lowbias32_8(_mm256_xor_si256(c, k0)), k1));
+            let v = if high { _mm256_srli_epi32::<16>(h) } else { _mm256_and_si256(h, _mm256_set1_epi32(0xFFFF)) };
+            _mm256_castsi256_ps(_mm256_cmpgt_epi32(v, t))
+        };
+        (keep(base), keep(base.wrapping_add(8)))
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn fill_avx2(m: &PassMask, k: LayerKey, width: usize, row0: usize, out: &mut [f32]) {
+    use std::arch::x86_64::*;
+    let groups = width.div_ceil(GROUP);
+    let keep = _mm256_set1_ps(m.keep);
+    for (r, row) in out.chunks_exact_mut(width).enumerate() {
+        for g in 0..groups {
+            let base = (((row0 + r) * groups + g) * 16) as u32;
+            let c0 = g * GROUP;
+            let cols = (width - c0).min(GROUP);
+            for h in 0..cols.div_ceil(16) {
+                let (k0, k1) = simd::half_group_masks(k, base, m.threshold, h == 1);
+                let vals = [_mm256_and_ps(k0, keep), _mm256_and_ps(k1, keep)];
+                for (q, v) in vals.into_iter().enumerate() {
+                    let start = c0 + 16 * h + 8 * q;
+                    if start >= c0 + cols {
+                        break;
+                    }
+                    let n = (c0 + cols - start).min(8);
+                    let mut lanes = [0.0f32; 8];
+                    _mm256_storeu_ps(lanes.as_mut_ptr(), v);
+                    row[start..start + n].copy_from_slice(&lanes[..n]);
+                }
+            }
+        }
     }
 }
 

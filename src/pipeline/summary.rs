@@ -68,6 +68,10 @@ pub struct RunSummary {
     /// Peak resident memory of the process at the end of the run (Linux `VmHWM`).
     #[serde(default)]
     pub peak_rss_bytes: Option<u64>,
+    /// The matrix kernel the run's networks used: `avx512`, `avx2` or
+    /// `gemm-crate` ([`crate::nn::cpu::kernel`]).
+    #[serde(default)]
+    pub kernel: Option<String>,
     /// Bytes of the stored columns (the transition columns plus `origin`, `source_id` and `epsilon`) for the
     /// originals plus the augmented capacity.
     #[serde(default)]
@@ -175,6 +179,7 @@ pub fn summarize(
         final_score: last.and_then(|p| p.normalized_score),
         best_score: best,
         peak_rss_bytes: peak_rss_bytes(),
+        kernel: Some(crate::nn::cpu::kernel().name().to_string()),
         store_column_bytes: Some(column_bytes),
         resumed_from: plan.resumed.as_ref().map(|r| r.state.step),
         interrupted_at: report.interrupted.then_some(report.steps),

@@ -63,6 +63,8 @@ pub struct OfflineReport {
     pub transitions_per_s: f64,
     pub mean_uncertainty: f64,
     pub mean_epsilon: f64,
+    /// The matrix kernel the critics ran on ([`crate::nn::cpu::Kernel::name`]).
+    pub kernel: &'static str,
 }
 
 /// Shard `index` of `count` (`uada augment --shard I/N`, 0-based).
@@ -241,5 +243,6 @@ pub fn augment_file(checkpoint: &Path, input: &Path, output: &Path, opts: &Offli
         transitions_per_s: rows_out as f64 / seconds.max(1e-9),
         mean_uncertainty: sum_var / rows_out.max(1) as f64,
         mean_epsilon: sum_eps / rows_out.max(1) as f64,
+        kernel: crate::nn::cpu::kernel().name(),
     })
 }

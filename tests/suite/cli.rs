@@ -108,3 +108,35 @@ fn collect_rejects_unknown_environments() {
     assert!(stderr(&o).contains("Nope-v0"));
     assert!(files_in(&dir).is_empty());
 }
+
+/// The kernel rule as a user meets it: AVX-512 where the CPU has it, else
+/// AVX2 + FMA, else the `gemm` crate; `UADA_NO_AVX512` and `UADA_NO_AVX2`
+/// rule kernels out, and `summary.json` names the kernel the run used.
+#[test]
+fn summary_names_the_kernel_and_the_environment_rules_kernels_out() {
+    use uada::nn::cpu::Kernel;
+    let dir = temp_dir("cli_kernel");
+    let data = write_small(&dir, "d.parquet", 600, 200);
+    let pipe = dir.join("p.toml");
+    std::fs::write(&pipe, crate::pipeline::tiny_toml(&data, "uada").replace("steps = 400", "steps = 60")).unwrap();
+    let best_of = |rest: &[Kernel]| rest.iter().copied().find(|k| k.supported()).unwrap_or(Kernel::GemmCrate);
+    let cases: [(&[&str], Kernel); 3] = [
+        (&[], best_of(&[Kernel::Avx512, Kernel::Avx2])),
+        (&["UADA_NO_AVX512"], best_of(&[Kernel::Avx2])),
+        (&["UADA_NO_AVX512", "UADA_NO_AVX2"], Kernel::GemmCrate),
+    ];
+    for (i, (vars, want)) in cases.iter().enumerate() {
+        let out = dir.join(format!("run{i}"));
+        let mut cmd = Command::new(env!("CARGO_BIN_EXE_uada"));
+        cmd.args(["run", pipe.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"])
+            .env_remove("UADA_NO_AVX512")
+            .env_remove("UADA_NO_AVX2");
+        for v in *vars {
+            cmd.env(v, "1");
+        }
+        let o = cmd.output().unwrap();
+        assert!(o.status.success(), "{vars:?}: {}", stderr(&o));
+        let s: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
+        assert_eq!(s["kernel"], want.name(), "{vars:?}");
+    }
+}

@@ -626,7 +626,7 @@ fn shipped_hopper_checkpoints_score_what_they_recorded_and_pipelines_and_experim
         // rounds differently and Hopper amplifies it (measured here with
         // UADA_NO_AVX512=1: 1,164.8 vs 1,163.4 and 3,042.1 vs 3,059.8).
         #[cfg(target_arch = "x86_64")]
-        let same_kernel = uada::nn::sgemm::available();
+        let same_kernel = uada::nn::cpu::kernel() == uada::nn::cpu::Kernel::Avx512;
         #[cfg(not(target_arch = "x86_64"))]
         let same_kernel = false;
         if same_kernel {

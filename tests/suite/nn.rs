@@ -100,6 +100,12 @@ fn mask_fill_apply_and_definition_agree() {
         let mut full = vec![0.0f32; (row0 + rows) * width];
         pm.fill(1, width, 0, &mut full);
         assert_eq!(&full[row0 * width..], &filled[..], "width {width}: a row offset is the same rows of a taller fill");
+        // Every kernel's vector fill (and the scalar one) writes the same mask.
+        for kernel in uada::nn::cpu::supported_kernels() {
+            let mut other = vec![0.0f32; rows * width];
+            pm.fill_with(kernel, 1, width, row0, &mut other);
+            assert_eq!(other, filled, "width {width}: the {kernel:?} fill differs");
+        }
         let mut ones = vec![1.0f32; (row0 + rows) * width];
         pm.apply(1, width, &mut ones);
         assert_eq!(ones, full, "width {width}: apply multiplies by the same mask");
@@ -107,12 +113,18 @@ fn mask_fill_apply_and_definition_agree() {
 }
 
 /// The micro-tile height chosen at start-up changes only speed: every
-/// height gives the same bits, with and without the fused epilogue.
+/// height of every kernel this CPU has gives the same bits, with and
+/// without the fused epilogue, and the two kernels give the same bits as
+/// each other (AVX-512 and AVX2 sum each element's products in the same
+/// order with the same fused multiply-adds).
 #[cfg(target_arch = "x86_64")]
 #[test]
-fn every_tile_height_gives_the_same_bits() {
-    use uada::nn::sgemm::{available, sgemm_tuned, Epilogue, Gemm, Operand, Tuning, KC, MR_CANDIDATES};
-    if !available() {
+fn every_kernel_and_tile_height_gives_the_same_bits() {
+    use uada::nn::cpu::{supported_kernels, Kernel};
+    use uada::nn::sgemm::{max_mr, sgemm_tuned, Epilogue, Gemm, Operand, Tuning};
+    let kernels: Vec<Kernel> = supported_kernels().into_iter().filter(|k| *k != Kernel::GemmCrate).collect();
+    if kernels.is_empty() {
+        eprintln!("skipped: this CPU has neither AVX-512 nor AVX2 + FMA");
         return;
     }
     let (m, k, n) = (53, 300, 70);
@@ -120,10 +132,10 @@ fn every_tile_height_gives_the_same_bits() {
     let w = inputs(n, k, 2);
     let bias = inputs(1, n, 3);
     let pm = uada::nn::mask::PassMask::draw(&mut MaskRng::new(4), 0.1);
-    let run = |mr: usize, fused: bool| {
+    let run = |kernel: Kernel, mr: usize, fused: bool| {
         let mut c = vec![0.0f32; m * n];
         let epi = fused.then(|| Epilogue { bias: bias.as_ptr(), relu: true, mask: Some((pm.layer(1), pm.threshold, pm.keep)), row0: 0 });
-        // SAFETY: AVX-512 checked; a is m × k and w is n × k row-major (B = wᵀ), c is m × n.
+        // SAFETY: the kernel is supported; a is m × k and w is n × k row-major (B = wᵀ), c is m × n.
         unsafe {
             let g = Gemm {
                 m,
@@ -135,25 +147,29 @@ fn every_tile_height_gives_the_same_bits() {
                 a: Operand { ptr: a.as_ptr(), cs: 1, rs: k as isize },
                 b: Operand { ptr: w.as_ptr(), cs: k as isize, rs: 1 },
             };
-            sgemm_tuned(Tuning { mr, kc: KC, measured: [0.0; MR_CANDIDATES.len()] }, g, 2, epi)
+            sgemm_tuned(Tuning::fixed(kernel, mr), g, 2, epi)
         };
         c
     };
     for fused in [false, true] {
-        let want = run(8, fused);
-        for mr in 1..=14 {
-            assert_eq!(run(mr, fused), want, "height {mr}, epilogue {fused}");
+        let want = run(kernels[0], 6, fused);
+        for &kernel in &kernels {
+            for mr in 1..=max_mr(kernel) {
+                assert_eq!(run(kernel, mr, fused), want, "{kernel:?} height {mr}, epilogue {fused}");
+            }
         }
     }
     // The fused epilogue is the plain product with bias, ReLU and the mask after it.
-    let plain = run(8, false);
-    let fused = run(8, true);
-    let k1 = pm.layer(1);
-    for i in 0..m {
-        for j in 0..n {
-            let v = (plain[i * n + j] + bias[j]).max(0.0);
-            let want = if pm.kept(k1, n, i, j) { v * pm.keep } else { 0.0 };
-            assert_eq!(fused[i * n + j], want, "({i}, {j})");
+    for &kernel in &kernels {
+        let plain = run(kernel, 4, false);
+        let fused = run(kernel, 4, true);
+        let k1 = pm.layer(1);
+        for i in 0..m {
+            for j in 0..n {
+                let v = (plain[i * n + j] + bias[j]).max(0.0);
+                let want = if pm.kept(k1, n, i, j) { v * pm.keep } else { 0.0 };
+                assert_eq!(fused[i * n + j], want, "{kernel:?} ({i}, {j})");
+            }
         }
     }
 }
@@ -401,22 +417,25 @@ fn td3bc_updates_agree_between_the_fast_path_and_dfdx() {
     }
 }
 
-/// The AVX-512 multiply against an f64 reference, over odd shapes (row and
-/// column remainders, k beyond one packed block), all three operand layouts,
-/// accumulate on and off; and bit-identical results on 1 and 2 threads.
+/// Each of our multiplies this CPU has (AVX-512, AVX2 + FMA) against an
+/// f64 reference, over odd shapes (row and column remainders, k beyond one
+/// packed block, the narrow path), all three operand layouts, accumulate on
+/// and off; and bit-identical results on 1 and 2 threads.
 #[cfg(target_arch = "x86_64")]
 #[test]
-fn avx512_sgemm_matches_a_reference_and_ignores_the_thread_count() {
-    use uada::nn::sgemm::{available, sgemm, Gemm, Operand};
-    if !available() {
-        eprintln!("skipped: this CPU has no AVX-512");
+fn our_sgemm_kernels_match_a_reference_and_ignore_the_thread_count() {
+    use uada::nn::cpu::{supported_kernels, Kernel};
+    use uada::nn::sgemm::{sgemm_tuned, Gemm, Operand, Tuning};
+    let kernels: Vec<Kernel> = supported_kernels().into_iter().filter(|k| *k != Kernel::GemmCrate).collect();
+    if kernels.is_empty() {
+        eprintln!("skipped: this CPU has neither AVX-512 nor AVX2 + FMA");
         return;
     }
     let pool = |t| rayon::ThreadPoolBuilder::new().num_threads(t).build().unwrap();
     let (one, two) = (pool(1), pool(2));
     let shapes =
         [(1, 1, 1), (7, 5, 3), (8, 32, 16), (9, 33, 17), (256, 256, 256), (256, 1, 256), (6, 256, 256), (77, 23, 600), (300, 70, 1100)];
-    for &(m, n, k) in &shapes {
+    for (&kernel, &(m, n, k)) in kernels.iter().flat_map(|k| shapes.iter().map(move |s| (k, s))) {
         let a = inputs(m * k, 1, 11);
         let b = inputs(k * n, 1, 12);
         // (label, a's (cs, rs), b's (cs, rs)) for row-major A, Aᵀ stored, Bᵀ stored.
@@ -454,16 +473,16 @@ fn avx512_sgemm_matches_a_reference_and_ignores_the_thread_count() {
                             a: Operand { ptr: a.as_ptr(), cs: acs, rs: ars },
                             b: Operand { ptr: b.as_ptr(), cs: bcs, rs: brs },
                         };
-                        sgemm(g, threads)
+                        sgemm_tuned(Tuning::fixed(kernel, 5), g, threads, None)
                     });
                     c
                 };
                 let got1 = run(&one, 1);
                 let got2 = run(&two, 2);
-                assert_eq!(got1, got2, "{label} {m}×{n}×{k}: thread count changed the result");
+                assert_eq!(got1, got2, "{kernel:?} {label} {m}×{n}×{k}: thread count changed the result");
                 for (idx, (&g, &w)) in got1.iter().zip(&want).enumerate() {
                     let tol = 1e-5 * (k as f64).sqrt() * (1.0 + w.abs());
-                    assert!((g as f64 - w).abs() <= tol, "{label} {m}×{n}×{k} acc={accumulate} element {idx}: {g} vs {w}");
+                    assert!((g as f64 - w).abs() <= tol, "{kernel:?} {label} {m}×{n}×{k} acc={accumulate} element {idx}: {g} vs {w}");
                 }
             }
         }

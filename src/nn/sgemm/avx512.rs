@@ -1,18 +1,15 @@
 //! The AVX-512 kernels: the `R × 32` micro-kernel with its fused
-//! epilogue, the panel packing (with gathers for a transposed `B`), and the
-//! dot-product path for outputs at most six columns wide.
+//! epilogue, the gathers that pack a transposed `B`, and the dot product of
+//! the narrow path.
 
 use std::arch::x86_64::*;
 
-use rayon::prelude::*;
-
-use super::types::{Epilogue, Gemm, Operand, SendOperand, SendPtr, NR};
+use super::types::{Tile, TileEpilogue, NR};
 use crate::nn::mask::simd::group_masks;
-use crate::nn::mask::GROUP;
 
 /// `panel[p·NR + jj] = src[jj·cs + p]` for a full panel.
 #[target_feature(enable = "avx512f")]
-unsafe fn gather_panel(panel: &mut [f32], src: *const f32, cs: isize, kc: usize) {
+pub(super) unsafe fn gather_panel(panel: &mut [f32], src: *const f32, cs: isize, kc: usize) {
     let lanes: [i32; 16] = std::array::from_fn(|l| l as i32 * cs as i32);
     let idx = _mm512_loadu_si512(lanes.as_ptr() as *const _);
     let out = panel.as_mut_ptr();
@@ -24,39 +21,9 @@ unsafe fn gather_panel(panel: &mut [f32], src: *const f32, cs: isize, kc: usize)
     }
 }
 
-/// Widest `n` that [`narrow`] handles: a tile would waste most of its lanes.
-pub(super) const NARROW: usize = 6;
-
-/// `c (+)= a·b` for `n ≤ NARROW` with `a`'s rows and `b`'s columns
-/// contiguous (a network's output layer, `X·Wᵀ`): one dot product per
-/// element, 32 lanes at a time, rows split over `threads`.
-pub(super) unsafe fn narrow(g: Gemm, threads: usize) {
-    let Gemm { m, n, k, c, ldc, accumulate, a, b } = g;
-    let c_ptr = SendPtr(c);
-    let (a_op, b_op) = (SendOperand(a), SendOperand(b));
-    let rows = |i0: usize, i1: usize| {
-        let (a, b) = (a_op.get(), b_op.get());
-        for i in i0..i1 {
-            let x = a.ptr.offset(i as isize * a.rs);
-            for j in 0..n {
-                let y = b.ptr.offset(j as isize * b.cs);
-                let d = dot(x, y, k);
-                let dst = c_ptr.get().add(i * ldc + j);
-                *dst = if accumulate { *dst + d } else { d };
-            }
-        }
-    };
-    const ROWS_PER_TASK: usize = 256;
-    if threads > 1 && m * n * k >= 64 * 64 * 64 {
-        (0..m.div_ceil(ROWS_PER_TASK)).into_par_iter().for_each(|t| rows(t * ROWS_PER_TASK, m.min((t + 1) * ROWS_PER_TASK)));
-    } else {
-        rows(0, m);
-    }
-}
-
 /// `Σ_p x[p]·y[p]` over `k` contiguous elements.
 #[target_feature(enable = "avx512f")]
-unsafe fn dot(x: *const f32, y: *const f32, k: usize) -> f32 {
+pub(super) unsafe fn dot(x: *const f32, y: *const f32, k: usize) -> f32 {
     let (mut s0, mut s1) = (_mm512_setzero_ps(), _mm512_setzero_ps());
     let mut p = 0;
     while p + 32 <= k {
@@ -71,70 +38,6 @@ unsafe fn dot(x: *const f32, y: *const f32, k: usize) -> f32 {
         p += left;
     }
     _mm512_reduce_add_ps(_mm512_add_ps(s0, s1))
-}
-
-/// Packs depths `p0..p0+kc` of columns `j·NR..` of `b` into one panel,
-/// zero-padded: `panel[p·NR + jj]`.
-pub(super) unsafe fn pack_panel(panel: &mut [f32], b: Operand, p0: usize, kc: usize, n: usize, j: usize) {
-    let cols = NR.min(n - j * NR);
-    if b.rs == 1 && cols == NR && b.cs.unsigned_abs() * NR < (i32::MAX as usize) {
-        // Columns contiguous in depth (B = Wᵀ with W row-major): each depth
-        // row of the panel is two 16-lane gathers down the columns.
-        gather_panel(panel, b.ptr.offset((j * NR) as isize * b.cs + p0 as isize), b.cs, kc);
-    } else if b.rs == 1 {
-        for jj in 0..cols {
-            let src = b.ptr.offset((j * NR + jj) as isize * b.cs + p0 as isize);
-            for p in 0..kc {
-                panel[p * NR + jj] = *src.add(p);
-            }
-        }
-        if cols < NR {
-            for p in 0..kc {
-                panel[p * NR + cols..(p + 1) * NR].fill(0.0);
-            }
-        }
-    } else if b.cs == 1 {
-        // Rows contiguous (B row-major).
-        for p in 0..kc {
-            let row = &mut panel[p * NR..(p + 1) * NR];
-            let src = std::slice::from_raw_parts(b.ptr.offset((p0 + p) as isize * b.rs + (j * NR) as isize), cols);
-            row[..cols].copy_from_slice(src);
-            row[cols..].fill(0.0);
-        }
-    } else {
-        for p in 0..kc {
-            let row = &mut panel[p * NR..(p + 1) * NR];
-            for (jj, v) in row.iter_mut().enumerate() {
-                *v = if jj < cols { b.at(p0 + p, j * NR + jj) } else { 0.0 };
-            }
-        }
-    }
-}
-
-/// The epilogue as one tile sees it: its first row (in `C`) and its
-/// column group (the panel index; panels are [`GROUP`] columns wide).
-#[derive(Clone, Copy)]
-pub(super) struct TileEpilogue {
-    pub e: Epilogue,
-    pub row: usize,
-    pub group: usize,
-    pub groups: usize,
-}
-
-const _: () = assert!(NR == GROUP, "a panel is one mask group");
-
-/// One tile's share of a multiply: `rows × cols` of `C` at `c` against
-/// the packed panel `bp` over depth `kc`, `A`'s strip at `a`.
-#[derive(Clone, Copy)]
-pub(super) struct Tile {
-    pub kc: usize,
-    pub a: Operand,
-    pub bp: *const f32,
-    pub c: *mut f32,
-    pub ldc: usize,
-    pub cols: usize,
-    /// Add to what `C` holds (a later depth block, or accumulate).
-    pub load_c: bool,
 }
 
 /// The `rows`-high kernel for a tile.

@@ -3,8 +3,9 @@
 
 use rayon::prelude::*;
 
-use super::avx512::{kernel_dispatch, narrow, pack_panel, Tile, TileEpilogue, NARROW};
-use super::types::{Epilogue, Gemm, Operand, SendOperand, SendPtr, Tuning, MC, NR};
+use super::pack::{narrow, pack_panel, NARROW};
+use super::types::{Epilogue, Gemm, Operand, SendOperand, SendPtr, Tile, TileEpilogue, Tuning, MC, NR};
+use crate::nn::cpu::Kernel;
 
 thread_local! {
     static PACKED_B: std::cell::Cell<Vec<f32>> = const { std::cell::Cell::new(Vec::new()) };
@@ -23,12 +24,17 @@ fn scratch(slot: &'static std::thread::LocalKey<std::cell::Cell<Vec<f32>>>, len:
     (v, off)
 }
 
-/// [`super::sgemm_then`] with the given micro-tile rows and depth block.
+/// [`super::sgemm_then`] with the given kernel, micro-tile rows and depth
+/// block.
 ///
 /// # Safety
-/// As [`super::sgemm_then`]; `tune.mr` in `1..=14`, `tune.kc ≥ 1`.
+/// As [`super::sgemm_then`]; the CPU must have `tune.kernel`'s
+/// instructions (AVX-512F, or AVX2 and FMA); `tune.mr` in
+/// `1..=max_mr(tune.kernel)`, `tune.kc ≥ 1`.
 pub unsafe fn sgemm_tuned(tune: Tuning, g: Gemm, threads: usize, epilogue: Option<Epilogue>) {
     let Gemm { m, n, k, c, ldc, accumulate, a, b } = g;
+    let kernel = tune.kernel;
+    assert!(matches!(kernel, Kernel::Avx512 | Kernel::Avx2), "sgemm runs our kernels only");
     if m == 0 || n == 0 {
         return;
     }
@@ -39,7 +45,7 @@ pub unsafe fn sgemm_tuned(tune: Tuning, g: Gemm, threads: usize, epilogue: Optio
     }
     if k == 0 || (n <= NARROW && a.cs == 1 && b.rs == 1) {
         if k > 0 {
-            narrow(g, threads);
+            narrow(kernel, g, threads);
         }
         if let Some(e) = epilogue {
             for i in 0..m {
@@ -87,12 +93,26 @@ pub unsafe fn sgemm_tuned(tune: Tuning, g: Gemm, threads: usize, epilogue: Optio
                 for j in first..last {
                     let cols = NR.min(n - j * NR);
                     let bp = packed.get().add(j * NR * kc) as *const f32;
-                    for r0 in (blk..blk + rows).step_by(mr) {
-                        let dst = c_ptr.get().add(r0 * ldc + j * NR);
-                        let at = Operand { ptr: a.ptr.offset(r0 as isize * a.rs + p0 as isize * a.cs), ..a };
-                        let tile_epi = epi.map(|e| TileEpilogue { e, row: r0, group: j, groups: panels });
-                        let tile = Tile { kc, a: at, bp, c: dst, ldc, cols, load_c };
-                        kernel_dispatch(mr.min(blk + rows - r0), tile, tile_epi);
+                    // AVX-512 tiles are whole panels; AVX2 tiles are halves, and
+                    // each half runs down every strip before the other, so the
+                    // half panel it reads (16 KiB at the full depth block) stays
+                    // in L1 while the strips of A stream from L2.
+                    let halves = if kernel == Kernel::Avx512 { 1 } else { cols.div_ceil(16) };
+                    for h in 0..halves {
+                        for r0 in (blk..blk + rows).step_by(mr) {
+                            let dst = c_ptr.get().add(r0 * ldc + j * NR);
+                            let height = mr.min(blk + rows - r0);
+                            // A is read in place: packing it into strips was measured
+                            // no faster (AMD EPYC, 1 thread: 1024³ 73.0 against 75.3
+                            // GFLOP/s, 25,600 × 256 · 256 72.6 against 75.5).
+                            let at = Operand { ptr: a.ptr.offset(r0 as isize * a.rs + p0 as isize * a.cs), ..a };
+                            let tile_epi = epi.map(|e| TileEpilogue { e, row: r0, group: j, groups: panels });
+                            let tile = Tile { kc, a: at, bp, c: dst, ldc, cols, load_c };
+                            match kernel {
+                                Kernel::Avx512 => super::avx512::kernel_dispatch(height, tile, tile_epi),
+                                _ => super::avx2::kernel_dispatch(height, tile, h, tile_epi),
+                            }
+                        }
                     }
                 }
             }
@@ -100,7 +120,8 @@ pub unsafe fn sgemm_tuned(tune: Tuning, g: Gemm, threads: usize, epilogue: Optio
         // SAFETY (all three branches): panel j lives at packed + j·NR·kc,
         // inside the scratch buffer; concurrent tasks pack disjoint panels
         // and write disjoint tiles of C.
-        let pack = |j: usize| pack_panel(std::slice::from_raw_parts_mut(packed.get().add(j * NR * kc), NR * kc), b_op.get(), p0, kc, n, j);
+        let pack =
+            |j: usize| pack_panel(kernel, std::slice::from_raw_parts_mut(packed.get().add(j * NR * kc), NR * kc), b_op.get(), p0, kc, n, j);
         if own_panels {
             (0..chunks).into_par_iter().for_each(|ch| {
                 let (first, last) = (ch * per_chunk, panels.min((ch + 1) * per_chunk));
@@ -122,17 +143,17 @@ pub unsafe fn sgemm_tuned(tune: Tuning, g: Gemm, threads: usize, epilogue: Optio
     PACKED_B.with(|c| c.set(pb));
 }
 
-/// [`gflops`] under a given tuning and thread count; the best of `reps`
-/// timed calls.
+/// [`super::gflops`] under a given tuning and thread count; the best of
+/// `reps` timed calls (`None` where the CPU lacks the tuning's kernel).
 pub fn gflops_with(tune: Tuning, m: usize, k: usize, n: usize, reps: usize, threads: usize) -> Option<f64> {
-    if !crate::nn::cpu::avx512() {
+    if tune.kernel == Kernel::GemmCrate || !tune.kernel.supported() {
         return None;
     }
     let a = vec![0.5f32; m * k];
     let b = vec![0.25f32; k * n];
     let mut c = vec![0.0f32; m * n];
     let go = |c: &mut Vec<f32>| unsafe {
-        // SAFETY: AVX-512 checked above; row-major buffers of the sizes given.
+        // SAFETY: the kernel's instructions checked above; row-major buffers of the sizes given.
         let g = Gemm {
             m,
             n,

@@ -1,13 +1,17 @@
 //! The multiply's operands and what it is asked to do: the problem
 //! ([`Gemm`]), an operand's strides ([`Operand`]), the fused epilogue
-//! ([`Epilogue`]), the tile shape in force ([`Tuning`]) and the pointer
-//! wrappers that let rayon tasks share them.
+//! ([`Epilogue`]), the tile shape in force ([`Tuning`]), one micro-tile's
+//! work ([`Tile`], [`TileEpilogue`]) and the pointer wrappers that let
+//! rayon tasks share them.
 
+use crate::nn::cpu::Kernel;
 use crate::nn::mask::{LayerKey, GROUP};
 
-/// Rows of `C` per micro-tile where nothing was measured (no AVX-512).
-pub const MR: usize = 8;
-/// Columns of `C` per micro-tile (two 16-lane registers).
+/// Rows of `C` per micro-tile where nothing was measured.
+pub const MR: usize = 6;
+/// Columns of a packed panel of `B`: one mask group; an AVX-512 tile is
+/// the whole panel (two 16-lane registers a row), an AVX2 tile half of it
+/// (two 8-lane registers a row).
 pub const NR: usize = 32;
 /// Depth of one packed block.
 pub const KC: usize = 256;
@@ -15,19 +19,46 @@ pub const KC: usize = 256;
 /// Micro-tile rows and depth block in force, and how they were chosen.
 #[derive(Clone, Copy, Debug)]
 pub struct Tuning {
-    /// Rows of `C` per micro-tile (`2·mr` accumulators of 16 lanes).
+    /// The kernel these apply to ([`Kernel::Avx512`] or [`Kernel::Avx2`]).
+    pub kernel: Kernel,
+    /// Rows of `C` per micro-tile (`2·mr` accumulators, at most
+    /// [`max_mr`] of the kernel).
     pub mr: usize,
     /// Depth block. Fixed at [`KC`]: it sets the order in which each element
     /// sums its products, so choosing it per machine would change results.
     pub kc: usize,
-    /// GFLOP/s each of [`MR_CANDIDATES`] reached at start-up (one thread,
+    /// GFLOP/s each of [`candidates`] reached at start-up (one thread,
     /// best of several calls); zeros when `UADA_SGEMM_MR` chose.
-    pub measured: [f64; MR_CANDIDATES.len()],
+    pub measured: [f64; CANDIDATES],
 }
 
-/// Micro-tile heights tried at start-up. All keep the tile in registers
-/// (14 rows: 28 accumulators, two of `B`, one broadcast).
-pub const MR_CANDIDATES: [usize; 4] = [6, 8, 12, 14];
+impl Tuning {
+    /// `mr` rows on `kernel`, nothing measured.
+    pub fn fixed(kernel: Kernel, mr: usize) -> Self {
+        Tuning { kernel, mr, kc: KC, measured: [0.0; CANDIDATES] }
+    }
+}
+
+/// How many tile heights start-up tries.
+pub const CANDIDATES: usize = 4;
+
+/// Micro-tile heights tried at start-up on `kernel`. All keep the tile in
+/// registers: AVX-512 up to 14 rows (28 accumulators of its 32 registers,
+/// two of `B`, one broadcast), AVX2 up to 6 (12 of its 16, two, one).
+pub fn candidates(kernel: Kernel) -> [usize; CANDIDATES] {
+    match kernel {
+        Kernel::Avx512 => [6, 8, 12, 14],
+        _ => [3, 4, 5, 6],
+    }
+}
+
+/// The tallest tile `kernel` has.
+pub fn max_mr(kernel: Kernel) -> usize {
+    match kernel {
+        Kernel::Avx512 => 14,
+        _ => 6,
+    }
+}
 
 /// Rows of `A` one task runs down each panel of `B` (they stay in L2).
 pub const MC: usize = 128;
@@ -118,4 +149,30 @@ impl Epilogue {
         }
         v
     }
+}
+
+/// The epilogue as one tile sees it: its first row (in `C`) and its
+/// column group (the panel index; panels are [`GROUP`] columns wide).
+#[derive(Clone, Copy)]
+pub(super) struct TileEpilogue {
+    pub e: Epilogue,
+    pub row: usize,
+    pub group: usize,
+    pub groups: usize,
+}
+
+const _: () = assert!(NR == GROUP, "a panel is one mask group");
+
+/// One tile's share of a multiply: `rows × cols` of `C` at `c` against
+/// the packed panel `bp` over depth `kc`, `A`'s strip at `a`.
+#[derive(Clone, Copy)]
+pub(super) struct Tile {
+    pub kc: usize,
+    pub a: Operand,
+    pub bp: *const f32,
+    pub c: *mut f32,
+    pub ldc: usize,
+    pub cols: usize,
+    /// Add to what `C` holds (a later depth block, or accumulate).
+    pub load_c: bool,
 }

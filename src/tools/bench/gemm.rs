@@ -34,7 +34,7 @@ pub(super) fn gemm_rows(p: &Pools, quick: bool, rows: &mut Vec<BenchRow>) -> Lim
     }
     let (all, one) = (&p.all, &p.one);
     // The ceiling is the faster of the `gemm` crate (dfdx's, AVX2 on
-    // stable Rust) and our AVX-512 kernel, on a large multiply.
+    // stable Rust) and our kernel (AVX-512 or AVX2), on a large multiply.
     let crate_all = all.install(|| nn::matmul_gflops(1024, 1024, 1024, if quick { 3 } else { 10 }));
     let crate_one = one.install(|| nn::matmul_gflops(1024, 1024, 1024, if quick { 2 } else { 5 }));
     rows.push(row(format!("gemm crate 1024³ f32 ({cpus} threads)"), crate_all, "GFLOP/s"));
@@ -47,8 +47,9 @@ pub(super) fn gemm_rows(p: &Pools, quick: bool, rows: &mut Vec<BenchRow>) -> Lim
     #[cfg(not(target_arch = "x86_64"))]
     let (ours_all, ours_one): (Option<f64>, Option<f64>) = (None, None);
     if let (Some(a), Some(o)) = (ours_all, ours_one) {
-        rows.push(row(format!("uada AVX-512 sgemm 1024³ f32 ({cpus} threads)"), a, "GFLOP/s"));
-        rows.push(row("uada AVX-512 sgemm 1024³ f32 (1 thread)", o, "GFLOP/s"));
+        let isa = if nn::cpu::avx512() { "AVX-512" } else { "AVX2" };
+        rows.push(row(format!("uada {isa} sgemm 1024³ f32 ({cpus} threads)"), a, "GFLOP/s"));
+        rows.push(row(format!("uada {isa} sgemm 1024³ f32 (1 thread)"), o, "GFLOP/s"));
     }
     let ceiling = crate_all.max(ours_all.unwrap_or(0.0));
     let ceiling1 = crate_one.max(ours_one.unwrap_or(0.0));

@@ -12,18 +12,19 @@ pub fn machine() -> (String, String) {
         .and_then(|t| t.lines().find(|l| l.starts_with("model name")).and_then(|l| l.split_once(':')).map(|(_, v)| v.trim().to_string()))
         .unwrap_or_else(|| std::env::consts::ARCH.to_string());
     #[cfg(target_arch = "x86_64")]
-    let kernel = if nn::sgemm::available() {
+    let kernel = if let Some(k) = nn::sgemm::kernel() {
         let t = nn::sgemm::tuning();
         let measured: Vec<String> =
-            nn::sgemm::MR_CANDIDATES.iter().zip(t.measured).filter(|(_, g)| *g > 0.0).map(|(mr, g)| format!("{mr}: {g:.0}")).collect();
+            nn::sgemm::candidates(k).iter().zip(t.measured).filter(|(_, g)| *g > 0.0).map(|(mr, g)| format!("{mr}: {g:.0}")).collect();
         let how = if measured.is_empty() {
             "set by UADA_SGEMM_MR".to_string()
         } else {
             format!("fastest at start-up, 1-thread GFLOP/s by height {}", measured.join(", "))
         };
-        format!("AVX-512 sgemm (ours), {}×{} tiles ({how})", t.mr, nn::sgemm::NR)
+        let width = if k == nn::cpu::Kernel::Avx512 { nn::sgemm::NR } else { nn::sgemm::NR / 2 };
+        format!("{}, {}×{width} tiles ({how})", k.label(), t.mr)
     } else {
-        "gemm crate (no AVX-512)".to_string()
+        "gemm crate (neither AVX-512 nor AVX2 + FMA in use)".to_string()
     };
     #[cfg(not(target_arch = "x86_64"))]
     let kernel = "gemm crate".to_string();
