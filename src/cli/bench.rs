@@ -1,4 +1,4 @@
-//! `uada bench`: the throughput table (with the PyTorch reference beside it) or the memory soak.
+//! `uada bench`: the throughput table (with the PyTorch and JAX references beside it) or the memory soak.
 
 use std::path::PathBuf;
 
@@ -16,6 +16,9 @@ pub struct BenchArgs {
     /// A Python interpreter with torch (and d3rlpy, for its rows): runs benches/reference/torch_ref.py (embedded in the binary) right before and after each compared figure.
     #[arg(long)]
     pub reference: Option<PathBuf>,
+    /// A Python interpreter with jax[cpu] and optax: runs benches/reference/jax_ref.py (embedded) right before and after each figure it has (default: the --reference interpreter).
+    #[arg(long)]
+    pub jax: Option<PathBuf>,
     /// Shipped dataset used by the pipeline and `uada augment` rows.
     #[arg(long, default_value = "data/pendulum-medium-v0.parquet")]
     pub dataset: PathBuf,
@@ -43,7 +46,7 @@ pub struct BenchArgs {
 
 impl BenchArgs {
     pub fn run(self) -> anyhow::Result<()> {
-        let BenchArgs { json, quick, reference, dataset, python, gym_env, bridge_only, soak, soak_capacity, soak_out } = self;
+        let BenchArgs { json, quick, reference, jax, dataset, python, gym_env, bridge_only, soak, soak_capacity, soak_out } = self;
         if let Some(minutes) = soak {
             let r = uada::tools::soak::soak(minutes, &dataset, soak_capacity, &soak_out)?;
             if json {
@@ -74,7 +77,7 @@ impl BenchArgs {
             }
             return Ok(());
         }
-        let rows = uada::tools::bench::run_all(quick, &scratch, &dataset, exe.as_deref(), reference.as_deref(), gym);
+        let rows = uada::tools::bench::run_all(quick, &scratch, &dataset, exe.as_deref(), reference.as_deref(), jax.as_deref(), gym);
         let _ = std::fs::remove_dir_all(&scratch);
         let rows = rows?;
         if json {
@@ -82,8 +85,8 @@ impl BenchArgs {
             println!("{}", serde_json::to_string_pretty(&serde_json::json!({"cpu": cpu, "kernel": kernel, "rows": rows}))?);
         } else {
             print!("{}", uada::tools::bench::to_text(&rows));
-            if reference.is_none() {
-                println!("PyTorch and d3rlpy rows skipped: no --reference interpreter given");
+            if reference.is_none() && jax.is_none() {
+                println!("PyTorch, d3rlpy and JAX rows skipped: no --reference or --jax interpreter given");
             }
         }
         Ok(())

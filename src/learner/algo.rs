@@ -13,16 +13,18 @@ pub enum Algo {
     Cql,
     Bcq,
     Bear,
+    Iql,
 }
 
 impl Algo {
     /// Every learner with the name pipeline files spell it by (serde's
     /// lowercase spelling of the variant, which a test checks), in the
     /// order `--help` and errors list them.
-    const NAMED: [(Algo, &'static str); 4] = [(Algo::Td3bc, "td3bc"), (Algo::Cql, "cql"), (Algo::Bcq, "bcq"), (Algo::Bear, "bear")];
+    const NAMED: [(Algo, &'static str); 5] =
+        [(Algo::Td3bc, "td3bc"), (Algo::Cql, "cql"), (Algo::Bcq, "bcq"), (Algo::Bear, "bear"), (Algo::Iql, "iql")];
 
     /// Every learner.
-    pub const ALL: [Algo; 4] = [Algo::NAMED[0].0, Algo::NAMED[1].0, Algo::NAMED[2].0, Algo::NAMED[3].0];
+    pub const ALL: [Algo; 5] = [Algo::NAMED[0].0, Algo::NAMED[1].0, Algo::NAMED[2].0, Algo::NAMED[3].0, Algo::NAMED[4].0];
 
     /// The name pipeline files use.
     pub fn name(self) -> &'static str {

@@ -12,7 +12,8 @@ use super::mmd::Kernel;
 /// Keys shared by all learners come first. `actor_lr`, `critic_lr` and
 /// `hidden` default per learner: TD3+BC 3e-4/3e-4, 256-256 (CORL); CQL
 /// 1e-4/3e-4, 256-256-256 (CORL); BCQ 1e-3/1e-3, 400-300 (Fujimoto et al.);
-/// BEAR 1e-4/3e-4, 400-300 (Kumar et al.). Keys of other learners are
+/// BEAR 1e-4/3e-4, 400-300 (Kumar et al.); IQL 3e-4/3e-4, 256-256 (CORL).
+/// Keys of other learners are
 /// accepted and ignored, so one file can switch `algo`.
 #[derive(Debug, Clone, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields, default)]
@@ -91,6 +92,23 @@ pub struct Config {
     pub lagrange_lr: f64,
     /// BEAR updates that train the actor on the MMD term alone.
     pub warmup_steps: u64,
+
+    // IQL
+    /// Expectile τ of the value loss.
+    pub iql_expectile: f64,
+    /// Inverse temperature β of the advantage weights `exp(β·u)`.
+    pub iql_temperature: f64,
+    /// Clip of the advantage weights.
+    pub iql_exp_adv_max: f64,
+    /// A deterministic policy with an MSE loss instead of CORL's Gaussian.
+    pub iql_deterministic: bool,
+    /// Learning rate of the value network.
+    pub value_lr: f64,
+    /// Rewards are multiplied by this in the TD target. Unset: a pipeline
+    /// sets `1000 / (max − min episode return)` of its dataset (the
+    /// reference code's scaling); elsewhere 1.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reward_scale: Option<f64>,
 }
 
 /// The critics' dropout where nothing decided it.

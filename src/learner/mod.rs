@@ -21,6 +21,7 @@ pub mod bear;
 pub mod config;
 pub mod core;
 pub mod cql;
+pub mod iql;
 pub mod mmd;
 pub mod parts;
 pub mod policy;
@@ -38,6 +39,7 @@ pub use bcq::{Bcq, BcqParams};
 pub use bear::{Bear, BearParams};
 pub use config::{Algo, Config};
 pub use cql::{Cql, CqlParams};
+pub use iql::{Iql, IqlParams};
 pub use mmd::Kernel;
 pub use policy::Policy;
 pub use snapshot::{uwac_weight, CriticSnapshot, McSpec, UncertaintyOf};
@@ -57,6 +59,7 @@ pub fn kind(algo: Algo) -> &'static dyn Kind {
         Algo::Cql => &cql::CqlKind,
         Algo::Bcq => &bcq::BcqKind,
         Algo::Bear => &bear::BearKind,
+        Algo::Iql => &iql::IqlKind,
     }
 }
 
@@ -112,6 +115,12 @@ impl Default for Config {
             mmd_threshold: BearParams::default().mmd_threshold,
             lagrange_lr: BearParams::default().lagrange_lr,
             warmup_steps: BearParams::default().warmup_steps,
+            iql_expectile: IqlParams::default().expectile,
+            iql_temperature: IqlParams::default().temperature,
+            iql_exp_adv_max: IqlParams::default().exp_adv_max,
+            iql_deterministic: false,
+            value_lr: IqlParams::default().value_lr,
+            reward_scale: None,
         }
     }
 }

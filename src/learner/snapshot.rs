@@ -50,6 +50,10 @@ pub struct CriticSnapshot {
     pub target_critic2: Mlp,
     /// `π'(s')` of the TD target (the learner's target or acting policy).
     pub next_policy: Policy,
+    /// A learner whose TD target is `r + γ·V(s')` (IQL) publishes its value
+    /// network here: the target's MC-dropout variance is then that of `V`
+    /// on `s'`, and `next_policy` and the target critics are not used for it.
+    pub target_value: Option<Mlp>,
     pub normalizer: Normalizer,
     pub gamma: f64,
 }
@@ -63,6 +67,9 @@ impl CriticSnapshot {
             ("target_critic2", &mut self.target_critic2),
         ];
         v.extend(self.next_policy.nets_mut());
+        if let Some(value) = &mut self.target_value {
+            v.push(("target_value", value));
+        }
         v
     }
 
@@ -132,8 +139,13 @@ fn repeat_rows(x: &[f32], times: usize) -> Vec<f32> {
 /// `Var` of Eq. 3 for `rows`, with `T = spec.mc_samples` passes.
 pub fn uncertainty(snap: &CriticSnapshot, spec: &McSpec, rows: TdRows, rng: &mut MaskRng) -> Vec<f64> {
     let n = rows.n;
-    let (x, c1, c2) = mc_input(snap, spec, rows, rng);
     let t = spec.mc_samples;
+    if let (UncertaintyOf::Target, Some(value)) = (spec.of, &snap.target_value) {
+        let v = value.forward(&repeat_rows(rows.next_obs, t), n * t, Pass::Stochastic(rng));
+        let samples: Vec<f64> = (0..n * t).map(|k| value_sample(snap.gamma, v[k], rows.reward[k % n], rows.not_done[k % n])).collect();
+        return mc_variance(&samples, t, n, spec.sigma2);
+    }
+    let (x, c1, c2) = mc_input(snap, spec, rows, rng);
     let stacked = repeat_rows(&x, t);
     let q1 = c1.forward(&stacked, n * t, Pass::Stochastic(rng));
     let q2 = c2.forward(&stacked, n * t, Pass::Stochastic(rng));
@@ -155,23 +167,29 @@ pub fn uncertainty(snap: &CriticSnapshot, spec: &McSpec, rows: TdRows, rng: &mut
 /// BCQ's rows depend on how they were batched.)
 pub fn uncertainty_keyed(snap: &CriticSnapshot, spec: &McSpec, rows: TdRows, key: u64, row0: usize) -> Vec<f64> {
     let n = rows.n;
+    let t = spec.mc_samples;
+    let keyed = |salt: u64| Pass::Keyed { key: crate::nn::split_key(key, salt), row0: row0 * t };
+    // [row][t] here; mc_variance takes [t][row]
+    let reorder = |sample: &dyn Fn(usize, usize) -> f64| -> Vec<f64> { (0..n * t).map(|k| sample(k % n, (k % n) * t + k / n)).collect() };
+    if let (UncertaintyOf::Target, Some(value)) = (spec.of, &snap.target_value) {
+        let od = rows.next_obs.len() / n.max(1);
+        let v = value.forward(&repeat_each(rows.next_obs, od, n, t), n * t, keyed(1));
+        let samples = reorder(&|i, j| value_sample(snap.gamma, v[j], rows.reward[i], rows.not_done[i]));
+        return mc_variance(&samples, t, n, spec.sigma2);
+    }
     let mut rng = MaskRng::new(key ^ (row0 as u64).wrapping_mul(0xD6E8_FEB8_6659_FD93));
     let (x, c1, c2) = mc_input(snap, spec, rows, &mut rng);
-    let t = spec.mc_samples;
     let width = x.len() / n.max(1);
     let stacked = repeat_each(&x, width, n, t);
-    let keyed = |salt: u64| Pass::Keyed { key: crate::nn::split_key(key, salt), row0: row0 * t };
     let q1 = c1.forward(&stacked, n * t, keyed(1));
     let q2 = c2.forward(&stacked, n * t, keyed(2));
-    // [row][t] here; mc_variance takes [t][row]
-    let samples: Vec<f64> = (0..n * t)
-        .map(|k| {
-            let (ti, i) = (k / n, k % n);
-            let j = i * t + ti;
-            td_sample(spec, snap.gamma, q1[j], q2[j], rows.reward[i], rows.not_done[i])
-        })
-        .collect();
+    let samples = reorder(&|i, j| td_sample(spec, snap.gamma, q1[j], q2[j], rows.reward[i], rows.not_done[i]));
     mc_variance(&samples, t, n, spec.sigma2)
+}
+
+/// One MC sample of a value-based TD target, `r + γ·not_done·V(s')`.
+fn value_sample(gamma: f64, v: f32, reward: f32, not_done: f32) -> f64 {
+    reward as f64 + gamma * not_done as f64 * v as f64
 }
 
 /// The critics' input rows and the two critics Eq. 3 passes them through.

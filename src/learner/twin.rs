@@ -93,6 +93,7 @@ impl TwinCritic {
             target_critic1: self.target1.clone(),
             target_critic2: self.target2.clone(),
             next_policy,
+            target_value: None,
             normalizer,
             gamma,
         }

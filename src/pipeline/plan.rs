@@ -102,6 +102,18 @@ pub struct Plan {
     pub max_action: f32,
     pub fingerprint: serde_json::Value,
     pub resumed: Option<Resumed>,
+    /// IQL's reward scale when `[learner] reward_scale` is unset: `1000 /
+    /// (max − min episode return)` of the dataset, and the two returns.
+    pub reward_scale: Option<(f64, f64, f64)>,
+}
+
+/// IQL's reward scale from a dataset: `1000 / (max − min)` over its
+/// episodes' returns (the reference code's; 1 when every episode returns
+/// the same), with the min and max.
+pub fn iql_reward_scale(path: &Path) -> Result<(f64, f64, f64)> {
+    let r = crate::data::inspect::inspect(path)?.episode_return;
+    let span = r.max - r.min;
+    Ok((if span.is_finite() && span > 0.0 { 1000.0 / span } else { 1.0 }, r.min, r.max))
 }
 
 impl Plan {
@@ -127,7 +139,19 @@ impl Plan {
                 });
             }
         }
-        Ok(Plan { meta, env_name, seed, run_dir, obs_dim, act_dim, max_action, fingerprint, resumed })
+        let reward_scale = if cfg.learner.algo == crate::learner::Algo::Iql && cfg.learner.reward_scale.is_none() {
+            let (c, lo, hi) = iql_reward_scale(&cfg.dataset.path)?;
+            if opts.progress {
+                eprintln!(
+                    "learner.reward_scale = {c:.6}: 1000 / (max − min episode return) of {} ({hi:.1} − {lo:.1}), as IQL's reference code scales rewards",
+                    cfg.dataset.path.display()
+                );
+            }
+            Some((c, lo, hi))
+        } else {
+            None
+        };
+        Ok(Plan { meta, env_name, seed, run_dir, obs_dim, act_dim, max_action, fingerprint, resumed, reward_scale })
     }
 
     /// What the learner needs to write checkpoints into the run folder.
@@ -144,8 +168,12 @@ impl Plan {
 
     /// The learner stage's settings for this run.
     pub fn learner_setup(&self, cfg: &PipelineConfig, opts: &RunOptions, mode: Mode, threads: usize, cx: CheckpointCtx) -> LearnerSetup {
+        let mut learner = cfg.learner.clone();
+        if let Some((c, _, _)) = self.reward_scale {
+            learner.reward_scale = Some(c);
+        }
         LearnerSetup {
-            cfg: cfg.learner.clone(),
+            cfg: learner,
             act_dim: self.act_dim,
             max_action: self.max_action,
             seed: self.seed,

@@ -191,3 +191,68 @@ fn bad_parameters_are_named() {
         assert!(msg.contains(key), "{msg:?} should name {key}");
     }
 }
+
+/// UADA on IQL: the TD target is `r + γ·V(s')`, so Eq. 3's variance is
+/// that of the value network's MC-dropout passes on `s'` (not of target
+/// critics under a target actor), Eq. 4's step size follows it row by row,
+/// and Eq. 2's direction is `∇_s Q_1(s, a)`.
+#[test]
+fn uada_on_iql_measures_the_value_networks_variance() {
+    use uada::learner::snapshot::{uncertainty, TdRows};
+    use uada::learner::{Iql, IqlParams};
+    use uada::nn::{Mlp, Pass};
+    let (t, _) = small_dataset(2000);
+    let norm = Normalizer::fit(&t);
+    let store = ReplayStore::new(t, 100);
+    let mut agent = Iql::new(IqlParams { hidden: vec![64, 64], dropout: 0.1, max_steps: 200, ..IqlParams::default() }, 3, 1, 2.0, 1);
+    let mut rng = MaskRng::new(2);
+    for _ in 0..150 {
+        let (s, _) = store.sample(128, &mut rng, None);
+        agent.update(&Batch::from_transitions(&s, &norm));
+    }
+    let (src, ids) = store.sample(96, &mut rng, None);
+    let snap = agent.snapshot(3, norm.clone());
+    let value = snap.target_value.clone().expect("IQL publishes its value network");
+    // Eq. 3 by hand: T stochastic passes of V on s', r + γ·not_done·V, their variance.
+    let b = Batch::from_transitions(&src, &norm);
+    let (tt, n) = (40, b.n);
+    let spec = uada::augment::McSpec::target(tt);
+    let got = uncertainty(&snap, &spec, TdRows::of(&b), &mut MaskRng::new(9));
+    let stacked: Vec<f32> = (0..tt).flat_map(|_| b.next_obs.iter().copied()).collect();
+    let v = value.forward(&stacked, n * tt, Pass::Stochastic(&mut MaskRng::new(9)));
+    for i in 0..n {
+        let ys: Vec<f64> = (0..tt).map(|k| b.reward[i] as f64 + snap.gamma * b.not_done[i] as f64 * v[k * n + i] as f64).collect();
+        let m = ys.iter().sum::<f64>() / tt as f64;
+        let var = ys.iter().map(|y| (y - m).powi(2)).sum::<f64>() / tt as f64;
+        assert!((got[i] - var).abs() <= 1e-9 + 1e-6 * var, "row {i}: Var {} vs {var}", got[i]);
+    }
+    assert!(got.iter().any(|&v| v > 0.0), "a value network with dropout gives some variance");
+    // A value network without dropout gives Var = σ² exactly, although the critics keep theirs.
+    let mut still = snap.clone();
+    let mut s0 = value.spec().clone();
+    s0.dropout = 0.0;
+    let mut v0 = Mlp::new(s0, 0);
+    v0.set_params(&value.params());
+    still.target_value = Some(v0);
+    let p = AugmentParams { sigma2: 0.25, ..params(Method::Uada) };
+    let out = Augmenter::new(p, 1).unwrap().augment(&still, &src, &ids);
+    assert!(out.uncertainty.iter().all(|&v| v == 0.25), "{:?}", &out.uncertainty[..4]);
+    // Eq. 4 row by row, and Eq. 2: the step is ε · ∇_s Q_1(s, a) in normalised units.
+    let p = AugmentParams { epsilon_max: 1e3, var_floor: 1e-9, ..params(Method::Uada) };
+    let out = Augmenter::new(p.clone(), 5).unwrap().augment(&snap, &src, &ids);
+    let mut obs_n = src.obs.clone();
+    norm.normalize(&mut obs_n);
+    let g = augment::state_gradient(&snap.critic1, &obs_n, &src.action, src.len());
+    let mut new_n = out.obs.clone();
+    norm.normalize(&mut new_n);
+    for i in 0..out.len() {
+        let var = out.uncertainty[i] as f64;
+        let eps = (p.lambda / var.max(p.var_floor)).clamp(0.0, p.epsilon_max);
+        assert!((out.epsilon[i] as f64 - eps).abs() <= 1e-6 * eps.max(1e-12) + 1e-12, "row {i}: ε {} vs {eps}", out.epsilon[i]);
+        for k in 0..3 {
+            let want = out.epsilon[i] as f64 * g[i * 3 + k] as f64;
+            let step = (new_n[i * 3 + k] - obs_n[i * 3 + k]) as f64;
+            assert!((step - want).abs() < 1e-4 + 1e-3 * want.abs(), "row {i} dim {k}: {step} vs {want}");
+        }
+    }
+}

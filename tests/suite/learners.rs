@@ -212,6 +212,7 @@ fn uwac_weights_favour_low_uncertainty_for_every_learner() {
         target_critic1: c[2].clone(),
         target_critic2: c[3].clone(),
         next_policy: policy,
+        target_value: None,
         normalizer: uada::replay::Normalizer::identity(1),
         gamma: 0.99,
     };
@@ -260,7 +261,7 @@ fn learner_toml(dataset: &Path, algo: &str, method: &str, steps: u64) -> String 
 fn every_learner_runs_in_the_pipeline_with_uada_and_reloads() {
     let dir = temp_dir("learners_pipeline");
     let data = write_small(&dir, "d.parquet", 1500, 500);
-    for algo in ["cql", "bcq", "bear"] {
+    for algo in ["cql", "bcq", "bear", "iql"] {
         let cfg = PipelineConfig::from_toml(&learner_toml(&data, algo, "uada", 60), Path::new("l.toml")).unwrap();
         let out = dir.join(algo);
         let s = pipeline::run(&cfg, &RunOptions { out: Some(out.clone()), ..RunOptions::default() }).unwrap();
@@ -301,6 +302,11 @@ fn bad_learner_values_are_named_before_anything_runs() {
     let bcq = base.replace("[learner]\n", "[learner]\nalgo = \"bcq\"\nbcq_phi = 0.0\n");
     let err = PipelineConfig::from_toml(&bcq, Path::new("b.toml")).unwrap().validate().unwrap_err().to_string();
     assert!(err.contains("learner.bcq_phi"), "{err}");
+    let iql = base.replace("[learner]\n", "[learner]\nalgo = \"iql\"\niql_expectile = 1.5\nreward_scale = -2.0\n");
+    let err = PipelineConfig::from_toml(&iql, Path::new("i.toml")).unwrap().validate().unwrap_err().to_string();
+    for part in ["learner.iql_expectile", "(0, 1)", "got 1.5", "learner.reward_scale", "got -2"] {
+        assert!(err.contains(part), "{err:?} should mention {part:?}");
+    }
     let kernel = base.replace("[learner]\n", "[learner]\nalgo = \"bear\"\nmmd_kernel = \"cosine\"\n");
     let err = PipelineConfig::from_toml(&kernel, Path::new("k.toml")).unwrap_err().to_string();
     assert!(err.contains("cosine") && err.contains("laplacian"), "{err}");
@@ -313,7 +319,7 @@ fn bad_learner_values_are_named_before_anything_runs() {
 
 #[test]
 fn a_restored_training_state_continues_bit_for_bit() {
-    for algo in ["td3bc", "cql", "bcq", "bear"] {
+    for algo in ["td3bc", "cql", "bcq", "bear", "iql"] {
         let lc: LearnerConfig = toml::from_str(&format!(
             "algo = \"{algo}\"\nhidden = [16, 16]\nvae_hidden = [16, 16]\nn_samples = 3\ncql_n_actions = 3\nwarmup_steps = 2\nuncertainty_weighting = true\nuwac_mc_samples = 4"
         ))
@@ -360,7 +366,7 @@ fn a_restored_training_state_continues_bit_for_bit() {
 /// other, and the parallel loops (BEAR's MMD per state) sum in order.
 #[test]
 fn updates_do_not_depend_on_the_thread_count() {
-    for algo in ["td3bc", "cql", "bcq", "bear"] {
+    for algo in ["td3bc", "cql", "bcq", "bear", "iql"] {
         let text = if algo == "bear" {
             format!("algo = \"{algo}\"\nwarmup_steps = 0\nhidden = [32, 32]\nvae_hidden = [32, 32]")
         } else {
@@ -429,4 +435,45 @@ fn every_learner_is_named_once_and_builds_from_its_name() {
         assert_eq!(Agent::new(&lc, 3, 1, 2.0, 0).name(), algo.name());
         assert!(!uada::learner::kind(algo).label().is_empty());
     }
+}
+
+/// IQL as the reference code trains it: the actor's learning rate decays
+/// by a cosine to 0 over `learner.steps`, the value loss is the expectile
+/// one, and a pipeline scales rewards by `1000 / (max − min episode
+/// return)` of its dataset when `reward_scale` is unset (kept in the
+/// checkpoint's learner table).
+#[test]
+fn iql_follows_its_reference_settings() {
+    use uada::learner::{Iql, IqlParams};
+    let mut agent = Iql::new(IqlParams { hidden: vec![16, 16], max_steps: 8, ..IqlParams::default() }, 1, 1, 1.0, 3);
+    for k in 0..8u64 {
+        let s = agent.update(&narrow_batch(32, k));
+        let lr = s.extra.iter().find(|(n, _)| *n == "actor_lr").unwrap().1;
+        let want = 3e-4 * 0.5 * (1.0 + (std::f64::consts::PI * k as f64 / 8.0).cos());
+        assert!((lr - want).abs() < 1e-9, "update {k}: actor lr {lr} vs {want}");
+        assert!(s.extra.iter().any(|(n, v)| *n == "value_loss" && v.is_finite() && *v >= 0.0));
+    }
+    // the expectile loss: with τ near 1, V is pushed above the critics' values
+    let mut up = Iql::new(IqlParams { hidden: vec![16, 16], expectile: 0.95, ..IqlParams::default() }, 1, 1, 1.0, 3);
+    let mut down = Iql::new(IqlParams { hidden: vec![16, 16], expectile: 0.05, ..IqlParams::default() }, 1, 1, 1.0, 3);
+    let (mut a_up, mut a_down) = (0.0, 0.0);
+    for k in 0..300u64 {
+        let b = narrow_batch(64, k);
+        a_up = up.update(&b).extra.iter().find(|(n, _)| *n == "advantage").unwrap().1;
+        a_down = down.update(&b).extra.iter().find(|(n, _)| *n == "advantage").unwrap().1;
+    }
+    assert!(a_up < 0.0 && a_down > 0.0, "mean advantage with τ 0.95: {a_up}, with τ 0.05: {a_down}");
+    // the pipeline's reward scale
+    let dir = temp_dir("iql_reward_scale");
+    let data = write_small(&dir, "d.parquet", 1500, 500);
+    let (c, lo, hi) = uada::pipeline::plan::iql_reward_scale(&data).unwrap();
+    let r = uada::data::inspect::inspect(&data).unwrap().episode_return;
+    assert_eq!((lo, hi), (r.min, r.max));
+    assert!((c - 1000.0 / (r.max - r.min)).abs() < 1e-12 * c);
+    let cfg = PipelineConfig::from_toml(&learner_toml(&data, "iql", "none", 20), Path::new("l.toml")).unwrap();
+    let out = dir.join("run");
+    pipeline::run(&cfg, &RunOptions { out: Some(out.clone()), ..RunOptions::default() }).unwrap();
+    let ck = uada::nn::Checkpoint::load(&out.join("checkpoint.safetensors")).unwrap();
+    let table: serde_json::Value = serde_json::from_str(ck.meta("learner_config").unwrap()).unwrap();
+    assert!((table["reward_scale"].as_f64().unwrap() - c).abs() < 1e-12 * c, "{table}");
 }

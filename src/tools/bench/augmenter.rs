@@ -53,12 +53,29 @@ pub(super) fn augmenter_rows(
         let mut measure = || time(reps, || pool.install(|| a.augment(&snap, &batch, &bids)));
         let rate = match label {
             "augment uada T=100" => {
-                let c =
-                    Compare { part: "uada:100", key: "uada_t100", peer: "PyTorch", stage: label, unit: "transitions/s", target: Some(5.0) };
+                let c = Compare {
+                    part: "uada:100",
+                    key: "uada_t100",
+                    peer: "PyTorch",
+                    stage: label,
+                    unit: "transitions/s",
+                    target: Some(5.0),
+                    jax: true,
+                    best_target: Some(1.5),
+                };
                 peers.beside(c, || 256.0 / measure())
             }
             "augment uada T=10" => {
-                let c = Compare { part: "uada:10", key: "uada_t10", peer: "PyTorch", stage: label, unit: "transitions/s", target: None };
+                let c = Compare {
+                    part: "uada:10",
+                    key: "uada_t10",
+                    peer: "PyTorch",
+                    stage: label,
+                    unit: "transitions/s",
+                    target: None,
+                    jax: true,
+                    best_target: Some(1.3),
+                };
                 peers.beside(c, || 256.0 / measure())
             }
             _ => 256.0 / measure(),

@@ -57,7 +57,16 @@ fn td3bc_rows(p: &Pools, quick: bool, batches: &[Batch], limits: Limits, peers: 
             })
         };
         let t = if std::ptr::eq(pool, all_fast) {
-            let c = Compare { part: "td3bc", key: "td3bc", peer: "PyTorch", stage: "td3bc update", unit: "updates/s", target: Some(2.0) };
+            let c = Compare {
+                part: "td3bc",
+                key: "td3bc",
+                peer: "PyTorch",
+                stage: "td3bc update",
+                unit: "updates/s",
+                target: Some(2.0),
+                jax: true,
+                best_target: Some(1.5),
+            };
             1.0 / peers.beside(c, || 1.0 / measure())
         } else {
             measure()
@@ -110,7 +119,16 @@ fn other_rows(p: &Pools, quick: bool, batches: &[Batch], peers: &mut Peers<'_>, 
             let all = std::ptr::eq(pool, all_fast);
             let rate = if all {
                 let stage = format!("{algo} update");
-                let c = Compare { part: algo, key: algo, peer: "PyTorch", stage: &stage, unit: "updates/s", target: Some(1.5) };
+                let c = Compare {
+                    part: algo,
+                    key: algo,
+                    peer: "PyTorch",
+                    stage: &stage,
+                    unit: "updates/s",
+                    target: Some(1.5),
+                    jax: false,
+                    best_target: Some(1.3),
+                };
                 peers.beside(c, || 1.0 / measure())
             } else {
                 1.0 / measure()
@@ -141,7 +159,8 @@ fn d3rlpy_rows(p: &Pools, quick: bool, batches: &[Batch], peers: &mut Peers<'_>)
         let mut k = 0;
         let key = format!("d3rlpy_{algo}");
         let stage = format!("{algo} update");
-        let c = Compare { part: "d3rlpy", key: &key, peer: "d3rlpy", stage: &stage, unit: "updates/s", target };
+        let c =
+            Compare { part: "d3rlpy", key: &key, peer: "d3rlpy", stage: &stage, unit: "updates/s", target, jax: false, best_target: None };
         peers.beside(c, || {
             1.0 / time_blocks(pairs, 2, || {
                 k += 1;

@@ -46,6 +46,7 @@ pub fn run_all(
     dataset: &Path,
     uada_exe: Option<&Path>,
     reference: Option<&Path>,
+    jax: Option<&Path>,
     gym: Option<(&str, &str)>,
 ) -> Result<Vec<BenchRow>> {
     std::fs::create_dir_all(scratch).map_err(|e| crate::Error::io(scratch, e))?;
@@ -54,7 +55,7 @@ pub fn run_all(
     let limits = gemm::gemm_rows(&pools, quick, &mut rows);
     let data = parquet::parquet_rows(&pools, quick, scratch, reference, &mut rows);
     let store = store::store_rows(quick, &data, &mut rows);
-    let mut peers = reference::Peers { reference, done: Vec::new() };
+    let mut peers = reference::Peers { reference, jax: jax.or(reference), done: Vec::new() };
     let norm = augmenter::augmenter_rows(&pools, quick, &data, limits, &mut peers, &mut rows)?;
     learner::learner_rows(&pools, quick, &store, &norm, limits, peers, &mut rows);
     pipeline::pipeline_rows(quick, scratch, dataset, &mut rows)?;

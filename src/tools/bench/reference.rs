@@ -8,6 +8,8 @@ use super::row::{row, BenchRow};
 
 /// `benches/reference/torch_ref.py`: every PyTorch (and d3rlpy) variant.
 const TORCH_REF: &str = include_str!("../../../benches/reference/torch_ref.py");
+/// `benches/reference/jax_ref.py`: every jitted JAX variant.
+const JAX_REF: &str = include_str!("../../../benches/reference/jax_ref.py");
 /// `benches/reference/arrow_read.py`: pyarrow into numpy.
 const ARROW_READ: &str = include_str!("../../../benches/reference/arrow_read.py");
 
@@ -22,6 +24,12 @@ fn run_script(py: &Path, script: &str, args: &[&std::ffi::OsStr]) -> Option<serd
 /// fails or torch is missing).
 pub(super) fn reference_part(py: &Path, part: &str) -> Option<serde_json::Value> {
     run_script(py, TORCH_REF, &[part.as_ref()])
+}
+
+/// The JSON of `jax_ref.py PART` under `py` (`None` when the script fails
+/// or jax / optax is missing).
+pub(super) fn jax_part(py: &Path, part: &str) -> Option<serde_json::Value> {
+    run_script(py, JAX_REF, &[part.as_ref()])
 }
 
 /// `arrow_read.py FILE` under `py`: pyarrow's rows/s on the file.
@@ -40,68 +48,113 @@ pub(super) fn ref_figure(v: &serde_json::Value, key: &str) -> Option<RefFigure> 
     Some(RefFigure { rate: v.get(key)?.get("best")?.as_f64()?, variant: v[key]["variant"].as_str().unwrap_or("").to_string() })
 }
 
-/// Our figure with the reference's run just before and just after it.
+/// One peer's figure, run just before and just after ours.
+pub(super) struct PeerFigure {
+    /// Who ("PyTorch", "d3rlpy", "JAX").
+    pub peer: &'static str,
+    pub before: RefFigure,
+    pub after: RefFigure,
+    /// The ratio against this peer that an issue asks for, if any.
+    pub target: Option<f64>,
+}
+
+impl PeerFigure {
+    /// The better of the two runs: a slow spell on a shared machine can
+    /// only count against us.
+    fn better(&self) -> &RefFigure {
+        if self.after.rate > self.before.rate {
+            &self.after
+        } else {
+            &self.before
+        }
+    }
+}
+
+/// Our figure with the peers' runs just before and just after it.
 pub(super) struct Beside {
     pub stage: String,
     pub ours: f64,
     pub unit: &'static str,
-    /// Who the reference is ("PyTorch", "d3rlpy").
-    pub peer: &'static str,
-    pub before: RefFigure,
-    pub after: RefFigure,
-    /// The ratio the throughput issue asks for, if it names one.
-    pub target: Option<f64>,
+    pub peers: Vec<PeerFigure>,
+    /// The ratio against the best peer of any framework that the speed
+    /// issue asks for, if it names one.
+    pub best_target: Option<f64>,
 }
 
 /// What one comparison is against: reference `part`'s figure `key`, from
-/// `peer`, for our row `stage` in `unit`, with the target ratio if one is set.
+/// `peer` (torch_ref.py), and with `jax` the same part and key of
+/// jax_ref.py, for our row `stage` in `unit`, with the target ratios.
 pub(super) struct Compare<'a> {
     pub part: &'a str,
     pub key: &'a str,
     pub peer: &'static str,
     pub stage: &'a str,
     pub unit: &'static str,
+    /// Target against `peer`.
     pub target: Option<f64>,
+    /// Whether jax_ref.py has this workload.
+    pub jax: bool,
+    /// Target against the best peer (PyTorch or JAX).
+    pub best_target: Option<f64>,
 }
 
-/// The reference interpreter (none: no comparisons) and the comparisons made.
+/// The reference interpreters (none: no comparisons) and the comparisons made.
 pub(super) struct Peers<'a> {
+    /// Runs torch_ref.py.
     pub reference: Option<&'a Path>,
+    /// Runs jax_ref.py.
+    pub jax: Option<&'a Path>,
     pub done: Vec<Beside>,
 }
 
 impl Peers<'_> {
-    /// Runs the reference, then `ours`, then the reference again; records
-    /// the comparison when both reference runs gave a figure. Returns ours.
+    /// Runs the references, then `ours`, then the references again;
+    /// records the comparison with every peer whose two runs gave a
+    /// figure. Returns ours.
     pub(super) fn beside(&mut self, c: Compare<'_>, ours: impl FnOnce() -> f64) -> f64 {
-        let figure = || self.reference.and_then(|py| reference_part(py, c.part)).and_then(|v| ref_figure(&v, c.key));
-        let before = figure();
+        let torch = || self.reference.and_then(|py| reference_part(py, c.part)).and_then(|v| ref_figure(&v, c.key));
+        let jax = || if c.jax { self.jax.and_then(|py| jax_part(py, c.part)).and_then(|v| ref_figure(&v, c.key)) } else { None };
+        let (torch_before, jax_before) = (torch(), jax());
         let value = ours();
-        if let Some(before) = before {
-            if let Some(after) = figure() {
-                let (stage, unit, peer, target) = (c.stage.to_string(), c.unit, c.peer, c.target);
-                self.done.push(Beside { stage, ours: value, unit, peer, before, after, target });
-            }
+        let (torch_after, jax_after) = (torch(), jax());
+        let mut peers = Vec::new();
+        if let (Some(before), Some(after)) = (torch_before, torch_after) {
+            peers.push(PeerFigure { peer: c.peer, before, after, target: c.target });
+        }
+        if let (Some(before), Some(after)) = (jax_before, jax_after) {
+            peers.push(PeerFigure { peer: "JAX", before, after, target: None });
+        }
+        if !peers.is_empty() {
+            self.done.push(Beside { stage: c.stage.to_string(), ours: value, unit: c.unit, peers, best_target: c.best_target });
         }
         value
     }
 }
 
-/// The reference rows and the ratio rows of every comparison. The ratio
-/// is against the better of the reference's two runs, so a slow spell on a
-/// shared machine can only count against us.
+/// The reference rows and the ratio rows of every comparison: one pair per
+/// peer, then the ratio against the best of them.
 pub(super) fn beside_rows(cpus: usize, beside: Vec<Beside>, rows: &mut Vec<BenchRow>) {
+    let note = |t: Option<f64>| match t {
+        Some(t) => format!("same run; target ≥ {t}"),
+        None => "same run".into(),
+    };
     for b in beside {
-        let better = if b.after.rate > b.before.rate { &b.after } else { &b.before };
-        let mut r = row(format!("{} {}, {cpus} threads, beside ours", b.peer, b.stage), better.rate, b.unit);
-        r.note =
-            format!("fastest way: {}; better of {:.1} just before and {:.1} just after ours", better.variant, b.before.rate, b.after.rate);
-        rows.push(r);
-        let mut r = row(format!("{} ({cpus} threads) / {}", b.stage, b.peer), b.ours / better.rate, "ratio");
-        r.note = match b.target {
-            Some(t) => format!("same run; target ≥ {t}"),
-            None => "same run".into(),
-        };
-        rows.push(r);
+        for p in &b.peers {
+            let better = p.better();
+            let mut r = row(format!("{} {}, {cpus} threads, beside ours", p.peer, b.stage), better.rate, b.unit);
+            r.note = format!(
+                "fastest way: {}; better of {:.1} just before and {:.1} just after ours",
+                better.variant, p.before.rate, p.after.rate
+            );
+            rows.push(r);
+            let mut r = row(format!("{} ({cpus} threads) / {}", b.stage, p.peer), b.ours / better.rate, "ratio");
+            r.note = note(p.target);
+            rows.push(r);
+        }
+        if let Some(best) = b.peers.iter().max_by(|x, y| x.better().rate.total_cmp(&y.better().rate)) {
+            let mut r = row(format!("{} ({cpus} threads) / best peer", b.stage), b.ours / best.better().rate, "ratio");
+            r.note = format!("{}; best peer {} ({})", note(b.best_target), best.peer, best.better().variant);
+            rows.push(r);
+        }
     }
 }

@@ -1,0 +1,355 @@
+"""JAX reference for `uada bench --reference PYTHON` (beside torch_ref.py).
+
+Times on CPU the same work as uada's bench rows and torch_ref.py's parts,
+each written in every reasonable way we know in JAX, every variant one
+function compiled by XLA with `jax.jit`, and reports the fastest way with
+the others:
+
+- `uada`: one UADA augmentation of a 256-row batch (obs 17, act 6; 3x256
+  ReLU critics with dropout 0.1 after each hidden layer; T stochastic passes
+  of two target critics, the Eq. 3 variance, the Eq. 4 step and the input
+  gradient of Q1), at T = 10 and T = 100. Variants: the T passes stacked
+  into one matmul per layer, `vmap` over the passes, `lax.scan` over the
+  passes (running sums, no T x 256 x 256 activations), `lax.scan` over
+  chunks of 10 stacked passes; the first layer (no dropout precedes it)
+  computed once for all passes or per pass; dropout masks as Bernoulli
+  draws or as 16 random bits per element against a threshold (uada's
+  rule), from threefry (JAX's default) or from XLA's RngBitGenerator
+  (`rbg`, Philox on CPU).
+- `td3bc`: one TD3+BC update (batch 256, 256-256 networks, CORL settings,
+  critics with dropout 0.1 as uada's, optax Adam, Polyak averaging) over
+  donated state. Variants: the actor's every-second-step update chosen
+  inside one jitted function with `lax.cond`, or two jitted functions
+  picked by parity in Python; the two critics as separate networks or as
+  one `vmap`ped ensemble; threefry or `rbg` keys (uint16-bit masks).
+
+Each figure is the best of several timed blocks (the statistic uada's rows
+use), variants interleaved block by block, every call waited on with
+`block_until_ready`; compilation happens in two warm-up calls outside the
+timing. Threads: XLA's CPU client uses every core it is given; run under
+`taskset` to restrict it (uada bench compares all-thread rows).
+
+Prints one JSON object: {"jax": version, "threads": n, PART: {"best": rate,
+"variant": name, "unit": ..., "variants": {name: rate or "failed: why"}}}
+plus flat keys `uada_t100_transitions_per_s`, `uada_t10_transitions_per_s`,
+`td3bc_updates_per_s`. Arguments name the parts (default: all; `uada:10` or
+`uada:100` for one T). Exits 3 when jax or optax is not installed.
+"""
+import json
+import math
+import os
+import sys
+import time
+
+try:
+    import jax
+    import jax.numpy as jnp
+    import optax
+    from jax import lax
+except ImportError as e:
+    print(json.dumps({"skipped": f"jax or optax is not installed ({e})"}))
+    sys.exit(3)
+
+OD, AD, B = 17, 6, 256
+GAMMA, TAU, P = 0.99, 0.005, 0.1
+THREADS = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
+def best_rates(variants, blocks, per_block, units):
+    """{name: units per second of the best block, or "failed: why"}: each
+    variant is a callable `step(i)` returning arrays to wait on; two warm-up
+    calls each (where XLA compiles), then interleaved timed blocks."""
+    best, out = {}, {}
+    for name, step in list(variants.items()):
+        try:
+            jax.block_until_ready(step(0))
+            jax.block_until_ready(step(1))
+            best[name] = math.inf
+        except Exception as e:  # a variant this jax cannot run is reported, not fatal
+            out[name] = f"failed: {type(e).__name__}: {str(e).splitlines()[0][:160] if str(e) else ''}"
+    i = 2
+    for _ in range(blocks):
+        for name in best:
+            t0 = time.perf_counter()
+            for _ in range(per_block):
+                jax.block_until_ready(variants[name](i))
+                i += 1
+            best[name] = min(best[name], (time.perf_counter() - t0) / per_block)
+    for name, t in best.items():
+        out[name] = units / t
+    return out
+
+
+def summary(rates, unit):
+    ok = {k: v for k, v in rates.items() if isinstance(v, float)}
+    name = max(ok, key=ok.get) if ok else None
+    return {"best": ok.get(name), "variant": name, "unit": unit, "variants": rates}
+
+
+def mlp_init(key, sizes):
+    """torch.nn.Linear's initialisation: U(-1/sqrt(fan_in), 1/sqrt(fan_in))."""
+    params = []
+    for fi, fo in zip(sizes[:-1], sizes[1:]):
+        key, kw, kb = jax.random.split(key, 3)
+        bound = 1.0 / math.sqrt(fi)
+        params.append((jax.random.uniform(kw, (fi, fo), jnp.float32, -bound, bound), jax.random.uniform(kb, (fo,), jnp.float32, -bound, bound)))
+    return params
+
+
+def dropout(key, x, bits=False):
+    """Inverted dropout at rate P: a Bernoulli draw per element, or (`bits`)
+    16 random bits per element compared with round(P * 65536), as uada's
+    masks are made."""
+    if bits:
+        keep = jax.random.bits(key, x.shape, jnp.uint16) >= jnp.uint16(round(P * 65536))
+    else:
+        keep = jax.random.bernoulli(key, 1.0 - P, x.shape)
+    return jnp.where(keep, x * (1.0 / (1.0 - P)), 0.0)
+
+
+def mlp(params, x, key=None, start=0, bits=False):
+    """ReLU MLP from layer `start`; with `key`, dropout after each hidden layer."""
+    last = len(params) - 1
+    for i in range(start, len(params)):
+        w, b = params[i]
+        x = x @ w + b
+        if i < last:
+            x = jax.nn.relu(x)
+            if key is not None:
+                x = dropout(jax.random.fold_in(key, i), x, bits)
+    return x
+
+
+def actor(params, s):
+    return jnp.tanh(mlp(params, s))
+
+
+def batch():
+    g = jax.random.split(jax.random.key(0), 4)
+    s, a = jax.random.normal(g[0], (B, OD)), jax.random.uniform(g[1], (B, AD)) * 2 - 1
+    r, s2 = jax.random.normal(g[2], (B,)), jax.random.normal(g[3], (B, OD))
+    return s, a, r, s2, jnp.ones((B,))
+
+
+def make_key(impl, seed):
+    return jax.random.key(seed, impl=impl)
+
+
+# ---------------------------------------------------------------- UADA
+
+def uada_part(out, only=None):
+    keys = jax.random.split(jax.random.key(0), 4)
+    q1, q1t, q2t = (mlp_init(keys[i], [OD + AD, 256, 256, 256, 1]) for i in range(3))
+    pi = mlp_init(keys[3], [OD, 256, 256, AD])
+    s, a, r, s2, nd = batch()
+
+    def finish(y_mean, y_var):
+        eps = jnp.clip(1e-4 / jnp.maximum(y_var, 1e-2), 0.0, 1e-3)
+        g = jax.grad(lambda x: -mlp(q1, jnp.concatenate([x, a], 1)).sum())(s)
+        return s + eps[:, None] * g
+
+    def target(x, k, bits):
+        """min of the two target critics' stochastic passes on x (rows)."""
+        k1, k2 = jax.random.split(k)
+        return jnp.minimum(mlp(q1t, x, k1, bits=bits)[:, 0], mlp(q2t, x, k2, bits=bits)[:, 0])
+
+    def target_from_first(h1, h2, k, bits):
+        """The same from each critic's shared first-layer output (pre-dropout)."""
+        k1, k2 = jax.random.split(k)
+        d1 = dropout(jax.random.fold_in(k1, 0), h1, bits)
+        d2 = dropout(jax.random.fold_in(k2, 0), h2, bits)
+        return jnp.minimum(mlp(q1t, d1, k1, 1, bits)[:, 0], mlp(q2t, d2, k2, 1, bits)[:, 0])
+
+    def first_layers(x):
+        return tuple(jax.nn.relu(x @ p[0][0] + p[0][1]) for p in (q1t, q2t))
+
+    def stacked(t, once, bits):
+        def f(key):
+            x = jnp.concatenate([s2, actor(pi, s2)], 1)
+            ks = jax.random.split(key, 2)
+            if once:
+                h1, h2 = first_layers(x)
+                h1, h2 = jnp.tile(h1, (t, 1)), jnp.tile(h2, (t, 1))
+                q = target_from_first(h1, h2, ks[0], bits)
+            else:
+                q = target(jnp.tile(x, (t, 1)), ks[0], bits)
+            y = r[None] + GAMMA * nd[None] * q.reshape(t, B)
+            return finish(y.mean(0), y.var(0))
+        return f
+
+    def vmapped(t, once, bits):
+        def f(key):
+            x = jnp.concatenate([s2, actor(pi, s2)], 1)
+            ks = jax.random.split(key, t)
+            if once:
+                h1, h2 = first_layers(x)
+                q = jax.vmap(lambda k: target_from_first(h1, h2, k, bits))(ks)
+            else:
+                q = jax.vmap(lambda k: target(x, k, bits))(ks)
+            y = r[None] + GAMMA * nd[None] * q
+            return finish(y.mean(0), y.var(0))
+        return f
+
+    def scanned(t, once, chunk, bits):
+        def f(key):
+            x = jnp.concatenate([s2, actor(pi, s2)], 1)
+            h = first_layers(x) if once else None
+            def body(carry, k):
+                sm, sq = carry
+                if once:
+                    h1, h2 = (jnp.tile(v, (chunk, 1)) for v in h)
+                    q = target_from_first(h1, h2, k, bits)
+                else:
+                    q = target(jnp.tile(x, (chunk, 1)), k, bits)
+                y = r[None] + GAMMA * nd[None] * q.reshape(chunk, B)
+                return (sm + y.sum(0), sq + (y * y).sum(0)), None
+            zero = jnp.zeros((B,))
+            (sm, sq), _ = lax.scan(body, (zero, zero), jax.random.split(key, t // chunk))
+            mean = sm / t
+            return finish(mean, jnp.maximum(sq / t - mean * mean, 0.0))
+        return f
+
+    for t, blocks in [(10, 30), (100, 8)]:
+        if only is not None and t != only:
+            continue
+        # (how, passes, first layer once, uint16-bit masks, PRNG)
+        plan = []
+        for bits in (False, True):
+            plan += [(how, True, bits, "threefry2x32") for how in ("stacked", "vmap", "lax.scan", "lax.scan of 10 stacked")]
+        plan += [(how, False, True, "threefry2x32") for how in ("stacked", "vmap")]
+        plan += [("stacked", True, True, "rbg"), ("vmap", True, False, "rbg")]
+        variants = {}
+        for how, once, bits, impl in plan:
+            if how == "lax.scan of 10 stacked" and t < 20:
+                continue
+            fn = {
+                "stacked": lambda: stacked(t, once, bits),
+                "vmap": lambda: vmapped(t, once, bits),
+                "lax.scan": lambda: scanned(t, once, 1, bits),
+                "lax.scan of 10 stacked": lambda: scanned(t, once, 10, bits),
+            }[how]()
+            name = ", ".join([
+                how,
+                "first layer once" if once else "first layer per pass",
+                "uint16-bit masks" if bits else "Bernoulli masks",
+                "threefry" if impl == "threefry2x32" else "rbg (Philox)",
+            ])
+            jf, base = jax.jit(fn), make_key(impl, 1)
+            variants[name] = (lambda jf, base: lambda i: jf(jax.random.fold_in(base, i)))(jf, base)
+        key = f"uada_t{t}"
+        out[key] = summary(best_rates(variants, blocks, 1, B), "transitions/s")
+        out[f"{key}_transitions_per_s"] = out[key]["best"]
+
+
+# ---------------------------------------------------------------- TD3+BC
+
+def td3bc_part(out):
+    s, a, r, s2, nd = batch()
+    opt = optax.adam(3e-4)
+
+    def init(ensemble):
+        ks = jax.random.split(jax.random.key(0), 3)
+        pi = mlp_init(ks[0], [OD, 256, 256, AD])
+        qs = [mlp_init(k, [OD + AD, 256, 256, 1]) for k in ks[1:]]
+        q = jax.tree.map(lambda *x: jnp.stack(x), *qs) if ensemble else tuple(qs)
+        copy = lambda tree: jax.tree.map(jnp.copy, tree)  # donated state: no buffer twice
+        st = {"pi": pi, "pit": copy(pi), "q": q, "qt": copy(q)}
+        st["qopt"] = opt.init(st["q"])
+        st["popt"] = opt.init(st["pi"])
+        return st
+
+    def critics(q, x, key, ensemble):
+        """Both critics' values on x: (2, rows); dropout with `key`."""
+        if ensemble:
+            ks = jax.random.split(key, 2) if key is not None else None
+            if key is None:
+                return jax.vmap(lambda p: mlp(p, x)[:, 0])(q)
+            return jax.vmap(lambda p, k: mlp(p, x, k, bits=True)[:, 0])(q, ks)
+        if key is None:
+            return jnp.stack([mlp(p, x)[:, 0] for p in q])
+        k1, k2 = jax.random.split(key)
+        return jnp.stack([mlp(q[0], x, k1, bits=True)[:, 0], mlp(q[1], x, k2, bits=True)[:, 0]])
+
+    def q1_of(q, x, ensemble):
+        p = jax.tree.map(lambda v: v[0], q) if ensemble else q[0]
+        return mlp(p, x)[:, 0]
+
+    def critic_step(st, key, ensemble):
+        kn, kd = jax.random.split(key)
+        noise = jnp.clip(jax.random.normal(kn, a.shape) * 0.2, -0.5, 0.5)
+        a2 = jnp.clip(actor(st["pit"], s2) + noise, -1.0, 1.0)
+        tq = critics(st["qt"], jnp.concatenate([s2, a2], 1), None, ensemble).min(0)
+        y = lax.stop_gradient(r + GAMMA * nd * tq)
+        x = jnp.concatenate([s, a], 1)
+        loss = lambda q: ((critics(q, x, kd, ensemble) - y[None]) ** 2).mean(1).sum()
+        g = jax.grad(loss)(st["q"])
+        upd, qopt = opt.update(g, st["qopt"], st["q"])
+        return {**st, "q": optax.apply_updates(st["q"], upd), "qopt": qopt}
+
+    def actor_step(st, ensemble):
+        def loss(pi):
+            p = actor(pi, s)
+            q = q1_of(st["q"], jnp.concatenate([s, p], 1), ensemble)
+            lmbda = 2.5 / lax.stop_gradient(jnp.abs(q).mean())
+            return -lmbda * q.mean() + ((p - a) ** 2).mean()
+        g = jax.grad(loss)(st["pi"])
+        upd, popt = opt.update(g, st["popt"], st["pi"])
+        pi = optax.apply_updates(st["pi"], upd)
+        soft = lambda t, o: optax.incremental_update(o, t, TAU)
+        return {**st, "pi": pi, "popt": popt, "pit": soft(st["pit"], pi), "qt": soft(st["qt"], st["q"])}
+
+    def variants_for(ensemble, impl):
+        tag = ("vmap ensemble critics" if ensemble else "two critics") + (", threefry" if impl == "threefry2x32" else ", rbg (Philox)")
+        base = make_key(impl, 2)
+
+        def with_cond(st, key, it):
+            st = critic_step(st, key, ensemble)
+            return lax.cond(it % 2 == 0, lambda x: actor_step(x, ensemble), lambda x: x, st)
+
+        both = jax.jit(lambda st, key: actor_step(critic_step(st, key, ensemble), ensemble), donate_argnums=0)
+        only = jax.jit(lambda st, key: critic_step(st, key, ensemble), donate_argnums=0)
+        cond = jax.jit(with_cond, donate_argnums=0)
+        state = {"cond": init(ensemble), "parity": init(ensemble)}
+
+        def step_cond(i):
+            state["cond"] = cond(state["cond"], jax.random.fold_in(base, i), i)
+            return state["cond"]["q"]
+
+        def step_parity(i):
+            f = both if i % 2 == 0 else only
+            state["parity"] = f(state["parity"], jax.random.fold_in(base, i))
+            return state["parity"]["q"]
+
+        return {f"one jit, lax.cond, {tag}": step_cond, f"two jits by parity, {tag}": step_parity}
+
+    variants = {}
+    for ensemble in (False, True):
+        for impl in ("threefry2x32", "rbg"):
+            variants.update(variants_for(ensemble, impl))
+    # blocks of 2 updates: the policy and targets move every second one
+    out["td3bc"] = summary(best_rates(variants, 40, 2, 1.0), "updates/s")
+    out["td3bc_updates_per_s"] = out["td3bc"]["best"]
+
+
+PARTS = {"uada": uada_part, "td3bc": td3bc_part}
+
+
+def main():
+    out = {"jax": jax.__version__, "threads": THREADS}
+    parts = sys.argv[1:] or ["uada", "td3bc"]
+    for p in parts:
+        name, _, arg = p.partition(":")
+        if name not in PARTS or (arg and (name != "uada" or arg not in ("10", "100"))):
+            print(json.dumps({"error": f"unknown part {p!r}; expected one of {sorted(PARTS)} (uada:10, uada:100 for one T)"}))
+            sys.exit(2)
+    for p in parts:
+        name, _, arg = p.partition(":")
+        if arg:
+            PARTS[name](out, int(arg))
+        else:
+            PARTS[name](out)
+    print(json.dumps(out))
+
+
+if __name__ == "__main__":
+    main()
