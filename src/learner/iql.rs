@@ -204,8 +204,8 @@ impl Iql {
         let half_ln_2pi = 0.5 * (2.0 * std::f64::consts::PI).ln();
         let v = self.actor.vjp_for(Needs::Params, &b.obs, n, Pass::Mean, |pi| {
             let mut g = vec![0.0f32; n * ad];
-            for i in 0..n {
-                let w = exp_adv[i] as f64 / n as f64;
+            for (i, &ea) in exp_adv.iter().enumerate().take(n) {
+                let w = ea as f64 / n as f64;
                 for d in 0..ad {
                     let e = i * ad + d;
                     let diff = ((b.action[e] - pi[e]) / m) as f64;

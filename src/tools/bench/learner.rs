@@ -91,12 +91,13 @@ fn td3bc_rows(p: &Pools, quick: bool, batches: &[Batch], limits: Limits, peers: 
 fn other_rows(p: &Pools, quick: bool, batches: &[Batch], peers: &mut Peers<'_>, rows: &mut Vec<BenchRow>) {
     let cpus = p.cpus;
     let (all_fast, one_fast) = (&p.all_fast, &p.one_fast);
-    for algo in ["cql", "bcq", "bear"] {
+    for algo in ["cql", "bcq", "bear", "iql"] {
         let text = if algo == "bear" { format!("algo = \"{algo}\"\nwarmup_steps = 0") } else { format!("algo = \"{algo}\"") };
         let lc: crate::learner::Config = toml::from_str(&text).expect("defaults");
         let (_, _, hidden) = lc.resolved_shared();
         let what = match algo {
             "cql" => "critics see 31 rows per transition (10 random, 10 π(s), 10 π(s') actions)".to_string(),
+            "iql" => "value, twin critics and Gaussian actor, every update".to_string(),
             _ => format!("VAE {:?}, 10 sampled actions per state", lc.vae_hidden),
         };
         for pool in [one_fast, all_fast] {
