@@ -12,6 +12,7 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use uada::env;
+use uada::nn::cpu::Kernel;
 
 use crate::support::{same_through_json, temp_dir};
 
@@ -612,27 +613,54 @@ fn a_pipeline_on_hopper_data_evaluates_through_the_bridge() {
 #[test]
 fn shipped_hopper_checkpoints_score_what_they_recorded_and_pipelines_and_experiments_validate() {
     let Some(py) = gym_python("shipped_hopper_checkpoints_score_what_they_recorded_and_pipelines_validate") else { return };
-    for name in ["hopper-td3-medium", "hopper-td3-expert"] {
+    // (checkpoint, environment, the kernel that evaluated it when it was
+    // saved, the share its return may move by on another kernel or CPU)
+    let shipped = [
+        ("hopper-td3-medium", "Hopper-v5", Kernel::Avx512, 0.05),
+        ("hopper-td3-expert", "Hopper-v5", Kernel::Avx512, 0.05),
+        ("halfcheetah-td3-medium", "HalfCheetah-v5", Kernel::GemmCrate, 0.2),
+        ("halfcheetah-td3-expert", "HalfCheetah-v5", Kernel::GemmCrate, 0.05),
+    ];
+    for (name, env, saved_on, tol) in shipped {
         let ck = PathBuf::from(format!("data/mujoco/{name}.safetensors"));
         let c = uada::nn::Checkpoint::load(&ck).unwrap();
         let stored: f64 = c.meta_parse("eval_return").unwrap();
         let episodes = c.meta("eval_episodes").unwrap().to_string();
         let seed = c.meta("eval_seed").unwrap().to_string();
-        let v = eval_json(&ck, &episodes, &seed, &["--python", &py]);
-        assert_eq!(v["env"], "Hopper-v5");
+        // Evaluated on the kernel that saved it, the return is the same bit
+        // for bit: our AVX-512 kernel sums in the same order on every CPU
+        // that has it; the gemm crate (chosen with UADA_NO_AVX512 and
+        // UADA_NO_AVX2) blocks by the CPU's cache sizes, so only on the AMD
+        // EPYC machines (no AVX-512) that saved the HalfCheetah policies. Another kernel
+        // rounds differently and the dynamics amplify it (Hopper with
+        // UADA_NO_AVX512=1: 1,164.8 vs 1,163.4 and 3,042.1 vs 3,059.8;
+        // HalfCheetah's medium policy on AVX2: 3,709.1 vs 3,253.1, one of its
+        // ten episodes flipping over on the gemm crate and none on AVX2).
+        let mut cmd = Command::new(env!("CARGO_BIN_EXE_uada"));
+        cmd.args(["eval", "--checkpoint", ck.to_str().unwrap(), "--episodes", &episodes, "--seed", &seed, "--json", "--python", &py]);
+        cmd.env_remove("UADA_NO_AVX512").env_remove("UADA_NO_AVX2");
+        match saved_on {
+            Kernel::GemmCrate => {
+                cmd.env("UADA_NO_AVX512", "1").env("UADA_NO_AVX2", "1");
+            }
+            Kernel::Avx2 => {
+                cmd.env("UADA_NO_AVX512", "1");
+            }
+            Kernel::Avx512 => {}
+        }
+        let o = cmd.output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        assert_eq!(v["env"], env);
         let got = v["mean_return"].as_f64().unwrap();
-        // They were saved on a machine running the AVX-512 kernel: with the
-        // same kernel the return is the same bit for bit; another kernel
-        // rounds differently and Hopper amplifies it (measured here with
-        // UADA_NO_AVX512=1: 1,164.8 vs 1,163.4 and 3,042.1 vs 3,059.8).
-        #[cfg(target_arch = "x86_64")]
-        let same_kernel = uada::nn::cpu::kernel() == uada::nn::cpu::Kernel::Avx512;
-        #[cfg(not(target_arch = "x86_64"))]
-        let same_kernel = false;
-        if same_kernel {
+        let same = match saved_on {
+            Kernel::GemmCrate => !Kernel::Avx512.supported(),
+            k => k.supported(),
+        };
+        if same {
             assert!(same_through_json(got, stored), "{name}: {got} vs {stored}");
         } else {
-            assert!((got - stored).abs() <= 0.05 * stored.abs(), "{name}: {got} vs recorded {stored}");
+            assert!((got - stored).abs() <= tol * stored.abs(), "{name}: {got} vs recorded {stored}");
         }
     }
     for p in ["pipelines/hopper-medium-td3bc.toml", "pipelines/hopper-medium-td3bc-uada.toml"] {
