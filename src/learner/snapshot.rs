@@ -7,7 +7,7 @@
 //! learners rather than with the augmenters.
 
 use crate::error::Result;
-use crate::nn::{concat_rows, repeat_each, MaskRng, Mlp, Pass};
+use crate::nn::{concat_rows, MaskRng, Mlp, Pass, Repeat};
 use crate::replay::{Batch, Normalizer};
 
 use super::policy::Policy;
@@ -128,27 +128,18 @@ pub fn mc_variance(samples: &[f64], t: usize, rows: usize, sigma2: f64) -> Vec<f
         .collect()
 }
 
-fn repeat_rows(x: &[f32], times: usize) -> Vec<f32> {
-    let mut out = Vec::with_capacity(x.len() * times);
-    for _ in 0..times {
-        out.extend_from_slice(x);
-    }
-    out
-}
-
 /// `Var` of Eq. 3 for `rows`, with `T = spec.mc_samples` passes.
 pub fn uncertainty(snap: &CriticSnapshot, spec: &McSpec, rows: TdRows, rng: &mut MaskRng) -> Vec<f64> {
     let n = rows.n;
     let t = spec.mc_samples;
     if let (UncertaintyOf::Target, Some(value)) = (spec.of, &snap.target_value) {
-        let v = value.forward(&repeat_rows(rows.next_obs, t), n * t, Pass::Stochastic(rng));
+        let v = value.forward_repeated(rows.next_obs, n, t, Repeat::Blocks, Pass::Stochastic(rng));
         let samples: Vec<f64> = (0..n * t).map(|k| value_sample(snap.gamma, v[k], rows.reward[k % n], rows.not_done[k % n])).collect();
         return mc_variance(&samples, t, n, spec.sigma2);
     }
     let (x, c1, c2) = mc_input(snap, spec, rows, rng);
-    let stacked = repeat_rows(&x, t);
-    let q1 = c1.forward(&stacked, n * t, Pass::Stochastic(rng));
-    let q2 = c2.forward(&stacked, n * t, Pass::Stochastic(rng));
+    let q1 = c1.forward_repeated(&x, n, t, Repeat::Blocks, Pass::Stochastic(rng));
+    let q2 = c2.forward_repeated(&x, n, t, Repeat::Blocks, Pass::Stochastic(rng));
     // laid out [t][row]
     let samples: Vec<f64> =
         (0..n * t).map(|k| td_sample(spec, snap.gamma, q1[k], q2[k], rows.reward[k % n], rows.not_done[k % n])).collect();
@@ -172,17 +163,14 @@ pub fn uncertainty_keyed(snap: &CriticSnapshot, spec: &McSpec, rows: TdRows, key
     // [row][t] here; mc_variance takes [t][row]
     let reorder = |sample: &dyn Fn(usize, usize) -> f64| -> Vec<f64> { (0..n * t).map(|k| sample(k % n, (k % n) * t + k / n)).collect() };
     if let (UncertaintyOf::Target, Some(value)) = (spec.of, &snap.target_value) {
-        let od = rows.next_obs.len() / n.max(1);
-        let v = value.forward(&repeat_each(rows.next_obs, od, n, t), n * t, keyed(1));
+        let v = value.forward_repeated(rows.next_obs, n, t, Repeat::Each, keyed(1));
         let samples = reorder(&|i, j| value_sample(snap.gamma, v[j], rows.reward[i], rows.not_done[i]));
         return mc_variance(&samples, t, n, spec.sigma2);
     }
     let mut rng = MaskRng::new(key ^ (row0 as u64).wrapping_mul(0xD6E8_FEB8_6659_FD93));
     let (x, c1, c2) = mc_input(snap, spec, rows, &mut rng);
-    let width = x.len() / n.max(1);
-    let stacked = repeat_each(&x, width, n, t);
-    let q1 = c1.forward(&stacked, n * t, keyed(1));
-    let q2 = c2.forward(&stacked, n * t, keyed(2));
+    let q1 = c1.forward_repeated(&x, n, t, Repeat::Each, keyed(1));
+    let q2 = c2.forward_repeated(&x, n, t, Repeat::Each, keyed(2));
     let samples = reorder(&|i, j| td_sample(spec, snap.gamma, q1[j], q2[j], rows.reward[i], rows.not_done[i]));
     mc_variance(&samples, t, n, spec.sigma2)
 }

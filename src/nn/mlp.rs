@@ -15,6 +15,15 @@ use super::matmul::{gemm_into, gemm_then, Epilogue, Layout};
 use super::safetensors::Checkpoint;
 use super::spec::{Activation, MlpSpec, Needs, Pass, Vjp};
 
+/// How a stacked input repeats its distinct rows ([`Mlp::forward_repeated`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Repeat {
+    /// Row `k·n + i` is row `i`: the whole matrix `t` times.
+    Blocks,
+    /// Row `i·t + k` is row `i`: each row `t` times in a row.
+    Each,
+}
+
 /// A multi-layer perceptron with runtime widths.
 #[derive(Clone, Debug)]
 pub struct Mlp {
@@ -150,21 +159,26 @@ impl Mlp {
     /// multiplies by the next layer's dropout mask as it stores each tile
     /// ([`super::matmul::Epilogue`]); a tanh network takes one more pass.
     fn fused_forward(&self, input: &[f32], n: usize, mut pass: Pass<'_>) -> Vec<f32> {
-        let p = self.spec.dropout;
-        let layers = self.host_w.len();
-        let masks = PassMask::of(&mut pass, p);
+        let masks = PassMask::of(&mut pass, self.spec.dropout);
         let mut x = take_buf(input.len());
         x.copy_from_slice(input);
         if let (Some(pm), true) = (&masks, self.spec.dropout_on_input) {
             pm.apply(0, self.spec.input, &mut x);
         }
-        for i in 0..layers {
+        self.fused_layers(x, n, 0, masks.as_ref())
+    }
+
+    /// Layers `first..` of [`Mlp::fused_forward`] on `x` (`n` rows, the
+    /// input of layer `first` with its mask applied).
+    fn fused_layers(&self, mut x: Vec<f32>, n: usize, first: usize, masks: Option<&PassMask>) -> Vec<f32> {
+        let layers = self.host_w.len();
+        for i in first..layers {
             let b = &self.host_b[i];
             let (out_w, in_w) = (b.len(), self.host_w[i].len() / b.len().max(1));
             let mut y = take_buf(n * out_w);
             let last = i + 1 == layers;
             let relu = !last && self.spec.activation == Activation::Relu;
-            let epilogue = Epilogue { bias: b, relu, mask: if relu { masks.as_ref().map(|pm| (pm, i + 1)) } else { None } };
+            let epilogue = Epilogue { bias: b, relu, mask: if relu { masks.map(|pm| (pm, i + 1)) } else { None } };
             gemm_then(&mut y, &x, &self.host_w[i], (n, out_w, in_w), Layout::XWt, false, Some(epilogue));
             if last {
                 if let Some(scale) = self.spec.tanh_output_scale {
@@ -172,7 +186,7 @@ impl Mlp {
                 }
             } else if !relu {
                 y.iter_mut().for_each(|v| *v = v.tanh());
-                if let Some(pm) = &masks {
+                if let Some(pm) = masks {
                     pm.apply(i + 1, out_w, &mut y);
                 }
             }
@@ -184,6 +198,55 @@ impl Mlp {
         out
     }
 
+    /// [`Mlp::forward`] of the `n·t` rows that repeat `input`'s `n` rows as
+    /// `how` says (the `T` stochastic passes of MC dropout stacked into one
+    /// matrix), with the same bits, but the first layer computed once per
+    /// distinct row: no dropout precedes it, so its output differs between
+    /// passes only by the mask on the next layer's input, which is applied
+    /// to each stacked row from the masks of its own position. (Where the
+    /// input itself has dropout, the network is tanh, it has one layer or
+    /// the dfdx backend runs, the stacked matrix goes through
+    /// [`Mlp::forward`].)
+    pub fn forward_repeated(&self, input: &[f32], n: usize, t: usize, how: Repeat, mut pass: Pass<'_>) -> Vec<f32> {
+        let width = self.spec.input;
+        assert_eq!(input.len(), n * width, "input is not n × input");
+        let plain = backend() != Backend::Fast
+            || self.host_w.len() < 2
+            || self.spec.activation != Activation::Relu
+            || self.spec.dropout_on_input
+            || self.spec.dropout <= 0.0
+            || matches!(pass, Pass::Mean);
+        if plain {
+            let stacked = match how {
+                Repeat::Blocks => (0..t).flat_map(|_| input.iter().copied()).collect(),
+                Repeat::Each => super::rows::repeat_each(input, width, n, t),
+            };
+            return self.forward(&stacked, n * t, pass);
+        }
+        let masks = PassMask::of(&mut pass, self.spec.dropout);
+        let b0 = &self.host_b[0];
+        let w0 = b0.len();
+        let mut h = take_buf(n * w0);
+        gemm_then(&mut h, input, &self.host_w[0], (n, w0, width), Layout::XWt, false, Some(Epilogue { bias: b0, relu: true, mask: None }));
+        let mut x = take_buf(n * t * w0);
+        for (r, row) in x.chunks_exact_mut(w0).enumerate() {
+            let src = match how {
+                Repeat::Blocks => r % n,
+                Repeat::Each => r / t,
+            };
+            // mask · ReLU(first layer), as the kernel's epilogue stores it
+            // (kept: the value times 1/(1 − p); dropped: 0).
+            match &masks {
+                Some(pm) => {
+                    pm.fill(1, w0, r, row);
+                    row.iter_mut().zip(&h[src * w0..(src + 1) * w0]).for_each(|(m, &v)| *m *= v);
+                }
+                None => row.copy_from_slice(&h[src * w0..(src + 1) * w0]),
+            }
+        }
+        give_buf(h);
+        self.fused_layers(x, n * t, 1, masks.as_ref())
+    }
     /// How many outputs of a [`MaskRng`] one stochastic forward pass draws:
     /// one key when the network has dropout ([`super::mask`]), so that
     /// passes of two networks can run at once on generators split there.

@@ -46,7 +46,7 @@ pub use adam::Adam;
 pub use backend::{backend, set_thread_backend, with_backend, Backend};
 pub use dfdx::{matmul_gflops, GradientSet, Graph};
 pub use matmul::{join, serial};
-pub use mlp::Mlp;
+pub use mlp::{Mlp, Repeat};
 pub use rng::{split_key, MaskRng};
 pub use rows::{concat_rows, repeat_each};
 pub use safetensors::Checkpoint;

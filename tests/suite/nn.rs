@@ -557,3 +557,36 @@ fn mask_rng_is_xoshiro256pp_seeded_by_splitmix64() {
     assert_eq!(back.next_u64(), 18149643915985481100);
     assert_eq!(r.next_u64(), 18149643915985481100);
 }
+
+/// The first layer computed once for all `T` stacked passes gives the
+/// bits of the stacked forward pass, for both ways of stacking, fresh and
+/// keyed masks, and on the paths that fall back to stacking (tanh, input
+/// dropout).
+#[test]
+fn forward_repeated_equals_the_stacked_forward_pass() {
+    use uada::nn::{repeat_each, Repeat};
+    let (n, t) = (37, 9);
+    for (act, p, on_input) in
+        [(Activation::Relu, 0.1, false), (Activation::Relu, 0.0, false), (Activation::Tanh, 0.1, false), (Activation::Relu, 0.2, true)]
+    {
+        let mut s = spec(act, p);
+        s.hidden = vec![64, 48];
+        s.input = 23;
+        s.dropout_on_input = on_input;
+        let net = Mlp::new(s, 5);
+        let x = inputs(n, 23, 6);
+        for how in [Repeat::Blocks, Repeat::Each] {
+            let stacked = match how {
+                Repeat::Blocks => (0..t).flat_map(|_| x.iter().copied()).collect::<Vec<f32>>(),
+                Repeat::Each => repeat_each(&x, 23, n, t),
+            };
+            let (mut r1, mut r2) = (MaskRng::new(3), MaskRng::new(3));
+            let want = net.forward(&stacked, n * t, Pass::Stochastic(&mut r1));
+            let got = net.forward_repeated(&x, n, t, how, Pass::Stochastic(&mut r2));
+            assert_eq!(got, want, "{act:?} p {p} input dropout {on_input} {how:?}: stochastic");
+            assert_eq!(r1.next_u64(), r2.next_u64(), "the same draws");
+            let keyed = || Pass::Keyed { key: 99, row0: 7 * t };
+            assert_eq!(net.forward_repeated(&x, n, t, how, keyed()), net.forward(&stacked, n * t, keyed()), "{act:?} {how:?}: keyed");
+        }
+    }
+}

@@ -85,6 +85,9 @@ pub(super) fn augmenter_rows(
         if method == Method::Uada {
             // The T passes of both critics, and the gradient step: critic 1
             // forward and back to its input, and the policy's next actions.
+            // (Nominal work: the fast path computes each critic's first layer
+            // once for all T passes, so its GFLOP/s counts 23 × 256 multiply-
+            // adds per pass that it does not do, about 4% of the T passes'.)
             let work = 2.0 * t_passes as f64 * macs + 2.0 * macs + actor_macs;
             let gf = 2.0 * 256.0 * work / t / 1e9;
             r.gflops = Some(gf);
