@@ -1,7 +1,8 @@
-//! Every learner on pendulum-medium: TD3+BC, CQL, BCQ and BEAR.
+//! Every learner on pendulum-medium: TD3+BC, CQL, BCQ, BEAR and IQL.
 //!
 //! `cargo bench --bench learners` runs `pipelines/pendulum-td3bc-none.toml`,
-//! `pendulum-cql.toml`, `pendulum-bcq.toml` and `pendulum-bear.toml` for
+//! `pendulum-cql.toml`, `pendulum-bcq.toml`, `pendulum-bear.toml` and
+//! `pendulum-iql.toml` for
 //! seeds 0..N (`UADA_BENCH_SEEDS`, default 1) and prints final and best
 //! normalised scores (mean ± std over seeds) against the target of 60, with
 //! updates/s and wall time. Curves (mean and ±std band over seeds) go to
@@ -11,7 +12,7 @@
 //! picks learners.
 //!
 //! With `UADA_REFERENCE_PYTHON=PY` (an interpreter with d3rlpy, pyarrow and
-//! gymnasium), TD3+BC and CQL are also trained by d3rlpy on the same file
+//! gymnasium), TD3+BC, CQL and IQL are also trained by d3rlpy on the same file
 //! with the same steps, network widths, seeds and evaluation episodes
 //! (`benches/reference/d3rlpy_quality.py`, one torch thread as our learner
 //! has one: on 2 shared cores, torch's default of a thread per core made
@@ -43,6 +44,7 @@ fn main() {
         ("cql", "CQL", "pipelines/pendulum-cql.toml"),
         ("bcq", "BCQ", "pipelines/pendulum-bcq.toml"),
         ("bear", "BEAR", "pipelines/pendulum-bear.toml"),
+        ("iql", "IQL", "pipelines/pendulum-iql.toml"),
     ];
     let mut rows: Vec<(String, Vec<RunSummary>)> = Vec::new();
     // (learner, library, final scores per seed) of the d3rlpy reference
@@ -71,7 +73,7 @@ fn main() {
             runs.push(s);
         }
         rows.push((label.to_string(), runs));
-        if let (Some(py), true) = (std::env::var_os("UADA_REFERENCE_PYTHON"), matches!(key, "td3bc" | "cql")) {
+        if let (Some(py), true) = (std::env::var_os("UADA_REFERENCE_PYTHON"), matches!(key, "td3bc" | "cql" | "iql")) {
             let hidden = cfg.learner.resolved_shared().2;
             let out = std::process::Command::new(py)
                 .arg("benches/reference/d3rlpy_quality.py")

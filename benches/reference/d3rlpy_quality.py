@@ -46,7 +46,7 @@ def load(path):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("dataset")
-    ap.add_argument("--algo", choices=["td3bc", "cql"], default="td3bc")
+    ap.add_argument("--algo", choices=["td3bc", "cql", "iql"], default="td3bc")
     ap.add_argument("--steps", type=int, default=20000)
     ap.add_argument("--seeds", default="0")
     ap.add_argument("--episodes", type=int, default=100)
@@ -75,10 +75,22 @@ def main():
             observation_scaler=d3rlpy.preprocessing.StandardObservationScaler(),
             action_scaler=d3rlpy.preprocessing.MinMaxActionScaler(minimum=low, maximum=high),
         )
-        hidden = [int(h) for h in a.hidden.split(",")] if a.hidden else ([256, 256] if a.algo == "td3bc" else [256, 256, 256])
+        hidden = [int(h) for h in a.hidden.split(",")] if a.hidden else ([256, 256] if a.algo in ("td3bc", "iql") else [256, 256, 256])
         common.update(actor_encoder_factory=enc(hidden), critic_encoder_factory=enc(hidden))
         if a.algo == "td3bc":
             cfg = d3rlpy.algos.TD3PlusBCConfig(actor_learning_rate=3e-4, critic_learning_rate=3e-4, alpha=2.5, **common)
+        elif a.algo == "iql":
+            # uada's IQL settings (CORL's): expectile 0.7, temperature 3, weights
+            # clipped at 100, Adam 3e-4 everywhere, the actor's learning rate
+            # cosine-decayed over the run, rewards scaled by 1000 / return range.
+            # (d3rlpy 2.x names its optimiser factories in d3rlpy.optimizers, earlier ones in d3rlpy.models)
+            opt = getattr(d3rlpy, "optimizers", None) or d3rlpy.models
+            cosine = opt.CosineAnnealingLRFactory(T_max=a.steps)
+            cfg = d3rlpy.algos.IQLConfig(
+                actor_learning_rate=3e-4, critic_learning_rate=3e-4, expectile=0.7, weight_temp=3.0, max_weight=100.0,
+                value_encoder_factory=enc(hidden),
+                actor_optim_factory=opt.AdamFactory(lr_scheduler_factory=cosine),
+                reward_scaler=d3rlpy.preprocessing.ReturnBasedRewardScaler(multiplier=1000.0), **common)
         else:
             cfg = d3rlpy.algos.CQLConfig(
                 actor_learning_rate=1e-4, critic_learning_rate=3e-4, conservative_weight=10.0, n_action_samples=10, **common)
