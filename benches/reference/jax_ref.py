@@ -22,6 +22,9 @@ the others:
   inside one jitted function with `lax.cond`, or two jitted functions
   picked by parity in Python; the two critics as separate networks or as
   one `vmap`ped ensemble; threefry or `rbg` keys (uint16-bit masks).
+- `iql`: one IQL update (CORL's settings, 256-256 networks, value network
+  and critics with dropout 0.1 as uada's bench learner): the critics
+  separate or a `vmap` ensemble; threefry or `rbg` keys.
 
 Each figure is the best of several timed blocks (the statistic uada's rows
 use), variants interleaved block by block, every call waited on with
@@ -32,7 +35,7 @@ timing. Threads: XLA's CPU client uses every core it is given; run under
 Prints one JSON object: {"jax": version, "threads": n, PART: {"best": rate,
 "variant": name, "unit": ..., "variants": {name: rate or "failed: why"}}}
 plus flat keys `uada_t100_transitions_per_s`, `uada_t10_transitions_per_s`,
-`td3bc_updates_per_s`. Arguments name the parts (default: all; `uada:10` or
+`td3bc_updates_per_s`, `iql_updates_per_s`. Arguments name the parts (default: all; `uada:10` or
 `uada:100` for one T). Exits 3 when jax or optax is not installed.
 """
 import json
@@ -331,12 +334,90 @@ def td3bc_part(out):
     out["td3bc_updates_per_s"] = out["td3bc"]["best"]
 
 
-PARTS = {"uada": uada_part, "td3bc": td3bc_part}
+# ---------------------------------------------------------------- IQL
+
+def iql_part(out):
+    """One IQL update as uada's (CORL's settings; value network and twin
+    critics with dropout 0.1 as uada's bench learner has them): expectile
+    value loss, critics on r + γV(s'), advantage-weighted Gaussian actor
+    with a state-independent log σ and cosine learning-rate decay, Polyak
+    targets every update. Variants: the critics separate or a `vmap`
+    ensemble; threefry or `rbg` keys."""
+    s, a, r, s2, nd = batch()
+    sched = optax.cosine_decay_schedule(3e-4, 1_000_000)
+    opt, aopt = optax.adam(3e-4), optax.adam(sched)
+
+    def init(ensemble):
+        ks = jax.random.split(jax.random.key(0), 4)
+        pi = {"net": mlp_init(ks[0], [OD, 256, 256, AD]), "log_std": jnp.zeros((AD,))}
+        qs = [mlp_init(k, [OD + AD, 256, 256, 1]) for k in ks[1:3]]
+        q = jax.tree.map(lambda *x: jnp.stack(x), *qs) if ensemble else tuple(qs)
+        v = mlp_init(ks[3], [OD, 256, 256, 1])
+        st = {"pi": pi, "q": q, "qt": jax.tree.map(jnp.copy, q), "v": v}
+        st.update(popt=aopt.init(pi), qopt=opt.init(q), vopt=opt.init(v))
+        return st
+
+    def critics(q, x, key, ensemble):
+        if ensemble:
+            if key is None:
+                return jax.vmap(lambda p: mlp(p, x)[:, 0])(q)
+            return jax.vmap(lambda p, k: mlp(p, x, k, bits=True)[:, 0])(q, jax.random.split(key, 2))
+        if key is None:
+            return jnp.stack([mlp(p, x)[:, 0] for p in q])
+        k1, k2 = jax.random.split(key)
+        return jnp.stack([mlp(q[0], x, k1, bits=True)[:, 0], mlp(q[1], x, k2, bits=True)[:, 0]])
+
+    def update(st, key, ensemble):
+        kv, kq = jax.random.split(key)
+        x = jnp.concatenate([s, a], 1)
+        q_hat = critics(st["qt"], x, None, ensemble).min(0)
+        next_v = mlp(st["v"], s2)[:, 0]
+
+        def v_loss(v):
+            u = q_hat - mlp(v, s, kv, bits=True)[:, 0]
+            w = jnp.where(u < 0, 0.3, 0.7)
+            return (w * u * u).mean(), u
+        (_, adv), gv = jax.value_and_grad(v_loss, has_aux=True)(st["v"])
+        upd, vopt = opt.update(gv, st["vopt"], st["v"])
+        v = optax.apply_updates(st["v"], upd)
+        y = r + GAMMA * nd * next_v
+        gq = jax.grad(lambda q: ((critics(q, x, kq, ensemble) - y[None]) ** 2).mean(1).sum())(st["q"])
+        upd, qopt = opt.update(gq, st["qopt"], st["q"])
+        q = optax.apply_updates(st["q"], upd)
+        w = jnp.minimum(jnp.exp(3.0 * lax.stop_gradient(adv)), 100.0)
+
+        def pi_loss(pi):
+            mu = jnp.tanh(mlp(pi["net"], s))
+            ls = jnp.clip(pi["log_std"], -20.0, 2.0)
+            nll = (0.5 * ((a - mu) / jnp.exp(ls)) ** 2 + ls + 0.5 * math.log(2 * math.pi)).sum(1)
+            return (w * nll).mean()
+        gp = jax.grad(pi_loss)(st["pi"])
+        upd, popt = aopt.update(gp, st["popt"], st["pi"])
+        pi = optax.apply_updates(st["pi"], upd)
+        qt = optax.incremental_update(q, st["qt"], TAU)
+        return {"pi": pi, "q": q, "qt": qt, "v": v, "popt": popt, "qopt": qopt, "vopt": vopt}
+
+    variants = {}
+    for ensemble in (False, True):
+        for impl in ("threefry2x32", "rbg"):
+            tag = ("vmap ensemble critics" if ensemble else "two critics") + (", threefry" if impl == "threefry2x32" else ", rbg (Philox)")
+            f = jax.jit(lambda st, key, e=ensemble: update(st, key, e), donate_argnums=0)
+            state, base = {"st": init(ensemble)}, make_key(impl, 3)
+
+            def step(i, f=f, state=state, base=base):
+                state["st"] = f(state["st"], jax.random.fold_in(base, i))
+                return state["st"]["q"]
+            variants[f"one jit, {tag}"] = step
+    out["iql"] = summary(best_rates(variants, 40, 2, 1.0), "updates/s")
+    out["iql_updates_per_s"] = out["iql"]["best"]
+
+
+PARTS = {"uada": uada_part, "td3bc": td3bc_part, "iql": iql_part}
 
 
 def main():
     out = {"jax": jax.__version__, "threads": THREADS}
-    parts = sys.argv[1:] or ["uada", "td3bc"]
+    parts = sys.argv[1:] or ["uada", "td3bc", "iql"]
     for p in parts:
         name, _, arg = p.partition(":")
         if name not in PARTS or (arg and (name != "uada" or arg not in ("10", "100"))):

@@ -127,7 +127,8 @@ fn other_rows(p: &Pools, quick: bool, batches: &[Batch], peers: &mut Peers<'_>, 
                     stage: &stage,
                     unit: "updates/s",
                     target: Some(1.5),
-                    jax: false,
+                    // jax_ref.py has IQL; torch_ref.py has CQL, BCQ and BEAR.
+                    jax: algo == "iql",
                     best_target: Some(1.3),
                 };
                 peers.beside(c, || 1.0 / measure())
