@@ -477,3 +477,38 @@ fn iql_follows_its_reference_settings() {
     let table: serde_json::Value = serde_json::from_str(ck.meta("learner_config").unwrap()).unwrap();
     assert!((table["reward_scale"].as_f64().unwrap() - c).abs() < 1e-12 * c, "{table}");
 }
+
+/// IQL's actor loss is the advantage-weighted Gaussian negative
+/// log-likelihood in normalised action units: with β = 0 every weight is 1
+/// and the loss of the first update is the mean NLL of the batch's actions
+/// under mean `π(s)/M` and `σ = 1` (log σ starts at 0); with the
+/// deterministic policy it is `mean ‖(π(s) − a)/M‖²`.
+#[test]
+fn iql_actor_loss_is_the_weighted_gaussian_nll() {
+    use uada::learner::{Iql, IqlParams};
+    use uada::nn::Pass;
+    let m = 2.0f32;
+    for deterministic in [false, true] {
+        let params = IqlParams { hidden: vec![16, 16], temperature: 0.0, deterministic, ..IqlParams::default() };
+        let mut agent = Iql::new(params, 1, 1, m, 5);
+        let mut b = narrow_batch(32, 6);
+        b.action.iter_mut().for_each(|a| *a *= m);
+        let pi = agent.actor.forward(&b.obs, b.n, Pass::Mean);
+        let half_ln_2pi = 0.5 * (2.0 * std::f64::consts::PI).ln();
+        let want: f64 = pi
+            .iter()
+            .zip(&b.action)
+            .map(|(p, a)| {
+                let d = ((a - p) / m) as f64;
+                if deterministic {
+                    d * d
+                } else {
+                    0.5 * d * d + half_ln_2pi
+                }
+            })
+            .sum::<f64>()
+            / b.n as f64;
+        let got = agent.update(&b).actor_loss.unwrap();
+        assert!((got - want).abs() <= 1e-5 * want.abs().max(1e-9), "deterministic {deterministic}: actor loss {got} vs {want}");
+    }
+}
