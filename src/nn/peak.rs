@@ -16,15 +16,10 @@ pub fn isa() -> &'static str {
     }
 }
 
+/// Whether the CPU has AVX2 and FMA, whatever `UADA_NO_AVX2` says: the
+/// peak is the hardware's, not the chosen kernel's.
 fn avx2_fma() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
+    super::cpu::Kernel::Avx2.supported()
 }
 
 /// FMA iterations per timed call (12 accumulators each).
