@@ -14,17 +14,24 @@ pub enum Algo {
     Bcq,
     Bear,
     Iql,
+    Rebrac,
 }
 
 impl Algo {
     /// Every learner with the name pipeline files spell it by (serde's
     /// lowercase spelling of the variant, which a test checks), in the
     /// order `--help` and errors list them.
-    const NAMED: [(Algo, &'static str); 5] =
-        [(Algo::Td3bc, "td3bc"), (Algo::Cql, "cql"), (Algo::Bcq, "bcq"), (Algo::Bear, "bear"), (Algo::Iql, "iql")];
+    const NAMED: [(Algo, &'static str); 6] = [
+        (Algo::Td3bc, "td3bc"),
+        (Algo::Cql, "cql"),
+        (Algo::Bcq, "bcq"),
+        (Algo::Bear, "bear"),
+        (Algo::Iql, "iql"),
+        (Algo::Rebrac, "rebrac"),
+    ];
 
     /// Every learner.
-    pub const ALL: [Algo; 5] = [Algo::NAMED[0].0, Algo::NAMED[1].0, Algo::NAMED[2].0, Algo::NAMED[3].0, Algo::NAMED[4].0];
+    pub const ALL: [Algo; 6] = [Algo::NAMED[0].0, Algo::NAMED[1].0, Algo::NAMED[2].0, Algo::NAMED[3].0, Algo::NAMED[4].0, Algo::NAMED[5].0];
 
     /// The name pipeline files use.
     pub fn name(self) -> &'static str {

@@ -12,16 +12,21 @@ use super::mmd::Kernel;
 /// Keys shared by all learners come first. `actor_lr`, `critic_lr` and
 /// `hidden` default per learner: TD3+BC 3e-4/3e-4, 256-256 (CORL); CQL
 /// 1e-4/3e-4, 256-256-256 (CORL); BCQ 1e-3/1e-3, 400-300 (Fujimoto et al.);
-/// BEAR 1e-4/3e-4, 400-300 (Kumar et al.); IQL 3e-4/3e-4, 256-256 (CORL).
-/// Keys of other learners are
-/// accepted and ignored, so one file can switch `algo`.
+/// BEAR 1e-4/3e-4, 400-300 (Kumar et al.); IQL 3e-4/3e-4, 256-256 (CORL);
+/// ReBRAC 1e-3/1e-3, 256-256-256 (Tarasov et al.). `batch_size` defaults
+/// the same way.
+/// A key only other learners read ([`OWN_KEYS`]) is refused by name
+/// ([`foreign_keys`]): it would have no effect.
 #[derive(Debug, Clone, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Config {
     pub algo: Algo,
     /// Learner updates in the run.
     pub steps: u64,
-    pub batch_size: usize,
+    /// Rows per learner batch (default per learner: 1024 for ReBRAC, as
+    /// its authors train it, 256 for the others).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub batch_size: Option<usize>,
     /// Publish a critic snapshot to the augmenter every this many steps.
     pub snapshot_every: u64,
     /// Write a `train` line to metrics.jsonl every this many steps.
@@ -109,6 +114,16 @@ pub struct Config {
     /// reference code's scaling); elsewhere 1.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub reward_scale: Option<f64>,
+
+    // ReBRAC
+    /// β₁, the weight of the actor's behaviour-cloning penalty. Unset: the
+    /// ReBRAC paper's value for the dataset's name, else 0.001
+    /// (`rebrac::betas_for`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub actor_beta: Option<f64>,
+    /// β₂, the weight of the penalty in the critic's TD target (same defaults).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub critic_beta: Option<f64>,
 }
 
 /// The critics' dropout where nothing decided it.
@@ -133,6 +148,62 @@ impl Config {
     pub fn shared_or(&self, actor_lr: f64, critic_lr: f64, hidden: Vec<usize>) -> (f64, f64, Vec<usize>) {
         (self.actor_lr.unwrap_or(actor_lr), self.critic_lr.unwrap_or(critic_lr), self.hidden.clone().unwrap_or(hidden))
     }
+}
+
+/// The `[learner]` keys only some learners read, with those learners;
+/// every other key is shared.
+pub const OWN_KEYS: [(&str, &[Algo]); 32] = [
+    ("alpha", &[Algo::Td3bc]),
+    ("behavior_cloning", &[Algo::Td3bc]),
+    ("policy_noise", &[Algo::Td3bc, Algo::Rebrac]),
+    ("noise_clip", &[Algo::Td3bc, Algo::Rebrac]),
+    ("policy_delay", &[Algo::Td3bc, Algo::Rebrac]),
+    ("cql_alpha", &[Algo::Cql]),
+    ("cql_n_actions", &[Algo::Cql]),
+    ("cql_temperature", &[Algo::Cql]),
+    ("cql_lagrange", &[Algo::Cql]),
+    ("cql_target_action_gap", &[Algo::Cql]),
+    ("auto_entropy", &[Algo::Cql]),
+    ("sac_alpha", &[Algo::Cql]),
+    ("vae_hidden", &[Algo::Bcq, Algo::Bear]),
+    ("vae_lr", &[Algo::Bcq, Algo::Bear]),
+    ("latent_dim", &[Algo::Bcq, Algo::Bear]),
+    ("target_lambda", &[Algo::Bcq, Algo::Bear]),
+    ("n_samples", &[Algo::Bcq, Algo::Bear]),
+    ("bcq_phi", &[Algo::Bcq]),
+    ("eval_candidates", &[Algo::Bcq]),
+    ("mmd_kernel", &[Algo::Bear]),
+    ("mmd_sigma", &[Algo::Bear]),
+    ("mmd_threshold", &[Algo::Bear]),
+    ("lagrange_lr", &[Algo::Bear]),
+    ("warmup_steps", &[Algo::Bear]),
+    ("iql_expectile", &[Algo::Iql]),
+    ("iql_temperature", &[Algo::Iql]),
+    ("iql_exp_adv_max", &[Algo::Iql]),
+    ("iql_deterministic", &[Algo::Iql]),
+    ("value_lr", &[Algo::Iql]),
+    ("reward_scale", &[Algo::Iql]),
+    ("actor_beta", &[Algo::Rebrac]),
+    ("critic_beta", &[Algo::Rebrac]),
+];
+
+/// One problem per key in `keys` (the keys a `[learner]` table sets) that
+/// `algo` does not read because it belongs to other learners, naming them.
+pub fn foreign_keys<'a>(algo: Algo, keys: impl IntoIterator<Item = &'a str>) -> Vec<String> {
+    let mut p = Vec::new();
+    for key in keys {
+        let owners: &[Algo] = OWN_KEYS.iter().find(|(name, _)| *name == key).map_or(&[], |(_, o)| *o);
+        if !owners.is_empty() && !owners.contains(&algo) {
+            let names: Vec<&str> = owners.iter().map(|a| a.name()).collect();
+            p.push(format!(
+                "learner.{key}: a key of {}, and learner.algo is \"{}\", which does not read it; remove it or set algo to {}",
+                names.join(" / "),
+                algo.name(),
+                names.iter().map(|n| format!("\"{n}\"")).collect::<Vec<_>>().join(" or ")
+            ));
+        }
+    }
+    p
 }
 
 /// Adds `learner.KEY: WHY, got V` when `v` is not finite or not `ok`.

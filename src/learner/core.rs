@@ -89,6 +89,15 @@ pub trait Kind: Sync {
     fn defaults(&self) -> (f64, f64, Vec<usize>);
     /// Every out-of-range value of this learner's own keys, each naming its key.
     fn problems(&self, cfg: &Config, p: &mut Vec<String>);
+    /// Rows per batch where `[learner] batch_size` is unset.
+    fn batch_size(&self) -> usize {
+        256
+    }
+    /// Whether the loss needs each row's next dataset action `a'`
+    /// ([`crate::replay::Batch::next_action`]).
+    fn needs_next_action(&self) -> bool {
+        false
+    }
     /// A fresh learner; every random draw derives from `seed`.
     fn build(&self, cfg: &Config, obs_dim: usize, act_dim: usize, max_action: f32, seed: u64) -> Box<dyn Learner>;
 }

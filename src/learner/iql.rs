@@ -133,6 +133,7 @@ impl Iql {
             tanh_output_scale: Some(max_action),
             dropout: 0.0,
             dropout_on_input: false,
+            layer_norm: false,
         };
         let ls_spec = MlpSpec {
             input: 1,
@@ -142,6 +143,7 @@ impl Iql {
             tanh_output_scale: None,
             dropout: 0.0,
             dropout_on_input: false,
+            layer_norm: false,
         };
         let mut log_std = Mlp::new(ls_spec, seed.wrapping_add(4));
         log_std.set_params(&[vec![0.0; act_dim], vec![0.0; act_dim]]);

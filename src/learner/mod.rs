@@ -1,5 +1,6 @@
-//! Offline learners fed by the pipeline: TD3+BC, CQL, BCQ and BEAR (UWAC
-//! when `uncertainty_weighting` is on), each usable with every augmenter.
+//! Offline learners fed by the pipeline: TD3+BC, CQL, BCQ, BEAR, IQL and
+//! ReBRAC (UWAC when `uncertainty_weighting` is on), each usable with every
+//! augmenter.
 //!
 //! Every learner is a type implementing [`Learner`]; [`Agent`] is what the
 //! pipeline's learner stage holds: the learner named in the pipeline file
@@ -25,6 +26,7 @@ pub mod iql;
 pub mod mmd;
 pub mod parts;
 pub mod policy;
+pub mod rebrac;
 pub mod snapshot;
 pub mod specs;
 pub mod tanh_gaussian;
@@ -42,6 +44,7 @@ pub use cql::{Cql, CqlParams};
 pub use iql::{Iql, IqlParams};
 pub use mmd::Kernel;
 pub use policy::Policy;
+pub use rebrac::{Rebrac, RebracParams};
 pub use snapshot::{uwac_weight, CriticSnapshot, McSpec, UncertaintyOf};
 pub use td3bc::{Td3Bc, Td3BcParams};
 pub use twin::TwinCritic;
@@ -60,6 +63,7 @@ pub fn kind(algo: Algo) -> &'static dyn Kind {
         Algo::Bcq => &bcq::BcqKind,
         Algo::Bear => &bear::BearKind,
         Algo::Iql => &iql::IqlKind,
+        Algo::Rebrac => &rebrac::RebracKind,
     }
 }
 
@@ -76,7 +80,7 @@ impl Default for Config {
         Config {
             algo: Algo::Td3bc,
             steps: 100_000,
-            batch_size: 256,
+            batch_size: None,
             snapshot_every: 100,
             log_every: 100,
             alpha: Td3BcParams::default().alpha,
@@ -121,12 +125,19 @@ impl Default for Config {
             iql_deterministic: false,
             value_lr: IqlParams::default().value_lr,
             reward_scale: None,
+            actor_beta: None,
+            critic_beta: None,
         }
     }
 }
 
 /// The `[learner]` table's checks and defaults that depend on the learner.
 impl Config {
+    /// Rows per learner batch: as set, or the learner's default.
+    pub fn batch(&self) -> usize {
+        self.batch_size.unwrap_or_else(|| kind(self.algo).batch_size())
+    }
+
     /// `(actor_lr, critic_lr, hidden)` with the learner's defaults filled in.
     pub fn resolved_shared(&self) -> (f64, f64, Vec<usize>) {
         let (a, c, h) = kind(self.algo).defaults();
@@ -140,7 +151,7 @@ impl Config {
         kind(self.algo).problems(self, &mut p);
         let positive: [(&str, u64); 4] = [
             ("steps", self.steps),
-            ("batch_size", self.batch_size as u64),
+            ("batch_size", self.batch() as u64),
             ("snapshot_every", self.snapshot_every),
             ("log_every", self.log_every),
         ];

@@ -5,7 +5,16 @@ use crate::nn::{Activation, MlpSpec};
 
 /// A plain MLP spec (no dropout).
 pub fn plain_spec(input: usize, hidden: &[usize], output: usize, activation: Activation, tanh: Option<f32>) -> MlpSpec {
-    MlpSpec { input, hidden: hidden.to_vec(), output, activation, tanh_output_scale: tanh, dropout: 0.0, dropout_on_input: false }
+    MlpSpec {
+        input,
+        hidden: hidden.to_vec(),
+        output,
+        activation,
+        tanh_output_scale: tanh,
+        dropout: 0.0,
+        dropout_on_input: false,
+        layer_norm: false,
+    }
 }
 
 /// An MC-dropout critic on `[s, a]` with one output (every learner's critics).
@@ -18,5 +27,6 @@ pub fn dropout_critic_spec(input: usize, hidden: &[usize], activation: Activatio
         tanh_output_scale: None,
         dropout: dropout as f32,
         dropout_on_input: on_input,
+        layer_norm: false,
     }
 }

@@ -142,6 +142,7 @@ pub fn actor_spec(params: &Td3BcParams, obs_dim: usize, act_dim: usize, max_acti
         tanh_output_scale: Some(max_action),
         dropout: 0.0,
         dropout_on_input: false,
+        layer_norm: false,
     }
 }
 

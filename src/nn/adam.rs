@@ -46,7 +46,7 @@ impl Adam {
 
     /// One update of `net` from explicit gradients (layout of [`Mlp::params`]).
     pub fn step_grads(&mut self, net: &mut Mlp, grads: &[Vec<f32>]) {
-        let lens: Vec<usize> = (0..2 * net.num_layers()).map(|i| net.param(i).len()).collect();
+        let lens: Vec<usize> = (0..net.num_params()).map(|i| net.param(i).len()).collect();
         let k = self.begin_step(&lens);
         let (m, v) = (&mut self.m, &mut self.v);
         net.update_params(|i, p| k.apply(p, &grads[i], &mut m[i], &mut v[i]));

@@ -6,13 +6,11 @@
 
 use rand::{Rng, SeedableRng};
 
-use crate::error::Result;
-
 use super::backend::{backend, Backend};
 use super::dfdx::tensors::DfdxParams;
 use super::mask::PassMask;
 use super::matmul::{gemm_into, gemm_then, Epilogue, Layout};
-use super::safetensors::Checkpoint;
+use super::norm;
 use super::spec::{Activation, MlpSpec, Needs, Pass, Vjp};
 
 /// How a stacked input repeats its distinct rows ([`Mlp::forward_repeated`]).
@@ -36,6 +34,9 @@ pub struct Mlp {
     /// source of the dfdx tensors.
     pub(super) host_w: Vec<Vec<f32>>,
     pub(super) host_b: Vec<Vec<f32>>,
+    /// LayerNorm gains and biases of the hidden layers, `[g₀, β₀, g₁, …]`
+    /// (empty without `layer_norm`).
+    pub(super) host_norm: Vec<Vec<f32>>,
 }
 
 thread_local! {
@@ -89,8 +90,10 @@ struct KeptPass {
     /// Each layer's input after dropout.
     inputs: Vec<Vec<f32>>,
     masks: Vec<Option<Vec<f32>>>,
-    /// Each layer's output after its activation.
+    /// Each layer's output after its activation (before LayerNorm).
     outputs: Vec<Vec<f32>>,
+    /// Each hidden layer's LayerNorm `x̂` and `1/√(var + ε)` (`layer_norm`).
+    norms: Vec<(Vec<f32>, Vec<f32>)>,
     out: Vec<f32>,
 }
 
@@ -108,7 +111,8 @@ impl Drop for KeptPass {
 
 impl Mlp {
     /// A freshly initialised network (PyTorch's `nn.Linear` default:
-    /// weights and biases uniform in ±1/√fan_in).
+    /// weights and biases uniform in ±1/√fan_in; LayerNorm gains 1 and
+    /// biases 0, drawing nothing).
     pub fn new(spec: MlpSpec, seed: u64) -> Self {
         let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
         let widths = spec.widths();
@@ -122,7 +126,8 @@ impl Mlp {
             host_w.push(wv);
             host_b.push(bv);
         }
-        Mlp { spec, dfdx: DfdxParams::default(), host_w, host_b }
+        let host_norm = if spec.layer_norm { spec.hidden.iter().flat_map(|&h| [vec![1.0; h], vec![0.0; h]]).collect() } else { Vec::new() };
+        Mlp { spec, dfdx: DfdxParams::default(), host_w, host_b, host_norm }
     }
 
     /// The network's shape.
@@ -178,14 +183,23 @@ impl Mlp {
             let mut y = take_buf(n * out_w);
             let last = i + 1 == layers;
             let relu = !last && self.spec.activation == Activation::Relu;
-            let epilogue = Epilogue { bias: b, relu, mask: if relu { masks.map(|pm| (pm, i + 1)) } else { None } };
+            // LayerNorm sits between the activation and the next mask, so
+            // the mask is fused only without it.
+            let fused_mask = relu && !self.spec.layer_norm;
+            let epilogue = Epilogue { bias: b, relu, mask: if fused_mask { masks.map(|pm| (pm, i + 1)) } else { None } };
             gemm_then(&mut y, &x, &self.host_w[i], (n, out_w, in_w), Layout::XWt, false, Some(epilogue));
             if last {
                 if let Some(scale) = self.spec.tanh_output_scale {
                     y.iter_mut().for_each(|v| *v = v.tanh() * scale);
                 }
-            } else if !relu {
-                y.iter_mut().for_each(|v| *v = v.tanh());
+            } else if !fused_mask {
+                if !relu {
+                    y.iter_mut().for_each(|v| *v = v.tanh());
+                }
+                if self.spec.layer_norm {
+                    let (g, nb) = self.norm(i);
+                    norm::forward(&mut y, out_w, g, nb);
+                }
                 if let Some(pm) = masks {
                     pm.apply(i + 1, out_w, &mut y);
                 }
@@ -228,13 +242,18 @@ impl Mlp {
         let w0 = b0.len();
         let mut h = take_buf(n * w0);
         gemm_then(&mut h, input, &self.host_w[0], (n, w0, width), Layout::XWt, false, Some(Epilogue { bias: b0, relu: true, mask: None }));
+        if self.spec.layer_norm {
+            let (g, nb) = self.norm(0);
+            norm::forward(&mut h, w0, g, nb);
+        }
         let mut x = take_buf(n * t * w0);
         for (r, row) in x.chunks_exact_mut(w0).enumerate() {
             let src = match how {
                 Repeat::Blocks => r % n,
                 Repeat::Each => r / t,
             };
-            // mask · ReLU(first layer), as the kernel's epilogue stores it
+            // mask · ReLU(first layer) (normalised with `layer_norm`), as
+            // the fused forward pass stores it
             // (kept: the value times 1/(1 − p); dropped: 0).
             match &masks {
                 Some(pm) => {
@@ -298,6 +317,10 @@ impl Mlp {
                 kept.copy_from_slice(&y);
                 trace.outputs.push(kept);
             }
+            if self.spec.layer_norm && i + 1 < layers {
+                let (g, nb) = self.norm(i);
+                trace.norms.push(norm::forward_kept(&mut y, out_w, g, nb));
+            }
             x = y;
         }
         trace.out = x;
@@ -308,11 +331,19 @@ impl Mlp {
     /// `(∂L/∂params, ∂L/∂input)`.
     fn fast_backward(&self, trace: &KeptPass, dy: Vec<f32>, n: usize, needs: Needs) -> (Vec<Vec<f32>>, Vec<f32>) {
         let layers = self.host_w.len();
-        let mut grads = if needs == Needs::Input { Vec::new() } else { vec![Vec::new(); 2 * layers] };
+        let mut grads = if needs == Needs::Input { Vec::new() } else { vec![Vec::new(); self.num_params()] };
         let mut g = dy;
         for i in (0..layers).rev() {
             let (out_w, in_w) = (self.host_b[i].len(), self.host_w[i].len() / self.host_b[i].len().max(1));
             let y = &trace.outputs[i];
+            if self.spec.layer_norm && i + 1 < layers {
+                // ∂L/∂(activation) from ∂L/∂(normalised output).
+                let (xhat, inv) = &trace.norms[i];
+                if let Some((dg, db)) = norm::backward(&mut g, xhat, inv, self.norm(i).0, needs != Needs::Input) {
+                    grads[2 * layers + 2 * i] = dg;
+                    grads[2 * layers + 2 * i + 1] = db;
+                }
+            }
             // ∂L/∂z from ∂L/∂y through the activation.
             if i + 1 < layers {
                 match self.spec.activation {
@@ -398,80 +429,5 @@ impl Mlp {
             }
             Backend::Dfdx => self.vjp_dfdx(input, n, pass, dy_of),
         }
-    }
-
-    /// Parameters flattened per tensor: `[w0, b0, w1, b1, …]`.
-    pub fn params(&self) -> Vec<Vec<f32>> {
-        let mut out = Vec::with_capacity(2 * self.host_w.len());
-        for (w, b) in self.host_w.iter().zip(&self.host_b) {
-            out.push(w.clone());
-            out.push(b.clone());
-        }
-        out
-    }
-
-    /// Replaces the parameters (same layout as [`Mlp::params`]).
-    pub fn set_params(&mut self, params: &[Vec<f32>]) {
-        self.update_params(|i, p| p.copy_from_slice(&params[i]));
-    }
-
-    /// `self ← τ·source + (1 − τ)·self` (polyak averaging of a target copy).
-    pub fn polyak_from(&mut self, source: &Mlp, tau: f32) {
-        self.update_params(|i, mine| {
-            let src = source.param(i);
-            for (a, &b) in mine.iter_mut().zip(src) {
-                *a = tau * b + (1.0 - tau) * *a;
-            }
-        });
-    }
-
-    /// Parameter `i` in the layout of [`Mlp::params`] (`W₀, b₀, W₁, …`).
-    pub(super) fn param(&self, i: usize) -> &[f32] {
-        if i.is_multiple_of(2) {
-            &self.host_w[i / 2]
-        } else {
-            &self.host_b[i / 2]
-        }
-    }
-
-    /// Edits every parameter in place (`f(i, values)`, layout of
-    /// [`Mlp::params`]); the dfdx tensors are rebuilt when next needed.
-    pub(super) fn update_params(&mut self, mut f: impl FnMut(usize, &mut [f32])) {
-        for (i, (w, b)) in self.host_w.iter_mut().zip(self.host_b.iter_mut()).enumerate() {
-            f(2 * i, w);
-            f(2 * i + 1, b);
-        }
-        self.dfdx.invalidate();
-    }
-
-    /// Named tensors for a checkpoint: `{prefix}.layers.{i}.weight` (`[out, in]`) and `.bias`.
-    pub fn named_tensors(&self, prefix: &str) -> Vec<(String, Vec<usize>, Vec<f32>)> {
-        let mut out = Vec::new();
-        for (i, (w, b)) in self.host_w.iter().zip(&self.host_b).enumerate() {
-            let (o, inp) = (b.len(), w.len() / b.len().max(1));
-            out.push((format!("{prefix}.layers.{i}.weight"), vec![o, inp], w.clone()));
-            out.push((format!("{prefix}.layers.{i}.bias"), vec![o], b.clone()));
-        }
-        out
-    }
-
-    /// Loads parameters named as by [`Mlp::named_tensors`] from a checkpoint.
-    pub fn load_named(&mut self, prefix: &str, ckpt: &Checkpoint) -> Result<()> {
-        let mut params = Vec::new();
-        let widths = self.spec.widths();
-        for i in 0..self.host_w.len() {
-            let (o, inp) = (widths[i + 1], widths[i]);
-            params.push(ckpt.tensor(&format!("{prefix}.layers.{i}.weight"), &[o, inp])?);
-            params.push(ckpt.tensor(&format!("{prefix}.layers.{i}.bias"), &[o])?);
-        }
-        self.set_params(&params);
-        Ok(())
-    }
-}
-
-impl Checkpoint {
-    /// Adds every tensor of `net` under `prefix` (`prefix.layers.0.weight`, …).
-    pub fn push_net(&mut self, prefix: &str, net: &Mlp) {
-        self.extend(net.named_tensors(prefix));
     }
 }

@@ -16,6 +16,7 @@
 //!
 //! Files: [`spec`] (shapes, passes and the gradients a backward pass
 //! makes), [`mlp`] (the network and its fast forward and backward passes),
+//! [`params`] (its parameter list and checkpoint names), [`norm`] (LayerNorm),
 //! [`dfdx`] (dfdx's tensor ops and tape for the same network, the reference
 //! path, and [`Graph`] losses; the only folder that names dfdx),
 //! [`matmul`] (the one multiply every layer calls, dispatched to [`sgemm`]
@@ -34,6 +35,8 @@ pub mod dfdx;
 pub mod mask;
 pub mod matmul;
 pub mod mlp;
+pub mod norm;
+pub mod params;
 pub mod peak;
 pub mod rng;
 pub mod rows;

@@ -37,6 +37,11 @@ pub struct MlpSpec {
     pub dropout: f32,
     /// Also drop the network's input features.
     pub dropout_on_input: bool,
+    /// LayerNorm after every hidden layer's activation (`Dense → activation
+    /// → LayerNorm`, as ReBRAC's critics), with a learned gain and bias per
+    /// hidden layer ([`super::norm`]); a hidden layer's dropout mask then
+    /// applies to the normalised values.
+    pub layer_norm: bool,
 }
 
 impl MlpSpec {

@@ -97,6 +97,14 @@ impl PipelineConfig {
         if cfg.name.is_none() {
             cfg.name = origin.file_stem().map(|s| s.to_string_lossy().into_owned());
         }
+        // A key only other learners read would silently do nothing.
+        let table: toml::Table = toml::from_str(text).map_err(|e| Error::config(format!("{}: {e}", origin.display())))?;
+        if let Some(toml::Value::Table(learner)) = table.get("learner") {
+            let foreign = crate::learner::config::foreign_keys(cfg.learner.algo, learner.keys().map(String::as_str));
+            if !foreign.is_empty() {
+                return Err(Error::config(format!("{}: {}", origin.display(), foreign.join("; "))));
+            }
+        }
         // Baselines train critics without dropout, as their authors do.
         cfg.learner.resolve_dropout(cfg.augment.method == crate::augment::Method::Uada);
         Ok(cfg)

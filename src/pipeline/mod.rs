@@ -110,6 +110,7 @@ pub fn run(cfg: &PipelineConfig, opts: &RunOptions) -> Result<RunSummary> {
     let resumed = plan.resumed.as_ref();
     let ctl = Arc::new(Control::resuming(resumed.map(|r| &r.state)));
     let store = SharedStore::default();
+    let next_actions = crate::learner::kind(cfg.learner.algo).needs_next_action();
     let snapshot = SnapshotSlot::default();
     let sampler_rng = SharedRng::new(match resumed {
         Some(r) => MaskRng::from_state(r.state.sampler_rng),
@@ -142,6 +143,7 @@ pub fn run(cfg: &PipelineConfig, opts: &RunOptions) -> Result<RunSummary> {
                 store: store.clone(),
                 path,
                 capacity: cfg.store.augmented_capacity,
+                next_actions,
                 run_dir: run_dir.clone(),
                 restore: resumed.map(StoreRestore::from),
                 mode,
@@ -158,8 +160,9 @@ pub fn run(cfg: &PipelineConfig, opts: &RunOptions) -> Result<RunSummary> {
             Sampler {
                 store: store.clone(),
                 rng: sampler_rng.clone(),
-                batch: cfg.learner.batch_size,
+                batch: cfg.learner.batch(),
                 fraction: cfg.store.augmented_fraction,
+                next_actions,
                 mode,
                 norm_rx: norm_sampler_rx,
                 want_rx,

@@ -102,9 +102,56 @@ pub struct Plan {
     pub max_action: f32,
     pub fingerprint: serde_json::Value,
     pub resumed: Option<Resumed>,
-    /// IQL's reward scale when `[learner] reward_scale` is unset: `1000 /
-    /// (max − min episode return)` of the dataset, and the two returns.
-    pub reward_scale: Option<(f64, f64, f64)>,
+    /// Learner keys the file left unset that the run fills from its
+    /// dataset: IQL's `reward_scale`, ReBRAC's `actor_beta` and
+    /// `critic_beta` ([`resolve_learner_keys`]).
+    pub resolved: Vec<ResolvedKey>,
+}
+
+/// A `[learner]` key a run filled in itself, with its value and why (in
+/// the log and in `summary.json`).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ResolvedKey {
+    pub key: String,
+    pub value: f64,
+    pub why: String,
+}
+
+/// The learner keys this run fills from its dataset where the file leaves
+/// them unset: IQL's reward scale ([`iql_reward_scale`]) and ReBRAC's β₁,
+/// β₂ by the dataset's name ([`crate::learner::rebrac::betas_for`]: the
+/// `uada.dataset` metadata, else the file's name).
+pub fn resolve_learner_keys(cfg: &PipelineConfig, meta: &DatasetMeta) -> Result<Vec<ResolvedKey>> {
+    let l = &cfg.learner;
+    let mut out = Vec::new();
+    let path = &cfg.dataset.path;
+    match l.algo {
+        crate::learner::Algo::Iql if l.reward_scale.is_none() => {
+            let (c, lo, hi) = iql_reward_scale(path)?;
+            out.push(ResolvedKey {
+                key: "reward_scale".into(),
+                value: c,
+                why: format!(
+                    "1000 / (max − min episode return) of {} ({hi:.1} − {lo:.1}), as IQL's reference code scales rewards",
+                    path.display()
+                ),
+            });
+        }
+        crate::learner::Algo::Rebrac if l.actor_beta.is_none() || l.critic_beta.is_none() => {
+            let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+            let name = if meta.dataset.is_empty() { stem } else { meta.dataset.clone() };
+            let (b1, b2, why) = crate::learner::rebrac::betas_for(&name);
+            let why = format!("{why} (dataset `{name}`)");
+            if l.actor_beta.is_none() {
+                out.push(ResolvedKey { key: "actor_beta".into(), value: b1, why: why.clone() });
+            }
+            if l.critic_beta.is_none() {
+                out.push(ResolvedKey { key: "critic_beta".into(), value: b2, why });
+            }
+        }
+        _ => {}
+    }
+    Ok(out)
 }
 
 /// IQL's reward scale from a dataset: `1000 / (max − min)` over its
@@ -139,19 +186,13 @@ impl Plan {
                 });
             }
         }
-        let reward_scale = if cfg.learner.algo == crate::learner::Algo::Iql && cfg.learner.reward_scale.is_none() {
-            let (c, lo, hi) = iql_reward_scale(&cfg.dataset.path)?;
-            if opts.progress {
-                eprintln!(
-                    "learner.reward_scale = {c:.6}: 1000 / (max − min episode return) of {} ({hi:.1} − {lo:.1}), as IQL's reference code scales rewards",
-                    cfg.dataset.path.display()
-                );
+        let resolved = resolve_learner_keys(cfg, &meta)?;
+        if opts.progress {
+            for r in &resolved {
+                eprintln!("learner.{} = {}: {}", r.key, r.value, r.why);
             }
-            Some((c, lo, hi))
-        } else {
-            None
-        };
-        Ok(Plan { meta, env_name, seed, run_dir, obs_dim, act_dim, max_action, fingerprint, resumed, reward_scale })
+        }
+        Ok(Plan { meta, env_name, seed, run_dir, obs_dim, act_dim, max_action, fingerprint, resumed, resolved })
     }
 
     /// What the learner needs to write checkpoints into the run folder.
@@ -169,8 +210,13 @@ impl Plan {
     /// The learner stage's settings for this run.
     pub fn learner_setup(&self, cfg: &PipelineConfig, opts: &RunOptions, mode: Mode, threads: usize, cx: CheckpointCtx) -> LearnerSetup {
         let mut learner = cfg.learner.clone();
-        if let Some((c, _, _)) = self.reward_scale {
-            learner.reward_scale = Some(c);
+        for r in &self.resolved {
+            match r.key.as_str() {
+                "reward_scale" => learner.reward_scale = Some(r.value),
+                "actor_beta" => learner.actor_beta = Some(r.value),
+                "critic_beta" => learner.critic_beta = Some(r.value),
+                other => unreachable!("resolve_learner_keys fills no key `{other}`"),
+            }
         }
         LearnerSetup {
             cfg: learner,

@@ -72,6 +72,10 @@ pub struct RunSummary {
     /// `gemm-crate` ([`crate::nn::cpu::kernel`]).
     #[serde(default)]
     pub kernel: Option<String>,
+    /// `[learner]` keys the file left unset that the run filled from its
+    /// dataset, with the value and why (IQL's reward scale, ReBRAC's βs).
+    #[serde(default)]
+    pub learner_resolved: Vec<super::plan::ResolvedKey>,
     /// Bytes of the stored columns (the transition columns plus `origin`, `source_id` and `epsilon`) for the
     /// originals plus the augmented capacity.
     #[serde(default)]
@@ -180,6 +184,7 @@ pub fn summarize(
         best_score: best,
         peak_rss_bytes: peak_rss_bytes(),
         kernel: Some(crate::nn::cpu::kernel().name().to_string()),
+        learner_resolved: plan.resolved.clone(),
         store_column_bytes: Some(column_bytes),
         resumed_from: plan.resumed.as_ref().map(|r| r.state.step),
         interrupted_at: report.interrupted.then_some(report.steps),

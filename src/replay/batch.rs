@@ -16,6 +16,10 @@ pub struct Batch {
     pub reward: Vec<f32>,
     pub next_obs: Vec<f32>,
     pub not_done: Vec<f32>,
+    /// The dataset's next action `a'` of each row (`n × act_dim`), for
+    /// learners that need it ([`crate::learner::Kind::needs_next_action`];
+    /// empty otherwise).
+    pub next_action: Vec<f32>,
     /// How many rows came from the augmented region.
     pub augmented_rows: usize,
     /// The sampled rows in raw units and their store ids, kept when the
@@ -39,6 +43,7 @@ impl Batch {
             reward: t.reward.clone(),
             next_obs,
             not_done: t.terminal.iter().map(|&d| if d { 0.0 } else { 1.0 }).collect(),
+            next_action: Vec::new(),
             augmented_rows: t.generation.iter().filter(|&&g| g > 0).count(),
             source: None,
         }

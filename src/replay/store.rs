@@ -6,6 +6,16 @@
 //! transition. Row ids: originals are `0..N` in file order; augmented records
 //! get `N, N+1, …` in arrival order and keep their id until evicted. When the
 //! augmented region is full the oldest record is overwritten first.
+//!
+//! A learner whose loss needs the dataset's next action `a'` (ReBRAC's
+//! critic penalty) has the store track it ([`ReplayStore::track_next_actions`]):
+//! the next action of a record is the action of the original with the same
+//! episode and the next step. Augmented records keep their source's
+//! episode and step (only the state moves), so theirs is their source's.
+//! Where no such original exists (an episode's last step, whose TD target
+//! a terminal masks or a time limit cuts), it is the record's own action.
+
+use std::collections::HashMap;
 
 use crate::data::schema::Transitions;
 use crate::nn::MaskRng;
@@ -23,6 +33,27 @@ pub struct ReplayStore {
     next_id: u64,
     inserted: u64,
     evicted: u64,
+    next: Option<NextActions>,
+}
+
+/// Where each record's next action is (see the module doc).
+#[derive(Debug, Clone)]
+struct NextActions {
+    /// Original row of each `(episode, step)`.
+    index: HashMap<(u64, u32), u32>,
+    /// Per original, the row of its next step ([`NONE`] where there is none).
+    originals: Vec<u32>,
+    /// The same per augmented slot.
+    aug: Vec<u32>,
+}
+
+/// No next step in the originals.
+const NONE: u32 = u32::MAX;
+
+impl NextActions {
+    fn next_of(&self, episode: u64, step: u32) -> u32 {
+        step.checked_add(1).and_then(|s| self.index.get(&(episode, s))).copied().unwrap_or(NONE)
+    }
 }
 
 impl ReplayStore {
@@ -32,7 +63,42 @@ impl ReplayStore {
         let c = augmented_capacity;
         let aug = Transitions::zeroed(od, ad, c);
         let next_id = originals.len() as u64;
-        ReplayStore { originals, aug, aug_ids: vec![0; c], capacity: c, head: 0, len: 0, next_id, inserted: 0, evicted: 0 }
+        ReplayStore { originals, aug, aug_ids: vec![0; c], capacity: c, head: 0, len: 0, next_id, inserted: 0, evicted: 0, next: None }
+    }
+
+    /// Tracks every record's next action from now on, for
+    /// [`ReplayStore::next_actions_into`] (call before inserting anything).
+    pub fn track_next_actions(&mut self) {
+        let o = &self.originals;
+        let index: HashMap<(u64, u32), u32> = (0..o.len()).map(|i| ((o.episode[i], o.step[i]), i as u32)).collect();
+        let mut next = NextActions { index, originals: Vec::new(), aug: vec![NONE; self.capacity] };
+        next.originals = (0..o.len()).map(|i| next.next_of(o.episode[i], o.step[i])).collect();
+        self.next = Some(next);
+    }
+
+    /// The next action of each record in `ids` (ids held now, as a sample
+    /// returns them) into `out`, `ids.len() × act_dim`. Panics unless
+    /// [`ReplayStore::track_next_actions`] was called.
+    pub fn next_actions_into(&self, ids: &[u64], out: &mut Vec<f32>) {
+        let next = self.next.as_ref().expect("track_next_actions before asking for next actions");
+        let n_orig = self.originals.len() as u64;
+        out.clear();
+        for &id in ids {
+            let (row, own) = if id < n_orig {
+                (next.originals[id as usize], self.originals.action_row(id as usize))
+            } else {
+                let slot = ((id - n_orig) % self.capacity as u64) as usize;
+                (next.aug[slot], self.aug.action_row(slot))
+            };
+            out.extend_from_slice(if row == NONE { own } else { self.originals.action_row(row as usize) });
+        }
+    }
+
+    /// Records where slot `slot` now holds row `i` of `t`'s next step.
+    fn note_next(&mut self, slot: usize, t: &Transitions, i: usize) {
+        if let Some(next) = &mut self.next {
+            next.aug[slot] = next.next_of(t.episode[i], t.step[i]);
+        }
     }
 
     /// Bytes of the stored columns for the originals and the whole augmented
@@ -101,6 +167,7 @@ impl ReplayStore {
                 s
             };
             write_row(&mut self.aug, slot, t, i);
+            self.note_next(slot, t, i);
             let id = self.next_id;
             self.next_id += 1;
             self.aug_ids[slot] = id;
@@ -134,6 +201,7 @@ impl ReplayStore {
             let q = first + k as u64;
             let slot = (q % self.capacity as u64) as usize;
             write_row(&mut self.aug, slot, records, k);
+            self.note_next(slot, records, k);
             self.aug_ids[slot] = n_orig + q;
         }
         self.len = held;

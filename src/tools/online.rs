@@ -88,7 +88,7 @@ impl OnlineConfig {
             algo: learner::Algo::Td3bc,
             behavior_cloning: false,
             dropout: Some(0.0),
-            batch_size: self.batch_size,
+            batch_size: Some(self.batch_size),
             hidden: Some(vec![256, 256]),
             actor_lr: Some(3e-4),
             critic_lr: Some(3e-4),

@@ -111,14 +111,16 @@ fn mmd_is_zero_for_identical_samples_and_grows_with_distance() {
     }
 }
 
-/// A batch of 1-D states and 1-D actions in a narrow band around 0.3·s.
-fn narrow_batch(n: usize, seed: u64) -> Batch {
+/// A batch of 1-D states and 1-D actions in a narrow band around 0.3·s
+/// (next actions the same band's at the next states).
+pub(crate) fn narrow_batch(n: usize, seed: u64) -> Batch {
     let mut rng = MaskRng::new(seed);
     let obs: Vec<f32> = (0..n).map(|_| (rng.uniform() as f32 - 0.5) * 2.0).collect();
     let action: Vec<f32> = obs.iter().map(|s| 0.3 * s + 0.05 * rng.normal() as f32).collect();
     let next_obs: Vec<f32> = obs.iter().map(|s| 0.9 * s).collect();
     let reward: Vec<f32> = obs.iter().map(|s| -s * s).collect();
-    Batch { n, obs_dim: 1, act_dim: 1, obs, action, reward, next_obs, not_done: vec![1.0; n], augmented_rows: 0, source: None }
+    let next_action = next_obs.iter().map(|s| 0.3 * s).collect();
+    Batch { n, obs_dim: 1, act_dim: 1, obs, action, reward, next_obs, not_done: vec![1.0; n], next_action, augmented_rows: 0, source: None }
 }
 
 fn cql_q_gap(cql_alpha: f64) -> f64 {
@@ -199,6 +201,7 @@ fn uwac_weights_favour_low_uncertainty_for_every_learner() {
         tanh_output_scale: None,
         dropout: 0.2,
         dropout_on_input: false,
+        layer_norm: false,
     };
     let c: Vec<Mlp> = (0..4).map(|i| Mlp::new(spec.clone(), i)).collect();
     let policy = Policy::Deterministic(Mlp::new(uada::learner::specs::plain_spec(1, &[8], 1, Activation::Relu, Some(1.0)), 9));
@@ -250,9 +253,14 @@ fn bear_dual_raises_the_multiplier_while_mmd_exceeds_the_threshold() {
     assert!(late < early, "MMD during warm-up {early} → {late}: the actor should move to the behaviour");
 }
 
-fn learner_toml(dataset: &Path, algo: &str, method: &str, steps: u64) -> String {
+pub(crate) fn learner_toml(dataset: &Path, algo: &str, method: &str, steps: u64) -> String {
+    let own = match algo {
+        "cql" => "cql_n_actions = 4\n",
+        "bcq" | "bear" => "vae_hidden = [32, 32]\nn_samples = 4\n",
+        _ => "",
+    };
     crate::pipeline::tiny_toml(dataset, method)
-        .replace("[learner]\n", &format!("[learner]\nalgo = \"{algo}\"\nvae_hidden = [32, 32]\nn_samples = 4\ncql_n_actions = 4\n"))
+        .replace("[learner]\n", &format!("[learner]\nalgo = \"{algo}\"\n{own}"))
         .replace("steps = 400", &format!("steps = {steps}"))
         .replace("every = 200", "every = 0")
 }
@@ -261,7 +269,7 @@ fn learner_toml(dataset: &Path, algo: &str, method: &str, steps: u64) -> String 
 fn every_learner_runs_in_the_pipeline_with_uada_and_reloads() {
     let dir = temp_dir("learners_pipeline");
     let data = write_small(&dir, "d.parquet", 1500, 500);
-    for algo in ["cql", "bcq", "bear", "iql"] {
+    for algo in ["cql", "bcq", "bear", "iql", "rebrac"] {
         let cfg = PipelineConfig::from_toml(&learner_toml(&data, algo, "uada", 60), Path::new("l.toml")).unwrap();
         let out = dir.join(algo);
         let s = pipeline::run(&cfg, &RunOptions { out: Some(out.clone()), ..RunOptions::default() }).unwrap();
@@ -319,7 +327,7 @@ fn bad_learner_values_are_named_before_anything_runs() {
 
 #[test]
 fn a_restored_training_state_continues_bit_for_bit() {
-    for algo in ["td3bc", "cql", "bcq", "bear", "iql"] {
+    for algo in ["td3bc", "cql", "bcq", "bear", "iql", "rebrac"] {
         let lc: LearnerConfig = toml::from_str(&format!(
             "algo = \"{algo}\"\nhidden = [16, 16]\nvae_hidden = [16, 16]\nn_samples = 3\ncql_n_actions = 3\nwarmup_steps = 2\nuncertainty_weighting = true\nuwac_mc_samples = 4"
         ))
@@ -366,7 +374,7 @@ fn a_restored_training_state_continues_bit_for_bit() {
 /// other, and the parallel loops (BEAR's MMD per state) sum in order.
 #[test]
 fn updates_do_not_depend_on_the_thread_count() {
-    for algo in ["td3bc", "cql", "bcq", "bear", "iql"] {
+    for algo in ["td3bc", "cql", "bcq", "bear", "iql", "rebrac"] {
         let text = if algo == "bear" {
             format!("algo = \"{algo}\"\nwarmup_steps = 0\nhidden = [32, 32]\nvae_hidden = [32, 32]")
         } else {

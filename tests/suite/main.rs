@@ -17,6 +17,7 @@ mod nn;
 mod offline;
 mod pendulum;
 mod pipeline;
+mod rebrac;
 mod resume;
 mod store;
 mod support;

@@ -8,7 +8,16 @@ use uada::replay::Normalizer;
 use crate::support::temp_dir;
 
 fn spec(act: Activation, dropout: f32) -> MlpSpec {
-    MlpSpec { input: 6, hidden: vec![32, 32], output: 1, activation: act, tanh_output_scale: None, dropout, dropout_on_input: false }
+    MlpSpec {
+        input: 6,
+        hidden: vec![32, 32],
+        output: 1,
+        activation: act,
+        tanh_output_scale: None,
+        dropout,
+        dropout_on_input: false,
+        layer_norm: false,
+    }
 }
 
 fn inputs(n: usize, d: usize, seed: u64) -> Vec<f32> {
@@ -222,6 +231,7 @@ fn adam_fits_a_linear_target() {
             tanh_output_scale: None,
             dropout: 0.0,
             dropout_on_input: false,
+            layer_norm: false,
         },
         1,
     );
@@ -299,6 +309,7 @@ fn fast_path_matches_dfdx_to_float_rounding() {
             tanh_output_scale: None,
             dropout: 0.1,
             dropout_on_input: false,
+            layer_norm: false,
         },
         // A width past one depth block (the epilogue runs on the last
         // block) and widths that end mid-way through a mask group.
@@ -310,6 +321,7 @@ fn fast_path_matches_dfdx_to_float_rounding() {
             tanh_output_scale: None,
             dropout: 0.1,
             dropout_on_input: false,
+            layer_norm: false,
         },
         MlpSpec {
             input: 4,
@@ -319,10 +331,32 @@ fn fast_path_matches_dfdx_to_float_rounding() {
             tanh_output_scale: Some(2.0),
             dropout: 0.25,
             dropout_on_input: true,
+            layer_norm: false,
+        },
+        // LayerNorm after each hidden activation (ReBRAC's critics).
+        MlpSpec {
+            input: 23,
+            hidden: vec![64, 48, 40],
+            output: 1,
+            activation: Activation::Relu,
+            tanh_output_scale: None,
+            dropout: 0.1,
+            dropout_on_input: false,
+            layer_norm: true,
+        },
+        MlpSpec {
+            input: 4,
+            hidden: vec![32],
+            output: 3,
+            activation: Activation::Tanh,
+            tanh_output_scale: Some(2.0),
+            dropout: 0.25,
+            dropout_on_input: true,
+            layer_norm: true,
         },
     ];
     for spec in specs {
-        let net = Mlp::new(spec.clone(), 11);
+        let net = with_learned_norms(Mlp::new(spec.clone(), 11));
         let n = 37;
         let mut r = MaskRng::new(3);
         let x: Vec<f32> = (0..n * spec.input).map(|_| r.normal() as f32).collect();
@@ -365,6 +399,55 @@ fn fast_path_matches_dfdx_to_float_rounding() {
     }
 }
 
+/// `net` with its LayerNorm gains and biases moved off their initial 1 and
+/// 0 (so a test sees them act), the rest unchanged.
+fn with_learned_norms(mut net: Mlp) -> Mlp {
+    let linear = 2 * net.num_layers();
+    let mut r = MaskRng::new(17);
+    let mut p = net.params();
+    for (k, t) in p.iter_mut().enumerate().skip(linear) {
+        let base = if k % 2 == 0 { 1.0 } else { 0.0 };
+        t.iter_mut().for_each(|v| *v = base + 0.3 * r.normal() as f32);
+    }
+    net.set_params(&p);
+    net
+}
+
+#[test]
+fn layer_norm_normalises_each_row_and_its_parameters_round_trip() {
+    let mut s = spec(Activation::Relu, 0.0);
+    s.layer_norm = true;
+    s.output = 32;
+    s.hidden = vec![32];
+    // One hidden layer: the output is W₁ · LN(ReLU(W₀x + b₀)) + b₁, so with
+    // W₁ = I and b₁ = 0 the output is the normalised hidden layer itself.
+    let mut net = Mlp::new(s.clone(), 3);
+    let mut p = net.params();
+    assert_eq!(p.len(), 6, "W₀ b₀ W₁ b₁ gain bias");
+    assert!(p[4].iter().all(|&g| g == 1.0) && p[5].iter().all(|&b| b == 0.0), "gain starts at 1, bias at 0");
+    p[2] = (0..32 * 32).map(|k| if k / 32 == k % 32 { 1.0 } else { 0.0 }).collect();
+    p[3] = vec![0.0; 32];
+    net.set_params(&p);
+    let x = inputs(5, 6, 2);
+    let y = net.forward(&x, 5, Pass::Mean);
+    for row in y.chunks(32) {
+        let mean = row.iter().map(|&v| v as f64).sum::<f64>() / 32.0;
+        let var = row.iter().map(|&v| (v as f64 - mean).powi(2)).sum::<f64>() / 32.0;
+        assert!(mean.abs() < 1e-5 && (var - 1.0).abs() < 1e-3, "row mean {mean}, variance {var}");
+    }
+    let net = with_learned_norms(net);
+    let dir = temp_dir("ln-ckpt");
+    let path = dir.join("ln.safetensors");
+    let mut ck = Checkpoint::new();
+    ck.push_net("critic1", &net);
+    ck.save(&path).unwrap();
+    let ck = Checkpoint::load(&path).unwrap();
+    assert_eq!(ck.tensor("critic1.norms.0.weight", &[32]).unwrap(), net.params()[4], "PyTorch's LayerNorm names");
+    let mut back = Mlp::new(s, 99);
+    back.load_named("critic1", &ck).unwrap();
+    assert_eq!(back.forward(&x, 5, Pass::Mean), net.forward(&x, 5, Pass::Mean));
+}
+
 /// A TD3+BC update gives the same networks on the fast path and on dfdx's tape.
 #[test]
 fn td3bc_updates_agree_between_the_fast_path_and_dfdx() {
@@ -381,6 +464,7 @@ fn td3bc_updates_agree_between_the_fast_path_and_dfdx() {
         reward: (0..n).map(|_| -(r.uniform() as f32) * 5.0).collect(),
         next_obs: (0..n * 3).map(|_| r.normal() as f32).collect(),
         not_done: (0..n).map(|i| if i % 9 == 0 { 0.0 } else { 1.0 }).collect(),
+        next_action: Vec::new(),
         augmented_rows: 0,
         source: None,
     };
@@ -506,6 +590,7 @@ fn td3bc_updates_do_not_depend_on_the_thread_count() {
         reward: (0..n).map(|_| r.normal() as f32).collect(),
         next_obs: (0..n * 17).map(|_| r.normal() as f32).collect(),
         not_done: vec![1.0; n],
+        next_action: Vec::new(),
         augmented_rows: 0,
         source: None,
     };
@@ -566,14 +651,19 @@ fn mask_rng_is_xoshiro256pp_seeded_by_splitmix64() {
 fn forward_repeated_equals_the_stacked_forward_pass() {
     use uada::nn::{repeat_each, Repeat};
     let (n, t) = (37, 9);
-    for (act, p, on_input) in
-        [(Activation::Relu, 0.1, false), (Activation::Relu, 0.0, false), (Activation::Tanh, 0.1, false), (Activation::Relu, 0.2, true)]
-    {
+    for (act, p, on_input, ln) in [
+        (Activation::Relu, 0.1, false, false),
+        (Activation::Relu, 0.0, false, false),
+        (Activation::Tanh, 0.1, false, false),
+        (Activation::Relu, 0.2, true, false),
+        (Activation::Relu, 0.1, false, true),
+    ] {
         let mut s = spec(act, p);
         s.hidden = vec![64, 48];
         s.input = 23;
         s.dropout_on_input = on_input;
-        let net = Mlp::new(s, 5);
+        s.layer_norm = ln;
+        let net = with_learned_norms(Mlp::new(s, 5));
         let x = inputs(n, 23, 6);
         for how in [Repeat::Blocks, Repeat::Each] {
             let stacked = match how {
@@ -583,7 +673,7 @@ fn forward_repeated_equals_the_stacked_forward_pass() {
             let (mut r1, mut r2) = (MaskRng::new(3), MaskRng::new(3));
             let want = net.forward(&stacked, n * t, Pass::Stochastic(&mut r1));
             let got = net.forward_repeated(&x, n, t, how, Pass::Stochastic(&mut r2));
-            assert_eq!(got, want, "{act:?} p {p} input dropout {on_input} {how:?}: stochastic");
+            assert_eq!(got, want, "{act:?} p {p} input dropout {on_input} LayerNorm {ln} {how:?}: stochastic");
             assert_eq!(r1.next_u64(), r2.next_u64(), "the same draws");
             let keyed = || Pass::Keyed { key: 99, row0: 7 * t };
             assert_eq!(net.forward_repeated(&x, n, t, how, keyed()), net.forward(&stacked, n * t, keyed()), "{act:?} {how:?}: keyed");

@@ -3,17 +3,18 @@
 
 use dfdx::prelude::*;
 
-use super::tensors::{GradientSet, Graph, Mat, Vect};
+use super::tensors::{GradientSet, Graph, Mat, NetTensors};
 use crate::nn::mlp::Mlp;
+use crate::nn::norm::LN_EPS;
 use crate::nn::spec::{Activation, Pass, Vjp};
 
 impl Mlp {
     pub(crate) fn forward_t<T: Tape<f32, Cpu> + Merge<NoneTape>>(&self, mut x: Mat<T>, mut pass: Pass<'_>) -> Mat<T> {
         let p = self.spec.dropout;
         let layers = self.host_w.len();
-        let (weights, biases) = self.tensors();
+        let t = self.tensors();
         let masks = crate::nn::mask::PassMask::of(&mut pass, p);
-        for (i, (w, b)) in weights.iter().zip(biases).enumerate() {
+        for (i, (w, b)) in t.weights.iter().zip(&t.biases).enumerate() {
             let drop_here = p > 0.0 && (i > 0 || self.spec.dropout_on_input);
             if drop_here {
                 if let Some(pm) = &masks {
@@ -29,9 +30,16 @@ impl Mlp {
             let y = x.matmul(w.retaped::<T>().permute::<(usize, usize), Axes2<1, 0>>());
             let y = y + b.retaped::<T>().broadcast_like::<_, Axis<0>>(&(n, out));
             x = if i + 1 < layers {
-                match self.spec.activation {
+                let h = match self.spec.activation {
                     Activation::Relu => y.relu(),
                     Activation::Tanh => y.tanh(),
+                };
+                if self.spec.layer_norm {
+                    let (g, nb) = (&t.norms[2 * i], &t.norms[2 * i + 1]);
+                    h.normalize::<Axis<1>>(LN_EPS) * g.retaped::<T>().broadcast_like::<_, Axis<0>>(&(n, out))
+                        + nb.retaped::<T>().broadcast_like::<_, Axis<0>>(&(n, out))
+                } else {
+                    h
                 }
             } else if let Some(scale) = self.spec.tanh_output_scale {
                 y.tanh() * scale
@@ -71,38 +79,31 @@ impl Mlp {
         let shape = *y.shape();
         let c = self.dfdx.dev.tensor_from_vec(dy, shape);
         let grads = (y * c).sum::<(), _>().backward();
-        let mut param_grads = Vec::with_capacity(2 * self.host_w.len());
-        let (weights, biases) = self.tensors();
-        for (w, b) in weights.iter().zip(biases) {
-            param_grads.push(grads.get(w).as_vec());
-            param_grads.push(grads.get(b).as_vec());
-        }
+        let param_grads = self.tensors().grads_of(&grads);
         Vjp { out, param_grads, input_grad: grads.get(&x).as_vec() }
     }
 
     /// The dfdx tensors of the current parameters.
-    pub(crate) fn tensors(&self) -> &(Vec<Mat>, Vec<Vect>) {
+    pub(crate) fn tensors(&self) -> &NetTensors {
         self.dfdx.tensors.get_or_init(|| {
-            let ws = self
-                .host_w
-                .iter()
-                .zip(&self.host_b)
-                .map(|(w, b)| self.dfdx.dev.tensor_from_vec(w.clone(), (b.len(), w.len() / b.len().max(1))))
-                .collect();
-            let bs = self.host_b.iter().map(|b| self.dfdx.dev.tensor_from_vec(b.clone(), (b.len(),))).collect();
-            (ws, bs)
+            let dev = &self.dfdx.dev;
+            let vect = |v: &Vec<f32>| dev.tensor_from_vec(v.clone(), (v.len(),));
+            NetTensors {
+                weights: self
+                    .host_w
+                    .iter()
+                    .zip(&self.host_b)
+                    .map(|(w, b)| dev.tensor_from_vec(w.clone(), (b.len(), w.len() / b.len().max(1))))
+                    .collect(),
+                biases: self.host_b.iter().map(vect).collect(),
+                norms: self.host_norm.iter().map(vect).collect(),
+            }
         })
     }
 
     /// Gradients of this network's parameters in `g`, same layout as [`Mlp::params`].
     pub fn param_grads(&self, g: &GradientSet) -> Vec<Vec<f32>> {
-        let mut out = Vec::new();
-        let (weights, biases) = self.tensors();
-        for (w, b) in weights.iter().zip(biases) {
-            out.push(g.grads.get(w).as_vec());
-            out.push(g.grads.get(b).as_vec());
-        }
-        out
+        self.tensors().grads_of(&g.grads)
     }
 
     /// [`Mlp::input_gradient`] on dfdx's tape (the reference path).
@@ -112,5 +113,18 @@ impl Mlp {
         let values = y.as_vec();
         let grads = y.sum::<(), _>().backward();
         (values, grads.get(&x).as_vec())
+    }
+}
+
+impl NetTensors {
+    /// The gradients of these tensors in `grads`, layout of [`Mlp::params`].
+    fn grads_of(&self, grads: &super::tensors::Grads) -> Vec<Vec<f32>> {
+        let mut out = Vec::with_capacity(2 * self.weights.len() + self.norms.len());
+        for (w, b) in self.weights.iter().zip(&self.biases) {
+            out.push(grads.get(w).as_vec());
+            out.push(grads.get(b).as_vec());
+        }
+        out.extend(self.norms.iter().map(|t| grads.get(t).as_vec()));
+        out
     }
 }

@@ -8,11 +8,20 @@ pub(crate) type Mat<T = NoneTape> = Tensor<(usize, usize), f32, Cpu, T>;
 pub(crate) type Vect = Tensor<(usize,), f32, Cpu>;
 pub(crate) type Grads = Gradients<f32, Cpu>;
 
+/// A network's parameters as dfdx tensors: weights, biases and the
+/// LayerNorm gains and biases (`[g₀, β₀, g₁, …]`, empty without LayerNorm).
+#[derive(Clone, Debug)]
+pub(crate) struct NetTensors {
+    pub(crate) weights: Vec<Mat>,
+    pub(crate) biases: Vec<Vect>,
+    pub(crate) norms: Vec<Vect>,
+}
+
 /// A network's device and its parameters as dfdx tensors (built on first use).
 #[derive(Clone, Debug, Default)]
 pub struct DfdxParams {
     pub(crate) dev: Cpu,
-    pub(crate) tensors: std::sync::OnceLock<(Vec<Mat>, Vec<Vect>)>,
+    pub(crate) tensors: std::sync::OnceLock<NetTensors>,
 }
 
 impl DfdxParams {

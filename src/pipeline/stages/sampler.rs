@@ -30,6 +30,9 @@ pub struct Sampler {
     pub batch: usize,
     /// Fixed share of augmented rows per batch (`None`: uniform).
     pub fraction: Option<f64>,
+    /// Fill each batch's `next_action` (the learner's loss needs `a'`; the
+    /// store tracks it).
+    pub next_actions: bool,
     /// Draw a batch only when the learner asks for one (lock step, every
     /// batch); keep each batch's raw rows and ids (every batch).
     pub mode: Mode,
@@ -48,6 +51,7 @@ impl Stage for Sampler {
         };
         let mut buf = Transitions::default();
         let mut ids = Vec::new();
+        let mut next = Vec::new();
         loop {
             if self.mode.on_request() && ctl.recv(&self.want_rx)?.is_none() {
                 // the learner finished and hung up
@@ -58,8 +62,14 @@ impl Stage for Sampler {
                 let s = guard.as_ref().expect("store built before sampling");
                 let mut rng = self.rng.lock();
                 s.sample_into(self.batch, &mut rng, self.fraction, &mut buf, &mut ids);
+                if self.next_actions {
+                    s.next_actions_into(&ids, &mut next);
+                }
             }
             let mut b = Batch::from_transitions(&buf, &norm);
+            if self.next_actions {
+                b.next_action.clone_from(&next);
+            }
             if self.mode.every_batch() {
                 b.source = Some(Box::new((buf.clone(), ids.clone())));
             }

@@ -47,6 +47,8 @@ pub struct StoreStage {
     pub path: PathBuf,
     /// Augmented records kept (default: the number of originals).
     pub capacity: Option<usize>,
+    /// Track each record's next action (the learner needs `a'`).
+    pub next_actions: bool,
     pub run_dir: PathBuf,
     pub restore: Option<StoreRestore>,
     /// Acknowledge each augmenter message once inserted (lock step and
@@ -70,6 +72,9 @@ impl Stage for StoreStage {
         let cap = self.capacity.unwrap_or(originals.len());
         let (od, ad) = (originals.obs_dim, originals.act_dim);
         let mut s = ReplayStore::new(originals, cap);
+        if self.next_actions {
+            s.track_next_actions();
+        }
         if let Some(r) = &self.restore {
             let records = resume::read_tail(&self.run_dir, &r.parts, r.held, od, ad)?;
             s.restore_augmented(&records, r.inserted, r.evicted).map_err(|message| Error::Checkpoint { path: r.dir.clone(), message })?;
