@@ -1,8 +1,8 @@
-//! Every learner on pendulum-medium: TD3+BC, CQL, BCQ, BEAR and IQL.
+//! Every learner on pendulum-medium: TD3+BC, CQL, BCQ, BEAR, IQL and ReBRAC.
 //!
 //! `cargo bench --bench learners` runs `pipelines/pendulum-td3bc-none.toml`,
-//! `pendulum-cql.toml`, `pendulum-bcq.toml`, `pendulum-bear.toml` and
-//! `pendulum-iql.toml` for
+//! `pendulum-cql.toml`, `pendulum-bcq.toml`, `pendulum-bear.toml`,
+//! `pendulum-iql.toml` and `pendulum-rebrac.toml` for
 //! seeds 0..N (`UADA_BENCH_SEEDS`, default 1) and prints final and best
 //! normalised scores (mean ± std over seeds) against the target of 60, with
 //! updates/s and wall time. Curves (mean and ±std band over seeds) go to
@@ -12,7 +12,7 @@
 //! picks learners.
 //!
 //! With `UADA_REFERENCE_PYTHON=PY` (an interpreter with d3rlpy, pyarrow and
-//! gymnasium), TD3+BC, CQL and IQL are also trained by d3rlpy on the same file
+//! gymnasium), TD3+BC, CQL, IQL and ReBRAC are also trained by d3rlpy on the same file
 //! with the same steps, network widths, seeds and evaluation episodes
 //! (`benches/reference/d3rlpy_quality.py`, one torch thread as our learner
 //! has one: on 2 shared cores, torch's default of a thread per core made
@@ -45,6 +45,7 @@ fn main() {
         ("bcq", "BCQ", "pipelines/pendulum-bcq.toml"),
         ("bear", "BEAR", "pipelines/pendulum-bear.toml"),
         ("iql", "IQL", "pipelines/pendulum-iql.toml"),
+        ("rebrac", "ReBRAC", "pipelines/pendulum-rebrac.toml"),
     ];
     let mut rows: Vec<(String, Vec<RunSummary>)> = Vec::new();
     // (learner, library, final scores per seed) of the d3rlpy reference
@@ -72,15 +73,33 @@ fn main() {
             );
             runs.push(s);
         }
+        let resolved = runs.first().map(|r| r.learner_resolved.clone()).unwrap_or_default();
         rows.push((label.to_string(), runs));
-        if let (Some(py), true) = (std::env::var_os("UADA_REFERENCE_PYTHON"), matches!(key, "td3bc" | "cql" | "iql")) {
+        if let (Some(py), true) = (std::env::var_os("UADA_REFERENCE_PYTHON"), matches!(key, "td3bc" | "cql" | "iql" | "rebrac")) {
             let hidden = cfg.learner.resolved_shared().2;
+            // ReBRAC's βs as the run resolved them (the file's, else by dataset name)
+            let beta = |k: &str| {
+                resolved.iter().find(|r| r.key == k).map(|r| r.value).unwrap_or_else(|| {
+                    let p = cfg.learner.rebrac_params();
+                    if k == "actor_beta" {
+                        p.actor_beta
+                    } else {
+                        p.critic_beta
+                    }
+                })
+            };
+            let betas = if key == "rebrac" {
+                vec!["--actor-beta".to_string(), beta("actor_beta").to_string(), "--critic-beta".into(), beta("critic_beta").to_string()]
+            } else {
+                Vec::new()
+            };
             let out = std::process::Command::new(py)
                 .arg("benches/reference/d3rlpy_quality.py")
                 .arg(&cfg.dataset.path)
                 .args(["--algo", key, "--steps", &cfg.learner.steps.to_string(), "--episodes", &cfg.eval.episodes.to_string()])
                 .args(["--seeds", &(0..seeds).map(|s| s.to_string()).collect::<Vec<_>>().join(",")])
                 .args(["--hidden", &hidden.iter().map(|h| h.to_string()).collect::<Vec<_>>().join(",")])
+                .args(&betas)
                 .output()
                 .unwrap();
             let text = String::from_utf8_lossy(&out.stdout);

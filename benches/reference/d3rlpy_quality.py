@@ -1,4 +1,4 @@
-"""d3rlpy's TD3+BC or CQL trained on a uada Parquet dataset and scored the way
+"""d3rlpy's TD3+BC, CQL, IQL or ReBRAC trained on a uada Parquet dataset and scored the way
 uada's pipeline scores: the quality reference for our learners.
 
     python benches/reference/d3rlpy_quality.py DATASET.parquet --algo td3bc \
@@ -46,12 +46,14 @@ def load(path):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("dataset")
-    ap.add_argument("--algo", choices=["td3bc", "cql", "iql"], default="td3bc")
+    ap.add_argument("--algo", choices=["td3bc", "cql", "iql", "rebrac"], default="td3bc")
     ap.add_argument("--steps", type=int, default=20000)
     ap.add_argument("--seeds", default="0")
     ap.add_argument("--episodes", type=int, default=100)
     ap.add_argument("--threads", type=int, default=1, help="torch threads (default 1, as uada's learner; several threads of small networks on a shared machine wait on each other)")
-    ap.add_argument("--hidden", default=None, help="widths of every network, e.g. 64,64 (default: d3rlpy's for TD3+BC, CORL's 256-256-256 for CQL)")
+    ap.add_argument("--hidden", default=None, help="widths of every network, e.g. 64,64 (default: d3rlpy's for TD3+BC, CORL's 256-256-256 for CQL, ReBRAC's 256-256-256)")
+    ap.add_argument("--actor-beta", type=float, default=0.001, help="ReBRAC's beta1 (uada's default where its table has no entry)")
+    ap.add_argument("--critic-beta", type=float, default=0.01, help="ReBRAC's beta2")
     a = ap.parse_args()
     import torch
     torch.set_num_threads(a.threads)
@@ -71,12 +73,14 @@ def main():
     for seed in [int(s) for s in a.seeds.split(",")]:
         d3rlpy.seed(seed)
         common = dict(
-            batch_size=256,
+            batch_size=1024 if a.algo == "rebrac" else 256,
             observation_scaler=d3rlpy.preprocessing.StandardObservationScaler(),
             action_scaler=d3rlpy.preprocessing.MinMaxActionScaler(minimum=low, maximum=high),
         )
         hidden = [int(h) for h in a.hidden.split(",")] if a.hidden else ([256, 256] if a.algo in ("td3bc", "iql") else [256, 256, 256])
-        common.update(actor_encoder_factory=enc(hidden), critic_encoder_factory=enc(hidden))
+        # ReBRAC's critics: Linear -> ReLU -> LayerNorm per hidden layer, as uada's
+        critic_enc = enc(hidden, use_layer_norm=True) if a.algo == "rebrac" else enc(hidden)
+        common.update(actor_encoder_factory=enc(hidden), critic_encoder_factory=critic_enc)
         if a.algo == "td3bc":
             cfg = d3rlpy.algos.TD3PlusBCConfig(actor_learning_rate=3e-4, critic_learning_rate=3e-4, alpha=2.5, **common)
         elif a.algo == "iql":
@@ -91,6 +95,12 @@ def main():
                 value_encoder_factory=enc(hidden),
                 actor_optim_factory=opt.AdamFactory(lr_scheduler_factory=cosine),
                 reward_scaler=d3rlpy.preprocessing.ReturnBasedRewardScaler(multiplier=1000.0), **common)
+        elif a.algo == "rebrac":
+            # uada's ReBRAC settings (the reference code's): Adam 1e-3, batch 1024,
+            # policy noise 0.2 clipped at 0.5, actor delay 2, tau 0.005, gamma 0.99.
+            cfg = d3rlpy.algos.ReBRACConfig(
+                actor_learning_rate=1e-3, critic_learning_rate=1e-3, gamma=0.99, tau=0.005, target_smoothing_sigma=0.2,
+                target_smoothing_clip=0.5, update_actor_interval=2, actor_beta=a.actor_beta, critic_beta=a.critic_beta, **common)
         else:
             cfg = d3rlpy.algos.CQLConfig(
                 actor_learning_rate=1e-4, critic_learning_rate=3e-4, conservative_weight=10.0, n_action_samples=10, **common)

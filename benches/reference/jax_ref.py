@@ -25,6 +25,11 @@ the others:
 - `iql`: one IQL update (CORL's settings, 256-256 networks, value network
   and critics with dropout 0.1 as uada's bench learner): the critics
   separate or a `vmap` ensemble; threefry or `rbg` keys.
+- `rebrac`: one ReBRAC update (batch 1024, 3x256 networks, critics
+  Dense -> ReLU -> LayerNorm -> dropout 0.1 per hidden layer as uada's, BC
+  penalties in the actor's loss and the critic's target, actor delay 2):
+  `lax.cond` or two jits by parity; separate critics or a `vmap` ensemble;
+  threefry or `rbg` keys.
 
 Each figure is the best of several timed blocks (the statistic uada's rows
 use), variants interleaved block by block, every call waited on with
@@ -35,7 +40,7 @@ timing. Threads: XLA's CPU client uses every core it is given; run under
 Prints one JSON object: {"jax": version, "threads": n, PART: {"best": rate,
 "variant": name, "unit": ..., "variants": {name: rate or "failed: why"}}}
 plus flat keys `uada_t100_transitions_per_s`, `uada_t10_transitions_per_s`,
-`td3bc_updates_per_s`, `iql_updates_per_s`. Arguments name the parts (default: all; `uada:10` or
+`td3bc_updates_per_s`, `iql_updates_per_s`, `rebrac_updates_per_s`. Arguments name the parts (default: all; `uada:10` or
 `uada:100` for one T). Exits 3 when jax or optax is not installed.
 """
 import json
@@ -412,12 +417,106 @@ def iql_part(out):
     out["iql_updates_per_s"] = out["iql"]["best"]
 
 
-PARTS = {"uada": uada_part, "td3bc": td3bc_part, "iql": iql_part}
+# ---------------------------------------------------------------- ReBRAC
+
+def rebrac_part(out):
+    rb, beta1, beta2 = 1024, 0.001, 0.01
+    k = jax.random.split(jax.random.key(7), 5)
+    s, s2 = jax.random.normal(k[0], (rb, OD)), jax.random.normal(k[1], (rb, OD))
+    a, a2_data = jax.random.uniform(k[2], (rb, AD), minval=-1, maxval=1), jax.random.uniform(k[3], (rb, AD), minval=-1, maxval=1)
+    r, nd = jax.random.normal(k[4], (rb,)), jnp.ones((rb,))
+    opt = optax.adam(1e-3)
+    h = [256, 256, 256]
+
+    def critic_init(key):
+        return {"dense": mlp_init(key, [OD + AD, *h, 1]), "ln": [(jnp.ones((w,)), jnp.zeros((w,))) for w in h]}
+
+    def critic(p, x, key=None):
+        last = len(p["dense"]) - 1
+        for i, (w, b) in enumerate(p["dense"]):
+            x = x @ w + b
+            if i < last:
+                x = jax.nn.relu(x)
+                g, bb = p["ln"][i]
+                mu = x.mean(-1, keepdims=True)
+                x = (x - mu) * lax.rsqrt(((x - mu) ** 2).mean(-1, keepdims=True) + 1e-6) * g + bb
+                if key is not None:
+                    x = dropout(jax.random.fold_in(key, i), x, True)
+        return x[:, 0]
+
+    def init(ensemble):
+        ks = jax.random.split(jax.random.key(0), 3)
+        pi = mlp_init(ks[0], [OD, *h, AD])
+        qs = [critic_init(kk) for kk in ks[1:]]
+        q = jax.tree.map(lambda *x: jnp.stack(x), *qs) if ensemble else tuple(qs)
+        st = {"pi": pi, "pit": jax.tree.map(jnp.copy, pi), "q": q, "qt": jax.tree.map(jnp.copy, q)}
+        st.update(qopt=opt.init(st["q"]), popt=opt.init(st["pi"]))
+        return st
+
+    def critics(q, x, key, ensemble):
+        if ensemble:
+            if key is None:
+                return jax.vmap(lambda p: critic(p, x))(q)
+            return jax.vmap(lambda p, kk: critic(p, x, kk))(q, jax.random.split(key, 2))
+        if key is None:
+            return jnp.stack([critic(p, x) for p in q])
+        k1, k2 = jax.random.split(key)
+        return jnp.stack([critic(q[0], x, k1), critic(q[1], x, k2)])
+
+    def critic_step(st, key, ensemble):
+        kn, kd = jax.random.split(key)
+        noise = jnp.clip(jax.random.normal(kn, a.shape) * 0.2, -0.5, 0.5)
+        a2 = jnp.clip(actor(st["pit"], s2) + noise, -1.0, 1.0)
+        tq = critics(st["qt"], jnp.concatenate([s2, a2], 1), None, ensemble).min(0) - beta2 * ((a2 - a2_data) ** 2).sum(1)
+        y = lax.stop_gradient(r + GAMMA * nd * tq)
+        x = jnp.concatenate([s, a], 1)
+        g = jax.grad(lambda q: ((critics(q, x, kd, ensemble) - y[None]) ** 2).mean(1).sum())(st["q"])
+        upd, qopt = opt.update(g, st["qopt"], st["q"])
+        return {**st, "q": optax.apply_updates(st["q"], upd), "qopt": qopt}
+
+    def actor_step(st, ensemble):
+        def loss(pi):
+            p = actor(pi, s)
+            q = critics(st["q"], jnp.concatenate([s, p], 1), None, ensemble).min(0)
+            lmbda = 1.0 / lax.stop_gradient(jnp.abs(q).mean())
+            return (beta1 * ((p - a) ** 2).sum(1) - lmbda * q).mean()
+        g = jax.grad(loss)(st["pi"])
+        upd, popt = opt.update(g, st["popt"], st["pi"])
+        pi = optax.apply_updates(st["pi"], upd)
+        soft = lambda t, o: optax.incremental_update(o, t, TAU)
+        return {**st, "pi": pi, "popt": popt, "pit": soft(st["pit"], pi), "qt": soft(st["qt"], st["q"])}
+
+    variants = {}
+    for ensemble, impl, how in [(False, "threefry2x32", "cond"), (False, "threefry2x32", "parity"), (True, "threefry2x32", "cond"),
+                                (True, "threefry2x32", "parity"), (True, "rbg", "parity")]:
+        tag = ("vmap ensemble critics" if ensemble else "two critics") + (", threefry" if impl == "threefry2x32" else ", rbg (Philox)")
+        base, state = make_key(impl, 4), {"st": init(ensemble)}
+        if how == "cond":
+            f = jax.jit(lambda st, key, it, e=ensemble: lax.cond(it % 2 == 0, lambda x: actor_step(x, e), lambda x: x, critic_step(st, key, e)),
+                        donate_argnums=0)
+
+            def step(i, f=f, state=state, base=base):
+                state["st"] = f(state["st"], jax.random.fold_in(base, i), i)
+                return state["st"]["q"]
+            variants[f"one jit, lax.cond, {tag}"] = step
+        else:
+            both = jax.jit(lambda st, key, e=ensemble: actor_step(critic_step(st, key, e), e), donate_argnums=0)
+            only = jax.jit(lambda st, key, e=ensemble: critic_step(st, key, e), donate_argnums=0)
+
+            def step(i, both=both, only=only, state=state, base=base):
+                state["st"] = (both if i % 2 == 0 else only)(state["st"], jax.random.fold_in(base, i))
+                return state["st"]["q"]
+            variants[f"two jits by parity, {tag}"] = step
+    out["rebrac"] = summary(best_rates(variants, 10, 2, 1.0), "updates/s")
+    out["rebrac_updates_per_s"] = out["rebrac"]["best"]
+
+
+PARTS = {"uada": uada_part, "td3bc": td3bc_part, "iql": iql_part, "rebrac": rebrac_part}
 
 
 def main():
     out = {"jax": jax.__version__, "threads": THREADS}
-    parts = sys.argv[1:] or ["uada", "td3bc", "iql"]
+    parts = sys.argv[1:] or ["uada", "td3bc", "iql", "rebrac"]
     for p in parts:
         name, _, arg = p.partition(":")
         if name not in PARTS or (arg and (name != "uada" or arg not in ("10", "100"))):

@@ -22,8 +22,12 @@ every reasonable way we know, and reports the fastest way with the others:
   samples, Lagrange multiplier, past warm-up): the plain way and with
   `fused` Adam and `_foreach` Polyak (`inference_mode` cannot make their
   targets: a loss saves them for its backward pass).
-- `d3rlpy`: d3rlpy's own `TD3PlusBC` and `CQL` `update` on the same batch
-  shapes and network sizes, when d3rlpy is installed.
+- `rebrac`: one ReBRAC update (batch 1024, 3x256 networks, critics
+  Linear -> ReLU -> LayerNorm -> dropout 0.1 per hidden layer as uada's, the
+  BC penalty in the actor's loss and in the critic's target, actor delay 2).
+  Variants as for `td3bc`.
+- `d3rlpy`: d3rlpy's own `TD3PlusBC`, `CQL` and `ReBRAC` `update` on the same
+  batch shapes and network sizes, when d3rlpy is installed.
 
 Each figure is the best of several timed blocks (the same statistic as
 uada's rows: on a shared machine the least disturbed block is the closest to
@@ -34,8 +38,8 @@ Prints one JSON object: {"torch": version, "threads": n, PART: {"best": rate,
 "variant": name, "unit": ..., "variants": {name: rate or "failed: why"}}}
 plus flat keys `uada_t100_transitions_per_s`, `uada_t10_transitions_per_s`,
 `td3bc_updates_per_s`, `cql_updates_per_s`, `bcq_updates_per_s`,
-`bear_updates_per_s`, `d3rlpy_td3bc_updates_per_s`,
-`d3rlpy_cql_updates_per_s`. Arguments name the parts to run (default: all
+`bear_updates_per_s`, `rebrac_updates_per_s`, `d3rlpy_td3bc_updates_per_s`,
+`d3rlpy_cql_updates_per_s`, `d3rlpy_rebrac_updates_per_s`. Arguments name the parts to run (default: all
 but `d3rlpy`; `uada:10` or `uada:100` for one T); `uada bench` runs each part right before and after its own
 figure, so both see the machine in the same state. `UADA_TORCH_COMPILE=0`
 skips the `torch.compile` variants. Exits 3 when torch is not installed.
@@ -62,10 +66,12 @@ OD, AD, B = 17, 6, 256
 GAMMA, TAU = 0.99, 0.005
 
 
-def mlp(inp, hidden, out, p=0.0):
+def mlp(inp, hidden, out, p=0.0, layer_norm=False):
     layers, w = [], inp
     for h in hidden:
         layers += [nn.Linear(w, h), nn.ReLU()]
+        if layer_norm:
+            layers.append(nn.LayerNorm(h, eps=1e-6))
         if p > 0:
             layers.append(nn.Dropout(p))
         w = h
@@ -288,6 +294,64 @@ def td3bc_part(out):
     # blocks of 2 updates: the policy and targets move every second one
     out["td3bc"] = summary(best_rates(variants, 40, 2, 1.0), "updates/s")
     out["td3bc_updates_per_s"] = out["td3bc"]["best"]
+
+
+# ---------------------------------------------------------------- ReBRAC
+
+RB, BETA1, BETA2 = 1024, 0.001, 0.01
+
+
+def rebrac_part(out):
+    torch.manual_seed(0)
+    g = torch.Generator().manual_seed(1)
+    s, a = torch.randn(RB, OD, generator=g), torch.rand(RB, AD, generator=g) * 2 - 1
+    r, s2 = torch.randn(RB, 1, generator=g), torch.randn(RB, OD, generator=g)
+    a2_data, nd = torch.rand(RB, AD, generator=g) * 2 - 1, torch.ones(RB, 1)
+    h = [256, 256, 256]
+
+    def make(opt_how, polyak, compiled=False):
+        pi = nn.Sequential(mlp(OD, h, AD), nn.Tanh())
+        pit = copy.deepcopy(pi)
+        q1, q2 = mlp(OD + AD, h, 1, 0.1, True), mlp(OD + AD, h, 1, 0.1, True)
+        q1t, q2t = copy.deepcopy(q1), copy.deepcopy(q2)
+        pairs = [(q1, q1t), (q2, q2t), (pi, pit)]
+        qopt = adam(list(q1.parameters()) + list(q2.parameters()), 1e-3, opt_how)
+        popt = adam(pi.parameters(), 1e-3, opt_how)
+        f = (lambda m: torch.compile(m)) if compiled else (lambda m: m)
+        f_pi, f_pit, f_q1, f_q2, f_q1t, f_q2t = (f(m) for m in (pi, pit, q1, q2, q1t, q2t))
+
+        def step(it):
+            with torch.no_grad():
+                noise = (torch.randn_like(a) * 0.2).clamp(-0.5, 0.5)
+                a2 = (f_pit(s2) + noise).clamp(-1, 1)
+                x2 = torch.cat([s2, a2], 1)
+                q1t.eval(); q2t.eval()
+                tq = torch.minimum(f_q1t(x2), f_q2t(x2)) - BETA2 * ((a2 - a2_data) ** 2).sum(1, keepdim=True)
+                y = r + GAMMA * nd * tq
+            x = torch.cat([s, a], 1)
+            q1.train(); q2.train()
+            loss = F.mse_loss(f_q1(x), y) + F.mse_loss(f_q2(x), y)
+            qopt.zero_grad(set_to_none=True); loss.backward(); qopt.step()
+            if it % 2 == 0:
+                p = f_pi(s)
+                xp = torch.cat([s, p], 1)
+                q1.eval(); q2.eval()
+                q = torch.minimum(f_q1(xp), f_q2(xp))
+                lmbda = 1.0 / q.abs().mean().detach()
+                ploss = (BETA1 * ((p - a) ** 2).sum(1, keepdim=True) - lmbda * q).mean()
+                popt.zero_grad(set_to_none=True); ploss.backward(); popt.step()
+                polyak(pairs)
+        return step
+
+    variants = {
+        "Adam loop, Polyak loop": make("loop", polyak_loop),
+        "foreach Adam, _foreach Polyak": make("foreach", polyak_foreach),
+        "fused Adam, _foreach Polyak": make("fused", polyak_foreach),
+    }
+    if COMPILE:
+        variants["torch.compile networks, fused Adam, _foreach Polyak"] = make("fused", polyak_foreach, compiled=True)
+    out["rebrac"] = summary(best_rates(variants, 10, 2, 1.0), "updates/s")
+    out["rebrac_updates_per_s"] = out["rebrac"]["best"]
 
 
 # ---------------------------------------------------------------- CQL, BCQ, BEAR
@@ -518,6 +582,16 @@ def d3rlpy_part(out):
         intervals=np.ones((B, 1), f32),
         transitions=[],
     )
+    mb_rebrac = d3rlpy.dataset.TransitionMiniBatch(
+        observations=rng.standard_normal((RB, OD)).astype(f32),
+        actions=rng.uniform(-1, 1, (RB, AD)).astype(f32),
+        rewards=rng.standard_normal((RB, 1)).astype(f32),
+        next_observations=rng.standard_normal((RB, OD)).astype(f32),
+        next_actions=rng.uniform(-1, 1, (RB, AD)).astype(f32),
+        terminals=np.zeros((RB, 1), f32),
+        intervals=np.ones((RB, 1), f32),
+        transitions=[],
+    )
     enc = d3rlpy.models.VectorEncoderFactory
     algos = {
         "td3bc": d3rlpy.algos.TD3PlusBCConfig(
@@ -531,21 +605,28 @@ def d3rlpy_part(out):
             actor_encoder_factory=enc([256, 256, 256]),
             critic_encoder_factory=enc([256, 256, 256], dropout_rate=0.1),
         ),
+        "rebrac": d3rlpy.algos.ReBRACConfig(
+            batch_size=RB,
+            actor_encoder_factory=enc([256, 256, 256]),
+            critic_encoder_factory=enc([256, 256, 256], use_layer_norm=True, dropout_rate=0.1),
+        ),
     }
     for name, cfg in algos.items():
         algo = cfg.create(device="cpu:0")
         algo.create_impl((OD,), AD)
-        rates = best_rates({"d3rlpy update": lambda _i, algo=algo: algo.update(mb)}, 40 if name == "td3bc" else 6, 2, 1.0)
+        batch_of = mb_rebrac if name == "rebrac" else mb
+        blocks = {"td3bc": 40, "cql": 6, "rebrac": 10}[name]
+        rates = best_rates({"d3rlpy update": lambda _i, algo=algo, batch_of=batch_of: algo.update(batch_of)}, blocks, 2, 1.0)
         out[f"d3rlpy_{name}"] = summary(rates, "updates/s")
         out[f"d3rlpy_{name}_updates_per_s"] = out[f"d3rlpy_{name}"]["best"]
 
 
-PARTS = {"uada": uada_part, "td3bc": td3bc_part, "cql": cql_part, "bcq": bcq_part, "bear": bear_part, "d3rlpy": d3rlpy_part}
+PARTS = {"uada": uada_part, "td3bc": td3bc_part, "cql": cql_part, "bcq": bcq_part, "bear": bear_part, "rebrac": rebrac_part, "d3rlpy": d3rlpy_part}
 
 
 def main():
     out = {"torch": torch.__version__, "threads": THREADS}
-    parts = sys.argv[1:] or ["uada", "td3bc", "cql", "bcq", "bear"]
+    parts = sys.argv[1:] or ["uada", "td3bc", "cql", "bcq", "bear", "rebrac"]
     for p in parts:
         name, _, arg = p.partition(":")
         if name not in PARTS or (arg and (name != "uada" or arg not in ("10", "100"))):

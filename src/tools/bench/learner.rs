@@ -23,9 +23,20 @@ pub(super) fn learner_rows(
             Batch::from_transitions(&s, norm)
         })
         .collect();
+    // ReBRAC's batches: 1024 rows, with the dataset's next actions.
+    let mut with_next = store.clone();
+    with_next.track_next_actions();
+    let big: Vec<Batch> = (0..4)
+        .map(|k| {
+            let (s, ids) = with_next.sample(1024, &mut MaskRng::new(100 + k), None);
+            let mut b = Batch::from_transitions(&s, norm);
+            with_next.next_actions_into(&ids, &mut b.next_action);
+            b
+        })
+        .collect();
     td3bc_rows(p, quick, &batches, limits, &mut peers, rows);
-    other_rows(p, quick, &batches, &mut peers, rows);
-    d3rlpy_rows(p, quick, &batches, &mut peers);
+    other_rows(p, quick, &batches, &big, &mut peers, rows);
+    d3rlpy_rows(p, quick, &batches, &big, &mut peers);
     beside_rows(p.cpus, peers.done, rows);
 }
 
@@ -88,16 +99,18 @@ fn td3bc_rows(p: &Pools, quick: bool, batches: &[Batch], limits: Limits, peers: 
 /// The other learners with their papers' network sizes, on one thread as
 /// the pipeline runs them and on all threads beside PyTorch. BEAR is timed
 /// past its warm-up (its actor loss then includes Q), as the reference is.
-fn other_rows(p: &Pools, quick: bool, batches: &[Batch], peers: &mut Peers<'_>, rows: &mut Vec<BenchRow>) {
+fn other_rows(p: &Pools, quick: bool, small: &[Batch], big: &[Batch], peers: &mut Peers<'_>, rows: &mut Vec<BenchRow>) {
     let cpus = p.cpus;
     let (all_fast, one_fast) = (&p.all_fast, &p.one_fast);
-    for algo in ["cql", "bcq", "bear", "iql"] {
+    for algo in ["cql", "bcq", "bear", "iql", "rebrac"] {
+        let batches = if algo == "rebrac" { big } else { small };
         let text = if algo == "bear" { format!("algo = \"{algo}\"\nwarmup_steps = 0") } else { format!("algo = \"{algo}\"") };
         let lc: crate::learner::Config = toml::from_str(&text).expect("defaults");
         let (_, _, hidden) = lc.resolved_shared();
         let what = match algo {
             "cql" => "critics see 31 rows per transition (10 random, 10 π(s), 10 π(s') actions)".to_string(),
             "iql" => "value, twin critics and Gaussian actor, every update".to_string(),
+            "rebrac" => "LayerNorm critics with dropout 0.1, BC penalties in actor and target".to_string(),
             _ => format!("VAE {:?}, 10 sampled actions per state", lc.vae_hidden),
         };
         for pool in [one_fast, all_fast] {
@@ -127,8 +140,8 @@ fn other_rows(p: &Pools, quick: bool, batches: &[Batch], peers: &mut Peers<'_>, 
                     stage: &stage,
                     unit: "updates/s",
                     target: Some(1.5),
-                    // jax_ref.py has IQL; torch_ref.py has CQL, BCQ and BEAR.
-                    jax: algo == "iql",
+                    // jax_ref.py has IQL and ReBRAC; torch_ref.py all but IQL.
+                    jax: matches!(algo, "iql" | "rebrac"),
                     best_target: Some(1.3),
                 };
                 peers.beside(c, || 1.0 / measure())
@@ -136,7 +149,7 @@ fn other_rows(p: &Pools, quick: bool, batches: &[Batch], peers: &mut Peers<'_>, 
                 1.0 / measure()
             };
             let threads = if all { format!(", {cpus} threads") } else { String::new() };
-            let mut r = row(format!("{algo} update{threads} (batch 256, {hidden:?})"), rate, "updates/s");
+            let mut r = row(format!("{algo} update{threads} (batch {}, {hidden:?})", lc.batch()), rate, "updates/s");
             r.note = what.clone();
             rows.push(r);
         }
@@ -145,18 +158,19 @@ fn other_rows(p: &Pools, quick: bool, batches: &[Batch], peers: &mut Peers<'_>, 
 
 /// d3rlpy, what users pick instead: its own updates beside our all-thread
 /// rows (measured again, right between its two runs).
-fn d3rlpy_rows(p: &Pools, quick: bool, batches: &[Batch], peers: &mut Peers<'_>) {
+fn d3rlpy_rows(p: &Pools, quick: bool, small: &[Batch], big: &[Batch], peers: &mut Peers<'_>) {
     let all_fast = &p.all_fast;
-    for (algo, target) in [("td3bc", Some(5.0)), ("cql", None)] {
+    for (algo, target) in [("td3bc", Some(5.0)), ("cql", None), ("rebrac", None)] {
+        let batches = if algo == "rebrac" { big } else { small };
         let lc: crate::learner::Config = toml::from_str(&format!("algo = \"{algo}\"")).expect("defaults");
         let mut agent = crate::learner::Agent::new(&lc, 17, 6, 1.0, 0);
         all_fast.install(|| agent.update(&batches[0]));
         let pairs = if quick {
             2
-        } else if algo == "cql" {
-            6
-        } else {
+        } else if algo == "td3bc" {
             100
+        } else {
+            6
         };
         let mut k = 0;
         let key = format!("d3rlpy_{algo}");
