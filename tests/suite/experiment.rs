@@ -449,3 +449,54 @@ fn extra_grids_share_the_tables_and_the_comparison() {
         assert!(e.contains(want), "{e}");
     }
 }
+
+/// The columns of results.csv that do not depend on timing, row by row.
+fn scores(out: &Path) -> Vec<String> {
+    let csv = std::fs::read_to_string(out.join("results.csv")).unwrap();
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let keep: Vec<usize> = header.iter().enumerate().filter(|(_, h)| !matches!(**h, "wall_s" | "updates_per_s")).map(|(i, _)| i).collect();
+    lines.map(|l| keep.iter().map(|&i| l.split(',').nth(i).unwrap_or("")).collect::<Vec<_>>().join(",")).collect()
+}
+
+/// A Slurm array's way: `--list` numbers the cells, `--cell I` runs one
+/// (a finished cell is left alone), `--max-cells 0` writes the tables; the
+/// folder then holds what a local run of the whole grid writes.
+#[test]
+fn cells_run_one_by_one_equal_the_local_grid() {
+    let dir = temp_dir("exp_cells");
+    let data = write_small(&dir, "small.parquet", 1500, 500);
+    let spec = write_spec(&dir, &data, r#"["td3bc"]"#, r#"["none"]"#, "[0, 1, 2]");
+    let local = dir.join("local");
+    let exp = Experiment::load(&spec, Some(&local), None).unwrap();
+    experiment::run(&exp, None).unwrap();
+    let uada = |args: &[&str]| {
+        let out = Command::new(env!("CARGO_BIN_EXE_uada")).arg("experiment").arg(&spec).args(args).output().unwrap();
+        assert!(out.status.success(), "{args:?}: {}", String::from_utf8_lossy(&out.stderr));
+        String::from_utf8(out.stdout).unwrap()
+    };
+    let sliced = dir.join("sliced");
+    let s = sliced.to_str().unwrap();
+    let list = uada(&["--out", s, "--list"]);
+    let rows: Vec<Vec<&str>> = list.lines().map(|l| l.split('\t').collect()).collect();
+    assert_eq!(rows.len(), 3, "{list}");
+    for (i, r) in rows.iter().enumerate() {
+        assert_eq!((r[0], r[2]), (i.to_string().as_str(), "to run"), "{list}");
+        assert_eq!(r[1], exp.cells[i].id);
+    }
+    // in an order a scheduler might pick, one twice
+    for i in ["2", "0", "2", "1"] {
+        uada(&["--out", s, "--cell", i]);
+    }
+    let summary = std::fs::metadata(sliced.join("cells").join(&exp.cells[2].id).join("summary.json")).unwrap().modified().unwrap();
+    uada(&["--out", s, "--cell", "2"]);
+    let again = std::fs::metadata(sliced.join("cells").join(&exp.cells[2].id).join("summary.json")).unwrap().modified().unwrap();
+    assert_eq!(summary, again, "a finished cell is not rerun");
+    assert!(uada(&["--out", s, "--list"]).lines().all(|l| l.ends_with("\tfinished")));
+    std::fs::remove_file(sliced.join("results.csv")).unwrap();
+    uada(&["--out", s, "--max-cells", "0"]);
+    assert_eq!(scores(&sliced), scores(&local));
+    let out = Command::new(env!("CARGO_BIN_EXE_uada")).arg("experiment").arg(&spec).args(["--out", s, "--cell", "3"]).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("--cell 3") && err.contains("0 to 2"), "{err}");
+}

@@ -39,6 +39,13 @@
 //!
 //! A swept cell's id ends in `__<last key part>=<value>` per swept key.
 //!
+//! Beyond one machine: `uada experiment SPEC --list` numbers the cells (in
+//! the order the grid expands, which a spec fixes), `--cell I` runs the
+//! I-th alone (a finished one is left as it is) and rewrites the tables
+//! from every finished cell, and `--max-cells 0` only rewrites the tables,
+//! so a Slurm array (`#SBATCH --array=0-N`, one cell per task) runs a grid
+//! into the same folder the local runner fills.
+//!
 //! Outputs in `OUT/`: `results.csv` (one row per run, a column per swept
 //! key), `results.md` (mean ± std over seeds per dataset and
 //! learner+augmenter+swept values, best per dataset in bold, for the final and
@@ -83,6 +90,6 @@ mod tables;
 
 pub use grid::{Cell, Experiment, ExperimentReport, ResultRow};
 pub use plots::{hist_samples, uada_samples};
-pub use runner::{finished, run};
+pub use runner::{finished, run, run_cells};
 pub use spec::{column_label, ExperimentSpec, ExtraGrid, Published, AUGMENTER_NAMES};
 pub use tables::{augmentation_table, comparison_table, markdown_table, published_table, variant_label};

@@ -30,6 +30,24 @@ pub fn finished(cell: &Cell) -> Option<RunSummary> {
 /// while it runs. `max_cells` stops after that many cells have run in this
 /// invocation (the rest stay for a later resume).
 pub fn run(exp: &Experiment, max_cells: Option<usize>) -> Result<ExperimentReport> {
+    run_cells(exp, None, max_cells)
+}
+
+/// [`run`] of the cells at `only` (indices into `exp.cells`, as `uada
+/// experiment --list` numbers them) where given: a Slurm array task runs
+/// its own cell this way. The tables and plots are written from every
+/// finished cell of the grid either way, so the last task to finish (or a
+/// later `--max-cells 0`) leaves them whole. An index past the grid is an
+/// error naming the grid's size.
+pub fn run_cells(exp: &Experiment, only: Option<&[usize]>, max_cells: Option<usize>) -> Result<ExperimentReport> {
+    if let Some(bad) = only.and_then(|o| o.iter().find(|&&i| i >= exp.cells.len())) {
+        return Err(Error::config(format!(
+            "--cell {bad}: the grid of {} has {} cells, numbered 0 to {} (`uada experiment SPEC --list` prints them)",
+            exp.name,
+            exp.cells.len(),
+            exp.cells.len().saturating_sub(1)
+        )));
+    }
     let started = Instant::now();
     std::fs::create_dir_all(exp.out.join("cells")).map_err(|e| Error::io(&exp.out, e))?;
     let mut rows: Vec<Option<ResultRow>> = vec![None; exp.cells.len()];
@@ -37,10 +55,11 @@ pub fn run(exp: &Experiment, max_cells: Option<usize>) -> Result<ExperimentRepor
     for (i, c) in exp.cells.iter().enumerate() {
         match finished(c) {
             Some(summary) => rows[i] = Some(ResultRow { cell: c.clone(), summary, ran_now: false }),
-            None => todo.push(i),
+            None if only.is_none_or(|o| o.contains(&i)) => todo.push(i),
+            None => {}
         }
     }
-    let skipped = exp.cells.len() - todo.len();
+    let skipped = rows.iter().flatten().count();
     if skipped > 0 {
         eprintln!("{}: {skipped} of {} cells finished earlier; not rerun", exp.name, exp.cells.len());
     }
@@ -102,6 +121,12 @@ pub fn run(exp: &Experiment, max_cells: Option<usize>) -> Result<ExperimentRepor
                             t0.elapsed().as_secs_f64(),
                             summary.updates_per_s
                         );
+                        // The row is the summary as read back from the cell's
+                        // summary.json, as a resumed grid, a Slurm task or a Ray
+                        // worker's cell gives it: JSON's decimal floats round-trip
+                        // to within an ulp, and every way of running then tables
+                        // the same bits.
+                        let summary = finished(cell).unwrap_or(summary);
                         let mut rows = rows.lock().unwrap_or_else(|p| p.into_inner());
                         rows[todo[k]] = Some(ResultRow { cell: cell.clone(), summary, ran_now: true });
                         let so_far: Vec<ResultRow> = rows.iter().flatten().cloned().collect();
