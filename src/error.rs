@@ -10,11 +10,12 @@ use std::path::PathBuf;
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
     /// An I/O failure on a named file.
-    #[error("{path}: {source}")]
+    #[error("{path}: {error}")]
     Io {
         path: PathBuf,
-        #[source]
-        source: std::io::Error,
+        // in the message, and so not also a `source()`: a printed chain
+        // (`{:#}`) would repeat it
+        error: std::io::Error,
     },
     /// A Parquet file that cannot be decoded (truncated, corrupt, not Parquet).
     #[error("{path}: not a readable Parquet file: {message}")]
@@ -41,11 +42,11 @@ pub enum Error {
     #[error("{path}: checkpoint: {message}")]
     Checkpoint { path: PathBuf, message: String },
     /// A pipeline stage failed; the stage name is kept for the report.
-    #[error("stage `{stage}` failed: {source}")]
+    #[error("stage `{stage}` failed: {cause}")]
     Stage {
         stage: String,
-        #[source]
-        source: Box<Error>,
+        // in the message, not also a `source()` (see `Io`)
+        cause: Box<Error>,
     },
     /// Anything else, with a message.
     #[error("{0}")]
@@ -58,7 +59,7 @@ pub type Result<T, E = Error> = std::result::Result<T, E>;
 impl Error {
     /// Wraps an `std::io::Error` with the path it concerns.
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
-        Error::Io { path: path.into(), source }
+        Error::Io { path: path.into(), error: source }
     }
 
     /// A single configuration problem.

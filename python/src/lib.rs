@@ -21,6 +21,8 @@ use uada::data::io::{decode_batch, to_record_batch_reusing, TransitionReader};
 use uada::data::schema::{self, transition_schema};
 use uada::tools::offline::{OfflineAugmenter, OfflineOptions};
 
+mod experiment;
+
 pyo3::create_exception!(
     _uada,
     UadaError,
@@ -245,6 +247,11 @@ fn _uada(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(inspect, m)?)?;
     m.add_function(wrap_pyfunction!(run, m)?)?;
     m.add_function(wrap_pyfunction!(kernel, m)?)?;
+    m.add_function(wrap_pyfunction!(experiment::experiment_cells, m)?)?;
+    m.add_function(wrap_pyfunction!(experiment::run_cell, m)?)?;
+    m.add_function(wrap_pyfunction!(experiment::experiment_tables, m)?)?;
+    m.add_function(wrap_pyfunction!(experiment::request_stop, m)?)?;
+    m.add_function(wrap_pyfunction!(experiment::clear_stop, m)?)?;
     m.add_class::<Augmenter>()?;
     m.add("KEY_BLOCK_ROWS", uada::augment::KEY_BLOCK_ROWS)?;
     Ok(())

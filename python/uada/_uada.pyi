@@ -58,3 +58,18 @@ class Augmenter:
         Row ids come from a ``row_id`` column when the batch has one, else
         ``first_row, first_row + 1, ...``; they become the records' ``parent``.
         """
+
+def experiment_cells(spec: _Path, out: Optional[_Path] = None) -> Dict[str, Any]:
+    """An experiment's expanded grid: name, out, jobs, cpus_per_cell and the cells (index, id, dir, toml, dataset, finished)."""
+
+def run_cell(toml: str, out: _Path, dataset: Optional[_Path] = None, threads: int = 2, deterministic: bool = False) -> Dict[str, Any]:
+    """Runs one cell's pipeline into ``out`` (resuming a checkpoint there); returns its summary."""
+
+def experiment_tables(spec: _Path, out: Optional[_Path] = None) -> str:
+    """Writes results.csv, results.md and the plots from the finished cells; returns the folder."""
+
+def request_stop() -> None:
+    """Stops the pipelines running in this process at their next step, with a checkpoint."""
+
+def clear_stop() -> None:
+    """Clears request_stop()."""

@@ -21,6 +21,9 @@ the augmented dataset holds exactly the records ``uada augment`` writes for
 the concatenated file with the same seed, whatever the blocks, batches,
 actors or nodes: only their order differs.
 
+Grids: :func:`run_experiment` runs ``uada experiment``'s cells as Ray tasks
+(see :mod:`uada.ray_grid`).
+
 Ray is an optional dependency (``pip install "uada[ray]"``); importing this
 module without it raises ImportError with that advice.
 """
@@ -148,3 +151,6 @@ def augment_dataset(
         concurrency=concurrency,
         num_cpus=threads,
     )
+
+
+from .ray_grid import run_experiment  # noqa: E402  (needs ray, imported above)

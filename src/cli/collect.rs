@@ -29,6 +29,12 @@ pub struct CollectArgs {
     /// Dataset name stored in the metadata (e.g. hopper-medium-v2).
     #[arg(long)]
     pub name: Option<String>,
+    /// With `replay:PATH`: thin the buffer's first this many rows to
+    /// --transitions rows by keeping whole episodes evenly spread over them
+    /// (medium-replay when the buffer up to the medium point is too big for
+    /// one file), instead of taking the first --transitions rows.
+    #[arg(long)]
+    pub replay_upto: Option<usize>,
     /// Python interpreter for a Gymnasium environment (default
     /// `$UADA_PYTHON`, else `python3`).
     #[arg(long)]
@@ -50,7 +56,7 @@ fn scripted(name: &str) -> Option<Behavior> {
 
 impl CollectArgs {
     pub fn run(self) -> anyhow::Result<()> {
-        let CollectArgs { env, policy, transitions, seed, noise, name, python, output, compression } = self;
+        let CollectArgs { env, policy, transitions, seed, noise, name, replay_upto, python, output, compression } = self;
         let (data, mut meta) = match policy.as_slice() {
             [one] if behavior(one).is_some() && !uada::env::is_bridged(&env) => {
                 collect::collect(&env, behavior(one).expect("checked"), transitions, seed)?
@@ -67,7 +73,7 @@ impl CollectArgs {
                     .iter()
                     .map(|p| p.parse::<Source>().map_err(|e| anyhow::anyhow!("--policy {e}")))
                     .collect::<anyhow::Result<Vec<_>>>()?;
-                collect::collect_from(&env, &sources, transitions, seed, &SourceOptions { python, noise, name: name.clone() })?
+                collect::collect_from(&env, &sources, transitions, seed, &SourceOptions { python, noise, name: name.clone(), replay_upto })?
             }
         };
         if let Some(n) = name {

@@ -27,11 +27,32 @@ pub struct ExperimentArgs {
     /// array task passes `$SLURM_ARRAY_TASK_ID`); a finished cell is left as it is.
     #[arg(long)]
     pub cell: Option<usize>,
+    /// Run the unfinished cells as tasks on the Ray cluster at this address
+    /// (`auto`: `RAY_ADDRESS` or a local `ray start`), through the Python
+    /// package's `uada.ray.run_experiment`.
+    #[arg(long, value_name = "ADDRESS", conflicts_with_all = ["cell", "list", "dry_run", "jobs"])]
+    pub ray: Option<String>,
+    /// CPUs each cell asks Ray for (default: the spec's `cpus_per_cell`, else 2).
+    #[arg(long, requires = "ray")]
+    pub cpus_per_cell: Option<usize>,
+    /// Times Ray reruns a cell whose worker or node was lost.
+    #[arg(long, requires = "ray", default_value_t = 3)]
+    pub max_retries: u32,
+    /// A folder every node sees: cells run and checkpoint there, so a lost
+    /// cell resumes from its checkpoint (default: none, files come back to the driver).
+    #[arg(long, requires = "ray")]
+    pub storage: Option<PathBuf>,
+    /// The Python with the `uada` package and `ray` (default: `$UADA_RAY_PYTHON`, else python3).
+    #[arg(long, requires = "ray")]
+    pub python: Option<PathBuf>,
 }
 
 impl ExperimentArgs {
     pub fn run(self) -> anyhow::Result<()> {
-        let ExperimentArgs { spec, out, jobs, max_cells, dry_run, list, cell } = self;
+        if let Some(address) = &self.ray {
+            return self.run_on_ray(address);
+        }
+        let ExperimentArgs { spec, out, jobs, max_cells, dry_run, list, cell, .. } = self;
         let exp = uada::tools::experiment::Experiment::load(&spec, out.as_deref(), jobs)?;
         // tab-separated, nothing else: for scripts
         if list {
@@ -65,5 +86,42 @@ impl ExperimentArgs {
             println!("{} cells remain; run the same command again to continue", exp.cells.len() - r.rows.len());
         }
         Ok(())
+    }
+}
+
+impl ExperimentArgs {
+    /// `--ray`: the Python driver (`python -m uada.ray_grid`) with this
+    /// command's options; its exit status is ours. Ctrl-C reaches it too
+    /// (one process group): it cancels the running cells and exits, and
+    /// this process waits for it.
+    fn run_on_ray(&self, address: &str) -> anyhow::Result<()> {
+        let python =
+            self.python.clone().or_else(|| std::env::var_os("UADA_RAY_PYTHON").map(PathBuf::from)).unwrap_or_else(|| "python3".into());
+        let mut cmd = std::process::Command::new(&python);
+        cmd.args(["-m", "uada.ray_grid"]).arg(&self.spec).args(["--address", address, "--max-retries", &self.max_retries.to_string()]);
+        if let Some(o) = &self.out {
+            cmd.arg("--out").arg(o);
+        }
+        if let Some(c) = self.cpus_per_cell {
+            cmd.args(["--cpus-per-cell", &c.to_string()]);
+        }
+        if let Some(s) = &self.storage {
+            cmd.arg("--storage").arg(s);
+        }
+        if let Some(m) = self.max_cells {
+            anyhow::bail!("--max-cells {m} with --ray: a Ray run submits every unfinished cell; run without --ray to limit them");
+        }
+        uada::pipeline::signal::install().map_err(|e| anyhow::anyhow!("installing the SIGINT/SIGTERM handlers: {e}"))?;
+        let status = cmd.status().map_err(|e| {
+            anyhow::anyhow!(
+                "starting {} for the Ray driver: {e} (set --python or UADA_RAY_PYTHON to a Python with `uada` and `ray`)",
+                python.display()
+            )
+        })?;
+        match status.code() {
+            Some(0) => Ok(()),
+            Some(c) => anyhow::bail!("the Ray driver ({} -m uada.ray_grid) exited with status {c}", python.display()),
+            None => anyhow::bail!("the Ray driver ({} -m uada.ray_grid) was killed by a signal", python.display()),
+        }
     }
 }

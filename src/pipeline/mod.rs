@@ -225,7 +225,7 @@ impl Running {
             bar.finish();
         }
         if let Some((stage, e)) = ctl.take_error() {
-            return Err(Error::Stage { stage, source: Box::new(e) });
+            return Err(Error::Stage { stage, cause: Box::new(e) });
         }
         match (report, metrics, sink, all_ok) {
             (Some(report), Some((metrics, evals)), Some((parts, aug_meta)), true) => {

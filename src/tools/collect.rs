@@ -316,6 +316,9 @@ pub struct SourceOptions {
     pub noise: f64,
     /// The dataset name stored in the metadata (default `<task>-<behaviour>-v0`).
     pub name: Option<String>,
+    /// `replay:PATH` only: thin the first this many rows by whole episodes
+    /// ([`thin_episodes`]) instead of taking the first `transitions`.
+    pub replay_upto: Option<usize>,
 }
 
 /// The task's short name in dataset names: `hopper` for `Hopper-v5` (and
@@ -428,14 +431,16 @@ fn replay_prefix(env_name: &str, path: &std::path::Path, transitions: usize, opt
     if !meta.env.is_empty() && meta.env != env_name {
         return Err(Error::Dataset { path: path.to_path_buf(), message: format!("was recorded in {}, not --env {env_name}", meta.env) });
     }
-    if all.len() < transitions {
+    let upto = opts.replay_upto.unwrap_or(transitions).max(transitions);
+    if all.len() < upto {
         return Err(Error::Dataset {
             path: path.to_path_buf(),
-            message: format!("holds {} transitions; --transitions asks for {transitions}", all.len()),
+            message: format!("holds {} transitions; --transitions / --replay-upto ask for {upto}", all.len()),
         });
     }
+    let rows = thin_episodes(&all.episode[..upto], transitions);
     let mut data = Transitions::with_capacity(all.obs_dim, all.act_dim, transitions);
-    for i in 0..transitions {
+    for &i in &rows {
         data.push_from(&all, i);
     }
     let last = transitions - 1;
@@ -443,9 +448,39 @@ fn replay_prefix(env_name: &str, path: &std::path::Path, transitions: usize, opt
         data.timeout[last] = true;
     }
     meta.env = env_name.to_string();
-    meta.behavior = format!("replay:{} (first {transitions} rows)", path.display());
+    meta.behavior = if upto > transitions {
+        format!("replay:{} ({transitions} rows in whole episodes evenly spread over its first {upto})", path.display())
+    } else {
+        format!("replay:{} (first {transitions} rows)", path.display())
+    };
     meta.dataset = opts.name.clone().unwrap_or_else(|| format!("{}-medium-replay-v0", task_short(env_name)));
     meta.fill_d4rl_reference();
-    meta.extra.insert("uada.episodes".into(), (data.episode[last] + 1 - data.episode[0]).to_string());
+    let mut episodes = data.episode.clone();
+    episodes.dedup();
+    meta.extra.insert("uada.episodes".into(), episodes.len().to_string());
     Ok((data, meta))
+}
+
+/// Rows of `want` transitions from a buffer whose rows belong to the
+/// episodes `episode` (in order): every row when `want` covers them, else
+/// whole episodes kept wherever the rows kept so far fall behind the share
+/// `want / len` of the rows seen, so the kept episodes spread evenly over
+/// the buffer (early, poor ones as well as late ones), the last one cut at
+/// `want` rows.
+pub fn thin_episodes(episode: &[u64], want: usize) -> Vec<usize> {
+    let n = episode.len();
+    if want >= n {
+        return (0..n).collect();
+    }
+    let mut out = Vec::with_capacity(want);
+    let mut start = 0;
+    while start < n && out.len() < want {
+        let end = (start..n).find(|&i| episode[i] != episode[start]).unwrap_or(n);
+        // keep this episode if, with it, the kept share stays at or below the target share
+        if (out.len() as f64) < want as f64 * end as f64 / n as f64 {
+            out.extend((start..end).take(want - out.len()));
+        }
+        start = end;
+    }
+    out
 }

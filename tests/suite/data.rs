@@ -356,3 +356,26 @@ fn uint64_episode_and_step_columns_are_written() {
     assert!(matches!(s.field_with_name("obs").unwrap().data_type(), DataType::FixedSizeList(_, 3)));
     let _ = (Float32Array::from(vec![0.0f32]), UInt64Array::from(vec![0u64]));
 }
+
+/// medium-replay from a buffer too big for one file: whole episodes spread
+/// evenly over it, early ones as well as late ones, and exactly the rows asked.
+#[test]
+fn a_replay_buffer_thins_by_whole_episodes_spread_over_it() {
+    use uada::tools::collect::thin_episodes;
+    // 100 episodes of 10 rows
+    let episode: Vec<u64> = (0..1000).map(|i| i / 10).collect();
+    let rows = thin_episodes(&episode, 250);
+    assert_eq!(rows.len(), 250);
+    let kept: Vec<u64> = {
+        let mut e: Vec<u64> = rows.iter().map(|&i| episode[i]).collect();
+        e.dedup();
+        e
+    };
+    assert_eq!(kept.len(), 25, "whole episodes: {kept:?}");
+    for w in kept.windows(2) {
+        assert!((3..=5).contains(&(w[1] - w[0])), "evenly spread: {kept:?}");
+    }
+    assert!(kept[0] < 5 && *kept.last().unwrap() >= 95, "from the start to the end: {kept:?}");
+    assert!(rows.windows(2).all(|w| w[0] < w[1]), "in buffer order");
+    assert_eq!(thin_episodes(&episode, 5000), (0..1000).collect::<Vec<_>>(), "all rows when they fit");
+}

@@ -152,6 +152,7 @@ impl Stage for LearnerStage {
             };
             wait += w0.elapsed();
             let stats = pool.install(|| agent.update(&b));
+            diverged(&stats, step, &lc)?;
             win.sums.0 += stats.critic_loss;
             win.sums.3 += stats.q_mean;
             if let Some(a) = stats.actor_loss {
@@ -287,4 +288,21 @@ fn train_line(ctl: &Control, win: &mut Window, step: u64, log_every: u64, versio
     }
     win.sums = (0.0, 0.0, 0, 0.0);
     line
+}
+
+/// An error when an update's losses are no longer numbers: the run has
+/// diverged, and every later step would train on NaN. It names the step
+/// and the learning rates, the usual cause.
+fn diverged(stats: &crate::learner::UpdateStats, step: u64, lc: &crate::learner::Config) -> Result<(), Halt> {
+    let bad =
+        [("critic", Some(stats.critic_loss)), ("actor", stats.actor_loss)].into_iter().find(|(_, v)| v.is_some_and(|v| !v.is_finite()));
+    match bad {
+        Some((what, Some(v))) => {
+            let (actor_lr, critic_lr, _) = lc.resolved_shared();
+            Err(Halt::Failed(crate::error::Error::Other(format!(
+                "learner: the {what} loss is {v} at step {step}: training diverged (learner.actor_lr = {actor_lr}, learner.critic_lr = {critic_lr}; lower them, or check the dataset's rewards)"
+            ))))
+        }
+        _ => Ok(()),
+    }
 }

@@ -42,6 +42,10 @@ pub struct Experiment {
     pub name: String,
     pub out: PathBuf,
     pub jobs: usize,
+    /// CPUs each cell asks a Ray cluster for (the spec's `cpus_per_cell`, default 2).
+    pub cpus_per_cell: usize,
+    /// Cells run deterministically (the spec's `deterministic`).
+    pub deterministic: bool,
     pub cells: Vec<Cell>,
     pub published: Option<Published>,
 }
@@ -122,7 +126,15 @@ impl Experiment {
         if !problems.is_empty() {
             return Err(Error::Config { problems });
         }
-        Ok(Experiment { name, out, jobs, cells, published: spec.published })
+        Ok(Experiment {
+            name,
+            out,
+            jobs,
+            cpus_per_cell: spec.cpus_per_cell.unwrap_or(2),
+            deterministic: spec.deterministic,
+            cells,
+            published: spec.published,
+        })
     }
 }
 

@@ -33,6 +33,19 @@ pub fn run(exp: &Experiment, max_cells: Option<usize>) -> Result<ExperimentRepor
     run_cells(exp, None, max_cells)
 }
 
+/// An error naming the grid's size for an index in `only` past it.
+fn check_indices(exp: &Experiment, only: Option<&[usize]>) -> Result<()> {
+    match only.and_then(|o| o.iter().find(|&&i| i >= exp.cells.len())) {
+        Some(bad) => Err(Error::config(format!(
+            "--cell {bad}: the grid of {} has {} cells, numbered 0 to {} (`uada experiment SPEC --list` prints them)",
+            exp.name,
+            exp.cells.len(),
+            exp.cells.len().saturating_sub(1)
+        ))),
+        None => Ok(()),
+    }
+}
+
 /// [`run`] of the cells at `only` (indices into `exp.cells`, as `uada
 /// experiment --list` numbers them) where given: a Slurm array task runs
 /// its own cell this way. The tables and plots are written from every
@@ -40,14 +53,7 @@ pub fn run(exp: &Experiment, max_cells: Option<usize>) -> Result<ExperimentRepor
 /// later `--max-cells 0`) leaves them whole. An index past the grid is an
 /// error naming the grid's size.
 pub fn run_cells(exp: &Experiment, only: Option<&[usize]>, max_cells: Option<usize>) -> Result<ExperimentReport> {
-    if let Some(bad) = only.and_then(|o| o.iter().find(|&&i| i >= exp.cells.len())) {
-        return Err(Error::config(format!(
-            "--cell {bad}: the grid of {} has {} cells, numbered 0 to {} (`uada experiment SPEC --list` prints them)",
-            exp.name,
-            exp.cells.len(),
-            exp.cells.len().saturating_sub(1)
-        )));
-    }
+    check_indices(exp, only)?;
     let started = Instant::now();
     std::fs::create_dir_all(exp.out.join("cells")).map_err(|e| Error::io(&exp.out, e))?;
     let mut rows: Vec<Option<ResultRow>> = vec![None; exp.cells.len()];
@@ -60,7 +66,7 @@ pub fn run_cells(exp: &Experiment, only: Option<&[usize]>, max_cells: Option<usi
         }
     }
     let skipped = rows.iter().flatten().count();
-    if skipped > 0 {
+    if skipped > 0 && !todo.is_empty() {
         eprintln!("{}: {skipped} of {} cells finished earlier; not rerun", exp.name, exp.cells.len());
     }
     if let Some(m) = max_cells {
@@ -103,6 +109,7 @@ pub fn run_cells(exp: &Experiment, only: Option<&[usize]>, max_cells: Option<usi
                         progress: false,
                         // a cell killed part-way continues from its last checkpoint
                         resume: true,
+                        deterministic: exp.deterministic,
                         ..RunOptions::default()
                     };
                     pipeline::run(&cell.config, &opts)
@@ -140,7 +147,7 @@ pub fn run_cells(exp: &Experiment, only: Option<&[usize]>, max_cells: Option<usi
                         failed.store(true, Ordering::Relaxed);
                         let mut slot = error.lock().unwrap_or_else(|p| p.into_inner());
                         if slot.is_none() {
-                            *slot = Some(Error::Stage { stage: format!("experiment cell {}", cell.id), source: Box::new(e) });
+                            *slot = Some(Error::Stage { stage: format!("experiment cell {}", cell.id), cause: Box::new(e) });
                         }
                         return;
                     }

@@ -29,6 +29,15 @@ pub struct ExperimentSpec {
     pub out: Option<PathBuf>,
     #[serde(default = "one")]
     pub jobs: usize,
+    /// CPUs a cell asks a Ray cluster for (`uada experiment --ray`; default
+    /// 2, `--cpus-per-cell` overrides): the learner's thread and the rest
+    /// for the augmenter.
+    #[serde(default)]
+    pub cpus_per_cell: Option<usize>,
+    /// Run every cell as `uada run --deterministic` does (single-threaded,
+    /// synchronous stages: a cell gives the same bits wherever it runs).
+    #[serde(default)]
+    pub deterministic: bool,
     /// Tables merged into every cell's pipeline (`[overrides.learner]`, …).
     #[serde(default)]
     pub overrides: toml::Table,
@@ -115,6 +124,9 @@ impl ExperimentSpec {
             if !AUGMENTER_NAMES.contains(&k.as_str()) {
                 problems.push(format!("augment_overrides.{k}: unknown augmenter `{k}`; expected one of {}", AUGMENTER_NAMES.join(", ")));
             }
+        }
+        if self.cpus_per_cell == Some(0) {
+            problems.push("cpus_per_cell: must be at least 1, got 0".into());
         }
         if jobs == 0 {
             problems.push("jobs: must be at least 1, got 0".into());
