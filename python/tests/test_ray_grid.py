@@ -185,3 +185,32 @@ def test_a_lost_node_retries_its_cell_from_the_checkpoint(cluster, uada_bin, tmp
     sm = json.loads((tmp_path / "lost" / "cells" / killed / "summary.json").read_text())
     assert sm["resumed_from"] and sm["resumed_from"] > 0 and sm["steps"] == 1500, sm
     assert len(list(csv.DictReader(open(tmp_path / "lost" / "results.csv")))) == 2
+
+
+def test_ctrl_c_cancels_the_running_cells_at_a_checkpoint_and_a_rerun_continues(cluster, uada_bin, tmp_path):
+    s = spec(tmp_path, "stop", steps=1500, hidden="[128, 128]", deterministic=False)
+    storage = tmp_path / "storage"
+    cmd = [str(uada_bin), "experiment", str(s), "--ray", cluster["address"], "--python", sys.executable, "--storage", str(storage)]
+    # its own process group, as a terminal's Ctrl-C reaches the CLI and its driver together
+    driver = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=cluster["env"], start_new_session=True)
+    deadline = time.time() + 240
+    cells = lambda: list((storage / "cells").glob("*")) if (storage / "cells").exists() else []
+    while time.time() < deadline and driver.poll() is None:
+        ready = [c for c in cells() if (c / "checkpoints").exists() and any((c / "checkpoints").iterdir())]
+        if len(ready) == 2:
+            break
+        time.sleep(0.2)
+    assert driver.poll() is None, "the grid ended before both cells checkpointed"
+    os.killpg(driver.pid, signal.SIGINT)
+    out, err = driver.communicate(timeout=300)
+    assert driver.returncode != 0 and "stopped" in err, err[-2000:]
+    assert not (tmp_path / "stop" / "results.csv").exists() or len(list(csv.DictReader(open(tmp_path / "stop" / "results.csv")))) < 2
+    for c in cells():
+        state = json.loads((c / "summary.json").read_text()) if (c / "summary.json").exists() else None
+        assert state is None or state.get("interrupted_at"), f"{c.name} was stopped, not finished: {state}"
+    again = subprocess.run(cmd, capture_output=True, text=True, env=cluster["env"], timeout=600)
+    assert again.returncode == 0, again.stderr[-2000:]
+    for row in csv.DictReader(open(tmp_path / "stop" / "results.csv")):
+        assert row["steps"] == "1500"
+    resumed = [json.loads((d / "summary.json").read_text())["resumed_from"] for d in (tmp_path / "stop" / "cells").iterdir()]
+    assert all(r and r > 0 for r in resumed), f"each cell continued from its checkpoint: {resumed}"
