@@ -611,8 +611,8 @@ fn a_pipeline_on_hopper_data_evaluates_through_the_bridge() {
 }
 
 #[test]
-fn shipped_hopper_checkpoints_score_what_they_recorded_and_pipelines_and_experiments_validate() {
-    let Some(py) = gym_python("shipped_hopper_checkpoints_score_what_they_recorded_and_pipelines_validate") else { return };
+fn shipped_checkpoints_score_what_they_recorded_and_pipelines_and_experiments_validate() {
+    let Some(py) = gym_python("shipped_checkpoints_score_what_they_recorded_and_pipelines_validate") else { return };
     // (checkpoint, environment, the kernel that evaluated it when it was
     // saved, the share its return may move by on another kernel or CPU)
     let shipped = [
@@ -620,6 +620,10 @@ fn shipped_hopper_checkpoints_score_what_they_recorded_and_pipelines_and_experim
         ("hopper-td3-expert", "Hopper-v5", Kernel::Avx512, 0.05),
         ("halfcheetah-td3-medium", "HalfCheetah-v5", Kernel::GemmCrate, 0.2),
         ("halfcheetah-td3-expert", "HalfCheetah-v5", Kernel::GemmCrate, 0.05),
+        // trained and saved on AVX2 (AMD EPYC); the medium one falls in
+        // some episodes, so another kernel may move its mean a long way
+        ("walker2d-td3-medium", "Walker2d-v5", Kernel::Avx2, 0.5),
+        ("walker2d-td3-expert", "Walker2d-v5", Kernel::Avx2, 0.05),
     ];
     for (name, env, saved_on, tol) in shipped {
         let ck = PathBuf::from(format!("data/mujoco/{name}.safetensors"));
