@@ -11,6 +11,14 @@ pub struct Progress {
     bar: indicatif::ProgressBar,
     started: Instant,
     last_plain: Instant,
+    /// The learner step at the first update (a resumed run starts past 0).
+    first_step: Option<u64>,
+}
+
+/// `h:mm:ss` of a duration in seconds.
+pub fn hms(secs: f64) -> String {
+    let s = secs.max(0.0).round() as u64;
+    format!("{}:{:02}:{:02}", s / 3600, s / 60 % 60, s % 60)
 }
 
 impl Progress {
@@ -21,17 +29,21 @@ impl Progress {
                 .expect("valid template")
                 .progress_chars("=> "),
         );
-        Progress { bar, started, last_plain: Instant::now() }
+        Progress { bar, started, last_plain: Instant::now(), first_step: None }
     }
 
-    /// Shows the learner's rate, the store's size, the augmented count and
-    /// the latest score.
+    /// Shows the learner's rate, the time left at that rate, the store's
+    /// size, the augmented count and the latest score.
     pub fn update(&mut self, ctl: &Control) {
         let steps = ctl.steps.load(Ordering::Relaxed);
-        let rate = steps as f64 / self.started.elapsed().as_secs_f64().max(1e-9);
+        let first = *self.first_step.get_or_insert(steps);
+        // the rate of this process's steps (a resumed run's earlier ones took no time here)
+        let rate = steps.saturating_sub(first) as f64 / self.started.elapsed().as_secs_f64().max(1e-9);
+        let left = self.bar.length().unwrap_or(0).saturating_sub(steps);
+        let eta = if rate > 0.0 { hms(left as f64 / rate) } else { "-".into() };
         let score = ctl.score().map_or_else(|| "-".to_string(), |s| format!("{s:.1}"));
         let msg = format!(
-            "{rate:.0} steps/s | store {} | augmented {} | score {score}",
+            "{rate:.0} steps/s | ETA {eta} | store {} | augmented {} | score {score}",
             ctl.store_len.load(Ordering::Relaxed),
             ctl.augmented.load(Ordering::Relaxed),
         );

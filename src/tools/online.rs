@@ -238,19 +238,30 @@ pub fn train(cfg: &OnlineConfig) -> Result<OnlineSummary> {
                 *replay.timeout.last_mut().expect("a row was pushed this step") = false;
             }
             let point = saved?;
-            bar.println(format!(
-                "step {}: eval return {:.1} ± {:.1}{}",
+            let rate = (state.step - first_step) as f64 / started.elapsed().as_secs_f64().max(1e-9);
+            let eta = crate::pipeline::progress::hms(cfg.steps.saturating_sub(state.step) as f64 / rate.max(1e-9));
+            let line = format!(
+                "step {}/{}: eval return {:.1} ± {:.1}{} | {rate:.0} steps/s | ETA {eta}",
                 point.step,
+                cfg.steps,
                 point.mean_return,
                 point.std_return,
                 point.normalized_score.map_or(String::new(), |s| format!(" (normalised {s:.1})"))
-            ));
+            );
+            // Without a terminal the bar is hidden, and so is its println:
+            // a log file still gets one line per save.
+            if bar.is_hidden() && cfg.progress {
+                eprintln!("{line}");
+            } else {
+                bar.println(line);
+            }
         }
         if state.step.is_multiple_of(100) {
             bar.set_position(state.step);
             let rate = (state.step - first_step) as f64 / started.elapsed().as_secs_f64().max(1e-9);
+            let eta = crate::pipeline::progress::hms(cfg.steps.saturating_sub(state.step) as f64 / rate.max(1e-9));
             bar.set_message(format!(
-                "{rate:.0} steps/s | episodes {} | last episode {}",
+                "{rate:.0} steps/s | ETA {eta} | episodes {} | last episode {}",
                 state.episodes,
                 last_return.map_or("-".into(), |r| format!("{r:.1}"))
             ));

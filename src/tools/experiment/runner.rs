@@ -120,8 +120,10 @@ pub fn run_cells(exp: &Experiment, only: Option<&[usize]>, max_cells: Option<usi
                     }
                     Ok(summary) => {
                         let n = done.fetch_add(1, Ordering::Relaxed) + 1;
+                        // the rest at this invocation's pace so far
+                        let eta = crate::pipeline::progress::hms(started.elapsed().as_secs_f64() / n as f64 * (total - n) as f64);
                         eprintln!(
-                            "[{n}/{total}] {}: final {}, best {} ({:.0} s, {:.0} updates/s)",
+                            "[{n}/{total}] {}: final {}, best {} ({:.0} s, {:.0} updates/s); ETA {eta}",
                             cell.id,
                             fmt_opt(summary.final_score),
                             fmt_opt(summary.best_score),
