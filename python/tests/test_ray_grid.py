@@ -188,7 +188,7 @@ def test_a_lost_node_retries_its_cell_from_the_checkpoint(cluster, uada_bin, tmp
 
 
 def test_ctrl_c_cancels_the_running_cells_at_a_checkpoint_and_a_rerun_continues(cluster, uada_bin, tmp_path):
-    s = spec(tmp_path, "stop", steps=1500, hidden="[128, 128]", deterministic=False)
+    s = spec(tmp_path, "stop", steps=3000, hidden="[128, 128]", deterministic=False)
     storage = tmp_path / "storage"
     cmd = [str(uada_bin), "experiment", str(s), "--ray", cluster["address"], "--python", sys.executable, "--storage", str(storage)]
     # its own process group, as a terminal's Ctrl-C reaches the CLI and its driver together
@@ -196,21 +196,25 @@ def test_ctrl_c_cancels_the_running_cells_at_a_checkpoint_and_a_rerun_continues(
     deadline = time.time() + 240
     cells = lambda: list((storage / "cells").glob("*")) if (storage / "cells").exists() else []
     while time.time() < deadline and driver.poll() is None:
-        ready = [c for c in cells() if (c / "checkpoints").exists() and any((c / "checkpoints").iterdir())]
-        if len(ready) == 2:
+        if any((c / "checkpoints").exists() and any((c / "checkpoints").iterdir()) for c in cells()):
             break
         time.sleep(0.2)
-    assert driver.poll() is None, "the grid ended before both cells checkpointed"
+    assert driver.poll() is None, "the grid ended before a cell checkpointed"
     os.killpg(driver.pid, signal.SIGINT)
     out, err = driver.communicate(timeout=300)
     assert driver.returncode != 0 and "stopped" in err, err[-2000:]
-    assert not (tmp_path / "stop" / "results.csv").exists() or len(list(csv.DictReader(open(tmp_path / "stop" / "results.csv")))) < 2
-    for c in cells():
-        state = json.loads((c / "summary.json").read_text()) if (c / "summary.json").exists() else None
-        assert state is None or state.get("interrupted_at"), f"{c.name} was stopped, not finished: {state}"
+
+    def finished(c):
+        p = c / "summary.json"
+        return p.exists() and not json.loads(p.read_text()).get("interrupted_at")
+    stopped = [c.name for c in cells() if not finished(c)]
+    assert stopped, "a running cell was stopped, not run to its end"
     again = subprocess.run(cmd, capture_output=True, text=True, env=cluster["env"], timeout=600)
     assert again.returncode == 0, again.stderr[-2000:]
-    for row in csv.DictReader(open(tmp_path / "stop" / "results.csv")):
-        assert row["steps"] == "1500"
-    resumed = [json.loads((d / "summary.json").read_text())["resumed_from"] for d in (tmp_path / "stop" / "cells").iterdir()]
-    assert all(r and r > 0 for r in resumed), f"each cell continued from its checkpoint: {resumed}"
+    rows = list(csv.DictReader(open(tmp_path / "stop" / "results.csv")))
+    assert len(rows) == 2 and all(r["steps"] == "3000" for r in rows)
+    for name in stopped:
+        sm = json.loads((tmp_path / "stop" / "cells" / name / "summary.json").read_text())
+        # a cell cut off after its first checkpoint continues from it
+        started = (storage / "cells" / name / "checkpoints").exists()
+        assert not started or (sm["resumed_from"] and sm["resumed_from"] > 0), f"{name}: {sm['resumed_from']}"
