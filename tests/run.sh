@@ -6,7 +6,7 @@
 #
 #   target/pyenv            gymnasium[mujoco] (the bridge's tests, benches)
 #   target/pyenv-nomujoco   gymnasium alone (the "no MuJoCo" error case)
-#   target/pyenv-uada       maturin, pyarrow, pytest and ray[data]: the
+#   target/pyenv-uada       maturin, pyarrow, pytest, ray[data] and tensorboard: the
 #                           Python package (python/) is built there as a
 #                           wheel, installed, and its tests run with pytest
 #                           after cargo's (a local Ray cluster included)
@@ -31,8 +31,8 @@ make_venv() { # dir check packages...
 start=$(date +%s)
 make_venv target/pyenv "import gymnasium, mujoco, imageio" "$gym_mujoco_pin" "$mujoco_pin"
 make_venv target/pyenv-nomujoco "import gymnasium" "$gym_pin"
-make_venv target/pyenv-uada "import maturin, pyarrow, pytest, ray.data" \
-  "maturin==1.16.0" "pyarrow==26.0.1" "pytest==9.0.*" "ray[data]==2.61.0"
+make_venv target/pyenv-uada "import maturin, pyarrow, pytest, ray.data, tensorboard" \
+  "maturin==1.16.0" "pyarrow==26.0.1" "pytest==9.0.*" "ray[data]==2.61.0" "tensorboard==2.22.0"
 echo "tests/run.sh: Python environments ready in $(( $(date +%s) - start )) s"
 export UADA_PYTHON="$PWD/target/pyenv/bin/python"
 export UADA_PYTHON_NO_MUJOCO="$PWD/target/pyenv-nomujoco/bin/python"

@@ -70,6 +70,10 @@ pub struct OutputConfig {
     /// Complete checkpoints kept (older ones are removed; at least 1).
     #[serde(default = "default_checkpoint_keep")]
     pub checkpoint_keep: usize,
+    /// Also write TensorBoard events (`RUN/tensorboard/`) as metrics are
+    /// logged ([`crate::pipeline::tensorboard`]).
+    #[serde(default)]
+    pub tensorboard: bool,
 }
 
 fn default_checkpoint_every() -> u64 {

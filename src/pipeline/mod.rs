@@ -65,6 +65,7 @@ pub mod shared;
 pub mod signal;
 pub mod stages;
 pub mod summary;
+pub mod tensorboard;
 
 use std::sync::Arc;
 use std::thread::JoinHandle;
@@ -191,7 +192,7 @@ pub fn run(cfg: &PipelineConfig, opts: &RunOptions) -> Result<RunSummary> {
         },
     )?);
     handles.push(spawn(&ctl, plan.evaluator(cfg, eval_rx, metric_tx))?);
-    let metrics = spawn(&ctl, plan.metrics_sink(metric_rx))?;
+    let metrics = spawn(&ctl, plan.metrics_sink(cfg, metric_rx))?;
     let sink = spawn(&ctl, plan.augmented_sink(cfg, sink_rx))?;
 
     let running = Running { others: handles, learner, metrics, sink };

@@ -251,9 +251,10 @@ impl Plan {
     }
 
     /// The metrics sink: `metrics.jsonl`, continuing a resumed run's lines.
-    pub fn metrics_sink(&self, metric_rx: Receiver<MetricEvent>) -> MetricsSink {
+    pub fn metrics_sink(&self, cfg: &PipelineConfig, metric_rx: Receiver<MetricEvent>) -> MetricsSink {
         let earlier = self.resumed.as_ref().map(|r| r.metrics.clone()).unwrap_or_default();
-        MetricsSink { path: self.run_dir.join("metrics.jsonl"), earlier, metric_rx }
+        let tensorboard = cfg.output.tensorboard.then(|| self.run_dir.join("tensorboard"));
+        MetricsSink { path: self.run_dir.join("metrics.jsonl"), earlier, metric_rx, tensorboard }
     }
 
     /// The augmented sink: `augmented.parquet`'s parts, continuing a resumed run's.

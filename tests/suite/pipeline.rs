@@ -198,7 +198,7 @@ fn the_metrics_sink_alone_answers_a_barrier_with_the_lines_before_it() {
     let earlier = "{\"kind\":\"train\",\"step\":0}\n".to_string();
     let (tx, rx) = crossbeam_channel::bounded(8);
     let ctl = Arc::new(Control::default());
-    let sink = spawn(&ctl, MetricsSink { path: path.clone(), earlier: earlier.clone(), metric_rx: rx }).unwrap();
+    let sink = spawn(&ctl, MetricsSink { path: path.clone(), earlier: earlier.clone(), metric_rx: rx, tensorboard: None }).unwrap();
     tx.send(MetricEvent::Train(serde_json::json!({"kind": "train", "step": 1}))).unwrap();
     let point = EvalPoint { step: 1, mean_return: -500.0, std_return: 20.0, normalized_score: Some(61.5) };
     tx.send(MetricEvent::Eval(point)).unwrap();

@@ -1,4 +1,5 @@
-//! Metrics sink: writes `metrics.jsonl`.
+//! Metrics sink: writes `metrics.jsonl` (and, with `[output] tensorboard`,
+//! the same scalars as TensorBoard events).
 //!
 //! - receives: `train` lines from the learner and evaluation points from
 //!   the evaluator;
@@ -26,6 +27,8 @@ pub struct MetricsSink {
     /// Lines of the checkpoint a resumed run continues from.
     pub earlier: String,
     pub metric_rx: Receiver<MetricEvent>,
+    /// The TensorBoard folder, when events are written.
+    pub tensorboard: Option<PathBuf>,
 }
 
 impl Stage for MetricsSink {
@@ -39,6 +42,16 @@ impl Stage for MetricsSink {
         let mut w = std::io::BufWriter::new(file);
         let mut evals = earlier_evals(&self.earlier);
         w.write_all(self.earlier.as_bytes()).map_err(|e| Error::io(path, e))?;
+        let mut tb = match &self.tensorboard {
+            Some(dir) => {
+                let mut w = crate::pipeline::tensorboard::EventWriter::create(dir)?;
+                for l in self.earlier.lines().filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok()) {
+                    w.line(&l)?;
+                }
+                Some(w)
+            }
+            None => None,
+        };
         let mut content = self.earlier;
         while let Some(ev) = ctl.recv(&self.metric_rx)? {
             let line = match ev {
@@ -58,6 +71,9 @@ impl Stage for MetricsSink {
                     continue;
                 }
             };
+            if let Some(w) = &mut tb {
+                w.line(&line)?;
+            }
             let text = format!("{line}\n");
             w.write_all(text.as_bytes()).map_err(|e| Error::io(path, e))?;
             content.push_str(&text);

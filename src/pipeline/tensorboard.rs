@@ -1,0 +1,119 @@
+//! TensorBoard event files of a run (`[output] tensorboard = true`):
+//! `RUN/tensorboard/events.out.tfevents.uada`, one scalar per metric of
+//! every `train` line (`train/<key>`) and evaluation (`eval/<key>`), written
+//! as the lines are, so `tensorboard --logdir runs/` shows a run while it
+//! trains.
+//!
+//! The format is TensorFlow's TFRecord framing (length, masked CRC-32C of
+//! the length, the record, masked CRC-32C of the record) around `Event`
+//! protocol buffers (`wall_time` = 1, `step` = 2, `file_version` = 3,
+//! `summary` = 5 holding `Summary.Value { tag = 1, simple_value = 2 }`).
+//! Only those fields are written, so they are encoded here by hand (about
+//! forty lines) rather than through a protobuf code generator and
+//! TensorFlow's schema; the CRC comes from the `crc` crate.
+//!
+//! A resumed run rewrites the file from the checkpoint's lines first, so
+//! TensorBoard sees each step once.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use crate::error::{Error, Result};
+
+const CRC32C: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISCSI);
+
+/// TFRecord's masked CRC-32C.
+fn masked_crc(bytes: &[u8]) -> u32 {
+    let c = CRC32C.checksum(bytes);
+    (c.rotate_right(15)).wrapping_add(0xa282_ead8)
+}
+
+fn varint(mut v: u64, out: &mut Vec<u8>) {
+    while v >= 0x80 {
+        out.push((v as u8 & 0x7f) | 0x80);
+        v >>= 7;
+    }
+    out.push(v as u8);
+}
+
+/// A length-delimited field `field` holding `bytes`.
+fn len_field(field: u32, bytes: &[u8], out: &mut Vec<u8>) {
+    varint(u64::from(field << 3 | 2), out);
+    varint(bytes.len() as u64, out);
+    out.extend_from_slice(bytes);
+}
+
+/// An `Event` with `wall_time`, `step` and either a `file_version` or a
+/// `Summary` of scalars.
+fn event(wall_time: f64, step: u64, version: Option<&str>, scalars: &[(String, f32)]) -> Vec<u8> {
+    let mut e = Vec::new();
+    e.push(1 << 3 | 1);
+    e.extend_from_slice(&wall_time.to_le_bytes());
+    varint(2 << 3, &mut e);
+    varint(step, &mut e);
+    if let Some(v) = version {
+        len_field(3, v.as_bytes(), &mut e);
+    }
+    if !scalars.is_empty() {
+        let mut summary = Vec::new();
+        for (tag, value) in scalars {
+            let mut v = Vec::new();
+            len_field(1, tag.as_bytes(), &mut v);
+            v.push(2 << 3 | 5);
+            v.extend_from_slice(&value.to_le_bytes());
+            len_field(1, &v, &mut summary);
+        }
+        len_field(5, &summary, &mut e);
+    }
+    e
+}
+
+/// Writes one run's event file.
+pub struct EventWriter {
+    path: PathBuf,
+    file: std::io::BufWriter<std::fs::File>,
+}
+
+impl EventWriter {
+    /// A fresh `DIR/events.out.tfevents.uada` (any earlier one replaced).
+    pub fn create(dir: &Path) -> Result<EventWriter> {
+        std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+        let path = dir.join("events.out.tfevents.uada");
+        let file = std::fs::File::create(&path).map_err(|e| Error::io(&path, e))?;
+        let mut w = EventWriter { path, file: std::io::BufWriter::new(file) };
+        w.record(&event(now(), 0, Some("brain.Event:2"), &[]))?;
+        Ok(w)
+    }
+
+    fn record(&mut self, data: &[u8]) -> Result<()> {
+        let len = (data.len() as u64).to_le_bytes();
+        let mut rec = Vec::with_capacity(data.len() + 16);
+        rec.extend_from_slice(&len);
+        rec.extend_from_slice(&masked_crc(&len).to_le_bytes());
+        rec.extend_from_slice(data);
+        rec.extend_from_slice(&masked_crc(data).to_le_bytes());
+        self.file.write_all(&rec).map_err(|e| Error::io(&self.path, e))
+    }
+
+    /// The scalars of one metrics line (`{"kind": "train" | "eval", "step":
+    /// …, key: number, …}`) as `kind/key`, flushed so TensorBoard sees them.
+    pub fn line(&mut self, line: &serde_json::Value) -> Result<()> {
+        let (Some(kind), Some(step)) = (line["kind"].as_str(), line["step"].as_u64()) else { return Ok(()) };
+        let scalars: Vec<(String, f32)> = line
+            .as_object()
+            .into_iter()
+            .flatten()
+            .filter(|(k, _)| *k != "kind" && *k != "step")
+            .filter_map(|(k, v)| Some((format!("{kind}/{k}"), v.as_f64()? as f32)))
+            .collect();
+        if scalars.is_empty() {
+            return Ok(());
+        }
+        self.record(&event(now(), step, None, &scalars))?;
+        self.file.flush().map_err(|e| Error::io(&self.path, e))
+    }
+}
+
+fn now() -> f64 {
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0.0, |d| d.as_secs_f64())
+}
