@@ -1,4 +1,4 @@
-"""`[output] tensorboard = true`: TensorBoard itself reads the run's event
+"""`[output] tensorboard` (on by default): TensorBoard itself reads the run's event
 file, and its scalars are the run's metrics, each step once even after a
 resume."""
 
@@ -29,13 +29,12 @@ every = 100
 episodes = 2
 [output]
 checkpoint_every = 100
-tensorboard = true
 """)
     return p
 
 
 def scalars(run):
-    ea = EventAccumulator(str(run / "tensorboard"))
+    ea = EventAccumulator(str(run / "tb"))
     ea.Reload()
     return {t: [(e.step, e.value) for e in ea.Scalars(t)] for t in ea.Tags()["scalars"]}
 

@@ -11,7 +11,8 @@ every finished cell once.
 
 Where a cell's files live: by default a worker runs the cell in a
 temporary folder of its node and sends the finished cell's small files
-(``cell.toml``, ``summary.json``, ``metrics.jsonl``, the learning curve)
+(``cell.toml``, ``summary.json``, ``metrics.jsonl``, the learning curve,
+the TensorBoard events)
 back with the task's result, so no shared file system is needed; the
 dataset then comes from the driver through Ray's object store when the
 worker's node does not have the file at the driver's path. With
@@ -51,7 +52,7 @@ from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 from . import _uada
 
 # The small files of a finished cell (its checkpoints stay behind).
-CELL_FILES = ("cell.toml", "summary.json", "metrics.jsonl", "learning_curve.svg")
+CELL_FILES = ("cell.toml", "summary.json", "metrics.jsonl", "learning_curve.svg", "learning_curve.png", "tb/events.out.tfevents.uada")
 
 
 @ray.remote(num_cpus=0)
@@ -127,9 +128,11 @@ def _write_cell(dir_: Path, files: Dict[str, bytes]) -> None:
     cell is finished only once the rest is there."""
     dir_.mkdir(parents=True, exist_ok=True)
     for name in sorted(files, key=lambda n: n == "summary.json"):
-        tmp = dir_ / f".{name}.tmp"
+        dst = dir_ / name
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        tmp = dst.parent / f".{dst.name}.tmp"
         tmp.write_bytes(files[name])
-        os.replace(tmp, dir_ / name)
+        os.replace(tmp, dst)
 
 
 def _eta(done: List[float], left: int, running: int, slots: int) -> str:

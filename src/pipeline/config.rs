@@ -70,9 +70,9 @@ pub struct OutputConfig {
     /// Complete checkpoints kept (older ones are removed; at least 1).
     #[serde(default = "default_checkpoint_keep")]
     pub checkpoint_keep: usize,
-    /// Also write TensorBoard events (`RUN/tensorboard/`) as metrics are
-    /// logged ([`crate::pipeline::tensorboard`]).
-    #[serde(default)]
+    /// Also write TensorBoard events (`RUN/tb/`) as metrics are logged
+    /// ([`crate::pipeline::tensorboard`]; on by default).
+    #[serde(default = "yes")]
     pub tensorboard: bool,
 }
 

@@ -253,7 +253,7 @@ impl Plan {
     /// The metrics sink: `metrics.jsonl`, continuing a resumed run's lines.
     pub fn metrics_sink(&self, cfg: &PipelineConfig, metric_rx: Receiver<MetricEvent>) -> MetricsSink {
         let earlier = self.resumed.as_ref().map(|r| r.metrics.clone()).unwrap_or_default();
-        let tensorboard = cfg.output.tensorboard.then(|| self.run_dir.join("tensorboard"));
+        let tensorboard = cfg.output.tensorboard.then(|| self.run_dir.join("tb"));
         MetricsSink { path: self.run_dir.join("metrics.jsonl"), earlier, metric_rx, tensorboard }
     }
 

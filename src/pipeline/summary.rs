@@ -121,13 +121,17 @@ pub fn finish(
     Ok(summary)
 }
 
-/// `summary.json` and `learning_curve.svg` of a finished run.
+/// `summary.json` and the learning curve (`learning_curve.svg`, and as
+/// `learning_curve.png` for image viewers and notebooks) of a finished run.
 pub fn write_summary(summary: &RunSummary) -> Result<()> {
     let json = serde_json::to_vec_pretty(summary).map_err(|e| Error::Other(e.to_string()))?;
     crate::data::io::write_atomic(summary.run_dir.join("summary.json"), &json)?;
     let curve: Vec<(f64, Option<f64>, f64)> = summary.evals.iter().map(|p| (p.step as f64, p.normalized_score, p.mean_return)).collect();
     let label = format!("{} ({:?}, seed {})", summary.name, summary.method, summary.seed);
-    crate::plot::write_learning_curve(&summary.run_dir.join("learning_curve.svg"), &summary.name, &label, &curve)
+    for name in ["learning_curve.svg", "learning_curve.png"] {
+        crate::plot::write_learning_curve(&summary.run_dir.join(name), &summary.name, &label, &curve)?;
+    }
+    Ok(())
 }
 
 /// The run's summary from the stages' reports and the store's counters.

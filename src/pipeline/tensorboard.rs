@@ -1,8 +1,10 @@
-//! TensorBoard event files of a run (`[output] tensorboard = true`):
-//! `RUN/tensorboard/events.out.tfevents.uada`, one scalar per metric of
+//! TensorBoard event files of a run (`[output] tensorboard`, on by
+//! default): `RUN/tb/events.out.tfevents.uada`, one scalar per metric of
 //! every `train` line (`train/<key>`) and evaluation (`eval/<key>`), written
 //! as the lines are, so `tensorboard --logdir runs/` shows a run while it
-//! trains.
+//! trains. An experiment's cells are runs `OUT/cells/<id>/`, so
+//! `tensorboard --logdir OUT/cells` shows every cell side by side, named by
+//! its id.
 //!
 //! The format is TensorFlow's TFRecord framing (length, masked CRC-32C of
 //! the length, the record, masked CRC-32C of the record) around `Event`
