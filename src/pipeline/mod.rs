@@ -205,7 +205,7 @@ pub fn run(cfg: &PipelineConfig, opts: &RunOptions) -> Result<RunSummary> {
 struct Running {
     others: Vec<JoinHandle<Option<()>>>,
     learner: JoinHandle<Option<LearnerReport>>,
-    metrics: JoinHandle<Option<(TempPath, Vec<EvalPoint>)>>,
+    metrics: JoinHandle<Option<(TempPath, Vec<EvalPoint>, Option<tensorboard::EventFile>)>>,
     sink: JoinHandle<Option<(Vec<PartInfo>, DatasetMeta)>>,
 }
 
@@ -229,8 +229,8 @@ impl Running {
             return Err(Error::Stage { stage, cause: Box::new(e) });
         }
         match (report, metrics, sink, all_ok) {
-            (Some(report), Some((metrics, evals)), Some((parts, aug_meta)), true) => {
-                Ok(Finished { report, metrics, evals, parts, aug_meta })
+            (Some(report), Some((metrics, evals, tensorboard)), Some((parts, aug_meta)), true) => {
+                Ok(Finished { report, metrics, evals, tensorboard, parts, aug_meta })
             }
             _ => Err(Error::Other("the pipeline stopped before finishing".into())),
         }

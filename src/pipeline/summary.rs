@@ -95,6 +95,8 @@ pub struct Finished {
     pub report: LearnerReport,
     /// `metrics.jsonl` under its temporary name.
     pub metrics: TempPath,
+    /// The TensorBoard events, committed with the other outputs.
+    pub tensorboard: Option<super::tensorboard::EventFile>,
     pub evals: Vec<EvalPoint>,
     pub parts: Vec<PartInfo>,
     pub aug_meta: DatasetMeta,
@@ -110,9 +112,12 @@ pub fn finish(
     finished: Finished,
     started: Instant,
 ) -> Result<RunSummary> {
-    let Finished { report, metrics, evals, parts, aug_meta } = finished;
+    let Finished { report, metrics, evals, tensorboard, parts, aug_meta } = finished;
     if !report.interrupted {
         commit_outputs(cfg, plan, metrics, &parts, &aug_meta)?;
+        if let Some(t) = tensorboard {
+            t.commit()?;
+        }
     }
     let summary = summarize(cfg, plan, ctl, store, &report, evals, started);
     if !report.interrupted {

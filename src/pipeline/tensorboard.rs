@@ -15,11 +15,15 @@
 //! TensorFlow's schema; the CRC comes from the `crc` crate.
 //!
 //! A resumed run rewrites the file from the checkpoint's lines first, so
-//! TensorBoard sees each step once.
+//! TensorBoard sees each step once. While the run goes on the file has a
+//! temporary name (which TensorBoard reads as well: it takes every file
+//! whose name holds `tfevents`); it gets its final name with the run's
+//! other outputs, and a failed run leaves neither it nor an empty `tb/`.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
+use crate::data::io::TempPath;
 use crate::error::{Error, Result};
 
 const CRC32C: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISCSI);
@@ -74,17 +78,54 @@ fn event(wall_time: f64, step: u64, version: Option<&str>, scalars: &[(String, f
 pub struct EventWriter {
     path: PathBuf,
     file: std::io::BufWriter<std::fs::File>,
+    out: EventFile,
+}
+
+/// A written event file under its temporary name: [`EventFile::commit`]
+/// gives it its final one; dropped uncommitted, it is removed, and so is
+/// its folder when this run made it and nothing else is in it.
+pub struct EventFile {
+    tmp: Option<TempPath>,
+    dir: PathBuf,
+    made_dir: bool,
+}
+
+impl EventFile {
+    pub fn commit(mut self) -> Result<()> {
+        self.tmp.take().map_or(Ok(()), TempPath::commit)
+    }
+}
+
+impl Drop for EventFile {
+    fn drop(&mut self) {
+        if let Some(tmp) = self.tmp.take() {
+            drop(tmp);
+            if self.made_dir {
+                let _ = std::fs::remove_dir(&self.dir);
+            }
+        }
+    }
 }
 
 impl EventWriter {
-    /// A fresh `DIR/events.out.tfevents.uada` (any earlier one replaced).
+    /// A fresh `DIR/events.out.tfevents.uada` (any earlier one replaced
+    /// when the run commits); an unwritable `DIR` is an error naming it.
     pub fn create(dir: &Path) -> Result<EventWriter> {
+        let made_dir = !dir.exists();
         std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
-        let path = dir.join("events.out.tfevents.uada");
+        let tmp = TempPath::new(dir.join("events.out.tfevents.uada"));
+        let path = tmp.path().to_path_buf();
+        let out = EventFile { tmp: Some(tmp), dir: dir.to_path_buf(), made_dir };
         let file = std::fs::File::create(&path).map_err(|e| Error::io(&path, e))?;
-        let mut w = EventWriter { path, file: std::io::BufWriter::new(file) };
+        let mut w = EventWriter { path, file: std::io::BufWriter::new(file), out };
         w.record(&event(now(), 0, Some("brain.Event:2"), &[]))?;
         Ok(w)
+    }
+
+    /// The file, flushed and closed, to commit with the run's outputs.
+    pub fn finish(mut self) -> Result<EventFile> {
+        self.file.flush().map_err(|e| Error::io(&self.path, e))?;
+        Ok(self.out)
     }
 
     fn record(&mut self, data: &[u8]) -> Result<()> {

@@ -55,7 +55,10 @@ fn small_run_writes_every_output_with_the_promised_invariants() {
     // Lock step: the async augmenter answers every tick, so the record count
     // (and the eviction asserted below) does not depend on the machine's load.
     let s = pipeline::run(&cfg, &RunOptions { deterministic: true, ..opts(&out) }).unwrap();
-    assert_eq!(files_in(&out), ["augmented.parquet", "checkpoint.safetensors", "learning_curve.svg", "metrics.jsonl", "summary.json"]);
+    assert_eq!(
+        files_in(&out),
+        ["augmented.parquet", "checkpoint.safetensors", "learning_curve.png", "learning_curve.svg", "metrics.jsonl", "summary.json", "tb"]
+    );
     assert_eq!(s.steps, 400);
     assert!(s.augmented_held <= 600, "store held {} > capacity 600", s.augmented_held);
     assert!(s.augmented_total > 600, "expected eviction to happen; only {} augmented", s.augmented_total);
@@ -207,7 +210,7 @@ fn the_metrics_sink_alone_answers_a_barrier_with_the_lines_before_it() {
     let at_barrier = reply_rx.recv_timeout(std::time::Duration::from_secs(5)).expect("the barrier is answered");
     tx.send(MetricEvent::Train(serde_json::json!({"kind": "train", "step": 2}))).unwrap();
     drop(tx);
-    let (tmp, evals) = sink.join().unwrap().expect("the sink finishes when its senders are gone");
+    let (tmp, evals, _) = sink.join().unwrap().expect("the sink finishes when its senders are gone");
     let lines: Vec<&str> = at_barrier.lines().collect();
     assert_eq!(lines.len(), 3, "earlier line, train and eval before the barrier: {at_barrier}");
     assert!(at_barrier.starts_with(&earlier), "{at_barrier}");

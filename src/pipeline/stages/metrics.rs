@@ -33,7 +33,7 @@ pub struct MetricsSink {
 
 impl Stage for MetricsSink {
     const NAME: &'static str = "metrics";
-    type Output = (TempPath, Vec<EvalPoint>);
+    type Output = (TempPath, Vec<EvalPoint>, Option<crate::pipeline::tensorboard::EventFile>);
 
     fn run(self, ctl: &Control) -> StageResult<Self::Output> {
         let path = &self.path;
@@ -79,7 +79,8 @@ impl Stage for MetricsSink {
             content.push_str(&text);
         }
         w.flush().map_err(|e| Error::io(path, e))?;
-        Ok((tmp, evals))
+        let tb = tb.map(|w| w.finish()).transpose()?;
+        Ok((tmp, evals, tb))
     }
 }
 
