@@ -74,7 +74,6 @@ use std::time::Instant;
 use crossbeam_channel::bounded;
 
 use crate::augment::Method;
-use crate::data::io::TempPath;
 use crate::data::schema::{DatasetMeta, Transitions};
 use crate::error::{Error, Result};
 use crate::nn::MaskRng;
@@ -205,7 +204,7 @@ pub fn run(cfg: &PipelineConfig, opts: &RunOptions) -> Result<RunSummary> {
 struct Running {
     others: Vec<JoinHandle<Option<()>>>,
     learner: JoinHandle<Option<LearnerReport>>,
-    metrics: JoinHandle<Option<(TempPath, Vec<EvalPoint>, Option<tensorboard::EventFile>)>>,
+    metrics: JoinHandle<Option<<stages::MetricsSink as control::Stage>::Output>>,
     sink: JoinHandle<Option<(Vec<PartInfo>, DatasetMeta)>>,
 }
 
