@@ -155,7 +155,8 @@ def parent_chain(pid):
 
 
 def test_a_lost_node_retries_its_cell_from_the_checkpoint(cluster, uada_bin, tmp_path):
-    s = spec(tmp_path, "lost", steps=1500, hidden="[128, 128]", deterministic=False)
+    # long enough cells that one is caught mid-run on a quiet machine
+    s = spec(tmp_path, "lost", steps=8000, hidden="[128, 128]", deterministic=False)
     storage = tmp_path / "storage"
     raylet = raylet_pid(cluster["node2"])
     assert raylet, "node 2's raylet"
@@ -183,12 +184,13 @@ def test_a_lost_node_retries_its_cell_from_the_checkpoint(cluster, uada_bin, tmp
     assert driver.returncode == 0, out + err
     assert f"retried after a lost worker or node: {killed}" in err, err
     sm = json.loads((tmp_path / "lost" / "cells" / killed / "summary.json").read_text())
-    assert sm["resumed_from"] and sm["resumed_from"] > 0 and sm["steps"] == 1500, sm
+    assert sm["resumed_from"] and sm["resumed_from"] > 0 and sm["steps"] == 8000, sm
     assert len(list(csv.DictReader(open(tmp_path / "lost" / "results.csv")))) == 2
 
 
 def test_ctrl_c_cancels_the_running_cells_at_a_checkpoint_and_a_rerun_continues(cluster, uada_bin, tmp_path):
-    s = spec(tmp_path, "stop", steps=3000, hidden="[128, 128]", deterministic=False)
+    # long enough cells that Ray's cancel lands before they end on a quiet machine
+    s = spec(tmp_path, "stop", steps=8000, hidden="[128, 128]", deterministic=False)
     storage = tmp_path / "storage"
     cmd = [str(uada_bin), "experiment", str(s), "--ray", cluster["address"], "--python", sys.executable, "--storage", str(storage)]
     # its own process group, as a terminal's Ctrl-C reaches the CLI and its driver together
@@ -208,11 +210,11 @@ def test_ctrl_c_cancels_the_running_cells_at_a_checkpoint_and_a_rerun_continues(
         p = c / "summary.json"
         return p.exists() and not json.loads(p.read_text()).get("interrupted_at")
     stopped = [c.name for c in cells() if not finished(c)]
-    assert stopped, "a running cell was stopped, not run to its end"
+    assert stopped, f"a running cell was stopped, not run to its end: {err[-3000:]}"
     again = subprocess.run(cmd, capture_output=True, text=True, env=cluster["env"], timeout=600)
     assert again.returncode == 0, again.stderr[-2000:]
     rows = list(csv.DictReader(open(tmp_path / "stop" / "results.csv")))
-    assert len(rows) == 2 and all(r["steps"] == "3000" for r in rows)
+    assert len(rows) == 2 and all(r["steps"] == "8000" for r in rows)
     for name in stopped:
         sm = json.loads((tmp_path / "stop" / "cells" / name / "summary.json").read_text())
         # a cell cut off after its first checkpoint continues from it
