@@ -130,64 +130,6 @@ def test_a_failing_cell_is_reported_and_the_others_finish(cluster, uada_bin, tmp
     assert sorted(x["seed"] for x in rows) == ["0", "1"], "the other cells finished and are tabled"
 
 
-def raylet_pid(node_dir):
-    for p in pathlib.Path("/proc").iterdir():
-        if p.name.isdigit():
-            try:
-                cmd = (p / "cmdline").read_bytes().replace(b"\0", b" ").decode()
-            except OSError:
-                continue
-            if "raylet" in cmd.split(" ")[0] and str(node_dir) in cmd:
-                return int(p.name)
-    return None
-
-
-def parent_chain(pid):
-    out = []
-    while pid > 1:
-        try:
-            stat = pathlib.Path(f"/proc/{pid}/stat").read_text()
-        except OSError:
-            break
-        pid = int(stat.rsplit(")", 1)[1].split()[1])
-        out.append(pid)
-    return out
-
-
-def test_a_lost_node_retries_its_cell_from_the_checkpoint(cluster, uada_bin, tmp_path):
-    # long enough cells that one is caught mid-run on a quiet machine
-    s = spec(tmp_path, "lost", steps=8000, hidden="[128, 128]", deterministic=False)
-    storage = tmp_path / "storage"
-    raylet = raylet_pid(cluster["node2"])
-    assert raylet, "node 2's raylet"
-    driver = subprocess.Popen([str(uada_bin), "experiment", str(s), "--ray", cluster["address"], "--python", sys.executable,
-                               "--storage", storage], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=cluster["env"])
-    killed = None
-    deadline = time.time() + 240
-    while killed is None and time.time() < deadline and driver.poll() is None:
-        for cell in (storage / "cells").glob("*") if (storage / "cells").exists() else []:
-            ck = cell / "checkpoints"
-            pid_file = cell / "attempt-1.pid"
-            if ck.exists() and any(ck.iterdir()) and pid_file.exists():
-                if raylet in parent_chain(int(pid_file.read_text())):
-                    os.kill(raylet, signal.SIGKILL)
-                    killed = cell.name
-                    break
-        time.sleep(0.2)
-    try:
-        out, err = driver.communicate(timeout=600)
-    except subprocess.TimeoutExpired:
-        driver.kill()
-        out, err = driver.communicate()
-        pytest.fail(f"the grid did not finish after node 2 was lost: {err[-3000:]}")
-    assert killed, f"no cell ran on node 2 with a checkpoint in time: {err[-2000:]}"
-    assert driver.returncode == 0, out + err
-    assert f"retried after a lost worker or node: {killed}" in err, err
-    sm = json.loads((tmp_path / "lost" / "cells" / killed / "summary.json").read_text())
-    assert sm["resumed_from"] and sm["resumed_from"] > 0 and sm["steps"] == 8000, sm
-    assert len(list(csv.DictReader(open(tmp_path / "lost" / "results.csv")))) == 2
-
-
 def test_ctrl_c_cancels_the_running_cells_at_a_checkpoint_and_a_rerun_continues(cluster, uada_bin, tmp_path):
     # long enough cells that Ray's cancel lands before they end on a quiet machine
     s = spec(tmp_path, "stop", steps=8000, hidden="[128, 128]", deterministic=False)
@@ -220,3 +162,62 @@ def test_ctrl_c_cancels_the_running_cells_at_a_checkpoint_and_a_rerun_continues(
         # a cell cut off after its first checkpoint continues from it
         started = (storage / "cells" / name / "checkpoints").exists()
         assert not started or (sm["resumed_from"] and sm["resumed_from"] > 0), f"{name}: {sm['resumed_from']}"
+
+
+def raylet_pid(node_dir):
+    for p in pathlib.Path("/proc").iterdir():
+        if p.name.isdigit():
+            try:
+                cmd = (p / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+            except OSError:
+                continue
+            if "raylet" in cmd.split(" ")[0] and str(node_dir) in cmd:
+                return int(p.name)
+    return None
+
+
+def parent_chain(pid):
+    out = []
+    while pid > 1:
+        try:
+            stat = pathlib.Path(f"/proc/{pid}/stat").read_text()
+        except OSError:
+            break
+        pid = int(stat.rsplit(")", 1)[1].split()[1])
+        out.append(pid)
+    return out
+
+
+def test_a_lost_node_retries_its_cell_from_the_checkpoint(cluster, uada_bin, tmp_path):
+    # last in the module: node 2 stays lost
+    # long enough cells that one is caught mid-run on a quiet machine
+    s = spec(tmp_path, "lost", steps=8000, hidden="[128, 128]", deterministic=False)
+    storage = tmp_path / "storage"
+    raylet = raylet_pid(cluster["node2"])
+    assert raylet, "node 2's raylet"
+    driver = subprocess.Popen([str(uada_bin), "experiment", str(s), "--ray", cluster["address"], "--python", sys.executable,
+                               "--storage", storage], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=cluster["env"])
+    killed = None
+    deadline = time.time() + 240
+    while killed is None and time.time() < deadline and driver.poll() is None:
+        for cell in (storage / "cells").glob("*") if (storage / "cells").exists() else []:
+            ck = cell / "checkpoints"
+            pid_file = cell / "attempt-1.pid"
+            if ck.exists() and any(ck.iterdir()) and pid_file.exists():
+                if raylet in parent_chain(int(pid_file.read_text())):
+                    os.kill(raylet, signal.SIGKILL)
+                    killed = cell.name
+                    break
+        time.sleep(0.2)
+    try:
+        out, err = driver.communicate(timeout=600)
+    except subprocess.TimeoutExpired:
+        driver.kill()
+        out, err = driver.communicate()
+        pytest.fail(f"the grid did not finish after node 2 was lost: {err[-3000:]}")
+    assert killed, f"no cell ran on node 2 with a checkpoint in time: {err[-2000:]}"
+    assert driver.returncode == 0, out + err
+    assert f"retried after a lost worker or node: {killed}" in err, err
+    sm = json.loads((tmp_path / "lost" / "cells" / killed / "summary.json").read_text())
+    assert sm["resumed_from"] and sm["resumed_from"] > 0 and sm["steps"] == 8000, sm
+    assert len(list(csv.DictReader(open(tmp_path / "lost" / "results.csv")))) == 2
