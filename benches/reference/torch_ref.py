@@ -572,26 +572,18 @@ def d3rlpy_part(out):
     out["d3rlpy_version"] = d3rlpy.__version__
     rng = np.random.default_rng(0)
     f32 = np.float32
-    mb = d3rlpy.dataset.TransitionMiniBatch(
-        observations=rng.standard_normal((B, OD)).astype(f32),
-        actions=rng.uniform(-1, 1, (B, AD)).astype(f32),
-        rewards=rng.standard_normal((B, 1)).astype(f32),
-        next_observations=rng.standard_normal((B, OD)).astype(f32),
-        next_actions=rng.uniform(-1, 1, (B, AD)).astype(f32),
-        terminals=np.zeros((B, 1), f32),
-        intervals=np.ones((B, 1), f32),
-        transitions=[],
-    )
-    mb_rebrac = d3rlpy.dataset.TransitionMiniBatch(
-        observations=rng.standard_normal((RB, OD)).astype(f32),
-        actions=rng.uniform(-1, 1, (RB, AD)).astype(f32),
-        rewards=rng.standard_normal((RB, 1)).astype(f32),
-        next_observations=rng.standard_normal((RB, OD)).astype(f32),
-        next_actions=rng.uniform(-1, 1, (RB, AD)).astype(f32),
-        terminals=np.zeros((RB, 1), f32),
-        intervals=np.ones((RB, 1), f32),
-        transitions=[],
-    )
+    def minibatch(n):
+        return d3rlpy.dataset.TransitionMiniBatch(
+            observations=rng.standard_normal((n, OD)).astype(f32),
+            actions=rng.uniform(-1, 1, (n, AD)).astype(f32),
+            rewards=rng.standard_normal((n, 1)).astype(f32),
+            next_observations=rng.standard_normal((n, OD)).astype(f32),
+            next_actions=rng.uniform(-1, 1, (n, AD)).astype(f32),
+            terminals=np.zeros((n, 1), f32),
+            intervals=np.ones((n, 1), f32),
+            transitions=[],
+        )
+    mb, mb_rebrac = minibatch(B), minibatch(RB)
     enc = d3rlpy.models.VectorEncoderFactory
     algos = {
         "td3bc": d3rlpy.algos.TD3PlusBCConfig(

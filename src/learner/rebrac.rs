@@ -46,7 +46,7 @@ use super::core::{Core, Kind, Learner, Parts, UpdateStats};
 use super::policy::Policy;
 use super::snapshot::{uwac_weights_and_vars, CriticSnapshot, UwacSpec};
 use super::specs::dropout_critic_spec;
-use super::td3bc::Td3BcParams;
+use super::td3bc::{smoothed_target_actions, Td3BcParams};
 use super::twin::{mean_weight, TwinCritic};
 use crate::nn::concat_rows as concat;
 use crate::nn::{Adam, Mlp, MlpSpec, Needs, Pass};
@@ -153,11 +153,7 @@ impl Rebrac {
         assert_eq!(b.next_action.len(), n * ad, "ReBRAC needs each row's next action: the batch must carry `next_action`");
         let p = &self.params.td3;
         let m = self.core.max_action;
-        let mut next_a = self.actor_target.forward(&b.next_obs, n, Pass::Mean);
-        for v in next_a.iter_mut() {
-            let noise = m as f64 * (p.policy_noise * self.core.rng.normal()).clamp(-p.noise_clip, p.noise_clip);
-            *v = (*v + noise as f32).clamp(-m, m);
-        }
+        let next_a = smoothed_target_actions(&self.actor_target, b, p, m, &mut self.core.rng);
         let penalty: Vec<f64> =
             (0..n).map(|i| (0..ad).map(|d| (((next_a[i * ad + d] - b.next_action[i * ad + d]) / m) as f64).powi(2)).sum()).collect();
         let xn = concat(&b.next_obs, od, &next_a, ad, n);

@@ -39,7 +39,7 @@ use super::specs::dropout_critic_spec;
 use super::twin::{clipped_target, mean_weight, TwinCritic};
 use crate::error::{Error, Result};
 use crate::nn::concat_rows as concat;
-use crate::nn::{Activation, Adam, Checkpoint, Mlp, MlpSpec, Needs, Pass};
+use crate::nn::{Activation, Adam, Checkpoint, MaskRng, Mlp, MlpSpec, Needs, Pass};
 use crate::replay::{Batch, Normalizer};
 
 /// TD3+BC hyperparameters (defaults: CORL).
@@ -121,6 +121,19 @@ impl Td3BcParams {
     }
 }
 
+/// TD3's smoothed target actions `clip(π'(s') + M·clip(N(0, policy_noise²),
+/// ±noise_clip), ±M)` for a batch's next states (mean pass; one normal
+/// draw per element, in order). TD3+BC and ReBRAC both use it.
+pub fn smoothed_target_actions(actor_target: &Mlp, b: &Batch, p: &Td3BcParams, max_action: f32, rng: &mut MaskRng) -> Vec<f32> {
+    let mut next_a = actor_target.forward(&b.next_obs, b.n, Pass::Mean);
+    for v in next_a.iter_mut() {
+        let m = max_action as f64;
+        let noise = m * (p.policy_noise * rng.normal()).clamp(-p.noise_clip, p.noise_clip);
+        *v = (*v + noise as f32).clamp(-max_action, max_action);
+    }
+    next_a
+}
+
 /// A TD3+BC agent.
 #[derive(Debug, Clone)]
 pub struct Td3Bc {
@@ -178,13 +191,7 @@ impl Td3Bc {
     fn td_target(&mut self, b: &Batch) -> Vec<f32> {
         let (n, od, ad) = (b.n, self.core.obs_dim, self.core.act_dim);
         let p = &self.params;
-        let max_action = self.core.max_action;
-        let mut next_a = self.actor_target.forward(&b.next_obs, n, Pass::Mean);
-        for v in next_a.iter_mut() {
-            let m = max_action as f64;
-            let noise = m * (p.policy_noise * self.core.rng.normal()).clamp(-p.noise_clip, p.noise_clip);
-            *v = (*v + noise as f32).clamp(-max_action, max_action);
-        }
+        let next_a = smoothed_target_actions(&self.actor_target, b, p, self.core.max_action, &mut self.core.rng);
         let xn = concat(&b.next_obs, od, &next_a, ad, n);
         let (tq1, tq2) = self.critics.target_values(&xn, n);
         clipped_target(&tq1, &tq2, p.gamma, b)
