@@ -10,7 +10,7 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 from conftest import PENDULUM
 
 
-def pipeline(tmp_path, steps):
+def pipeline(tmp_path, steps, method="none"):
     p = tmp_path / "tb.toml"
     p.write_text(f"""
 name = "tb"
@@ -18,7 +18,9 @@ seed = 2
 [dataset]
 path = "{PENDULUM}"
 [augment]
-method = "none"
+method = "{method}"
+batch_size = 64
+mc_samples = 4
 [learner]
 steps = {steps}
 batch_size = 64
@@ -33,9 +35,14 @@ checkpoint_every = 100
     return p
 
 
-def scalars(run):
-    ea = EventAccumulator(str(run / "tb"))
+def accumulator(run):
+    ea = EventAccumulator(str(run / "tb"), size_guidance={"histograms": 0, "scalars": 0})
     ea.Reload()
+    return ea
+
+
+def scalars(run):
+    ea = accumulator(run)
     return {t: [(e.step, e.value) for e in ea.Scalars(t)] for t in ea.Tags()["scalars"]}
 
 
@@ -55,3 +62,36 @@ def test_tensorboard_reads_the_runs_metrics_each_step_once(uada_bin, tmp_path):
     train = [(l["step"], l["critic_loss"]) for l in lines if l["kind"] == "train"]
     assert [s for s, _ in got["train/critic_loss"]] == [s for s, _ in train], "each step once, the resumed run's included"
     assert {"train/actor_loss", "train/q_mean", "eval/mean_return"} <= set(got)
+
+
+def test_uada_windows_show_as_medians_and_histograms_of_every_augmented_record(uada_bin, tmp_path):
+    run = tmp_path / "run"
+    p = pipeline(tmp_path, 200, method="uada")
+    subprocess.run([str(uada_bin), "run", str(p), "--out", str(run), "--quiet", "--deterministic"], check=True, capture_output=True)
+    lines = [json.loads(l) for l in (run / "metrics.jsonl").read_text().splitlines()]
+    train = [l for l in lines if l["kind"] == "train"]
+    assert [l["step"] for l in train] == [50, 100, 150, 200]
+    ea = accumulator(run)
+    assert {"train/hist_uncertainty", "train/hist_epsilon", "train/hist_delta"} <= set(ea.Tags()["histograms"])
+    got = scalars(run)
+    h_var = {e.step: e.histogram_value for e in ea.Histograms("train/hist_uncertainty")}
+    h_delta = {e.step: e.histogram_value for e in ea.Histograms("train/hist_delta")}
+    med = dict(got["train/median_uncertainty"])
+    before = 0
+    for l in train:
+        made = l["augmented_total"] - before
+        before = l["augmented_total"]
+        step = l["step"]
+        if made == 0:  # before the first critic snapshot nothing is augmented
+            assert step not in h_var and "histograms" not in l
+            continue
+        # every augmented record of the window is counted once, in both
+        assert sum(h_var[step].bucket) == h_var[step].num == made
+        assert sum(h_delta[step].bucket) == made
+        assert list(h_var[step].bucket) == l["histograms"]["uncertainty"]
+        assert abs(med[step] - l["median_uncertainty"]) <= 1e-6 * l["median_uncertainty"]
+        # the median lies inside the histogram's occupied buckets
+        limits = h_var[step].bucket_limit
+        used = [i for i, c in enumerate(h_var[step].bucket) if c > 0]
+        assert limits[used[0]] / 10 ** 0.5 <= l["median_uncertainty"] <= limits[used[-1]]
+    assert len(h_var) == 3

@@ -8,6 +8,7 @@ mod collect;
 mod convert;
 mod eval;
 mod experiment;
+mod export;
 mod inspect;
 mod run;
 mod train_online;
@@ -33,8 +34,10 @@ pub enum Command {
     Validate(validate::ValidateArgs),
     /// Evaluate a saved policy in an environment (built in, or any Gymnasium id).
     Eval(eval::EvalArgs),
-    /// Convert a D4RL/Minari HDF5, NumPy .npz, CSV or flat Parquet dataset to uada Parquet.
+    /// Convert a D4RL HDF5 file, a Minari dataset, a NumPy .npz, CSV or flat Parquet dataset to uada Parquet.
     Convert(convert::ConvertArgs),
+    /// Write a transition file as a Minari dataset (HDF5, Arrow or Parquet storage) or a D4RL HDF5 file.
+    Export(export::ExportArgs),
     /// Describe a transition file: rows, episodes, returns, per-dimension statistics, metadata.
     Inspect(inspect::InspectArgs),
     /// Augment a whole dataset offline with a trained critic (writes the augmented copies with provenance).
@@ -56,6 +59,7 @@ impl Command {
             Command::Validate(a) => a.run(),
             Command::Eval(a) => a.run(),
             Command::Convert(a) => a.run(),
+            Command::Export(a) => a.run(),
             Command::Inspect(a) => a.run(),
             Command::Augment(a) => a.run(),
             Command::Bench(a) => a.run(),

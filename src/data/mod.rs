@@ -2,6 +2,7 @@
 //! writer, direct page decoding, conversion from other formats, and the
 //! dataset report.
 pub mod convert;
+pub mod export;
 pub mod inspect;
 pub mod io;
 pub mod pages;

@@ -26,8 +26,9 @@
 //! A checkpoint is refused for a different pipeline: every key of the
 //! resolved file must match except `name`, `dataset.path`,
 //! `dataset.batch_rows`, `learner.steps` (a run may be extended),
-//! `eval.*`, `output.dir` and the checkpoint cadence, none of which change
-//! what is learned; the dataset's widths and row count, and the seed in
+//! `eval.*`, `output.dir`, `output.tensorboard` (a resumed run rewrites its
+//! event file from the checkpoint's metrics lines) and the checkpoint
+//! cadence, none of which change what is learned; the dataset's widths and row count, and the seed in
 //! effect, must match too.
 
 use std::collections::BTreeMap;
@@ -78,6 +79,9 @@ pub struct AugSums {
     /// ‖T(s) − s‖ in normalised state units.
     #[serde(default)]
     pub delta_hist: LogHist,
+    /// Var, ε and ‖δ‖ since the last `train` line (its medians and histograms).
+    #[serde(default)]
+    pub window_hists: [LogHist; 3],
 }
 
 /// Counts of values in half-decade bins from 1e-10 to 1e6 (the first bin
@@ -222,6 +226,7 @@ fn may_differ(key: &str) -> bool {
             | "output.dir"
             | "output.checkpoint_every"
             | "output.checkpoint_keep"
+            | "output.tensorboard"
     ) || key.starts_with("eval.")
 }
 

@@ -6,13 +6,20 @@
 //! `tensorboard --logdir OUT/cells` shows every cell side by side, named by
 //! its id.
 //!
+//! A UADA or S4RL run's `train` lines also carry the window's medians of
+//! Var, ε and ‖δ‖ (`train/median_uncertainty`, `…_epsilon`, `…_delta`) and
+//! their distributions as histograms (`train/hist_uncertainty`,
+//! `train/hist_epsilon`, `train/hist_delta`): the counts of every augmented
+//! record since the previous line in half-decade bins from 1e-10 to 1e6.
+//!
 //! The format is TensorFlow's TFRecord framing (length, masked CRC-32C of
 //! the length, the record, masked CRC-32C of the record) around `Event`
 //! protocol buffers (`wall_time` = 1, `step` = 2, `file_version` = 3,
-//! `summary` = 5 holding `Summary.Value { tag = 1, simple_value = 2 }`).
-//! Only those fields are written, so they are encoded here by hand (about
-//! forty lines) rather than through a protobuf code generator and
-//! TensorFlow's schema; the CRC comes from the `crc` crate.
+//! `summary` = 5 holding `Summary.Value { tag = 1, simple_value = 2, histo
+//! = 5 }` and `HistogramProto`). Only those fields are written, so they are
+//! encoded here by hand (about eighty lines) rather than through a protobuf
+//! code generator and TensorFlow's schema; the CRC comes from the `crc`
+//! crate.
 //!
 //! A resumed run rewrites the file from the checkpoint's lines first, so
 //! TensorBoard sees each step once. While the run goes on the file has a
@@ -25,6 +32,7 @@ use std::path::{Path, PathBuf};
 
 use crate::data::io::TempPath;
 use crate::error::{Error, Result};
+use crate::pipeline::resume::LogHist;
 
 const CRC32C: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISCSI);
 
@@ -49,9 +57,55 @@ fn len_field(field: u32, bytes: &[u8], out: &mut Vec<u8>) {
     out.extend_from_slice(bytes);
 }
 
+/// A `Summary.Value` holding a scalar.
+fn scalar_value(tag: &str, value: f32) -> Vec<u8> {
+    let mut v = Vec::new();
+    len_field(1, tag.as_bytes(), &mut v);
+    v.push(2 << 3 | 5);
+    v.extend_from_slice(&value.to_le_bytes());
+    v
+}
+
+fn double_field(field: u32, x: f64, out: &mut Vec<u8>) {
+    varint(u64::from(field << 3 | 1), out);
+    out.extend_from_slice(&x.to_le_bytes());
+}
+
+/// A `Summary.Value` holding a `HistogramProto` (`min` 1, `max` 2, `num` 3,
+/// `sum` 4, `sum_squares` 5, packed `bucket_limit` 6 and `bucket` 7) of
+/// [`LogHist`] counts: bucket i's limit is its upper edge (the last one
+/// `f64::MAX`, as TensorFlow writes it); min, max and the sums take each
+/// value at its bin's geometric centre.
+fn histogram_value(tag: &str, counts: &[u64]) -> Vec<u8> {
+    let used: Vec<usize> = (0..counts.len()).filter(|&i| counts[i] > 0).collect();
+    let (first, last) = (used.first().copied().unwrap_or(0), used.last().copied().unwrap_or(0));
+    let num: u64 = counts.iter().sum();
+    let sum: f64 = counts.iter().enumerate().map(|(i, &c)| c as f64 * LogHist::centre(i)).sum();
+    let sq: f64 = counts.iter().enumerate().map(|(i, &c)| c as f64 * LogHist::centre(i).powi(2)).sum();
+    let mut h = Vec::new();
+    double_field(1, LogHist::centre(first), &mut h);
+    double_field(2, LogHist::centre(last), &mut h);
+    double_field(3, num as f64, &mut h);
+    double_field(4, sum, &mut h);
+    double_field(5, sq, &mut h);
+    let limits: Vec<u8> = (0..counts.len())
+        .flat_map(|i| {
+            let edge = if i + 1 == counts.len() { f64::MAX } else { 10f64.powf(LogHist::LOWEST + (i as f64 + 1.0) / 2.0) };
+            edge.to_le_bytes()
+        })
+        .collect();
+    len_field(6, &limits, &mut h);
+    let buckets: Vec<u8> = counts.iter().flat_map(|&c| (c as f64).to_le_bytes()).collect();
+    len_field(7, &buckets, &mut h);
+    let mut v = Vec::new();
+    len_field(1, tag.as_bytes(), &mut v);
+    len_field(5, &h, &mut v);
+    v
+}
+
 /// An `Event` with `wall_time`, `step` and either a `file_version` or a
-/// `Summary` of scalars.
-fn event(wall_time: f64, step: u64, version: Option<&str>, scalars: &[(String, f32)]) -> Vec<u8> {
+/// `Summary` of encoded values.
+fn event(wall_time: f64, step: u64, version: Option<&str>, values: &[Vec<u8>]) -> Vec<u8> {
     let mut e = Vec::new();
     e.push(1 << 3 | 1);
     e.extend_from_slice(&wall_time.to_le_bytes());
@@ -60,14 +114,10 @@ fn event(wall_time: f64, step: u64, version: Option<&str>, scalars: &[(String, f
     if let Some(v) = version {
         len_field(3, v.as_bytes(), &mut e);
     }
-    if !scalars.is_empty() {
+    if !values.is_empty() {
         let mut summary = Vec::new();
-        for (tag, value) in scalars {
-            let mut v = Vec::new();
-            len_field(1, tag.as_bytes(), &mut v);
-            v.push(2 << 3 | 5);
-            v.extend_from_slice(&value.to_le_bytes());
-            len_field(1, &v, &mut summary);
+        for v in values {
+            len_field(1, v, &mut summary);
         }
         len_field(5, &summary, &mut e);
     }
@@ -139,20 +189,28 @@ impl EventWriter {
     }
 
     /// The scalars of one metrics line (`{"kind": "train" | "eval", "step":
-    /// …, key: number, …}`) as `kind/key`, flushed so TensorBoard sees them.
+    /// …, key: number, …}`) as `kind/key`, and its `histograms` (`{name:
+    /// [LogHist counts]}`) as `kind/hist_name`, flushed so TensorBoard sees
+    /// them.
     pub fn line(&mut self, line: &serde_json::Value) -> Result<()> {
         let (Some(kind), Some(step)) = (line["kind"].as_str(), line["step"].as_u64()) else { return Ok(()) };
-        let scalars: Vec<(String, f32)> = line
+        let mut values: Vec<Vec<u8>> = line
             .as_object()
             .into_iter()
             .flatten()
             .filter(|(k, _)| *k != "kind" && *k != "step")
-            .filter_map(|(k, v)| Some((format!("{kind}/{k}"), v.as_f64()? as f32)))
+            .filter_map(|(k, v)| Some(scalar_value(&format!("{kind}/{k}"), v.as_f64()? as f32)))
             .collect();
-        if scalars.is_empty() {
+        for (name, counts) in line["histograms"].as_object().into_iter().flatten() {
+            let counts: Vec<u64> = counts.as_array().into_iter().flatten().filter_map(|c| c.as_u64()).collect();
+            if counts.len() == LogHist::BINS {
+                values.push(histogram_value(&format!("{kind}/hist_{name}"), &counts));
+            }
+        }
+        if values.is_empty() {
             return Ok(());
         }
-        self.record(&event(now(), step, None, &scalars))?;
+        self.record(&event(now(), step, None, &values))?;
         self.file.flush().map_err(|e| Error::io(&self.path, e))
     }
 }

@@ -228,14 +228,18 @@ pub fn train(cfg: &OnlineConfig) -> Result<OnlineSummary> {
             // The episode in flight is cut here: its last row is saved as a
             // timeout so the file is a valid dataset (a resume starts anew),
             // and the flag is put back for the run that goes on.
+            // The saved episode count includes the cut episode, so a resumed
+            // run's fresh episode gets the next id, not the cut one's.
             let cut = ep_step > 0;
             if cut {
                 *replay.timeout.last_mut().expect("a row was pushed this step") = true;
+                state.episodes += 1;
             }
             let run = RunContext { cfg, lcfg: &lcfg, norm: &norm, meta: &meta };
             let saved = save_point(&run, &agent, eval_envs.as_mut(), &replay, &mut state);
             if cut {
                 *replay.timeout.last_mut().expect("a row was pushed this step") = false;
+                state.episodes -= 1;
             }
             let point = saved?;
             let rate = (state.step - first_step) as f64 / started.elapsed().as_secs_f64().max(1e-9);

@@ -493,6 +493,22 @@ fn train_online_saves_policies_whose_eval_matches_and_resumes() {
 }
 
 #[test]
+fn a_resume_after_a_mid_episode_save_starts_the_next_episode_id() {
+    let dir = temp_dir("train-online-cut");
+    let out = dir.join("run");
+    // 300 steps end 100 steps into Pendulum's second 200-step episode.
+    let o = train_online("Pendulum-v1", [300, 100, 300, 1, 32], &out, &[]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = train_online("Pendulum-v1", [500, 100, 300, 1, 32], &out, &["--resume"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (r, _) = uada::data::io::read_transitions(out.join("replay.parquet")).unwrap();
+    assert_eq!(r.len(), 500);
+    let ids: Vec<(u64, u32)> = [0, 199, 200, 299, 300, 499].iter().map(|&i| (r.episode[i], r.step[i])).collect();
+    assert_eq!(ids, vec![(0, 0), (0, 199), (1, 0), (1, 99), (2, 0), (2, 199)], "the cut episode keeps its id, the next one is new");
+    assert!(r.timeout[299], "the cut episode ends in a timeout");
+}
+
+#[test]
 fn train_online_and_checkpoint_collection_through_the_bridge() {
     let Some(py) = gym_python("train_online_and_checkpoint_collection_through_the_bridge") else { return };
     let dir = temp_dir("train-online-hopper");

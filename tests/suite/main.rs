@@ -9,6 +9,7 @@ mod cli;
 mod convert;
 mod data;
 mod experiment;
+mod export;
 mod fuzz_regressions;
 mod gym;
 mod learners;

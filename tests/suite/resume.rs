@@ -266,9 +266,13 @@ fn resume_refuses_a_different_pipeline_naming_the_first_difference() {
     let o = finish(&pipeline, &out, false);
     let t = text(&o);
     assert!(!o.status.success() && t.contains("pass --resume"), "{t}");
-    // The checkpoint is still usable with the right file.
-    let o = finish(&pipeline, &out, true);
+    // The checkpoint is still usable with the right file, and with one that
+    // differs only in whether TensorBoard files are written (a checkpoint
+    // from before `output.tensorboard` existed reads as absent there).
+    std::fs::write(&other, toml(&data, 8).replace("[output]\n", "[output]\ntensorboard = false\n")).unwrap();
+    let o = finish(&other, &out, true);
     assert!(o.status.success(), "{}", text(&o));
+    assert!(!out.join("tb").exists(), "tensorboard = false still wrote tb/");
 }
 
 #[test]

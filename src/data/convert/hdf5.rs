@@ -1,7 +1,6 @@
-//! HDF5 readers (D4RL layout and Minari folders) on `hdf5-reader`.
+//! HDF5 readers (the D4RL layout and Minari's HDF5 storage) on `hdf5-reader`.
 
 use super::*;
-use crate::data::schema::DatasetRow;
 use hdf5_reader::{Datatype, Hdf5File, SliceInfo, SliceInfoElem};
 
 fn h5_err(path: &Path, e: impl std::fmt::Display) -> Error {
@@ -184,121 +183,48 @@ impl RowSource for D4rlSource {
     }
 }
 
-/// What `data/metadata.json` of a Minari dataset tells.
-pub(super) struct MinariMeta {
-    pub env: Option<String>,
-    pub observation_space: Option<String>,
-    pub action_space: Option<String>,
-    pub dataset_id: Option<String>,
-    pub ref_min_score: Option<f64>,
-    pub ref_max_score: Option<f64>,
-}
-
-fn data_dir(root: &Path) -> PathBuf {
-    if root.join("data").is_dir() {
-        root.join("data")
-    } else {
-        root.to_path_buf()
-    }
-}
-
-pub(super) fn minari_meta(root: &Path) -> Result<MinariMeta> {
-    let path = data_dir(root).join("metadata.json");
-    let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
-    let v: serde_json::Value =
-        serde_json::from_str(&text).map_err(|e| Error::Dataset { path: path.clone(), message: format!("not valid JSON: {e}") })?;
-    // env_spec is itself a JSON document (a string) in Minari's metadata
-    let env = match &v["env_spec"] {
-        serde_json::Value::String(s) => {
-            serde_json::from_str::<serde_json::Value>(s).ok().and_then(|spec| spec["id"].as_str().map(str::to_string))
-        }
-        serde_json::Value::Object(o) => o.get("id").and_then(|x| x.as_str()).map(str::to_string),
-        _ => None,
-    };
-    let space = |k: &str| match &v[k] {
-        serde_json::Value::Null => None,
-        serde_json::Value::String(s) => Some(s.clone()),
-        other => Some(other.to_string()),
-    };
-    Ok(MinariMeta {
-        observation_space: space("observation_space"),
-        action_space: space("action_space"),
-        env,
-        dataset_id: v["dataset_id"].as_str().map(str::to_string),
-        ref_min_score: v["ref_min_score"].as_f64(),
-        ref_max_score: v["ref_max_score"].as_f64(),
-    })
-}
-
-/// Converts a Minari folder; returns (rows, 0, episodes, obs_dim, act_dim).
-pub(super) fn convert_minari(root: &Path, output: &Path, meta: &DatasetMeta, opts: WriteOptions) -> Result<(u64, u64, u64, usize, usize)> {
-    let path = data_dir(root).join("main_data.hdf5");
-    let file = Hdf5File::open(&path).map_err(|e| h5_err(&path, e))?;
-    let root_group = file.root_group().map_err(|e| h5_err(&path, e))?;
-    let (groups, _) = root_group.member_names().map_err(|e| h5_err(&path, e))?;
+/// Reads a Minari `main_data.hdf5`'s `episode_{id}` groups, in id order, into `sink`.
+pub(super) fn minari_episodes(path: &Path, sink: &mut super::episodes::EpisodeSink) -> Result<()> {
+    let file = Hdf5File::open(path).map_err(|e| h5_err(path, e))?;
+    let root_group = file.root_group().map_err(|e| h5_err(path, e))?;
+    let (groups, _) = root_group.member_names().map_err(|e| h5_err(path, e))?;
     let mut ids: Vec<(u64, String)> =
         groups.iter().filter_map(|g| g.strip_prefix("episode_").and_then(|i| i.parse().ok()).map(|i| (i, g.clone()))).collect();
     ids.sort();
     if ids.is_empty() {
-        return Err(Error::Dataset { path, message: "no `episode_{id}` groups; expected a Minari main_data.hdf5".into() });
+        return Err(Error::Dataset {
+            path: path.to_path_buf(),
+            message: "no `episode_{id}` groups; expected a Minari main_data.hdf5".into(),
+        });
     }
-    let mut writer: Option<TransitionWriter> = None;
-    let mut rows = 0u64;
-    let mut dims = (0, 0);
     for (id, g) in &ids {
         let key = |k: &str| format!("{g}/{k}");
-        let obs = Column::open(&file, &path, &key("observations"), true).map_err(|e| match file.group(&key("observations")) {
-            Ok(_) => key_err(&path, &key("observations"), "is a group (a dict observation space); expected one array"),
+        let obs = Column::open(&file, path, &key("observations"), true).map_err(|e| match file.group(&key("observations")) {
+            Ok(_) => key_err(path, &key("observations"), "is a group (a Dict or Tuple observation space); expected one array"),
             Err(_) => e,
         })?;
-        let act = Column::open(&file, &path, &key("actions"), true)?;
-        let rew = Column::open(&file, &path, &key("rewards"), true)?;
-        let term = Column::open(&file, &path, &key("terminations"), false)?;
-        let trunc = Column::open(&file, &path, &key("truncations"), false)?;
-        let n = act.rows;
-        if obs.rows != n + 1 {
-            return Err(key_err(&path, &obs.key, format!("has {} rows; expected {} (one more than `actions`)", obs.rows, n + 1)));
-        }
-        for c in [&rew, &term, &trunc] {
-            if c.rows != n {
-                return Err(key_err(&path, &c.key, format!("has {} rows; expected {n} like `actions`", c.rows)));
-            }
-        }
-        if writer.is_none() {
-            dims = (obs.width, act.width);
-            writer = Some(TransitionWriter::create(output, meta, obs.width, act.width, opts)?);
-        } else if (obs.width, act.width) != dims {
+        let act = Column::open(&file, path, &key("actions"), true)?;
+        let rew = Column::open(&file, path, &key("rewards"), true)?;
+        let term = Column::open(&file, path, &key("terminations"), false)?;
+        let trunc = Column::open(&file, path, &key("truncations"), false)?;
+        if obs.rows != act.rows + 1 {
             return Err(key_err(
-                &path,
+                path,
                 &obs.key,
-                format!("widths obs {} / act {} differ from the first episode's {} / {}", obs.width, act.width, dims.0, dims.1),
+                format!("has {} rows; expected {} (one more than `actions`, which has {})", obs.rows, act.rows + 1, act.rows),
             ));
         }
-        let o = obs.floats(&path, 0, n + 1)?;
-        let a = act.floats(&path, 0, n)?;
-        let r = rew.floats(&path, 0, n)?;
-        let te = term.bools(&path)?;
-        let tr = trunc.bools(&path)?;
-        let od = obs.width;
-        let mut t = Transitions::with_capacity(od, act.width, n);
-        for i in 0..n {
-            t.push_dataset_row(DatasetRow {
-                obs: &o[i * od..(i + 1) * od],
-                action: &a[i * act.width..(i + 1) * act.width],
-                reward: r[i],
-                next_obs: &o[(i + 1) * od..(i + 2) * od],
-                terminal: te[i],
-                timeout: tr[i],
-                episode: *id,
-                step: i as u32,
-            });
-        }
-        for (k, p) in t.parent.iter_mut().enumerate() {
-            *p = rows + k as u64;
-        }
-        rows += n as u64;
-        writer.as_mut().expect("created above").write(&t)?;
+        let episode = super::episodes::Episode {
+            id: *id,
+            obs: obs.floats(path, 0, obs.rows)?,
+            obs_dim: obs.width,
+            act: act.floats(path, 0, act.rows)?,
+            act_dim: act.width,
+            rew: rew.floats(path, 0, rew.rows)?,
+            term: term.bools(path)?,
+            trunc: trunc.bools(path)?,
+        };
+        sink.push(path, &format!("{g}/"), episode)?;
     }
-    writer.expect("at least one episode").finish()?;
-    Ok((rows, 0, ids.len() as u64, dims.0, dims.1))
+    Ok(())
 }

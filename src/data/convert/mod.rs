@@ -6,9 +6,10 @@
 //!   Read in row chunks (hyperslabs), so memory stays bounded by the chunk
 //!   size whatever the file size; gzip/shuffle-filtered chunked datasets as
 //!   h5py writes them are decoded by the pure-Rust `hdf5-reader`.
-//! - **minari**: a dataset folder with `data/main_data.hdf5` (groups
-//!   `episode_{id}` holding `observations` of n + 1 rows, `actions`,
-//!   `rewards`, `terminations`, `truncations`) and `data/metadata.json`.
+//! - **minari**: a Minari 0.5 dataset folder (`data/metadata.json` and the
+//!   episodes in its HDF5, Arrow or Parquet storage; see [`minari`]), each
+//!   episode `observations` of n + 1 rows, `actions`, `rewards`,
+//!   `terminations`, `truncations`, with Box spaces only.
 //! - **npz**: NumPy `.npz` (plain or compressed) with the D4RL keys.
 //! - **csv** / **parquet-flat**: flattened columns `obs_0..obs_k,
 //!   action_0..action_m, reward, next_obs_0..next_obs_k, terminal, timeout
@@ -110,12 +111,12 @@ fn col_err(path: &Path, column: &str, message: impl Into<String>) -> Error {
 /// Detects the format of `input` from its layout, magic bytes and extension.
 pub fn detect_format(input: &Path) -> Result<Format> {
     if input.is_dir() {
-        if input.join("data").join("main_data.hdf5").is_file() || input.join("main_data.hdf5").is_file() {
+        if minari::is_minari(input) {
             return Ok(Format::Minari);
         }
         return Err(Error::Dataset {
             path: input.to_path_buf(),
-            message: "a folder, but not a Minari dataset (no data/main_data.hdf5)".into(),
+            message: "a folder, but not a Minari dataset (no data/metadata.json or data/main_data.hdf5)".into(),
         });
     }
     let mut magic = [0u8; 8];
@@ -301,22 +302,23 @@ fn convert_inner(input: &Path, output: &Path, opts: &ConvertOptions) -> Result<C
             write_rows(&mut flat::FlatSource::open(input, format)?, input, output, &meta, write_opts, opts.chunk_rows)?
         }
         Format::Minari => {
-            let m = hdf5::minari_meta(input)?;
+            let m = minari::minari_meta(input)?;
             if meta.env.is_empty() {
-                meta.env = m.env.unwrap_or_default();
+                meta.env = m.env.clone().unwrap_or_default();
             }
-            if let Some(id) = m.dataset_id {
+            if let Some(id) = m.dataset_id.clone() {
                 meta.dataset = id;
             }
-            for (k, v) in [("minari.observation_space", m.observation_space), ("minari.action_space", m.action_space)] {
+            for (k, v) in [("minari.observation_space", &m.observation_space), ("minari.action_space", &m.action_space)] {
                 if let Some(v) = v {
-                    meta.extra.insert(k.to_string(), v);
+                    meta.extra.insert(k.to_string(), v.clone());
                 }
             }
+            meta.extra.insert("minari.data_format".into(), m.data_format.clone());
             meta.ref_min_score = m.ref_min_score;
             meta.ref_max_score = m.ref_max_score;
             meta.fill_d4rl_reference();
-            let r = hdf5::convert_minari(input, output, &meta, write_opts)?;
+            let r = minari::convert_minari(input, &m, output, &meta, write_opts)?;
             (r.0 as usize, r.3, r.4, false, (r.0, 0, r.2))
         }
     };
@@ -333,6 +335,10 @@ fn convert_inner(input: &Path, output: &Path, opts: &ConvertOptions) -> Result<C
 }
 
 mod hdf5;
+
+mod minari;
+
+mod episodes;
 
 mod npz;
 

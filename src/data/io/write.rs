@@ -48,7 +48,8 @@ impl Default for WriteOptions {
     }
 }
 
-/// A path that becomes visible only when [`TempPath::commit`] renames it into place.
+/// A path (a file or a folder) that becomes visible only when
+/// [`TempPath::commit`] renames it into place.
 #[derive(Debug)]
 pub struct TempPath {
     tmp: PathBuf,
@@ -86,7 +87,8 @@ impl TempPath {
 impl Drop for TempPath {
     fn drop(&mut self) {
         if !self.committed {
-            let _ = std::fs::remove_file(&self.tmp);
+            // A folder (a Minari export) goes with everything in it.
+            let _ = if self.tmp.is_dir() { std::fs::remove_dir_all(&self.tmp) } else { std::fs::remove_file(&self.tmp) };
         }
     }
 }

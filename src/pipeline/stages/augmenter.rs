@@ -33,7 +33,9 @@ fn record(
     }
     let mut st = ctl.aug_stats();
     for i in 0..out.len() {
-        st.delta_hist.add(snap.normalizer.distance(out.obs_row(i), src.obs_row(i)));
+        let d = snap.normalizer.distance(out.obs_row(i), src.obs_row(i));
+        st.delta_hist.add(d);
+        st.window_hists[2].add(d);
     }
 }
 

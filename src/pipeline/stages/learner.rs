@@ -252,7 +252,7 @@ impl LearnerStage {
 /// empties the window and the store's augmentation window.
 fn train_line(ctl: &Control, win: &mut Window, step: u64, log_every: u64, version: u64, b: &Batch, elapsed_s: f64) -> serde_json::Value {
     let k = log_every as f64;
-    let (mu, me) = {
+    let (mu, me, hists) = {
         let mut st = ctl.aug_stats();
         let r = if st.window_n > 0 {
             (Some(st.window_var / st.window_n as f64), Some(st.window_eps / st.window_n as f64))
@@ -262,7 +262,7 @@ fn train_line(ctl: &Control, win: &mut Window, step: u64, log_every: u64, versio
         st.window_eps = 0.0;
         st.window_var = 0.0;
         st.window_n = 0;
-        r
+        (r.0, r.1, std::mem::take(&mut st.window_hists))
     };
     let dt = win.last.elapsed().as_secs_f64().max(1e-9);
     win.last = Instant::now();
@@ -285,6 +285,15 @@ fn train_line(ctl: &Control, win: &mut Window, step: u64, log_every: u64, versio
     });
     for (name, sum) in win.extra.drain(..) {
         line[name.as_str()] = serde_json::json!(sum / k);
+    }
+    // The window's distributions: medians as scalars, and the half-decade
+    // bin counts that TensorBoard shows as histograms.
+    let names = ["uncertainty", "epsilon", "delta"];
+    if hists.iter().any(|h| h.total() > 0) {
+        for (name, h) in names.iter().zip(&hists) {
+            line[format!("median_{name}").as_str()] = serde_json::json!(h.quantile(0.5));
+        }
+        line["histograms"] = names.iter().zip(&hists).map(|(n, h)| (n.to_string(), serde_json::json!(h.counts.to_vec()))).collect();
     }
     win.sums = (0.0, 0.0, 0, 0.0);
     line
