@@ -4,123 +4,38 @@
 //! under a temporary name and renamed when complete. Text is rendered from
 //! DejaVu Sans, which is embedded in the binary (`src/plot/fonts/`, with its
 //! licence), so no system font library is needed; PNGs are encoded with the
-//! `png` crate from plotters' RGB buffer.
+//! `png` crate from plotters' RGB buffer (`style.rs` holds what every chart
+//! shares).
 //!
-//! - [`band_chart`]: lines of means with shaded `mean ± spread` bands (the
-//!   learning curves of runs, experiments and benches; the soak's RSS);
-//! - [`histogram_panels`]: side-by-side distributions on log-scaled x axes
-//!   with marked bounds (UADA's uncertainty and step lengths).
+//! - [`facet_chart`] ([`facets`]): panels of at most six lines with one
+//!   legend below them all, text fitted inside the image, log axes ticked
+//!   in their own units; the experiments' figures and a run's learning
+//!   curve;
+//! - [`band_chart`]: lines of means with shaded `mean ± spread` bands in one
+//!   panel, the legend in a corner measured free or below (benches, the
+//!   soak's RSS, `train-online`'s curve);
+//! - [`histogram_panels`]: distributions on log-scaled x axes with marked
+//!   bounds, two panels a row, each legend below its panel (UADA's
+//!   uncertainty and step lengths).
 
 use std::ops::Range;
 use std::path::Path;
-use std::sync::Once;
 
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
 use crate::error::{Error, Result};
 
-/// The embedded font (DejaVu Sans, Bitstream Vera licence).
-static FONT: &[u8] = include_bytes!("fonts/DejaVuSans.ttf");
-const FAMILY: &str = "sans-serif";
-
-/// Width and height of every chart, in pixels.
-pub const SIZE: (u32, u32) = (900, 560);
-
-/// Series colours (colour-blind safe, Okabe–Ito).
-const PALETTE: [RGBColor; 8] = [
-    RGBColor(0, 114, 178),
-    RGBColor(213, 94, 0),
-    RGBColor(0, 158, 115),
-    RGBColor(204, 121, 167),
-    RGBColor(230, 159, 0),
-    RGBColor(86, 180, 233),
-    RGBColor(120, 120, 120),
-    RGBColor(240, 228, 66),
-];
-
-fn colour(i: usize) -> RGBColor {
-    PALETTE[i % PALETTE.len()]
-}
-
-fn register_font() {
-    static ONCE: Once = Once::new();
-    ONCE.call_once(|| {
-        if plotters::style::register_font(FAMILY, FontStyle::Normal, FONT).is_err() {
-            panic!("the embedded DejaVu Sans font does not parse");
-        }
-    });
-}
-
-fn draw_err(e: impl std::fmt::Display) -> Error {
-    Error::Other(format!("drawing a chart: {e}"))
-}
-
-/// Draws on a PNG or SVG canvas of [`SIZE`] by `path`'s extension and
-/// writes the file atomically.
-fn render(
-    path: &Path,
-    draw: impl FnOnce(DrawingArea<BitMapBackend<'_>, Shift>) -> Result<()>,
-    draw_svg: impl FnOnce(DrawingArea<SVGBackend<'_>, Shift>) -> Result<()>,
-) -> Result<()> {
-    register_font();
-    let (w, h) = SIZE;
-    let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
-    match ext.as_str() {
-        "png" => {
-            let mut rgb = vec![255u8; (w * h * 3) as usize];
-            {
-                let root = BitMapBackend::with_buffer(&mut rgb, (w, h)).into_drawing_area();
-                draw(root)?;
-            }
-            crate::data::io::write_atomic(path, &encode_png(&rgb, w, h)?)
-        }
-        "svg" => {
-            let mut svg = String::new();
-            {
-                let root = SVGBackend::with_string(&mut svg, (w, h)).into_drawing_area();
-                draw_svg(root)?;
-            }
-            crate::data::io::write_atomic(path, svg.as_bytes())
-        }
-        _ => Err(Error::Other(format!("{}: charts are written as .png or .svg", path.display()))),
-    }
-}
-
-fn encode_png(rgb: &[u8], w: u32, h: u32) -> Result<Vec<u8>> {
-    let mut out = Vec::new();
-    let mut enc = png::Encoder::new(&mut out, w, h);
-    enc.set_color(png::ColorType::Rgb);
-    enc.set_depth(png::BitDepth::Eight);
-    let mut writer = enc.write_header().map_err(draw_err)?;
-    writer.write_image_data(rgb).map_err(draw_err)?;
-    writer.finish().map_err(draw_err)?;
-    Ok(out)
-}
-
-/// A band series' points: `(x, mean, spread)`.
-pub type Band = Vec<(f64, f64, f64)>;
+pub mod facets;
+mod histogram;
+mod style;
+pub use facets::{facet, facet_chart, Facets, Layout, Line, Panel};
+pub use histogram::{histogram_panels, Histogram};
+use style::{colour, dashed, draw_err, fit, render, tick, FAMILY};
+pub use style::{Band, SIZE};
 
 /// A `(x, mean, spread)` series and its legend entry.
 pub type BandSeries<'a> = (&'a str, Band);
-
-/// A padded range covering `values` (a unit range around a single value).
-fn fit(values: impl Iterator<Item = f64>) -> Range<f64> {
-    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-    for v in values.filter(|v| v.is_finite()) {
-        lo = lo.min(v);
-        hi = hi.max(v);
-    }
-    if !lo.is_finite() {
-        return 0.0..1.0;
-    }
-    if hi - lo < 1e-12 {
-        let pad = if lo.abs() > 0.0 { lo.abs() * 0.1 } else { 1.0 };
-        return lo - pad..hi + pad;
-    }
-    let pad = (hi - lo) * 0.05;
-    lo - pad..hi + pad
-}
 
 /// Lines of means with shaded `mean ± spread` bands, a legend and labelled
 /// axes, written to `path` (`.png` or `.svg`). The legend sits in the corner
@@ -129,27 +44,6 @@ fn fit(values: impl Iterator<Item = f64>) -> Range<f64> {
 /// colours the lines are dashed.
 pub fn band_chart(path: &Path, title: &str, x_label: &str, y_label: &str, series: &[BandSeries<'_>]) -> Result<()> {
     render(path, |root| draw_bands(root, title, x_label, y_label, series), |root| draw_bands(root, title, x_label, y_label, series))
-}
-
-/// A tick label on a fractional axis: three decimals at most, trailing
-/// zeros dropped (a tick at -1.4 reads `-1.4`, not the float's
-/// `-1.4000000000000001`); magnitudes below 0.01 in scientific notation,
-/// below 1e-12 as 0.
-fn tick(v: f64) -> String {
-    if v.abs() < 1e-12 {
-        // a zero tick that the axis arithmetic left as -2.7e-16
-        return "0".into();
-    }
-    if v.abs() < 1e-2 {
-        return format!("{v:.1e}");
-    }
-    let s = format!("{v:.3}");
-    let s = s.trim_end_matches('0').trim_end_matches('.');
-    if s == "-0" {
-        "0".into()
-    } else {
-        s.to_string()
-    }
 }
 
 /// More named series than this and the legend goes below the plot area,
@@ -251,11 +145,6 @@ fn draw_bands<DB: DrawingBackend>(
     root.present().map_err(draw_err)
 }
 
-/// Whether series `i` is drawn dashed: the colours repeat after the palette.
-fn dashed(i: usize) -> bool {
-    i >= PALETTE.len()
-}
-
 /// The corner of the plot area where the legend hides the fewest points
 /// of the mean lines (sampled along each segment), lower right on a tie.
 /// The legend is taken to span 45% of the width and 30 px a series (of a
@@ -296,136 +185,24 @@ fn legend_corner(series: &[BandSeries<'_>], xs: &Range<f64>, ys: &Range<f64>) ->
     best.1
 }
 
-/// One panel of [`histogram_panels`]: samples per series on a log-scaled x
-/// axis, with labelled vertical markers (bounds of the quantity).
-pub struct Histogram<'a> {
-    pub title: &'a str,
-    pub x_label: &'a str,
-    pub series: Vec<(&'a str, Vec<f64>)>,
-    /// `(label, x)`: a dashed vertical line at `x`.
-    pub markers: Vec<(String, f64)>,
-}
-
-/// Panels side by side, each the distributions of its series as share of
-/// samples per log-spaced bin (outlined steps, one colour per series).
-/// Non-positive and non-finite samples cannot be placed on a log axis and
-/// are left out (their count is in the legend).
-pub fn histogram_panels(path: &Path, title: &str, panels: &[Histogram<'_>]) -> Result<()> {
-    render(path, |root| draw_histograms(root, title, panels), |root| draw_histograms(root, title, panels))
-}
-
-/// Bins of equal width in log₁₀ space.
-const BINS: usize = 40;
-
-fn draw_histograms<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, title: &str, panels: &[Histogram<'_>]) -> Result<()> {
-    root.fill(&WHITE).map_err(draw_err)?;
-    let root = root.titled(title, (FAMILY, 22)).map_err(draw_err)?;
-    let areas = root.split_evenly((1, panels.len().max(1)));
-    for (panel, area) in panels.iter().zip(areas) {
-        let positive = |v: &f64| v.is_finite() && *v > 0.0;
-        let logs = panel
-            .series
-            .iter()
-            .flat_map(|(_, s)| s.iter().filter(|v| positive(v)).map(|v| v.log10()))
-            .chain(panel.markers.iter().filter(|m| positive(&m.1)).map(|m| m.1.log10()));
-        // Whole decades, at least two, so the axis is labelled at powers of ten.
-        let r = fit(logs);
-        let (lo, mut hi) = (r.start.floor(), r.end.ceil());
-        if hi - lo < 2.0 {
-            hi = lo + 2.0;
-        }
-        let width = (hi - lo) / BINS as f64;
-        let mut hists = Vec::new();
-        let mut top = 0.0f64;
-        for (_, samples) in &panel.series {
-            let mut counts = vec![0usize; BINS];
-            let kept: Vec<f64> = samples.iter().copied().filter(positive).collect();
-            for v in &kept {
-                let b = (((v.log10() - lo) / width) as usize).min(BINS - 1);
-                counts[b] += 1;
-            }
-            let share: Vec<f64> = counts.iter().map(|&c| c as f64 / kept.len().max(1) as f64).collect();
-            top = share.iter().copied().fold(top, f64::max);
-            hists.push((share, samples.len() - kept.len()));
-        }
-        let (x0, x1) = (10f64.powf(lo), 10f64.powf(hi));
-        let ymax = (top * 1.1).max(1e-9);
-        let mut chart = ChartBuilder::on(&area)
-            .caption(panel.title, (FAMILY, 16))
-            .margin(14)
-            .x_label_area_size(52)
-            .y_label_area_size(64)
-            .build_cartesian_2d((x0..x1).log_scale(), 0.0..ymax)
-            .map_err(draw_err)?;
-        chart
-            .configure_mesh()
-            .x_desc(panel.x_label)
-            .y_desc("share of records per bin")
-            .x_labels(6)
-            .x_label_formatter(&|v| format!("{v:.0e}"))
-            .label_style((FAMILY, 13))
-            .axis_desc_style((FAMILY, 15))
-            .light_line_style(WHITE)
-            .draw()
-            .map_err(draw_err)?;
-        for (i, ((name, samples), (share, dropped))) in panel.series.iter().zip(&hists).enumerate() {
-            let c = colour(i);
-            let mut steps = Vec::with_capacity(2 * BINS + 2);
-            steps.push((x0, 0.0));
-            for (b, &s) in share.iter().enumerate() {
-                steps.push((10f64.powf(lo + b as f64 * width), s));
-                steps.push((10f64.powf(lo + (b + 1) as f64 * width), s));
-            }
-            steps.push((x1, 0.0));
-            let label = if *dropped > 0 {
-                format!("{name} (n = {}, {dropped} ≤ 0 left out)", samples.len())
-            } else {
-                format!("{name} (n = {})", samples.len())
-            };
-            chart.draw_series(std::iter::once(Polygon::new(steps.clone(), c.mix(0.15).filled()))).map_err(draw_err)?;
-            chart
-                .draw_series(LineSeries::new(steps, c.stroke_width(2)))
-                .map_err(draw_err)?
-                .label(label)
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], c.stroke_width(3)));
-        }
-        for (label, x) in panel.markers.iter().filter(|m| positive(&m.1)) {
-            let x = *x;
-            let dashes: Vec<PathElement<(f64, f64)>> = (0..40)
-                .filter(|j| j % 2 == 0)
-                .map(|j| PathElement::new(vec![(x, ymax * j as f64 / 40.0), (x, ymax * (j + 1) as f64 / 40.0)], BLACK.stroke_width(1)))
-                .collect();
-            chart
-                .draw_series(dashes)
-                .map_err(draw_err)?
-                .label(label.as_str())
-                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 8, y)], BLACK.stroke_width(1)));
-        }
-        chart
-            .configure_series_labels()
-            .label_font((FAMILY, 13))
-            .background_style(WHITE.mix(0.85))
-            .border_style(RGBColor(180, 180, 180))
-            .position(SeriesLabelPosition::UpperRight)
-            .draw()
-            .map_err(draw_err)?;
-    }
-    root.present().map_err(draw_err)
-}
-
 /// Normalised score (or return, when no reference scores) against learner
 /// step, from `(step, normalised score, mean return)` evaluation points.
 pub fn write_learning_curve(path: &Path, run_name: &str, label: &str, evals: &[(f64, Option<f64>, f64)]) -> Result<()> {
     let scored = evals.iter().all(|p| p.1.is_some());
     let pts: Vec<(f64, f64, f64)> =
         evals.iter().map(|&(step, score, ret)| (step, if scored { score.unwrap_or(0.0) } else { ret }, 0.0)).collect();
-    band_chart(
-        path,
-        &format!("Learning curve: {run_name}"),
-        "learner step (updates)",
-        if scored { "normalised score (0 = random, 100 = expert)" } else { "mean episode return" },
-        &[(label, pts)],
-    )
+    let f = Facets {
+        title: if scored {
+            format!("Learning curve: {run_name} (normalised score: 0 = random, 100 = expert)")
+        } else {
+            format!("Learning curve: {run_name}")
+        },
+        x_label: "learner step (updates)".into(),
+        y_label: if scored { "normalised score" } else { "mean episode return" }.into(),
+        x_log: false,
+        panels: vec![Panel { title: String::new(), lines: vec![Line { label: label.to_string(), colour: 0, points: pts }] }],
+    };
+    facet_chart(path, &f).map(|_| ())
 }
 
 /// `(width, height)` of a PNG file's bytes, after checking its signature

@@ -99,7 +99,9 @@ fn a_grid_writes_results_csv_markdown_and_png_plots() {
     assert!(!augmentation.contains("| small | TD3+BC |"), "no row for a column without augmentation");
     for png in ["curves_small.png", "uada_small.png"] {
         let bytes = std::fs::read(out.join(png)).unwrap();
-        assert_eq!(uada::plot::png_size(&bytes).unwrap(), (900, 560), "{png}");
+        // 900 px wide; as tall as its panels and legend need
+        let (w, h) = uada::plot::png_size(&bytes).unwrap();
+        assert!(w == 900 && (400..2400).contains(&h), "{png}: {w}×{h}");
     }
 }
 

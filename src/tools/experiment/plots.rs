@@ -24,24 +24,66 @@ pub(super) fn write_plots(exp: &Experiment, rows: &[ResultRow]) -> Result<()> {
             datasets.push(c.dataset.clone());
         }
     }
+    // One colour per column label for the whole experiment, in the grid's order.
+    let mut colours = Colours::default();
+    for c in &exp.cells {
+        colours.of(&variant_label(&variant(c)));
+    }
     for d in &datasets {
-        curve_plot(exp, rows, d)?;
+        curve_plot(exp, rows, d, &mut colours)?;
     }
     for key in &swept_keys(exp) {
-        sweep_plots(exp, rows, key, &datasets)?;
+        sweep_plots(exp, rows, key, &datasets, &mut colours)?;
     }
     for d in &datasets {
-        step_plot(exp, rows, d)?;
+        step_plot(exp, rows, d, &mut colours)?;
     }
     for d in &datasets {
-        uada_plot(exp, rows, d)?;
+        uada_plot(exp, rows, d, &mut colours)?;
     }
     Ok(())
 }
 
-/// The learning curves of dataset `d` (`curves_<d>.png`), one band per column.
-fn curve_plot(exp: &Experiment, rows: &[ResultRow], d: &str) -> Result<()> {
-    let mut series: Vec<(String, Band)> = Vec::new();
+/// The colour index of each label, shared by every figure of an experiment.
+#[derive(Default)]
+struct Colours(Vec<String>);
+
+impl Colours {
+    /// `label`'s index (a new label gets the next one); a flat band's
+    /// `"… (note)"` label takes its column's colour.
+    fn of(&mut self, label: &str) -> usize {
+        let key = label.strip_suffix(" (not swept)").or_else(|| label.strip_suffix(" (no augmentation)")).unwrap_or(label);
+        match self.0.iter().position(|l| l == key) {
+            Some(i) => i,
+            None => {
+                self.0.push(key.to_string());
+                self.0.len() - 1
+            }
+        }
+    }
+}
+
+/// `series` (label, augmenter, points) as panels of at most six lines:
+/// one panel when they fit, else one per augmenter with the columns
+/// without augmentation in every panel.
+fn faceted(series: &[(String, String, Band)], colours: &mut Colours, what: &str) -> Vec<crate::plot::Panel> {
+    let groups = crate::plot::facet(series, |s| s.1.clone(), |s| s.1 == "none");
+    groups
+        .into_iter()
+        .map(|(g, members)| crate::plot::Panel {
+            title: if g.is_empty() { String::new() } else { format!("{g} {what}") },
+            lines: members
+                .iter()
+                .map(|&i| crate::plot::Line { label: series[i].0.clone(), colour: colours.of(&series[i].0), points: series[i].2.clone() })
+                .collect(),
+        })
+        .collect()
+}
+
+/// The learning curves of dataset `d` (`curves_<d>.png`), one band per
+/// column, faceted by augmenter when there are more than six.
+fn curve_plot(exp: &Experiment, rows: &[ResultRow], d: &str, colours: &mut Colours) -> Result<()> {
+    let mut series: Vec<(String, String, Band)> = Vec::new();
     let mut keys: Vec<Variant> = Vec::new();
     for r in rows.iter().filter(|r| r.cell.dataset == d) {
         let k = variant(&r.cell);
@@ -66,19 +108,19 @@ fn curve_plot(exp: &Experiment, rows: &[ResultRow], d: &str) -> Result<()> {
                 (step as f64, m, sd)
             })
             .collect();
-        series.push((variant_label(key), pts));
+        series.push((variant_label(key), key.1.clone(), pts));
     }
     if series.is_empty() {
         return Ok(());
     }
-    let refs: Vec<(&str, Band)> = series.iter().map(|(n, p)| (n.as_str(), p.clone())).collect();
-    crate::plot::band_chart(
-        &exp.out.join(format!("curves_{d}.png")),
-        &format!("{d}: normalised score, mean ± std over seeds"),
-        "learner step (updates)",
-        "normalised score (0 = random, 100 = expert)",
-        &refs,
-    )?;
+    let f = crate::plot::Facets {
+        title: format!("{d}: normalised score (0 = random, 100 = expert), mean ± std over seeds"),
+        x_label: "learner step (updates)".into(),
+        y_label: "normalised score".into(),
+        x_log: false,
+        panels: faceted(&series, colours, "against no augmentation"),
+    };
+    crate::plot::facet_chart(&exp.out.join(format!("curves_{d}.png")), &f)?;
     Ok(())
 }
 
@@ -86,7 +128,7 @@ fn curve_plot(exp: &Experiment, rows: &[ResultRow], d: &str) -> Result<()> {
 /// the other axes (numbers on a log axis when they span a factor of 10
 /// or more, anything else by position), beside the same learners'
 /// unswept columns as flat bands (`sweep_<key>_<dataset>.png`).
-fn sweep_plots(exp: &Experiment, rows: &[ResultRow], key: &String, datasets: &[String]) -> Result<()> {
+fn sweep_plots(exp: &Experiment, rows: &[ResultRow], key: &String, datasets: &[String], colours: &mut Colours) -> Result<()> {
     // the variant of a cell on the other axes
     let others_of = |c: &Cell| {
         let mut v = variant(c);
@@ -113,7 +155,6 @@ fn sweep_plots(exp: &Experiment, rows: &[ResultRow], key: &String, datasets: &[S
     let x_of = |v: &str| -> f64 {
         let i = values.iter().position(|x| x == v).unwrap_or(0);
         match &nums {
-            Some(n) if log => n[i].log10(),
             Some(n) => n[i],
             None => i as f64,
         }
@@ -128,7 +169,7 @@ fn sweep_plots(exp: &Experiment, rows: &[ResultRow], key: &String, datasets: &[S
         if here.len() < 2 {
             continue;
         }
-        let mut lines: Vec<(String, Band)> = Vec::new();
+        let mut lines: Vec<(String, String, Band)> = Vec::new();
         let mut others: Vec<Variant> = Vec::new();
         for c in exp.cells.iter().filter(|c| &c.dataset == d && c.swept(key).is_some()) {
             let v = others_of(c);
@@ -151,7 +192,7 @@ fn sweep_plots(exp: &Experiment, rows: &[ResultRow], key: &String, datasets: &[S
                 }
             }
             if !pts.is_empty() {
-                lines.push((variant_label(o), pts));
+                lines.push((variant_label(o), o.1.clone(), pts));
             }
         }
         if lines.is_empty() {
@@ -162,26 +203,26 @@ fn sweep_plots(exp: &Experiment, rows: &[ResultRow], key: &String, datasets: &[S
         let (x0, x1) = values.iter().map(|v| x_of(v)).fold((f64::MAX, f64::MIN), |(a, b), x| (a.min(x), b.max(x)));
         let unswept = |c: &Cell| c.sweep.is_empty() && others.iter().any(|o| o.0 == c.learner);
         lines.extend(flat_bands(rows, d, unswept, "not swept", (x0, x1)));
-        let refs: Vec<(&str, Band)> = lines.iter().map(|(n, p)| (n.as_str(), p.clone())).collect();
         let x_label = match (&nums, log) {
-            (Some(_), true) => format!("log10 {key}"),
+            (Some(_), true) => format!("{key} (log scale)"),
             (Some(_), false) => key.clone(),
             (None, _) => format!("{key}: {}", values.iter().enumerate().map(|(i, v)| format!("{i} = {v}")).collect::<Vec<_>>().join(", ")),
         };
-        crate::plot::band_chart(
-            &exp.out.join(format!("sweep_{short}_{d}.png")),
-            &format!("{d}: final normalised score against {key}, mean ± std over seeds"),
-            &x_label,
-            "final normalised score",
-            &refs,
-        )?;
+        let f = crate::plot::Facets {
+            title: format!("{d}: final normalised score against {key}, mean ± std over seeds"),
+            x_label,
+            y_label: "final normalised score".into(),
+            x_log: log,
+            panels: faceted(&lines, colours, "against no augmentation"),
+        };
+        crate::plot::facet_chart(&exp.out.join(format!("sweep_{short}_{d}.png")), &f)?;
     }
     Ok(())
 }
 
 /// UADA's distributions of Var and of the step length ‖δ‖ on dataset `d`
 /// (`uada_<d>.png`), one series per UADA column.
-fn uada_plot(exp: &Experiment, rows: &[ResultRow], d: &str) -> Result<()> {
+fn uada_plot(exp: &Experiment, rows: &[ResultRow], d: &str, colours: &mut Colours) -> Result<()> {
     let mut vars: Vec<(String, Vec<f64>)> = Vec::new();
     let mut steps: Vec<(String, Vec<f64>)> = Vec::new();
     let mut bounds: Option<crate::augment::AugmentParams> = None;
@@ -228,20 +269,30 @@ fn uada_plot(exp: &Experiment, rows: &[ResultRow], d: &str) -> Result<()> {
         let t = lambda / p.epsilon_max;
         var_markers.push((format!("λ/ε_max = {t:.1e}{name} (ε = ε_max below)"), t));
     }
-    let panels = [
-        crate::plot::Histogram {
-            title: "uncertainty Var of the TD target",
+    // at most six columns a panel: a Var and a ‖δ‖ panel per six columns
+    let chunks = vars.len().div_ceil(crate::plot::facets::MAX_LINES).max(1);
+    let part = |k: usize| if chunks > 1 { format!(" ({}/{chunks})", k + 1) } else { String::new() };
+    let titles: Vec<(String, String)> = (0..chunks)
+        .map(|k| (format!("uncertainty Var of the TD target{}", part(k)), format!("step length ‖δ‖ = ‖T(s) − s‖{}", part(k))))
+        .collect();
+    let mut panels = Vec::new();
+    for (k, (tv, td)) in titles.iter().enumerate() {
+        let range = k * crate::plot::facets::MAX_LINES..((k + 1) * crate::plot::facets::MAX_LINES).min(vars.len());
+        panels.push(crate::plot::Histogram {
+            title: tv,
             x_label: "Var (return units², log scale)",
-            series: vars.iter().map(|(n, v)| (n.as_str(), v.clone())).collect(),
-            markers: var_markers,
-        },
-        crate::plot::Histogram {
-            title: "step length ‖δ‖ = ‖T(s) − s‖",
+            series: vars[range.clone()].iter().map(|(n, v)| (n.as_str(), v.clone())).collect(),
+            markers: var_markers.clone(),
+            colours: vars[range.clone()].iter().map(|(n, _)| colours.of(n)).collect(),
+        });
+        panels.push(crate::plot::Histogram {
+            title: td,
             x_label: "‖δ‖ (normalised state units, log scale)",
-            series: steps.iter().map(|(n, v)| (n.as_str(), v.clone())).collect(),
+            series: steps[range.clone()].iter().map(|(n, v)| (n.as_str(), v.clone())).collect(),
             markers: vec![(format!("ε_max = {:.0e}", p.epsilon_max), p.epsilon_max)],
-        },
-    ];
+            colours: steps[range].iter().map(|(n, _)| colours.of(n)).collect(),
+        });
+    }
     crate::plot::histogram_panels(&exp.out.join(format!("uada_{d}.png")), &format!("{d}: UADA records (all seeds)"), &panels)?;
     Ok(())
 }
@@ -307,7 +358,7 @@ fn columns_in(rows: &[ResultRow], d: &str, keep: impl Fn(&Cell) -> bool) -> Vec<
 /// The final score of each column of dataset `d` whose cells `keep` picks,
 /// as a flat mean ± std band from `x.0` to `x.1`, labelled with `note`: the
 /// columns a line plot sets its lines against.
-fn flat_bands(rows: &[ResultRow], d: &str, keep: impl Fn(&Cell) -> bool, note: &str, x: (f64, f64)) -> Vec<(String, Band)> {
+fn flat_bands(rows: &[ResultRow], d: &str, keep: impl Fn(&Cell) -> bool, note: &str, x: (f64, f64)) -> Vec<(String, String, Band)> {
     let columns = columns_in(rows, d, keep);
     let mut out = Vec::new();
     for v in &columns {
@@ -315,7 +366,7 @@ fn flat_bands(rows: &[ResultRow], d: &str, keep: impl Fn(&Cell) -> bool, note: &
             rows.iter().filter(|r| r.cell.dataset == d && &variant(&r.cell) == v).filter_map(|r| r.summary.final_score).collect();
         if !scores.is_empty() {
             let (m, sd) = mean_std(&scores);
-            out.push((format!("{} ({note})", variant_label(v)), vec![(x.0, m, sd), (x.1, m, sd)]));
+            out.push((format!("{} ({note})", variant_label(v)), v.1.clone(), vec![(x.0, m, sd), (x.1, m, sd)]));
         }
     }
     out
@@ -332,7 +383,7 @@ const STEP_KEYS: [&str; 4] = ["augment.lambda", "augment.epsilon_max", "augment.
 /// by side at the step lengths they actually took; the same learners'
 /// columns without augmentation as flat bands. Drawn when the dataset has
 /// augmenting columns at two or more step lengths.
-fn step_plot(exp: &Experiment, rows: &[ResultRow], d: &str) -> Result<()> {
+fn step_plot(exp: &Experiment, rows: &[ResultRow], d: &str, colours: &mut Colours) -> Result<()> {
     let line_of = |c: &Cell| {
         let mut v = variant(c);
         v.2.retain(|(k, _)| !STEP_KEYS.contains(&k.as_str()));
@@ -340,7 +391,7 @@ fn step_plot(exp: &Experiment, rows: &[ResultRow], d: &str) -> Result<()> {
     };
     let floor = crate::pipeline::resume::LogHist::first_edge();
     let columns = columns_in(rows, d, |c| c.augmenter != "none");
-    // (line, x = log10 median ‖δ‖, mean, std)
+    // (line, x = median ‖δ‖, mean, std)
     let mut points: Vec<(Variant, f64, f64, f64)> = Vec::new();
     for v in &columns {
         let runs: Vec<&ResultRow> = rows.iter().filter(|r| r.cell.dataset == d && &variant(&r.cell) == v).collect();
@@ -351,12 +402,12 @@ fn step_plot(exp: &Experiment, rows: &[ResultRow], d: &str) -> Result<()> {
         }
         let delta = deltas.iter().sum::<f64>() / deltas.len() as f64;
         let (m, sd) = mean_std(&scores);
-        points.push((line_of(&runs[0].cell), delta.log10(), m, sd));
+        points.push((line_of(&runs[0].cell), delta, m, sd));
     }
     if points.len() < 2 {
         return Ok(());
     }
-    let mut lines: Vec<(String, Band)> = Vec::new();
+    let mut lines: Vec<(String, String, Band)> = Vec::new();
     let mut order: Vec<Variant> = Vec::new();
     for (l, ..) in &points {
         if !order.contains(l) {
@@ -366,18 +417,18 @@ fn step_plot(exp: &Experiment, rows: &[ResultRow], d: &str) -> Result<()> {
     for l in &order {
         let mut pts: Vec<(f64, f64, f64)> = points.iter().filter(|p| &p.0 == l).map(|p| (p.1, p.2, p.3)).collect();
         pts.sort_by(|a, b| a.0.total_cmp(&b.0));
-        lines.push((variant_label(l), pts));
+        lines.push((variant_label(l), l.1.clone(), pts));
     }
     let (x0, x1) = points.iter().fold((f64::MAX, f64::MIN), |(a, b), p| (a.min(p.1), b.max(p.1)));
     let learners: Vec<&str> = order.iter().map(|l| l.0.as_str()).collect();
     let plain = |c: &Cell| c.augmenter == "none" && learners.contains(&c.learner.as_str());
     lines.extend(flat_bands(rows, d, plain, "no augmentation", (x0, x1)));
-    let refs: Vec<(&str, Band)> = lines.iter().map(|(n, p)| (n.as_str(), p.clone())).collect();
-    crate::plot::band_chart(
-        &exp.out.join(format!("steps_{d}.png")),
-        &format!("{d}: final score against the median step length, mean ± std over seeds"),
-        "log10 median ‖δ‖ = ‖T(s) − s‖ (normalised state units)",
-        "final normalised score",
-        &refs,
-    )
+    let f = crate::plot::Facets {
+        title: format!("{d}: final score against the median step length, mean ± std over seeds"),
+        x_label: "median ‖δ‖ = ‖T(s) − s‖ (normalised state units, log scale)".into(),
+        y_label: "final normalised score".into(),
+        x_log: true,
+        panels: faceted(&lines, colours, "against no augmentation"),
+    };
+    crate::plot::facet_chart(&exp.out.join(format!("steps_{d}.png")), &f).map(|_| ())
 }
