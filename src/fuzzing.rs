@@ -63,8 +63,14 @@ pub fn convert(format: Format, data: &[u8]) {
     if std::fs::write(&input, data).is_err() {
         return;
     }
-    let opts =
-        ConvertOptions { format: Some(format), env: Some("Pendulum-v1".into()), row_group_rows: 256, codec: Codec::Snappy, chunk_rows: 64 };
+    let opts = ConvertOptions {
+        format: Some(format),
+        env: Some("Pendulum-v1".into()),
+        row_group_rows: 256,
+        codec: Codec::Snappy,
+        chunk_rows: 64,
+        progress: false,
+    };
     let _ = crate::data::convert::convert(&input, &output, &opts);
 }
 

@@ -3,6 +3,7 @@
 //! The modules are layered; each imports only the ones above it in this list:
 //!
 //! - [`error`]: the crate's error type;
+//! - [`progress`]: elapsed time and time left on long commands;
 //! - [`data`]: the transition table (schema, streaming reader and writer,
 //!   page decoding, format conversion, dataset report);
 //! - [`nn`]: networks with runtime widths, their backward passes, the
@@ -28,6 +29,7 @@ pub mod learner;
 pub mod nn;
 pub mod pipeline;
 pub mod plot;
+pub mod progress;
 pub mod replay;
 pub mod tools;
 

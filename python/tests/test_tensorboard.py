@@ -95,3 +95,19 @@ def test_uada_windows_show_as_medians_and_histograms_of_every_augmented_record(u
         used = [i for i, c in enumerate(h_var[step].bucket) if c > 0]
         assert limits[used[0]] / 10 ** 0.5 <= l["median_uncertainty"] <= limits[used[-1]]
     assert len(h_var) == 3
+
+
+def test_train_online_logs_each_evaluation_once_even_after_a_resume(uada_bin, tmp_path):
+    out = tmp_path / "td3"
+    def run(steps, *extra):
+        subprocess.run([str(uada_bin), "train-online", "--env", "Pendulum-v1", "--steps", str(steps), "--start-steps", "100",
+                        "--save-every", "200", "--eval-episodes", "1", "--batch-size", "32", "--quiet", "--out", str(out), *extra],
+                       check=True, capture_output=True)
+    run(400)
+    run(600, "--resume")
+    curve = [l.split(",") for l in (out / "curve.csv").read_text().splitlines()[1:]]
+    got = scalars(out)
+    assert [s for s, _ in got["eval/mean_return"]] == [int(c[0]) for c in curve] == [200, 400, 600]
+    for (_, v), c in zip(got["eval/mean_return"], curve):
+        assert abs(v - float(c[1])) <= 1e-4 * max(1.0, abs(float(c[1])))
+    assert [s for s, _ in got["eval/std_return"]] == [200, 400, 600]

@@ -42,11 +42,14 @@ pub struct BenchArgs {
     /// Folder for the soak's outputs.
     #[arg(long, default_value = "runs/soak")]
     pub soak_out: PathBuf,
+    /// No progress lines (sections done, elapsed, time left) on stderr.
+    #[arg(long)]
+    pub quiet: bool,
 }
 
 impl BenchArgs {
     pub fn run(self) -> anyhow::Result<()> {
-        let BenchArgs { json, quick, reference, jax, dataset, python, gym_env, bridge_only, soak, soak_capacity, soak_out } = self;
+        let BenchArgs { json, quick, reference, jax, dataset, python, gym_env, bridge_only, soak, soak_capacity, soak_out, quiet } = self;
         if let Some(minutes) = soak {
             let r = uada::tools::soak::soak(minutes, &dataset, soak_capacity, &soak_out)?;
             if json {
@@ -77,7 +80,8 @@ impl BenchArgs {
             }
             return Ok(());
         }
-        let rows = uada::tools::bench::run_all(quick, &scratch, &dataset, exe.as_deref(), reference.as_deref(), jax.as_deref(), gym);
+        let rows =
+            uada::tools::bench::run_all((quick, !quiet), &scratch, &dataset, exe.as_deref(), reference.as_deref(), jax.as_deref(), gym);
         let _ = std::fs::remove_dir_all(&scratch);
         let rows = rows?;
         if json {

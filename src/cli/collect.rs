@@ -43,6 +43,9 @@ pub struct CollectArgs {
     pub output: PathBuf,
     #[arg(long, value_enum, default_value_t = CliCodec::Zstd)]
     pub compression: CliCodec,
+    /// No progress display (elapsed time and time left) for policy and random collection.
+    #[arg(long)]
+    pub quiet: bool,
 }
 
 /// A scripted behaviour's name (`random` counts for built-in environments).
@@ -56,7 +59,7 @@ fn scripted(name: &str) -> Option<Behavior> {
 
 impl CollectArgs {
     pub fn run(self) -> anyhow::Result<()> {
-        let CollectArgs { env, policy, transitions, seed, noise, name, replay_upto, python, output, compression } = self;
+        let CollectArgs { env, policy, transitions, seed, noise, name, replay_upto, python, output, compression, quiet } = self;
         let (data, mut meta) = match policy.as_slice() {
             [one] if behavior(one).is_some() && !uada::env::is_bridged(&env) => {
                 collect::collect(&env, behavior(one).expect("checked"), transitions, seed)?
@@ -73,7 +76,13 @@ impl CollectArgs {
                     .iter()
                     .map(|p| p.parse::<Source>().map_err(|e| anyhow::anyhow!("--policy {e}")))
                     .collect::<anyhow::Result<Vec<_>>>()?;
-                collect::collect_from(&env, &sources, transitions, seed, &SourceOptions { python, noise, name: name.clone(), replay_upto })?
+                collect::collect_from(
+                    &env,
+                    &sources,
+                    transitions,
+                    seed,
+                    &SourceOptions { python, noise, name: name.clone(), replay_upto, progress: !quiet },
+                )?
             }
         };
         if let Some(n) = name {

@@ -21,16 +21,20 @@ pub struct ConvertArgs {
     pub row_group_rows: usize,
     #[arg(long, value_enum, default_value_t = CliCodec::Zstd)]
     pub compression: CliCodec,
+    /// No progress display (elapsed time and time left).
+    #[arg(long)]
+    pub quiet: bool,
 }
 
 impl ConvertArgs {
     pub fn run(self) -> anyhow::Result<()> {
-        let ConvertArgs { input, output, format, env, row_group_rows, compression } = self;
+        let ConvertArgs { input, output, format, env, row_group_rows, compression, quiet } = self;
         let opts = ConvertOptions {
             format: format.map(Into::into),
             env,
             row_group_rows: row_group_rows.max(1),
             codec: compression.into(),
+            progress: !quiet,
             ..ConvertOptions::default()
         };
         let t0 = std::time::Instant::now();

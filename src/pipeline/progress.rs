@@ -15,11 +15,7 @@ pub struct Progress {
     first_step: Option<u64>,
 }
 
-/// `h:mm:ss` of a duration in seconds.
-pub fn hms(secs: f64) -> String {
-    let s = secs.max(0.0).round() as u64;
-    format!("{}:{:02}:{:02}", s / 3600, s / 60 % 60, s % 60)
-}
+pub use crate::progress::hms;
 
 impl Progress {
     pub fn new(steps: u64, started: Instant) -> Progress {

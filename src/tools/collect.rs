@@ -319,6 +319,8 @@ pub struct SourceOptions {
     /// `replay:PATH` only: thin the first this many rows by whole episodes
     /// ([`thin_episodes`]) instead of taking the first `transitions`.
     pub replay_upto: Option<usize>,
+    /// Show elapsed time and time left ([`crate::progress::Ticker`]).
+    pub progress: bool,
 }
 
 /// The task's short name in dataset names: `hopper` for `Hopper-v5` (and
@@ -398,7 +400,9 @@ pub fn collect_from(
     let mut data = Transitions::with_capacity(spec.obs_dim, spec.act_dim, transitions);
     let mut rng = MaskRng::new(seed ^ 0x0C01_1EC7);
     let mut episode = 0u64;
+    let mut ticker = crate::progress::Ticker::new("transitions", transitions as u64, opts.progress);
     while data.len() < transitions {
+        ticker.set(data.len() as u64);
         let actor = &actors[episode as usize % actors.len()];
         let obs = envs.reset(&[0], &[seed.wrapping_mul(7_919).wrapping_add(episode)])?;
         let act = |obs: &[f32]| match actor {
@@ -417,6 +421,7 @@ pub fn collect_from(
         record_episode(&mut data, transitions, episode, obs, act, |a| Ok(envs.step(&[0], a)?.remove(0)))?;
         episode += 1;
     }
+    ticker.finish();
     let behavior: Vec<String> = sources.iter().map(|s| s.label(opts.noise)).collect();
     let kind = if sources.iter().all(|s| *s == Source::Random) { "random" } else { "policy" };
     let (ref_min_score, ref_max_score) = reference_scores(env_name, seed)?;

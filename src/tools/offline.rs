@@ -199,15 +199,7 @@ pub fn augment_file(checkpoint: &Path, input: &Path, output: &Path, opts: &Offli
     let (od, ad) = aug.dims();
     let mut writer =
         TransitionWriter::create(output, &meta, od, ad, WriteOptions { provenance: true, codec: opts.codec, ..WriteOptions::default() })?;
-    let bar = opts.progress.then(|| {
-        let b = indicatif::ProgressBar::new(total * opts.copies as u64);
-        b.set_style(
-            indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} augmented  {per_sec}  eta {eta}")
-                .expect("valid template")
-                .progress_chars("=> "),
-        );
-        b
-    });
+    let mut ticker = crate::progress::Ticker::new("augmented", total * opts.copies as u64, opts.progress);
     let t0 = Instant::now();
     let (mut rows_in, mut rows_out) = (0u64, 0u64);
     let (mut sum_var, mut sum_eps) = (0f64, 0f64);
@@ -223,18 +215,14 @@ pub fn augment_file(checkpoint: &Path, input: &Path, output: &Path, opts: &Offli
                 sum_eps += out.epsilon.iter().map(|&v| v as f64).sum::<f64>();
                 rows_out += out.len() as u64;
                 writer.write(&out)?;
-                if let Some(b) = &bar {
-                    b.inc(out.len() as u64);
-                }
+                ticker.add(out.len() as u64);
             }
             next_id += block.len() as u64;
             rows_in += block.len() as u64;
         }
     }
     writer.finish()?;
-    if let Some(b) = &bar {
-        b.finish_and_clear();
-    }
+    ticker.finish();
     let seconds = t0.elapsed().as_secs_f64();
     Ok(OfflineReport {
         rows_in,

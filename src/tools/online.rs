@@ -19,7 +19,8 @@
 //! `eval_episodes`, `eval_seed`, `env_steps`). The replay buffer so far is
 //! written as `replay.parquet` (every transition in the order it was
 //! collected, with D4RL's reference scores when the task is one of its),
-//! and `curve.csv` / `curve.png` grow by one point. Each file is replaced
+//! and `curve.csv` / `curve.png` and the TensorBoard events in `tb/` grow
+//! by one point. Each file is replaced
 //! atomically.
 //!
 //! Resume: `state.safetensors` (networks, optimisers, generator) and
@@ -408,7 +409,8 @@ fn save_point(
     Ok(point)
 }
 
-/// `curve.csv` and `curve.png`: evaluation return against environment step.
+/// `curve.csv` and `curve.png`: evaluation return against environment step
+/// (and the TensorBoard events of the same points).
 pub fn write_curve(dir: &Path, env_name: &str, points: &[OnlinePoint]) -> Result<()> {
     let mut csv = String::from("step,mean_return,std_return,normalized_score,checkpoint\n");
     for p in points {
@@ -432,5 +434,21 @@ pub fn write_curve(dir: &Path, env_name: &str, points: &[OnlinePoint]) -> Result
         "evaluation return (mean ± std)",
         &[("TD3", pts)],
     )?;
-    std::fs::rename(&tmp, &png).map_err(|e| Error::io(&png, e))
+    std::fs::rename(&tmp, &png).map_err(|e| Error::io(&png, e))?;
+    write_events(dir, points)
+}
+
+/// `tb/events.out.tfevents.uada`: the evaluations as TensorBoard scalars
+/// (`eval/mean_return`, `eval/std_return`, `eval/normalized_score` at each
+/// environment step), rewritten whole at every save so a resumed run's
+/// file holds each evaluation once.
+fn write_events(dir: &Path, points: &[OnlinePoint]) -> Result<()> {
+    let mut w = crate::pipeline::tensorboard::EventWriter::create(&dir.join("tb"))?;
+    for p in points {
+        w.line(&serde_json::json!({
+            "kind": "eval", "step": p.step, "mean_return": p.mean_return,
+            "std_return": p.std_return, "normalized_score": p.normalized_score,
+        }))?;
+    }
+    w.finish()?.commit()
 }

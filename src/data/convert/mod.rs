@@ -77,11 +77,13 @@ pub struct ConvertOptions {
     pub codec: Codec,
     /// Rows decoded per step of the streaming readers.
     pub chunk_rows: usize,
+    /// Show elapsed time and time left ([`crate::progress::Ticker`]).
+    pub progress: bool,
 }
 
 impl Default for ConvertOptions {
     fn default() -> Self {
-        ConvertOptions { format: None, env: None, row_group_rows: 128 * 1024, codec: Codec::Zstd, chunk_rows: 64 * 1024 }
+        ConvertOptions { format: None, env: None, row_group_rows: 128 * 1024, codec: Codec::Zstd, chunk_rows: 64 * 1024, progress: false }
     }
 }
 
@@ -178,8 +180,9 @@ fn check_finite(path: &Path, key: &str, values: &[f32], width: usize, row0: usiz
 }
 
 /// Streams `src` into `w`, deriving `s'` and splitting episodes.
-fn assemble(path: &Path, src: &mut dyn RowSource, w: &mut TransitionWriter, chunk_rows: usize) -> Result<(u64, u64, u64)> {
+fn assemble(path: &Path, src: &mut dyn RowSource, w: &mut TransitionWriter, chunk_rows: usize, progress: bool) -> Result<(u64, u64, u64)> {
     let n = src.rows();
+    let mut ticker = crate::progress::Ticker::new("rows", n as u64, progress);
     let (od, ad) = (src.obs_dim(), src.act_dim());
     let derive = !src.has_next_obs();
     let mut episode = 0u64;
@@ -245,7 +248,9 @@ fn assemble(path: &Path, src: &mut dyn RowSource, w: &mut TransitionWriter, chun
         written += out.len() as u64;
         w.write(&out)?;
         start = end;
+        ticker.set(end as u64);
     }
+    ticker.finish();
     if written == 0 {
         return Err(Error::Dataset {
             path: path.to_path_buf(),
@@ -263,11 +268,11 @@ fn write_rows(
     output: &Path,
     meta: &DatasetMeta,
     opts: WriteOptions,
-    chunk_rows: usize,
+    (chunk_rows, progress): (usize, bool),
 ) -> Result<(usize, usize, usize, bool, (u64, u64, u64))> {
     let (od, ad, n, derived) = (src.obs_dim(), src.act_dim(), src.rows(), !src.has_next_obs());
     let mut w = TransitionWriter::create(output, meta, od, ad, opts)?;
-    let r = assemble(input, src, &mut w, chunk_rows)?;
+    let r = assemble(input, src, &mut w, chunk_rows, progress)?;
     w.finish()?;
     Ok((n, od, ad, derived, r))
 }
@@ -296,10 +301,12 @@ fn convert_inner(input: &Path, output: &Path, opts: &ConvertOptions) -> Result<C
         meta.fill_d4rl_reference();
     }
     let (rows_in, od, ad, derived, (rows_out, dropped, episodes)) = match format {
-        Format::D4rl => write_rows(&mut hdf5::D4rlSource::open(input)?, input, output, &meta, write_opts, opts.chunk_rows)?,
-        Format::Npz => write_rows(&mut npz::NpzSource::open(input)?, input, output, &meta, write_opts, opts.chunk_rows)?,
+        Format::D4rl => {
+            write_rows(&mut hdf5::D4rlSource::open(input)?, input, output, &meta, write_opts, (opts.chunk_rows, opts.progress))?
+        }
+        Format::Npz => write_rows(&mut npz::NpzSource::open(input)?, input, output, &meta, write_opts, (opts.chunk_rows, opts.progress))?,
         Format::Csv | Format::ParquetFlat => {
-            write_rows(&mut flat::FlatSource::open(input, format)?, input, output, &meta, write_opts, opts.chunk_rows)?
+            write_rows(&mut flat::FlatSource::open(input, format)?, input, output, &meta, write_opts, (opts.chunk_rows, opts.progress))?
         }
         Format::Minari => {
             let m = minari::minari_meta(input)?;

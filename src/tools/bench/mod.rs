@@ -40,8 +40,10 @@ pub use row::{synthetic, BenchRow};
 ///
 /// The Gymnasium bridge rows run when `gym` names a Python with
 /// `gymnasium[mujoco]` and an environment id (Hopper-v5 by default).
+/// `(quick, progress)`: the short table, and a line on stderr as each
+/// section ends.
 pub fn run_all(
-    quick: bool,
+    (quick, progress): (bool, bool),
     scratch: &Path,
     dataset: &Path,
     uada_exe: Option<&Path>,
@@ -52,19 +54,60 @@ pub fn run_all(
     std::fs::create_dir_all(scratch).map_err(|e| crate::Error::io(scratch, e))?;
     let pools = Pools::new();
     let mut rows = Vec::new();
+    let mut sec = Sections::new(7 + usize::from(uada_exe.is_some()) + usize::from(gym.is_some()), progress);
     let limits = gemm::gemm_rows(&pools, quick, &mut rows);
+    sec.done("matrix multiply");
     let data = parquet::parquet_rows(&pools, quick, scratch, reference, &mut rows);
+    sec.done("Parquet");
     let store = store::store_rows(quick, &data, &mut rows);
+    sec.done("store");
     let mut peers = reference::Peers { reference, jax: jax.or(reference), done: Vec::new() };
     let norm = augmenter::augmenter_rows(&pools, quick, &data, limits, &mut peers, &mut rows)?;
+    sec.done("augmenter");
     learner::learner_rows(&pools, quick, &store, &norm, limits, peers, &mut rows);
+    sec.done("learners");
     pipeline::pipeline_rows(quick, scratch, dataset, &mut rows)?;
+    sec.done("pipeline");
     offline::offline_rows(&pools, quick, scratch, dataset, &mut rows)?;
+    sec.done("offline augmentation");
     if let Some(exe) = uada_exe {
         rows.push(memory::peak_memory_row(exe, scratch, if quick { 50_000 } else { 1_000_000 })?);
+        sec.done("peak memory");
     }
     if let Some((python, id)) = gym {
         bridge::bridge_rows(quick, python, id, &mut rows)?;
+        sec.done("Gymnasium bridge");
     }
     Ok(rows)
+}
+
+/// A line on stderr as each section of the bench ends: sections done,
+/// elapsed, and the time left at the mean section time so far (sections
+/// differ, so this is a rough guide).
+struct Sections {
+    total: usize,
+    done: usize,
+    started: std::time::Instant,
+    show: bool,
+}
+
+impl Sections {
+    fn new(total: usize, show: bool) -> Sections {
+        Sections { total, done: 0, started: std::time::Instant::now(), show }
+    }
+
+    fn done(&mut self, name: &str) {
+        self.done += 1;
+        if self.show {
+            let secs = self.started.elapsed().as_secs_f64();
+            let left = secs / self.done as f64 * self.total.saturating_sub(self.done) as f64;
+            eprintln!(
+                "bench: {}/{} sections ({name} done) | elapsed {} | ETA {} at the mean section time",
+                self.done,
+                self.total,
+                crate::progress::hms(secs),
+                crate::progress::hms(left)
+            );
+        }
+    }
 }
