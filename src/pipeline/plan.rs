@@ -171,6 +171,9 @@ impl Plan {
         let seed = opts.seed.unwrap_or(cfg.seed);
         let run_dir = opts.out.clone().or_else(|| cfg.output.dir.clone()).unwrap_or_else(|| Path::new("runs").join(cfg.name()));
         std::fs::create_dir_all(&run_dir).map_err(|e| Error::io(&run_dir, e))?;
+        if cfg.output.tensorboard {
+            super::tensorboard::check_writable(&run_dir.join("tb"))?;
+        }
         let (obs_dim, act_dim) = (env.obs_dim, env.act_dim);
         let max_action = env.max_action();
         let fingerprint = resume::fingerprint(cfg, seed, obs_dim, act_dim, rows);

@@ -124,6 +124,31 @@ fn event(wall_time: f64, step: u64, version: Option<&str>, values: &[Vec<u8>]) -
     e
 }
 
+/// Checks, before a run starts, that its event files can go in `dir`: a
+/// folder that can be written, or nothing yet (it is made beside the
+/// run's other outputs). The error names `dir`.
+pub fn check_writable(dir: &Path) -> Result<()> {
+    if !dir.exists() {
+        return Ok(());
+    }
+    let refuse = |why: String| {
+        Err(Error::Config {
+            problems: vec![format!("output.tensorboard: {} {why}; free it, or set [output] tensorboard = false", dir.display())],
+        })
+    };
+    if !dir.is_dir() {
+        return refuse("exists and is not a folder".into());
+    }
+    let probe = dir.join(format!(".write-probe-{}", std::process::id()));
+    match std::fs::File::create(&probe) {
+        Ok(_) => {
+            let _ = std::fs::remove_file(&probe);
+            Ok(())
+        }
+        Err(e) => refuse(format!("cannot be written ({e})")),
+    }
+}
+
 /// Writes one run's event file.
 pub struct EventWriter {
     path: PathBuf,

@@ -45,6 +45,22 @@ fn run_on_a_truncated_dataset_fails_naming_the_file_and_writes_nothing() {
 }
 
 #[test]
+fn an_unwritable_tensorboard_folder_is_named_before_the_run_starts() {
+    let dir = temp_dir("cli_tb");
+    let data = write_small(&dir, "d.parquet", 800, 200);
+    let pipe = dir.join("p.toml");
+    std::fs::write(&pipe, crate::pipeline::tiny_toml(&data, "none")).unwrap();
+    let out = dir.join("run");
+    std::fs::create_dir_all(&out).unwrap();
+    std::fs::write(out.join("tb"), b"not a folder").unwrap();
+    let o = uada(&["run", pipe.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"]);
+    assert!(!o.status.success());
+    let e = stderr(&o);
+    assert!(e.contains("output.tensorboard") && e.contains("run/tb") && e.contains("not a folder"), "{e}");
+    assert_eq!(files_in(&out), vec!["tb".to_string()], "nothing else written: the run did not start");
+}
+
+#[test]
 fn collect_run_and_eval_work_together() {
     let dir = temp_dir("cli_flow");
     let data = dir.join("pendulum-random.parquet");

@@ -311,7 +311,10 @@ fn collect_on(py: &str, id: &str, name: &str) -> (bool, String, u32, PathBuf) {
         .output()
         .unwrap();
     assert!(start.elapsed() < Duration::from_secs(5), "{id}: took {:?}", start.elapsed());
-    let pid: u32 = std::fs::read_to_string(&pidfile).unwrap().trim().parse().unwrap();
+    let pid: u32 = match std::fs::read_to_string(&pidfile) {
+        Ok(text) => text.trim().parse().unwrap(),
+        Err(e) => panic!("{id}: the child wrote no pid file ({e}); uada said: {}", String::from_utf8_lossy(&o.stderr)),
+    };
     assert!(!out.exists(), "{id}: a failed collection left {}", out.display());
     assert!(
         !std::fs::read_dir(&dir).unwrap().any(|e| e.unwrap().file_name().to_string_lossy().contains("tmp")),
