@@ -17,6 +17,7 @@
 use std::ops::Range;
 use std::path::Path;
 
+use plotters::coord::ranged1d::ValueFormatter;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
@@ -246,38 +247,13 @@ fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, f: &Facets, p: 
     if !caption.is_empty() {
         layout.texts.push((caption.clone(), text_box(&caption, cs, bx + pw as i32 / 2, by + 10 + cs as i32 / 2, false)));
     }
+    let labels = (x_label.as_str(), y_label.as_str(), xs.min(ys));
     let plot = if f.x_log {
-        let mut chart = b.build_cartesian_2d(xr.log_scale(), yr).map_err(draw_err)?;
-        chart
-            .configure_mesh()
-            .x_desc(x_label.clone())
-            .y_desc(y_label.clone())
-            .x_labels(6)
-            .x_label_formatter(&|v: &f64| format!("{v:.0e}"))
-            .y_label_formatter(&|v: &f64| tick(*v))
-            .label_style((FAMILY, 12))
-            .axis_desc_style((FAMILY, xs.min(ys)))
-            .light_line_style(RGBColor(235, 235, 235))
-            .draw()
-            .map_err(draw_err)?;
-        lines_on(&mut chart, p)?;
-        chart.plotting_area().get_pixel_range()
+        let chart = b.build_cartesian_2d(xr.log_scale(), yr).map_err(draw_err)?;
+        mesh_and_lines(chart, p, labels, &|v: &f64| format!("{v:.0e}"))?
     } else {
-        let mut chart = b.build_cartesian_2d(xr, yr).map_err(draw_err)?;
-        chart
-            .configure_mesh()
-            .x_desc(x_label.clone())
-            .y_desc(y_label.clone())
-            .x_labels(6)
-            .x_label_formatter(&|v: &f64| tick(*v))
-            .y_label_formatter(&|v: &f64| tick(*v))
-            .label_style((FAMILY, 12))
-            .axis_desc_style((FAMILY, xs.min(ys)))
-            .light_line_style(RGBColor(235, 235, 235))
-            .draw()
-            .map_err(draw_err)?;
-        lines_on(&mut chart, p)?;
-        chart.plotting_area().get_pixel_range()
+        let chart = b.build_cartesian_2d(xr, yr).map_err(draw_err)?;
+        mesh_and_lines(chart, p, labels, &|v: &f64| tick(*v))?
     };
     let rect = (plot.0.start, plot.1.start, plot.0.end, plot.1.end);
     layout.plots.push(rect);
@@ -285,6 +261,30 @@ fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, f: &Facets, p: 
     layout.texts.push((x_label.clone(), text_box(&x_label, s, (rect.0 + rect.2) / 2, by + ph as i32 - 10 - 12, false)));
     layout.texts.push((y_label.clone(), text_box(&y_label, s, bx + 10 + 10, (rect.1 + rect.3) / 2, true)));
     Ok(())
+}
+
+/// The mesh with `(x label, y label, label size)` and x ticks by `x_fmt`,
+/// then panel `p`'s lines; returns the plotting area's pixel ranges.
+fn mesh_and_lines<DB: DrawingBackend, X: Ranged<ValueType = f64> + ValueFormatter<f64>>(
+    mut chart: ChartContext<'_, DB, Cartesian2d<X, plotters::coord::types::RangedCoordf64>>,
+    p: &Panel,
+    (x_label, y_label, size): (&str, &str, f64),
+    x_fmt: &dyn Fn(&f64) -> String,
+) -> Result<(Range<i32>, Range<i32>)> {
+    chart
+        .configure_mesh()
+        .x_desc(x_label)
+        .y_desc(y_label)
+        .x_labels(6)
+        .x_label_formatter(x_fmt)
+        .y_label_formatter(&|v: &f64| tick(*v))
+        .label_style((FAMILY, 12))
+        .axis_desc_style((FAMILY, size))
+        .light_line_style(RGBColor(235, 235, 235))
+        .draw()
+        .map_err(draw_err)?;
+    lines_on(&mut chart, p)?;
+    Ok(chart.plotting_area().get_pixel_range())
 }
 
 /// The bands, then the lines with their points, of panel `p`.

@@ -42,6 +42,21 @@ fn file(dir: &Path) -> PathBuf {
     path
 }
 
+/// Converts `out` back with `uada convert`; returns it and the source's first ten rows' columns.
+fn back(dir: &Path, out: &Path, input: &Path, name: &str) -> (Transitions, Transitions) {
+    let back = dir.join(name);
+    convert::convert(out, &back, &ConvertOptions::default()).unwrap();
+    let (t, _) = io::read_transitions(&back).unwrap();
+    let (src, _) = io::read_transitions(input).unwrap();
+    assert_eq!(t.len(), 10);
+    assert_eq!(t.obs, src.obs[..20].to_vec());
+    assert_eq!(t.next_obs, src.next_obs[..20].to_vec());
+    assert_eq!(t.action, src.action[..10].to_vec());
+    assert_eq!(t.reward, src.reward[..10].to_vec());
+    assert_eq!(t.episode, vec![0, 0, 0, 0, 1, 1, 1, 2, 2, 2], "the broken chain starts episode 2");
+    (t, src)
+}
+
 fn opts(format: ExportFormat, storage: MinariStorage) -> ExportOptions {
     ExportOptions { format, storage, dataset_id: None }
 }
@@ -59,17 +74,9 @@ fn only_the_environments_transitions_go_out_split_where_their_chain_breaks() {
         assert_eq!(meta["data_format"], storage.name());
         assert_eq!((meta["total_episodes"].as_u64(), meta["total_steps"].as_u64()), (Some(3), Some(10)));
         assert!(meta["action_space"].as_str().unwrap().contains("\"low\": [-2.0]"), "Pendulum's bounds: {meta}");
-        let back = dir.join(format!("back-{}.parquet", storage.name()));
-        convert::convert(&out, &back, &ConvertOptions::default()).unwrap();
-        let (t, _) = io::read_transitions(&back).unwrap();
-        let (src, _) = io::read_transitions(&input).unwrap();
-        assert_eq!(t.len(), 10);
-        assert_eq!(t.obs, src.obs[..20].to_vec());
-        assert_eq!(t.next_obs, src.next_obs[..20].to_vec());
-        assert_eq!(t.action, src.action[..10].to_vec());
-        assert_eq!(t.reward, src.reward[..10].to_vec());
+        let (t, src) = back(&dir, &out, &input, &format!("back-{}.parquet", storage.name()));
         assert_eq!(t.terminal, src.terminal[..10].to_vec());
-        assert_eq!(t.episode, vec![0, 0, 0, 0, 1, 1, 1, 2, 2, 2], "the broken chain starts episode 2");
+        assert_eq!(t.timeout, src.timeout[..10].to_vec(), "Minari keeps unflagged ends unflagged");
         assert_eq!(t.step, vec![0, 1, 2, 3, 0, 1, 2, 0, 1, 2]);
     }
 }
@@ -82,16 +89,9 @@ fn d4rl_marks_an_unflagged_episode_end_as_a_timeout() {
     let r = export::export(&input, &out, &opts(ExportFormat::D4rl, MinariStorage::Hdf5)).unwrap();
     // episode 1 ends in a break (row 6) and the file ends (row 9), both unflagged
     assert_eq!(r.timeouts_added, 2);
-    let back = dir.join("back.parquet");
-    convert::convert(&out, &back, &ConvertOptions::default()).unwrap();
-    let (t, _) = io::read_transitions(&back).unwrap();
-    let (src, _) = io::read_transitions(&input).unwrap();
-    assert_eq!(t.len(), 10);
-    assert_eq!(t.obs, src.obs[..20].to_vec());
-    assert_eq!(t.next_obs, src.next_obs[..20].to_vec());
+    let (t, _) = back(&dir, &out, &input, "back.parquet");
     let flagged: Vec<usize> = (0..10).filter(|&i| t.timeout[i]).collect();
     assert_eq!(flagged, vec![6, 9]);
-    assert_eq!(t.episode, vec![0, 0, 0, 0, 1, 1, 1, 2, 2, 2]);
 }
 
 #[test]
