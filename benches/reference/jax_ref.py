@@ -22,6 +22,10 @@ the others:
   inside one jitted function with `lax.cond`, or two jitted functions
   picked by parity in Python; the two critics as separate networks or as
   one `vmap`ped ensemble; threefry or `rbg` keys (uint16-bit masks).
+- `cql`: one CQL update as torch_ref.py's (CORL's: SAC tanh-Gaussian policy,
+  twin 3x256 critics with dropout 0.1, automatic α, the conservative term
+  over 10 uniform, 10 π(s) and 10 π(s') actions): separate critics or a
+  `vmap` ensemble; threefry or `rbg` keys.
 - `iql`: one IQL update (CORL's settings, 256-256 networks, value network
   and critics with dropout 0.1 as uada's bench learner): the critics
   separate or a `vmap` ensemble; threefry or `rbg` keys.
@@ -417,6 +421,102 @@ def iql_part(out):
     out["iql_updates_per_s"] = out["iql"]["best"]
 
 
+# ---------------------------------------------------------------- CQL
+
+def cql_part(out, k=10):
+    """CORL's CQL update as torch_ref.py's `cql` (and uada's): SAC tanh-Gaussian
+    policy and twin critics of 3 × 256 (critics with dropout 0.1 in their own
+    loss, none in the actor's), automatic entropy α, targets without the
+    entropy term, the conservative term over 10 uniform, 10 π(s) and 10 π(s')
+    actions with their log densities, weight 10, Polyak targets every
+    update. Variants: the critics separate or a `vmap` ensemble; threefry or
+    `rbg` keys; all in one jitted update over donated state."""
+    s, a, r, s2, nd = batch()
+    popt, qopt, aopt = optax.adam(1e-4), optax.adam(3e-4), optax.adam(1e-4)
+    log_u = -AD * math.log(2.0)
+    h = [256, 256, 256]
+
+    def init(ensemble):
+        ks = jax.random.split(jax.random.key(0), 3)
+        pi = mlp_init(ks[0], [OD, *h, 2 * AD])
+        qs = [mlp_init(kk, [OD + AD, *h, 1]) for kk in ks[1:]]
+        q = jax.tree.map(lambda *x: jnp.stack(x), *qs) if ensemble else tuple(qs)
+        st = {"pi": pi, "q": q, "qt": jax.tree.map(jnp.copy, q), "log_alpha": jnp.zeros(())}
+        st.update(popt=popt.init(pi), qopt=qopt.init(q), aopt=aopt.init(st["log_alpha"]))
+        return st
+
+    def policy(pi, x, key, reps=1):
+        mu, log_std = jnp.split(mlp(pi, x), 2, axis=-1)
+        std = jnp.exp(jnp.clip(log_std, -20.0, 2.0))
+        if reps > 1:
+            mu, std = jnp.repeat(mu, reps, 0), jnp.repeat(std, reps, 0)
+        u = mu + std * jax.random.normal(key, mu.shape)
+        act = jnp.tanh(u)
+        logp = (-0.5 * ((u - mu) / std) ** 2 - jnp.log(std) - 0.5 * math.log(2 * math.pi)).sum(-1)
+        return act, logp - jnp.log(1 - act ** 2 + 1e-6).sum(-1)
+
+    def critics(q, x, key, ensemble):
+        if ensemble:
+            if key is None:
+                return jax.vmap(lambda p: mlp(p, x)[:, 0])(q)
+            return jax.vmap(lambda p, kk: mlp(p, x, kk, bits=True)[:, 0])(q, jax.random.split(key, 2))
+        if key is None:
+            return jnp.stack([mlp(p, x)[:, 0] for p in q])
+        k1, k2 = jax.random.split(key)
+        return jnp.stack([mlp(q[0], x, k1, bits=True)[:, 0], mlp(q[1], x, k2, bits=True)[:, 0]])
+
+    def update(st, key, ensemble):
+        kp, kt, kc, kn, kr, kd = jax.random.split(key, 6)
+        alpha = jnp.exp(st["log_alpha"])
+
+        def pi_loss(pi):
+            act, logp = policy(pi, s, kp)
+            q_new = critics(st["q"], jnp.concatenate([s, act], 1), None, ensemble).min(0)
+            return (lax.stop_gradient(alpha) * logp - q_new).mean(), logp
+        (_, logp), gp = jax.value_and_grad(pi_loss, has_aux=True)(st["pi"])
+        ga = jax.grad(lambda la: -(la * (lax.stop_gradient(logp) - AD)).mean())(st["log_alpha"])
+        upd, aopt_st = aopt.update(ga, st["aopt"], st["log_alpha"])
+        log_alpha = optax.apply_updates(st["log_alpha"], upd)
+        upd, popt_st = popt.update(gp, st["popt"], st["pi"])
+        pi = optax.apply_updates(st["pi"], upd)
+        # the critic step sees the policy after its step, as torch_ref.py's does
+        a2, _ = policy(pi, s2, kt)
+        y = lax.stop_gradient(r + GAMMA * nd * critics(st["qt"], jnp.concatenate([s2, a2], 1), None, ensemble).min(0))
+        s_rep = jnp.repeat(s, k, 0)
+        rand = jax.random.uniform(kr, (B * k, AD), minval=-1.0, maxval=1.0)
+        a_cur, lp_cur = policy(pi, s, kc, k)
+        a_nxt, lp_nxt = policy(pi, s2, kn, k)
+        rows = lax.stop_gradient(jnp.concatenate([jnp.concatenate([s, a], 1), jnp.concatenate([s_rep, rand], 1),
+                                                  jnp.concatenate([s_rep, a_cur], 1), jnp.concatenate([s_rep, a_nxt], 1)]))
+        dens = lax.stop_gradient(jnp.concatenate([jnp.full((B, k), log_u), lp_cur.reshape(B, k), lp_nxt.reshape(B, k)], 1))
+
+        def q_loss(q):
+            qa = critics(q, rows, kd, ensemble)
+            qd = qa[:, :B]
+            # (critic, kind, state, sample) -> (critic, state, kind × sample), as `dens`
+            ood = qa[:, B:].reshape(2, 3, B, k).transpose(0, 2, 1, 3).reshape(2, B, 3 * k) - dens[None]
+            return (((qd - y[None]) ** 2).mean(1) + 10.0 * (jax.nn.logsumexp(ood, 2).mean(1) - qd.mean(1))).sum()
+        gq = jax.grad(q_loss)(st["q"])
+        upd, qopt_st = qopt.update(gq, st["qopt"], st["q"])
+        q = optax.apply_updates(st["q"], upd)
+        qt = optax.incremental_update(q, st["qt"], TAU)
+        return {"pi": pi, "q": q, "qt": qt, "log_alpha": log_alpha, "popt": popt_st, "qopt": qopt_st, "aopt": aopt_st}
+
+    variants = {}
+    for ensemble in (False, True):
+        for impl in ("threefry2x32", "rbg"):
+            tag = ("vmap ensemble critics" if ensemble else "two critics") + (", threefry" if impl == "threefry2x32" else ", rbg (Philox)")
+            f = jax.jit(lambda st, key, e=ensemble: update(st, key, e), donate_argnums=0)
+            state, base = {"st": init(ensemble)}, make_key(impl, 5)
+
+            def step(i, f=f, state=state, base=base):
+                state["st"] = f(state["st"], jax.random.fold_in(base, i))
+                return state["st"]["q"]
+            variants[f"one jit, {tag}"] = step
+    out["cql"] = summary(best_rates(variants, 6, 2, 1.0), "updates/s")
+    out["cql_updates_per_s"] = out["cql"]["best"]
+
+
 # ---------------------------------------------------------------- ReBRAC
 
 def rebrac_part(out):
@@ -511,12 +611,12 @@ def rebrac_part(out):
     out["rebrac_updates_per_s"] = out["rebrac"]["best"]
 
 
-PARTS = {"uada": uada_part, "td3bc": td3bc_part, "iql": iql_part, "rebrac": rebrac_part}
+PARTS = {"uada": uada_part, "td3bc": td3bc_part, "cql": cql_part, "iql": iql_part, "rebrac": rebrac_part}
 
 
 def main():
     out = {"jax": jax.__version__, "threads": THREADS}
-    parts = sys.argv[1:] or ["uada", "td3bc", "iql", "rebrac"]
+    parts = sys.argv[1:] or ["uada", "td3bc", "cql", "iql", "rebrac"]
     for p in parts:
         name, _, arg = p.partition(":")
         if name not in PARTS or (arg and (name != "uada" or arg not in ("10", "100"))):

@@ -140,8 +140,8 @@ fn other_rows(p: &Pools, quick: bool, small: &[Batch], big: &[Batch], peers: &mu
                     stage: &stage,
                     unit: "updates/s",
                     target: Some(1.5),
-                    // jax_ref.py has IQL and ReBRAC; torch_ref.py all but IQL.
-                    jax: matches!(algo, "iql" | "rebrac"),
+                    // jax_ref.py has CQL, IQL and ReBRAC; torch_ref.py all but IQL.
+                    jax: matches!(algo, "cql" | "iql" | "rebrac"),
                     best_target: Some(1.3),
                 };
                 peers.beside(c, || 1.0 / measure())
