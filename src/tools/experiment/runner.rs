@@ -80,6 +80,8 @@ pub fn run_cells(exp: &Experiment, only: Option<&[usize]>, max_cells: Option<usi
     // that also serialises the rewrites of the tables and plots
     let rows = Mutex::new(rows);
     let error: Mutex<Option<Error>> = Mutex::new(None);
+    // the ids of the cells running now, for the progress lines
+    let running: Mutex<Vec<String>> = Mutex::new(Vec::new());
     let jobs = exp.jobs.max(1).min(total.max(1));
     // Each job gets a share of the cores for its augmenter.
     let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(2);
@@ -97,6 +99,7 @@ pub fn run_cells(exp: &Experiment, only: Option<&[usize]>, max_cells: Option<usi
                     return;
                 }
                 let cell = &exp.cells[todo[k]];
+                running.lock().unwrap_or_else(|p| p.into_inner()).push(cell.id.clone());
                 let t0 = Instant::now();
                 let outcome = (|| -> Result<RunSummary> {
                     std::fs::create_dir_all(&cell.dir).map_err(|e| Error::io(&cell.dir, e))?;
@@ -114,6 +117,7 @@ pub fn run_cells(exp: &Experiment, only: Option<&[usize]>, max_cells: Option<usi
                     };
                     pipeline::run(&cell.config, &opts)
                 })();
+                let others = still_running(&running, &cell.id);
                 match outcome {
                     Ok(summary) if summary.interrupted_at.is_some() => {
                         eprintln!("{}: stopped by a signal; it continues from its checkpoint next time", cell.id);
@@ -123,7 +127,7 @@ pub fn run_cells(exp: &Experiment, only: Option<&[usize]>, max_cells: Option<usi
                         // the rest at this invocation's pace so far
                         let eta = crate::pipeline::progress::hms(started.elapsed().as_secs_f64() / n as f64 * (total - n) as f64);
                         eprintln!(
-                            "[{n}/{total}] {}: final {}, best {} ({:.0} s, {:.0} updates/s); ETA {eta}",
+                            "[{n}/{total}] {}: final {}, best {} ({:.0} s, {:.0} updates/s); ETA {eta}{others}",
                             cell.id,
                             fmt_opt(summary.final_score),
                             fmt_opt(summary.best_score),
@@ -167,4 +171,15 @@ pub fn run_cells(exp: &Experiment, only: Option<&[usize]>, max_cells: Option<usi
         return Err(e);
     }
     Ok(ExperimentReport { rows, skipped, ran, wall_s: started.elapsed().as_secs_f64(), out: exp.out.clone() })
+}
+
+/// Takes `id` off the running cells; the others, as the end of a progress line.
+fn still_running(running: &Mutex<Vec<String>>, id: &str) -> String {
+    let mut now = running.lock().unwrap_or_else(|p| p.into_inner());
+    now.retain(|x| x != id);
+    if now.is_empty() {
+        String::new()
+    } else {
+        format!("; running: {}", now.join(", "))
+    }
 }
