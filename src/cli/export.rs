@@ -37,6 +37,9 @@ pub struct ExportArgs {
     /// Minari's dataset id, `(namespace/)name-vN` (default: the file's dataset name).
     #[arg(long)]
     pub dataset_id: Option<String>,
+    /// No progress display (elapsed time and time left over the episodes).
+    #[arg(long)]
+    pub quiet: bool,
 }
 
 impl ExportArgs {
@@ -50,7 +53,7 @@ impl ExportArgs {
             CliStorage::Arrow => MinariStorage::Arrow,
             CliStorage::Parquet => MinariStorage::Parquet,
         };
-        let opts = ExportOptions { format, storage, dataset_id: self.dataset_id };
+        let opts = ExportOptions { format, storage, dataset_id: self.dataset_id, progress: !self.quiet };
         let t0 = std::time::Instant::now();
         let r = export::export(&self.input, &self.output, &opts)?;
         let what = match (format, &r.dataset_id) {

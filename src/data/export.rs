@@ -52,6 +52,7 @@ use rust_hdf5::H5File;
 use crate::data::io::TempPath;
 use crate::data::schema::{DatasetMeta, Origin, Transitions};
 use crate::error::{Error, Result};
+use crate::progress::Ticker;
 
 /// Output formats.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -87,6 +88,8 @@ pub struct ExportOptions {
     /// Minari's `dataset_id`; by default the file's dataset name (with
     /// `-v0` added when it has no version).
     pub dataset_id: Option<String>,
+    /// Show elapsed time and time left over the episodes written.
+    pub progress: bool,
 }
 
 /// What was written.
@@ -322,7 +325,7 @@ fn episode_cols(t: &Transitions, r: &std::ops::Range<usize>) -> EpisodeCols {
     }
 }
 
-fn write_minari_hdf5(t: &Transitions, eps: &[std::ops::Range<usize>], path: &Path) -> Result<()> {
+fn write_minari_hdf5(t: &Transitions, eps: &[std::ops::Range<usize>], path: &Path, ticker: &mut Ticker) -> Result<()> {
     let (od, ad) = (t.obs_dim, t.act_dim);
     let f = H5File::create(path).map_err(|e| h5_err(path, e))?;
     f.set_track_order(true).map_err(|e| h5_err(path, e))?;
@@ -337,6 +340,7 @@ fn write_minari_hdf5(t: &Transitions, eps: &[std::ops::Range<usize>], path: &Pat
         h5_bools(&g, path, "truncations", &c.trunc)?;
         g.set_attr_numeric("id", &(i as i64)).map_err(|e| h5_err(path, e))?;
         g.set_attr_numeric("total_steps", &(n as i64)).map_err(|e| h5_err(path, e))?;
+        ticker.add(1);
     }
     f.close().map_err(|e| h5_err(path, e))
 }
@@ -372,7 +376,13 @@ fn episode_batch(t: &Transitions, r: &std::ops::Range<usize>) -> Result<RecordBa
     RecordBatch::try_new(schema, cols).map_err(|e| Error::Other(format!("episode batch: {e}")))
 }
 
-fn write_minari_arrow(t: &Transitions, eps: &[std::ops::Range<usize>], dir: &Path, storage: MinariStorage) -> Result<()> {
+fn write_minari_arrow(
+    t: &Transitions,
+    eps: &[std::ops::Range<usize>],
+    dir: &Path,
+    storage: MinariStorage,
+    ticker: &mut Ticker,
+) -> Result<()> {
     for (i, r) in eps.iter().enumerate() {
         let ep_dir = dir.join(i.to_string());
         std::fs::create_dir_all(&ep_dir).map_err(|e| Error::io(&ep_dir, e))?;
@@ -392,6 +402,7 @@ fn write_minari_arrow(t: &Transitions, eps: &[std::ops::Range<usize>], dir: &Pat
         let meta = serde_json::json!({"id": i, "total_steps": r.len()}).to_string();
         let p = ep_dir.join("metadata.json");
         std::fs::write(&p, meta).map_err(|e| Error::io(&p, e))?;
+        ticker.add(1);
     }
     Ok(())
 }
@@ -445,10 +456,12 @@ pub fn export(input: &Path, output: &Path, opts: &ExportOptions) -> Result<Expor
             let id = dataset_id(opts, &meta, input)?;
             let data = tmp.path().join("data");
             std::fs::create_dir_all(&data).map_err(|e| Error::io(&data, e))?;
+            let mut ticker = Ticker::new("episodes", eps.len() as u64, opts.progress);
             match opts.storage {
-                MinariStorage::Hdf5 => write_minari_hdf5(&t, &eps, &data.join("main_data.hdf5"))?,
-                s => write_minari_arrow(&t, &eps, &data, s)?,
+                MinariStorage::Hdf5 => write_minari_hdf5(&t, &eps, &data.join("main_data.hdf5"), &mut ticker)?,
+                s => write_minari_arrow(&t, &eps, &data, s, &mut ticker)?,
             }
+            ticker.finish();
             let m = metadata_json(&t, &meta, &id, opts.storage, eps.len());
             let p = data.join("metadata.json");
             std::fs::write(&p, m).map_err(|e| Error::io(&p, e))?;

@@ -58,7 +58,7 @@ fn back(dir: &Path, out: &Path, input: &Path, name: &str) -> (Transitions, Trans
 }
 
 fn opts(format: ExportFormat, storage: MinariStorage) -> ExportOptions {
-    ExportOptions { format, storage, dataset_id: None }
+    ExportOptions { format, storage, dataset_id: None, progress: false }
 }
 
 #[test]
