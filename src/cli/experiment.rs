@@ -45,6 +45,9 @@ pub struct ExperimentArgs {
     /// The Python with the `uada` package and `ray` (default: `$UADA_RAY_PYTHON`, else python3).
     #[arg(long, requires = "ray")]
     pub python: Option<PathBuf>,
+    /// No progress lines (cells done, time left, cells running) on stderr.
+    #[arg(long)]
+    pub quiet: bool,
 }
 
 impl ExperimentArgs {
@@ -52,8 +55,9 @@ impl ExperimentArgs {
         if let Some(address) = &self.ray {
             return self.run_on_ray(address);
         }
-        let ExperimentArgs { spec, out, jobs, max_cells, dry_run, list, cell, .. } = self;
-        let exp = uada::tools::experiment::Experiment::load(&spec, out.as_deref(), jobs)?;
+        let ExperimentArgs { spec, out, jobs, max_cells, dry_run, list, cell, quiet, .. } = self;
+        let mut exp = uada::tools::experiment::Experiment::load(&spec, out.as_deref(), jobs)?;
+        exp.quiet = quiet;
         // tab-separated, nothing else: for scripts
         if list {
             for (i, c) in exp.cells.iter().enumerate() {

@@ -46,6 +46,8 @@ pub struct Experiment {
     pub cpus_per_cell: usize,
     /// Cells run deterministically (the spec's `deterministic`).
     pub deterministic: bool,
+    /// No progress lines on stderr (`uada experiment --quiet`).
+    pub quiet: bool,
     pub cells: Vec<Cell>,
     pub published: Option<Published>,
 }
@@ -132,6 +134,7 @@ impl Experiment {
             jobs,
             cpus_per_cell: spec.cpus_per_cell.unwrap_or(2),
             deterministic: spec.deterministic,
+            quiet: false,
             cells,
             published: spec.published,
         })

@@ -66,7 +66,7 @@ pub fn run_cells(exp: &Experiment, only: Option<&[usize]>, max_cells: Option<usi
         }
     }
     let skipped = rows.iter().flatten().count();
-    if skipped > 0 && !todo.is_empty() {
+    if skipped > 0 && !todo.is_empty() && !exp.quiet {
         eprintln!("{}: {skipped} of {} cells finished earlier; not rerun", exp.name, exp.cells.len());
     }
     if let Some(m) = max_cells {
@@ -124,16 +124,9 @@ pub fn run_cells(exp: &Experiment, only: Option<&[usize]>, max_cells: Option<usi
                     }
                     Ok(summary) => {
                         let n = done.fetch_add(1, Ordering::Relaxed) + 1;
-                        // the rest at this invocation's pace so far
-                        let eta = crate::pipeline::progress::hms(started.elapsed().as_secs_f64() / n as f64 * (total - n) as f64);
-                        eprintln!(
-                            "[{n}/{total}] {}: final {}, best {} ({:.0} s, {:.0} updates/s); ETA {eta}{others}",
-                            cell.id,
-                            fmt_opt(summary.final_score),
-                            fmt_opt(summary.best_score),
-                            t0.elapsed().as_secs_f64(),
-                            summary.updates_per_s
-                        );
+                        if !exp.quiet {
+                            eprintln!("{}", progress_line(cell, &summary, (n, total), (started, t0), &others));
+                        }
                         // The row is the summary as read back from the cell's
                         // summary.json, as a resumed grid, a Slurm task or a Ray
                         // worker's cell gives it: JSON's decimal floats round-trip
@@ -182,4 +175,18 @@ fn still_running(running: &Mutex<Vec<String>>, id: &str) -> String {
     } else {
         format!("; running: {}", now.join(", "))
     }
+}
+
+/// `[n/total] cell: final, best (seconds, updates/s); ETA …; running: …`,
+/// the time left at this invocation's pace so far.
+fn progress_line(cell: &Cell, summary: &RunSummary, (n, total): (usize, usize), (started, t0): (Instant, Instant), others: &str) -> String {
+    let eta = crate::pipeline::progress::hms(started.elapsed().as_secs_f64() / n as f64 * (total - n) as f64);
+    format!(
+        "[{n}/{total}] {}: final {}, best {} ({:.0} s, {:.0} updates/s); ETA {eta}{others}",
+        cell.id,
+        fmt_opt(summary.final_score),
+        fmt_opt(summary.best_score),
+        t0.elapsed().as_secs_f64(),
+        summary.updates_per_s
+    )
 }
