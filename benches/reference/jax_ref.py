@@ -132,6 +132,19 @@ def mlp(params, x, key=None, start=0, bits=False):
     return x
 
 
+def twin_critics(q, x, key, ensemble):
+    """Both critics' values on x: (2, rows), the critics separate (a tuple) or
+    a `vmap`ped ensemble (stacked); dropout with 16-bit masks from `key`."""
+    if ensemble:
+        if key is None:
+            return jax.vmap(lambda p: mlp(p, x)[:, 0])(q)
+        return jax.vmap(lambda p, k: mlp(p, x, k, bits=True)[:, 0])(q, jax.random.split(key, 2))
+    if key is None:
+        return jnp.stack([mlp(p, x)[:, 0] for p in q])
+    k1, k2 = jax.random.split(key)
+    return jnp.stack([mlp(q[0], x, k1, bits=True)[:, 0], mlp(q[1], x, k2, bits=True)[:, 0]])
+
+
 def actor(params, s):
     return jnp.tanh(mlp(params, s))
 
@@ -270,18 +283,6 @@ def td3bc_part(out):
         st["popt"] = opt.init(st["pi"])
         return st
 
-    def critics(q, x, key, ensemble):
-        """Both critics' values on x: (2, rows); dropout with `key`."""
-        if ensemble:
-            ks = jax.random.split(key, 2) if key is not None else None
-            if key is None:
-                return jax.vmap(lambda p: mlp(p, x)[:, 0])(q)
-            return jax.vmap(lambda p, k: mlp(p, x, k, bits=True)[:, 0])(q, ks)
-        if key is None:
-            return jnp.stack([mlp(p, x)[:, 0] for p in q])
-        k1, k2 = jax.random.split(key)
-        return jnp.stack([mlp(q[0], x, k1, bits=True)[:, 0], mlp(q[1], x, k2, bits=True)[:, 0]])
-
     def q1_of(q, x, ensemble):
         p = jax.tree.map(lambda v: v[0], q) if ensemble else q[0]
         return mlp(p, x)[:, 0]
@@ -290,10 +291,10 @@ def td3bc_part(out):
         kn, kd = jax.random.split(key)
         noise = jnp.clip(jax.random.normal(kn, a.shape) * 0.2, -0.5, 0.5)
         a2 = jnp.clip(actor(st["pit"], s2) + noise, -1.0, 1.0)
-        tq = critics(st["qt"], jnp.concatenate([s2, a2], 1), None, ensemble).min(0)
+        tq = twin_critics(st["qt"], jnp.concatenate([s2, a2], 1), None, ensemble).min(0)
         y = lax.stop_gradient(r + GAMMA * nd * tq)
         x = jnp.concatenate([s, a], 1)
-        loss = lambda q: ((critics(q, x, kd, ensemble) - y[None]) ** 2).mean(1).sum()
+        loss = lambda q: ((twin_critics(q, x, kd, ensemble) - y[None]) ** 2).mean(1).sum()
         g = jax.grad(loss)(st["q"])
         upd, qopt = opt.update(g, st["qopt"], st["q"])
         return {**st, "q": optax.apply_updates(st["q"], upd), "qopt": qopt}
@@ -366,20 +367,10 @@ def iql_part(out):
         st.update(popt=aopt.init(pi), qopt=opt.init(q), vopt=opt.init(v))
         return st
 
-    def critics(q, x, key, ensemble):
-        if ensemble:
-            if key is None:
-                return jax.vmap(lambda p: mlp(p, x)[:, 0])(q)
-            return jax.vmap(lambda p, k: mlp(p, x, k, bits=True)[:, 0])(q, jax.random.split(key, 2))
-        if key is None:
-            return jnp.stack([mlp(p, x)[:, 0] for p in q])
-        k1, k2 = jax.random.split(key)
-        return jnp.stack([mlp(q[0], x, k1, bits=True)[:, 0], mlp(q[1], x, k2, bits=True)[:, 0]])
-
     def update(st, key, ensemble):
         kv, kq = jax.random.split(key)
         x = jnp.concatenate([s, a], 1)
-        q_hat = critics(st["qt"], x, None, ensemble).min(0)
+        q_hat = twin_critics(st["qt"], x, None, ensemble).min(0)
         next_v = mlp(st["v"], s2)[:, 0]
 
         def v_loss(v):
@@ -390,7 +381,7 @@ def iql_part(out):
         upd, vopt = opt.update(gv, st["vopt"], st["v"])
         v = optax.apply_updates(st["v"], upd)
         y = r + GAMMA * nd * next_v
-        gq = jax.grad(lambda q: ((critics(q, x, kq, ensemble) - y[None]) ** 2).mean(1).sum())(st["q"])
+        gq = jax.grad(lambda q: ((twin_critics(q, x, kq, ensemble) - y[None]) ** 2).mean(1).sum())(st["q"])
         upd, qopt = opt.update(gq, st["qopt"], st["q"])
         q = optax.apply_updates(st["q"], upd)
         w = jnp.minimum(jnp.exp(3.0 * lax.stop_gradient(adv)), 100.0)
@@ -455,23 +446,13 @@ def cql_part(out, k=10):
         logp = (-0.5 * ((u - mu) / std) ** 2 - jnp.log(std) - 0.5 * math.log(2 * math.pi)).sum(-1)
         return act, logp - jnp.log(1 - act ** 2 + 1e-6).sum(-1)
 
-    def critics(q, x, key, ensemble):
-        if ensemble:
-            if key is None:
-                return jax.vmap(lambda p: mlp(p, x)[:, 0])(q)
-            return jax.vmap(lambda p, kk: mlp(p, x, kk, bits=True)[:, 0])(q, jax.random.split(key, 2))
-        if key is None:
-            return jnp.stack([mlp(p, x)[:, 0] for p in q])
-        k1, k2 = jax.random.split(key)
-        return jnp.stack([mlp(q[0], x, k1, bits=True)[:, 0], mlp(q[1], x, k2, bits=True)[:, 0]])
-
     def update(st, key, ensemble):
         kp, kt, kc, kn, kr, kd = jax.random.split(key, 6)
         alpha = jnp.exp(st["log_alpha"])
 
         def pi_loss(pi):
             act, logp = policy(pi, s, kp)
-            q_new = critics(st["q"], jnp.concatenate([s, act], 1), None, ensemble).min(0)
+            q_new = twin_critics(st["q"], jnp.concatenate([s, act], 1), None, ensemble).min(0)
             return (lax.stop_gradient(alpha) * logp - q_new).mean(), logp
         (_, logp), gp = jax.value_and_grad(pi_loss, has_aux=True)(st["pi"])
         ga = jax.grad(lambda la: -(la * (lax.stop_gradient(logp) - AD)).mean())(st["log_alpha"])
@@ -481,7 +462,7 @@ def cql_part(out, k=10):
         pi = optax.apply_updates(st["pi"], upd)
         # the critic step sees the policy after its step, as torch_ref.py's does
         a2, _ = policy(pi, s2, kt)
-        y = lax.stop_gradient(r + GAMMA * nd * critics(st["qt"], jnp.concatenate([s2, a2], 1), None, ensemble).min(0))
+        y = lax.stop_gradient(r + GAMMA * nd * twin_critics(st["qt"], jnp.concatenate([s2, a2], 1), None, ensemble).min(0))
         s_rep = jnp.repeat(s, k, 0)
         rand = jax.random.uniform(kr, (B * k, AD), minval=-1.0, maxval=1.0)
         a_cur, lp_cur = policy(pi, s, kc, k)
@@ -491,7 +472,7 @@ def cql_part(out, k=10):
         dens = lax.stop_gradient(jnp.concatenate([jnp.full((B, k), log_u), lp_cur.reshape(B, k), lp_nxt.reshape(B, k)], 1))
 
         def q_loss(q):
-            qa = critics(q, rows, kd, ensemble)
+            qa = twin_critics(q, rows, kd, ensemble)
             qd = qa[:, :B]
             # (critic, kind, state, sample) -> (critic, state, kind × sample), as `dens`
             ood = qa[:, B:].reshape(2, 3, B, k).transpose(0, 2, 1, 3).reshape(2, B, 3 * k) - dens[None]
