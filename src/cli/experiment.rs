@@ -48,6 +48,18 @@ pub struct ExperimentArgs {
     /// No progress lines (cells done, time left, cells running) on stderr.
     #[arg(long)]
     pub quiet: bool,
+    /// Seconds between progress lines where stderr is not a terminal (a
+    /// log file, CI); a terminal gets one line redrawn in place.
+    #[arg(long, value_name = "SECONDS", default_value_t = 10.0, value_parser = positive_seconds)]
+    pub progress_every: f64,
+}
+
+/// A positive number of seconds, for `--progress-every`.
+fn positive_seconds(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v > 0.0 && v.is_finite() => Ok(v),
+        _ => Err(format!("expected a positive number of seconds, got `{s}`")),
+    }
 }
 
 impl ExperimentArgs {
@@ -55,9 +67,10 @@ impl ExperimentArgs {
         if let Some(address) = &self.ray {
             return self.run_on_ray(address);
         }
-        let ExperimentArgs { spec, out, jobs, max_cells, dry_run, list, cell, quiet, .. } = self;
+        let ExperimentArgs { spec, out, jobs, max_cells, dry_run, list, cell, quiet, progress_every, .. } = self;
         let mut exp = uada::tools::experiment::Experiment::load(&spec, out.as_deref(), jobs)?;
         exp.quiet = quiet;
+        exp.progress_every = std::time::Duration::from_secs_f64(progress_every);
         // tab-separated, nothing else: for scripts
         if list {
             for (i, c) in exp.cells.iter().enumerate() {

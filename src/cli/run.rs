@@ -54,6 +54,7 @@ impl RunArgs {
             max_seconds,
             resume,
             deterministic,
+            steps: None,
         };
         let s = pipeline::run(&cfg, &opts).with_context(|| format!("running {}", path.display()))?;
         if let Some(step) = s.interrupted_at {

@@ -67,6 +67,7 @@ pub mod stages;
 pub mod summary;
 pub mod tensorboard;
 
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::Instant;
@@ -196,7 +197,7 @@ pub fn run(cfg: &PipelineConfig, opts: &RunOptions) -> Result<RunSummary> {
 
     let running = Running { others: handles, learner, metrics, sink };
     let bar = opts.progress.then(|| Progress::new(cfg.learner.steps, started));
-    let finished = running.supervise(&ctl, bar)?;
+    let finished = running.supervise(&ctl, bar, opts.steps.as_deref())?;
     summary::finish(cfg, &plan, &ctl, &store, finished, started)
 }
 
@@ -212,10 +213,16 @@ impl Running {
     /// Draws progress until every stage has finished or one failed (then
     /// every other stage stops within a poll), joins them all and returns
     /// their outputs or the first error.
-    fn supervise(self, ctl: &Control, mut bar: Option<Progress>) -> Result<Finished> {
+    /// `steps` is kept at the learner's step.
+    fn supervise(self, ctl: &Control, mut bar: Option<Progress>, steps: Option<&AtomicU64>) -> Result<Finished> {
         let Running { others, learner, metrics, sink } = self;
         let running = || !(others.iter().all(|h| h.is_finished()) && learner.is_finished() && metrics.is_finished() && sink.is_finished());
-        control::supervise(ctl, running, || bar.iter_mut().for_each(|b| b.update(ctl)));
+        control::supervise(ctl, running, || {
+            if let Some(s) = steps {
+                s.store(ctl.steps.load(Ordering::Relaxed), Ordering::Relaxed);
+            }
+            bar.iter_mut().for_each(|b| b.update(ctl));
+        });
         let mut all_ok = true;
         for h in others {
             all_ok &= h.join().ok().flatten().is_some();

@@ -45,6 +45,11 @@ pub struct RunOptions {
     /// sampled batch and each augmentation, so a run (interrupted and
     /// resumed or not) is a pure function of the pipeline and the seed.
     pub deterministic: bool,
+    /// A counter the run keeps at its learner step (set within 50 ms of
+    /// the start, a resumed run's checkpoint step, and every 50 ms after),
+    /// for a caller's own progress display: an experiment's line over its
+    /// running cells.
+    pub steps: Option<std::sync::Arc<std::sync::atomic::AtomicU64>>,
 }
 
 impl Default for RunOptions {
@@ -59,6 +64,7 @@ impl Default for RunOptions {
             max_seconds: None,
             resume: false,
             deterministic: false,
+            steps: None,
         }
     }
 }

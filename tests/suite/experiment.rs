@@ -219,6 +219,58 @@ fn the_tables_are_rewritten_as_each_cell_finishes() {
     assert!(curves, "and the plots");
 }
 
+/// Where stderr is not a terminal, a line every `--progress-every` names
+/// the cells done, the elapsed time, the time left from the steps done so
+/// far, and each running cell's step.
+#[test]
+fn progress_lines_name_the_running_cells_steps_and_the_time_left() {
+    let dir = temp_dir("exp_lines");
+    let data = write_small(&dir, "small.parquet", 1500, 500);
+    let spec = write_spec_steps(&dir, &data, r#"["td3bc"]"#, r#"["none"]"#, "[0]", 2_000_000);
+    let text = std::fs::read_to_string(&spec).unwrap() + "[sweep]\n\"learner.steps\" = [60, 2000000]\n";
+    std::fs::write(&spec, text).unwrap();
+    let long = dir.join("out").join("cells").join("small__td3bc__none__s0__steps=2000000");
+    let child = Command::new(env!("CARGO_BIN_EXE_uada"))
+        .args(["experiment", spec.to_str().unwrap(), "--progress-every", "0.4"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let t0 = Instant::now();
+    while !long.join("cell.toml").exists() {
+        assert!(t0.elapsed() < Duration::from_secs(120), "the second cell never started");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    std::thread::sleep(Duration::from_millis(2500));
+    unsafe {
+        libc::kill(child.id() as libc::pid_t, libc::SIGINT);
+    }
+    let o = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    let finished = err.lines().find(|l| l.starts_with("[1/2] small__td3bc__none__s0__steps=60: final ")).unwrap_or_else(|| panic!("{err}"));
+    assert!(finished.contains("; ETA "), "{finished}");
+    // periodic lines while the long cell runs, its step climbing
+    let steps: Vec<u64> = err
+        .lines()
+        .filter_map(|l| l.strip_prefix("cells 1/2 | elapsed "))
+        .filter_map(|l| l.split_once("; running: small__td3bc__none__s0__steps=2000000 ("))
+        .filter_map(|(head, tail)| {
+            let eta = head.split_once(" | ETA ")?.1;
+            assert!(eta.split(':').count() == 3, "ETA as h:mm:ss: {head}");
+            tail.strip_suffix("/2000000)")?.parse().ok()
+        })
+        .collect();
+    assert!(steps.len() >= 2, "a line every 0.4 s with the running cell's step:\n{err}");
+    assert!(steps.windows(2).all(|w| w[0] <= w[1]) && steps.last() > steps.first(), "{steps:?}");
+    assert!(err.contains("small__td3bc__none__s0__steps=2000000: stopped by a signal"), "{err}");
+    // a zero interval is refused by name
+    let o =
+        Command::new(env!("CARGO_BIN_EXE_uada")).args(["experiment", spec.to_str().unwrap(), "--progress-every", "0"]).output().unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("expected a positive number of seconds, got `0`"));
+}
+
 #[test]
 fn bad_specs_are_refused_before_anything_runs() {
     let dir = temp_dir("exp_bad");

@@ -48,6 +48,8 @@ pub struct Experiment {
     pub deterministic: bool,
     /// No progress lines on stderr (`uada experiment --quiet`).
     pub quiet: bool,
+    /// How often a non-terminal gets a progress line (`--progress-every`, 10 s).
+    pub progress_every: std::time::Duration,
     pub cells: Vec<Cell>,
     pub published: Option<Published>,
 }
@@ -135,6 +137,7 @@ impl Experiment {
             cpus_per_cell: spec.cpus_per_cell.unwrap_or(2),
             deterministic: spec.deterministic,
             quiet: false,
+            progress_every: std::time::Duration::from_secs(10),
             cells,
             published: spec.published,
         })

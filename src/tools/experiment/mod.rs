@@ -87,6 +87,7 @@ mod plots;
 mod runner;
 mod spec;
 mod tables;
+mod watch;
 
 pub use grid::{Cell, Experiment, ExperimentReport, ResultRow};
 pub use plots::{hist_samples, uada_samples};

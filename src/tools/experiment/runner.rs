@@ -2,13 +2,14 @@
 //! `jobs` threads, finished cells kept, the tables and plots rewritten as
 //! cells finish.
 
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
-use std::sync::Mutex;
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 use super::grid::{Cell, Experiment, ExperimentReport, ResultRow};
 use super::plots::write_plots;
 use super::tables::{fmt_opt, write_results};
+use super::watch::Watch;
 use crate::error::{Error, Result};
 use crate::pipeline::{self, RunOptions, RunSummary};
 
@@ -74,84 +75,79 @@ pub fn run_cells(exp: &Experiment, only: Option<&[usize]>, max_cells: Option<usi
     }
     let total = todo.len();
     let next = AtomicUsize::new(0);
-    let done = AtomicUsize::new(0);
     let failed = AtomicBool::new(false);
     // finished rows (earlier ones and this invocation's), behind one lock
     // that also serialises the rewrites of the tables and plots
     let rows = Mutex::new(rows);
     let error: Mutex<Option<Error>> = Mutex::new(None);
-    // the ids of the cells running now, for the progress lines
-    let running: Mutex<Vec<String>> = Mutex::new(Vec::new());
+    // the running cells' steps, for the progress lines
+    let watch = Watch::new(&todo.iter().map(|&i| exp.cells[i].config.learner.steps).collect::<Vec<_>>(), !exp.quiet, exp.progress_every);
+    let drawn = AtomicBool::new(false);
     let jobs = exp.jobs.max(1).min(total.max(1));
     // Each job gets a share of the cores for its augmenter.
     let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(2);
     let aug_threads = (cores / jobs).saturating_sub(1).max(1);
     std::thread::scope(|s| {
-        for _ in 0..jobs {
-            s.spawn(|| loop {
-                // a signal (SIGINT, SIGTERM) stops the running cells at a
-                // checkpoint and starts no more
-                if failed.load(Ordering::Relaxed) || pipeline::signal::interrupted() {
-                    return;
-                }
-                let k = next.fetch_add(1, Ordering::Relaxed);
-                if k >= total {
-                    return;
-                }
-                let cell = &exp.cells[todo[k]];
-                running.lock().unwrap_or_else(|p| p.into_inner()).push(cell.id.clone());
-                let t0 = Instant::now();
-                let outcome = (|| -> Result<RunSummary> {
-                    std::fs::create_dir_all(&cell.dir).map_err(|e| Error::io(&cell.dir, e))?;
-                    let _ = std::fs::remove_file(cell.dir.join("summary.json"));
-                    crate::data::io::write_atomic(cell.dir.join("cell.toml"), cell.toml.as_bytes())?;
-                    let opts = RunOptions {
-                        out: Some(cell.dir.clone()),
-                        augment_threads: aug_threads,
-                        learner_threads: 1,
-                        progress: false,
-                        // a cell killed part-way continues from its last checkpoint
-                        resume: true,
-                        deterministic: exp.deterministic,
-                        ..RunOptions::default()
-                    };
-                    pipeline::run(&cell.config, &opts)
-                })();
-                let others = still_running(&running, &cell.id);
-                match outcome {
-                    Ok(summary) if summary.interrupted_at.is_some() => {
-                        eprintln!("{}: stopped by a signal; it continues from its checkpoint next time", cell.id);
+        s.spawn(|| watch.draw_until(&drawn));
+        let workers: Vec<_> = (0..jobs)
+            .map(|_| {
+                s.spawn(|| loop {
+                    // a signal (SIGINT, SIGTERM) stops the running cells at a
+                    // checkpoint and starts no more
+                    if failed.load(Ordering::Relaxed) || pipeline::signal::interrupted() {
+                        return;
                     }
-                    Ok(summary) => {
-                        let n = done.fetch_add(1, Ordering::Relaxed) + 1;
-                        if !exp.quiet {
-                            eprintln!("{}", progress_line(cell, &summary, (n, total), (started, t0), &others));
+                    let k = next.fetch_add(1, Ordering::Relaxed);
+                    if k >= total {
+                        return;
+                    }
+                    let cell = &exp.cells[todo[k]];
+                    let steps = watch.start(&cell.id, cell.config.learner.steps);
+                    let t0 = Instant::now();
+                    let outcome = run_cell(exp, cell, aug_threads, steps);
+                    watch.finish(&cell.id, outcome.as_ref().is_ok_and(|s| s.interrupted_at.is_none()));
+                    match outcome {
+                        Ok(summary) if summary.interrupted_at.is_some() => {
+                            watch.println(&format!("{}: stopped by a signal; it continues from its checkpoint next time", cell.id));
                         }
-                        // The row is the summary as read back from the cell's
-                        // summary.json, as a resumed grid, a Slurm task or a Ray
-                        // worker's cell gives it: JSON's decimal floats round-trip
-                        // to within an ulp, and every way of running then tables
-                        // the same bits.
-                        let summary = finished(cell).unwrap_or(summary);
-                        let mut rows = rows.lock().unwrap_or_else(|p| p.into_inner());
-                        rows[todo[k]] = Some(ResultRow { cell: cell.clone(), summary, ran_now: true });
-                        let so_far: Vec<ResultRow> = rows.iter().flatten().cloned().collect();
-                        if let Err(e) = write_results(exp, &so_far).and_then(|()| write_plots(exp, &so_far)) {
+                        Ok(summary) => {
+                            if !exp.quiet {
+                                watch.println(&progress_line(cell, &summary, &watch, total, t0));
+                            }
+                            // The row is the summary as read back from the cell's
+                            // summary.json, as a resumed grid, a Slurm task or a Ray
+                            // worker's cell gives it: JSON's decimal floats round-trip
+                            // to within an ulp, and every way of running then tables
+                            // the same bits.
+                            let summary = finished(cell).unwrap_or(summary);
+                            let mut rows = rows.lock().unwrap_or_else(|p| p.into_inner());
+                            rows[todo[k]] = Some(ResultRow { cell: cell.clone(), summary, ran_now: true });
+                            let so_far: Vec<ResultRow> = rows.iter().flatten().cloned().collect();
+                            if let Err(e) = write_results(exp, &so_far).and_then(|()| write_plots(exp, &so_far)) {
+                                failed.store(true, Ordering::Relaxed);
+                                error.lock().unwrap_or_else(|p| p.into_inner()).get_or_insert(e);
+                                return;
+                            }
+                        }
+                        Err(e) => {
                             failed.store(true, Ordering::Relaxed);
-                            error.lock().unwrap_or_else(|p| p.into_inner()).get_or_insert(e);
+                            let mut slot = error.lock().unwrap_or_else(|p| p.into_inner());
+                            if slot.is_none() {
+                                *slot = Some(Error::Stage { stage: format!("experiment cell {}", cell.id), cause: Box::new(e) });
+                            }
                             return;
                         }
                     }
-                    Err(e) => {
-                        failed.store(true, Ordering::Relaxed);
-                        let mut slot = error.lock().unwrap_or_else(|p| p.into_inner());
-                        if slot.is_none() {
-                            *slot = Some(Error::Stage { stage: format!("experiment cell {}", cell.id), cause: Box::new(e) });
-                        }
-                        return;
-                    }
-                }
-            });
+                })
+            })
+            .collect();
+        let joined: Vec<_> = workers.into_iter().map(|w| w.join()).collect();
+        drawn.store(true, Ordering::Relaxed);
+        // a worker's panic is the experiment's, once the line has stopped
+        for j in joined {
+            if let Err(panic) = j {
+                std::panic::resume_unwind(panic);
+            }
         }
     });
     let rows = rows.into_inner().unwrap_or_else(|p| p.into_inner());
@@ -166,27 +162,38 @@ pub fn run_cells(exp: &Experiment, only: Option<&[usize]>, max_cells: Option<usi
     Ok(ExperimentReport { rows, skipped, ran, wall_s: started.elapsed().as_secs_f64(), out: exp.out.clone() })
 }
 
-/// Takes `id` off the running cells; the others, as the end of a progress line.
-fn still_running(running: &Mutex<Vec<String>>, id: &str) -> String {
-    let mut now = running.lock().unwrap_or_else(|p| p.into_inner());
-    now.retain(|x| x != id);
-    if now.is_empty() {
-        String::new()
-    } else {
-        format!("; running: {}", now.join(", "))
-    }
+/// Runs one cell in its folder (resuming from its checkpoint), keeping
+/// `steps` at its learner step.
+fn run_cell(exp: &Experiment, cell: &Cell, augment_threads: usize, steps: Arc<AtomicU64>) -> Result<RunSummary> {
+    std::fs::create_dir_all(&cell.dir).map_err(|e| Error::io(&cell.dir, e))?;
+    let _ = std::fs::remove_file(cell.dir.join("summary.json"));
+    crate::data::io::write_atomic(cell.dir.join("cell.toml"), cell.toml.as_bytes())?;
+    let opts = RunOptions {
+        out: Some(cell.dir.clone()),
+        augment_threads,
+        learner_threads: 1,
+        progress: false,
+        // a cell killed part-way continues from its last checkpoint
+        resume: true,
+        deterministic: exp.deterministic,
+        steps: Some(steps),
+        ..RunOptions::default()
+    };
+    pipeline::run(&cell.config, &opts)
 }
 
 /// `[n/total] cell: final, best (seconds, updates/s); ETA …; running: …`,
-/// the time left at this invocation's pace so far.
-fn progress_line(cell: &Cell, summary: &RunSummary, (n, total): (usize, usize), (started, t0): (Instant, Instant), others: &str) -> String {
-    let eta = crate::pipeline::progress::hms(started.elapsed().as_secs_f64() / n as f64 * (total - n) as f64);
+/// the time left at this invocation's pace so far (see [`Watch`]).
+fn progress_line(cell: &Cell, summary: &RunSummary, watch: &Watch, total: usize, t0: Instant) -> String {
     format!(
-        "[{n}/{total}] {}: final {}, best {} ({:.0} s, {:.0} updates/s); ETA {eta}{others}",
+        "[{}/{total}] {}: final {}, best {} ({:.0} s, {:.0} updates/s); ETA {}{}",
+        watch.done(),
         cell.id,
         fmt_opt(summary.final_score),
         fmt_opt(summary.best_score),
         t0.elapsed().as_secs_f64(),
-        summary.updates_per_s
+        summary.updates_per_s,
+        watch.eta(),
+        watch.running()
     )
 }
