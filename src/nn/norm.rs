@@ -5,17 +5,48 @@
 //! (population) variance, as `torch.nn.LayerNorm` and flax's `LayerNorm`
 //! compute it. ε is flax's default, 1e-6, which ReBRAC's reference code
 //! uses. Mean and variance are summed in f32 in two passes, as dfdx's
-//! `normalize` (the reference path) sums them, so the two paths agree to
-//! float rounding.
+//! `normalize` (the reference path) does, so the two paths agree to float
+//! rounding; each sum (and the backward pass's two row means) runs in
+//! eight interleaved partial sums ([`lane_sum`]) rather than one running
+//! total. One total is a chain of 256 dependent adds per row that no
+//! compiler may reorder: profiled on an AMD EPYC (Zen 3), ReBRAC's update
+//! (batch 1024, 3 × 256 LayerNorm critics) spent 20% of its time in
+//! LayerNorm with one total a sum.
 
 /// ε under the square root.
 pub const LN_EPS: f32 = 1e-6;
 
+/// `Σ_k f([rows[0][k], …])` over equally long rows, in eight partial sums
+/// (lane `l` adds the elements `l, l + 8, …`) added pairwise, then the
+/// elements past the last multiple of eight in order: independent chains
+/// the compiler turns into vector adds.
+#[inline]
+// `c` and `k` index every row at once (`chunks[j][c]`, `rows[j][k]`), which
+// no single iterator gives.
+#[allow(clippy::needless_range_loop)]
+fn lane_sum<const K: usize>(rows: [&[f32]; K], f: impl Fn([f32; K]) -> f32) -> f32 {
+    let n = rows[0].len();
+    let full = n - n % 8;
+    let chunks: [&[[f32; 8]]; K] = rows.map(|r| r[..full].as_chunks::<8>().0);
+    let mut acc = [0.0f32; 8];
+    for c in 0..full / 8 {
+        let blocks: [&[f32; 8]; K] = std::array::from_fn(|j| &chunks[j][c]);
+        for (l, a) in acc.iter_mut().enumerate() {
+            *a += f(std::array::from_fn(|j| blocks[j][l]));
+        }
+    }
+    let mut s = ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]));
+    for k in full..n {
+        s += f(std::array::from_fn(|j| rows[j][k]));
+    }
+    s
+}
+
 /// Mean and `1/√(var + ε)` of one row.
 fn moments(row: &[f32]) -> (f32, f32) {
     let w = row.len() as f32;
-    let mean = row.iter().sum::<f32>() / w;
-    let var = row.iter().map(|&v| (v - mean) * (v - mean)).sum::<f32>() / w;
+    let mean = lane_sum([row], |[v]| v) / w;
+    let var = lane_sum([row], |[v]| (v - mean) * (v - mean)) / w;
     (mean, 1.0 / (var + LN_EPS).sqrt())
 }
 
@@ -60,15 +91,8 @@ pub fn backward(g: &mut [f32], xhat: &[f32], inv_std: &[f32], gain: &[f32], para
                 db[k] += row[k];
             }
         }
-        let mut mean_g = 0.0f32;
-        let mut mean_gx = 0.0f32;
-        for k in 0..width {
-            let gh = row[k] * gain[k];
-            mean_g += gh;
-            mean_gx += gh * xh[k];
-        }
-        mean_g /= w;
-        mean_gx /= w;
+        let mean_g = lane_sum([row, gain], |[v, g]| v * g) / w;
+        let mean_gx = lane_sum([row, gain, xh], |[v, g, x]| v * g * x) / w;
         for k in 0..width {
             row[k] = inv * (row[k] * gain[k] - mean_g - xh[k] * mean_gx);
         }

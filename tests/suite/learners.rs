@@ -370,15 +370,18 @@ fn a_restored_training_state_continues_bit_for_bit() {
 }
 
 /// Every learner gives the same networks on one thread and on two: the
-/// critics that train at once draw what they would draw one after the
-/// other, and the parallel loops (BEAR's MMD per state) sum in order.
+/// networks that train at once (the twin critics; IQL's value and actor
+/// beside its critics) draw what they would draw one after the other, and
+/// the parallel loops (BEAR's MMD per state) sum in order. Each learner
+/// runs with and without MC dropout, and the policy's actions are compared
+/// as well as the critics.
 #[test]
 fn updates_do_not_depend_on_the_thread_count() {
-    for algo in ["td3bc", "cql", "bcq", "bear", "iql", "rebrac"] {
+    for (algo, dropout) in ["td3bc", "cql", "bcq", "bear", "iql", "rebrac"].into_iter().flat_map(|a| [(a, 0.0), (a, 0.1)]) {
         let text = if algo == "bear" {
-            format!("algo = \"{algo}\"\nwarmup_steps = 0\nhidden = [32, 32]\nvae_hidden = [32, 32]")
+            format!("algo = \"{algo}\"\nwarmup_steps = 0\nhidden = [32, 32]\nvae_hidden = [32, 32]\ndropout = {dropout}")
         } else {
-            format!("algo = \"{algo}\"\nhidden = [32, 32]")
+            format!("algo = \"{algo}\"\nhidden = [32, 32]\ndropout = {dropout}")
         };
         let lc: LearnerConfig = toml::from_str(&text).unwrap();
         let run = |threads: usize| {
@@ -389,10 +392,12 @@ fn updates_do_not_depend_on_the_thread_count() {
                     agent.update(&narrow_batch(64, k));
                 }
                 let snap = agent.snapshot(1, uada::replay::Normalizer { mean: vec![0.0], std: vec![1.0] });
-                (snap.critic1.params(), snap.critic2.params(), snap.target_critic1.params())
+                let states: Vec<f32> = (0..16).map(|i| i as f32 / 8.0 - 1.0).collect();
+                let actions = agent.policy().act(&states, 16, &mut uada::nn::MaskRng::new(3));
+                (snap.critic1.params(), snap.critic2.params(), snap.target_critic1.params(), actions)
             })
         };
-        assert!(run(1) == run(2), "{algo}: one thread and two threads differ");
+        assert!(run(1) == run(2), "{algo} (dropout {dropout}): one thread and two threads differ");
     }
 }
 
