@@ -2,7 +2,7 @@
 
 use super::gemm::Limits;
 use super::reference::{beside_rows, Compare, Peers};
-use super::row::{row, time_blocks, BenchRow, Pools};
+use super::row::{blocks_for, row, time_blocks, BenchRow, Pools};
 use crate::learner::td3bc::{actor_spec, critic_spec};
 use crate::learner::{Learner, Td3Bc, Td3BcParams};
 use crate::nn::MaskRng;
@@ -116,14 +116,13 @@ fn other_rows(p: &Pools, quick: bool, small: &[Batch], big: &[Batch], peers: &mu
         for pool in [one_fast, all_fast] {
             let mut agent = crate::learner::Agent::new(&lc, 17, 6, 1.0, 0);
             pool.install(|| agent.update(&batches[0]));
-            let pairs = if quick {
-                2
-            } else if algo == "cql" {
-                6
-            } else {
-                10
-            };
             let mut k = 0;
+            // blocks of two updates filling about 2 s (0.3 s quick)
+            let (secs, least) = if quick { (0.3, 2) } else { (2.0, 6) };
+            let pairs = blocks_for(secs, (least, 400), 2, || {
+                k += 1;
+                pool.install(|| agent.update(&batches[k % batches.len()]))
+            });
             let mut measure = || {
                 time_blocks(pairs, 2, || {
                     k += 1;
@@ -165,14 +164,12 @@ fn d3rlpy_rows(p: &Pools, quick: bool, small: &[Batch], big: &[Batch], peers: &m
         let lc: crate::learner::Config = toml::from_str(&format!("algo = \"{algo}\"")).expect("defaults");
         let mut agent = crate::learner::Agent::new(&lc, 17, 6, 1.0, 0);
         all_fast.install(|| agent.update(&batches[0]));
-        let pairs = if quick {
-            2
-        } else if algo == "td3bc" {
-            100
-        } else {
-            6
-        };
         let mut k = 0;
+        let (secs, least) = if quick { (0.3, 2) } else { (2.0, 6) };
+        let pairs = blocks_for(secs, (least, 400), 2, || {
+            k += 1;
+            all_fast.install(|| agent.update(&batches[k % batches.len()]))
+        });
         let key = format!("d3rlpy_{algo}");
         let stage = format!("{algo} update");
         let c =

@@ -72,6 +72,16 @@ pub(super) fn time_blocks<T>(blocks: usize, per_block: usize, mut f: impl FnMut(
     best
 }
 
+/// How many blocks of `per_block` calls of `f` fill about `seconds`, at
+/// least `min` and at most `max`, from one timed block (which is run).
+/// Learner updates range from 4 to 300 a second: a fixed count of blocks
+/// would time the fast ones for a fraction of a second, where one
+/// disturbance on a shared machine spoils every block.
+pub(super) fn blocks_for<T>(seconds: f64, (min, max): (usize, usize), per_block: usize, mut f: impl FnMut() -> T) -> usize {
+    let block = time_blocks(1, per_block, &mut f) * per_block.max(1) as f64;
+    ((seconds / block.max(1e-9)) as usize).clamp(min, max)
+}
+
 /// The thread pools the rows run on (each stage owns its pool in a run).
 pub(super) struct Pools {
     pub cpus: usize,
