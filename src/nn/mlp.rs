@@ -90,8 +90,10 @@ struct KeptPass {
     /// Each layer's input after dropout.
     inputs: Vec<Vec<f32>>,
     masks: Vec<Option<Vec<f32>>>,
-    /// Each layer's output after its activation (before LayerNorm).
-    outputs: Vec<Vec<f32>>,
+    /// Each layer's output after its activation (before LayerNorm), where
+    /// a copy is needed: `None` where nothing changes it afterwards, so it
+    /// is the next layer's input (or, for the last layer, `out`) as kept.
+    outputs: Vec<Option<Vec<f32>>>,
     /// Each hidden layer's LayerNorm `x̂` and `1/√(var + ε)` (`layer_norm`).
     norms: Vec<(Vec<f32>, Vec<f32>)>,
     out: Vec<f32>,
@@ -99,12 +101,22 @@ struct KeptPass {
 
 impl Drop for KeptPass {
     fn drop(&mut self) {
-        for b in self.inputs.drain(..).chain(self.outputs.drain(..)) {
+        for b in self.inputs.drain(..).chain(self.outputs.drain(..).flatten()) {
             give_buf(b);
         }
         give_buf(std::mem::take(&mut self.out));
         for m in self.masks.drain(..).flatten() {
             give_buf(m);
+        }
+    }
+}
+
+impl KeptPass {
+    /// Layer `i`'s output after its activation.
+    fn output(&self, i: usize) -> &[f32] {
+        match &self.outputs[i] {
+            Some(y) => y,
+            None => self.inputs.get(i + 1).unwrap_or(&self.out),
         }
     }
 }
@@ -152,9 +164,13 @@ impl Mlp {
     }
 
     /// The fast forward pass: one gemm per layer straight into the output
-    /// buffer (bias preloaded), activations in place, dropout masks drawn in
-    /// the same order as the dfdx path so both give the same numbers. With
-    /// `keep`, the layer inputs, masks and outputs are kept for [`Mlp::fast_backward`].
+    /// buffer (bias and ReLU applied as each tile is stored, as in
+    /// [`Mlp::fused_forward`]), dropout masks drawn in the same order as the
+    /// dfdx path so both give the same numbers. The layer inputs, masks and
+    /// outputs are kept for [`Mlp::fast_backward`]; an output is copied only
+    /// where LayerNorm or the next layer's mask changes it afterwards
+    /// (measured on an AMD EPYC, 1 thread: TD3+BC 155 / 157 → 158 / 163
+    /// updates/s, IQL 111 / 120 → 118 / 131, ReBRAC 17.0 / 16.6 → 17.9 / 17.1).
     fn fast_forward(&self, input: &[f32], n: usize, pass: Pass<'_>) -> KeptPass {
         assert_eq!(input.len(), n * self.spec.input, "input is not n × input");
         self.kept_forward(input, n, pass)
@@ -297,25 +313,30 @@ impl Mlp {
                 }
             }
             let mut y = take_buf(n * out_w);
-            for row in y.chunks_exact_mut(out_w) {
-                row.copy_from_slice(&self.host_b[i]);
-            }
-            // y (n × out) += x (n × in) · Wᵀ, W stored [out, in] row-major.
-            gemm_into(&mut y, &x, &self.host_w[i], (n, out_w, in_w), Layout::XWt, true);
-            if i + 1 < layers {
-                match self.spec.activation {
-                    Activation::Relu => y.iter_mut().for_each(|v| *v = v.max(0.0)),
-                    Activation::Tanh => y.iter_mut().for_each(|v| *v = v.tanh()),
+            let last = i + 1 == layers;
+            let relu = !last && self.spec.activation == Activation::Relu;
+            // y (n × out) = x (n × in) · Wᵀ (W stored [out, in] row-major),
+            // the bias and ReLU applied as each tile is stored.
+            let epilogue = Epilogue { bias: &self.host_b[i], relu, mask: None };
+            gemm_then(&mut y, &x, &self.host_w[i], (n, out_w, in_w), Layout::XWt, false, Some(epilogue));
+            if !last && !relu {
+                y.iter_mut().for_each(|v| *v = v.tanh());
+            } else if last {
+                if let Some(scale) = self.spec.tanh_output_scale {
+                    y.iter_mut().for_each(|v| *v = v.tanh() * scale);
                 }
-            } else if let Some(scale) = self.spec.tanh_output_scale {
-                y.iter_mut().for_each(|v| *v = v.tanh() * scale);
             }
             if keep {
                 trace.inputs.push(std::mem::take(&mut x));
                 trace.masks.push(mask);
-                let mut kept = take_buf(y.len());
-                kept.copy_from_slice(&y);
-                trace.outputs.push(kept);
+                // LayerNorm and the next layer's mask change y in place:
+                // then the backward pass needs its own copy.
+                let changed = !last && (self.spec.layer_norm || (p > 0.0 && masks.is_some()));
+                trace.outputs.push(changed.then(|| {
+                    let mut kept = take_buf(y.len());
+                    kept.copy_from_slice(&y);
+                    kept
+                }));
             }
             if self.spec.layer_norm && i + 1 < layers {
                 let (g, nb) = self.norm(i);
@@ -335,7 +356,7 @@ impl Mlp {
         let mut g = dy;
         for i in (0..layers).rev() {
             let (out_w, in_w) = (self.host_b[i].len(), self.host_w[i].len() / self.host_b[i].len().max(1));
-            let y = &trace.outputs[i];
+            let y = trace.output(i);
             if self.spec.layer_norm && i + 1 < layers {
                 // ∂L/∂(activation) from ∂L/∂(normalised output).
                 let (xhat, inv) = &trace.norms[i];
