@@ -18,7 +18,8 @@ pub struct RunArgs {
     /// Seed of every random draw (default: the file's `seed`).
     #[arg(long)]
     pub seed: Option<u64>,
-    /// Threads of the learner's pool.
+    /// Threads of the learner's pool (under the every-batch schedule the
+    /// learner and the augmenter take turns, and each pool gets both counts).
     #[arg(long, default_value_t = 1)]
     pub learner_threads: usize,
     /// Threads of the augmenter's pool (default: cores − 1, at least 1).

@@ -57,14 +57,15 @@ impl Mode {
 
     /// The learner's and the augmenter's pool sizes from the options':
     /// one each in deterministic mode; under the every-batch schedule the
-    /// learner idles while the augmenter runs, so the augmenter takes the
-    /// learner's threads too.
+    /// two take turns (the learner idles while its batch is augmented, the
+    /// augmenter while the learner updates), so each takes the other's
+    /// threads too. An update's numbers do not depend on its thread count.
     pub fn threads(self, learner: usize, augmenter: usize) -> (usize, usize) {
         let (l, a) = (learner.max(1), augmenter.max(1));
         if self.deterministic() {
             (1, 1)
         } else if self.every_batch() {
-            (l, a + l)
+            (l + a, a + l)
         } else {
             (l, a)
         }
