@@ -421,29 +421,32 @@ fn log_hist_quantiles_interpolate_inside_their_count() {
 /// `[[extra]]`: a UADA sweep in the same tables as the baselines of the
 /// main grid; results.csv leaves the swept column empty for the main
 /// grid's rows, and the comparison section sets each UADA column against
-/// the best S4RL column and the learner without augmentation.
+/// the best S4RL column, the learner without augmentation and the
+/// dropout-matched control (no augmentation, UADA's dropout 0.1; the
+/// control at dropout 0.2 is not matched).
 #[test]
 fn extra_grids_share_the_tables_and_the_comparison() {
     let dir = temp_dir("exp_extra");
     let data = write_small(&dir, "small.parquet", 1500, 500);
     let spec = write_spec_steps(&dir, &data, r#"["td3bc"]"#, r#"["none", "gaussian", "adversarial"]"#, "[0, 1]", 60);
     let plain = std::fs::read_to_string(&spec).unwrap();
-    let extra = "[[extra]]\naugmenters = [\"uada\"]\n[extra.sweep]\n\"augment.lambda\" = [1e-4, 1e-3, 1e-2]\n";
+    let extra = "[[extra]]\naugmenters = [\"uada\"]\n[extra.sweep]\n\"augment.lambda\" = [1e-4, 1e-3, 1e-2]\n\n[[extra]]\naugmenters = [\"none\"]\n[extra.sweep]\n\"learner.dropout\" = [0.2, 0.1]\n";
     std::fs::write(&spec, format!("{plain}{extra}")).unwrap();
     let exp = Experiment::load(&spec, None, None).unwrap();
-    assert_eq!(exp.cells.len(), 6 + 6, "3 baselines × 2 seeds, then 3 λ × 2 seeds");
+    assert_eq!(exp.cells.len(), 6 + 6 + 4, "3 baselines × 2 seeds, then 3 λ × 2 seeds, then 2 dropouts × 2 seeds");
     experiment::run(&exp, None).unwrap();
     let out = dir.join("out");
     let csv = std::fs::read_to_string(out.join("results.csv")).unwrap();
     let lines: Vec<&str> = csv.lines().collect();
-    assert!(lines[0].starts_with("dataset,learner,augmenter,seed,augment.lambda,final_score"), "{}", lines[0]);
+    assert!(lines[0].starts_with("dataset,learner,augmenter,seed,augment.lambda,learner.dropout,final_score"), "{}", lines[0]);
     assert!(lines.iter().filter(|l| l.contains(",none,") || l.contains(",gaussian,")).all(|l| l.split(',').nth(4) == Some("")), "{csv}");
     assert_eq!(lines.iter().filter(|l| l.contains(",uada,") && l.split(',').nth(4) == Some("0.01")).count(), 2, "{csv}");
+    // final scores of one augmenter at one λ (empty: unswept), dropout unswept
     let finals = |aug: &str, lambda: &str| -> Vec<f64> {
         lines[1..]
             .iter()
-            .filter(|l| l.split(',').nth(2) == Some(aug) && l.split(',').nth(4) == Some(lambda))
-            .map(|l| l.split(',').nth(5).unwrap().parse().unwrap())
+            .filter(|l| l.split(',').nth(2) == Some(aug) && l.split(',').nth(4) == Some(lambda) && l.split(',').nth(5) == Some(""))
+            .map(|l| l.split(',').nth(6).unwrap().parse().unwrap())
             .collect()
     };
     let ms = |v: &[f64]| {
@@ -451,10 +454,16 @@ fn extra_grids_share_the_tables_and_the_comparison() {
         (m, (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / v.len() as f64).sqrt())
     };
     let md = std::fs::read_to_string(out.join("results.md")).unwrap();
-    // six columns: a row per column, a column per dataset, the best in bold
+    // eight columns: a row per column, a column per dataset, the best in bold
     let finals_table = md.split_once("## Final score").unwrap().1.split_once("## Best").unwrap().0;
     assert!(finals_table.contains("| column | small |\n|---|---|\n| TD3+BC | "), "{md}");
-    for label in ["TD3+BC+S4RL-Adv", "TD3+BC+UADA (lambda=0.0001)", "TD3+BC+UADA (lambda=0.001)", "TD3+BC+UADA (lambda=0.01)"] {
+    for label in [
+        "TD3+BC+S4RL-Adv",
+        "TD3+BC+UADA (lambda=0.0001)",
+        "TD3+BC+UADA (lambda=0.001)",
+        "TD3+BC+UADA (lambda=0.01)",
+        "TD3+BC (dropout=0.1)",
+    ] {
         assert!(finals_table.contains(&format!("\n| {label} | ")), "{label}: {md}");
     }
     assert_eq!(finals_table.matches("**").count(), 2, "one best: {finals_table}");
@@ -462,6 +471,14 @@ fn extra_grids_share_the_tables_and_the_comparison() {
     let (n, a) = (ms(&finals("gaussian", "")), ms(&finals("adversarial", "")));
     let (best_label, best) = if a.0 > n.0 { ("TD3+BC+S4RL-Adv", a) } else { ("TD3+BC+S4RL-N", n) };
     let none = ms(&finals("none", ""));
+    // the dropout sweep's column of results.csv (after augment.lambda)
+    let control: Vec<f64> = lines[1..]
+        .iter()
+        .filter(|l| l.split(',').nth(2) == Some("none") && l.split(',').nth(5) == Some("0.1"))
+        .map(|l| l.split(',').nth(6).unwrap().parse().unwrap())
+        .collect();
+    assert_eq!(control.len(), 2, "{csv}");
+    let control = ms(&control);
     for lambda in ["0.0001", "0.01"] {
         let row = section
             .lines()
@@ -470,7 +487,8 @@ fn extra_grids_share_the_tables_and_the_comparison() {
         let cols: Vec<&str> = row.split('|').map(str::trim).collect();
         let u = ms(&finals("uada", lambda));
         assert!(cols[4].starts_with(&format!("{best_label}: ")), "{row}");
-        for (col, other, word_col) in [(5, best, 6), (8, none, 9)] {
+        assert!(cols[10].starts_with("TD3+BC (dropout=0.1): "), "{row}");
+        for (col, other, word_col) in [(5, best, 6), (8, none, 9), (11, control, 12)] {
             let d = u.0 - other.0;
             assert_eq!(cols[col], format!("{d:+.1}"), "{row}");
             let word = if d > u.1 + other.1 {

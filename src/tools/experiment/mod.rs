@@ -49,8 +49,10 @@
 //! Outputs in `OUT/`: `results.csv` (one row per run, a column per swept
 //! key), `results.md` (mean ± std over seeds per dataset and
 //! learner+augmenter+swept values, best per dataset in bold, for the final and
-//! the best score; then each UADA column against the best S4RL column and
-//! the learner without augmentation, with a verdict on the seed spread,
+//! the best score; then each UADA column against the best S4RL column, the
+//! learner without augmentation and the dropout-matched control (that
+//! learner with UADA's critic dropout, where the grid has one), with a
+//! verdict on the seed spread,
 //! and per augmenting column what the augmenter did), `curves_<dataset>.png`
 //! (normalised score against step, mean and ±std band over seeds),
 //! `sweep_<key>_<dataset>.png` (final score against each swept value of a

@@ -231,8 +231,12 @@ fn verdict(a: &[(f64, u64)], b: &[(f64, u64)]) -> (f64, &'static str) {
 
 /// The `## UADA against the baselines` section of `results.md`: per
 /// dataset and UADA column, the difference from the best S4RL column of
-/// the same learner (by mean final score) and from the learner without
-/// augmentation, each with its verdict ([`verdict`]). Empty without UADA
+/// the same learner (by mean final score), from the learner without
+/// augmentation and from the dropout-matched control (the learner without
+/// augmentation whose critics train with the UADA column's dropout, a
+/// `learner.dropout` sweep of `none`), each with its verdict
+/// ([`verdict`]). The control says how much of UADA's difference from the
+/// plain learner is the dropout its MC passes need. Empty without UADA
 /// cells.
 pub fn comparison_table(exp: &Experiment, rows: &[ResultRow]) -> String {
     let (columns, datasets) = layout(exp, |_| true);
@@ -241,7 +245,7 @@ pub fn comparison_table(exp: &Experiment, rows: &[ResultRow]) -> String {
         format!("{m:.1} ± {s:.1} ({})", v.len())
     };
     let mut out = String::from(
-        "\n## UADA against the baselines\n\nFinal scores, mean ± std (seeds). Δ: UADA's mean minus the other's; beyond the seed spread when |Δ| exceeds the sum of the two standard deviations (the ± std bands do not overlap).\n\n| dataset | column | UADA | best S4RL | Δ | | no augmentation | Δ | |\n|---|---|---|---|---|---|---|---|---|\n",
+        "\n## UADA against the baselines\n\nFinal scores, mean ± std (seeds). Δ: UADA's mean minus the other's; beyond the seed spread when |Δ| exceeds the sum of the two standard deviations (the ± std bands do not overlap). The dropout control is the learner without augmentation with UADA's critic dropout.\n\n| dataset | column | UADA | best S4RL | Δ | | no augmentation | Δ | | dropout control | Δ | |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     let mut any = false;
     for d in &datasets {
@@ -268,16 +272,25 @@ pub fn comparison_table(exp: &Experiment, rows: &[ResultRow]) -> String {
                 }
                 None => ("–".into(), "–".into(), String::new()),
             };
-            let base = baseline_finals(rows, d, v);
-            let (none, none_d, none_w) = if base.is_empty() {
-                ("–".into(), "–".into(), String::new())
-            } else {
-                let (dd, w) = verdict(&ours, &base);
-                (show(&base), format!("{dd:+.1}"), w.to_string())
+            let against = |other: &[(f64, u64)]| -> (String, String, String) {
+                if other.is_empty() {
+                    ("–".into(), "–".into(), String::new())
+                } else {
+                    let (dd, w) = verdict(&ours, other);
+                    (show(other), format!("{dd:+.1}"), w.to_string())
+                }
+            };
+            let (none, none_d, none_w) = against(&baseline_finals(rows, d, v));
+            let (ctl, ctl_d, ctl_w) = match dropout_control(exp, &columns, d, v) {
+                Some(c) => {
+                    let (shown, dd, w) = against(&finals(rows, d, c));
+                    (format!("{}: {shown}", variant_label(c)), dd, w)
+                }
+                None => ("–".into(), "–".into(), String::new()),
             };
             let _ = writeln!(
                 out,
-                "| {d} | {} | {} | {s4rl} | {s4rl_d} | {s4rl_w} | {none} | {none_d} | {none_w} |",
+                "| {d} | {} | {} | {s4rl} | {s4rl_d} | {s4rl_w} | {none} | {none_d} | {none_w} | {ctl} | {ctl_d} | {ctl_w} |",
                 variant_label(v),
                 show(&ours)
             );
@@ -288,6 +301,21 @@ pub fn comparison_table(exp: &Experiment, rows: &[ResultRow]) -> String {
     } else {
         String::new()
     }
+}
+
+/// The critics' dropout in force in `v`'s cells on `dataset`.
+fn dropout_of(exp: &Experiment, dataset: &str, v: &Variant) -> Option<f64> {
+    exp.cells.iter().find(|c| c.dataset == dataset && &variant(c) == v).map(|c| c.config.learner.dropout())
+}
+
+/// UADA column `v`'s dropout-matched control on `dataset`: a column of the
+/// same learner without augmentation that sweeps `learner.dropout` and
+/// trains its critics with the dropout `v`'s do (which is above 0).
+fn dropout_control<'a>(exp: &Experiment, columns: &'a [Variant], dataset: &str, v: &Variant) -> Option<&'a Variant> {
+    let want = dropout_of(exp, dataset, v).filter(|p| *p > 0.0)?;
+    columns.iter().find(|c| {
+        c.0 == v.0 && c.1 == "none" && c.2.iter().any(|(k, _)| k == "learner.dropout") && dropout_of(exp, dataset, c) == Some(want)
+    })
 }
 
 /// Final scores of one dataset's finished cells of one variant.
