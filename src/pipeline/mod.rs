@@ -74,7 +74,6 @@ use std::time::Instant;
 
 use crossbeam_channel::bounded;
 
-use crate::augment::Method;
 use crate::data::schema::{DatasetMeta, Transitions};
 use crate::error::{Error, Result};
 use crate::nn::MaskRng;
@@ -83,7 +82,6 @@ use crate::replay::{Batch, Normalizer};
 use config::PipelineConfig;
 use control::{spawn, Control};
 use messages::{AugMsg, EvalMsg, MetricEvent, Tick};
-use mode::Mode;
 use plan::{augmenter_for, Plan};
 use progress::Progress;
 use resume::PartInfo;
@@ -105,9 +103,7 @@ pub fn run(cfg: &PipelineConfig, opts: &RunOptions) -> Result<RunSummary> {
     let started = Instant::now();
     let plan = Plan::new(cfg, opts)?;
     let (seed, run_dir) = (plan.seed, plan.run_dir.clone());
-    let every_batch = cfg.augment.schedule == crate::augment::config::Schedule::EveryBatch && cfg.augment.method != Method::None;
-    let mode = Mode::new(every_batch, opts.deterministic);
-    let (learner_threads, augment_threads) = mode.threads(opts.learner_threads, opts.augment_threads);
+    let (mode, (learner_threads, augment_threads)) = (plan.mode, plan.threads);
     let resumed = plan.resumed.as_ref();
     let ctl = Arc::new(Control::resuming(resumed.map(|r| &r.state)));
     let store = SharedStore::default();

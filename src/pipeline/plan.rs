@@ -16,6 +16,7 @@ use super::stages::store::StoreRestore;
 use super::stages::{AugmentedSink, Evaluator, MetricsSink};
 use crossbeam_channel::{Receiver, Sender};
 
+use crate::augment::config::Schedule;
 use crate::augment::{Augmenter, Method};
 use crate::data::io::{TempPath, TransitionReader, TransitionWriter, WriteOptions};
 use crate::data::schema::DatasetMeta;
@@ -112,6 +113,10 @@ pub struct Plan {
     /// dataset: IQL's `reward_scale`, ReBRAC's `actor_beta` and
     /// `critic_beta` ([`resolve_learner_keys`]).
     pub resolved: Vec<ResolvedKey>,
+    /// How the stages hand work to each other ([`Mode`]).
+    pub mode: Mode,
+    /// Threads of the learner's and the augmenter's pools ([`Mode::threads`]).
+    pub threads: (usize, usize),
 }
 
 /// A `[learner]` key a run filled in itself, with its value and why (in
@@ -201,7 +206,10 @@ impl Plan {
                 eprintln!("learner.{} = {}: {}", r.key, r.value, r.why);
             }
         }
-        Ok(Plan { meta, env_name, seed, run_dir, obs_dim, act_dim, max_action, fingerprint, resumed, resolved })
+        let every_batch = cfg.augment.schedule == Schedule::EveryBatch && cfg.augment.method != Method::None;
+        let mode = Mode::new(every_batch, opts.deterministic);
+        let threads = mode.threads(opts.learner_threads, opts.augment_threads);
+        Ok(Plan { meta, env_name, seed, run_dir, obs_dim, act_dim, max_action, fingerprint, resumed, resolved, mode, threads })
     }
 
     /// What the learner needs to write checkpoints into the run folder.

@@ -72,6 +72,14 @@ pub struct RunSummary {
     /// `gemm-crate` ([`crate::nn::cpu::kernel`]).
     #[serde(default)]
     pub kernel: Option<String>,
+    /// Threads of the learner's pool (under the every-batch schedule the
+    /// learner and the augmenter take turns, so each pool has both counts;
+    /// `--deterministic`: one each).
+    #[serde(default)]
+    pub learner_threads: Option<usize>,
+    /// Threads of the augmenter's pool.
+    #[serde(default)]
+    pub augment_threads: Option<usize>,
     /// `[learner]` keys the file left unset that the run filled from its
     /// dataset, with the value and why (IQL's reward scale, ReBRAC's βs).
     #[serde(default)]
@@ -193,6 +201,8 @@ pub fn summarize(
         best_score: best,
         peak_rss_bytes: peak_rss_bytes(),
         kernel: Some(crate::nn::cpu::kernel().name().to_string()),
+        learner_threads: Some(plan.threads.0),
+        augment_threads: Some(plan.threads.1),
         learner_resolved: plan.resolved.clone(),
         store_column_bytes: Some(column_bytes),
         resumed_from: plan.resumed.as_ref().map(|r| r.state.step),

@@ -241,6 +241,10 @@ fn every_batch_augments_each_learner_minibatch_exactly_once() {
         let out = dir.join(format!("run-{deterministic}"));
         let s = pipeline::run(&cfg, &RunOptions { deterministic, ..opts(&out) }).unwrap();
         assert_eq!(s.steps, 60);
+        // the two take turns, so each pool has both counts (one each when deterministic)
+        let both = opts(&out).learner_threads + opts(&out).augment_threads;
+        let want = if deterministic { 1 } else { both };
+        assert_eq!((s.learner_threads, s.augment_threads), (Some(want), Some(want)), "deterministic {deterministic}");
         // 64 rows per learner batch (not the augmenter's own batch_size of 7), every step.
         assert_eq!(s.augmented_total, 60 * 64, "deterministic {deterministic}");
         assert_eq!(s.augmented_per_step, 64.0);
@@ -262,9 +266,11 @@ fn every_batch_augments_each_learner_minibatch_exactly_once() {
     }
     // Free-running (threads as the CLI sets them), the schedule still
     // repeats bit for bit: each batch is drawn after the one before it is
-    // augmented and stored, never prefetched ahead of it.
+    // augmented and stored, never prefetched ahead of it; and with other
+    // thread counts (an update does not depend on its threads).
     let again = dir.join("run-false-again");
-    pipeline::run(&cfg, &opts(&again)).unwrap();
+    let s = pipeline::run(&cfg, &RunOptions { learner_threads: 2, augment_threads: 1, ..opts(&again) }).unwrap();
+    assert_eq!((s.learner_threads, s.augment_threads), (Some(3), Some(3)));
     for file in ["augmented.parquet", "checkpoint.safetensors"] {
         let (a, b) = (std::fs::read(dir.join("run-false").join(file)).unwrap(), std::fs::read(again.join(file)).unwrap());
         assert!(a == b, "{file} differs between two runs of the same pipeline and seed");
