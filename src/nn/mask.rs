@@ -117,23 +117,48 @@ impl PassMask {
     /// for the `gemm` crate's, or where the CPU lacks `kernel`'s
     /// instructions); every choice writes the same mask.
     pub fn fill_with(&self, kernel: super::cpu::Kernel, layer: usize, width: usize, row0: usize, out: &mut [f32]) {
+        self.fill_from(kernel, layer, width, row0, None, out)
+    }
+
+    /// `out ← mask ⊙ src` in one pass (`src` the same shape as `out`): the
+    /// bits of [`PassMask::fill`] followed by a multiply by `src`, without
+    /// writing the mask first (MC dropout's stacked passes apply the next
+    /// layer's mask to the once-computed first layer this way).
+    pub fn fill_times(&self, layer: usize, width: usize, row0: usize, src: &[f32], out: &mut [f32]) {
+        self.fill_times_with(super::cpu::kernel(), layer, width, row0, src, out)
+    }
+
+    /// [`PassMask::fill_times`] with the vector code of `kernel`.
+    pub fn fill_times_with(&self, kernel: super::cpu::Kernel, layer: usize, width: usize, row0: usize, src: &[f32], out: &mut [f32]) {
+        assert_eq!(src.len(), out.len(), "fill_times: src and out differ in length");
+        self.fill_from(kernel, layer, width, row0, Some(src), out)
+    }
+
+    fn fill_from(&self, kernel: super::cpu::Kernel, layer: usize, width: usize, row0: usize, src: Option<&[f32]>, out: &mut [f32]) {
         let (k, row0) = (self.layer(layer), self.row0 + row0);
         #[cfg(target_arch = "x86_64")]
         {
             use super::cpu::Kernel;
+            if kernel == Kernel::Avx2 && kernel.supported() {
+                // SAFETY: AVX2 is present (checked at run time).
+                unsafe { fill_avx2(self, k, width, row0, src, out) };
+                return;
+            }
             if kernel == Kernel::Avx512 && kernel.supported() {
                 // SAFETY: AVX-512F is present (checked at run time).
                 unsafe { fill_avx512(self, k, width, row0, out) };
-                return;
-            }
-            if kernel == Kernel::Avx2 && kernel.supported() {
-                // SAFETY: AVX2 is present (checked at run time).
-                unsafe { fill_avx2(self, k, width, row0, out) };
-                return;
+            } else {
+                fill_scalar(self, k, width, row0, out);
             }
         }
-        let _ = kernel;
-        fill_scalar(self, k, width, row0, out);
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            let _ = kernel;
+            fill_scalar(self, k, width, row0, out);
+        }
+        if let Some(src) = src {
+            out.iter_mut().zip(src).for_each(|(m, &v)| *m *= v);
+        }
     }
 
     /// `x ← x ⊙ mask` for layer `layer`'s input (`n × width`, row-major).
@@ -231,31 +256,69 @@ pub(super) mod simd {
         };
         (keep(base), keep(base.wrapping_add(8)))
     }
+
+    /// Keep-masks of all 32 columns of a group in one row from one hash of
+    /// its 16 counters: `((cols 0..8, 8..16), (cols 16..24, 24..32))`, the
+    /// same lanes as [`half_group_masks`] gives for each half.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    pub unsafe fn group_keeps_8(k: LayerKey, base: u32, threshold: u32) -> ((__m256, __m256), (__m256, __m256)) {
+        let lanes = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+        let (k0, k1) = (_mm256_set1_epi32(k.k0 as i32), _mm256_set1_epi32(k.k1 as i32));
+        let t = _mm256_set1_epi32(threshold as i32 - 1);
+        let low16 = _mm256_set1_epi32(0xFFFF);
+        let halves = |first: u32| {
+            let c = _mm256_add_epi32(_mm256_set1_epi32(first as i32), lanes);
+            let h = lowbias32_8(_mm256_xor_si256(lowbias32_8(_mm256_xor_si256(c, k0)), k1));
+            let lo = _mm256_castsi256_ps(_mm256_cmpgt_epi32(_mm256_and_si256(h, low16), t));
+            let hi = _mm256_castsi256_ps(_mm256_cmpgt_epi32(_mm256_srli_epi32::<16>(h), t));
+            (lo, hi)
+        };
+        let ((l0, h0), (l1, h1)) = (halves(base), halves(base.wrapping_add(8)));
+        ((l0, l1), (h0, h1))
+    }
 }
 
+/// The AVX2 fill (times `src` element by element when given): each
+/// 16-counter hash of a group is computed once and gives both of its
+/// halves (columns `0..16` from the low 16 bits, `16..32` from the high
+/// ones), and whole 8-lane runs are stored straight into the row. The first
+/// version hashed every counter twice (once per half, as a kernel tile that
+/// covers one half must) and copied each run through a stack array; in a
+/// profile of a Walker2d UADA grid cell (AMD EPYC, T = 20) the fill and
+/// its copies took 9% of the augmenter's time.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn fill_avx2(m: &PassMask, k: LayerKey, width: usize, row0: usize, out: &mut [f32]) {
+unsafe fn fill_avx2(m: &PassMask, k: LayerKey, width: usize, row0: usize, src: Option<&[f32]>, out: &mut [f32]) {
     use std::arch::x86_64::*;
     let groups = width.div_ceil(GROUP);
     let keep = _mm256_set1_ps(m.keep);
     for (r, row) in out.chunks_exact_mut(width).enumerate() {
+        let src_row = src.map(|s| &s[r * width..(r + 1) * width]);
         for g in 0..groups {
             let base = (((row0 + r) * groups + g) * 16) as u32;
             let c0 = g * GROUP;
             let cols = (width - c0).min(GROUP);
-            for h in 0..cols.div_ceil(16) {
-                let (k0, k1) = simd::half_group_masks(k, base, m.threshold, h == 1);
-                let vals = [_mm256_and_ps(k0, keep), _mm256_and_ps(k1, keep)];
-                for (q, v) in vals.into_iter().enumerate() {
-                    let start = c0 + 16 * h + 8 * q;
-                    if start >= c0 + cols {
-                        break;
+            let (lo, hi) = simd::group_keeps_8(k, base, m.threshold);
+            let runs = [lo.0, lo.1, hi.0, hi.1];
+            for (q, kept) in runs.into_iter().enumerate() {
+                let start = c0 + 8 * q;
+                if start >= c0 + cols {
+                    break;
+                }
+                let n = (c0 + cols - start).min(8);
+                let mut v = _mm256_and_ps(kept, keep);
+                if n == 8 {
+                    if let Some(s) = src_row {
+                        v = _mm256_mul_ps(v, _mm256_loadu_ps(s.as_ptr().add(start)));
                     }
-                    let n = (c0 + cols - start).min(8);
+                    _mm256_storeu_ps(row.as_mut_ptr().add(start), v);
+                } else {
                     let mut lanes = [0.0f32; 8];
                     _mm256_storeu_ps(lanes.as_mut_ptr(), v);
-                    row[start..start + n].copy_from_slice(&lanes[..n]);
+                    for (j, out) in row[start..start + n].iter_mut().enumerate() {
+                        *out = src_row.map_or(lanes[j], |s| lanes[j] * s[start + j]);
+                    }
                 }
             }
         }

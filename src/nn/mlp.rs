@@ -263,20 +263,27 @@ impl Mlp {
             norm::forward(&mut h, w0, g, nb);
         }
         let mut x = take_buf(n * t * w0);
-        for (r, row) in x.chunks_exact_mut(w0).enumerate() {
-            let src = match how {
-                Repeat::Blocks => r % n,
-                Repeat::Each => r / t,
-            };
-            // mask · ReLU(first layer) (normalised with `layer_norm`), as
-            // the fused forward pass stores it
-            // (kept: the value times 1/(1 − p); dropped: 0).
-            match &masks {
-                Some(pm) => {
-                    pm.fill(1, w0, r, row);
-                    row.iter_mut().zip(&h[src * w0..(src + 1) * w0]).for_each(|(m, &v)| *m *= v);
+        // mask · ReLU(first layer) (normalised with `layer_norm`), as the
+        // fused forward pass stores it (kept: the value times 1/(1 − p);
+        // dropped: 0), made in one pass over each stacked row.
+        if n * w0 > 0 {
+            match (&masks, how) {
+                (Some(pm), Repeat::Blocks) => {
+                    for (b, block) in x.chunks_exact_mut(n * w0).enumerate() {
+                        pm.fill_times(1, w0, b * n, &h, block);
+                    }
                 }
-                None => row.copy_from_slice(&h[src * w0..(src + 1) * w0]),
+                (Some(pm), Repeat::Each) => {
+                    for (r, row) in x.chunks_exact_mut(w0).enumerate() {
+                        pm.fill_times(1, w0, r, &h[(r / t) * w0..(r / t + 1) * w0], row);
+                    }
+                }
+                (None, Repeat::Blocks) => x.chunks_exact_mut(n * w0).for_each(|block| block.copy_from_slice(&h)),
+                (None, Repeat::Each) => {
+                    for (r, row) in x.chunks_exact_mut(w0).enumerate() {
+                        row.copy_from_slice(&h[(r / t) * w0..(r / t + 1) * w0]);
+                    }
+                }
             }
         }
         give_buf(h);

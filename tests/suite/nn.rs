@@ -114,6 +114,14 @@ fn mask_fill_apply_and_definition_agree() {
             let mut other = vec![0.0f32; rows * width];
             pm.fill_with(kernel, 1, width, row0, &mut other);
             assert_eq!(other, filled, "width {width}: the {kernel:?} fill differs");
+            // The fused fill-and-multiply gives the bits of a fill followed
+            // by a multiply, negative values and their signed zeros included.
+            let src: Vec<f32> = (0..rows * width).map(|i| (i as f32 * 0.37).sin() * 3.0).collect();
+            let want: Vec<f32> = filled.iter().zip(&src).map(|(m, v)| m * v).collect();
+            let mut times = vec![f32::NAN; rows * width];
+            pm.fill_times_with(kernel, 1, width, row0, &src, &mut times);
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&times), bits(&want), "width {width}: the {kernel:?} fill_times differs");
         }
         let mut ones = vec![1.0f32; (row0 + rows) * width];
         pm.apply(1, width, &mut ones);
