@@ -51,7 +51,9 @@ fn take_buf(len: usize) -> Vec<f32> {
         let best = p
             .iter()
             .enumerate()
-            .filter(|(_, b)| b.capacity() >= len)
+            // Not one far longer: cut down to this length, it would be
+            // grown back by zeroing when a long one is asked for next.
+            .filter(|(_, b)| b.capacity() >= len && b.capacity() <= 2 * len + 1024)
             // Prefer one already that long: growing a truncated buffer
             // zeroes the new part (memset was 3% of a BEAR update).
             .min_by_key(|(_, b)| (b.len() < len, b.capacity()))
@@ -71,7 +73,12 @@ fn take_buf(len: usize) -> Vec<f32> {
     }
 }
 
-/// Returns a buffer to this thread's pool (at most 32 are kept).
+/// Returns a buffer to this thread's pool. At most 32 are kept: a full
+/// pool gives up its smallest for a larger one (small buffers from outside
+/// the pool, ∂L/∂outputs for one, come in every step and would otherwise
+/// crowd out the layers' buffers, which were then allocated anew or grown
+/// back by zeroing: 3.3% of a TD3+BC update on the AMD machine, about 0
+/// after, perf 2026-12-18, `results/bench/perf-td3bc-pool-amd-2026-12-18.txt`).
 fn give_buf(b: Vec<f32>) {
     if b.capacity() == 0 {
         return;
@@ -80,6 +87,8 @@ fn give_buf(b: Vec<f32>) {
         let mut p = p.borrow_mut();
         if p.len() < 32 {
             p.push(b);
+        } else if let Some((i, _)) = p.iter().enumerate().min_by_key(|(_, s)| s.capacity()).filter(|(_, s)| s.capacity() < b.capacity()) {
+            p[i] = b;
         }
     });
 }
@@ -253,7 +262,8 @@ impl Mlp {
             };
             return self.forward(&stacked, n * t, pass);
         }
-        let masks = PassMask::of(&mut pass, self.spec.dropout);
+        // not plain: a stochastic pass of a network with dropout
+        let pm = PassMask::of(&mut pass, self.spec.dropout).expect("a stochastic pass with dropout has masks");
         let b0 = &self.host_b[0];
         let w0 = b0.len();
         let mut h = take_buf(n * w0);
@@ -267,27 +277,21 @@ impl Mlp {
         // fused forward pass stores it (kept: the value times 1/(1 − p);
         // dropped: 0), made in one pass over each stacked row.
         if n * w0 > 0 {
-            match (&masks, how) {
-                (Some(pm), Repeat::Blocks) => {
+            match how {
+                Repeat::Blocks => {
                     for (b, block) in x.chunks_exact_mut(n * w0).enumerate() {
                         pm.fill_times(1, w0, b * n, &h, block);
                     }
                 }
-                (Some(pm), Repeat::Each) => {
+                Repeat::Each => {
                     for (r, row) in x.chunks_exact_mut(w0).enumerate() {
                         pm.fill_times(1, w0, r, &h[(r / t) * w0..(r / t + 1) * w0], row);
-                    }
-                }
-                (None, Repeat::Blocks) => x.chunks_exact_mut(n * w0).for_each(|block| block.copy_from_slice(&h)),
-                (None, Repeat::Each) => {
-                    for (r, row) in x.chunks_exact_mut(w0).enumerate() {
-                        row.copy_from_slice(&h[(r / t) * w0..(r / t + 1) * w0]);
                     }
                 }
             }
         }
         give_buf(h);
-        self.fused_layers(x, n * t, 1, masks.as_ref())
+        self.fused_layers(x, n * t, 1, Some(&pm))
     }
     /// How many outputs of a [`MaskRng`] one stochastic forward pass draws:
     /// one key when the network has dropout ([`super::mask`]), so that
