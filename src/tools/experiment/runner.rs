@@ -105,7 +105,12 @@ pub fn run_cells(exp: &Experiment, only: Option<&[usize]>, max_cells: Option<usi
                     let steps = watch.start(&cell.id, cell.config.learner.steps);
                     let t0 = Instant::now();
                     let outcome = run_cell(exp, cell, aug_threads, steps);
-                    watch.finish(&cell.id, outcome.as_ref().is_ok_and(|s| s.interrupted_at.is_none()));
+                    let done_here = outcome
+                        .as_ref()
+                        .ok()
+                        .filter(|s| s.interrupted_at.is_none())
+                        .map(|s| s.steps.saturating_sub(s.resumed_from.unwrap_or(0)));
+                    watch.finish(&cell.id, done_here);
                     match outcome {
                         Ok(summary) if summary.interrupted_at.is_some() => {
                             watch.println(&format!("{}: stopped by a signal; it continues from its checkpoint next time", cell.id));

@@ -86,17 +86,19 @@ impl Watch {
         step
     }
 
-    /// Takes cell `id` off the running ones. When it `completed`, it counts
-    /// as done (else, stopped by a signal or failed, it does not).
-    pub fn finish(&self, id: &str, completed: bool) {
+    /// Takes cell `id` off the running ones. When it completed, having done
+    /// `done_here` learner steps in this invocation (its last step less the
+    /// checkpoint's it resumed from, as its summary has them), it counts as
+    /// done; else (stopped by a signal or failed, `None`) it does not. The
+    /// run's own count, not the counter's first value seen: on a busy
+    /// machine a short cell can end before its counter is first read.
+    pub fn finish(&self, id: &str, done_here: Option<u64>) {
         let mut s = self.lock();
         if let Some(i) = s.running.iter().position(|l| l.id == id) {
-            let mut live = s.running.remove(i);
-            let (here, left) = live.work();
-            if completed {
+            s.running.remove(i);
+            if let Some(n) = done_here {
                 s.done_cells += 1;
-                // a cell that ended before its counter was read did all its work here
-                s.done_work += if live.first.is_none() { live.total } else { here + left };
+                s.done_work += n;
             }
         }
     }
@@ -213,7 +215,8 @@ mod tests {
             assert_eq!(totals(&mut s), (200, 2400));
         }
         assert_eq!(w.running(), "; running: a (600/1000)");
-        w.finish("a", true);
+        // it ran from its checkpoint at 400 to its end here
+        w.finish("a", Some(600));
         assert_eq!(w.done(), 1);
         assert_eq!(totals(&mut w.lock()), (600, 2000));
         // a cell stopped by a signal is not done, and its steps leave the estimate
@@ -222,9 +225,14 @@ mod tests {
         let _ = w.running();
         b.store(500, Ordering::Relaxed);
         assert_eq!(totals(&mut w.lock()), (1100, 1500));
-        w.finish("b", false);
+        w.finish("b", None);
         assert_eq!(w.done(), 1);
         assert!(w.line().starts_with("cells 1/3 | elapsed 0:00:00 | ETA "), "{}", w.line());
+        // a cell that ended before its counter was ever read still counts its steps
+        let c = w.start("c", 1000);
+        c.store(1000, Ordering::Relaxed);
+        w.finish("c", Some(1000));
+        assert_eq!(totals(&mut w.lock()), (1600, 0));
     }
 
     #[test]
