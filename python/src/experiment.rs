@@ -41,7 +41,8 @@ pub fn experiment_cells<'py>(py: Python<'py>, spec: PathBuf, out: Option<PathBuf
 /// `out`: writes `out/cell.toml`, resumes from a checkpoint already in
 /// `out`, and returns the summary. `dataset` replaces the file's dataset
 /// path (a worker that holds the data elsewhere); `threads` is the cell's
-/// CPUs (one learner thread, the rest for the augmenter); `deterministic`
+/// CPUs (one learner thread, the rest for the augmenter; no pool gets more
+/// than `threads`); `deterministic`
 /// runs it as `uada run --deterministic`. While it runs,
 /// [`request_stop`] from another thread stops it at a checkpoint.
 #[pyfunction]
@@ -67,6 +68,8 @@ pub fn run_cell<'py>(
                 out: Some(out.clone()),
                 learner_threads: 1,
                 augment_threads: threads.saturating_sub(1).max(1),
+                // the CPUs the cell was given: no pool past them
+                cores: Some(threads.max(1)),
                 progress: false,
                 resume: true,
                 deterministic,

@@ -19,7 +19,8 @@ pub struct RunArgs {
     #[arg(long)]
     pub seed: Option<u64>,
     /// Threads of the learner's pool (under the every-batch schedule the
-    /// learner and the augmenter take turns, and each pool gets both counts).
+    /// learner and the augmenter take turns, and each pool gets both counts;
+    /// with `method = "none"` the learner also gets the augmenter's).
     #[arg(long, default_value_t = 1)]
     pub learner_threads: usize,
     /// Threads of the augmenter's pool (default: cores − 1, at least 1).
@@ -51,6 +52,7 @@ impl RunArgs {
             seed,
             learner_threads,
             augment_threads: augment_threads.unwrap_or(defaults.augment_threads),
+            cores: None,
             progress: !quiet,
             max_seconds,
             resume,

@@ -59,13 +59,18 @@ impl Mode {
     /// one each in deterministic mode; under the every-batch schedule the
     /// two take turns (the learner idles while its batch is augmented, the
     /// augmenter while the learner updates), so each takes the other's
-    /// threads too. An update's numbers do not depend on its thread count.
-    pub fn threads(self, learner: usize, augmenter: usize) -> (usize, usize) {
+    /// threads too; a run with nothing to augment (`method = "none"`) gives
+    /// the augmenter's idle threads to the learner, so a baseline uses the
+    /// cores an augmenting run would. An update's numbers do not depend on
+    /// its thread count.
+    pub fn threads(self, learner: usize, augmenter: usize, augments: bool) -> (usize, usize) {
         let (l, a) = (learner.max(1), augmenter.max(1));
         if self.deterministic() {
             (1, 1)
         } else if self.every_batch() {
             (l + a, a + l)
+        } else if !augments {
+            (l + a, a)
         } else {
             (l, a)
         }

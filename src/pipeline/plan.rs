@@ -34,6 +34,11 @@ pub struct RunOptions {
     pub learner_threads: usize,
     /// Threads of the augmenter's rayon pool.
     pub augment_threads: usize,
+    /// The most threads either pool gets: a cell's share of the cores where
+    /// a grid runs several at once (the learner takes the augmenter's
+    /// threads too under the every-batch schedule or with nothing to
+    /// augment, but never past this). `None`: no cap.
+    pub cores: Option<usize>,
     /// Draw a progress bar (or plain progress lines when stderr is not a terminal).
     pub progress: bool,
     /// Stop training after this many seconds of learning (the run then ends
@@ -61,6 +66,7 @@ impl Default for RunOptions {
             seed: None,
             learner_threads: 1,
             augment_threads: cpus.saturating_sub(1).max(1),
+            cores: None,
             progress: false,
             max_seconds: None,
             resume: false,
@@ -206,9 +212,12 @@ impl Plan {
                 eprintln!("learner.{} = {}: {}", r.key, r.value, r.why);
             }
         }
-        let every_batch = cfg.augment.schedule == Schedule::EveryBatch && cfg.augment.method != Method::None;
+        let augments = cfg.augment.method != Method::None;
+        let every_batch = cfg.augment.schedule == Schedule::EveryBatch && augments;
         let mode = Mode::new(every_batch, opts.deterministic);
-        let threads = mode.threads(opts.learner_threads, opts.augment_threads);
+        let (l, a) = mode.threads(opts.learner_threads, opts.augment_threads, augments);
+        let cap = opts.cores.unwrap_or(usize::MAX).max(1);
+        let threads = (l.min(cap), a.min(cap));
         Ok(Plan { meta, env_name, seed, run_dir, obs_dim, act_dim, max_action, fingerprint, resumed, resolved, mode, threads })
     }
 

@@ -101,10 +101,23 @@ fn without_augmentation_nothing_is_augmented() {
     let dir = temp_dir("pipe_none");
     let data = write_small(&dir, "d.parquet", 1000, 500);
     let cfg = PipelineConfig::from_toml(&tiny_toml(&data, "none"), Path::new("none.toml")).unwrap();
-    let s = pipeline::run(&cfg, &opts(&dir.join("run"))).unwrap();
+    let s = pipeline::run(&cfg, &RunOptions { learner_threads: 1, augment_threads: 2, ..opts(&dir.join("run")) }).unwrap();
     assert_eq!(s.augmented_total, 0);
     assert_eq!(s.snapshots, 0);
     assert!(s.final_score.is_some());
+    // nothing to augment: the learner takes the augmenter's idle threads too
+    assert_eq!((s.learner_threads, s.augment_threads), (Some(3), Some(2)));
+    // but never past a grid cell's share of the cores
+    let capped = RunOptions { learner_threads: 1, augment_threads: 2, cores: Some(2), ..opts(&dir.join("run-capped")) };
+    let c = pipeline::run(&cfg, &capped).unwrap();
+    assert_eq!((c.learner_threads, c.augment_threads), (Some(2), Some(2)));
+    // and its numbers do not depend on them (lock step has one thread each)
+    let one = dir.join("run-deterministic");
+    let d = pipeline::run(&cfg, &RunOptions { deterministic: true, ..opts(&one) }).unwrap();
+    assert_eq!((d.learner_threads, d.augment_threads), (Some(1), Some(1)));
+    let (a, b) =
+        (std::fs::read(dir.join("run/checkpoint.safetensors")).unwrap(), std::fs::read(one.join("checkpoint.safetensors")).unwrap());
+    assert!(a == b, "a baseline's weights changed with its thread count");
 }
 
 #[test]

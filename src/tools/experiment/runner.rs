@@ -84,9 +84,13 @@ pub fn run_cells(exp: &Experiment, only: Option<&[usize]>, max_cells: Option<usi
     let watch = Watch::new(&todo.iter().map(|&i| exp.cells[i].config.learner.steps).collect::<Vec<_>>(), !exp.quiet, exp.progress_every);
     let drawn = AtomicBool::new(false);
     let jobs = exp.jobs.max(1).min(total.max(1));
-    // Each job gets a share of the cores for its augmenter.
+    // Each job gets a share of the cores: one learner thread and the rest
+    // for its augmenter (the learner takes them too where the cell augments
+    // nothing, or under the every-batch schedule, where the two take turns),
+    // no pool past the share.
     let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(2);
-    let aug_threads = (cores / jobs).saturating_sub(1).max(1);
+    let share = (cores / jobs).max(1);
+    let aug_threads = share.saturating_sub(1).max(1);
     std::thread::scope(|s| {
         s.spawn(|| watch.draw_until(&drawn));
         let workers: Vec<_> = (0..jobs)
@@ -104,7 +108,7 @@ pub fn run_cells(exp: &Experiment, only: Option<&[usize]>, max_cells: Option<usi
                     let cell = &exp.cells[todo[k]];
                     let steps = watch.start(&cell.id, cell.config.learner.steps);
                     let t0 = Instant::now();
-                    let outcome = run_cell(exp, cell, aug_threads, steps);
+                    let outcome = run_cell(exp, cell, share, aug_threads, steps);
                     let done_here = outcome
                         .as_ref()
                         .ok()
@@ -167,9 +171,9 @@ pub fn run_cells(exp: &Experiment, only: Option<&[usize]>, max_cells: Option<usi
     Ok(ExperimentReport { rows, skipped, ran, wall_s: started.elapsed().as_secs_f64(), out: exp.out.clone() })
 }
 
-/// Runs one cell in its folder (resuming from its checkpoint), keeping
-/// `steps` at its learner step.
-fn run_cell(exp: &Experiment, cell: &Cell, augment_threads: usize, steps: Arc<AtomicU64>) -> Result<RunSummary> {
+/// Runs one cell in its folder (resuming from its checkpoint) on `share`
+/// of the cores, keeping `steps` at its learner step.
+fn run_cell(exp: &Experiment, cell: &Cell, share: usize, augment_threads: usize, steps: Arc<AtomicU64>) -> Result<RunSummary> {
     std::fs::create_dir_all(&cell.dir).map_err(|e| Error::io(&cell.dir, e))?;
     let _ = std::fs::remove_file(cell.dir.join("summary.json"));
     crate::data::io::write_atomic(cell.dir.join("cell.toml"), cell.toml.as_bytes())?;
@@ -177,6 +181,8 @@ fn run_cell(exp: &Experiment, cell: &Cell, augment_threads: usize, steps: Arc<At
         out: Some(cell.dir.clone()),
         augment_threads,
         learner_threads: 1,
+        // the job's share of the cores: no pool past it
+        cores: Some(share),
         progress: false,
         // a cell killed part-way continues from its last checkpoint
         resume: true,
