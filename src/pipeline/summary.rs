@@ -211,9 +211,32 @@ pub fn summarize(
     }
 }
 
-/// The process's peak resident set size (`getrusage`'s `ru_maxrss`, which
-/// Linux reports in KiB).
+/// The process's peak resident set size: `VmHWM` from `/proc/self/status`
+/// (the high-water mark of this program's own memory), else `getrusage`'s
+/// `ru_maxrss`. Not `ru_maxrss` first: Linux carries it across `execve`, so a
+/// run started by a large process (`uada bench`'s memory row, a Python
+/// caller) reported its parent's peak as its own (1.4 GiB for a 181 MiB run
+/// under `uada bench`).
 pub fn peak_rss_bytes() -> Option<u64> {
+    vm_hwm_bytes().or_else(max_rss_bytes)
+}
+
+/// `VmHWM` in `/proc/self/status`, where there is one.
+fn vm_hwm_bytes() -> Option<u64> {
+    proc_status_bytes("VmHWM")
+}
+
+/// A memory figure of `/proc/self/status` (`VmRSS`, `VmHWM`, …; the file
+/// gives kB), where the system has that file.
+pub fn proc_status_bytes(key: &str) -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.split(':').next() == Some(key))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
+}
+
+/// `getrusage`'s `ru_maxrss` (Linux reports it in KiB).
+fn max_rss_bytes() -> Option<u64> {
     let mut usage = std::mem::MaybeUninit::<libc::rusage>::zeroed();
     // SAFETY: `getrusage` writes a whole `rusage` into the pointer it is given.
     let rc = unsafe { libc::getrusage(libc::RUSAGE_SELF, usage.as_mut_ptr()) };

@@ -50,10 +50,7 @@ pub struct SoakReport {
 
 /// The process's resident set size now (`VmRSS`), where available.
 pub fn rss_bytes() -> Option<u64> {
-    let status = std::fs::read_to_string("/proc/self/status").ok()?;
-    let line = status.lines().find(|l| l.starts_with("VmRSS:"))?;
-    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
-    Some(kb * 1024)
+    crate::pipeline::summary::proc_status_bytes("VmRSS")
 }
 
 /// Runs the soak for `minutes` on `dataset`, writing into `out`.

@@ -61,6 +61,27 @@ fn an_unwritable_tensorboard_folder_is_named_before_the_run_starts() {
 }
 
 #[test]
+fn a_run_reports_its_own_peak_memory_not_its_parents() {
+    // Linux carries `ru_maxrss` across `execve`: a run started by a large
+    // process (as `uada bench` starts its memory row) reported the parent's.
+    let dir = temp_dir("cli_peak_rss");
+    let data = write_small(&dir, "d.parquet", 800, 200);
+    let pipe = dir.join("p.toml");
+    std::fs::write(&pipe, crate::pipeline::tiny_toml(&data, "none")).unwrap();
+    let mut ballast = vec![0u8; 768 << 20];
+    for i in (0..ballast.len()).step_by(4096) {
+        ballast[i] = 1;
+    }
+    let out = dir.join("run");
+    let o = uada(&["run", pipe.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(std::hint::black_box(&ballast)[4096], 1);
+    let s: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
+    let peak = s["peak_rss_bytes"].as_u64().unwrap();
+    assert!(peak > 1 << 20 && peak < 512 << 20, "a tiny run's peak RSS read {} MiB beside a 768 MiB parent", peak >> 20);
+}
+
+#[test]
 fn collect_run_and_eval_work_together() {
     let dir = temp_dir("cli_flow");
     let data = dir.join("pendulum-random.parquet");
