@@ -131,8 +131,10 @@ def test_a_failing_cell_is_reported_and_the_others_finish(cluster, uada_bin, tmp
 
 
 def test_ctrl_c_cancels_the_running_cells_at_a_checkpoint_and_a_rerun_continues(cluster, uada_bin, tmp_path):
-    # long enough cells that Ray's cancel lands before they end on a quiet machine
-    s = spec(tmp_path, "stop", steps=8000, hidden="[128, 128]", deterministic=False)
+    # long enough cells that Ray's cancel lands before they end on a fast,
+    # quiet machine (8000 steps ended first on a Zen 4 in both of two runs)
+    steps = 30000
+    s = spec(tmp_path, "stop", steps=steps, hidden="[128, 128]", deterministic=False)
     storage = tmp_path / "storage"
     cmd = [str(uada_bin), "experiment", str(s), "--ray", cluster["address"], "--python", sys.executable, "--storage", str(storage)]
     # its own process group, as a terminal's Ctrl-C reaches the CLI and its driver together
@@ -156,7 +158,7 @@ def test_ctrl_c_cancels_the_running_cells_at_a_checkpoint_and_a_rerun_continues(
     again = subprocess.run(cmd, capture_output=True, text=True, env=cluster["env"], timeout=600)
     assert again.returncode == 0, again.stderr[-2000:]
     rows = list(csv.DictReader(open(tmp_path / "stop" / "results.csv")))
-    assert len(rows) == 2 and all(r["steps"] == "8000" for r in rows)
+    assert len(rows) == 2 and all(r["steps"] == str(steps) for r in rows)
     for name in stopped:
         sm = json.loads((tmp_path / "stop" / "cells" / name / "summary.json").read_text())
         # a cell cut off after its first checkpoint continues from it
