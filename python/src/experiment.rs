@@ -42,8 +42,7 @@ pub fn experiment_cells<'py>(py: Python<'py>, spec: PathBuf, out: Option<PathBuf
 /// `out`, and returns the summary. `dataset` replaces the file's dataset
 /// path (a worker that holds the data elsewhere); `threads` is the cell's
 /// CPUs (one learner thread, the rest for the augmenter; no pool gets more
-/// than `threads`); `deterministic`
-/// runs it as `uada run --deterministic`. While it runs,
+/// than `threads`); `deterministic` runs it as `uada run --deterministic`. While it runs,
 /// [`request_stop`] from another thread stops it at a checkpoint.
 #[pyfunction]
 #[pyo3(signature = (toml, out, dataset=None, threads=2, deterministic=false))]

@@ -61,11 +61,12 @@ impl Mode {
     /// augmenter while the learner updates), so each takes the other's
     /// threads too; a run with nothing to augment (`method = "none"`) gives
     /// the augmenter's idle threads to the learner, so a baseline uses the
-    /// cores an augmenting run would. An update's numbers do not depend on
-    /// its thread count.
-    pub fn threads(self, learner: usize, augmenter: usize, augments: bool) -> (usize, usize) {
+    /// cores an augmenting run would; neither pool gets more than `cap`
+    /// (a grid cell's share of the cores). An update's numbers do not depend
+    /// on its thread count.
+    pub fn threads(self, learner: usize, augmenter: usize, augments: bool, cap: Option<usize>) -> (usize, usize) {
         let (l, a) = (learner.max(1), augmenter.max(1));
-        if self.deterministic() {
+        let (l, a) = if self.deterministic() {
             (1, 1)
         } else if self.every_batch() {
             (l + a, a + l)
@@ -73,6 +74,8 @@ impl Mode {
             (l + a, a)
         } else {
             (l, a)
-        }
+        };
+        let cap = cap.unwrap_or(usize::MAX).max(1);
+        (l.min(cap), a.min(cap))
     }
 }

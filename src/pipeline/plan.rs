@@ -215,9 +215,7 @@ impl Plan {
         let augments = cfg.augment.method != Method::None;
         let every_batch = cfg.augment.schedule == Schedule::EveryBatch && augments;
         let mode = Mode::new(every_batch, opts.deterministic);
-        let (l, a) = mode.threads(opts.learner_threads, opts.augment_threads, augments);
-        let cap = opts.cores.unwrap_or(usize::MAX).max(1);
-        let threads = (l.min(cap), a.min(cap));
+        let threads = mode.threads(opts.learner_threads, opts.augment_threads, augments, opts.cores);
         Ok(Plan { meta, env_name, seed, run_dir, obs_dim, act_dim, max_action, fingerprint, resumed, resolved, mode, threads })
     }
 

@@ -218,12 +218,7 @@ pub fn summarize(
 /// caller) reported its parent's peak as its own (1.4 GiB for a 181 MiB run
 /// under `uada bench`).
 pub fn peak_rss_bytes() -> Option<u64> {
-    vm_hwm_bytes().or_else(max_rss_bytes)
-}
-
-/// `VmHWM` in `/proc/self/status`, where there is one.
-fn vm_hwm_bytes() -> Option<u64> {
-    proc_status_bytes("VmHWM")
+    proc_status_bytes("VmHWM").or_else(max_rss_bytes)
 }
 
 /// A memory figure of `/proc/self/status` (`VmRSS`, `VmHWM`, …; the file

@@ -90,7 +90,6 @@ pub fn run_cells(exp: &Experiment, only: Option<&[usize]>, max_cells: Option<usi
     // no pool past the share.
     let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(2);
     let share = (cores / jobs).max(1);
-    let aug_threads = share.saturating_sub(1).max(1);
     std::thread::scope(|s| {
         s.spawn(|| watch.draw_until(&drawn));
         let workers: Vec<_> = (0..jobs)
@@ -108,7 +107,7 @@ pub fn run_cells(exp: &Experiment, only: Option<&[usize]>, max_cells: Option<usi
                     let cell = &exp.cells[todo[k]];
                     let steps = watch.start(&cell.id, cell.config.learner.steps);
                     let t0 = Instant::now();
-                    let outcome = run_cell(exp, cell, share, aug_threads, steps);
+                    let outcome = run_cell(exp, cell, share, steps);
                     let done_here = outcome
                         .as_ref()
                         .ok()
@@ -173,13 +172,13 @@ pub fn run_cells(exp: &Experiment, only: Option<&[usize]>, max_cells: Option<usi
 
 /// Runs one cell in its folder (resuming from its checkpoint) on `share`
 /// of the cores, keeping `steps` at its learner step.
-fn run_cell(exp: &Experiment, cell: &Cell, share: usize, augment_threads: usize, steps: Arc<AtomicU64>) -> Result<RunSummary> {
+fn run_cell(exp: &Experiment, cell: &Cell, share: usize, steps: Arc<AtomicU64>) -> Result<RunSummary> {
     std::fs::create_dir_all(&cell.dir).map_err(|e| Error::io(&cell.dir, e))?;
     let _ = std::fs::remove_file(cell.dir.join("summary.json"));
     crate::data::io::write_atomic(cell.dir.join("cell.toml"), cell.toml.as_bytes())?;
     let opts = RunOptions {
         out: Some(cell.dir.clone()),
-        augment_threads,
+        augment_threads: share.saturating_sub(1).max(1),
         learner_threads: 1,
         // the job's share of the cores: no pool past it
         cores: Some(share),
