@@ -23,6 +23,12 @@ pub struct ExperimentArgs {
     /// Print every cell with its index (for `--cell`) and whether it is finished, then exit.
     #[arg(long, conflicts_with_all = ["dry_run", "cell"])]
     pub list: bool,
+    /// Print the files that carry each unfinished cell to another machine
+    /// or a fresh clone (its newest checkpoint folder and the replay parts
+    /// it lists, one path a line, for `git add -f` or a copy), then exit;
+    /// each cell's step and size go to stderr.
+    #[arg(long, conflicts_with_all = ["dry_run", "cell", "list"])]
+    pub carry: bool,
     /// Run only the cell with this index (`--list` numbers them; a Slurm
     /// array task passes `$SLURM_ARRAY_TASK_ID`); a finished cell is left as it is.
     #[arg(long)]
@@ -30,7 +36,7 @@ pub struct ExperimentArgs {
     /// Run the unfinished cells as tasks on the Ray cluster at this address
     /// (`auto`: `RAY_ADDRESS` or a local `ray start`), through the Python
     /// package's `uada.ray.run_experiment`.
-    #[arg(long, value_name = "ADDRESS", conflicts_with_all = ["cell", "list", "dry_run", "jobs"])]
+    #[arg(long, value_name = "ADDRESS", conflicts_with_all = ["cell", "list", "dry_run", "jobs", "carry"])]
     pub ray: Option<String>,
     /// CPUs each cell asks Ray for (default: the spec's `cpus_per_cell`, else 2).
     #[arg(long, requires = "ray")]
@@ -67,7 +73,7 @@ impl ExperimentArgs {
         if let Some(address) = &self.ray {
             return self.run_on_ray(address);
         }
-        let ExperimentArgs { spec, out, jobs, max_cells, dry_run, list, cell, quiet, progress_every, .. } = self;
+        let ExperimentArgs { spec, out, jobs, max_cells, dry_run, list, carry, cell, quiet, progress_every, .. } = self;
         let mut exp = uada::tools::experiment::Experiment::load(&spec, out.as_deref(), jobs)?;
         exp.quiet = quiet;
         exp.progress_every = std::time::Duration::from_secs_f64(progress_every);
@@ -78,6 +84,9 @@ impl ExperimentArgs {
                 println!("{i}\t{}\t{state}", c.id);
             }
             return Ok(());
+        }
+        if carry {
+            return print_carry(&exp);
         }
         let done = exp.cells.iter().filter(|c| uada::tools::experiment::finished(c).is_some()).count();
         println!("{}: {} cells ({} finished earlier), {} at a time, into {}", exp.name, exp.cells.len(), done, exp.jobs, exp.out.display());
@@ -103,6 +112,27 @@ impl ExperimentArgs {
             println!("{} cells remain; run the same command again to continue", exp.cells.len() - r.rows.len());
         }
         Ok(())
+    }
+}
+
+/// `--carry`: the paths that carry the unfinished cells, on stdout.
+fn print_carry(exp: &uada::tools::experiment::Experiment) -> anyhow::Result<()> {
+    for c in exp.cells.iter().filter(|c| uada::tools::experiment::finished(c).is_none()) {
+        let Some((step, files)) = uada::pipeline::resume::carry_files(&c.dir)? else { continue };
+        let bytes: u64 = files.iter().map(|f| du(f)).sum();
+        eprintln!("{}: step {step}, {:.1} MB in {} paths", c.id, bytes as f64 / 1e6, files.len());
+        for f in files {
+            println!("{}", f.display());
+        }
+    }
+    Ok(())
+}
+
+/// Bytes of a file, or of the files in a folder.
+fn du(path: &std::path::Path) -> u64 {
+    match std::fs::read_dir(path) {
+        Ok(rd) => rd.filter_map(|e| e.ok()?.metadata().ok()).map(|m| m.len()).sum(),
+        Err(_) => std::fs::metadata(path).map(|m| m.len()).unwrap_or(0),
     }
 }
 

@@ -58,6 +58,7 @@ pub mod config;
 pub mod control;
 pub mod messages;
 pub mod mode;
+pub mod parts;
 pub mod plan;
 pub mod progress;
 pub mod resume;

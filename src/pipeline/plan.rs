@@ -287,6 +287,7 @@ impl Plan {
             run_dir: self.run_dir.clone(),
             meta: self.augmented_meta(cfg),
             parts: self.resumed.as_ref().map(|r| r.state.parts.clone()).unwrap_or_default(),
+            compact: !cfg.output.write_augmented,
             sink_rx,
         }
     }

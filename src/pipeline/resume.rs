@@ -3,7 +3,7 @@
 //! A run folder being trained holds:
 //!
 //! ```text
-//! RUN/replay/part-000000.parquet …   augmented records, in insertion order
+//! RUN/replay/part-<first record>.parquet …  augmented records, in insertion order
 //! RUN/checkpoints/step-000000010000/ agent.safetensors  (networks, targets, optimisers, generator, step)
 //!                                    snapshot.safetensors (the critic snapshot the augmenter uses)
 //!                                    state.json          (RNG states, counters, the parts below)
@@ -21,7 +21,10 @@
 //! on resume, parts not listed by the chosen checkpoint (written after it,
 //! or left half-written by a kill) are removed. When the run finishes, the
 //! parts become `augmented.parquet` and the checkpoints are removed: they
-//! exist to finish an unfinished run.
+//! exist to finish an unfinished run. With `write_augmented = false` each
+//! checkpoint's parts are compacted to the region itself
+//! ([`crate::pipeline::parts`]), so a checkpoint folder and its parts are
+//! small enough to commit and carry to another machine.
 //!
 //! A checkpoint is refused for a different pipeline: every key of the
 //! resolved file must match except `name`, `dataset.path`,
@@ -37,30 +40,10 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
-use crate::data::io::{TransitionReader, TransitionWriter, WriteOptions};
-use crate::data::schema::{DatasetMeta, Transitions};
 use crate::error::{Error, Result};
 use crate::pipeline::checkpoint::{self, Manifest};
 use crate::pipeline::config::PipelineConfig;
-
-/// The replay parts' folder.
-pub fn parts_dir(run_dir: &Path) -> PathBuf {
-    run_dir.join("replay")
-}
-
-/// Rows per row group of a replay part.
-pub const PART_ROW_GROUP_ROWS: usize = 16 * 1024;
-
-/// One closed replay part.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
-pub struct PartInfo {
-    pub name: String,
-    /// Insertion index of its first record.
-    pub first: u64,
-    pub rows: u64,
-    pub bytes: u64,
-    pub crc32: u32,
-}
+pub use crate::pipeline::parts::{clean_parts, merge_parts, parts_dir, read_tail, PartInfo, PartWriter, PART_ROW_GROUP_ROWS};
 
 /// Sums behind the mean uncertainty and ε of the summary and the log window,
 /// and the run's distributions of Var, ε and the step length ‖δ‖.
@@ -248,7 +231,7 @@ fn read_in(dir: &Path, name: &str) -> Result<Vec<u8>> {
     std::fs::read(&path).map_err(|e| Error::io(&path, e))
 }
 
-fn parse_state(dir: &Path) -> Result<RunState> {
+pub(crate) fn parse_state(dir: &Path) -> Result<RunState> {
     let path = dir.join("state.json");
     let bytes = read_in(dir, "state.json")?;
     serde_json::from_slice(&bytes).map_err(|e| Error::Checkpoint { path, message: format!("not a valid run state: {e}") })
@@ -312,9 +295,20 @@ pub fn load(run_dir: &Path, now: &Value) -> Result<Option<Resumed>> {
     Ok(Some(Resumed { dir, skipped: found.skipped, state, agent, snapshot, metrics }))
 }
 
-/// Removes every file in the parts folder that `keep` does not list
-/// (parts written after the checkpoint resumed from, half-written parts).
-pub fn clean_parts(run_dir: &Path, keep: &[PartInfo]) -> Result<()> {
+/// With `write_augmented = false`: removes every closed part that no
+/// complete checkpoint lists (parts a checkpoint's compaction replaced,
+/// parts of checkpoints removed since). The part being written has a hidden
+/// temporary name and is left alone.
+pub fn prune_parts(run_dir: &Path) -> Result<()> {
+    let mut listed = std::collections::BTreeSet::new();
+    for (_, dir) in checkpoint::folders(run_dir)? {
+        if !dir.join(checkpoint::MANIFEST).exists() {
+            continue;
+        }
+        // a state that cannot be read keeps every part: nothing is removed on a guess
+        let Ok(state) = parse_state(&dir) else { return Ok(()) };
+        listed.extend(state.parts.into_iter().map(|p| p.name));
+    }
     let dir = parts_dir(run_dir);
     let rd = match std::fs::read_dir(&dir) {
         Ok(rd) => rd,
@@ -324,135 +318,31 @@ pub fn clean_parts(run_dir: &Path, keep: &[PartInfo]) -> Result<()> {
     for entry in rd {
         let entry = entry.map_err(|e| Error::io(&dir, e))?;
         let name = entry.file_name().to_string_lossy().into_owned();
-        if !keep.iter().any(|p| p.name == name) {
+        if name.starts_with("part-") && name.ends_with(".parquet") && !listed.contains(&name) {
             let path = entry.path();
-            std::fs::remove_file(&path).map_err(|e| Error::io(&path, e))?;
-        }
-    }
-    Ok(())
-}
-
-/// The newest `held` records of the parts, oldest first.
-pub fn read_tail(run_dir: &Path, parts: &[PartInfo], held: u64, obs_dim: usize, act_dim: usize) -> Result<Transitions> {
-    let mut need = held;
-    let mut from = parts.len();
-    while need > 0 && from > 0 {
-        from -= 1;
-        need = need.saturating_sub(parts[from].rows);
-    }
-    let total: u64 = parts[from..].iter().map(|p| p.rows).sum();
-    let skip = total.saturating_sub(held) as usize;
-    let mut out = Transitions::with_capacity(obs_dim, act_dim, held as usize);
-    let mut seen = 0usize;
-    for p in &parts[from..] {
-        let path = parts_dir(run_dir).join(&p.name);
-        for block in TransitionReader::open(&path)? {
-            let block = block?;
-            for i in 0..block.len() {
-                if seen >= skip {
-                    out.push_from(&block, i);
-                }
-                seen += 1;
+            match std::fs::remove_file(&path) {
+                Ok(()) => {}
+                Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+                Err(e) => return Err(Error::io(&path, e)),
             }
         }
     }
-    if out.len() as u64 != held {
-        return Err(Error::Checkpoint {
-            path: parts_dir(run_dir),
-            message: format!("the replay parts hold {} of the {held} records the checkpoint needs", out.len()),
-        });
-    }
-    Ok(out)
-}
-
-/// Joins the parts into one file at `out` (a rename when there is one part).
-pub fn merge_parts(run_dir: &Path, parts: &[PartInfo], out: &Path, meta: &DatasetMeta, obs_dim: usize, act_dim: usize) -> Result<()> {
-    let opts = WriteOptions { provenance: true, ..WriteOptions::default() };
-    if parts.len() == 1 {
-        let from = parts_dir(run_dir).join(&parts[0].name);
-        return std::fs::rename(&from, out).map_err(|e| Error::io(out, e));
-    }
-    let mut w = TransitionWriter::create(out, meta, obs_dim, act_dim, opts)?;
-    for p in parts {
-        let path = parts_dir(run_dir).join(&p.name);
-        for block in TransitionReader::open(&path)? {
-            w.write(&block?)?;
-        }
-    }
-    w.finish()?;
     Ok(())
 }
 
-/// A part being written: a hidden temporary file until [`PartWriter::close`].
-pub struct PartWriter {
-    writer: TransitionWriter,
-    name: String,
-    path: PathBuf,
-    first: u64,
-}
-
-impl PartWriter {
-    /// Starts part number `index` whose first record has insertion index `first`.
-    pub fn create(run_dir: &Path, index: usize, first: u64, meta: &DatasetMeta, obs_dim: usize, act_dim: usize) -> Result<Self> {
-        let dir = parts_dir(run_dir);
-        std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
-        let name = format!("part-{index:06}.parquet");
-        let path = dir.join(&name);
-        // Small row groups: the writer buffers one row group in memory, and a
-        // part stays open until the next checkpoint (a 128k-row group held
-        // ~26 MB here and showed as growth in the soak).
-        let opts = WriteOptions { provenance: true, row_group_rows: PART_ROW_GROUP_ROWS, ..WriteOptions::default() };
-        let writer = TransitionWriter::create(&path, meta, obs_dim, act_dim, opts)?;
-        Ok(PartWriter { writer, name, path, first })
-    }
-
-    /// Appends records.
-    pub fn write(&mut self, t: &Transitions) -> Result<()> {
-        self.writer.write(t)
-    }
-
-    /// Rows written so far.
-    pub fn rows(&self) -> u64 {
-        self.writer.rows()
-    }
-
-    /// Closes, syncs and renames the part into place; returns what a checkpoint lists.
-    pub fn close(self) -> Result<PartInfo> {
-        let rows = self.writer.finish()?;
-        let (bytes, crc32) = crate::data::io::file_crc32(&self.path)?;
-        if let Ok(f) = std::fs::File::open(self.path.parent().unwrap_or(Path::new("."))) {
-            let _ = f.sync_all();
-        }
-        Ok(PartInfo { name: self.name, first: self.first, rows, bytes, crc32 })
-    }
-}
-
-/// With `write_augmented = false` the parts are needed only for the store's
-/// region: removes parts holding no record of any remaining checkpoint's
-/// region (records older than the oldest region start).
-pub fn prune_parts(run_dir: &Path) -> Result<()> {
-    let mut floor = u64::MAX;
-    let mut parts: Vec<PartInfo> = Vec::new();
-    for (_, dir) in checkpoint::folders(run_dir)? {
-        if !dir.join(checkpoint::MANIFEST).exists() {
-            continue;
-        }
-        let Ok(state) = parse_state(&dir) else { continue };
-        let total = state.parts.last().map(|p| p.first + p.rows).unwrap_or(0);
-        floor = floor.min(total.saturating_sub(state.store_held));
-        if state.parts.len() > parts.len() {
-            parts = state.parts;
-        }
-    }
-    for p in parts.iter().filter(|p| p.first + p.rows <= floor) {
-        let path = parts_dir(run_dir).join(&p.name);
-        match std::fs::remove_file(&path) {
-            Ok(()) => {}
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
-            Err(e) => return Err(Error::io(&path, e)),
-        }
-    }
-    Ok(())
+/// What carries an unfinished run to another machine: its newest
+/// complete checkpoint's folder (step and path) and the replay parts that
+/// checkpoint lists, each checked against the checkpoint's sizes and
+/// checksums. `Ok(None)` when the folder has no complete checkpoint.
+pub fn carry_files(run_dir: &Path) -> Result<Option<(u64, Vec<PathBuf>)>> {
+    let check = |dir: &Path, _: &Manifest| -> Result<()> { verify_parts(run_dir, &parse_state(dir)?, true) };
+    let Some(found) = checkpoint::latest_where(run_dir, check)? else {
+        return Ok(None);
+    };
+    let state = parse_state(&found.dir)?;
+    let mut files = vec![found.dir.clone()];
+    files.extend(state.parts.iter().map(|p| parts_dir(run_dir).join(&p.name)));
+    Ok(Some((state.step, files)))
 }
 
 /// Prepares the run folder: picks the checkpoint to resume from, or makes

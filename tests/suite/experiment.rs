@@ -181,6 +181,18 @@ fn ctrl_c_checkpoints_the_running_cell_and_starts_no_other() {
     assert!(!cells.join("small__td3bc__gaussian__s0").exists(), "no cell starts after the signal");
     let exp = Experiment::load(&spec, None, None).unwrap();
     assert!(exp.cells.iter().all(|c| experiment::finished(c).is_none()));
+
+    // `--carry` names what carries the stopped cell elsewhere: its newest
+    // checkpoint folder (this cell augments nothing, so no replay parts).
+    let o = Command::new(env!("CARGO_BIN_EXE_uada")).arg("experiment").arg(&spec).arg("--carry").output().unwrap();
+    let (stdout, stderr) = (String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+    assert!(o.status.success(), "{stdout}{stderr}");
+    let paths: Vec<&str> = stdout.lines().collect();
+    assert_eq!(paths.len(), 1, "{stdout}");
+    let newest = std::fs::read_dir(first.join("checkpoints")).unwrap().filter_map(|e| Some(e.ok()?.path())).max().unwrap();
+    assert_eq!(Path::new(paths[0]), newest);
+    assert!(newest.join("manifest.json").exists());
+    assert!(stderr.contains("small__td3bc__none__s0: step "), "{stderr}");
 }
 
 /// A grid that runs for hours can be read while it runs: each finished

@@ -1,6 +1,6 @@
 //! Checkpoint and resume of `uada run`: SIGKILL at random points, damaged
 //! checkpoints, Ctrl-C, a different pipeline, a newer schema, an unwritable
-//! checkpoint folder.
+//! checkpoint folder, a compacted checkpoint carried to another folder.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -318,4 +318,62 @@ fn an_unwritable_checkpoint_location_is_a_clear_error_and_the_previous_checkpoin
     assert!(o.status.success(), "{t}");
     assert!(t.contains(&format!("step-{newest:012}")), "resumed from the checkpoint before the failure: {t}");
     assert_same_as_reference(&out);
+}
+
+#[test]
+fn without_augmented_parquet_a_checkpoint_carries_only_the_region_and_resumes_bit_for_bit_elsewhere() {
+    let want = reference();
+    let (dir, _) = setup("resume_compact");
+    let pipeline = dir.join("compact.toml");
+    let body = toml(&dir.join("d.parquet"), 8).replace("[output]\n", "[output]\nwrite_augmented = false\n");
+    std::fs::write(&pipeline, body).unwrap();
+    let out = dir.join("run");
+    let (newest, _) = interrupted_run(&pipeline, &out, 2);
+
+    // The newest checkpoint lists parts holding exactly the store's region
+    // (700 records; 24 are made a step, 7,200 between checkpoints), and the
+    // folder holds nothing the kept checkpoints do not list.
+    let ckpt = out.join("checkpoints").join(format!("step-{newest:012}"));
+    let state: serde_json::Value = serde_json::from_slice(&std::fs::read(ckpt.join("state.json")).unwrap()).unwrap();
+    let parts = state["parts"].as_array().unwrap();
+    let rows: u64 = parts.iter().map(|p| p["rows"].as_u64().unwrap()).sum();
+    assert_eq!(rows, 700, "{parts:?}");
+    assert_eq!(state["store_held"].as_u64(), Some(700));
+    assert!(state["store_inserted"].as_u64().unwrap() > 7000);
+    let last = parts.last().unwrap();
+    assert_eq!(last["first"].as_u64().unwrap() + last["rows"].as_u64().unwrap(), state["store_inserted"].as_u64().unwrap());
+    let mut listed = std::collections::BTreeSet::new();
+    for e in std::fs::read_dir(out.join("checkpoints")).unwrap() {
+        let s: serde_json::Value = serde_json::from_slice(&std::fs::read(e.unwrap().path().join("state.json")).unwrap()).unwrap();
+        listed.extend(s["parts"].as_array().unwrap().iter().map(|p| p["name"].as_str().unwrap().to_string()));
+    }
+    let on_disk: std::collections::BTreeSet<String> =
+        std::fs::read_dir(out.join("replay")).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+    assert_eq!(on_disk, listed, "replay/ holds parts no checkpoint lists");
+
+    // Carried elsewhere as a commit would carry it (the newest checkpoint
+    // and the parts it lists, nothing else), the run ends as the
+    // uninterrupted one did.
+    let moved = dir.join("elsewhere");
+    let to_ckpt = moved.join("checkpoints").join(ckpt.file_name().unwrap());
+    std::fs::create_dir_all(&to_ckpt).unwrap();
+    std::fs::create_dir_all(moved.join("replay")).unwrap();
+    for e in std::fs::read_dir(&ckpt).unwrap() {
+        let e = e.unwrap();
+        std::fs::copy(e.path(), to_ckpt.join(e.file_name())).unwrap();
+    }
+    for p in parts {
+        let name = p["name"].as_str().unwrap();
+        std::fs::copy(out.join("replay").join(name), moved.join("replay").join(name)).unwrap();
+    }
+    let o = finish(&pipeline, &moved, true);
+    let t = text(&o);
+    assert!(o.status.success() && t.contains("resuming from"), "{t}");
+    let (a, b) = (tensors(&want.join("checkpoint.safetensors")), tensors(&moved.join("checkpoint.safetensors")));
+    assert_eq!(a.keys().collect::<Vec<_>>(), b.keys().collect::<Vec<_>>());
+    for (name, bytes) in &a {
+        assert!(b[name] == *bytes, "tensor {name} differs from the uninterrupted run");
+    }
+    assert_eq!(eval_lines(want), eval_lines(&moved));
+    assert!(!moved.join("augmented.parquet").exists() && !moved.join("replay").exists());
 }
