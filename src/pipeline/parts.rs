@@ -47,6 +47,12 @@ pub struct PartInfo {
 /// Removes every file in the parts folder that `keep` does not list
 /// (parts written after the checkpoint resumed from, half-written parts).
 pub fn clean_parts(run_dir: &Path, keep: &[PartInfo]) -> Result<()> {
+    remove_where(run_dir, |name| !keep.iter().any(|p| p.name == name))
+}
+
+/// Removes the files of the parts folder whose names `remove` picks (no
+/// folder: nothing to do; a file already gone is not an error).
+pub(crate) fn remove_where(run_dir: &Path, remove: impl Fn(&str) -> bool) -> Result<()> {
     let dir = parts_dir(run_dir);
     let rd = match std::fs::read_dir(&dir) {
         Ok(rd) => rd,
@@ -55,10 +61,13 @@ pub fn clean_parts(run_dir: &Path, keep: &[PartInfo]) -> Result<()> {
     };
     for entry in rd {
         let entry = entry.map_err(|e| Error::io(&dir, e))?;
-        let name = entry.file_name().to_string_lossy().into_owned();
-        if !keep.iter().any(|p| p.name == name) {
+        if remove(&entry.file_name().to_string_lossy()) {
             let path = entry.path();
-            std::fs::remove_file(&path).map_err(|e| Error::io(&path, e))?;
+            match std::fs::remove_file(&path) {
+                Ok(()) => {}
+                Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+                Err(e) => return Err(Error::io(&path, e)),
+            }
         }
     }
     Ok(())

@@ -309,25 +309,8 @@ pub fn prune_parts(run_dir: &Path) -> Result<()> {
         let Ok(state) = parse_state(&dir) else { return Ok(()) };
         listed.extend(state.parts.into_iter().map(|p| p.name));
     }
-    let dir = parts_dir(run_dir);
-    let rd = match std::fs::read_dir(&dir) {
-        Ok(rd) => rd,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
-        Err(e) => return Err(Error::io(&dir, e)),
-    };
-    for entry in rd {
-        let entry = entry.map_err(|e| Error::io(&dir, e))?;
-        let name = entry.file_name().to_string_lossy().into_owned();
-        if name.starts_with("part-") && name.ends_with(".parquet") && !listed.contains(&name) {
-            let path = entry.path();
-            match std::fs::remove_file(&path) {
-                Ok(()) => {}
-                Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
-                Err(e) => return Err(Error::io(&path, e)),
-            }
-        }
-    }
-    Ok(())
+    let closed_unlisted = |name: &str| name.starts_with("part-") && name.ends_with(".parquet") && !listed.contains(name);
+    crate::pipeline::parts::remove_where(run_dir, closed_unlisted)
 }
 
 /// What carries an unfinished run to another machine: its newest
