@@ -6,6 +6,7 @@ import csv
 import json
 import os
 import pathlib
+import re
 import signal
 import subprocess
 import sys
@@ -150,20 +151,23 @@ def test_ctrl_c_cancels_the_running_cells_at_a_checkpoint_and_a_rerun_continues(
     out, err = driver.communicate(timeout=300)
     assert driver.returncode != 0 and "stopped" in err, err[-2000:]
 
-    def finished(c):
-        p = c / "summary.json"
-        return p.exists() and not json.loads(p.read_text()).get("interrupted_at")
-    stopped = [c.name for c in cells() if not finished(c)]
-    assert stopped, f"a running cell was stopped, not run to its end: {err[-3000:]}"
+    assert "cancelled before they checkpointed" not in err, err[-2000:]
+    # both cells had started (one CPU each on two nodes): each stopped at its
+    # next step and checkpointed there before the driver ended
+    stops = dict(re.findall(r"(\S+) stopped at step (\d+) \(checkpointed\)", err))
+    assert len(stops) == 2, f"a running cell was stopped, not run to its end: {err[-3000:]}"
+    for name, step in stops.items():
+        assert 0 < int(step) < steps
+        assert not (storage / "cells" / name / "summary.json").exists(), f"{name}: a stopped cell is not finished"
+        assert (storage / "cells" / name / "checkpoints" / f"step-{int(step):012d}").is_dir(), f"{name}: no checkpoint at its stop"
     again = subprocess.run(cmd, capture_output=True, text=True, env=cluster["env"], timeout=600)
     assert again.returncode == 0, again.stderr[-2000:]
     rows = list(csv.DictReader(open(tmp_path / "stop" / "results.csv")))
     assert len(rows) == 2 and all(r["steps"] == str(steps) for r in rows)
-    for name in stopped:
+    for name, step in stops.items():
         sm = json.loads((tmp_path / "stop" / "cells" / name / "summary.json").read_text())
-        # a cell cut off after its first checkpoint continues from it
-        started = (storage / "cells" / name / "checkpoints").exists()
-        assert not started or (sm["resumed_from"] and sm["resumed_from"] > 0), f"{name}: {sm['resumed_from']}"
+        # a stopped cell continues from the checkpoint it wrote at its stop
+        assert sm["resumed_from"] == int(step), f"{name}: {sm['resumed_from']}"
 
 
 def raylet_pid(node_dir):

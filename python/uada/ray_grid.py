@@ -24,9 +24,21 @@ Ray runs it again.
 Faults: a lost worker process or node is retried by Ray (``max_retries``
 times); an error of the pipeline itself (a bad value, a NaN) is not
 retried: the cell is reported with its error, the other cells go on, and
-the driver raises at the end naming the failed cells. Ctrl-C on the driver
-cancels the running tasks (each writes a checkpoint first where it has a
-``storage`` folder to write to); running the same command again continues.
+the driver raises at the end naming the failed cells.
+
+Ctrl-C on the driver stops the grid: the driver raises a stop flag held by
+a small actor on its node, which every running task polls twice a second;
+a task that sees it stops its pipeline at the next learner step, which
+writes a checkpoint (into ``storage``, where there is one) and a summary
+with ``interrupted_at``, and a task not yet started returns at once. The
+driver waits for the running tasks to end that way (at most
+``STOP_WAIT_S``; a cell that finished meanwhile is written as finished),
+then force-cancels whatever is left; a second Ctrl-C force-cancels at
+once. Running the same command again continues from the checkpoints. The
+flag is ours rather than ``ray.cancel``'s KeyboardInterrupt alone: under
+load that interrupt sometimes never reached a running task, which then ran
+to its end, and ``ray.get`` of a cancelled task returns before the task has
+written its checkpoint.
 
 Cost: each cell pays the task's scheduling and, without ``storage``, the
 return of its files; both are measured in the README.
@@ -42,7 +54,7 @@ import tempfile
 import threading
 import time
 from pathlib import Path
-from typing import Any, Dict, List, Optional
+from typing import Any, Dict, List, Optional, Tuple
 
 import pyarrow as pa
 import pyarrow.csv as pacsv
@@ -55,25 +67,50 @@ from . import _uada
 CELL_FILES = ("cell.toml", "summary.json", "metrics.jsonl", "learning_curve.svg", "learning_curve.png", "tb/events.out.tfevents.uada")
 
 
+# How long the driver waits after Ctrl-C for running cells to checkpoint.
+STOP_WAIT_S = 120.0
+
+
 @ray.remote(num_cpus=0)
 class _Attempts:
-    """Counts each cell's attempts (tasks started), on the driver's node."""
+    """Counts each cell's attempts (tasks started) and holds the grid's stop
+    flag, on the driver's node."""
 
     def __init__(self) -> None:
         self.counts: Dict[str, int] = {}
+        self.stopping = False
 
-    def start(self, cell_id: str) -> int:
+    def start(self, cell_id: str) -> Tuple[int, bool]:
         self.counts[cell_id] = self.counts.get(cell_id, 0) + 1
-        return self.counts[cell_id]
+        return self.counts[cell_id], self.stopping
+
+    def stop(self) -> None:
+        self.stopping = True
+
+    def stopped(self) -> bool:
+        return self.stopping
 
     def all(self) -> Dict[str, int]:
         return dict(self.counts)
 
 
+def _stop_requested(attempts: Any) -> bool:
+    """The driver's stop flag; a flag actor that is gone (its driver ended)
+    counts as a stop, a slow answer (a loaded node) as none."""
+    try:
+        return bool(ray.get(attempts.stopped.remote(), timeout=10))
+    except ray.exceptions.GetTimeoutError:
+        return False
+    except ray.exceptions.RayActorError:
+        return True
+
+
 def _run_cell(cell: Dict[str, Any], storage: Optional[str], data: Dict[str, Any], attempts: Any, cwd: str, threads: int,
               deterministic: bool) -> Dict[str, Any]:
     """A Ray task: one cell's pipeline, its small files returned."""
-    attempt = ray.get(attempts.start.remote(cell["id"]))
+    attempt, stopping = ray.get(attempts.start.remote(cell["id"]))
+    if stopping:  # started after Ctrl-C: nothing to run
+        return {"stopped": True, "attempt": attempt}
     if os.path.isdir(cwd):
         os.chdir(cwd)  # the datasets' paths are the driver's, relative to its folder
     scratch = tempfile.mkdtemp(prefix="uada-cell-")
@@ -101,9 +138,14 @@ def _run_cell(cell: Dict[str, Any], storage: Optional[str], data: Dict[str, Any]
 
     t = threading.Thread(target=work, daemon=True)
     t.start()
+    stopped = False
     try:
         while t.is_alive():
-            t.join(0.2)
+            t.join(0.5)
+            if t.is_alive() and not stopped and _stop_requested(attempts):
+                # the driver's Ctrl-C: stop at the next step, which checkpoints
+                stopped = True
+                _uada.request_stop()
     except KeyboardInterrupt:
         # ray.cancel: stop at a checkpoint, then end the task
         _uada.request_stop()
@@ -112,6 +154,8 @@ def _run_cell(cell: Dict[str, Any], storage: Optional[str], data: Dict[str, Any]
     try:
         if "error" in result:
             raise result["error"]
+        if result["summary"].get("interrupted_at") is not None:
+            return {"stopped": True, "attempt": attempt, "step": result["summary"]["interrupted_at"]}
         files = {}
         for name in CELL_FILES:
             p = os.path.join(out, name)
@@ -142,6 +186,33 @@ def _eta(done: List[float], left: int, running: int, slots: int) -> str:
     rounds = (left + running) / max(1, slots)
     s = int(per * rounds)
     return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}"
+
+
+def _stop_grid(name: str, pending: Dict[Any, Any], attempts: Any, collect: Any, stops: Dict[str, Optional[int]]) -> None:
+    """Ctrl-C: raises the stop flag, waits up to ``STOP_WAIT_S`` for the
+    running tasks to checkpoint and end (a second Ctrl-C stops waiting),
+    then force-cancels what is left; names the step each running cell
+    stopped at (its checkpoint's)."""
+    n = len(pending)
+    print(f"\n{name}: stopping: the running cells write a checkpoint (Ctrl-C again to stop at once)", file=sys.stderr, flush=True)
+    done = 0
+    try:
+        ray.get(attempts.stop.remote(), timeout=30)
+        deadline = time.time() + STOP_WAIT_S
+        while pending and time.time() < deadline:
+            ready, _ = ray.wait(list(pending), num_returns=1, timeout=1.0)
+            done += sum(collect(ref) for ref in ready)
+    except KeyboardInterrupt:
+        pass
+    except ray.exceptions.RayError as e:  # the flag's actor is gone: cancel below
+        print(f"{name}: could not raise the stop flag ({type(e).__name__}); cancelling", file=sys.stderr)
+    for ref in list(pending):
+        ray.cancel(ref, force=True)
+    for cell_id, step in sorted(stops.items()):
+        if step is not None:
+            print(f"{name}: {cell_id} stopped at step {step} (checkpointed)", file=sys.stderr)
+    forced = f", {len(pending)} cancelled before they checkpointed" if pending else ""
+    print(f"{name}: stopped; {n - done} cells left{forced} (run the same command again to continue)", file=sys.stderr)
 
 
 def run_experiment(
@@ -183,21 +254,35 @@ def run_experiment(
     times: List[float] = []
     n_done, total = 0, len(todo)
     started = time.time()
+    stops: Dict[str, Optional[int]] = {}
+
+    def collect(ref: Any) -> bool:
+        """One ended task's result: True where its cell finished."""
+        nonlocal n_done
+        cell, t0 = pending.pop(ref)
+        try:
+            r = ray.get(ref)
+            if r.get("stopped"):
+                stops[cell["id"]] = r.get("step")
+                return False
+            _write_cell(Path(cell["dir"]), r["files"])
+            times.append(time.time() - t0)
+            n_done += 1
+            _uada.experiment_tables(os.fspath(spec), os.fspath(out_dir))
+            return True
+        except ray.exceptions.TaskCancelledError:
+            return False
+        except ray.exceptions.RayTaskError as e:
+            failed[cell["id"]] = str(getattr(e, "cause", e)).strip().splitlines()[-1]
+        except ray.exceptions.RayError as e:  # lost more often than max_retries
+            failed[cell["id"]] = f"{type(e).__name__}: {str(e).strip().splitlines()[0]}"
+        return False
+
     try:
         while pending:
             ready, _ = ray.wait(list(pending), num_returns=1, timeout=1.0)
             for ref in ready:
-                cell, t0 = pending.pop(ref)
-                try:
-                    r = ray.get(ref)
-                    _write_cell(Path(cell["dir"]), r["files"])
-                    times.append(time.time() - t0)
-                    n_done += 1
-                    _uada.experiment_tables(os.fspath(spec), os.fspath(out_dir))
-                except ray.exceptions.RayTaskError as e:
-                    failed[cell["id"]] = str(getattr(e, "cause", e)).strip().splitlines()[-1]
-                except ray.exceptions.RayError as e:  # lost more often than max_retries
-                    failed[cell["id"]] = f"{type(e).__name__}: {str(e).strip().splitlines()[0]}"
+                collect(ref)
             if progress:
                 retries = sum(n - 1 for n in ray.get(attempts.all.remote()).values())
                 left = len(pending)
@@ -207,14 +292,7 @@ def run_experiment(
                     end="", file=sys.stderr, flush=True,
                 )
     except KeyboardInterrupt:
-        for ref in pending:
-            ray.cancel(ref)
-        for ref in pending:
-            try:
-                ray.get(ref)
-            except Exception:
-                pass
-        print(f"\n{grid['name']}: stopped; {len(pending)} cells left (run the same command again to continue)", file=sys.stderr)
+        _stop_grid(grid["name"], pending, attempts, collect, stops)
         raise
     if progress:
         print(file=sys.stderr)
