@@ -142,17 +142,20 @@ def test_ctrl_c_cancels_the_running_cells_at_a_checkpoint_and_a_rerun_continues(
     driver = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=cluster["env"], start_new_session=True)
     deadline = time.time() + 240
     cells = lambda: list((storage / "cells").glob("*")) if (storage / "cells").exists() else []
-    while time.time() < deadline and driver.poll() is None:
-        if any((c / "checkpoints").exists() and any((c / "checkpoints").iterdir()) for c in cells()):
-            break
+    # both cells running their pipelines (each has checkpointed once): under
+    # load a second task can take seconds to start, and one stopped before
+    # its first step has nothing to checkpoint (the driver says so)
+    checkpointed = lambda: [c for c in cells() if (c / "checkpoints").exists() and any((c / "checkpoints").iterdir())]
+    while time.time() < deadline and driver.poll() is None and len(checkpointed()) < 2:
         time.sleep(0.2)
-    assert driver.poll() is None, "the grid ended before a cell checkpointed"
+    assert driver.poll() is None, "the grid ended before both cells checkpointed"
+    assert len(checkpointed()) == 2, "both cells did not start within 240 s"
     os.killpg(driver.pid, signal.SIGINT)
     out, err = driver.communicate(timeout=300)
     assert driver.returncode != 0 and "stopped" in err, err[-2000:]
 
     assert "cancelled before they checkpointed" not in err, err[-2000:]
-    # both cells had started (one CPU each on two nodes): each stopped at its
+    # both cells were running (one CPU each on two nodes): each stopped at its
     # next step and checkpointed there before the driver ended
     stops = dict(re.findall(r"(\S+) stopped at step (\d+) \(checkpointed\)", err))
     assert len(stops) == 2, f"a running cell was stopped, not run to its end: {err[-3000:]}"

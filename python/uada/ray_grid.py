@@ -211,6 +211,8 @@ def _stop_grid(name: str, pending: Dict[Any, Any], attempts: Any, collect: Any, 
     for cell_id, step in sorted(stops.items()):
         if step is not None:
             print(f"{name}: {cell_id} stopped at step {step} (checkpointed)", file=sys.stderr)
+        else:
+            print(f"{name}: {cell_id} stopped before its first step (nothing to checkpoint)", file=sys.stderr)
     forced = f", {len(pending)} cancelled before they checkpointed" if pending else ""
     print(f"{name}: stopped; {n - done} cells left{forced} (run the same command again to continue)", file=sys.stderr)
 

@@ -74,6 +74,13 @@ pub struct OutputConfig {
     /// ([`crate::pipeline::tensorboard`]; on by default).
     #[serde(default = "yes")]
     pub tensorboard: bool,
+    /// Most records in one replay part file (unset: as many as fit in
+    /// about 10 MiB at the dataset's widths,
+    /// [`crate::pipeline::parts::default_part_rows`]), so every file of a
+    /// checkpoint stays under the file-size limits of git hosts and an
+    /// unfinished run can be committed. Part boundaries change no result.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub part_rows: Option<u64>,
 }
 
 fn default_checkpoint_every() -> u64 {
@@ -149,6 +156,9 @@ impl PipelineConfig {
         if self.output.checkpoint_keep == 0 {
             p.push("output.checkpoint_keep: must be at least 1, got 0".into());
         }
+        if self.output.part_rows == Some(0) {
+            p.push("output.part_rows: must be at least 1, got 0 (leave it unset for parts of about 10 MiB)".into());
+        }
         p.extend(self.eval.problems());
         p.extend(self.store.problems());
         if self.dataset.batch_rows == 0 {
@@ -173,5 +183,25 @@ impl PipelineConfig {
         } else {
             Err(Error::Config { problems })
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn part_rows_zero_is_refused_by_key_and_unset_is_not_serialized() {
+        let origin = Path::new("p.toml");
+        let base = "[dataset]\npath = \"d.parquet\"\n[output]\n";
+        let cfg = PipelineConfig::from_toml(&format!("{base}part_rows = 0\n"), origin).unwrap();
+        let err = cfg.validate().unwrap_err().to_string();
+        assert!(err.contains("output.part_rows") && err.contains("at least 1"), "{err}");
+        let cfg = PipelineConfig::from_toml(base, origin).unwrap();
+        assert!(cfg.validate().is_ok());
+        // A checkpoint's saved pipeline stays as older versions wrote it.
+        assert!(!serde_json::to_string(&cfg.output).unwrap().contains("part_rows"));
+        let cfg = PipelineConfig::from_toml(&format!("{base}part_rows = 5000\n"), origin).unwrap();
+        assert_eq!(cfg.output.part_rows, Some(5000));
     }
 }

@@ -2,20 +2,23 @@
 //! segments, in insertion order (see [`crate::pipeline::resume`] for what a
 //! checkpoint holds).
 //!
-//! The augmented sink writes every augmented record to the part it has
-//! open and closes that part at every checkpoint. With `write_augmented =
+//! The augmented sink writes every augmented record to parts of at most
+//! `[output] part_rows` records ([`default_part_rows`]: about 10 MiB) and
+//! closes the one it has open at every checkpoint. With `write_augmented =
 //! true` the parts are kept whole, since they become `augmented.parquet`
 //! at the end. With `write_augmented = false` only the store's region
 //! matters (its newest `held` records), so at every checkpoint the sink
 //! [`compact`]s the parts to that region and
 //! [`crate::pipeline::resume::prune_parts`] removes what no kept checkpoint
-//! lists. An every-batch cell on hopper-medium (batch 1024,
-//! a 200k-record region) then carries one part of the region's 200k records
-//! (about 20 MB) instead of the 5M records made since the last checkpoint
-//! (about 760 MB at 27.7k steps before compaction), small enough to commit
-//! with the checkpoint, so an unfinished augmenting grid cell continues on
-//! a fresh clone. The rewrite decodes only the row groups that hold the
-//! region (16k rows each): a few seconds a checkpoint.
+//! lists. An every-batch cell on hopper-medium (batch 1024, a 200k-record
+//! region) then carries the region's 200k records (about 21 MB, in parts
+//! of at most 7 MB) instead of the 5M records made since the last
+//! checkpoint (about 760 MB at 27.7k steps before compaction), so an
+//! unfinished augmenting grid cell can be committed with its checkpoint and
+//! continues on a fresh clone. The size cap matters there: one 200k-record
+//! part was 21.4 MB, over the 20 MiB a file may have in this repository.
+//! The rewrite decodes only the row groups that hold the region (16k rows
+//! each): a few seconds a checkpoint.
 
 use std::path::{Path, PathBuf};
 
@@ -169,13 +172,95 @@ impl PartWriter {
     }
 }
 
+/// What [`default_part_rows`] sizes a replay part to: half of the 20 MiB
+/// a file may have in this repository (and under the limits of the common
+/// git hosts), so a checkpoint's files can be committed with room to spare.
+pub const PART_TARGET_BYTES: u64 = 10 * 1024 * 1024;
+
+/// Records per replay part unless `[output] part_rows` says otherwise: as
+/// many whole row groups as fit in [`PART_TARGET_BYTES`] at the
+/// uncompressed width of a record (observation and next observation,
+/// action, reward, and 44 bytes of flags and provenance), an upper bound on
+/// its width in the file (hopper: 148 bytes uncompressed, 107 written), so
+/// 65,536 records a part on hopper (7 MB), 49,152 on halfcheetah.
+pub fn default_part_rows(obs_dim: usize, act_dim: usize) -> u64 {
+    let row = 4 * (2 * obs_dim + act_dim + 1) as u64 + 44;
+    let group = PART_ROW_GROUP_ROWS as u64;
+    (PART_TARGET_BYTES / row / group).max(1) * group
+}
+
+/// Records written as consecutive parts of at most `part_rows` records
+/// each, every part named by its first record; the augmented sink writes
+/// through one between checkpoints, and [`compact`] rewrites through one.
+pub struct PartRoller {
+    run_dir: PathBuf,
+    meta: DatasetMeta,
+    part_rows: Option<u64>,
+    next: u64,
+    open: Option<PartWriter>,
+    closed: Vec<PartInfo>,
+}
+
+impl PartRoller {
+    /// Parts from insertion index `first` on (`part_rows` unset: [`default_part_rows`]).
+    pub fn new(run_dir: &Path, meta: &DatasetMeta, first: u64, part_rows: Option<u64>) -> Self {
+        PartRoller { run_dir: run_dir.to_path_buf(), meta: meta.clone(), part_rows, next: first, open: None, closed: Vec::new() }
+    }
+
+    /// Insertion index of the next record written.
+    pub fn next(&self) -> u64 {
+        self.next
+    }
+
+    /// Appends records, closing a part whenever it holds `part_rows`.
+    pub fn write(&mut self, t: &Transitions) -> Result<()> {
+        let max = self.part_rows.unwrap_or_else(|| default_part_rows(t.obs_dim, t.act_dim)).max(1);
+        let mut from = 0;
+        while from < t.len() {
+            if self.open.is_none() {
+                self.open = Some(PartWriter::create(&self.run_dir, self.next, &self.meta, t.obs_dim, t.act_dim)?);
+            }
+            let w = self.open.as_mut().expect("opened above");
+            let n = (max.saturating_sub(w.rows()) as usize).clamp(1, t.len() - from);
+            if n == t.len() {
+                w.write(t)?;
+            } else {
+                w.write(&rows_of(t, from, n))?;
+            }
+            from += n;
+            self.next += n as u64;
+            if w.rows() >= max {
+                let full = self.open.take().expect("written above");
+                self.closed.push(full.close()?);
+            }
+        }
+        Ok(())
+    }
+
+    /// Closes the part being written; returns every part closed since the last call.
+    pub fn close(&mut self) -> Result<Vec<PartInfo>> {
+        if let Some(w) = self.open.take() {
+            self.closed.push(w.close()?);
+        }
+        Ok(std::mem::take(&mut self.closed))
+    }
+}
+
+/// Rows `from..from + n` of a block, as a block.
+fn rows_of(t: &Transitions, from: usize, n: usize) -> Transitions {
+    let mut out = Transitions::with_capacity(t.obs_dim, t.act_dim, n);
+    (from..from + n).for_each(|i| out.push_from(t, i));
+    out
+}
+
 /// The parts reduced to the newest `held` records: parts wholly older are
 /// dropped from the list, and the part the region starts inside is
-/// rewritten from the region's first record on (as a new part named by
-/// that record; the old file stays for the checkpoints that list it until
+/// rewritten from the region's first record on (as new parts of at most
+/// `part_rows` records, the first named by that record; the old file stays
+/// for the checkpoints that list it until
 /// [`crate::pipeline::resume::prune_parts`]). Records and their order are
 /// unchanged, so the store rebuilt from the result is the same.
-pub fn compact(run_dir: &Path, parts: Vec<PartInfo>, held: u64, meta: &DatasetMeta) -> Result<Vec<PartInfo>> {
+pub fn compact(run_dir: &Path, parts: Vec<PartInfo>, held: u64, meta: &DatasetMeta, part_rows: Option<u64>) -> Result<Vec<PartInfo>> {
     let total = parts.last().map(|p| p.first + p.rows).unwrap_or(0);
     let start = total.saturating_sub(held);
     let mut out = Vec::with_capacity(parts.len());
@@ -187,13 +272,13 @@ pub fn compact(run_dir: &Path, parts: Vec<PartInfo>, held: u64, meta: &DatasetMe
             out.push(p);
             continue;
         }
-        out.push(rewrite_from(run_dir, &p, start, meta)?);
+        out.extend(rewrite_from(run_dir, &p, start, meta, part_rows)?);
     }
     Ok(out)
 }
 
-/// Writes the records of part `p` from insertion index `start` on as a new part.
-fn rewrite_from(run_dir: &Path, p: &PartInfo, start: u64, meta: &DatasetMeta) -> Result<PartInfo> {
+/// Writes the records of part `p` from insertion index `start` on as new parts.
+fn rewrite_from(run_dir: &Path, p: &PartInfo, start: u64, meta: &DatasetMeta, part_rows: Option<u64>) -> Result<Vec<PartInfo>> {
     let path = parts_dir(run_dir).join(&p.name);
     let groups = TransitionReader::row_group_rows(&path)?;
     let mut skip = start - p.first;
@@ -204,25 +289,45 @@ fn rewrite_from(run_dir: &Path, p: &PartInfo, start: u64, meta: &DatasetMeta) ->
     }
     let wanted: Vec<usize> = (first_group..groups.len()).collect();
     let reader = TransitionReader::open_groups(&path, PART_ROW_GROUP_ROWS, Some(&wanted))?;
-    let mut writer = PartWriter::create(run_dir, start, meta, reader.obs_dim(), reader.act_dim())?;
+    let mut roller = PartRoller::new(run_dir, meta, start, part_rows);
     for block in reader {
         let block = block?;
         let from = (skip as usize).min(block.len());
         skip -= from as u64;
         if from == 0 {
-            writer.write(&block)?;
+            roller.write(&block)?;
         } else if from < block.len() {
-            let mut rest = Transitions::with_capacity(block.obs_dim, block.act_dim, block.len() - from);
-            (from..block.len()).for_each(|i| rest.push_from(&block, i));
-            writer.write(&rest)?;
+            roller.write(&rows_of(&block, from, block.len() - from))?;
         }
     }
-    let info = writer.close()?;
-    if info.first + info.rows != p.first + p.rows {
+    let written = roller.close()?;
+    if roller.next() != p.first + p.rows {
         return Err(Error::Checkpoint {
             path,
-            message: format!("compacting it from record {start} wrote {} records; expected {}", info.rows, p.first + p.rows - start),
+            message: format!(
+                "compacting it from record {start} wrote {} records; expected {}",
+                roller.next() - start,
+                p.first + p.rows - start
+            ),
         });
     }
-    Ok(info)
+    Ok(written)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_parts_are_whole_row_groups_under_the_target_size() {
+        // hopper (11, 3) and halfcheetah (17, 6): 148 and 208 bytes a record uncompressed.
+        assert_eq!(default_part_rows(11, 3), 65_536);
+        assert_eq!(default_part_rows(17, 6), 49_152);
+        for (o, a) in [(3, 1), (11, 3), (17, 6), (376, 17), (10_000, 100)] {
+            let rows = default_part_rows(o, a);
+            assert_eq!(rows % PART_ROW_GROUP_ROWS as u64, 0);
+            let width = 4 * (2 * o + a + 1) as u64 + 44;
+            assert!(rows == PART_ROW_GROUP_ROWS as u64 || rows * width <= PART_TARGET_BYTES, "{o} {a}: {rows}");
+        }
+    }
 }

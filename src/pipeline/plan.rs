@@ -288,6 +288,7 @@ impl Plan {
             meta: self.augmented_meta(cfg),
             parts: self.resumed.as_ref().map(|r| r.state.parts.clone()).unwrap_or_default(),
             compact: !cfg.output.write_augmented,
+            part_rows: cfg.output.part_rows,
             sink_rx,
         }
     }

@@ -210,6 +210,7 @@ fn may_differ(key: &str) -> bool {
             | "output.checkpoint_every"
             | "output.checkpoint_keep"
             | "output.tensorboard"
+            | "output.part_rows"
     ) || key.starts_with("eval.")
 }
 

@@ -325,7 +325,9 @@ fn without_augmented_parquet_a_checkpoint_carries_only_the_region_and_resumes_bi
     let want = reference();
     let (dir, _) = setup("resume_compact");
     let pipeline = dir.join("compact.toml");
-    let body = toml(&dir.join("d.parquet"), 8).replace("[output]\n", "[output]\nwrite_augmented = false\n");
+    // Parts of at most 200 records: the region is carried in several, and
+    // the sink rolls over to a new part between checkpoints.
+    let body = toml(&dir.join("d.parquet"), 8).replace("[output]\n", "[output]\nwrite_augmented = false\npart_rows = 200\n");
     std::fs::write(&pipeline, body).unwrap();
     let out = dir.join("run");
     let (newest, _) = interrupted_run(&pipeline, &out, 2);
@@ -338,6 +340,11 @@ fn without_augmented_parquet_a_checkpoint_carries_only_the_region_and_resumes_bi
     let parts = state["parts"].as_array().unwrap();
     let rows: u64 = parts.iter().map(|p| p["rows"].as_u64().unwrap()).sum();
     assert_eq!(rows, 700, "{parts:?}");
+    assert!(parts.len() >= 4 && parts.iter().all(|p| p["rows"].as_u64().unwrap() <= 200), "parts of at most 200 records: {parts:?}");
+    for w in parts.windows(2) {
+        let end = w[0]["first"].as_u64().unwrap() + w[0]["rows"].as_u64().unwrap();
+        assert_eq!(end, w[1]["first"].as_u64().unwrap(), "parts are contiguous: {parts:?}");
+    }
     assert_eq!(state["store_held"].as_u64(), Some(700));
     assert!(state["store_inserted"].as_u64().unwrap() > 7000);
     let last = parts.last().unwrap();
