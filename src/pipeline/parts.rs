@@ -184,9 +184,13 @@ pub const PART_TARGET_BYTES: u64 = 10 * 1024 * 1024;
 /// its width in the file (hopper: 148 bytes uncompressed, 107 written), so
 /// 65,536 records a part on hopper (7 MB), 49,152 on halfcheetah.
 pub fn default_part_rows(obs_dim: usize, act_dim: usize) -> u64 {
-    let row = 4 * (2 * obs_dim + act_dim + 1) as u64 + 44;
     let group = PART_ROW_GROUP_ROWS as u64;
-    (PART_TARGET_BYTES / row / group).max(1) * group
+    (PART_TARGET_BYTES / record_bytes(obs_dim, act_dim) / group).max(1) * group
+}
+
+/// A record's uncompressed width in bytes (see [`default_part_rows`]).
+fn record_bytes(obs_dim: usize, act_dim: usize) -> u64 {
+    4 * (2 * obs_dim + act_dim + 1) as u64 + 44
 }
 
 /// Records written as consecutive parts of at most `part_rows` records
@@ -321,13 +325,13 @@ mod tests {
     #[test]
     fn default_parts_are_whole_row_groups_under_the_target_size() {
         // hopper (11, 3) and halfcheetah (17, 6): 148 and 208 bytes a record uncompressed.
+        assert_eq!((record_bytes(11, 3), record_bytes(17, 6)), (148, 208));
         assert_eq!(default_part_rows(11, 3), 65_536);
         assert_eq!(default_part_rows(17, 6), 49_152);
         for (o, a) in [(3, 1), (11, 3), (17, 6), (376, 17), (10_000, 100)] {
             let rows = default_part_rows(o, a);
             assert_eq!(rows % PART_ROW_GROUP_ROWS as u64, 0);
-            let width = 4 * (2 * o + a + 1) as u64 + 44;
-            assert!(rows == PART_ROW_GROUP_ROWS as u64 || rows * width <= PART_TARGET_BYTES, "{o} {a}: {rows}");
+            assert!(rows == PART_ROW_GROUP_ROWS as u64 || rows * record_bytes(o, a) <= PART_TARGET_BYTES, "{o} {a}: {rows}");
         }
     }
 }
