@@ -215,10 +215,25 @@ fn draw<DB: DrawingBackend>(
 }
 
 /// The panel's axis ranges: x padded (in log space on a log axis), y fitted to the bands.
+///
+/// plotters ticks a log axis at the powers of ten inside its range only, so
+/// a log range that holds fewer than two (every x within one decade, as two
+/// step lengths of 5.8e-2 and 8.7e-2, or just across one) is widened to the
+/// nearest powers until two labelled ticks are on it.
 fn ranges(f: &Facets, p: &Panel) -> (Range<f64>, Range<f64>) {
     let xs = p.lines.iter().flat_map(|l| l.points.iter().map(|q| q.0));
     let xr = if f.x_log {
-        let r = fit(xs.filter(|x| *x > 0.0).map(f64::log10));
+        let mut r = fit(xs.filter(|x| *x > 0.0).map(f64::log10));
+        // until two powers of ten lie inside, the end nearer its next power
+        // moves to it (a hair past, so the tick survives the ln / ln 10
+        // rounding in plotters' key points)
+        while r.end.floor() - r.start.ceil() < 1.0 {
+            if r.start - r.start.floor() <= r.end.ceil() - r.end {
+                r.start = r.start.floor() - 1e-9;
+            } else {
+                r.end = r.end.ceil() + 1e-9;
+            }
+        }
         10f64.powf(r.start)..10f64.powf(r.end)
     } else {
         fit(xs)
@@ -293,7 +308,13 @@ fn lines_on<DB: DrawingBackend, X: Ranged<ValueType = f64>>(
     p: &Panel,
 ) -> Result<()> {
     for l in &p.lines {
-        if l.points.iter().any(|q| q.2 > 0.0) {
+        if let [(x, m, sd)] = l.points[..] {
+            // a band needs two points: a lone point's spread is an error bar
+            if sd > 0.0 {
+                let bar = PathElement::new(vec![(x, m - sd), (x, m + sd)], colour(l.colour).stroke_width(2));
+                chart.draw_series(std::iter::once(bar)).map_err(draw_err)?;
+            }
+        } else if l.points.iter().any(|q| q.2 > 0.0) {
             let mut poly: Vec<(f64, f64)> = l.points.iter().map(|q| (q.0, q.1 + q.2)).collect();
             poly.extend(l.points.iter().rev().map(|q| (q.0, q.1 - q.2)));
             chart.draw_series(std::iter::once(Polygon::new(poly, colour(l.colour).mix(0.16).filled()))).map_err(draw_err)?;
@@ -422,6 +443,36 @@ mod tests {
             assert!(texts.contains(&decade), "a tick {decade} in the values' units");
         }
         assert!(!texts.contains(&"-3") && !texts.contains(&"-3.0"), "no log10 ticks");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_log_axis_within_or_just_across_one_decade_has_two_labelled_ticks() {
+        let line = |label: &str, colour, x| Line { label: label.into(), colour, points: vec![(x, 19.3, 0.5)] };
+        let dir = std::env::temp_dir().join(format!("uada-facets-decade-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        // (the two step lengths, the range's ends in log10 or None where padding sets it, the ticks)
+        let cases =
+            [((5.77e-2, 8.74e-2), (Some(-2.0), Some(-1.0)), ["1e-2", "1e-1"]), ((2.0e-2, 1.6e-1), (Some(-2.0), None), ["1e-2", "1e-1"])];
+        for ((a, b), (lo, hi), ticks) in cases {
+            let f = Facets {
+                title: "steps".into(),
+                x_label: "median step".into(),
+                y_label: "final score".into(),
+                x_log: true,
+                panels: vec![Panel { title: String::new(), lines: vec![line("uada", 0, a), line("s4rl-n", 1, b)] }],
+            };
+            let (xr, _) = ranges(&f, &f.panels[0]);
+            let near = |v: f64, e: f64| (v.log10() - e).abs() < 1e-6;
+            assert!(lo.is_none_or(|e| near(xr.start, e)) && hi.is_none_or(|e| near(xr.end, e)), "{a}, {b}: {xr:?}");
+            assert!(xr.start <= a && xr.end >= b, "{a}, {b}: the points inside {xr:?}");
+            facet_chart(&dir.join("s.svg"), &f).unwrap();
+            let svg = std::fs::read_to_string(dir.join("s.svg")).unwrap();
+            let texts: Vec<&str> = svg.lines().map(str::trim).collect();
+            for t in ticks {
+                assert!(texts.contains(&t), "{a}, {b}: a tick {t}");
+            }
+        }
         let _ = std::fs::remove_dir_all(&dir);
     }
 }
