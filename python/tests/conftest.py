@@ -68,3 +68,31 @@ episodes = 1
     summary = uada.run(pipeline, out=d / "out")
     assert summary["steps"] == 300
     return d / "out" / "checkpoint.safetensors"
+
+
+@pytest.fixture(scope="session")
+def baseline_checkpoint(tmp_path_factory, small):
+    """A baseline run's checkpoint: no augmentation, so its critics train
+    without dropout and carry no MC-dropout variance for UADA to use."""
+    d = tmp_path_factory.mktemp("baseline")
+    pipeline = d / "p.toml"
+    pipeline.write_text(
+        f"""
+name = "pytest-baseline"
+seed = 1
+[dataset]
+path = "{small}"
+[augment]
+method = "none"
+[learner]
+steps = 100
+batch_size = 64
+hidden = [32, 32]
+[eval]
+every = 100
+episodes = 1
+"""
+    )
+    summary = uada.run(pipeline, out=d / "out")
+    assert summary["steps"] == 100
+    return d / "out" / "checkpoint.safetensors"

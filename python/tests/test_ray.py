@@ -57,6 +57,14 @@ def test_augment_dataset_equals_uada_augment_on_the_concatenated_file(cluster, p
         assert g.column(name).to_pylist() == w.column(name).to_pylist(), f"column {name} differs"
 
 
+
+def test_augment_dataset_refuses_a_checkpoint_without_dropout_on_the_driver(cluster, parts, baseline_checkpoint):
+    files, _ = parts
+    ds = uada.ray.read_transitions(files)
+    with pytest.raises(uada.UadaError, match=r"dropout 0.*\[learner\] dropout"):
+        uada.ray.augment_dataset(ds, baseline_checkpoint, mc_samples=4, concurrency=2)
+
+
 class _Deadline:
     """Fails the test (instead of hanging CI) if the block takes too long."""
 

@@ -90,6 +90,15 @@ def test_bad_input_raises_naming_the_column(small, checkpoint):
         uada.Augmenter(checkpoint, mc_samples=0)
 
 
+def test_uada_refuses_a_checkpoint_whose_critics_have_no_dropout(small, baseline_checkpoint):
+    with pytest.raises(uada.UadaError, match=r"dropout 0.*\[learner\] dropout") as e:
+        uada.Augmenter(baseline_checkpoint, method="uada", mc_samples=4)
+    assert "checkpoint.safetensors" in str(e.value)
+    # S4RL's augmenters need no dropout and run on the same checkpoint.
+    out = uada.Augmenter(baseline_checkpoint, method="gaussian", seed=3)(uada.read(small).slice(0, 200))
+    assert out.num_rows == 200
+
+
 def test_row_ids_come_from_the_row_id_column(small, checkpoint):
     aug = uada.Augmenter(checkpoint, mc_samples=10, seed=2)
     t = uada.read(small)
