@@ -41,58 +41,42 @@ def small(tmp_path_factory):
     return path
 
 
-@pytest.fixture(scope="session")
-def checkpoint(tmp_path_factory, small):
-    d = tmp_path_factory.mktemp("run")
+def _train(tmp_path_factory, small, name, augment, steps):
+    """Trains a TD3+BC run on ``small`` through `uada.run` with the
+    ``[augment]`` table ``augment``; returns its checkpoint."""
+    d = tmp_path_factory.mktemp(name)
     pipeline = d / "p.toml"
     pipeline.write_text(
         f"""
-name = "pytest"
+name = "{name}"
 seed = 1
 [dataset]
 path = "{small}"
 [augment]
-method = "uada"
-mc_samples = 10
-lambda = 1e-3
+{augment}
 [learner]
-steps = 300
+steps = {steps}
 batch_size = 64
 hidden = [32, 32]
-dropout = 0.1
 [eval]
-every = 300
+every = {steps}
 episodes = 1
 """
     )
     summary = uada.run(pipeline, out=d / "out")
-    assert summary["steps"] == 300
+    assert summary["steps"] == steps
     return d / "out" / "checkpoint.safetensors"
+
+
+@pytest.fixture(scope="session")
+def checkpoint(tmp_path_factory, small):
+    """TD3+BC with UADA: its critics train with dropout 0.1, the default
+    when UADA is on."""
+    return _train(tmp_path_factory, small, "pytest", 'method = "uada"\nmc_samples = 10\nlambda = 1e-3', 300)
 
 
 @pytest.fixture(scope="session")
 def baseline_checkpoint(tmp_path_factory, small):
     """A baseline run's checkpoint: no augmentation, so its critics train
     without dropout and carry no MC-dropout variance for UADA to use."""
-    d = tmp_path_factory.mktemp("baseline")
-    pipeline = d / "p.toml"
-    pipeline.write_text(
-        f"""
-name = "pytest-baseline"
-seed = 1
-[dataset]
-path = "{small}"
-[augment]
-method = "none"
-[learner]
-steps = 100
-batch_size = 64
-hidden = [32, 32]
-[eval]
-every = 100
-episodes = 1
-"""
-    )
-    summary = uada.run(pipeline, out=d / "out")
-    assert summary["steps"] == 100
-    return d / "out" / "checkpoint.safetensors"
+    return _train(tmp_path_factory, small, "pytest-baseline", 'method = "none"', 100)
