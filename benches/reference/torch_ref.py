@@ -22,11 +22,16 @@ every reasonable way we know, and reports the fastest way with the others:
   samples, Lagrange multiplier, past warm-up): the plain way and with
   `fused` Adam and `_foreach` Polyak (`inference_mode` cannot make their
   targets: a loss saves them for its backward pass).
+- `iql`: one IQL update (CORL's settings, 256-256 networks, value network
+  and critics with dropout 0.1 as uada's bench learner: expectile value
+  loss, critics on r + gamma V(s'), advantage-weighted Gaussian actor with
+  cosine learning-rate decay, Polyak targets every update). Variants as for
+  `td3bc`.
 - `rebrac`: one ReBRAC update (batch 1024, 3x256 networks, critics
   Linear -> ReLU -> LayerNorm -> dropout 0.1 per hidden layer as uada's, the
   BC penalty in the actor's loss and in the critic's target, actor delay 2).
   Variants as for `td3bc`.
-- `d3rlpy`: d3rlpy's own `TD3PlusBC`, `CQL` and `ReBRAC` `update` on the same
+- `d3rlpy`: d3rlpy's own `TD3PlusBC`, `CQL`, `IQL` and `ReBRAC` `update` on the same
   batch shapes and network sizes, when d3rlpy is installed.
 
 Each figure is the best of several timed blocks (the same statistic as
@@ -38,9 +43,11 @@ Prints one JSON object: {"torch": version, "threads": n, PART: {"best": rate,
 "variant": name, "unit": ..., "variants": {name: rate or "failed: why"}}}
 plus flat keys `uada_t100_transitions_per_s`, `uada_t10_transitions_per_s`,
 `td3bc_updates_per_s`, `cql_updates_per_s`, `bcq_updates_per_s`,
-`bear_updates_per_s`, `rebrac_updates_per_s`, `d3rlpy_td3bc_updates_per_s`,
-`d3rlpy_cql_updates_per_s`, `d3rlpy_rebrac_updates_per_s`. Arguments name the parts to run (default: all
-but `d3rlpy`; `uada:10` or `uada:100` for one T); `uada bench` runs each part right before and after its own
+`bear_updates_per_s`, `iql_updates_per_s`, `rebrac_updates_per_s`,
+`d3rlpy_td3bc_updates_per_s`, `d3rlpy_cql_updates_per_s`,
+`d3rlpy_iql_updates_per_s`, `d3rlpy_rebrac_updates_per_s`. Arguments name the parts to run (default: all
+but `d3rlpy`; `uada:10` or `uada:100` for one T, `d3rlpy:iql` and the like
+for one of d3rlpy's algorithms); `uada bench` runs each part right before and after its own
 figure, so both see the machine in the same state. `UADA_TORCH_COMPILE=0`
 skips the `torch.compile` variants. Exits 3 when torch is not installed.
 """
@@ -131,6 +138,26 @@ def adam(params, lr, how):
     if how == "foreach":
         return torch.optim.Adam(params, lr=lr, foreach=True)
     return torch.optim.Adam(params, lr=lr, foreach=False)
+
+
+def update_figures(out, name, make, blocks, ensemble):
+    """Times `make(adam_how, polyak, ensemble=False, compiled=False)`'s
+    update every way (Adam's loop, `foreach` or `fused`; Polyak by a loop or
+    one `_foreach` call; with `ensemble`, the critics as one `bmm` ensemble;
+    the networks through `torch.compile`) in blocks of two updates (the
+    policy and targets of TD3+BC and ReBRAC move every second one), and
+    records the summary under `name`."""
+    variants = {
+        "Adam loop, Polyak loop": make("loop", polyak_loop),
+        "foreach Adam, _foreach Polyak": make("foreach", polyak_foreach),
+        "fused Adam, _foreach Polyak": make("fused", polyak_foreach),
+    }
+    if ensemble:
+        variants["bmm ensemble critics, fused Adam, _foreach Polyak"] = make("fused", polyak_foreach, ensemble=True)
+    if COMPILE:
+        variants["torch.compile networks, fused Adam, _foreach Polyak"] = make("fused", polyak_foreach, compiled=True)
+    out[name] = summary(best_rates(variants, blocks, 2, 1.0), "updates/s")
+    out[f"{name}_updates_per_s"] = out[name]["best"]
 
 
 def batch():
@@ -283,17 +310,84 @@ def td3bc_part(out):
                 polyak(pairs)
         return step
 
-    variants = {
-        "Adam loop, Polyak loop": make("loop", polyak_loop),
-        "foreach Adam, _foreach Polyak": make("foreach", polyak_foreach),
-        "fused Adam, _foreach Polyak": make("fused", polyak_foreach),
-        "bmm ensemble critics, fused Adam, _foreach Polyak": make("fused", polyak_foreach, ensemble=True),
-    }
-    if COMPILE:
-        variants["torch.compile networks, fused Adam, _foreach Polyak"] = make("fused", polyak_foreach, compiled=True)
-    # blocks of 2 updates: the policy and targets move every second one
-    out["td3bc"] = summary(best_rates(variants, 40, 2, 1.0), "updates/s")
-    out["td3bc_updates_per_s"] = out["td3bc"]["best"]
+    update_figures(out, "td3bc", make, 40, ensemble=True)
+
+
+# ---------------------------------------------------------------- IQL
+
+class GaussianActor(nn.Module):
+    """CORL's IQL policy: a tanh mean and a state-independent log sigma."""
+
+    def __init__(self):
+        super().__init__()
+        self.net = mlp(OD, [256, 256], AD)
+        self.log_std = nn.Parameter(torch.zeros(AD))
+
+    def forward(self, x):
+        return torch.tanh(self.net(x)), self.log_std.clamp(-20.0, 2.0)
+
+
+def iql_part(out):
+    """One IQL update as uada's bench learner runs it (CORL's settings;
+    value network and twin critics with dropout 0.1): the expectile value
+    loss on the target critics' min, critics on r + gamma V(s'), the
+    advantage-weighted Gaussian NLL of the actor (exp(3 adv) clipped at
+    100) with its cosine learning-rate decay, Polyak targets every update."""
+    torch.manual_seed(0)
+    s, a, r, s2, nd = batch()
+    h = [256, 256]
+
+    def make(opt_how, polyak, ensemble=False, compiled=False):
+        pi, v = GaussianActor(), mlp(OD, h, 1, 0.1)
+        if ensemble:
+            qs = Ensemble(2, OD + AD, h, 1, 0.1)
+            qst = copy.deepcopy(qs)
+            crit_params, pairs = list(qs.parameters()), [(qs, qst)]
+        else:
+            q1, q2 = mlp(OD + AD, h, 1, 0.1), mlp(OD + AD, h, 1, 0.1)
+            q1t, q2t = copy.deepcopy(q1), copy.deepcopy(q2)
+            crit_params, pairs = list(q1.parameters()) + list(q2.parameters()), [(q1, q1t), (q2, q2t)]
+        qopt, vopt, popt = adam(crit_params, 3e-4, opt_how), adam(v.parameters(), 3e-4, opt_how), adam(pi.parameters(), 3e-4, opt_how)
+        sched = torch.optim.lr_scheduler.CosineAnnealingLR(popt, 1_000_000)
+        f = (lambda m: torch.compile(m)) if compiled else (lambda m: m)
+        f_pi, f_v = f(pi), f(v)
+        if not ensemble:
+            f_q1, f_q2, f_q1t, f_q2t = (f(m) for m in (q1, q2, q1t, q2t))
+
+        def twin(x, target):
+            if ensemble:
+                net = qst if target else qs
+                net.train(not target)
+                return net(x)[:, :, 0]
+            nets = (q1t, q2t) if target else (q1, q2)
+            for m in nets:
+                m.train(not target)
+            fs = (f_q1t, f_q2t) if target else (f_q1, f_q2)
+            return torch.stack([fs[0](x)[:, 0], fs[1](x)[:, 0]])
+
+        def step(_it):
+            x = torch.cat([s, a], 1)
+            with torch.no_grad():
+                q_hat = twin(x, True).min(0).values
+                v.eval()
+                next_v = f_v(s2)[:, 0]
+            v.train()
+            adv = q_hat - f_v(s)[:, 0]
+            w_exp = torch.where(adv < 0, 0.3, 0.7)
+            vloss = (w_exp * adv * adv).mean()
+            vopt.zero_grad(set_to_none=True); vloss.backward(); vopt.step()
+            y = r[:, 0] + GAMMA * nd[:, 0] * next_v
+            qloss = ((twin(x, False) - y[None]) ** 2).mean(1).sum()
+            qopt.zero_grad(set_to_none=True); qloss.backward(); qopt.step()
+            weight = torch.exp(3.0 * adv.detach()).clamp(max=100.0)
+            mu, ls = f_pi(s)
+            nll = (0.5 * ((a - mu) / ls.exp()) ** 2 + ls + 0.5 * math.log(2 * math.pi)).sum(1)
+            ploss = (weight * nll).mean()
+            popt.zero_grad(set_to_none=True); ploss.backward(); popt.step(); sched.step()
+            polyak(pairs)
+        return step
+
+    update_figures(out, "iql", make, 40, ensemble=True)
 
 
 # ---------------------------------------------------------------- ReBRAC
@@ -343,15 +437,7 @@ def rebrac_part(out):
                 polyak(pairs)
         return step
 
-    variants = {
-        "Adam loop, Polyak loop": make("loop", polyak_loop),
-        "foreach Adam, _foreach Polyak": make("foreach", polyak_foreach),
-        "fused Adam, _foreach Polyak": make("fused", polyak_foreach),
-    }
-    if COMPILE:
-        variants["torch.compile networks, fused Adam, _foreach Polyak"] = make("fused", polyak_foreach, compiled=True)
-    out["rebrac"] = summary(best_rates(variants, 10, 2, 1.0), "updates/s")
-    out["rebrac_updates_per_s"] = out["rebrac"]["best"]
+    update_figures(out, "rebrac", make, 10, ensemble=False)
 
 
 # ---------------------------------------------------------------- CQL, BCQ, BEAR
@@ -560,7 +646,7 @@ def bear_part(out, k=10):
 
 # ---------------------------------------------------------------- d3rlpy
 
-def d3rlpy_part(out):
+def d3rlpy_part(out, only=None):
     try:
         import io, contextlib
         with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
@@ -597,6 +683,15 @@ def d3rlpy_part(out):
             actor_encoder_factory=enc([256, 256, 256]),
             critic_encoder_factory=enc([256, 256, 256], dropout_rate=0.1),
         ),
+        "iql": d3rlpy.algos.IQLConfig(
+            batch_size=B,
+            expectile=0.7,
+            weight_temp=3.0,
+            max_weight=100.0,
+            actor_encoder_factory=enc([256, 256]),
+            critic_encoder_factory=enc([256, 256], dropout_rate=0.1),
+            value_encoder_factory=enc([256, 256], dropout_rate=0.1),
+        ),
         "rebrac": d3rlpy.algos.ReBRACConfig(
             batch_size=RB,
             actor_encoder_factory=enc([256, 256, 256]),
@@ -604,30 +699,35 @@ def d3rlpy_part(out):
         ),
     }
     for name, cfg in algos.items():
+        if only is not None and name != only:
+            continue
         algo = cfg.create(device="cpu:0")
         algo.create_impl((OD,), AD)
         batch_of = mb_rebrac if name == "rebrac" else mb
-        blocks = {"td3bc": 40, "cql": 6, "rebrac": 10}[name]
+        blocks = {"td3bc": 40, "cql": 6, "iql": 40, "rebrac": 10}[name]
         rates = best_rates({"d3rlpy update": lambda _i, algo=algo, batch_of=batch_of: algo.update(batch_of)}, blocks, 2, 1.0)
         out[f"d3rlpy_{name}"] = summary(rates, "updates/s")
         out[f"d3rlpy_{name}_updates_per_s"] = out[f"d3rlpy_{name}"]["best"]
 
 
-PARTS = {"uada": uada_part, "td3bc": td3bc_part, "cql": cql_part, "bcq": bcq_part, "bear": bear_part, "rebrac": rebrac_part, "d3rlpy": d3rlpy_part}
+D3RLPY_ALGOS = ("td3bc", "cql", "iql", "rebrac")
+PART_ARGS = {"uada": ("10", "100"), "d3rlpy": D3RLPY_ALGOS}
+PARTS = {"uada": uada_part, "td3bc": td3bc_part, "cql": cql_part, "bcq": bcq_part, "bear": bear_part, "iql": iql_part, "rebrac": rebrac_part, "d3rlpy": d3rlpy_part}
 
 
 def main():
     out = {"torch": torch.__version__, "threads": THREADS}
-    parts = sys.argv[1:] or ["uada", "td3bc", "cql", "bcq", "bear", "rebrac"]
+    parts = sys.argv[1:] or ["uada", "td3bc", "cql", "bcq", "bear", "iql", "rebrac"]
     for p in parts:
         name, _, arg = p.partition(":")
-        if name not in PARTS or (arg and (name != "uada" or arg not in ("10", "100"))):
-            print(json.dumps({"error": f"unknown part {p!r}; expected one of {sorted(PARTS)} (uada:10, uada:100 for one T)"}))
+        if name not in PARTS or (arg and arg not in PART_ARGS.get(name, ())):
+            print(json.dumps({"error": f"unknown part {p!r}; expected one of {sorted(PARTS)} "
+                              f"(uada:10, uada:100 for one T; d3rlpy:ALGO for one of {list(D3RLPY_ALGOS)})"}))
             sys.exit(2)
     for p in parts:
         name, _, arg = p.partition(":")
         if arg:
-            PARTS[name](out, int(arg))
+            PARTS[name](out, int(arg) if name == "uada" else arg)
         else:
             PARTS[name](out)
     print(json.dumps(out))

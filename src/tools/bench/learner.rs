@@ -139,7 +139,7 @@ fn other_rows(p: &Pools, quick: bool, small: &[Batch], big: &[Batch], peers: &mu
                     stage: &stage,
                     unit: "updates/s",
                     target: Some(1.5),
-                    // jax_ref.py has CQL, IQL and ReBRAC; torch_ref.py all but IQL.
+                    // jax_ref.py has CQL, IQL and ReBRAC; torch_ref.py all five.
                     jax: matches!(algo, "cql" | "iql" | "rebrac"),
                     best_target: Some(1.3),
                 };
@@ -159,7 +159,7 @@ fn other_rows(p: &Pools, quick: bool, small: &[Batch], big: &[Batch], peers: &mu
 /// rows (measured again, right between its two runs).
 fn d3rlpy_rows(p: &Pools, quick: bool, small: &[Batch], big: &[Batch], peers: &mut Peers<'_>) {
     let all_fast = &p.all_fast;
-    for (algo, target) in [("td3bc", Some(5.0)), ("cql", None), ("rebrac", None)] {
+    for (algo, target) in [("td3bc", Some(5.0)), ("cql", None), ("iql", None), ("rebrac", None)] {
         let batches = if algo == "rebrac" { big } else { small };
         let lc: crate::learner::Config = toml::from_str(&format!("algo = \"{algo}\"")).expect("defaults");
         let mut agent = crate::learner::Agent::new(&lc, 17, 6, 1.0, 0);
@@ -170,10 +170,9 @@ fn d3rlpy_rows(p: &Pools, quick: bool, small: &[Batch], big: &[Batch], peers: &m
             k += 1;
             all_fast.install(|| agent.update(&batches[k % batches.len()]))
         });
-        let key = format!("d3rlpy_{algo}");
+        let (part, key) = (format!("d3rlpy:{algo}"), format!("d3rlpy_{algo}"));
         let stage = format!("{algo} update");
-        let c =
-            Compare { part: "d3rlpy", key: &key, peer: "d3rlpy", stage: &stage, unit: "updates/s", target, jax: false, best_target: None };
+        let c = Compare { part: &part, key: &key, peer: "d3rlpy", stage: &stage, unit: "updates/s", target, jax: false, best_target: None };
         peers.beside(c, || {
             1.0 / time_blocks(pairs, 2, || {
                 k += 1;

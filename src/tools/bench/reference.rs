@@ -132,7 +132,9 @@ impl Peers<'_> {
 }
 
 /// The reference rows and the ratio rows of every comparison: one pair per
-/// peer, then the ratio against the best of them.
+/// peer, then the ratio against the best of them (left out where a lone
+/// peer with no best-peer target, d3rlpy's rows, would only repeat its own
+/// ratio under another name).
 pub(super) fn beside_rows(cpus: usize, beside: Vec<Beside>, rows: &mut Vec<BenchRow>) {
     let note = |t: Option<f64>| match t {
         Some(t) => format!("same run; target ≥ {t}"),
@@ -151,10 +153,53 @@ pub(super) fn beside_rows(cpus: usize, beside: Vec<Beside>, rows: &mut Vec<Bench
             r.note = note(p.target);
             rows.push(r);
         }
+        // One peer and no target of its own: the ratio row above says it all.
+        if b.peers.len() == 1 && b.best_target.is_none() {
+            continue;
+        }
         if let Some(best) = b.peers.iter().max_by(|x, y| x.better().rate.total_cmp(&y.better().rate)) {
             let mut r = row(format!("{} ({cpus} threads) / best peer", b.stage), b.ours / best.better().rate, "ratio");
             r.note = format!("{}; best peer {} ({})", note(b.best_target), best.peer, best.better().variant);
             rows.push(r);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn peer(peer: &'static str, before: f64, after: f64) -> PeerFigure {
+        let fig = |rate| RefFigure { rate, variant: "v".into() };
+        PeerFigure { peer, before: fig(before), after: fig(after), target: None }
+    }
+
+    /// Each peer's ratio uses the better of its two runs; the best-peer row
+    /// follows where there is a choice of peers or a target for it, and a
+    /// lone peer without one (d3rlpy) gets no second row repeating its ratio.
+    #[test]
+    fn ratios_use_the_better_run_and_a_lone_peer_gets_no_best_peer_row() {
+        let both = Beside {
+            stage: "iql update".into(),
+            ours: 240.0,
+            unit: "updates/s",
+            peers: vec![peer("PyTorch", 90.0, 96.0), peer("JAX", 150.0, 120.0)],
+            best_target: Some(1.3),
+        };
+        let lone = Beside {
+            stage: "iql update".into(),
+            ours: 240.0,
+            unit: "updates/s",
+            peers: vec![peer("d3rlpy", 40.0, 48.0)],
+            best_target: None,
+        };
+        let mut rows = Vec::new();
+        beside_rows(2, vec![both, lone], &mut rows);
+        let value = |stage: &str| rows.iter().filter(|r| r.stage == stage).map(|r| r.value).collect::<Vec<_>>();
+        assert_eq!(value("iql update (2 threads) / PyTorch"), [2.5]);
+        assert_eq!(value("iql update (2 threads) / JAX"), [1.6]);
+        assert_eq!(value("iql update (2 threads) / d3rlpy"), [5.0]);
+        assert_eq!(value("iql update (2 threads) / best peer"), [1.6], "one best-peer row, against JAX");
+        assert_eq!(rows.len(), 2 * 3 + 1);
     }
 }
