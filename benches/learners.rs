@@ -15,8 +15,8 @@
 //! gymnasium), TD3+BC, CQL, IQL and ReBRAC are also trained by d3rlpy on the same file
 //! with the same steps, network widths, seeds and evaluation episodes
 //! (`benches/reference/d3rlpy_quality.py`, one torch thread as our learner
-//! has one: on 2 shared cores, torch's default of a thread per core made
-//! d3rlpy's CQL run at 3 updates/s beside other work), and each row says
+//! has one: on a few shared cores, torch's default of a thread per core
+//! slows d3rlpy's updates sharply), and each row says
 //! whether ours is within the seed spread of d3rlpy's or better.
 
 use std::collections::BTreeMap;

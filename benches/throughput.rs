@@ -2,9 +2,9 @@
 //!
 //! `cargo bench --bench throughput` prints, on synthetic batches:
 //! - UADA augmentation of a 256-row batch at T = 10 and T = 100, for the
-//!   Pendulum shape (obs 3, act 1, 256-256 critics) and the D4RL shape of
-//!   the Hopper shape (obs 17, act 6, 3×256 critics): transitions/s and achieved
-//!   GFLOP/s as a share of a large gemm measured in the same run;
+//!   Pendulum shape (obs 3, act 1, 256-256 critics) and a D4RL shape
+//!   (obs 17, act 6, 3×256 critics, as Walker2d and HalfCheetah): transitions/s
+//!   and achieved GFLOP/s as a share of a large gemm measured in the same run;
 //! - TD3+BC updates/s (batch 256) for the same shapes, with achieved GFLOP/s.
 //!
 //! Thread pools: augmentation and the gemm ceiling on all cores; the learner

@@ -9,6 +9,8 @@
    imported through the `mod.rs` would close a cycle.
 2. No function in src/ longer than 120 lines (its `fn` line to its closing
    brace) and no file longer than 500 lines.
+3. No ISO date (YYYY-MM-DD) in a comment under src/: comments state facts
+   about the code; measurements, with their dates, live in results/.
 
 Prints what it found and exits 1 when a rule is broken."""
 import os, re, sys
@@ -146,6 +148,31 @@ def lengths(root):
     return sorted(fns, reverse=True), sorted(files, reverse=True)
 
 
+ISO_DATE = re.compile(r'\b(19|20)\d\d-(0[1-9]|1[0-2])-(0[1-9]|[12]\d|3[01])\b')
+
+
+def dated_comments(root):
+    """Comment lines (`//`, `//!`, `///`, `/* */` lines and `#` lines of
+    Python files) holding an ISO date, as (path:line, text)."""
+    out = []
+    for d, _, fs in os.walk(root):
+        for f in sorted(fs):
+            if not f.endswith(('.rs', '.py')):
+                continue
+            p = os.path.join(d, f)
+            for i, line in enumerate(open(p, encoding='utf-8'), 1):
+                if f.endswith('.py'):
+                    k = line.find('#')
+                    comment = line[k:] if k >= 0 else ''
+                else:
+                    code = re.sub(r'"(\\.|[^"\\])*"', '""', line)
+                    k = code.find('//')
+                    comment = code[k:] if k >= 0 else (line if line.lstrip().startswith(('*', '/*')) else '')
+                if ISO_DATE.search(comment):
+                    out.append((f'{p}:{i}', line.strip()))
+    return out
+
+
 def main():
     root = sys.argv[1] if len(sys.argv) > 1 else 'src'
     files, edges = import_graph(root)
@@ -159,9 +186,12 @@ def main():
         print(f'function {name} ({loc}) is {n} lines; at most {MAX_FN}')
     for n, p in big:
         print(f'{p} is {n} lines; at most {MAX_FILE}')
+    dated = dated_comments(root)
+    for loc, text in dated:
+        print(f'{loc}: a date in a comment (comments state facts; dated measurements go in results/): {text}')
     print(f'house: {len(files)} files, {sum(len(e) for e in edges.values())} imports, {len(bad)} cycles; '
           f'longest function {fns[0][1]} ({fns[0][2]}) {fns[0][0]} lines; largest file {sizes[0][1]} {sizes[0][0]} lines')
-    sys.exit(1 if bad or long_fns or big else 0)
+    sys.exit(1 if bad or long_fns or big or dated else 0)
 
 
 if __name__ == '__main__':

@@ -57,3 +57,5 @@ target/pyenv-uada/bin/maturin build --release --quiet -m python/Cargo.toml -i ta
 target/pyenv-uada/bin/pip install --quiet --disable-pip-version-check --force-reinstall --no-deps target/wheels/uada-*.whl
 echo "tests/run.sh: wheel built and installed in $(( $(date +%s) - start )) s"
 UADA_BIN="$PWD/target/release/uada" target/pyenv-uada/bin/python -m pytest -q python/tests
+# docs/python.md's examples, as doctests, against the installed package
+target/pyenv-uada/bin/python -m pytest -q --doctest-glob='*.md' docs/python.md

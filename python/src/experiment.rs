@@ -61,20 +61,19 @@ pub fn run_cell<'py>(
             if let Some(d) = dataset {
                 cfg.dataset.path = d;
             }
-            std::fs::create_dir_all(&out).map_err(|e| uada::error::Error::io(&out, e))?;
-            uada::data::io::write_atomic(&origin, toml.as_bytes())?;
             let opts = uada::pipeline::RunOptions {
-                out: Some(out.clone()),
                 learner_threads: 1,
                 augment_threads: threads.saturating_sub(1).max(1),
                 // the CPUs the cell was given: no pool past them
                 cores: Some(threads.max(1)),
                 progress: false,
-                resume: true,
                 deterministic,
                 ..Default::default()
             };
-            uada::pipeline::run(&cfg, &opts)
+            match experiment::run_in_cell_folder(&out, &toml, &cfg, opts, false)? {
+                experiment::CellRun::Ran(summary) => Ok(*summary),
+                experiment::CellRun::Busy(holder) => Err(uada::error::Error::config(holder)),
+            }
         })
         .map_err(py_err)?;
     to_dict(py, &summary)

@@ -133,7 +133,7 @@ def test_a_failing_cell_is_reported_and_the_others_finish(cluster, uada_bin, tmp
 
 def test_ctrl_c_cancels_the_running_cells_at_a_checkpoint_and_a_rerun_continues(cluster, uada_bin, tmp_path):
     # long enough cells that Ray's cancel lands before they end on a fast,
-    # quiet machine (8000 steps ended first on a Zen 4 in both of two runs)
+    # quiet machine (8000 steps can end before the cancel lands)
     steps = 30000
     s = spec(tmp_path, "stop", steps=steps, hidden="[128, 128]", deterministic=False)
     storage = tmp_path / "storage"

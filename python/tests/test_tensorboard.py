@@ -3,14 +3,16 @@ file, and its scalars are the run's metrics, each step once even after a
 resume."""
 
 import json
+import signal
 import subprocess
+import time
 
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator  # a test requirement
 
 from conftest import PENDULUM
 
 
-def pipeline(tmp_path, steps, method="none"):
+def pipeline(tmp_path, steps, method="none", every=100):
     p = tmp_path / "tb.toml"
     p.write_text(f"""
 name = "tb"
@@ -27,7 +29,7 @@ batch_size = 64
 hidden = [32, 32]
 log_every = 50
 [eval]
-every = 100
+every = {every}
 episodes = 2
 [output]
 checkpoint_every = 100
@@ -48,19 +50,27 @@ def scalars(run):
 
 def test_tensorboard_reads_the_runs_metrics_each_step_once(uada_bin, tmp_path):
     run = tmp_path / "run"
-    p = pipeline(tmp_path, 200)
-    subprocess.run([str(uada_bin), "run", str(p), "--out", str(run), "--quiet"], check=True, capture_output=True)
-    # a longer run continues it from its checkpoint
-    p = pipeline(tmp_path, 300)
+    p = pipeline(tmp_path, 30000, every=10000)
+    # interrupted (SIGINT) once it has a checkpoint, then resumed to the end
+    child = subprocess.Popen([str(uada_bin), "run", str(p), "--out", str(run), "--quiet"],
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while not any((run / "checkpoints").glob("step-*/manifest.json")):
+        assert child.poll() is None and time.time() < deadline, "no checkpoint before the run ended"
+        time.sleep(0.01)
+    child.send_signal(signal.SIGINT)
+    assert child.wait(timeout=120) == 0
+    assert not (run / "metrics.jsonl").exists(), "the interrupted run committed no outputs"
     subprocess.run([str(uada_bin), "run", str(p), "--out", str(run), "--quiet", "--resume"], check=True, capture_output=True)
     lines = [json.loads(l) for l in (run / "metrics.jsonl").read_text().splitlines()]
     got = scalars(run)
     evals = [(l["step"], l["normalized_score"]) for l in lines if l["kind"] == "eval"]
-    assert [s for s, _ in got["eval/normalized_score"]] == [s for s, _ in evals] == [100, 200, 300]
+    assert [s for s, _ in got["eval/normalized_score"]] == [s for s, _ in evals] == [10000, 20000, 30000]
     for (_, a), (_, b) in zip(got["eval/normalized_score"], evals):
         assert abs(a - b) <= 1e-4 * max(1.0, abs(b))
     train = [(l["step"], l["critic_loss"]) for l in lines if l["kind"] == "train"]
     assert [s for s, _ in got["train/critic_loss"]] == [s for s, _ in train], "each step once, the resumed run's included"
+    assert [s for s, _ in train] == list(range(50, 30001, 50))
     assert {"train/actor_loss", "train/q_mean", "eval/mean_return"} <= set(got)
 
 

@@ -41,7 +41,10 @@ to its end, and ``ray.get`` of a cancelled task returns before the task has
 written its checkpoint.
 
 Cost: each cell pays the task's scheduling and, without ``storage``, the
-return of its files; both are measured in the README.
+return of its files, and the driver pays once for connecting: a fraction
+of a second a cell, so a cluster pays off for cells of minutes on more
+cores than one machine has, not for short cells that ``--jobs`` runs as
+well locally.
 """
 
 from __future__ import annotations

@@ -165,7 +165,7 @@ impl Augmenter {
         let p = &self.params;
         // With at least two chunks per thread the chunks alone keep every
         // core busy, and their multiplies run serially (splitting them too
-        // only adds hand-offs: 10% at T = 100 on a 2-core Xeon); fewer
+        // only adds hand-offs, which measure slower at T = 100); fewer
         // chunks split their multiplies over the pool instead.
         let coarse = starts.len() >= 2 * rayon::current_num_threads();
         // Phase 1, per chunk: normalised states and (UADA) the variances.

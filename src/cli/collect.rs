@@ -7,8 +7,9 @@ use super::choices::CliCodec;
 use uada::data::io::{self, WriteOptions};
 use uada::tools::collect::{self, Behavior, Source, SourceOptions};
 
-/// Collect a dataset from a behaviour policy.
+/// Collect a dataset from a behaviour policy: scripted, random, a saved checkpoint or a recorded buffer.
 #[derive(clap::Args)]
+#[command(after_long_help = EXAMPLES)]
 pub struct CollectArgs {
     /// Environment id (built in, or any Gymnasium id such as Hopper-v5).
     #[arg(long)]
@@ -19,8 +20,10 @@ pub struct CollectArgs {
     /// of a recorded buffer).
     #[arg(long, required = true)]
     pub policy: Vec<String>,
+    /// Transitions to collect (whole episodes are kept; the last one is cut).
     #[arg(long)]
     pub transitions: usize,
+    /// Seed of the environment resets, the policy's noise and `random`'s actions.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Gaussian noise std (action units) added to checkpoint actions.
@@ -39,14 +42,26 @@ pub struct CollectArgs {
     /// `$UADA_PYTHON`, else `python3`).
     #[arg(long)]
     pub python: Option<String>,
-    #[arg(short = 'o', long = "output")]
+    /// The uada Parquet file to write.
+    #[arg(short = 'o', long = "out", alias = "output", value_name = "FILE")]
     pub output: PathBuf,
+    /// Parquet codec of the written file.
     #[arg(long, value_enum, default_value_t = CliCodec::Zstd)]
     pub compression: CliCodec,
     /// No progress display (elapsed time and time left) for policy and random collection.
-    #[arg(long)]
+    #[arg(short, long)]
     pub quiet: bool,
+    /// Replace the output if it exists (only once the new one is complete).
+    #[arg(long)]
+    pub force: bool,
 }
+
+const EXAMPLES: &str = "Examples:
+  # 100k transitions of the scripted medium Pendulum policy
+  uada collect --env Pendulum-v1 --policy medium --transitions 100000 -o pendulum-medium.parquet
+
+  # a Hopper dataset from a policy saved by `uada train-online`, with action noise
+  UADA_PYTHON=target/pyenv/bin/python uada collect --env Hopper-v5 --policy checkpoint:runs/td3-hopper/policy_100000.safetensors --noise 0.1 --transitions 200000 --name hopper-medium-v0 -o hopper-medium.parquet";
 
 /// A scripted behaviour's name (`random` counts for built-in environments).
 fn behavior(name: &str) -> Option<Behavior> {
@@ -59,7 +74,9 @@ fn scripted(name: &str) -> Option<Behavior> {
 
 impl CollectArgs {
     pub fn run(self) -> anyhow::Result<()> {
-        let CollectArgs { env, policy, transitions, seed, noise, name, replay_upto, python, output, compression, quiet } = self;
+        let CollectArgs { env, policy, transitions, seed, noise, name, replay_upto, python, output, compression, quiet, force } = self;
+        uada::lock::check_output_file(&output, force)?;
+        let _lock = uada::lock::FileLock::acquire(&output)?;
         let (data, mut meta) = match policy.as_slice() {
             [one] if behavior(one).is_some() && !uada::env::is_bridged(&env) => {
                 collect::collect(&env, behavior(one).expect("checked"), transitions, seed)?

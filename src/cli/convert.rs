@@ -7,9 +7,13 @@ use uada::data::convert::{self, ConvertOptions};
 
 /// Convert a D4RL/Minari HDF5, NumPy .npz, CSV or flat Parquet dataset to uada Parquet.
 #[derive(clap::Args)]
+#[command(after_long_help = EXAMPLES)]
 pub struct ConvertArgs {
+    /// The dataset to convert: a D4RL or Minari HDF5 file, a Minari dataset
+    /// folder, a NumPy .npz, a CSV or a flat Parquet file.
     pub input: PathBuf,
-    #[arg(short = 'o', long = "output")]
+    /// The uada Parquet file to write.
+    #[arg(short = 'o', long = "out", alias = "output", value_name = "FILE")]
     pub output: PathBuf,
     /// Input format (default: detected from the file).
     #[arg(long, value_enum)]
@@ -17,18 +21,32 @@ pub struct ConvertArgs {
     /// Environment name to record in the metadata.
     #[arg(long)]
     pub env: Option<String>,
+    /// Rows per Parquet row group (the unit a reader streams and decodes in parallel).
     #[arg(long, default_value_t = 131_072)]
     pub row_group_rows: usize,
+    /// Parquet codec of the written file.
     #[arg(long, value_enum, default_value_t = CliCodec::Zstd)]
     pub compression: CliCodec,
     /// No progress display (elapsed time and time left).
-    #[arg(long)]
+    #[arg(short, long)]
     pub quiet: bool,
+    /// Replace the output if it exists (only once the new one is complete).
+    #[arg(long)]
+    pub force: bool,
 }
+
+const EXAMPLES: &str = "Examples:
+  # a D4RL HDF5 file (format detected from the file)
+  uada convert hopper-medium-v2.hdf5 -o hopper-medium-v2.parquet --env Hopper-v5
+
+  # a CSV with obs_*, action_*, reward, next_obs_*, terminal and timeout columns
+  uada convert transitions.csv --format csv -o transitions.parquet --compression snappy";
 
 impl ConvertArgs {
     pub fn run(self) -> anyhow::Result<()> {
-        let ConvertArgs { input, output, format, env, row_group_rows, compression, quiet } = self;
+        let ConvertArgs { input, output, format, env, row_group_rows, compression, quiet, force } = self;
+        uada::lock::check_output_file(&output, force)?;
+        let _lock = uada::lock::FileLock::acquire(&output)?;
         let opts = ConvertOptions {
             format: format.map(Into::into),
             env,

@@ -8,18 +8,22 @@ use uada::data::io;
 
 /// Evaluate a saved policy in an environment, built in or Gymnasium's (`--json` for scripts).
 #[derive(clap::Args)]
+#[command(after_long_help = EXAMPLES)]
 pub struct EvalArgs {
+    /// A run's checkpoint.safetensors (any learner's).
     #[arg(long)]
     pub checkpoint: PathBuf,
     /// Environment (default: the checkpoint's).
     #[arg(long)]
     pub env: Option<String>,
+    /// Episodes, run in lock step; episode k is reset with seed `--seed` + k.
     #[arg(long, default_value_t = 10)]
     pub episodes: usize,
     /// Python interpreter for a Gymnasium environment (default
     /// `$UADA_PYTHON`, else `python3`).
     #[arg(long)]
     pub python: Option<String>,
+    /// Seed of the first episode's reset.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Dataset whose reference scores normalise the return (default: the
@@ -31,6 +35,13 @@ pub struct EvalArgs {
     #[arg(long)]
     pub json: bool,
 }
+
+const EXAMPLES: &str = "Examples:
+  # 10 episodes of the quickstart's policy in its own environment
+  uada eval --checkpoint runs/quickstart/checkpoint.safetensors
+
+  # 100 episodes from seed 1000, as JSON
+  uada eval --checkpoint runs/quickstart/checkpoint.safetensors --episodes 100 --seed 1000 --json";
 
 impl EvalArgs {
     pub fn run(self) -> anyhow::Result<()> {

@@ -5,18 +5,24 @@ use std::path::PathBuf;
 /// Run a grid of datasets × learners × augmenters × seeds (resumable) and
 /// write results.csv, results.md and PNG plots.
 #[derive(clap::Args)]
+#[command(after_long_help = EXAMPLES)]
 pub struct ExperimentArgs {
     /// Experiment spec (TOML).
     pub spec: PathBuf,
     /// Output folder (default: the spec's `out`, else runs/experiments/<name>).
-    #[arg(long)]
+    #[arg(short = 'o', long, value_name = "DIR")]
     pub out: Option<PathBuf>,
     /// Cells run at once (default: the spec's `jobs`).
-    #[arg(long)]
+    #[arg(short, long)]
     pub jobs: Option<usize>,
     /// Stop after running this many cells (the rest resume later).
     #[arg(long)]
     pub max_cells: Option<usize>,
+    /// Replace cells whose folders hold runs of other settings than the
+    /// spec's (their files are moved to `<cell>.old-N`); without it such a
+    /// grid is refused before any cell runs.
+    #[arg(long)]
+    pub overwrite: bool,
     /// Build and check every cell, print the grid and exit.
     #[arg(long)]
     pub dry_run: bool,
@@ -52,13 +58,24 @@ pub struct ExperimentArgs {
     #[arg(long, requires = "ray")]
     pub python: Option<PathBuf>,
     /// No progress lines (cells done, time left, cells running) on stderr.
-    #[arg(long)]
+    #[arg(short, long)]
     pub quiet: bool,
     /// Seconds between progress lines where stderr is not a terminal (a
     /// log file, CI); a terminal gets one line redrawn in place.
     #[arg(long, value_name = "SECONDS", default_value_t = 10.0, value_parser = positive_seconds)]
     pub progress_every: f64,
 }
+
+const EXAMPLES: &str = "Examples:
+  # the Pendulum grid, two cells at a time (run it again to resume)
+  uada experiment pipelines/experiments/pendulum-every-batch.toml -j 2
+
+  # every cell with its index and state, then only cell 3 (a Slurm array task)
+  uada experiment pipelines/experiments/hopper-grid.toml --list
+  uada experiment pipelines/experiments/hopper-grid.toml --cell 3
+
+  # the unfinished cells on a local Ray cluster
+  uada experiment pipelines/experiments/pendulum-grid.toml --ray auto --python target/pyenv-uada/bin/python";
 
 /// A positive number of seconds, for `--progress-every`.
 fn positive_seconds(s: &str) -> Result<f64, String> {
@@ -73,9 +90,10 @@ impl ExperimentArgs {
         if let Some(address) = &self.ray {
             return self.run_on_ray(address);
         }
-        let ExperimentArgs { spec, out, jobs, max_cells, dry_run, list, carry, cell, quiet, progress_every, .. } = self;
+        let ExperimentArgs { spec, out, jobs, max_cells, dry_run, list, carry, cell, quiet, progress_every, overwrite, .. } = self;
         let mut exp = uada::tools::experiment::Experiment::load(&spec, out.as_deref(), jobs)?;
         exp.quiet = quiet;
+        exp.overwrite = overwrite;
         exp.progress_every = std::time::Duration::from_secs_f64(progress_every);
         // tab-separated, nothing else: for scripts
         if list {

@@ -6,6 +6,7 @@ mod bench;
 mod choices;
 mod collect;
 mod convert;
+mod docs;
 mod eval;
 mod experiment;
 mod export;
@@ -14,40 +15,41 @@ mod run;
 mod train_online;
 mod validate;
 
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, Parser, Subcommand};
 
+/// Uncertainty-aware data augmentation for offline reinforcement learning:
+/// a streaming pipeline that augments Parquet transitions with an MC-dropout
+/// critic's uncertainty and trains an offline learner on them.
 #[derive(Parser)]
-#[command(name = "uada", version, about = "Uncertainty-aware data augmentation for offline RL")]
+#[command(name = "uada", version, after_long_help = EXAMPLES)]
 pub struct Cli {
     #[command(subcommand)]
     pub command: Command,
 }
 
+const EXAMPLES: &str = "Examples:
+  uada run pipelines/quickstart.toml
+  uada validate pipelines/quickstart.toml
+  uada experiment pipelines/experiments/pendulum-every-batch.toml -j 2
+  uada <COMMAND> --help   (each command's options and examples)";
+
+/// The subcommands; each one's description is its Args struct's doc comment.
 #[derive(Subcommand)]
 pub enum Command {
-    /// Run a pipeline file: augment, train and evaluate, writing a run folder.
     Run(run::RunArgs),
-    /// Run a grid of datasets × learners × augmenters × seeds (resumable) and
-    /// write results.csv, results.md and PNG plots.
     Experiment(experiment::ExperimentArgs),
-    /// Check a pipeline file and its dataset without running anything.
     Validate(validate::ValidateArgs),
-    /// Evaluate a saved policy in an environment (built in, or any Gymnasium id).
     Eval(eval::EvalArgs),
-    /// Convert a D4RL HDF5 file, a Minari dataset, a NumPy .npz, CSV or flat Parquet dataset to uada Parquet.
     Convert(convert::ConvertArgs),
-    /// Write a transition file as a Minari dataset (HDF5, Arrow or Parquet storage) or a D4RL HDF5 file.
     Export(export::ExportArgs),
-    /// Describe a transition file: rows, episodes, returns, per-dimension statistics, metadata.
     Inspect(inspect::InspectArgs),
-    /// Augment a whole dataset offline with a trained critic (writes the augmented copies with provenance).
     Augment(augment::AugmentArgs),
-    /// Throughput of every stage (and, with --reference, the PyTorch figures of the same run).
     Bench(bench::BenchArgs),
-    /// Collect a dataset from a behaviour policy: scripted, random or a saved checkpoint.
+    Soak(bench::SoakArgs),
     Collect(collect::CollectArgs),
-    /// Train TD3 online in an environment, saving behaviour policies and the replay buffer.
     TrainOnline(train_online::TrainOnlineArgs),
+    Completions(docs::CompletionsArgs),
+    Man(docs::ManArgs),
 }
 
 impl Command {
@@ -63,8 +65,11 @@ impl Command {
             Command::Inspect(a) => a.run(),
             Command::Augment(a) => a.run(),
             Command::Bench(a) => a.run(),
+            Command::Soak(a) => a.run(),
             Command::Collect(a) => a.run(),
             Command::TrainOnline(a) => a.run(),
+            Command::Completions(a) => a.run(Cli::command()),
+            Command::Man(a) => a.run(Cli::command()),
         }
     }
 }

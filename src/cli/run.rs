@@ -9,11 +9,12 @@ use uada::pipeline::{self, RunOptions};
 
 /// Run a pipeline file: augment, train and evaluate, writing a run folder.
 #[derive(clap::Args)]
+#[command(after_long_help = EXAMPLES)]
 pub struct RunArgs {
     /// Pipeline file (TOML).
     pub pipeline: PathBuf,
     /// Run folder (default: `[output] dir`, else runs/<name>).
-    #[arg(long)]
+    #[arg(short = 'o', long, value_name = "DIR")]
     pub out: Option<PathBuf>,
     /// Seed of every random draw (default: the file's `seed`).
     #[arg(long)]
@@ -27,23 +28,42 @@ pub struct RunArgs {
     #[arg(long)]
     pub augment_threads: Option<usize>,
     /// Do not draw a progress bar.
-    #[arg(long)]
+    #[arg(short, long)]
     pub quiet: bool,
     /// Stop learning after this many seconds (then evaluate and write outputs as usual).
     #[arg(long)]
     pub max_seconds: Option<f64>,
-    /// Continue from the run folder's newest complete checkpoint (from step 0 if it has none).
-    #[arg(long)]
+    /// Continue the run in the folder from its newest complete checkpoint
+    /// (from step 0 if it has none; a finished run is left as it is).
+    #[arg(long, conflicts_with = "overwrite")]
     pub resume: bool,
+    /// Replace the run already in the folder: its files are first moved to
+    /// the sibling folder `<DIR>.old-N`, so nothing is deleted.
+    #[arg(long)]
+    pub overwrite: bool,
     /// Single-threaded, synchronous stages: the same seed gives the same
     /// weights bit for bit, whether or not the run was interrupted and resumed.
     #[arg(long)]
     pub deterministic: bool,
 }
 
+const EXAMPLES: &str = "Examples:
+  # TD3+BC with UADA on the shipped Pendulum data, into runs/quickstart
+  uada run pipelines/quickstart.toml
+
+  # another seed, into a folder of its own, without a progress bar
+  uada run pipelines/quickstart.toml --seed 1 -o runs/quickstart-s1 -q
+
+  # continue an interrupted run from its newest checkpoint
+  uada run pipelines/quickstart.toml -o runs/quickstart-s1 --seed 1 --resume
+
+  # run again into a folder that holds a run: the old one goes to runs/quickstart.old-1
+  uada run pipelines/quickstart.toml --overwrite";
+
 impl RunArgs {
     pub fn run(self) -> anyhow::Result<()> {
-        let RunArgs { pipeline: path, out, seed, learner_threads, augment_threads, quiet, max_seconds, resume, deterministic } = self;
+        let RunArgs { pipeline: path, out, seed, learner_threads, augment_threads, quiet, max_seconds, resume, overwrite, deterministic } =
+            self;
         let cfg = PipelineConfig::load(&path)?;
         uada::pipeline::signal::install().map_err(|e| anyhow::anyhow!("installing the SIGINT/SIGTERM handlers: {e}"))?;
         let defaults = RunOptions::default();
@@ -56,6 +76,8 @@ impl RunArgs {
             progress: !quiet,
             max_seconds,
             resume,
+            overwrite,
+            lock: true,
             deterministic,
             steps: None,
         };

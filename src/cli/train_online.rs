@@ -7,6 +7,7 @@ use uada::tools::online::{self, OnlineConfig};
 
 /// Train TD3 online (Fujimoto et al. settings) to make behaviour policies.
 #[derive(clap::Args)]
+#[command(after_long_help = EXAMPLES)]
 pub struct TrainOnlineArgs {
     /// Environment id (built in, or any Gymnasium id such as Hopper-v5).
     #[arg(long)]
@@ -15,13 +16,15 @@ pub struct TrainOnlineArgs {
     #[arg(long)]
     pub steps: u64,
     /// Output folder (policy_<step>.safetensors, replay.parquet, curve.csv/png).
-    #[arg(long)]
+    #[arg(short = 'o', long, value_name = "DIR")]
     pub out: PathBuf,
+    /// Seed of the networks, the exploration noise and the environment.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Evaluate and save a policy every this many steps.
     #[arg(long, default_value_t = 10_000)]
     pub save_every: u64,
+    /// Episodes of each evaluation.
     #[arg(long, default_value_t = 10)]
     pub eval_episodes: usize,
     /// Uniform-action steps before learning starts.
@@ -30,6 +33,7 @@ pub struct TrainOnlineArgs {
     /// Exploration noise std as a fraction of the largest action.
     #[arg(long, default_value_t = 0.1)]
     pub expl_noise: f64,
+    /// Transitions per TD3 update.
     #[arg(long, default_value_t = 256)]
     pub batch_size: usize,
     /// Python interpreter for a Gymnasium environment (default
@@ -40,9 +44,16 @@ pub struct TrainOnlineArgs {
     #[arg(long)]
     pub resume: bool,
     /// No progress bar.
-    #[arg(long)]
+    #[arg(short, long)]
     pub quiet: bool,
 }
+
+const EXAMPLES: &str = "Examples:
+  # TD3 on the built-in Pendulum for 50k steps, a policy saved every 10k
+  uada train-online --env Pendulum-v1 --steps 50000 -o runs/td3-pendulum
+
+  # Hopper through the Gymnasium bridge, continuing an earlier run
+  UADA_PYTHON=target/pyenv/bin/python uada train-online --env Hopper-v5 --steps 1000000 -o runs/td3-hopper --resume";
 
 impl TrainOnlineArgs {
     pub fn run(self) -> anyhow::Result<()> {

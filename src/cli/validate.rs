@@ -8,9 +8,19 @@ use uada::pipeline::{self, config::PipelineConfig};
 
 /// Check a pipeline file and its dataset without running anything.
 #[derive(clap::Args)]
+#[command(after_long_help = EXAMPLES)]
 pub struct ValidateArgs {
+    /// Pipeline file (TOML). Every problem is printed on a line of its own,
+    /// naming its key; the exit status is 1 when there is any.
     pub pipeline: PathBuf,
 }
+
+const EXAMPLES: &str = "Examples:
+  # check the quickstart pipeline and its dataset
+  uada validate pipelines/quickstart.toml
+
+  # check a MuJoCo pipeline (its environment is made through the bridge)
+  UADA_PYTHON=target/pyenv/bin/python uada validate pipelines/hopper-medium-td3bc.toml";
 
 impl ValidateArgs {
     pub fn run(self) -> anyhow::Result<()> {

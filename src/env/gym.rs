@@ -22,10 +22,10 @@
 //! hang; a non-finite observation or reward is an error naming the step.
 //! Replies are read on the caller's thread with `poll(2)` bounding each wait
 //! (no reader thread: a step costs one write and one read). The caller spins
-//! for up to [`SPIN`] before sleeping: on an idle 2-core VM, sleeping cost a
-//! wake-up per step and halved the bridge's rate at K = 10 (measured with
-//! `uada bench --bridge-only`: 0.46–0.74 of direct Gymnasium without the
-//! spin, 0.82–0.88 with it).
+//! for up to [`SPIN`] before sleeping: on idle cores, sleeping costs a
+//! wake-up per step, which can halve the bridge's rate at K = 10 (`uada
+//! bench --bridge-only` measures the bridge against direct Gymnasium; see
+//! results/bench/README.md).
 //! The child ends when its stdin closes (so it cannot outlive a killed
 //! parent by more than one step) and is killed when the bridge is dropped.
 

@@ -10,7 +10,7 @@
 //! table's `algo` to a type: adding a learner is one file plus one arm there
 //! (and its `Algo` variant in [`config`]).
 //!
-//! Files: [`twin`] (the twin critics all four train), [`snapshot`] (the
+//! Files: [`twin`] (the twin critics all six train), [`snapshot`] (the
 //! critic snapshot, Eq. 3's MC-dropout variance, UWAC weights), [`policy`]
 //! (acting policies), [`tanh_gaussian`] (CQL's and BEAR's policy head),
 //! [`vae`] (BCQ's and BEAR's behaviour model), [`mmd`] (BEAR's MMD), one

@@ -2,10 +2,11 @@
 //! `[s, a]`, their Polyak-averaged targets, one Adam each, and the
 //! squared TD error they are trained on.
 //!
-//! TD3+BC, CQL, BCQ and BEAR hold one [`TwinCritic`] each; what differs
-//! between them is the TD target they compute (a target actor with
-//! smoothing noise, a policy sample, soft clipped double Q over candidates)
-//! and what else the critic loss adds (CQL's conservative term), so those
+//! TD3+BC, CQL, BCQ, BEAR, IQL and ReBRAC hold one [`TwinCritic`] each;
+//! what differs between them is the TD target they compute (a target actor
+//! with smoothing noise, a policy sample, soft clipped double Q over
+//! candidates, IQL's value network, ReBRAC's penalised target) and what
+//! else the critic loss adds (CQL's conservative term), so those
 //! stay with the learner while training, averaging, checkpoint names and
 //! the critic snapshot live here.
 

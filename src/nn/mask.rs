@@ -11,17 +11,16 @@
 //! Wellons' `lowbias32` with the layer's key words mixed in, a bijection on
 //! the counter for each key.
 //!
-//! Why not a stream: profiling UADA on an Intel Xeon (perf, T = 100) put
-//! 15% of the time in drawing masks from xoshiro256++ one `u64` per four
-//! elements and another 18% in the separate pass that applied bias, ReLU
-//! and the mask to each layer's output, which does not fit in L2 at T = 100.
-//! A stream fixes the order of the draws, so the mask could only be made
-//! after the whole layer; a hash of the position lets the AVX-512 kernel
-//! apply bias, ReLU and the mask to each tile while it is still in registers
-//! ([`super::sgemm`]), sixteen lanes at a time, and makes the masks
-//! independent of how rows are split over threads. The fast path, the dfdx
-//! path and the backward passes all take their masks from here, so they
-//! agree exactly.
+//! Why not a stream: drawing masks from xoshiro256++ one `u64` per four
+//! elements, and a separate pass applying bias, ReLU and the mask to each
+//! layer's output (which does not fit in L2 at T = 100), are each a large
+//! share of a UADA profile at T = 100. A stream fixes the order of the
+//! draws, so the mask could only be made after the whole layer; a hash of
+//! the position lets the multiply's kernels apply bias, ReLU and the mask
+//! to each tile while it is still in registers ([`super::sgemm`]), a
+//! vector of lanes at a time, and makes the masks independent of how rows
+//! are split over threads. The fast path, the dfdx path and the backward
+//! passes all take their masks from here, so they agree exactly.
 
 use super::rng::MaskRng;
 use super::spec::Pass;
@@ -282,11 +281,11 @@ pub(super) mod simd {
 /// The AVX2 fill (times `src` element by element when given): each
 /// 16-counter hash of a group is computed once and gives both of its
 /// halves (columns `0..16` from the low 16 bits, `16..32` from the high
-/// ones), and whole 8-lane runs are stored straight into the row. The first
-/// version hashed every counter twice (once per half, as a kernel tile that
-/// covers one half must) and copied each run through a stack array; in a
-/// profile of a Walker2d UADA grid cell (AMD EPYC, T = 20) the fill and
-/// its copies took 9% of the augmenter's time.
+/// ones), and whole 8-lane runs are stored straight into the row, rather
+/// than hashing every counter twice (once per half, as a kernel tile that
+/// covers one half must) and copying each run through a stack array, which
+/// costs a visible share of the augmenter's time in a profile of a Walker2d
+/// UADA grid cell at T = 20 (results/bench/README.md).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 unsafe fn fill_avx2(m: &PassMask, k: LayerKey, width: usize, row0: usize, src: Option<&[f32]>, out: &mut [f32]) {

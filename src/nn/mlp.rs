@@ -55,7 +55,7 @@ fn take_buf(len: usize) -> Vec<f32> {
             // grown back by zeroing when a long one is asked for next.
             .filter(|(_, b)| b.capacity() >= len && b.capacity() <= 2 * len + 1024)
             // Prefer one already that long: growing a truncated buffer
-            // zeroes the new part (memset was 3% of a BEAR update).
+            // zeroes the new part (memset shows in a BEAR update's profile).
             .min_by_key(|(_, b)| (b.len() < len, b.capacity()))
             .map(|(i, _)| i);
         best.map(|i| p.swap_remove(i))
@@ -76,9 +76,9 @@ fn take_buf(len: usize) -> Vec<f32> {
 /// Returns a buffer to this thread's pool. At most 32 are kept: a full
 /// pool gives up its smallest for a larger one (small buffers from outside
 /// the pool, ∂L/∂outputs for one, come in every step and would otherwise
-/// crowd out the layers' buffers, which were then allocated anew or grown
-/// back by zeroing: 3.3% of a TD3+BC update on the AMD machine, about 0
-/// after, perf 2026-12-18, `results/bench/perf-td3bc-pool-amd-2026-12-18.txt`).
+/// crowd out the layers' buffers, which would then be allocated anew or
+/// grown back by zeroing; the TD3+BC profile in results/bench/README.md
+/// shows that cost).
 fn give_buf(b: Vec<f32>) {
     if b.capacity() == 0 {
         return;
@@ -177,9 +177,9 @@ impl Mlp {
     /// [`Mlp::fused_forward`]), dropout masks drawn in the same order as the
     /// dfdx path so both give the same numbers. The layer inputs, masks and
     /// outputs are kept for [`Mlp::fast_backward`]; an output is copied only
-    /// where LayerNorm or the next layer's mask changes it afterwards
-    /// (measured on an AMD EPYC, 1 thread: TD3+BC 155 / 157 → 158 / 163
-    /// updates/s, IQL 111 / 120 → 118 / 131, ReBRAC 17.0 / 16.6 → 17.9 / 17.1).
+    /// where LayerNorm or the next layer's mask changes it afterwards, which
+    /// is faster than copying every output for TD3+BC, IQL and ReBRAC
+    /// (measured in results/bench/README.md).
     fn fast_forward(&self, input: &[f32], n: usize, pass: Pass<'_>) -> KeptPass {
         assert_eq!(input.len(), n * self.spec.input, "input is not n × input");
         self.kept_forward(input, n, pass)

@@ -9,9 +9,8 @@
 //! rounding; each sum (and the backward pass's two row means) runs in
 //! eight interleaved partial sums ([`lane_sum`]) rather than one running
 //! total. One total is a chain of 256 dependent adds per row that no
-//! compiler may reorder: profiled on an AMD EPYC (Zen 3), ReBRAC's update
-//! (batch 1024, 3 × 256 LayerNorm critics) spent 20% of its time in
-//! LayerNorm with one total a sum.
+//! compiler may reorder, and with it LayerNorm takes a large share of
+//! ReBRAC's update (batch 1024, 3 × 256 LayerNorm critics) in a profile.
 
 /// ε under the square root.
 pub const LN_EPS: f32 = 1e-6;

@@ -19,13 +19,13 @@ pub fn split_key(key: u64, salt: u64) -> u64 {
 /// element's position ([`super::mask`]).
 ///
 /// The normal is Box–Muller rather than `rand_distr`'s ziggurat, although
-/// the ziggurat is faster: `cargo bench --bench stages -- rng` measured
-/// 36 M normals/s for ours against 246 M/s (6.8×) on an AMD EPYC (Zen 3,
-/// 2026-12-17). It stays because every committed result and every
+/// the ziggurat draws several times as many normals a second
+/// (`cargo bench --bench stages -- rng`, measured in results/bench/README.md).
+/// Box–Muller is kept because every committed result and every
 /// `--deterministic` run's bytes come from this stream, which the ziggurat
 /// would change, and because the normals cost little where they are drawn:
 /// a TD3+BC update draws 1,536 (its target policy noise, 256 × 6 on
-/// Hopper), about 40 µs of an update of about 5 ms.
+/// Hopper), a small fraction of the update's time.
 #[derive(Debug, Clone)]
 pub struct MaskRng {
     inner: Xoshiro256PlusPlus,

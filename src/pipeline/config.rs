@@ -113,7 +113,8 @@ impl PipelineConfig {
         if let Some(toml::Value::Table(learner)) = table.get("learner") {
             let foreign = crate::learner::config::foreign_keys(cfg.learner.algo, learner.keys().map(String::as_str));
             if !foreign.is_empty() {
-                return Err(Error::config(format!("{}: {}", origin.display(), foreign.join("; "))));
+                let problems = foreign.iter().map(|f| format!("{}: {f}", origin.display())).collect();
+                return Err(Error::Config { problems });
             }
         }
         // Baselines train critics without dropout, as their authors do.

@@ -56,6 +56,7 @@ pub mod barrier;
 pub mod checkpoint;
 pub mod config;
 pub mod control;
+pub mod folder;
 pub mod messages;
 pub mod mode;
 pub mod parts;
@@ -102,6 +103,22 @@ pub use summary::{peak_rss_bytes, EvalPoint, RunSummary};
 /// [`resume`].
 pub fn run(cfg: &PipelineConfig, opts: &RunOptions) -> Result<RunSummary> {
     let started = Instant::now();
+    if opts.resume {
+        let dir = plan::run_dir(cfg, opts);
+        if let Some(done) = folder::finished_run(&dir).and_then(|v| serde_json::from_value::<RunSummary>(v).ok()) {
+            if done.steps < cfg.learner.steps {
+                return Err(Error::config(format!(
+                    "{}: holds a finished run of {} steps, and learner.steps is {}: a finished run keeps no checkpoint to \
+                     continue from; run without --resume and with --overwrite to train anew (its files are moved aside)",
+                    dir.display(),
+                    done.steps,
+                    cfg.learner.steps
+                )));
+            }
+            eprintln!("{}: the run is finished ({} steps); nothing to resume, nothing changed", dir.display(), done.steps);
+            return Ok(done);
+        }
+    }
     let plan = Plan::new(cfg, opts)?;
     let (seed, run_dir) = (plan.seed, plan.run_dir.clone());
     let (mode, (learner_threads, augment_threads)) = (plan.mode, plan.threads);

@@ -13,10 +13,10 @@
 //! lists. An every-batch cell on hopper-medium (batch 1024, a 200k-record
 //! region) then carries the region's 200k records (about 21 MB, in parts
 //! of at most 7 MB) instead of the 5M records made since the last
-//! checkpoint (about 760 MB at 27.7k steps before compaction), so an
-//! unfinished augmenting grid cell can be committed with its checkpoint and
-//! continues on a fresh clone. The size cap matters there: one 200k-record
-//! part was 21.4 MB, over the 20 MiB a file may have in this repository.
+//! checkpoint (about 760 MB at 27.7k steps uncompacted), so an unfinished
+//! augmenting grid cell can be committed with its checkpoint and continues
+//! on a fresh clone. The size cap matters there: one 200k-record part would
+//! be about 21 MB, over the 20 MiB a file may have in this repository.
 //! The rewrite decodes only the row groups that hold the region (16k rows
 //! each): a few seconds a checkpoint.
 

@@ -45,8 +45,17 @@ pub struct RunOptions {
     /// normally: final evaluation, checkpoint, outputs), whatever `steps` says.
     pub max_seconds: Option<f64>,
     /// Continue from the run folder's newest complete checkpoint (start at
-    /// step 0 when it has none).
+    /// step 0 when it has none); on a finished run, return its summary and
+    /// change nothing.
     pub resume: bool,
+    /// Replace a run already in the folder: its files are moved to
+    /// `X.old-N` first ([`super::folder`]). Without this or `resume`, a
+    /// folder holding a run is refused.
+    pub overwrite: bool,
+    /// Take the run folder's lock ([`crate::lock::FolderLock`]) for the
+    /// run's life; off only where the caller holds it already (an
+    /// experiment's cell).
+    pub lock: bool,
     /// Single-threaded, synchronous stages: the learner waits for each
     /// sampled batch and each augmentation, so a run (interrupted and
     /// resumed or not) is a pure function of the pipeline and the seed.
@@ -70,6 +79,8 @@ impl Default for RunOptions {
             progress: false,
             max_seconds: None,
             resume: false,
+            overwrite: false,
+            lock: true,
             deterministic: false,
             steps: None,
         }
@@ -123,6 +134,8 @@ pub struct Plan {
     pub mode: Mode,
     /// Threads of the learner's and the augmenter's pools ([`Mode::threads`]).
     pub threads: (usize, usize),
+    /// The run folder's lock, held as long as the plan (the whole run).
+    _lock: Option<crate::lock::FolderLock>,
 }
 
 /// A `[learner]` key a run filled in itself, with its value and why (in
@@ -180,14 +193,23 @@ pub fn iql_reward_scale(path: &Path) -> Result<(f64, f64, f64)> {
     Ok((if span.is_finite() && span > 0.0 { 1000.0 / span } else { 1.0 }, r.min, r.max))
 }
 
+/// The run folder: `--out`, else `[output] dir`, else `runs/<name>`.
+pub fn run_dir(cfg: &PipelineConfig, opts: &RunOptions) -> PathBuf {
+    opts.out.clone().or_else(|| cfg.output.dir.clone()).unwrap_or_else(|| Path::new("runs").join(cfg.name()))
+}
+
 impl Plan {
     pub fn new(cfg: &PipelineConfig, opts: &RunOptions) -> Result<Plan> {
+        // the values, then the folder: a bad file makes nothing, and an
+        // unwritable or busy folder fails before the dataset is read
+        cfg.validate()?;
+        let run_dir = run_dir(cfg, opts);
+        let lock = if opts.lock { Some(crate::lock::FolderLock::acquire(&run_dir)?) } else { None };
+        super::folder::claim(&run_dir, opts.resume, opts.overwrite)?;
         let (meta, env) = check(cfg)?;
         let env_name = env.id.clone();
         let rows = TransitionReader::open(&cfg.dataset.path)?.total_rows();
         let seed = opts.seed.unwrap_or(cfg.seed);
-        let run_dir = opts.out.clone().or_else(|| cfg.output.dir.clone()).unwrap_or_else(|| Path::new("runs").join(cfg.name()));
-        std::fs::create_dir_all(&run_dir).map_err(|e| Error::io(&run_dir, e))?;
         if cfg.output.tensorboard {
             super::tensorboard::check_writable(&run_dir.join("tb"))?;
         }
@@ -216,7 +238,7 @@ impl Plan {
         let every_batch = cfg.augment.schedule == Schedule::EveryBatch && augments;
         let mode = Mode::new(every_batch, opts.deterministic);
         let threads = mode.threads(opts.learner_threads, opts.augment_threads, augments, opts.cores);
-        Ok(Plan { meta, env_name, seed, run_dir, obs_dim, act_dim, max_action, fingerprint, resumed, resolved, mode, threads })
+        Ok(Plan { meta, env_name, seed, run_dir, obs_dim, act_dim, max_action, fingerprint, resumed, resolved, mode, threads, _lock: lock })
     }
 
     /// What the learner needs to write checkpoints into the run folder.

@@ -12,8 +12,8 @@
 //!
 //! Reference scores: `ref_min` is the mean return of the uniform random
 //! policy and `ref_max` that of the expert, each over [`REF_EPISODES`]
-//! episodes from seeds derived from the collection seed, measured here and
-//! stored in the file's metadata.
+//! episodes from seeds derived from the collection seed, measured at
+//! collection and stored in the file's metadata.
 //!
 //! Any environment, Gymnasium's included ([`collect_from`]):
 //! - `random`: uniform actions in the action space's bounds;

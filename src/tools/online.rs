@@ -165,7 +165,7 @@ pub fn train(cfg: &OnlineConfig) -> Result<OnlineSummary> {
     if !problems.is_empty() {
         return Err(Error::Config { problems });
     }
-    std::fs::create_dir_all(&cfg.out).map_err(|e| Error::io(&cfg.out, e))?;
+    let _lock = crate::lock::FolderLock::acquire(&cfg.out)?; // for the whole run
     let mut envs = env::make_vec(&cfg.env, 1, cfg.python.as_deref())?;
     let mut eval_envs = env::make_vec(&cfg.env, cfg.eval_episodes, cfg.python.as_deref())?;
     let spec = envs.spec().clone();

@@ -10,7 +10,7 @@ use uada::tools::experiment::{self, Experiment};
 use crate::support::*;
 
 /// A spec over `learners × augmenters` on one small dataset, `steps`-step runs.
-fn write_spec_steps(dir: &Path, data: &Path, learners: &str, augmenters: &str, seeds: &str, steps: u64) -> PathBuf {
+pub fn write_spec_steps(dir: &Path, data: &Path, learners: &str, augmenters: &str, seeds: &str, steps: u64) -> PathBuf {
     let base = crate::pipeline::tiny_toml(data, "none")
         .replace("steps = 400", &format!("steps = {steps}"))
         .replace("every = 200", &format!("every = {}", steps / 2));

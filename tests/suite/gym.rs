@@ -639,7 +639,7 @@ fn shipped_checkpoints_score_what_they_recorded_and_pipelines_and_experiments_va
         ("hopper-td3-expert", "Hopper-v5", Kernel::Avx512, 0.05),
         ("halfcheetah-td3-medium", "HalfCheetah-v5", Kernel::GemmCrate, 0.2),
         ("halfcheetah-td3-expert", "HalfCheetah-v5", Kernel::GemmCrate, 0.05),
-        // trained and saved on AVX2 (AMD EPYC); the medium one falls in
+        // trained and saved on AVX2; the medium one falls in
         // some episodes, so another kernel may move its mean a long way
         ("walker2d-td3-medium", "Walker2d-v5", Kernel::Avx2, 0.5),
         ("walker2d-td3-expert", "Walker2d-v5", Kernel::Avx2, 0.05),
@@ -653,12 +653,13 @@ fn shipped_checkpoints_score_what_they_recorded_and_pipelines_and_experiments_va
         // Evaluated on the kernel that saved it, the return is the same bit
         // for bit: our AVX-512 kernel sums in the same order on every CPU
         // that has it; the gemm crate (chosen with UADA_NO_AVX512 and
-        // UADA_NO_AVX2) blocks by the CPU's cache sizes, so only on the AMD
-        // EPYC machines (no AVX-512) that saved the HalfCheetah policies. Another kernel
-        // rounds differently and the dynamics amplify it (Hopper with
-        // UADA_NO_AVX512=1: 1,164.8 vs 1,163.4 and 3,042.1 vs 3,059.8;
-        // HalfCheetah's medium policy on AVX2: 3,709.1 vs 3,253.1, one of its
-        // ten episodes flipping over on the gemm crate and none on AVX2).
+        // UADA_NO_AVX2) blocks by the CPU's cache sizes, so its bits hold
+        // only on CPUs with the cache sizes of the one (without AVX-512)
+        // that saved the HalfCheetah policies; the test expects them on
+        // every CPU without AVX-512. Another kernel rounds differently and
+        // the dynamics amplify it, hence each tolerance (HalfCheetah's
+        // medium policy flips over in one of its ten episodes on the gemm
+        // crate and in none on AVX2).
         let mut cmd = Command::new(env!("CARGO_BIN_EXE_uada"));
         cmd.args(["eval", "--checkpoint", ck.to_str().unwrap(), "--episodes", &episodes, "--seed", &seed, "--json", "--python", &py]);
         cmd.env_remove("UADA_NO_AVX512").env_remove("UADA_NO_AVX2");

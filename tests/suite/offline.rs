@@ -162,7 +162,7 @@ fn bench_quick_reports_every_stage() {
     }
     let uada100 = rows.iter().find(|r| r.stage.starts_with("augment uada T=100")).unwrap();
     assert!(uada100.gflops.unwrap() > 0.0 && uada100.of_ceiling.unwrap() > 0.0);
-    // Every x86 machine here has AVX2 + FMA at least: the peak is measured
+    // On x86-64 the test expects AVX2 + FMA at least, so the peak is measured
     // and every network row is given as a share of it (the shares are
     // timings, so only their presence is asserted).
     #[cfg(target_arch = "x86_64")]

@@ -27,11 +27,13 @@ pub fn write_small(dir: &Path, name: &str, rows: usize, row_group_rows: usize) -
     path
 }
 
-/// Files in `dir` (names), sorted.
+/// Files in `dir` (names), sorted; the folder's lock file (`.uada.lock`,
+/// which a run takes before anything else) is not one.
 pub fn files_in(dir: &Path) -> Vec<String> {
     let mut v: Vec<String> = std::fs::read_dir(dir)
         .map(|rd| rd.filter_map(|e| e.ok()).map(|e| e.file_name().to_string_lossy().into_owned()).collect())
         .unwrap_or_default();
+    v.retain(|f| f != uada::lock::LOCK_FILE);
     v.sort();
     v
 }

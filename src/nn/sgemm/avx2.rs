@@ -1,5 +1,5 @@
-//! The AVX2 + FMA kernels, for the CPUs without AVX-512 (AMD Zen 2–4 as
-//! these machines have them, older Intel): the `R × 16` micro-kernel with
+//! The AVX2 + FMA kernels, for the CPUs that have AVX2 and FMA but not
+//! `avx512f` (or run with `UADA_NO_AVX512`): the `R × 16` micro-kernel with
 //! the same fused epilogue as the AVX-512 one, the 8 × 8 transposes that
 //! pack a transposed `B`, and the dot product of the narrow path.
 //!
@@ -14,10 +14,11 @@
 //! their lanes in a different order, so a network's output layer may
 //! differ in the last place between the two.)
 //!
-//! Why our own and not the `gemm` crate, which has AVX2 kernels too:
-//! measured on an AMD EPYC (Zen 3, 2 cores) the crate reached 50% of the
-//! FMA peak at 1024³ and less on the layer shapes UADA runs, and it cannot
-//! fuse the bias, ReLU and dropout mask into its stores.
+//! Why our own and not the `gemm` crate, which has AVX2 kernels too: the
+//! crate reaches about half of the FMA peak at 1024³ and less on the layer
+//! shapes UADA runs (`uada bench` prints both; measured in
+//! results/bench/README.md), and it cannot fuse the bias, ReLU and dropout
+//! mask into its stores.
 
 use std::arch::x86_64::*;
 

@@ -102,9 +102,9 @@ pub unsafe fn sgemm_tuned(tune: Tuning, g: Gemm, threads: usize, epilogue: Optio
                         for r0 in (blk..blk + rows).step_by(mr) {
                             let dst = c_ptr.get().add(r0 * ldc + j * NR);
                             let height = mr.min(blk + rows - r0);
-                            // A is read in place: packing it into strips was measured
-                            // no faster (AMD EPYC, 1 thread: 1024³ 73.0 against 75.3
-                            // GFLOP/s, 25,600 × 256 · 256 72.6 against 75.5).
+                            // A is read in place: packing it into strips measured no
+                            // faster on one thread, for a 1024³ product and for a
+                            // 25,600 × 256 · 256 one.
                             let at = Operand { ptr: a.ptr.offset(r0 as isize * a.rs + p0 as isize * a.cs), ..a };
                             let tile_epi = epi.map(|e| TileEpilogue { e, row: r0, group: j, groups: panels });
                             let tile = Tile { kc, a: at, bp, c: dst, ldc, cols, load_c };

@@ -2,14 +2,13 @@
 //! kernel and an AVX2 + FMA one.
 //!
 //! The `gemm` crate that dfdx uses reaches its AVX-512 kernels only when
-//! built on nightly Rust; on stable it runs AVX2 kernels, which on the
-//! Intel cores here (Sapphire Rapids, two 512-bit FMA ports) top out at
-//! about half of what the FMA units can do, and on the AMD EPYC (Zen 3) at
-//! about half as well, with no way to fuse a layer's epilogue. This module
-//! is a small BLIS-style multiply with two micro-kernels, chosen at run
-//! time ([`crate::nn::cpu::kernel`]): AVX-512 where the CPU has `avx512f`,
-//! else AVX2 + FMA; on CPUs with neither [`crate::nn`] keeps calling the
-//! `gemm` crate.
+//! built on nightly Rust; on stable it runs AVX2 kernels, which on a CPU
+//! with two 512-bit FMA ports top out at about half of what the FMA units
+//! can do (256-bit vectors on 512-bit units), and it has no way to fuse a
+//! layer's epilogue. This module is a small BLIS-style multiply with two
+//! micro-kernels, chosen at run time ([`crate::nn::cpu::kernel`]): AVX-512
+//! where the CPU has `avx512f`, else AVX2 + FMA; on CPUs with neither
+//! [`crate::nn`] keeps calling the `gemm` crate.
 //!
 //! Layout: `C (m × n, row stride ldc) (+)= A (m × k) · B (k × n)`, the
 //! operands given by element pointers and (column, row) strides, so the
@@ -27,10 +26,9 @@
 //!
 //! The tile height `mr` is measured, not assumed ([`tuning`]): at first use
 //! each of the kernel's [`candidates`] runs a layer-sized multiply and the
-//! fastest is kept. (Profiling on an Intel Xeon found the tile shape worth
-//! a few per cent either way; what had held UADA to 43% of the ceiling
-//! there was the work outside the multiply, now in the epilogue: see
-//! [`super::mask`].)
+//! fastest is kept. (In profiles the tile shape is worth a few per cent
+//! either way; what limits UADA more is the work outside the multiply,
+//! which the epilogue takes on: see [`super::mask`].)
 //!
 //! Results do not depend on the thread count, the tile height or (outside
 //! the narrow path) the kernel: threads split rows and column panels, never

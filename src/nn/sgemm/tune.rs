@@ -8,7 +8,7 @@ use crate::nn::cpu::Kernel;
 /// `UADA_SGEMM_MR` if set (1 up to the kernel's tallest tile, 14 rows on
 /// AVX-512, 6 on AVX2), otherwise the candidate height that ran a
 /// layer-sized multiply (384 × 256 · 256, the 3×256 critics' shape)
-/// fastest on this machine, measured once, on first use, in about 20 ms.
+/// fastest on the CPU it runs on, measured once, on first use, in about 20 ms.
 /// The micro-tile height changes only speed: every element sums its
 /// products in the same order for any height. (On a CPU with neither
 /// kernel it is never used: the multiply is the `gemm` crate's.)

@@ -5,7 +5,7 @@ use crate::nn;
 
 /// The CPU model (`/proc/cpuinfo`'s `model name`) and the matrix kernel
 /// this process runs, printed at the top of the table: the figures depend
-/// on both, and the machines here change CPU vendor from day to day.
+/// on both, so tables are comparable only where these match.
 pub fn machine() -> (String, String) {
     let cpu = std::fs::read_to_string("/proc/cpuinfo")
         .ok()

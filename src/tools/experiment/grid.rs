@@ -48,6 +48,9 @@ pub struct Experiment {
     pub deterministic: bool,
     /// No progress lines on stderr (`uada experiment --quiet`).
     pub quiet: bool,
+    /// Replace a cell whose folder holds a run of other settings (its
+    /// files moved to `<cell>.old-N`); without it such a grid is refused.
+    pub overwrite: bool,
     /// How often a non-terminal gets a progress line (`--progress-every`, 10 s).
     pub progress_every: std::time::Duration,
     pub cells: Vec<Cell>,
@@ -137,6 +140,7 @@ impl Experiment {
             cpus_per_cell: spec.cpus_per_cell.unwrap_or(2),
             deterministic: spec.deterministic,
             quiet: false,
+            overwrite: false,
             progress_every: std::time::Duration::from_secs(10),
             cells,
             published: spec.published,

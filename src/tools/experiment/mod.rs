@@ -93,6 +93,6 @@ mod watch;
 
 pub use grid::{Cell, Experiment, ExperimentReport, ResultRow};
 pub use plots::{hist_samples, uada_samples};
-pub use runner::{finished, run, run_cells};
+pub use runner::{finished, run, run_cells, run_in_cell_folder, CellRun};
 pub use spec::{column_label, ExperimentSpec, ExtraGrid, Published, AUGMENTER_NAMES};
 pub use tables::{augmentation_table, comparison_table, markdown_table, published_table, variant_label};

@@ -10,7 +10,10 @@ use super::grid::{Cell, Experiment, ExperimentReport, ResultRow};
 use super::plots::write_plots;
 use super::tables::{fmt_opt, write_results};
 use super::watch::Watch;
+use std::path::Path;
+
 use crate::error::{Error, Result};
+use crate::pipeline::config::PipelineConfig;
 use crate::pipeline::{self, RunOptions, RunSummary};
 
 /// The finished summary of a cell, if its folder holds one for the same pipeline.
@@ -73,6 +76,7 @@ pub fn run_cells(exp: &Experiment, only: Option<&[usize]>, max_cells: Option<usi
     if let Some(m) = max_cells {
         todo.truncate(m);
     }
+    check_settings(exp, &todo)?;
     let total = todo.len();
     let next = AtomicUsize::new(0);
     let failed = AtomicBool::new(false);
@@ -107,7 +111,7 @@ pub fn run_cells(exp: &Experiment, only: Option<&[usize]>, max_cells: Option<usi
                     let cell = &exp.cells[todo[k]];
                     let steps = watch.start(&cell.id, cell.config.learner.steps);
                     let t0 = Instant::now();
-                    let outcome = run_cell(exp, cell, share, steps);
+                    let Some(outcome) = run_or_skip(exp, cell, share, steps, &watch) else { continue };
                     let done_here = outcome
                         .as_ref()
                         .ok()
@@ -130,6 +134,7 @@ pub fn run_cells(exp: &Experiment, only: Option<&[usize]>, max_cells: Option<usi
                             let summary = finished(cell).unwrap_or(summary);
                             let mut rows = rows.lock().unwrap_or_else(|p| p.into_inner());
                             rows[todo[k]] = Some(ResultRow { cell: cell.clone(), summary, ran_now: true });
+                            fill_finished(exp, &mut rows);
                             let so_far: Vec<ResultRow> = rows.iter().flatten().cloned().collect();
                             if let Err(e) = write_results(exp, &so_far).and_then(|()| write_plots(exp, &so_far)) {
                                 failed.store(true, Ordering::Relaxed);
@@ -158,7 +163,8 @@ pub fn run_cells(exp: &Experiment, only: Option<&[usize]>, max_cells: Option<usi
             }
         }
     });
-    let rows = rows.into_inner().unwrap_or_else(|p| p.into_inner());
+    let mut rows = rows.into_inner().unwrap_or_else(|p| p.into_inner());
+    fill_finished(exp, &mut rows);
     let ran = rows.iter().flatten().filter(|r| r.ran_now).count();
     let rows: Vec<ResultRow> = rows.into_iter().flatten().collect();
     // What finished is summarised even when a cell failed.
@@ -170,12 +176,92 @@ pub fn run_cells(exp: &Experiment, only: Option<&[usize]>, max_cells: Option<usi
     Ok(ExperimentReport { rows, skipped, ran, wall_s: started.elapsed().as_secs_f64(), out: exp.out.clone() })
 }
 
+/// [`run_cell`], or `None` for a cell another process holds (said on the
+/// progress line: this driver skips it).
+fn run_or_skip(exp: &Experiment, cell: &Cell, share: usize, steps: Arc<AtomicU64>, watch: &Watch) -> Option<Result<RunSummary>> {
+    match run_cell(exp, cell, share, steps) {
+        Ok(CellRun::Busy(holder)) => {
+            watch.finish(&cell.id, None);
+            watch.println(&format!("{}: skipped: {holder}", cell.id));
+            None
+        }
+        Ok(CellRun::Ran(summary)) => Some(Ok(*summary)),
+        Err(e) => Some(Err(e)),
+    }
+}
+
+/// Rows for the cells other processes finished meanwhile (a second
+/// driver, Slurm tasks), so the tables written here hold them too.
+fn fill_finished(exp: &Experiment, rows: &mut [Option<ResultRow>]) {
+    for (row, c) in rows.iter_mut().zip(&exp.cells) {
+        if row.is_none() {
+            *row = finished(c).map(|summary| ResultRow { cell: c.clone(), summary, ran_now: false });
+        }
+    }
+}
+
+/// A cell's run: its summary, or the message naming the process that
+/// holds its folder (another driver, a Slurm task or a Ray worker).
+pub enum CellRun {
+    Ran(Box<RunSummary>),
+    Busy(String),
+}
+
+/// Whether `dir` holds a run of settings other than `toml` (its cell.toml differs).
+fn other_settings(dir: &Path, toml: &str) -> bool {
+    std::fs::read_to_string(dir.join("cell.toml")).is_ok_and(|t| t != toml) && pipeline::folder::held_run(dir).is_some()
+}
+
+/// The cells whose folders hold runs of other settings, refused unless
+/// `exp.overwrite`: a changed spec never replaces a result silently.
+fn check_settings(exp: &Experiment, todo: &[usize]) -> Result<()> {
+    let changed: Vec<&str> =
+        todo.iter().map(|&i| &exp.cells[i]).filter(|c| other_settings(&c.dir, &c.toml)).map(|c| c.id.as_str()).collect();
+    if changed.is_empty() || exp.overwrite {
+        return Ok(());
+    }
+    Err(Error::Config {
+        problems: changed
+            .iter()
+            .map(|id| {
+                format!(
+                    "cell {id}: its folder holds a run of other settings (its cell.toml differs from the spec's); \
+                     pass --overwrite to move it to {id}.old-N and run the spec's, or restore the spec"
+                )
+            })
+            .collect(),
+    })
+}
+
+/// Runs a cell's pipeline in `dir` under the folder's lock, resuming from
+/// its checkpoint: writes `cell.toml` (a folder holding a run of other
+/// settings is moved aside first when `overwrite`, else refused), then
+/// runs with `opts` (their `out`, `resume`, `overwrite` and `lock` are set
+/// here). A folder another process holds is [`CellRun::Busy`].
+pub fn run_in_cell_folder(dir: &Path, toml: &str, cfg: &PipelineConfig, opts: RunOptions, overwrite: bool) -> Result<CellRun> {
+    let _lock = match crate::lock::FolderLock::try_acquire(dir)? {
+        Ok(lock) => lock,
+        Err(holder) => return Ok(CellRun::Busy(holder)),
+    };
+    if other_settings(dir, toml) {
+        if !overwrite {
+            return Err(Error::config(format!(
+                "{}: holds a run of other settings (its cell.toml differs); pass --overwrite to move it aside",
+                dir.display()
+            )));
+        }
+        let aside = pipeline::folder::move_aside(dir)?;
+        eprintln!("{}: a run of other settings moved to {} (--overwrite)", dir.display(), aside.display());
+    }
+    let _ = std::fs::remove_file(dir.join("summary.json"));
+    crate::data::io::write_atomic(dir.join("cell.toml"), toml.as_bytes())?;
+    let opts = RunOptions { out: Some(dir.to_path_buf()), resume: true, overwrite: false, lock: false, ..opts };
+    pipeline::run(cfg, &opts).map(|s| CellRun::Ran(Box::new(s)))
+}
+
 /// Runs one cell in its folder (resuming from its checkpoint) on `share`
 /// of the cores, keeping `steps` at its learner step.
-fn run_cell(exp: &Experiment, cell: &Cell, share: usize, steps: Arc<AtomicU64>) -> Result<RunSummary> {
-    std::fs::create_dir_all(&cell.dir).map_err(|e| Error::io(&cell.dir, e))?;
-    let _ = std::fs::remove_file(cell.dir.join("summary.json"));
-    crate::data::io::write_atomic(cell.dir.join("cell.toml"), cell.toml.as_bytes())?;
+fn run_cell(exp: &Experiment, cell: &Cell, share: usize, steps: Arc<AtomicU64>) -> Result<CellRun> {
     let opts = RunOptions {
         out: Some(cell.dir.clone()),
         augment_threads: share.saturating_sub(1).max(1),
@@ -189,7 +275,7 @@ fn run_cell(exp: &Experiment, cell: &Cell, share: usize, steps: Arc<AtomicU64>) 
         steps: Some(steps),
         ..RunOptions::default()
     };
-    pipeline::run(&cell.config, &opts)
+    run_in_cell_folder(&cell.dir, &cell.toml, &cell.config, opts, exp.overwrite)
 }
 
 /// `[n/total] cell: final, best (seconds, updates/s); ETA …; running: …`,
