@@ -17,6 +17,10 @@ pub enum Error {
         // (`{:#}`) would repeat it
         error: std::io::Error,
     },
+    /// A file that could not be written (a full disk, a size limit): what
+    /// failed and how many bytes the write needed.
+    #[error("{path}: could not be written: {message}")]
+    Write { path: PathBuf, message: String },
     /// A Parquet file that cannot be decoded (truncated, corrupt, not Parquet).
     #[error("{path}: not a readable Parquet file: {message}")]
     Parquet { path: PathBuf, message: String },

@@ -1,6 +1,8 @@
 //! Checkpoint and resume of `uada run`: SIGKILL at random points, damaged
 //! checkpoints, Ctrl-C, a different pipeline, a newer schema, an unwritable
-//! checkpoint folder, a compacted checkpoint carried to another folder.
+//! checkpoint folder, a compacted checkpoint carried to another folder, a
+//! full disk (a small tmpfs, or a per-file size limit where mounting is
+//! not allowed).
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -383,4 +385,92 @@ fn without_augmented_parquet_a_checkpoint_carries_only_the_region_and_resumes_bi
     }
     assert_eq!(eval_lines(want), eval_lines(&moved));
     assert!(!moved.join("augmented.parquet").exists() && !moved.join("replay").exists());
+}
+
+/// Mounts a tmpfs of `size` at `at` (`false` where this process may not mount).
+fn mount_tmpfs(at: &Path, size: &str) -> bool {
+    Command::new("mount").args(["-t", "tmpfs", "-o", &format!("size={size}"), "tmpfs"]).arg(at).output().is_ok_and(|o| o.status.success())
+}
+
+/// Every file of `dir` under its final name (not a hidden temporary one)
+/// reads back whole: Parquet row by row, JSON, JSON lines, safetensors.
+fn assert_no_truncated_file(dir: &Path) {
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap().flatten() {
+            let (p, name) = (e.path(), e.file_name().to_string_lossy().into_owned());
+            if p.is_dir() {
+                stack.push(p);
+                continue;
+            }
+            if name.starts_with('.') {
+                continue;
+            }
+            let bytes = std::fs::read(&p).unwrap();
+            let whole = match p.extension().and_then(|x| x.to_str()) {
+                Some("parquet") => TransitionReader::open(&p).is_ok_and(|r| r.into_iter().all(|b| b.is_ok())),
+                Some("json") => serde_json::from_slice::<serde_json::Value>(&bytes).is_ok(),
+                Some("jsonl") => String::from_utf8_lossy(&bytes).lines().all(|l| serde_json::from_str::<serde_json::Value>(l).is_ok()),
+                Some("safetensors") => safetensors::SafeTensors::deserialize(&bytes).is_ok(),
+                _ => true,
+            };
+            assert!(whole, "{} is truncated or damaged under its final name", p.display());
+        }
+    }
+}
+
+#[test]
+fn a_full_disk_stops_the_run_naming_the_bytes_and_resume_ends_as_the_uninterrupted_run() {
+    let (dir, pipeline) = setup("resume_full_disk");
+    let small = dir.join("small");
+    std::fs::create_dir_all(&small).unwrap();
+    let out = small.join("run");
+    // a 1 MiB filesystem; where mounting is not allowed, a 256 KiB limit on
+    // every file this process writes (RLIMIT_FSIZE, its SIGXFSZ ignored)
+    let mounted = mount_tmpfs(&small, "1m");
+    let mut cmd = run_cmd(&pipeline, &out, false);
+    if !mounted {
+        use std::os::unix::process::CommandExt;
+        // SAFETY: only async-signal-safe calls between fork and exec
+        unsafe {
+            cmd.pre_exec(|| {
+                libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
+                let lim = libc::rlimit { rlim_cur: 256 << 10, rlim_max: 256 << 10 };
+                if libc::setrlimit(libc::RLIMIT_FSIZE, &lim) != 0 {
+                    return Err(std::io::Error::last_os_error());
+                }
+                Ok(())
+            });
+        }
+    }
+    let o = cmd.output().unwrap();
+    let t = text(&o);
+    let cleanup = |mounted: bool| {
+        if mounted {
+            let _ = Command::new("umount").arg(&small).status();
+        }
+    };
+    assert!(!o.status.success(), "the run fit: {t}");
+    let full = t.contains("No space left on device") || t.contains("File too large");
+    if !(full && t.contains(small.to_str().unwrap()) && t.contains("bytes")) {
+        cleanup(mounted);
+        panic!("the error names the path, the cause and the bytes: {t}");
+    }
+    assert_no_truncated_file(&out);
+    let step = newest_complete(&out).expect("a complete checkpoint before the disk filled");
+    let found = uada::pipeline::checkpoint::latest(&out).unwrap().expect("the last complete checkpoint loads");
+    assert_eq!(found.manifest.step, step);
+    // the space returns: the same command with --resume ends as the uninterrupted run
+    if mounted {
+        let grown = Command::new("mount").args(["-o", "remount,size=256m"]).arg(&small).status().unwrap();
+        assert!(grown.success());
+    }
+    let o = finish(&pipeline, &out, true);
+    let t = text(&o);
+    let ok = o.status.success();
+    if ok {
+        assert_same_as_reference(&out);
+    }
+    cleanup(mounted);
+    assert!(ok && t.contains(&format!("step {step}")), "{t}");
 }

@@ -96,8 +96,16 @@ impl Drop for TempPath {
 /// Writes `bytes` to `path` atomically (temporary name, sync, rename).
 pub fn write_atomic(path: impl AsRef<Path>, bytes: &[u8]) -> Result<()> {
     let tmp = TempPath::new(path);
-    std::fs::write(tmp.path(), bytes).map_err(|e| Error::io(tmp.target(), e))?;
+    std::fs::write(tmp.path(), bytes).map_err(|e| write_error(tmp.target(), &e.to_string(), bytes.len() as u64, 0))?;
     tmp.commit()
+}
+
+/// A failed write of `needed` bytes to `path` (with `before` bytes written
+/// to the file earlier): names the path, the cause and the bytes, so a full
+/// disk says how much room the write wanted.
+pub fn write_error(path: &Path, cause: &str, needed: u64, before: u64) -> Error {
+    let earlier = if before > 0 { format!(", after {before} bytes written to it") } else { String::new() };
+    Error::Write { path: path.to_path_buf(), message: format!("{cause}; the write needed {needed} bytes{earlier}") }
 }
 
 /// CRC-32 (ISO-HDLC, as PNG and zip use): checksums of written files.
@@ -181,12 +189,9 @@ impl TransitionWriter {
             )));
         }
         let batch = to_record_batch(t, &self.schema, self.opts.provenance);
-        let target = self.tmp.target().to_path_buf();
-        self.writer
-            .as_mut()
-            .expect("writer open until finish")
-            .write(&batch)
-            .map_err(|e| Error::Parquet { path: target, message: e.to_string() })?;
+        let writer = self.writer.as_mut().expect("writer open until finish");
+        let before = writer.bytes_written() as u64;
+        writer.write(&batch).map_err(|e| write_error(self.tmp.target(), &e.to_string(), batch.get_array_memory_size() as u64, before))?;
         self.rows += t.len() as u64;
         Ok(())
     }
@@ -194,7 +199,8 @@ impl TransitionWriter {
     /// Closes the file, syncs it and renames it into place.
     pub fn finish(mut self) -> Result<u64> {
         let writer = self.writer.take().expect("writer open until finish");
-        writer.close().map_err(|e| Error::Parquet { path: self.tmp.target().to_path_buf(), message: e.to_string() })?;
+        let (before, pending) = (writer.bytes_written() as u64, writer.in_progress_size() as u64);
+        writer.close().map_err(|e| write_error(self.tmp.target(), &e.to_string(), pending, before))?;
         let rows = self.rows;
         let TransitionWriter { tmp, .. } = self;
         tmp.commit()?;
