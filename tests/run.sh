@@ -7,7 +7,8 @@
 #   target/pyenv            gymnasium[mujoco] (the bridge's tests, benches)
 #   target/pyenv-nomujoco   gymnasium alone (the "no MuJoCo" error case)
 #   target/pyenv-uada       maturin, pyarrow, pytest, ray[data], tensorboard and
-#                           minari[hdf5,arrow] (with h5py and gymnasium): the
+#                           minari[hdf5,arrow] (with h5py and gymnasium), rliable
+#                           (with the arch and pandas it works with): the
 #                           Python package (python/) is built there as a
 #                           wheel, installed, and its tests run with pytest
 #                           after cargo's (a local Ray cluster included)
@@ -32,9 +33,9 @@ make_venv() { # dir check packages...
 start=$(date +%s)
 make_venv target/pyenv "import gymnasium, mujoco, imageio" "$gym_mujoco_pin" "$mujoco_pin"
 make_venv target/pyenv-nomujoco "import gymnasium" "$gym_pin"
-make_venv target/pyenv-uada "import maturin, pyarrow, pytest, ray.data, tensorboard, minari, h5py" \
+make_venv target/pyenv-uada "import maturin, pyarrow, pytest, ray.data, tensorboard, minari, h5py, rliable" \
   "maturin==1.16.0" "pyarrow==26.0.1" "pytest==9.0.*" "ray[data]==2.61.0" "tensorboard==2.22.0" \
-  "minari[hdf5,arrow]==0.5.4" "h5py==3.16.0" "$gym_pin"
+  "minari[hdf5,arrow]==0.5.4" "h5py==3.16.0" "rliable==1.2.0" "arch==7.2.0" "pandas==2.3.3" "$gym_pin"
 echo "tests/run.sh: Python environments ready in $(( $(date +%s) - start )) s"
 export UADA_PYTHON="$PWD/target/pyenv/bin/python"
 export UADA_PYTHON_NO_MUJOCO="$PWD/target/pyenv-nomujoco/bin/python"

@@ -75,18 +75,40 @@ fn inspect<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyAny>> {
 }
 
 /// Runs a pipeline file (as `uada run`, without a progress bar); returns
-/// the run summary (`summary.json`).
+/// the run summary (`summary.json`). A folder holding a run is refused
+/// unless `resume` (continue it) or `overwrite` (move it to `DIR.old-N`).
 #[pyfunction]
-#[pyo3(signature = (pipeline_path, out=None, seed=None))]
-fn run<'py>(py: Python<'py>, pipeline_path: PathBuf, out: Option<PathBuf>, seed: Option<u64>) -> PyResult<Bound<'py, PyAny>> {
+#[pyo3(signature = (pipeline_path, out=None, seed=None, resume=false, overwrite=false))]
+fn run<'py>(
+    py: Python<'py>,
+    pipeline_path: PathBuf,
+    out: Option<PathBuf>,
+    seed: Option<u64>,
+    resume: bool,
+    overwrite: bool,
+) -> PyResult<Bound<'py, PyAny>> {
     let summary = py
         .detach(|| {
             let cfg = uada::pipeline::config::PipelineConfig::load(&pipeline_path)?;
-            let opts = uada::pipeline::RunOptions { out, seed, progress: false, ..Default::default() };
+            let opts = uada::pipeline::RunOptions { out, seed, progress: false, resume, overwrite, ..Default::default() };
             uada::pipeline::run(&cfg, &opts)
         })
         .map_err(py_err)?;
     to_dict(py, &summary)
+}
+
+/// `uada report`: aggregate statistics over experiment folders, written to
+/// `out` (report.md, report.json, charts); returns the report as a dict.
+#[pyfunction]
+#[pyo3(signature = (folders, out, reps=50_000, seed=0))]
+fn report<'py>(py: Python<'py>, folders: Vec<PathBuf>, out: PathBuf, reps: usize, seed: u64) -> PyResult<Bound<'py, PyAny>> {
+    let r = py
+        .detach(|| {
+            let opts = uada::tools::report::ReportOptions { reps: reps.max(1), seed, out };
+            uada::tools::report::write_report(&folders, &opts)
+        })
+        .map_err(py_err)?;
+    to_dict(py, &r)
 }
 
 /// A trained checkpoint's augmenter for Arrow batches in the transition
@@ -247,6 +269,7 @@ fn _uada(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(inspect, m)?)?;
     m.add_function(wrap_pyfunction!(run, m)?)?;
     m.add_function(wrap_pyfunction!(kernel, m)?)?;
+    m.add_function(wrap_pyfunction!(report, m)?)?;
     m.add_function(wrap_pyfunction!(experiment::experiment_cells, m)?)?;
     m.add_function(wrap_pyfunction!(experiment::run_cell, m)?)?;
     m.add_function(wrap_pyfunction!(experiment::experiment_tables, m)?)?;

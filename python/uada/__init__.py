@@ -17,6 +17,6 @@ Errors are raised as :class:`UadaError` with the CLI's message, which names
 the file, column, row or key at fault.
 """
 
-from ._uada import KEY_BLOCK_ROWS, Augmenter, UadaError, convert, inspect, kernel, read, run
+from ._uada import KEY_BLOCK_ROWS, Augmenter, UadaError, convert, inspect, kernel, read, report, run
 
-__all__ = ["Augmenter", "UadaError", "KEY_BLOCK_ROWS", "convert", "inspect", "kernel", "read", "run"]
+__all__ = ["Augmenter", "UadaError", "KEY_BLOCK_ROWS", "convert", "inspect", "kernel", "read", "report", "run"]

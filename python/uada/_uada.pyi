@@ -1,7 +1,7 @@
 """Type stubs of the extension module (see ``uada/__init__.py``)."""
 
 from os import PathLike
-from typing import Any, Dict, Optional, Tuple, Union
+from typing import Any, Dict, List, Optional, Tuple, Union
 
 import pyarrow
 
@@ -25,8 +25,14 @@ def inspect(path: _Path) -> Dict[str, Any]:
 def kernel() -> str:
     """The matrix kernel this process runs: ``"avx512"``, ``"avx2"`` or ``"gemm-crate"``."""
 
-def run(pipeline_path: _Path, out: Optional[_Path] = None, seed: Optional[int] = None) -> Dict[str, Any]:
-    """Runs a pipeline file (as ``uada run``); returns the run summary."""
+def run(
+    pipeline_path: _Path, out: Optional[_Path] = None, seed: Optional[int] = None, resume: bool = False, overwrite: bool = False
+) -> Dict[str, Any]:
+    """Runs a pipeline file (as ``uada run``); returns the run summary. A folder holding a run is
+    refused unless ``resume`` (continue it) or ``overwrite`` (move it to ``DIR.old-N``)."""
+
+def report(folders: List[_Path], out: _Path, reps: int = 50000, seed: int = 0) -> Dict[str, Any]:
+    """Aggregate statistics over experiment folders (``uada report``), written to ``out``; returns the report."""
 
 class Augmenter:
     """A trained checkpoint's offline augmenter (``uada augment``).

@@ -11,6 +11,7 @@ mod eval;
 mod experiment;
 mod export;
 mod inspect;
+mod report;
 mod run;
 mod train_online;
 mod validate;
@@ -38,6 +39,7 @@ const EXAMPLES: &str = "Examples:
 pub enum Command {
     Run(run::RunArgs),
     Experiment(experiment::ExperimentArgs),
+    Report(report::ReportArgs),
     Validate(validate::ValidateArgs),
     Eval(eval::EvalArgs),
     Convert(convert::ConvertArgs),
@@ -58,6 +60,7 @@ impl Command {
         match self {
             Command::Run(a) => a.run(),
             Command::Experiment(a) => a.run(),
+            Command::Report(a) => a.run(),
             Command::Validate(a) => a.run(),
             Command::Eval(a) => a.run(),
             Command::Convert(a) => a.run(),

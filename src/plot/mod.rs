@@ -14,6 +14,9 @@
 //! - [`band_chart`]: lines of means with shaded `mean ± spread` bands in one
 //!   panel, the legend in a corner measured free or below (benches, the
 //!   soak's RSS, `train-online`'s curve);
+//! - [`interval_panels`] and [`profile_chart`]: interval estimates a row
+//!   per method and a panel per metric, and performance profiles in their
+//!   bands (`uada report`);
 //! - [`histogram_panels`]: distributions on log-scaled x axes with marked
 //!   bounds, two panels a row, each legend below its panel (UADA's
 //!   uncertainty and step lengths).
@@ -28,9 +31,11 @@ use crate::error::{Error, Result};
 
 pub mod facets;
 mod histogram;
+mod intervals;
 mod style;
 pub use facets::{facet, facet_chart, Facets, Layout, Line, Panel};
 pub use histogram::{histogram_panels, Histogram};
+pub use intervals::{interval_panels, profile_chart, IntervalPanel, Profile};
 use style::{colour, dashed, draw_err, fit, render, tick, FAMILY};
 pub use style::{Band, SIZE};
 

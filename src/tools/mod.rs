@@ -6,4 +6,5 @@ pub mod collect;
 pub mod experiment;
 pub mod offline;
 pub mod online;
+pub mod report;
 pub mod soak;
