@@ -71,6 +71,18 @@ const WIDE: usize = 5;
 /// bold; with more than [`WIDE`] variants (a sweep) the other way round,
 /// a row per variant and a column per dataset.
 pub fn markdown_table(exp: &Experiment, rows: &[ResultRow], score: impl Fn(&RunSummary) -> Option<f64>) -> String {
+    markdown_table_by(exp, rows, score, false)
+}
+
+/// The std of a run's last five normalised evaluations (fewer where it has fewer).
+fn last_five_std(s: &RunSummary) -> Option<f64> {
+    let v: Vec<f64> = s.evals.iter().filter_map(|e| e.normalized_score).collect();
+    let tail = &v[v.len().saturating_sub(5)..];
+    (!tail.is_empty()).then(|| mean_std(tail).1)
+}
+
+/// [`markdown_table`], with the smallest mean in bold where `lower_is_better`.
+fn markdown_table_by(exp: &Experiment, rows: &[ResultRow], score: impl Fn(&RunSummary) -> Option<f64>, lower_is_better: bool) -> String {
     let (columns, datasets) = layout(exp, |_| true);
     // text[dataset][variant]
     let mut text: Vec<Vec<String>> = Vec::new();
@@ -86,7 +98,8 @@ pub fn markdown_table(exp: &Experiment, rows: &[ResultRow], score: impl Fn(&RunS
                 })
             })
             .collect();
-        let best = stats.iter().flatten().map(|s| s.0).fold(f64::MIN, f64::max);
+        let means = stats.iter().flatten().map(|s| s.0);
+        let best = if lower_is_better { means.fold(f64::MAX, f64::min) } else { means.fold(f64::MIN, f64::max) };
         let text_row = columns
             .iter()
             .zip(&stats)
@@ -426,6 +439,10 @@ pub(super) fn write_results(exp: &Experiment, rows: &[ResultRow]) -> Result<()> 
     md.push_str(
         "\nColumns: S4RL-N is S4RL's Gaussian noise, S4RL-Adv its adversarial step (fixed ε); UADA is the uncertainty-aware step.\n",
     );
+    md.push_str("\n## Stability\n\nPer run, the standard deviation of its last five evaluations, then its best evaluation minus its final one; mean ± std over seeds; the smallest per dataset in bold. `uada report` gives both over all tasks with intervals.\n\n### Std of the last five evaluations\n\n");
+    md.push_str(&markdown_table_by(exp, rows, last_five_std, true));
+    md.push_str("\n### Best minus final\n\n");
+    md.push_str(&markdown_table_by(exp, rows, |s| Some(s.best_score? - s.final_score?), true));
     md.push_str(&comparison_table(exp, rows));
     md.push_str(&augmentation_table(exp, rows));
     if let Some(p) = &exp.published {
