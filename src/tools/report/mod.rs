@@ -75,40 +75,38 @@ fn learner_report(runs: &[Run], learner: &str, opts: &ReportOptions) -> LearnerR
     let everywhere: Vec<Method> =
         methods.iter().filter(|m| tasks.iter().all(|t| mine.iter().any(|r| &r.dataset == t && &r.method == *m))).cloned().collect();
     let (reps, seed) = (opts.reps, opts.seed);
+    // each method's final scores, once: the aggregates, the improvements and the profiles read them
+    let finals: Vec<Matrix> = everywhere.iter().map(|m| matrix(&mine, m, &tasks, |r| Some(r.final_score))).collect();
     let aggregates = everywhere
         .iter()
-        .map(|m| {
-            let s = matrix(&mine, m, &tasks, |r| Some(r.final_score));
-            Aggregate {
-                method: m.label(),
-                runs: s.iter().map(Vec::len).sum(),
-                iqm: stats::estimate(&s, stats::iqm, reps, seed),
-                mean: stats::estimate(&s, stats::mean_of_means, reps, seed),
-                median: stats::estimate(&s, stats::median_of_means, reps, seed),
-                optimality_gap: stats::estimate(&s, |x| stats::optimality_gap(x, 100.0), reps, seed),
-                last_five_std: stats::estimate(&matrix(&mine, m, &tasks, Run::last_five_std), stats::mean_of_means, reps, seed),
-                best_to_final_drop: stats::estimate(&matrix(&mine, m, &tasks, Run::drop), stats::mean_of_means, reps, seed),
-            }
+        .zip(&finals)
+        .map(|(m, s)| Aggregate {
+            method: m.label(),
+            runs: s.iter().map(Vec::len).sum(),
+            iqm: stats::estimate(s, stats::iqm, reps, seed),
+            mean: stats::estimate(s, stats::mean_of_means, reps, seed),
+            median: stats::estimate(s, stats::median_of_means, reps, seed),
+            optimality_gap: stats::estimate(s, |x| stats::optimality_gap(x, 100.0), reps, seed),
+            last_five_std: stats::estimate(&matrix(&mine, m, &tasks, Run::last_five_std), stats::mean_of_means, reps, seed),
+            best_to_final_drop: stats::estimate(&matrix(&mine, m, &tasks, Run::drop), stats::mean_of_means, reps, seed),
         })
         .collect();
     let mut improvements = Vec::new();
-    for (i, x) in everywhere.iter().enumerate() {
-        for y in &everywhere[i + 1..] {
+    for i in 0..everywhere.len() {
+        for j in i + 1..everywhere.len() {
             // the augmenters over the learner alone, and each pair of augmenters both ways round
-            let (x, y) = if x.is_alone() { (y, x) } else { (x, y) };
-            let (sx, sy) = (matrix(&mine, x, &tasks, |r| Some(r.final_score)), matrix(&mine, y, &tasks, |r| Some(r.final_score)));
-            improvements.push(Improvement { x: x.label(), y: y.label(), probability: stats::improvement(&sx, &sy, reps, seed) });
-            if !y.is_alone() {
-                improvements.push(Improvement { x: y.label(), y: x.label(), probability: stats::improvement(&sy, &sx, reps, seed) });
+            let (x, y) = if everywhere[i].is_alone() { (j, i) } else { (i, j) };
+            let (mx, my) = (&everywhere[x], &everywhere[y]);
+            let (sx, sy) = (&finals[x], &finals[y]);
+            improvements.push(Improvement { x: mx.label(), y: my.label(), probability: stats::improvement(sx, sy, reps, seed) });
+            if !my.is_alone() {
+                improvements.push(Improvement { x: my.label(), y: mx.label(), probability: stats::improvement(sy, sx, reps, seed) });
             }
         }
     }
     let top = mine.iter().map(|r| r.final_score).fold(0.0f64, f64::max);
     let taus: Vec<f64> = (0..=40).map(|i| top * 1.05 * i as f64 / 40.0).collect();
-    let profiles = everywhere
-        .iter()
-        .map(|m| (m.label(), stats::profile(&matrix(&mine, m, &tasks, |r| Some(r.final_score)), &taus, reps.min(5_000), seed)))
-        .collect();
+    let profiles = everywhere.iter().zip(&finals).map(|(m, s)| (m.label(), stats::profile(s, &taus, reps.min(5_000), seed))).collect();
     let scores = tasks
         .iter()
         .map(|t| {
