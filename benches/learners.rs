@@ -80,7 +80,8 @@ fn main() {
             // ReBRAC's βs as the run resolved them (the file's, else by dataset name)
             let beta = |k: &str| {
                 resolved.iter().find(|r| r.key == k).map(|r| r.value).unwrap_or_else(|| {
-                    let p = cfg.learner.rebrac_params();
+                    let keys: uada::learner::rebrac::RebracKeys = cfg.learner.own.clone().try_into().expect("ReBRAC's keys");
+                    let p = uada::learner::RebracParams::from_config(&cfg.learner, &keys);
                     if k == "actor_beta" {
                         p.actor_beta
                     } else {

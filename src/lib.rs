@@ -13,7 +13,7 @@
 //!   checkpoints;
 //! - [`env`]: the built-in environments and the Gymnasium bridge;
 //! - [`replay`]: the replay store, the state normaliser, learner batches;
-//! - [`learner`]: the six learners (TD3+BC, CQL, BCQ, BEAR, IQL, ReBRAC;
+//! - [`learner`]: the learners (TD3+BC, CQL, BCQ, BEAR, IQL, ReBRAC, AWAC;
 //!   UWAC weighting on any), their configs, policies and the critic
 //!   snapshots they publish;
 //! - [`augment`]: UADA and the S4RL baselines;

@@ -46,7 +46,7 @@ def load(path):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("dataset")
-    ap.add_argument("--algo", choices=["td3bc", "cql", "iql", "rebrac"], default="td3bc")
+    ap.add_argument("--algo", choices=["td3bc", "cql", "iql", "rebrac", "awac"], default="td3bc")
     ap.add_argument("--steps", type=int, default=20000)
     ap.add_argument("--seeds", default="0")
     ap.add_argument("--episodes", type=int, default=100)
@@ -101,6 +101,12 @@ def main():
             cfg = d3rlpy.algos.ReBRACConfig(
                 actor_learning_rate=1e-3, critic_learning_rate=1e-3, gamma=0.99, tau=0.005, target_smoothing_sigma=0.2,
                 target_smoothing_clip=0.5, update_actor_interval=2, actor_beta=a.actor_beta, critic_beta=a.critic_beta, **common)
+        elif a.algo == "awac":
+            # uada's AWAC settings (CORL's): Adam 3e-4 for both, batch 256,
+            # lambda 1/3, one policy sample for the advantage's V(s).
+            cfg = d3rlpy.algos.AWACConfig(
+                actor_learning_rate=3e-4, critic_learning_rate=3e-4, gamma=0.99, tau=0.005, lam=1.0 / 3.0,
+                n_action_samples=1, **common)
         else:
             cfg = d3rlpy.algos.CQLConfig(
                 actor_learning_rate=1e-4, critic_learning_rate=3e-4, conservative_weight=10.0, n_action_samples=10, **common)

@@ -16,8 +16,9 @@
 //! `φ·M` from the decoded one in any dimension. Acting decodes
 //! `eval_candidates` actions, perturbs them and takes the best under `Q_1`.
 
-use super::config::{check_count, check_value, Config};
-use super::core::{Core, Kind, Learner, Parts, UpdateStats};
+use super::config::{check_count, check_value, Config, VAE_KEYS};
+use super::core::{BenchSpec, Core, Define, Learner, Parts, UpdateStats};
+use super::keys::OwnKeys;
 use super::policy::Policy;
 use super::snapshot::{uwac_weights, CriticSnapshot, UwacSpec};
 use super::specs::{dropout_critic_spec, plain_spec};
@@ -263,32 +264,55 @@ impl Learner for Bcq {
     }
 }
 
-/// The `[learner]` table's BCQ (Bcq's parameters from it).
-impl Config {
-    /// BCQ hyperparameters.
-    pub fn bcq_params(&self) -> BcqParams {
+/// BCQ's own `[learner]` keys (defaults: Fujimoto et al.'s code).
+#[derive(Debug, Clone, serde::Deserialize, serde::Serialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct BcqKeys {
+    /// Perturbation bound φ (share of the action bound).
+    pub bcq_phi: f64,
+    /// Candidates decoded when acting.
+    pub eval_candidates: usize,
+}
+
+impl Default for BcqKeys {
+    fn default() -> Self {
         let d = BcqParams::default();
-        let (actor_lr, critic_lr, hidden) = self.shared_or(d.actor_lr, d.critic_lr, d.hidden);
+        BcqKeys { bcq_phi: d.phi, eval_candidates: d.eval_candidates }
+    }
+}
+
+impl OwnKeys for BcqKeys {
+    fn problems(&self, p: &mut Vec<String>) {
+        check_value(p, "bcq_phi", self.bcq_phi, self.bcq_phi > 0.0 && self.bcq_phi <= 1.0, "must be in (0, 1]");
+        check_count(p, "eval_candidates", self.eval_candidates);
+    }
+}
+
+impl BcqParams {
+    /// BCQ's parameters from a `[learner]` table and its own keys.
+    pub fn from_config(cfg: &Config, k: &BcqKeys) -> BcqParams {
+        let d = BcqParams::default();
+        let (actor_lr, critic_lr, hidden) = cfg.shared_or(d.actor_lr, d.critic_lr, d.hidden);
         BcqParams {
-            gamma: self.gamma,
-            tau: self.tau,
+            gamma: cfg.gamma,
+            tau: cfg.tau,
             actor_lr,
             critic_lr,
-            vae_lr: self.vae_lr,
+            vae_lr: cfg.vae_lr,
             hidden,
-            vae_hidden: self.vae_hidden.clone(),
-            latent_dim: self.latent_dim,
-            activation: self.activation,
-            dropout: self.dropout(),
-            dropout_on_input: self.dropout_on_input,
-            phi: self.bcq_phi,
-            lmbda: self.target_lambda,
-            n_samples: self.n_samples,
-            eval_candidates: self.eval_candidates,
-            uncertainty_weighting: self.uncertainty_weighting,
-            uwac_beta: self.uwac_beta,
-            uwac_w_max: self.uwac_w_max,
-            uwac_mc_samples: self.uwac_mc_samples,
+            vae_hidden: cfg.vae_hidden.clone(),
+            latent_dim: cfg.latent_dim,
+            activation: cfg.activation,
+            dropout: cfg.dropout(),
+            dropout_on_input: cfg.dropout_on_input,
+            phi: k.bcq_phi,
+            lmbda: cfg.target_lambda,
+            n_samples: cfg.n_samples,
+            eval_candidates: k.eval_candidates,
+            uncertainty_weighting: cfg.uncertainty_weighting,
+            uwac_beta: cfg.uwac_beta,
+            uwac_w_max: cfg.uwac_w_max,
+            uwac_mc_samples: cfg.uwac_mc_samples,
         }
     }
 }
@@ -296,27 +320,26 @@ impl Config {
 /// `algo = "bcq"`.
 pub struct BcqKind;
 
-impl Kind for BcqKind {
-    fn label(&self) -> &'static str {
-        "BCQ"
-    }
+/// The registry's entry for BCQ.
+pub const KIND: BcqKind = BcqKind;
+
+impl Define for BcqKind {
+    type Keys = BcqKeys;
+    const LABEL: &'static str = "BCQ";
+    const READS: &'static [&'static str] = VAE_KEYS;
+    const SMALL: &'static str = "vae_hidden = [16, 16]\nn_samples = 3";
+    const BENCH: BenchSpec = BenchSpec { note: "VAE [750, 750], 10 sampled actions per state", keys: "", jax: false, d3rlpy: false };
 
     fn defaults(&self) -> (f64, f64, Vec<usize>) {
         let d = BcqParams::default();
         (d.actor_lr, d.critic_lr, d.hidden)
     }
 
-    fn problems(&self, cfg: &Config, p: &mut Vec<String>) {
-        check_value(p, "vae_lr", cfg.vae_lr, cfg.vae_lr > 0.0, "must be > 0");
-        check_value(p, "target_lambda", cfg.target_lambda, (0.0..=1.0).contains(&cfg.target_lambda), "must be in [0, 1]");
-        check_value(p, "bcq_phi", cfg.bcq_phi, cfg.bcq_phi > 0.0 && cfg.bcq_phi <= 1.0, "must be in (0, 1]");
-        check_count(p, "n_samples", cfg.n_samples);
-        check_count(p, "eval_candidates", cfg.eval_candidates);
-        check_count(p, "latent_dim", cfg.latent_dim.unwrap_or(1));
-        check_count(p, "vae_hidden", cfg.vae_hidden.iter().copied().min().unwrap_or(0));
+    fn shared_problems(&self, cfg: &Config, p: &mut Vec<String>) {
+        cfg.vae_problems(p);
     }
 
-    fn build(&self, cfg: &Config, obs_dim: usize, act_dim: usize, max_action: f32, seed: u64) -> Box<dyn Learner> {
-        Box::new(Bcq::new(cfg.bcq_params(), obs_dim, act_dim, max_action, seed))
+    fn build(&self, cfg: &Config, keys: BcqKeys, obs_dim: usize, act_dim: usize, max_action: f32, seed: u64) -> Box<dyn Learner> {
+        Box::new(Bcq::new(BcqParams::from_config(cfg, &keys), obs_dim, act_dim, max_action, seed))
     }
 }

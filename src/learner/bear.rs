@@ -23,8 +23,9 @@
 
 use rayon::prelude::*;
 
-use super::config::{check_count, check_value, Config};
-use super::core::{Core, Kind, Learner, Parts, UpdateStats};
+use super::config::{check_value, Config, VAE_KEYS};
+use super::core::{BenchSpec, Core, Define, Learner, Parts, UpdateStats};
+use super::keys::OwnKeys;
 use super::mmd::{mmd, Kernel};
 use super::policy::Policy;
 use super::snapshot::{uwac_weights, CriticSnapshot, UwacSpec};
@@ -285,35 +286,70 @@ impl Learner for Bear {
     }
 }
 
-/// The `[learner]` table's BEAR (Bear's parameters from it).
-impl Config {
-    /// BEAR hyperparameters.
-    pub fn bear_params(&self) -> BearParams {
+/// BEAR's own `[learner]` keys (defaults: Kumar et al.'s code).
+#[derive(Debug, Clone, serde::Deserialize, serde::Serialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct BearKeys {
+    /// MMD kernel: `laplacian` or `gaussian`.
+    pub mmd_kernel: Kernel,
+    /// Kernel width σ.
+    pub mmd_sigma: f64,
+    /// MMD threshold ε.
+    pub mmd_threshold: f64,
+    pub lagrange_lr: f64,
+    /// Updates that train the actor on the MMD term alone.
+    pub warmup_steps: u64,
+}
+
+impl Default for BearKeys {
+    fn default() -> Self {
         let d = BearParams::default();
-        let (actor_lr, critic_lr, hidden) = self.shared_or(d.actor_lr, d.critic_lr, d.hidden);
+        BearKeys {
+            mmd_kernel: d.kernel,
+            mmd_sigma: d.kernel_sigma,
+            mmd_threshold: d.mmd_threshold,
+            lagrange_lr: d.lagrange_lr,
+            warmup_steps: d.warmup_steps,
+        }
+    }
+}
+
+impl OwnKeys for BearKeys {
+    fn problems(&self, p: &mut Vec<String>) {
+        check_value(p, "mmd_sigma", self.mmd_sigma, self.mmd_sigma > 0.0, "kernel σ must be > 0");
+        check_value(p, "mmd_threshold", self.mmd_threshold, self.mmd_threshold >= 0.0, "must be ≥ 0");
+        check_value(p, "lagrange_lr", self.lagrange_lr, self.lagrange_lr > 0.0, "must be > 0");
+    }
+}
+
+impl BearParams {
+    /// BEAR's parameters from a `[learner]` table and its own keys.
+    pub fn from_config(cfg: &Config, k: &BearKeys) -> BearParams {
+        let d = BearParams::default();
+        let (actor_lr, critic_lr, hidden) = cfg.shared_or(d.actor_lr, d.critic_lr, d.hidden);
         BearParams {
-            gamma: self.gamma,
-            tau: self.tau,
+            gamma: cfg.gamma,
+            tau: cfg.tau,
             actor_lr,
             critic_lr,
-            vae_lr: self.vae_lr,
-            lagrange_lr: self.lagrange_lr,
+            vae_lr: cfg.vae_lr,
+            lagrange_lr: k.lagrange_lr,
             hidden,
-            vae_hidden: self.vae_hidden.clone(),
-            latent_dim: self.latent_dim,
-            activation: self.activation,
-            dropout: self.dropout(),
-            dropout_on_input: self.dropout_on_input,
-            lmbda: self.target_lambda,
-            n_samples: self.n_samples,
-            kernel: self.mmd_kernel,
-            kernel_sigma: self.mmd_sigma,
-            mmd_threshold: self.mmd_threshold,
-            warmup_steps: self.warmup_steps,
-            uncertainty_weighting: self.uncertainty_weighting,
-            uwac_beta: self.uwac_beta,
-            uwac_w_max: self.uwac_w_max,
-            uwac_mc_samples: self.uwac_mc_samples,
+            vae_hidden: cfg.vae_hidden.clone(),
+            latent_dim: cfg.latent_dim,
+            activation: cfg.activation,
+            dropout: cfg.dropout(),
+            dropout_on_input: cfg.dropout_on_input,
+            lmbda: cfg.target_lambda,
+            n_samples: cfg.n_samples,
+            kernel: k.mmd_kernel,
+            kernel_sigma: k.mmd_sigma,
+            mmd_threshold: k.mmd_threshold,
+            warmup_steps: k.warmup_steps,
+            uncertainty_weighting: cfg.uncertainty_weighting,
+            uwac_beta: cfg.uwac_beta,
+            uwac_w_max: cfg.uwac_w_max,
+            uwac_mc_samples: cfg.uwac_mc_samples,
         }
     }
 }
@@ -321,28 +357,27 @@ impl Config {
 /// `algo = "bear"`.
 pub struct BearKind;
 
-impl Kind for BearKind {
-    fn label(&self) -> &'static str {
-        "BEAR"
-    }
+/// The registry's entry for BEAR.
+pub const KIND: BearKind = BearKind;
+
+impl Define for BearKind {
+    type Keys = BearKeys;
+    const LABEL: &'static str = "BEAR";
+    const READS: &'static [&'static str] = VAE_KEYS;
+    const SMALL: &'static str = "vae_hidden = [16, 16]\nn_samples = 3\nwarmup_steps = 2";
+    const BENCH: BenchSpec =
+        BenchSpec { note: "VAE [750, 750], 10 sampled actions per state", keys: "warmup_steps = 0", jax: false, d3rlpy: false };
 
     fn defaults(&self) -> (f64, f64, Vec<usize>) {
         let d = BearParams::default();
         (d.actor_lr, d.critic_lr, d.hidden)
     }
 
-    fn problems(&self, cfg: &Config, p: &mut Vec<String>) {
-        check_value(p, "vae_lr", cfg.vae_lr, cfg.vae_lr > 0.0, "must be > 0");
-        check_value(p, "target_lambda", cfg.target_lambda, (0.0..=1.0).contains(&cfg.target_lambda), "must be in [0, 1]");
-        check_value(p, "mmd_sigma", cfg.mmd_sigma, cfg.mmd_sigma > 0.0, "kernel σ must be > 0");
-        check_value(p, "mmd_threshold", cfg.mmd_threshold, cfg.mmd_threshold >= 0.0, "must be ≥ 0");
-        check_value(p, "lagrange_lr", cfg.lagrange_lr, cfg.lagrange_lr > 0.0, "must be > 0");
-        check_count(p, "n_samples", cfg.n_samples);
-        check_count(p, "latent_dim", cfg.latent_dim.unwrap_or(1));
-        check_count(p, "vae_hidden", cfg.vae_hidden.iter().copied().min().unwrap_or(0));
+    fn shared_problems(&self, cfg: &Config, p: &mut Vec<String>) {
+        cfg.vae_problems(p);
     }
 
-    fn build(&self, cfg: &Config, obs_dim: usize, act_dim: usize, max_action: f32, seed: u64) -> Box<dyn Learner> {
-        Box::new(Bear::new(cfg.bear_params(), obs_dim, act_dim, max_action, seed))
+    fn build(&self, cfg: &Config, keys: BearKeys, obs_dim: usize, act_dim: usize, max_action: f32, seed: u64) -> Box<dyn Learner> {
+        Box::new(Bear::new(BearParams::from_config(cfg, &keys), obs_dim, act_dim, max_action, seed))
     }
 }

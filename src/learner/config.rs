@@ -5,7 +5,6 @@ use serde::Deserialize;
 use crate::nn::Activation;
 
 pub use super::algo::Algo;
-use super::mmd::Kernel;
 
 /// `[learner]`: which learner and its hyperparameters (CORL's settings by default).
 ///
@@ -15,10 +14,13 @@ use super::mmd::Kernel;
 /// BEAR 1e-4/3e-4, 400-300 (Kumar et al.); IQL 3e-4/3e-4, 256-256 (CORL);
 /// ReBRAC 1e-3/1e-3, 256-256-256 (Tarasov et al.). `batch_size` defaults
 /// the same way.
-/// A key only other learners read ([`OWN_KEYS`]) is refused by name
-/// ([`foreign_keys`]): it would have no effect.
+/// The fields here are the shared keys ([`SHARED_KEYS`]); those that only
+/// some learners read ([`RESTRICTED_KEYS`], each learner's
+/// [`super::core::Define::READS`]) and every learner's own keys (in
+/// [`Config::own`]) are refused by name for a learner that does not read
+/// them ([`key_problems`]): they would have no effect.
 #[derive(Debug, Clone, Deserialize, serde::Serialize)]
-#[serde(deny_unknown_fields, default)]
+#[serde(default)]
 pub struct Config {
     pub algo: Algo,
     /// Learner updates in the run.
@@ -31,14 +33,13 @@ pub struct Config {
     pub snapshot_every: u64,
     /// Write a `train` line to metrics.jsonl every this many steps.
     pub log_every: u64,
-    pub alpha: f64,
-    /// TD3+BC's behaviour-cloning term; `false` is plain TD3 (actor loss
-    /// `−mean Q`, no λ), which `uada train-online` uses.
-    pub behavior_cloning: bool,
     pub gamma: f64,
     pub tau: f64,
+    /// TD3's target smoothing noise (share of the action bound), and its
+    /// clip, for the learners with a delayed deterministic actor.
     pub policy_noise: f64,
     pub noise_clip: f64,
+    /// Critic updates per actor and target update.
     pub policy_delay: u64,
     /// Actor / policy learning rate (default per learner).
     pub actor_lr: Option<f64>,
@@ -60,21 +61,7 @@ pub struct Config {
     pub uwac_w_max: f64,
     pub uwac_mc_samples: usize,
 
-    // CQL
-    /// Weight of the conservative term.
-    pub cql_alpha: f64,
-    /// Sampled actions of each kind per state.
-    pub cql_n_actions: usize,
-    pub cql_temperature: f64,
-    /// Lagrange variant: tune α' towards `cql_target_action_gap`.
-    pub cql_lagrange: bool,
-    pub cql_target_action_gap: f64,
-    /// Automatic entropy tuning (target entropy −act_dim).
-    pub auto_entropy: bool,
-    /// SAC temperature when `auto_entropy = false`.
-    pub sac_alpha: f64,
-
-    // BCQ and BEAR
+    // Shared by BCQ and BEAR (their behaviour VAE)
     /// Hidden widths of the behaviour VAE.
     pub vae_hidden: Vec<usize>,
     pub vae_lr: f64,
@@ -84,46 +71,10 @@ pub struct Config {
     pub target_lambda: f64,
     /// Sampled next actions in the target (and MMD samples for BEAR).
     pub n_samples: usize,
-    /// BCQ perturbation bound φ (share of the action bound).
-    pub bcq_phi: f64,
-    /// BCQ candidates decoded when acting.
-    pub eval_candidates: usize,
-    /// BEAR MMD kernel: `laplacian` or `gaussian`.
-    pub mmd_kernel: Kernel,
-    /// BEAR kernel width σ.
-    pub mmd_sigma: f64,
-    /// BEAR MMD threshold ε.
-    pub mmd_threshold: f64,
-    pub lagrange_lr: f64,
-    /// BEAR updates that train the actor on the MMD term alone.
-    pub warmup_steps: u64,
-
-    // IQL
-    /// Expectile τ of the value loss.
-    pub iql_expectile: f64,
-    /// Inverse temperature β of the advantage weights `exp(β·u)`.
-    pub iql_temperature: f64,
-    /// Clip of the advantage weights.
-    pub iql_exp_adv_max: f64,
-    /// A deterministic policy with an MSE loss instead of CORL's Gaussian.
-    pub iql_deterministic: bool,
-    /// Learning rate of the value network.
-    pub value_lr: f64,
-    /// Rewards are multiplied by this in the TD target. Unset: a pipeline
-    /// sets `1000 / (max − min episode return)` of its dataset (the
-    /// reference code's scaling); elsewhere 1.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub reward_scale: Option<f64>,
-
-    // ReBRAC
-    /// β₁, the weight of the actor's behaviour-cloning penalty. Unset: the
-    /// ReBRAC paper's value for the dataset's name, else 0.001
-    /// (`rebrac::betas_for`).
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub actor_beta: Option<f64>,
-    /// β₂, the weight of the penalty in the critic's TD target (same defaults).
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub critic_beta: Option<f64>,
+    /// Every other key: the learner's own ([`super::keys::OwnKeys`]),
+    /// each parsed and checked by the learner that reads it.
+    #[serde(flatten)]
+    pub own: toml::Table,
 }
 
 /// The critics' dropout where nothing decided it.
@@ -150,61 +101,48 @@ impl Config {
     }
 }
 
-/// The `[learner]` keys only some learners read, with those learners;
-/// every other key is shared.
-pub const OWN_KEYS: [(&str, &[Algo]); 32] = [
-    ("alpha", &[Algo::Td3bc]),
-    ("behavior_cloning", &[Algo::Td3bc]),
-    ("policy_noise", &[Algo::Td3bc, Algo::Rebrac]),
-    ("noise_clip", &[Algo::Td3bc, Algo::Rebrac]),
-    ("policy_delay", &[Algo::Td3bc, Algo::Rebrac]),
-    ("cql_alpha", &[Algo::Cql]),
-    ("cql_n_actions", &[Algo::Cql]),
-    ("cql_temperature", &[Algo::Cql]),
-    ("cql_lagrange", &[Algo::Cql]),
-    ("cql_target_action_gap", &[Algo::Cql]),
-    ("auto_entropy", &[Algo::Cql]),
-    ("sac_alpha", &[Algo::Cql]),
-    ("vae_hidden", &[Algo::Bcq, Algo::Bear]),
-    ("vae_lr", &[Algo::Bcq, Algo::Bear]),
-    ("latent_dim", &[Algo::Bcq, Algo::Bear]),
-    ("target_lambda", &[Algo::Bcq, Algo::Bear]),
-    ("n_samples", &[Algo::Bcq, Algo::Bear]),
-    ("bcq_phi", &[Algo::Bcq]),
-    ("eval_candidates", &[Algo::Bcq]),
-    ("mmd_kernel", &[Algo::Bear]),
-    ("mmd_sigma", &[Algo::Bear]),
-    ("mmd_threshold", &[Algo::Bear]),
-    ("lagrange_lr", &[Algo::Bear]),
-    ("warmup_steps", &[Algo::Bear]),
-    ("iql_expectile", &[Algo::Iql]),
-    ("iql_temperature", &[Algo::Iql]),
-    ("iql_exp_adv_max", &[Algo::Iql]),
-    ("iql_deterministic", &[Algo::Iql]),
-    ("value_lr", &[Algo::Iql]),
-    ("reward_scale", &[Algo::Iql]),
-    ("actor_beta", &[Algo::Rebrac]),
-    ("critic_beta", &[Algo::Rebrac]),
+/// The keys that are fields of [`Config`] (a test checks the list against
+/// the struct): every learner reads them, except [`RESTRICTED_KEYS`].
+pub const SHARED_KEYS: &[&str] = &[
+    "algo",
+    "steps",
+    "batch_size",
+    "snapshot_every",
+    "log_every",
+    "gamma",
+    "tau",
+    "policy_noise",
+    "noise_clip",
+    "policy_delay",
+    "actor_lr",
+    "critic_lr",
+    "hidden",
+    "activation",
+    "dropout",
+    "dropout_on_input",
+    "uncertainty_weighting",
+    "uwac_beta",
+    "uwac_w_max",
+    "uwac_mc_samples",
+    "vae_hidden",
+    "vae_lr",
+    "latent_dim",
+    "target_lambda",
+    "n_samples",
 ];
 
-/// One problem per key in `keys` (the keys a `[learner]` table sets) that
-/// `algo` does not read because it belongs to other learners, naming them.
-pub fn foreign_keys<'a>(algo: Algo, keys: impl IntoIterator<Item = &'a str>) -> Vec<String> {
-    let mut p = Vec::new();
-    for key in keys {
-        let owners: &[Algo] = OWN_KEYS.iter().find(|(name, _)| *name == key).map_or(&[], |(_, o)| *o);
-        if !owners.is_empty() && !owners.contains(&algo) {
-            let names: Vec<&str> = owners.iter().map(|a| a.name()).collect();
-            p.push(format!(
-                "learner.{key}: a key of {}, and learner.algo is \"{}\", which does not read it; remove it or set algo to {}",
-                names.join(" / "),
-                algo.name(),
-                names.iter().map(|n| format!("\"{n}\"")).collect::<Vec<_>>().join(" or ")
-            ));
-        }
-    }
-    p
-}
+/// The delayed, smoothed actor step's keys (TD3's), shared by the
+/// learners that name them in their `READS`.
+pub const DELAYED_ACTOR_KEYS: &[&str] = &["policy_noise", "noise_clip", "policy_delay"];
+
+/// The behaviour VAE's keys, shared by the learners that train one.
+pub const VAE_KEYS: &[&str] = &["vae_hidden", "vae_lr", "latent_dim", "target_lambda", "n_samples"];
+
+/// The shared keys only the learners that name them in
+/// [`super::core::Define::READS`] read: TD3's delayed, smoothed actor step
+/// and the behaviour VAE's settings.
+pub const RESTRICTED_KEYS: &[&str] =
+    &["policy_noise", "noise_clip", "policy_delay", "vae_hidden", "vae_lr", "latent_dim", "target_lambda", "n_samples"];
 
 /// Adds `learner.KEY: WHY, got V` when `v` is not finite or not `ok`.
 pub(crate) fn check_value(p: &mut Vec<String>, key: &str, v: f64, ok: bool, why: &str) {

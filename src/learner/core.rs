@@ -3,11 +3,15 @@
 //! checkpointed parts by name ([`Parts`]) and what an update reports
 //! ([`UpdateStats`]).
 
+use std::path::Path;
+
 use super::config::Config;
+use super::keys::{key_names, OwnKeys};
 pub use super::parts::Parts;
 use super::policy::Policy;
 use super::snapshot::CriticSnapshot;
 use super::twin::TwinCritic;
+use crate::error::Result;
 use crate::nn::MaskRng;
 use crate::replay::{Batch, Normalizer};
 
@@ -79,16 +83,54 @@ impl<T: Learner + Clone + 'static> CloneLearner for T {
     }
 }
 
-/// A learner as the `[learner]` table names it: how it is built from the
-/// table, its own keys' checks, its defaults and its name in tables. One
-/// per learner file; [`super::kind`] maps each [`super::algo::Algo`] to its own.
-pub trait Kind: Sync {
+/// A `[learner]` key a run filled in itself from its dataset, with its
+/// value and why (in the log and in `summary.json`).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ResolvedKey {
+    pub key: String,
+    pub value: f64,
+    pub why: String,
+}
+
+/// The dataset a run trains on, as a learner sees it when it fills keys
+/// the table leaves unset ([`Define::resolve`]).
+#[derive(Debug, Clone, Copy)]
+pub struct DatasetRef<'a> {
+    /// The transition file.
+    pub path: &'a Path,
+    /// Its dataset name (`uada.dataset` metadata, else the file's stem).
+    pub name: &'a str,
+}
+
+/// How `uada bench` times a learner's update at its paper's sizes.
+#[derive(Debug, Clone, Copy)]
+pub struct BenchSpec {
+    /// What the update does, for the bench table's note.
+    pub note: &'static str,
+    /// `[learner]` lines the bench sets beyond the defaults (BEAR: past its
+    /// warm-up, where the actor loss includes Q, as the reference is timed).
+    pub keys: &'static str,
+    /// `benches/reference/jax_ref.py` has this learner (torch_ref.py has
+    /// every learner; the bench compares with PyTorch always).
+    pub jax: bool,
+    /// d3rlpy has this learner and the bench runs it beside ours.
+    pub d3rlpy: bool,
+}
+
+/// What a learner file defines to be a learner: its own keys' type, its
+/// label and defaults, and how it is built. Every `Define` is a [`Kind`],
+/// which is what the rest of the crate uses; the registration line in
+/// [`super`] names the file and its `KIND` value.
+pub trait Define: Sync + 'static {
+    /// The keys this learner alone reads.
+    type Keys: OwnKeys;
     /// The name papers and the results tables use (`TD3+BC`).
-    fn label(&self) -> &'static str;
+    const LABEL: &'static str;
+    /// The shared keys of [`Config`] that only some learners read
+    /// ([`super::config::RESTRICTED_KEYS`]) and that this one reads.
+    const READS: &'static [&'static str] = &[];
     /// `(actor_lr, critic_lr, hidden)` where the table leaves them unset.
     fn defaults(&self) -> (f64, f64, Vec<usize>);
-    /// Every out-of-range value of this learner's own keys, each naming its key.
-    fn problems(&self, cfg: &Config, p: &mut Vec<String>);
     /// Rows per batch where `[learner] batch_size` is unset.
     fn batch_size(&self) -> usize {
         256
@@ -98,6 +140,106 @@ pub trait Kind: Sync {
     fn needs_next_action(&self) -> bool {
         false
     }
+    /// `[learner]` lines that make a small, fast instance of this learner
+    /// beyond narrow `hidden` widths (few sampled actions, a narrow VAE):
+    /// the test suite runs every registered learner with them.
+    const SMALL: &'static str = "";
+    /// How `uada bench` times this learner's update.
+    const BENCH: BenchSpec = BenchSpec { note: "", keys: "", jax: false, d3rlpy: false };
+    /// Out-of-range values of the shared keys this learner reads in its
+    /// own way (beyond [`Config::shared_problems`]).
+    fn shared_problems(&self, _cfg: &Config, _p: &mut Vec<String>) {}
+    /// Own keys this run fills from its dataset where the table leaves them unset.
+    fn resolve(&self, _keys: &Self::Keys, _data: DatasetRef<'_>) -> Result<Vec<ResolvedKey>> {
+        Ok(Vec::new())
+    }
     /// A fresh learner; every random draw derives from `seed`.
+    fn build(&self, cfg: &Config, keys: Self::Keys, obs_dim: usize, act_dim: usize, max_action: f32, seed: u64) -> Box<dyn Learner>;
+}
+
+/// A learner as the `[learner]` table names it: how it is built from the
+/// table, its keys and their checks, its defaults and its name in tables.
+/// [`super::kind`] maps each [`super::Algo`] to its learner's.
+pub trait Kind: Sync {
+    /// The name papers and the results tables use (`TD3+BC`).
+    fn label(&self) -> &'static str;
+    /// `(actor_lr, critic_lr, hidden)` where the table leaves them unset.
+    fn defaults(&self) -> (f64, f64, Vec<usize>);
+    /// Rows per batch where `[learner] batch_size` is unset.
+    fn batch_size(&self) -> usize;
+    /// Whether the loss needs each row's next dataset action.
+    fn needs_next_action(&self) -> bool;
+    /// The restricted shared keys it reads.
+    fn reads(&self) -> &'static [&'static str];
+    /// Its own keys' names.
+    fn own_keys(&self) -> &'static [&'static str];
+    /// `[learner]` lines of a small instance ([`Define::SMALL`]).
+    fn small(&self) -> &'static str;
+    /// How the bench times it ([`Define::BENCH`]).
+    fn bench(&self) -> BenchSpec;
+    /// Every out-of-range value of its own keys (and of the shared keys it
+    /// checks itself), each naming its key.
+    fn problems(&self, cfg: &Config, p: &mut Vec<String>);
+    /// Whether its own keys parse (each value of its key's type), naming
+    /// the key when one does not.
+    fn parse_own(&self, cfg: &Config) -> std::result::Result<(), String>;
+    /// Its own keys with every default filled in, as JSON (for the resume check).
+    fn own_resolved(&self, cfg: &Config) -> serde_json::Value;
+    /// Own keys a run fills from its dataset.
+    fn resolve(&self, cfg: &Config, data: DatasetRef<'_>) -> Result<Vec<ResolvedKey>>;
+    /// A fresh learner (the table's keys checked first: it panics naming
+    /// the key on a value [`Kind::problems`] refuses to parse).
     fn build(&self, cfg: &Config, obs_dim: usize, act_dim: usize, max_action: f32, seed: u64) -> Box<dyn Learner>;
+}
+
+fn own<D: Define>(cfg: &Config) -> std::result::Result<D::Keys, String> {
+    super::keys::parse::<D::Keys>(&cfg.own)
+}
+
+impl<D: Define> Kind for D {
+    fn label(&self) -> &'static str {
+        D::LABEL
+    }
+    fn defaults(&self) -> (f64, f64, Vec<usize>) {
+        Define::defaults(self)
+    }
+    fn batch_size(&self) -> usize {
+        Define::batch_size(self)
+    }
+    fn needs_next_action(&self) -> bool {
+        Define::needs_next_action(self)
+    }
+    fn reads(&self) -> &'static [&'static str] {
+        D::READS
+    }
+    fn own_keys(&self) -> &'static [&'static str] {
+        key_names::<D::Keys>()
+    }
+    fn small(&self) -> &'static str {
+        D::SMALL
+    }
+    fn bench(&self) -> BenchSpec {
+        D::BENCH
+    }
+    fn problems(&self, cfg: &Config, p: &mut Vec<String>) {
+        self.shared_problems(cfg, p);
+        match own::<D>(cfg) {
+            Ok(keys) => keys.problems(p),
+            Err(e) => p.push(format!("learner: {e}")),
+        }
+    }
+    fn parse_own(&self, cfg: &Config) -> std::result::Result<(), String> {
+        own::<D>(cfg).map(|_| ()).map_err(|e| format!("learner: {e}"))
+    }
+    fn own_resolved(&self, cfg: &Config) -> serde_json::Value {
+        own::<D>(cfg).ok().and_then(|k| serde_json::to_value(k).ok()).unwrap_or(serde_json::Value::Null)
+    }
+    fn resolve(&self, cfg: &Config, data: DatasetRef<'_>) -> Result<Vec<ResolvedKey>> {
+        let keys = own::<D>(cfg).map_err(|e| crate::error::Error::config(format!("learner: {e}")))?;
+        Define::resolve(self, &keys, data)
+    }
+    fn build(&self, cfg: &Config, obs_dim: usize, act_dim: usize, max_action: f32, seed: u64) -> Box<dyn Learner> {
+        let keys = own::<D>(cfg).unwrap_or_else(|e| panic!("learner: {e} (check the table with Config::problems first)"));
+        Define::build(self, cfg, keys, obs_dim, act_dim, max_action, seed)
+    }
 }

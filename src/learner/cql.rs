@@ -22,7 +22,8 @@
 //! is on.
 
 use super::config::{check_count, check_value, Config};
-use super::core::{Core, Kind, Learner, Parts, UpdateStats};
+use super::core::{BenchSpec, Core, Define, Learner, Parts, UpdateStats};
+use super::keys::OwnKeys;
 use super::policy::Policy;
 use super::snapshot::{uwac_weights, CriticSnapshot, UwacSpec};
 use super::specs::{dropout_critic_spec, plain_spec};
@@ -332,32 +333,74 @@ pub fn cql_term(q: &[f32], log_density: &[f32], n: usize, k: usize, temperature:
     (gap / n as f64, g)
 }
 
-/// The `[learner]` table's CQL (Cql's parameters from it).
-impl Config {
-    /// CQL hyperparameters.
-    pub fn cql_params(&self) -> CqlParams {
+/// CQL's own `[learner]` keys (defaults: CORL's).
+#[derive(Debug, Clone, serde::Deserialize, serde::Serialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CqlKeys {
+    /// Weight of the conservative term.
+    pub cql_alpha: f64,
+    /// Sampled actions of each kind per state.
+    pub cql_n_actions: usize,
+    pub cql_temperature: f64,
+    /// Lagrange variant: tune α' towards `cql_target_action_gap`.
+    pub cql_lagrange: bool,
+    pub cql_target_action_gap: f64,
+    /// Automatic entropy tuning (target entropy −act_dim).
+    pub auto_entropy: bool,
+    /// SAC temperature when `auto_entropy = false`.
+    pub sac_alpha: f64,
+}
+
+impl Default for CqlKeys {
+    fn default() -> Self {
         let d = CqlParams::default();
-        let (actor_lr, critic_lr, hidden) = self.shared_or(d.actor_lr, d.critic_lr, d.hidden);
+        CqlKeys {
+            cql_alpha: d.cql_alpha,
+            cql_n_actions: d.n_actions,
+            cql_temperature: d.temperature,
+            cql_lagrange: d.lagrange,
+            cql_target_action_gap: d.target_action_gap,
+            auto_entropy: d.auto_entropy,
+            sac_alpha: d.fixed_alpha,
+        }
+    }
+}
+
+impl OwnKeys for CqlKeys {
+    fn problems(&self, p: &mut Vec<String>) {
+        check_value(p, "cql_alpha", self.cql_alpha, self.cql_alpha >= 0.0, "must be ≥ 0");
+        check_value(p, "cql_temperature", self.cql_temperature, self.cql_temperature > 0.0, "must be > 0");
+        check_value(p, "cql_target_action_gap", self.cql_target_action_gap, true, "must be finite");
+        check_value(p, "sac_alpha", self.sac_alpha, self.sac_alpha >= 0.0, "must be ≥ 0");
+        check_count(p, "cql_n_actions", self.cql_n_actions);
+    }
+}
+
+impl CqlParams {
+    /// CQL's parameters from a `[learner]` table and its own keys.
+    pub fn from_config(cfg: &Config, k: &CqlKeys) -> CqlParams {
+        let d = CqlParams::default();
+        let (actor_lr, critic_lr, hidden) = cfg.shared_or(d.actor_lr, d.critic_lr, d.hidden);
         CqlParams {
-            gamma: self.gamma,
-            tau: self.tau,
+            gamma: cfg.gamma,
+            tau: cfg.tau,
             actor_lr,
             critic_lr,
             hidden,
-            activation: self.activation,
-            dropout: self.dropout(),
-            dropout_on_input: self.dropout_on_input,
-            cql_alpha: self.cql_alpha,
-            n_actions: self.cql_n_actions,
-            temperature: self.cql_temperature,
-            lagrange: self.cql_lagrange,
-            target_action_gap: self.cql_target_action_gap,
-            auto_entropy: self.auto_entropy,
-            fixed_alpha: self.sac_alpha,
-            uncertainty_weighting: self.uncertainty_weighting,
-            uwac_beta: self.uwac_beta,
-            uwac_w_max: self.uwac_w_max,
-            uwac_mc_samples: self.uwac_mc_samples,
+            activation: cfg.activation,
+            dropout: cfg.dropout(),
+            dropout_on_input: cfg.dropout_on_input,
+            cql_alpha: k.cql_alpha,
+            n_actions: k.cql_n_actions,
+            temperature: k.cql_temperature,
+            lagrange: k.cql_lagrange,
+            target_action_gap: k.cql_target_action_gap,
+            auto_entropy: k.auto_entropy,
+            fixed_alpha: k.sac_alpha,
+            uncertainty_weighting: cfg.uncertainty_weighting,
+            uwac_beta: cfg.uwac_beta,
+            uwac_w_max: cfg.uwac_w_max,
+            uwac_mc_samples: cfg.uwac_mc_samples,
         }
     }
 }
@@ -365,25 +408,26 @@ impl Config {
 /// `algo = "cql"`.
 pub struct CqlKind;
 
-impl Kind for CqlKind {
-    fn label(&self) -> &'static str {
-        "CQL"
-    }
+/// The registry's entry for CQL.
+pub const KIND: CqlKind = CqlKind;
+
+impl Define for CqlKind {
+    type Keys = CqlKeys;
+    const LABEL: &'static str = "CQL";
+    const SMALL: &'static str = "cql_n_actions = 3";
+    const BENCH: BenchSpec = BenchSpec {
+        note: "critics see 31 rows per transition (10 random, 10 π(s), 10 π(s') actions)",
+        keys: "",
+        jax: true,
+        d3rlpy: true,
+    };
 
     fn defaults(&self) -> (f64, f64, Vec<usize>) {
         let d = CqlParams::default();
         (d.actor_lr, d.critic_lr, d.hidden)
     }
 
-    fn problems(&self, cfg: &Config, p: &mut Vec<String>) {
-        check_value(p, "cql_alpha", cfg.cql_alpha, cfg.cql_alpha >= 0.0, "must be ≥ 0");
-        check_value(p, "cql_temperature", cfg.cql_temperature, cfg.cql_temperature > 0.0, "must be > 0");
-        check_value(p, "cql_target_action_gap", cfg.cql_target_action_gap, true, "must be finite");
-        check_value(p, "sac_alpha", cfg.sac_alpha, cfg.sac_alpha >= 0.0, "must be ≥ 0");
-        check_count(p, "cql_n_actions", cfg.cql_n_actions);
-    }
-
-    fn build(&self, cfg: &Config, obs_dim: usize, act_dim: usize, max_action: f32, seed: u64) -> Box<dyn Learner> {
-        Box::new(Cql::new(cfg.cql_params(), obs_dim, act_dim, max_action, seed))
+    fn build(&self, cfg: &Config, keys: CqlKeys, obs_dim: usize, act_dim: usize, max_action: f32, seed: u64) -> Box<dyn Learner> {
+        Box::new(Cql::new(CqlParams::from_config(cfg, &keys), obs_dim, act_dim, max_action, seed))
     }
 }

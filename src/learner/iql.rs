@@ -14,14 +14,13 @@
 //! targets ← τ_p·online + (1 − τ_p)·targets                   (every step)
 //! ```
 //!
-//! The policy is CORL's Gaussian one: mean `M·tanh(μ(s))`, a learned
-//! state-independent `log σ` clamped to `[−20, 2]`, the density taken in
-//! normalised action units (`a/M`, as TD3+BC's BC term is); with
+//! The policy is CORL's Gaussian one ([`super::gaussian`]): mean
+//! `M·tanh(μ(s))`, a learned state-independent `log σ` clamped to
+//! `[−20, 2]`, the density taken in normalised action units (`a/M`, as
+//! TD3+BC's BC term is); with
 //! `iql_deterministic` it is `π(s)` and `−log π` becomes `‖(π(s) − a)/M‖²`.
 //! The actor's learning rate decays by a cosine to 0 over `learner.steps`
-//! updates (CORL's `CosineAnnealingLR`). The log-std vector is the bias of
-//! a zero-input linear layer (`log_std`), so it is checkpointed and
-//! optimised as the networks are, and its weight stays 0. CORL averages
+//! updates (CORL's `CosineAnnealingLR`). CORL averages
 //! the two critics' losses where this sums them; each critic's gradient is
 //! its own loss's either way, which Adam's step does not see.
 //!
@@ -38,7 +37,10 @@
 //! dropout rate so that its passes differ.
 
 use super::config::{check_value, Config};
-use super::core::{Core, Kind, Learner, Parts, UpdateStats};
+use super::gaussian::{log_std_net, weighted_nll_step, Head};
+use super::core::{BenchSpec, Core, DatasetRef, Define, Learner, Parts, ResolvedKey, UpdateStats};
+use super::keys::OwnKeys;
+use crate::error::Result;
 use super::policy::Policy;
 use super::snapshot::{uwac_weights_and_vars, CriticSnapshot, UwacSpec};
 use super::specs::dropout_critic_spec;
@@ -102,10 +104,6 @@ impl Default for IqlParams {
     }
 }
 
-/// CORL's bounds on the Gaussian policy's `log σ`.
-const LOG_STD_MIN: f32 = -20.0;
-const LOG_STD_MAX: f32 = 2.0;
-
 /// An IQL agent.
 #[derive(Debug, Clone)]
 pub struct Iql {
@@ -135,18 +133,7 @@ impl Iql {
             dropout_on_input: false,
             layer_norm: false,
         };
-        let ls_spec = MlpSpec {
-            input: 1,
-            hidden: Vec::new(),
-            output: act_dim,
-            activation: act,
-            tanh_output_scale: None,
-            dropout: 0.0,
-            dropout_on_input: false,
-            layer_norm: false,
-        };
-        let mut log_std = Mlp::new(ls_spec, seed.wrapping_add(4));
-        log_std.set_params(&[vec![0.0; act_dim], vec![0.0; act_dim]]);
+        let log_std = log_std_net(act_dim, act, seed.wrapping_add(4));
         let value_spec = dropout_critic_spec(obs_dim, h, act, params.dropout, params.dropout_on_input);
         let critic_spec = dropout_critic_spec(obs_dim + act_dim, h, act, params.dropout, params.dropout_on_input);
         Iql {
@@ -193,47 +180,12 @@ impl Iql {
 
     /// The actor step on advantage weights `exp_adv`; returns the loss.
     fn update_actor(&mut self, b: &Batch, exp_adv: &[f32]) -> f64 {
-        let (n, ad) = (b.n, self.core.act_dim);
-        let m = self.core.max_action;
         let lr = self.actor_lr_at(self.core.steps - 1) as f32;
         self.actor_opt.lr = lr;
         self.log_std_opt.lr = lr;
-        let raw_ls = self.log_std.forward(&[0.0], 1, Pass::Mean);
-        let ls: Vec<f32> = raw_ls.iter().map(|v| v.clamp(LOG_STD_MIN, LOG_STD_MAX)).collect();
-        let mut ls_grad = vec![0.0f32; ad];
-        let mut loss = 0.0f64;
-        let det = self.params.deterministic;
-        let half_ln_2pi = 0.5 * (2.0 * std::f64::consts::PI).ln();
-        let v = self.actor.vjp_for(Needs::Params, &b.obs, n, Pass::Mean, |pi| {
-            let mut g = vec![0.0f32; n * ad];
-            for (i, &ea) in exp_adv.iter().enumerate().take(n) {
-                let w = ea as f64 / n as f64;
-                for d in 0..ad {
-                    let e = i * ad + d;
-                    let diff = ((b.action[e] - pi[e]) / m) as f64;
-                    if det {
-                        loss += w * diff * diff;
-                        g[e] = (-2.0 * w * diff / m as f64) as f32;
-                    } else {
-                        let var = (2.0 * ls[d] as f64).exp();
-                        loss += w * (diff * diff / (2.0 * var) + ls[d] as f64 + half_ln_2pi);
-                        g[e] = (-w * diff / var / m as f64) as f32;
-                        ls_grad[d] += (w * (1.0 - diff * diff / var)) as f32;
-                    }
-                }
-            }
-            g
-        });
-        self.actor_opt.step_grads(&mut self.actor, &v.param_grads);
-        if !det {
-            for (d, g) in ls_grad.iter_mut().enumerate() {
-                if !(LOG_STD_MIN..=LOG_STD_MAX).contains(&raw_ls[d]) {
-                    *g = 0.0;
-                }
-            }
-            self.log_std_opt.step_grads(&mut self.log_std, &[vec![0.0; ad], ls_grad]);
-        }
-        loss
+        let head =
+            Head { mean: &mut self.actor, mean_opt: &mut self.actor_opt, log_std: &mut self.log_std, log_std_opt: &mut self.log_std_opt };
+        weighted_nll_step(head, &b.obs, &b.action, b.n, exp_adv, self.core.max_action, self.params.deterministic)
     }
 }
 
@@ -316,60 +268,122 @@ impl Learner for Iql {
     }
 }
 
-/// The `[learner]` table's IQL (Iql's parameters from it).
-impl Config {
-    /// IQL hyperparameters.
-    pub fn iql_params(&self) -> IqlParams {
+/// IQL's own `[learner]` keys (defaults: CORL's locomotion settings).
+#[derive(Debug, Clone, serde::Deserialize, serde::Serialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct IqlKeys {
+    /// Expectile τ of the value loss.
+    pub iql_expectile: f64,
+    /// Inverse temperature β of the advantage weights `exp(β·u)`.
+    pub iql_temperature: f64,
+    /// Clip of the advantage weights.
+    pub iql_exp_adv_max: f64,
+    /// A deterministic policy with an MSE loss instead of CORL's Gaussian.
+    pub iql_deterministic: bool,
+    /// Learning rate of the value network.
+    pub value_lr: f64,
+    /// Rewards are multiplied by this in the TD target. Unset: a pipeline
+    /// sets `1000 / (max − min episode return)` of its dataset (the
+    /// reference code's scaling); elsewhere 1.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reward_scale: Option<f64>,
+}
+
+impl Default for IqlKeys {
+    fn default() -> Self {
         let d = IqlParams::default();
-        let (actor_lr, critic_lr, hidden) = self.shared_or(d.actor_lr, d.critic_lr, d.hidden);
-        IqlParams {
-            expectile: self.iql_expectile,
-            temperature: self.iql_temperature,
-            exp_adv_max: self.iql_exp_adv_max,
-            deterministic: self.iql_deterministic,
-            gamma: self.gamma,
-            tau: self.tau,
-            actor_lr,
-            critic_lr,
-            value_lr: self.value_lr,
-            max_steps: self.steps,
-            reward_scale: self.reward_scale.unwrap_or(1.0),
-            hidden,
-            activation: self.activation,
-            dropout: self.dropout(),
-            dropout_on_input: self.dropout_on_input,
-            uncertainty_weighting: self.uncertainty_weighting,
-            uwac_beta: self.uwac_beta,
-            uwac_w_max: self.uwac_w_max,
-            uwac_mc_samples: self.uwac_mc_samples,
+        IqlKeys {
+            iql_expectile: d.expectile,
+            iql_temperature: d.temperature,
+            iql_exp_adv_max: d.exp_adv_max,
+            iql_deterministic: d.deterministic,
+            value_lr: d.value_lr,
+            reward_scale: None,
         }
     }
+}
+
+impl OwnKeys for IqlKeys {
+    fn problems(&self, p: &mut Vec<String>) {
+        let k = self;
+        check_value(p, "iql_expectile", k.iql_expectile, k.iql_expectile > 0.0 && k.iql_expectile < 1.0, "must be in (0, 1)");
+        check_value(p, "iql_temperature", k.iql_temperature, k.iql_temperature >= 0.0, "must be ≥ 0");
+        check_value(p, "iql_exp_adv_max", k.iql_exp_adv_max, k.iql_exp_adv_max > 0.0, "must be > 0");
+        check_value(p, "value_lr", k.value_lr, k.value_lr > 0.0, "must be > 0");
+        if let Some(c) = k.reward_scale {
+            check_value(p, "reward_scale", c, c > 0.0, "must be > 0");
+        }
+    }
+}
+
+impl IqlParams {
+    /// IQL's parameters from a `[learner]` table and its own keys.
+    pub fn from_config(cfg: &Config, k: &IqlKeys) -> IqlParams {
+        let d = IqlParams::default();
+        let (actor_lr, critic_lr, hidden) = cfg.shared_or(d.actor_lr, d.critic_lr, d.hidden);
+        IqlParams {
+            expectile: k.iql_expectile,
+            temperature: k.iql_temperature,
+            exp_adv_max: k.iql_exp_adv_max,
+            deterministic: k.iql_deterministic,
+            gamma: cfg.gamma,
+            tau: cfg.tau,
+            actor_lr,
+            critic_lr,
+            value_lr: k.value_lr,
+            max_steps: cfg.steps,
+            reward_scale: k.reward_scale.unwrap_or(1.0),
+            hidden,
+            activation: cfg.activation,
+            dropout: cfg.dropout(),
+            dropout_on_input: cfg.dropout_on_input,
+            uncertainty_weighting: cfg.uncertainty_weighting,
+            uwac_beta: cfg.uwac_beta,
+            uwac_w_max: cfg.uwac_w_max,
+            uwac_mc_samples: cfg.uwac_mc_samples,
+        }
+    }
+}
+
+/// IQL's reward scale from a dataset: `1000 / (max − min)` over its
+/// episodes' returns (the reference code's; 1 when every episode returns
+/// the same), with the min and max.
+pub fn reward_scale_of(path: &std::path::Path) -> Result<(f64, f64, f64)> {
+    let r = crate::data::inspect::inspect(path)?.episode_return;
+    let span = r.max - r.min;
+    Ok((if span.is_finite() && span > 0.0 { 1000.0 / span } else { 1.0 }, r.min, r.max))
 }
 
 /// `algo = "iql"`.
 pub struct IqlKind;
 
-impl Kind for IqlKind {
-    fn label(&self) -> &'static str {
-        "IQL"
-    }
+/// The registry's entry for IQL.
+pub const KIND: IqlKind = IqlKind;
+
+impl Define for IqlKind {
+    type Keys = IqlKeys;
+    const LABEL: &'static str = "IQL";
+    const BENCH: BenchSpec = BenchSpec { note: "value, twin critics and Gaussian actor, every update", keys: "", jax: true, d3rlpy: true };
 
     fn defaults(&self) -> (f64, f64, Vec<usize>) {
         let d = IqlParams::default();
         (d.actor_lr, d.critic_lr, d.hidden)
     }
 
-    fn problems(&self, cfg: &Config, p: &mut Vec<String>) {
-        check_value(p, "iql_expectile", cfg.iql_expectile, cfg.iql_expectile > 0.0 && cfg.iql_expectile < 1.0, "must be in (0, 1)");
-        check_value(p, "iql_temperature", cfg.iql_temperature, cfg.iql_temperature >= 0.0, "must be ≥ 0");
-        check_value(p, "iql_exp_adv_max", cfg.iql_exp_adv_max, cfg.iql_exp_adv_max > 0.0, "must be > 0");
-        check_value(p, "value_lr", cfg.value_lr, cfg.value_lr > 0.0, "must be > 0");
-        if let Some(c) = cfg.reward_scale {
-            check_value(p, "reward_scale", c, c > 0.0, "must be > 0");
+    /// An unset `reward_scale` from the dataset's episode returns.
+    fn resolve(&self, keys: &IqlKeys, data: DatasetRef<'_>) -> Result<Vec<ResolvedKey>> {
+        if keys.reward_scale.is_some() {
+            return Ok(Vec::new());
         }
+        let (c, lo, hi) = reward_scale_of(data.path)?;
+        let why = format!(
+            "1000 / (max − min episode return) of {} ({hi:.1} − {lo:.1}), as IQL's reference code scales rewards",
+            data.path.display()
+        );
+        Ok(vec![ResolvedKey { key: "reward_scale".into(), value: c, why }])
     }
 
-    fn build(&self, cfg: &Config, obs_dim: usize, act_dim: usize, max_action: f32, seed: u64) -> Box<dyn Learner> {
-        Box::new(Iql::new(cfg.iql_params(), obs_dim, act_dim, max_action, seed))
+    fn build(&self, cfg: &Config, keys: IqlKeys, obs_dim: usize, act_dim: usize, max_action: f32, seed: u64) -> Box<dyn Learner> {
+        Box::new(Iql::new(IqlParams::from_config(cfg, &keys), obs_dim, act_dim, max_action, seed))
     }
 }

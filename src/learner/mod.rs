@@ -1,45 +1,58 @@
-//! Offline learners fed by the pipeline: TD3+BC, CQL, BCQ, BEAR, IQL and
-//! ReBRAC (UWAC when `uncertainty_weighting` is on), each usable with every
-//! augmenter.
+//! Offline learners fed by the pipeline: TD3+BC, CQL, BCQ, BEAR, IQL,
+//! ReBRAC and AWAC (UWAC when `uncertainty_weighting` is on), each usable
+//! with every augmenter.
 //!
-//! Every learner is a type implementing [`Learner`]; [`Agent`] is what the
-//! pipeline's learner stage holds: the learner named in the pipeline file
-//! behind that trait, with the safetensors checkpoints (whole training
-//! state for resume, networks and normaliser for evaluation) written once
-//! here for all of them. [`build`] is the one place that maps a `[learner]`
-//! table's `algo` to a type: adding a learner is one file plus one arm there
-//! (and its `Algo` variant in [`config`]).
+//! A learner is its file and one line in the registry ([`algo`]): the file
+//! defines its type ([`Learner`]), its own keys ([`keys::OwnKeys`]) and its
+//! `KIND` ([`Define`]); the registry line declares the module and its
+//! [`Algo`] variant, and [`kind`] maps each variant to its `KIND`. [`Agent`]
+//! is what the pipeline's learner stage holds: the learner named in the
+//! pipeline file behind the trait, with the safetensors checkpoints (whole
+//! training state for resume, networks and normaliser for evaluation)
+//! written once here for all of them.
 //!
-//! Files: [`twin`] (the twin critics all six train), [`snapshot`] (the
-//! critic snapshot, Eq. 3's MC-dropout variance, UWAC weights), [`policy`]
-//! (acting policies), [`tanh_gaussian`] (CQL's and BEAR's policy head),
-//! [`vae`] (BCQ's and BEAR's behaviour model), [`mmd`] (BEAR's MMD), one
-//! file per learner, and [`config`] (the `[learner]` table).
+//! Shared parts: [`twin`] (the twin critics every learner trains),
+//! [`gaussian`] (IQL's and AWAC's Gaussian head), [`snapshot`] (the critic
+//! snapshot, Eq. 3's MC-dropout variance, UWAC weights), [`policy`] (acting
+//! policies), [`tanh_gaussian`] (CQL's and BEAR's policy head), [`vae`]
+//! (BCQ's and BEAR's behaviour model), [`mmd`] (BEAR's MMD), [`config`]
+//! (the shared `[learner]` keys).
 
 pub mod algo;
-pub mod bcq;
-pub mod bear;
 pub mod config;
 pub mod core;
-pub mod cql;
-pub mod iql;
+pub mod gaussian;
+pub mod keys;
 pub mod mmd;
 pub mod parts;
 pub mod policy;
-pub mod rebrac;
 pub mod snapshot;
 pub mod specs;
 pub mod tanh_gaussian;
-pub mod td3bc;
 pub mod twin;
 pub mod vae;
 
+macro_rules! learner_modules {
+    ($($module:ident => $variant:ident),+ $(,)?) => {
+        $(pub mod $module;)+
+
+        /// The learners by [`Algo`]: each learner file's `KIND`.
+        pub fn kind(algo: Algo) -> &'static dyn Kind {
+            match algo {
+                $(Algo::$variant => &$module::KIND,)+
+            }
+        }
+    };
+}
+algo::with_learners!(learner_modules);
+
 use std::path::Path;
 
-pub use self::core::{CloneLearner, Core, Kind, Learner, Parts, UpdateStats};
+pub use self::core::{BenchSpec, CloneLearner, Core, DatasetRef, Define, Kind, Learner, Parts, ResolvedKey, UpdateStats};
+pub use algo::Algo;
 pub use bcq::{Bcq, BcqParams};
 pub use bear::{Bear, BearParams};
-pub use config::{Algo, Config};
+pub use config::Config;
 pub use cql::{Cql, CqlParams};
 pub use iql::{Iql, IqlParams};
 pub use mmd::Kernel;
@@ -54,79 +67,46 @@ use crate::nn::Activation;
 use crate::nn::{Checkpoint, MaskRng};
 use crate::replay::{Batch, Normalizer};
 
-/// The learners by [`Algo`]: the one place that maps a `[learner]` table's
-/// `algo` to a learner's [`Kind`] (its type, parameters, checks, defaults).
-pub fn kind(algo: Algo) -> &'static dyn Kind {
-    match algo {
-        Algo::Td3bc => &td3bc::Td3BcKind,
-        Algo::Cql => &cql::CqlKind,
-        Algo::Bcq => &bcq::BcqKind,
-        Algo::Bear => &bear::BearKind,
-        Algo::Iql => &iql::IqlKind,
-        Algo::Rebrac => &rebrac::RebracKind,
-    }
-}
-
 /// A fresh learner as the `[learner]` table describes it.
 pub fn build(cfg: &Config, obs_dim: usize, act_dim: usize, max_action: f32, seed: u64) -> Box<dyn Learner> {
     kind(cfg.algo).build(cfg, obs_dim, act_dim, max_action, seed)
 }
 
-/// Every key's default: the learners' own (CORL's settings for TD3+BC and
-/// CQL, the reference code's for BCQ and BEAR); `actor_lr`, `critic_lr`,
-/// `hidden` and `dropout` are left unset, to be filled per learner.
+/// Every shared key's default (TD3's for the delayed actor step, the
+/// reference code's for the behaviour VAE); `actor_lr`, `critic_lr`,
+/// `hidden` and `dropout` are left unset, to be filled per learner, and no
+/// own key is set (each learner's own defaults apply).
 impl Default for Config {
     fn default() -> Self {
+        let td3 = Td3BcParams::default();
+        let vae = BcqParams::default();
         Config {
             algo: Algo::Td3bc,
             steps: 100_000,
             batch_size: None,
             snapshot_every: 100,
             log_every: 100,
-            alpha: Td3BcParams::default().alpha,
-            behavior_cloning: true,
-            gamma: Td3BcParams::default().gamma,
-            tau: Td3BcParams::default().tau,
-            policy_noise: Td3BcParams::default().policy_noise,
-            noise_clip: Td3BcParams::default().noise_clip,
-            policy_delay: Td3BcParams::default().policy_delay,
-            actor_lr: Default::default(),
-            critic_lr: Default::default(),
-            hidden: Default::default(),
+            gamma: td3.gamma,
+            tau: td3.tau,
+            policy_noise: td3.policy_noise,
+            noise_clip: td3.noise_clip,
+            policy_delay: td3.policy_delay,
+            actor_lr: None,
+            critic_lr: None,
+            hidden: None,
             activation: Activation::Relu,
-            dropout: Default::default(),
-            dropout_on_input: Default::default(),
-            uncertainty_weighting: Default::default(),
-            uwac_beta: Td3BcParams::default().uwac_beta,
-            uwac_w_max: Td3BcParams::default().uwac_w_max,
-            uwac_mc_samples: Td3BcParams::default().uwac_mc_samples,
-            cql_alpha: CqlParams::default().cql_alpha,
-            cql_n_actions: 10,
-            cql_temperature: 1.0,
-            cql_lagrange: Default::default(),
-            cql_target_action_gap: CqlParams::default().target_action_gap,
-            auto_entropy: true,
-            sac_alpha: Default::default(),
-            vae_hidden: BcqParams::default().vae_hidden,
-            vae_lr: BcqParams::default().vae_lr,
-            latent_dim: Default::default(),
-            target_lambda: BcqParams::default().lmbda,
-            n_samples: 10,
-            bcq_phi: BcqParams::default().phi,
-            eval_candidates: 10,
-            mmd_kernel: BearParams::default().kernel,
-            mmd_sigma: BearParams::default().kernel_sigma,
-            mmd_threshold: BearParams::default().mmd_threshold,
-            lagrange_lr: BearParams::default().lagrange_lr,
-            warmup_steps: BearParams::default().warmup_steps,
-            iql_expectile: IqlParams::default().expectile,
-            iql_temperature: IqlParams::default().temperature,
-            iql_exp_adv_max: IqlParams::default().exp_adv_max,
-            iql_deterministic: false,
-            value_lr: IqlParams::default().value_lr,
-            reward_scale: None,
-            actor_beta: None,
-            critic_beta: None,
+            dropout: None,
+            dropout_on_input: false,
+            uncertainty_weighting: false,
+            uwac_beta: td3.uwac_beta,
+            uwac_w_max: td3.uwac_w_max,
+            uwac_mc_samples: td3.uwac_mc_samples,
+            vae_hidden: vae.vae_hidden,
+            vae_lr: vae.vae_lr,
+            latent_dim: None,
+            target_lambda: vae.lmbda,
+            n_samples: vae.n_samples,
+            own: toml::Table::new(),
         }
     }
 }
@@ -144,24 +124,113 @@ impl Config {
         self.shared_or(a, c, h)
     }
 
-    /// Every out-of-range learner value, each naming its `learner.` key.
+    /// Every out-of-range learner value and every key the learner does
+    /// not read, each naming its `learner.` key.
     pub fn problems(&self) -> Vec<String> {
-        // The shared keys are checked through TD3+BC's rules whatever the algo.
-        let mut p = self.td3bc_params().problems("learner");
+        let mut p = key_problems(self.algo, self.own.keys().map(String::as_str));
+        if !p.is_empty() {
+            return p;
+        }
+        self.shared_problems(&mut p);
         kind(self.algo).problems(self, &mut p);
-        let positive: [(&str, u64); 4] = [
+        p
+    }
+
+    /// Out-of-range values of the keys every learner reads.
+    pub fn shared_problems(&self, p: &mut Vec<String>) {
+        use config::check_value;
+        let (actor_lr, critic_lr, hidden) = self.resolved_shared();
+        let dropout = self.dropout();
+        check_value(p, "gamma", self.gamma, (0.0..=1.0).contains(&self.gamma), "must be in [0, 1]");
+        check_value(p, "tau", self.tau, self.tau > 0.0 && self.tau <= 1.0, "must be in (0, 1]");
+        check_value(p, "actor_lr", actor_lr, actor_lr > 0.0, "must be > 0");
+        check_value(p, "critic_lr", critic_lr, critic_lr > 0.0, "must be > 0");
+        check_value(p, "dropout", dropout, (0.0..1.0).contains(&dropout), "must be in [0, 1)");
+        check_value(p, "uwac_beta", self.uwac_beta, self.uwac_beta > 0.0, "must be > 0");
+        check_value(p, "uwac_w_max", self.uwac_w_max, self.uwac_w_max > 0.0, "must be > 0");
+        if hidden.is_empty() || hidden.contains(&0) {
+            p.push(format!("learner.hidden: must list at least one positive width, got {hidden:?}"));
+        }
+        let counts: [(&str, u64); 5] = [
             ("steps", self.steps),
             ("batch_size", self.batch() as u64),
             ("snapshot_every", self.snapshot_every),
             ("log_every", self.log_every),
+            ("uwac_mc_samples", self.uwac_mc_samples as u64),
         ];
-        for (key, v) in positive {
+        for (key, v) in counts {
             if v == 0 {
                 p.push(format!("learner.{key}: must be at least 1, got 0"));
             }
         }
-        p
     }
+
+    /// Checks of TD3's delayed actor step (`policy_noise`, `noise_clip`,
+    /// `policy_delay`), for the learners that read them.
+    pub fn delayed_actor_problems(&self, p: &mut Vec<String>) {
+        use config::check_value;
+        check_value(p, "policy_noise", self.policy_noise, self.policy_noise >= 0.0, "must be ≥ 0");
+        check_value(p, "noise_clip", self.noise_clip, self.noise_clip >= 0.0, "must be ≥ 0");
+        if self.policy_delay == 0 {
+            p.push("learner.policy_delay: must be at least 1, got 0".into());
+        }
+    }
+
+    /// Checks of the behaviour VAE's keys, for the learners that train one.
+    pub fn vae_problems(&self, p: &mut Vec<String>) {
+        use config::{check_count, check_value};
+        check_value(p, "vae_lr", self.vae_lr, self.vae_lr > 0.0, "must be > 0");
+        check_value(p, "target_lambda", self.target_lambda, (0.0..=1.0).contains(&self.target_lambda), "must be in [0, 1]");
+        check_count(p, "n_samples", self.n_samples);
+        check_count(p, "latent_dim", self.latent_dim.unwrap_or(1));
+        check_count(p, "vae_hidden", self.vae_hidden.iter().copied().min().unwrap_or(0));
+    }
+
+    /// The learner's own keys with every default filled in, beside the
+    /// shared keys, as JSON (what the resume check compares).
+    pub fn resolved_json(&self) -> serde_json::Value {
+        let mut v = serde_json::to_value(self).unwrap_or(serde_json::Value::Null);
+        if let (serde_json::Value::Object(m), serde_json::Value::Object(own)) = (&mut v, kind(self.algo).own_resolved(self)) {
+            m.extend(own);
+        }
+        v
+    }
+}
+
+/// One problem per key in `keys` (keys a `[learner]` table sets) that
+/// `algo` does not read: a restricted shared key or another learner's own
+/// key (naming the learners that read it), or a key no learner reads.
+pub fn key_problems<'a>(algo: Algo, keys: impl IntoIterator<Item = &'a str>) -> Vec<String> {
+    let mine = kind(algo);
+    let mut p = Vec::new();
+    for key in keys {
+        let restricted = config::RESTRICTED_KEYS.contains(&key);
+        if (config::SHARED_KEYS.contains(&key) && !restricted) || mine.own_keys().contains(&key) || mine.reads().contains(&key) {
+            continue;
+        }
+        let owners: Vec<&str> = Algo::ALL
+            .iter()
+            .filter(|a| {
+                let k = kind(**a);
+                k.own_keys().contains(&key) || k.reads().contains(&key)
+            })
+            .map(|a| a.name())
+            .collect();
+        if owners.is_empty() {
+            let mut known: Vec<&str> = config::SHARED_KEYS.iter().copied().filter(|k| !config::RESTRICTED_KEYS.contains(k)).collect();
+            known.extend(mine.reads());
+            known.extend(mine.own_keys());
+            p.push(format!("learner.{key}: unknown key; learner.algo \"{}\" reads {}", algo.name(), known.join(", ")));
+        } else {
+            p.push(format!(
+                "learner.{key}: a key of {}, and learner.algo is \"{}\", which does not read it; remove it or set algo to {}",
+                owners.join(" / "),
+                algo.name(),
+                owners.iter().map(|n| format!("\"{n}\"")).collect::<Vec<_>>().join(" or ")
+            ));
+        }
+    }
+    p
 }
 
 /// The learner a pipeline runs, behind [`Learner`].
@@ -332,18 +401,22 @@ impl Agent {
         ck.save(path)
     }
 
-    /// Loads an agent saved by [`Agent::save`] or [`Td3Bc::save`]
-    /// (optimiser state starts fresh).
+    /// Loads an agent saved by [`Agent::save`] (optimiser state starts
+    /// fresh). Two older layouts are migrated: a checkpoint whose
+    /// `learner_config` lists every learner's keys (only the saved
+    /// learner's own keys are kept), and the first layout, TD3+BC only,
+    /// with no `learner_config` ([`legacy_td3bc_config`]).
     pub fn load(path: &Path) -> Result<(Agent, Normalizer, Checkpoint)> {
         let ck = Checkpoint::load(path)?;
-        let Some(json) = ck.metadata.get("learner_config") else {
-            let (a, norm, ck) = Td3Bc::load(path)?;
-            return Ok((Agent(Box::new(a)), norm, ck));
+        let mut cfg: Config = match ck.metadata.get("learner_config") {
+            Some(json) => serde_json::from_str(json).map_err(|e| Error::Checkpoint {
+                path: path.to_path_buf(),
+                message: format!("metadata `learner_config` is not a learner table: {e}"),
+            })?,
+            None => legacy_td3bc_config(&ck, path)?,
         };
-        let cfg: Config = serde_json::from_str(json).map_err(|e| Error::Checkpoint {
-            path: path.to_path_buf(),
-            message: format!("metadata `learner_config` is not a learner table: {e}"),
-        })?;
+        let own = kind(cfg.algo).own_keys();
+        cfg.own.retain(|k, _| own.contains(&k));
         let obs_dim: usize = ck.meta_parse("obs_dim")?;
         let act_dim: usize = ck.meta_parse("act_dim")?;
         let max_action: f32 = ck.meta_parse("max_action")?;
@@ -359,4 +432,39 @@ impl Agent {
         let normalizer = Normalizer { mean: ck.tensor("obs_mean", &[obs_dim])?, std: ck.tensor("obs_std", &[obs_dim])? };
         Ok((agent, normalizer, ck))
     }
+}
+
+/// The `[learner]` table of a checkpoint in the first layout, which only
+/// TD3+BC wrote: no `learner_config`, the networks' shape in `hidden`,
+/// `activation`, `dropout`, `dropout_on_input` and `gamma` metadata. Any
+/// other learner without `learner_config` is refused, naming it.
+pub fn legacy_td3bc_config(ck: &Checkpoint, path: &Path) -> Result<Config> {
+    let bad = |message: String| Error::Checkpoint { path: path.to_path_buf(), message };
+    let learner = ck.meta("learner")?;
+    if learner != "td3bc" {
+        return Err(bad(format!(
+            "has no `learner_config` metadata, which every checkpoint of learner `{learner}` carries; \
+             only TD3+BC checkpoints of the first layout lack it"
+        )));
+    }
+    let hidden: Vec<usize> = ck
+        .meta("hidden")?
+        .split(',')
+        .map(|h| h.trim().parse::<usize>())
+        .collect::<std::result::Result<_, _>>()
+        .map_err(|_| bad("metadata `hidden` is not a list of widths".into()))?;
+    let activation = match ck.meta("activation")? {
+        "relu" => Activation::Relu,
+        "tanh" => Activation::Tanh,
+        other => return Err(bad(format!("activation `{other}`; expected relu or tanh"))),
+    };
+    Ok(Config {
+        algo: Algo::Td3bc,
+        hidden: Some(hidden),
+        activation,
+        dropout: Some(ck.meta_parse("dropout")?),
+        dropout_on_input: ck.meta_parse("dropout_on_input")?,
+        gamma: ck.meta_parse("gamma")?,
+        ..Config::default()
+    })
 }

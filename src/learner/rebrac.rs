@@ -41,8 +41,10 @@
 //! the LayerNorm target critics, with the target actor as `π'`, exactly as
 //! for TD3+BC; the gradient direction is `∇_s Q_1(s, a)`.
 
-use super::config::{check_value, Config};
-use super::core::{Core, Kind, Learner, Parts, UpdateStats};
+use super::config::{check_value, Config, DELAYED_ACTOR_KEYS};
+use super::core::{BenchSpec, Core, DatasetRef, Define, Learner, Parts, ResolvedKey, UpdateStats};
+use super::keys::OwnKeys;
+use crate::error::Result;
 use super::policy::Policy;
 use super::snapshot::{uwac_weights_and_vars, CriticSnapshot, UwacSpec};
 use super::specs::dropout_critic_spec;
@@ -268,17 +270,41 @@ impl Learner for Rebrac {
     }
 }
 
-/// The `[learner]` table's ReBRAC (Rebrac's parameters from it).
-impl Config {
-    /// ReBRAC hyperparameters (unset βs: [`DEFAULT_BETAS`]; a pipeline
-    /// fills them from the dataset's name first).
-    pub fn rebrac_params(&self) -> RebracParams {
+/// ReBRAC's own `[learner]` keys.
+#[derive(Debug, Clone, Default, serde::Deserialize, serde::Serialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RebracKeys {
+    /// β₁, the weight of the actor's behaviour-cloning penalty. Unset: the
+    /// ReBRAC paper's value for the dataset's name, else 0.001 ([`betas_for`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub actor_beta: Option<f64>,
+    /// β₂, the weight of the penalty in the critic's TD target (same defaults).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub critic_beta: Option<f64>,
+}
+
+impl OwnKeys for RebracKeys {
+    fn problems(&self, p: &mut Vec<String>) {
+        for (key, v) in [("actor_beta", self.actor_beta), ("critic_beta", self.critic_beta)] {
+            if let Some(v) = v {
+                check_value(p, key, v, v >= 0.0, "must be ≥ 0 (the ReBRAC paper's values are in [0, 0.5])");
+            }
+        }
+    }
+}
+
+impl RebracParams {
+    /// ReBRAC's parameters from a `[learner]` table and its own keys
+    /// (unset βs: [`DEFAULT_BETAS`]; a pipeline fills them from the
+    /// dataset's name first).
+    pub fn from_config(cfg: &Config, k: &RebracKeys) -> RebracParams {
         let d = RebracParams::default();
-        let (actor_lr, critic_lr, hidden) = self.shared_or(d.td3.actor_lr, d.td3.critic_lr, d.td3.hidden.clone());
+        let (actor_lr, critic_lr, hidden) = cfg.shared_or(d.td3.actor_lr, d.td3.critic_lr, d.td3.hidden.clone());
+        let shared = Td3BcParams::from_config(cfg, &Default::default());
         RebracParams {
-            actor_beta: self.actor_beta.unwrap_or(d.actor_beta),
-            critic_beta: self.critic_beta.unwrap_or(d.critic_beta),
-            td3: Td3BcParams { actor_lr, critic_lr, hidden, ..self.td3bc_params() },
+            actor_beta: k.actor_beta.unwrap_or(d.actor_beta),
+            critic_beta: k.critic_beta.unwrap_or(d.critic_beta),
+            td3: Td3BcParams { actor_lr, critic_lr, hidden, ..shared },
         }
     }
 }
@@ -286,10 +312,19 @@ impl Config {
 /// `algo = "rebrac"`.
 pub struct RebracKind;
 
-impl Kind for RebracKind {
-    fn label(&self) -> &'static str {
-        "ReBRAC"
-    }
+/// The registry's entry for ReBRAC.
+pub const KIND: RebracKind = RebracKind;
+
+impl Define for RebracKind {
+    type Keys = RebracKeys;
+    const LABEL: &'static str = "ReBRAC";
+    const READS: &'static [&'static str] = DELAYED_ACTOR_KEYS;
+    const BENCH: BenchSpec = BenchSpec {
+        note: "LayerNorm critics with dropout 0.1, BC penalties in actor and target",
+        keys: "",
+        jax: true,
+        d3rlpy: true,
+    };
 
     fn defaults(&self) -> (f64, f64, Vec<usize>) {
         let d = RebracParams::default();
@@ -304,15 +339,25 @@ impl Kind for RebracKind {
         true
     }
 
-    fn problems(&self, cfg: &Config, p: &mut Vec<String>) {
-        for (key, v) in [("actor_beta", cfg.actor_beta), ("critic_beta", cfg.critic_beta)] {
-            if let Some(v) = v {
-                check_value(p, key, v, v >= 0.0, "must be ≥ 0 (the ReBRAC paper's values are in [0, 0.5])");
-            }
-        }
+    fn shared_problems(&self, cfg: &Config, p: &mut Vec<String>) {
+        cfg.delayed_actor_problems(p);
     }
 
-    fn build(&self, cfg: &Config, obs_dim: usize, act_dim: usize, max_action: f32, seed: u64) -> Box<dyn Learner> {
-        Box::new(Rebrac::new(cfg.rebrac_params(), obs_dim, act_dim, max_action, seed))
+    /// Unset βs from the paper's table by the dataset's name.
+    fn resolve(&self, keys: &RebracKeys, data: DatasetRef<'_>) -> Result<Vec<ResolvedKey>> {
+        let (b1, b2, why) = betas_for(data.name);
+        let why = format!("{why} (dataset `{}`)", data.name);
+        let mut out = Vec::new();
+        if keys.actor_beta.is_none() {
+            out.push(ResolvedKey { key: "actor_beta".into(), value: b1, why: why.clone() });
+        }
+        if keys.critic_beta.is_none() {
+            out.push(ResolvedKey { key: "critic_beta".into(), value: b2, why });
+        }
+        Ok(out)
+    }
+
+    fn build(&self, cfg: &Config, keys: RebracKeys, obs_dim: usize, act_dim: usize, max_action: f32, seed: u64) -> Box<dyn Learner> {
+        Box::new(Rebrac::new(RebracParams::from_config(cfg, &keys), obs_dim, act_dim, max_action, seed))
     }
 }

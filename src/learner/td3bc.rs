@@ -29,17 +29,15 @@
 //! The critics train with dropout, as MC dropout requires; targets and the
 //! actor's `Q_1` use the mean pass.
 
-use std::path::Path;
-
-use super::config::Config;
-use super::core::{Core, Kind, Learner, Parts, UpdateStats};
+use super::config::{check_value, Config, DELAYED_ACTOR_KEYS};
+use super::core::{BenchSpec, Core, Define, Learner, Parts, UpdateStats};
+use super::keys::OwnKeys;
 use super::policy::Policy;
 use super::snapshot::{uwac_weights_and_vars, CriticSnapshot, UwacSpec};
 use super::specs::dropout_critic_spec;
 use super::twin::{clipped_target, mean_weight, TwinCritic};
-use crate::error::{Error, Result};
 use crate::nn::concat_rows as concat;
-use crate::nn::{Activation, Adam, Checkpoint, MaskRng, Mlp, MlpSpec, Needs, Pass};
+use crate::nn::{Activation, Adam, MaskRng, Mlp, MlpSpec, Needs, Pass};
 use crate::replay::{Batch, Normalizer};
 
 /// TD3+BC hyperparameters (defaults: CORL).
@@ -86,38 +84,6 @@ impl Default for Td3BcParams {
             uwac_w_max: 1.5,
             uwac_mc_samples: 10,
         }
-    }
-}
-
-impl Td3BcParams {
-    /// Every out-of-range value, each naming its key.
-    pub fn problems(&self, prefix: &str) -> Vec<String> {
-        let mut p = Vec::new();
-        let mut check = |key: &str, v: f64, ok: bool, why: &str| {
-            if !v.is_finite() || !ok {
-                p.push(format!("{prefix}.{key}: {why}, got {v}"));
-            }
-        };
-        check("alpha", self.alpha, self.alpha >= 0.0, "must be ≥ 0");
-        check("gamma", self.gamma, (0.0..=1.0).contains(&self.gamma), "must be in [0, 1]");
-        check("tau", self.tau, self.tau > 0.0 && self.tau <= 1.0, "must be in (0, 1]");
-        check("policy_noise", self.policy_noise, self.policy_noise >= 0.0, "must be ≥ 0");
-        check("noise_clip", self.noise_clip, self.noise_clip >= 0.0, "must be ≥ 0");
-        check("actor_lr", self.actor_lr, self.actor_lr > 0.0, "must be > 0");
-        check("critic_lr", self.critic_lr, self.critic_lr > 0.0, "must be > 0");
-        check("dropout", self.dropout, (0.0..1.0).contains(&self.dropout), "must be in [0, 1)");
-        check("uwac_beta", self.uwac_beta, self.uwac_beta > 0.0, "must be > 0");
-        check("uwac_w_max", self.uwac_w_max, self.uwac_w_max > 0.0, "must be > 0");
-        if self.policy_delay == 0 {
-            p.push(format!("{prefix}.policy_delay: must be at least 1, got 0"));
-        }
-        if self.uwac_mc_samples == 0 {
-            p.push(format!("{prefix}.uwac_mc_samples: must be at least 1, got 0"));
-        }
-        if self.hidden.is_empty() || self.hidden.contains(&0) {
-            p.push(format!("{prefix}.hidden: must list at least one positive width, got {:?}", self.hidden));
-        }
-        p
     }
 }
 
@@ -307,80 +273,6 @@ impl Td3Bc {
         }
         UpdateStats { critic_loss, actor_loss, q_mean: q_sum / n as f64, mean_weight: mean_weight(weights.as_deref()), extra: Vec::new() }
     }
-
-    /// Saves all networks, the normalisation and the metadata needed to rebuild them.
-    pub fn save(&self, path: &Path, normalizer: &Normalizer, extra: &[(&str, String)]) -> Result<()> {
-        let mut ck = Checkpoint::new();
-        let c = &self.critics;
-        let od = self.core.obs_dim;
-        ck.push_net("actor", &self.actor);
-        ck.push_net("critic1", &c.critic1);
-        ck.push_net("critic2", &c.critic2);
-        ck.push_net("target_actor", &self.actor_target);
-        ck.push_net("target_critic1", &c.target1);
-        ck.push_net("target_critic2", &c.target2);
-        ck.push("obs_mean", vec![od], normalizer.mean.clone());
-        ck.push("obs_std", vec![od], normalizer.std.clone());
-        let hidden = self.params.hidden.iter().map(|h| h.to_string()).collect::<Vec<_>>().join(",");
-        let md = &mut ck.metadata;
-        md.insert("learner".into(), "td3bc".into());
-        md.insert("activation".into(), self.params.activation.name().into());
-        md.insert("dropout".into(), self.params.dropout.to_string());
-        md.insert("dropout_on_input".into(), self.params.dropout_on_input.to_string());
-        md.insert("obs_dim".into(), od.to_string());
-        md.insert("act_dim".into(), self.core.act_dim.to_string());
-        md.insert("hidden".into(), hidden);
-        md.insert("max_action".into(), self.core.max_action.to_string());
-        md.insert("gamma".into(), self.params.gamma.to_string());
-        md.insert("learner_steps".into(), self.core.steps.to_string());
-        md.insert("uada.schema_version".into(), crate::data::schema::SCHEMA_VERSION.to_string());
-        for (k, v) in extra {
-            md.insert((*k).to_string(), v.clone());
-        }
-        ck.save(path)
-    }
-
-    /// Loads an agent saved by [`Td3Bc::save`] (optimiser state starts fresh).
-    pub fn load(path: &Path) -> Result<(Td3Bc, Normalizer, Checkpoint)> {
-        let ck = Checkpoint::load(path)?;
-        let learner = ck.meta("learner")?;
-        if learner != "td3bc" {
-            return Err(Error::Checkpoint { path: path.to_path_buf(), message: format!("learner is `{learner}`; expected `td3bc`") });
-        }
-        let obs_dim: usize = ck.meta_parse("obs_dim")?;
-        let act_dim: usize = ck.meta_parse("act_dim")?;
-        let max_action: f32 = ck.meta_parse("max_action")?;
-        let hidden: Vec<usize> = ck
-            .meta("hidden")?
-            .split(',')
-            .map(|h| h.trim().parse::<usize>())
-            .collect::<std::result::Result<_, _>>()
-            .map_err(|_| Error::Checkpoint { path: path.to_path_buf(), message: "metadata `hidden` is not a list of widths".into() })?;
-        let activation = match ck.meta("activation")? {
-            "relu" => Activation::Relu,
-            "tanh" => Activation::Tanh,
-            other => {
-                return Err(Error::Checkpoint { path: path.to_path_buf(), message: format!("activation `{other}`; expected relu or tanh") })
-            }
-        };
-        let params = Td3BcParams {
-            hidden,
-            activation,
-            dropout: ck.meta_parse("dropout")?,
-            dropout_on_input: ck.meta_parse("dropout_on_input")?,
-            gamma: ck.meta_parse("gamma")?,
-            ..Td3BcParams::default()
-        };
-        let mut agent = Td3Bc::new(params, obs_dim, act_dim, max_action, 0);
-        agent.actor.load_named("actor", &ck)?;
-        agent.actor_target.load_named("target_actor", &ck)?;
-        for (name, net) in agent.critics.parts_mut().0 {
-            net.load_named(name, &ck)?;
-        }
-        agent.core.steps = ck.meta_parse("learner_steps").unwrap_or(0);
-        let normalizer = Normalizer { mean: ck.tensor("obs_mean", &[obs_dim])?, std: ck.tensor("obs_std", &[obs_dim])? };
-        Ok((agent, normalizer, ck))
-    }
 }
 
 impl Learner for Td3Bc {
@@ -433,29 +325,53 @@ impl Learner for Td3Bc {
 }
 
 /// The `[learner]` table's TD3+BC (Td3Bc's parameters from it).
-impl Config {
-    /// TD3+BC hyperparameters.
-    pub fn td3bc_params(&self) -> Td3BcParams {
+/// TD3+BC's own `[learner]` keys.
+#[derive(Debug, Clone, serde::Deserialize, serde::Serialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Td3BcKeys {
+    /// α of `λ = α / mean|Q|` (2.5, CORL's).
+    pub alpha: f64,
+    /// The behaviour-cloning term; `false` is plain TD3 (actor loss
+    /// `−mean Q`, no λ), which `uada train-online` uses.
+    pub behavior_cloning: bool,
+}
+
+impl Default for Td3BcKeys {
+    fn default() -> Self {
         let d = Td3BcParams::default();
-        let (actor_lr, critic_lr, hidden) = self.shared_or(d.actor_lr, d.critic_lr, d.hidden);
+        Td3BcKeys { alpha: d.alpha, behavior_cloning: d.behavior_cloning }
+    }
+}
+
+impl OwnKeys for Td3BcKeys {
+    fn problems(&self, p: &mut Vec<String>) {
+        check_value(p, "alpha", self.alpha, self.alpha >= 0.0, "must be ≥ 0");
+    }
+}
+
+impl Td3BcParams {
+    /// TD3+BC's parameters from a `[learner]` table and its own keys.
+    pub fn from_config(cfg: &Config, keys: &Td3BcKeys) -> Td3BcParams {
+        let d = Td3BcParams::default();
+        let (actor_lr, critic_lr, hidden) = cfg.shared_or(d.actor_lr, d.critic_lr, d.hidden);
         Td3BcParams {
-            alpha: self.alpha,
-            behavior_cloning: self.behavior_cloning,
-            gamma: self.gamma,
-            tau: self.tau,
-            policy_noise: self.policy_noise,
-            noise_clip: self.noise_clip,
-            policy_delay: self.policy_delay,
+            alpha: keys.alpha,
+            behavior_cloning: keys.behavior_cloning,
+            gamma: cfg.gamma,
+            tau: cfg.tau,
+            policy_noise: cfg.policy_noise,
+            noise_clip: cfg.noise_clip,
+            policy_delay: cfg.policy_delay,
             actor_lr,
             critic_lr,
             hidden,
-            activation: self.activation,
-            dropout: self.dropout(),
-            dropout_on_input: self.dropout_on_input,
-            uncertainty_weighting: self.uncertainty_weighting,
-            uwac_beta: self.uwac_beta,
-            uwac_w_max: self.uwac_w_max,
-            uwac_mc_samples: self.uwac_mc_samples,
+            activation: cfg.activation,
+            dropout: cfg.dropout(),
+            dropout_on_input: cfg.dropout_on_input,
+            uncertainty_weighting: cfg.uncertainty_weighting,
+            uwac_beta: cfg.uwac_beta,
+            uwac_w_max: cfg.uwac_w_max,
+            uwac_mc_samples: cfg.uwac_mc_samples,
         }
     }
 }
@@ -463,21 +379,25 @@ impl Config {
 /// `algo = "td3bc"`.
 pub struct Td3BcKind;
 
-impl Kind for Td3BcKind {
-    fn label(&self) -> &'static str {
-        "TD3+BC"
-    }
+/// The registry's entry for TD3+BC.
+pub const KIND: Td3BcKind = Td3BcKind;
+
+impl Define for Td3BcKind {
+    type Keys = Td3BcKeys;
+    const LABEL: &'static str = "TD3+BC";
+    const READS: &'static [&'static str] = DELAYED_ACTOR_KEYS;
+    const BENCH: BenchSpec = BenchSpec { note: "twin critics, delayed actor with the BC term", keys: "", jax: true, d3rlpy: true };
 
     fn defaults(&self) -> (f64, f64, Vec<usize>) {
         let d = Td3BcParams::default();
         (d.actor_lr, d.critic_lr, d.hidden)
     }
 
-    fn problems(&self, cfg: &Config, p: &mut Vec<String>) {
-        let _ = (cfg, p); // TD3+BC has no keys of its own beyond the shared ones
+    fn shared_problems(&self, cfg: &Config, p: &mut Vec<String>) {
+        cfg.delayed_actor_problems(p);
     }
 
-    fn build(&self, cfg: &Config, obs_dim: usize, act_dim: usize, max_action: f32, seed: u64) -> Box<dyn Learner> {
-        Box::new(Td3Bc::new(cfg.td3bc_params(), obs_dim, act_dim, max_action, seed))
+    fn build(&self, cfg: &Config, keys: Td3BcKeys, obs_dim: usize, act_dim: usize, max_action: f32, seed: u64) -> Box<dyn Learner> {
+        Box::new(Td3Bc::new(Td3BcParams::from_config(cfg, &keys), obs_dim, act_dim, max_action, seed))
     }
 }

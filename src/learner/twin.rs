@@ -2,7 +2,7 @@
 //! `[s, a]`, their Polyak-averaged targets, one Adam each, and the
 //! squared TD error they are trained on.
 //!
-//! TD3+BC, CQL, BCQ, BEAR, IQL and ReBRAC hold one [`TwinCritic`] each;
+//! Every learner holds one [`TwinCritic`];
 //! what differs between them is the TD target they compute (a target actor
 //! with smoothing noise, a policy sample, soft clipped double Q over
 //! candidates, IQL's value network, ReBRAC's penalised target) and what
@@ -82,6 +82,12 @@ impl TwinCritic {
     /// Both target critics' mean passes on `x` (`n` rows), at once.
     pub fn target_values(&self, x: &[f32], n: usize) -> (Vec<f32>, Vec<f32>) {
         let (c1, c2) = (&self.target1, &self.target2);
+        crate::nn::join(|| c1.forward(x, n, Pass::Mean), || c2.forward(x, n, Pass::Mean))
+    }
+
+    /// Both online critics' mean passes on `x` (`n` rows), at once.
+    pub fn online_values(&self, x: &[f32], n: usize) -> (Vec<f32>, Vec<f32>) {
+        let (c1, c2) = (&self.critic1, &self.critic2);
         crate::nn::join(|| c1.forward(x, n, Pass::Mean), || c2.forward(x, n, Pass::Mean))
     }
 

@@ -108,10 +108,14 @@ impl PipelineConfig {
         if cfg.name.is_none() {
             cfg.name = origin.file_stem().map(|s| s.to_string_lossy().into_owned());
         }
-        // A key only other learners read would silently do nothing.
+        // A key only other learners read would silently do nothing; a
+        // learner's own keys are parsed by the learner.
         let table: toml::Table = toml::from_str(text).map_err(|e| Error::config(format!("{}: {e}", origin.display())))?;
         if let Some(toml::Value::Table(learner)) = table.get("learner") {
-            let foreign = crate::learner::config::foreign_keys(cfg.learner.algo, learner.keys().map(String::as_str));
+            let mut foreign = crate::learner::key_problems(cfg.learner.algo, learner.keys().map(String::as_str));
+            if foreign.is_empty() {
+                foreign.extend(crate::learner::kind(cfg.learner.algo).parse_own(&cfg.learner).err());
+            }
             if !foreign.is_empty() {
                 let problems = foreign.iter().map(|f| format!("{}: {f}", origin.display())).collect();
                 return Err(Error::Config { problems });

@@ -138,59 +138,18 @@ pub struct Plan {
     _lock: Option<crate::lock::FolderLock>,
 }
 
-/// A `[learner]` key a run filled in itself, with its value and why (in
-/// the log and in `summary.json`).
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct ResolvedKey {
-    pub key: String,
-    pub value: f64,
-    pub why: String,
-}
+pub use crate::learner::ResolvedKey;
 
 /// The learner keys this run fills from its dataset where the file leaves
-/// them unset: IQL's reward scale ([`iql_reward_scale`]) and ReBRAC's β₁,
-/// β₂ by the dataset's name ([`crate::learner::rebrac::betas_for`]: the
+/// them unset, as the learner says ([`crate::learner::Define::resolve`]:
+/// IQL's reward scale, ReBRAC's β₁, β₂ by the dataset's name, which is the
 /// `uada.dataset` metadata, else the file's name).
 pub fn resolve_learner_keys(cfg: &PipelineConfig, meta: &DatasetMeta) -> Result<Vec<ResolvedKey>> {
-    let l = &cfg.learner;
-    let mut out = Vec::new();
     let path = &cfg.dataset.path;
-    match l.algo {
-        crate::learner::Algo::Iql if l.reward_scale.is_none() => {
-            let (c, lo, hi) = iql_reward_scale(path)?;
-            out.push(ResolvedKey {
-                key: "reward_scale".into(),
-                value: c,
-                why: format!(
-                    "1000 / (max − min episode return) of {} ({hi:.1} − {lo:.1}), as IQL's reference code scales rewards",
-                    path.display()
-                ),
-            });
-        }
-        crate::learner::Algo::Rebrac if l.actor_beta.is_none() || l.critic_beta.is_none() => {
-            let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-            let name = if meta.dataset.is_empty() { stem } else { meta.dataset.clone() };
-            let (b1, b2, why) = crate::learner::rebrac::betas_for(&name);
-            let why = format!("{why} (dataset `{name}`)");
-            if l.actor_beta.is_none() {
-                out.push(ResolvedKey { key: "actor_beta".into(), value: b1, why: why.clone() });
-            }
-            if l.critic_beta.is_none() {
-                out.push(ResolvedKey { key: "critic_beta".into(), value: b2, why });
-            }
-        }
-        _ => {}
-    }
-    Ok(out)
-}
-
-/// IQL's reward scale from a dataset: `1000 / (max − min)` over its
-/// episodes' returns (the reference code's; 1 when every episode returns
-/// the same), with the min and max.
-pub fn iql_reward_scale(path: &Path) -> Result<(f64, f64, f64)> {
-    let r = crate::data::inspect::inspect(path)?.episode_return;
-    let span = r.max - r.min;
-    Ok((if span.is_finite() && span > 0.0 { 1000.0 / span } else { 1.0 }, r.min, r.max))
+    let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    let name = if meta.dataset.is_empty() { stem } else { meta.dataset.clone() };
+    let data = crate::learner::DatasetRef { path, name: &name };
+    crate::learner::kind(cfg.learner.algo).resolve(&cfg.learner, data)
 }
 
 /// The run folder: `--out`, else `[output] dir`, else `runs/<name>`.
@@ -257,12 +216,7 @@ impl Plan {
     pub fn learner_setup(&self, cfg: &PipelineConfig, opts: &RunOptions, mode: Mode, threads: usize, cx: CheckpointCtx) -> LearnerSetup {
         let mut learner = cfg.learner.clone();
         for r in &self.resolved {
-            match r.key.as_str() {
-                "reward_scale" => learner.reward_scale = Some(r.value),
-                "actor_beta" => learner.actor_beta = Some(r.value),
-                "critic_beta" => learner.critic_beta = Some(r.value),
-                other => unreachable!("resolve_learner_keys fills no key `{other}`"),
-            }
+            learner.own.insert(r.key.clone(), toml::Value::Float(r.value));
         }
         LearnerSetup {
             cfg: learner,

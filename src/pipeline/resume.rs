@@ -32,7 +32,10 @@
 //! `eval.*`, `output.dir`, `output.tensorboard` (a resumed run rewrites its
 //! event file from the checkpoint's metrics lines) and the checkpoint
 //! cadence, none of which change what is learned; the dataset's widths and row count, and the seed in
-//! effect, must match too.
+//! effect, must match too. The learner's keys are compared with every
+//! default filled in; a learner key present on one side only is one the
+//! current learner does not read (a checkpoint of an older build lists
+//! every learner's keys) and is not compared.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -175,6 +178,7 @@ pub struct Resumed {
 pub fn fingerprint(cfg: &PipelineConfig, seed: u64, obs_dim: usize, act_dim: usize, rows: u64) -> Value {
     let mut v = serde_json::to_value(cfg).unwrap_or(Value::Null);
     if let Value::Object(m) = &mut v {
+        m.insert("learner".into(), cfg.learner.resolved_json());
         m.insert("seed".into(), Value::from(seed));
         if let Some(Value::Object(d)) = m.get_mut("dataset") {
             d.insert("obs_dim".into(), Value::from(obs_dim));
@@ -222,8 +226,14 @@ pub fn first_difference(saved: &Value, now: &Value) -> Option<(String, String, S
     flatten("", now, &mut b);
     let keys: std::collections::BTreeSet<&String> = a.keys().chain(b.keys()).collect();
     let show = |v: Option<&Value>| v.map(|v| v.to_string()).unwrap_or_else(|| "(absent)".into());
-    let found =
-        keys.into_iter().filter(|k| !may_differ(k)).find(|k| a.get(*k) != b.get(*k)).map(|k| (k.clone(), show(a.get(k)), show(b.get(k))));
+    // A learner key on one side only is one this build's learner does not
+    // read: older checkpoints list every learner's keys.
+    let one_sided = |k: &str| k.starts_with("learner.") && (!a.contains_key(k) || !b.contains_key(k));
+    let found = keys
+        .into_iter()
+        .filter(|k| !may_differ(k) && !one_sided(k))
+        .find(|k| a.get(*k) != b.get(*k))
+        .map(|k| (k.clone(), show(a.get(k)), show(b.get(k))));
     found
 }
 

@@ -87,7 +87,7 @@ impl OnlineConfig {
     pub fn learner_config(&self) -> learner::Config {
         learner::Config {
             algo: learner::Algo::Td3bc,
-            behavior_cloning: false,
+            own: toml::Table::from_iter([("behavior_cloning".to_string(), toml::Value::Boolean(false))]),
             dropout: Some(0.0),
             batch_size: Some(self.batch_size),
             hidden: Some(vec![256, 256]),

@@ -253,12 +253,11 @@ fn bear_dual_raises_the_multiplier_while_mmd_exceeds_the_threshold() {
     assert!(late < early, "MMD during warm-up {early} → {late}: the actor should move to the behaviour");
 }
 
+/// A small pipeline of learner `algo` ([`uada::learner::Define::SMALL`]'s
+/// settings, which narrow its networks) on `dataset`.
 pub(crate) fn learner_toml(dataset: &Path, algo: &str, method: &str, steps: u64) -> String {
-    let own = match algo {
-        "cql" => "cql_n_actions = 4\n",
-        "bcq" | "bear" => "vae_hidden = [32, 32]\nn_samples = 4\n",
-        _ => "",
-    };
+    let learner = uada::learner::Algo::from_name(algo).expect("a registered learner");
+    let own = format!("{}\n", uada::learner::kind(learner).small());
     crate::pipeline::tiny_toml(dataset, method)
         .replace("[learner]\n", &format!("[learner]\nalgo = \"{algo}\"\n{own}"))
         .replace("steps = 400", &format!("steps = {steps}"))
@@ -269,7 +268,7 @@ pub(crate) fn learner_toml(dataset: &Path, algo: &str, method: &str, steps: u64)
 fn every_learner_runs_in_the_pipeline_with_uada_and_reloads() {
     let dir = temp_dir("learners_pipeline");
     let data = write_small(&dir, "d.parquet", 1500, 500);
-    for algo in ["cql", "bcq", "bear", "iql", "rebrac"] {
+    for algo in uada::learner::Algo::names() {
         let cfg = PipelineConfig::from_toml(&learner_toml(&data, algo, "uada", 60), Path::new("l.toml")).unwrap();
         let out = dir.join(algo);
         let s = pipeline::run(&cfg, &RunOptions { out: Some(out.clone()), ..RunOptions::default() }).unwrap();
@@ -327,11 +326,12 @@ fn bad_learner_values_are_named_before_anything_runs() {
 
 #[test]
 fn a_restored_training_state_continues_bit_for_bit() {
-    for algo in ["td3bc", "cql", "bcq", "bear", "iql", "rebrac"] {
-        let lc: LearnerConfig = toml::from_str(&format!(
-            "algo = \"{algo}\"\nhidden = [16, 16]\nvae_hidden = [16, 16]\nn_samples = 3\ncql_n_actions = 3\nwarmup_steps = 2\nuncertainty_weighting = true\nuwac_mc_samples = 4"
-        ))
-        .unwrap();
+    for &learner in uada::learner::Algo::ALL {
+        let algo = learner.name();
+        let small = uada::learner::kind(learner).small();
+        let lc: LearnerConfig =
+            toml::from_str(&format!("algo = \"{algo}\"\nhidden = [16, 16]\n{small}\nuncertainty_weighting = true\nuwac_mc_samples = 4"))
+                .unwrap();
         let mut a = Agent::new(&lc, 1, 1, 1.0, 4);
         for step in 0..5 {
             a.update(&narrow_batch(32, step));
@@ -377,13 +377,10 @@ fn a_restored_training_state_continues_bit_for_bit() {
 /// as well as the critics.
 #[test]
 fn updates_do_not_depend_on_the_thread_count() {
-    for (algo, dropout) in ["td3bc", "cql", "bcq", "bear", "iql", "rebrac"].into_iter().flat_map(|a| [(a, 0.0), (a, 0.1)]) {
-        let text = if algo == "bear" {
-            format!("algo = \"{algo}\"\nwarmup_steps = 0\nhidden = [32, 32]\nvae_hidden = [32, 32]\ndropout = {dropout}")
-        } else {
-            format!("algo = \"{algo}\"\nhidden = [32, 32]\ndropout = {dropout}")
-        };
-        let lc: LearnerConfig = toml::from_str(&text).unwrap();
+    for (algo, dropout) in uada::learner::Algo::ALL.iter().flat_map(|a| [(*a, 0.0), (*a, 0.1)]) {
+        let small = uada::learner::kind(algo).small();
+        let lc: LearnerConfig =
+            toml::from_str(&format!("algo = \"{}\"\nhidden = [32, 32]\n{small}\ndropout = {dropout}", algo.name())).unwrap();
         let run = |threads: usize| {
             let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
             pool.install(|| {
@@ -442,7 +439,7 @@ fn baselines_train_critics_without_dropout() {
 /// that reports that name, and has a table label.
 #[test]
 fn every_learner_is_named_once_and_builds_from_its_name() {
-    for algo in uada::learner::Algo::ALL {
+    for &algo in uada::learner::Algo::ALL {
         let lc: LearnerConfig = toml::from_str(&format!("algo = \"{}\"", algo.name())).unwrap();
         assert_eq!(lc.algo, algo);
         assert_eq!(Agent::new(&lc, 3, 1, 2.0, 0).name(), algo.name());
@@ -479,7 +476,7 @@ fn iql_follows_its_reference_settings() {
     // the pipeline's reward scale
     let dir = temp_dir("iql_reward_scale");
     let data = write_small(&dir, "d.parquet", 1500, 500);
-    let (c, lo, hi) = uada::pipeline::plan::iql_reward_scale(&data).unwrap();
+    let (c, lo, hi) = uada::learner::iql::reward_scale_of(&data).unwrap();
     let r = uada::data::inspect::inspect(&data).unwrap().episode_return;
     assert_eq!((lo, hi), (r.min, r.max));
     assert!((c - 1000.0 / (r.max - r.min)).abs() < 1e-12 * c);
@@ -523,5 +520,73 @@ fn iql_actor_loss_is_the_weighted_gaussian_nll() {
             / b.n as f64;
         let got = agent.update(&b).actor_loss.unwrap();
         assert!((got - want).abs() <= 1e-5 * want.abs().max(1e-9), "deterministic {deterministic}: actor loss {got} vs {want}");
+    }
+}
+
+/// The registry's bookkeeping holds for every registered learner: the
+/// shared keys listed are exactly `Config`'s fields; no learner's own key
+/// is shared or another learner's; every restricted shared key is read by
+/// some learner and only restricted keys are named in `READS`; each
+/// learner's small settings are its own or shared keys.
+#[test]
+fn every_key_is_shared_or_one_learners_own() {
+    use std::collections::BTreeSet;
+    use uada::learner::config::{RESTRICTED_KEYS, SHARED_KEYS};
+    use uada::learner::{kind, Algo};
+    let full = LearnerConfig {
+        batch_size: Some(8),
+        dropout: Some(0.1),
+        actor_lr: Some(1e-3),
+        critic_lr: Some(1e-3),
+        hidden: Some(vec![8]),
+        latent_dim: Some(2),
+        ..LearnerConfig::default()
+    };
+    let serde_json::Value::Object(fields) = serde_json::to_value(&full).unwrap() else { panic!("a table") };
+    let fields: BTreeSet<&str> = fields.keys().map(String::as_str).collect();
+    assert_eq!(fields, SHARED_KEYS.iter().copied().collect::<BTreeSet<_>>(), "SHARED_KEYS must list Config's fields");
+    let mut owner: std::collections::BTreeMap<&str, &str> = Default::default();
+    for &algo in Algo::ALL {
+        let k = kind(algo);
+        for key in k.own_keys() {
+            assert!(!SHARED_KEYS.contains(key), "{}: own key `{key}` is also shared", algo.name());
+            if let Some(other) = owner.insert(key, algo.name()) {
+                panic!("`{key}` is an own key of both {other} and {}: declare it shared", algo.name());
+            }
+        }
+        for key in k.reads() {
+            assert!(RESTRICTED_KEYS.contains(key), "{}: READS names `{key}`, which is not a restricted shared key", algo.name());
+        }
+        let small: toml::Table = toml::from_str(k.small()).unwrap();
+        assert!(uada::learner::key_problems(algo, small.keys().map(String::as_str)).is_empty(), "{}: SMALL sets foreign keys", algo.name());
+        let lc: LearnerConfig = toml::from_str(&format!("algo = \"{}\"\n{}", algo.name(), k.small())).unwrap();
+        assert!(lc.problems().is_empty(), "{}: {:?}", algo.name(), lc.problems());
+    }
+    for key in RESTRICTED_KEYS {
+        assert!(Algo::ALL.iter().any(|a| kind(*a).reads().contains(key)), "restricted key `{key}` is read by no learner");
+    }
+}
+
+/// A key no learner reads, and another learner's own key, are refused by
+/// name when a pipeline file is parsed, for every registered learner.
+#[test]
+fn unknown_and_foreign_learner_keys_are_refused_for_every_learner() {
+    use uada::learner::{kind, Algo};
+    let base = crate::pipeline::tiny_toml(Path::new("data/pendulum-medium-v0.parquet"), "none");
+    for &algo in Algo::ALL {
+        let typo = base.replace("[learner]\n", &format!("[learner]\nalgo = \"{}\"\nstepz = 3\n", algo.name()));
+        let err = PipelineConfig::from_toml(&typo, Path::new("t.toml")).unwrap_err().to_string();
+        assert!(err.contains("learner.stepz") && err.contains("unknown key") && err.contains("t.toml"), "{err}");
+        for &other in Algo::ALL.iter().filter(|o| **o != algo) {
+            let Some(key) = kind(other).own_keys().iter().find(|k| !kind(algo).own_keys().contains(k)) else { continue };
+            let value = serde_json::to_value(kind(other).own_resolved(&toml::from_str(&format!("algo = \"{}\"", other.name())).unwrap()))
+                .unwrap()
+                .get(key)
+                .cloned();
+            let Some(value) = value.filter(|v| !v.is_null()) else { continue };
+            let text = base.replace("[learner]\n", &format!("[learner]\nalgo = \"{}\"\n{key} = {value}\n", algo.name()));
+            let err = PipelineConfig::from_toml(&text, Path::new("f.toml")).unwrap_err().to_string();
+            assert!(err.contains(&format!("learner.{key}")) && err.contains(other.name()), "{err}");
+        }
     }
 }

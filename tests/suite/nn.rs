@@ -1,7 +1,7 @@
 //! Networks: input gradients, dropout, Adam, polyak updates, checkpoints.
 
 use uada::learner::Learner;
-use uada::learner::{Td3Bc, Td3BcParams};
+use uada::learner::{Agent, Td3Bc, Td3BcParams};
 use uada::nn::{Activation, Adam, Checkpoint, MaskRng, Mlp, MlpSpec, Pass};
 use uada::replay::Normalizer;
 
@@ -283,25 +283,62 @@ fn polyak_moves_target_by_tau() {
 #[test]
 fn checkpoint_uses_torch_names_and_round_trips() {
     let dir = temp_dir("nn_ckpt");
-    let agent = Td3Bc::new(Td3BcParams::default(), 3, 1, 2.0, 4);
+    let lc: uada::learner::Config = toml::from_str("algo = \"td3bc\"").unwrap();
+    let agent = Agent::new(&lc, 3, 1, 2.0, 4);
     let norm = Normalizer { mean: vec![0.1, 0.2, 0.3], std: vec![1.0, 2.0, 3.0] };
     let path = dir.join("c.safetensors");
-    agent.save(&path, &norm, &[("env", "Pendulum-v1".into())]).unwrap();
+    agent.save(&path, &lc, &norm, &[("env", "Pendulum-v1".into())]).unwrap();
     let ck = Checkpoint::load(&path).unwrap();
-    assert_eq!(ck.tensor("actor.layers.0.weight", &[256, 3]).unwrap(), agent.actor.params()[0]);
+    ck.tensor("actor.layers.0.weight", &[256, 3]).unwrap();
     ck.tensor("critic1.layers.2.weight", &[1, 256]).unwrap();
     ck.tensor("target_critic2.layers.1.bias", &[256]).unwrap();
     assert_eq!(ck.tensor("obs_std", &[3]).unwrap(), vec![1.0, 2.0, 3.0]);
-    for key in ["learner", "activation", "dropout", "dropout_on_input", "obs_dim", "act_dim", "hidden"] {
+    for key in ["learner", "activation", "dropout", "dropout_on_input", "obs_dim", "act_dim", "hidden", "learner_config"] {
         ck.meta(key).unwrap();
     }
     assert_eq!(ck.meta("hidden").unwrap(), "256,256");
-    let (back, norm2, _) = Td3Bc::load(&path).unwrap();
+    let (back, norm2, _) = Agent::load(&path).unwrap();
     assert_eq!(norm2, norm);
-    assert_eq!(back.actor.params(), agent.actor.params());
-    assert_eq!(back.critics.target2.params(), agent.critics.target2.params());
+    let again = dir.join("again.safetensors");
+    back.save(&again, &lc, &norm, &[]).unwrap();
+    let ck2 = Checkpoint::load(&again).unwrap();
+    for name in ck.names() {
+        assert_eq!(ck2.tensor_any(name).unwrap(), ck.tensor_any(name).unwrap(), "{name}");
+    }
     let err = ck.tensor("actor.layers.0.weight", &[3, 256]).unwrap_err().to_string();
     assert!(err.contains("actor.layers.0.weight") && err.contains("[256, 3]"), "{err}");
+}
+
+/// A checkpoint of the first layout (TD3+BC's, without `learner_config`)
+/// loads through the migration with the same networks; any other learner
+/// without it is refused, naming the learner and the missing key.
+#[test]
+fn first_layout_checkpoints_are_migrated_or_refused() {
+    let dir = temp_dir("nn_ckpt_legacy");
+    let lc: uada::learner::Config = toml::from_str("algo = \"td3bc\"\nhidden = [16, 8]\ndropout = 0.2").unwrap();
+    let agent = Agent::new(&lc, 3, 1, 2.0, 4);
+    let norm = Normalizer { mean: vec![0.1, 0.2, 0.3], std: vec![1.0, 2.0, 3.0] };
+    let path = dir.join("new.safetensors");
+    agent.save(&path, &lc, &norm, &[]).unwrap();
+    let mut ck = Checkpoint::load(&path).unwrap();
+    ck.metadata.remove("learner_config");
+    let old = dir.join("old.safetensors");
+    ck.save(&old).unwrap();
+    let (back, norm2, _) = Agent::load(&old).unwrap();
+    assert_eq!(norm2, norm);
+    let again = dir.join("again.safetensors");
+    back.save(&again, &lc, &norm, &[]).unwrap();
+    let ck2 = Checkpoint::load(&again).unwrap();
+    assert_eq!(ck2.meta("hidden").unwrap(), "16,8");
+    assert_eq!(ck2.meta("dropout").unwrap(), "0.2");
+    for name in ck.names() {
+        assert_eq!(ck2.tensor_any(name).unwrap(), ck.tensor_any(name).unwrap(), "{name}");
+    }
+    ck.metadata.insert("learner".into(), "cql".into());
+    let other = dir.join("other.safetensors");
+    ck.save(&other).unwrap();
+    let err = Agent::load(&other).unwrap_err().to_string();
+    assert!(err.contains("learner_config") && err.contains("`cql`") && err.contains("other.safetensors"), "{err}");
 }
 
 /// The fast path and dfdx's ops give the same outputs, masks and gradients.

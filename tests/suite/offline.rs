@@ -5,8 +5,6 @@ use std::path::Path;
 use uada::augment::{AugmentParams, Augmenter, Method};
 use uada::data::io::{self, TransitionReader};
 use uada::data::schema::Origin;
-use uada::learner::Learner;
-use uada::learner::Td3Bc;
 use uada::pipeline::config::PipelineConfig;
 use uada::pipeline::{self, RunOptions};
 use uada::tools::offline::{self, OfflineOptions};
@@ -38,7 +36,7 @@ fn offline_records_depend_on_the_row_id_alone_and_keep_provenance() {
 
     // The same records from the stage's Augmenter on one thread, rows taken
     // 7 at a time (other blocks, other chunks, other threads).
-    let (agent, norm, ck) = Td3Bc::load(&ckpt).unwrap();
+    let (agent, norm, ck) = uada::learner::Agent::load(&ckpt).unwrap();
     let version: u64 = ck.meta_parse("learner_steps").unwrap();
     let snap = agent.snapshot(version, norm);
     let aug = Augmenter::new(params.clone(), 5).unwrap();

@@ -32,7 +32,7 @@ fn rebrac_follows_its_reference_settings() {
     assert_eq!(lc.batch(), 1024);
     let td3: LearnerConfig = toml::from_str("algo = \"td3bc\"").unwrap();
     assert_eq!(td3.batch(), 256, "other learners keep 256");
-    let p = lc.rebrac_params();
+    let p = uada::learner::RebracParams::from_config(&lc, &Default::default());
     assert_eq!((p.actor_beta, p.critic_beta), DEFAULT_BETAS);
     assert_eq!((p.td3.policy_noise, p.td3.noise_clip, p.td3.policy_delay, p.td3.tau, p.td3.gamma), (0.2, 0.5, 2, 0.005, 0.99));
     let agent = Rebrac::new(small(0.01, 0.01), 1, 1, 1.0, 1);

@@ -4,9 +4,14 @@ use super::gemm::Limits;
 use super::reference::{beside_rows, Compare, Peers};
 use super::row::{blocks_for, row, time_blocks, BenchRow, Pools};
 use crate::learner::td3bc::{actor_spec, critic_spec};
-use crate::learner::{Learner, Td3Bc, Td3BcParams};
+use crate::learner::{Algo, Learner, Td3Bc, Td3BcParams};
 use crate::nn::MaskRng;
 use crate::replay::{Batch, Normalizer, ReplayStore};
+
+/// HalfCheetah's widths, the shapes every learner row is timed at (the
+/// bench's store holds transitions of these widths).
+const OBS_DIM: usize = 17;
+const ACT_DIM: usize = 6;
 
 pub(super) fn learner_rows(
     p: &Pools,
@@ -46,8 +51,8 @@ fn td3bc_rows(p: &Pools, quick: bool, batches: &[Batch], limits: Limits, peers: 
     let cpus = p.cpus;
     let (all_fast, one_fast, one_dfdx) = (&p.all_fast, &p.one_fast, &p.one_dfdx);
     let lparams = Td3BcParams::default();
-    let cm = critic_spec(&lparams, 17, 6).macs_per_row() as f64;
-    let am = actor_spec(&lparams, 17, 6, 1.0).macs_per_row() as f64;
+    let cm = critic_spec(&lparams, OBS_DIM, ACT_DIM).macs_per_row() as f64;
+    let am = actor_spec(&lparams, OBS_DIM, ACT_DIM, 1.0).macs_per_row() as f64;
     let flops = 256.0 * 2.0 * (2.0 * 3.0 * cm + 2.0 * cm + am + 0.5 * (3.0 * am + 3.0 * cm));
     let mut td3bc_rates = Vec::new();
     let all_threads_label = format!("td3bc update, {cpus} threads (batch 256, 256-256)");
@@ -56,7 +61,7 @@ fn td3bc_rows(p: &Pools, quick: bool, batches: &[Batch], limits: Limits, peers: 
         ("td3bc update on dfdx ops (batch 256, 256-256)", one_dfdx),
         (all_threads_label.as_str(), all_fast),
     ] {
-        let mut learner = Td3Bc::new(lparams.clone(), 17, 6, 1.0, 0);
+        let mut learner = Td3Bc::new(lparams.clone(), OBS_DIM, ACT_DIM, 1.0, 0);
         pool.install(|| learner.update(&batches[0]));
         let pairs = if quick { 10 } else { 100 };
         let mut k = 0;
@@ -96,25 +101,27 @@ fn td3bc_rows(p: &Pools, quick: bool, batches: &[Batch], limits: Limits, peers: 
     rows.push(r);
 }
 
-/// The other learners with their papers' network sizes, on one thread as
-/// the pipeline runs them and on all threads beside PyTorch. BEAR is timed
-/// past its warm-up (its actor loss then includes Q), as the reference is.
+/// A learner built as the bench times it: its defaults (its paper's
+/// sizes) and its [`crate::learner::BenchSpec::keys`].
+fn bench_config(algo: Algo) -> crate::learner::Config {
+    let text = format!("algo = \"{}\"\n{}", algo.name(), crate::learner::kind(algo).bench().keys);
+    toml::from_str(&text).expect("a learner's bench keys parse")
+}
+
+/// Every registered learner but TD3+BC (whose rows are above) with its
+/// paper's network sizes, on one thread as the pipeline runs them and on
+/// all threads beside PyTorch (and JAX where jax_ref.py has it).
 fn other_rows(p: &Pools, quick: bool, small: &[Batch], big: &[Batch], peers: &mut Peers<'_>, rows: &mut Vec<BenchRow>) {
     let cpus = p.cpus;
     let (all_fast, one_fast) = (&p.all_fast, &p.one_fast);
-    for algo in ["cql", "bcq", "bear", "iql", "rebrac"] {
-        let batches = if algo == "rebrac" { big } else { small };
-        let text = if algo == "bear" { format!("algo = \"{algo}\"\nwarmup_steps = 0") } else { format!("algo = \"{algo}\"") };
-        let lc: crate::learner::Config = toml::from_str(&text).expect("defaults");
+    for &algo in Algo::ALL.iter().filter(|a| **a != Algo::Td3bc) {
+        let kind = crate::learner::kind(algo);
+        let batches = if kind.needs_next_action() { big } else { small };
+        let lc = bench_config(algo);
         let (_, _, hidden) = lc.resolved_shared();
-        let what = match algo {
-            "cql" => "critics see 31 rows per transition (10 random, 10 π(s), 10 π(s') actions)".to_string(),
-            "iql" => "value, twin critics and Gaussian actor, every update".to_string(),
-            "rebrac" => "LayerNorm critics with dropout 0.1, BC penalties in actor and target".to_string(),
-            _ => format!("VAE {:?}, 10 sampled actions per state", lc.vae_hidden),
-        };
+        let name = algo.name();
         for pool in [one_fast, all_fast] {
-            let mut agent = crate::learner::Agent::new(&lc, 17, 6, 1.0, 0);
+            let mut agent = crate::learner::Agent::new(&lc, OBS_DIM, ACT_DIM, 1.0, 0);
             pool.install(|| agent.update(&batches[0]));
             let mut k = 0;
             // blocks of two updates filling about 2 s (0.3 s quick)
@@ -131,16 +138,15 @@ fn other_rows(p: &Pools, quick: bool, small: &[Batch], big: &[Batch], peers: &mu
             };
             let all = std::ptr::eq(pool, all_fast);
             let rate = if all {
-                let stage = format!("{algo} update");
+                let stage = format!("{name} update");
                 let c = Compare {
-                    part: algo,
-                    key: algo,
+                    part: name,
+                    key: name,
                     peer: "PyTorch",
                     stage: &stage,
                     unit: "updates/s",
                     target: Some(1.5),
-                    // jax_ref.py has CQL, IQL and ReBRAC; torch_ref.py all five.
-                    jax: matches!(algo, "cql" | "iql" | "rebrac"),
+                    jax: kind.bench().jax,
                     best_target: Some(1.3),
                 };
                 peers.beside(c, || 1.0 / measure())
@@ -148,8 +154,8 @@ fn other_rows(p: &Pools, quick: bool, small: &[Batch], big: &[Batch], peers: &mu
                 1.0 / measure()
             };
             let threads = if all { format!(", {cpus} threads") } else { String::new() };
-            let mut r = row(format!("{algo} update{threads} (batch {}, {hidden:?})", lc.batch()), rate, "updates/s");
-            r.note = what.clone();
+            let mut r = row(format!("{name} update{threads} (batch {}, {hidden:?})", lc.batch()), rate, "updates/s");
+            r.note = kind.bench().note.to_string();
             rows.push(r);
         }
     }
@@ -159,10 +165,14 @@ fn other_rows(p: &Pools, quick: bool, small: &[Batch], big: &[Batch], peers: &mu
 /// rows (measured again, right between its two runs).
 fn d3rlpy_rows(p: &Pools, quick: bool, small: &[Batch], big: &[Batch], peers: &mut Peers<'_>) {
     let all_fast = &p.all_fast;
-    for (algo, target) in [("td3bc", Some(5.0)), ("cql", None), ("iql", None), ("rebrac", None)] {
-        let batches = if algo == "rebrac" { big } else { small };
-        let lc: crate::learner::Config = toml::from_str(&format!("algo = \"{algo}\"")).expect("defaults");
-        let mut agent = crate::learner::Agent::new(&lc, 17, 6, 1.0, 0);
+    for &learner in Algo::ALL.iter().filter(|a| crate::learner::kind(**a).bench().d3rlpy) {
+        let kind = crate::learner::kind(learner);
+        let batches = if kind.needs_next_action() { big } else { small };
+        // TD3+BC, the paper's learner, carries the target against d3rlpy
+        let target = (learner == Algo::Td3bc).then_some(5.0);
+        let algo = learner.name();
+        let lc = bench_config(learner);
+        let mut agent = crate::learner::Agent::new(&lc, OBS_DIM, ACT_DIM, 1.0, 0);
         all_fast.install(|| agent.update(&batches[0]));
         let mut k = 0;
         let (secs, least) = if quick { (0.3, 2) } else { (2.0, 6) };
