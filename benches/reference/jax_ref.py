@@ -29,6 +29,9 @@ the others:
 - `iql`: one IQL update (CORL's settings, 256-256 networks, value network
   and critics with dropout 0.1 as uada's bench learner): the critics
   separate or a `vmap` ensemble; threefry or `rbg` keys.
+- `awac`: one AWAC update (CORL's settings, 3x256 networks, critics with
+  dropout 0.1 as uada's bench learner): separate critics or a `vmap`
+  ensemble; threefry or `rbg` keys.
 - `rebrac`: one ReBRAC update (batch 1024, 3x256 networks, critics
   Dense -> ReLU -> LayerNorm -> dropout 0.1 per hidden layer as uada's, BC
   penalties in the actor's loss and the critic's target, actor delay 2):
@@ -44,7 +47,7 @@ timing. Threads: XLA's CPU client uses every core it is given; run under
 Prints one JSON object: {"jax": version, "threads": n, PART: {"best": rate,
 "variant": name, "unit": ..., "variants": {name: rate or "failed: why"}}}
 plus flat keys `uada_t100_transitions_per_s`, `uada_t10_transitions_per_s`,
-`td3bc_updates_per_s`, `iql_updates_per_s`, `rebrac_updates_per_s`. Arguments name the parts (default: all; `uada:10` or
+`td3bc_updates_per_s`, `iql_updates_per_s`, `rebrac_updates_per_s`, `awac_updates_per_s`. Arguments name the parts (default: all; `uada:10` or
 `uada:100` for one T). Exits 3 when jax or optax is not installed.
 """
 import json
@@ -412,6 +415,72 @@ def iql_part(out):
     out["iql_updates_per_s"] = out["iql"]["best"]
 
 
+# ---------------------------------------------------------------- AWAC
+
+def awac_part(out):
+    """One AWAC update as uada's (CORL's settings: 3x256 networks, critics
+    with dropout 0.1 as uada's bench learner has them): critics on
+    r + γ min Q'(s', a' ~ π), then the actor's Gaussian NLL weighted by
+    exp((Q(s, a) − Q(s, ã ~ π)) / λ) clipped at 100 through the updated
+    critics, Polyak targets every update. Variants: the critics separate
+    or a `vmap` ensemble; threefry or `rbg` keys."""
+    s, a, r, s2, nd = batch()
+    opt = optax.adam(3e-4)
+    lam = 1.0 / 3.0
+    h = [256, 256, 256]
+
+    def init(ensemble):
+        ks = jax.random.split(jax.random.key(0), 3)
+        pi = {"net": mlp_init(ks[0], [OD, *h, AD]), "log_std": jnp.zeros((AD,))}
+        qs = [mlp_init(k, [OD + AD, *h, 1]) for k in ks[1:3]]
+        q = jax.tree.map(lambda *x: jnp.stack(x), *qs) if ensemble else tuple(qs)
+        st = {"pi": pi, "q": q, "qt": jax.tree.map(jnp.copy, q)}
+        st.update(popt=opt.init(pi), qopt=opt.init(q))
+        return st
+
+    def sample(pi, x, key):
+        mu = mlp(pi["net"], x)
+        ls = jnp.clip(pi["log_std"], -20.0, 2.0)
+        return jnp.clip(mu + jnp.exp(ls) * jax.random.normal(key, mu.shape), -1.0, 1.0)
+
+    def update(st, key, ensemble):
+        k2, kq, k1 = jax.random.split(key, 3)
+        a2 = sample(st["pi"], s2, k2)
+        y = r + GAMMA * nd * twin_critics(st["qt"], jnp.concatenate([s2, a2], 1), None, ensemble).min(0)
+        x = jnp.concatenate([s, a], 1)
+        gq = jax.grad(lambda q: ((twin_critics(q, x, kq, ensemble) - y[None]) ** 2).mean(1).sum())(st["q"])
+        upd, qopt = opt.update(gq, st["qopt"], st["q"])
+        q = optax.apply_updates(st["q"], upd)
+        v = twin_critics(q, jnp.concatenate([s, sample(st["pi"], s, k1)], 1), None, ensemble).min(0)
+        adv = twin_critics(q, x, None, ensemble).min(0) - v
+        w = jnp.minimum(jnp.exp(lax.stop_gradient(adv) / lam), 100.0)
+
+        def pi_loss(pi):
+            mu = mlp(pi["net"], s)
+            ls = jnp.clip(pi["log_std"], -20.0, 2.0)
+            nll = (0.5 * ((a - mu) / jnp.exp(ls)) ** 2 + ls + 0.5 * math.log(2 * math.pi)).sum(1)
+            return (w * nll).mean()
+        gp = jax.grad(pi_loss)(st["pi"])
+        upd, popt = opt.update(gp, st["popt"], st["pi"])
+        pi = optax.apply_updates(st["pi"], upd)
+        qt = optax.incremental_update(q, st["qt"], TAU)
+        return {"pi": pi, "q": q, "qt": qt, "popt": popt, "qopt": qopt}
+
+    variants = {}
+    for ensemble in (False, True):
+        for impl in ("threefry2x32", "rbg"):
+            tag = ("vmap ensemble critics" if ensemble else "two critics") + (", threefry" if impl == "threefry2x32" else ", rbg (Philox)")
+            f = jax.jit(lambda st, key, e=ensemble: update(st, key, e), donate_argnums=0)
+            state, base = {"st": init(ensemble)}, make_key(impl, 5)
+
+            def step(i, f=f, state=state, base=base):
+                state["st"] = f(state["st"], jax.random.fold_in(base, i))
+                return state["st"]["q"]
+            variants[f"one jit, {tag}"] = step
+    out["awac"] = summary(best_rates(variants, 40, 2, 1.0), "updates/s")
+    out["awac_updates_per_s"] = out["awac"]["best"]
+
+
 # ---------------------------------------------------------------- CQL
 
 def cql_part(out, k=10):
@@ -592,7 +661,7 @@ def rebrac_part(out):
     out["rebrac_updates_per_s"] = out["rebrac"]["best"]
 
 
-PARTS = {"uada": uada_part, "td3bc": td3bc_part, "cql": cql_part, "iql": iql_part, "rebrac": rebrac_part}
+PARTS = {"uada": uada_part, "td3bc": td3bc_part, "cql": cql_part, "iql": iql_part, "rebrac": rebrac_part, "awac": awac_part}
 
 
 def main():

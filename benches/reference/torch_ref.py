@@ -44,8 +44,8 @@ Prints one JSON object: {"torch": version, "threads": n, PART: {"best": rate,
 plus flat keys `uada_t100_transitions_per_s`, `uada_t10_transitions_per_s`,
 `td3bc_updates_per_s`, `cql_updates_per_s`, `bcq_updates_per_s`,
 `bear_updates_per_s`, `iql_updates_per_s`, `rebrac_updates_per_s`,
-`d3rlpy_td3bc_updates_per_s`, `d3rlpy_cql_updates_per_s`,
-`d3rlpy_iql_updates_per_s`, `d3rlpy_rebrac_updates_per_s`. Arguments name the parts to run (default: all
+`awac_updates_per_s`, `d3rlpy_td3bc_updates_per_s`, `d3rlpy_cql_updates_per_s`,
+`d3rlpy_iql_updates_per_s`, `d3rlpy_rebrac_updates_per_s`, `d3rlpy_awac_updates_per_s`. Arguments name the parts to run (default: all
 but `d3rlpy`; `uada:10` or `uada:100` for one T, `d3rlpy:iql` and the like
 for one of d3rlpy's algorithms); `uada bench` runs each part right before and after its own
 figure, so both see the machine in the same state. `UADA_TORCH_COMPILE=0`
@@ -390,6 +390,81 @@ def iql_part(out):
     update_figures(out, "iql", make, 40, ensemble=True)
 
 
+# ---------------------------------------------------------------- AWAC
+
+class MeanGaussianActor(nn.Module):
+    """CORL's AWAC policy: an unsquashed mean and a state-independent log sigma."""
+
+    def __init__(self, hidden):
+        super().__init__()
+        self.net = mlp(OD, hidden, AD)
+        self.log_std = nn.Parameter(torch.zeros(AD))
+
+    def forward(self, x):
+        return self.net(x), self.log_std.clamp(-20.0, 2.0)
+
+
+def awac_part(out):
+    """One AWAC update as uada's bench learner runs it (CORL's settings:
+    256-256-256, critics with dropout 0.1): critics on r + gamma min Q'(s',
+    a' ~ pi), then the actor's NLL weighted by exp((Q(s,a) - Q(s, a~pi)) / lambda)
+    clipped at 100 through the updated critics, Polyak targets every update."""
+    torch.manual_seed(0)
+    s, a, r, s2, nd = batch()
+    h = [256, 256, 256]
+    lam = 1.0 / 3.0
+
+    def make(opt_how, polyak, ensemble=False, compiled=False):
+        pi = MeanGaussianActor(h)
+        if ensemble:
+            qs = Ensemble(2, OD + AD, h, 1, 0.1)
+            qst = copy.deepcopy(qs)
+            crit_params, pairs = list(qs.parameters()), [(qs, qst)]
+        else:
+            q1, q2 = mlp(OD + AD, h, 1, 0.1), mlp(OD + AD, h, 1, 0.1)
+            q1t, q2t = copy.deepcopy(q1), copy.deepcopy(q2)
+            crit_params, pairs = list(q1.parameters()) + list(q2.parameters()), [(q1, q1t), (q2, q2t)]
+        qopt, popt = adam(crit_params, 3e-4, opt_how), adam(pi.parameters(), 3e-4, opt_how)
+        f = (lambda m: torch.compile(m)) if compiled else (lambda m: m)
+        f_pi = f(pi)
+        if not ensemble:
+            f_q1, f_q2, f_q1t, f_q2t = (f(m) for m in (q1, q2, q1t, q2t))
+
+        def twin(x, target, train):
+            if ensemble:
+                net = qst if target else qs
+                net.train(train)
+                return net(x)[:, :, 0]
+            nets = (q1t, q2t) if target else (q1, q2)
+            for m in nets:
+                m.train(train)
+            fs = (f_q1t, f_q2t) if target else (f_q1, f_q2)
+            return torch.stack([fs[0](x)[:, 0], fs[1](x)[:, 0]])
+
+        def sample(x):
+            mu, ls = f_pi(x)
+            return (mu + ls.exp() * torch.randn_like(mu)).clamp(-1.0, 1.0)
+
+        def step(_it):
+            with torch.no_grad():
+                a2 = sample(s2)
+                y = r[:, 0] + GAMMA * nd[:, 0] * twin(torch.cat([s2, a2], 1), True, False).min(0).values
+            qloss = ((twin(torch.cat([s, a], 1), False, True) - y[None]) ** 2).mean(1).sum()
+            qopt.zero_grad(set_to_none=True); qloss.backward(); qopt.step()
+            with torch.no_grad():
+                v = twin(torch.cat([s, sample(s)], 1), False, False).min(0).values
+                q = twin(torch.cat([s, a], 1), False, False).min(0).values
+                weight = torch.exp((q - v) / lam).clamp(max=100.0)
+            mu, ls = f_pi(s)
+            nll = (0.5 * ((a - mu) / ls.exp()) ** 2 + ls + 0.5 * math.log(2 * math.pi)).sum(1)
+            ploss = (weight * nll).mean()
+            popt.zero_grad(set_to_none=True); ploss.backward(); popt.step()
+            polyak(pairs)
+        return step
+
+    update_figures(out, "awac", make, 40, ensemble=True)
+
+
 # ---------------------------------------------------------------- ReBRAC
 
 RB, BETA1, BETA2 = 1024, 0.001, 0.01
@@ -697,6 +772,13 @@ def d3rlpy_part(out, only=None):
             actor_encoder_factory=enc([256, 256, 256]),
             critic_encoder_factory=enc([256, 256, 256], use_layer_norm=True, dropout_rate=0.1),
         ),
+        "awac": d3rlpy.algos.AWACConfig(
+            batch_size=B,
+            lam=1.0 / 3.0,
+            n_action_samples=1,
+            actor_encoder_factory=enc([256, 256, 256]),
+            critic_encoder_factory=enc([256, 256, 256], dropout_rate=0.1),
+        ),
     }
     for name, cfg in algos.items():
         if only is not None and name != only:
@@ -704,20 +786,20 @@ def d3rlpy_part(out, only=None):
         algo = cfg.create(device="cpu:0")
         algo.create_impl((OD,), AD)
         batch_of = mb_rebrac if name == "rebrac" else mb
-        blocks = {"td3bc": 40, "cql": 6, "iql": 40, "rebrac": 10}[name]
+        blocks = {"td3bc": 40, "cql": 6, "iql": 40, "rebrac": 10, "awac": 40}[name]
         rates = best_rates({"d3rlpy update": lambda _i, algo=algo, batch_of=batch_of: algo.update(batch_of)}, blocks, 2, 1.0)
         out[f"d3rlpy_{name}"] = summary(rates, "updates/s")
         out[f"d3rlpy_{name}_updates_per_s"] = out[f"d3rlpy_{name}"]["best"]
 
 
-D3RLPY_ALGOS = ("td3bc", "cql", "iql", "rebrac")
+D3RLPY_ALGOS = ("td3bc", "cql", "iql", "rebrac", "awac")
 PART_ARGS = {"uada": ("10", "100"), "d3rlpy": D3RLPY_ALGOS}
-PARTS = {"uada": uada_part, "td3bc": td3bc_part, "cql": cql_part, "bcq": bcq_part, "bear": bear_part, "iql": iql_part, "rebrac": rebrac_part, "d3rlpy": d3rlpy_part}
+PARTS = {"uada": uada_part, "td3bc": td3bc_part, "cql": cql_part, "bcq": bcq_part, "bear": bear_part, "iql": iql_part, "rebrac": rebrac_part, "awac": awac_part, "d3rlpy": d3rlpy_part}
 
 
 def main():
     out = {"torch": torch.__version__, "threads": THREADS}
-    parts = sys.argv[1:] or ["uada", "td3bc", "cql", "bcq", "bear", "iql", "rebrac"]
+    parts = sys.argv[1:] or ["uada", "td3bc", "cql", "bcq", "bear", "iql", "rebrac", "awac"]
     for p in parts:
         name, _, arg = p.partition(":")
         if name not in PARTS or (arg and arg not in PART_ARGS.get(name, ())):

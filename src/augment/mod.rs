@@ -3,7 +3,7 @@
 //!
 //! UADA, per transition `(s, a, r, s', terminal)`, in the normalised state
 //! space:
-//! 1. `Var = σ² + (1/T)Σ y_t² − ((1/T)Σ y_t)²` over `T` stochastic (MC
+//! 1. `Var = σ² + (1/T)Σ y_t² − ((1/T)Σ y_t)²` ([`uncertainty`], Eq. 3) over `T` stochastic (MC
 //!    dropout) passes, where `y_t = r + γ(1 − terminal)·min_j Q'_j,t(s', π'(s'))`
 //!    (`uncertainty_of = "target"`) or `y_t = min_j Q_j,t(s, a)` (`"q"`).
 //!    It is computed in f64 as the mean squared deviation, which equals the
@@ -26,6 +26,7 @@
 
 pub mod config;
 pub mod params;
+pub mod uncertainty;
 
 pub use config::Config;
 pub use params::{AugmentParams, Direction, LambdaMode, Method};
@@ -34,9 +35,10 @@ use rayon::prelude::*;
 
 use crate::data::schema::Transitions;
 use crate::error::{Error, Result};
-use crate::learner::snapshot::TdRows;
-pub use crate::learner::snapshot::{mc_variance, CriticSnapshot, McSpec, UncertaintyOf};
+pub use crate::learner::snapshot::CriticSnapshot;
 use crate::nn::{concat_rows, MaskRng, Mlp};
+use uncertainty::TdRows;
+pub use uncertainty::{mc_variance, McSpec, UncertaintyOf};
 
 /// `g = ∇_s(−Q_1(s, a))` in normalised units, `n × obs_dim`.
 pub fn state_gradient(critic1: &Mlp, obs_n: &[f32], action: &[f32], n: usize) -> Vec<f32> {
@@ -191,7 +193,7 @@ impl Augmenter {
                                 not_done: &not_done,
                                 n,
                             };
-                            crate::learner::snapshot::uncertainty(snap, &p.mc_spec(), rows, &mut rng)
+                            uncertainty::uncertainty(snap, &p.mc_spec(), rows, &mut rng)
                         }
                         _ => vec![0.0; n],
                     };
@@ -241,7 +243,7 @@ impl Augmenter {
     /// Row id `r` is row `r mod KEY_BLOCK_ROWS` of key block
     /// `r / KEY_BLOCK_ROWS`; a block's MC-dropout masks are those of one
     /// stacked `T`-pass matrix over the whole block
-    /// ([`crate::learner::snapshot::uncertainty_keyed`]), and Gaussian noise
+    /// ([`uncertainty::uncertainty_keyed`]), and Gaussian noise
     /// is drawn per row. Runs of consecutive ids within a block are split
     /// into chunks that run in parallel on the caller's rayon pool. `λ` is
     /// Eq. 4's as given (the relative mode calibrates on a batch, so it is
@@ -289,7 +291,7 @@ impl Augmenter {
                             let not_done: Vec<f32> = src.terminal[start..end].iter().map(|&d| if d { 0.0 } else { 1.0 }).collect();
                             let rows =
                                 TdRows { obs: &obs_n, action, reward: &src.reward[start..end], next_obs: &next_n, not_done: &not_done, n };
-                            crate::learner::snapshot::uncertainty_keyed(snap, &p.mc_spec(), rows, key, off)
+                            uncertainty::uncertainty_keyed(snap, &p.mc_spec(), rows, key, off)
                         }
                         _ => vec![0.0; n],
                     };

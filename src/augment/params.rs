@@ -2,9 +2,9 @@
 //! read, and every setting of Eq. 2–4 and the S4RL baselines
 //! ([`AugmentParams`]), with their checks.
 
+use super::uncertainty::McSpec;
+pub use super::uncertainty::UncertaintyOf;
 use crate::data::schema::Origin;
-use crate::learner::snapshot::McSpec;
-pub use crate::learner::snapshot::UncertaintyOf;
 
 /// Which augmentation a stage applies.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Deserialize, serde::Serialize)]

@@ -45,6 +45,10 @@ pub struct RunArgs {
     /// weights bit for bit, whether or not the run was interrupted and resumed.
     #[arg(long)]
     pub deterministic: bool,
+    /// Matrix kernel: auto, avx512, avx2, gemm or dfdx (default: the file's
+    /// `[runtime] kernel`, else auto, the fastest this CPU runs).
+    #[arg(long, value_name = "KERNEL")]
+    pub kernel: Option<uada::nn::cpu::KernelChoice>,
 }
 
 const EXAMPLES: &str = "Examples:
@@ -58,13 +62,30 @@ const EXAMPLES: &str = "Examples:
   uada run pipelines/quickstart.toml -o runs/quickstart-s1 --seed 1 --resume
 
   # run again into a folder that holds a run: the old one goes to runs/quickstart.old-1
-  uada run pipelines/quickstart.toml --overwrite";
+  uada run pipelines/quickstart.toml --overwrite
+
+  # the same run on the AVX2 kernel (summary.json's `kernel` says which ran)
+  uada run pipelines/quickstart.toml -o runs/quickstart-avx2 --kernel avx2";
 
 impl RunArgs {
     pub fn run(self) -> anyhow::Result<()> {
-        let RunArgs { pipeline: path, out, seed, learner_threads, augment_threads, quiet, max_seconds, resume, overwrite, deterministic } =
-            self;
-        let cfg = PipelineConfig::load(&path)?;
+        let RunArgs {
+            pipeline: path,
+            out,
+            seed,
+            learner_threads,
+            augment_threads,
+            quiet,
+            max_seconds,
+            resume,
+            overwrite,
+            deterministic,
+            kernel,
+        } = self;
+        let mut cfg = PipelineConfig::load(&path)?;
+        if let Some(k) = kernel {
+            cfg.runtime.kernel = k;
+        }
         uada::pipeline::signal::install().map_err(|e| anyhow::anyhow!("installing the SIGINT/SIGTERM handlers: {e}"))?;
         let defaults = RunOptions::default();
         let opts = RunOptions {
@@ -89,6 +110,9 @@ impl RunArgs {
             }
             if deterministic {
                 cmd.push_str(" --deterministic");
+            }
+            if let Some(k) = kernel {
+                cmd.push_str(&format!(" --kernel {}", k.name()));
             }
             println!("interrupted after step {step}; no outputs were written yet. To continue:\n  {cmd}");
             return Ok(());

@@ -33,7 +33,8 @@ use super::core::{BenchSpec, Core, Define, Learner, Parts, UpdateStats};
 use super::gaussian::{log_std_net, sample_clipped, weighted_nll_step, Head};
 use super::keys::OwnKeys;
 use super::policy::Policy;
-use super::snapshot::{uwac_weights_and_vars, CriticSnapshot, UwacSpec};
+use super::snapshot::CriticSnapshot;
+use super::uwac::{self, UwacSpec};
 use super::specs::{dropout_critic_spec, plain_spec};
 use super::twin::{mean_weight, TwinCritic};
 use crate::nn::concat_rows as concat;
@@ -156,10 +157,8 @@ impl Learner for Awac {
     /// backend is selected: every gradient goes through `Mlp::vjp_for`.
     fn update(&mut self, b: &Batch) -> UpdateStats {
         let (n, od, ad, m) = (b.n, self.core.obs_dim, self.core.act_dim, self.core.max_action);
-        let weights = self.params.uncertainty_weighting.then(|| {
-            let snap = self.snapshot(0, Normalizer::identity(od));
-            uwac_weights_and_vars(&snap, b, &self.params.uwac, &mut self.core.rng).0
-        });
+        let snap = self.params.uncertainty_weighting.then(|| self.snapshot(0, Normalizer::identity(od)));
+        let weights = uwac::weights(snap, b, &self.params.uwac, &mut self.core.rng);
         let next_a = sample_clipped(&self.actor, &self.log_std, &b.next_obs, n, m, &mut self.core.rng);
         let xn = concat(&b.next_obs, od, &next_a, ad, n);
         let (tq1, tq2) = self.critics.target_values(&xn, n);
@@ -225,8 +224,12 @@ pub const KIND: AwacKind = AwacKind;
 impl Define for AwacKind {
     type Keys = AwacKeys;
     const LABEL: &'static str = "AWAC";
-    const BENCH: BenchSpec =
-        BenchSpec { note: "twin critics and Gaussian actor, advantage weights from two policy samples", keys: "", jax: false, d3rlpy: false };
+    const BENCH: BenchSpec = BenchSpec {
+        note: "twin critics and Gaussian actor, advantage weights through the updated critics",
+        keys: "",
+        jax: true,
+        d3rlpy: true,
+    };
 
     fn defaults(&self) -> (f64, f64, Vec<usize>) {
         (3e-4, 3e-4, vec![256, 256, 256])

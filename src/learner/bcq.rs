@@ -20,7 +20,8 @@ use super::config::{check_count, check_value, Config, VAE_KEYS};
 use super::core::{BenchSpec, Core, Define, Learner, Parts, UpdateStats};
 use super::keys::OwnKeys;
 use super::policy::Policy;
-use super::snapshot::{uwac_weights, CriticSnapshot, UwacSpec};
+use super::snapshot::CriticSnapshot;
+use super::uwac::{self, UwacSpec};
 use super::specs::{dropout_critic_spec, plain_spec};
 use super::twin::{mean_weight, soft_clipped_target, TwinCritic};
 use super::vae::{Vae, VaeSpec};
@@ -146,14 +147,11 @@ impl Bcq {
         let (n, od, ad) = (b.n, self.core.obs_dim, self.core.act_dim);
         let p = self.params.clone();
         let m = self.core.max_action;
-        let weights = if p.uncertainty_weighting {
+        let snap = p.uncertainty_weighting.then(|| {
             let policy = self.policy_with(&self.actor_target, p.eval_candidates);
-            let snap = self.critics.snapshot(0, policy, Normalizer::identity(od), p.gamma);
-            let spec = UwacSpec { mc_samples: p.uwac_mc_samples, beta: p.uwac_beta, w_max: p.uwac_w_max };
-            Some(uwac_weights(&snap, b, &spec, &mut self.core.rng))
-        } else {
-            None
-        };
+            self.critics.snapshot(0, policy, Normalizer::identity(od), p.gamma)
+        });
+        let weights = uwac::weights(snap, b, &UwacSpec { mc_samples: p.uwac_mc_samples, beta: p.uwac_beta, w_max: p.uwac_w_max }, &mut self.core.rng);
         let vae_loss = self.vae.train(&b.obs, &b.action, n, &mut self.core.rng);
 
         // Target: K decoded, perturbed candidates per next state.

@@ -28,7 +28,8 @@ use super::core::{BenchSpec, Core, Define, Learner, Parts, UpdateStats};
 use super::keys::OwnKeys;
 use super::mmd::{mmd, Kernel};
 use super::policy::Policy;
-use super::snapshot::{uwac_weights, CriticSnapshot, UwacSpec};
+use super::snapshot::CriticSnapshot;
+use super::uwac::{self, UwacSpec};
 use super::specs::{dropout_critic_spec, plain_spec};
 use super::tanh_gaussian::tanh_gaussian_sample;
 use super::twin::{mean_weight, soft_clipped_target, TwinCritic};
@@ -153,14 +154,8 @@ impl Bear {
         let p = self.params.clone();
         let m = self.core.max_action;
         let k = p.n_samples;
-        let weights = if p.uncertainty_weighting {
-            let policy = self.policy_of(&self.actor_target);
-            let snap = self.critics.snapshot(0, policy, Normalizer::identity(od), p.gamma);
-            let spec = UwacSpec { mc_samples: p.uwac_mc_samples, beta: p.uwac_beta, w_max: p.uwac_w_max };
-            Some(uwac_weights(&snap, b, &spec, &mut self.core.rng))
-        } else {
-            None
-        };
+        let snap = p.uncertainty_weighting.then(|| self.critics.snapshot(0, self.policy_of(&self.actor_target), Normalizer::identity(od), p.gamma));
+        let weights = uwac::weights(snap, b, &UwacSpec { mc_samples: p.uwac_mc_samples, beta: p.uwac_beta, w_max: p.uwac_w_max }, &mut self.core.rng);
         let vae_loss = self.vae.train(&b.obs, &b.action, n, &mut self.core.rng);
 
         // Target: K samples of π' per next state, soft clipped double Q, max over samples.

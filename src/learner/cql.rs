@@ -25,7 +25,8 @@ use super::config::{check_count, check_value, Config};
 use super::core::{BenchSpec, Core, Define, Learner, Parts, UpdateStats};
 use super::keys::OwnKeys;
 use super::policy::Policy;
-use super::snapshot::{uwac_weights, CriticSnapshot, UwacSpec};
+use super::snapshot::CriticSnapshot;
+use super::uwac::{self, UwacSpec};
 use super::specs::{dropout_critic_spec, plain_spec};
 use super::tanh_gaussian::tanh_gaussian_sample;
 use super::twin::{clipped_target, mean_weight, td_grad, TwinCritic};
@@ -161,12 +162,8 @@ impl Cql {
         let (n, od, ad) = (b.n, self.core.obs_dim, self.core.act_dim);
         let p = self.params.clone();
         let m = self.core.max_action;
-        let weights = if p.uncertainty_weighting {
-            let snap = self.snapshot(0, Normalizer::identity(od));
-            Some(uwac_weights(&snap, b, &self.uwac(), &mut self.core.rng))
-        } else {
-            None
-        };
+        let snap = p.uncertainty_weighting.then(|| self.snapshot(0, Normalizer::identity(od)));
+        let weights = uwac::weights(snap, b, &self.uwac(), &mut self.core.rng);
         let alpha = if p.auto_entropy { self.log_alpha.exp() } else { p.fixed_alpha as f32 };
 
         // Policy and temperature.

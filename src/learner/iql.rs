@@ -42,7 +42,8 @@ use super::core::{BenchSpec, Core, DatasetRef, Define, Learner, Parts, ResolvedK
 use super::keys::OwnKeys;
 use crate::error::Result;
 use super::policy::Policy;
-use super::snapshot::{uwac_weights_and_vars, CriticSnapshot, UwacSpec};
+use super::snapshot::CriticSnapshot;
+use super::uwac::{self, UwacSpec};
 use super::specs::dropout_critic_spec;
 use super::twin::{mean_weight, TwinCritic};
 use crate::nn::concat_rows as concat;
@@ -207,13 +208,8 @@ impl Learner for Iql {
     fn update(&mut self, b: &Batch) -> UpdateStats {
         let (n, od, ad) = (b.n, self.core.obs_dim, self.core.act_dim);
         let p = self.params.clone();
-        let weights = if p.uncertainty_weighting {
-            let snap = self.snapshot(0, Normalizer::identity(od));
-            let spec = UwacSpec { mc_samples: p.uwac_mc_samples, beta: p.uwac_beta, w_max: p.uwac_w_max };
-            Some(uwac_weights_and_vars(&snap, b, &spec, &mut self.core.rng).0)
-        } else {
-            None
-        };
+        let snap = p.uncertainty_weighting.then(|| self.snapshot(0, Normalizer::identity(od)));
+        let weights = uwac::weights(snap, b, &UwacSpec { mc_samples: p.uwac_mc_samples, beta: p.uwac_beta, w_max: p.uwac_w_max }, &mut self.core.rng);
         let x = concat(&b.obs, od, &b.action, ad, n);
         let (tq1, tq2) = self.critics.target_values(&x, n);
         let q_hat: Vec<f32> = tq1.iter().zip(&tq2).map(|(a, b)| a.min(*b)).collect();

@@ -13,7 +13,7 @@
 //!
 //! Shared parts: [`twin`] (the twin critics every learner trains),
 //! [`gaussian`] (IQL's and AWAC's Gaussian head), [`snapshot`] (the critic
-//! snapshot, Eq. 3's MC-dropout variance, UWAC weights), [`policy`] (acting
+//! snapshot the augmenter reads), [`uwac`] (UWAC's weights), [`policy`] (acting
 //! policies), [`tanh_gaussian`] (CQL's and BEAR's policy head), [`vae`]
 //! (BCQ's and BEAR's behaviour model), [`mmd`] (BEAR's MMD), [`config`]
 //! (the shared `[learner]` keys).
@@ -30,6 +30,7 @@ pub mod snapshot;
 pub mod specs;
 pub mod tanh_gaussian;
 pub mod twin;
+pub mod uwac;
 pub mod vae;
 
 macro_rules! learner_modules {
@@ -58,9 +59,10 @@ pub use iql::{Iql, IqlParams};
 pub use mmd::Kernel;
 pub use policy::Policy;
 pub use rebrac::{Rebrac, RebracParams};
-pub use snapshot::{uwac_weight, CriticSnapshot, McSpec, UncertaintyOf};
+pub use snapshot::CriticSnapshot;
 pub use td3bc::{Td3Bc, Td3BcParams};
 pub use twin::TwinCritic;
+pub use uwac::uwac_weight;
 
 use crate::error::{Error, Result};
 use crate::nn::Activation;

@@ -33,7 +33,8 @@ use super::config::{check_value, Config, DELAYED_ACTOR_KEYS};
 use super::core::{BenchSpec, Core, Define, Learner, Parts, UpdateStats};
 use super::keys::OwnKeys;
 use super::policy::Policy;
-use super::snapshot::{uwac_weights_and_vars, CriticSnapshot, UwacSpec};
+use super::snapshot::CriticSnapshot;
+use super::uwac::{self, UwacSpec};
 use super::specs::dropout_critic_spec;
 use super::twin::{clipped_target, mean_weight, TwinCritic};
 use crate::nn::concat_rows as concat;
@@ -150,7 +151,7 @@ impl Td3Bc {
     pub fn uwac_weights(&mut self, b: &Batch) -> (Vec<f32>, Vec<f64>) {
         let snap = self.snapshot(0, Normalizer::identity(self.core.obs_dim));
         let spec = UwacSpec { mc_samples: self.params.uwac_mc_samples, beta: self.params.uwac_beta, w_max: self.params.uwac_w_max };
-        uwac_weights_and_vars(&snap, b, &spec, &mut self.core.rng)
+        uwac::uwac_weights_and_vars(&snap, b, &spec, &mut self.core.rng)
     }
 
     /// The TD target with policy smoothing (mean passes), shared by both paths.

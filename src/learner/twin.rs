@@ -136,7 +136,7 @@ impl TwinCritic {
         if rayon::current_num_threads() > 1 && crate::nn::backend() == crate::nn::Backend::Fast {
             let mut r1 = rng.clone();
             let mut r2 = rng.clone();
-            r2.discard(c1.mask_draws(0));
+            r2.discard(c1.mask_draws());
             let both = crate::nn::join(|| train(0, c1, o1, &mut r1), || train(1, c2, o2, &mut r2));
             *rng = r2;
             both

@@ -5,8 +5,9 @@
 /// `Fast` (the default) runs each layer as one `gemm` call on host copies of
 /// the parameters with hand-written activation, dropout and backward steps;
 /// `Dfdx` runs dfdx's tensor ops and tape. Both draw the same dropout masks
-/// and agree to float rounding (tested). Set `UADA_NN_BACKEND=dfdx` for a
-/// whole process, or [`with_backend`] for one thread.
+/// and agree to float rounding (tested). `[runtime] kernel = "dfdx"` (or
+/// `UADA_NN_BACKEND=dfdx`) selects dfdx for a whole process,
+/// [`with_backend`] for one thread.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Backend {
     Fast,
@@ -17,12 +18,26 @@ thread_local! {
     static THREAD_BACKEND: std::cell::Cell<Option<Backend>> = const { std::cell::Cell::new(None) };
 }
 
-fn process_backend() -> Backend {
-    static B: std::sync::OnceLock<Backend> = std::sync::OnceLock::new();
-    *B.get_or_init(|| match std::env::var("UADA_NN_BACKEND").as_deref() {
+static PROCESS: std::sync::OnceLock<Backend> = std::sync::OnceLock::new();
+
+/// The process's backend: set by [`set_process_backend`] (`kernel =
+/// "dfdx"`), else `UADA_NN_BACKEND`, fixed at first use.
+pub fn process_backend() -> Backend {
+    *PROCESS.get_or_init(|| match std::env::var("UADA_NN_BACKEND").as_deref() {
         Ok("dfdx") => Backend::Dfdx,
         _ => Backend::Fast,
     })
+}
+
+/// Sets the process's backend; `Err` with the backend in force when it
+/// was fixed already as another.
+pub fn set_process_backend(b: Backend) -> Result<(), Backend> {
+    let got = *PROCESS.get_or_init(|| b);
+    if got == b {
+        Ok(())
+    } else {
+        Err(got)
+    }
 }
 
 /// The backend in force on this thread.

@@ -296,13 +296,12 @@ impl Mlp {
     /// How many outputs of a [`MaskRng`] one stochastic forward pass draws:
     /// one key when the network has dropout ([`super::mask`]), so that
     /// passes of two networks can run at once on generators split there.
-    pub fn mask_draws(&self, _n: usize) -> u64 {
+    pub fn mask_draws(&self) -> u64 {
         u64::from(self.spec.dropout > 0.0)
     }
 
     /// Forward keeping every layer's input, mask and output for the backward pass.
     fn kept_forward(&self, input: &[f32], n: usize, mut pass: Pass<'_>) -> KeptPass {
-        let keep = true;
         let p = self.spec.dropout;
         let layers = self.host_w.len();
         let mut trace = KeptPass::default();
@@ -337,18 +336,16 @@ impl Mlp {
                     y.iter_mut().for_each(|v| *v = v.tanh() * scale);
                 }
             }
-            if keep {
-                trace.inputs.push(std::mem::take(&mut x));
-                trace.masks.push(mask);
-                // LayerNorm and the next layer's mask change y in place:
-                // then the backward pass needs its own copy.
-                let changed = !last && (self.spec.layer_norm || (p > 0.0 && masks.is_some()));
-                trace.outputs.push(changed.then(|| {
-                    let mut kept = take_buf(y.len());
-                    kept.copy_from_slice(&y);
-                    kept
-                }));
-            }
+            trace.inputs.push(std::mem::take(&mut x));
+            trace.masks.push(mask);
+            // LayerNorm and the next layer's mask change y in place: then
+            // the backward pass needs its own copy.
+            let changed = !last && (self.spec.layer_norm || (p > 0.0 && masks.is_some()));
+            trace.outputs.push(changed.then(|| {
+                let mut kept = take_buf(y.len());
+                kept.copy_from_slice(&y);
+                kept
+            }));
             if self.spec.layer_norm && i + 1 < layers {
                 let (g, nb) = self.norm(i);
                 trace.norms.push(norm::forward_kept(&mut y, out_w, g, nb));

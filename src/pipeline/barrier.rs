@@ -39,8 +39,8 @@ pub struct LearnerProgress<'a> {
     pub step: u64,
     /// Version of the latest critic snapshot.
     pub version: u64,
-    /// The open log window: critic loss, actor loss, actor updates, Q sums.
-    pub window: (f64, f64, u64, f64),
+    /// The open log window.
+    pub window: crate::pipeline::resume::TrainSums,
     pub extra_sums: &'a [(String, f64)],
     pub learner_s: f64,
     pub wait_s: f64,

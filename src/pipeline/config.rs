@@ -32,6 +32,28 @@ pub struct PipelineConfig {
     pub eval: crate::eval::Config,
     #[serde(default)]
     pub output: OutputConfig,
+    #[serde(default, skip_serializing_if = "RuntimeConfig::is_default")]
+    pub runtime: RuntimeConfig,
+}
+
+/// `[runtime]`: how the process computes, which changes no setting of the
+/// run (a different kernel rounds differently, so `--deterministic` bits
+/// are per kernel).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RuntimeConfig {
+    /// The matrix kernel: `auto` (the fastest this CPU runs), `avx512`,
+    /// `avx2`, `gemm` (the `gemm` crate) or `dfdx` (dfdx's ops for every
+    /// network pass). `uada run --kernel` overrides it; for `auto` only,
+    /// `UADA_NO_AVX512`, `UADA_NO_AVX2` and `UADA_NN_BACKEND` do.
+    pub kernel: crate::nn::cpu::KernelChoice,
+}
+
+impl RuntimeConfig {
+    /// Whether every key is at its default (then the table is not written).
+    pub fn is_default(&self) -> bool {
+        *self == RuntimeConfig::default()
+    }
 }
 
 /// `[dataset]`: the source stage.

@@ -47,25 +47,30 @@ pub trait Stage: Send + 'static {
     fn run(self, ctl: &Control) -> StageResult<Self::Output>;
 }
 
-/// State shared by every stage.
+/// State shared by every stage. Each slot has one writer (the stage named
+/// on it); the pipeline's diagram ([`crate::pipeline`]) lists its readers.
 #[derive(Default)]
 pub struct Control {
     stop: AtomicBool,
     error: Mutex<Option<(String, Error)>>,
-    /// Learner steps done.
+    /// Learner steps done (written by the learner).
     pub steps: AtomicU64,
-    /// Records in the replay store.
+    /// Records in the replay store (the store stage).
     pub store_len: AtomicU64,
-    /// Augmented records inserted so far.
+    /// Augmented records inserted so far (the store stage).
     pub augmented: AtomicU64,
-    /// Augmentation ticks the learner could not hand over (augmenter busy).
+    /// Augmentation ticks the learner could not hand over, augmenter busy
+    /// (the learner).
     pub ticks_dropped: AtomicU64,
-    /// Critic snapshots published.
+    /// Critic snapshots published (the learner).
     pub snapshots: AtomicU64,
+    /// The latest normalised score (the evaluator).
     last_score_bits: AtomicU64,
     has_score: AtomicBool,
-    /// The augmenter's `λ` in force (none before it has augmented).
+    /// The augmenter's `λ` in force, none before it has augmented (the augmenter).
     lambda: Mutex<Option<f64>>,
+    /// Var and ε sums and distributions (the store stage), ‖δ‖'s (the
+    /// augmenter); the learner takes the log window.
     aug_stats: Mutex<AugSums>,
 }
 

@@ -6,6 +6,17 @@
 //!              │  └──► augmented sink                                  ▲  │
 //!              └──► sampler ──► batches ──────────────────────────────┘  ├──► evaluator ──► metrics sink
 //!                                                                         └──► metrics sink
+//!
+//! shared state (besides channels), writer ──► readers:
+//!   SharedStore     store ──► sampler, augmenter
+//!   SnapshotSlot    learner ──► augmenter, learner's checkpoints
+//!   SharedRng       sampler ──► learner's checkpoints
+//!   Control         counters: learner (steps, ticks_dropped, snapshots),
+//!                   store (store_len, augmented) ──► progress bar, train lines, summary;
+//!                   evaluator (score) ──► progress bar; augmenter (λ in force) ──► train lines, summary
+//!   AugSums         store (Var, ε sums; WindowHists.uncertainty, .epsilon),
+//!                   augmenter (WindowHists.delta, delta_hist) ──► learner's train line
+//!                   (takes the window), summary (totals), checkpoints
 //! ```
 //!
 //! - **source** streams record batches of the dataset to the store stage;

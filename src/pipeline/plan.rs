@@ -162,6 +162,7 @@ impl Plan {
         // the values, then the folder: a bad file makes nothing, and an
         // unwritable or busy folder fails before the dataset is read
         cfg.validate()?;
+        crate::nn::cpu::choose(cfg.runtime.kernel).map_err(|e| Error::config(format!("runtime.kernel: {e}")))?;
         let run_dir = run_dir(cfg, opts);
         let lock = if opts.lock { Some(crate::lock::FolderLock::acquire(&run_dir)?) } else { None };
         super::folder::claim(&run_dir, opts.resume, opts.overwrite)?;

@@ -29,7 +29,7 @@
 //! A checkpoint is refused for a different pipeline: every key of the
 //! resolved file must match except `name`, `dataset.path`,
 //! `dataset.batch_rows`, `learner.steps` (a run may be extended),
-//! `eval.*`, `output.dir`, `output.tensorboard` (a resumed run rewrites its
+//! `eval.*`, `runtime.*` (a run may resume on another CPU), `output.dir`, `output.tensorboard` (a resumed run rewrites its
 //! event file from the checkpoint's metrics lines) and the checkpoint
 //! cadence, none of which change what is learned; the dataset's widths and row count, and the seed in
 //! effect, must match too. The learner's keys are compared with every
@@ -67,7 +67,67 @@ pub struct AugSums {
     pub delta_hist: LogHist,
     /// Var, ε and ‖δ‖ since the last `train` line (its medians and histograms).
     #[serde(default)]
-    pub window_hists: [LogHist; 3],
+    pub window_hists: WindowHists,
+}
+
+/// The distributions of the log window, by name: the store stage adds each
+/// inserted record's Var and ε, the augmenter its step length ‖δ‖, and the
+/// learner's `train` line takes and empties them. Checkpoints keep them as
+/// the array `[uncertainty, epsilon, delta]`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[serde(from = "[LogHist; 3]", into = "[LogHist; 3]")]
+pub struct WindowHists {
+    pub uncertainty: LogHist,
+    pub epsilon: LogHist,
+    pub delta: LogHist,
+}
+
+impl WindowHists {
+    /// Each distribution with the name `metrics.jsonl` gives it
+    /// (`median_NAME`, `histograms.NAME`).
+    pub fn named(&self) -> [(&'static str, &LogHist); 3] {
+        [("uncertainty", &self.uncertainty), ("epsilon", &self.epsilon), ("delta", &self.delta)]
+    }
+}
+
+impl From<[LogHist; 3]> for WindowHists {
+    fn from([uncertainty, epsilon, delta]: [LogHist; 3]) -> Self {
+        WindowHists { uncertainty, epsilon, delta }
+    }
+}
+
+impl From<WindowHists> for [LogHist; 3] {
+    fn from(h: WindowHists) -> Self {
+        [h.uncertainty, h.epsilon, h.delta]
+    }
+}
+
+/// The learner's open log window: sums since the last `train` line.
+/// Checkpoints keep it as the array `[critic_loss, actor_loss,
+/// actor_updates, q]`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[serde(from = "(f64, f64, u64, f64)", into = "(f64, f64, u64, f64)")]
+pub struct TrainSums {
+    /// Sum of the critic losses of every update.
+    pub critic_loss: f64,
+    /// Sum of the actor losses of the updates that trained the actor.
+    pub actor_loss: f64,
+    /// Updates that trained the actor.
+    pub actor_updates: u64,
+    /// Sum of the batches' mean Q.
+    pub q: f64,
+}
+
+impl From<(f64, f64, u64, f64)> for TrainSums {
+    fn from((critic_loss, actor_loss, actor_updates, q): (f64, f64, u64, f64)) -> Self {
+        TrainSums { critic_loss, actor_loss, actor_updates, q }
+    }
+}
+
+impl From<TrainSums> for (f64, f64, u64, f64) {
+    fn from(w: TrainSums) -> Self {
+        (w.critic_loss, w.actor_loss, w.actor_updates, w.q)
+    }
 }
 
 /// Counts of values in half-decade bins from 1e-10 to 1e6 (the first bin
@@ -157,9 +217,9 @@ pub struct RunState {
     /// Learner seconds and seconds waited before this checkpoint.
     pub learner_s: f64,
     pub wait_s: f64,
-    /// The learner's log window: critic, actor, actor updates, Q sums and the
-    /// learner-specific sums since the last `train` line.
-    pub window: (f64, f64, u64, f64),
+    /// The learner's log window and the learner-specific sums since the
+    /// last `train` line.
+    pub window: TrainSums,
     pub extra_sums: Vec<(String, f64)>,
 }
 
@@ -216,6 +276,7 @@ fn may_differ(key: &str) -> bool {
             | "output.tensorboard"
             | "output.part_rows"
     ) || key.starts_with("eval.")
+        || key.starts_with("runtime.")
 }
 
 /// The first key (in sorted order) whose value differs between a

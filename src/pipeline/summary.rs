@@ -68,8 +68,8 @@ pub struct RunSummary {
     /// Peak resident memory of the process at the end of the run (Linux `VmHWM`).
     #[serde(default)]
     pub peak_rss_bytes: Option<u64>,
-    /// The matrix kernel the run's networks used: `avx512`, `avx2` or
-    /// `gemm-crate` ([`crate::nn::cpu::kernel`]).
+    /// The matrix kernel the run's networks used: `avx512`, `avx2`,
+    /// `gemm-crate` or `dfdx` ([`crate::nn::cpu::in_force`]).
     #[serde(default)]
     pub kernel: Option<String>,
     /// Threads of the learner's pool (under the every-batch schedule the
@@ -200,7 +200,7 @@ pub fn summarize(
         final_score: last.and_then(|p| p.normalized_score),
         best_score: best,
         peak_rss_bytes: peak_rss_bytes(),
-        kernel: Some(crate::nn::cpu::kernel().name().to_string()),
+        kernel: Some(crate::nn::cpu::in_force().to_string()),
         learner_threads: Some(plan.threads.0),
         augment_threads: Some(plan.threads.1),
         learner_resolved: plan.resolved.clone(),

@@ -198,7 +198,7 @@ fn bad_parameters_are_named() {
 /// and Eq. 2's direction is `∇_s Q_1(s, a)`.
 #[test]
 fn uada_on_iql_measures_the_value_networks_variance() {
-    use uada::learner::snapshot::{uncertainty, TdRows};
+    use uada::augment::uncertainty::{uncertainty, TdRows};
     use uada::learner::{Iql, IqlParams};
     use uada::nn::{Mlp, Pass};
     let (t, _) = small_dataset(2000);

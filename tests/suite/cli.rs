@@ -177,3 +177,39 @@ fn summary_names_the_kernel_and_the_environment_rules_kernels_out() {
         assert_eq!(s["kernel"], want.name(), "{vars:?}");
     }
 }
+
+/// `[runtime] kernel` and `--kernel` choose the matrix kernel, and
+/// `summary.json` says which ran: the `gemm` crate and dfdx's ops on any
+/// CPU, and the same choice from the file as from the flag; a kernel name
+/// that does not exist is refused naming the key and the choices.
+#[test]
+fn the_kernel_is_a_choice_reported_in_the_summary() {
+    let dir = temp_dir("cli_kernel");
+    let data = write_small(&dir, "d.parquet", 800, 200);
+    let tiny = crate::pipeline::tiny_toml(&data, "uada").replace("steps = 400", "steps = 30").replace("every = 200", "every = 0");
+    let pipe = dir.join("p.toml");
+    std::fs::write(&pipe, &tiny).unwrap();
+    let kernel_of = |out: &Path| -> String {
+        let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+        s["kernel"].as_str().unwrap().to_string()
+    };
+    for (flag, expect) in [("gemm", "gemm-crate"), ("dfdx", "dfdx")] {
+        let out = dir.join(flag);
+        let o = uada(&["run", pipe.to_str().unwrap(), "-o", out.to_str().unwrap(), "-q", "--kernel", flag]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        assert_eq!(kernel_of(&out), expect);
+    }
+    let in_file = dir.join("in-file.toml");
+    std::fs::write(&in_file, format!("{tiny}\n[runtime]\nkernel = \"gemm\"\n")).unwrap();
+    let out = dir.join("file");
+    let o = uada(&["run", in_file.to_str().unwrap(), "-o", out.to_str().unwrap(), "-q"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(kernel_of(&out), "gemm-crate");
+    let bad = dir.join("bad.toml");
+    std::fs::write(&bad, format!("{tiny}\n[runtime]\nkernel = \"neon\"\n")).unwrap();
+    let o = uada(&["validate", bad.to_str().unwrap()]);
+    let e = stderr(&o);
+    assert!(!o.status.success() && e.contains("bad.toml") && e.contains("neon") && e.contains("avx2") && e.contains("dfdx"), "{e}");
+    let o = uada(&["run", pipe.to_str().unwrap(), "-o", dir.join("x").to_str().unwrap(), "-q", "--kernel", "neon"]);
+    assert!(!o.status.success() && stderr(&o).contains("unknown kernel `neon`"), "{}", stderr(&o));
+}

@@ -3,11 +3,12 @@
 
 use std::path::Path;
 
+use uada::augment::uncertainty::TdRows;
 use uada::learner::cql::cql_term;
 use uada::learner::mmd::{mmd, Kernel};
 use uada::learner::policy::Policy;
-use uada::learner::snapshot::{uwac_weights, TdRows, UwacSpec};
 use uada::learner::tanh_gaussian::tanh_gaussian_sample;
+use uada::learner::uwac::{uwac_weights, UwacSpec};
 use uada::learner::vae::{perturb, Vae, VaeSpec};
 use uada::learner::Config as LearnerConfig;
 use uada::learner::Learner;
@@ -222,7 +223,7 @@ fn uwac_weights_favour_low_uncertainty_for_every_learner() {
     let uwac = UwacSpec { mc_samples: 50, beta: 0.05, w_max: 1.5 };
     let w = uwac_weights(&snap, &b, &uwac, &mut MaskRng::new(1));
     let p = uada::augment::AugmentParams { mc_samples: 50, ..Default::default() };
-    let vars = uada::learner::snapshot::uncertainty(&snap, &p.mc_spec(), TdRows::of(&b), &mut MaskRng::new(1));
+    let vars = uada::augment::uncertainty::uncertainty(&snap, &p.mc_spec(), TdRows::of(&b), &mut MaskRng::new(1));
     for (wi, v) in w.iter().zip(&vars) {
         assert!(close(*wi as f64, (0.05 / v).clamp(0.0, 1.5), 1e-5), "w {wi} for Var {v}");
     }

@@ -35,7 +35,7 @@ fn record(
     for i in 0..out.len() {
         let d = snap.normalizer.distance(out.obs_row(i), src.obs_row(i));
         st.delta_hist.add(d);
-        st.window_hists[2].add(d);
+        st.window_hists.delta.add(d);
     }
 }
 

@@ -29,6 +29,7 @@ use crate::pipeline::barrier::{write_run_checkpoint, LearnerProgress};
 use crate::pipeline::control::{stage_pool, Control, Halt, Stage, StageResult};
 use crate::pipeline::messages::{EvalMsg, EvalRequest, MetricEvent, Tick};
 use crate::pipeline::mode::Mode;
+use crate::pipeline::resume::TrainSums;
 use crate::replay::{Batch, Normalizer};
 
 pub use crate::pipeline::barrier::CheckpointCtx;
@@ -41,7 +42,7 @@ pub struct LearnerRestore {
     pub snapshot: Option<Vec<u8>>,
     pub step: u64,
     pub snapshot_version: u64,
-    pub window: (f64, f64, u64, f64),
+    pub window: TrainSums,
     pub extra_sums: Vec<(String, f64)>,
     pub learner_s: f64,
     pub wait_s: f64,
@@ -100,7 +101,7 @@ pub struct LearnerStage {
 /// Sums over the steps since the last `train` line.
 struct Window {
     /// Critic loss, actor loss, actor updates, mean Q.
-    sums: (f64, f64, u64, f64),
+    sums: TrainSums,
     /// Learner-specific values (CQL's α, BEAR's MMD, …).
     extra: Vec<(String, f64)>,
     last: Instant,
@@ -118,7 +119,7 @@ impl Stage for LearnerStage {
         let od = norm.mean.len();
         let lc = self.setup.cfg.clone();
         let mut agent = Agent::new(&lc, od, self.setup.act_dim, self.setup.max_action, self.setup.seed);
-        let mut win = Window { sums: (0.0, 0.0, 0, 0.0), extra: Vec::new(), last: Instant::now() };
+        let mut win = Window { sums: TrainSums::default(), extra: Vec::new(), last: Instant::now() };
         let mut version = 0u64;
         let mut first_step = 1u64;
         let (mut learner_s0, mut wait_s0) = (0.0, 0.0);
@@ -153,11 +154,11 @@ impl Stage for LearnerStage {
             wait += w0.elapsed();
             let stats = pool.install(|| agent.update(&b));
             diverged(&stats, step, &lc)?;
-            win.sums.0 += stats.critic_loss;
-            win.sums.3 += stats.q_mean;
+            win.sums.critic_loss += stats.critic_loss;
+            win.sums.q += stats.q_mean;
             if let Some(a) = stats.actor_loss {
-                win.sums.1 += a;
-                win.sums.2 += 1;
+                win.sums.actor_loss += a;
+                win.sums.actor_updates += 1;
             }
             for (k, v) in &stats.extra {
                 match win.extra.iter_mut().find(|(name, _)| name == k) {
@@ -270,9 +271,9 @@ fn train_line(ctl: &Control, win: &mut Window, step: u64, log_every: u64, versio
     let mut line = serde_json::json!({
         "kind": "train",
         "step": step,
-        "critic_loss": w.0 / k,
-        "actor_loss": if w.2 > 0 { Some(w.1 / w.2 as f64) } else { None },
-        "q_mean": w.3 / k,
+        "critic_loss": w.critic_loss / k,
+        "actor_loss": if w.actor_updates > 0 { Some(w.actor_loss / w.actor_updates as f64) } else { None },
+        "q_mean": w.q / k,
         "mean_uncertainty": mu,
         "mean_epsilon": me,
         "store_size": ctl.store_len.load(Ordering::Relaxed),
@@ -288,14 +289,14 @@ fn train_line(ctl: &Control, win: &mut Window, step: u64, log_every: u64, versio
     }
     // The window's distributions: medians as scalars, and the half-decade
     // bin counts that TensorBoard shows as histograms.
-    let names = ["uncertainty", "epsilon", "delta"];
-    if hists.iter().any(|h| h.total() > 0) {
-        for (name, h) in names.iter().zip(&hists) {
+    let named = hists.named();
+    if named.iter().any(|(_, h)| h.total() > 0) {
+        for (name, h) in named {
             line[format!("median_{name}").as_str()] = serde_json::json!(h.quantile(0.5));
         }
-        line["histograms"] = names.iter().zip(&hists).map(|(n, h)| (n.to_string(), serde_json::json!(h.counts.to_vec()))).collect();
+        line["histograms"] = named.iter().map(|(n, h)| (n.to_string(), serde_json::json!(h.counts.to_vec()))).collect();
     }
-    win.sums = (0.0, 0.0, 0, 0.0);
+    win.sums = TrainSums::default();
     line
 }
 

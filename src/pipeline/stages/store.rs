@@ -168,7 +168,7 @@ fn insert(ctl: &Control, store: &SharedStore, block: &Transitions) {
     for (&v, &eps) in block.uncertainty.iter().zip(&block.epsilon) {
         st.var_hist.add(v as f64);
         st.eps_hist.add(eps as f64);
-        st.window_hists[0].add(v as f64);
-        st.window_hists[1].add(eps as f64);
+        st.window_hists.uncertainty.add(v as f64);
+        st.window_hists.epsilon.add(eps as f64);
     }
 }
