@@ -53,9 +53,10 @@
 //! all and returns that error. Output files are written under temporary
 //! names and renamed only when the whole run succeeded.
 //!
-//! Layout: [`run`] here is the wiring only (make the channels, build each
-//! stage, spawn, supervise, join); what a run settles before it starts and
-//! how its outputs are committed is in [`plan`], its summary in [`summary`],
+//! Layout: [`run`] here is the wiring only (make the channels, have
+//! [`build`] build each stage from the file and the plan, spawn, supervise,
+//! join); what a run settles before it starts and how its outputs are
+//! committed is in [`plan`], its summary in [`summary`],
 //! what the stages share besides channels in [`shared`], how they hand work
 //! over in [`mode`]. Each stage is a type in [`stages`], saying what it
 //! receives, what it sends and what it does at a checkpoint barrier; the
@@ -64,6 +65,7 @@
 //! holds and how a run resumes in [`resume`] (folder format: [`checkpoint`]).
 
 pub mod barrier;
+pub mod build;
 pub mod checkpoint;
 pub mod config;
 pub mod control;
@@ -95,12 +97,16 @@ use crate::replay::{Batch, Normalizer};
 use config::PipelineConfig;
 use control::{spawn, Control};
 use messages::{AugMsg, EvalMsg, MetricEvent, Tick};
-use plan::{augmenter_for, Plan};
+use plan::Plan;
 use progress::Progress;
 use resume::PartInfo;
 use shared::{SharedRng, SharedStore, SnapshotSlot};
-use stages::store::StoreRestore;
-use stages::{AugmenterStage, LearnerReport, LearnerStage, Sampler, Source, StoreStage};
+use stages::augmenter::AugmenterEnds;
+use stages::learner::LearnerEnds;
+use stages::sampler::SamplerEnds;
+use stages::source::SourceEnds;
+use stages::store::StoreEnds;
+use stages::LearnerReport;
 use summary::Finished;
 
 pub use plan::{check, RunOptions};
@@ -131,12 +137,11 @@ pub fn run(cfg: &PipelineConfig, opts: &RunOptions) -> Result<RunSummary> {
         }
     }
     let plan = Plan::new(cfg, opts)?;
-    let (seed, run_dir) = (plan.seed, plan.run_dir.clone());
-    let (mode, (learner_threads, augment_threads)) = (plan.mode, plan.threads);
+    let seed = plan.seed;
+    let mode = plan.mode;
     let resumed = plan.resumed.as_ref();
     let ctl = Arc::new(Control::resuming(resumed.map(|r| &r.state)));
     let store = SharedStore::default();
-    let next_actions = crate::learner::kind(cfg.learner.algo).needs_next_action();
     let snapshot = SnapshotSlot::default();
     let sampler_rng = SharedRng::new(match resumed {
         Some(r) => MaskRng::from_state(r.state.sampler_rng),
@@ -160,62 +165,22 @@ pub fn run(cfg: &PipelineConfig, opts: &RunOptions) -> Result<RunSummary> {
     let (want_tx, want_rx) = bounded::<()>(1);
     let (ack_tx, ack_rx) = bounded::<()>(1);
 
-    let path = cfg.dataset.path.clone();
     let mut handles = vec![
-        spawn(&ctl, Source { path: path.clone(), batch_rows: cfg.dataset.batch_rows, tx: src_tx, spare: spare_rx })?,
+        spawn(&ctl, plan.source(cfg, SourceEnds { tx: src_tx, spare: spare_rx }))?,
         spawn(
             &ctl,
-            StoreStage {
-                store: store.clone(),
-                path,
-                capacity: cfg.store.augmented_capacity,
-                next_actions,
-                run_dir: run_dir.clone(),
-                restore: resumed.map(StoreRestore::from),
-                mode,
-                src_rx,
-                spare_tx,
-                aug_rx,
-                sink_tx,
-                norm_txs: vec![norm_sampler_tx, norm_learner_tx],
-                ack_tx,
-            },
+            plan.store(
+                cfg,
+                &store,
+                StoreEnds { src_rx, spare_tx, aug_rx, sink_tx, norm_txs: vec![norm_sampler_tx, norm_learner_tx], ack_tx },
+            ),
         )?,
-        spawn(
-            &ctl,
-            Sampler {
-                store: store.clone(),
-                rng: sampler_rng.clone(),
-                batch: cfg.learner.batch(),
-                fraction: cfg.store.augmented_fraction,
-                next_actions,
-                mode,
-                norm_rx: norm_sampler_rx,
-                want_rx,
-                batch_tx,
-            },
-        )?,
+        spawn(&ctl, plan.sampler(cfg, &store, &sampler_rng, SamplerEnds { norm_rx: norm_sampler_rx, want_rx, batch_tx }))?,
     ];
     let cx = plan.checkpoint_ctx(cfg, sampler_rng, snapshot.clone());
-    let setup = plan.learner_setup(cfg, opts, mode, learner_threads, cx);
-    let learner = spawn(
-        &ctl,
-        LearnerStage { setup, norm_rx: norm_learner_rx, batch_rx, want_tx, ack_rx, tick_tx, eval_tx, metric_tx: metric_tx.clone() },
-    )?;
-    let (augmenter, aug_rng) = augmenter_for(cfg, seed, resumed)?;
-    handles.push(spawn(
-        &ctl,
-        AugmenterStage {
-            augmenter,
-            rng: aug_rng,
-            store: store.clone(),
-            snapshot,
-            batch: cfg.augment.batch_size,
-            threads: augment_threads,
-            tick_rx,
-            aug_tx,
-        },
-    )?);
+    let ends = LearnerEnds { norm_rx: norm_learner_rx, batch_rx, want_tx, ack_rx, tick_tx, eval_tx, metric_tx: metric_tx.clone() };
+    let learner = spawn(&ctl, plan.learner(cfg, opts, cx, ends))?;
+    handles.push(spawn(&ctl, plan.augmenter(cfg, &store, &snapshot, AugmenterEnds { tick_rx, aug_tx })?)?);
     handles.push(spawn(&ctl, plan.evaluator(cfg, eval_rx, metric_tx))?);
     let metrics = spawn(&ctl, plan.metrics_sink(cfg, metric_rx))?;
     let sink = spawn(&ctl, plan.augmented_sink(cfg, sink_rx))?;

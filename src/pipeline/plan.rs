@@ -7,21 +7,16 @@
 use std::path::{Path, PathBuf};
 
 use super::config::PipelineConfig;
-use super::messages::{EvalMsg, MetricEvent};
 use super::mode::Mode;
 use super::resume::{self, PartInfo, Resumed};
-use super::shared::{SharedRng, SnapshotSlot};
-use super::stages::learner::{CheckpointCtx, LearnerRestore, LearnerSetup};
+use super::stages::learner::LearnerRestore;
 use super::stages::store::StoreRestore;
-use super::stages::{AugmentedSink, Evaluator, MetricsSink};
-use crossbeam_channel::{Receiver, Sender};
 
 use crate::augment::config::Schedule;
-use crate::augment::{Augmenter, Method};
+use crate::augment::Method;
 use crate::data::io::{TempPath, TransitionReader, TransitionWriter, WriteOptions};
 use crate::data::schema::DatasetMeta;
 use crate::error::{Error, Result};
-use crate::nn::MaskRng;
 
 /// Options that are not part of the pipeline file.
 #[derive(Debug, Clone)]
@@ -201,75 +196,6 @@ impl Plan {
         Ok(Plan { meta, env_name, seed, run_dir, obs_dim, act_dim, max_action, fingerprint, resumed, resolved, mode, threads, _lock: lock })
     }
 
-    /// What the learner needs to write checkpoints into the run folder.
-    pub fn checkpoint_ctx(&self, cfg: &PipelineConfig, sampler_rng: SharedRng, snapshot: SnapshotSlot) -> CheckpointCtx {
-        CheckpointCtx {
-            run_dir: self.run_dir.clone(),
-            keep: cfg.output.checkpoint_keep.max(1),
-            write_augmented: cfg.output.write_augmented,
-            fingerprint: self.fingerprint.clone(),
-            sampler_rng,
-            snapshot,
-        }
-    }
-
-    /// The learner stage's settings for this run.
-    pub fn learner_setup(&self, cfg: &PipelineConfig, opts: &RunOptions, mode: Mode, threads: usize, cx: CheckpointCtx) -> LearnerSetup {
-        let mut learner = cfg.learner.clone();
-        for r in &self.resolved {
-            learner.own.insert(r.key.clone(), toml::Value::Float(r.value));
-        }
-        LearnerSetup {
-            cfg: learner,
-            act_dim: self.act_dim,
-            max_action: self.max_action,
-            seed: self.seed,
-            eval_every: cfg.eval.every,
-            augment_every: cfg.augment.augment_every,
-            augmenting: cfg.augment.method != Method::None,
-            mode,
-            threads,
-            max_seconds: opts.max_seconds,
-            checkpoint_every: cfg.output.checkpoint_every,
-            save_path: self.run_dir.join("checkpoint.safetensors"),
-            save_extra: self.save_extra(),
-            cx,
-            restore: self.resumed.as_ref().map(LearnerRestore::from),
-        }
-    }
-
-    /// The evaluator stage: `[eval]` episodes in the run's environment.
-    pub fn evaluator(&self, cfg: &PipelineConfig, eval_rx: Receiver<EvalMsg>, metric_tx: Sender<MetricEvent>) -> Evaluator {
-        Evaluator {
-            env_name: self.env_name.clone(),
-            python: cfg.eval.python.clone(),
-            episodes: cfg.eval.episodes,
-            seed: 1_000_000u64.wrapping_add(self.seed.wrapping_mul(1_000)),
-            meta: self.meta.clone(),
-            eval_rx,
-            metric_tx,
-        }
-    }
-
-    /// The metrics sink: `metrics.jsonl`, continuing a resumed run's lines.
-    pub fn metrics_sink(&self, cfg: &PipelineConfig, metric_rx: Receiver<MetricEvent>) -> MetricsSink {
-        let earlier = self.resumed.as_ref().map(|r| r.metrics.clone()).unwrap_or_default();
-        let tensorboard = cfg.output.tensorboard.then(|| self.run_dir.join("tb"));
-        MetricsSink { path: self.run_dir.join("metrics.jsonl"), earlier, metric_rx, tensorboard }
-    }
-
-    /// The augmented sink: `augmented.parquet`'s parts, continuing a resumed run's.
-    pub fn augmented_sink(&self, cfg: &PipelineConfig, sink_rx: Receiver<super::messages::AugMsg>) -> AugmentedSink {
-        AugmentedSink {
-            run_dir: self.run_dir.clone(),
-            meta: self.augmented_meta(cfg),
-            parts: self.resumed.as_ref().map(|r| r.state.parts.clone()).unwrap_or_default(),
-            compact: !cfg.output.write_augmented,
-            part_rows: cfg.output.part_rows,
-            sink_rx,
-        }
-    }
-
     /// Metadata saved with `checkpoint.safetensors`.
     pub fn save_extra(&self) -> Vec<(&'static str, String)> {
         let mut extra = vec![("env", self.env_name.clone()), ("dataset", self.meta.dataset.clone()), ("seed", self.seed.to_string())];
@@ -283,19 +209,6 @@ impl Plan {
         let name = if self.meta.dataset.is_empty() { cfg.name() } else { &self.meta.dataset };
         DatasetMeta { dataset: format!("{name}-augmented"), ..self.meta.clone() }
     }
-}
-
-/// The augmenter and its sampling generator, at the checkpoint's state
-/// when resuming.
-pub fn augmenter_for(cfg: &PipelineConfig, seed: u64, resumed: Option<&Resumed>) -> Result<(Augmenter, MaskRng)> {
-    let mut augmenter = Augmenter::new(cfg.augment.params(), seed.wrapping_add(23))?;
-    let mut rng = MaskRng::new(seed.wrapping_add(37));
-    if let Some(r) = resumed {
-        augmenter.set_batches(r.state.augmenter_batches);
-        augmenter.set_scale(r.state.augmenter_scale);
-        rng = MaskRng::from_state(r.state.augmenter_rng);
-    }
-    Ok((augmenter, rng))
 }
 
 impl From<&Resumed> for StoreRestore {

@@ -49,6 +49,12 @@ pub struct AugmenterStage {
     /// Rows per augmented batch.
     pub batch: usize,
     pub threads: usize,
+    pub ends: AugmenterEnds,
+}
+
+/// The augmenter's channel ends: the learner's ticks in, augmented blocks
+/// (and barriers) out to the store.
+pub struct AugmenterEnds {
     pub tick_rx: Receiver<Tick>,
     pub aug_tx: Sender<AugMsg>,
 }
@@ -59,17 +65,17 @@ impl Stage for AugmenterStage {
 
     fn run(mut self, ctl: &Control) -> StageResult<()> {
         let pool = stage_pool(Self::NAME, "augment", self.threads)?;
-        while let Some(tick) = ctl.recv(&self.tick_rx)? {
+        while let Some(tick) = ctl.recv(&self.ends.tick_rx)? {
             match tick {
                 Tick::Barrier(mut b) => {
                     b.cut.aug_rng = self.rng.state();
                     b.cut.aug_batches = self.augmenter.batches();
                     b.cut.aug_scale = self.augmenter.scale();
-                    ctl.send(&self.aug_tx, AugMsg::Barrier(b))?;
+                    ctl.send(&self.ends.aug_tx, AugMsg::Barrier(b))?;
                 }
                 Tick::Augment => {
                     let Some(snap) = self.snapshot.lock().clone() else {
-                        ctl.send(&self.aug_tx, AugMsg::Skipped)?;
+                        ctl.send(&self.ends.aug_tx, AugMsg::Skipped)?;
                         continue;
                     };
                     let (src, ids) = {
@@ -79,17 +85,17 @@ impl Stage for AugmenterStage {
                     };
                     let out = pool.install(|| self.augmenter.augment(&snap, &src, &ids));
                     record(ctl, &self.augmenter, &snap, &src, &out);
-                    ctl.send(&self.aug_tx, AugMsg::Block(out))?;
+                    ctl.send(&self.ends.aug_tx, AugMsg::Block(out))?;
                 }
                 Tick::AugmentRows(rows) => {
                     let Some(snap) = self.snapshot.lock().clone() else {
-                        ctl.send(&self.aug_tx, AugMsg::Skipped)?;
+                        ctl.send(&self.ends.aug_tx, AugMsg::Skipped)?;
                         continue;
                     };
                     let (src, ids) = *rows;
                     let out = pool.install(|| self.augmenter.augment(&snap, &src, &ids));
                     record(ctl, &self.augmenter, &snap, &src, &out);
-                    ctl.send(&self.aug_tx, AugMsg::Block(out))?;
+                    ctl.send(&self.ends.aug_tx, AugMsg::Block(out))?;
                 }
             }
         }

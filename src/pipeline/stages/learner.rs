@@ -89,6 +89,13 @@ pub struct LearnerSetup {
 /// checkpoints.
 pub struct LearnerStage {
     pub setup: LearnerSetup,
+    pub ends: LearnerEnds,
+}
+
+/// The learner's channel ends: the normaliser and batches in, batch
+/// requests out, the store's acknowledgements in, ticks to the augmenter,
+/// actors to the evaluator, `train` lines to the metrics sink.
+pub struct LearnerEnds {
     pub norm_rx: Receiver<Normalizer>,
     pub batch_rx: Receiver<Batch>,
     pub want_tx: Sender<()>,
@@ -113,7 +120,7 @@ impl Stage for LearnerStage {
 
     fn run(mut self, ctl: &Control) -> StageResult<LearnerReport> {
         let pool = stage_pool(Self::NAME, "learner", self.setup.threads)?;
-        let Some(norm) = ctl.recv(&self.norm_rx)? else {
+        let Some(norm) = ctl.recv(&self.ends.norm_rx)? else {
             return Err(Halt::Stopped);
         };
         let od = norm.mean.len();
@@ -146,9 +153,9 @@ impl Stage for LearnerStage {
         for step in first_step..=lc.steps {
             let w0 = Instant::now();
             if self.setup.mode.on_request() {
-                ctl.send(&self.want_tx, ())?;
+                ctl.send(&self.ends.want_tx, ())?;
             }
-            let Some(mut b) = ctl.recv(&self.batch_rx)? else {
+            let Some(mut b) = ctl.recv(&self.ends.batch_rx)? else {
                 return Err(Halt::Stopped);
             };
             wait += w0.elapsed();
@@ -177,8 +184,8 @@ impl Stage for LearnerStage {
             if self.setup.augmenting && self.setup.mode.every_batch() {
                 let rows = b.source.take().expect("the sampler keeps the rows under the every-batch schedule");
                 let w0 = Instant::now();
-                ctl.send(&self.tick_tx, Tick::AugmentRows(rows))?;
-                ctl.recv(&self.ack_rx)?.ok_or(Halt::Stopped)?;
+                ctl.send(&self.ends.tick_tx, Tick::AugmentRows(rows))?;
+                ctl.recv(&self.ends.ack_rx)?.ok_or(Halt::Stopped)?;
                 augment_wait += w0.elapsed();
             } else if self.setup.augmenting && version > 0 && step % self.setup.augment_every == 0 {
                 self.tick(ctl)?;
@@ -186,13 +193,13 @@ impl Stage for LearnerStage {
             if step % lc.log_every == 0 {
                 let elapsed = learner_s0 + t0.elapsed().as_secs_f64();
                 let line = train_line(ctl, &mut win, step, lc.log_every, version, &b, elapsed);
-                ctl.send(&self.metric_tx, MetricEvent::Train(line))?;
+                ctl.send(&self.ends.metric_tx, MetricEvent::Train(line))?;
             }
             steps_done = step;
             let time_up = self.setup.max_seconds.is_some_and(|m| t0.elapsed().as_secs_f64() >= m);
             if (self.setup.eval_every > 0 && step % self.setup.eval_every == 0) || step == lc.steps || time_up {
                 let req = EvalRequest { step, policy: agent.policy(), normalizer: norm.clone() };
-                ctl.send(&self.eval_tx, EvalMsg::Eval(req))?;
+                ctl.send(&self.ends.eval_tx, EvalMsg::Eval(req))?;
             }
             interrupted = crate::pipeline::signal::interrupted() && step < lc.steps && !time_up;
             let ck = self.setup.checkpoint_every;
@@ -205,7 +212,7 @@ impl Stage for LearnerStage {
                     learner_s: learner_s0 + t0.elapsed().as_secs_f64(),
                     wait_s: wait_s0 + wait.as_secs_f64(),
                 };
-                let dir = write_run_checkpoint(ctl, &self.setup.cx, &self.tick_tx, &self.eval_tx, &agent, progress)?;
+                let dir = write_run_checkpoint(ctl, &self.setup.cx, &self.ends.tick_tx, &self.ends.eval_tx, &agent, progress)?;
                 if interrupted {
                     eprintln!("stopped by a signal after step {step}; checkpoint written to {}", dir.display());
                 }
@@ -234,11 +241,11 @@ impl LearnerStage {
     /// augmenter is still busy.
     fn tick(&self, ctl: &Control) -> StageResult<()> {
         if self.setup.mode.deterministic() {
-            ctl.send(&self.tick_tx, Tick::Augment)?;
-            ctl.recv(&self.ack_rx)?.ok_or(Halt::Stopped)?;
+            ctl.send(&self.ends.tick_tx, Tick::Augment)?;
+            ctl.recv(&self.ends.ack_rx)?.ok_or(Halt::Stopped)?;
             return Ok(());
         }
-        match self.tick_tx.try_send(Tick::Augment) {
+        match self.ends.tick_tx.try_send(Tick::Augment) {
             Ok(()) => Ok(()),
             Err(TrySendError::Full(_)) => {
                 ctl.ticks_dropped.fetch_add(1, Ordering::Relaxed);

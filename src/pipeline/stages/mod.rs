@@ -1,6 +1,8 @@
 //! The pipeline's stages, one file each. Every stage is a struct holding
-//! its parameters and channel ends; [`Stage::run`](super::control::Stage)
-//! consumes it on its own thread.
+//! its settings and its channel ends (a `…Ends` struct where it has more
+//! than two); [`super::build`] builds each one from the pipeline file and
+//! the plan, and [`Stage::run`](super::control::Stage) consumes it on its
+//! own thread.
 //!
 //! Besides channels they share the store, the snapshot slot and the
 //! sampler's generator ([`super::shared`]).

@@ -36,6 +36,12 @@ pub struct Sampler {
     /// Draw a batch only when the learner asks for one (lock step, every
     /// batch); keep each batch's raw rows and ids (every batch).
     pub mode: Mode,
+    pub ends: SamplerEnds,
+}
+
+/// The sampler's channel ends: the normaliser in, the learner's requests
+/// in, batches out.
+pub struct SamplerEnds {
     pub norm_rx: Receiver<Normalizer>,
     pub want_rx: Receiver<()>,
     pub batch_tx: Sender<Batch>,
@@ -46,14 +52,14 @@ impl Stage for Sampler {
     type Output = ();
 
     fn run(self, ctl: &Control) -> StageResult<()> {
-        let Some(norm) = ctl.recv(&self.norm_rx)? else {
+        let Some(norm) = ctl.recv(&self.ends.norm_rx)? else {
             return Err(Halt::Stopped);
         };
         let mut buf = Transitions::default();
         let mut ids = Vec::new();
         let mut next = Vec::new();
         loop {
-            if self.mode.on_request() && ctl.recv(&self.want_rx)?.is_none() {
+            if self.mode.on_request() && ctl.recv(&self.ends.want_rx)?.is_none() {
                 // the learner finished and hung up
                 return Ok(());
             }
@@ -73,7 +79,7 @@ impl Stage for Sampler {
             if self.mode.every_batch() {
                 b.source = Some(Box::new((buf.clone(), ids.clone())));
             }
-            match ctl.send(&self.batch_tx, b) {
+            match ctl.send(&self.ends.batch_tx, b) {
                 Ok(()) => {}
                 // the learner finished and hung up
                 Err(Halt::Stopped) if !ctl.stopped() => return Ok(()),

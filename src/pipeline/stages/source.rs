@@ -22,6 +22,12 @@ pub struct Source {
     pub path: PathBuf,
     /// Rows per record batch on the Arrow path.
     pub batch_rows: usize,
+    pub ends: SourceEnds,
+}
+
+/// The source's channel ends: record blocks out (`None` ends the
+/// dataset), spent blocks back from the store.
+pub struct SourceEnds {
     pub tx: Sender<Option<Transitions>>,
     pub spare: Receiver<Transitions>,
 }
@@ -35,9 +41,9 @@ impl Stage for Source {
         let pool = stage_pool(Self::NAME, "source", threads)?;
         let mut halted = None;
         let r = pool.install(|| {
-            let spare = || self.spare.try_recv().ok();
+            let spare = || self.ends.spare.try_recv().ok();
             crate::data::io::for_each_block_recycling(&self.path, self.batch_rows, threads, spare, |block| {
-                match ctl.send(&self.tx, Some(block)) {
+                match ctl.send(&self.ends.tx, Some(block)) {
                     Ok(()) => Ok(()),
                     Err(h) => {
                         halted = Some(h);
@@ -50,7 +56,7 @@ impl Stage for Source {
             return Err(h);
         }
         r?;
-        ctl.send(&self.tx, None)?;
+        ctl.send(&self.ends.tx, None)?;
         Ok(())
     }
 }

@@ -54,6 +54,13 @@ pub struct StoreStage {
     /// Acknowledge each augmenter message once inserted (lock step and
     /// the every-batch schedule, where the learner waits for it).
     pub mode: Mode,
+    pub ends: StoreEnds,
+}
+
+/// The store stage's channel ends: record blocks in from the source and
+/// spent ones back, augmented blocks in and on to the augmented sink, the
+/// normaliser out (sampler, learner), acknowledgements to the learner.
+pub struct StoreEnds {
     pub src_rx: Receiver<Option<Transitions>>,
     pub spare_tx: Sender<Transitions>,
     pub aug_rx: Receiver<AugMsg>,
@@ -81,10 +88,10 @@ impl Stage for StoreStage {
         }
         ctl.store_len.store(s.len() as u64, Ordering::Relaxed);
         *self.store.write() = Some(s);
-        for tx in &self.norm_txs {
+        for tx in &self.ends.norm_txs {
             ctl.send(tx, norm.clone())?;
         }
-        let StoreStage { store, mode, aug_rx, sink_tx, ack_tx, norm_txs, .. } = self;
+        let StoreStage { store, mode, ends: StoreEnds { aug_rx, sink_tx, ack_tx, norm_txs, .. }, .. } = self;
         drop(norm_txs);
         while let Some(msg) = ctl.recv(&aug_rx)? {
             match msg {
@@ -125,12 +132,12 @@ impl StoreStage {
         let total = TransitionReader::open(&self.path).map(|r| r.total_rows() as usize).unwrap_or(0);
         let mut originals: Option<Transitions> = None;
         loop {
-            match ctl.recv(&self.src_rx)? {
+            match ctl.recv(&self.ends.src_rx)? {
                 Some(Some(block)) => {
                     let o =
                         originals.get_or_insert_with(|| Transitions::with_capacity(block.obs_dim, block.act_dim, total.max(block.len())));
                     o.extend(&block);
-                    let _ = self.spare_tx.try_send(block);
+                    let _ = self.ends.spare_tx.try_send(block);
                 }
                 Some(None) => break,
                 // the source hung up without finishing: it failed
