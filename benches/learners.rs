@@ -1,8 +1,8 @@
-//! Every learner on pendulum-medium: TD3+BC, CQL, BCQ, BEAR, IQL and ReBRAC.
+//! Every registered learner on pendulum-medium (TD3+BC, CQL, BCQ, BEAR,
+//! IQL, ReBRAC, AWAC).
 //!
-//! `cargo bench --bench learners` runs `pipelines/pendulum-td3bc-none.toml`,
-//! `pendulum-cql.toml`, `pendulum-bcq.toml`, `pendulum-bear.toml`,
-//! `pendulum-iql.toml` and `pendulum-rebrac.toml` for
+//! `cargo bench --bench learners` runs each learner's shipped pipeline,
+//! `pipelines/pendulum-NAME.toml` (TD3+BC's is `pendulum-td3bc-none.toml`), for
 //! seeds 0..N (`UADA_BENCH_SEEDS`, default 1) and prints final and best
 //! normalised scores (mean ± std over seeds) against the target of 60, with
 //! updates/s and wall time. Curves (mean and ±std band over seeds) go to
@@ -12,7 +12,7 @@
 //! picks learners.
 //!
 //! With `UADA_REFERENCE_PYTHON=PY` (an interpreter with d3rlpy, pyarrow and
-//! gymnasium), TD3+BC, CQL, IQL and ReBRAC are also trained by d3rlpy on the same file
+//! gymnasium), the learners d3rlpy has (TD3+BC, CQL, IQL, ReBRAC, AWAC) are also trained by d3rlpy on the same file
 //! with the same steps, network widths, seeds and evaluation episodes
 //! (`benches/reference/d3rlpy_quality.py`, one torch thread as our learner
 //! has one: on a few shared cores, torch's default of a thread per core
@@ -39,14 +39,15 @@ fn main() {
     let pick: Option<Vec<String>> = std::env::var("UADA_BENCH_LEARNERS").ok().map(|s| s.split(',').map(|x| x.trim().to_string()).collect());
     let out_root = Path::new("target/bench");
     std::fs::create_dir_all(out_root).unwrap();
-    let all = [
-        ("td3bc", "TD3+BC", "pipelines/pendulum-td3bc-none.toml"),
-        ("cql", "CQL", "pipelines/pendulum-cql.toml"),
-        ("bcq", "BCQ", "pipelines/pendulum-bcq.toml"),
-        ("bear", "BEAR", "pipelines/pendulum-bear.toml"),
-        ("iql", "IQL", "pipelines/pendulum-iql.toml"),
-        ("rebrac", "ReBRAC", "pipelines/pendulum-rebrac.toml"),
-    ];
+    let all: Vec<(&str, &str, String)> = uada::learner::Algo::ALL
+        .iter()
+        .map(|&a| {
+            let (key, label) = (a.name(), uada::learner::kind(a).label());
+            let own = format!("pipelines/pendulum-{key}.toml");
+            let file = if Path::new(&own).exists() { own } else { format!("pipelines/pendulum-{key}-none.toml") };
+            (key, label, file)
+        })
+        .collect();
     let mut rows: Vec<(String, Vec<RunSummary>)> = Vec::new();
     // (learner, library, final scores per seed) of the d3rlpy reference
     let mut references: Vec<(String, String, Vec<f64>)> = Vec::new();
@@ -54,7 +55,7 @@ fn main() {
         if pick.as_ref().is_some_and(|p| !p.iter().any(|k| k == key)) {
             continue;
         }
-        let mut cfg = PipelineConfig::load(Path::new(file)).unwrap();
+        let mut cfg = PipelineConfig::load(Path::new(&file)).unwrap();
         if let Some(s) = steps {
             cfg.learner.steps = s;
             cfg.eval.every = (s / 5).max(1);
@@ -75,7 +76,10 @@ fn main() {
         }
         let resolved = runs.first().map(|r| r.learner_resolved.clone()).unwrap_or_default();
         rows.push((label.to_string(), runs));
-        if let (Some(py), true) = (std::env::var_os("UADA_REFERENCE_PYTHON"), matches!(key, "td3bc" | "cql" | "iql" | "rebrac")) {
+        if let (Some(py), true) = (
+            std::env::var_os("UADA_REFERENCE_PYTHON"),
+            uada::learner::Algo::from_name(key).is_some_and(|a| uada::learner::kind(a).bench().d3rlpy),
+        ) {
             let hidden = cfg.learner.resolved_shared().2;
             // ReBRAC's βs as the run resolved them (the file's, else by dataset name)
             let beta = |k: &str| {
