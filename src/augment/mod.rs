@@ -178,26 +178,12 @@ impl Augmenter {
                     let end = (start + chunk).min(rows);
                     let n = end - start;
                     let mut rng = MaskRng::new(batch_seed ^ (start as u64).wrapping_mul(0xD6E8_FEB8_6659_FD93));
-                    let mut obs_n = src.obs[start * od..end * od].to_vec();
-                    snap.normalizer.normalize(&mut obs_n);
+                    let rows = NormalisedRows::of(snap, src, start, end, p.method == Method::Uada);
                     let vars = match p.method {
-                        Method::Uada => {
-                            let mut next_n = src.next_obs[start * od..end * od].to_vec();
-                            snap.normalizer.normalize(&mut next_n);
-                            let not_done: Vec<f32> = src.terminal[start..end].iter().map(|&d| if d { 0.0 } else { 1.0 }).collect();
-                            let rows = TdRows {
-                                obs: &obs_n,
-                                action: &src.action[start * ad..end * ad],
-                                reward: &src.reward[start..end],
-                                next_obs: &next_n,
-                                not_done: &not_done,
-                                n,
-                            };
-                            uncertainty::uncertainty(snap, &p.mc_spec(), rows, &mut rng)
-                        }
+                        Method::Uada => uncertainty::uncertainty(snap, &p.mc_spec(), rows.td(src, start), &mut rng),
                         _ => vec![0.0; n],
                     };
-                    ChunkWork { start, obs: obs_n, vars, eps: Vec::new(), rng }
+                    ChunkWork { start, obs: rows.obs, vars, eps: Vec::new(), rng }
                 })
             })
             .collect();
@@ -221,11 +207,7 @@ impl Augmenter {
                 let n = c.vars.len();
                 let start = c.start;
                 let action = &src.action[start * ad..(start + n) * ad];
-                c.eps = match p.method {
-                    Method::Uada => c.vars.iter().map(|&v| p.epsilon_with(lambda, v)).collect(),
-                    Method::Adversarial => vec![p.adversarial_epsilon; n],
-                    Method::Gaussian | Method::None => vec![p.gaussian_std; n],
-                };
+                c.eps = step_sizes(p, &c.vars, |v| p.epsilon_with(lambda, v));
                 let rng = &mut c.rng;
                 c.obs = stepped(p, snap, &c.obs, action, &c.eps, n, |_| rng.normal());
             };
@@ -281,25 +263,14 @@ impl Augmenter {
             .map(|&(start, n, key, off)| {
                 in_chunks(coarse, || {
                     let end = start + n;
-                    let mut obs_n = src.obs[start * od..end * od].to_vec();
-                    snap.normalizer.normalize(&mut obs_n);
+                    let rows = NormalisedRows::of(snap, src, start, end, p.method == Method::Uada);
                     let action = &src.action[start * ad..end * ad];
                     let vars = match p.method {
-                        Method::Uada => {
-                            let mut next_n = src.next_obs[start * od..end * od].to_vec();
-                            snap.normalizer.normalize(&mut next_n);
-                            let not_done: Vec<f32> = src.terminal[start..end].iter().map(|&d| if d { 0.0 } else { 1.0 }).collect();
-                            let rows =
-                                TdRows { obs: &obs_n, action, reward: &src.reward[start..end], next_obs: &next_n, not_done: &not_done, n };
-                            uncertainty::uncertainty_keyed(snap, &p.mc_spec(), rows, key, off)
-                        }
+                        Method::Uada => uncertainty::uncertainty_keyed(snap, &p.mc_spec(), rows.td(src, start), key, off),
                         _ => vec![0.0; n],
                     };
-                    let eps: Vec<f64> = match p.method {
-                        Method::Uada => vars.iter().map(|&v| p.epsilon_for(v)).collect(),
-                        Method::Adversarial => vec![p.adversarial_epsilon; n],
-                        Method::Gaussian | Method::None => vec![p.gaussian_std; n],
-                    };
+                    let eps = step_sizes(p, &vars, |v| p.epsilon_for(v));
+                    let obs_n = rows.obs;
                     // Gaussian noise: a generator per row, keyed by its place in the block
                     let mut row_rng: Option<(usize, MaskRng)> = None;
                     let obs = stepped(p, snap, &obs_n, action, &eps, n, |row| {
@@ -313,6 +284,55 @@ impl Augmenter {
             })
             .collect();
         Ok(records(p.method, snap, src, ids, parts))
+    }
+}
+
+/// Rows `start..end` of a block with their states normalised by the
+/// snapshot's normaliser, and (for Eq. 3) their next states and
+/// `not_done` flags.
+struct NormalisedRows {
+    obs: Vec<f32>,
+    next_obs: Vec<f32>,
+    not_done: Vec<f32>,
+    n: usize,
+}
+
+impl NormalisedRows {
+    fn of(snap: &CriticSnapshot, src: &Transitions, start: usize, end: usize, with_next: bool) -> NormalisedRows {
+        let od = src.obs_dim;
+        let mut obs = src.obs[start * od..end * od].to_vec();
+        snap.normalizer.normalize(&mut obs);
+        let (mut next_obs, mut not_done) = (Vec::new(), Vec::new());
+        if with_next {
+            next_obs = src.next_obs[start * od..end * od].to_vec();
+            snap.normalizer.normalize(&mut next_obs);
+            not_done = src.terminal[start..end].iter().map(|&d| if d { 0.0 } else { 1.0 }).collect();
+        }
+        NormalisedRows { obs, next_obs, not_done, n: end - start }
+    }
+
+    /// The rows as Eq. 3 reads them (`start` places them in `src`).
+    fn td<'a>(&'a self, src: &'a Transitions, start: usize) -> TdRows<'a> {
+        let (ad, end) = (src.act_dim, start + self.n);
+        TdRows {
+            obs: &self.obs,
+            action: &src.action[start * ad..end * ad],
+            reward: &src.reward[start..end],
+            next_obs: &self.next_obs,
+            not_done: &self.not_done,
+            n: self.n,
+        }
+    }
+}
+
+/// Each row's step size: UADA's `ε(Var)` from `uada_eps`, S4RL-Adv's fixed
+/// ε, or S4RL-N's σ.
+fn step_sizes(p: &AugmentParams, vars: &[f64], uada_eps: impl Fn(f64) -> f64) -> Vec<f64> {
+    let n = vars.len();
+    match p.method {
+        Method::Uada => vars.iter().map(|&v| uada_eps(v)).collect(),
+        Method::Adversarial => vec![p.adversarial_epsilon; n],
+        Method::Gaussian | Method::None => vec![p.gaussian_std; n],
     }
 }
 

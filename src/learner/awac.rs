@@ -29,7 +29,7 @@
 //! the only source of spread, as for the other learners.
 
 use super::config::{check_value, Config};
-use super::core::{BenchSpec, Core, Define, Learner, Parts, UpdateStats};
+use super::core::{core_accessors, BenchSpec, Core, Define, Learner, Parts, UpdateStats};
 use super::gaussian::{log_std_net, sample_clipped, weighted_nll_step, Head};
 use super::keys::OwnKeys;
 use super::policy::Policy;
@@ -141,17 +141,7 @@ impl Awac {
 }
 
 impl Learner for Awac {
-    fn name(&self) -> &'static str {
-        "awac"
-    }
-
-    fn core(&self) -> &Core {
-        &self.core
-    }
-
-    fn core_mut(&mut self) -> &mut Core {
-        &mut self.core
-    }
+    core_accessors!("awac");
 
     /// One AWAC update (critics, actor, targets), on whichever network
     /// backend is selected: every gradient goes through `Mlp::vjp_for`.
@@ -210,8 +200,8 @@ impl Learner for Awac {
         p
     }
 
-    fn critics(&self) -> &TwinCritic {
-        &self.critics
+    fn critic_hidden(&self) -> Vec<usize> {
+        self.critics.hidden()
     }
 }
 

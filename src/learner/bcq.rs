@@ -17,7 +17,7 @@
 //! `eval_candidates` actions, perturbs them and takes the best under `Q_1`.
 
 use super::config::{check_count, check_value, Config, VAE_KEYS};
-use super::core::{BenchSpec, Core, Define, Learner, Parts, UpdateStats};
+use super::core::{core_accessors, BenchSpec, Core, Define, Learner, Parts, UpdateStats};
 use super::keys::OwnKeys;
 use super::policy::Policy;
 use super::snapshot::CriticSnapshot;
@@ -217,17 +217,7 @@ impl Bcq {
 }
 
 impl Learner for Bcq {
-    fn name(&self) -> &'static str {
-        "bcq"
-    }
-
-    fn core(&self) -> &Core {
-        &self.core
-    }
-
-    fn core_mut(&mut self) -> &mut Core {
-        &mut self.core
-    }
+    core_accessors!("bcq");
 
     fn update(&mut self, b: &Batch) -> UpdateStats {
         self.update_bcq(b)
@@ -257,8 +247,8 @@ impl Learner for Bcq {
         p
     }
 
-    fn critics(&self) -> &TwinCritic {
-        &self.critics
+    fn critic_hidden(&self) -> Vec<usize> {
+        self.critics.hidden()
     }
 }
 

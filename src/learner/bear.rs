@@ -24,7 +24,7 @@
 use rayon::prelude::*;
 
 use super::config::{check_value, Config, VAE_KEYS};
-use super::core::{BenchSpec, Core, Define, Learner, Parts, UpdateStats};
+use super::core::{core_accessors, BenchSpec, Core, Define, Learner, Parts, UpdateStats};
 use super::keys::OwnKeys;
 use super::mmd::{mmd, Kernel};
 use super::policy::Policy;
@@ -236,17 +236,7 @@ impl Bear {
 }
 
 impl Learner for Bear {
-    fn name(&self) -> &'static str {
-        "bear"
-    }
-
-    fn core(&self) -> &Core {
-        &self.core
-    }
-
-    fn core_mut(&mut self) -> &mut Core {
-        &mut self.core
-    }
+    core_accessors!("bear");
 
     fn update(&mut self, b: &Batch) -> UpdateStats {
         self.update_bear(b)
@@ -276,8 +266,8 @@ impl Learner for Bear {
         p
     }
 
-    fn critics(&self) -> &TwinCritic {
-        &self.critics
+    fn critic_hidden(&self) -> Vec<usize> {
+        self.critics.hidden()
     }
 }
 

@@ -10,7 +10,6 @@ use super::keys::{key_names, OwnKeys};
 pub use super::parts::Parts;
 use super::policy::Policy;
 use super::snapshot::CriticSnapshot;
-use super::twin::TwinCritic;
 use crate::error::Result;
 use crate::nn::MaskRng;
 use crate::replay::{Batch, Normalizer};
@@ -62,14 +61,33 @@ pub trait Learner: std::fmt::Debug + Send + Sync + CloneLearner {
     fn policy(&self) -> Policy;
     /// Every network, learned scalar and optimiser by checkpoint name.
     fn parts_mut(&mut self) -> Parts<'_>;
-    /// The twin critics (their hidden widths go into checkpoint metadata).
-    fn critics(&self) -> &TwinCritic;
+    /// The critics' hidden widths (checkpoint metadata `hidden`).
+    fn critic_hidden(&self) -> Vec<usize>;
 
     /// Updates done so far.
     fn steps(&self) -> u64 {
         self.core().steps
     }
 }
+
+/// The three [`Learner`] methods every learner writes the same way: its
+/// name (its registry name) and its `core` field.
+macro_rules! core_accessors {
+    ($name:literal) => {
+        fn name(&self) -> &'static str {
+            $name
+        }
+
+        fn core(&self) -> &Core {
+            &self.core
+        }
+
+        fn core_mut(&mut self) -> &mut Core {
+            &mut self.core
+        }
+    };
+}
+pub(crate) use core_accessors;
 
 /// A boxed copy of a learner (an `Agent` is cloned to write its
 /// checkpoint); every `Clone` learner has it.

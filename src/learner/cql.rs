@@ -22,7 +22,7 @@
 //! is on.
 
 use super::config::{check_count, check_value, Config};
-use super::core::{BenchSpec, Core, Define, Learner, Parts, UpdateStats};
+use super::core::{core_accessors, BenchSpec, Core, Define, Learner, Parts, UpdateStats};
 use super::keys::OwnKeys;
 use super::policy::Policy;
 use super::snapshot::CriticSnapshot;
@@ -249,17 +249,7 @@ impl Cql {
 }
 
 impl Learner for Cql {
-    fn name(&self) -> &'static str {
-        "cql"
-    }
-
-    fn core(&self) -> &Core {
-        &self.core
-    }
-
-    fn core_mut(&mut self) -> &mut Core {
-        &mut self.core
-    }
+    core_accessors!("cql");
 
     fn update(&mut self, b: &Batch) -> UpdateStats {
         self.update_cql(b)
@@ -289,8 +279,8 @@ impl Learner for Cql {
         p
     }
 
-    fn critics(&self) -> &TwinCritic {
-        &self.critics
+    fn critic_hidden(&self) -> Vec<usize> {
+        self.critics.hidden()
     }
 }
 

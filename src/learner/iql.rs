@@ -38,7 +38,7 @@
 
 use super::config::{check_value, Config};
 use super::gaussian::{log_std_net, weighted_nll_step, Head};
-use super::core::{BenchSpec, Core, DatasetRef, Define, Learner, Parts, ResolvedKey, UpdateStats};
+use super::core::{core_accessors, BenchSpec, Core, DatasetRef, Define, Learner, Parts, ResolvedKey, UpdateStats};
 use super::keys::OwnKeys;
 use crate::error::Result;
 use super::policy::Policy;
@@ -191,17 +191,7 @@ impl Iql {
 }
 
 impl Learner for Iql {
-    fn name(&self) -> &'static str {
-        "iql"
-    }
-
-    fn core(&self) -> &Core {
-        &self.core
-    }
-
-    fn core_mut(&mut self) -> &mut Core {
-        &mut self.core
-    }
+    core_accessors!("iql");
 
     /// One IQL update (value, critics, actor, targets), on whichever network
     /// backend is selected: every gradient goes through [`Mlp::vjp_for`].
@@ -259,8 +249,8 @@ impl Learner for Iql {
         p
     }
 
-    fn critics(&self) -> &TwinCritic {
-        &self.critics
+    fn critic_hidden(&self) -> Vec<usize> {
+        self.critics.hidden()
     }
 }
 

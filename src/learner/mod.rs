@@ -12,6 +12,7 @@
 //! written once here for all of them.
 //!
 //! Shared parts: [`twin`] (the twin critics every learner trains),
+//! [`delayed`] (TD3's delayed, smoothed actor step: TD3+BC, ReBRAC),
 //! [`gaussian`] (IQL's and AWAC's Gaussian head), [`snapshot`] (the critic
 //! snapshot the augmenter reads), [`uwac`] (UWAC's weights), [`policy`] (acting
 //! policies), [`tanh_gaussian`] (CQL's and BEAR's policy head), [`vae`]
@@ -21,6 +22,7 @@
 pub mod algo;
 pub mod config;
 pub mod core;
+pub mod delayed;
 pub mod gaussian;
 pub mod keys;
 pub mod mmd;
@@ -374,7 +376,7 @@ impl Agent {
         let core = self.0.core();
         let (od, ad, max_action) = (core.obs_dim, core.act_dim, core.max_action);
         let mut ck = Checkpoint::new();
-        let hidden = self.0.critics().hidden().iter().map(|h| h.to_string()).collect::<Vec<_>>().join(",");
+        let hidden = self.0.critic_hidden().iter().map(|h| h.to_string()).collect::<Vec<_>>().join(",");
         let parts = me.0.parts_mut();
         for (name, net) in &parts.nets {
             ck.push_net(name, net);

@@ -42,17 +42,17 @@
 //! for TD3+BC; the gradient direction is `∇_s Q_1(s, a)`.
 
 use super::config::{check_value, Config, DELAYED_ACTOR_KEYS};
-use super::core::{BenchSpec, Core, DatasetRef, Define, Learner, Parts, ResolvedKey, UpdateStats};
+use super::core::{core_accessors, BenchSpec, Core, DatasetRef, Define, Learner, Parts, ResolvedKey, UpdateStats};
 use super::keys::OwnKeys;
 use crate::error::Result;
 use super::policy::Policy;
 use super::snapshot::CriticSnapshot;
 use super::uwac::{self, UwacSpec};
-use super::specs::dropout_critic_spec;
-use super::td3bc::{smoothed_target_actions, Td3BcParams};
+use super::specs::{dropout_critic_spec, plain_spec};
+use super::delayed::{smoothed_target_actions, DelayedActor};
 use super::twin::{mean_weight, TwinCritic};
 use crate::nn::concat_rows as concat;
-use crate::nn::{Adam, Mlp, MlpSpec, Needs, Pass};
+use crate::nn::{Activation, Adam, Mlp, MlpSpec, Needs, Pass};
 use crate::replay::{Batch, Normalizer};
 
 /// ReBRAC's defaults for datasets its paper did not tune (d3rlpy's `ReBRACConfig`).
@@ -105,9 +105,18 @@ pub struct RebracParams {
     pub actor_beta: f64,
     /// β₂ of the critic target's BC penalty.
     pub critic_beta: f64,
-    /// Everything ReBRAC shares with TD3+BC (`alpha` and
-    /// `behavior_cloning` are not used).
-    pub td3: Td3BcParams,
+    /// TD3's delayed, smoothed actor step.
+    pub delayed: DelayedActor,
+    pub gamma: f64,
+    pub tau: f64,
+    pub actor_lr: f64,
+    pub critic_lr: f64,
+    pub hidden: Vec<usize>,
+    pub activation: Activation,
+    pub dropout: f64,
+    pub dropout_on_input: bool,
+    /// UWAC's weighting, when on.
+    pub uwac: Option<UwacSpec>,
 }
 
 impl Default for RebracParams {
@@ -115,7 +124,16 @@ impl Default for RebracParams {
         RebracParams {
             actor_beta: DEFAULT_BETAS.0,
             critic_beta: DEFAULT_BETAS.1,
-            td3: Td3BcParams { actor_lr: 1e-3, critic_lr: 1e-3, hidden: vec![256, 256, 256], ..Td3BcParams::default() },
+            delayed: DelayedActor { policy_noise: 0.2, noise_clip: 0.5, policy_delay: 2 },
+            gamma: 0.99,
+            tau: 0.005,
+            actor_lr: 1e-3,
+            critic_lr: 1e-3,
+            hidden: vec![256, 256, 256],
+            activation: Activation::Relu,
+            dropout: 0.1,
+            dropout_on_input: false,
+            uwac: None,
         }
     }
 }
@@ -134,8 +152,8 @@ pub struct Rebrac {
 impl Rebrac {
     /// A fresh agent; all random draws derive from `seed`.
     pub fn new(params: RebracParams, obs_dim: usize, act_dim: usize, max_action: f32, seed: u64) -> Self {
-        let p = &params.td3;
-        let a_spec = super::td3bc::actor_spec(p, obs_dim, act_dim, max_action);
+        let p = &params;
+        let a_spec = plain_spec(obs_dim, &p.hidden, act_dim, p.activation, Some(max_action));
         let c_spec =
             MlpSpec { layer_norm: true, ..dropout_critic_spec(obs_dim + act_dim, &p.hidden, p.activation, p.dropout, p.dropout_on_input) };
         let actor = Mlp::new(a_spec, seed.wrapping_add(1));
@@ -154,9 +172,9 @@ impl Rebrac {
     fn td_target(&mut self, b: &Batch) -> (Vec<f32>, f64) {
         let (n, od, ad) = (b.n, self.core.obs_dim, self.core.act_dim);
         assert_eq!(b.next_action.len(), n * ad, "ReBRAC needs each row's next action: the batch must carry `next_action`");
-        let p = &self.params.td3;
+        let p = &self.params;
         let m = self.core.max_action;
-        let next_a = smoothed_target_actions(&self.actor_target, b, p, m, &mut self.core.rng);
+        let next_a = smoothed_target_actions(&self.actor_target, b, &p.delayed, m, &mut self.core.rng);
         let penalty: Vec<f64> =
             (0..n).map(|i| (0..ad).map(|d| (((next_a[i * ad + d] - b.next_action[i * ad + d]) / m) as f64).powi(2)).sum()).collect();
         let xn = concat(&b.next_obs, od, &next_a, ad, n);
@@ -204,32 +222,24 @@ impl Rebrac {
 }
 
 impl Learner for Rebrac {
-    fn name(&self) -> &'static str {
-        "rebrac"
-    }
-
-    fn core(&self) -> &Core {
-        &self.core
-    }
-
-    fn core_mut(&mut self) -> &mut Core {
-        &mut self.core
-    }
+    core_accessors!("rebrac");
 
     /// One ReBRAC update, on whichever network backend is selected: every
     /// gradient goes through [`Mlp::vjp_for`].
     fn update(&mut self, b: &Batch) -> UpdateStats {
         let (n, od, ad) = (b.n, self.core.obs_dim, self.core.act_dim);
-        let p = self.params.td3.clone();
-        let snap = p.uncertainty_weighting.then(|| self.snapshot(0, Normalizer::identity(od)));
-        let weights = uwac::weights(snap, b, &UwacSpec { mc_samples: p.uwac_mc_samples, beta: p.uwac_beta, w_max: p.uwac_w_max }, &mut self.core.rng);
+        let p = self.params.clone();
+        let weights = match &p.uwac {
+            Some(spec) => uwac::weights(Some(self.snapshot(0, Normalizer::identity(od))), b, spec, &mut self.core.rng),
+            None => None,
+        };
         let (target, critic_penalty) = self.td_target(b);
         let x = concat(&b.obs, od, &b.action, ad, n);
         let (critic_loss, q_sum) = self.critics.train_td(&x, n, &target, weights.as_deref(), &mut self.core.rng);
         self.core.steps += 1;
         let mut extra = vec![("critic_bc_penalty", critic_penalty)];
         let mut actor_loss = None;
-        if self.core.steps.is_multiple_of(p.policy_delay) {
+        if p.delayed.trains_actor(self.core.steps) {
             let (loss, bc) = self.update_actor(b, weights.as_deref());
             actor_loss = Some(loss);
             extra.push(("actor_bc_penalty", bc));
@@ -242,7 +252,7 @@ impl Learner for Rebrac {
 
     /// `π'(s')` of the TD target is the target actor (no smoothing noise).
     fn snapshot(&self, version: u64, normalizer: Normalizer) -> CriticSnapshot {
-        self.critics.snapshot(version, Policy::Deterministic(self.actor_target.clone()), normalizer, self.params.td3.gamma)
+        self.critics.snapshot(version, Policy::Deterministic(self.actor_target.clone()), normalizer, self.params.gamma)
     }
 
     fn policy(&self) -> Policy {
@@ -261,8 +271,8 @@ impl Learner for Rebrac {
         p
     }
 
-    fn critics(&self) -> &TwinCritic {
-        &self.critics
+    fn critic_hidden(&self) -> Vec<usize> {
+        self.critics.hidden()
     }
 }
 
@@ -295,12 +305,20 @@ impl RebracParams {
     /// dataset's name first).
     pub fn from_config(cfg: &Config, k: &RebracKeys) -> RebracParams {
         let d = RebracParams::default();
-        let (actor_lr, critic_lr, hidden) = cfg.shared_or(d.td3.actor_lr, d.td3.critic_lr, d.td3.hidden.clone());
-        let shared = Td3BcParams::from_config(cfg, &Default::default());
+        let (actor_lr, critic_lr, hidden) = cfg.shared_or(d.actor_lr, d.critic_lr, d.hidden.clone());
         RebracParams {
             actor_beta: k.actor_beta.unwrap_or(d.actor_beta),
             critic_beta: k.critic_beta.unwrap_or(d.critic_beta),
-            td3: Td3BcParams { actor_lr, critic_lr, hidden, ..shared },
+            delayed: DelayedActor::from_config(cfg),
+            gamma: cfg.gamma,
+            tau: cfg.tau,
+            actor_lr,
+            critic_lr,
+            hidden,
+            activation: cfg.activation,
+            dropout: cfg.dropout(),
+            dropout_on_input: cfg.dropout_on_input,
+            uwac: UwacSpec::from_config(cfg),
         }
     }
 }
@@ -324,7 +342,7 @@ impl Define for RebracKind {
 
     fn defaults(&self) -> (f64, f64, Vec<usize>) {
         let d = RebracParams::default();
-        (d.td3.actor_lr, d.td3.critic_lr, d.td3.hidden)
+        (d.actor_lr, d.critic_lr, d.hidden)
     }
 
     fn batch_size(&self) -> usize {

@@ -30,15 +30,16 @@
 //! actor's `Q_1` use the mean pass.
 
 use super::config::{check_value, Config, DELAYED_ACTOR_KEYS};
-use super::core::{BenchSpec, Core, Define, Learner, Parts, UpdateStats};
+use super::core::{core_accessors, BenchSpec, Core, Define, Learner, Parts, UpdateStats};
 use super::keys::OwnKeys;
 use super::policy::Policy;
 use super::snapshot::CriticSnapshot;
 use super::uwac::{self, UwacSpec};
-use super::specs::dropout_critic_spec;
+use super::delayed::{smoothed_target_actions, DelayedActor};
+use super::specs::{dropout_critic_spec, plain_spec};
 use super::twin::{clipped_target, mean_weight, TwinCritic};
 use crate::nn::concat_rows as concat;
-use crate::nn::{Activation, Adam, MaskRng, Mlp, MlpSpec, Needs, Pass};
+use crate::nn::{Activation, Adam, Mlp, MlpSpec, Needs, Pass};
 use crate::replay::{Batch, Normalizer};
 
 /// TD3+BC hyperparameters (defaults: CORL).
@@ -62,6 +63,13 @@ pub struct Td3BcParams {
     pub uwac_beta: f64,
     pub uwac_w_max: f64,
     pub uwac_mc_samples: usize,
+}
+
+impl Td3BcParams {
+    /// The delayed actor step's settings.
+    pub fn delayed(&self) -> DelayedActor {
+        DelayedActor { policy_noise: self.policy_noise, noise_clip: self.noise_clip, policy_delay: self.policy_delay }
+    }
 }
 
 impl Default for Td3BcParams {
@@ -88,18 +96,6 @@ impl Default for Td3BcParams {
     }
 }
 
-/// TD3's smoothed target actions `clip(π'(s') + M·clip(N(0, policy_noise²),
-/// ±noise_clip), ±M)` for a batch's next states (mean pass; one normal
-/// draw per element, in order). TD3+BC and ReBRAC both use it.
-pub fn smoothed_target_actions(actor_target: &Mlp, b: &Batch, p: &Td3BcParams, max_action: f32, rng: &mut MaskRng) -> Vec<f32> {
-    let mut next_a = actor_target.forward(&b.next_obs, b.n, Pass::Mean);
-    for v in next_a.iter_mut() {
-        let m = max_action as f64;
-        let noise = m * (p.policy_noise * rng.normal()).clamp(-p.noise_clip, p.noise_clip);
-        *v = (*v + noise as f32).clamp(-max_action, max_action);
-    }
-    next_a
-}
 
 /// A TD3+BC agent.
 #[derive(Debug, Clone)]
@@ -114,16 +110,7 @@ pub struct Td3Bc {
 
 /// Actor network shape (no dropout) for the given dims.
 pub fn actor_spec(params: &Td3BcParams, obs_dim: usize, act_dim: usize, max_action: f32) -> MlpSpec {
-    MlpSpec {
-        input: obs_dim,
-        hidden: params.hidden.clone(),
-        output: act_dim,
-        activation: params.activation,
-        tanh_output_scale: Some(max_action),
-        dropout: 0.0,
-        dropout_on_input: false,
-        layer_norm: false,
-    }
+    plain_spec(obs_dim, &params.hidden, act_dim, params.activation, Some(max_action))
 }
 
 /// Critic network shape (MC dropout) for the given dims.
@@ -158,15 +145,16 @@ impl Td3Bc {
     fn td_target(&mut self, b: &Batch) -> Vec<f32> {
         let (n, od, ad) = (b.n, self.core.obs_dim, self.core.act_dim);
         let p = &self.params;
-        let next_a = smoothed_target_actions(&self.actor_target, b, p, self.core.max_action, &mut self.core.rng);
+        let next_a = smoothed_target_actions(&self.actor_target, b, &p.delayed(), self.core.max_action, &mut self.core.rng);
         let xn = concat(&b.next_obs, od, &next_a, ad, n);
         let (tq1, tq2) = self.critics.target_values(&xn, n);
         clipped_target(&tq1, &tq2, p.gamma, b)
     }
 
-    /// The update through [`Mlp::vjp`]: hand-derived loss gradients, one
-    /// forward and one backward per network.
-    fn update_fast(&mut self, b: &Batch) -> UpdateStats {
+    /// The update through [`Mlp::vjp_for`]: hand-derived loss gradients,
+    /// one forward and one backward per network, on whichever network
+    /// backend is selected (dfdx's tape included).
+    fn update_once(&mut self, b: &Batch) -> UpdateStats {
         let (n, od, ad) = (b.n, self.core.obs_dim, self.core.act_dim);
         let p = self.params.clone();
         let weights = if p.uncertainty_weighting { Some(self.uwac_weights(b).0) } else { None };
@@ -176,7 +164,7 @@ impl Td3Bc {
 
         let mut actor_loss = None;
         self.core.steps += 1;
-        if self.core.steps.is_multiple_of(p.policy_delay) {
+        if p.delayed().trains_actor(self.core.steps) {
             let critic1 = &self.critics.critic1;
             let max_action = self.core.max_action;
             let w_ref = weights.as_deref();
@@ -219,83 +207,15 @@ impl Td3Bc {
         }
         UpdateStats { critic_loss, actor_loss, q_mean: q_sum / n as f64, mean_weight: mean_weight(weights.as_deref()), extra: Vec::new() }
     }
-
-    /// The update on dfdx's tape (the reference path).
-    fn update_graph(&mut self, b: &Batch) -> UpdateStats {
-        let (n, od, ad) = (b.n, self.core.obs_dim, self.core.act_dim);
-        let p = self.params.clone();
-        let weights = if p.uncertainty_weighting { Some(self.uwac_weights(b).0) } else { None };
-
-        // Target with policy smoothing, mean pass.
-        let target = self.td_target(b);
-
-        // Critics, trained with dropout; their parameters are disjoint, so
-        // each gets its own backward pass.
-        let x = concat(&b.obs, od, &b.action, ad, n);
-        let mut critic_loss = 0.0;
-        let mut q_sum = 0.0;
-        for which in 0..2 {
-            let (net, opt) = self.critics.pair_mut(which);
-            let g = net.graph_input(&x, n, od + ad);
-            let q = net.forward_graph(g, Pass::Stochastic(&mut self.core.rng));
-            if which == 0 {
-                q_sum = q.values().iter().map(|&v| v as f64).sum::<f64>();
-            }
-            let loss = q.weighted_mse(&target, weights.as_deref());
-            critic_loss += loss.values()[0] as f64;
-            let grads = loss.backward();
-            opt.step(net, &grads);
-        }
-
-        let mut actor_loss = None;
-        self.core.steps += 1;
-        if self.core.steps.is_multiple_of(p.policy_delay) {
-            let s = self.actor.graph_input(&b.obs, n, od);
-            let pi = self.actor.forward_graph(s, Pass::Mean);
-            let m2 = self.core.max_action * self.core.max_action;
-            let bc = pi.branch().weighted_mse(&b.action, None).scale(1.0 / m2);
-            let s2 = self.actor.graph_input(&b.obs, n, od);
-            let q = self.critics.critic1.forward_graph(s2.concat(pi), Pass::Mean);
-            let qv = q.values();
-            let mean_abs = qv.iter().map(|v| v.abs() as f64).sum::<f64>() / n as f64;
-            let loss = if p.behavior_cloning {
-                let lmbda = p.alpha / mean_abs.max(1e-8);
-                q.weighted_mean(weights.as_deref()).scale(-lmbda as f32) + bc
-            } else {
-                q.weighted_mean(weights.as_deref()).scale(-1.0)
-            };
-            actor_loss = Some(loss.values()[0] as f64);
-            let grads = loss.backward();
-            self.actor_opt.step(&mut self.actor, &grads);
-
-            let tau = p.tau as f32;
-            self.actor_target.polyak_from(&self.actor, tau);
-            self.critics.polyak(tau);
-        }
-        UpdateStats { critic_loss, actor_loss, q_mean: q_sum / n as f64, mean_weight: mean_weight(weights.as_deref()), extra: Vec::new() }
-    }
 }
 
 impl Learner for Td3Bc {
-    fn name(&self) -> &'static str {
-        "td3bc"
-    }
+    core_accessors!("td3bc");
 
-    fn core(&self) -> &Core {
-        &self.core
-    }
-
-    fn core_mut(&mut self) -> &mut Core {
-        &mut self.core
-    }
-
-    /// One TD3+BC update (on the fast network path unless the dfdx backend
-    /// is selected, which runs the same update on dfdx's tape).
+    /// One TD3+BC update, on whichever network backend is selected: every
+    /// gradient goes through [`Mlp::vjp_for`].
     fn update(&mut self, b: &Batch) -> UpdateStats {
-        match crate::nn::backend() {
-            crate::nn::Backend::Fast => self.update_fast(b),
-            crate::nn::Backend::Dfdx => self.update_graph(b),
-        }
+        self.update_once(b)
     }
 
     /// `π'(s')` of the TD target is the target actor (no smoothing noise).
@@ -320,8 +240,8 @@ impl Learner for Td3Bc {
         p
     }
 
-    fn critics(&self) -> &TwinCritic {
-        &self.critics
+    fn critic_hidden(&self) -> Vec<usize> {
+        self.critics.hidden()
     }
 }
 

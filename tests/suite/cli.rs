@@ -184,7 +184,7 @@ fn summary_names_the_kernel_and_the_environment_rules_kernels_out() {
 /// that does not exist is refused naming the key and the choices.
 #[test]
 fn the_kernel_is_a_choice_reported_in_the_summary() {
-    let dir = temp_dir("cli_kernel");
+    let dir = temp_dir("cli_kernel_choice");
     let data = write_small(&dir, "d.parquet", 800, 200);
     let tiny = crate::pipeline::tiny_toml(&data, "uada").replace("steps = 400", "steps = 30").replace("every = 200", "every = 0");
     let pipe = dir.join("p.toml");
