@@ -44,6 +44,9 @@ export UADA_REQUIRE_GYMNASIUM=1
 # release profile, so it shares the build scripts the release build compiled).
 start=$(date +%s)
 cargo fmt --check
+# the learner files are declared by the registry's macro, which cargo fmt
+# does not follow: every source file is also checked on its own
+rustfmt --edition 2021 --check $(git ls-files 'src/*.rs' 'src/**/*.rs')
 "$python" tests/house.py src   # no import cycle; functions ≤ 120 lines, files ≤ 500
 cargo clippy --release --all-targets --quiet -- -D warnings
 echo "tests/run.sh: rustfmt, house rules and clippy clean in $(( $(date +%s) - start )) s"

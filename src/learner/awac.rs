@@ -34,9 +34,9 @@ use super::gaussian::{log_std_net, sample_clipped, weighted_nll_step, Head};
 use super::keys::OwnKeys;
 use super::policy::Policy;
 use super::snapshot::CriticSnapshot;
-use super::uwac::{self, UwacSpec};
 use super::specs::{dropout_critic_spec, plain_spec};
 use super::twin::{mean_weight, TwinCritic};
+use super::uwac::{self, UwacSpec};
 use crate::nn::concat_rows as concat;
 use crate::nn::{Activation, Adam, Mlp};
 use crate::replay::{Batch, Normalizer};
@@ -189,15 +189,11 @@ impl Learner for Awac {
     }
 
     fn parts_mut(&mut self) -> Parts<'_> {
-        let (nets, opts) = self.critics.parts_mut();
-        let mut p = Parts {
-            nets: vec![("actor", &mut self.actor), ("log_std", &mut self.log_std)],
-            scalars: Vec::new(),
-            optimizers: vec![("actor", &mut self.actor_opt), ("log_std", &mut self.log_std_opt)],
-        };
-        p.nets.extend(nets);
-        p.optimizers.extend(opts);
-        p
+        self.critics.parts_after(
+            vec![("actor", &mut self.actor), ("log_std", &mut self.log_std)],
+            Vec::new(),
+            vec![("actor", &mut self.actor_opt), ("log_std", &mut self.log_std_opt)],
+        )
     }
 
     fn critic_hidden(&self) -> Vec<usize> {

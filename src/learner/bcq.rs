@@ -21,9 +21,9 @@ use super::core::{core_accessors, BenchSpec, Core, Define, Learner, Parts, Updat
 use super::keys::OwnKeys;
 use super::policy::Policy;
 use super::snapshot::CriticSnapshot;
-use super::uwac::{self, UwacSpec};
 use super::specs::{dropout_critic_spec, plain_spec};
 use super::twin::{mean_weight, soft_clipped_target, TwinCritic};
+use super::uwac::{self, UwacSpec};
 use super::vae::{Vae, VaeSpec};
 use crate::nn::concat_rows as concat;
 use crate::nn::{repeat_each, Activation, Adam, Mlp, Needs, Pass};
@@ -151,7 +151,8 @@ impl Bcq {
             let policy = self.policy_with(&self.actor_target, p.eval_candidates);
             self.critics.snapshot(0, policy, Normalizer::identity(od), p.gamma)
         });
-        let weights = uwac::weights(snap, b, &UwacSpec { mc_samples: p.uwac_mc_samples, beta: p.uwac_beta, w_max: p.uwac_w_max }, &mut self.core.rng);
+        let weights =
+            uwac::weights(snap, b, &UwacSpec { mc_samples: p.uwac_mc_samples, beta: p.uwac_beta, w_max: p.uwac_w_max }, &mut self.core.rng);
         let vae_loss = self.vae.train(&b.obs, &b.action, n, &mut self.core.rng);
 
         // Target: K decoded, perturbed candidates per next state.
@@ -235,14 +236,11 @@ impl Learner for Bcq {
     }
 
     fn parts_mut(&mut self) -> Parts<'_> {
-        let (nets, opts) = self.critics.parts_mut();
-        let mut p = Parts {
-            nets: vec![("actor", &mut self.actor), ("target_actor", &mut self.actor_target)],
-            scalars: Vec::new(),
-            optimizers: vec![("actor", &mut self.actor_opt)],
-        };
-        p.nets.extend(nets);
-        p.optimizers.extend(opts);
+        let mut p = self.critics.parts_after(
+            vec![("actor", &mut self.actor), ("target_actor", &mut self.actor_target)],
+            Vec::new(),
+            vec![("actor", &mut self.actor_opt)],
+        );
         self.vae.push_parts(&mut p);
         p
     }

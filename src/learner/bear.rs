@@ -29,10 +29,10 @@ use super::keys::OwnKeys;
 use super::mmd::{mmd, Kernel};
 use super::policy::Policy;
 use super::snapshot::CriticSnapshot;
-use super::uwac::{self, UwacSpec};
 use super::specs::{dropout_critic_spec, plain_spec};
 use super::tanh_gaussian::tanh_gaussian_sample;
 use super::twin::{mean_weight, soft_clipped_target, TwinCritic};
+use super::uwac::{self, UwacSpec};
 use super::vae::{Vae, VaeSpec};
 use crate::nn::concat_rows as concat;
 use crate::nn::{repeat_each, Activation, Adam, Mlp, Needs, Pass};
@@ -154,8 +154,11 @@ impl Bear {
         let p = self.params.clone();
         let m = self.core.max_action;
         let k = p.n_samples;
-        let snap = p.uncertainty_weighting.then(|| self.critics.snapshot(0, self.policy_of(&self.actor_target), Normalizer::identity(od), p.gamma));
-        let weights = uwac::weights(snap, b, &UwacSpec { mc_samples: p.uwac_mc_samples, beta: p.uwac_beta, w_max: p.uwac_w_max }, &mut self.core.rng);
+        let snap = p
+            .uncertainty_weighting
+            .then(|| self.critics.snapshot(0, self.policy_of(&self.actor_target), Normalizer::identity(od), p.gamma));
+        let weights =
+            uwac::weights(snap, b, &UwacSpec { mc_samples: p.uwac_mc_samples, beta: p.uwac_beta, w_max: p.uwac_w_max }, &mut self.core.rng);
         let vae_loss = self.vae.train(&b.obs, &b.action, n, &mut self.core.rng);
 
         // Target: K samples of π' per next state, soft clipped double Q, max over samples.
@@ -253,14 +256,11 @@ impl Learner for Bear {
     }
 
     fn parts_mut(&mut self) -> Parts<'_> {
-        let (nets, opts) = self.critics.parts_mut();
-        let mut p = Parts {
-            nets: vec![("actor", &mut self.actor), ("target_actor", &mut self.actor_target)],
-            scalars: vec![("log_lagrange", &mut self.log_lagrange)],
-            optimizers: vec![("actor", &mut self.actor_opt)],
-        };
-        p.nets.extend(nets);
-        p.optimizers.extend(opts);
+        let mut p = self.critics.parts_after(
+            vec![("actor", &mut self.actor), ("target_actor", &mut self.actor_target)],
+            vec![("log_lagrange", &mut self.log_lagrange)],
+            vec![("actor", &mut self.actor_opt)],
+        );
         p.optimizers.push(("log_lagrange", &mut self.lagrange_opt));
         self.vae.push_parts(&mut p);
         p

@@ -26,10 +26,10 @@ use super::core::{core_accessors, BenchSpec, Core, Define, Learner, Parts, Updat
 use super::keys::OwnKeys;
 use super::policy::Policy;
 use super::snapshot::CriticSnapshot;
-use super::uwac::{self, UwacSpec};
 use super::specs::{dropout_critic_spec, plain_spec};
 use super::tanh_gaussian::tanh_gaussian_sample;
 use super::twin::{clipped_target, mean_weight, td_grad, TwinCritic};
+use super::uwac::{self, UwacSpec};
 use crate::nn::concat_rows as concat;
 use crate::nn::{repeat_each, Activation, Adam, MaskRng, Mlp, Needs, Pass};
 use crate::replay::{Batch, Normalizer};
@@ -266,14 +266,11 @@ impl Learner for Cql {
     }
 
     fn parts_mut(&mut self) -> Parts<'_> {
-        let (nets, opts) = self.critics.parts_mut();
-        let mut p = Parts {
-            nets: vec![("actor", &mut self.actor)],
-            scalars: vec![("log_alpha", &mut self.log_alpha), ("log_alpha_prime", &mut self.log_alpha_prime)],
-            optimizers: vec![("actor", &mut self.actor_opt)],
-        };
-        p.nets.extend(nets);
-        p.optimizers.extend(opts);
+        let mut p = self.critics.parts_after(
+            vec![("actor", &mut self.actor)],
+            vec![("log_alpha", &mut self.log_alpha), ("log_alpha_prime", &mut self.log_alpha_prime)],
+            vec![("actor", &mut self.actor_opt)],
+        );
         p.optimizers.push(("log_alpha", &mut self.alpha_opt));
         p.optimizers.push(("log_alpha_prime", &mut self.alpha_prime_opt));
         p
@@ -402,12 +399,10 @@ impl Define for CqlKind {
     type Keys = CqlKeys;
     const LABEL: &'static str = "CQL";
     const SMALL: &'static str = "cql_n_actions = 3";
-    const BENCH: BenchSpec = BenchSpec {
-        note: "critics see 31 rows per transition (10 random, 10 π(s), 10 π(s') actions)",
-        keys: "",
-        jax: true,
-        d3rlpy: true,
-    };
+    const BENCH: BenchSpec =
+        BenchSpec {
+            note: "critics see 31 rows per transition (10 random, 10 π(s), 10 π(s') actions)", keys: "", jax: true, d3rlpy: true
+        };
 
     fn defaults(&self) -> (f64, f64, Vec<usize>) {
         let d = CqlParams::default();

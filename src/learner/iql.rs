@@ -37,15 +37,15 @@
 //! dropout rate so that its passes differ.
 
 use super::config::{check_value, Config};
-use super::gaussian::{log_std_net, weighted_nll_step, Head};
 use super::core::{core_accessors, BenchSpec, Core, DatasetRef, Define, Learner, Parts, ResolvedKey, UpdateStats};
+use super::gaussian::{log_std_net, weighted_nll_step, Head};
 use super::keys::OwnKeys;
-use crate::error::Result;
 use super::policy::Policy;
 use super::snapshot::CriticSnapshot;
-use super::uwac::{self, UwacSpec};
 use super::specs::dropout_critic_spec;
 use super::twin::{mean_weight, TwinCritic};
+use super::uwac::{self, UwacSpec};
+use crate::error::Result;
 use crate::nn::concat_rows as concat;
 use crate::nn::{Activation, Adam, Mlp, MlpSpec, Needs, Pass};
 use crate::replay::{Batch, Normalizer};
@@ -199,7 +199,8 @@ impl Learner for Iql {
         let (n, od, ad) = (b.n, self.core.obs_dim, self.core.act_dim);
         let p = self.params.clone();
         let snap = p.uncertainty_weighting.then(|| self.snapshot(0, Normalizer::identity(od)));
-        let weights = uwac::weights(snap, b, &UwacSpec { mc_samples: p.uwac_mc_samples, beta: p.uwac_beta, w_max: p.uwac_w_max }, &mut self.core.rng);
+        let weights =
+            uwac::weights(snap, b, &UwacSpec { mc_samples: p.uwac_mc_samples, beta: p.uwac_beta, w_max: p.uwac_w_max }, &mut self.core.rng);
         let x = concat(&b.obs, od, &b.action, ad, n);
         let (tq1, tq2) = self.critics.target_values(&x, n);
         let q_hat: Vec<f32> = tq1.iter().zip(&tq2).map(|(a, b)| a.min(*b)).collect();
@@ -238,15 +239,11 @@ impl Learner for Iql {
     }
 
     fn parts_mut(&mut self) -> Parts<'_> {
-        let (nets, opts) = self.critics.parts_mut();
-        let mut p = Parts {
-            nets: vec![("actor", &mut self.actor), ("log_std", &mut self.log_std), ("value", &mut self.value)],
-            scalars: Vec::new(),
-            optimizers: vec![("actor", &mut self.actor_opt), ("log_std", &mut self.log_std_opt), ("value", &mut self.value_opt)],
-        };
-        p.nets.extend(nets);
-        p.optimizers.extend(opts);
-        p
+        self.critics.parts_after(
+            vec![("actor", &mut self.actor), ("log_std", &mut self.log_std), ("value", &mut self.value)],
+            Vec::new(),
+            vec![("actor", &mut self.actor_opt), ("log_std", &mut self.log_std_opt), ("value", &mut self.value_opt)],
+        )
     }
 
     fn critic_hidden(&self) -> Vec<usize> {

@@ -43,14 +43,14 @@
 
 use super::config::{check_value, Config, DELAYED_ACTOR_KEYS};
 use super::core::{core_accessors, BenchSpec, Core, DatasetRef, Define, Learner, Parts, ResolvedKey, UpdateStats};
+use super::delayed::{smoothed_target_actions, DelayedActor};
 use super::keys::OwnKeys;
-use crate::error::Result;
 use super::policy::Policy;
 use super::snapshot::CriticSnapshot;
-use super::uwac::{self, UwacSpec};
 use super::specs::{dropout_critic_spec, plain_spec};
-use super::delayed::{smoothed_target_actions, DelayedActor};
 use super::twin::{mean_weight, TwinCritic};
+use super::uwac::{self, UwacSpec};
+use crate::error::Result;
 use crate::nn::concat_rows as concat;
 use crate::nn::{Activation, Adam, Mlp, MlpSpec, Needs, Pass};
 use crate::replay::{Batch, Normalizer};
@@ -260,15 +260,11 @@ impl Learner for Rebrac {
     }
 
     fn parts_mut(&mut self) -> Parts<'_> {
-        let (nets, opts) = self.critics.parts_mut();
-        let mut p = Parts {
-            nets: vec![("actor", &mut self.actor), ("target_actor", &mut self.actor_target)],
-            scalars: Vec::new(),
-            optimizers: vec![("actor", &mut self.actor_opt)],
-        };
-        p.nets.extend(nets);
-        p.optimizers.extend(opts);
-        p
+        self.critics.parts_after(
+            vec![("actor", &mut self.actor), ("target_actor", &mut self.actor_target)],
+            Vec::new(),
+            vec![("actor", &mut self.actor_opt)],
+        )
     }
 
     fn critic_hidden(&self) -> Vec<usize> {
@@ -333,12 +329,8 @@ impl Define for RebracKind {
     type Keys = RebracKeys;
     const LABEL: &'static str = "ReBRAC";
     const READS: &'static [&'static str] = DELAYED_ACTOR_KEYS;
-    const BENCH: BenchSpec = BenchSpec {
-        note: "LayerNorm critics with dropout 0.1, BC penalties in actor and target",
-        keys: "",
-        jax: true,
-        d3rlpy: true,
-    };
+    const BENCH: BenchSpec =
+        BenchSpec { note: "LayerNorm critics with dropout 0.1, BC penalties in actor and target", keys: "", jax: true, d3rlpy: true };
 
     fn defaults(&self) -> (f64, f64, Vec<usize>) {
         let d = RebracParams::default();

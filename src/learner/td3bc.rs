@@ -31,13 +31,13 @@
 
 use super::config::{check_value, Config, DELAYED_ACTOR_KEYS};
 use super::core::{core_accessors, BenchSpec, Core, Define, Learner, Parts, UpdateStats};
+use super::delayed::{smoothed_target_actions, DelayedActor};
 use super::keys::OwnKeys;
 use super::policy::Policy;
 use super::snapshot::CriticSnapshot;
-use super::uwac::{self, UwacSpec};
-use super::delayed::{smoothed_target_actions, DelayedActor};
 use super::specs::{dropout_critic_spec, plain_spec};
 use super::twin::{clipped_target, mean_weight, TwinCritic};
+use super::uwac::{self, UwacSpec};
 use crate::nn::concat_rows as concat;
 use crate::nn::{Activation, Adam, Mlp, MlpSpec, Needs, Pass};
 use crate::replay::{Batch, Normalizer};
@@ -95,7 +95,6 @@ impl Default for Td3BcParams {
         }
     }
 }
-
 
 /// A TD3+BC agent.
 #[derive(Debug, Clone)]
@@ -229,15 +228,11 @@ impl Learner for Td3Bc {
     }
 
     fn parts_mut(&mut self) -> Parts<'_> {
-        let (nets, opts) = self.critics.parts_mut();
-        let mut p = Parts {
-            nets: vec![("actor", &mut self.actor), ("target_actor", &mut self.actor_target)],
-            scalars: Vec::new(),
-            optimizers: vec![("actor", &mut self.actor_opt)],
-        };
-        p.nets.extend(nets);
-        p.optimizers.extend(opts);
-        p
+        self.critics.parts_after(
+            vec![("actor", &mut self.actor), ("target_actor", &mut self.actor_target)],
+            Vec::new(),
+            vec![("actor", &mut self.actor_opt)],
+        )
     }
 
     fn critic_hidden(&self) -> Vec<usize> {

@@ -10,6 +10,7 @@
 //! stay with the learner while training, averaging, checkpoint names and
 //! the critic snapshot live here.
 
+use super::parts::Parts;
 use super::policy::Policy;
 use super::snapshot::CriticSnapshot;
 use crate::nn::{Adam, MaskRng, Mlp, MlpSpec, Needs, Pass};
@@ -57,6 +58,21 @@ impl TwinCritic {
             ],
             [("critic1", &mut self.opt1), ("critic2", &mut self.opt2)],
         )
+    }
+
+    /// A learner's [`Parts`]: its own networks, scalars and optimisers
+    /// first, then these critics' (networks: online, then targets).
+    pub fn parts_after<'a>(
+        &'a mut self,
+        nets: Vec<Named<'a, Mlp>>,
+        scalars: Vec<Named<'a, f32>>,
+        optimizers: Vec<Named<'a, Adam>>,
+    ) -> Parts<'a> {
+        let (critic_nets, critic_opts) = self.parts_mut();
+        let mut p = Parts { nets, scalars, optimizers };
+        p.nets.extend(critic_nets);
+        p.optimizers.extend(critic_opts);
+        p
     }
 
     /// The critics' hidden widths.
