@@ -22,6 +22,8 @@ use uada::data::schema::{self, transition_schema};
 use uada::tools::offline::{OfflineAugmenter, OfflineOptions};
 
 mod experiment;
+mod policy;
+mod running;
 
 pyo3::create_exception!(
     _uada,
@@ -31,12 +33,12 @@ pyo3::create_exception!(
 );
 
 /// The CLI's message for an error (its cause chain included).
-fn py_err(e: uada::error::Error) -> PyErr {
+pub(crate) fn py_err(e: uada::error::Error) -> PyErr {
     UadaError::new_err(format!("{:#}", anyhow::Error::from(e)))
 }
 
 /// A serialisable report as a Python `dict` (through `json`).
-fn to_dict<'py>(py: Python<'py>, value: &impl serde::Serialize) -> PyResult<Bound<'py, PyAny>> {
+pub(crate) fn to_dict<'py>(py: Python<'py>, value: &impl serde::Serialize) -> PyResult<Bound<'py, PyAny>> {
     let text = serde_json::to_string(value).map_err(|e| UadaError::new_err(e.to_string()))?;
     py.import("json")?.call_method1("loads", (text,))
 }
@@ -72,29 +74,6 @@ fn convert<'py>(py: Python<'py>, src: PathBuf, dst: PathBuf, format: Option<Stri
 fn inspect<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyAny>> {
     let report = py.detach(|| uada::data::inspect::inspect(&path)).map_err(py_err)?;
     to_dict(py, &report)
-}
-
-/// Runs a pipeline file (as `uada run`, without a progress bar); returns
-/// the run summary (`summary.json`). A folder holding a run is refused
-/// unless `resume` (continue it) or `overwrite` (move it to `DIR.old-N`).
-#[pyfunction]
-#[pyo3(signature = (pipeline_path, out=None, seed=None, resume=false, overwrite=false))]
-fn run<'py>(
-    py: Python<'py>,
-    pipeline_path: PathBuf,
-    out: Option<PathBuf>,
-    seed: Option<u64>,
-    resume: bool,
-    overwrite: bool,
-) -> PyResult<Bound<'py, PyAny>> {
-    let summary = py
-        .detach(|| {
-            let cfg = uada::pipeline::config::PipelineConfig::load(&pipeline_path)?;
-            let opts = uada::pipeline::RunOptions { out, seed, progress: false, resume, overwrite, ..Default::default() };
-            uada::pipeline::run(&cfg, &opts)
-        })
-        .map_err(py_err)?;
-    to_dict(py, &summary)
 }
 
 /// `uada report`: aggregate statistics over experiment folders, written to
@@ -258,7 +237,7 @@ fn row_ids(source: &Path, b: &RecordBatch, row0: u64) -> uada::error::Result<Vec
 /// before the first call rule a kernel out).
 #[pyfunction]
 fn kernel() -> &'static str {
-    uada::nn::cpu::kernel().name()
+    uada::nn::cpu::in_force()
 }
 
 #[pymodule]
@@ -267,7 +246,6 @@ fn _uada(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(read, m)?)?;
     m.add_function(wrap_pyfunction!(convert, m)?)?;
     m.add_function(wrap_pyfunction!(inspect, m)?)?;
-    m.add_function(wrap_pyfunction!(run, m)?)?;
     m.add_function(wrap_pyfunction!(kernel, m)?)?;
     m.add_function(wrap_pyfunction!(report, m)?)?;
     m.add_function(wrap_pyfunction!(experiment::experiment_cells, m)?)?;
@@ -276,6 +254,11 @@ fn _uada(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(experiment::request_stop, m)?)?;
     m.add_function(wrap_pyfunction!(experiment::clear_stop, m)?)?;
     m.add_class::<Augmenter>()?;
+    m.add_class::<policy::PolicyCore>()?;
+    m.add_class::<policy::CriticCore>()?;
+    m.add_function(wrap_pyfunction!(policy::step_sizes, m)?)?;
+    m.add_class::<running::RunHandle>()?;
+    m.add_function(wrap_pyfunction!(running::start_run, m)?)?;
     m.add("KEY_BLOCK_ROWS", uada::augment::KEY_BLOCK_ROWS)?;
     Ok(())
 }

@@ -63,7 +63,7 @@ every = {steps}
 episodes = 1
 """
     )
-    summary = uada.run(pipeline, out=d / "out")
+    summary = uada.run(pipeline, out=d / "out", progress=False).summary
     assert summary["steps"] == steps
     return d / "out" / "checkpoint.safetensors"
 

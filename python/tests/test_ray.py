@@ -99,7 +99,7 @@ def test_written_dataset_reads_back(cluster, parts, checkpoint, tmp_path):
     # and a pipeline trains on it
     p = tmp_path / "p.toml"
     p.write_text(f'[dataset]\npath = "{written[0]}"\n[augment]\nmethod = "none"\n[learner]\nsteps = 50\nbatch_size = 32\nhidden = [16, 16]\n[eval]\nevery = 50\nepisodes = 1\n')
-    assert uada.run(p, out=tmp_path / "run")["steps"] == 50
+    assert uada.run(p, out=tmp_path / "run", progress=False).summary["steps"] == 50
 
 
 def test_missing_row_ids_are_named(cluster, small, checkpoint):

@@ -10,13 +10,31 @@ copying their columns.
 - :func:`inspect` -- what ``uada inspect`` reports, as a ``dict``
 - :class:`Augmenter` -- a trained checkpoint's augmenter for Arrow batches
   (what ``uada augment`` runs)
-- :func:`run` -- run a pipeline file, returning its summary
+- :func:`run` -- run a pipeline (a file, TOML text or a dict, keys
+  overridden by table), returning a :class:`Run`
+- :class:`Policy`, :class:`Critic` -- a trained checkpoint's policy and
+  critics on NumPy rows; :func:`evaluate` -- its episodes in Gymnasium
 - :mod:`uada.ray` -- the augmenter on a Ray cluster (Ray Data)
 
 Errors are raised as :class:`UadaError` with the CLI's message, which names
 the file, column, row or key at fault.
 """
 
-from ._uada import KEY_BLOCK_ROWS, Augmenter, UadaError, convert, inspect, kernel, read, report, run
+from ._uada import KEY_BLOCK_ROWS, Augmenter, UadaError, convert, inspect, kernel, read, report
+from .training import Critic, Policy, Run, evaluate, run
 
-__all__ = ["Augmenter", "UadaError", "KEY_BLOCK_ROWS", "convert", "inspect", "kernel", "read", "report", "run"]
+__all__ = [
+    "Augmenter",
+    "Critic",
+    "KEY_BLOCK_ROWS",
+    "Policy",
+    "Run",
+    "UadaError",
+    "convert",
+    "evaluate",
+    "inspect",
+    "kernel",
+    "read",
+    "report",
+    "run",
+]

@@ -23,13 +23,54 @@ def inspect(path: _Path) -> Dict[str, Any]:
     """What ``uada inspect`` reports: rows, widths, metadata, per-dimension statistics."""
 
 def kernel() -> str:
-    """The matrix kernel this process runs: ``"avx512"``, ``"avx2"`` or ``"gemm-crate"``."""
+    """The matrix kernel this process runs: ``"avx512"``, ``"avx2"``, ``"gemm-crate"`` or ``"dfdx"``."""
 
-def run(
-    pipeline_path: _Path, out: Optional[_Path] = None, seed: Optional[int] = None, resume: bool = False, overwrite: bool = False
-) -> Dict[str, Any]:
-    """Runs a pipeline file (as ``uada run``); returns the run summary. A folder holding a run is
-    refused unless ``resume`` (continue it) or ``overwrite`` (move it to ``DIR.old-N``)."""
+class RunHandle:
+    """A pipeline running on a thread of its own (``uada.run`` drives it)."""
+    total: int
+    run_dir: str
+    def steps(self) -> int: ...
+    def done(self) -> bool: ...
+    def stop(self) -> None: ...
+    def join(self) -> Dict[str, Any]: ...
+
+def start_run(
+    text: str, origin: _Path, out: Optional[_Path] = None, seed: Optional[int] = None, resume: bool = False, overwrite: bool = False
+) -> RunHandle:
+    """Checks a pipeline's TOML (every problem raised at once) and starts it."""
+
+class PolicyCore:
+    """A checkpoint's acting policy (``uada.Policy`` wraps it)."""
+    obs_dim: int
+    act_dim: int
+    metadata: Dict[str, str]
+    def __init__(self, path: _Path, threads: int = 1) -> None: ...
+    def predict(self, obs: pyarrow.Array, rows: int, seed: int = 0) -> pyarrow.Array: ...
+    def normalized_score(self, mean_return: float) -> Optional[float]: ...
+
+class CriticCore:
+    """A checkpoint's critics (``uada.Critic`` wraps it)."""
+    obs_dim: int
+    act_dim: int
+    metadata: Dict[str, str]
+    def __init__(self, path: _Path, threads: int = 1) -> None: ...
+    def q(self, obs: pyarrow.Array, act: pyarrow.Array, rows: int) -> Tuple[pyarrow.Array, pyarrow.Array]: ...
+    def variance(
+        self,
+        obs: pyarrow.Array,
+        act: pyarrow.Array,
+        rows: int,
+        mc_samples: int,
+        of: str,
+        sigma2: float,
+        seed: int,
+        reward: Optional[pyarrow.Array] = None,
+        next_obs: Optional[pyarrow.Array] = None,
+        terminal: Optional[pyarrow.Array] = None,
+    ) -> pyarrow.Array: ...
+
+def step_sizes(vars: pyarrow.Array, augment: str) -> pyarrow.Array:
+    """ε of Eq. 4 for each variance, with the ``[augment]`` keys of ``augment`` (TOML)."""
 
 def report(folders: List[_Path], out: _Path, reps: int = 50000, seed: int = 0) -> Dict[str, Any]:
     """Aggregate statistics over experiment folders (``uada report``), written to ``out``; returns the report."""

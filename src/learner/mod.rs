@@ -132,11 +132,12 @@ impl Config {
     /// not read, each naming its `learner.` key.
     pub fn problems(&self) -> Vec<String> {
         let mut p = key_problems(self.algo, self.own.keys().map(String::as_str));
-        if !p.is_empty() {
-            return p;
-        }
+        let keys_ok = p.is_empty();
         self.shared_problems(&mut p);
-        kind(self.algo).problems(self, &mut p);
+        if keys_ok {
+            // the own keys parse only when none is foreign or unknown
+            kind(self.algo).problems(self, &mut p);
+        }
         p
     }
 

@@ -139,6 +139,12 @@ impl PipelineConfig {
                 foreign.extend(crate::learner::kind(cfg.learner.algo).parse_own(&cfg.learner).err());
             }
             if !foreign.is_empty() {
+                // with every other problem of the file, so that all come at once
+                for q in cfg.problems() {
+                    if !foreign.contains(&q) {
+                        foreign.push(q);
+                    }
+                }
                 let problems = foreign.iter().map(|f| format!("{}: {f}", origin.display())).collect();
                 return Err(Error::Config { problems });
             }

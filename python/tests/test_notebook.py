@@ -1,0 +1,137 @@
+"""The notebook API: run from a dict with overrides, load the policy and
+the critics, act on NumPy rows, evaluate in Gymnasium in-process, and an
+interrupted run that resumes. Real runs, real Gymnasium, real pyarrow."""
+
+import json
+import subprocess
+import threading
+import time
+
+import numpy as np
+import pyarrow as pa
+import pytest
+
+import uada
+
+
+def _tables(small, out_steps=300):
+    return {
+        "seed": 1,
+        "dataset": {"path": str(small), "env": "Pendulum-v1"},
+        "augment": {"method": "uada", "mc_samples": 10, "lambda": 1e-3},
+        "learner": {"steps": out_steps, "batch_size": 64, "hidden": [32, 32]},
+        "eval": {"every": out_steps, "episodes": 1},
+    }
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory, small):
+    out = tmp_path_factory.mktemp("nb") / "run"
+    r = uada.run(_tables(small, 1000), out=out, progress=False, learner={"steps": 200})
+    return r
+
+
+def test_run_takes_a_dict_with_overrides_and_returns_its_run(trained):
+    assert trained.summary["steps"] == 200, "learner={'steps': 200} overrides the dict's 1000"
+    assert not trained.interrupted
+    m = trained.metrics
+    assert isinstance(m, pa.Table) and "kind" in m.column_names
+    kinds = set(m.column("kind").to_pylist())
+    assert {"train", "eval"} <= kinds
+    assert trained.folder.joinpath("checkpoint.safetensors").exists()
+
+
+def test_progress_bar_and_polars_metrics(small, tmp_path, capsys):
+    r = uada.run(_tables(small, 150), out=tmp_path / "bar", progress=True)
+    err = capsys.readouterr().err
+    assert "150/150" in err, "tqdm's bar reaches the run's steps"
+    df = r.metrics_polars()
+    assert df.height == r.metrics.num_rows and "critic_loss" in df.columns
+
+
+def test_every_bad_key_is_raised_at_once(small, tmp_path):
+    t = _tables(small)
+    t["learner"]["stepz"] = 3
+    t["augment"]["lambda"] = -1.0
+    with pytest.raises(uada.UadaError) as e:
+        uada.run(t, out=tmp_path / "never", progress=False)
+    msg = str(e.value)
+    assert "learner.stepz" in msg and "augment.lambda" in msg, msg
+    assert not (tmp_path / "never").exists()
+    with pytest.raises(uada.UadaError, match="learner"):
+        uada.run(t, out=tmp_path / "never", progress=False, learner=5)
+
+
+def test_policy_predicts_rows_and_single_observations(trained):
+    p = trained.policy()
+    assert (p.obs_dim, p.act_dim, p.algo, p.env) == (3, 1, "td3bc", "Pendulum-v1")
+    rng = np.random.default_rng(0)
+    obs = rng.standard_normal((100_000, 3)).astype(np.float32)
+    acts = p.predict(obs)
+    assert acts.shape == (100_000, 1) and acts.dtype == np.float32
+    assert np.all(np.abs(acts) <= 2.0)
+    # one row, float64 and float32 alike, and the same action as in the batch
+    one = p.predict(obs[7].astype(np.float64))
+    assert one.shape == (1,) and one[0] == acts[7, 0]
+    with pytest.raises(uada.UadaError, match=r"obs: shape \(4, 2\)"):
+        p.predict(np.zeros((4, 2), np.float32))
+    with pytest.raises(uada.UadaError, match="dtype int64"):
+        p.predict(np.zeros((4, 3), np.int64))
+
+
+def test_evaluate_in_process_equals_uada_eval(trained, uada_bin):
+    import gymnasium as gym
+    import sys
+
+    p = trained.policy()
+    mine = uada.evaluate(p, "Pendulum-v1", episodes=3, seed=5)
+    ck = trained.folder / "checkpoint.safetensors"
+    o = subprocess.run([str(uada_bin), "eval", "--checkpoint", str(ck), "--env", "gymnasium:Pendulum-v1", "--episodes", "3",
+                        "--seed", "5", "--json", "--python", sys.executable], capture_output=True, text=True)
+    assert o.returncode == 0, o.stderr
+    theirs = json.loads(o.stdout)
+    assert mine["returns"] == theirs["returns"], "the same actions on the same observations, episode by episode"
+    assert mine["normalized_score"] == pytest.approx(theirs["normalized_score"])
+    assert mine["lengths"] == [200, 200, 200]
+    # an environment object the user made: episodes one after the other, the same returns
+    env = gym.make("Pendulum-v1")
+    again = uada.evaluate(p, env, episodes=3, seed=5)
+    assert again["returns"] == mine["returns"]
+
+
+def test_critic_q_and_uncertainty_for_my_own_states(trained, small):
+    c = trained.critic()
+    t = uada.read(small).slice(0, 64)
+    obs = np.stack([np.asarray(v, np.float32) for v in t.column("obs").to_pylist()])
+    act = np.stack([np.asarray(v, np.float32) for v in t.column("action").to_pylist()])
+    q1, q2 = c.q(obs, act)
+    assert q1.shape == (64,) and np.all(np.isfinite(q1)) and not np.array_equal(q1, q2)
+    var, eps = c.uncertainty(obs, act, mc_samples=20, of="q", augment={"lambda": 1e-3, "epsilon_max": 0.05, "var_floor": 1e-4})
+    assert var.shape == (64,) and np.all(var > 0), "the critics train with dropout 0.1: passes differ"
+    assert np.allclose(eps, np.clip(1e-3 / np.maximum(var, 1e-4), 0, 0.05))
+    # the same seed gives the same variance; of="target" needs the transition
+    again, _ = c.uncertainty(obs, act, mc_samples=20, of="q")
+    assert np.array_equal(var, again)
+    with pytest.raises(uada.UadaError, match="reward: required"):
+        c.uncertainty(obs, act, of="target")
+    nxt = np.stack([np.asarray(v, np.float32) for v in t.column("next_obs").to_pylist()])
+    rew = np.asarray(t.column("reward").to_pylist(), np.float32)
+    term = np.asarray(t.column("terminal").to_pylist(), np.float32)
+    tv, _ = c.uncertainty(obs, act, of="target", reward=rew, next_obs=nxt, terminal=term, mc_samples=20)
+    assert tv.shape == (64,) and np.all(tv > 0)
+
+
+def test_an_interrupted_run_resumes_to_the_steps_asked(small, tmp_path):
+    out = tmp_path / "long"
+    t = _tables(small, 20000)
+    t["output"] = {"checkpoint_every": 500}
+    # a KeyboardInterrupt in the waiting loop, as Ctrl-C raises it
+    timer = threading.Timer(3.0, lambda: __import__("_thread").interrupt_main())
+    timer.start()
+    with pytest.raises(KeyboardInterrupt):
+        uada.run(t, out=out, progress=False)
+    timer.cancel()
+    assert any((out / "checkpoints").iterdir()), "a checkpoint was written before stopping"
+    t["learner"]["steps"] = 20000
+    done = uada.run(t, out=out, progress=False, resume=True)
+    assert done.summary["steps"] == 20000 and done.summary["resumed_from"] is not None
