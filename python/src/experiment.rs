@@ -104,3 +104,16 @@ pub fn request_stop() {
 pub fn clear_stop() {
     uada::pipeline::signal::clear();
 }
+
+/// Runs every unfinished cell of a grid on this machine (as `uada
+/// experiment SPEC`, `jobs` cells at a time), GIL released; returns the
+/// grid's folder (its `results.csv` and tables).
+#[pyfunction]
+#[pyo3(signature = (spec, out=None, jobs=None))]
+pub fn run_experiment(py: Python<'_>, spec: PathBuf, out: Option<PathBuf>, jobs: Option<usize>) -> PyResult<PathBuf> {
+    py.detach(|| {
+        let exp = Experiment::load(&spec, out.as_deref(), jobs)?;
+        experiment::run(&exp, None).map(|r| r.out)
+    })
+    .map_err(py_err)
+}

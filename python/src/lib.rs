@@ -76,6 +76,43 @@ fn inspect<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyAny>> {
     to_dict(py, &report)
 }
 
+/// Exports a transition file as a D4RL HDF5 file (`format = "d4rl"`) or a
+/// Minari dataset folder (`"minari"`, `storage` hdf5, arrow or parquet), as
+/// `uada export`; an existing output is replaced only with `force`.
+#[pyfunction]
+#[pyo3(signature = (input, output, format="minari", storage="hdf5", dataset_id=None, force=false))]
+fn export<'py>(
+    py: Python<'py>,
+    input: PathBuf,
+    output: PathBuf,
+    format: &str,
+    storage: &str,
+    dataset_id: Option<String>,
+    force: bool,
+) -> PyResult<Bound<'py, PyAny>> {
+    use uada::data::export::{ExportFormat, ExportOptions, MinariStorage};
+    let format = match format {
+        "minari" => ExportFormat::Minari,
+        "d4rl" => ExportFormat::D4rl,
+        other => return Err(UadaError::new_err(format!("format: {other:?}; expected \"minari\" or \"d4rl\""))),
+    };
+    let storage = match storage {
+        "hdf5" => MinariStorage::Hdf5,
+        "arrow" => MinariStorage::Arrow,
+        "parquet" => MinariStorage::Parquet,
+        other => return Err(UadaError::new_err(format!("storage: {other:?}; expected \"hdf5\", \"arrow\" or \"parquet\""))),
+    };
+    let opts = ExportOptions { format, storage, dataset_id, progress: false };
+    let r = py.detach(|| uada::data::export_safe::export_to(&input, &output, &opts, force)).map_err(py_err)?;
+    to_dict(
+        py,
+        &serde_json::json!({
+            "episodes": r.episodes, "steps": r.steps, "dataset_id": r.dataset_id,
+            "augmented_left_out": r.augmented_left_out, "output": output,
+        }),
+    )
+}
+
 /// `uada report`: aggregate statistics over experiment folders, written to
 /// `out` (report.md, report.json, charts); returns the report as a dict.
 #[pyfunction]
@@ -251,6 +288,8 @@ fn _uada(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(experiment::experiment_cells, m)?)?;
     m.add_function(wrap_pyfunction!(experiment::run_cell, m)?)?;
     m.add_function(wrap_pyfunction!(experiment::experiment_tables, m)?)?;
+    m.add_function(wrap_pyfunction!(experiment::run_experiment, m)?)?;
+    m.add_function(wrap_pyfunction!(export, m)?)?;
     m.add_function(wrap_pyfunction!(experiment::request_stop, m)?)?;
     m.add_function(wrap_pyfunction!(experiment::clear_stop, m)?)?;
     m.add_class::<Augmenter>()?;

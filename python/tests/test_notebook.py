@@ -135,3 +135,45 @@ def test_an_interrupted_run_resumes_to_the_steps_asked(small, tmp_path):
     t["learner"]["steps"] = 20000
     done = uada.run(t, out=out, progress=False, resume=True)
     assert done.summary["steps"] == 20000 and done.summary["resumed_from"] is not None
+
+
+def test_dataset_from_numpy_round_trips_and_refuses_bad_shapes(small, tmp_path):
+    src = uada.Dataset.from_file(small)
+    t = src.table
+    obs = np.stack(t.column("obs").to_numpy(zero_copy_only=False))
+    act = np.stack(t.column("action").to_numpy(zero_copy_only=False))
+    nxt = np.stack(t.column("next_obs").to_numpy(zero_copy_only=False))
+    rew = t.column("reward").to_numpy()
+    term = t.column("terminal").to_numpy(zero_copy_only=False)
+    tout = t.column("timeout").to_numpy(zero_copy_only=False)
+    d = uada.Dataset.from_numpy(obs, act, rew, nxt, term, tout, env="Pendulum-v1", path=tmp_path / "np.parquet")
+    back = d.table
+    assert back.num_rows == t.num_rows
+    assert np.array_equal(np.stack(back.column("obs").to_numpy(zero_copy_only=False)), obs)
+    assert np.array_equal(back.column("reward").to_numpy(), rew)
+    assert d.inspect()["metadata"]["uada.env"] == "Pendulum-v1"
+    eps = d.episodes()
+    assert sum(e.num_rows for e in eps) == t.num_rows and len(eps) == len(src.episodes())
+    with pytest.raises(uada.UadaError, match="next_obs: width 2"):
+        uada.Dataset.from_numpy(obs, act, rew, nxt[:, :2], term, tout, path=tmp_path / "bad.parquet")
+    with pytest.raises(uada.UadaError, match="rewards: 3 rows"):
+        uada.Dataset.from_numpy(obs, act, rew[:3], nxt, term, tout, path=tmp_path / "bad.parquet")
+    # and out again, as Minari (HDF5), back in through Minari's reader
+    info = d.export(tmp_path / "minari-ds", "minari", dataset_id="pendulum/np-v0")
+    assert info["steps"] == t.num_rows
+    again = uada.Dataset.from_minari(tmp_path / "minari-ds", tmp_path / "again.parquet")
+    assert again.table.num_rows == t.num_rows
+    with pytest.raises(uada.UadaError, match="force"):
+        d.export(tmp_path / "minari-ds", "minari")
+
+
+def test_experiment_runs_a_grid_and_returns_results(small, tmp_path):
+    base = tmp_path / "base.toml"
+    base.write_text(f'seed = 0\n[dataset]\npath = "{small}"\n[augment]\nmethod = "none"\n[learner]\nsteps = 60\nbatch_size = 32\n'
+                    'hidden = [16, 16]\n[eval]\nevery = 60\nepisodes = 1\n')
+    spec = tmp_path / "grid.toml"
+    spec.write_text(f'name = "g"\nout = "{tmp_path / "grid"}"\nbase = "{base}"\ndatasets = ["{small}"]\n'
+                    'learners = ["td3bc", "awac"]\naugmenters = ["none"]\nseeds = [0, 1]\n')
+    res = uada.experiment(spec, jobs=1)
+    assert isinstance(res, pa.Table) and res.num_rows == 4
+    assert sorted(set(res.column("learner").to_pylist())) == ["awac", "td3bc"]

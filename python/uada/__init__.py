@@ -14,6 +14,10 @@ copying their columns.
   overridden by table), returning a :class:`Run`
 - :class:`Policy`, :class:`Critic` -- a trained checkpoint's policy and
   critics on NumPy rows; :func:`evaluate` -- its episodes in Gymnasium
+- :class:`Dataset` -- a transition file from a file, NumPy arrays, Minari
+  or D4RL; its table, episodes, report and export
+- :func:`experiment` -- an experiment grid on this machine, its results
+  as a table
 - :mod:`uada.ray` -- the augmenter on a Ray cluster (Ray Data)
 
 Errors are raised as :class:`UadaError` with the CLI's message, which names
@@ -21,17 +25,20 @@ the file, column, row or key at fault.
 """
 
 from ._uada import KEY_BLOCK_ROWS, Augmenter, UadaError, convert, inspect, kernel, read, report
+from .data import Dataset, experiment
 from .training import Critic, Policy, Run, evaluate, run
 
 __all__ = [
     "Augmenter",
     "Critic",
+    "Dataset",
     "KEY_BLOCK_ROWS",
     "Policy",
     "Run",
     "UadaError",
     "convert",
     "evaluate",
+    "experiment",
     "inspect",
     "kernel",
     "read",

@@ -69,6 +69,14 @@ class CriticCore:
         terminal: Optional[pyarrow.Array] = None,
     ) -> pyarrow.Array: ...
 
+def export(
+    input: _Path, output: _Path, format: str = "minari", storage: str = "hdf5", dataset_id: Optional[str] = None, force: bool = False
+) -> Dict[str, Any]:
+    """Exports a transition file as a Minari folder or a D4RL HDF5 file (``uada export``)."""
+
+def run_experiment(spec: _Path, out: Optional[_Path] = None, jobs: Optional[int] = None) -> str:
+    """Runs a grid on this machine (``uada experiment``); returns its folder."""
+
 def step_sizes(vars: pyarrow.Array, augment: str) -> pyarrow.Array:
     """ε of Eq. 4 for each variance, with the ``[augment]`` keys of ``augment`` (TOML)."""
 

@@ -1,9 +1,8 @@
 //! `uada export`: a transition file out as a Minari dataset or a D4RL HDF5 file.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
-use anyhow::Context;
-use uada::data::export::{self, ExportFormat, ExportOptions, MinariStorage};
+use uada::data::export::{ExportFormat, ExportOptions, MinariStorage};
 
 /// `uada export --format`.
 #[derive(Clone, Copy, clap::ValueEnum)]
@@ -57,26 +56,6 @@ const EXAMPLES: &str = "Examples:
 
 /// A Minari dataset folder: refused when it exists unless `force`; then
 /// written beside it and swapped in only once complete.
-fn export_folder(input: &Path, output: &Path, opts: &ExportOptions, force: bool) -> anyhow::Result<export::ExportReport> {
-    if !output.exists() {
-        uada::lock::check_writable_folder(output.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new(".")))?;
-        return Ok(export::export(input, output, opts)?);
-    }
-    if !force {
-        anyhow::bail!("{}: exists; pass --force to replace it (it is replaced only once the new dataset is complete)", output.display());
-    }
-    let name = output.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    let fresh = output.with_file_name(format!(".{name}.new-{}", std::process::id()));
-    let old = output.with_file_name(format!(".{name}.old-{}", std::process::id()));
-    let r = export::export(input, &fresh, opts).inspect_err(|_| {
-        let _ = std::fs::remove_dir_all(&fresh);
-    })?;
-    std::fs::rename(output, &old).with_context(|| format!("moving {} aside", output.display()))?;
-    std::fs::rename(&fresh, output).with_context(|| format!("renaming {} to {}", fresh.display(), output.display()))?;
-    std::fs::remove_dir_all(&old).with_context(|| format!("removing the replaced {}", old.display()))?;
-    Ok(r)
-}
-
 impl ExportArgs {
     pub fn run(self) -> anyhow::Result<()> {
         let format = match self.format {
@@ -89,15 +68,8 @@ impl ExportArgs {
             CliStorage::Parquet => MinariStorage::Parquet,
         };
         let opts = ExportOptions { format, storage, dataset_id: self.dataset_id, progress: !self.quiet };
-        let _lock = uada::lock::FileLock::acquire(&self.output)?;
         let t0 = std::time::Instant::now();
-        let r = match format {
-            ExportFormat::D4rl => {
-                uada::lock::check_output_file(&self.output, self.force)?;
-                export::export(&self.input, &self.output, &opts)?
-            }
-            ExportFormat::Minari => export_folder(&self.input, &self.output, &opts, self.force)?,
-        };
+        let r = uada::data::export_safe::export_to(&self.input, &self.output, &opts, self.force)?;
         let what = match (format, &r.dataset_id) {
             (ExportFormat::Minari, Some(id)) => format!("Minari dataset {id} ({} storage)", storage.name()),
             _ => "D4RL HDF5 file".to_string(),

@@ -3,6 +3,7 @@
 //! dataset report.
 pub mod convert;
 pub mod export;
+pub mod export_safe;
 pub mod inspect;
 pub mod io;
 pub mod pages;
