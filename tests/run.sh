@@ -33,10 +33,11 @@ make_venv() { # dir check packages...
 start=$(date +%s)
 make_venv target/pyenv "import gymnasium, mujoco, imageio" "$gym_mujoco_pin" "$mujoco_pin"
 make_venv target/pyenv-nomujoco "import gymnasium" "$gym_pin"
-make_venv target/pyenv-uada "import maturin, pyarrow, pytest, ray.data, tensorboard, minari, h5py, rliable, tqdm, polars" \
+make_venv target/pyenv-uada "import maturin, pyarrow, pytest, ray.data, tensorboard, minari, h5py, rliable, tqdm, polars, nbclient, ipykernel, matplotlib, mypy" \
   "maturin==1.16.0" "pyarrow==26.0.1" "pytest==9.0.*" "ray[data]==2.61.0" "tensorboard==2.22.0" \
   "minari[hdf5,arrow]==0.5.4" "h5py==3.16.0" "rliable==1.2.0" "arch==7.2.0" "pandas==2.3.3" "$gym_pin" \
-  "tqdm==4.67.1" "polars==2.2.0"
+  "tqdm==4.67.1" "polars==2.2.0" "nbclient==0.11.0" "nbformat==5.11.1" "ipykernel==7.4.0" "matplotlib==3.11.2" \
+  "mypy==2.5.0"
 echo "tests/run.sh: Python environments ready in $(( $(date +%s) - start )) s"
 export UADA_PYTHON="$PWD/target/pyenv/bin/python"
 export UADA_PYTHON_NO_MUJOCO="$PWD/target/pyenv-nomujoco/bin/python"
