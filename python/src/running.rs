@@ -27,7 +27,7 @@ pub struct RunHandle {
 /// starts the run; every value is checked before the thread starts, so a
 /// bad file raises here with every problem.
 #[pyfunction]
-#[pyo3(signature = (text, origin, out=None, seed=None, resume=false, overwrite=false))]
+#[pyo3(signature = (text, origin, out=None, seed=None, resume=false, overwrite=false, deterministic=false))]
 pub fn start_run(
     text: &str,
     origin: PathBuf,
@@ -35,11 +35,13 @@ pub fn start_run(
     seed: Option<u64>,
     resume: bool,
     overwrite: bool,
+    deterministic: bool,
 ) -> PyResult<RunHandle> {
     let cfg = PipelineConfig::from_toml(text, &origin).map_err(py_err)?;
     cfg.validate().map_err(py_err)?;
     let steps = Arc::new(AtomicU64::new(0));
-    let opts = RunOptions { out, seed, progress: false, resume, overwrite, steps: Some(steps.clone()), ..RunOptions::default() };
+    let opts =
+        RunOptions { out, seed, progress: false, resume, overwrite, deterministic, steps: Some(steps.clone()), ..RunOptions::default() };
     let run_dir = uada::pipeline::plan::run_dir(&cfg, &opts);
     uada::pipeline::signal::clear();
     let total = cfg.learner.steps;

@@ -177,3 +177,16 @@ def test_experiment_runs_a_grid_and_returns_results(small, tmp_path):
     res = uada.experiment(spec, jobs=1)
     assert isinstance(res, pa.Table) and res.num_rows == 4
     assert sorted(set(res.column("learner").to_pylist())) == ["awac", "td3bc"]
+
+
+def test_a_policy_trained_from_python_acts_as_the_same_cli_run(small, tmp_path, uada_bin):
+    t = _tables(small, 150)
+    p = tmp_path / "same.toml"
+    p.write_text(uada.training._to_toml(t))
+    py = uada.run(p, out=tmp_path / "py", progress=False, deterministic=True)
+    o = subprocess.run([str(uada_bin), "run", str(p), "--out", str(tmp_path / "cli"), "--quiet", "--deterministic"], capture_output=True, text=True)
+    assert o.returncode == 0, o.stderr
+    obs = np.random.default_rng(3).standard_normal((500, 3)).astype(np.float32)
+    a_py = py.policy().predict(obs)
+    a_cli = uada.Policy.load(tmp_path / "cli").predict(obs)
+    assert np.array_equal(a_py, a_cli), "the same weights, bit for bit"

@@ -35,7 +35,13 @@ class RunHandle:
     def join(self) -> Dict[str, Any]: ...
 
 def start_run(
-    text: str, origin: _Path, out: Optional[_Path] = None, seed: Optional[int] = None, resume: bool = False, overwrite: bool = False
+    text: str,
+    origin: _Path,
+    out: Optional[_Path] = None,
+    seed: Optional[int] = None,
+    resume: bool = False,
+    overwrite: bool = False,
+    deterministic: bool = False,
 ) -> RunHandle:
     """Checks a pipeline's TOML (every problem raised at once) and starts it."""
 

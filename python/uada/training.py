@@ -149,6 +149,7 @@ def run(
     progress: bool = True,
     resume: bool = False,
     overwrite: bool = False,
+    deterministic: bool = False,
     **overrides: Mapping[str, Any],
 ) -> Run:
     """Runs a pipeline and returns its :class:`Run`.
@@ -164,7 +165,8 @@ def run(
     checkpoint, then the interrupt is raised again; ``run(..., resume=True)``
     with the same arguments continues from that checkpoint. A folder that
     holds a run is refused unless ``resume`` or ``overwrite`` (which moves
-    it aside to ``DIR.old-N``).
+    it aside to ``DIR.old-N``). ``deterministic`` runs it as ``uada run
+    --deterministic``: the same seed gives the same weights bit for bit.
     """
     tables, origin = _tables_of(config)
     for table, keys in overrides.items():
@@ -175,7 +177,7 @@ def run(
             raise UadaError(f"{table}: is not a table of the pipeline")
         tables[table].update(keys)
     text = _to_toml(tables)
-    handle = _uada.start_run(text, str(origin), None if out is None else os.fspath(out), seed, resume, overwrite)
+    handle = _uada.start_run(text, str(origin), None if out is None else os.fspath(out), seed, resume, overwrite, deterministic)
     bar = _progress(handle.total, not progress)
     try:
         shown = 0
