@@ -214,32 +214,78 @@ fn draw<DB: DrawingBackend>(
     root.present().map_err(draw_err)
 }
 
-/// The panel's axis ranges: x padded (in log space on a log axis), y fitted to the bands.
+/// The panel's axis ranges: x padded (on a log axis, in `log10` units),
+/// y fitted to the bands.
 ///
-/// plotters ticks a log axis at the powers of ten inside its range only, so
-/// a log range that holds fewer than two (every x within one decade, as two
-/// step lengths of 5.8e-2 and 8.7e-2, or just across one) is widened to the
-/// nearest powers until two labelled ticks are on it.
+/// A log range that holds fewer than two of its ticks (every decade and
+/// half decade) is widened to the nearest until two are on it; then it is
+/// padded by 4% of its width on each side, so that no point sits on the
+/// frame.
 fn ranges(f: &Facets, p: &Panel) -> (Range<f64>, Range<f64>) {
     let xs = p.lines.iter().flat_map(|l| l.points.iter().map(|q| q.0));
     let xr = if f.x_log {
         let mut r = fit(xs.filter(|x| *x > 0.0).map(f64::log10));
-        // until two powers of ten lie inside, the end nearer its next power
-        // moves to it (a hair past, so the tick survives the ln / ln 10
-        // rounding in plotters' key points)
-        while r.end.floor() - r.start.ceil() < 1.0 {
-            if r.start - r.start.floor() <= r.end.ceil() - r.end {
-                r.start = r.start.floor() - 1e-9;
+        let (half_down, half_up) = (|v: f64| (v * 2.0).floor() / 2.0, |v: f64| (v * 2.0).ceil() / 2.0);
+        while half_down(r.end) - half_up(r.start) < 0.5 - 1e-9 {
+            if r.start - half_down(r.start) <= half_up(r.end) - r.end {
+                r.start = half_down(r.start) - 1e-9;
             } else {
-                r.end = r.end.ceil() + 1e-9;
+                r.end = half_up(r.end) + 1e-9;
             }
         }
-        10f64.powf(r.start)..10f64.powf(r.end)
+        let pad = 0.04 * (r.end - r.start);
+        r.start - pad..r.end + pad
     } else {
         fit(xs)
     };
     let yr = fit(p.lines.iter().flat_map(|l| l.points.iter().flat_map(|q| [q.1 - q.2, q.1 + q.2])));
     (xr, yr)
+}
+
+/// A log axis drawn in `log10` units, ticked at every decade and half
+/// decade in its range (plotters' own log axis ticks the decades only).
+#[derive(Clone)]
+struct HalfDecades(Range<f64>);
+
+impl plotters::coord::ranged1d::Ranged for HalfDecades {
+    type FormatOption = plotters::coord::ranged1d::DefaultFormatting;
+    type ValueType = f64;
+
+    fn map(&self, v: &f64, limit: (i32, i32)) -> i32 {
+        let r = &self.0;
+        let t = (v - r.start) / (r.end - r.start);
+        limit.0 + ((limit.1 - limit.0) as f64 * t).round() as i32
+    }
+
+    fn key_points<Hint: plotters::coord::ranged1d::KeyPointHint>(&self, _hint: Hint) -> Vec<f64> {
+        let first = (self.0.start * 2.0).ceil() as i64;
+        let last = (self.0.end * 2.0).floor() as i64;
+        (first..=last).map(|k| k as f64 / 2.0).collect()
+    }
+
+    fn range(&self) -> Range<f64> {
+        self.0.clone()
+    }
+}
+
+/// A log axis's tick label, in the values' units: `1e-2` at a decade,
+/// `3.2e-2` at a half decade.
+fn log_label(v: f64) -> String {
+    if (v - v.round()).abs() < 1e-6 {
+        format!("{:.0e}", 10f64.powf(v.round()))
+    } else {
+        format!("{:.1e}", 10f64.powf(v))
+    }
+}
+
+/// Panel `p` with its x values as `log10` (points at x ≤ 0 dropped).
+fn log_panel(p: &Panel) -> Panel {
+    let lines = p
+        .lines
+        .iter()
+        .map(|l| Line { points: l.points.iter().filter(|q| q.0 > 0.0).map(|q| (q.0.log10(), q.1, q.2)).collect(), ..l.clone() })
+        .collect();
+    Panel { title: p.title.clone(), lines }
 }
 
 fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, f: &Facets, p: &Panel, layout: &mut Layout) -> Result<()> {
@@ -264,8 +310,8 @@ fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, f: &Facets, p: 
     }
     let labels = (x_label.as_str(), y_label.as_str(), xs.min(ys));
     let plot = if f.x_log {
-        let chart = b.build_cartesian_2d(xr.log_scale(), yr).map_err(draw_err)?;
-        mesh_and_lines(chart, p, labels, &|v: &f64| format!("{v:.0e}"))?
+        let chart = b.build_cartesian_2d(HalfDecades(xr), yr).map_err(draw_err)?;
+        mesh_and_lines(chart, &log_panel(p), labels, &|v: &f64| log_label(*v))?
     } else {
         let chart = b.build_cartesian_2d(xr, yr).map_err(draw_err)?;
         mesh_and_lines(chart, p, labels, &|v: &f64| tick(*v))?
@@ -447,13 +493,13 @@ mod tests {
     }
 
     #[test]
-    fn a_log_axis_within_or_just_across_one_decade_has_two_labelled_ticks() {
+    fn a_log_axis_within_half_a_decade_has_two_labelled_ticks_and_no_point_on_the_frame() {
         let line = |label: &str, colour, x| Line { label: label.into(), colour, points: vec![(x, 19.3, 0.5)] };
         let dir = std::env::temp_dir().join(format!("uada-facets-decade-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         // (the two step lengths, the range's ends in log10 or None where padding sets it, the ticks)
         let cases =
-            [((5.77e-2, 8.74e-2), (Some(-2.0), Some(-1.0)), ["1e-2", "1e-1"]), ((2.0e-2, 1.6e-1), (Some(-2.0), None), ["1e-2", "1e-1"])];
+            [((5.77e-2, 8.74e-2), (Some(-1.5), Some(-1.0)), ["3.2e-2", "1e-1"]), ((2.0e-2, 1.6e-1), (None, None), ["3.2e-2", "1e-1"])];
         for ((a, b), (lo, hi), ticks) in cases {
             let f = Facets {
                 title: "steps".into(),
@@ -463,9 +509,11 @@ mod tests {
                 panels: vec![Panel { title: String::new(), lines: vec![line("uada", 0, a), line("s4rl-n", 1, b)] }],
             };
             let (xr, _) = ranges(&f, &f.panels[0]);
-            let near = |v: f64, e: f64| (v.log10() - e).abs() < 1e-6;
+            // the ends sit 4% of the width beyond the snapped ends
+            let w = (xr.end - xr.start) / 1.08;
+            let near = |v: f64, e: f64| (v - e).abs() < 0.04 * w + 1e-6;
             assert!(lo.is_none_or(|e| near(xr.start, e)) && hi.is_none_or(|e| near(xr.end, e)), "{a}, {b}: {xr:?}");
-            assert!(xr.start <= a && xr.end >= b, "{a}, {b}: the points inside {xr:?}");
+            assert!(xr.start < a.log10() && xr.end > b.log10(), "{a}, {b}: the points inside {xr:?}, off the frame");
             facet_chart(&dir.join("s.svg"), &f).unwrap();
             let svg = std::fs::read_to_string(dir.join("s.svg")).unwrap();
             let texts: Vec<&str> = svg.lines().map(str::trim).collect();
