@@ -242,42 +242,6 @@ fn ranges(f: &Facets, p: &Panel) -> (Range<f64>, Range<f64>) {
     (xr, yr)
 }
 
-/// A log axis drawn in `log10` units, ticked at every decade and half
-/// decade in its range (plotters' own log axis ticks the decades only).
-#[derive(Clone)]
-struct HalfDecades(Range<f64>);
-
-impl plotters::coord::ranged1d::Ranged for HalfDecades {
-    type FormatOption = plotters::coord::ranged1d::DefaultFormatting;
-    type ValueType = f64;
-
-    fn map(&self, v: &f64, limit: (i32, i32)) -> i32 {
-        let r = &self.0;
-        let t = (v - r.start) / (r.end - r.start);
-        limit.0 + ((limit.1 - limit.0) as f64 * t).round() as i32
-    }
-
-    fn key_points<Hint: plotters::coord::ranged1d::KeyPointHint>(&self, _hint: Hint) -> Vec<f64> {
-        let first = (self.0.start * 2.0).ceil() as i64;
-        let last = (self.0.end * 2.0).floor() as i64;
-        (first..=last).map(|k| k as f64 / 2.0).collect()
-    }
-
-    fn range(&self) -> Range<f64> {
-        self.0.clone()
-    }
-}
-
-/// A log axis's tick label, in the values' units: `1e-2` at a decade,
-/// `3.2e-2` at a half decade.
-fn log_label(v: f64) -> String {
-    if (v - v.round()).abs() < 1e-6 {
-        format!("{:.0e}", 10f64.powf(v.round()))
-    } else {
-        format!("{:.1e}", 10f64.powf(v))
-    }
-}
-
 /// Panel `p` with its x values as `log10` (points at x ≤ 0 dropped).
 fn log_panel(p: &Panel) -> Panel {
     let lines = p
@@ -310,8 +274,8 @@ fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, f: &Facets, p: 
     }
     let labels = (x_label.as_str(), y_label.as_str(), xs.min(ys));
     let plot = if f.x_log {
-        let chart = b.build_cartesian_2d(HalfDecades(xr), yr).map_err(draw_err)?;
-        mesh_and_lines(chart, &log_panel(p), labels, &|v: &f64| log_label(*v))?
+        let chart = b.build_cartesian_2d(super::log_axis::HalfDecades(xr), yr).map_err(draw_err)?;
+        mesh_and_lines(chart, &log_panel(p), labels, &|v: &f64| super::log_axis::label(*v))?
     } else {
         let chart = b.build_cartesian_2d(xr, yr).map_err(draw_err)?;
         mesh_and_lines(chart, p, labels, &|v: &f64| tick(*v))?

@@ -32,6 +32,7 @@ use crate::error::{Error, Result};
 pub mod facets;
 mod histogram;
 mod intervals;
+mod log_axis;
 mod style;
 pub use facets::{facet, facet_chart, Facets, Layout, Line, Panel};
 pub use histogram::{histogram_panels, Histogram};
