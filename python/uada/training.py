@@ -232,18 +232,11 @@ def _numpy(arr: pa.Array, n: int, width: int, single: bool) -> np.ndarray:
     return out[0] if single else out
 
 
-class Policy:
-    """A checkpoint's acting policy. :meth:`predict` gives the actions
-    ``uada eval`` takes on the same observations."""
+class _Checkpointed:
+    """What a loaded checkpoint's policy and critics both tell: its widths
+    and metadata."""
 
-    def __init__(self, core: "_uada.PolicyCore"):
-        self._core = core
-
-    @classmethod
-    def load(cls, path: PathLike, threads: int = 1) -> "Policy":
-        """From a run folder (its ``checkpoint.safetensors``) or a checkpoint
-        file; ``threads`` is the pool its passes run on."""
-        return cls(_uada.PolicyCore(os.fspath(path), threads))
+    _core: Union["_uada.PolicyCore", "_uada.CriticCore"]
 
     @property
     def obs_dim(self) -> int:
@@ -257,6 +250,28 @@ class Policy:
     def metadata(self) -> Dict[str, str]:
         """The checkpoint's metadata (learner, env, dataset, shapes, …)."""
         return self._core.metadata
+
+    def _pair(self, obs: Any, act: Any) -> Tuple[pa.Array, pa.Array, int]:
+        """``(obs, act)`` rows as Arrow arrays, with their row count."""
+        o, n, _ = _rows(obs, self.obs_dim, "obs")
+        a, na, _ = _rows(act, self.act_dim, "act")
+        if na != n:
+            raise UadaError(f"act: {na} rows; obs has {n}")
+        return o, a, n
+
+
+class Policy(_Checkpointed):
+    """A checkpoint's acting policy. :meth:`predict` gives the actions
+    ``uada eval`` takes on the same observations."""
+
+    def __init__(self, core: "_uada.PolicyCore"):
+        self._core: "_uada.PolicyCore" = core
+
+    @classmethod
+    def load(cls, path: PathLike, threads: int = 1) -> "Policy":
+        """From a run folder (its ``checkpoint.safetensors``) or a checkpoint
+        file; ``threads`` is the pool its passes run on."""
+        return cls(_uada.PolicyCore(os.fspath(path), threads))
 
     @property
     def env(self) -> Optional[str]:
@@ -280,33 +295,22 @@ class Policy:
         return f"Policy(algo={self.algo!r}, env={self.env!r}, obs_dim={self.obs_dim}, act_dim={self.act_dim})"
 
 
-class Critic:
+class Critic(_Checkpointed):
     """A checkpoint's critics as its learner publishes them to the
     augmenter: Q values and UADA's uncertainty for your own transitions."""
 
     def __init__(self, core: "_uada.CriticCore"):
-        self._core = core
+        self._core: "_uada.CriticCore" = core
 
     @classmethod
     def load(cls, path: PathLike, threads: int = 1) -> "Critic":
         """From a run folder or a checkpoint file."""
         return cls(_uada.CriticCore(os.fspath(path), threads))
 
-    @property
-    def obs_dim(self) -> int:
-        return self._core.obs_dim
-
-    @property
-    def act_dim(self) -> int:
-        return self._core.act_dim
-
     def q(self, obs: Any, act: Any) -> Tuple[np.ndarray, np.ndarray]:
         """``(Q_1, Q_2)`` of the online critics (no dropout) at raw
         ``(obs, act)`` rows; each of shape ``(n,)``."""
-        o, n, _ = _rows(obs, self.obs_dim, "obs")
-        a, na, _ = _rows(act, self.act_dim, "act")
-        if na != n:
-            raise UadaError(f"act: {na} rows; obs has {n}")
+        o, a, n = self._pair(obs, act)
         q1, q2 = self._core.q(o, a, n)
         return q1.to_numpy(zero_copy_only=True), q2.to_numpy(zero_copy_only=True)
 
@@ -333,10 +337,7 @@ class Critic:
         0, ε_max)`` with the ``[augment]`` keys in ``augment`` (its defaults
         where unset; ``lambda_mode = "relative"`` calibrates λ on these
         rows). Returns ``(var, eps)``, float64 of shape ``(n,)``."""
-        o, n, _ = _rows(obs, self.obs_dim, "obs")
-        a, na, _ = _rows(act, self.act_dim, "act")
-        if na != n:
-            raise UadaError(f"act: {na} rows; obs has {n}")
+        o, a, n = self._pair(obs, act)
         r = None if reward is None else _column(reward, n, "reward")
         t = None if terminal is None else _column(terminal, n, "terminal")
         s2 = None if next_obs is None else _rows(next_obs, self.obs_dim, "next_obs")[0]
