@@ -126,11 +126,14 @@ def test_an_interrupted_run_resumes_to_the_steps_asked(small, tmp_path):
     t = _tables(small, 20000)
     t["output"] = {"checkpoint_every": 500}
     # a KeyboardInterrupt in the waiting loop, as Ctrl-C raises it
-    timer = threading.Timer(3.0, lambda: __import__("_thread").interrupt_main())
-    timer.start()
+    def interrupt_after_a_checkpoint():
+        while not (out / "checkpoints").exists():
+            time.sleep(0.05)
+        __import__("_thread").interrupt_main()
+
+    threading.Thread(target=interrupt_after_a_checkpoint, daemon=True).start()
     with pytest.raises(KeyboardInterrupt):
         uada.run(t, out=out, progress=False)
-    timer.cancel()
     assert any((out / "checkpoints").iterdir()), "a checkpoint was written before stopping"
     t["learner"]["steps"] = 20000
     done = uada.run(t, out=out, progress=False, resume=True)

@@ -153,5 +153,6 @@ def experiment(spec: PathLike, jobs: Optional[int] = None, out: Optional[PathLik
     runs the same grid on a Ray cluster."""
     import pyarrow.csv as csv
 
+    _uada.clear_stop()  # a stop asked of an earlier run does not stop this grid
     folder = _uada.run_experiment(os.fspath(spec), None if out is None else os.fspath(out), jobs)
     return csv.read_csv(Path(folder) / "results.csv")
