@@ -65,3 +65,5 @@ echo "tests/run.sh: wheel built and installed in $(( $(date +%s) - start )) s"
 UADA_BIN="$PWD/target/release/uada" target/pyenv-uada/bin/python -m pytest -q python/tests
 # docs/python.md's examples, as doctests, against the installed package
 target/pyenv-uada/bin/python -m pytest -q --doctest-glob='*.md' docs/python.md
+# the package's docstring examples, as doctests, against the installed package
+target/pyenv-uada/bin/python -m pytest -q --doctest-modules --pyargs uada.training uada.data

@@ -26,7 +26,7 @@ mod policy;
 mod running;
 
 pyo3::create_exception!(
-    _uada,
+    uada,
     UadaError,
     PyException,
     "An error of uada's: bad data, a bad pipeline file or a failed run. The message is the CLI's and names the file, column, row or key."

@@ -75,6 +75,14 @@ fn f64_out<'py>(py: Python<'py>, v: Vec<f64>) -> PyResult<Bound<'py, PyAny>> {
 pub struct PolicyCore {
     policy: Policy,
     inner: Loaded,
+    /// The generator BCQ's candidate actions are drawn from; it goes on
+    /// from call to call, as it does across an evaluation's steps.
+    rng: std::sync::Mutex<MaskRng>,
+}
+
+/// The generator an evaluation with `seed` starts from (as `uada eval`).
+fn eval_rng(seed: u64) -> MaskRng {
+    MaskRng::new(seed ^ 0xE7A1)
 }
 
 #[pymethods]
@@ -83,23 +91,28 @@ impl PolicyCore {
     #[pyo3(signature = (path, threads=1))]
     fn new(py: Python<'_>, path: PathBuf, threads: usize) -> PyResult<Self> {
         let inner = py.detach(|| load(&path, threads))?;
-        Ok(PolicyCore { policy: inner.agent.policy(), inner })
+        Ok(PolicyCore { policy: inner.agent.policy(), inner, rng: std::sync::Mutex::new(eval_rng(0)) })
     }
 
     /// Actions in the environment's units for `rows` raw observations
     /// (normalised as the checkpoint's learner saw them), as `uada eval`
-    /// computes them: one batch through the policy, a generator seeded as
-    /// an evaluation's for the policies that draw (BCQ).
-    #[pyo3(signature = (obs, rows, seed=0))]
-    fn predict<'py>(&self, py: Python<'py>, obs: &Bound<'py, PyAny>, rows: usize, seed: u64) -> PyResult<Bound<'py, PyAny>> {
+    /// computes them: one batch through the policy; the policies that
+    /// draw (BCQ) take the next values of the core's generator.
+    fn predict<'py>(&self, py: Python<'py>, obs: &Bound<'py, PyAny>, rows: usize) -> PyResult<Bound<'py, PyAny>> {
         let od = self.inner.norm.mean.len();
         let mut x = rows_of(obs, rows, od, "obs")?;
         let acts = py.detach(|| {
             self.inner.norm.normalize(&mut x);
-            let mut rng = MaskRng::new(seed ^ 0xE7A1);
-            self.inner.pool.install(|| self.policy.act(&x, rows, &mut rng))
+            let mut guard = self.rng.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+            let rng: &mut MaskRng = &mut guard;
+            self.inner.pool.install(|| self.policy.act(&x, rows, rng))
         });
         f32_out(py, acts)
+    }
+
+    /// Restarts the generator as an evaluation with `seed` starts it.
+    fn reseed(&self, seed: u64) {
+        *self.rng.lock().unwrap_or_else(std::sync::PoisonError::into_inner) = eval_rng(seed);
     }
 
     #[getter]

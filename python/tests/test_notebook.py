@@ -99,6 +99,31 @@ def test_evaluate_in_process_equals_uada_eval(trained, uada_bin):
     assert again["returns"] == mine["returns"]
 
 
+def test_a_drawing_policy_evaluates_as_uada_eval(small, tmp_path, uada_bin):
+    """BCQ draws its candidate actions: evaluate() reseeds the policy as
+    ``uada eval`` seeds its generator, so the draws and returns agree."""
+    import sys
+
+    t = _tables(small, 200)
+    t["augment"] = {"method": "none"}
+    t["learner"].update({"algo": "bcq", "vae_hidden": [32, 32], "eval_candidates": 10})
+    run = uada.run(t, out=tmp_path / "bcq", progress=False)
+    p = run.policy()
+    assert p.algo == "bcq"
+    mine = uada.evaluate(p, "Pendulum-v1", episodes=2, seed=9)
+    o = subprocess.run([str(uada_bin), "eval", "--checkpoint", str(run.folder / "checkpoint.safetensors"), "--env", "gymnasium:Pendulum-v1", "--episodes", "2",
+                        "--seed", "9", "--json", "--python", sys.executable], capture_output=True, text=True)
+    assert o.returncode == 0, o.stderr
+    assert mine["returns"] == json.loads(o.stdout)["returns"]
+    # the draws go on from call to call, and reseed restarts them
+    obs = np.random.default_rng(0).standard_normal((64, 3))
+    p.reseed(4)
+    first, second = p.predict(obs), p.predict(obs)
+    assert not np.array_equal(first, second), "a second call draws other candidates"
+    p.reseed(4)
+    assert np.array_equal(p.predict(obs), first)
+
+
 def test_critic_q_and_uncertainty_for_my_own_states(trained, small):
     c = trained.critic()
     t = uada.read(small).slice(0, 64)

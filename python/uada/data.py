@@ -5,6 +5,9 @@
   export
 - :func:`experiment` -- an experiment grid run on this machine, its
   ``results.csv`` as a table
+
+The examples in these docstrings are doctests; they run from the
+repository root, on the shipped Pendulum data.
 """
 
 from __future__ import annotations
@@ -52,7 +55,16 @@ class Dataset:
 
     @classmethod
     def from_file(cls, path: PathLike) -> "Dataset":
-        """An existing transition file, checked as ``uada inspect`` checks it."""
+        """An existing transition file, checked as ``uada inspect`` checks it.
+
+        >>> import uada
+        >>> uada.Dataset.from_file("data/pendulum-medium-v0.parquet")
+        Dataset('data/pendulum-medium-v0.parquet')
+        >>> uada.Dataset.from_file("data/README.md")  # doctest: +ELLIPSIS
+        Traceback (most recent call last):
+        ...
+        uada.UadaError: data/README.md: not a readable Parquet file: ...
+        """
         _uada.inspect(os.fspath(path))
         return cls(path)
 
@@ -73,7 +85,23 @@ class Dataset:
         episode order) as a transition file at ``path`` (default: a new
         file in a temporary folder) through ``uada convert``'s ``npz``
         reader. ``env`` names the environment. Bad shapes or dtypes are
-        refused naming the argument."""
+        refused naming the argument.
+
+        >>> import numpy as np, uada
+        >>> rng = np.random.default_rng(0)
+        >>> obs = rng.normal(size=(400, 3)).astype(np.float32)
+        >>> done = np.zeros(400, dtype=bool)
+        >>> timeouts = (np.arange(400) % 200 == 199)
+        >>> ds = uada.Dataset.from_numpy(obs[:-1], rng.uniform(-2, 2, (399, 1)),
+        ...                              rng.normal(size=399), obs[1:], done[:-1],
+        ...                              timeouts[:-1], env="Pendulum-v1")
+        >>> ds.table.num_rows, len(ds.episodes())
+        (399, 2)
+        >>> uada.Dataset.from_numpy(obs, obs[:, :1], done[:10], obs, done, done)
+        Traceback (most recent call last):
+        ...
+        uada.UadaError: rewards: 10 rows; expected 400, as many as obs
+        """
         o = _array(obs, "obs", 2)
         n, od = o.shape
         a = _array(actions, "actions", 2, n)
@@ -110,14 +138,26 @@ class Dataset:
 
     @property
     def table(self) -> pa.Table:
-        """The file as a ``pyarrow.Table`` (read once, over uada's buffers)."""
+        """The file as a ``pyarrow.Table`` (read once, over uada's buffers).
+
+        >>> import uada
+        >>> t = uada.Dataset("data/pendulum-medium-v0.parquet").table
+        >>> t.num_rows, t.column_names[:4]
+        (100000, ['obs', 'action', 'reward', 'next_obs'])
+        """
         if self._table is None:
             self._table = _uada.read(os.fspath(self.path))
         return self._table
 
     def episodes(self) -> List[pa.Table]:
         """The table cut into its episodes (by the ``episode`` column, in
-        file order), each a zero-copy slice."""
+        file order), each a zero-copy slice.
+
+        >>> import uada
+        >>> eps = uada.Dataset("data/pendulum-medium-v0.parquet").episodes()
+        >>> len(eps), eps[0].num_rows
+        (500, 200)
+        """
         ep = self.table.column("episode").to_numpy()
         if len(ep) == 0:
             return []
@@ -127,7 +167,13 @@ class Dataset:
         return [self.table.slice(int(s), int(e - s)) for s, e in zip(starts, ends)]
 
     def inspect(self) -> Dict[str, Any]:
-        """What ``uada inspect`` reports."""
+        """What ``uada inspect`` reports.
+
+        >>> import uada
+        >>> report = uada.Dataset("data/pendulum-medium-v0.parquet").inspect()
+        >>> report["rows"], report["obs_dim"], report["act_dim"]
+        (100000, 3, 1)
+        """
         return _uada.inspect(os.fspath(self.path))
 
     def export(
@@ -142,7 +188,19 @@ class Dataset:
         """Writes the dataset as a Minari folder (``format="minari"``,
         ``storage`` hdf5, arrow or parquet) or a D4RL HDF5 file (``"d4rl"``),
         as ``uada export``; an existing output is replaced only with
-        ``force``. Returns the episodes and steps written."""
+        ``force``. Returns the episodes and steps written.
+
+        >>> import tempfile, uada
+        >>> ds = uada.Dataset("data/pendulum-medium-v0.parquet")
+        >>> out = tempfile.mkdtemp() + "/pendulum-medium-v0"
+        >>> written = ds.export(out, storage="arrow")
+        >>> written["episodes"], written["steps"]
+        (500, 100000)
+        >>> ds.export(out)  # doctest: +ELLIPSIS
+        Traceback (most recent call last):
+        ...
+        uada.UadaError: /tmp/.../pendulum-medium-v0: exists; pass --force to replace it ...
+        """
         return _uada.export(os.fspath(self.path), os.fspath(output), format, storage, dataset_id, force)
 
 
@@ -150,7 +208,30 @@ def experiment(spec: PathLike, jobs: Optional[int] = None, out: Optional[PathLik
     """Runs an experiment grid on this machine (as ``uada experiment``:
     ``jobs`` cells at a time, finished cells kept) and returns its
     ``results.csv`` as a ``pyarrow.Table``. ``uada.ray.run_experiment``
-    runs the same grid on a Ray cluster."""
+    runs the same grid on a Ray cluster.
+
+    >>> import os, tempfile, uada
+    >>> d = tempfile.mkdtemp()
+    >>> spec = os.path.join(d, "grid.toml")
+    >>> with open(spec, "w") as f:
+    ...     _ = f.write(f'''
+    ... name = "tiny-grid"
+    ... base = "{os.path.abspath("pipelines/quickstart.toml")}"
+    ... datasets = ["{os.path.abspath("data/pendulum-medium-v0.parquet")}"]
+    ... learners = ["td3bc"]
+    ... augmenters = ["none", "gaussian"]
+    ... seeds = [0, 1]
+    ... [overrides.learner]
+    ... steps = 100
+    ... hidden = [32, 32]
+    ... [overrides.eval]
+    ... every = 100
+    ... episodes = 1
+    ... ''')
+    >>> results = uada.experiment(spec, out=os.path.join(d, "grid"))
+    >>> results.num_rows, sorted(set(results.column("augmenter").to_pylist()))
+    (4, ['gaussian', 'none'])
+    """
     import pyarrow.csv as csv
 
     _uada.clear_stop()  # a stop asked of an earlier run does not stop this grid

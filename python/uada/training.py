@@ -11,6 +11,21 @@
 Rows cross into the Rust core as Arrow arrays over the NumPy buffers (no
 copy for contiguous ``float32``), and the outputs come back as NumPy views
 of the Rust buffers; every call releases the GIL.
+
+The examples in these docstrings are doctests; they run from the
+repository root, on the shipped Pendulum data:
+
+>>> import tempfile, uada
+>>> cfg = {"dataset": {"path": "data/pendulum-medium-v0.parquet"},
+...        "augment": {"method": "none"},
+...        "learner": {"steps": 200, "batch_size": 64, "hidden": [32, 32]},
+...        "eval": {"every": 100, "episodes": 1}}
+>>> run = uada.run(cfg, out=tempfile.mkdtemp() + "/run", progress=False)
+>>> policy = run.policy()
+>>> policy.predict([0.0, 1.0, 0.0]).shape
+(1,)
+>>> round(uada.evaluate(policy, episodes=2)["normalized_score"]) > -50
+True
 """
 
 from __future__ import annotations
@@ -103,7 +118,17 @@ class Run:
     @property
     def metrics(self) -> pa.Table:
         """``metrics.jsonl`` as a table, one row per line (``kind`` is
-        ``train`` or ``eval``); a key a line lacks is null there."""
+        ``train`` or ``eval``); a key a line lacks is null there.
+
+        >>> import tempfile, uada
+        >>> r = uada.run("pipelines/quickstart.toml", out=tempfile.mkdtemp() + "/run",
+        ...              progress=False, learner={"steps": 200, "hidden": [32, 32]},
+        ...              eval={"every": 100, "episodes": 1})
+        >>> import pyarrow.compute as pc
+        >>> evals = r.metrics.filter(pc.equal(r.metrics.column("kind"), "eval"))
+        >>> evals.column("step").to_pylist()
+        [100, 200]
+        """
         path = self.folder / "metrics.jsonl"
         rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
         for r in rows:
@@ -167,6 +192,24 @@ def run(
     holds a run is refused unless ``resume`` or ``overwrite`` (which moves
     it aside to ``DIR.old-N``). ``deterministic`` runs it as ``uada run
     --deterministic``: the same seed gives the same weights bit for bit.
+
+    >>> import tempfile, uada
+    >>> cfg = {"dataset": {"path": "data/pendulum-medium-v0.parquet"},
+    ...        "augment": {"method": "uada", "mc_samples": 10},
+    ...        "learner": {"steps": 5000, "batch_size": 64, "hidden": [32, 32]},
+    ...        "eval": {"every": 100, "episodes": 1}}
+    >>> r = uada.run(cfg, out=tempfile.mkdtemp() + "/run", progress=False,
+    ...              seed=3, learner={"steps": 200})
+    >>> r.summary["steps"], r.summary["seed"], r.summary["method"]
+    (200, 3, 'uada')
+    >>> [e["step"] for e in r.summary["evals"]]
+    [100, 200]
+    >>> uada.run(cfg, out=tempfile.mkdtemp(), progress=False,
+    ...          learner={"steps": 0, "gamma": 2.0})  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    uada.UadaError: learner.gamma: must be in [0, 1], got 2
+    learner.steps: must be at least 1, got 0
     """
     tables, origin = _tables_of(config)
     for table, keys in overrides.items():
@@ -287,9 +330,36 @@ class Policy(_Checkpointed):
         """Actions in the environment's units for raw observations of shape
         ``(n, obs_dim)`` or ``(obs_dim,)``, float32 or float64; the
         checkpoint's observation normalisation is applied. Returns float32
-        of shape ``(n, act_dim)`` (or ``(act_dim,)``)."""
+        of shape ``(n, act_dim)`` (or ``(act_dim,)``). A policy that draws
+        (BCQ's candidate actions) takes the next values of the policy's
+        generator, which :meth:`reseed` restarts.
+
+        >>> import tempfile, numpy as np, uada
+        >>> r = uada.run("pipelines/quickstart.toml", out=tempfile.mkdtemp() + "/run",
+        ...              progress=False, learner={"steps": 100, "hidden": [32, 32]},
+        ...              eval={"every": 100, "episodes": 1})
+        >>> policy = uada.Policy.load(r.folder)
+        >>> policy.algo, policy.env, policy.obs_dim, policy.act_dim
+        ('td3bc', 'Pendulum-v1', 3, 1)
+        >>> obs = np.random.default_rng(0).normal(size=(100_000, 3))
+        >>> actions = policy.predict(obs)
+        >>> actions.shape, actions.dtype, bool(np.abs(actions).max() <= 2.0)
+        ((100000, 1), dtype('float32'), True)
+        >>> bool((policy.predict(obs[7]) == actions[7]).all())
+        True
+        >>> policy.predict(obs[:, :2])
+        Traceback (most recent call last):
+        ...
+        uada.UadaError: obs: shape (100000, 2); expected (n, 3) or (3,)
+        """
         rows, n, single = _rows(obs, self.obs_dim, "obs")
         return _numpy(self._core.predict(rows, n), n, self.act_dim, single)
+
+    def reseed(self, seed: int = 0) -> None:
+        """Restarts the generator a drawing policy (BCQ) acts from, as an
+        evaluation with ``seed`` starts it; :func:`evaluate` calls it. A
+        loaded policy starts as after ``reseed(0)``."""
+        self._core.reseed(seed)
 
     def __repr__(self) -> str:
         return f"Policy(algo={self.algo!r}, env={self.env!r}, obs_dim={self.obs_dim}, act_dim={self.act_dim})"
@@ -309,7 +379,19 @@ class Critic(_Checkpointed):
 
     def q(self, obs: Any, act: Any) -> Tuple[np.ndarray, np.ndarray]:
         """``(Q_1, Q_2)`` of the online critics (no dropout) at raw
-        ``(obs, act)`` rows; each of shape ``(n,)``."""
+        ``(obs, act)`` rows; each of shape ``(n,)``.
+
+        >>> import tempfile, uada
+        >>> r = uada.run("pipelines/quickstart.toml", out=tempfile.mkdtemp() + "/run",
+        ...              progress=False, learner={"steps": 100, "hidden": [32, 32]},
+        ...              eval={"every": 100, "episodes": 1})
+        >>> rows = uada.Dataset("data/pendulum-medium-v0.parquet").table.slice(0, 5)
+        >>> obs = rows.column("obs").combine_chunks().flatten().to_numpy().reshape(5, 3)
+        >>> act = rows.column("action").combine_chunks().flatten().to_numpy().reshape(5, 1)
+        >>> q1, q2 = r.critic().q(obs, act)
+        >>> q1.shape, q2.shape
+        ((5,), (5,))
+        """
         o, a, n = self._pair(obs, act)
         q1, q2 = self._core.q(o, a, n)
         return q1.to_numpy(zero_copy_only=True), q2.to_numpy(zero_copy_only=True)
@@ -336,7 +418,19 @@ class Critic(_Checkpointed):
         ``next_obs`` and ``terminal``. ε is ``clamp(λ / max(Var, var_floor),
         0, ε_max)`` with the ``[augment]`` keys in ``augment`` (its defaults
         where unset; ``lambda_mode = "relative"`` calibrates λ on these
-        rows). Returns ``(var, eps)``, float64 of shape ``(n,)``."""
+        rows). Returns ``(var, eps)``, float64 of shape ``(n,)``.
+
+        >>> import tempfile, numpy as np, uada
+        >>> r = uada.run("pipelines/quickstart.toml", out=tempfile.mkdtemp() + "/run",
+        ...              progress=False, learner={"steps": 100, "hidden": [32, 32]},
+        ...              eval={"every": 100, "episodes": 1})
+        >>> rng = np.random.default_rng(0)
+        >>> obs, act = rng.normal(size=(8, 3)), rng.uniform(-2, 2, size=(8, 1))
+        >>> var, eps = r.critic().uncertainty(obs, act, mc_samples=20,
+        ...                                   augment={"lambda": 1e-3, "epsilon_max": 0.1})
+        >>> var.shape, bool((var > 0).all()), bool((eps <= 0.1).all())
+        ((8,), True, True)
+        """
         o, a, n = self._pair(obs, act)
         r = None if reward is None else _column(reward, n, "reward")
         t = None if terminal is None else _column(terminal, n, "terminal")
@@ -355,10 +449,21 @@ def evaluate(policy: Policy, env: Any = None, episodes: int = 10, seed: int = 0)
     environment object you made. Episode ``k`` resets with ``seed + k``; with
     an id, every episode has its own environment and the episodes step
     together, as ``uada eval`` steps them, so on a Gymnasium environment the
-    returns equal ``uada eval --env gymnasium:ID --json``'s for a
-    deterministic policy. Returns ``returns``, ``lengths``, ``mean_return``,
+    returns equal ``uada eval --env gymnasium:ID --json``'s, for BCQ's
+    drawn candidates too (the policy is reseeded with ``seed`` first). Returns ``returns``, ``lengths``, ``mean_return``,
     ``std_return`` and ``normalized_score`` (when the reference scores of
     the checkpoint's dataset are known, else ``None``).
+
+    >>> import tempfile, gymnasium as gym, uada
+    >>> r = uada.run("pipelines/quickstart.toml", out=tempfile.mkdtemp() + "/run",
+    ...              progress=False, learner={"steps": 100, "hidden": [32, 32]},
+    ...              eval={"every": 100, "episodes": 1})
+    >>> by_id = uada.evaluate(r.policy(), "Pendulum-v1", episodes=3, seed=5)
+    >>> by_id["lengths"], by_id["normalized_score"] is not None
+    ([200, 200, 200], True)
+    >>> mine = uada.evaluate(r.policy(), gym.make("Pendulum-v1"), episodes=3, seed=5)
+    >>> mine["returns"] == by_id["returns"]
+    True
     """
     import gymnasium as gym
 
@@ -375,6 +480,7 @@ def evaluate(policy: Policy, env: Any = None, episodes: int = 10, seed: int = 0)
     else:
         envs, owned = [env], False
     returns, lengths = [0.0] * episodes, [0] * episodes
+    policy.reseed(seed)
     try:
         if owned:
             obs = [e.reset(seed=seed + k)[0] for k, e in enumerate(envs)]
