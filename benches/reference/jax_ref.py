@@ -11,7 +11,8 @@ the others:
   gradient of Q1), at T = 10 and T = 100. Variants: the T passes stacked
   into one matmul per layer, `vmap` over the passes, `lax.scan` over the
   passes (running sums, no T x 256 x 256 activations), `lax.scan` over
-  chunks of 10 stacked passes; the first layer (no dropout precedes it)
+  chunks of 2, 5, 10, 20, 25 or 50 stacked passes (each size that splits T
+  into two or more chunks); the first layer (no dropout precedes it)
   computed once for all passes or per pass; dropout masks as Bernoulli
   draws or as 16 random bits per element against a threshold (uada's
   rule), from threefry (JAX's default) or from XLA's RngBitGenerator
@@ -72,10 +73,14 @@ THREADS = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 
 
 def best_rates(variants, blocks, per_block, units):
     """{name: units per second of the best block, or "failed: why"}: each
-    variant is a callable `step(i)` returning arrays to wait on; two warm-up
-    calls each (where XLA compiles), then interleaved timed blocks."""
-    best, out = {}, {}
-    for name, step in list(variants.items()):
+    variant is a callable `step(i)` returning arrays to wait on, or a pair
+    `(step, k)` for a step that does `k` times the work of one (k updates
+    in one jitted call); two warm-up calls each (where XLA compiles), then
+    interleaved timed blocks of `per_block` units of work."""
+    best, out, per_call = {}, {}, {}
+    for name, v in list(variants.items()):
+        step, k = v if isinstance(v, tuple) else (v, 1)
+        variants[name], per_call[name] = step, k
         try:
             jax.block_until_ready(step(0))
             jax.block_until_ready(step(1))
@@ -85,11 +90,12 @@ def best_rates(variants, blocks, per_block, units):
     i = 2
     for _ in range(blocks):
         for name in best:
+            calls = max(1, per_block // per_call[name])
             t0 = time.perf_counter()
-            for _ in range(per_block):
+            for _ in range(calls):
                 jax.block_until_ready(variants[name](i))
                 i += 1
-            best[name] = min(best[name], (time.perf_counter() - t0) / per_block)
+            best[name] = min(best[name], (time.perf_counter() - t0) / (calls * per_call[name]))
     for name, t in best.items():
         out[name] = units / t
     return out
@@ -161,6 +167,40 @@ def batch():
 
 def make_key(impl, seed):
     return jax.random.key(seed, impl=impl)
+
+
+LOOP = 10  # updates per jitted call in the `lax.fori_loop` variants
+LOOP_IQL = LOOP_AWAC = LOOP
+LOOP_CQL = 4  # a CQL update is 50x a TD3+BC one: fewer per call
+
+
+def in_loop(update, k=LOOP):
+    """`k` calls of `update(st, key)` in one jitted function, a
+    `lax.fori_loop` over donated state: the way JAX training code runs its
+    update loop (many updates per dispatch, as ReBRAC's authors' code
+    does), so no Python sits between updates."""
+    def f(st, key):
+        return lax.fori_loop(0, k, lambda j, x: update(x, jax.random.fold_in(key, j)), st)
+    return jax.jit(f, donate_argnums=0)
+
+
+def delayed_pair(critic_step, actor_step):
+    """Two updates of a learner whose actor and targets move every second
+    step: critic and actor, then critic alone (no `lax.cond` needed)."""
+    def pair(st, key):
+        k0, k1 = jax.random.split(key)
+        return critic_step(actor_step(critic_step(st, k0)), k1)
+    return pair
+
+
+def looped_step(f, st, base, out_key):
+    """A variant's `step(i)` over state held in a dict, for `best_rates`."""
+    state = {"st": st}
+
+    def step(i):
+        state["st"] = f(state["st"], jax.random.fold_in(base, i))
+        return state["st"][out_key]
+    return step
 
 
 # ---------------------------------------------------------------- UADA
@@ -241,21 +281,24 @@ def uada_part(out, only=None):
         if only is not None and t != only:
             continue
         # (how, passes, first layer once, uint16-bit masks, PRNG)
+        # chunked scans: every chunk size that splits T into 2 or more chunks
+        chunks = [c for c in (2, 5, 10, 20, 25, 50) if t % c == 0 and t // c >= 2]
         plan = []
         for bits in (False, True):
-            plan += [(how, True, bits, "threefry2x32") for how in ("stacked", "vmap", "lax.scan", "lax.scan of 10 stacked")]
+            plan += [(how, True, bits, "threefry2x32") for how in ("stacked", "vmap", "lax.scan")]
+            plan += [(f"lax.scan of {c} stacked", True, bits, "threefry2x32") for c in chunks]
         plan += [(how, False, True, "threefry2x32") for how in ("stacked", "vmap")]
         plan += [("stacked", True, True, "rbg"), ("vmap", True, False, "rbg")]
         variants = {}
         for how, once, bits, impl in plan:
-            if how == "lax.scan of 10 stacked" and t < 20:
-                continue
-            fn = {
-                "stacked": lambda: stacked(t, once, bits),
-                "vmap": lambda: vmapped(t, once, bits),
-                "lax.scan": lambda: scanned(t, once, 1, bits),
-                "lax.scan of 10 stacked": lambda: scanned(t, once, 10, bits),
-            }[how]()
+            if how.startswith("lax.scan of "):
+                fn = scanned(t, once, int(how.split()[2]), bits)
+            else:
+                fn = {
+                    "stacked": lambda: stacked(t, once, bits),
+                    "vmap": lambda: vmapped(t, once, bits),
+                    "lax.scan": lambda: scanned(t, once, 1, bits),
+                }[how]()
             name = ", ".join([
                 how,
                 "first layer once" if once else "first layer per pass",
@@ -336,14 +379,20 @@ def td3bc_part(out):
             state["parity"] = f(state["parity"], jax.random.fold_in(base, i))
             return state["parity"]["q"]
 
-        return {f"one jit, lax.cond, {tag}": step_cond, f"two jits by parity, {tag}": step_parity}
+        pair = delayed_pair(lambda st, k: critic_step(st, k, ensemble), lambda st: actor_step(st, ensemble))
+        found = {f"one jit, lax.cond, {tag}": step_cond, f"two jits by parity, {tag}": step_parity,
+                 f"two updates per jit, {tag}": (looped_step(jax.jit(pair, donate_argnums=0), init(ensemble), base, "q"), 2)}
+        if impl == "threefry2x32":
+            found[f"lax.fori_loop of {LOOP} updates per jit, {tag}"] = (
+                looped_step(in_loop(pair, LOOP // 2), init(ensemble), base, "q"), LOOP)
+        return found
 
     variants = {}
     for ensemble in (False, True):
         for impl in ("threefry2x32", "rbg"):
             variants.update(variants_for(ensemble, impl))
-    # blocks of 2 updates: the policy and targets move every second one
-    out["td3bc"] = summary(best_rates(variants, 40, 2, 1.0), "updates/s")
+    # blocks of 10 updates: the policy and targets move every second one
+    out["td3bc"] = summary(best_rates(variants, 20, LOOP, 1.0), "updates/s")
     out["td3bc_updates_per_s"] = out["td3bc"]["best"]
 
 
@@ -411,7 +460,11 @@ def iql_part(out):
                 state["st"] = f(state["st"], jax.random.fold_in(base, i))
                 return state["st"]["q"]
             variants[f"one jit, {tag}"] = step
-    out["iql"] = summary(best_rates(variants, 40, 2, 1.0), "updates/s")
+            if impl == "threefry2x32":
+                loop = in_loop(lambda st, key, e=ensemble: update(st, key, e), LOOP_IQL)
+                variants[f"lax.fori_loop of {LOOP_IQL} updates per jit, {tag}"] = (
+                    looped_step(loop, init(ensemble), make_key(impl, 3), "q"), LOOP_IQL)
+    out["iql"] = summary(best_rates(variants, 40, LOOP_IQL, 1.0), "updates/s")
     out["iql_updates_per_s"] = out["iql"]["best"]
 
 
@@ -477,7 +530,11 @@ def awac_part(out):
                 state["st"] = f(state["st"], jax.random.fold_in(base, i))
                 return state["st"]["q"]
             variants[f"one jit, {tag}"] = step
-    out["awac"] = summary(best_rates(variants, 40, 2, 1.0), "updates/s")
+            if impl == "threefry2x32":
+                loop = in_loop(lambda st, key, e=ensemble: update(st, key, e), LOOP_AWAC)
+                variants[f"lax.fori_loop of {LOOP_AWAC} updates per jit, {tag}"] = (
+                    looped_step(loop, init(ensemble), make_key(impl, 5), "q"), LOOP_AWAC)
+    out["awac"] = summary(best_rates(variants, 40, LOOP_AWAC, 1.0), "updates/s")
     out["awac_updates_per_s"] = out["awac"]["best"]
 
 
@@ -563,7 +620,11 @@ def cql_part(out, k=10):
                 state["st"] = f(state["st"], jax.random.fold_in(base, i))
                 return state["st"]["q"]
             variants[f"one jit, {tag}"] = step
-    out["cql"] = summary(best_rates(variants, 6, 2, 1.0), "updates/s")
+            if impl == "threefry2x32":
+                loop = in_loop(lambda st, key, e=ensemble: update(st, key, e), LOOP_CQL)
+                variants[f"lax.fori_loop of {LOOP_CQL} updates per jit, {tag}"] = (
+                    looped_step(loop, init(ensemble), make_key(impl, 5), "q"), LOOP_CQL)
+    out["cql"] = summary(best_rates(variants, 6, LOOP_CQL, 1.0), "updates/s")
     out["cql_updates_per_s"] = out["cql"]["best"]
 
 
@@ -657,11 +718,113 @@ def rebrac_part(out):
                 state["st"] = (both if i % 2 == 0 else only)(state["st"], jax.random.fold_in(base, i))
                 return state["st"]["q"]
             variants[f"two jits by parity, {tag}"] = step
-    out["rebrac"] = summary(best_rates(variants, 10, 2, 1.0), "updates/s")
+        if impl == "threefry2x32" and how == "parity":
+            pair = delayed_pair(lambda st, key, e=ensemble: critic_step(st, key, e), lambda st, e=ensemble: actor_step(st, e))
+            variants[f"lax.fori_loop of 4 updates per jit, {tag}"] = (looped_step(in_loop(pair, 2), init(ensemble), base, "q"), 4)
+    out["rebrac"] = summary(best_rates(variants, 10, 4, 1.0), "updates/s")
     out["rebrac_updates_per_s"] = out["rebrac"]["best"]
 
 
-PARTS = {"uada": uada_part, "td3bc": td3bc_part, "cql": cql_part, "iql": iql_part, "rebrac": rebrac_part, "awac": awac_part}
+# ---------------------------------------------------------------- every-batch step
+
+def every_batch_part(out, env):
+    """The grids' every-batch UADA step as uada bench's row runs it, fused
+    into jitted JAX: draw 256 rows from a buffer of 100,000 originals and
+    an augmented region as large, one TD3+BC update (256-256 networks,
+    critics with dropout 0.1, the actor and targets every second step),
+    then UADA on the same rows through the updated target critics (T = 20
+    passes over the TD target, a `lax.scan` over chunks of 5 passes with
+    the first layer once, relative λ = 1e-2 as the median ε, floor 1e-2,
+    ε ≤ 1e-2, the step along the input gradient of Q1) and the records
+    written into the augmented region's ring. Variants: one jit a step with
+    `lax.cond` for the delayed actor, two steps a jit, and a
+    `lax.fori_loop` of 10 steps a jit."""
+    od, ad = {"hopper": (11, 3), "halfcheetah": (17, 6)}[env]
+    n, t, chunk = 100_000, 20, 5
+    opt = optax.adam(3e-4)
+    g = jax.random.split(jax.random.key(9), 5)
+    buf = {"s": jax.random.normal(g[0], (2 * n, od)), "a": jax.random.uniform(g[1], (2 * n, ad), minval=-1, maxval=1),
+           "r": jax.random.normal(g[2], (2 * n,)), "s2": jax.random.normal(g[3], (2 * n, od)), "nd": jnp.ones((2 * n,))}
+
+    def init():
+        ks = jax.random.split(jax.random.key(0), 3)
+        pi = mlp_init(ks[0], [od, 256, 256, ad])
+        q = tuple(mlp_init(k, [od + ad, 256, 256, 1]) for k in ks[1:])
+        copy = lambda tree: jax.tree.map(jnp.copy, tree)
+        st = {"pi": pi, "pit": copy(pi), "q": q, "qt": copy(q), "buf": copy(buf), "head": jnp.zeros((), jnp.int32)}
+        st.update(qopt=opt.init(q), popt=opt.init(pi))
+        return st
+
+    def step(st, key, it):
+        kb, kn, kd, ku = jax.random.split(key, 4)
+        idx = jax.random.randint(kb, (B,), 0, 2 * n)
+        s, a, r, s2, nd = (st["buf"][k][idx] for k in ("s", "a", "r", "s2", "nd"))
+        # TD3+BC: the critics every step, the actor and targets every second
+        noise = jnp.clip(jax.random.normal(kn, a.shape) * 0.2, -0.5, 0.5)
+        a2 = jnp.clip(actor(st["pit"], s2) + noise, -1.0, 1.0)
+        y = lax.stop_gradient(r + GAMMA * nd * twin_critics(st["qt"], jnp.concatenate([s2, a2], 1), None, False).min(0))
+        x = jnp.concatenate([s, a], 1)
+        gq = jax.grad(lambda q: ((twin_critics(q, x, kd, False) - y[None]) ** 2).mean(1).sum())(st["q"])
+        upd, qopt = opt.update(gq, st["qopt"], st["q"])
+        st = {**st, "q": optax.apply_updates(st["q"], upd), "qopt": qopt}
+
+        def actor_step(st):
+            def loss(pi):
+                p = actor(pi, s)
+                q = mlp(st["q"][0], jnp.concatenate([s, p], 1))[:, 0]
+                return -2.5 / lax.stop_gradient(jnp.abs(q).mean()) * q.mean() + ((p - a) ** 2).mean()
+            upd, popt = opt.update(jax.grad(loss)(st["pi"]), st["popt"], st["pi"])
+            pi = optax.apply_updates(st["pi"], upd)
+            soft = lambda tt, o: optax.incremental_update(o, tt, TAU)
+            return {**st, "pi": pi, "popt": popt, "pit": soft(st["pit"], pi), "qt": soft(st["qt"], st["q"])}
+        st = lax.cond(it % 2 == 0, actor_step, lambda x: x, st)
+        # UADA on the batch's rows through the snapshot (the updated targets)
+        qt1, qt2 = st["qt"]
+        xn = jnp.concatenate([s2, actor(st["pit"], s2)], 1)
+        h1, h2 = (jax.nn.relu(xn @ p[0][0] + p[0][1]) for p in (qt1, qt2))
+
+        def body(carry, k):
+            sm, sq = carry
+            k1, k2 = jax.random.split(k)
+            d1 = dropout(jax.random.fold_in(k1, 0), jnp.tile(h1, (chunk, 1)), True)
+            d2 = dropout(jax.random.fold_in(k2, 0), jnp.tile(h2, (chunk, 1)), True)
+            q = jnp.minimum(mlp(qt1, d1, k1, 1, True)[:, 0], mlp(qt2, d2, k2, 1, True)[:, 0])
+            yy = r[None] + GAMMA * nd[None] * q.reshape(chunk, B)
+            return (sm + yy.sum(0), sq + (yy * yy).sum(0)), None
+        zero = jnp.zeros((B,))
+        (sm, sq), _ = lax.scan(body, (zero, zero), jax.random.split(ku, t // chunk))
+        mean = sm / t
+        v = jnp.maximum(jnp.maximum(sq / t - mean * mean, 0.0), 1e-2)
+        lam = 1e-2 * jnp.sort(v)[::-1][(B - 1) // 2]
+        eps = jnp.clip(lam / v, 0.0, 1e-2)
+        grad = jax.grad(lambda z: mlp(st["q"][0], jnp.concatenate([z, a], 1)).sum())(s)
+        new_s = s + eps[:, None] * grad
+        at = n + (st["head"] + jnp.arange(B)) % n
+        b = st["buf"]
+        b = {**b, "s": b["s"].at[at].set(new_s), "a": b["a"].at[at].set(a), "r": b["r"].at[at].set(r),
+             "s2": b["s2"].at[at].set(s2), "nd": b["nd"].at[at].set(nd)}
+        return {**st, "buf": b, "head": (st["head"] + B) % n}
+
+    base = make_key("threefry2x32", 6)
+    one = jax.jit(step, donate_argnums=0)
+    two = jax.jit(lambda st, key, it: step(step(st, jax.random.fold_in(key, 0), it), jax.random.fold_in(key, 1), it + 1), donate_argnums=0)
+    ten = jax.jit(lambda st, key, it: lax.fori_loop(0, 10, lambda j, x: step(x, jax.random.fold_in(key, j), it + j), st), donate_argnums=0)
+
+    def variant(f, k):
+        state = {"st": init()}
+
+        def run(i):
+            state["st"] = f(state["st"], jax.random.fold_in(base, i), jnp.int32(i * k))
+            return state["st"]["q"]
+        return (run, k)
+    variants = {"one jit a step, lax.cond": variant(one, 1), "two steps a jit": variant(two, 2),
+                "lax.fori_loop of 10 steps a jit": variant(ten, 10)}
+    key = f"every_batch_{env}"
+    out[key] = summary(best_rates(variants, 6, 10, 1.0), "steps/s")
+    out[f"{key}_steps_per_s"] = out[key]["best"]
+
+
+PARTS = {"every_batch": every_batch_part, "uada": uada_part, "td3bc": td3bc_part, "cql": cql_part, "iql": iql_part, "rebrac": rebrac_part, "awac": awac_part}
 
 
 def main():
@@ -669,13 +832,15 @@ def main():
     parts = sys.argv[1:] or ["uada", "td3bc", "cql", "iql", "rebrac"]
     for p in parts:
         name, _, arg = p.partition(":")
-        if name not in PARTS or (arg and (name != "uada" or arg not in ("10", "100"))):
-            print(json.dumps({"error": f"unknown part {p!r}; expected one of {sorted(PARTS)} (uada:10, uada:100 for one T)"}))
+        ok_arg = not arg or (name == "uada" and arg in ("10", "100")) or (name == "every_batch" and arg in ("hopper", "halfcheetah"))
+        if name not in PARTS or not ok_arg or (name == "every_batch" and not arg):
+            print(json.dumps({"error": f"unknown part {p!r}; expected one of {sorted(PARTS)} (uada:10, uada:100 for one T; "
+                                       "every_batch:hopper or every_batch:halfcheetah)"}))
             sys.exit(2)
     for p in parts:
         name, _, arg = p.partition(":")
         if arg:
-            PARTS[name](out, int(arg))
+            PARTS[name](out, int(arg) if name == "uada" else arg)
         else:
             PARTS[name](out)
     print(json.dumps(out))

@@ -2,7 +2,21 @@
 //! ([`super::sgemm`]) where the CPU has it, the `gemm` crate elsewhere,
 //! on the current rayon pool unless a [`join`] half keeps it serial.
 
+use std::sync::atomic::{AtomicU64, Ordering};
+
 use super::backend::{backend, with_backend, Backend};
+
+/// Multiply-adds done by [`gemm_then`] in this process (all threads): the
+/// bench reads it around a timed piece of work to give that work's GFLOP/s
+/// and share of the FMA peak from what it multiplied, not from a formula.
+/// One relaxed add per multiply call.
+static MACS: AtomicU64 = AtomicU64::new(0);
+
+/// Multiply-adds the fast path's matrix multiplies have done so far in
+/// this process (see [`MACS`]).
+pub fn macs_done() -> u64 {
+    MACS.load(Ordering::Relaxed)
+}
 
 /// Operand layouts of [`gemm_into`] (all buffers row-major).
 #[derive(Clone, Copy)]
@@ -48,6 +62,7 @@ pub(super) fn gemm_then(
     if m == 0 || n == 0 {
         return;
     }
+    MACS.fetch_add((m * n * k) as u64, Ordering::Relaxed);
     if k == 0 {
         if !accumulate {
             dst.iter_mut().for_each(|v| *v = 0.0);

@@ -48,7 +48,7 @@ pub mod spec;
 pub use adam::Adam;
 pub use backend::{backend, set_thread_backend, with_backend, Backend};
 pub use dfdx::{matmul_gflops, GradientSet, Graph};
-pub use matmul::{join, serial};
+pub use matmul::{join, macs_done, serial};
 pub use mlp::{Mlp, Repeat};
 pub use rng::{split_key, MaskRng};
 pub use rows::{concat_rows, repeat_each};

@@ -40,7 +40,7 @@ pub(super) fn learner_rows(
         })
         .collect();
     td3bc_rows(p, quick, &batches, limits, &mut peers, rows);
-    other_rows(p, quick, &batches, &big, &mut peers, rows);
+    other_rows(p, quick, &batches, &big, limits, &mut peers, rows);
     d3rlpy_rows(p, quick, &batches, &big, &mut peers);
     beside_rows(p.cpus, peers.done, rows);
 }
@@ -99,6 +99,9 @@ fn td3bc_rows(p: &Pools, quick: bool, batches: &[Batch], limits: Limits, peers: 
     let mut r = row("td3bc fast path / dfdx ops, 1 thread", td3bc_rates[0] / td3bc_rates[1], "ratio");
     r.note = "same run".into();
     rows.push(r);
+    let mut r = row(format!("td3bc update, {cpus} threads / 1 thread"), td3bc_rates[2] / td3bc_rates[0], "ratio");
+    r.note = "same run: what the second core buys".into();
+    rows.push(r);
 }
 
 /// A learner built as the bench times it: its defaults (its paper's
@@ -111,7 +114,7 @@ fn bench_config(algo: Algo) -> crate::learner::Config {
 /// Every registered learner but TD3+BC (whose rows are above) with its
 /// paper's network sizes, on one thread as the pipeline runs them and on
 /// all threads beside PyTorch (and JAX where jax_ref.py has it).
-fn other_rows(p: &Pools, quick: bool, small: &[Batch], big: &[Batch], peers: &mut Peers<'_>, rows: &mut Vec<BenchRow>) {
+fn other_rows(p: &Pools, quick: bool, small: &[Batch], big: &[Batch], limits: Limits, peers: &mut Peers<'_>, rows: &mut Vec<BenchRow>) {
     let cpus = p.cpus;
     let (all_fast, one_fast) = (&p.all_fast, &p.one_fast);
     for &algo in Algo::ALL.iter().filter(|a| **a != Algo::Td3bc) {
@@ -120,9 +123,18 @@ fn other_rows(p: &Pools, quick: bool, small: &[Batch], big: &[Batch], peers: &mu
         let lc = bench_config(algo);
         let (_, _, hidden) = lc.resolved_shared();
         let name = algo.name();
+        let mut rates = Vec::new();
         for pool in [one_fast, all_fast] {
             let mut agent = crate::learner::Agent::new(&lc, OBS_DIM, ACT_DIM, 1.0, 0);
             pool.install(|| agent.update(&batches[0]));
+            // an update's multiply-adds, counted over two (a delayed actor
+            // moves every second one)
+            let m0 = crate::nn::macs_done();
+            pool.install(|| {
+                agent.update(&batches[1]);
+                agent.update(&batches[2 % batches.len()]);
+            });
+            let macs = (crate::nn::macs_done() - m0) as f64 / 2.0;
             let mut k = 0;
             // blocks of two updates filling about 2 s (0.3 s quick)
             let (secs, least) = if quick { (0.3, 2) } else { (2.0, 6) };
@@ -155,9 +167,17 @@ fn other_rows(p: &Pools, quick: bool, small: &[Batch], big: &[Batch], peers: &mu
             };
             let threads = if all { format!(", {cpus} threads") } else { String::new() };
             let mut r = row(format!("{name} update{threads} (batch {}, {hidden:?})", lc.batch()), rate, "updates/s");
-            r.note = kind.bench().note.to_string();
+            let gflops = 2.0 * macs * rate / 1e9;
+            r.gflops = Some(gflops);
+            let (c, peak) = limits.shares(gflops, all);
+            (r.of_ceiling, r.of_peak) = (Some(c), peak);
+            r.note = format!("{}; {:.2} GFLOP an update (its matrix multiplies, counted)", kind.bench().note, 2.0 * macs / 1e9);
             rows.push(r);
+            rates.push(rate);
         }
+        let mut r = row(format!("{name} update, {cpus} threads / 1 thread"), rates[1] / rates[0], "ratio");
+        r.note = "same run: what the second core buys".into();
+        rows.push(r);
     }
 }
 

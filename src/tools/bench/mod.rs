@@ -8,13 +8,14 @@
 
 //!
 //! One file per section of the report: [`gemm`] (the ceilings),
-//! [`parquet`], [`store`], [`augmenter`], [`learner`], [`pipeline`],
+//! [`parquet`], [`store`], [`augmenter`], [`every_batch`], [`learner`], [`pipeline`],
 //! [`offline`], [`memory`] and [`bridge`] (the Gymnasium bridge); [`row`]
 //! (the row type, timing and thread pools), [`reference`] (the peers' scripts
 //! and the comparison rows) and [`report`] (the header and the text table).
 
 mod augmenter;
 pub mod bridge;
+mod every_batch;
 mod gemm;
 mod learner;
 mod memory;
@@ -54,7 +55,7 @@ pub fn run_all(
     std::fs::create_dir_all(scratch).map_err(|e| crate::Error::io(scratch, e))?;
     let pools = Pools::new();
     let mut rows = Vec::new();
-    let mut sec = Sections::new(7 + usize::from(uada_exe.is_some()) + usize::from(gym.is_some()), progress);
+    let mut sec = Sections::new(8 + usize::from(uada_exe.is_some()) + usize::from(gym.is_some()), progress);
     let limits = gemm::gemm_rows(&pools, quick, &mut rows);
     sec.done("matrix multiply");
     let data = parquet::parquet_rows(&pools, quick, scratch, reference, &mut rows);
@@ -64,6 +65,8 @@ pub fn run_all(
     let mut peers = reference::Peers { reference, jax: jax.or(reference), done: Vec::new() };
     let norm = augmenter::augmenter_rows(&pools, quick, &data, limits, &mut peers, &mut rows)?;
     sec.done("augmenter");
+    every_batch::every_batch_rows(&pools, quick, limits, &mut peers, &mut rows)?;
+    sec.done("every-batch step");
     learner::learner_rows(&pools, quick, &store, &norm, limits, peers, &mut rows);
     sec.done("learners");
     pipeline::pipeline_rows(quick, scratch, dataset, &mut rows)?;

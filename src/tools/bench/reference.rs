@@ -131,6 +131,17 @@ impl Peers<'_> {
     }
 }
 
+impl Peers<'_> {
+    /// [`Peers::beside`] against jax_ref.py alone (a workload torch_ref.py
+    /// does not have).
+    pub(super) fn beside_jax_only(&mut self, c: Compare<'_>, ours: impl FnOnce() -> f64) -> f64 {
+        let torch = self.reference.take();
+        let v = self.beside(c, ours);
+        self.reference = torch;
+        v
+    }
+}
+
 /// The reference rows and the ratio rows of every comparison: one pair per
 /// peer, then the ratio against the best of them (left out where a lone
 /// peer with no best-peer target, d3rlpy's rows, would only repeat its own
