@@ -8,8 +8,11 @@ every reasonable way we know, and reports the fastest way with the others:
   ReLU critics with dropout 0.1 after each hidden layer; T stochastic passes
   of two target critics, the Eq. 3 variance, the Eq. 4 step and the input
   gradient of Q1), at T = 10 and T = 100. Variants: the T passes stacked
-  into one matmul per layer or looped; under `no_grad` or `inference_mode`;
-  the stacked passes through `torch.compile`.
+  into one matmul per layer or looped; the first layer (no dropout before
+  it) once for all passes; chunks of 5, 10 or 25 stacked passes;
+  `torch.func.vmap` over the passes; under `no_grad` or `inference_mode`;
+  the stacked passes through `torch.compile` (default mode and
+  `max-autotune-no-cudagraphs`).
 - `td3bc`: one TD3+BC update (batch 256, 256-256 networks, CORL settings,
   critics with dropout 0.1 as uada's). Variants: Adam's default loop or
   `foreach`/`fused`, Polyak averaging by a parameter loop or one
@@ -202,7 +205,32 @@ def uada_part(out, only=None):
         ys = [torch.minimum(q1t(x), q2t(x))[:, 0] for _ in range(t_passes)]
         return r + GAMMA * nd * torch.stack(ys)
 
+    def once_y(t_passes, chunk=None):
+        """The first layer (no dropout before it) once for all passes, the
+        rest stacked; with `chunk`, a loop over chunks of that many stacked
+        passes keeping running sums (less memory than all T at once)."""
+        a2 = actor(s2)
+        x = torch.cat([s2, a2], 1)
+        q1t.train(); q2t.train()
+        h1, h2 = q1t[1](q1t[0](x)), q2t[1](q2t[0](x))
+        c = chunk or t_passes
+        parts = []
+        for _ in range(t_passes // c):
+            y = torch.minimum(q1t[2:](h1.repeat(c, 1)), q2t[2:](h2.repeat(c, 1))).view(c, -1)
+            parts.append(r + GAMMA * nd * y)
+        return torch.cat(parts, 0)
+
+    def vmapped_y(t_passes):
+        """`torch.func.vmap` over the passes, each with its own dropout draws."""
+        a2 = actor(s2)
+        x = torch.cat([s2, a2], 1)
+        q1t.train(); q2t.train()
+        y = torch.func.vmap(lambda _k: torch.minimum(q1t(x), q2t(x))[:, 0], randomness="different")(torch.arange(t_passes))
+        return r + GAMMA * nd * y
+
     compiled = torch.compile(stacked_y, dynamic=False) if COMPILE else None
+    compiled_once = torch.compile(once_y, dynamic=False) if COMPILE else None
+    compiled_tuned = torch.compile(once_y, dynamic=False, mode="max-autotune-no-cudagraphs") if COMPILE else None
     for t_passes, blocks in [(10, 30), (100, 8)]:
         if only is not None and t_passes != only:
             continue
@@ -217,8 +245,15 @@ def uada_part(out, only=None):
             "stacked, inference_mode": variant(stacked_y, torch.inference_mode),
             "looped, inference_mode": variant(looped_y, torch.inference_mode),
         }
+        variants["stacked, first layer once, inference_mode"] = variant(once_y, torch.inference_mode)
+        if t_passes >= 20:
+            for c in (5, 10, 25):
+                variants[f"chunks of {c} stacked, first layer once, inference_mode"] = variant(lambda t, c=c: once_y(t, c), torch.inference_mode)
+        variants["torch.func.vmap over passes, no_grad"] = variant(vmapped_y, torch.no_grad)
         if compiled is not None:
             variants["stacked, torch.compile, no_grad"] = variant(compiled, torch.no_grad)
+            variants["stacked, first layer once, torch.compile, no_grad"] = variant(compiled_once, torch.no_grad)
+            variants["stacked, first layer once, torch.compile max-autotune-no-cudagraphs, no_grad"] = variant(compiled_tuned, torch.no_grad)
         key = f"uada_t{t_passes}"
         out[key] = summary(best_rates(variants, blocks, 1, B), "transitions/s")
         out[f"{key}_transitions_per_s"] = out[key]["best"]

@@ -74,7 +74,7 @@ pub(super) fn augmenter_rows(
                     unit: "transitions/s",
                     target: None,
                     jax: true,
-                    best_target: Some(1.3),
+                    best_target: Some(1.5),
                 };
                 peers.beside(c, || 256.0 / measure())
             }

@@ -159,7 +159,7 @@ fn other_rows(p: &Pools, quick: bool, small: &[Batch], big: &[Batch], limits: Li
                     unit: "updates/s",
                     target: Some(1.5),
                     jax: kind.bench().jax,
-                    best_target: Some(1.3),
+                    best_target: Some(1.5),
                 };
                 peers.beside(c, || 1.0 / measure())
             } else {
