@@ -43,8 +43,9 @@ pub(super) fn every_batch_rows(p: &Pools, quick: bool, limits: Limits, peers: &m
         let mut rates = Vec::new();
         for pool in [&p.one_fast, &p.all_fast] {
             let all = std::ptr::eq(pool, &p.all_fast);
-            let steps = if quick { 6 } else { 60 };
-            let measure = || pool.install(|| timed_steps(od, ad, steps));
+            // blocks of `steps` steps; the figures are the fastest block's
+            let (blocks, steps) = if quick { (2, 3) } else { (8, 10) };
+            let measure = || pool.install(|| timed_steps(od, ad, blocks, steps));
             let (rate, gflop, parts, (passes, gradient)) = if all {
                 let stage = format!("every-batch uada step, {env}");
                 let part = format!("every_batch:{env}");
@@ -101,10 +102,12 @@ pub(super) fn every_batch_rows(p: &Pools, quick: bool, limits: Limits, peers: &m
     Ok(())
 }
 
-/// `steps` every-batch steps after a warm-up: (steps/s, GFLOP a step, the
-/// parts' seconds, and the seconds the T passes with the variance, and
-/// the input gradient, take on the same batches, timed apart).
-fn timed_steps(od: usize, ad: usize, steps: usize) -> Result<(f64, f64, Parts, (f64, f64))> {
+/// `blocks` blocks of `steps` every-batch steps after a warm-up, and of
+/// the fastest block (the statistic of every row: on a shared machine the
+/// least disturbed block is the closest to what the code can do): steps/s,
+/// GFLOP a step, the parts' seconds, and the seconds the T passes with the
+/// variance, and the input gradient, take on the same batches, timed apart.
+fn timed_steps(od: usize, ad: usize, blocks: usize, steps: usize) -> Result<(f64, f64, Parts, (f64, f64))> {
     let originals = synthetic(100_000, od, ad, 7);
     let norm = Normalizer::fit(&originals);
     let mut store = ReplayStore::new(originals.clone(), originals.len());
@@ -126,10 +129,11 @@ fn timed_steps(od: usize, ad: usize, steps: usize) -> Result<(f64, f64, Parts, (
     // steps, so the draws cover both regions
     let fill = synthetic(originals.len(), od, ad, 8);
     store.insert_augmented(&fill);
+    let mut best: Option<(f64, u64, Parts, (f64, f64))> = None;
     let mut parts = Parts::default();
     let (mut passes, mut gradient) = (0.0, 0.0);
     let (mut macs, mut wall) = (0u64, 0.0);
-    for step in 0..steps + 2 {
+    for step in 0..blocks * steps + 2 {
         let timed = step >= 2;
         let m0 = crate::nn::macs_done();
         let t0 = Instant::now();
@@ -159,7 +163,15 @@ fn timed_steps(od: usize, ad: usize, steps: usize) -> Result<(f64, f64, Parts, (
             let t7 = Instant::now();
             std::hint::black_box(state_gradient(&snap.critic1, &batch.obs, &batch.action, batch.n));
             gradient += t7.elapsed().as_secs_f64();
+            if (step - 1) % steps == 0 {
+                // a block ends: keep it if it is the fastest so far
+                if best.as_ref().is_none_or(|b| wall < b.0) {
+                    best = Some((wall, macs, std::mem::take(&mut parts), (passes, gradient)));
+                }
+                (parts, passes, gradient, macs, wall) = (Parts::default(), 0.0, 0.0, 0, 0.0);
+            }
         }
     }
-    Ok((steps as f64 / wall, 2.0 * macs as f64 / steps as f64 / 1e9, parts, (passes, gradient)))
+    let (wall, macs, parts, apart) = best.expect("at least one block");
+    Ok((steps as f64 / wall, 2.0 * macs as f64 / steps as f64 / 1e9, parts, apart))
 }
