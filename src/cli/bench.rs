@@ -40,6 +40,9 @@ pub struct BenchArgs {
     /// Only the Gymnasium bridge rows.
     #[arg(long)]
     pub bridge_only: bool,
+    /// Only this section's rows (after the matrix-multiply rows, which set the ceilings and the peak every other row is read against).
+    #[arg(long, value_name = "SECTION", value_parser = clap::builder::PossibleValuesParser::new(uada::tools::bench::SECTIONS))]
+    pub only: Option<String>,
     /// `uada soak --out DIR` under its older spelling.
     #[arg(long, hide = true, default_value = "runs/soak")]
     pub soak_out: PathBuf,
@@ -56,7 +59,10 @@ const BENCH_EXAMPLES: &str = "Examples:
   uada bench --quick --json
 
   # beside PyTorch, d3rlpy and JAX (interpreters with torch + d3rlpy, jax[cpu] + optax)
-  uada bench --reference /opt/torch/bin/python --jax /opt/jax/bin/python";
+  uada bench --reference /opt/torch/bin/python --jax /opt/jax/bin/python
+
+  # one section alone: the grids' every-batch step beside JAX
+  uada bench --only every-batch --jax /opt/jax/bin/python";
 
 /// Run the UADA pipeline for a while and record its resident memory (soak.json, soak_rss.png).
 #[derive(clap::Args)]
@@ -108,7 +114,8 @@ fn soak(minutes: f64, dataset: &std::path::Path, capacity: Option<usize>, out: &
 
 impl BenchArgs {
     pub fn run(self) -> anyhow::Result<()> {
-        let BenchArgs { json, quick, reference, jax, dataset, python, gym_env, bridge_only, soak, soak_capacity, soak_out, quiet } = self;
+        let BenchArgs { json, quick, reference, jax, dataset, python, gym_env, bridge_only, only, soak, soak_capacity, soak_out, quiet } =
+            self;
         if let Some(minutes) = soak {
             return self::soak(minutes, &dataset, soak_capacity, &soak_out, json);
         }
@@ -130,8 +137,16 @@ impl BenchArgs {
             }
             return Ok(());
         }
-        let rows =
-            uada::tools::bench::run_all((quick, !quiet), &scratch, &dataset, exe.as_deref(), reference.as_deref(), jax.as_deref(), gym);
+        let rows = uada::tools::bench::run_all(
+            (quick, !quiet),
+            only.as_deref(),
+            &scratch,
+            &dataset,
+            exe.as_deref(),
+            reference.as_deref(),
+            jax.as_deref(),
+            gym,
+        );
         let _ = std::fs::remove_dir_all(&scratch);
         let rows = rows?;
         if json {

@@ -42,9 +42,13 @@ pub use row::{synthetic, BenchRow};
 /// The Gymnasium bridge rows run when `gym` names a Python with
 /// `gymnasium[mujoco]` and an environment id (Hopper-v5 by default).
 /// `(quick, progress)`: the short table, and a line on stderr as each
-/// section ends.
+/// section ends. `only` names one of [`SECTIONS`] to run alone (after the
+/// matrix-multiply rows, which every run has: they set the ceilings and
+/// the peak the other rows are read against); what it needs from the
+/// sections before it is built without their rows.
 pub fn run_all(
     (quick, progress): (bool, bool),
+    only: Option<&str>,
     scratch: &Path,
     dataset: &Path,
     uada_exe: Option<&Path>,
@@ -53,36 +57,75 @@ pub fn run_all(
     gym: Option<(&str, &str)>,
 ) -> Result<Vec<BenchRow>> {
     std::fs::create_dir_all(scratch).map_err(|e| crate::Error::io(scratch, e))?;
+    if let Some(o) = only {
+        if !SECTIONS.contains(&o) {
+            return Err(crate::Error::config(format!("--only: unknown section `{o}`; expected one of {}", SECTIONS.join(", "))));
+        }
+    }
+    let want = |name: &str| only.is_none_or(|o| o == name);
     let pools = Pools::new();
     let mut rows = Vec::new();
-    let mut sec = Sections::new(8 + usize::from(uada_exe.is_some()) + usize::from(gym.is_some()), progress);
+    // rows of a section run only for what a later one needs
+    let mut unused = Vec::new();
+    let total = 1 + SECTIONS.iter().filter(|s| want(s)).count()
+        - usize::from(uada_exe.is_none() && want("memory"))
+        - usize::from(gym.is_none() && want("bridge"));
+    let mut sec = Sections::new(total, progress);
     let limits = gemm::gemm_rows(&pools, quick, &mut rows);
     sec.done("matrix multiply");
-    let data = parquet::parquet_rows(&pools, quick, scratch, reference, &mut rows);
-    sec.done("Parquet");
-    let store = store::store_rows(quick, &data, &mut rows);
-    sec.done("store");
+    let data = if want("parquet") {
+        let d = parquet::parquet_rows(&pools, quick, scratch, reference, &mut rows);
+        sec.done("Parquet");
+        d
+    } else {
+        synthetic(if quick { 100_000 } else { 1_000_000 }, 17, 6, 1)
+    };
+    let store = store::store_rows(quick, &data, if want("store") { &mut rows } else { &mut unused });
+    if want("store") {
+        sec.done("store");
+    }
     let mut peers = reference::Peers { reference, jax: jax.or(reference), done: Vec::new() };
-    let norm = augmenter::augmenter_rows(&pools, quick, &data, limits, &mut peers, &mut rows)?;
-    sec.done("augmenter");
-    every_batch::every_batch_rows(&pools, quick, limits, &mut peers, &mut rows)?;
-    sec.done("every-batch step");
-    learner::learner_rows(&pools, quick, &store, &norm, limits, peers, &mut rows);
-    sec.done("learners");
-    pipeline::pipeline_rows(quick, scratch, dataset, &mut rows)?;
-    sec.done("pipeline");
-    offline::offline_rows(&pools, quick, scratch, dataset, &mut rows)?;
-    sec.done("offline augmentation");
-    if let Some(exe) = uada_exe {
+    let norm = if want("augmenter") {
+        let n = augmenter::augmenter_rows(&pools, quick, &data, limits, &mut peers, &mut rows)?;
+        sec.done("augmenter");
+        n
+    } else {
+        crate::replay::Normalizer::fit(&data)
+    };
+    if want("every-batch") {
+        every_batch::every_batch_rows(&pools, quick, limits, &mut peers, &mut rows)?;
+        sec.done("every-batch step");
+    }
+    if want("learners") {
+        learner::learner_rows(&pools, quick, &store, &norm, limits, peers, &mut rows);
+        sec.done("learners");
+    } else {
+        reference::beside_rows(pools.cpus, peers.done, &mut rows);
+    }
+    // the offline rows read the checkpoint the pipeline rows write
+    if want("pipeline") || want("offline") {
+        pipeline::pipeline_rows(quick, scratch, dataset, if want("pipeline") { &mut rows } else { &mut unused })?;
+        if want("pipeline") {
+            sec.done("pipeline");
+        }
+    }
+    if want("offline") {
+        offline::offline_rows(&pools, quick, scratch, dataset, &mut rows)?;
+        sec.done("offline augmentation");
+    }
+    if let (Some(exe), true) = (uada_exe, want("memory")) {
         rows.push(memory::peak_memory_row(exe, scratch, if quick { 50_000 } else { 1_000_000 })?);
         sec.done("peak memory");
     }
-    if let Some((python, id)) = gym {
+    if let (Some((python, id)), true) = (gym, want("bridge")) {
         bridge::bridge_rows(quick, python, id, &mut rows)?;
         sec.done("Gymnasium bridge");
     }
     Ok(rows)
 }
+
+/// The sections `--only` can name, in the order they run.
+pub const SECTIONS: &[&str] = &["parquet", "store", "augmenter", "every-batch", "learners", "pipeline", "offline", "memory", "bridge"];
 
 /// A line on stderr as each section of the bench ends: sections done,
 /// elapsed, and the time left at the mean section time so far (sections
