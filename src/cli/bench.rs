@@ -138,8 +138,7 @@ impl BenchArgs {
             return Ok(());
         }
         let rows = uada::tools::bench::run_all(
-            (quick, !quiet),
-            only.as_deref(),
+            (quick, !quiet, only.as_deref()),
             &scratch,
             &dataset,
             exe.as_deref(),

@@ -131,8 +131,8 @@ fn shards_concatenated_in_order_are_the_unsharded_output() {
 #[test]
 fn bench_quick_reports_every_stage() {
     let dir = temp_dir("bench_quick");
-    let rows =
-        uada::tools::bench::run_all((true, false), None, &dir, Path::new("data/pendulum-medium-v0.parquet"), None, None, None, None).unwrap();
+    let rows = uada::tools::bench::run_all((true, false, None), &dir, Path::new("data/pendulum-medium-v0.parquet"), None, None, None, None)
+        .unwrap();
     for stage in [
         "gemm crate 1024³",
         "gemm ceiling",

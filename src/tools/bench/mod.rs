@@ -41,14 +41,13 @@ pub use row::{synthetic, BenchRow};
 ///
 /// The Gymnasium bridge rows run when `gym` names a Python with
 /// `gymnasium[mujoco]` and an environment id (Hopper-v5 by default).
-/// `(quick, progress)`: the short table, and a line on stderr as each
-/// section ends. `only` names one of [`SECTIONS`] to run alone (after the
+/// `(quick, progress, only)`: the short table, a line on stderr as each
+/// section ends, and `only`, which names one of [`SECTIONS`] to run alone (after the
 /// matrix-multiply rows, which every run has: they set the ceilings and
 /// the peak the other rows are read against); what it needs from the
 /// sections before it is built without their rows.
 pub fn run_all(
-    (quick, progress): (bool, bool),
-    only: Option<&str>,
+    (quick, progress, only): (bool, bool, Option<&str>),
     scratch: &Path,
     dataset: &Path,
     uada_exe: Option<&Path>,
