@@ -77,7 +77,7 @@ pub fn run_all(
         sec.done("Parquet");
         d
     } else {
-        synthetic(if quick { 100_000 } else { 1_000_000 }, 17, 6, 1)
+        parquet::bench_data(quick)
     };
     let store = store::store_rows(quick, &data, if want("store") { &mut rows } else { &mut unused });
     if want("store") {

@@ -7,12 +7,18 @@ use super::row::{row, synthetic, time, BenchRow, Pools};
 use crate::data::io::{self, TransitionReader, WriteOptions};
 use crate::data::schema::{DatasetMeta, Transitions};
 
+/// The synthetic D4RL-shaped transitions (obs 17, act 6) the Parquet,
+/// store, augmenter and learner rows run on.
+pub(super) fn bench_data(quick: bool) -> Transitions {
+    synthetic(if quick { 100_000 } else { 1_000_000 }, 17, 6, 1)
+}
+
 /// Parquet write and read per codec, D4RL shape; returns the data written.
 pub(super) fn parquet_rows(p: &Pools, quick: bool, scratch: &Path, reference: Option<&Path>, rows: &mut Vec<BenchRow>) -> Transitions {
     let cpus = p.cpus;
     let all_fast = &p.all_fast;
-    let n = if quick { 100_000 } else { 1_000_000 };
-    let data = synthetic(n, 17, 6, 1);
+    let data = bench_data(quick);
+    let n = data.len();
     let file = scratch.join("bench-d4rl.parquet");
     for codec in [io::Codec::Zstd, io::Codec::Snappy, io::Codec::None] {
         let t = time(1, || io::write_transitions(&file, &data, &DatasetMeta::default(), WriteOptions { codec, ..WriteOptions::default() }));
