@@ -64,7 +64,16 @@ fn store(c: &mut Criterion) {
 fn augment(c: &mut Criterion) {
     let data = synthetic(4096, 17, 6, 5);
     let norm = Normalizer::fit(&data);
-    let agent = Td3Bc::new(Td3BcParams { hidden: vec![256, 256, 256], ..Td3BcParams::default() }, 17, 6, 1.0, 0);
+    let agent = Td3Bc::new(
+        Td3BcParams {
+            common: uada::learner::Common { hidden: vec![256, 256, 256], ..Td3BcParams::default().common },
+            ..Td3BcParams::default()
+        },
+        17,
+        6,
+        1.0,
+        0,
+    );
     let snap = agent.snapshot(1, norm);
     let mut batch = Transitions::new(17, 6);
     for i in 0..256 {

@@ -34,7 +34,10 @@ fn main() {
     for (label, od, ad, hidden) in &shapes {
         let data = uada::tools::bench::synthetic(4096, *od, *ad, 1);
         let norm = Normalizer::fit(&data);
-        let params = Td3BcParams { hidden: hidden.clone(), ..Td3BcParams::default() };
+        let params = Td3BcParams {
+            common: uada::learner::Common { hidden: hidden.clone(), ..Td3BcParams::default().common },
+            ..Td3BcParams::default()
+        };
         let mut agent = Td3Bc::new(params.clone(), *od, *ad, 1.0, 0);
         let snap = agent.snapshot(1, norm.clone());
         let mut batch = Transitions::new(*od, *ad);

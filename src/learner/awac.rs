@@ -28,6 +28,7 @@
 //! target critics at the policy's mean action `μ(s')`, so that dropout is
 //! the only source of spread, as for the other learners.
 
+use super::common::Common;
 use super::config::{check_value, Config};
 use super::core::{core_accessors, BenchSpec, Core, Define, Learner, Parts, UpdateStats};
 use super::gaussian::{log_std_net, sample_clipped, weighted_nll_step, Head};
@@ -36,9 +37,9 @@ use super::policy::Policy;
 use super::snapshot::CriticSnapshot;
 use super::specs::{dropout_critic_spec, plain_spec};
 use super::twin::{mean_weight, TwinCritic};
-use super::uwac::{self, UwacSpec};
+use super::uwac;
 use crate::nn::concat_rows as concat;
-use crate::nn::{Activation, Adam, Mlp};
+use crate::nn::{Adam, Mlp};
 use crate::replay::{Batch, Normalizer};
 
 /// AWAC's own `[learner]` keys (defaults: CORL's locomotion settings).
@@ -69,35 +70,17 @@ impl OwnKeys for AwacKeys {
 pub struct AwacParams {
     pub lambda: f64,
     pub exp_adv_max: f64,
-    pub gamma: f64,
-    pub tau: f64,
-    pub actor_lr: f64,
-    pub critic_lr: f64,
-    pub hidden: Vec<usize>,
-    pub activation: Activation,
-    pub dropout: f64,
-    pub dropout_on_input: bool,
-    pub uncertainty_weighting: bool,
-    pub uwac: UwacSpec,
+    /// The keys every learner shares.
+    pub common: Common,
 }
 
 impl AwacParams {
     /// AWAC's parameters from a `[learner]` table and its own keys.
     pub fn from_config(cfg: &Config, k: &AwacKeys) -> AwacParams {
-        let (actor_lr, critic_lr, hidden) = cfg.shared_or(3e-4, 3e-4, vec![256, 256, 256]);
         AwacParams {
             lambda: k.awac_lambda,
             exp_adv_max: k.awac_exp_adv_max,
-            gamma: cfg.gamma,
-            tau: cfg.tau,
-            actor_lr,
-            critic_lr,
-            hidden,
-            activation: cfg.activation,
-            dropout: cfg.dropout(),
-            dropout_on_input: cfg.dropout_on_input,
-            uncertainty_weighting: cfg.uncertainty_weighting,
-            uwac: UwacSpec { mc_samples: cfg.uwac_mc_samples, beta: cfg.uwac_beta, w_max: cfg.uwac_w_max },
+            common: Common::from_config(cfg, &Define::defaults(&KIND)),
         }
     }
 }
@@ -119,14 +102,14 @@ pub struct Awac {
 impl Awac {
     /// A fresh agent; all random draws derive from `seed`.
     pub fn new(params: AwacParams, obs_dim: usize, act_dim: usize, max_action: f32, seed: u64) -> Self {
-        let (h, act) = (&params.hidden, params.activation);
-        let critic = dropout_critic_spec(obs_dim + act_dim, h, act, params.dropout, params.dropout_on_input);
+        let (h, act) = (&params.common.hidden, params.common.activation);
+        let critic = dropout_critic_spec(obs_dim + act_dim, h, act, params.common.dropout, params.common.dropout_on_input);
         Awac {
             actor: Mlp::new(plain_spec(obs_dim, h, act_dim, act, None), seed.wrapping_add(1)),
             log_std: log_std_net(act_dim, act, seed.wrapping_add(4)),
-            critics: TwinCritic::new(critic, [seed.wrapping_add(2), seed.wrapping_add(3)], params.critic_lr),
-            actor_opt: Adam::new(params.actor_lr as f32),
-            log_std_opt: Adam::new(params.actor_lr as f32),
+            critics: TwinCritic::new(critic, [seed.wrapping_add(2), seed.wrapping_add(3)], params.common.critic_lr),
+            actor_opt: Adam::new(params.common.actor_lr as f32),
+            log_std_opt: Adam::new(params.common.actor_lr as f32),
             core: Core::new(obs_dim, act_dim, max_action, seed ^ 0xA3AC),
             params,
         }
@@ -147,12 +130,12 @@ impl Learner for Awac {
     /// backend is selected: every gradient goes through `Mlp::vjp_for`.
     fn update(&mut self, b: &Batch) -> UpdateStats {
         let (n, od, ad, m) = (b.n, self.core.obs_dim, self.core.act_dim, self.core.max_action);
-        let snap = self.params.uncertainty_weighting.then(|| self.snapshot(0, Normalizer::identity(od)));
-        let weights = uwac::weights(snap, b, &self.params.uwac, &mut self.core.rng);
+        let snap = self.params.common.uwac.is_some().then(|| self.snapshot(0, Normalizer::identity(od)));
+        let weights = uwac::weights(snap, b, self.params.common.uwac.as_ref(), &mut self.core.rng);
         let next_a = sample_clipped(&self.actor, &self.log_std, &b.next_obs, n, m, &mut self.core.rng);
         let xn = concat(&b.next_obs, od, &next_a, ad, n);
         let (tq1, tq2) = self.critics.target_values(&xn, n);
-        let g = self.params.gamma as f32;
+        let g = self.params.common.gamma as f32;
         let target: Vec<f32> = (0..n).map(|i| b.reward[i] + g * b.not_done[i] * tq1[i].min(tq2[i])).collect();
         let x = concat(&b.obs, od, &b.action, ad, n);
         let (critic_loss, q_sum) = self.critics.train_td(&x, n, &target, weights.as_deref(), &mut self.core.rng);
@@ -166,7 +149,7 @@ impl Learner for Awac {
         let head =
             Head { mean: &mut self.actor, mean_opt: &mut self.actor_opt, log_std: &mut self.log_std, log_std_opt: &mut self.log_std_opt };
         let actor_loss = weighted_nll_step(head, &b.obs, &b.action, n, &w, m, false);
-        self.critics.polyak(self.params.tau as f32);
+        self.critics.polyak(self.params.common.tau as f32);
         let adv_mean = adv.iter().sum::<f64>() / n.max(1) as f64;
         let w_mean = w.iter().map(|v| *v as f64).sum::<f64>() / n.max(1) as f64;
         UpdateStats {
@@ -180,7 +163,7 @@ impl Learner for Awac {
 
     /// The target critics for `Q'` and the policy's mean as `π'`.
     fn snapshot(&self, version: u64, normalizer: Normalizer) -> CriticSnapshot {
-        self.critics.snapshot(version, Policy::Deterministic(self.actor.clone()), normalizer, self.params.gamma)
+        self.critics.snapshot(version, Policy::Deterministic(self.actor.clone()), normalizer, self.params.common.gamma)
     }
 
     /// The Gaussian's mean `μ(s)`, as CORL acts.
@@ -217,8 +200,8 @@ impl Define for AwacKind {
         d3rlpy: true,
     };
 
-    fn defaults(&self) -> (f64, f64, Vec<usize>) {
-        (3e-4, 3e-4, vec![256, 256, 256])
+    fn defaults(&self) -> Common {
+        Common::defaults(3e-4, 3e-4, &[256, 256, 256])
     }
 
     fn build(&self, cfg: &Config, keys: AwacKeys, obs_dim: usize, act_dim: usize, max_action: f32, seed: u64) -> Box<dyn Learner> {

@@ -16,6 +16,7 @@
 //! `φ·M` from the decoded one in any dimension. Acting decodes
 //! `eval_candidates` actions, perturbs them and takes the best under `Q_1`.
 
+use super::common::Common;
 use super::config::{check_count, check_value, Config, VAE_KEYS};
 use super::core::{core_accessors, BenchSpec, Core, Define, Learner, Parts, UpdateStats};
 use super::keys::OwnKeys;
@@ -23,63 +24,32 @@ use super::policy::Policy;
 use super::snapshot::CriticSnapshot;
 use super::specs::{dropout_critic_spec, plain_spec};
 use super::twin::{mean_weight, soft_clipped_target, TwinCritic};
-use super::uwac::{self, UwacSpec};
-use super::vae::{Vae, VaeSpec};
+use super::uwac;
+use super::vae::{BehaviourVae, Vae};
 use crate::nn::concat_rows as concat;
-use crate::nn::{repeat_each, Activation, Adam, Mlp, Needs, Pass};
+use crate::nn::{repeat_each, Adam, Mlp, Needs, Pass};
 use crate::replay::{Batch, Normalizer};
 
 /// BCQ hyperparameters (defaults: Fujimoto et al. 2019).
 #[derive(Debug, Clone, PartialEq)]
 pub struct BcqParams {
-    pub gamma: f64,
-    pub tau: f64,
-    pub actor_lr: f64,
-    pub critic_lr: f64,
-    pub vae_lr: f64,
-    pub hidden: Vec<usize>,
-    pub vae_hidden: Vec<usize>,
-    /// Latent width (default `2·act_dim`).
-    pub latent_dim: Option<usize>,
-    pub activation: Activation,
-    pub dropout: f64,
-    pub dropout_on_input: bool,
+    /// The keys every learner shares.
+    pub common: Common,
+    /// The behaviour VAE and the target over its decoded candidates.
+    pub behaviour: BehaviourVae,
     /// Perturbation bound `φ` (a share of `M`).
     pub phi: f64,
-    /// `λ` of the soft clipped double-Q target.
-    pub lmbda: f64,
-    /// Decoded candidates per next state in the target.
-    pub n_samples: usize,
     /// Decoded candidates when acting.
     pub eval_candidates: usize,
-    pub uncertainty_weighting: bool,
-    pub uwac_beta: f64,
-    pub uwac_w_max: f64,
-    pub uwac_mc_samples: usize,
 }
 
 impl Default for BcqParams {
     fn default() -> Self {
         BcqParams {
-            gamma: 0.99,
-            tau: 0.005,
-            actor_lr: 1e-3,
-            critic_lr: 1e-3,
-            vae_lr: 1e-3,
-            hidden: vec![400, 300],
-            vae_hidden: vec![750, 750],
-            latent_dim: None,
-            activation: Activation::Relu,
-            dropout: 0.1,
-            dropout_on_input: false,
+            common: Common::defaults(1e-3, 1e-3, &[400, 300]),
+            behaviour: BehaviourVae::default(),
             phi: 0.05,
-            lmbda: 0.75,
-            n_samples: 10,
             eval_candidates: 10,
-            uncertainty_weighting: false,
-            uwac_beta: 1.0,
-            uwac_w_max: 1.5,
-            uwac_mc_samples: 10,
         }
     }
 }
@@ -100,27 +70,15 @@ pub struct Bcq {
 impl Bcq {
     /// A fresh agent; all random draws derive from `seed`.
     pub fn new(params: BcqParams, obs_dim: usize, act_dim: usize, max_action: f32, seed: u64) -> Self {
-        let latent = params.latent_dim.unwrap_or(2 * act_dim);
         let actor = Mlp::new(
-            plain_spec(obs_dim + act_dim, &params.hidden, act_dim, params.activation, Some((params.phi as f32) * max_action)),
+            plain_spec(obs_dim + act_dim, &params.common.hidden, act_dim, params.common.activation, Some((params.phi as f32) * max_action)),
             seed.wrapping_add(1),
         );
-        let c_spec = dropout_critic_spec(obs_dim + act_dim, &params.hidden, params.activation, params.dropout, params.dropout_on_input);
-        let critics = TwinCritic::new(c_spec, [seed.wrapping_add(2), seed.wrapping_add(3)], params.critic_lr);
-        let vae = Vae::new(
-            &VaeSpec {
-                obs_dim,
-                act_dim,
-                latent,
-                hidden: params.vae_hidden.clone(),
-                activation: params.activation,
-                max_action,
-                lr: params.vae_lr,
-            },
-            seed.wrapping_add(4),
-        );
+        let c_spec = dropout_critic_spec(obs_dim + act_dim, &params.common.hidden, params.common.activation, params.common.dropout, params.common.dropout_on_input);
+        let critics = TwinCritic::new(c_spec, [seed.wrapping_add(2), seed.wrapping_add(3)], params.common.critic_lr);
+        let vae = params.behaviour.build(obs_dim, act_dim, params.common.activation, max_action, seed.wrapping_add(4));
         Bcq {
-            actor_opt: Adam::new(params.actor_lr as f32),
+            actor_opt: Adam::new(params.common.actor_lr as f32),
             actor_target: actor.clone(),
             actor,
             critics,
@@ -147,23 +105,22 @@ impl Bcq {
         let (n, od, ad) = (b.n, self.core.obs_dim, self.core.act_dim);
         let p = self.params.clone();
         let m = self.core.max_action;
-        let snap = p.uncertainty_weighting.then(|| {
+        let snap = p.common.uwac.is_some().then(|| {
             let policy = self.policy_with(&self.actor_target, p.eval_candidates);
-            self.critics.snapshot(0, policy, Normalizer::identity(od), p.gamma)
+            self.critics.snapshot(0, policy, Normalizer::identity(od), p.common.gamma)
         });
-        let weights =
-            uwac::weights(snap, b, &UwacSpec { mc_samples: p.uwac_mc_samples, beta: p.uwac_beta, w_max: p.uwac_w_max }, &mut self.core.rng);
+        let weights = uwac::weights(snap, b, p.common.uwac.as_ref(), &mut self.core.rng);
         let vae_loss = self.vae.train(&b.obs, &b.action, n, &mut self.core.rng);
 
         // Target: K decoded, perturbed candidates per next state.
-        let k = p.n_samples;
+        let k = p.behaviour.n_samples;
         let rep = repeat_each(&b.next_obs, od, n, k);
         let dec = self.vae.sample(&rep, n * k, &mut self.core.rng);
         let xi = self.actor_target.forward(&concat(&rep, od, &dec, ad, n * k), n * k, Pass::Mean);
         let a_next: Vec<f32> = dec.iter().zip(&xi).map(|(&a, &x)| (a + x).clamp(-m, m)).collect();
         let xn = concat(&rep, od, &a_next, ad, n * k);
         let (tq1, tq2) = self.critics.target_values(&xn, n * k);
-        let target = soft_clipped_target(&tq1, &tq2, k, p.lmbda, p.gamma, b);
+        let target = soft_clipped_target(&tq1, &tq2, k, p.behaviour.target_lambda, p.common.gamma, b);
 
         let x = concat(&b.obs, od, &b.action, ad, n);
         let (critic_loss, q_sum) = self.critics.train_td(&x, n, &target, weights.as_deref(), &mut self.core.rng);
@@ -203,7 +160,7 @@ impl Bcq {
         });
         self.actor_opt.step_grads(&mut self.actor, &v.param_grads);
 
-        let tau = p.tau as f32;
+        let tau = p.common.tau as f32;
         self.actor_target.polyak_from(&self.actor, tau);
         self.critics.polyak(tau);
         self.core.steps += 1;
@@ -227,7 +184,7 @@ impl Learner for Bcq {
     /// `π'(s')` is the BCQ policy with the target perturbation.
     fn snapshot(&self, version: u64, normalizer: Normalizer) -> CriticSnapshot {
         let next = self.policy_with(&self.actor_target, self.params.eval_candidates);
-        self.critics.snapshot(version, next, normalizer, self.params.gamma)
+        self.critics.snapshot(version, next, normalizer, self.params.common.gamma)
     }
 
     /// Decodes `eval_candidates` actions, perturbs them and takes the best under `Q_1`.
@@ -278,27 +235,11 @@ impl BcqParams {
     /// BCQ's parameters from a `[learner]` table and its own keys.
     pub fn from_config(cfg: &Config, k: &BcqKeys) -> BcqParams {
         let d = BcqParams::default();
-        let (actor_lr, critic_lr, hidden) = cfg.shared_or(d.actor_lr, d.critic_lr, d.hidden);
         BcqParams {
-            gamma: cfg.gamma,
-            tau: cfg.tau,
-            actor_lr,
-            critic_lr,
-            vae_lr: cfg.vae_lr,
-            hidden,
-            vae_hidden: cfg.vae_hidden.clone(),
-            latent_dim: cfg.latent_dim,
-            activation: cfg.activation,
-            dropout: cfg.dropout(),
-            dropout_on_input: cfg.dropout_on_input,
+            common: Common::from_config(cfg, &d.common),
+            behaviour: BehaviourVae::from_config(cfg),
             phi: k.bcq_phi,
-            lmbda: cfg.target_lambda,
-            n_samples: cfg.n_samples,
             eval_candidates: k.eval_candidates,
-            uncertainty_weighting: cfg.uncertainty_weighting,
-            uwac_beta: cfg.uwac_beta,
-            uwac_w_max: cfg.uwac_w_max,
-            uwac_mc_samples: cfg.uwac_mc_samples,
         }
     }
 }
@@ -316,9 +257,8 @@ impl Define for BcqKind {
     const SMALL: &'static str = "vae_hidden = [16, 16]\nn_samples = 3";
     const BENCH: BenchSpec = BenchSpec { note: "VAE [750, 750], 10 sampled actions per state", keys: "", jax: false, d3rlpy: false };
 
-    fn defaults(&self) -> (f64, f64, Vec<usize>) {
-        let d = BcqParams::default();
-        (d.actor_lr, d.critic_lr, d.hidden)
+    fn defaults(&self) -> Common {
+        BcqParams::default().common
     }
 
     fn shared_problems(&self, cfg: &Config, p: &mut Vec<String>) {

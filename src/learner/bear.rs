@@ -23,6 +23,7 @@
 
 use rayon::prelude::*;
 
+use super::common::Common;
 use super::config::{check_value, Config, VAE_KEYS};
 use super::core::{core_accessors, BenchSpec, Core, Define, Learner, Parts, UpdateStats};
 use super::keys::OwnKeys;
@@ -32,67 +33,39 @@ use super::snapshot::CriticSnapshot;
 use super::specs::{dropout_critic_spec, plain_spec};
 use super::tanh_gaussian::tanh_gaussian_sample;
 use super::twin::{mean_weight, soft_clipped_target, TwinCritic};
-use super::uwac::{self, UwacSpec};
-use super::vae::{Vae, VaeSpec};
+use super::uwac;
+use super::vae::{BehaviourVae, Vae};
 use crate::nn::concat_rows as concat;
-use crate::nn::{repeat_each, Activation, Adam, Mlp, Needs, Pass};
+use crate::nn::{repeat_each, Adam, Mlp, Needs, Pass};
 use crate::replay::{Batch, Normalizer};
 
 /// BEAR hyperparameters (defaults: Kumar et al. 2019's code).
 #[derive(Debug, Clone, PartialEq)]
 pub struct BearParams {
-    pub gamma: f64,
-    pub tau: f64,
-    pub actor_lr: f64,
-    pub critic_lr: f64,
-    pub vae_lr: f64,
+    /// The keys every learner shares.
+    pub common: Common,
+    /// The behaviour VAE and the target; its `n_samples` is `K`, the
+    /// sampled actions for the target and for the MMD.
+    pub behaviour: BehaviourVae,
     pub lagrange_lr: f64,
-    pub hidden: Vec<usize>,
-    pub vae_hidden: Vec<usize>,
-    pub latent_dim: Option<usize>,
-    pub activation: Activation,
-    pub dropout: f64,
-    pub dropout_on_input: bool,
-    pub lmbda: f64,
-    /// `K`: sampled actions for the target and for the MMD.
-    pub n_samples: usize,
     pub kernel: Kernel,
     pub kernel_sigma: f64,
     /// `ε`: the MMD threshold the dual enforces.
     pub mmd_threshold: f64,
     /// Updates during which the actor minimises only the MMD term.
     pub warmup_steps: u64,
-    pub uncertainty_weighting: bool,
-    pub uwac_beta: f64,
-    pub uwac_w_max: f64,
-    pub uwac_mc_samples: usize,
 }
 
 impl Default for BearParams {
     fn default() -> Self {
         BearParams {
-            gamma: 0.99,
-            tau: 0.005,
-            actor_lr: 1e-4,
-            critic_lr: 3e-4,
-            vae_lr: 1e-3,
+            common: Common::defaults(1e-4, 3e-4, &[400, 300]),
+            behaviour: BehaviourVae::default(),
             lagrange_lr: 1e-3,
-            hidden: vec![400, 300],
-            vae_hidden: vec![750, 750],
-            latent_dim: None,
-            activation: Activation::Relu,
-            dropout: 0.1,
-            dropout_on_input: false,
-            lmbda: 0.75,
-            n_samples: 10,
             kernel: Kernel::Laplacian,
             kernel_sigma: 20.0,
             mmd_threshold: 0.05,
             warmup_steps: 20_000,
-            uncertainty_weighting: false,
-            uwac_beta: 1.0,
-            uwac_w_max: 1.5,
-            uwac_mc_samples: 10,
         }
     }
 }
@@ -115,24 +88,12 @@ pub struct Bear {
 impl Bear {
     /// A fresh agent; all random draws derive from `seed`.
     pub fn new(params: BearParams, obs_dim: usize, act_dim: usize, max_action: f32, seed: u64) -> Self {
-        let latent = params.latent_dim.unwrap_or(2 * act_dim);
-        let actor = Mlp::new(plain_spec(obs_dim, &params.hidden, 2 * act_dim, params.activation, None), seed.wrapping_add(1));
-        let c_spec = dropout_critic_spec(obs_dim + act_dim, &params.hidden, params.activation, params.dropout, params.dropout_on_input);
-        let critics = TwinCritic::new(c_spec, [seed.wrapping_add(2), seed.wrapping_add(3)], params.critic_lr);
-        let vae = Vae::new(
-            &VaeSpec {
-                obs_dim,
-                act_dim,
-                latent,
-                hidden: params.vae_hidden.clone(),
-                activation: params.activation,
-                max_action,
-                lr: params.vae_lr,
-            },
-            seed.wrapping_add(4),
-        );
+        let actor = Mlp::new(plain_spec(obs_dim, &params.common.hidden, 2 * act_dim, params.common.activation, None), seed.wrapping_add(1));
+        let c_spec = dropout_critic_spec(obs_dim + act_dim, &params.common.hidden, params.common.activation, params.common.dropout, params.common.dropout_on_input);
+        let critics = TwinCritic::new(c_spec, [seed.wrapping_add(2), seed.wrapping_add(3)], params.common.critic_lr);
+        let vae = params.behaviour.build(obs_dim, act_dim, params.common.activation, max_action, seed.wrapping_add(4));
         Bear {
-            actor_opt: Adam::new(params.actor_lr as f32),
+            actor_opt: Adam::new(params.common.actor_lr as f32),
             lagrange_opt: Adam::new(params.lagrange_lr as f32),
             actor_target: actor.clone(),
             actor,
@@ -153,12 +114,13 @@ impl Bear {
         let (n, od, ad) = (b.n, self.core.obs_dim, self.core.act_dim);
         let p = self.params.clone();
         let m = self.core.max_action;
-        let k = p.n_samples;
+        let k = p.behaviour.n_samples;
         let snap = p
-            .uncertainty_weighting
-            .then(|| self.critics.snapshot(0, self.policy_of(&self.actor_target), Normalizer::identity(od), p.gamma));
-        let weights =
-            uwac::weights(snap, b, &UwacSpec { mc_samples: p.uwac_mc_samples, beta: p.uwac_beta, w_max: p.uwac_w_max }, &mut self.core.rng);
+            .common
+            .uwac
+            .is_some()
+            .then(|| self.critics.snapshot(0, self.policy_of(&self.actor_target), Normalizer::identity(od), p.common.gamma));
+        let weights = uwac::weights(snap, b, p.common.uwac.as_ref(), &mut self.core.rng);
         let vae_loss = self.vae.train(&b.obs, &b.action, n, &mut self.core.rng);
 
         // Target: K samples of π' per next state, soft clipped double Q, max over samples.
@@ -167,7 +129,7 @@ impl Bear {
         let rep = repeat_each(&b.next_obs, od, n, k);
         let xn = concat(&rep, od, &nxt.action, ad, n * k);
         let (tq1, tq2) = self.critics.target_values(&xn, n * k);
-        let target = soft_clipped_target(&tq1, &tq2, k, p.lmbda, p.gamma, b);
+        let target = soft_clipped_target(&tq1, &tq2, k, p.behaviour.target_lambda, p.common.gamma, b);
 
         let x = concat(&b.obs, od, &b.action, ad, n);
         let (critic_loss, q_sum) = self.critics.train_td(&x, n, &target, weights.as_deref(), &mut self.core.rng);
@@ -224,7 +186,7 @@ impl Bear {
         self.lagrange_opt.step_slices(&mut ll, &[vec![g as f32]]);
         self.log_lagrange = ll[0][0].clamp(-5.0, 10.0);
 
-        let tau = p.tau as f32;
+        let tau = p.common.tau as f32;
         self.actor_target.polyak_from(&self.actor, tau);
         self.critics.polyak(tau);
         self.core.steps += 1;
@@ -247,7 +209,7 @@ impl Learner for Bear {
 
     /// `π'(s')` is the target policy's mean action.
     fn snapshot(&self, version: u64, normalizer: Normalizer) -> CriticSnapshot {
-        self.critics.snapshot(version, self.policy_of(&self.actor_target), normalizer, self.params.gamma)
+        self.critics.snapshot(version, self.policy_of(&self.actor_target), normalizer, self.params.common.gamma)
     }
 
     /// The mean action `M·tanh(μ(s))`.
@@ -311,30 +273,14 @@ impl BearParams {
     /// BEAR's parameters from a `[learner]` table and its own keys.
     pub fn from_config(cfg: &Config, k: &BearKeys) -> BearParams {
         let d = BearParams::default();
-        let (actor_lr, critic_lr, hidden) = cfg.shared_or(d.actor_lr, d.critic_lr, d.hidden);
         BearParams {
-            gamma: cfg.gamma,
-            tau: cfg.tau,
-            actor_lr,
-            critic_lr,
-            vae_lr: cfg.vae_lr,
+            common: Common::from_config(cfg, &d.common),
             lagrange_lr: k.lagrange_lr,
-            hidden,
-            vae_hidden: cfg.vae_hidden.clone(),
-            latent_dim: cfg.latent_dim,
-            activation: cfg.activation,
-            dropout: cfg.dropout(),
-            dropout_on_input: cfg.dropout_on_input,
-            lmbda: cfg.target_lambda,
-            n_samples: cfg.n_samples,
+            behaviour: BehaviourVae::from_config(cfg),
             kernel: k.mmd_kernel,
             kernel_sigma: k.mmd_sigma,
             mmd_threshold: k.mmd_threshold,
             warmup_steps: k.warmup_steps,
-            uncertainty_weighting: cfg.uncertainty_weighting,
-            uwac_beta: cfg.uwac_beta,
-            uwac_w_max: cfg.uwac_w_max,
-            uwac_mc_samples: cfg.uwac_mc_samples,
         }
     }
 }
@@ -353,9 +299,8 @@ impl Define for BearKind {
     const BENCH: BenchSpec =
         BenchSpec { note: "VAE [750, 750], 10 sampled actions per state", keys: "warmup_steps = 0", jax: false, d3rlpy: false };
 
-    fn defaults(&self) -> (f64, f64, Vec<usize>) {
-        let d = BearParams::default();
-        (d.actor_lr, d.critic_lr, d.hidden)
+    fn defaults(&self) -> Common {
+        BearParams::default().common
     }
 
     fn shared_problems(&self, cfg: &Config, p: &mut Vec<String>) {

@@ -5,6 +5,7 @@
 
 use std::path::Path;
 
+use super::common::Common;
 use super::config::Config;
 use super::keys::{key_names, OwnKeys};
 pub use super::parts::Parts;
@@ -147,8 +148,9 @@ pub trait Define: Sync + 'static {
     /// The shared keys of [`Config`] that only some learners read
     /// ([`super::config::RESTRICTED_KEYS`]) and that this one reads.
     const READS: &'static [&'static str] = &[];
-    /// `(actor_lr, critic_lr, hidden)` where the table leaves them unset.
-    fn defaults(&self) -> (f64, f64, Vec<usize>);
+    /// The shared keys' values where the table leaves them unset (its
+    /// learning rates and widths are the learner's own).
+    fn defaults(&self) -> Common;
     /// Rows per batch where `[learner] batch_size` is unset.
     fn batch_size(&self) -> usize {
         256
@@ -181,8 +183,9 @@ pub trait Define: Sync + 'static {
 pub trait Kind: Sync {
     /// The name papers and the results tables use (`TD3+BC`).
     fn label(&self) -> &'static str;
-    /// `(actor_lr, critic_lr, hidden)` where the table leaves them unset.
-    fn defaults(&self) -> (f64, f64, Vec<usize>);
+    /// The shared keys' values where the table leaves them unset (its
+    /// learning rates and widths are the learner's own).
+    fn defaults(&self) -> Common;
     /// Rows per batch where `[learner] batch_size` is unset.
     fn batch_size(&self) -> usize;
     /// Whether the loss needs each row's next dataset action.
@@ -218,7 +221,7 @@ impl<D: Define> Kind for D {
     fn label(&self) -> &'static str {
         D::LABEL
     }
-    fn defaults(&self) -> (f64, f64, Vec<usize>) {
+    fn defaults(&self) -> Common {
         Define::defaults(self)
     }
     fn batch_size(&self) -> usize {

@@ -21,6 +21,7 @@
 //! action `M·tanh(μ(s))` is what evaluation runs. `w = 1` unless UWAC weighting
 //! is on.
 
+use super::common::Common;
 use super::config::{check_count, check_value, Config};
 use super::core::{core_accessors, BenchSpec, Core, Define, Learner, Parts, UpdateStats};
 use super::keys::OwnKeys;
@@ -29,22 +30,16 @@ use super::snapshot::CriticSnapshot;
 use super::specs::{dropout_critic_spec, plain_spec};
 use super::tanh_gaussian::tanh_gaussian_sample;
 use super::twin::{clipped_target, mean_weight, td_grad, TwinCritic};
-use super::uwac::{self, UwacSpec};
+use super::uwac;
 use crate::nn::concat_rows as concat;
-use crate::nn::{repeat_each, Activation, Adam, MaskRng, Mlp, Needs, Pass};
+use crate::nn::{repeat_each, Adam, MaskRng, Mlp, Needs, Pass};
 use crate::replay::{Batch, Normalizer};
 
 /// CQL hyperparameters (defaults: CORL).
 #[derive(Debug, Clone, PartialEq)]
 pub struct CqlParams {
-    pub gamma: f64,
-    pub tau: f64,
-    pub actor_lr: f64,
-    pub critic_lr: f64,
-    pub hidden: Vec<usize>,
-    pub activation: Activation,
-    pub dropout: f64,
-    pub dropout_on_input: bool,
+    /// The keys every learner shares.
+    pub common: Common,
     /// Weight of the conservative term.
     pub cql_alpha: f64,
     /// `K`: sampled actions of each kind per state.
@@ -56,23 +51,12 @@ pub struct CqlParams {
     /// Automatic entropy tuning (target entropy `−act_dim`); otherwise α = `fixed_alpha`.
     pub auto_entropy: bool,
     pub fixed_alpha: f64,
-    pub uncertainty_weighting: bool,
-    pub uwac_beta: f64,
-    pub uwac_w_max: f64,
-    pub uwac_mc_samples: usize,
 }
 
 impl Default for CqlParams {
     fn default() -> Self {
         CqlParams {
-            gamma: 0.99,
-            tau: 0.005,
-            actor_lr: 1e-4,
-            critic_lr: 3e-4,
-            hidden: vec![256, 256, 256],
-            activation: Activation::Relu,
-            dropout: 0.1,
-            dropout_on_input: false,
+            common: Common::defaults(1e-4, 3e-4, &[256, 256, 256]),
             cql_alpha: 10.0,
             n_actions: 10,
             temperature: 1.0,
@@ -80,10 +64,6 @@ impl Default for CqlParams {
             target_action_gap: 5.0,
             auto_entropy: true,
             fixed_alpha: 0.0,
-            uncertainty_weighting: false,
-            uwac_beta: 1.0,
-            uwac_w_max: 1.5,
-            uwac_mc_samples: 10,
         }
     }
 }
@@ -106,13 +86,13 @@ pub struct Cql {
 impl Cql {
     /// A fresh agent; all random draws derive from `seed`.
     pub fn new(params: CqlParams, obs_dim: usize, act_dim: usize, max_action: f32, seed: u64) -> Self {
-        let actor = Mlp::new(plain_spec(obs_dim, &params.hidden, 2 * act_dim, params.activation, None), seed.wrapping_add(1));
-        let c_spec = dropout_critic_spec(obs_dim + act_dim, &params.hidden, params.activation, params.dropout, params.dropout_on_input);
+        let actor = Mlp::new(plain_spec(obs_dim, &params.common.hidden, 2 * act_dim, params.common.activation, None), seed.wrapping_add(1));
+        let c_spec = dropout_critic_spec(obs_dim + act_dim, &params.common.hidden, params.common.activation, params.common.dropout, params.common.dropout_on_input);
         Cql {
-            actor_opt: Adam::new(params.actor_lr as f32),
-            alpha_opt: Adam::new(params.actor_lr as f32),
-            alpha_prime_opt: Adam::new(params.critic_lr as f32),
-            critics: TwinCritic::new(c_spec, [seed.wrapping_add(2), seed.wrapping_add(3)], params.critic_lr),
+            actor_opt: Adam::new(params.common.actor_lr as f32),
+            alpha_opt: Adam::new(params.common.actor_lr as f32),
+            alpha_prime_opt: Adam::new(params.common.critic_lr as f32),
+            critics: TwinCritic::new(c_spec, [seed.wrapping_add(2), seed.wrapping_add(3)], params.common.critic_lr),
             actor,
             log_alpha: 0.0,
             log_alpha_prime: 0.0,
@@ -152,18 +132,13 @@ impl Cql {
         CriticRows { rows, total: n + 3 * n * k, log_density }
     }
 
-    /// The UWAC spec of the `[learner]` table.
-    fn uwac(&self) -> UwacSpec {
-        UwacSpec { mc_samples: self.params.uwac_mc_samples, beta: self.params.uwac_beta, w_max: self.params.uwac_w_max }
-    }
-
     /// One CQL update.
     fn update_cql(&mut self, b: &Batch) -> UpdateStats {
         let (n, od, ad) = (b.n, self.core.obs_dim, self.core.act_dim);
         let p = self.params.clone();
         let m = self.core.max_action;
-        let snap = p.uncertainty_weighting.then(|| self.snapshot(0, Normalizer::identity(od)));
-        let weights = uwac::weights(snap, b, &self.uwac(), &mut self.core.rng);
+        let snap = p.common.uwac.is_some().then(|| self.snapshot(0, Normalizer::identity(od)));
+        let weights = uwac::weights(snap, b, p.common.uwac.as_ref(), &mut self.core.rng);
         let alpha = if p.auto_entropy { self.log_alpha.exp() } else { p.fixed_alpha as f32 };
 
         // Policy and temperature.
@@ -200,7 +175,7 @@ impl Cql {
         let xn = concat(&b.next_obs, od, &nxt.action, ad, n);
         let tq1 = self.critics.target1.forward(&xn, n, Pass::Mean);
         let tq2 = self.critics.target2.forward(&xn, n, Pass::Mean);
-        let target = clipped_target(&tq1, &tq2, p.gamma, b);
+        let target = clipped_target(&tq1, &tq2, p.common.gamma, b);
 
         // Critics: TD + conservative term, trained with dropout.
         let rows = self.critic_input(b);
@@ -236,7 +211,7 @@ impl Cql {
             self.log_alpha_prime = la[0][0];
         }
         self.actor_opt.step_grads(&mut self.actor, &actor_vjp.param_grads);
-        self.critics.polyak(p.tau as f32);
+        self.critics.polyak(p.common.tau as f32);
         self.core.steps += 1;
         UpdateStats {
             critic_loss,
@@ -257,7 +232,7 @@ impl Learner for Cql {
 
     /// `π'(s')` of the TD target is the acting policy's mean action.
     fn snapshot(&self, version: u64, normalizer: Normalizer) -> CriticSnapshot {
-        self.critics.snapshot(version, self.policy(), normalizer, self.params.gamma)
+        self.critics.snapshot(version, self.policy(), normalizer, self.params.common.gamma)
     }
 
     /// The mean action `M·tanh(μ(s))`.
@@ -364,16 +339,8 @@ impl CqlParams {
     /// CQL's parameters from a `[learner]` table and its own keys.
     pub fn from_config(cfg: &Config, k: &CqlKeys) -> CqlParams {
         let d = CqlParams::default();
-        let (actor_lr, critic_lr, hidden) = cfg.shared_or(d.actor_lr, d.critic_lr, d.hidden);
         CqlParams {
-            gamma: cfg.gamma,
-            tau: cfg.tau,
-            actor_lr,
-            critic_lr,
-            hidden,
-            activation: cfg.activation,
-            dropout: cfg.dropout(),
-            dropout_on_input: cfg.dropout_on_input,
+            common: Common::from_config(cfg, &d.common),
             cql_alpha: k.cql_alpha,
             n_actions: k.cql_n_actions,
             temperature: k.cql_temperature,
@@ -381,10 +348,6 @@ impl CqlParams {
             target_action_gap: k.cql_target_action_gap,
             auto_entropy: k.auto_entropy,
             fixed_alpha: k.sac_alpha,
-            uncertainty_weighting: cfg.uncertainty_weighting,
-            uwac_beta: cfg.uwac_beta,
-            uwac_w_max: cfg.uwac_w_max,
-            uwac_mc_samples: cfg.uwac_mc_samples,
         }
     }
 }
@@ -404,9 +367,8 @@ impl Define for CqlKind {
             note: "critics see 31 rows per transition (10 random, 10 π(s), 10 π(s') actions)", keys: "", jax: true, d3rlpy: true
         };
 
-    fn defaults(&self) -> (f64, f64, Vec<usize>) {
-        let d = CqlParams::default();
-        (d.actor_lr, d.critic_lr, d.hidden)
+    fn defaults(&self) -> Common {
+        CqlParams::default().common
     }
 
     fn build(&self, cfg: &Config, keys: CqlKeys, obs_dim: usize, act_dim: usize, max_action: f32, seed: u64) -> Box<dyn Learner> {

@@ -19,6 +19,12 @@ pub struct DelayedActor {
     pub policy_delay: u64,
 }
 
+impl Default for DelayedActor {
+    fn default() -> Self {
+        DelayedActor { policy_noise: 0.2, noise_clip: 0.5, policy_delay: 2 }
+    }
+}
+
 impl DelayedActor {
     /// The `[learner]` table's settings.
     pub fn from_config(cfg: &Config) -> DelayedActor {

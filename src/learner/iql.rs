@@ -36,6 +36,7 @@
 //! `∇_s Q_1(s, a)`, as for every learner. `V` trains with the critics'
 //! dropout rate so that its passes differ.
 
+use super::common::Common;
 use super::config::{check_value, Config};
 use super::core::{core_accessors, BenchSpec, Core, DatasetRef, Define, Learner, Parts, ResolvedKey, UpdateStats};
 use super::gaussian::{log_std_net, weighted_nll_step, Head};
@@ -44,10 +45,10 @@ use super::policy::Policy;
 use super::snapshot::CriticSnapshot;
 use super::specs::dropout_critic_spec;
 use super::twin::{mean_weight, TwinCritic};
-use super::uwac::{self, UwacSpec};
+use super::uwac;
 use crate::error::Result;
 use crate::nn::concat_rows as concat;
-use crate::nn::{Activation, Adam, Mlp, MlpSpec, Needs, Pass};
+use crate::nn::{Adam, Mlp, MlpSpec, Needs, Pass};
 use crate::replay::{Batch, Normalizer};
 
 /// IQL hyperparameters (defaults: CORL's locomotion settings).
@@ -60,23 +61,13 @@ pub struct IqlParams {
     /// Clip of `exp(β·u)`.
     pub exp_adv_max: f64,
     pub deterministic: bool,
-    pub gamma: f64,
-    pub tau: f64,
-    pub actor_lr: f64,
-    pub critic_lr: f64,
+    /// The keys every learner shares.
+    pub common: Common,
     pub value_lr: f64,
     /// Updates over which the actor's learning rate decays to 0.
     pub max_steps: u64,
     /// `c` of the TD target `c·r + γ V(s')`.
     pub reward_scale: f64,
-    pub hidden: Vec<usize>,
-    pub activation: Activation,
-    pub dropout: f64,
-    pub dropout_on_input: bool,
-    pub uncertainty_weighting: bool,
-    pub uwac_beta: f64,
-    pub uwac_w_max: f64,
-    pub uwac_mc_samples: usize,
 }
 
 impl Default for IqlParams {
@@ -86,21 +77,10 @@ impl Default for IqlParams {
             temperature: 3.0,
             exp_adv_max: 100.0,
             deterministic: false,
-            gamma: 0.99,
-            tau: 0.005,
-            actor_lr: 3e-4,
-            critic_lr: 3e-4,
+            common: Common::defaults(3e-4, 3e-4, &[256, 256]),
             value_lr: 3e-4,
             max_steps: 1_000_000,
             reward_scale: 1.0,
-            hidden: vec![256, 256],
-            activation: Activation::Relu,
-            dropout: 0.1,
-            dropout_on_input: false,
-            uncertainty_weighting: false,
-            uwac_beta: 1.0,
-            uwac_w_max: 1.5,
-            uwac_mc_samples: 10,
         }
     }
 }
@@ -123,7 +103,7 @@ pub struct Iql {
 impl Iql {
     /// A fresh agent; all random draws derive from `seed`.
     pub fn new(params: IqlParams, obs_dim: usize, act_dim: usize, max_action: f32, seed: u64) -> Self {
-        let (h, act) = (&params.hidden, params.activation);
+        let (h, act) = (&params.common.hidden, params.common.activation);
         let actor_spec = MlpSpec {
             input: obs_dim,
             hidden: h.clone(),
@@ -135,15 +115,15 @@ impl Iql {
             layer_norm: false,
         };
         let log_std = log_std_net(act_dim, act, seed.wrapping_add(4));
-        let value_spec = dropout_critic_spec(obs_dim, h, act, params.dropout, params.dropout_on_input);
-        let critic_spec = dropout_critic_spec(obs_dim + act_dim, h, act, params.dropout, params.dropout_on_input);
+        let value_spec = dropout_critic_spec(obs_dim, h, act, params.common.dropout, params.common.dropout_on_input);
+        let critic_spec = dropout_critic_spec(obs_dim + act_dim, h, act, params.common.dropout, params.common.dropout_on_input);
         Iql {
             actor: Mlp::new(actor_spec, seed.wrapping_add(1)),
             log_std,
             value: Mlp::new(value_spec, seed.wrapping_add(5)),
-            critics: TwinCritic::new(critic_spec, [seed.wrapping_add(2), seed.wrapping_add(3)], params.critic_lr),
-            actor_opt: Adam::new(params.actor_lr as f32),
-            log_std_opt: Adam::new(params.actor_lr as f32),
+            critics: TwinCritic::new(critic_spec, [seed.wrapping_add(2), seed.wrapping_add(3)], params.common.critic_lr),
+            actor_opt: Adam::new(params.common.actor_lr as f32),
+            log_std_opt: Adam::new(params.common.actor_lr as f32),
             value_opt: Adam::new(params.value_lr as f32),
             params,
             core: Core::new(obs_dim, act_dim, max_action, seed ^ 0x1F1F),
@@ -155,7 +135,7 @@ impl Iql {
     pub fn actor_lr_at(&self, k: u64) -> f64 {
         let t = self.params.max_steps.max(1);
         let frac = k.min(t) as f64 / t as f64;
-        self.params.actor_lr * 0.5 * (1.0 + (std::f64::consts::PI * frac).cos())
+        self.params.common.actor_lr * 0.5 * (1.0 + (std::f64::consts::PI * frac).cos())
     }
 
     /// The value step: `L_V` and its gradient; returns the loss and the
@@ -198,15 +178,14 @@ impl Learner for Iql {
     fn update(&mut self, b: &Batch) -> UpdateStats {
         let (n, od, ad) = (b.n, self.core.obs_dim, self.core.act_dim);
         let p = self.params.clone();
-        let snap = p.uncertainty_weighting.then(|| self.snapshot(0, Normalizer::identity(od)));
-        let weights =
-            uwac::weights(snap, b, &UwacSpec { mc_samples: p.uwac_mc_samples, beta: p.uwac_beta, w_max: p.uwac_w_max }, &mut self.core.rng);
+        let snap = p.common.uwac.is_some().then(|| self.snapshot(0, Normalizer::identity(od)));
+        let weights = uwac::weights(snap, b, p.common.uwac.as_ref(), &mut self.core.rng);
         let x = concat(&b.obs, od, &b.action, ad, n);
         let (tq1, tq2) = self.critics.target_values(&x, n);
         let q_hat: Vec<f32> = tq1.iter().zip(&tq2).map(|(a, b)| a.min(*b)).collect();
         let next_v = self.value.forward(&b.next_obs, n, Pass::Mean);
         let (value_loss, adv) = self.update_value(&b.obs, n, &q_hat);
-        let (c, g) = (p.reward_scale as f32, p.gamma as f32);
+        let (c, g) = (p.reward_scale as f32, p.common.gamma as f32);
         let target: Vec<f32> = (0..n).map(|i| c * b.reward[i] + g * b.not_done[i] * next_v[i]).collect();
         let (critic_loss, q_sum) = self.critics.train_td(&x, n, &target, weights.as_deref(), &mut self.core.rng);
         self.core.steps += 1;
@@ -214,7 +193,7 @@ impl Learner for Iql {
         let cap = p.exp_adv_max as f32;
         let exp_adv: Vec<f32> = adv.iter().map(|&u| (beta * u).exp().min(cap)).collect();
         let actor_loss = self.update_actor(b, &exp_adv);
-        self.critics.polyak(p.tau as f32);
+        self.critics.polyak(p.common.tau as f32);
         let adv_mean = adv.iter().map(|&u| u as f64).sum::<f64>() / n as f64;
         UpdateStats {
             critic_loss,
@@ -228,7 +207,7 @@ impl Learner for Iql {
     /// The target critics for `Q'`, the value network for IQL's TD target,
     /// and the mean action as `π'`.
     fn snapshot(&self, version: u64, normalizer: Normalizer) -> CriticSnapshot {
-        let mut s = self.critics.snapshot(version, Policy::Deterministic(self.actor.clone()), normalizer, self.params.gamma);
+        let mut s = self.critics.snapshot(version, Policy::Deterministic(self.actor.clone()), normalizer, self.params.common.gamma);
         s.target_value = Some(self.value.clone());
         s
     }
@@ -303,27 +282,15 @@ impl IqlParams {
     /// IQL's parameters from a `[learner]` table and its own keys.
     pub fn from_config(cfg: &Config, k: &IqlKeys) -> IqlParams {
         let d = IqlParams::default();
-        let (actor_lr, critic_lr, hidden) = cfg.shared_or(d.actor_lr, d.critic_lr, d.hidden);
         IqlParams {
             expectile: k.iql_expectile,
             temperature: k.iql_temperature,
             exp_adv_max: k.iql_exp_adv_max,
             deterministic: k.iql_deterministic,
-            gamma: cfg.gamma,
-            tau: cfg.tau,
-            actor_lr,
-            critic_lr,
+            common: Common::from_config(cfg, &d.common),
             value_lr: k.value_lr,
             max_steps: cfg.steps,
             reward_scale: k.reward_scale.unwrap_or(1.0),
-            hidden,
-            activation: cfg.activation,
-            dropout: cfg.dropout(),
-            dropout_on_input: cfg.dropout_on_input,
-            uncertainty_weighting: cfg.uncertainty_weighting,
-            uwac_beta: cfg.uwac_beta,
-            uwac_w_max: cfg.uwac_w_max,
-            uwac_mc_samples: cfg.uwac_mc_samples,
         }
     }
 }
@@ -348,9 +315,8 @@ impl Define for IqlKind {
     const LABEL: &'static str = "IQL";
     const BENCH: BenchSpec = BenchSpec { note: "value, twin critics and Gaussian actor, every update", keys: "", jax: true, d3rlpy: true };
 
-    fn defaults(&self) -> (f64, f64, Vec<usize>) {
-        let d = IqlParams::default();
-        (d.actor_lr, d.critic_lr, d.hidden)
+    fn defaults(&self) -> Common {
+        IqlParams::default().common
     }
 
     /// An unset `reward_scale` from the dataset's episode returns.

@@ -20,6 +20,7 @@
 //! (the shared `[learner]` keys).
 
 pub mod algo;
+pub mod common;
 pub mod config;
 pub mod core;
 pub mod delayed;
@@ -55,6 +56,7 @@ pub use self::core::{BenchSpec, CloneLearner, Core, DatasetRef, Define, Kind, Le
 pub use algo::Algo;
 pub use bcq::{Bcq, BcqParams};
 pub use bear::{Bear, BearParams};
+pub use common::Common;
 pub use config::Config;
 pub use cql::{Cql, CqlParams};
 pub use iql::{Iql, IqlParams};
@@ -76,39 +78,41 @@ pub fn build(cfg: &Config, obs_dim: usize, act_dim: usize, max_action: f32, seed
     kind(cfg.algo).build(cfg, obs_dim, act_dim, max_action, seed)
 }
 
-/// Every shared key's default (TD3's for the delayed actor step, the
-/// reference code's for the behaviour VAE); `actor_lr`, `critic_lr`,
+/// Every shared key's default ([`Common::defaults`]' discount, target rate
+/// and activation, TD3's delayed actor step, UWAC's weighting, the
+/// reference code's behaviour VAE); `actor_lr`, `critic_lr`,
 /// `hidden` and `dropout` are left unset, to be filled per learner, and no
 /// own key is set (each learner's own defaults apply).
 impl Default for Config {
     fn default() -> Self {
-        let td3 = Td3BcParams::default();
-        let vae = BcqParams::default();
+        let common = Common::defaults(0.0, 0.0, &[]);
+        let (delayed, uwac) = (delayed::DelayedActor::default(), uwac::UwacSpec::default());
+        let vae = vae::BehaviourVae::default();
         Config {
             algo: Algo::Td3bc,
             steps: 100_000,
             batch_size: None,
             snapshot_every: 100,
             log_every: 100,
-            gamma: td3.gamma,
-            tau: td3.tau,
-            policy_noise: td3.policy_noise,
-            noise_clip: td3.noise_clip,
-            policy_delay: td3.policy_delay,
+            gamma: common.gamma,
+            tau: common.tau,
+            policy_noise: delayed.policy_noise,
+            noise_clip: delayed.noise_clip,
+            policy_delay: delayed.policy_delay,
             actor_lr: None,
             critic_lr: None,
             hidden: None,
-            activation: Activation::Relu,
+            activation: common.activation,
             dropout: None,
-            dropout_on_input: false,
+            dropout_on_input: common.dropout_on_input,
             uncertainty_weighting: false,
-            uwac_beta: td3.uwac_beta,
-            uwac_w_max: td3.uwac_w_max,
-            uwac_mc_samples: td3.uwac_mc_samples,
-            vae_hidden: vae.vae_hidden,
-            vae_lr: vae.vae_lr,
-            latent_dim: None,
-            target_lambda: vae.lmbda,
+            uwac_beta: uwac.beta,
+            uwac_w_max: uwac.w_max,
+            uwac_mc_samples: uwac.mc_samples,
+            vae_hidden: vae.hidden,
+            vae_lr: vae.lr,
+            latent_dim: vae.latent_dim,
+            target_lambda: vae.target_lambda,
             n_samples: vae.n_samples,
             own: toml::Table::new(),
         }
@@ -124,8 +128,8 @@ impl Config {
 
     /// `(actor_lr, critic_lr, hidden)` with the learner's defaults filled in.
     pub fn resolved_shared(&self) -> (f64, f64, Vec<usize>) {
-        let (a, c, h) = kind(self.algo).defaults();
-        self.shared_or(a, c, h)
+        let d = kind(self.algo).defaults();
+        self.shared_or(d.actor_lr, d.critic_lr, d.hidden)
     }
 
     /// Every out-of-range learner value and every key the learner does

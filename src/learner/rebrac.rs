@@ -41,6 +41,7 @@
 //! the LayerNorm target critics, with the target actor as `π'`, exactly as
 //! for TD3+BC; the gradient direction is `∇_s Q_1(s, a)`.
 
+use super::common::Common;
 use super::config::{check_value, Config, DELAYED_ACTOR_KEYS};
 use super::core::{core_accessors, BenchSpec, Core, DatasetRef, Define, Learner, Parts, ResolvedKey, UpdateStats};
 use super::delayed::{smoothed_target_actions, DelayedActor};
@@ -49,10 +50,10 @@ use super::policy::Policy;
 use super::snapshot::CriticSnapshot;
 use super::specs::{dropout_critic_spec, plain_spec};
 use super::twin::{mean_weight, TwinCritic};
-use super::uwac::{self, UwacSpec};
+use super::uwac;
 use crate::error::Result;
 use crate::nn::concat_rows as concat;
-use crate::nn::{Activation, Adam, Mlp, MlpSpec, Needs, Pass};
+use crate::nn::{Adam, Mlp, MlpSpec, Needs, Pass};
 use crate::replay::{Batch, Normalizer};
 
 /// ReBRAC's defaults for datasets its paper did not tune (d3rlpy's `ReBRACConfig`).
@@ -107,16 +108,8 @@ pub struct RebracParams {
     pub critic_beta: f64,
     /// TD3's delayed, smoothed actor step.
     pub delayed: DelayedActor,
-    pub gamma: f64,
-    pub tau: f64,
-    pub actor_lr: f64,
-    pub critic_lr: f64,
-    pub hidden: Vec<usize>,
-    pub activation: Activation,
-    pub dropout: f64,
-    pub dropout_on_input: bool,
-    /// UWAC's weighting, when on.
-    pub uwac: Option<UwacSpec>,
+    /// The keys every learner shares.
+    pub common: Common,
 }
 
 impl Default for RebracParams {
@@ -124,16 +117,8 @@ impl Default for RebracParams {
         RebracParams {
             actor_beta: DEFAULT_BETAS.0,
             critic_beta: DEFAULT_BETAS.1,
-            delayed: DelayedActor { policy_noise: 0.2, noise_clip: 0.5, policy_delay: 2 },
-            gamma: 0.99,
-            tau: 0.005,
-            actor_lr: 1e-3,
-            critic_lr: 1e-3,
-            hidden: vec![256, 256, 256],
-            activation: Activation::Relu,
-            dropout: 0.1,
-            dropout_on_input: false,
-            uwac: None,
+            delayed: DelayedActor::default(),
+            common: Common::defaults(1e-3, 1e-3, &[256, 256, 256]),
         }
     }
 }
@@ -153,15 +138,15 @@ impl Rebrac {
     /// A fresh agent; all random draws derive from `seed`.
     pub fn new(params: RebracParams, obs_dim: usize, act_dim: usize, max_action: f32, seed: u64) -> Self {
         let p = &params;
-        let a_spec = plain_spec(obs_dim, &p.hidden, act_dim, p.activation, Some(max_action));
+        let a_spec = plain_spec(obs_dim, &p.common.hidden, act_dim, p.common.activation, Some(max_action));
         let c_spec =
-            MlpSpec { layer_norm: true, ..dropout_critic_spec(obs_dim + act_dim, &p.hidden, p.activation, p.dropout, p.dropout_on_input) };
+            MlpSpec { layer_norm: true, ..dropout_critic_spec(obs_dim + act_dim, &p.common.hidden, p.common.activation, p.common.dropout, p.common.dropout_on_input) };
         let actor = Mlp::new(a_spec, seed.wrapping_add(1));
         Rebrac {
-            actor_opt: Adam::new(p.actor_lr as f32),
+            actor_opt: Adam::new(p.common.actor_lr as f32),
             actor_target: actor.clone(),
             actor,
-            critics: TwinCritic::new(c_spec, [seed.wrapping_add(2), seed.wrapping_add(3)], p.critic_lr),
+            critics: TwinCritic::new(c_spec, [seed.wrapping_add(2), seed.wrapping_add(3)], p.common.critic_lr),
             core: Core::new(obs_dim, act_dim, max_action, seed ^ 0x2EB2AC),
             params,
         }
@@ -183,7 +168,7 @@ impl Rebrac {
         let y = (0..n)
             .map(|i| {
                 let next = tq1[i].min(tq2[i]) as f64 - beta2 * penalty[i];
-                (b.reward[i] as f64 + p.gamma * b.not_done[i] as f64 * next) as f32
+                (b.reward[i] as f64 + p.common.gamma * b.not_done[i] as f64 * next) as f32
             })
             .collect();
         (y, penalty.iter().sum::<f64>() / n.max(1) as f64)
@@ -229,10 +214,8 @@ impl Learner for Rebrac {
     fn update(&mut self, b: &Batch) -> UpdateStats {
         let (n, od, ad) = (b.n, self.core.obs_dim, self.core.act_dim);
         let p = self.params.clone();
-        let weights = match &p.uwac {
-            Some(spec) => uwac::weights(Some(self.snapshot(0, Normalizer::identity(od))), b, spec, &mut self.core.rng),
-            None => None,
-        };
+        let snap = p.common.uwac.is_some().then(|| self.snapshot(0, Normalizer::identity(od)));
+        let weights = uwac::weights(snap, b, p.common.uwac.as_ref(), &mut self.core.rng);
         let (target, critic_penalty) = self.td_target(b);
         let x = concat(&b.obs, od, &b.action, ad, n);
         let (critic_loss, q_sum) = self.critics.train_td(&x, n, &target, weights.as_deref(), &mut self.core.rng);
@@ -243,7 +226,7 @@ impl Learner for Rebrac {
             let (loss, bc) = self.update_actor(b, weights.as_deref());
             actor_loss = Some(loss);
             extra.push(("actor_bc_penalty", bc));
-            let tau = p.tau as f32;
+            let tau = p.common.tau as f32;
             self.actor_target.polyak_from(&self.actor, tau);
             self.critics.polyak(tau);
         }
@@ -252,7 +235,7 @@ impl Learner for Rebrac {
 
     /// `π'(s')` of the TD target is the target actor (no smoothing noise).
     fn snapshot(&self, version: u64, normalizer: Normalizer) -> CriticSnapshot {
-        self.critics.snapshot(version, Policy::Deterministic(self.actor_target.clone()), normalizer, self.params.gamma)
+        self.critics.snapshot(version, Policy::Deterministic(self.actor_target.clone()), normalizer, self.params.common.gamma)
     }
 
     fn policy(&self) -> Policy {
@@ -301,20 +284,11 @@ impl RebracParams {
     /// dataset's name first).
     pub fn from_config(cfg: &Config, k: &RebracKeys) -> RebracParams {
         let d = RebracParams::default();
-        let (actor_lr, critic_lr, hidden) = cfg.shared_or(d.actor_lr, d.critic_lr, d.hidden.clone());
         RebracParams {
             actor_beta: k.actor_beta.unwrap_or(d.actor_beta),
             critic_beta: k.critic_beta.unwrap_or(d.critic_beta),
             delayed: DelayedActor::from_config(cfg),
-            gamma: cfg.gamma,
-            tau: cfg.tau,
-            actor_lr,
-            critic_lr,
-            hidden,
-            activation: cfg.activation,
-            dropout: cfg.dropout(),
-            dropout_on_input: cfg.dropout_on_input,
-            uwac: UwacSpec::from_config(cfg),
+            common: Common::from_config(cfg, &d.common),
         }
     }
 }
@@ -332,9 +306,8 @@ impl Define for RebracKind {
     const BENCH: BenchSpec =
         BenchSpec { note: "LayerNorm critics with dropout 0.1, BC penalties in actor and target", keys: "", jax: true, d3rlpy: true };
 
-    fn defaults(&self) -> (f64, f64, Vec<usize>) {
-        let d = RebracParams::default();
-        (d.actor_lr, d.critic_lr, d.hidden)
+    fn defaults(&self) -> Common {
+        RebracParams::default().common
     }
 
     fn batch_size(&self) -> usize {

@@ -29,6 +29,7 @@
 //! The critics train with dropout, as MC dropout requires; targets and the
 //! actor's `Q_1` use the mean pass.
 
+use super::common::Common;
 use super::config::{check_value, Config, DELAYED_ACTOR_KEYS};
 use super::core::{core_accessors, BenchSpec, Core, Define, Learner, Parts, UpdateStats};
 use super::delayed::{smoothed_target_actions, DelayedActor};
@@ -37,9 +38,9 @@ use super::policy::Policy;
 use super::snapshot::CriticSnapshot;
 use super::specs::{dropout_critic_spec, plain_spec};
 use super::twin::{clipped_target, mean_weight, TwinCritic};
-use super::uwac::{self, UwacSpec};
+use super::uwac;
 use crate::nn::concat_rows as concat;
-use crate::nn::{Activation, Adam, Mlp, MlpSpec, Needs, Pass};
+use crate::nn::{Adam, Mlp, MlpSpec, Needs, Pass};
 use crate::replay::{Batch, Normalizer};
 
 /// TD3+BC hyperparameters (defaults: CORL).
@@ -48,28 +49,10 @@ pub struct Td3BcParams {
     pub alpha: f64,
     /// The BC term and λ; `false` is plain TD3 (online training).
     pub behavior_cloning: bool,
-    pub gamma: f64,
-    pub tau: f64,
-    pub policy_noise: f64,
-    pub noise_clip: f64,
-    pub policy_delay: u64,
-    pub actor_lr: f64,
-    pub critic_lr: f64,
-    pub hidden: Vec<usize>,
-    pub activation: Activation,
-    pub dropout: f64,
-    pub dropout_on_input: bool,
-    pub uncertainty_weighting: bool,
-    pub uwac_beta: f64,
-    pub uwac_w_max: f64,
-    pub uwac_mc_samples: usize,
-}
-
-impl Td3BcParams {
-    /// The delayed actor step's settings.
-    pub fn delayed(&self) -> DelayedActor {
-        DelayedActor { policy_noise: self.policy_noise, noise_clip: self.noise_clip, policy_delay: self.policy_delay }
-    }
+    /// The keys every learner shares.
+    pub common: Common,
+    /// TD3's delayed, smoothed actor step.
+    pub delayed: DelayedActor,
 }
 
 impl Default for Td3BcParams {
@@ -77,21 +60,8 @@ impl Default for Td3BcParams {
         Td3BcParams {
             alpha: 2.5,
             behavior_cloning: true,
-            gamma: 0.99,
-            tau: 0.005,
-            policy_noise: 0.2,
-            noise_clip: 0.5,
-            policy_delay: 2,
-            actor_lr: 3e-4,
-            critic_lr: 3e-4,
-            hidden: vec![256, 256],
-            activation: Activation::Relu,
-            dropout: 0.1,
-            dropout_on_input: false,
-            uncertainty_weighting: false,
-            uwac_beta: 1.0,
-            uwac_w_max: 1.5,
-            uwac_mc_samples: 10,
+            common: Common::defaults(3e-4, 3e-4, &[256, 256]),
+            delayed: DelayedActor::default(),
         }
     }
 }
@@ -109,12 +79,12 @@ pub struct Td3Bc {
 
 /// Actor network shape (no dropout) for the given dims.
 pub fn actor_spec(params: &Td3BcParams, obs_dim: usize, act_dim: usize, max_action: f32) -> MlpSpec {
-    plain_spec(obs_dim, &params.hidden, act_dim, params.activation, Some(max_action))
+    plain_spec(obs_dim, &params.common.hidden, act_dim, params.common.activation, Some(max_action))
 }
 
 /// Critic network shape (MC dropout) for the given dims.
 pub fn critic_spec(params: &Td3BcParams, obs_dim: usize, act_dim: usize) -> MlpSpec {
-    dropout_critic_spec(obs_dim + act_dim, &params.hidden, params.activation, params.dropout, params.dropout_on_input)
+    dropout_critic_spec(obs_dim + act_dim, &params.common.hidden, params.common.activation, params.common.dropout, params.common.dropout_on_input)
 }
 
 impl Td3Bc {
@@ -124,19 +94,21 @@ impl Td3Bc {
         let c_spec = critic_spec(&params, obs_dim, act_dim);
         let actor = Mlp::new(a_spec, seed.wrapping_add(1));
         Td3Bc {
-            actor_opt: Adam::new(params.actor_lr as f32),
+            actor_opt: Adam::new(params.common.actor_lr as f32),
             actor_target: actor.clone(),
             actor,
-            critics: TwinCritic::new(c_spec, [seed.wrapping_add(2), seed.wrapping_add(3)], params.critic_lr),
+            critics: TwinCritic::new(c_spec, [seed.wrapping_add(2), seed.wrapping_add(3)], params.common.critic_lr),
             params,
             core: Core::new(obs_dim, act_dim, max_action, seed ^ 0xA11CE),
         }
     }
 
-    /// UWAC weights `clamp(β / Var, 0, w_max)` for a batch, and the variances.
+    /// UWAC weights `clamp(β / Var, 0, w_max)` for a batch, and the
+    /// variances, at the learner's UWAC settings (the shared keys' defaults
+    /// when weighting is off).
     pub fn uwac_weights(&mut self, b: &Batch) -> (Vec<f32>, Vec<f64>) {
         let snap = self.snapshot(0, Normalizer::identity(self.core.obs_dim));
-        let spec = UwacSpec { mc_samples: self.params.uwac_mc_samples, beta: self.params.uwac_beta, w_max: self.params.uwac_w_max };
+        let spec = self.params.common.uwac.unwrap_or_default();
         uwac::uwac_weights_and_vars(&snap, b, &spec, &mut self.core.rng)
     }
 
@@ -144,10 +116,10 @@ impl Td3Bc {
     fn td_target(&mut self, b: &Batch) -> Vec<f32> {
         let (n, od, ad) = (b.n, self.core.obs_dim, self.core.act_dim);
         let p = &self.params;
-        let next_a = smoothed_target_actions(&self.actor_target, b, &p.delayed(), self.core.max_action, &mut self.core.rng);
+        let next_a = smoothed_target_actions(&self.actor_target, b, &p.delayed, self.core.max_action, &mut self.core.rng);
         let xn = concat(&b.next_obs, od, &next_a, ad, n);
         let (tq1, tq2) = self.critics.target_values(&xn, n);
-        clipped_target(&tq1, &tq2, p.gamma, b)
+        clipped_target(&tq1, &tq2, p.common.gamma, b)
     }
 
     /// The update through [`Mlp::vjp_for`]: hand-derived loss gradients,
@@ -156,14 +128,14 @@ impl Td3Bc {
     fn update_once(&mut self, b: &Batch) -> UpdateStats {
         let (n, od, ad) = (b.n, self.core.obs_dim, self.core.act_dim);
         let p = self.params.clone();
-        let weights = if p.uncertainty_weighting { Some(self.uwac_weights(b).0) } else { None };
+        let weights = if p.common.uwac.is_some() { Some(self.uwac_weights(b).0) } else { None };
         let target = self.td_target(b);
         let x = concat(&b.obs, od, &b.action, ad, n);
         let (critic_loss, q_sum) = self.critics.train_td(&x, n, &target, weights.as_deref(), &mut self.core.rng);
 
         let mut actor_loss = None;
         self.core.steps += 1;
-        if p.delayed().trains_actor(self.core.steps) {
+        if p.delayed.trains_actor(self.core.steps) {
             let critic1 = &self.critics.critic1;
             let max_action = self.core.max_action;
             let w_ref = weights.as_deref();
@@ -200,7 +172,7 @@ impl Td3Bc {
             });
             actor_loss = Some(loss);
             self.actor_opt.step_grads(&mut self.actor, &v.param_grads);
-            let tau = p.tau as f32;
+            let tau = p.common.tau as f32;
             self.actor_target.polyak_from(&self.actor, tau);
             self.critics.polyak(tau);
         }
@@ -220,7 +192,7 @@ impl Learner for Td3Bc {
     /// `π'(s')` of the TD target is the target actor (no smoothing noise).
     fn snapshot(&self, version: u64, normalizer: Normalizer) -> CriticSnapshot {
         let next = Policy::Deterministic(self.actor_target.clone());
-        self.critics.snapshot(version, next, normalizer, self.params.gamma)
+        self.critics.snapshot(version, next, normalizer, self.params.common.gamma)
     }
 
     fn policy(&self) -> Policy {
@@ -269,25 +241,11 @@ impl Td3BcParams {
     /// TD3+BC's parameters from a `[learner]` table and its own keys.
     pub fn from_config(cfg: &Config, keys: &Td3BcKeys) -> Td3BcParams {
         let d = Td3BcParams::default();
-        let (actor_lr, critic_lr, hidden) = cfg.shared_or(d.actor_lr, d.critic_lr, d.hidden);
         Td3BcParams {
             alpha: keys.alpha,
             behavior_cloning: keys.behavior_cloning,
-            gamma: cfg.gamma,
-            tau: cfg.tau,
-            policy_noise: cfg.policy_noise,
-            noise_clip: cfg.noise_clip,
-            policy_delay: cfg.policy_delay,
-            actor_lr,
-            critic_lr,
-            hidden,
-            activation: cfg.activation,
-            dropout: cfg.dropout(),
-            dropout_on_input: cfg.dropout_on_input,
-            uncertainty_weighting: cfg.uncertainty_weighting,
-            uwac_beta: cfg.uwac_beta,
-            uwac_w_max: cfg.uwac_w_max,
-            uwac_mc_samples: cfg.uwac_mc_samples,
+            common: Common::from_config(cfg, &d.common),
+            delayed: DelayedActor::from_config(cfg),
         }
     }
 }
@@ -304,9 +262,8 @@ impl Define for Td3BcKind {
     const READS: &'static [&'static str] = DELAYED_ACTOR_KEYS;
     const BENCH: BenchSpec = BenchSpec { note: "twin critics, delayed actor with the BC term", keys: "", jax: true, d3rlpy: true };
 
-    fn defaults(&self) -> (f64, f64, Vec<usize>) {
-        let d = Td3BcParams::default();
-        (d.actor_lr, d.critic_lr, d.hidden)
+    fn defaults(&self) -> Common {
+        Td3BcParams::default().common
     }
 
     fn shared_problems(&self, cfg: &Config, p: &mut Vec<String>) {

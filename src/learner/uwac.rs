@@ -17,6 +17,13 @@ pub struct UwacSpec {
     pub w_max: f64,
 }
 
+/// The shared keys' defaults: 10 passes, β = 1, `w_max` = 1.5.
+impl Default for UwacSpec {
+    fn default() -> Self {
+        UwacSpec { mc_samples: 10, beta: 1.0, w_max: 1.5 }
+    }
+}
+
 impl UwacSpec {
     /// The `[learner]` table's UWAC keys (`uwac_mc_samples`, `uwac_beta`,
     /// `uwac_w_max`); `None` unless `uncertainty_weighting` is on.
@@ -25,12 +32,12 @@ impl UwacSpec {
     }
 }
 
-/// A learner's UWAC weights for batch `b`: `None` when `snap` is (weighting
-/// off), else the weights from the snapshot the learner made of itself
-/// (critics and TD-target policy as it publishes them, identity
-/// normaliser: the batch is normalised already).
-pub fn weights(snap: Option<CriticSnapshot>, b: &Batch, spec: &UwacSpec, rng: &mut MaskRng) -> Option<Vec<f32>> {
-    snap.map(|snap| uwac_weights_and_vars(&snap, b, spec, rng).0)
+/// A learner's UWAC weights for batch `b`: `None` when weighting is off
+/// (`spec` or `snap` is `None`), else the weights from the snapshot the
+/// learner made of itself (critics and TD-target policy as it publishes
+/// them, identity normaliser: the batch is normalised already).
+pub fn weights(snap: Option<CriticSnapshot>, b: &Batch, spec: Option<&UwacSpec>, rng: &mut MaskRng) -> Option<Vec<f32>> {
+    snap.zip(spec).map(|(snap, spec)| uwac_weights_and_vars(&snap, b, spec, rng).0)
 }
 
 /// UWAC weights `clamp(β / Var, 0, w_max)` for a batch, with `Var` the

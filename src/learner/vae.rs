@@ -1,6 +1,7 @@
 //! The behaviour model of BCQ and BEAR, a conditional VAE on `(s, a)`, and
 //! BCQ's decode-then-perturb candidate actions.
 
+use super::config::Config;
 use super::parts::Parts;
 use super::specs::plain_spec;
 use crate::nn::{concat_rows, Activation, Adam, MaskRng, Mlp, Needs, Pass};
@@ -31,6 +32,50 @@ pub struct Vae {
     act_dim: usize,
     enc_opt: Adam,
     dec_opt: Adam,
+}
+
+/// The behaviour VAE's `[learner]` keys ([`super::config::VAE_KEYS`]),
+/// shared by BCQ and BEAR: the VAE's widths, step size and latent width,
+/// and the soft clipped double-Q target over the actions it proposes
+/// (defaults: Fujimoto et al. 2019's code).
+#[derive(Debug, Clone, PartialEq)]
+pub struct BehaviourVae {
+    /// `vae_lr`.
+    pub lr: f64,
+    /// `vae_hidden`.
+    pub hidden: Vec<usize>,
+    /// `latent_dim` (default `2·act_dim`).
+    pub latent_dim: Option<usize>,
+    /// `target_lambda`: `λ` of the soft clipped double-Q target.
+    pub target_lambda: f64,
+    /// `n_samples`: sampled actions per next state in the target.
+    pub n_samples: usize,
+}
+
+impl Default for BehaviourVae {
+    fn default() -> Self {
+        BehaviourVae { lr: 1e-3, hidden: vec![750, 750], latent_dim: None, target_lambda: 0.75, n_samples: 10 }
+    }
+}
+
+impl BehaviourVae {
+    /// The VAE keys of a `[learner]` table.
+    pub fn from_config(cfg: &Config) -> BehaviourVae {
+        BehaviourVae {
+            lr: cfg.vae_lr,
+            hidden: cfg.vae_hidden.clone(),
+            latent_dim: cfg.latent_dim,
+            target_lambda: cfg.target_lambda,
+            n_samples: cfg.n_samples,
+        }
+    }
+
+    /// A fresh VAE of these settings for `obs_dim` states and `act_dim`
+    /// actions bounded by `max_action`, seeded from `seed`.
+    pub fn build(&self, obs_dim: usize, act_dim: usize, activation: Activation, max_action: f32, seed: u64) -> Vae {
+        let latent = self.latent_dim.unwrap_or(2 * act_dim);
+        Vae::new(&VaeSpec { obs_dim, act_dim, latent, hidden: self.hidden.clone(), activation, max_action, lr: self.lr }, seed)
+    }
 }
 
 /// The shape and step size of a [`Vae`].

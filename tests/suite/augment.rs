@@ -2,8 +2,9 @@
 
 use uada::augment::{self, AugmentParams, Augmenter, CriticSnapshot, Direction, Method, UncertaintyOf};
 use uada::data::schema::{Origin, Transitions};
+use uada::learner::uwac::UwacSpec;
 use uada::learner::Learner;
-use uada::learner::{Td3Bc, Td3BcParams};
+use uada::learner::{Common, Td3Bc, Td3BcParams};
 use uada::nn::MaskRng;
 use uada::replay::{Batch, Normalizer, ReplayStore};
 
@@ -14,7 +15,8 @@ fn setup(dropout: f64, steps: usize) -> (CriticSnapshot, Transitions, Vec<u64>, 
     let (t, _) = small_dataset(2000);
     let norm = Normalizer::fit(&t);
     let store = ReplayStore::new(t, 100);
-    let params = Td3BcParams { hidden: vec![64, 64], dropout, ..Td3BcParams::default() };
+    let params =
+        Td3BcParams { common: Common { hidden: vec![64, 64], dropout, ..Td3BcParams::default().common }, ..Td3BcParams::default() };
     let mut agent = Td3Bc::new(params, 3, 1, 2.0, 1);
     let mut rng = MaskRng::new(2);
     for _ in 0..steps {
@@ -167,9 +169,7 @@ fn baselines_gaussian_and_adversarial() {
 #[test]
 fn uwac_weights_are_clamped_inverse_variance() {
     let (_, src, _, mut agent) = setup(0.1, 100);
-    agent.params.uwac_beta = 0.5;
-    agent.params.uwac_w_max = 1.5;
-    agent.params.uwac_mc_samples = 20;
+    agent.params.common.uwac = Some(UwacSpec { beta: 0.5, w_max: 1.5, mc_samples: 20 });
     let norm = Normalizer::fit(&src);
     let b = Batch::from_transitions(&src, &norm);
     let (w, vars) = agent.uwac_weights(&b);
@@ -204,7 +204,17 @@ fn uada_on_iql_measures_the_value_networks_variance() {
     let (t, _) = small_dataset(2000);
     let norm = Normalizer::fit(&t);
     let store = ReplayStore::new(t, 100);
-    let mut agent = Iql::new(IqlParams { hidden: vec![64, 64], dropout: 0.1, max_steps: 200, ..IqlParams::default() }, 3, 1, 2.0, 1);
+    let mut agent = Iql::new(
+        IqlParams {
+            common: Common { hidden: vec![64, 64], dropout: 0.1, ..IqlParams::default().common },
+            max_steps: 200,
+            ..IqlParams::default()
+        },
+        3,
+        1,
+        2.0,
+        1,
+    );
     let mut rng = MaskRng::new(2);
     for _ in 0..150 {
         let (s, _) = store.sample(128, &mut rng, None);

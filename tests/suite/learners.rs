@@ -5,14 +5,15 @@ use std::path::Path;
 
 use uada::augment::uncertainty::TdRows;
 use uada::learner::cql::cql_term;
+use uada::learner::delayed::DelayedActor;
 use uada::learner::mmd::{mmd, Kernel};
 use uada::learner::policy::Policy;
 use uada::learner::tanh_gaussian::tanh_gaussian_sample;
 use uada::learner::uwac::{uwac_weights, UwacSpec};
-use uada::learner::vae::{perturb, Vae, VaeSpec};
+use uada::learner::vae::{perturb, BehaviourVae, Vae, VaeSpec};
 use uada::learner::Config as LearnerConfig;
 use uada::learner::Learner;
-use uada::learner::{Agent, Bcq, BcqParams, Bear, BearParams, Cql, CqlParams};
+use uada::learner::{Agent, Bcq, BcqParams, Bear, BearParams, Common, Cql, CqlParams};
 use uada::nn::{Activation, MaskRng, Mlp, MlpSpec};
 use uada::pipeline::config::PipelineConfig;
 use uada::pipeline::{self, RunOptions};
@@ -125,7 +126,11 @@ pub(crate) fn narrow_batch(n: usize, seed: u64) -> Batch {
 }
 
 fn cql_q_gap(cql_alpha: f64) -> f64 {
-    let params = CqlParams { hidden: vec![32, 32], cql_alpha, dropout: 0.0, critic_lr: 1e-3, ..CqlParams::default() };
+    let params = CqlParams {
+        common: Common { hidden: vec![32, 32], dropout: 0.0, critic_lr: 1e-3, ..CqlParams::default().common },
+        cql_alpha,
+        ..CqlParams::default()
+    };
     let mut agent = Cql::new(params, 1, 1, 1.0, 3);
     for step in 0..300 {
         agent.update(&narrow_batch(64, step));
@@ -152,7 +157,12 @@ fn cql_conservative_term_lowers_q_on_out_of_distribution_actions() {
 
 #[test]
 fn bcq_actions_stay_within_the_perturbation_bound() {
-    let params = BcqParams { hidden: vec![32, 32], vae_hidden: vec![32, 32], phi: 0.05, ..BcqParams::default() };
+    let params = BcqParams {
+        common: Common { hidden: vec![32, 32], ..BcqParams::default().common },
+        behaviour: BehaviourVae { hidden: vec![32, 32], ..BehaviourVae::default() },
+        phi: 0.05,
+        ..BcqParams::default()
+    };
     let m = 2.0f32;
     let mut agent = Bcq::new(params, 1, 1, m, 1);
     for step in 0..100 {
@@ -235,8 +245,8 @@ fn uwac_weights_favour_low_uncertainty_for_every_learner() {
 #[test]
 fn bear_dual_raises_the_multiplier_while_mmd_exceeds_the_threshold() {
     let params = BearParams {
-        hidden: vec![32, 32],
-        vae_hidden: vec![32, 32],
+        common: Common { hidden: vec![32, 32], ..BearParams::default().common },
+        behaviour: BehaviourVae { hidden: vec![32, 32], ..BehaviourVae::default() },
         kernel_sigma: 0.5,
         mmd_threshold: 1e-4,
         warmup_steps: 1000,
@@ -408,7 +418,12 @@ fn td3bc_behaviour_cloning_is_in_normalised_action_units() {
     use uada::nn::{with_backend, Backend, Pass};
     for backend in [Backend::Fast, Backend::Dfdx] {
         let m = 2.0f32;
-        let params = Td3BcParams { alpha: 0.0, policy_delay: 1, hidden: vec![16, 16], ..Td3BcParams::default() };
+        let params = Td3BcParams {
+            alpha: 0.0,
+            delayed: DelayedActor { policy_delay: 1, ..DelayedActor::default() },
+            common: Common { hidden: vec![16, 16], ..Td3BcParams::default().common },
+            ..Td3BcParams::default()
+        };
         let mut agent = Td3Bc::new(params, 1, 1, m, 3);
         let mut b = narrow_batch(32, 4);
         b.action.iter_mut().for_each(|a| *a *= m);
@@ -456,7 +471,13 @@ fn every_learner_is_named_once_and_builds_from_its_name() {
 #[test]
 fn iql_follows_its_reference_settings() {
     use uada::learner::{Iql, IqlParams};
-    let mut agent = Iql::new(IqlParams { hidden: vec![16, 16], max_steps: 8, ..IqlParams::default() }, 1, 1, 1.0, 3);
+    let mut agent = Iql::new(
+        IqlParams { common: Common { hidden: vec![16, 16], ..IqlParams::default().common }, max_steps: 8, ..IqlParams::default() },
+        1,
+        1,
+        1.0,
+        3,
+    );
     for k in 0..8u64 {
         let s = agent.update(&narrow_batch(32, k));
         let lr = s.extra.iter().find(|(n, _)| *n == "actor_lr").unwrap().1;
@@ -465,8 +486,20 @@ fn iql_follows_its_reference_settings() {
         assert!(s.extra.iter().any(|(n, v)| *n == "value_loss" && v.is_finite() && *v >= 0.0));
     }
     // the expectile loss: with τ near 1, V is pushed above the critics' values
-    let mut up = Iql::new(IqlParams { hidden: vec![16, 16], expectile: 0.95, ..IqlParams::default() }, 1, 1, 1.0, 3);
-    let mut down = Iql::new(IqlParams { hidden: vec![16, 16], expectile: 0.05, ..IqlParams::default() }, 1, 1, 1.0, 3);
+    let mut up = Iql::new(
+        IqlParams { common: Common { hidden: vec![16, 16], ..IqlParams::default().common }, expectile: 0.95, ..IqlParams::default() },
+        1,
+        1,
+        1.0,
+        3,
+    );
+    let mut down = Iql::new(
+        IqlParams { common: Common { hidden: vec![16, 16], ..IqlParams::default().common }, expectile: 0.05, ..IqlParams::default() },
+        1,
+        1,
+        1.0,
+        3,
+    );
     let (mut a_up, mut a_down) = (0.0, 0.0);
     for k in 0..300u64 {
         let b = narrow_batch(64, k);
@@ -500,7 +533,12 @@ fn iql_actor_loss_is_the_weighted_gaussian_nll() {
     use uada::nn::Pass;
     let m = 2.0f32;
     for deterministic in [false, true] {
-        let params = IqlParams { hidden: vec![16, 16], temperature: 0.0, deterministic, ..IqlParams::default() };
+        let params = IqlParams {
+            common: Common { hidden: vec![16, 16], ..IqlParams::default().common },
+            temperature: 0.0,
+            deterministic,
+            ..IqlParams::default()
+        };
         let mut agent = Iql::new(params, 1, 1, m, 5);
         let mut b = narrow_batch(32, 6);
         b.action.iter_mut().for_each(|a| *a *= m);

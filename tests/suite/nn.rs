@@ -1,7 +1,7 @@
 //! Networks: input gradients, dropout, Adam, polyak updates, checkpoints.
 
 use uada::learner::Learner;
-use uada::learner::{Agent, Td3Bc, Td3BcParams};
+use uada::learner::{Agent, Common, Td3Bc, Td3BcParams};
 use uada::nn::{Activation, Adam, Checkpoint, MaskRng, Mlp, MlpSpec, Pass};
 use uada::replay::Normalizer;
 
@@ -514,7 +514,14 @@ fn td3bc_updates_agree_between_the_fast_path_and_dfdx() {
         source: None,
     };
     for uwac in [false, true] {
-        let params = Td3BcParams { hidden: vec![32, 32], uncertainty_weighting: uwac, ..Td3BcParams::default() };
+        let params = Td3BcParams {
+            common: Common {
+                hidden: vec![32, 32],
+                uwac: uwac.then(uada::learner::uwac::UwacSpec::default),
+                ..Td3BcParams::default().common
+            },
+            ..Td3BcParams::default()
+        };
         let run = |backend: Backend| {
             with_backend(backend, || {
                 let mut agent = Td3Bc::new(params.clone(), 3, 1, 2.0, 8);

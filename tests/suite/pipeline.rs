@@ -297,11 +297,17 @@ fn every_batch_augments_each_learner_minibatch_exactly_once() {
 #[test]
 fn relative_lambda_gives_the_requested_median_epsilon() {
     use uada::augment::{AugmentParams, Augmenter, LambdaMode, Method};
-    use uada::learner::{Td3Bc, Td3BcParams};
+    use uada::learner::{Common, Td3Bc, Td3BcParams};
     use uada::replay::Normalizer;
     let (data, _) = small_dataset(600);
     let norm = Normalizer::fit(&data);
-    let agent = Td3Bc::new(Td3BcParams { hidden: vec![32, 32], ..Td3BcParams::default() }, data.obs_dim, data.act_dim, 2.0, 1);
+    let agent = Td3Bc::new(
+        Td3BcParams { common: Common { hidden: vec![32, 32], ..Td3BcParams::default().common }, ..Td3BcParams::default() },
+        data.obs_dim,
+        data.act_dim,
+        2.0,
+        1,
+    );
     let params = AugmentParams {
         method: Method::Uada,
         mc_samples: 20,

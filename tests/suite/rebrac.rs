@@ -19,7 +19,7 @@ use crate::support::*;
 
 fn small(actor_beta: f64, critic_beta: f64) -> RebracParams {
     let mut p = RebracParams { actor_beta, critic_beta, ..RebracParams::default() };
-    p.hidden = vec![32, 32];
+    p.common.hidden = vec![32, 32];
     p
 }
 
@@ -34,7 +34,10 @@ fn rebrac_follows_its_reference_settings() {
     assert_eq!(td3.batch(), 256, "other learners keep 256");
     let p = uada::learner::RebracParams::from_config(&lc, &Default::default());
     assert_eq!((p.actor_beta, p.critic_beta), DEFAULT_BETAS);
-    assert_eq!((p.delayed.policy_noise, p.delayed.noise_clip, p.delayed.policy_delay, p.tau, p.gamma), (0.2, 0.5, 2, 0.005, 0.99));
+    assert_eq!(
+        (p.delayed.policy_noise, p.delayed.noise_clip, p.delayed.policy_delay, p.common.tau, p.common.gamma),
+        (0.2, 0.5, 2, 0.005, 0.99)
+    );
     let agent = Rebrac::new(small(0.01, 0.01), 1, 1, 1.0, 1);
     assert!(agent.critics.critic1.spec().layer_norm && agent.critics.target2.spec().layer_norm);
     assert!(!agent.actor.spec().layer_norm, "the reference actor has no LayerNorm");

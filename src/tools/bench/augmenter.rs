@@ -21,7 +21,8 @@ pub(super) fn augmenter_rows(
 ) -> Result<Normalizer> {
     let (all_fast, all_dfdx) = (&p.all_fast, &p.all_dfdx);
     let norm = Normalizer::fit(data);
-    let params = Td3BcParams { hidden: vec![256, 256, 256], ..Td3BcParams::default() };
+    let mut params = Td3BcParams::default();
+    params.common.hidden = vec![256, 256, 256];
     let agent = Td3Bc::new(params.clone(), 17, 6, 1.0, 0);
     let snap = agent.snapshot(1, norm.clone());
     let batch = {
