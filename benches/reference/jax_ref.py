@@ -42,8 +42,11 @@ the others:
 Each figure is the best of several timed blocks (the statistic uada's rows
 use), variants interleaved block by block, every call waited on with
 `block_until_ready`; compilation happens in two warm-up calls outside the
-timing. Threads: XLA's CPU client uses every core it is given; run under
-`taskset` to restrict it (uada bench compares all-thread rows).
+timing. Threads: XLA's CPU client uses every core it is given;
+`UADA_REF_THREADS=N` gives it N of the cores this process may use (its
+affinity, set before jax loads; uada bench's 1-thread rows), and
+`UADA_REF_VARIANT=NAME` times only that variant where a part has it (the
+1-thread rows time the variant fastest on all threads).
 
 Prints one JSON object: {"jax": version, "threads": n, PART: {"best": rate,
 "variant": name, "unit": ..., "variants": {name: rate or "failed: why"}}}
@@ -57,6 +60,10 @@ import os
 import sys
 import time
 
+# Cores first, before XLA sizes its thread pool.
+if os.environ.get("UADA_REF_THREADS") and hasattr(os, "sched_setaffinity"):
+    os.sched_setaffinity(0, sorted(os.sched_getaffinity(0))[: int(os.environ["UADA_REF_THREADS"])])
+
 try:
     import jax
     import jax.numpy as jnp
@@ -69,6 +76,7 @@ except ImportError as e:
 OD, AD, B = 17, 6, 256
 GAMMA, TAU, P = 0.99, 0.005, 0.1
 THREADS = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+ONLY = os.environ.get("UADA_REF_VARIANT")
 
 
 def best_rates(variants, blocks, per_block, units):
@@ -76,7 +84,9 @@ def best_rates(variants, blocks, per_block, units):
     variant is a callable `step(i)` returning arrays to wait on, or a pair
     `(step, k)` for a step that does `k` times the work of one (k updates
     in one jitted call); two warm-up calls each (where XLA compiles), then
-    interleaved timed blocks of `per_block` units of work."""
+    interleaved timed blocks of `per_block` units of work. With
+    `UADA_REF_VARIANT` naming one of them, only that one runs."""
+    variants = {ONLY: variants[ONLY]} if ONLY in variants else dict(variants)
     best, out, per_call = {}, {}, {}
     for name, v in list(variants.items()):
         step, k = v if isinstance(v, tuple) else (v, 1)

@@ -52,7 +52,11 @@ plus flat keys `uada_t100_transitions_per_s`, `uada_t10_transitions_per_s`,
 but `d3rlpy`; `uada:10` or `uada:100` for one T, `d3rlpy:iql` and the like
 for one of d3rlpy's algorithms); `uada bench` runs each part right before and after its own
 figure, so both see the machine in the same state. `UADA_TORCH_COMPILE=0`
-skips the `torch.compile` variants. Exits 3 when torch is not installed.
+skips the `torch.compile` variants. `UADA_REF_THREADS=N` runs on N of the
+cores this process may use (its affinity and PyTorch's thread count; uada
+bench's 1-thread rows), and `UADA_REF_VARIANT=NAME` times only that
+variant where a part has it (the 1-thread rows time the variant fastest on
+all threads). Exits 3 when torch is not installed.
 """
 import copy
 import json
@@ -60,6 +64,10 @@ import math
 import os
 import sys
 import time
+
+# Cores first, before torch sizes its pools.
+if os.environ.get("UADA_REF_THREADS") and hasattr(os, "sched_setaffinity"):
+    os.sched_setaffinity(0, sorted(os.sched_getaffinity(0))[: int(os.environ["UADA_REF_THREADS"])])
 
 try:
     import torch
@@ -69,7 +77,8 @@ except ImportError:
     print(json.dumps({"skipped": "torch is not installed"}))
     sys.exit(3)
 
-THREADS = int(os.environ.get("UADA_BENCH_THREADS", os.cpu_count() or 1))
+THREADS = int(os.environ.get("UADA_REF_THREADS") or os.environ.get("UADA_BENCH_THREADS") or os.cpu_count() or 1)
+ONLY = os.environ.get("UADA_REF_VARIANT")
 torch.set_num_threads(THREADS)
 COMPILE = os.environ.get("UADA_TORCH_COMPILE", "1") != "0"
 OD, AD, B = 17, 6, 256
@@ -93,7 +102,10 @@ def best_rates(variants, blocks, per_block, units):
     """{name: units per second of the best block, or "failed: why"}.
 
     Each variant is a callable `step(i)`; each gets two warm-up calls (where
-    `torch.compile` compiles), then blocks of `per_block` calls, interleaved."""
+    `torch.compile` compiles), then blocks of `per_block` calls, interleaved.
+    With `UADA_REF_VARIANT` naming one of them, only that one runs."""
+    if ONLY in variants:
+        variants = {ONLY: variants[ONLY]}
     best, out = {}, {}
     for name, step in list(variants.items()):
         try:

@@ -19,7 +19,7 @@ pub(super) fn augmenter_rows(
     peers: &mut Peers<'_>,
     rows: &mut Vec<BenchRow>,
 ) -> Result<Normalizer> {
-    let (all_fast, all_dfdx) = (&p.all_fast, &p.all_dfdx);
+    let (all_fast, all_dfdx, one_fast) = (&p.all_fast, &p.all_dfdx, &p.one_fast);
     let norm = Normalizer::fit(data);
     let mut params = Td3BcParams::default();
     params.common.hidden = vec![256, 256, 256];
@@ -33,11 +33,14 @@ pub(super) fn augmenter_rows(
         b
     };
     let bids: Vec<u64> = (0..256).collect();
+    let mut uada_rates: Vec<(&str, f64)> = Vec::new();
     let macs = critic_spec(&params, 17, 6).macs_per_row() as f64;
     let actor_macs = actor_spec(&params, 17, 6, 1.0).macs_per_row() as f64;
     for (label, method, t_passes, pool) in [
         ("augment uada T=10", Method::Uada, 10usize, &all_fast),
         ("augment uada T=100", Method::Uada, 100, &all_fast),
+        ("augment uada T=10, 1 thread", Method::Uada, 10, &one_fast),
+        ("augment uada T=100, 1 thread", Method::Uada, 100, &one_fast),
         ("augment uada T=100 on dfdx ops", Method::Uada, 100, &all_dfdx),
         ("augment gaussian", Method::Gaussian, 1, &all_fast),
         ("augment adversarial", Method::Adversarial, 1, &all_fast),
@@ -52,35 +55,23 @@ pub(super) fn augmenter_rows(
             30
         };
         let mut measure = || time(reps, || pool.install(|| a.augment(&snap, &batch, &bids)));
-        let rate = match label {
-            "augment uada T=100" => {
-                let c = Compare {
-                    part: "uada:100",
-                    key: "uada_t100",
-                    peer: "PyTorch",
-                    stage: label,
-                    unit: "transitions/s",
-                    target: Some(5.0),
-                    jax: true,
-                    best_target: Some(1.5),
-                };
-                peers.beside(c, || 256.0 / measure())
-            }
-            "augment uada T=10" => {
-                let c = Compare {
-                    part: "uada:10",
-                    key: "uada_t10",
-                    peer: "PyTorch",
-                    stage: label,
-                    unit: "transitions/s",
-                    target: None,
-                    jax: true,
-                    best_target: Some(1.5),
-                };
-                peers.beside(c, || 256.0 / measure())
-            }
-            _ => 256.0 / measure(),
+        let one = std::ptr::eq(*pool, one_fast);
+        let (part, key, stage, target) = if t_passes == 100 {
+            ("uada:100", "uada_t100", "augment uada T=100", Some(5.0))
+        } else {
+            ("uada:10", "uada_t10", "augment uada T=10", None)
         };
+        let c = Compare { part, key, peer: "PyTorch", stage, unit: "transitions/s", target, jax: true, best_target: Some(1.5) };
+        let rate = if method != Method::Uada || std::ptr::eq(*pool, all_dfdx) {
+            256.0 / measure()
+        } else if one {
+            peers.beside_one_thread(c, || 256.0 / measure())
+        } else {
+            peers.beside(c, || 256.0 / measure())
+        };
+        if method == Method::Uada && !std::ptr::eq(*pool, all_dfdx) {
+            uada_rates.push((label, rate));
+        }
         let t = 256.0 / rate;
         let mut r = row(format!("{label} (batch 256, 3×256)"), 256.0 / t, "transitions/s");
         if method == Method::Uada {
@@ -93,11 +84,19 @@ pub(super) fn augmenter_rows(
             let gf = 2.0 * 256.0 * work / t / 1e9;
             r.gflops = Some(gf);
             (r.of_ceiling, r.of_peak) = {
-                let (c, p) = limits.shares(gf, true);
+                let (c, p) = limits.shares(gf, !one);
                 (Some(c), p)
             };
         }
         rows.push(r);
+    }
+    for t in ["T=10", "T=100"] {
+        let rate = |suffix: &str| uada_rates.iter().find(|(l, _)| *l == format!("augment uada {t}{suffix}")).map(|(_, r)| *r);
+        if let (Some(all), Some(one)) = (rate(""), rate(", 1 thread")) {
+            let mut r = row(format!("augment uada {t}, {} threads / 1 thread", p.cpus), all / one, "ratio");
+            r.note = "same run: what the second core buys".into();
+            rows.push(r);
+        }
     }
 
     Ok(norm)

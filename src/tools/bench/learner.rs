@@ -42,7 +42,7 @@ pub(super) fn learner_rows(
     td3bc_rows(p, quick, &batches, limits, &mut peers, rows);
     other_rows(p, quick, &batches, &big, limits, &mut peers, rows);
     d3rlpy_rows(p, quick, &batches, &big, &mut peers);
-    beside_rows(p.cpus, peers.done, rows);
+    beside_rows(peers.done, rows);
 }
 
 /// TD3+BC on one thread (fast path and dfdx's ops) and on all threads
@@ -56,10 +56,11 @@ fn td3bc_rows(p: &Pools, quick: bool, batches: &[Batch], limits: Limits, peers: 
     let flops = 256.0 * 2.0 * (2.0 * 3.0 * cm + 2.0 * cm + am + 0.5 * (3.0 * am + 3.0 * cm));
     let mut td3bc_rates = Vec::new();
     let all_threads_label = format!("td3bc update, {cpus} threads (batch 256, 256-256)");
+    // all threads first: the 1-thread peers time the variant fastest there
     for (label, pool) in [
+        (all_threads_label.as_str(), all_fast),
         ("td3bc update (batch 256, 256-256)", one_fast),
         ("td3bc update on dfdx ops (batch 256, 256-256)", one_dfdx),
-        (all_threads_label.as_str(), all_fast),
     ] {
         let mut learner = Td3Bc::new(lparams.clone(), OBS_DIM, ACT_DIM, 1.0, 0);
         pool.install(|| learner.update(&batches[0]));
@@ -72,18 +73,20 @@ fn td3bc_rows(p: &Pools, quick: bool, batches: &[Batch], limits: Limits, peers: 
                 pool.install(|| learner.update(&batches[k % batches.len()]))
             })
         };
+        let c = Compare {
+            part: "td3bc",
+            key: "td3bc",
+            peer: "PyTorch",
+            stage: "td3bc update",
+            unit: "updates/s",
+            target: Some(2.0),
+            jax: true,
+            best_target: Some(1.5),
+        };
         let t = if std::ptr::eq(pool, all_fast) {
-            let c = Compare {
-                part: "td3bc",
-                key: "td3bc",
-                peer: "PyTorch",
-                stage: "td3bc update",
-                unit: "updates/s",
-                target: Some(2.0),
-                jax: true,
-                best_target: Some(1.5),
-            };
             1.0 / peers.beside(c, || 1.0 / measure())
+        } else if std::ptr::eq(pool, one_fast) {
+            1.0 / peers.beside_one_thread(c, || 1.0 / measure())
         } else {
             measure()
         };
@@ -96,10 +99,10 @@ fn td3bc_rows(p: &Pools, quick: bool, batches: &[Batch], limits: Limits, peers: 
         td3bc_rates.push(1.0 / t);
         rows.push(r);
     }
-    let mut r = row("td3bc fast path / dfdx ops, 1 thread", td3bc_rates[0] / td3bc_rates[1], "ratio");
+    let mut r = row("td3bc fast path / dfdx ops, 1 thread", td3bc_rates[1] / td3bc_rates[2], "ratio");
     r.note = "same run".into();
     rows.push(r);
-    let mut r = row(format!("td3bc update, {cpus} threads / 1 thread"), td3bc_rates[2] / td3bc_rates[0], "ratio");
+    let mut r = row(format!("td3bc update, {cpus} threads / 1 thread"), td3bc_rates[0] / td3bc_rates[1], "ratio");
     r.note = "same run: what the second core buys".into();
     rows.push(r);
 }
@@ -124,7 +127,8 @@ fn other_rows(p: &Pools, quick: bool, small: &[Batch], big: &[Batch], limits: Li
         let (_, _, hidden) = lc.resolved_shared();
         let name = algo.name();
         let mut rates = Vec::new();
-        for pool in [one_fast, all_fast] {
+        // all threads first: the 1-thread peers time the variant fastest there
+        for pool in [all_fast, one_fast] {
             let mut agent = crate::learner::Agent::new(&lc, OBS_DIM, ACT_DIM, 1.0, 0);
             pool.install(|| agent.update(&batches[0]));
             // an update's multiply-adds, counted over two (a delayed actor
@@ -149,22 +153,18 @@ fn other_rows(p: &Pools, quick: bool, small: &[Batch], big: &[Batch], limits: Li
                 })
             };
             let all = std::ptr::eq(pool, all_fast);
-            let rate = if all {
-                let stage = format!("{name} update");
-                let c = Compare {
-                    part: name,
-                    key: name,
-                    peer: "PyTorch",
-                    stage: &stage,
-                    unit: "updates/s",
-                    target: Some(1.5),
-                    jax: kind.bench().jax,
-                    best_target: Some(1.5),
-                };
-                peers.beside(c, || 1.0 / measure())
-            } else {
-                1.0 / measure()
+            let stage = format!("{name} update");
+            let c = Compare {
+                part: name,
+                key: name,
+                peer: "PyTorch",
+                stage: &stage,
+                unit: "updates/s",
+                target: Some(1.5),
+                jax: kind.bench().jax,
+                best_target: Some(1.5),
             };
+            let rate = if all { peers.beside(c, || 1.0 / measure()) } else { peers.beside_one_thread(c, || 1.0 / measure()) };
             let threads = if all { format!(", {cpus} threads") } else { String::new() };
             let mut r = row(format!("{name} update{threads} (batch {}, {hidden:?})", lc.batch()), rate, "updates/s");
             let gflops = 2.0 * macs * rate / 1e9;
@@ -175,7 +175,7 @@ fn other_rows(p: &Pools, quick: bool, small: &[Batch], big: &[Batch], limits: Li
             rows.push(r);
             rates.push(rate);
         }
-        let mut r = row(format!("{name} update, {cpus} threads / 1 thread"), rates[1] / rates[0], "ratio");
+        let mut r = row(format!("{name} update, {cpus} threads / 1 thread"), rates[0] / rates[1], "ratio");
         r.note = "same run: what the second core buys".into();
         rows.push(r);
     }

@@ -83,7 +83,7 @@ pub fn run_all(
     if want("store") {
         sec.done("store");
     }
-    let mut peers = reference::Peers { reference, jax: jax.or(reference), done: Vec::new() };
+    let mut peers = reference::Peers { cpus: pools.cpus, reference, jax: jax.or(reference), done: Vec::new() };
     let norm = if want("augmenter") {
         let n = augmenter::augmenter_rows(&pools, quick, &data, limits, &mut peers, &mut rows)?;
         sec.done("augmenter");
@@ -99,7 +99,7 @@ pub fn run_all(
         learner::learner_rows(&pools, quick, &store, &norm, limits, peers, &mut rows);
         sec.done("learners");
     } else {
-        reference::beside_rows(pools.cpus, peers.done, &mut rows);
+        reference::beside_rows(peers.done, &mut rows);
     }
     // the offline rows read the checkpoint the pipeline rows write
     if want("pipeline") || want("offline") {

@@ -13,28 +13,45 @@ const JAX_REF: &str = include_str!("../../../benches/reference/jax_ref.py");
 /// `benches/reference/arrow_read.py`: pyarrow into numpy.
 const ARROW_READ: &str = include_str!("../../../benches/reference/arrow_read.py");
 
+/// How a reference script runs: on all the cores it may use, or on
+/// `threads` of them (`UADA_REF_THREADS`), and every variant of its part or
+/// only `variant` (`UADA_REF_VARIANT`).
+#[derive(Debug, Clone, Default)]
+pub(super) struct RunOn {
+    pub threads: Option<usize>,
+    pub variant: Option<String>,
+}
+
 /// Runs an embedded script under `py` (`python -c SCRIPT ARGS…`) and parses
 /// what it prints as JSON (`None` when it fails or prints no JSON).
-fn run_script(py: &Path, script: &str, args: &[&std::ffi::OsStr]) -> Option<serde_json::Value> {
-    let out = std::process::Command::new(py).arg("-c").arg(script).args(args).output().ok()?;
+fn run_script(py: &Path, script: &str, args: &[&std::ffi::OsStr], on: &RunOn) -> Option<serde_json::Value> {
+    let mut cmd = std::process::Command::new(py);
+    cmd.arg("-c").arg(script).args(args);
+    if let Some(n) = on.threads {
+        cmd.env("UADA_REF_THREADS", n.to_string());
+    }
+    if let Some(v) = &on.variant {
+        cmd.env("UADA_REF_VARIANT", v);
+    }
+    let out = cmd.output().ok()?;
     serde_json::from_slice(&out.stdout).ok()
 }
 
 /// The JSON of `torch_ref.py PART` under `py` (`None` when the script
 /// fails or torch is missing).
-pub(super) fn reference_part(py: &Path, part: &str) -> Option<serde_json::Value> {
-    run_script(py, TORCH_REF, &[part.as_ref()])
+pub(super) fn reference_part(py: &Path, part: &str, on: &RunOn) -> Option<serde_json::Value> {
+    run_script(py, TORCH_REF, &[part.as_ref()], on)
 }
 
 /// The JSON of `jax_ref.py PART` under `py` (`None` when the script fails
 /// or jax / optax is missing).
-pub(super) fn jax_part(py: &Path, part: &str) -> Option<serde_json::Value> {
-    run_script(py, JAX_REF, &[part.as_ref()])
+pub(super) fn jax_part(py: &Path, part: &str, on: &RunOn) -> Option<serde_json::Value> {
+    run_script(py, JAX_REF, &[part.as_ref()], on)
 }
 
 /// `arrow_read.py FILE` under `py`: pyarrow's rows/s on the file.
 pub(super) fn pyarrow_read_rate(py: &Path, file: &Path) -> Option<f64> {
-    run_script(py, ARROW_READ, &[file.as_os_str()])?.get("rows_per_s")?.as_f64()
+    run_script(py, ARROW_READ, &[file.as_os_str()], &RunOn::default())?.get("rows_per_s")?.as_f64()
 }
 
 /// A reference figure: the rate of its fastest variant, and that variant.
@@ -73,6 +90,8 @@ impl PeerFigure {
 /// Our figure with the peers' runs just before and just after it.
 pub(super) struct Beside {
     pub stage: String,
+    /// Threads ours and the peers ran on.
+    pub threads: usize,
     pub ours: f64,
     pub unit: &'static str,
     pub peers: Vec<PeerFigure>,
@@ -100,6 +119,8 @@ pub(super) struct Compare<'a> {
 
 /// The reference interpreters (none: no comparisons) and the comparisons made.
 pub(super) struct Peers<'a> {
+    /// The cores the all-thread rows use.
+    pub cpus: usize,
     /// Runs torch_ref.py.
     pub reference: Option<&'a Path>,
     /// Runs jax_ref.py.
@@ -112,8 +133,35 @@ impl Peers<'_> {
     /// records the comparison with every peer whose two runs gave a
     /// figure. Returns ours.
     pub(super) fn beside(&mut self, c: Compare<'_>, ours: impl FnOnce() -> f64) -> f64 {
-        let torch = || self.reference.and_then(|py| reference_part(py, c.part)).and_then(|v| ref_figure(&v, c.key));
-        let jax = || if c.jax { self.jax.and_then(|py| jax_part(py, c.part)).and_then(|v| ref_figure(&v, c.key)) } else { None };
+        let cpus = self.cpus;
+        self.beside_on(cpus, c, ours)
+    }
+
+    /// [`Peers::beside`] for our figure on one thread: each peer runs on
+    /// one core, timing only the variant that was fastest in its all-thread
+    /// run of the same stage (every variant when that run is not there).
+    /// The targets are the all-thread rows'; these carry none.
+    pub(super) fn beside_one_thread(&mut self, c: Compare<'_>, ours: impl FnOnce() -> f64) -> f64 {
+        self.beside_on(1, Compare { target: None, best_target: None, ..c }, ours)
+    }
+
+    /// The all-thread run's fastest variant of `peer` for `stage`.
+    fn all_thread_variant(&self, stage: &str, peer: &str) -> Option<String> {
+        let b = self.done.iter().find(|b| b.stage == stage && b.threads == self.cpus)?;
+        b.peers.iter().find(|p| p.peer == peer).map(|p| p.better().variant.clone())
+    }
+
+    fn beside_on(&mut self, threads: usize, c: Compare<'_>, ours: impl FnOnce() -> f64) -> f64 {
+        let on = |peer: &str| {
+            if threads == self.cpus {
+                RunOn::default()
+            } else {
+                RunOn { threads: Some(threads), variant: self.all_thread_variant(c.stage, peer) }
+            }
+        };
+        let (torch_on, jax_on) = (on(c.peer), on("JAX"));
+        let torch = || self.reference.and_then(|py| reference_part(py, c.part, &torch_on)).and_then(|v| ref_figure(&v, c.key));
+        let jax = || if c.jax { self.jax.and_then(|py| jax_part(py, c.part, &jax_on)).and_then(|v| ref_figure(&v, c.key)) } else { None };
         let (torch_before, jax_before) = (torch(), jax());
         let value = ours();
         let (torch_after, jax_after) = (torch(), jax());
@@ -125,7 +173,7 @@ impl Peers<'_> {
             peers.push(PeerFigure { peer: "JAX", before, after, target: None });
         }
         if !peers.is_empty() {
-            self.done.push(Beside { stage: c.stage.to_string(), ours: value, unit: c.unit, peers, best_target: c.best_target });
+            self.done.push(Beside { stage: c.stage.to_string(), threads, ours: value, unit: c.unit, peers, best_target: c.best_target });
         }
         value
     }
@@ -142,25 +190,36 @@ impl Peers<'_> {
     }
 }
 
+/// "1 thread", "2 threads".
+fn threads_label(n: usize) -> String {
+    if n == 1 {
+        "1 thread".into()
+    } else {
+        format!("{n} threads")
+    }
+}
+
 /// The reference rows and the ratio rows of every comparison: one pair per
 /// peer, then the ratio against the best of them (left out where a lone
 /// peer with no best-peer target, d3rlpy's rows, would only repeat its own
-/// ratio under another name).
-pub(super) fn beside_rows(cpus: usize, beside: Vec<Beside>, rows: &mut Vec<BenchRow>) {
+/// ratio under another name); then, for each peer timed on all threads and
+/// on one, what its second core buys.
+pub(super) fn beside_rows(beside: Vec<Beside>, rows: &mut Vec<BenchRow>) {
     let note = |t: Option<f64>| match t {
         Some(t) => format!("same run; target ≥ {t}"),
         None => "same run".into(),
     };
-    for b in beside {
+    for b in &beside {
+        let cpus = threads_label(b.threads);
         for p in &b.peers {
             let better = p.better();
-            let mut r = row(format!("{} {}, {cpus} threads, beside ours", p.peer, b.stage), better.rate, b.unit);
+            let mut r = row(format!("{} {}, {cpus}, beside ours", p.peer, b.stage), better.rate, b.unit);
             r.note = format!(
                 "fastest way: {}; better of {:.1} just before and {:.1} just after ours",
                 better.variant, p.before.rate, p.after.rate
             );
             rows.push(r);
-            let mut r = row(format!("{} ({cpus} threads) / {}", b.stage, p.peer), b.ours / better.rate, "ratio");
+            let mut r = row(format!("{} ({cpus}) / {}", b.stage, p.peer), b.ours / better.rate, "ratio");
             r.note = note(p.target);
             rows.push(r);
         }
@@ -169,8 +228,23 @@ pub(super) fn beside_rows(cpus: usize, beside: Vec<Beside>, rows: &mut Vec<Bench
             continue;
         }
         if let Some(best) = b.peers.iter().max_by(|x, y| x.better().rate.total_cmp(&y.better().rate)) {
-            let mut r = row(format!("{} ({cpus} threads) / best peer", b.stage), b.ours / best.better().rate, "ratio");
+            let mut r = row(format!("{} ({cpus}) / best peer", b.stage), b.ours / best.better().rate, "ratio");
             r.note = format!("{}; best peer {} ({})", note(b.best_target), best.peer, best.better().variant);
+            rows.push(r);
+        }
+    }
+    scaling_rows(&beside, rows);
+}
+
+/// `PEER STAGE, N threads / 1 thread` for every peer timed both ways.
+fn scaling_rows(beside: &[Beside], rows: &mut Vec<BenchRow>) {
+    for one in beside.iter().filter(|b| b.threads == 1) {
+        let Some(all) = beside.iter().find(|b| b.stage == one.stage && b.threads > 1) else { continue };
+        for p1 in &one.peers {
+            let Some(pn) = all.peers.iter().find(|p| p.peer == p1.peer) else { continue };
+            let label = format!("{} {}, {} / 1 thread", p1.peer, one.stage, threads_label(all.threads));
+            let mut r = row(label, pn.better().rate / p1.better().rate, "ratio");
+            r.note = format!("same run: what the second core buys it ({} on 1 thread)", p1.better().variant);
             rows.push(r);
         }
     }
@@ -192,6 +266,7 @@ mod tests {
     fn ratios_use_the_better_run_and_a_lone_peer_gets_no_best_peer_row() {
         let both = Beside {
             stage: "iql update".into(),
+            threads: 2,
             ours: 240.0,
             unit: "updates/s",
             peers: vec![peer("PyTorch", 90.0, 96.0), peer("JAX", 150.0, 120.0)],
@@ -199,18 +274,50 @@ mod tests {
         };
         let lone = Beside {
             stage: "iql update".into(),
+            threads: 2,
             ours: 240.0,
             unit: "updates/s",
             peers: vec![peer("d3rlpy", 40.0, 48.0)],
             best_target: None,
         };
         let mut rows = Vec::new();
-        beside_rows(2, vec![both, lone], &mut rows);
+        beside_rows(vec![both, lone], &mut rows);
         let value = |stage: &str| rows.iter().filter(|r| r.stage == stage).map(|r| r.value).collect::<Vec<_>>();
         assert_eq!(value("iql update (2 threads) / PyTorch"), [2.5]);
         assert_eq!(value("iql update (2 threads) / JAX"), [1.6]);
         assert_eq!(value("iql update (2 threads) / d3rlpy"), [5.0]);
         assert_eq!(value("iql update (2 threads) / best peer"), [1.6], "one best-peer row, against JAX");
         assert_eq!(rows.len(), 2 * 3 + 1);
+    }
+
+    /// A stage timed on 2 threads and on 1 gets 1-thread ratio rows and,
+    /// for each peer timed both ways, what its second core buys; a peer
+    /// timed only on all threads gets no scaling row.
+    #[test]
+    fn one_thread_rows_carry_their_own_label_and_each_peer_gets_its_scaling() {
+        let all = Beside {
+            stage: "awac update".into(),
+            threads: 2,
+            ours: 120.0,
+            unit: "updates/s",
+            peers: vec![peer("PyTorch", 60.0, 50.0), peer("JAX", 100.0, 90.0)],
+            best_target: Some(1.5),
+        };
+        let one = Beside {
+            stage: "awac update".into(),
+            threads: 1,
+            ours: 64.0,
+            unit: "updates/s",
+            peers: vec![peer("JAX", 40.0, 50.0)],
+            best_target: None,
+        };
+        let mut rows = Vec::new();
+        beside_rows(vec![all, one], &mut rows);
+        let value = |stage: &str| rows.iter().filter(|r| r.stage == stage).map(|r| r.value).collect::<Vec<_>>();
+        assert_eq!(value("JAX awac update, 1 thread, beside ours"), [50.0]);
+        assert_eq!(value("awac update (1 thread) / JAX"), [1.28]);
+        assert_eq!(value("awac update (2 threads) / best peer"), [1.2]);
+        assert_eq!(value("JAX awac update, 2 threads / 1 thread"), [2.0]);
+        assert!(value("PyTorch awac update, 2 threads / 1 thread").is_empty(), "PyTorch ran on all threads only");
     }
 }
