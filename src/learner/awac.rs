@@ -35,7 +35,7 @@ use super::gaussian::{log_std_net, sample_clipped, weighted_nll_step, Head};
 use super::keys::OwnKeys;
 use super::policy::Policy;
 use super::snapshot::CriticSnapshot;
-use super::specs::{dropout_critic_spec, plain_spec};
+use super::specs::plain_spec;
 use super::twin::{mean_weight, TwinCritic};
 use super::uwac;
 use crate::nn::concat_rows as concat;
@@ -77,11 +77,7 @@ pub struct AwacParams {
 impl AwacParams {
     /// AWAC's parameters from a `[learner]` table and its own keys.
     pub fn from_config(cfg: &Config, k: &AwacKeys) -> AwacParams {
-        AwacParams {
-            lambda: k.awac_lambda,
-            exp_adv_max: k.awac_exp_adv_max,
-            common: Common::from_config(cfg, &Define::defaults(&KIND)),
-        }
+        AwacParams { lambda: k.awac_lambda, exp_adv_max: k.awac_exp_adv_max, common: Common::from_config(cfg, &Define::defaults(&KIND)) }
     }
 }
 
@@ -103,7 +99,7 @@ impl Awac {
     /// A fresh agent; all random draws derive from `seed`.
     pub fn new(params: AwacParams, obs_dim: usize, act_dim: usize, max_action: f32, seed: u64) -> Self {
         let (h, act) = (&params.common.hidden, params.common.activation);
-        let critic = dropout_critic_spec(obs_dim + act_dim, h, act, params.common.dropout, params.common.dropout_on_input);
+        let critic = params.common.critic_spec(obs_dim + act_dim);
         Awac {
             actor: Mlp::new(plain_spec(obs_dim, h, act_dim, act, None), seed.wrapping_add(1)),
             log_std: log_std_net(act_dim, act, seed.wrapping_add(4)),

@@ -22,7 +22,7 @@ use super::core::{core_accessors, BenchSpec, Core, Define, Learner, Parts, Updat
 use super::keys::OwnKeys;
 use super::policy::Policy;
 use super::snapshot::CriticSnapshot;
-use super::specs::{dropout_critic_spec, plain_spec};
+use super::specs::plain_spec;
 use super::twin::{mean_weight, soft_clipped_target, TwinCritic};
 use super::uwac;
 use super::vae::{BehaviourVae, Vae};
@@ -45,12 +45,7 @@ pub struct BcqParams {
 
 impl Default for BcqParams {
     fn default() -> Self {
-        BcqParams {
-            common: Common::defaults(1e-3, 1e-3, &[400, 300]),
-            behaviour: BehaviourVae::default(),
-            phi: 0.05,
-            eval_candidates: 10,
-        }
+        BcqParams { common: Common::defaults(1e-3, 1e-3, &[400, 300]), behaviour: BehaviourVae::default(), phi: 0.05, eval_candidates: 10 }
     }
 }
 
@@ -74,7 +69,7 @@ impl Bcq {
             plain_spec(obs_dim + act_dim, &params.common.hidden, act_dim, params.common.activation, Some((params.phi as f32) * max_action)),
             seed.wrapping_add(1),
         );
-        let c_spec = dropout_critic_spec(obs_dim + act_dim, &params.common.hidden, params.common.activation, params.common.dropout, params.common.dropout_on_input);
+        let c_spec = params.common.critic_spec(obs_dim + act_dim);
         let critics = TwinCritic::new(c_spec, [seed.wrapping_add(2), seed.wrapping_add(3)], params.common.critic_lr);
         let vae = params.behaviour.build(obs_dim, act_dim, params.common.activation, max_action, seed.wrapping_add(4));
         Bcq {

@@ -30,7 +30,7 @@ use super::keys::OwnKeys;
 use super::mmd::{mmd, Kernel};
 use super::policy::Policy;
 use super::snapshot::CriticSnapshot;
-use super::specs::{dropout_critic_spec, plain_spec};
+use super::specs::plain_spec;
 use super::tanh_gaussian::tanh_gaussian_sample;
 use super::twin::{mean_weight, soft_clipped_target, TwinCritic};
 use super::uwac;
@@ -89,7 +89,7 @@ impl Bear {
     /// A fresh agent; all random draws derive from `seed`.
     pub fn new(params: BearParams, obs_dim: usize, act_dim: usize, max_action: f32, seed: u64) -> Self {
         let actor = Mlp::new(plain_spec(obs_dim, &params.common.hidden, 2 * act_dim, params.common.activation, None), seed.wrapping_add(1));
-        let c_spec = dropout_critic_spec(obs_dim + act_dim, &params.common.hidden, params.common.activation, params.common.dropout, params.common.dropout_on_input);
+        let c_spec = params.common.critic_spec(obs_dim + act_dim);
         let critics = TwinCritic::new(c_spec, [seed.wrapping_add(2), seed.wrapping_add(3)], params.common.critic_lr);
         let vae = params.behaviour.build(obs_dim, act_dim, params.common.activation, max_action, seed.wrapping_add(4));
         Bear {

@@ -5,8 +5,9 @@
 //! beside its own.
 
 use super::config::{Config, MC_DROPOUT};
+use super::specs::dropout_critic_spec;
 use super::uwac::UwacSpec;
-use crate::nn::Activation;
+use crate::nn::{Activation, MlpSpec};
 
 /// The shared part of a learner's parameters.
 #[derive(Debug, Clone, PartialEq)]
@@ -44,6 +45,13 @@ impl Common {
             dropout_on_input: false,
             uwac: None,
         }
+    }
+
+    /// A critic (or value network) on `input` features: these widths and
+    /// activation, one output, this dropout after each hidden layer (and on
+    /// the input where set).
+    pub fn critic_spec(&self, input: usize) -> MlpSpec {
+        dropout_critic_spec(input, &self.hidden, self.activation, self.dropout, self.dropout_on_input)
     }
 
     /// The shared keys of a `[learner]` table; unset learning rates and

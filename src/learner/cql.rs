@@ -27,7 +27,7 @@ use super::core::{core_accessors, BenchSpec, Core, Define, Learner, Parts, Updat
 use super::keys::OwnKeys;
 use super::policy::Policy;
 use super::snapshot::CriticSnapshot;
-use super::specs::{dropout_critic_spec, plain_spec};
+use super::specs::plain_spec;
 use super::tanh_gaussian::tanh_gaussian_sample;
 use super::twin::{clipped_target, mean_weight, td_grad, TwinCritic};
 use super::uwac;
@@ -87,7 +87,7 @@ impl Cql {
     /// A fresh agent; all random draws derive from `seed`.
     pub fn new(params: CqlParams, obs_dim: usize, act_dim: usize, max_action: f32, seed: u64) -> Self {
         let actor = Mlp::new(plain_spec(obs_dim, &params.common.hidden, 2 * act_dim, params.common.activation, None), seed.wrapping_add(1));
-        let c_spec = dropout_critic_spec(obs_dim + act_dim, &params.common.hidden, params.common.activation, params.common.dropout, params.common.dropout_on_input);
+        let c_spec = params.common.critic_spec(obs_dim + act_dim);
         Cql {
             actor_opt: Adam::new(params.common.actor_lr as f32),
             alpha_opt: Adam::new(params.common.actor_lr as f32),

@@ -43,7 +43,6 @@ use super::gaussian::{log_std_net, weighted_nll_step, Head};
 use super::keys::OwnKeys;
 use super::policy::Policy;
 use super::snapshot::CriticSnapshot;
-use super::specs::dropout_critic_spec;
 use super::twin::{mean_weight, TwinCritic};
 use super::uwac;
 use crate::error::Result;
@@ -115,8 +114,8 @@ impl Iql {
             layer_norm: false,
         };
         let log_std = log_std_net(act_dim, act, seed.wrapping_add(4));
-        let value_spec = dropout_critic_spec(obs_dim, h, act, params.common.dropout, params.common.dropout_on_input);
-        let critic_spec = dropout_critic_spec(obs_dim + act_dim, h, act, params.common.dropout, params.common.dropout_on_input);
+        let value_spec = params.common.critic_spec(obs_dim);
+        let critic_spec = params.common.critic_spec(obs_dim + act_dim);
         Iql {
             actor: Mlp::new(actor_spec, seed.wrapping_add(1)),
             log_std,

@@ -48,7 +48,7 @@ use super::delayed::{smoothed_target_actions, DelayedActor};
 use super::keys::OwnKeys;
 use super::policy::Policy;
 use super::snapshot::CriticSnapshot;
-use super::specs::{dropout_critic_spec, plain_spec};
+use super::specs::plain_spec;
 use super::twin::{mean_weight, TwinCritic};
 use super::uwac;
 use crate::error::Result;
@@ -139,8 +139,7 @@ impl Rebrac {
     pub fn new(params: RebracParams, obs_dim: usize, act_dim: usize, max_action: f32, seed: u64) -> Self {
         let p = &params;
         let a_spec = plain_spec(obs_dim, &p.common.hidden, act_dim, p.common.activation, Some(max_action));
-        let c_spec =
-            MlpSpec { layer_norm: true, ..dropout_critic_spec(obs_dim + act_dim, &p.common.hidden, p.common.activation, p.common.dropout, p.common.dropout_on_input) };
+        let c_spec = MlpSpec { layer_norm: true, ..p.common.critic_spec(obs_dim + act_dim) };
         let actor = Mlp::new(a_spec, seed.wrapping_add(1));
         Rebrac {
             actor_opt: Adam::new(p.common.actor_lr as f32),

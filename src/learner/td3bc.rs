@@ -36,7 +36,7 @@ use super::delayed::{smoothed_target_actions, DelayedActor};
 use super::keys::OwnKeys;
 use super::policy::Policy;
 use super::snapshot::CriticSnapshot;
-use super::specs::{dropout_critic_spec, plain_spec};
+use super::specs::plain_spec;
 use super::twin::{clipped_target, mean_weight, TwinCritic};
 use super::uwac;
 use crate::nn::concat_rows as concat;
@@ -84,7 +84,7 @@ pub fn actor_spec(params: &Td3BcParams, obs_dim: usize, act_dim: usize, max_acti
 
 /// Critic network shape (MC dropout) for the given dims.
 pub fn critic_spec(params: &Td3BcParams, obs_dim: usize, act_dim: usize) -> MlpSpec {
-    dropout_critic_spec(obs_dim + act_dim, &params.common.hidden, params.common.activation, params.common.dropout, params.common.dropout_on_input)
+    params.common.critic_spec(obs_dim + act_dim)
 }
 
 impl Td3Bc {
