@@ -33,7 +33,8 @@ pub(super) fn augmenter_rows(
         b
     };
     let bids: Vec<u64> = (0..256).collect();
-    let mut uada_rates: Vec<(&str, f64)> = Vec::new();
+    // (T, on one thread, transitions/s) of the fast-path UADA rows
+    let mut uada_rates: Vec<(usize, bool, f64)> = Vec::new();
     let macs = critic_spec(&params, 17, 6).macs_per_row() as f64;
     let actor_macs = actor_spec(&params, 17, 6, 1.0).macs_per_row() as f64;
     for (label, method, t_passes, pool) in [
@@ -70,7 +71,7 @@ pub(super) fn augmenter_rows(
             peers.beside(c, || 256.0 / measure())
         };
         if method == Method::Uada && !std::ptr::eq(*pool, all_dfdx) {
-            uada_rates.push((label, rate));
+            uada_rates.push((t_passes, one, rate));
         }
         let t = 256.0 / rate;
         let mut r = row(format!("{label} (batch 256, 3×256)"), 256.0 / t, "transitions/s");
@@ -90,10 +91,10 @@ pub(super) fn augmenter_rows(
         }
         rows.push(r);
     }
-    for t in ["T=10", "T=100"] {
-        let rate = |suffix: &str| uada_rates.iter().find(|(l, _)| *l == format!("augment uada {t}{suffix}")).map(|(_, r)| *r);
-        if let (Some(all), Some(one)) = (rate(""), rate(", 1 thread")) {
-            let mut r = row(format!("augment uada {t}, {} threads / 1 thread", p.cpus), all / one, "ratio");
+    for t in [10, 100] {
+        let rate = |on_one: bool| uada_rates.iter().find(|&&(tp, o, _)| tp == t && o == on_one).map(|&(_, _, r)| r);
+        if let (Some(all), Some(one)) = (rate(false), rate(true)) {
+            let mut r = row(format!("augment uada T={t}, {} threads / 1 thread", p.cpus), all / one, "ratio");
             r.note = "same run: what the second core buys".into();
             rows.push(r);
         }

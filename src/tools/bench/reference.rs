@@ -254,6 +254,10 @@ fn scaling_rows(beside: &[Beside], rows: &mut Vec<BenchRow>) {
 mod tests {
     use super::*;
 
+    fn beside(stage: &str, threads: usize, ours: f64, peers: Vec<PeerFigure>, best_target: Option<f64>) -> Beside {
+        Beside { stage: stage.into(), threads, ours, unit: "updates/s", peers, best_target }
+    }
+
     fn peer(peer: &'static str, before: f64, after: f64) -> PeerFigure {
         let fig = |rate| RefFigure { rate, variant: "v".into() };
         PeerFigure { peer, before: fig(before), after: fig(after), target: None }
@@ -264,22 +268,8 @@ mod tests {
     /// lone peer without one (d3rlpy) gets no second row repeating its ratio.
     #[test]
     fn ratios_use_the_better_run_and_a_lone_peer_gets_no_best_peer_row() {
-        let both = Beside {
-            stage: "iql update".into(),
-            threads: 2,
-            ours: 240.0,
-            unit: "updates/s",
-            peers: vec![peer("PyTorch", 90.0, 96.0), peer("JAX", 150.0, 120.0)],
-            best_target: Some(1.3),
-        };
-        let lone = Beside {
-            stage: "iql update".into(),
-            threads: 2,
-            ours: 240.0,
-            unit: "updates/s",
-            peers: vec![peer("d3rlpy", 40.0, 48.0)],
-            best_target: None,
-        };
+        let both = beside("iql update", 2, 240.0, vec![peer("PyTorch", 90.0, 96.0), peer("JAX", 150.0, 120.0)], Some(1.3));
+        let lone = beside("iql update", 2, 240.0, vec![peer("d3rlpy", 40.0, 48.0)], None);
         let mut rows = Vec::new();
         beside_rows(vec![both, lone], &mut rows);
         let value = |stage: &str| rows.iter().filter(|r| r.stage == stage).map(|r| r.value).collect::<Vec<_>>();
@@ -295,22 +285,8 @@ mod tests {
     /// timed only on all threads gets no scaling row.
     #[test]
     fn one_thread_rows_carry_their_own_label_and_each_peer_gets_its_scaling() {
-        let all = Beside {
-            stage: "awac update".into(),
-            threads: 2,
-            ours: 120.0,
-            unit: "updates/s",
-            peers: vec![peer("PyTorch", 60.0, 50.0), peer("JAX", 100.0, 90.0)],
-            best_target: Some(1.5),
-        };
-        let one = Beside {
-            stage: "awac update".into(),
-            threads: 1,
-            ours: 64.0,
-            unit: "updates/s",
-            peers: vec![peer("JAX", 40.0, 50.0)],
-            best_target: None,
-        };
+        let all = beside("awac update", 2, 120.0, vec![peer("PyTorch", 60.0, 50.0), peer("JAX", 100.0, 90.0)], Some(1.5));
+        let one = beside("awac update", 1, 64.0, vec![peer("JAX", 40.0, 50.0)], None);
         let mut rows = Vec::new();
         beside_rows(vec![all, one], &mut rows);
         let value = |stage: &str| rows.iter().filter(|r| r.stage == stage).map(|r| r.value).collect::<Vec<_>>();
