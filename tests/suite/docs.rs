@@ -197,12 +197,13 @@ const HEADLINE_COLUMNS: [HeadlineColumn; 4] = [
 ];
 
 /// The grids of the headline table, each with its learner's label.
-const HEADLINE_GRIDS: [(&str, &str); 5] = [
+const HEADLINE_GRIDS: [(&str, &str); 6] = [
     ("results/hopper-grid/results.csv", "TD3+BC"),
     ("results/halfcheetah-grid/results.csv", "TD3+BC"),
     ("results/walker2d-grid/results.csv", "TD3+BC"),
     ("results/hopper-grid/iql/results.csv", "IQL"),
     ("results/hopper-grid/rebrac/results.csv", "ReBRAC"),
+    ("results/hopper-grid/awac/results.csv", "AWAC"),
 ];
 
 fn in_column(r: &Row, augmenter: &str, want: &[(&str, &str)]) -> bool {
