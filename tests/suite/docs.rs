@@ -197,7 +197,7 @@ const HEADLINE_COLUMNS: [HeadlineColumn; 4] = [
 ];
 
 /// The grids of the headline table, each with its learner's label.
-const HEADLINE_GRIDS: [(&str, &str); 6] = [
+const HEADLINE_GRIDS: &[(&str, &str)] = &[
     ("results/hopper-grid/results.csv", "TD3+BC"),
     ("results/halfcheetah-grid/results.csv", "TD3+BC"),
     ("results/walker2d-grid/results.csv", "TD3+BC"),
