@@ -21,7 +21,8 @@ pub struct RunArgs {
     pub seed: Option<u64>,
     /// Threads of the learner's pool (under the every-batch schedule the
     /// learner and the augmenter take turns, and each pool gets both counts;
-    /// with `method = "none"` the learner also gets the augmenter's).
+    /// with `method = "none"` the learner also gets the augmenter's; threads
+    /// taken over that way stop at the cores the process may use).
     #[arg(long, default_value_t = 1)]
     pub learner_threads: usize,
     /// Threads of the augmenter's pool (default: cores − 1, at least 1).

@@ -61,21 +61,49 @@ impl Mode {
     /// augmenter while the learner updates), so each takes the other's
     /// threads too; a run with nothing to augment (`method = "none"`) gives
     /// the augmenter's idle threads to the learner, so a baseline uses the
-    /// cores an augmenting run would; neither pool gets more than `cap`
-    /// (a grid cell's share of the cores). An update's numbers do not depend
-    /// on its thread count.
-    pub fn threads(self, learner: usize, augmenter: usize, augments: bool, cap: Option<usize>) -> (usize, usize) {
+    /// cores an augmenting run would. Threads taken over that way never
+    /// make a pool larger than the `cpus` the process may run on (a pool
+    /// of two threads on one CPU spends its time switching between them);
+    /// a count given in the options is kept as given. Neither pool gets
+    /// more than `cap` (a grid cell's share of the cores). An update's
+    /// numbers do not depend on its thread count.
+    pub fn threads(self, learner: usize, augmenter: usize, augments: bool, cap: Option<usize>, cpus: usize) -> (usize, usize) {
         let (l, a) = (learner.max(1), augmenter.max(1));
+        let taken = |own: usize, other: usize| (own + other).min(cpus.max(own));
         let (l, a) = if self.deterministic() {
             (1, 1)
         } else if self.every_batch() {
-            (l + a, a + l)
+            (taken(l, a), taken(a, l))
         } else if !augments {
-            (l + a, a)
+            (taken(l, a), a)
         } else {
             (l, a)
         };
         let cap = cap.unwrap_or(usize::MAX).max(1);
         (l.min(cap), a.min(cap))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Mode;
+
+    #[test]
+    fn taken_threads_stop_at_the_cpus_and_given_counts_stay() {
+        let eb = Mode::new(true, false);
+        // two cores: each pool of the every-batch schedule gets both
+        assert_eq!(eb.threads(1, 1, true, None, 2), (2, 2));
+        // one CPU: no pool takes a thread it has no core for
+        assert_eq!(eb.threads(1, 1, true, None, 1), (1, 1));
+        // eight cores, the defaults (one learner thread, the rest augmenting)
+        assert_eq!(eb.threads(1, 7, true, None, 8), (8, 8));
+        // counts given past the CPUs are kept, and only the cap lowers them
+        assert_eq!(eb.threads(4, 1, true, None, 2), (4, 2));
+        assert_eq!(eb.threads(4, 1, true, Some(3), 2), (3, 2));
+        let free = Mode::new(false, false);
+        assert_eq!(free.threads(1, 1, false, None, 1), (1, 1));
+        assert_eq!(free.threads(1, 3, false, None, 4), (4, 3));
+        assert_eq!(free.threads(1, 3, true, None, 4), (1, 3));
+        assert_eq!(Mode::new(true, true).threads(4, 4, true, None, 8), (1, 1));
     }
 }

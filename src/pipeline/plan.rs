@@ -192,7 +192,8 @@ impl Plan {
         let augments = cfg.augment.method != Method::None;
         let every_batch = cfg.augment.schedule == Schedule::EveryBatch && augments;
         let mode = Mode::new(every_batch, opts.deterministic);
-        let threads = mode.threads(opts.learner_threads, opts.augment_threads, augments, opts.cores);
+        let cpus = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+        let threads = mode.threads(opts.learner_threads, opts.augment_threads, augments, opts.cores, cpus);
         Ok(Plan { meta, env_name, seed, run_dir, obs_dim, act_dim, max_action, fingerprint, resumed, resolved, mode, threads, _lock: lock })
     }
 
