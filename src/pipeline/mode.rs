@@ -86,7 +86,7 @@ impl Mode {
 
 #[cfg(test)]
 mod tests {
-    use super::Mode;
+    use super::*;
 
     #[test]
     fn taken_threads_stop_at_the_cpus_and_given_counts_stay() {

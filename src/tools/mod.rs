@@ -4,6 +4,7 @@
 pub mod bench;
 pub mod collect;
 pub mod experiment;
+pub mod labels;
 pub mod offline;
 pub mod online;
 pub mod report;

@@ -410,6 +410,64 @@ fn published_scores_are_tabled_beside_ours() {
     Experiment::load(&spec, None, None).unwrap();
 }
 
+/// `[[beside]]`: each column beside the same column of another grid's
+/// results.csv, matched on dataset, learner, augmenter and swept values
+/// (numbers as numbers, a different value not matching); a folder without
+/// results.csv is refused by its key.
+#[test]
+fn other_grids_columns_are_tabled_beside_ours() {
+    let dir = temp_dir("exp_beside");
+    let data = write_small(&dir, "small.parquet", 1500, 500);
+    let spec = write_spec_steps(&dir, &data, r#"["td3bc"]"#, r#"["none"]"#, "[0]", 40);
+    let theirs = dir.join("theirs");
+    std::fs::create_dir_all(&theirs).unwrap();
+    std::fs::write(
+        theirs.join("results.csv"),
+        "dataset,learner,augmenter,seed,augment.gaussian_std,final_score,best_score\n\
+         small,td3bc,none,0,,5.0,6.0\n\
+         small,td3bc,none,1,,7.0,7.0\n\
+         small,td3bc,gaussian,0,0.03,10.0,11.0\n\
+         small,td3bc,gaussian,1,3e-2,20.0,20.0\n\
+         small,td3bc,gaussian,2,0.3,99.0,99.0\n\
+         other,td3bc,none,0,,77.0,77.0\n",
+    )
+    .unwrap();
+    let plain = std::fs::read_to_string(&spec).unwrap();
+    let extra = "[[extra]]\naugmenters = [\"gaussian\"]\n[extra.sweep]\n\"augment.gaussian_std\" = [0.03]\n";
+    let beside = |folders: &str| format!("[[beside]]\nlabel = \"their length\"\nresults = {folders}\n");
+    std::fs::write(&spec, format!("{plain}{}{extra}", beside(&format!("[\"{}\"]", theirs.display())))).unwrap();
+    let exp = Experiment::load(&spec, None, None).unwrap();
+    experiment::run(&exp, None).unwrap();
+    let out = dir.join("out");
+    let csv = std::fs::read_to_string(out.join("results.csv")).unwrap();
+    let ours = |aug: &str| -> f64 {
+        let row = csv.lines().find(|l| l.split(',').nth(2) == Some(aug)).unwrap_or_else(|| panic!("{csv}"));
+        let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+        let i = header.iter().position(|h| *h == "final_score").unwrap();
+        row.split(',').nth(i).unwrap().parse().unwrap()
+    };
+    let md = std::fs::read_to_string(out.join("results.md")).unwrap();
+    let section = md.split_once("## Beside their length").unwrap_or_else(|| panic!("{md}")).1;
+    let row = |label: &str| -> Vec<String> {
+        let l = section.lines().find(|l| l.starts_with(&format!("| small | {label} |"))).unwrap_or_else(|| panic!("{md}"));
+        l.split('|').map(|c| c.trim().to_string()).collect()
+    };
+    let alone = row("TD3+BC");
+    assert_eq!(alone[3], format!("{:.1} ± 0.0 (1)", ours("none")), "{alone:?}");
+    assert_eq!(alone[4], "6.0 ± 1.0 (2)", "{alone:?}");
+    assert_eq!(alone[5], format!("{:+.1}", ours("none") - 6.0), "{alone:?}");
+    // 0.03 and 3e-2 are one value; 0.3 is another column
+    let noise = row("TD3+BC+S4RL-N (gaussian_std=0.03)");
+    assert_eq!(noise[4], "15.0 ± 5.0 (2)", "{noise:?}");
+    assert_eq!(noise[5], format!("{:+.1}", ours("gaussian") - 15.0), "{noise:?}");
+    assert!(!section.contains("| other |") && !section.contains("99.0"), "{section}");
+    // a folder that holds no results.csv
+    let missing = dir.join("nowhere");
+    std::fs::write(&spec, format!("{plain}{}{extra}", beside(&format!("[\"{}\", \"{}\"]", theirs.display(), missing.display())))).unwrap();
+    let e = Experiment::load(&spec, None, None).unwrap_err().to_string();
+    assert!(e.contains("beside[0].results[1]: ") && e.contains("nowhere/results.csv not found"), "{e}");
+}
+
 /// The medians of the augmentation table come from `LogHist::quantile`:
 /// exact up to interpolation inside a half-decade count.
 #[test]

@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use super::spec::{stem, ExperimentSpec, Published};
+use super::spec::{stem, Beside, ExperimentSpec, Published};
 use crate::error::{Error, Result};
 use crate::pipeline::config::PipelineConfig;
 use crate::pipeline::{self, RunSummary};
@@ -54,6 +54,8 @@ pub struct Experiment {
     /// How often a non-terminal gets a progress line (`--progress-every`, 10 s).
     pub progress_every: std::time::Duration,
     pub cells: Vec<Cell>,
+    /// Other grids' results tabled beside this one's (`[[beside]]`).
+    pub beside: Vec<Beside>,
     pub published: Option<Published>,
 }
 
@@ -143,6 +145,7 @@ impl Experiment {
             overwrite: false,
             progress_every: std::time::Duration::from_secs(10),
             cells,
+            beside: spec.beside,
             published: spec.published,
         })
     }

@@ -20,6 +20,9 @@
 //! [sweep]                            # every cell once per combination,
 //! "augment.lambda" = [1e-4, 1e-3]    # set after the overrides
 //! "augment.schedule" = ["async", "every_batch"]
+//! [[beside]]                         # the same columns in other grids
+//! label = "50k steps"                # their column's heading
+//! results = ["results/hopper-grid"]  # relative to the working directory
 //! [published]                        # scores from a paper, shown beside ours
 //! source = "UADA paper, Table 2 (D4RL hopper-*-v2, 1M steps)"
 //! [published.scores.hopper-medium-v0]   # a dataset of the grid (file stem)
@@ -76,6 +79,12 @@
 //! "augment.mc_samples" = [20]      # one value: set and labelled, not plotted
 //! ```
 //!
+//! With `[[beside]]`, `results.md` has a table per entry of each column's
+//! final score here and in the other grids' `results.csv` (the same
+//! dataset, learner, augmenter and swept values; each grid keeps its own
+//! base pipeline), with the difference of the means: the paper-length grid
+//! stands beside the 50k-step grids it reruns this way.
+//!
 //! With `[published]`, `results.md` ends with a table of each published
 //! score beside ours (final score, seeds and learner steps behind it) and
 //! each column's difference from the column without augmentation, ours
@@ -84,15 +93,18 @@
 //! is compared under its base label (one row per setting) when the grid
 //! has no column of that label with the base pipeline's settings.
 
+mod beside;
 mod grid;
 mod plots;
+mod results;
 mod runner;
 mod spec;
 mod tables;
 mod watch;
 
+pub use crate::tools::labels::column_label;
 pub use grid::{Cell, Experiment, ExperimentReport, ResultRow};
 pub use plots::{hist_samples, uada_samples};
 pub use runner::{finished, run, run_cells, run_in_cell_folder, CellRun};
-pub use spec::{column_label, ExperimentSpec, ExtraGrid, Published, AUGMENTER_NAMES};
+pub use spec::{Beside, ExperimentSpec, ExtraGrid, Published, AUGMENTER_NAMES};
 pub use tables::{augmentation_table, comparison_table, markdown_table, published_table, variant_label};

@@ -8,7 +8,8 @@ use std::time::Instant;
 
 use super::grid::{Cell, Experiment, ExperimentReport, ResultRow};
 use super::plots::write_plots;
-use super::tables::{fmt_opt, write_results};
+use super::results::write_results;
+use super::tables::fmt_opt;
 use super::watch::Watch;
 use std::path::Path;
 

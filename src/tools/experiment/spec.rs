@@ -8,6 +8,7 @@ use serde::Deserialize;
 
 use crate::data::io::TransitionReader;
 use crate::learner::Algo;
+use crate::tools::labels::column_label;
 
 /// Augmenter names a grid accepts.
 pub const AUGMENTER_NAMES: [&str; 4] = ["none", "uada", "gaussian", "adversarial"];
@@ -56,6 +57,10 @@ pub struct ExperimentSpec {
     /// over the main grid's base and overrides, usually with a sweep.
     #[serde(default)]
     pub extra: Vec<ExtraGrid>,
+    /// Other grids' results whose matching columns `results.md` tables
+    /// beside this grid's (`[[beside]]`).
+    #[serde(default)]
+    pub beside: Vec<Beside>,
     /// Published scores to show beside ours.
     #[serde(default)]
     pub published: Option<Published>,
@@ -91,6 +96,21 @@ pub struct Published {
     pub source: String,
     /// Dataset (file stem) → column label → score.
     pub scores: BTreeMap<String, BTreeMap<String, f64>>,
+}
+
+/// `[[beside]]`: the same columns in other grids' results, such as the
+/// grids this one reruns at another training length. A column matches
+/// when its dataset, learner, augmenter and swept values (compared as
+/// numbers where both are numbers) are the same; the rest of a cell's
+/// settings comes from each grid's own base pipeline.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Beside {
+    /// The heading of their column (`"50k steps"`).
+    pub label: String,
+    /// Experiment output folders, each with the `results.csv` that
+    /// `uada experiment` wrote, relative to the working directory.
+    pub results: Vec<PathBuf>,
 }
 
 fn one() -> usize {
@@ -168,6 +188,23 @@ impl ExperimentSpec {
                 problems.push(format!("datasets: two datasets are named `{}`", stem(d)));
             }
         }
+        for (i, b) in self.beside.iter().enumerate() {
+            if b.label.trim().is_empty() {
+                problems.push(format!("beside[{i}].label: must not be empty"));
+            }
+            if b.results.is_empty() {
+                problems.push(format!("beside[{i}].results: must list at least one experiment folder"));
+            }
+            for (j, f) in b.results.iter().enumerate() {
+                let csv = f.join("results.csv");
+                if !csv.is_file() {
+                    problems.push(format!(
+                        "beside[{i}].results[{j}]: {} not found; expected an output folder of `uada experiment`",
+                        csv.display()
+                    ));
+                }
+            }
+        }
         if let Some(p) = &self.published {
             // the main grid's columns and every extra grid's (an extra leaves
             // out what it takes from the main grid)
@@ -234,18 +271,6 @@ fn sweep_problems(at: &str, sweep: &BTreeMap<String, Vec<toml::Value>>, problems
         if values.iter().any(|v| v.is_table() || v.is_array()) {
             problems.push(format!("{at}.\"{key}\": values must be numbers, strings or booleans"));
         }
-    }
-}
-
-/// The column label of a learner + augmenter pair, as the paper names them.
-pub fn column_label(learner: &str, augmenter: &str) -> String {
-    let l = Algo::from_name(learner).map_or(learner, |a| crate::learner::kind(a).label());
-    match augmenter {
-        "none" => l.to_string(),
-        "uada" => format!("{l}+UADA"),
-        "gaussian" => format!("{l}+S4RL-N"),
-        "adversarial" => format!("{l}+S4RL-Adv"),
-        other => format!("{l}+{other}"),
     }
 }
 

@@ -1,13 +1,13 @@
-//! The experiment's tables: `results.md` (final and best scores, UADA
+//! The tables of `results.md` (final and best scores, stability, UADA
 //! against the baselines, what each augmenter did, the published scores
-//! beside ours) and `results.csv`, from the finished cells' summaries.
+//! beside ours), from the finished cells' summaries.
 
 use std::fmt::Write as _;
 
-use super::grid::{swept_keys, Cell, Experiment, ResultRow};
-use super::spec::{column_label, Published};
-use crate::error::Result;
+use super::grid::{Cell, Experiment, ResultRow};
+use super::spec::Published;
 use crate::pipeline::RunSummary;
+use crate::tools::labels::column_label;
 
 pub(super) fn fmt_opt(v: Option<f64>) -> String {
     v.map(|v| format!("{v:.1}")).unwrap_or_else(|| "-".into())
@@ -38,7 +38,7 @@ pub fn variant_label(v: &Variant) -> String {
     format!("{base} ({})", vals.join(", "))
 }
 
-fn csv_field(s: &str) -> String {
+pub(super) fn csv_field(s: &str) -> String {
     if s.contains([',', '"', '\n']) {
         format!("\"{}\"", s.replace('"', "\"\""))
     } else {
@@ -75,14 +75,19 @@ pub fn markdown_table(exp: &Experiment, rows: &[ResultRow], score: impl Fn(&RunS
 }
 
 /// The std of a run's last five normalised evaluations (fewer where it has fewer).
-fn last_five_std(s: &RunSummary) -> Option<f64> {
+pub(super) fn last_five_std(s: &RunSummary) -> Option<f64> {
     let v: Vec<f64> = s.evals.iter().filter_map(|e| e.normalized_score).collect();
     let tail = &v[v.len().saturating_sub(5)..];
     (!tail.is_empty()).then(|| mean_std(tail).1)
 }
 
 /// [`markdown_table`], with the smallest mean in bold where `lower_is_better`.
-fn markdown_table_by(exp: &Experiment, rows: &[ResultRow], score: impl Fn(&RunSummary) -> Option<f64>, lower_is_better: bool) -> String {
+pub(super) fn markdown_table_by(
+    exp: &Experiment,
+    rows: &[ResultRow],
+    score: impl Fn(&RunSummary) -> Option<f64>,
+    lower_is_better: bool,
+) -> String {
     let (columns, datasets) = layout(exp, |_| true);
     // text[dataset][variant]
     let mut text: Vec<Vec<String>> = Vec::new();
@@ -331,6 +336,16 @@ fn dropout_control<'a>(exp: &Experiment, columns: &'a [Variant], dataset: &str, 
     })
 }
 
+/// Every variant and dataset of the grid, in spec order.
+pub(super) fn layout_of(exp: &Experiment) -> (Vec<Variant>, Vec<String>) {
+    layout(exp, |_| true)
+}
+
+/// [`finals`] without the steps.
+pub(super) fn finals_of(rows: &[ResultRow], dataset: &str, v: &Variant) -> Vec<f64> {
+    finals(rows, dataset, v).into_iter().map(|x| x.0).collect()
+}
+
 /// Final scores of one dataset's finished cells of one variant.
 fn finals(rows: &[ResultRow], dataset: &str, v: &Variant) -> Vec<(f64, u64)> {
     rows.iter()
@@ -385,68 +400,4 @@ pub fn published_table(exp: &Experiment, p: &Published, rows: &[ResultRow]) -> S
         }
     }
     out
-}
-
-/// `results.csv` (one row per finished cell) and `results.md` (the tables).
-pub(super) fn write_results(exp: &Experiment, rows: &[ResultRow]) -> Result<()> {
-    // results.csv
-    let swept = swept_keys(exp);
-    let mut csv = String::from("dataset,learner,augmenter,seed");
-    for k in &swept {
-        csv.push(',');
-        csv.push_str(&csv_field(k));
-    }
-    csv.push_str(",final_score,best_score,final_return,steps,wall_s,updates_per_s,mean_epsilon,mean_uncertainty,effective_lambda,augmented_total,augmented_per_step\n");
-    let o = |v: Option<f64>| v.map(|v| format!("{v}")).unwrap_or_default();
-    for r in rows {
-        let s = &r.summary;
-        let _ = write!(csv, "{},{},{},{}", csv_field(&r.cell.dataset), r.cell.learner, r.cell.augmenter, r.cell.seed);
-        for k in &swept {
-            let _ = write!(csv, ",{}", r.cell.swept(k).map(csv_field).unwrap_or_default());
-        }
-        let _ = writeln!(
-            csv,
-            ",{},{},{},{},{:.3},{:.3},{},{},{},{},{:.3}",
-            o(s.final_score),
-            o(s.best_score),
-            o(s.final_return),
-            s.steps,
-            s.wall_s,
-            s.updates_per_s,
-            o(s.mean_epsilon),
-            o(s.mean_uncertainty),
-            o(s.effective_lambda),
-            s.augmented_total,
-            s.augmented_per_step
-        );
-    }
-    crate::data::io::write_atomic(exp.out.join("results.csv"), csv.as_bytes())?;
-
-    // results.md
-    let seeds: std::collections::BTreeSet<u64> = exp.cells.iter().map(|c| c.seed).collect();
-    let wall: f64 = rows.iter().map(|r| r.summary.wall_s).sum();
-    let mut md = format!(
-        "# {}\n\nNormalised score (100 = expert, 0 = random), mean ± std over seeds {:?}; best per dataset in bold; a column without values in brackets has the base pipeline's settings (each cell's `cell.toml` has them all). {} of {} runs finished; their wall time adds up to {:.0} s.\n\n## Final score\n\n",
-        exp.name,
-        seeds,
-        rows.len(),
-        exp.cells.len(),
-        wall
-    );
-    md.push_str(&markdown_table(exp, rows, |s| s.final_score));
-    md.push_str("\n## Best score during training\n\n");
-    md.push_str(&markdown_table(exp, rows, |s| s.best_score));
-    md.push_str(
-        "\nColumns: S4RL-N is S4RL's Gaussian noise, S4RL-Adv its adversarial step (fixed ε); UADA is the uncertainty-aware step.\n",
-    );
-    md.push_str("\n## Stability\n\nPer run, the standard deviation of its last five evaluations, then its best evaluation minus its final one; mean ± std over seeds; the smallest per dataset in bold. `uada report` gives both over all tasks with intervals.\n\n### Std of the last five evaluations\n\n");
-    md.push_str(&markdown_table_by(exp, rows, last_five_std, true));
-    md.push_str("\n### Best minus final\n\n");
-    md.push_str(&markdown_table_by(exp, rows, |s| Some(s.best_score? - s.final_score?), true));
-    md.push_str(&comparison_table(exp, rows));
-    md.push_str(&augmentation_table(exp, rows));
-    if let Some(p) = &exp.published {
-        md.push_str(&published_table(exp, p, rows));
-    }
-    crate::data::io::write_atomic(exp.out.join("results.md"), md.as_bytes())
 }

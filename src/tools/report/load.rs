@@ -20,9 +20,19 @@ impl Method {
         self.augmenter == "none" && self.settings.is_empty()
     }
 
+    /// Whether this is the column of `learner` and `augmenter` with the
+    /// swept `settings` (dotted keys as results.csv names them; values
+    /// compared as numbers where both are numbers), in any order.
+    pub fn is_column(&self, learner: &str, augmenter: &str, settings: &[(String, String)]) -> bool {
+        self.learner == learner
+            && self.augmenter == augmenter
+            && self.settings.len() == settings.len()
+            && settings.iter().all(|(k, v)| self.settings.iter().any(|(mk, mv)| mk == k && same_value(mv, v)))
+    }
+
     /// The column label results.md gives it.
     pub fn label(&self) -> String {
-        let base = crate::tools::experiment::column_label(&self.learner, &self.augmenter);
+        let base = crate::tools::labels::column_label(&self.learner, &self.augmenter);
         if self.settings.is_empty() {
             return base;
         }

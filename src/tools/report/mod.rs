@@ -118,7 +118,7 @@ fn learner_report(runs: &[Run], learner: &str, opts: &ReportOptions) -> LearnerR
             (t.clone(), per)
         })
         .collect();
-    let label = crate::tools::experiment::column_label(learner, "none");
+    let label = crate::tools::labels::column_label(learner, "none");
     LearnerReport { learner: learner.to_string(), label, tasks, aggregates, improvements, taus, profiles, scores }
 }
 
