@@ -96,6 +96,13 @@ fn small_run_writes_every_output_with_the_promised_invariants() {
     assert!(crate::support::same_through_json(fin, last), "{fin} vs {last}");
 }
 
+/// A pool's size where it takes `other`'s threads too: both counts, but no
+/// more than the CPUs this process may use unless its own count is more.
+fn taken(own: usize, other: usize) -> usize {
+    let cpus = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    (own + other).min(cpus.max(own))
+}
+
 #[test]
 fn without_augmentation_nothing_is_augmented() {
     let dir = temp_dir("pipe_none");
@@ -105,8 +112,9 @@ fn without_augmentation_nothing_is_augmented() {
     assert_eq!(s.augmented_total, 0);
     assert_eq!(s.snapshots, 0);
     assert!(s.final_score.is_some());
-    // nothing to augment: the learner takes the augmenter's idle threads too
-    assert_eq!((s.learner_threads, s.augment_threads), (Some(3), Some(2)));
+    // nothing to augment: the learner takes the augmenter's idle threads too,
+    // as far as the machine has cores for them
+    assert_eq!((s.learner_threads, s.augment_threads), (Some(taken(1, 2)), Some(2)));
     // but never past a grid cell's share of the cores
     let capped = RunOptions { learner_threads: 1, augment_threads: 2, cores: Some(2), ..opts(&dir.join("run-capped")) };
     let c = pipeline::run(&cfg, &capped).unwrap();
@@ -283,7 +291,7 @@ fn every_batch_augments_each_learner_minibatch_exactly_once() {
     // thread counts (an update does not depend on its threads).
     let again = dir.join("run-false-again");
     let s = pipeline::run(&cfg, &RunOptions { learner_threads: 2, augment_threads: 1, ..opts(&again) }).unwrap();
-    assert_eq!((s.learner_threads, s.augment_threads), (Some(3), Some(3)));
+    assert_eq!((s.learner_threads, s.augment_threads), (Some(taken(2, 1)), Some(taken(1, 2))));
     for file in ["augmented.parquet", "checkpoint.safetensors"] {
         let (a, b) = (std::fs::read(dir.join("run-false").join(file)).unwrap(), std::fs::read(again.join(file)).unwrap());
         assert!(a == b, "{file} differs between two runs of the same pipeline and seed");
