@@ -7,16 +7,16 @@ use std::fmt::Write as _;
 
 use super::grid::{Experiment, ResultRow};
 use super::spec::Beside;
-use super::tables::{finals_of, layout_of, mean_std, variant_label};
+use super::tables::{finals, layout, mean_std, variant_label};
 use crate::error::Result;
-use crate::tools::report::{load_runs, Run};
+use crate::tools::report::{load_scores, Run};
 
 /// One `[[beside]]` table: per dataset and column of this grid that either
 /// side has finished runs of, the final score here and there (mean ± std,
 /// runs) and the difference of the means.
 pub fn beside_table(exp: &Experiment, b: &Beside, rows: &[ResultRow]) -> Result<String> {
-    let theirs: Vec<Run> = load_runs(&b.results)?;
-    let (columns, datasets) = layout_of(exp);
+    let theirs: Vec<Run> = load_scores(&b.results)?;
+    let (columns, datasets) = layout(exp, |_| true);
     let steps: std::collections::BTreeSet<u64> = exp.cells.iter().map(|c| c.config.learner.steps).collect();
     let steps: Vec<String> = steps.iter().map(|s| s.to_string()).collect();
     let folders: Vec<String> = b.results.iter().map(|p| format!("`{}`", p.display())).collect();
@@ -37,7 +37,7 @@ pub fn beside_table(exp: &Experiment, b: &Beside, rows: &[ResultRow]) -> Result<
     };
     for d in &datasets {
         for v in &columns {
-            let here: Vec<f64> = finals_of(rows, d, v);
+            let here: Vec<f64> = finals(rows, d, v).into_iter().map(|x| x.0).collect();
             let there: Vec<f64> =
                 theirs.iter().filter(|r| &r.dataset == d && r.method.is_column(&v.0, &v.1, &v.2)).map(|r| r.final_score).collect();
             if there.is_empty() {

@@ -48,7 +48,7 @@ pub(super) fn csv_field(s: &str) -> String {
 
 /// The variants and datasets of the cells `keep` picks, in spec order:
 /// the columns and rows of every table.
-fn layout(exp: &Experiment, keep: impl Fn(&Cell) -> bool) -> (Vec<Variant>, Vec<String>) {
+pub(super) fn layout(exp: &Experiment, keep: impl Fn(&Cell) -> bool) -> (Vec<Variant>, Vec<String>) {
     let mut columns: Vec<Variant> = Vec::new();
     let mut datasets: Vec<String> = Vec::new();
     for c in exp.cells.iter().filter(|c| keep(c)) {
@@ -336,18 +336,8 @@ fn dropout_control<'a>(exp: &Experiment, columns: &'a [Variant], dataset: &str, 
     })
 }
 
-/// Every variant and dataset of the grid, in spec order.
-pub(super) fn layout_of(exp: &Experiment) -> (Vec<Variant>, Vec<String>) {
-    layout(exp, |_| true)
-}
-
-/// [`finals`] without the steps.
-pub(super) fn finals_of(rows: &[ResultRow], dataset: &str, v: &Variant) -> Vec<f64> {
-    finals(rows, dataset, v).into_iter().map(|x| x.0).collect()
-}
-
 /// Final scores of one dataset's finished cells of one variant.
-fn finals(rows: &[ResultRow], dataset: &str, v: &Variant) -> Vec<(f64, u64)> {
+pub(super) fn finals(rows: &[ResultRow], dataset: &str, v: &Variant) -> Vec<(f64, u64)> {
     rows.iter()
         .filter(|r| r.cell.dataset == dataset && &variant(&r.cell) == v)
         .filter_map(|r| r.summary.final_score.map(|f| (f, r.summary.steps)))

@@ -105,8 +105,9 @@ fn evals_of(dir: &Path) -> Vec<f64> {
     v["evals"].as_array().map(|a| a.iter().filter_map(|e| e["normalized_score"].as_f64()).collect()).unwrap_or_default()
 }
 
-/// The runs of one folder's results.csv.
-fn folder_runs(folder: &Path) -> Result<Vec<Run>> {
+/// The runs of one folder's results.csv, with each cell's evaluations
+/// where `evals` is set (their `evals` left empty otherwise).
+fn folder_runs(folder: &Path, evals: bool) -> Result<Vec<Run>> {
     let path = folder.join("results.csv");
     let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
     let mut lines = text.lines();
@@ -141,7 +142,7 @@ fn folder_runs(folder: &Path) -> Result<Vec<Run>> {
             best_score: num(b)?,
             evals: Vec::new(),
         };
-        if let Some(dir) = cell_dir(folder, &run) {
+        if let Some(dir) = evals.then(|| cell_dir(folder, &run)).flatten() {
             run.evals = evals_of(&dir);
         }
         runs.push(run);
@@ -149,11 +150,21 @@ fn folder_runs(folder: &Path) -> Result<Vec<Run>> {
     Ok(runs)
 }
 
-/// The runs of every folder.
+/// The runs of every folder, each with its cell's evaluations.
 pub fn load_runs(folders: &[PathBuf]) -> Result<Vec<Run>> {
+    load(folders, true)
+}
+
+/// The runs of every folder as results.csv has them, without reading the
+/// cells' summaries (`evals` empty): the final and best scores only.
+pub fn load_scores(folders: &[PathBuf]) -> Result<Vec<Run>> {
+    load(folders, false)
+}
+
+fn load(folders: &[PathBuf], evals: bool) -> Result<Vec<Run>> {
     let mut all = Vec::new();
     for f in folders {
-        all.extend(folder_runs(f)?);
+        all.extend(folder_runs(f, evals)?);
     }
     Ok(all)
 }

@@ -28,7 +28,7 @@ use std::fmt::Write as _;
 use std::path::PathBuf;
 
 use crate::error::{Error, Result};
-pub use load::{load_runs, Method, Run};
+pub use load::{load_runs, load_scores, Method, Run};
 pub use model::{Aggregate, Improvement, LearnerReport, Report};
 use stats::{Estimate, Matrix};
 
