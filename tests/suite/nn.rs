@@ -136,7 +136,7 @@ fn mask_fill_apply_and_definition_agree() {
 /// order with the same fused multiply-adds).
 #[cfg(target_arch = "x86_64")]
 #[test]
-fn every_kernel_and_tile_height_gives_the_same_bits() {
+fn every_kernel_and_tile_height_gives_the_same_bits_in_both_a_layouts() {
     use uada::nn::cpu::{supported_kernels, Kernel};
     use uada::nn::sgemm::{max_mr, sgemm_tuned, Epilogue, Gemm, Operand, Tuning};
     let kernels: Vec<Kernel> = supported_kernels().into_iter().filter(|k| *k != Kernel::GemmCrate).collect();
@@ -173,6 +173,40 @@ fn every_kernel_and_tile_height_gives_the_same_bits() {
         for &kernel in &kernels {
             for mr in 1..=max_mr(kernel) {
                 assert_eq!(run(kernel, mr, fused), want, "{kernel:?} height {mr}, epilogue {fused}");
+            }
+        }
+    }
+    // Aᵀ·B (the weight gradient's layout): for every kernel and height the
+    // packed strips (three panels) give the same bits, and the first 20
+    // columns equal a one-panel product of the same A, read in place.
+    let at = inputs(k, m, 5);
+    let bt = inputs(k, n, 6);
+    let transposed = |kernel: Kernel, mr: usize, cols: usize| {
+        let mut c = vec![0.0f32; m * cols];
+        // SAFETY: the kernel is supported; at is k × m and bt k × n row-major, c is m × cols.
+        unsafe {
+            let g = Gemm {
+                m,
+                n: cols,
+                k,
+                c: c.as_mut_ptr(),
+                ldc: cols,
+                accumulate: false,
+                a: Operand { ptr: at.as_ptr(), cs: m as isize, rs: 1 },
+                b: Operand { ptr: bt.as_ptr(), cs: 1, rs: n as isize },
+            };
+            sgemm_tuned(Tuning::fixed(kernel, mr), g, 2, None)
+        };
+        c
+    };
+    let want = transposed(kernels[0], 6, n);
+    for &kernel in &kernels {
+        for mr in 1..=max_mr(kernel) {
+            let wide = transposed(kernel, mr, n);
+            assert_eq!(wide, want, "{kernel:?} height {mr}, Aᵀ·B");
+            let narrow = transposed(kernel, mr, 20);
+            for i in 0..m {
+                assert_eq!(narrow[i * 20..(i + 1) * 20], wide[i * n..i * n + 20], "{kernel:?} height {mr}, Aᵀ·B row {i}");
             }
         }
     }

@@ -172,6 +172,13 @@ fn bench_quick_reports_every_stage() {
         assert!(uada100.of_peak.is_some_and(|s| s > 0.0), "T = 100 share of the peak {:?}", uada100.of_peak);
         let crate1 = rows.iter().find(|r| r.stage == "gemm crate 1024³ f32 (1 thread)").unwrap();
         assert!(crate1.of_peak.is_some_and(|s| s > 0.0));
+        // One row per pass of a learner's layer, each a share of the peak.
+        if uada::nn::sgemm::available() {
+            for pass in ["X·Wᵀ 256", "X·Wᵀ first layer", "G·W 256", "Gᵀ·X 256", "Gᵀ·X first layer"] {
+                let r = rows.iter().find(|r| r.stage.contains(pass)).unwrap_or_else(|| panic!("no row for {pass}"));
+                assert!(r.of_peak.is_some_and(|s| s > 0.0) && r.stage.ends_with("(1 thread)"), "{}: {:?}", r.stage, r.of_peak);
+            }
+        }
     }
     assert!(uada::tools::bench::to_text(&rows).contains("transitions/s"));
 }

@@ -9,6 +9,56 @@ use crate::nn::cpu::Kernel;
 
 thread_local! {
     static PACKED_B: std::cell::Cell<Vec<f32>> = const { std::cell::Cell::new(Vec::new()) };
+    static PACKED_A: std::cell::Cell<Vec<f32>> = const { std::cell::Cell::new(Vec::new()) };
+}
+
+/// Packs rows `i0..i0+rows`, depths `p0..p0+kc` of a column-major `a`
+/// (`rs == 1`: the weight gradient's `Gᵀ`) into strips of `mr` rows: strip
+/// `s`, depth `p`, row `r` at `dst[s·mr·kc + p·mr + r]`.
+///
+/// Read in place, such an `A` puts each depth of a strip on its own cache
+/// line, one row of `G` apart (1 KiB for 256 columns), so a strip's lines
+/// crowd into a few of L1's sets and miss on every step. Packed, a strip
+/// is `mr·kc` contiguous floats. The block is packed once and read by every
+/// panel of `B` (only where there are two or more; against one panel the
+/// copy costs more than it saves). Packed strips measured faster at the
+/// learners' 256 × 256 · 256 weight gradient and at larger ones
+/// (results/bench/README.md).
+unsafe fn pack_strips(dst: *mut f32, a: Operand, i0: usize, rows: usize, p0: usize, kc: usize, mr: usize) {
+    match mr {
+        6 => strips::<6>(dst, a, i0, rows, p0, kc),
+        5 => strips::<5>(dst, a, i0, rows, p0, kc),
+        4 => strips::<4>(dst, a, i0, rows, p0, kc),
+        3 => strips::<3>(dst, a, i0, rows, p0, kc),
+        8 => strips::<8>(dst, a, i0, rows, p0, kc),
+        12 => strips::<12>(dst, a, i0, rows, p0, kc),
+        14 => strips::<14>(dst, a, i0, rows, p0, kc),
+        _ => {
+            for p in 0..kc {
+                for i in 0..rows {
+                    *dst.add(i / mr * mr * kc + p * mr + i % mr) = *a.ptr.offset((i0 + i) as isize + (p0 + p) as isize * a.cs);
+                }
+            }
+        }
+    }
+}
+
+#[inline(always)]
+unsafe fn strips<const R: usize>(dst: *mut f32, a: Operand, i0: usize, rows: usize, p0: usize, kc: usize) {
+    let full = rows / R * R;
+    let base = a.ptr.offset(i0 as isize + p0 as isize * a.cs);
+    for s0 in (0..full).step_by(R) {
+        let (src, out) = (base.add(s0), dst.add(s0 * kc));
+        for p in 0..kc {
+            let v = (src.offset(p as isize * a.cs) as *const [f32; R]).read_unaligned();
+            (out.add(p * R) as *mut [f32; R]).write_unaligned(v);
+        }
+    }
+    for p in 0..kc {
+        for r in 0..rows - full {
+            *dst.add(full * kc + p * R + r) = *base.offset(p as isize * a.cs).add(full + r);
+        }
+    }
 }
 
 /// A buffer of at least `len` floats from `slot`, and the offset of its
@@ -22,6 +72,33 @@ fn scratch(slot: &'static std::thread::LocalKey<std::cell::Cell<Vec<f32>>>, len:
     }
     let off = v.as_ptr().align_offset(64).min(15);
     (v, off)
+}
+
+/// The products that need no packed panels, done here: depth 0 (`C`
+/// zeroed or kept, then the epilogue) and outputs at most [`NARROW`]
+/// columns wide (the dot-product path). Returns whether `g` was one.
+unsafe fn without_panels(kernel: Kernel, g: Gemm, threads: usize, epilogue: Option<Epilogue>) -> bool {
+    let Gemm { m, n, k, c, ldc, accumulate, a, b } = g;
+    if k == 0 && !accumulate {
+        for i in 0..m {
+            std::ptr::write_bytes(c.add(i * ldc), 0, n);
+        }
+    }
+    if k > 0 && !(n <= NARROW && a.cs == 1 && b.rs == 1) {
+        return false;
+    }
+    if k > 0 {
+        narrow(kernel, g, threads);
+    }
+    if let Some(e) = epilogue {
+        for i in 0..m {
+            for j in 0..n {
+                let v = c.add(i * ldc + j);
+                *v = e.scalar(*v, n, i, j);
+            }
+        }
+    }
+    true
 }
 
 /// [`super::sgemm_then`] with the given kernel, micro-tile rows and depth
@@ -38,23 +115,7 @@ pub unsafe fn sgemm_tuned(tune: Tuning, g: Gemm, threads: usize, epilogue: Optio
     if m == 0 || n == 0 {
         return;
     }
-    if k == 0 && !accumulate {
-        for i in 0..m {
-            std::ptr::write_bytes(c.add(i * ldc), 0, n);
-        }
-    }
-    if k == 0 || (n <= NARROW && a.cs == 1 && b.rs == 1) {
-        if k > 0 {
-            narrow(kernel, g, threads);
-        }
-        if let Some(e) = epilogue {
-            for i in 0..m {
-                for j in 0..n {
-                    let v = c.add(i * ldc + j);
-                    *v = e.scalar(*v, n, i, j);
-                }
-            }
-        }
+    if without_panels(kernel, g, threads, epilogue) {
         return;
     }
     let panels = n.div_ceil(NR);
@@ -85,11 +146,17 @@ pub unsafe fn sgemm_tuned(tune: Tuning, g: Gemm, threads: usize, epilogue: Optio
         let load_c = accumulate || p0 > 0;
         let epi = if p0 + kc == k { epilogue } else { None };
         let packed = SendPtr(pb.as_mut_ptr().add(off));
+        let pack_a = a_op.get().rs == 1 && a_op.get().cs != 1 && panels >= 2;
         // Rows i0..i1 against panels first..last (already packed).
         let compute = |i0: usize, i1: usize, first: usize, last: usize| {
             let a = a_op.get();
+            let (mut pa, pa_off) = if pack_a { scratch(&PACKED_A, MC.div_ceil(mr) * mr * kc) } else { (Vec::new(), 0) };
             for blk in (i0..i1).step_by(MC) {
                 let rows = MC.min(i1 - blk);
+                let strips = pa.as_mut_ptr().wrapping_add(pa_off);
+                if pack_a {
+                    pack_strips(strips, a, blk, rows, p0, kc, mr);
+                }
                 for j in first..last {
                     let cols = NR.min(n - j * NR);
                     let bp = packed.get().add(j * NR * kc) as *const f32;
@@ -102,10 +169,15 @@ pub unsafe fn sgemm_tuned(tune: Tuning, g: Gemm, threads: usize, epilogue: Optio
                         for r0 in (blk..blk + rows).step_by(mr) {
                             let dst = c_ptr.get().add(r0 * ldc + j * NR);
                             let height = mr.min(blk + rows - r0);
-                            // A is read in place: packing it into strips measured no
-                            // faster on one thread, for a 1024³ product and for a
-                            // 25,600 × 256 · 256 one.
-                            let at = Operand { ptr: a.ptr.offset(r0 as isize * a.rs + p0 as isize * a.cs), ..a };
+                            // A with contiguous rows is read in place: packing it
+                            // measured no faster on one thread, for a 1024³ product
+                            // and for a 25,600 × 256 · 256 one. A transposed A (the
+                            // weight gradient's Gᵀ) is read from its strips.
+                            let at = if pack_a {
+                                Operand { ptr: strips.add((r0 - blk) * kc), rs: 1, cs: mr as isize }
+                            } else {
+                                Operand { ptr: a.ptr.offset(r0 as isize * a.rs + p0 as isize * a.cs), ..a }
+                            };
                             let tile_epi = epi.map(|e| TileEpilogue { e, row: r0, group: j, groups: panels });
                             let tile = Tile { kc, a: at, bp, c: dst, ldc, cols, load_c };
                             match kernel {
@@ -115,6 +187,9 @@ pub unsafe fn sgemm_tuned(tune: Tuning, g: Gemm, threads: usize, epilogue: Optio
                         }
                     }
                 }
+            }
+            if pack_a {
+                PACKED_A.with(|c| c.set(pa));
             }
         };
         // SAFETY (all three branches): panel j lives at packed + j·NR·kc,
@@ -143,27 +218,43 @@ pub unsafe fn sgemm_tuned(tune: Tuning, g: Gemm, threads: usize, epilogue: Optio
     PACKED_B.with(|c| c.set(pb));
 }
 
+/// Which operand a timed multiply reads transposed ([`gflops_stored`]):
+/// the three layouts of a layer's passes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Stored {
+    /// `A·B`, both row-major (the input gradient `G·W`).
+    Plain,
+    /// `Aᵀ·B`, `A` stored `k × m` (the weight gradient `Gᵀ·X`).
+    TransposedA,
+    /// `A·Bᵀ`, `B` stored `n × k` (the forward pass `X·Wᵀ`).
+    TransposedB,
+}
+
 /// [`super::gflops`] under a given tuning and thread count; the best of
 /// `reps` timed calls (`None` where the CPU lacks the tuning's kernel).
 pub fn gflops_with(tune: Tuning, m: usize, k: usize, n: usize, reps: usize, threads: usize) -> Option<f64> {
+    gflops_stored(tune, Stored::Plain, (m, k, n), reps, threads)
+}
+
+/// GFLOP/s of an `m×k · k×n` multiply with its operands stored as
+/// `stored` says, under a given tuning and thread count: the best of
+/// `reps` timed calls (`None` where the CPU lacks the tuning's kernel).
+pub fn gflops_stored(tune: Tuning, stored: Stored, (m, k, n): (usize, usize, usize), reps: usize, threads: usize) -> Option<f64> {
     if tune.kernel == Kernel::GemmCrate || !tune.kernel.supported() {
         return None;
     }
     let a = vec![0.5f32; m * k];
     let b = vec![0.25f32; k * n];
     let mut c = vec![0.0f32; m * n];
+    let (a_op, b_op) = match stored {
+        Stored::Plain => (Operand { ptr: a.as_ptr(), cs: 1, rs: k as isize }, Operand { ptr: b.as_ptr(), cs: 1, rs: n as isize }),
+        Stored::TransposedA => (Operand { ptr: a.as_ptr(), cs: m as isize, rs: 1 }, Operand { ptr: b.as_ptr(), cs: 1, rs: n as isize }),
+        Stored::TransposedB => (Operand { ptr: a.as_ptr(), cs: 1, rs: k as isize }, Operand { ptr: b.as_ptr(), cs: k as isize, rs: 1 }),
+    };
     let go = |c: &mut Vec<f32>| unsafe {
-        // SAFETY: the kernel's instructions checked above; row-major buffers of the sizes given.
-        let g = Gemm {
-            m,
-            n,
-            k,
-            c: c.as_mut_ptr(),
-            ldc: n,
-            accumulate: false,
-            a: Operand { ptr: a.as_ptr(), cs: 1, rs: k as isize },
-            b: Operand { ptr: b.as_ptr(), cs: 1, rs: n as isize },
-        };
+        // SAFETY: the kernel's instructions checked above; the strides
+        // describe buffers of the sizes given.
+        let g = Gemm { m, n, k, c: c.as_mut_ptr(), ldc: n, accumulate: false, a: a_op, b: b_op };
         sgemm_tuned(tune, g, threads, None)
     };
     go(&mut c);

@@ -13,11 +13,12 @@
 //! Layout: `C (m × n, row stride ldc) (+)= A (m × k) · B (k × n)`, the
 //! operands given by element pointers and (column, row) strides, so the
 //! three layouts the backward pass needs (`X·Wᵀ`, `Gᵀ·X`, `G·W`) need no
-//! transposed copies. `k` is cut into blocks of [`KC`]; each block packs `B`
+//! transposed copy of a whole operand. `k` is cut into blocks of [`KC`]; each block packs `B`
 //! into panels of [`NR`] columns (zero-padded; a transposed `B` with
 //! AVX-512 gathers or AVX2 8 × 8 transposes), and the micro-kernel keeps a
-//! tile of `C` in registers while it broadcasts `A`'s elements straight
-//! from `A` (its rows or columns stay in L1 across a tile): `mr × 32` in
+//! tile of `C` in registers while it broadcasts `A`'s elements, straight
+//! from `A` where its rows are contiguous, from strips packed once per row
+//! block where `A` is transposed (the weight gradient's `Gᵀ`): `mr × 32` in
 //! `2·mr` 16-lane registers on AVX-512, `mr × 16` in `2·mr` 8-lane ones on
 //! AVX2, twice per panel. Outputs at most six columns wide (a network's
 //! last layer) take a dot-product path instead of a tile that would waste
@@ -47,7 +48,7 @@ pub mod pack;
 pub mod tune;
 pub mod types;
 
-pub use driver::{gflops_with, sgemm_tuned};
+pub use driver::{gflops_stored, gflops_with, sgemm_tuned, Stored};
 pub use tune::tuning;
 pub use types::{candidates, max_mr, Epilogue, Gemm, Operand, Tuning, CANDIDATES, KC, MC, MR, NR};
 

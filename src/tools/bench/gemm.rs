@@ -64,5 +64,37 @@ pub(super) fn gemm_rows(p: &Pools, quick: bool, rows: &mut Vec<BenchRow>) -> Lim
         r.gflops = Some(r.value);
         r.of_peak = limits.shares(r.value, all).1;
     }
+    #[cfg(target_arch = "x86_64")]
+    layer_rows(p, quick, &limits, rows);
     limits
+}
+
+/// One layer's three multiplies at the learners' shapes (batch 256, 256
+/// units, a 23-wide input as HalfCheetah's state and action), on one
+/// thread, as shares of the peak: what a learner's update can reach at
+/// most, layout by layout. The narrow first layer and its weight gradient
+/// fill a fraction of a tile's depth or width, so they sit below the rest.
+#[cfg(target_arch = "x86_64")]
+fn layer_rows(p: &Pools, quick: bool, limits: &Limits, rows: &mut Vec<BenchRow>) {
+    use crate::nn::sgemm::{gflops_stored, kernel, tuning, Stored};
+    if kernel().is_none() {
+        return;
+    }
+    let isa = if nn::cpu::avx512() { "AVX-512" } else { "AVX2" };
+    let reps = if quick { 10 } else { 50 };
+    let passes = [
+        ("X·Wᵀ", "forward pass", Stored::TransposedB, (256, 256, 256)),
+        ("X·Wᵀ first layer", "forward pass", Stored::TransposedB, (256, 23, 256)),
+        ("G·W", "input gradient", Stored::Plain, (256, 256, 256)),
+        ("Gᵀ·X", "weight gradient", Stored::TransposedA, (256, 256, 256)),
+        ("Gᵀ·X first layer", "weight gradient", Stored::TransposedA, (256, 256, 23)),
+    ];
+    for (label, pass, stored, (m, k, n)) in passes {
+        let Some(g) = p.one.install(|| gflops_stored(tuning(), stored, (m, k, n), reps, 1)) else { continue };
+        let mut r = row(format!("uada {isa} sgemm {label} {m}×{k}·{k}×{n} (1 thread)"), g, "GFLOP/s");
+        r.gflops = Some(g);
+        r.of_peak = limits.shares(g, false).1;
+        r.note = format!("a learner layer's {pass}: batch 256, 256 units");
+        rows.push(r);
+    }
 }
