@@ -626,6 +626,10 @@ fn cells_run_one_by_one_equal_the_local_grid() {
         assert_eq!((r[0], r[2]), (i.to_string().as_str(), "to run"), "{list}");
         assert_eq!(r[1], exp.cells[i].id);
     }
+    // Before any cell has run, `--max-cells 0` writes empty tables.
+    uada(&["--out", s, "--max-cells", "0"]);
+    let md = std::fs::read_to_string(sliced.join("results.md")).unwrap();
+    assert!(md.contains("0 of 3 runs finished; their wall time adds up to 0 s."), "{md}");
     // in an order a scheduler might pick, one twice
     for i in ["2", "0", "2", "1"] {
         uada(&["--out", s, "--cell", i]);

@@ -45,7 +45,8 @@ pub(super) fn write_results(exp: &Experiment, rows: &[ResultRow]) -> Result<()> 
 
     // results.md
     let seeds: std::collections::BTreeSet<u64> = exp.cells.iter().map(|c| c.seed).collect();
-    let wall: f64 = rows.iter().map(|r| r.summary.wall_s).sum();
+    // A fold from +0.0: `Sum` of no floats is -0.0, which would print as "-0 s".
+    let wall = rows.iter().fold(0.0, |total, r| total + r.summary.wall_s);
     let mut md = format!(
         "# {}\n\nNormalised score (100 = expert, 0 = random), mean ± std over seeds {:?}; best per dataset in bold; a column without values in brackets has the base pipeline's settings (each cell's `cell.toml` has them all). {} of {} runs finished; their wall time adds up to {:.0} s.\n\n## Final score\n\n",
         exp.name,
