@@ -30,7 +30,7 @@
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use crate::data::io::TempPath;
+use crate::data::io::{write_error, TempPath};
 use crate::error::{Error, Result};
 use crate::pipeline::resume::LogHist;
 
@@ -199,7 +199,8 @@ impl EventWriter {
 
     /// The file, flushed and closed, to commit with the run's outputs.
     pub fn finish(mut self) -> Result<EventFile> {
-        self.file.flush().map_err(|e| Error::io(&self.path, e))?;
+        let buffered = self.file.buffer().len() as u64;
+        self.file.flush().map_err(|e| write_error(&self.path, &e.to_string(), buffered, 0))?;
         Ok(self.out)
     }
 
@@ -210,7 +211,7 @@ impl EventWriter {
         rec.extend_from_slice(&masked_crc(&len).to_le_bytes());
         rec.extend_from_slice(data);
         rec.extend_from_slice(&masked_crc(data).to_le_bytes());
-        self.file.write_all(&rec).map_err(|e| Error::io(&self.path, e))
+        self.file.write_all(&rec).map_err(|e| write_error(&self.path, &e.to_string(), rec.len() as u64, 0))
     }
 
     /// The scalars of one metrics line (`{"kind": "train" | "eval", "step":
@@ -236,7 +237,8 @@ impl EventWriter {
             return Ok(());
         }
         self.record(&event(now(), step, None, &values))?;
-        self.file.flush().map_err(|e| Error::io(&self.path, e))
+        let buffered = self.file.buffer().len() as u64;
+        self.file.flush().map_err(|e| write_error(&self.path, &e.to_string(), buffered, 0))
     }
 }
 

@@ -15,7 +15,7 @@ use std::path::PathBuf;
 
 use crossbeam_channel::Receiver;
 
-use crate::data::io::TempPath;
+use crate::data::io::{write_error, TempPath};
 use crate::error::Error;
 use crate::pipeline::control::{Control, Stage, StageResult};
 use crate::pipeline::messages::EvalPoint;
@@ -41,7 +41,10 @@ impl Stage for MetricsSink {
         let file = std::fs::File::create(tmp.path()).map_err(|e| Error::io(path, e))?;
         let mut w = std::io::BufWriter::new(file);
         let mut evals = earlier_evals(&self.earlier);
-        w.write_all(self.earlier.as_bytes()).map_err(|e| Error::io(path, e))?;
+        // A failed write (a full disk) names the bytes it needed and how
+        // many the file already had.
+        let failed = |e: std::io::Error, needed: usize, before: usize| write_error(path, &e.to_string(), needed as u64, before as u64);
+        w.write_all(self.earlier.as_bytes()).map_err(|e| failed(e, self.earlier.len(), 0))?;
         let mut tb = match &self.tensorboard {
             Some(dir) => {
                 let mut w = crate::pipeline::tensorboard::EventWriter::create(dir)?;
@@ -75,10 +78,11 @@ impl Stage for MetricsSink {
                 w.line(&line)?;
             }
             let text = format!("{line}\n");
-            w.write_all(text.as_bytes()).map_err(|e| Error::io(path, e))?;
+            w.write_all(text.as_bytes()).map_err(|e| failed(e, text.len(), content.len()))?;
             content.push_str(&text);
         }
-        w.flush().map_err(|e| Error::io(path, e))?;
+        let buffered = w.buffer().len();
+        w.flush().map_err(|e| failed(e, buffered, content.len() - buffered))?;
         let tb = tb.map(|w| w.finish()).transpose()?;
         Ok((tmp, evals, tb))
     }
