@@ -18,15 +18,28 @@ pub fn macs_done() -> u64 {
     MACS.load(Ordering::Relaxed)
 }
 
-/// Operand layouts of [`gemm_into`] (all buffers row-major).
-#[derive(Clone, Copy)]
-pub(super) enum Layout {
+/// Operand layouts of [`gemm_into`] (all buffers row-major): a layer's
+/// forward pass, weight gradient and input gradient.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Layout {
     /// `dst (m × n) = a (m × k) · bᵀ`, `b` stored `n × k`.
     XWt,
     /// `dst (m × n) = aᵀ · b`, `a` stored `k × m`, `b` stored `k × n`.
     GtX,
     /// `dst (m × n) = a (m × k) · b (k × n)`.
     GW,
+}
+
+impl Layout {
+    /// `(column, row)` strides of the left and then the right operand of
+    /// an `m × k · k × n` product stored this way.
+    pub(crate) fn strides(self, m: usize, n: usize, k: usize) -> (isize, isize, isize, isize) {
+        match self {
+            Layout::XWt => (1, k as isize, k as isize, 1),
+            Layout::GtX => (m as isize, 1, 1, n as isize),
+            Layout::GW => (1, k as isize, 1, n as isize),
+        }
+    }
 }
 
 /// A forward layer's work after its multiply: `dst ← mask ⊙ act(dst + bias)`
@@ -72,21 +85,9 @@ pub(super) fn gemm_then(
         }
         return;
     }
-    // (col stride, row stride) of the left and right operands.
-    let (lhs_cs, lhs_rs, rhs_cs, rhs_rs) = match layout {
-        Layout::XWt => {
-            assert!(a.len() >= m * k && b.len() >= n * k);
-            (1, k as isize, k as isize, 1)
-        }
-        Layout::GtX => {
-            assert!(a.len() >= k * m && b.len() >= k * n);
-            (m as isize, 1, 1, n as isize)
-        }
-        Layout::GW => {
-            assert!(a.len() >= m * k && b.len() >= k * n);
-            (1, k as isize, 1, n as isize)
-        }
-    };
+    // Every layout reads m·k elements of `a` and k·n of `b`.
+    assert!(a.len() >= m * k && b.len() >= k * n);
+    let (lhs_cs, lhs_rs, rhs_cs, rhs_rs) = layout.strides(m, n, k);
     let threads = if SERIAL_GEMM.with(|c| c.get()) { 1 } else { rayon::current_num_threads() };
     #[cfg(target_arch = "x86_64")]
     if crate::nn::sgemm::available() {

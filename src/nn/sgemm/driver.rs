@@ -218,39 +218,36 @@ pub unsafe fn sgemm_tuned(tune: Tuning, g: Gemm, threads: usize, epilogue: Optio
     PACKED_B.with(|c| c.set(pb));
 }
 
-/// Which operand a timed multiply reads transposed ([`gflops_stored`]):
-/// the three layouts of a layer's passes.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Stored {
-    /// `A·B`, both row-major (the input gradient `G·W`).
-    Plain,
-    /// `Aᵀ·B`, `A` stored `k × m` (the weight gradient `Gᵀ·X`).
-    TransposedA,
-    /// `A·Bᵀ`, `B` stored `n × k` (the forward pass `X·Wᵀ`).
-    TransposedB,
-}
-
 /// [`super::gflops`] under a given tuning and thread count; the best of
 /// `reps` timed calls (`None` where the CPU lacks the tuning's kernel).
 pub fn gflops_with(tune: Tuning, m: usize, k: usize, n: usize, reps: usize, threads: usize) -> Option<f64> {
-    gflops_stored(tune, Stored::Plain, (m, k, n), reps, threads)
+    gflops_strided(tune, (m, k, n), (1, k as isize, 1, n as isize), reps, threads)
 }
 
-/// GFLOP/s of an `m×k · k×n` multiply with its operands stored as
-/// `stored` says, under a given tuning and thread count: the best of
-/// `reps` timed calls (`None` where the CPU lacks the tuning's kernel).
-pub fn gflops_stored(tune: Tuning, stored: Stored, (m, k, n): (usize, usize, usize), reps: usize, threads: usize) -> Option<f64> {
+/// GFLOP/s of an `m×k · k×n` multiply whose left and right operands have
+/// the `(column, row)` strides given (`A` holds `m·k` floats, `B` `k·n`),
+/// under a given tuning and thread count: the best of `reps` timed calls
+/// (`None` where the CPU lacks the tuning's kernel). Strides that reach
+/// outside those buffers panic.
+pub fn gflops_strided(
+    tune: Tuning,
+    (m, k, n): (usize, usize, usize),
+    (acs, ars, bcs, brs): (isize, isize, isize, isize),
+    reps: usize,
+    threads: usize,
+) -> Option<f64> {
     if tune.kernel == Kernel::GemmCrate || !tune.kernel.supported() {
         return None;
     }
+    // The last element each operand's strides reach, inside its buffer.
+    let inside = |rows: usize, cols: usize, cs: isize, rs: isize| {
+        cs >= 0 && rs >= 0 && (rows == 0 || cols == 0 || (rows - 1) * (rs as usize) + (cols - 1) * (cs as usize) < rows * cols)
+    };
+    assert!(inside(m, k, acs, ars) && inside(k, n, bcs, brs), "strides reach outside the operands");
     let a = vec![0.5f32; m * k];
     let b = vec![0.25f32; k * n];
     let mut c = vec![0.0f32; m * n];
-    let (a_op, b_op) = match stored {
-        Stored::Plain => (Operand { ptr: a.as_ptr(), cs: 1, rs: k as isize }, Operand { ptr: b.as_ptr(), cs: 1, rs: n as isize }),
-        Stored::TransposedA => (Operand { ptr: a.as_ptr(), cs: m as isize, rs: 1 }, Operand { ptr: b.as_ptr(), cs: 1, rs: n as isize }),
-        Stored::TransposedB => (Operand { ptr: a.as_ptr(), cs: 1, rs: k as isize }, Operand { ptr: b.as_ptr(), cs: k as isize, rs: 1 }),
-    };
+    let (a_op, b_op) = (Operand { ptr: a.as_ptr(), cs: acs, rs: ars }, Operand { ptr: b.as_ptr(), cs: bcs, rs: brs });
     let go = |c: &mut Vec<f32>| unsafe {
         // SAFETY: the kernel's instructions checked above; the strides
         // describe buffers of the sizes given.

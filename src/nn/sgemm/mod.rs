@@ -48,7 +48,7 @@ pub mod pack;
 pub mod tune;
 pub mod types;
 
-pub use driver::{gflops_stored, gflops_with, sgemm_tuned, Stored};
+pub use driver::{gflops_strided, gflops_with, sgemm_tuned};
 pub use tune::tuning;
 pub use types::{candidates, max_mr, Epilogue, Gemm, Operand, Tuning, CANDIDATES, KC, MC, MR, NR};
 

@@ -76,21 +76,23 @@ pub(super) fn gemm_rows(p: &Pools, quick: bool, rows: &mut Vec<BenchRow>) -> Lim
 /// fill a fraction of a tile's depth or width, so they sit below the rest.
 #[cfg(target_arch = "x86_64")]
 fn layer_rows(p: &Pools, quick: bool, limits: &Limits, rows: &mut Vec<BenchRow>) {
-    use crate::nn::sgemm::{gflops_stored, kernel, tuning, Stored};
+    use crate::nn::matmul::Layout;
+    use crate::nn::sgemm::{gflops_strided, kernel, tuning};
     if kernel().is_none() {
         return;
     }
     let isa = if nn::cpu::avx512() { "AVX-512" } else { "AVX2" };
     let reps = if quick { 10 } else { 50 };
     let passes = [
-        ("X·Wᵀ", "forward pass", Stored::TransposedB, (256, 256, 256)),
-        ("X·Wᵀ first layer", "forward pass", Stored::TransposedB, (256, 23, 256)),
-        ("G·W", "input gradient", Stored::Plain, (256, 256, 256)),
-        ("Gᵀ·X", "weight gradient", Stored::TransposedA, (256, 256, 256)),
-        ("Gᵀ·X first layer", "weight gradient", Stored::TransposedA, (256, 256, 23)),
+        ("X·Wᵀ", "forward pass", Layout::XWt, (256, 256, 256)),
+        ("X·Wᵀ first layer", "forward pass", Layout::XWt, (256, 23, 256)),
+        ("G·W", "input gradient", Layout::GW, (256, 256, 256)),
+        ("Gᵀ·X", "weight gradient", Layout::GtX, (256, 256, 256)),
+        ("Gᵀ·X first layer", "weight gradient", Layout::GtX, (256, 256, 23)),
     ];
-    for (label, pass, stored, (m, k, n)) in passes {
-        let Some(g) = p.one.install(|| gflops_stored(tuning(), stored, (m, k, n), reps, 1)) else { continue };
+    for (label, pass, layout, (m, k, n)) in passes {
+        let strides = layout.strides(m, n, k);
+        let Some(g) = p.one.install(|| gflops_strided(tuning(), (m, k, n), strides, reps, 1)) else { continue };
         let mut r = row(format!("uada {isa} sgemm {label} {m}×{k}·{k}×{n} (1 thread)"), g, "GFLOP/s");
         r.gflops = Some(g);
         r.of_peak = limits.shares(g, false).1;
