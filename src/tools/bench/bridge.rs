@@ -91,6 +91,7 @@ pub fn bridge_rows(quick: bool, python: &str, id: &str, rows: &mut Vec<BenchRow>
             of_ceiling: None,
             of_peak: None,
             note: format!("direct Gymnasium {base:.0} steps/s (better of {before:.0}, {after:.0}); ratio {:.2}", ours / base),
+            variants: None,
         });
     }
     Ok(())

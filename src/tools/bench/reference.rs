@@ -54,15 +54,22 @@ pub(super) fn pyarrow_read_rate(py: &Path, file: &Path) -> Option<f64> {
     run_script(py, ARROW_READ, &[file.as_os_str()], &RunOn::default())?.get("rows_per_s")?.as_f64()
 }
 
-/// A reference figure: the rate of its fastest variant, and that variant.
+/// A reference figure: the rate of its fastest variant, that variant, and
+/// every variant the script timed (`{name: rate or "failed: why"}`).
 #[derive(Debug, Clone)]
 pub(super) struct RefFigure {
     pub rate: f64,
     pub variant: String,
+    pub variants: serde_json::Value,
 }
 
 pub(super) fn ref_figure(v: &serde_json::Value, key: &str) -> Option<RefFigure> {
-    Some(RefFigure { rate: v.get(key)?.get("best")?.as_f64()?, variant: v[key]["variant"].as_str().unwrap_or("").to_string() })
+    let part = v.get(key)?;
+    Some(RefFigure {
+        rate: part.get("best")?.as_f64()?,
+        variant: part["variant"].as_str().unwrap_or("").to_string(),
+        variants: part.get("variants").cloned().unwrap_or(serde_json::Value::Null),
+    })
 }
 
 /// One peer's figure, run just before and just after ours.
@@ -218,6 +225,7 @@ pub(super) fn beside_rows(beside: Vec<Beside>, rows: &mut Vec<BenchRow>) {
                 "fastest way: {}; better of {:.1} just before and {:.1} just after ours",
                 better.variant, p.before.rate, p.after.rate
             );
+            r.variants = Some(serde_json::json!({"before": p.before.variants, "after": p.after.variants}));
             rows.push(r);
             let mut r = row(format!("{} ({cpus}) / {}", b.stage, p.peer), b.ours / better.rate, "ratio");
             r.note = note(p.target);
@@ -259,7 +267,7 @@ mod tests {
     }
 
     fn peer(peer: &'static str, before: f64, after: f64) -> PeerFigure {
-        let fig = |rate| RefFigure { rate, variant: "v".into() };
+        let fig = |rate: f64| RefFigure { rate, variant: "v".into(), variants: serde_json::json!({"v": rate, "w": "failed: why"}) };
         PeerFigure { peer, before: fig(before), after: fig(after), target: None }
     }
 
@@ -278,6 +286,11 @@ mod tests {
         assert_eq!(value("iql update (2 threads) / d3rlpy"), [5.0]);
         assert_eq!(value("iql update (2 threads) / best peer"), [1.6], "one best-peer row, against JAX");
         assert_eq!(rows.len(), 2 * 3 + 1);
+        let jax = rows.iter().find(|r| r.stage == "JAX iql update, 2 threads, beside ours").expect("JAX row");
+        let v = jax.variants.as_ref().expect("every variant of both runs in the JSON");
+        assert_eq!((v["before"]["v"].as_f64(), v["after"]["v"].as_f64()), (Some(150.0), Some(120.0)));
+        assert_eq!(v["after"]["w"], "failed: why", "a failed variant is kept with its reason");
+        assert!(rows.iter().filter(|r| r.unit == "ratio").all(|r| r.variants.is_none()), "ratio rows carry no variants");
     }
 
     /// A stage timed on 2 threads and on 1 gets 1-thread ratio rows and,

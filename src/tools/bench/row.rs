@@ -22,10 +22,24 @@ pub struct BenchRow {
     /// `gflops` as a share of the cores' measured FMA peak.
     pub of_peak: Option<f64>,
     pub note: String,
+    /// A peer's row: every variant its script timed, in the run before ours
+    /// and the run after (`{"before": {name: rate or "failed: why"}, "after": …}`);
+    /// the table shows the fastest, the JSON all of them.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub variants: Option<serde_json::Value>,
 }
 
 pub(super) fn row(stage: impl Into<String>, value: f64, unit: &str) -> BenchRow {
-    BenchRow { stage: stage.into(), value, unit: unit.into(), gflops: None, of_ceiling: None, of_peak: None, note: String::new() }
+    BenchRow {
+        stage: stage.into(),
+        value,
+        unit: unit.into(),
+        gflops: None,
+        of_ceiling: None,
+        of_peak: None,
+        note: String::new(),
+        variants: None,
+    }
 }
 
 /// Synthetic transitions of the given widths.
