@@ -629,7 +629,7 @@ fn cells_run_one_by_one_equal_the_local_grid() {
     // Before any cell has run, `--max-cells 0` writes empty tables.
     uada(&["--out", s, "--max-cells", "0"]);
     let md = std::fs::read_to_string(sliced.join("results.md")).unwrap();
-    assert!(md.contains("0 of 3 runs finished; their wall time adds up to 0 s."), "{md}");
+    assert!(md.contains("0 of 3 runs finished; their learners ran 0 s in all (every resumed part counted)."), "{md}");
     // in an order a scheduler might pick, one twice
     for i in ["2", "0", "2", "1"] {
         uada(&["--out", s, "--cell", i]);
