@@ -13,7 +13,7 @@
 
 use std::time::Instant;
 
-use super::row::BenchRow;
+use super::row::{row, BenchRow};
 use crate::env;
 use crate::error::{Error, Result};
 use crate::nn::MaskRng;
@@ -83,16 +83,9 @@ pub fn bridge_rows(quick: bool, python: &str, id: &str, rows: &mut Vec<BenchRow>
         let ours = bridged(python, id, k, steps)?;
         let after = direct(python, id, k, steps)?;
         let base = before.max(after);
-        rows.push(BenchRow {
-            stage: format!("gymnasium bridge {id} K={k}"),
-            value: ours,
-            unit: "env steps/s".into(),
-            gflops: None,
-            of_ceiling: None,
-            of_peak: None,
-            note: format!("direct Gymnasium {base:.0} steps/s (better of {before:.0}, {after:.0}); ratio {:.2}", ours / base),
-            variants: None,
-        });
+        let mut r = row(format!("gymnasium bridge {id} K={k}"), ours, "env steps/s");
+        r.note = format!("direct Gymnasium {base:.0} steps/s (better of {before:.0}, {after:.0}); ratio {:.2}", ours / base);
+        rows.push(r);
     }
     Ok(())
 }

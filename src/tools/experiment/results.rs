@@ -48,14 +48,14 @@ pub(super) fn write_results(exp: &Experiment, rows: &[ResultRow]) -> Result<()> 
     // The learners' time, which a resumed cell carries over from every
     // earlier part (its `wall_s` is the last process's alone). A fold from
     // +0.0: `Sum` of no floats is -0.0, which would print as "-0 s".
-    let wall = rows.iter().fold(0.0, |total, r| total + r.summary.learner_s);
+    let learner_time = rows.iter().fold(0.0, |total, r| total + r.summary.learner_s);
     let mut md = format!(
         "# {}\n\nNormalised score (100 = expert, 0 = random), mean ± std over seeds {:?}; best per dataset in bold; a column without values in brackets has the base pipeline's settings (each cell's `cell.toml` has them all). {} of {} runs finished; their learners ran {:.0} s in all (every resumed part counted).\n\n## Final score\n\n",
         exp.name,
         seeds,
         rows.len(),
         exp.cells.len(),
-        wall
+        learner_time
     );
     md.push_str(&markdown_table(exp, rows, |s| s.final_score));
     md.push_str("\n## Best score during training\n\n");
